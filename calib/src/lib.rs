@@ -1,0 +1,2 @@
+//! # pendulum-calib
+#![deny(missing_docs)]

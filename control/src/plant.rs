@@ -1,0 +1,339 @@
+//! The nonlinear cart-pole plant and its fixed-step RK4 integrator.
+//!
+//! Equations of motion (conventions of `shared/interfaces.md` §1, θ = 0 upright,
+//! positive when the rod's top moves toward +X):
+//!
+//! ```text
+//! (M+m) ẍ + m l (θ̈ cos θ − θ̇² sin θ) = F − b ẋ
+//! (I + m l²) θ̈ + m l ẍ cos θ          = m g l sin θ − c θ̇
+//! ```
+//!
+//! `c` is the optional pivot friction (zero in the presets).
+
+use crate::error::{ControlError, Result};
+
+/// Physical parameters of the cart-pole. Lengths in metres, masses in kg.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// Cart mass M, kg.
+    pub cart_mass_kg: f64,
+    /// Pendulum mass m, kg.
+    pub pend_mass_kg: f64,
+    /// Viscous cart friction b, N·s/m.
+    pub cart_friction_n_s_m: f64,
+    /// Pendulum moment of inertia about its centre of mass I, kg·m².
+    pub inertia_kg_m2: f64,
+    /// Pivot to the pendulum's centre of mass l, m.
+    pub com_length_m: f64,
+    /// Gravity g, m/s².
+    pub gravity_m_s2: f64,
+    /// Optional viscous pivot friction c, N·m·s/rad. Off (0) in the presets.
+    pub pivot_friction_n_m_s: f64,
+    /// Optional half-length of the track, m: the cart must stay in |x| ≤ this.
+    /// `None` (the presets) means an unbounded track.
+    pub track_half_length_m: Option<f64>,
+}
+
+/// Names of the built-in presets, in the order the CLI lists them.
+pub const PRESET_NAMES: [&str; 2] = ["paper", "ctms"];
+
+impl Params {
+    /// The University of Michigan CTMS "Inverted Pendulum" parameters.
+    /// Poles of Θ(s)/F(s): 5.5651, −5.6041, −0.1428.
+    pub fn ctms() -> Self {
+        Self::new(0.5, 0.2, 0.1, 0.006, 0.3, 9.8)
+    }
+
+    /// A physically plausible LEGO NXT cart-pole that reproduces the paper's
+    /// poles 3.8286, −3.8844, −0.8989 and its zero at 0.
+    ///
+    /// The paper does not print its parameters. Its poles fix only three
+    /// combinations: b/(M+m) = 0.90194 s⁻¹, mgl/(I+ml²) = 14.0026 s⁻² and
+    /// (ml)²/((M+m)(I+ml²)) = 0.055261. We pick an NXT-sized cart (M = 0.80 kg
+    /// with brick and motors), a light 0.65 m rod (l is the pivot-to-centre
+    /// distance including the sensor), and solve the rest: m = 0.05061 kg,
+    /// b = 0.7672 N·s/m, I = 0.00164 kg·m², g = 9.8 m/s².
+    pub fn paper() -> Self {
+        Self::new(0.80, 0.05061, 0.7672, 0.00164, 0.65, 9.8)
+    }
+
+    /// Parameters with the optional extras off.
+    pub fn new(cart_mass_kg: f64, pend_mass_kg: f64, b: f64, inertia: f64, l: f64, g: f64) -> Self {
+        Self {
+            cart_mass_kg,
+            pend_mass_kg,
+            cart_friction_n_s_m: b,
+            inertia_kg_m2: inertia,
+            com_length_m: l,
+            gravity_m_s2: g,
+            pivot_friction_n_m_s: 0.0,
+            track_half_length_m: None,
+        }
+    }
+
+    /// Looks a preset up by name.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "ctms" => Ok(Self::ctms()),
+            _ => Err(ControlError::UnknownPreset {
+                given: name.to_string(),
+                expected: PRESET_NAMES.join(", "),
+            }),
+        }
+    }
+
+    /// Checks that every parameter is finite and physically meaningful.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("M", self.cart_mass_kg),
+            ("m", self.pend_mass_kg),
+            ("l", self.com_length_m),
+            ("g", self.gravity_m_s2),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(ControlError::BadParameter { name, value, reason: "must be finite and > 0" });
+            }
+        }
+        let non_negative = [
+            ("b", self.cart_friction_n_s_m),
+            ("I", self.inertia_kg_m2),
+            ("pivot_friction", self.pivot_friction_n_m_s),
+        ];
+        for (name, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(ControlError::BadParameter { name, value, reason: "must be finite and ≥ 0" });
+            }
+        }
+        if let Some(h) = self.track_half_length_m {
+            if !(h.is_finite() && h > 0.0) {
+                return Err(ControlError::BadParameter { name: "track_half_length", value: h, reason: "must be finite and > 0" });
+            }
+        }
+        Ok(())
+    }
+
+    /// Total mass M + m.
+    pub fn total_mass(&self) -> f64 {
+        self.cart_mass_kg + self.pend_mass_kg
+    }
+
+    /// Inertia about the pivot, I + m l².
+    pub fn pivot_inertia(&self) -> f64 {
+        self.inertia_kg_m2 + self.pend_mass_kg * self.com_length_m.powi(2)
+    }
+
+    /// Pendulum moment arm m l.
+    pub fn ml(&self) -> f64 {
+        self.pend_mass_kg * self.com_length_m
+    }
+}
+
+/// Cart-pole state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    /// Cart position x, m.
+    pub x_m: f64,
+    /// Cart velocity v, m/s.
+    pub v_m_s: f64,
+    /// Rod angle θ from upright, rad.
+    pub theta_rad: f64,
+    /// Angular velocity ω, rad/s.
+    pub omega_rad_s: f64,
+}
+
+impl State {
+    /// The state at rest with the rod at `theta_rad`.
+    pub fn at_angle(theta_rad: f64) -> Self {
+        Self { theta_rad, ..Self::default() }
+    }
+
+    fn axpy(&self, k: f64, d: &Derivative) -> Self {
+        Self {
+            x_m: self.x_m + k * d.x,
+            v_m_s: self.v_m_s + k * d.v,
+            theta_rad: self.theta_rad + k * d.theta,
+            omega_rad_s: self.omega_rad_s + k * d.omega,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Derivative {
+    x: f64,
+    v: f64,
+    theta: f64,
+    omega: f64,
+}
+
+/// The nonlinear plant: parameters plus the equations of motion.
+#[derive(Debug, Clone, Copy)]
+pub struct Plant {
+    /// Physical parameters.
+    pub params: Params,
+}
+
+impl Plant {
+    /// A plant with validated parameters.
+    pub fn new(params: Params) -> Result<Self> {
+        params.validate()?;
+        Ok(Self { params })
+    }
+
+    /// Accelerations (ẍ, θ̈) for a state and a cart force, from the 2×2 mass matrix.
+    pub fn accelerations(&self, s: &State, force_n: f64) -> (f64, f64) {
+        let p = &self.params;
+        let (sin, cos) = s.theta_rad.sin_cos();
+        let ml = p.ml();
+        let a11 = p.total_mass();
+        let a12 = ml * cos;
+        let a22 = p.pivot_inertia();
+        let r1 = force_n - p.cart_friction_n_s_m * s.v_m_s + ml * s.omega_rad_s.powi(2) * sin;
+        let r2 = ml * p.gravity_m_s2 * sin - p.pivot_friction_n_m_s * s.omega_rad_s;
+        let det = a11 * a22 - a12 * a12;
+        let xdd = (a22 * r1 - a12 * r2) / det;
+        let tdd = (a11 * r2 - a12 * r1) / det;
+        (xdd, tdd)
+    }
+
+    fn derivative(&self, s: &State, force_n: f64) -> Derivative {
+        let (xdd, tdd) = self.accelerations(s, force_n);
+        Derivative { x: s.v_m_s, v: xdd, theta: s.omega_rad_s, omega: tdd }
+    }
+
+    /// One classical fourth-order Runge–Kutta step of `dt_s` with the force held.
+    pub fn rk4_step(&self, s: &State, force_n: f64, dt_s: f64) -> State {
+        let k1 = self.derivative(s, force_n);
+        let k2 = self.derivative(&s.axpy(0.5 * dt_s, &k1), force_n);
+        let k3 = self.derivative(&s.axpy(0.5 * dt_s, &k2), force_n);
+        let k4 = self.derivative(&s.axpy(dt_s, &k3), force_n);
+        let sum = Derivative {
+            x: k1.x + 2.0 * k2.x + 2.0 * k3.x + k4.x,
+            v: k1.v + 2.0 * k2.v + 2.0 * k3.v + k4.v,
+            theta: k1.theta + 2.0 * k2.theta + 2.0 * k3.theta + k4.theta,
+            omega: k1.omega + 2.0 * k2.omega + 2.0 * k3.omega + k4.omega,
+        };
+        s.axpy(dt_s / 6.0, &sum)
+    }
+
+    /// Total mechanical energy, J (kinetic of cart and rod, plus the rod's
+    /// potential energy relative to the pivot height). Conserved when b = c = 0
+    /// and F = 0.
+    pub fn energy_j(&self, s: &State) -> f64 {
+        let p = &self.params;
+        let cos = s.theta_rad.cos();
+        let ml = p.ml();
+        0.5 * p.total_mass() * s.v_m_s.powi(2)
+            + ml * s.v_m_s * s.omega_rad_s * cos
+            + 0.5 * p.pivot_inertia() * s.omega_rad_s.powi(2)
+            + ml * p.gravity_m_s2 * cos
+    }
+}
+
+/// DC motor, gearbox and wheel: converts a terminal voltage into cart force.
+/// Optional extra, off in the presets (they take force directly).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorModel {
+    /// Torque constant Kt, N·m/A.
+    pub torque_constant_n_m_a: f64,
+    /// Back-EMF constant Ke, V·s/rad.
+    pub back_emf_v_s_rad: f64,
+    /// Armature resistance R, Ω.
+    pub resistance_ohm: f64,
+    /// Gear ratio G (motor turns per wheel turn).
+    pub gear_ratio: f64,
+    /// Wheel radius r, m.
+    pub wheel_radius_m: f64,
+    /// Number of driven motors acting together.
+    pub motors: f64,
+}
+
+impl MotorModel {
+    /// Two LEGO NXT motors (typical published identification values).
+    pub fn nxt_pair() -> Self {
+        Self {
+            torque_constant_n_m_a: 0.317,
+            back_emf_v_s_rad: 0.468,
+            resistance_ohm: 6.69,
+            gear_ratio: 1.0,
+            wheel_radius_m: 0.028,
+            motors: 2.0,
+        }
+    }
+
+    /// Force on the cart, N, for a voltage and the cart's velocity (back-EMF).
+    pub fn force_n(&self, voltage_v: f64, cart_v_m_s: f64) -> f64 {
+        let motor_rad_s = cart_v_m_s * self.gear_ratio / self.wheel_radius_m;
+        let current_a = (voltage_v - self.back_emf_v_s_rad * motor_rad_s) / self.resistance_ohm;
+        self.motors * self.gear_ratio * self.torque_constant_n_m_a * current_a / self.wheel_radius_m
+    }
+
+    /// The voltage that produces `force_n` at velocity `cart_v_m_s` (inverse of [`Self::force_n`]).
+    pub fn voltage_v(&self, force_n: f64, cart_v_m_s: f64) -> f64 {
+        let motor_rad_s = cart_v_m_s * self.gear_ratio / self.wheel_radius_m;
+        force_n * self.wheel_radius_m * self.resistance_ohm
+            / (self.motors * self.gear_ratio * self.torque_constant_n_m_a)
+            + self.back_emf_v_s_rad * motor_rad_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_preset_matches_the_three_pole_constraints() {
+        let p = Params::paper();
+        assert!((p.cart_friction_n_s_m / p.total_mass() - 0.90194).abs() < 5e-5);
+        assert!((p.ml() * p.gravity_m_s2 / p.pivot_inertia() - 14.0026).abs() < 5e-3);
+        let k = p.ml().powi(2) / (p.total_mass() * p.pivot_inertia());
+        assert!((k - 0.055261).abs() < 5e-5, "{k}");
+    }
+
+    #[test]
+    fn energy_is_conserved_without_friction() {
+        let mut p = Params::ctms();
+        p.cart_friction_n_s_m = 0.0;
+        let plant = Plant::new(p).unwrap();
+        let mut s = State::at_angle(0.5);
+        let e0 = plant.energy_j(&s);
+        for _ in 0..10_000 {
+            s = plant.rk4_step(&s, 0.0, 1e-3);
+        }
+        let e1 = plant.energy_j(&s);
+        // RK4 at 1 ms has a local error of O(dt^5); over 10 s of a large swing the
+        // drift stays far below a micro-joule.
+        assert!((e1 - e0).abs() < 1e-6 * e0.abs().max(1.0), "{e0} -> {e1}");
+        assert!(s.theta_rad.abs() > 1.0, "the rod fell as it should");
+    }
+
+    #[test]
+    fn friction_dissipates_energy() {
+        let plant = Plant::new(Params::ctms()).unwrap();
+        let mut s = State { v_m_s: 1.0, theta_rad: std::f64::consts::PI, ..State::default() };
+        let e0 = plant.energy_j(&s);
+        for _ in 0..2000 {
+            s = plant.rk4_step(&s, 0.0, 1e-3);
+        }
+        assert!(plant.energy_j(&s) < e0);
+    }
+
+    #[test]
+    fn invalid_params_are_rejected() {
+        let mut p = Params::paper();
+        p.cart_mass_kg = -1.0;
+        assert!(matches!(Plant::new(p), Err(ControlError::BadParameter { name: "M", .. })));
+        p = Params::paper();
+        p.gravity_m_s2 = f64::NAN;
+        assert!(Plant::new(p).is_err());
+        assert!(matches!(Params::preset("moon"), Err(ControlError::UnknownPreset { .. })));
+    }
+
+    #[test]
+    fn motor_model_round_trips() {
+        let m = MotorModel::nxt_pair();
+        let v = m.voltage_v(3.0, 0.2);
+        assert!((m.force_n(v, 0.2) - 3.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,272 @@
+//! Closed- and open-loop simulation: RK4 physics at a fine step, the
+//! controller at its own rate, and a zero-order hold on the force between
+//! controller ticks.
+
+use crate::controller::{Command, Controller, Measurement};
+use crate::error::{ControlError, Result};
+use crate::plant::{Plant, State};
+use crate::sensor::Sensor;
+
+/// A force disturbance applied to the cart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DisturbanceKind {
+    /// An impulse of this many N·s, spread over one physics step.
+    Impulse {
+        /// Impulse, N·s (signed along +X).
+        n_s: f64,
+    },
+    /// A constant force from the start time on.
+    Step {
+        /// Force, N (signed along +X).
+        force_n: f64,
+    },
+}
+
+/// A disturbance and the time it starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// What is applied.
+    pub kind: DisturbanceKind,
+    /// When it starts, s.
+    pub at_s: f64,
+}
+
+impl Disturbance {
+    /// The disturbance force during the physics step `[t, t + dt)`.
+    pub fn force_n(&self, t_s: f64, dt_s: f64) -> f64 {
+        // Half a step of tolerance keeps the impulse on exactly one step.
+        let starts = t_s + 0.5 * dt_s >= self.at_s;
+        match self.kind {
+            DisturbanceKind::Impulse { n_s } if starts && t_s + 0.5 * dt_s < self.at_s + dt_s => n_s / dt_s,
+            DisturbanceKind::Step { force_n } if starts => force_n,
+            _ => 0.0,
+        }
+    }
+}
+
+/// Default physics step, s: 1 ms keeps RK4's error far below any sensor's
+/// resolution at a cost of 4 plant evaluations per ms.
+pub const DEFAULT_PHYSICS_DT_S: f64 = 1e-3;
+/// Default controller rate, Hz: the NXT's practical 10 ms loop.
+pub const DEFAULT_CONTROL_RATE_HZ: f64 = 100.0;
+/// Half-length of the track used by the balance criterion when the plant
+/// has none, m (a 2 m rail).
+pub const DEFAULT_TRACK_HALF_LENGTH_M: f64 = 1.0;
+/// |θ| beyond which a run counts as fallen, rad (45°, interfaces.md §4).
+pub const FALLEN_THETA_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
+/// Configuration of a simulation run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Physics step, s. Smaller is more exact and slower; must divide the
+    /// control period well (it is rounded to a whole number of steps).
+    /// Default [`DEFAULT_PHYSICS_DT_S`].
+    pub physics_dt_s: f64,
+    /// Controller rate, Hz. Default [`DEFAULT_CONTROL_RATE_HZ`].
+    pub control_rate_hz: f64,
+    /// Simulated duration, s (> 0).
+    pub duration_s: f64,
+    /// Initial state. Default: at rest, upright.
+    pub initial: State,
+    /// Disturbances, in any order.
+    pub disturbances: Vec<Disturbance>,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            physics_dt_s: DEFAULT_PHYSICS_DT_S,
+            control_rate_hz: DEFAULT_CONTROL_RATE_HZ,
+            duration_s: 10.0,
+            initial: State::default(),
+            disturbances: Vec::new(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Checks the duration, steps and initial state.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |reason: String| Err(ControlError::BadConfig { what: "simulation", reason });
+        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
+            return bad(format!("duration must be > 0 s, got {}", self.duration_s));
+        }
+        if !(self.physics_dt_s > 0.0 && self.physics_dt_s.is_finite()) {
+            return bad(format!("physics step must be > 0 s, got {}", self.physics_dt_s));
+        }
+        if !(self.control_rate_hz > 0.0 && self.control_rate_hz.is_finite()) {
+            return bad(format!("control rate must be > 0 Hz, got {}", self.control_rate_hz));
+        }
+        if 1.0 / self.control_rate_hz < self.physics_dt_s {
+            return bad("control period is shorter than the physics step".into());
+        }
+        let s = self.initial;
+        if ![s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s].iter().all(|v| v.is_finite()) {
+            return bad(format!("initial state must be finite, got {s:?}"));
+        }
+        for d in &self.disturbances {
+            let value = match d.kind {
+                DisturbanceKind::Impulse { n_s } => n_s,
+                DisturbanceKind::Step { force_n } => force_n,
+            };
+            if !(d.at_s.is_finite() && d.at_s >= 0.0 && value.is_finite()) {
+                return bad(format!("bad disturbance {d:?}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Physics steps per control tick (≥ 1).
+    pub fn substeps(&self) -> usize {
+        ((1.0 / self.control_rate_hz) / self.physics_dt_s).round().max(1.0) as usize
+    }
+}
+
+/// One control tick of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Time at the start of the tick, s.
+    pub t_s: f64,
+    /// True state at that time.
+    pub state: State,
+    /// What the controller saw (None for an open-loop run).
+    pub measurement: Option<Measurement>,
+    /// Force commanded for this tick (held until the next), N. Excludes disturbances.
+    pub command: Command,
+}
+
+/// Receives every sample as the run produces it (for streaming sinks).
+pub trait SampleSink {
+    /// Called once per control tick, in order.
+    fn push(&mut self, sample: &Sample) -> Result<()>;
+}
+
+impl SampleSink for Vec<Sample> {
+    fn push(&mut self, sample: &Sample) -> Result<()> {
+        Vec::push(self, *sample);
+        Ok(())
+    }
+}
+
+/// Runs the plant with an optional controller and sensor. With `None` the
+/// force is 0 (the uncontrolled plant). Returns the final state.
+pub fn simulate(
+    plant: &Plant,
+    cfg: &SimConfig,
+    mut loop_: Option<(&mut dyn Sensor, &mut dyn Controller)>,
+    sink: &mut dyn SampleSink,
+) -> Result<State> {
+    cfg.validate()?;
+    let substeps = cfg.substeps();
+    let dt = cfg.physics_dt_s;
+    let control_dt = dt * substeps as f64;
+    let ticks = (cfg.duration_s / control_dt).round() as usize;
+    let mut state = cfg.initial;
+    for k in 0..ticks {
+        let t = k as f64 * control_dt;
+        let (measurement, command) = match loop_.as_mut() {
+            Some((sensor, controller)) => {
+                let m = sensor.measure(t, &state);
+                let c = controller.update(&m, control_dt);
+                (Some(m), c)
+            }
+            None => (None, Command { force_n: 0.0, gains: None }),
+        };
+        sink.push(&Sample { t_s: t, state, measurement, command })?;
+        for j in 0..substeps {
+            let ts = t + j as f64 * dt;
+            let disturbance: f64 = cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum();
+            state = plant.rk4_step(&state, command.force_n + disturbance, dt);
+        }
+    }
+    Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::{PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
+    use crate::linear::linearise;
+    use crate::plant::Params;
+    use crate::sensor::IdealSensor;
+    use nalgebra::{Matrix4, Vector4};
+
+    #[test]
+    fn impulse_lands_on_one_step() {
+        let d = Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 1.0 };
+        let dt = 1e-3;
+        let total: f64 = (0..2000).map(|k| d.force_n(k as f64 * dt, dt) * dt).sum();
+        assert!((total - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn linear_and_nonlinear_agree_for_small_angles() {
+        let p = Params::paper();
+        let plant = Plant::new(p).unwrap();
+        let ss = linearise(&p).unwrap();
+        let theta0 = 0.5f64.to_radians();
+        let cfg = SimConfig { duration_s: 0.5, initial: State::at_angle(theta0), ..SimConfig::default() };
+        let mut traj = Vec::new();
+        simulate(&plant, &cfg, None, &mut traj).unwrap();
+        // linear model integrated with the same RK4 step
+        let mut z = Vector4::new(0.0, 0.0, theta0, 0.0);
+        let a: Matrix4<f64> = ss.a;
+        let dt = 1e-3;
+        for (k, s) in traj.iter().enumerate() {
+            if k % 10 == 0 {
+                let rel = (s.state.theta_rad - z[2]).abs() / z[2].abs();
+                // the nonlinearity at these angles is sin θ − θ ≈ θ³/6: θ grows to
+                // ~4° in 0.5 s, so a relative gap of 1e-3 is the physics, not error.
+                assert!(rel < 1e-3, "t={} nonlinear {} linear {}", s.t_s, s.state.theta_rad, z[2]);
+            }
+            for _ in 0..10 {
+                let k1 = a * z;
+                let k2 = a * (z + 0.5 * dt * k1);
+                let k3 = a * (z + 0.5 * dt * k2);
+                let k4 = a * (z + dt * k3);
+                z += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+            }
+        }
+    }
+
+    #[test]
+    fn pd_balances_paper_preset_from_five_degrees_and_recovers_from_impulse() {
+        let plant = Plant::new(Params::paper()).unwrap();
+        let cfg = SimConfig {
+            duration_s: 10.0,
+            initial: State::at_angle(5f64.to_radians()),
+            disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 5.0 }],
+            ..SimConfig::default()
+        };
+        let mut ctl = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let mut sensor = IdealSensor;
+        let mut traj = Vec::new();
+        let end = simulate(&plant, &cfg, Some((&mut sensor, &mut ctl)), &mut traj).unwrap();
+        let max_theta = traj.iter().map(|s| s.state.theta_rad.abs()).fold(0.0, f64::max);
+        assert!(max_theta < 10f64.to_radians(), "{max_theta}");
+        let after_impulse = traj.iter().filter(|s| s.t_s > 5.0).map(|s| s.state.theta_rad.abs()).fold(0.0, f64::max);
+        assert!(after_impulse > 0.5f64.to_radians(), "the impulse must disturb the rod");
+        assert!(end.theta_rad.abs() < 0.1f64.to_radians(), "recovered: {}", end.theta_rad.to_degrees());
+        assert!(end.x_m.abs() < 0.2, "the position loop brings the cart back: {}", end.x_m);
+    }
+
+    #[test]
+    fn uncontrolled_plant_falls() {
+        let plant = Plant::new(Params::paper()).unwrap();
+        let cfg = SimConfig { duration_s: 3.0, initial: State::at_angle(0.05), ..SimConfig::default() };
+        let mut traj = Vec::new();
+        let end = simulate(&plant, &cfg, None, &mut traj).unwrap();
+        assert!(end.theta_rad.abs() > FALLEN_THETA_RAD);
+        assert_eq!(traj.len(), 300);
+        assert!(traj.iter().all(|s| s.command.force_n == 0.0));
+    }
+
+    #[test]
+    fn bad_durations_are_rejected() {
+        let plant = Plant::new(Params::paper()).unwrap();
+        for d in [-1.0, 0.0, f64::NAN] {
+            let cfg = SimConfig { duration_s: d, ..SimConfig::default() };
+            assert!(simulate(&plant, &cfg, None, &mut Vec::new()).is_err());
+        }
+    }
+}

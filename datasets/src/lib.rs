@@ -1,0 +1,2 @@
+//! # pendulum-datasets
+#![deny(missing_docs)]

@@ -1,0 +1,2 @@
+//! # pendulum-vision
+#![deny(missing_docs)]
