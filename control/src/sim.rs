@@ -150,10 +150,10 @@ impl SampleSink for Vec<Sample> {
 
 /// Runs the plant with an optional controller and sensor. With `None` the
 /// force is 0 (the uncontrolled plant). Returns the final state.
-pub fn simulate(
+pub fn simulate<S: Sensor + ?Sized, C: Controller + ?Sized>(
     plant: &Plant,
     cfg: &SimConfig,
-    mut loop_: Option<(&mut dyn Sensor, &mut dyn Controller)>,
+    mut loop_: Option<(&mut S, &mut C)>,
     sink: &mut dyn SampleSink,
 ) -> Result<State> {
     cfg.validate()?;
@@ -207,7 +207,7 @@ mod tests {
         let theta0 = 0.5f64.to_radians();
         let cfg = SimConfig { duration_s: 0.5, initial: State::at_angle(theta0), ..SimConfig::default() };
         let mut traj = Vec::new();
-        simulate(&plant, &cfg, None, &mut traj).unwrap();
+        simulate::<IdealSensor, PidBalancer>(&plant, &cfg, None, &mut traj).unwrap();
         // linear model integrated with the same RK4 step
         let mut z = Vector4::new(0.0, 0.0, theta0, 0.0);
         let a: Matrix4<f64> = ss.a;
@@ -255,7 +255,7 @@ mod tests {
         let plant = Plant::new(Params::paper()).unwrap();
         let cfg = SimConfig { duration_s: 3.0, initial: State::at_angle(0.05), ..SimConfig::default() };
         let mut traj = Vec::new();
-        let end = simulate(&plant, &cfg, None, &mut traj).unwrap();
+        let end = simulate::<IdealSensor, PidBalancer>(&plant, &cfg, None, &mut traj).unwrap();
         assert!(end.theta_rad.abs() > FALLEN_THETA_RAD);
         assert_eq!(traj.len(), 300);
         assert!(traj.iter().all(|s| s.command.force_n == 0.0));
@@ -266,7 +266,7 @@ mod tests {
         let plant = Plant::new(Params::paper()).unwrap();
         for d in [-1.0, 0.0, f64::NAN] {
             let cfg = SimConfig { duration_s: d, ..SimConfig::default() };
-            assert!(simulate(&plant, &cfg, None, &mut Vec::new()).is_err());
+            assert!(simulate::<IdealSensor, PidBalancer>(&plant, &cfg, None, &mut Vec::new()).is_err());
         }
     }
 }

@@ -1,0 +1,46 @@
+# Two commands set up a fresh Debian 12 machine (as root or with sudo):
+#   make run    install what is missing, build, run the default demo
+#   make test   install what is missing, then every test
+SHELL := /bin/bash
+APT_PACKAGES := build-essential pkg-config clang libclang-dev cmake \
+	libopencv-dev libopencv-contrib-dev \
+	gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-tools \
+	fonts-dejavu-core fuzzylite
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+CARGO ?= cargo
+PENDULUM := target/release/pendulum
+
+.PHONY: deps build run test bench clean
+
+deps:
+	@missing=""; for p in $(APT_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing:$$missing"; \
+	  $(SUDO) apt-get update -qq && \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+	@command -v $(CARGO) >/dev/null || { echo "error: cargo not found; install the Rust toolchain (rustup) first" >&2; exit 1; }
+
+build: deps
+	$(CARGO) build --release --locked
+
+run: build
+	@mkdir -p out
+	$(PENDULUM) sim --preset paper --controller pd --sensor angle-sensor --duration 20 \
+	  --theta0 0.0873 --disturbance impulse:0.5@7 --disturbance impulse:-0.5@14 \
+	  --json out/summary.json --mcap out/run.mcap --plot out/run.svg --csv out/run.csv
+	@echo "wrote out/summary.json out/run.mcap out/run.svg out/run.csv"
+
+# Release: the build `make run` already made is reused, and the renderer and
+# detector tests run several times faster than in debug.
+test: deps
+	$(CARGO) test --workspace --release --locked
+
+bench: deps
+	$(CARGO) bench --workspace
+
+clean:
+	$(CARGO) clean
+	rm -rf out

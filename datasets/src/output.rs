@@ -1,0 +1,70 @@
+//! Output files that appear under their final name only when complete.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{DatasetError, Result};
+
+/// A file written to a hidden temporary beside its destination and renamed
+/// into place by [`AtomicFile::commit`]. Dropped without commit, the
+/// temporary is deleted, so a failed run never leaves a partial file under
+/// the final name.
+#[derive(Debug)]
+pub struct AtomicFile {
+    tmp: tempfile::NamedTempFile,
+    dest: PathBuf,
+}
+
+impl AtomicFile {
+    /// Creates the temporary in the destination's folder (which must exist).
+    pub fn create(dest: &Path) -> Result<Self> {
+        let dir = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        if !dir.is_dir() {
+            return Err(DatasetError::Io { path: dest.to_path_buf(), source: std::io::Error::new(std::io::ErrorKind::NotFound, "folder does not exist") });
+        }
+        let tmp = tempfile::Builder::new()
+            .prefix(".pendulum-")
+            .suffix(".part")
+            .tempfile_in(&dir)
+            .map_err(|source| DatasetError::Io { path: dest.to_path_buf(), source })?;
+        Ok(Self { tmp, dest: dest.to_path_buf() })
+    }
+
+    /// The open temporary file.
+    pub fn file(&mut self) -> &mut File {
+        self.tmp.as_file_mut()
+    }
+
+    /// A second handle on the temporary (for writers that take ownership).
+    pub fn reopen(&self) -> Result<File> {
+        self.tmp.reopen().map_err(|source| DatasetError::Io { path: self.dest.clone(), source })
+    }
+
+    /// The final path.
+    pub fn dest(&self) -> &Path {
+        &self.dest
+    }
+
+    /// Flushes to disk and renames into place.
+    pub fn commit(self) -> Result<()> {
+        let dest = self.dest.clone();
+        self.tmp.as_file().sync_all().map_err(|source| DatasetError::Io { path: dest.clone(), source })?;
+        self.tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, source: e.error })?;
+        Ok(())
+    }
+}
+
+/// Writes a whole buffer atomically.
+pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = AtomicFile::create(dest)?;
+    let path = dest.to_path_buf();
+    {
+        let mut w = BufWriter::new(f.file());
+        w.write_all(bytes).and_then(|_| w.flush()).map_err(|source| DatasetError::Io { path, source })?;
+    }
+    f.commit()
+}

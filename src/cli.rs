@@ -1,0 +1,141 @@
+//! Command-line interface (interfaces.md §3).
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// A camera becomes the angle sensor of an inverted pendulum on a cart.
+#[derive(Debug, Parser)]
+#[command(name = "pendulum", version, about, propagate_version = true)]
+pub struct Cli {
+    /// More log output (-v info, -vv debug); RUST_LOG overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print the linearised model's parameters, poles and zeros.
+    Model(ModelArgs),
+    /// Simulate the cart-pole, open or closed loop.
+    Sim(SimArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Preset {
+    Paper,
+    Ctms,
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Ctms => "ctms",
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct PlantArgs {
+    /// Built-in parameter set.
+    #[arg(long, value_enum, default_value = "paper")]
+    pub preset: Preset,
+    /// Your rig's parameters: a TOML file with M, m, b, I, l, g (and optional
+    /// pivot_friction, track_half_length). Overrides --preset.
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct ModelArgs {
+    #[command(flatten)]
+    pub plant: PlantArgs,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ControllerKind {
+    /// Force 0: the uncontrolled nonlinear plant.
+    None,
+    /// PD on θ with the cart-recentring outer loop.
+    Pd,
+    /// PID on θ with the cart-recentring outer loop.
+    Pid,
+}
+
+impl ControllerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::None => "none",
+            ControllerKind::Pd => "pd",
+            ControllerKind::Pid => "pid",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SensorKind {
+    /// Exact θ, ω, x, v.
+    Ideal,
+    /// HiTechnic NXT angle sensor: 1° steps, offset, its own sample rate.
+    AngleSensor,
+}
+
+impl SensorKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            SensorKind::Ideal => "ideal",
+            SensorKind::AngleSensor => "angle-sensor",
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub plant: PlantArgs,
+    /// Balancing controller.
+    #[arg(long, value_enum, default_value = "pd")]
+    pub controller: ControllerKind,
+    /// What the controller measures.
+    #[arg(long, value_enum, default_value = "ideal")]
+    pub sensor: SensorKind,
+    /// Simulated time, s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub duration: f64,
+    /// Initial angle, rad (0.0873 rad = 5°).
+    #[arg(long, default_value_t = 0.0873, allow_negative_numbers = true)]
+    pub theta0: f64,
+    /// A disturbance, repeatable: `impulse:N_S@T` (N·s at T s) or `step:N@T`.
+    #[arg(long, value_name = "KIND:VALUE@T")]
+    pub disturbance: Vec<String>,
+    /// Controller rate, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    pub rate: f64,
+    /// Physics (RK4) step, s.
+    #[arg(long, default_value_t = 1e-3)]
+    pub dt: f64,
+    /// Angle-sensor mounting offset, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub sensor_offset_deg: f64,
+    /// Disable the outer loop that keeps the cart near the track centre.
+    #[arg(long)]
+    pub no_position_loop: bool,
+    /// Write the trajectory: t,theta,omega,x,v,force, one row per control step.
+    #[arg(long, value_name = "TRAJ.csv")]
+    pub csv: Option<PathBuf>,
+    /// Write the run summary as JSON.
+    #[arg(long, value_name = "SUMMARY.json")]
+    pub json: Option<PathBuf>,
+    /// Write an MCAP recording (truth, sensor, estimate, command topics).
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
+    /// Plot θ, x and the force over time (.svg or .png).
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+}

@@ -1,0 +1,23 @@
+//! One module per verb.
+
+mod model;
+mod sim;
+
+use anyhow::Result;
+
+use crate::cli::{Cli, Command, PlantArgs};
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Model(a) => model::run(&a),
+        Command::Sim(a) => sim::run(&a),
+    }
+}
+
+/// The plant parameters a verb asked for, and the name to report.
+pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::Params)> {
+    match &a.params {
+        Some(path) => Ok((path.display().to_string(), crate::io::read_params(path)?)),
+        None => Ok((a.preset.name().to_string(), pendulum_control::plant::Params::preset(a.preset.name())?)),
+    }
+}

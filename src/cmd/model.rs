@@ -1,0 +1,60 @@
+//! `pendulum model`: the linearised model's poles and zeros.
+
+use anyhow::Result;
+use pendulum_control::linear::linearise;
+use serde_json::json;
+
+use crate::cli::ModelArgs;
+
+pub fn run(a: &ModelArgs) -> Result<()> {
+    let (name, p) = super::plant_params(&a.plant)?;
+    let ss = linearise(&p)?;
+    let tf = ss.transfer_function();
+    let pz = tf.pole_zero();
+    let minimal = tf.minimal();
+    let cplx = |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| json!({"re": z.re, "im": z.im})).collect::<Vec<_>>();
+    if a.json {
+        let out = json!({
+            "preset": name,
+            "params": {"M": p.cart_mass_kg, "m": p.pend_mass_kg, "b": p.cart_friction_n_s_m, "I": p.inertia_kg_m2, "l": p.com_length_m, "g": p.gravity_m_s2},
+            "poles": cplx(&pz.poles),
+            "zeros": cplx(&pz.zeros),
+            "gain": pz.gain,
+            "num": minimal.num,
+            "den": minimal.den,
+        });
+        println!("{out}");
+        return Ok(());
+    }
+    println!("preset {name}");
+    println!(
+        "params  M = {} kg, m = {} kg, b = {} N·s/m, I = {} kg·m², l = {} m, g = {} m/s²",
+        p.cart_mass_kg, p.pend_mass_kg, p.cart_friction_n_s_m, p.inertia_kg_m2, p.com_length_m, p.gravity_m_s2
+    );
+    println!("Θ(s)/F(s) = {} / {}", poly(&minimal.num), poly(&minimal.den));
+    let fmt = |z: &nalgebra::Complex<f64>| if z.im == 0.0 { format!("{:.4}", z.re) } else { format!("{:.4}{:+.4}i", z.re, z.im) };
+    println!("poles   {}", pz.poles.iter().map(fmt).collect::<Vec<_>>().join(", "));
+    println!("zeros   {}", pz.zeros.iter().map(fmt).collect::<Vec<_>>().join(", "));
+    println!("A =\n{:.5}", ss.a);
+    println!("B = {:.5}", ss.b.transpose());
+    Ok(())
+}
+
+fn poly(c: &[f64]) -> String {
+    let n = c.len().saturating_sub(1);
+    let terms: Vec<String> = c
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| **v != 0.0)
+        .map(|(i, v)| match n - i {
+            0 => format!("{v:.4}"),
+            1 => format!("{v:.4} s"),
+            k => format!("{v:.4} s^{k}"),
+        })
+        .collect();
+    if terms.is_empty() {
+        "0".into()
+    } else {
+        format!("({})", terms.join(" + ").replace("+ -", "- "))
+    }
+}

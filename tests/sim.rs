@@ -1,0 +1,130 @@
+//! End-to-end: `pendulum model` and `pendulum sim`, with real output files.
+mod common;
+use common::*;
+
+#[test]
+fn model_json_has_the_contract_shape_and_paper_poles() {
+    let out = ok(&["model", "--preset", "paper", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["preset"], "paper");
+    for k in ["M", "m", "b", "I", "l", "g"] {
+        assert!(v["params"][k].is_number(), "{k}");
+    }
+    let mut poles: Vec<f64> = v["poles"].as_array().unwrap().iter().map(|p| p["re"].as_f64().unwrap()).collect();
+    poles.sort_by(f64::total_cmp);
+    for (g, w) in poles.iter().zip([-3.8844, -0.8989, 3.8286]) {
+        assert!((g - w).abs() < 5e-5, "{poles:?}");
+    }
+    let zeros = v["zeros"].as_array().unwrap();
+    assert_eq!(zeros.len(), 1);
+    assert!(zeros[0]["re"].as_f64().unwrap().abs() < 1e-9);
+}
+
+#[test]
+fn model_reads_a_params_file_and_rejects_a_malformed_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("rig.toml");
+    std::fs::write(&good, "M = 0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\n").unwrap();
+    let v: serde_json::Value = serde_json::from_str(&ok(&["model", "--params", good.to_str().unwrap(), "--json"])).unwrap();
+    let max = v["poles"].as_array().unwrap().iter().map(|p| p["re"].as_f64().unwrap()).fold(f64::MIN, f64::max);
+    assert!((max - 5.5651).abs() < 5e-5, "the CTMS values give the CTMS poles");
+
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "M = 0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\nmass = 3\n").unwrap();
+    let e = fails(&["model", "--params", bad.to_str().unwrap()]);
+    assert!(e.contains("mass"), "names the unknown key: {e}");
+    std::fs::write(&bad, "M = -0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\n").unwrap();
+    assert!(fails(&["model", "--params", bad.to_str().unwrap()]).contains("M"));
+    std::fs::write(&bad, "M = [").unwrap();
+    fails(&["model", "--params", bad.to_str().unwrap()]);
+    fails(&["model", "--params", dir.path().join("missing.toml").to_str().unwrap()]);
+}
+
+#[test]
+fn bad_sim_input_fails_cleanly_without_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("t.csv");
+    let c = csv.to_str().unwrap();
+    assert!(fails(&["sim", "--preset", "moon", "--csv", c]).contains("moon"));
+    assert!(fails(&["sim", "--duration", "-1", "--csv", c]).contains("duration"));
+    assert!(fails(&["sim", "--disturbance", "kick:1@2", "--csv", c]).contains("disturbance"));
+    assert!(fails(&["sim", "--frobnicate"]).contains("frobnicate"));
+    assert!(fails(&["sim", "--rate", "0"]).contains("rate"));
+    assert!(entries(dir.path()).is_empty(), "no output files: {:?}", entries(dir.path()));
+    // an output folder that does not exist
+    let e = fails(&["sim", "--duration", "1", "--csv", dir.path().join("no/such/t.csv").to_str().unwrap()]);
+    assert!(e.contains("t.csv"), "{e}");
+}
+
+#[test]
+fn uncontrolled_csv_follows_the_nonlinear_plant() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("traj.csv");
+    ok(&["sim", "--controller", "none", "--theta0", "0.1", "--duration", "2", "--csv", csv.to_str().unwrap()]);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,theta,omega,x,v,force"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 200, "one row per 10 ms control step");
+    assert_eq!(rows[0][1], 0.1);
+    assert!(rows.iter().all(|r| r[5] == 0.0), "force is 0");
+    // the rod falls and swings through hanging (|θ| > π/2)
+    assert!(rows.iter().any(|r| r[1].abs() > std::f64::consts::FRAC_PI_2));
+    // energy-like check: the frictionless-pivot rod never rises above its start
+    // height while the cart (with friction) only loses energy: cos θ ≤ cos θ0 + ε
+    assert!(rows.iter().all(|r| r[1].cos() <= 0.1f64.cos() + 1e-6));
+}
+
+#[test]
+fn pd_run_writes_json_csv_mcap_and_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let (json, csv, mcap, svg) = (p("s.json"), p("t.csv"), p("r.mcap"), p("r.svg"));
+    ok(&[
+        "sim", "--controller", "pd", "--sensor", "angle-sensor", "--duration", "6", "--theta0", "0.0873",
+        "--disturbance", "impulse:0.4@3", "--json", &json, "--csv", &csv, "--mcap", &mcap, "--plot", &svg,
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for k in ["controller", "sensor", "duration_s", "balanced", "theta_rms_deg", "theta_max_deg", "x_max_m", "settling_time_s", "overshoot_pct", "estimate_rms_deg", "frames", "frames_valid"] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+    assert_eq!(v["controller"], "pd");
+    assert_eq!(v["sensor"], "angle-sensor");
+    assert_eq!(v["balanced"], true);
+    assert!((v["duration_s"].as_f64().unwrap() - 6.0).abs() < 1e-9);
+    // 1° quantisation: the reading error is uniform in ±0.5°, RMS 0.29°
+    let est = v["estimate_rms_deg"].as_f64().unwrap();
+    assert!((0.15..0.45).contains(&est), "{est}");
+
+    let rows = std::fs::read_to_string(&csv).unwrap().lines().count() - 1;
+    assert_eq!(rows, 600);
+
+    let msgs = mcap_messages(std::path::Path::new(&mcap));
+    let count = |t: &str| msgs.iter().filter(|m| m.0 == t).count();
+    assert_eq!(count("/pendulum/truth"), 600);
+    assert_eq!(count("/pendulum/angle_sensor"), 600);
+    assert_eq!(count("/pendulum/estimate"), 600);
+    assert_eq!(count("/cart/command"), 600);
+    for m in &msgs {
+        assert_eq!(m.2, "jsonschema");
+        assert_eq!(m.3, "json");
+        let body: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
+        let t = body["t"].as_f64().unwrap();
+        assert_eq!(m.4, (t * 1e9).round() as u64, "log time is the sample time");
+    }
+    let cmd: serde_json::Value = serde_json::from_slice(&msgs.iter().find(|m| m.0 == "/cart/command").unwrap().5).unwrap();
+    assert!(cmd["gains"]["kp"].as_f64().unwrap() > 0.0);
+    let svg_text = std::fs::read_to_string(&svg).unwrap();
+    assert!(svg_text.starts_with("<svg") && svg_text.contains("polyline"), "an SVG with lines");
+    assert_eq!(entries(dir.path()), vec!["r.mcap", "r.svg", "s.json", "t.csv"], "no temporaries left");
+}
+
+#[test]
+fn uncontrolled_run_is_not_balanced() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("s.json");
+    ok(&["sim", "--controller", "none", "--theta0", "0.05", "--duration", "3", "--json", json.to_str().unwrap()]);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["balanced"], false);
+    assert!(v["estimate_rms_deg"].is_null());
+}
