@@ -4,7 +4,7 @@
 //! RK4, its linearisation ([`linear::linearise`] → [`linear::StateSpace`] →
 //! [`linear::TransferFunction`] → poles and zeros), a [`pid::Pid`], the
 //! [`controller::Controller`] trait with the PD/PID balancer
-//! ([`controller::PidBalancer`]),
+//! ([`controller::PidBalancer`]), the fuzzy engine and controllers ([`fuzzy`]),
 //! sensor models ([`sensor`]), the simulation loop ([`sim::simulate`]) and
 //! python-control-style metrics ([`metrics::step_info`]).
 //!
@@ -36,6 +36,7 @@
 
 pub mod controller;
 pub mod error;
+pub mod fuzzy;
 pub mod linear;
 pub mod metrics;
 pub mod pid;

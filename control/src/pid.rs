@@ -110,6 +110,47 @@ impl PidConfig {
     }
 }
 
+/// Rate of a measured signal by backward difference through a first-order
+/// filter `1/(Tf·s + 1)` (backward Euler). The first update has no history
+/// and reports 0, so a controller never kicks on its first tick.
+#[derive(Debug, Clone, Default)]
+pub struct DerivativeFilter {
+    /// Filter time constant Tf, s (0 = plain difference).
+    pub time_constant_s: f64,
+    prev: Option<f64>,
+    rate: f64,
+}
+
+impl DerivativeFilter {
+    /// A filter with time constant `time_constant_s` (≥ 0).
+    pub fn new(time_constant_s: f64) -> Self {
+        Self { time_constant_s, prev: None, rate: 0.0 }
+    }
+
+    /// Feeds a sample taken `dt_s` after the previous one; returns the rate.
+    pub fn update(&mut self, value: f64, dt_s: f64) -> f64 {
+        if let Some(prev) = self.prev {
+            let tf = self.time_constant_s;
+            self.rate = (tf * self.rate + (value - prev)) / (tf + dt_s);
+        }
+        self.prev = Some(value);
+        self.rate
+    }
+
+    /// Uses a known rate for this sample (keeps the history consistent).
+    pub fn set(&mut self, value: f64, rate: f64) -> f64 {
+        self.prev = Some(value);
+        self.rate = rate;
+        rate
+    }
+
+    /// Forgets the history.
+    pub fn reset(&mut self) {
+        self.prev = None;
+        self.rate = 0.0;
+    }
+}
+
 /// The terms of the last update, for logging and plots.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PidTerms {
@@ -130,8 +171,7 @@ pub struct PidTerms {
 pub struct Pid {
     cfg: PidConfig,
     integral: f64,
-    prev_measurement: Option<f64>,
-    filtered_rate: f64,
+    rate: DerivativeFilter,
     last: PidTerms,
 }
 
@@ -139,7 +179,7 @@ impl Pid {
     /// A PID with a validated configuration and zeroed state.
     pub fn new(cfg: PidConfig) -> Result<Self> {
         cfg.validate()?;
-        Ok(Self { cfg, integral: 0.0, prev_measurement: None, filtered_rate: 0.0, last: PidTerms::default() })
+        Ok(Self { rate: DerivativeFilter::new(cfg.derivative_filter_s), cfg, integral: 0.0, last: PidTerms::default() })
     }
 
     /// Current gains.
@@ -174,8 +214,7 @@ impl Pid {
     /// Zeroes the integrator and the derivative history.
     pub fn reset(&mut self) {
         self.integral = 0.0;
-        self.prev_measurement = None;
-        self.filtered_rate = 0.0;
+        self.rate.reset();
         self.last = PidTerms::default();
     }
 
@@ -202,20 +241,9 @@ impl Pid {
         let g = self.cfg.gains;
         let error = sign * (setpoint - measurement);
         let rate = match measurement_rate {
-            Some(r) if r.is_finite() => {
-                self.filtered_rate = r;
-                r
-            }
-            _ => match self.prev_measurement {
-                None => 0.0,
-                Some(prev) => {
-                    let tf = self.cfg.derivative_filter_s;
-                    self.filtered_rate = (tf * self.filtered_rate + (measurement - prev)) / (tf + dt_s);
-                    self.filtered_rate
-                }
-            },
+            Some(r) if r.is_finite() => self.rate.set(measurement, r),
+            _ => self.rate.update(measurement, dt_s),
         };
-        self.prev_measurement = Some(measurement);
         // derivative on measurement: d(e)/dt = -sign * dy/dt when r is constant
         let p = g.kp * error;
         let d = -sign * g.kd * rate;

@@ -1,0 +1,147 @@
+//! The paper's two fuzzy controllers.
+//!
+//! - [`FuzzyBalancer`] (`fuzzy`): a Mamdani engine maps (angle, angular
+//!   velocity) in degrees to the cart force in newtons.
+//! - [`FuzzyPid`] (`fuzzy-pid`): a Mamdani engine maps (error, error rate)
+//!   to the PD gains Kp and Kd, which are handed to the balancing PID every
+//!   tick with bumpless transfer (the integral term stores Ki·∫e).
+//!
+//! Both use the [`PositionLoop`] lean set-point, so "angle" is θ − θ_ref.
+//! The default engines are `control/engines/fuzzy.fll` and
+//! `control/engines/fuzzy-pid.fll`, compiled into the crate; any engine with
+//! the same input and output names can replace them.
+
+use super::engine::Engine;
+use crate::controller::{Command, Controller, Measurement, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
+use crate::error::Result;
+use crate::pid::{DerivativeFilter, Gains};
+
+/// The shipped Mamdani balancing engine (FLL text).
+pub const FUZZY_FLL: &str = include_str!("../../engines/fuzzy.fll");
+/// The shipped gain-scheduling engine (FLL text).
+pub const FUZZY_PID_FLL: &str = include_str!("../../engines/fuzzy-pid.fll");
+
+/// Input names the `fuzzy` controller requires, in order.
+pub const FUZZY_INPUTS: [&str; 2] = ["angle", "angular_velocity"];
+/// Output names the `fuzzy` controller requires.
+pub const FUZZY_OUTPUTS: [&str; 1] = ["force"];
+/// Input names the `fuzzy-pid` scheduler requires, in order.
+pub const FUZZY_PID_INPUTS: [&str; 2] = ["error", "error_rate"];
+/// Output names the `fuzzy-pid` scheduler requires, in order.
+pub const FUZZY_PID_OUTPUTS: [&str; 2] = ["kp", "kd"];
+
+/// Filter on the finite-difference rate when the sensor gives no ω, s
+/// (the PID's own derivative filter constant).
+const RATE_FILTER_S: f64 = 0.01;
+
+/// Mamdani balancing controller.
+#[derive(Debug, Clone)]
+pub struct FuzzyBalancer {
+    engine: Engine,
+    position: Option<PositionLoop>,
+    rate: DerivativeFilter,
+    force_limit_n: f64,
+    invalid: u64,
+}
+
+impl FuzzyBalancer {
+    /// Wraps an engine with inputs `angle` (deg), `angular_velocity` (deg/s)
+    /// and output `force` (N); any other signature is rejected here.
+    pub fn new(engine: Engine, force_limit_n: f64, position: Option<PositionLoop>) -> Result<Self> {
+        engine.expect_signals(&FUZZY_INPUTS, &FUZZY_OUTPUTS)?;
+        Ok(Self { engine, position, rate: DerivativeFilter::new(RATE_FILTER_S), force_limit_n, invalid: 0 })
+    }
+
+    /// The shipped engine with the default position loop.
+    pub fn paper() -> Result<Self> {
+        Self::new(super::engine_from_fll(FUZZY_FLL)?, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default()))
+    }
+
+    /// Ticks at which the engine could not produce a force (NaN measurement
+    /// or no rule fired): the command was 0 N.
+    pub fn invalid_ticks(&self) -> u64 {
+        self.invalid
+    }
+}
+
+impl Controller for FuzzyBalancer {
+    fn name(&self) -> &str {
+        "fuzzy"
+    }
+
+    fn update(&mut self, m: &Measurement, dt_s: f64) -> Command {
+        let theta_ref = self.position.map_or(0.0, |p| p.setpoint_rad(m.x_m, m.v_m_s));
+        let e = m.theta_rad - theta_ref;
+        let rate = match m.omega_rad_s {
+            Some(w) if w.is_finite() => self.rate.set(m.theta_rad, w),
+            _ => self.rate.update(m.theta_rad, dt_s),
+        };
+        let force = match self.engine.process(&[e.to_degrees(), rate.to_degrees()]) {
+            Ok(out) if out[0].is_finite() => out[0].clamp(-self.force_limit_n, self.force_limit_n),
+            _ => {
+                self.invalid += 1;
+                0.0
+            }
+        };
+        Command { force_n: force, gains: None }
+    }
+
+    fn reset(&mut self) {
+        self.rate.reset();
+        self.invalid = 0;
+    }
+}
+
+/// Fuzzy self-tuning PD: the scheduler sets Kp and Kd of a [`PidBalancer`].
+#[derive(Debug, Clone)]
+pub struct FuzzyPid {
+    engine: Engine,
+    inner: PidBalancer,
+    position: Option<PositionLoop>,
+    rate: DerivativeFilter,
+    ki: f64,
+}
+
+impl FuzzyPid {
+    /// Wraps a scheduler with inputs `error` (deg), `error_rate` (deg/s) and
+    /// outputs `kp` (N/rad), `kd` (N·s/rad). `ki` stays fixed (0 for the PD).
+    pub fn new(engine: Engine, ki: f64, force_limit_n: f64, position: Option<PositionLoop>) -> Result<Self> {
+        engine.expect_signals(&FUZZY_PID_INPUTS, &FUZZY_PID_OUTPUTS)?;
+        let inner = PidBalancer::new(Gains { ki, ..PAPER_PD }, force_limit_n, position)?;
+        Ok(Self { engine, inner, position, rate: DerivativeFilter::new(RATE_FILTER_S), ki })
+    }
+
+    /// The shipped scheduler on the tuned PD, with the default position loop.
+    pub fn paper() -> Result<Self> {
+        Self::new(super::engine_from_fll(FUZZY_PID_FLL)?, 0.0, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default()))
+    }
+}
+
+impl Controller for FuzzyPid {
+    fn name(&self) -> &str {
+        "fuzzy-pid"
+    }
+
+    fn update(&mut self, m: &Measurement, dt_s: f64) -> Command {
+        let theta_ref = self.position.map_or(0.0, |p| p.setpoint_rad(m.x_m, m.v_m_s));
+        let e = m.theta_rad - theta_ref;
+        let rate = match m.omega_rad_s {
+            Some(w) if w.is_finite() => self.rate.set(m.theta_rad, w),
+            _ => self.rate.update(m.theta_rad, dt_s),
+        };
+        // keep the last good gains when the scheduler cannot answer
+        if let Ok(out) = self.engine.process(&[e.to_degrees(), rate.to_degrees()]) {
+            if out[0].is_finite() && out[1].is_finite() {
+                self.inner.pid_mut().set_gains(Gains { kp: out[0], ki: self.ki, kd: out[1] });
+            }
+        }
+        let mut c = self.inner.update(m, dt_s);
+        c.gains = Some(self.inner.pid_mut().gains());
+        c
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.rate.reset();
+    }
+}
