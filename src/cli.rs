@@ -21,6 +21,43 @@ pub enum Command {
     Model(ModelArgs),
     /// Simulate the cart-pole, open or closed loop.
     Sim(SimArgs),
+    /// Evaluate, plot or export fuzzy engines (.fll or .fis).
+    #[command(subcommand)]
+    Fuzzy(FuzzyCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum FuzzyCommand {
+    /// Evaluate an engine on a CSV of inputs.
+    Eval {
+        /// Engine file (.fll or .fis).
+        engine: PathBuf,
+        /// CSV whose header names the engine's inputs, in any order.
+        #[arg(long, value_name = "IN.csv")]
+        inputs: PathBuf,
+        /// Output: the input columns, then one column per output variable.
+        #[arg(long, value_name = "OUT.csv")]
+        csv: PathBuf,
+    },
+    /// Draw every variable's terms, and the control surface of a 2-input engine.
+    Plot {
+        /// Engine file (.fll or .fis).
+        engine: PathBuf,
+        /// Output image (.svg or .png).
+        #[arg(short, long, value_name = "FILE.svg")]
+        output: PathBuf,
+        /// Which output variable the surface shows (name; default the first).
+        #[arg(long)]
+        surface_output: Option<String>,
+    },
+    /// Write an engine (e.g. one imported from FIS) as FLL.
+    Export {
+        /// Engine file (.fll or .fis).
+        engine: PathBuf,
+        /// Output .fll file.
+        #[arg(short, long, value_name = "OUT.fll")]
+        output: PathBuf,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -66,6 +103,10 @@ pub enum ControllerKind {
     Pd,
     /// PID on θ with the cart-recentring outer loop.
     Pid,
+    /// The paper's Mamdani controller (angle, angular velocity → force).
+    Fuzzy,
+    /// Fuzzy self-tuning PD (angle error, rate → Kp, Kd).
+    FuzzyPid,
 }
 
 impl ControllerKind {
@@ -74,6 +115,8 @@ impl ControllerKind {
             ControllerKind::None => "none",
             ControllerKind::Pd => "pd",
             ControllerKind::Pid => "pid",
+            ControllerKind::Fuzzy => "fuzzy",
+            ControllerKind::FuzzyPid => "fuzzy-pid",
         }
     }
 }
@@ -123,6 +166,10 @@ pub struct SimArgs {
     /// Angle-sensor mounting offset, degrees.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub sensor_offset_deg: f64,
+    /// Engine for --controller fuzzy or fuzzy-pid (.fll or .fis) instead of
+    /// the shipped one; its inputs and outputs must match the controller's.
+    #[arg(long, value_name = "ENGINE.fll")]
+    pub engine: Option<PathBuf>,
     /// Disable the outer loop that keeps the cart near the track centre.
     #[arg(long)]
     pub no_position_loop: bool,

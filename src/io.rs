@@ -66,3 +66,13 @@ pub fn require_extension(path: &Path, allowed: &[&str], what: &str) -> Result<()
     }
     Ok(())
 }
+
+/// Reads an engine file; the format comes from the extension (.fll or .fis).
+pub fn read_engine(path: &Path) -> Result<pendulum_control::fuzzy::Engine> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if ext != "fll" && ext != "fis" {
+        bail!("engine {} must end in .fll or .fis", path.display());
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read engine {}", path.display()))?;
+    pendulum_control::fuzzy::engine_from_text(&text, &ext).with_context(|| format!("{}", path.display()))
+}

@@ -1,5 +1,6 @@
 //! One module per verb.
 
+mod fuzzy;
 mod model;
 mod sim;
 
@@ -11,6 +12,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Model(a) => model::run(&a),
         Command::Sim(a) => sim::run(&a),
+        Command::Fuzzy(c) => fuzzy::run(&c),
     }
 }
 

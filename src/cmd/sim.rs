@@ -2,6 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::controller::{Controller, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD, PAPER_PID};
+use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY_FLL, FUZZY_PID_FLL}, Engine};
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::plant::{Plant, State};
 use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, IdealSensor, Sensor};
@@ -27,11 +28,24 @@ pub fn parse_disturbance(spec: &str) -> Result<Disturbance> {
     Ok(Disturbance { kind, at_s })
 }
 
-fn build_controller(kind: ControllerKind, position: Option<PositionLoop>) -> Result<Option<Box<dyn Controller>>> {
+/// The controller a run asks for; `engine` replaces a fuzzy controller's shipped engine.
+pub fn build_controller(kind: ControllerKind, position: Option<PositionLoop>, engine: Option<&std::path::Path>) -> Result<Option<Box<dyn Controller>>> {
+    if engine.is_some() && !matches!(kind, ControllerKind::Fuzzy | ControllerKind::FuzzyPid) {
+        bail!("--engine applies only to --controller fuzzy or fuzzy-pid");
+    }
+    let load = |shipped: &str| -> Result<Engine> {
+        match engine {
+            Some(path) => crate::io::read_engine(path),
+            None => Ok(fuzzy::engine_from_fll(shipped)?),
+        }
+    };
+    let limit = DEFAULT_FORCE_LIMIT_N;
     Ok(match kind {
         ControllerKind::None => None,
-        ControllerKind::Pd => Some(Box::new(PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, position)?)),
-        ControllerKind::Pid => Some(Box::new(PidBalancer::new(PAPER_PID, DEFAULT_FORCE_LIMIT_N, position)?)),
+        ControllerKind::Pd => Some(Box::new(PidBalancer::new(PAPER_PD, limit, position)?)),
+        ControllerKind::Pid => Some(Box::new(PidBalancer::new(PAPER_PID, limit, position)?)),
+        ControllerKind::Fuzzy => Some(Box::new(FuzzyBalancer::new(load(FUZZY_FLL)?, limit, position).context("--engine")?)),
+        ControllerKind::FuzzyPid => Some(Box::new(FuzzyPid::new(load(FUZZY_PID_FLL)?, 0.0, limit, position).context("--engine")?)),
     })
 }
 
@@ -64,7 +78,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
     let position = (!a.no_position_loop).then(PositionLoop::default);
-    let mut controller = build_controller(a.controller, position)?;
+    let mut controller = build_controller(a.controller, position, a.engine.as_deref())?;
     let mut sensor = build_sensor(a.sensor, a.sensor_offset_deg)?;
     let mut samples: Vec<Sample> = Vec::with_capacity((a.duration * a.rate) as usize + 1);
     let looped = controller.as_mut().map(|c| (sensor.as_mut(), c.as_mut()));

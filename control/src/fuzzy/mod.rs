@@ -24,6 +24,8 @@ pub mod ops;
 pub mod rule;
 pub mod surface;
 pub mod term;
+#[cfg(test)]
+mod tests;
 
 pub use engine::{Engine, EngineSpec};
 
