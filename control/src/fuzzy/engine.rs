@@ -158,6 +158,7 @@ struct Activation {
 
 #[derive(Debug, Clone)]
 struct OutputState {
+    aggregation: Option<SNorm>,
     /// `grid[term]` = term samples at the defuzzifier's x (integral only).
     grid: Vec<Vec<f64>>,
     activations: Vec<Activation>,
@@ -286,7 +287,7 @@ impl Engine {
                     None => Vec::new(),
                 };
                 let res = v.defuzzifier.and_then(|d| d.resolution()).unwrap_or(0);
-                OutputState { grid, activations: Vec::new(), merged: vec![0.0; v.terms.len()], samples: vec![0.0; res], previous: f64::NAN }
+                OutputState { aggregation: v.aggregation, grid, activations: Vec::new(), merged: vec![0.0; v.terms.len()], samples: vec![0.0; res], previous: f64::NAN }
             })
             .collect();
         let input_mu = spec.inputs.iter().map(|v| vec![0.0; v.terms.len()]).collect();
@@ -433,8 +434,13 @@ fn eval(n: &Node, b: &Block, input_mu: &[Vec<f64>], outputs: &[OutputState]) -> 
             hedges.iter().rev().fold(mu, |acc, h| h.apply(acc))
         }
         Node::Output { var, term, hedges } => {
-            // degree of a term in an output's fuzzy set so far (chained engines)
-            let mu = outputs[*var].activations.iter().filter(|a| a.term == *term).fold(0.0, |acc: f64, a| acc.max(a.degree));
+            // degree of a term in an output's fuzzy set so far (chained
+            // engines), as fuzzylite's Aggregated::activationDegree computes it
+            let out = &outputs[*var];
+            let mu = out.activations.iter().filter(|a| a.term == *term).fold(0.0, |acc: f64, a| match out.aggregation {
+                Some(s) => s.compute(acc, a.degree),
+                None => acc + a.degree,
+            });
             hedges.iter().rev().fold(mu, |acc, h| h.apply(acc))
         }
         Node::And(l, r) => b.conjunction.map_or(f64::NAN, |t| t.compute(eval(l, b, input_mu, outputs), eval(r, b, input_mu, outputs))),

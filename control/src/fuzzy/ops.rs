@@ -44,7 +44,7 @@ pub enum TNorm {
     DrasticProduct,
     /// a·b / (2 − (a + b − a·b))
     EinsteinProduct,
-    /// a·b / (a + b − a·b), 0 when a + b = 0
+    /// a·b / (a + b − a·b), 0 when a + b ≈ 0
     HamacherProduct,
     /// min(a, b) if a + b > 1, else 0
     NilpotentMinimum,
@@ -63,11 +63,11 @@ pub enum SNorm {
     DrasticSum,
     /// (a + b) / (1 + a·b)
     EinsteinSum,
-    /// (a + b − 2ab) / (1 − ab), 1 when ab = 1
+    /// (a + b − 2ab) / (1 − ab), 1 when ab ≈ 1
     HamacherSum,
     /// max(a, b) if a + b < 1, else 1
     NilpotentMaximum,
-    /// (a + b) / max(1, max(a, b))
+    /// (a + b) / max(1, a + b) (fuzzylite 6's definition)
     NormalizedSum,
     /// a + b
     UnboundedSum,
@@ -101,10 +101,10 @@ impl TNorm {
             }
             TNorm::EinsteinProduct => (a * b) / (2.0 - (a + b - a * b)),
             TNorm::HamacherProduct => {
-                if a + b != 0.0 {
-                    (a * b) / (a + b - a * b)
-                } else {
+                if is_eq(a + b, 0.0) {
                     0.0
+                } else {
+                    (a * b) / (a + b - a * b)
                 }
             }
             TNorm::NilpotentMinimum => {
@@ -166,10 +166,10 @@ impl SNorm {
             }
             SNorm::EinsteinSum => (a + b) / (1.0 + a * b),
             SNorm::HamacherSum => {
-                if a * b != 1.0 {
-                    (a + b - 2.0 * a * b) / (1.0 - a * b)
-                } else {
+                if is_eq(a * b, 1.0) {
                     1.0
+                } else {
+                    (a + b - 2.0 * a * b) / (1.0 - a * b)
                 }
             }
             SNorm::NilpotentMaximum => {
@@ -179,7 +179,7 @@ impl SNorm {
                     1.0
                 }
             }
-            SNorm::NormalizedSum => (a + b) / 1.0f64.max(a.max(b)),
+            SNorm::NormalizedSum => (a + b) / 1.0f64.max(a + b),
             SNorm::UnboundedSum => a + b,
         }
     }
@@ -305,8 +305,9 @@ mod tests {
         assert_eq!(SNorm::NilpotentMaximum.compute(0.3, 0.8), 1.0);
         assert_eq!(SNorm::DrasticSum.compute(0.0, 0.4), 0.4);
         assert_eq!(SNorm::HamacherSum.compute(1.0, 1.0), 1.0);
-        assert!((SNorm::NormalizedSum.compute(0.8, 0.7) - 1.5 / 1.0).abs() < 1e-12);
-        assert!((SNorm::NormalizedSum.compute(1.5, 0.5) - 2.0 / 1.5).abs() < 1e-12);
+        assert!((SNorm::NormalizedSum.compute(0.8, 0.7) - 1.0).abs() < 1e-12);
+        assert!((SNorm::NormalizedSum.compute(1.5, 0.5) - 1.0).abs() < 1e-12);
+        assert!((SNorm::NormalizedSum.compute(0.2, 0.3) - 0.5).abs() < 1e-12);
         assert!((SNorm::UnboundedSum.compute(0.8, 0.7) - 1.5).abs() < 1e-12);
         for s in SNorm::ALL {
             for x in [0.0, 0.25, 1.0] {
