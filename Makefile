@@ -28,7 +28,7 @@ build: deps
 
 run: build
 	@mkdir -p out
-	$(PENDULUM) sim --preset paper --controller pd --sensor angle-sensor --duration 20 \
+	$(PENDULUM) sim --preset paper --controller fuzzy-pid --sensor angle-sensor --duration 20 \
 	  --theta0 0.0873 --disturbance impulse:0.5@7 --disturbance impulse:-0.5@14 \
 	  --json out/summary.json --mcap out/run.mcap --plot out/run.svg --csv out/run.csv
 	@echo "wrote out/summary.json out/run.mcap out/run.svg out/run.csv"

@@ -21,6 +21,8 @@ pub enum Command {
     Model(ModelArgs),
     /// Simulate the cart-pole, open or closed loop.
     Sim(SimArgs),
+    /// Compare PD, PID, fuzzy and fuzzy-PID on the same runs (a Markdown table).
+    Compare(CompareArgs),
     /// Evaluate, plot or export fuzzy engines (.fll or .fis).
     #[command(subcommand)]
     Fuzzy(FuzzyCommand),
@@ -185,4 +187,25 @@ pub struct SimArgs {
     /// Plot θ, x and the force over time (.svg or .png).
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub plant: PlantArgs,
+    /// What the controllers measure.
+    #[arg(long, value_enum, default_value = "ideal")]
+    pub sensor: SensorKind,
+    /// Initial angle of the first run, rad.
+    #[arg(long, default_value_t = 0.0873)]
+    pub theta0: f64,
+    /// Impulse of the second run, N·s, applied at 1 s from upright.
+    #[arg(long, default_value_t = 0.5)]
+    pub impulse: f64,
+    /// Length of each run, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Print JSON instead of a Markdown table.
+    #[arg(long)]
+    pub json: bool,
 }

@@ -152,3 +152,34 @@ impl Controller for PidBalancer {
         self.pid.reset();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linear::linearise;
+    use crate::plant::Params;
+    use nalgebra::{Matrix4, RowVector4};
+
+    /// Closed-loop eigenvalues of the linear plant under F = k·[x, v, θ, ω].
+    fn closed_loop(k: RowVector4<f64>) -> Vec<nalgebra::Complex<f64>> {
+        let ss = linearise(&Params::paper()).unwrap();
+        let a: Matrix4<f64> = ss.a + ss.b * k;
+        a.complex_eigenvalues().iter().copied().collect()
+    }
+
+    #[test]
+    fn pd_alone_leaves_a_slow_unstable_cart_mode_that_the_position_loop_removes() {
+        // PD on θ only: cart friction makes Θ(s)/F(s)'s constant term negative,
+        // and a zero at s = 0 means PD cannot move it: one real pole stays at
+        // s ≈ +0.105 (the cart drifts away ever faster, τ ≈ 9.6 s).
+        let pd = closed_loop(RowVector4::new(0.0, 0.0, PAPER_PD.kp, PAPER_PD.kd));
+        let unstable: Vec<_> = pd.iter().filter(|z| z.re > 1e-9).collect();
+        assert_eq!(unstable.len(), 1, "{pd:?}");
+        assert!((unstable[0].re - 0.1047).abs() < 1e-3 && unstable[0].im == 0.0, "{pd:?}");
+        // with the position loop (F = Kp θ + Kd ω + Kp kx x + Kp kv v) every
+        // pole is in the left half-plane: the design values −8, −12, −0.3, −1
+        let p = PositionLoop::default();
+        let full = closed_loop(RowVector4::new(PAPER_PD.kp * p.kx_rad_m, PAPER_PD.kp * p.kv_rad_s_m, PAPER_PD.kp, PAPER_PD.kd));
+        assert!(full.iter().all(|z| z.re < -0.25), "{full:?}");
+    }
+}

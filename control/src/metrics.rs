@@ -159,7 +159,9 @@ pub fn summarize(
 ) -> RunSummary {
     let t: Vec<f64> = samples.iter().map(|s| s.t_s).collect();
     let th: Vec<f64> = samples.iter().map(|s| s.state.theta_rad).collect();
-    let duration_s = samples.last().map_or(0.0, |s| s.t_s) + samples.get(1).map_or(0.0, |s| s.t_s - samples[0].t_s);
+    let raw = samples.last().map_or(0.0, |s| s.t_s) + samples.get(1).map_or(0.0, |s| s.t_s - samples[0].t_s);
+    // ticks are k·dt: round away the float residue (20.000000000000004 → 20)
+    let duration_s = (raw * 1e9).round() / 1e9;
     let balanced = samples
         .iter()
         .all(|s| s.state.theta_rad.abs() <= FALLEN_THETA_RAD && s.state.x_m.abs() <= track_half_length_m);

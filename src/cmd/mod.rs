@@ -1,5 +1,6 @@
 //! One module per verb.
 
+mod compare;
 mod fuzzy;
 mod model;
 mod sim;
@@ -13,6 +14,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Model(a) => model::run(&a),
         Command::Sim(a) => sim::run(&a),
         Command::Fuzzy(c) => fuzzy::run(&c),
+        Command::Compare(a) => compare::run(&a),
     }
 }
 

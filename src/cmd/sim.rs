@@ -49,7 +49,7 @@ pub fn build_controller(kind: ControllerKind, position: Option<PositionLoop>, en
     })
 }
 
-fn build_sensor(kind: SensorKind, offset_deg: f64) -> Result<Box<dyn Sensor>> {
+pub fn build_sensor(kind: SensorKind, offset_deg: f64) -> Result<Box<dyn Sensor>> {
     Ok(match kind {
         SensorKind::Ideal => Box::new(IdealSensor),
         SensorKind::AngleSensor => Box::new(AngleSensor::new(AngleSensorConfig { offset_deg, ..AngleSensorConfig::default() })?),

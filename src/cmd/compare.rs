@@ -1,0 +1,115 @@
+//! `pendulum compare`: the four controllers on the same runs, side by side.
+
+use anyhow::{bail, Result};
+use pendulum_control::controller::PositionLoop;
+use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
+use pendulum_control::plant::{Plant, State};
+use pendulum_control::sim::{simulate, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use serde_json::json;
+
+use super::sim::{build_controller, build_sensor};
+use crate::cli::{CompareArgs, ControllerKind};
+use crate::io::json_f64;
+
+const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
+/// When the impulse starts in the impulse run and in the robustness search, s.
+const IMPULSE_AT_S: f64 = 1.0;
+/// Bisection steps of the robustness search: 2⁻¹² of the 20 N·s bracket = 5 mN·s.
+const BISECTION_STEPS: usize = 12;
+const IMPULSE_BRACKET_N_S: f64 = 20.0;
+
+fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f64>) -> Result<(RunSummary, Vec<Sample>)> {
+    let (_, params) = super::plant_params(&a.plant)?;
+    let plant = Plant::new(params)?;
+    let disturbances: Vec<Disturbance> =
+        impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
+    let cfg = SimConfig { duration_s: a.duration, initial: State::at_angle(theta0), disturbances: disturbances.clone(), ..SimConfig::default() };
+    let mut controller = build_controller(kind, Some(PositionLoop::default()), None)?.expect("a controller");
+    let mut sensor = build_sensor(a.sensor, 0.0)?;
+    let mut samples = Vec::new();
+    simulate(&plant, &cfg, Some((sensor.as_mut(), controller.as_mut())), &mut samples)?;
+    let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
+    let times: Vec<f64> = disturbances.iter().map(|d| d.at_s).collect();
+    Ok((summarize(&samples, theta0, &times, track, &StepInfoConfig::default()), samples))
+}
+
+/// |θ| the rod must be back within over the run's last second, rad (1°:
+/// the angle sensor's resolution, so a quantised loop can pass too).
+const RECOVERED_BAND_RAD: f64 = std::f64::consts::PI / 180.0;
+
+/// Recovered: stayed balanced (|θ| ≤ 45°, cart on the track) and ended
+/// within [`RECOVERED_BAND_RAD`] of upright over the last second.
+fn recovers(a: &CompareArgs, kind: ControllerKind, impulse: f64) -> Result<bool> {
+    let (s, samples) = run_one(a, kind, 0.0, Some(impulse))?;
+    let end = samples.last().map_or(0.0, |x| x.t_s);
+    let settled = samples.iter().filter(|x| x.t_s >= end - 1.0).all(|x| x.state.theta_rad.abs() <= RECOVERED_BAND_RAD);
+    Ok(s.balanced && settled)
+}
+
+/// Largest impulse (N·s) the controller recovers from, by bisection.
+fn max_impulse(a: &CompareArgs, kind: ControllerKind) -> Result<f64> {
+    let (mut lo, mut hi) = (0.0, IMPULSE_BRACKET_N_S);
+    if recovers(a, kind, hi)? {
+        return Ok(hi);
+    }
+    for _ in 0..BISECTION_STEPS {
+        let mid = 0.5 * (lo + hi);
+        if recovers(a, kind, mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(lo)
+}
+
+pub fn run(a: &CompareArgs) -> Result<()> {
+    if !(a.duration > 0.0 && a.duration.is_finite()) || !a.theta0.is_finite() || a.theta0 == 0.0 || !(a.impulse > 0.0) {
+        bail!("--duration and --impulse must be > 0 and --theta0 non-zero");
+    }
+    let mut rows = Vec::new();
+    for kind in CONTROLLERS {
+        let (initial, _) = run_one(a, kind, a.theta0, None)?;
+        let (impulse, _) = run_one(a, kind, 0.0, Some(a.impulse))?;
+        rows.push((kind, initial, impulse, max_impulse(a, kind)?));
+    }
+    if a.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|(k, i, d, m)| {
+                let one = |s: &RunSummary| {
+                    json!({"balanced": s.balanced, "settling_time_s": json_f64(s.response.settling_time_s), "overshoot_pct": json_f64(s.response.overshoot_pct),
+                           "theta_rms_deg": json_f64(s.theta_rms_deg), "force_max_n": json_f64(s.force_max_n), "x_max_m": json_f64(s.x_max_m)})
+                };
+                json!({"controller": k.name(), "initial_angle": one(i), "impulse": one(d), "max_impulse_n_s": m})
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    let f = |v: f64, d: usize| if v.is_finite() { format!("{v:.d$}") } else { "—".into() };
+    println!(
+        "| controller | θ0 = {:.1}°: settling (s) | overshoot (%) | θ RMS (°) | peak force (N) | cart travel (m) | {} N·s impulse: settling (s) | overshoot (%) | θ RMS (°) | peak force (N) | cart travel (m) | largest impulse recovered (N·s) |",
+        a.theta0.to_degrees(),
+        a.impulse
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for (k, i, d, m) in &rows {
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            k.name(),
+            f(i.response.settling_time_s, 2),
+            f(i.response.overshoot_pct, 1),
+            f(i.theta_rms_deg, 3),
+            f(i.force_max_n, 1),
+            f(i.x_max_m, 3),
+            f(d.response.settling_time_s, 2),
+            f(d.response.overshoot_pct, 1),
+            f(d.theta_rms_deg, 3),
+            f(d.force_max_n, 1),
+            f(d.x_max_m, 3),
+            f(*m, 2),
+        );
+    }
+    Ok(())
+}
