@@ -128,3 +128,19 @@ fn uncontrolled_run_is_not_balanced() {
     assert_eq!(v["balanced"], false);
     assert!(v["estimate_rms_deg"].is_null());
 }
+
+#[test]
+fn compare_reproduces_pd_beating_pid_on_the_paper_preset() {
+    let v: serde_json::Value = serde_json::from_str(&ok(&["compare", "--json"])).unwrap();
+    let rows = v.as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["controller"].as_str().unwrap()).collect();
+    assert_eq!(names, ["pd", "pid", "fuzzy", "fuzzy-pid"]);
+    for r in rows {
+        assert_eq!(r["initial_angle"]["balanced"], true, "{r}");
+        assert_eq!(r["impulse"]["balanced"], true, "{r}");
+        assert!(r["max_impulse_n_s"].as_f64().unwrap() >= 0.5, "each recovers from the table's own impulse: {r}");
+    }
+    let settle = |i: usize| rows[i]["initial_angle"]["settling_time_s"].as_f64().unwrap();
+    assert!(settle(0) < settle(1), "PD settles faster than PID, as in the paper");
+    assert!(fails(&["compare", "--theta0", "0"]).contains("theta0"));
+}
