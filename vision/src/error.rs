@@ -1,0 +1,56 @@
+//! The vision crate's error type.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in `pendulum-vision`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum VisionError {
+    /// A rig file that does not parse or names an unknown key.
+    #[error("{}: {message}", path.display())]
+    RigSyntax {
+        /// The rig file.
+        path: PathBuf,
+        /// Parser message, with the line.
+        message: String,
+    },
+    /// A rig whose values are inconsistent.
+    #[error("invalid rig: {0}")]
+    BadRig(String),
+    /// A file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// OpenCV failed.
+    #[error("opencv: {0}")]
+    OpenCv(#[from] opencv::Error),
+    /// A tag id the family does not have.
+    #[error("tag id {id} is not in {family} (it has {count} codes)")]
+    BadTagId {
+        /// Requested id.
+        id: u32,
+        /// Family name.
+        family: &'static str,
+        /// Number of codes in the family.
+        count: u32,
+    },
+    /// A frame source could not be opened or decoded.
+    #[error("{path}: {reason}")]
+    Source {
+        /// What was being opened.
+        path: String,
+        /// Why it failed.
+        reason: String,
+    },
+    /// Anything else.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// Result alias for this crate.
+pub type Result<T> = std::result::Result<T, VisionError>;
