@@ -25,3 +25,6 @@ pub mod output;
 pub mod recording;
 
 pub use error::{DatasetError, Result};
+pub mod render;
+#[cfg(test)]
+mod render_tests;

@@ -1,0 +1,361 @@
+//! The synthetic renderer: what the camera sees of the rig at a state.
+//!
+//! Geometry first. Every sample is a ray through the full plumb_bob model
+//! (undistorted once per rig and stored per pixel corner), intersected with
+//! the scene's planes, nearest first: occluders, the cart's front face
+//! (y = −front_dy), the rod's front face (y = −rod_thickness/2), the
+//! background wall. Pixel centres follow OpenCV (integer = centre).
+//!
+//! Anti-aliasing is adaptive supersampling: each pixel's four corners are
+//! classified; when they all see the same surface region the pixel takes
+//! their mean, otherwise it is sampled `supersample²` times at stratified
+//! points (see [`sample_offsets`]) whose rays are interpolated bilinearly from
+//! the corners (the ray field is smooth at the scale of a pixel). A feature smaller than a pixel
+//! that touches none of its corners is missed; tag cells at our presets'
+//! distances are ≥ 1.5 px.
+
+use nalgebra::Point2;
+use pendulum_vision::rig::Rig;
+use pendulum_vision::tags::{tag36h11, TagBitmap, TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
+
+use crate::error::{DatasetError, Result};
+
+/// An opaque rectangle in a plane y = const (toward the camera is −Y).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Occluder {
+    /// Plane, m (must be < the cart face's y to be in front of it).
+    pub y_m: f64,
+    /// Centre along X, m.
+    pub x_m: f64,
+    /// Centre along Z, m.
+    pub z_m: f64,
+    /// Width along X, m.
+    pub width_m: f64,
+    /// Height along Z, m.
+    pub height_m: f64,
+}
+
+/// What changes from frame to frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SceneState {
+    /// Cart (pivot) position, m.
+    pub x_m: f64,
+    /// Rod angle, rad.
+    pub theta_rad: f64,
+    /// Occluders in view.
+    pub occluders: Vec<Occluder>,
+}
+
+/// How the exposure of each row relates to the state.
+#[derive(Clone, Copy)]
+pub enum Shutter<'a> {
+    /// Every row sees the same state.
+    Global(&'a SceneState),
+    /// Row j sees `f(j)` (rolling shutter).
+    Rolling(&'a dyn Fn(usize) -> SceneState),
+}
+
+/// Surface shades and sampling, 0 = black, 1 = white.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderConfig {
+    /// Edge pixels take supersample² stratified samples. More is more exact
+    /// (an edge's coverage is resolved to about 1/supersample² px) and
+    /// slower, on edge pixels only. Default 8 (64 samples).
+    pub supersample: usize,
+    /// Rod face shade (light). Default 0.78.
+    pub rod_shade: f32,
+    /// Cart face shade. Default 0.45.
+    pub cart_shade: f32,
+    /// Tag black. Default 0.06.
+    pub tag_black: f32,
+    /// Tag white (the margin and white cells). Default 0.96.
+    pub tag_white: f32,
+    /// Occluder shade. Default 0.15.
+    pub occluder_shade: f32,
+    /// Background wall plane, m behind the pivot (+Y). Default 0.4.
+    pub wall_y_m: f64,
+    /// Seed of the wall's texture phases. Default 0.
+    pub texture_seed: u64,
+    /// Draw a rail below the cart. Default true.
+    pub track_rail: bool,
+}
+
+impl Default for RenderConfig {
+    fn default() -> Self {
+        Self {
+            supersample: 8,
+            rod_shade: 0.78,
+            cart_shade: 0.45,
+            tag_black: 0.06,
+            tag_white: 0.96,
+            occluder_shade: 0.15,
+            wall_y_m: 0.4,
+            texture_seed: 0,
+            track_rail: true,
+        }
+    }
+}
+
+impl RenderConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        if self.supersample == 0 || self.supersample > 32 {
+            return Err(DatasetError::Invalid(format!("supersample must be 1..=32, got {}", self.supersample)));
+        }
+        Ok(())
+    }
+}
+
+const REGION_WALL: u32 = 0;
+const REGION_ROD: u32 = 1;
+const REGION_CART: u32 = 2;
+const REGION_RAIL: u32 = 3;
+const REGION_OCCLUDER: u32 = 4;
+const REGION_TAG: u32 = 1 << 16;
+
+struct TagPlacement {
+    bitmap: TagBitmap,
+    cell_m: f64,
+    /// Rod tags: distance s along the rod. Cart tags: (dx, dz) on the face.
+    a0: f64,
+    b0: f64,
+}
+
+/// A renderer bound to one rig (its camera fixed).
+pub struct Renderer {
+    rig: Rig,
+    cfg: RenderConfig,
+    width: usize,
+    height: usize,
+    centre: [f64; 3],
+    /// Per pixel corner ((W+1)·(H+1)): ray slopes dX/dY, dZ/dY; NaN when
+    /// the ray does not travel toward +Y.
+    slopes: Vec<[f64; 2]>,
+    /// Per pixel corner: the wall's shade there.
+    wall: Vec<f32>,
+    rod_tags: Vec<TagPlacement>,
+    cart_tags: Vec<TagPlacement>,
+    /// Sample offsets inside a pixel for edge pixels.
+    offsets: Vec<(f64, f64)>,
+}
+
+/// `n²` sample offsets in [0, 1)² stratified along both axes: x takes all
+/// n² strata (so an axis-aligned edge is resolved to 1/n² px, not 1/n) and y
+/// is the base-2 radical inverse of the index (a Hammersley set).
+pub fn sample_offsets(n: usize) -> Vec<(f64, f64)> {
+    let count = n * n;
+    (0..count)
+        .map(|k| {
+            let mut bits = k as u64;
+            let (mut inv, mut f) = (0.0, 0.5);
+            while bits > 0 {
+                if bits & 1 == 1 {
+                    inv += f;
+                }
+                f *= 0.5;
+                bits >>= 1;
+            }
+            ((k as f64 + 0.5) / count as f64, inv + 0.5 / count as f64)
+        })
+        .collect()
+}
+
+impl std::fmt::Debug for Renderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Renderer").field("width", &self.width).field("height", &self.height).finish()
+    }
+}
+
+fn placement(id: u32, size: f64, a0: f64, b0: f64) -> Result<TagPlacement> {
+    let bitmap = tag36h11(id).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+    Ok(TagPlacement { bitmap, cell_m: size / TAG36H11_BLACK_CELLS as f64, a0, b0 })
+}
+
+impl Renderer {
+    /// Validates the rig and precomputes the rays of every pixel corner.
+    pub fn new(rig: &Rig, cfg: RenderConfig) -> Result<Self> {
+        rig.validate().map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        cfg.validate()?;
+        let cam = rig.camera_model();
+        let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);
+        let c = cam.centre_world();
+        let mut slopes = Vec::with_capacity((w + 1) * (h + 1));
+        for j in 0..=h {
+            for i in 0..=w {
+                let (_, d) = cam.ray_world(Point2::new(i as f64 - 0.5, j as f64 - 0.5));
+                slopes.push(if d.y > 1e-9 { [d.x / d.y, d.z / d.y] } else { [f64::NAN, f64::NAN] });
+            }
+        }
+        let centre = [c.x, c.y, c.z];
+        let mut r = Self {
+            rig: rig.clone(),
+            cfg: cfg.clone(),
+            width: w,
+            height: h,
+            centre,
+            slopes,
+            wall: Vec::new(),
+            rod_tags: rig.tags.iter().map(|t| placement(t.id, t.size, 0.0, t.s)).collect::<Result<_>>()?,
+            cart_tags: rig.cart_tags.iter().map(|t| placement(t.id, t.size, t.dx, t.dz)).collect::<Result<_>>()?,
+            offsets: sample_offsets(cfg.supersample),
+        };
+        r.wall = r.slopes.iter().map(|s| r.wall_shade(s[0], s[1])).collect();
+        Ok(r)
+    }
+
+    /// Image width, px.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Image height, px.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    #[inline]
+    fn plane_hit(&self, a: f64, b: f64, y: f64) -> (f64, f64) {
+        let k = y - self.centre[1];
+        (self.centre[0] + k * a, self.centre[2] + k * b)
+    }
+
+    fn wall_shade(&self, a: f64, b: f64) -> f32 {
+        if a.is_nan() {
+            return 0.3;
+        }
+        let (x, z) = self.plane_hit(a, b, self.cfg.wall_y_m);
+        let s = self.cfg.texture_seed as f64;
+        let p1 = (s * 1.618).fract() * 6.283;
+        let p2 = (s * 2.718).fract() * 6.283;
+        let v = 0.40 + 0.10 * (9.0 * x + 2.0 * z + p1).sin() * (7.0 * z - 3.0 * x + p2).sin() + 0.05 * (23.0 * x + 19.0 * z + p2).sin();
+        v as f32
+    }
+
+    #[inline]
+    fn tag_lookup(&self, t: &TagPlacement, a: f64, b: f64, index: u32) -> Option<(u32, f32)> {
+        let half = 0.5 * TAG36H11_TOTAL_CELLS as f64 * t.cell_m;
+        let (da, db) = (a - t.a0, b - t.b0);
+        if da.abs() > half || db.abs() > half {
+            return None;
+        }
+        let n = TAG36H11_TOTAL_CELLS;
+        let col = (((da + half) / t.cell_m) as usize).min(n - 1);
+        let row = (((half - db) / t.cell_m) as usize).min(n - 1);
+        let white = t.bitmap.white(row, col);
+        let shade = if white { self.cfg.tag_white } else { self.cfg.tag_black };
+        Some((REGION_TAG + index * 256 + (row * n + col) as u32, shade))
+    }
+
+    /// Region id and shade seen along the ray with slopes (a, b).
+    #[inline]
+    fn classify(&self, a: f64, b: f64, st: &SceneState, wall: Option<f32>) -> (u32, f32) {
+        if a.is_nan() {
+            return (REGION_WALL, 0.3);
+        }
+        for (k, o) in st.occluders.iter().enumerate() {
+            let (x, z) = self.plane_hit(a, b, o.y_m);
+            if (x - o.x_m).abs() <= 0.5 * o.width_m && (z - o.z_m).abs() <= 0.5 * o.height_m {
+                return (REGION_OCCLUDER + k as u32, self.cfg.occluder_shade);
+            }
+        }
+        let cart = &self.rig.cart;
+        let (x, z) = self.plane_hit(a, b, -self.rig.cart_front_dy());
+        let dx = x - st.x_m;
+        if dx.abs() <= 0.5 * cart.width && (z + cart.drop).abs() <= 0.5 * cart.height {
+            for (k, t) in self.cart_tags.iter().enumerate() {
+                if let Some(hit) = self.tag_lookup(t, dx, z, 128 + k as u32) {
+                    return hit;
+                }
+            }
+            return (REGION_CART, self.cfg.cart_shade);
+        }
+        if self.cfg.track_rail {
+            let rail_top = -cart.drop - 0.5 * cart.height - 0.005;
+            if z <= rail_top && z >= rail_top - 0.02 {
+                return (REGION_RAIL, 0.25);
+            }
+        }
+        let p = &self.rig.pendulum;
+        let (x, z) = self.plane_hit(a, b, -0.5 * p.rod_thickness);
+        let (sin, cos) = st.theta_rad.sin_cos();
+        let dx = x - st.x_m;
+        let s = dx * sin + z * cos;
+        let r = dx * cos - z * sin;
+        if s >= 0.0 && s <= p.length && r.abs() <= 0.5 * p.rod_width {
+            for (k, t) in self.rod_tags.iter().enumerate() {
+                if let Some(hit) = self.tag_lookup(t, r, s, k as u32) {
+                    return hit;
+                }
+            }
+            return (REGION_ROD, self.cfg.rod_shade);
+        }
+        (REGION_WALL, wall.unwrap_or_else(|| self.wall_shade(a, b)))
+    }
+
+    fn classify_row(&self, row: &mut [(u32, f32)], corner_row: usize, st: &SceneState) {
+        let stride = self.width + 1;
+        for (i, slot) in row.iter_mut().enumerate() {
+            let k = corner_row * stride + i;
+            *slot = self.classify(self.slopes[k][0], self.slopes[k][1], st, Some(self.wall[k]));
+        }
+    }
+
+    /// Renders into `out` (row-major, `width × height`, 0..1). With
+    /// [`Shutter::Rolling`] each image row is drawn at its own state.
+    pub fn render_into(&self, out: &mut Vec<f32>, shutter: Shutter<'_>) {
+        let (w, h) = (self.width, self.height);
+        out.clear();
+        out.resize(w * h, 0.0);
+        let stride = w + 1;
+        let mut top: Vec<(u32, f32)> = vec![(0, 0.0); stride];
+        let mut bottom: Vec<(u32, f32)> = vec![(0, 0.0); stride];
+        let inv = 1.0 / self.offsets.len() as f32;
+        let mut row_state;
+        for j in 0..h {
+            let st: &SceneState = match shutter {
+                Shutter::Global(st) => st,
+                Shutter::Rolling(f) => {
+                    row_state = f(j);
+                    &row_state
+                }
+            };
+            match shutter {
+                // global: the previous row's bottom corners are this row's top
+                Shutter::Global(_) if j > 0 => std::mem::swap(&mut top, &mut bottom),
+                _ => self.classify_row(&mut top, j, st),
+            }
+            self.classify_row(&mut bottom, j + 1, st);
+            for i in 0..w {
+                let (c00, c10, c01, c11) = (top[i], top[i + 1], bottom[i], bottom[i + 1]);
+                let v = if c00.0 == c10.0 && c00.0 == c01.0 && c00.0 == c11.0 {
+                    0.25 * (c00.1 + c10.1 + c01.1 + c11.1)
+                } else {
+                    let k = j * stride + i;
+                    let (s00, s10, s01, s11) = (self.slopes[k], self.slopes[k + 1], self.slopes[k + stride], self.slopes[k + stride + 1]);
+                    let mut acc = 0.0;
+                    for &(fx, fy) in &self.offsets {
+                        let lerp = |q: usize| {
+                            let top = s00[q] + (s10[q] - s00[q]) * fx;
+                            let bot = s01[q] + (s11[q] - s01[q]) * fx;
+                            top + (bot - top) * fy
+                        };
+                        acc += self.classify(lerp(0), lerp(1), st, None).1;
+                    }
+                    acc * inv
+                };
+                out[j * w + i] = v;
+            }
+        }
+    }
+
+    /// Renders a global-shutter frame.
+    pub fn render(&self, st: &SceneState) -> Vec<f32> {
+        let mut out = Vec::new();
+        self.render_into(&mut out, Shutter::Global(st));
+        out
+    }
+}
+
+/// Converts a 0..1 image to 8-bit with rounding and clamping.
+pub fn to_u8(img: &[f32]) -> Vec<u8> {
+    img.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect()
+}
