@@ -106,6 +106,16 @@ impl RenderConfig {
     }
 }
 
+/// Per-frame constants of [`Renderer::classify`].
+struct Frame<'a> {
+    st: &'a SceneState,
+    sin: f64,
+    cos: f64,
+    cart_y: f64,
+    rod_y: f64,
+    boxes: Vec<[f64; 4]>,
+}
+
 const REGION_WALL: u32 = 0;
 const REGION_ROD: u32 = 1;
 const REGION_CART: u32 = 2;
@@ -133,6 +143,9 @@ pub struct Renderer {
     slopes: Vec<[f64; 2]>,
     /// Per pixel corner: the wall's shade there.
     wall: Vec<f32>,
+    /// Per pixel corner: what is seen when no moving object is in front
+    /// (wall or rail).
+    background: Vec<(u32, f32)>,
     rod_tags: Vec<TagPlacement>,
     cart_tags: Vec<TagPlacement>,
     /// Sample offsets inside a pixel for edge pixels.
@@ -195,11 +208,13 @@ impl Renderer {
             centre,
             slopes,
             wall: Vec::new(),
+            background: Vec::new(),
             rod_tags: rig.tags.iter().map(|t| placement(t.id, t.size, 0.0, t.s)).collect::<Result<_>>()?,
             cart_tags: rig.cart_tags.iter().map(|t| placement(t.id, t.size, t.dx, t.dz)).collect::<Result<_>>()?,
             offsets: sample_offsets(cfg.supersample),
         };
         r.wall = r.slopes.iter().map(|s| r.wall_shade(s[0], s[1])).collect();
+        r.background = r.slopes.iter().zip(&r.wall).map(|(s, w)| r.classify_static(s[0], s[1], *w)).collect();
         Ok(r)
     }
 
@@ -245,12 +260,75 @@ impl Renderer {
         Some((REGION_TAG + index * 256 + (row * n + col) as u32, shade))
     }
 
-    /// Region id and shade seen along the ray with slopes (a, b).
-    #[inline]
-    fn classify(&self, a: f64, b: f64, st: &SceneState, wall: Option<f32>) -> (u32, f32) {
+    fn frame<'a>(&self, st: &'a SceneState) -> Frame<'a> {
+        let (sin, cos) = st.theta_rad.sin_cos();
+        let mut f = Frame { st, sin, cos, cart_y: -self.rig.cart_front_dy(), rod_y: -0.5 * self.rig.pendulum.rod_thickness, boxes: Vec::new() };
+        f.boxes = self.moving_boxes(st);
+        f
+    }
+
+    /// Pixel bounding boxes (x0, y0, x1, y1) of everything that moves: the
+    /// rod, the cart face and occluders, from their outlines projected
+    /// densely through the full camera model, grown by 2 px. `None` when an
+    /// outline leaves the camera's front half-space (then nothing is skipped).
+    fn moving_boxes(&self, st: &SceneState) -> Vec<[f64; 4]> {
+        let cam = self.rig.camera_model();
+        let (sin, cos) = st.theta_rad.sin_cos();
+        let p = &self.rig.pendulum;
+        let c = &self.rig.cart;
+        let u = nalgebra::Vector3::new(sin, 0.0, cos);
+        let r = nalgebra::Vector3::new(cos, 0.0, -sin);
+        let pivot = nalgebra::Point3::new(st.x_m, -0.5 * p.rod_thickness, 0.0);
+        let hw = 0.5 * p.rod_width;
+        let mut quads = vec![[pivot - hw * r, pivot + hw * r, pivot + hw * r + p.length * u, pivot - hw * r + p.length * u]];
+        let cy = -self.rig.cart_front_dy();
+        let rect = |x: f64, y: f64, z: f64, w: f64, h: f64| {
+            [nalgebra::Point3::new(x - 0.5 * w, y, z - 0.5 * h), nalgebra::Point3::new(x + 0.5 * w, y, z - 0.5 * h), nalgebra::Point3::new(x + 0.5 * w, y, z + 0.5 * h), nalgebra::Point3::new(x - 0.5 * w, y, z + 0.5 * h)]
+        };
+        quads.push(rect(st.x_m, cy, -c.drop, c.width, c.height));
+        for o in &st.occluders {
+            quads.push(rect(o.x_m, o.y_m, o.z_m, o.width_m, o.height_m));
+        }
+        let mut boxes = Vec::new();
+        for q in quads {
+            let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+            for e in 0..4 {
+                let (a, z) = (q[e], q[(e + 1) % 4]);
+                for k in 0..=16 {
+                    let Some(px) = cam.project(&(a + (z - a) * (k as f64 / 16.0))) else {
+                        return vec![[f64::NEG_INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY]];
+                    };
+                    b = [b[0].min(px.x), b[1].min(px.y), b[2].max(px.x), b[3].max(px.y)];
+                }
+            }
+            boxes.push([b[0] - 2.0, b[1] - 2.0, b[2] + 2.0, b[3] + 2.0]);
+        }
+        boxes
+    }
+
+    /// What a ray sees with no moving object: the rail or the wall.
+    fn classify_static(&self, a: f64, b: f64, wall: f32) -> (u32, f32) {
         if a.is_nan() {
             return (REGION_WALL, 0.3);
         }
+        if self.cfg.track_rail {
+            let cart = &self.rig.cart;
+            let (_, z) = self.plane_hit(a, b, -self.rig.cart_front_dy());
+            let rail_top = -cart.drop - 0.5 * cart.height - 0.005;
+            if z <= rail_top && z >= rail_top - 0.02 {
+                return (REGION_RAIL, 0.25);
+            }
+        }
+        (REGION_WALL, wall)
+    }
+
+    /// Region id and shade seen along the ray with slopes (a, b).
+    #[inline]
+    fn classify(&self, a: f64, b: f64, f: &Frame<'_>, wall: Option<f32>) -> (u32, f32) {
+        if a.is_nan() {
+            return (REGION_WALL, 0.3);
+        }
+        let st = f.st;
         for (k, o) in st.occluders.iter().enumerate() {
             let (x, z) = self.plane_hit(a, b, o.y_m);
             if (x - o.x_m).abs() <= 0.5 * o.width_m && (z - o.z_m).abs() <= 0.5 * o.height_m {
@@ -258,7 +336,7 @@ impl Renderer {
             }
         }
         let cart = &self.rig.cart;
-        let (x, z) = self.plane_hit(a, b, -self.rig.cart_front_dy());
+        let (x, z) = self.plane_hit(a, b, f.cart_y);
         let dx = x - st.x_m;
         if dx.abs() <= 0.5 * cart.width && (z + cart.drop).abs() <= 0.5 * cart.height {
             for (k, t) in self.cart_tags.iter().enumerate() {
@@ -275,8 +353,8 @@ impl Renderer {
             }
         }
         let p = &self.rig.pendulum;
-        let (x, z) = self.plane_hit(a, b, -0.5 * p.rod_thickness);
-        let (sin, cos) = st.theta_rad.sin_cos();
+        let (x, z) = self.plane_hit(a, b, f.rod_y);
+        let (sin, cos) = (f.sin, f.cos);
         let dx = x - st.x_m;
         let s = dx * sin + z * cos;
         let r = dx * cos - z * sin;
@@ -291,11 +369,22 @@ impl Renderer {
         (REGION_WALL, wall.unwrap_or_else(|| self.wall_shade(a, b)))
     }
 
-    fn classify_row(&self, row: &mut [(u32, f32)], corner_row: usize, st: &SceneState) {
+    fn classify_row(&self, row: &mut [(u32, f32)], corner_row: usize, st: &Frame<'_>) {
         let stride = self.width + 1;
-        for (i, slot) in row.iter_mut().enumerate() {
-            let k = corner_row * stride + i;
-            *slot = self.classify(self.slopes[k][0], self.slopes[k][1], st, Some(self.wall[k]));
+        let base = corner_row * stride;
+        row.copy_from_slice(&self.background[base..base + stride]);
+        // corner (i, j) sits at pixel position (i − ½, j − ½)
+        let y = corner_row as f64 - 0.5;
+        for b in &st.boxes {
+            if y < b[1] || y > b[3] {
+                continue;
+            }
+            let i0 = (b[0] + 0.5).floor().max(0.0) as usize;
+            let i1 = ((b[2] + 0.5).ceil().max(0.0) as usize).min(stride - 1);
+            for i in i0..=i1 {
+                let k = base + i;
+                row[i] = self.classify(self.slopes[k][0], self.slopes[k][1], st, Some(self.wall[k]));
+            }
         }
     }
 
@@ -309,14 +398,21 @@ impl Renderer {
         let mut top: Vec<(u32, f32)> = vec![(0, 0.0); stride];
         let mut bottom: Vec<(u32, f32)> = vec![(0, 0.0); stride];
         let inv = 1.0 / self.offsets.len() as f32;
+        let global = match shutter {
+            Shutter::Global(st) => Some(self.frame(st)),
+            Shutter::Rolling(_) => None,
+        };
         let mut row_state;
+        let mut row_frame;
         for j in 0..h {
-            let st: &SceneState = match shutter {
-                Shutter::Global(st) => st,
-                Shutter::Rolling(f) => {
+            let st: &Frame<'_> = match (&global, shutter) {
+                (Some(f), _) => f,
+                (None, Shutter::Rolling(f)) => {
                     row_state = f(j);
-                    &row_state
+                    row_frame = self.frame(&row_state);
+                    &row_frame
                 }
+                (None, Shutter::Global(_)) => unreachable!(),
             };
             match shutter {
                 // global: the previous row's bottom corners are this row's top
@@ -331,6 +427,7 @@ impl Renderer {
                 } else {
                     let k = j * stride + i;
                     let (s00, s10, s01, s11) = (self.slopes[k], self.slopes[k + 1], self.slopes[k + stride], self.slopes[k + stride + 1]);
+                    let (w00, w10, w01, w11) = (self.wall[k], self.wall[k + 1], self.wall[k + stride], self.wall[k + stride + 1]);
                     let mut acc = 0.0;
                     for &(fx, fy) in &self.offsets {
                         let lerp = |q: usize| {
@@ -338,7 +435,11 @@ impl Renderer {
                             let bot = s01[q] + (s11[q] - s01[q]) * fx;
                             top + (bot - top) * fy
                         };
-                        acc += self.classify(lerp(0), lerp(1), st, None).1;
+                        // the wall texture is smooth: interpolate it like the rays
+                        let (fxs, fys) = (fx as f32, fy as f32);
+                        let wt = w00 + (w10 - w00) * fxs;
+                        let wb = w01 + (w11 - w01) * fxs;
+                        acc += self.classify(lerp(0), lerp(1), st, Some(wt + (wb - wt) * fys)).1;
                     }
                     acc * inv
                 };

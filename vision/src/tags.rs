@@ -22,6 +22,7 @@ pub struct TagBitmap {
 
 impl TagBitmap {
     /// White at (row, col), row 0 at the tag's top.
+    #[inline]
     pub fn white(&self, row: usize, col: usize) -> bool {
         self.cells[row * self.size + col]
     }
