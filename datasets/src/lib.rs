@@ -20,11 +20,19 @@
 //!   message is the same time in seconds.
 #![deny(missing_docs)]
 
+pub mod dataset;
+pub mod effects;
 pub mod error;
 pub mod output;
+pub mod presets;
 pub mod recording;
+pub mod rng;
+pub mod sensors;
+pub mod trajectory;
 
 pub use error::{DatasetError, Result};
 pub mod render;
 #[cfg(test)]
 mod render_tests;
+#[cfg(test)]
+mod dataset_tests;

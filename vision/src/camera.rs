@@ -143,3 +143,32 @@ mod tests {
         }
     }
 }
+
+/// World→camera (rvec, tvec) of a camera at `eye` looking at `target`,
+/// with image-up as close to world +Z as possible (OpenCV frame: x right,
+/// y down, z forward).
+pub fn look_at(eye: Point3<f64>, target: Point3<f64>) -> ([f64; 3], [f64; 3]) {
+    let z = (target - eye).normalize();
+    let x = z.cross(&Vector3::z()).normalize();
+    let y = z.cross(&x);
+    // rows of R are the camera axes in world coordinates
+    let r = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
+    let rot = Rotation3::from_matrix_unchecked(r);
+    let t = -(rot * eye.coords);
+    let v = rot.scaled_axis();
+    ([v.x, v.y, v.z], [t.x, t.y, t.z])
+}
+
+#[cfg(test)]
+mod look_at_tests {
+    use super::*;
+
+    #[test]
+    fn look_at_reproduces_the_example_rig() {
+        // the example rig: rvec (π/2, 0, 0), tvec (0, 0.25, 1) puts the camera
+        // at (0, −1, 0.25) looking along +Y
+        let (rv, tv) = look_at(Point3::new(0.0, -1.0, 0.25), Point3::new(0.0, 0.0, 0.25));
+        assert!((rv[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-9 && rv[1].abs() < 1e-9 && rv[2].abs() < 1e-9, "{rv:?}");
+        assert!((tv[1] - 0.25).abs() < 1e-9 && (tv[2] - 1.0).abs() < 1e-9, "{tv:?}");
+    }
+}

@@ -29,6 +29,8 @@
 
 pub mod camera;
 pub mod error;
+pub mod image_msg;
+pub mod mcap_stream;
 pub mod rig;
 pub mod tags;
 

@@ -1,0 +1,146 @@
+//! Streaming MCAP reading in constant memory: records are pulled from the
+//! file through mcap's sans-io `LinearReader`, chunk by chunk, so a
+//! recording of any length never sits in memory whole.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader};
+
+use crate::error::{Result, VisionError};
+
+/// A channel with its schema.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// Topic name.
+    pub topic: String,
+    /// Message encoding (`json`, `protobuf`, `cdr`, …).
+    pub message_encoding: String,
+    /// Schema name (`foxglove.RawImage`, `sensor_msgs/msg/Image`, …).
+    pub schema_name: String,
+    /// Schema encoding (`protobuf`, `jsonschema`, `ros2msg`, …).
+    pub schema_encoding: String,
+}
+
+/// One item of the data section.
+#[derive(Debug, Clone)]
+pub enum McapItem {
+    /// A message.
+    Message {
+        /// Its channel.
+        channel: Arc<ChannelInfo>,
+        /// Log time, ns.
+        log_time_ns: u64,
+        /// Payload.
+        data: Vec<u8>,
+    },
+    /// An attachment.
+    Attachment {
+        /// Name.
+        name: String,
+        /// Media type.
+        media_type: String,
+        /// Bytes.
+        data: Vec<u8>,
+    },
+    /// A metadata record.
+    Metadata {
+        /// Name.
+        name: String,
+        /// Entries.
+        entries: BTreeMap<String, String>,
+    },
+}
+
+/// A pull reader over an MCAP file's data section.
+pub struct McapStream {
+    path: PathBuf,
+    file: File,
+    reader: LinearReader,
+    schemas: HashMap<u16, (String, String)>,
+    channels: HashMap<u16, Arc<ChannelInfo>>,
+    past_data_end: bool,
+}
+
+impl std::fmt::Debug for McapStream {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("McapStream").field("path", &self.path).finish()
+    }
+}
+
+/// Read size per request (the reader asks for what it needs; this caps it).
+const READ_CHUNK: usize = 1 << 20;
+
+impl McapStream {
+    /// Opens a file.
+    pub fn open(path: &Path) -> Result<Self> {
+        let file = File::open(path).map_err(|source| VisionError::Io { path: path.to_path_buf(), source })?;
+        Ok(Self { path: path.to_path_buf(), file, reader: LinearReader::new(), schemas: HashMap::new(), channels: HashMap::new(), past_data_end: false })
+    }
+
+    fn err(&self, e: impl std::fmt::Display) -> VisionError {
+        VisionError::Source { path: self.path.display().to_string(), reason: format!("not a readable MCAP file: {e}") }
+    }
+
+    /// The next message, attachment or metadata record; None at the end.
+    pub fn next_item(&mut self) -> Option<Result<McapItem>> {
+        loop {
+            let event = match self.reader.next_event()? {
+                Ok(e) => e,
+                Err(e) => return Some(Err(self.err(e))),
+            };
+            match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let buf = self.reader.insert(need.clamp(1, READ_CHUNK));
+                    match self.file.read(buf) {
+                        Ok(n) => self.reader.notify_read(n),
+                        Err(e) => return Some(Err(VisionError::Io { path: self.path.clone(), source: e })),
+                    }
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    let record = match mcap::parse_record(opcode, data) {
+                        Ok(r) => r,
+                        Err(e) => return Some(Err(self.err(e))),
+                    };
+                    if self.past_data_end {
+                        continue;
+                    }
+                    match record {
+                        Record::Schema { header, data } => {
+                            let _ = data;
+                            self.schemas.insert(header.id, (header.name.clone(), header.encoding.clone()));
+                        }
+                        Record::Channel(c) => {
+                            let (schema_name, schema_encoding) = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                            let info = ChannelInfo { topic: c.topic.clone(), message_encoding: c.message_encoding.clone(), schema_name, schema_encoding };
+                            self.channels.insert(c.id, Arc::new(info));
+                        }
+                        Record::Message { header, data } => {
+                            let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
+                                return Some(Err(self.err(format!("message on unknown channel {}", header.channel_id))));
+                            };
+                            return Some(Ok(McapItem::Message { channel, log_time_ns: header.log_time, data: data.into_owned() }));
+                        }
+                        Record::Attachment { header, data, .. } => {
+                            return Some(Ok(McapItem::Attachment { name: header.name.clone(), media_type: header.media_type.clone(), data: data.into_owned() }));
+                        }
+                        Record::Metadata(m) => return Some(Ok(McapItem::Metadata { name: m.name.clone(), entries: m.metadata.clone() })),
+                        Record::DataEnd(_) => self.past_data_end = true,
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Iterator for McapStream {
+    type Item = Result<McapItem>;
+    fn next(&mut self) -> Option<Self::Item> {
+        self.next_item()
+    }
+}
