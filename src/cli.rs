@@ -23,6 +23,9 @@ pub enum Command {
     Sim(SimArgs),
     /// Compare PD, PID, fuzzy and fuzzy-PID on the same runs (a Markdown table).
     Compare(CompareArgs),
+    /// Generate, export and preview synthetic datasets with ground truth.
+    #[command(subcommand)]
+    Dataset(DatasetCommand),
     /// Evaluate, plot or export fuzzy engines (.fll or .fis).
     #[command(subcommand)]
     Fuzzy(FuzzyCommand),
@@ -208,4 +211,46 @@ pub struct CompareArgs {
     /// Print JSON instead of a Markdown table.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Render a dataset (MCAP with images, truth and sensor streams).
+    Generate {
+        /// clean, blur, noisy, lowlight, oblique, far, occlusion or stress.
+        #[arg(long)]
+        preset: String,
+        /// Seed: the output is a function of (preset, seed, frames).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of frames.
+        #[arg(long, default_value_t = 600)]
+        frames: usize,
+        /// Override the preset's motion: random, chirp, steps, balance, freefall.
+        #[arg(long)]
+        motion: Option<String>,
+        /// Output .mcap file.
+        #[arg(short, long, value_name = "OUT.mcap")]
+        output: PathBuf,
+    },
+    /// Write a dataset's frames as a video or image sequence, with gt.csv and rig.toml.
+    Export {
+        /// Dataset .mcap file.
+        dataset: PathBuf,
+        /// OUT.mkv (FFV1, lossless), OUT.avi (MJPG, lossy), OUT.mp4 (mp4v, lossy)
+        /// or an image-sequence pattern such as DIR/frames/%05d.png.
+        #[arg(long, value_name = "OUT")]
+        video: PathBuf,
+    },
+    /// Draw a contact sheet of frames with their true angles.
+    Preview {
+        /// Dataset .mcap file.
+        dataset: PathBuf,
+        /// Output image (.png or .jpg).
+        #[arg(short, long, value_name = "sheet.png")]
+        output: PathBuf,
+        /// Number of frames on the sheet.
+        #[arg(long, default_value_t = 12)]
+        count: usize,
+    },
 }

@@ -5,6 +5,7 @@ mod cli;
 mod cmd;
 mod io;
 mod plot;
+mod progress;
 
 use clap::Parser;
 

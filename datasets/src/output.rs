@@ -49,10 +49,12 @@ impl AtomicFile {
         &self.dest
     }
 
-    /// Flushes to disk and renames into place.
+    /// Flushes to disk, makes the file world-readable (0644, like any file a
+    /// tool writes; temporaries start private) and renames into place.
     pub fn commit(self) -> Result<()> {
         let dest = self.dest.clone();
         self.tmp.as_file().sync_all().map_err(|source| DatasetError::Io { path: dest.clone(), source })?;
+        set_public(self.tmp.path()).map_err(|source| DatasetError::Io { path: dest.clone(), source })?;
         self.tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, source: e.error })?;
         Ok(())
     }
@@ -67,4 +69,11 @@ pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<()> {
         w.write_all(bytes).and_then(|_| w.flush()).map_err(|source| DatasetError::Io { path, source })?;
     }
     f.commit()
+}
+
+/// Gives a finished output the usual permissions: 0644 for files, 0755 for folders.
+pub fn set_public(path: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::PermissionsExt;
+    let mode = if path.is_dir() { 0o755 } else { 0o644 };
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode))
 }

@@ -1,6 +1,7 @@
 //! One module per verb.
 
 mod compare;
+mod dataset;
 mod fuzzy;
 mod model;
 mod sim;
@@ -15,6 +16,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sim(a) => sim::run(&a),
         Command::Fuzzy(c) => fuzzy::run(&c),
         Command::Compare(a) => compare::run(&a),
+        Command::Dataset(c) => dataset::run(&c),
     }
 }
 

@@ -1,0 +1,204 @@
+//! `pendulum dataset generate | export | preview`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use opencv::core::{Mat, Point, Scalar, Size, Vector};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc, videoio};
+use pendulum_datasets::dataset::{generate, DatasetReader};
+use pendulum_datasets::presets::{Motion, Preset};
+
+use crate::cli::DatasetCommand;
+use crate::io::{csv_f64, write_output};
+
+pub fn run(c: &DatasetCommand) -> Result<()> {
+    match c {
+        DatasetCommand::Generate { preset, seed, frames, motion, output } => {
+            let mut p = Preset::by_name(preset)?;
+            if let Some(m) = motion {
+                p.motion = Motion::by_name(m)?;
+            }
+            if *frames == 0 {
+                bail!("--frames must be at least 1");
+            }
+            let bar = crate::progress::bar(*frames as u64, "rendering");
+            let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).with_context(|| format!("cannot write {}", output.display()))?;
+            bar.finish_and_clear();
+            println!("{}: {} frames ({} with every rod tag visible), {} sensor readings", output.display(), s.frames, s.visible_frames, s.readings);
+            Ok(())
+        }
+        DatasetCommand::Export { dataset, video } => export(dataset, video),
+        DatasetCommand::Preview { dataset, output, count } => preview(dataset, output, *count),
+    }
+}
+
+/// Where gt.csv and rig.toml go: beside a video file, or in the folder above
+/// an image sequence's folder.
+fn sidecar_dir(out: &Path, pattern: bool) -> PathBuf {
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf();
+    if pattern {
+        parent.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf()
+    } else {
+        parent
+    }
+}
+
+fn fourcc(ext: &str) -> Result<(i32, &'static str)> {
+    let f = |c: &str| {
+        let b: Vec<char> = c.chars().collect();
+        videoio::VideoWriter::fourcc(b[0], b[1], b[2], b[3])
+    };
+    Ok(match ext {
+        "mkv" => (f("FFV1")?, "FFV1 (lossless)"),
+        "avi" => (f("MJPG")?, "MJPG (lossy)"),
+        "mp4" => (f("mp4v")?, "MPEG-4 part 2 (lossy)"),
+        e => bail!("unsupported video extension `.{e}` (use .mkv, .avi, .mp4 or an image pattern like frames/%05d.png)"),
+    })
+}
+
+fn export(dataset: &Path, out: &Path) -> Result<()> {
+    let mut reader = DatasetReader::open(dataset).with_context(|| format!("cannot read dataset {}", dataset.display()))?;
+    let fps: f64 = reader.metadata.get("fps").and_then(|v| v.parse().ok()).unwrap_or(60.0);
+    let total: u64 = reader.metadata.get("frames").and_then(|v| v.parse().ok()).unwrap_or(0);
+    let text = out.to_string_lossy().to_string();
+    let pattern = text.contains('%');
+    let side = sidecar_dir(out, pattern);
+    std::fs::create_dir_all(&side).with_context(|| format!("cannot create {}", side.display()))?;
+    let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let (w, h) = (reader.rig.camera.width as i32, reader.rig.camera.height as i32);
+    // frames go to a temporary first, renamed into place when complete
+    let (tmp_dir, mut writer, tmp_video) = if pattern {
+        let frames_dir = out.parent().context("an image pattern needs a folder, e.g. DIR/frames/%05d.png")?;
+        if frames_dir.exists() && std::fs::read_dir(frames_dir).map(|mut d| d.next().is_some()).unwrap_or(false) {
+            bail!("{} already holds files; export into an empty or new folder", frames_dir.display());
+        }
+        let parent = frames_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let tmp = tempfile::Builder::new().prefix(".pendulum-frames-").tempdir_in(parent)?;
+        (Some(tmp), None, None)
+    } else {
+        let (cc, _) = fourcc(&ext)?;
+        let tmp = tempfile::Builder::new().prefix(".pendulum-video-").suffix(&format!(".{ext}")).tempfile_in(&side)?;
+        let vw = videoio::VideoWriter::new(tmp.path(), cc, fps, Size::new(w, h), false)?;
+        if !vw.is_opened()? {
+            bail!("OpenCV cannot open a video writer for {} (codec for .{ext})", out.display());
+        }
+        (None, Some(vw), Some(tmp))
+    };
+    let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("").to_string();
+    let bar = crate::progress::bar(total, "exporting");
+    let mut gt = String::from("frame,t,theta,omega,x,visible\n");
+    let mut n = 0usize;
+    while let Some(f) = reader.next_frame() {
+        let f = f.with_context(|| format!("reading {}", dataset.display()))?;
+        let truth = f.truth.with_context(|| format!("frame {} has no ground truth", f.frame))?;
+        match (&mut writer, &tmp_dir) {
+            (Some(vw), _) => vw.write(&f.image)?,
+            (None, Some(dir)) => {
+                let file = dir.path().join(c_format(&name, f.frame)?);
+                if !imgcodecs::imwrite(&file, &f.image, &Vector::new())? {
+                    bail!("OpenCV could not write {}", file.display());
+                }
+            }
+            _ => unreachable!(),
+        }
+        let s = truth.state;
+        gt += &format!("{},{},{},{},{},{}\n", f.frame, csv_f64(f.t_s), csv_f64(s.theta_rad), csv_f64(s.omega_rad_s), csv_f64(s.x_m), truth.visible as u8);
+        n += 1;
+        bar.set_position(n as u64);
+    }
+    bar.finish_and_clear();
+    if n == 0 {
+        bail!("{} has no frames", dataset.display());
+    }
+    if let Some(mut vw) = writer {
+        vw.release()?;
+        let tmp = tmp_video.context("video temporary")?;
+        pendulum_datasets::output::set_public(tmp.path())?;
+        tmp.persist(out).map_err(|e| anyhow::anyhow!("cannot write {}: {}", out.display(), e.error))?;
+    }
+    if let Some(dir) = tmp_dir {
+        let frames_dir = out.parent().context("pattern folder")?;
+        if frames_dir.exists() {
+            std::fs::remove_dir(frames_dir).with_context(|| format!("cannot replace {}", frames_dir.display()))?;
+        }
+        let kept = dir.keep();
+        pendulum_datasets::output::set_public(&kept)?;
+        std::fs::rename(&kept, frames_dir).with_context(|| format!("cannot create {}", frames_dir.display()))?;
+    }
+    write_output(&side.join("gt.csv"), gt.as_bytes())?;
+    write_output(&side.join("rig.toml"), reader.rig.to_toml().as_bytes())?;
+    println!("{}: {n} frames, gt.csv and rig.toml in {}", out.display(), side.display());
+    Ok(())
+}
+
+/// Expands one printf-style integer field (`%05d`, `%d`) in a file name.
+pub fn c_format(pattern: &str, k: usize) -> Result<String> {
+    let start = pattern.find('%').context("no % in the pattern")?;
+    let rest = &pattern[start + 1..];
+    let end = rest.find('d').context("the pattern needs an integer field such as %05d")?;
+    let spec = &rest[..end];
+    let width: usize = if spec.is_empty() { 0 } else { spec.trim_start_matches('0').parse().context("bad width in the pattern")? };
+    let num = if spec.starts_with('0') { format!("{k:0width$}") } else { format!("{k:width$}") };
+    Ok(format!("{}{}{}", &pattern[..start], num, &rest[end + 1..]))
+}
+
+fn preview(dataset: &Path, out: &Path, count: usize) -> Result<()> {
+    if count == 0 {
+        bail!("--count must be at least 1");
+    }
+    let mut reader = DatasetReader::open(dataset).with_context(|| format!("cannot read dataset {}", dataset.display()))?;
+    let total: usize = reader.metadata.get("frames").and_then(|v| v.parse().ok()).unwrap_or(count);
+    let step = (total / count).max(1);
+    let (tw, th) = (320, 240);
+    let cols = 4usize;
+    let mut tiles: Vec<Mat> = Vec::new();
+    while let Some(f) = reader.next_frame() {
+        let f = f?;
+        if f.frame % step != 0 || tiles.len() >= count {
+            continue;
+        }
+        let mut small = Mat::default();
+        imgproc::resize(&f.image, &mut small, Size::new(tw, th), 0.0, 0.0, imgproc::INTER_AREA)?;
+        let mut bgr = Mat::default();
+        imgproc::cvt_color_def(&small, &mut bgr, imgproc::COLOR_GRAY2BGR)?;
+        let (label, color) = match f.truth {
+            Some(t) => (
+                format!("#{} t={:.2}s theta={:.2} deg{}", f.frame, f.t_s, t.state.theta_rad.to_degrees(), if t.visible { "" } else { " HIDDEN" }),
+                if t.visible { Scalar::new(40.0, 200.0, 40.0, 0.0) } else { Scalar::new(40.0, 40.0, 230.0, 0.0) },
+            ),
+            None => (format!("#{} (no truth)", f.frame), Scalar::new(200.0, 200.0, 200.0, 0.0)),
+        };
+        imgproc::rectangle_def(&mut bgr, opencv::core::Rect::new(0, 0, tw, 22), Scalar::all(0.0))?;
+        imgproc::put_text(&mut bgr, &label, Point::new(4, 16), imgproc::FONT_HERSHEY_SIMPLEX, 0.45, color, 1, imgproc::LINE_AA, false)?;
+        tiles.push(bgr);
+    }
+    if tiles.is_empty() {
+        bail!("{} has no frames", dataset.display());
+    }
+    while tiles.len() % cols != 0 {
+        tiles.push(Mat::new_rows_cols_with_default(th, tw, opencv::core::CV_8UC3, Scalar::all(30.0))?);
+    }
+    let mut rows = Vector::<Mat>::new();
+    for chunk in tiles.chunks(cols) {
+        let mut row = Mat::default();
+        opencv::core::hconcat(&Vector::<Mat>::from_iter(chunk.iter().cloned()), &mut row)?;
+        rows.push(row);
+    }
+    let mut sheet = Mat::default();
+    opencv::core::vconcat(&rows, &mut sheet)?;
+    let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("png").to_ascii_lowercase();
+    let mut buf = Vector::<u8>::new();
+    imgcodecs::imencode(&format!(".{ext}"), &sheet, &mut buf, &Vector::new()).with_context(|| format!("cannot encode .{ext}"))?;
+    write_output(out, buf.as_slice())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn printf_patterns() {
+        assert_eq!(super::c_format("%05d.png", 7).unwrap(), "00007.png");
+        assert_eq!(super::c_format("f%d.jpg", 12).unwrap(), "f12.jpg");
+        assert!(super::c_format("nope.png", 1).is_err());
+    }
+}
