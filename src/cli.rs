@@ -23,6 +23,10 @@ pub enum Command {
     Sim(SimArgs),
     /// Compare PD, PID, fuzzy and fuzzy-PID on the same runs (a Markdown table).
     Compare(CompareArgs),
+    /// Track the pendulum in a video, image sequence or MCAP recording.
+    Track(TrackArgs),
+    /// Measure the tracker against ground truth on datasets.
+    Eval(EvalArgs),
     /// Generate, export and preview synthetic datasets with ground truth.
     #[command(subcommand)]
     Dataset(DatasetCommand),
@@ -253,4 +257,98 @@ pub enum DatasetCommand {
         #[arg(long, default_value_t = 12)]
         count: usize,
     },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    /// The AprilTag C library.
+    Apriltag,
+    /// OpenCV's aruco module (DICT_APRILTAG_36h11, CORNER_REFINE_APRILTAG).
+    Aruco,
+}
+
+#[derive(Debug, Args, Clone)]
+pub struct TrackerArgs {
+    /// Tag detector.
+    #[arg(long, value_enum, default_value = "apriltag")]
+    pub backend: BackendArg,
+    /// AprilTag quad_decimate (1 = full resolution).
+    #[arg(long, default_value_t = 1.0)]
+    pub decimate: f32,
+    /// AprilTag quad_sigma (blur before quad detection, px).
+    #[arg(long, default_value_t = 0.0)]
+    pub sigma: f32,
+    /// Disable AprilTag's edge refinement.
+    #[arg(long)]
+    pub no_refine_edges: bool,
+    /// AprilTag worker threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: u8,
+    /// Search the full frame every time (no region-of-interest tracking).
+    #[arg(long)]
+    pub no_roi: bool,
+    /// Causal estimates only (what live mode produces), no smoothing.
+    #[arg(long)]
+    pub causal: bool,
+    /// θ process noise density of the Kalman filter (rad²/s³ for cv, rad²/s⁵ for ca).
+    #[arg(long)]
+    pub q_theta: Option<f64>,
+    /// Motion model of the Kalman filter.
+    #[arg(long, value_enum, default_value = "cv")]
+    pub model: ModelArg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModelArg {
+    /// Constant velocity.
+    Cv,
+    /// Constant acceleration.
+    Ca,
+}
+
+#[derive(Debug, Args)]
+pub struct TrackArgs {
+    /// Video file, image-sequence pattern (frames/%05d.png) or .mcap file.
+    pub video: String,
+    /// Rig file.
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: PathBuf,
+    /// Output CSV: frame,t,theta,omega,x,valid (+ theta_std,rms_px,tags,full_frame).
+    #[arg(long, value_name = "OUT.csv")]
+    pub csv: PathBuf,
+    /// Also write /pendulum/estimate to an MCAP file.
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
+    /// Write a video with the tags, the fitted rod and the angle drawn.
+    #[arg(long, value_name = "OUT.mkv")]
+    pub annotate: Option<PathBuf>,
+    /// Frame rate for inputs without timestamps (default: the container's, else 60).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Exposure time, ms: container timestamps mark the exposure start, so t = stamp + exposure/2.
+    #[arg(long, default_value_t = 0.0)]
+    pub exposure_ms: f64,
+    /// MCAP image topic (default: the first image channel).
+    #[arg(long)]
+    pub topic: Option<String>,
+    #[command(flatten)]
+    pub tracker: TrackerArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Dataset .mcap files, or folders of them.
+    #[arg(required = true)]
+    pub datasets: Vec<PathBuf>,
+    /// Use this rig instead of each dataset's true rig (to measure what calibration costs).
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Plot θ error over time for each dataset (.svg or .png).
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    #[command(flatten)]
+    pub tracker: TrackerArgs,
 }

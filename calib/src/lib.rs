@@ -1,2 +1,21 @@
 //! # pendulum-calib
+//!
+//! From nothing to a trustworthy `rig.toml`: camera intrinsics
+//! ([`intrinsics::Intrinsics`], read and written as OpenCV FileStorage or
+//! ROS camera_info YAML).
+//!
+//! ```no_run
+//! let cam = pendulum_calib::intrinsics::read_yaml(std::path::Path::new("cam.yaml")).unwrap();
+//! println!("fx = {}", cam.k[0]);
+//! ```
+//!
+//! # Conventions
+//! - OpenCV's pinhole model with plumb_bob distortion (k1 k2 p1 p2 k3);
+//!   pixel centres at integers; extrinsics `X_c = R(rvec)·X_w + tvec`.
+//! - World frame of `shared/interfaces.md` §1.
 #![deny(missing_docs)]
+
+pub mod error;
+pub mod intrinsics;
+
+pub use error::{CalibError, Result};

@@ -241,6 +241,8 @@ pub struct DatasetFrame {
     pub image: opencv::core::Mat,
     /// Its ground truth.
     pub truth: Option<FrameTruth>,
+    /// The newest angle-sensor reading (t, θ) recorded before this frame.
+    pub angle_sensor: Option<(f64, f64)>,
 }
 
 /// Streams a dataset's frames (constant memory).
@@ -253,6 +255,7 @@ pub struct DatasetReader {
     pending: Option<(f64, opencv::core::Mat)>,
     next_frame: usize,
     buffered: Vec<McapItem>,
+    angle_sensor: Option<(f64, f64)>,
 }
 
 impl DatasetReader {
@@ -281,7 +284,7 @@ impl DatasetReader {
         }
         let rig = rig.ok_or_else(|| DatasetError::Invalid(format!("{}: no `{RIG_ATTACHMENT}` attachment: not a pendulum dataset", path.display())))?;
         buffered.reverse();
-        Ok(Self { stream, rig, metadata, pending: None, next_frame: 0, buffered })
+        Ok(Self { stream, rig, metadata, pending: None, next_frame: 0, buffered, angle_sensor: None })
     }
 
     fn item(&mut self) -> Option<Result<McapItem>> {
@@ -298,7 +301,7 @@ impl DatasetReader {
                 None => {
                     return self.pending.take().map(|(t_s, image)| {
                         self.next_frame += 1;
-                        Ok(DatasetFrame { frame: self.next_frame - 1, t_s, image, truth: None })
+                        Ok(DatasetFrame { frame: self.next_frame - 1, t_s, image, truth: None, angle_sensor: self.angle_sensor })
                     });
                 }
                 Some(Err(e)) => return Some(Err(e)),
@@ -310,7 +313,13 @@ impl DatasetReader {
                         };
                         if let Some((t_s, image)) = self.pending.replace((log_time_ns as f64 * 1e-9, img)) {
                             self.next_frame += 1;
-                            return Some(Ok(DatasetFrame { frame: self.next_frame - 1, t_s, image, truth: None }));
+                            return Some(Ok(DatasetFrame { frame: self.next_frame - 1, t_s, image, truth: None, angle_sensor: self.angle_sensor }));
+                        }
+                    } else if channel.topic == ANGLE_SENSOR.topic {
+                        if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&data) {
+                            if let (Some(t), Some(th)) = (v["t"].as_f64(), v["theta"].as_f64()) {
+                                self.angle_sensor = Some((t, th));
+                            }
                         }
                     } else if channel.topic == DATASET_TRUTH.topic {
                         let v: serde_json::Value = match serde_json::from_slice(&data) {
@@ -326,7 +335,7 @@ impl DatasetReader {
                         };
                         if let Some((t_s, image)) = self.pending.take() {
                             self.next_frame += 1;
-                            return Some(Ok(DatasetFrame { frame: self.next_frame - 1, t_s, image, truth: Some(truth) }));
+                            return Some(Ok(DatasetFrame { frame: self.next_frame - 1, t_s, image, truth: Some(truth), angle_sensor: self.angle_sensor }));
                         }
                     }
                 }

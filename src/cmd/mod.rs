@@ -2,6 +2,8 @@
 
 mod compare;
 mod dataset;
+mod eval;
+mod track;
 mod fuzzy;
 mod model;
 mod sim;
@@ -17,6 +19,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Fuzzy(c) => fuzzy::run(&c),
         Command::Compare(a) => compare::run(&a),
         Command::Dataset(c) => dataset::run(&c),
+        Command::Track(a) => track::run(&a),
+        Command::Eval(a) => eval::run(&a),
     }
 }
 
@@ -26,4 +30,47 @@ pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::P
         Some(path) => Ok((path.display().to_string(), crate::io::read_params(path)?)),
         None => Ok((a.preset.name().to_string(), pendulum_control::plant::Params::preset(a.preset.name())?)),
     }
+}
+
+/// Tracker settings from the command line.
+pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::TrackerConfig {
+    use pendulum_vision::detect::{Backend, DetectorConfig};
+    let backend = match a.backend {
+        crate::cli::BackendArg::Apriltag => Backend::AprilTag,
+        crate::cli::BackendArg::Aruco => Backend::Aruco,
+    };
+    let d = pendulum_vision::tracker::TrackerConfig::default();
+    let model = match a.model {
+        crate::cli::ModelArg::Cv => pendulum_vision::estimate::MotionModel::ConstantVelocity,
+        crate::cli::ModelArg::Ca => pendulum_vision::estimate::MotionModel::ConstantAcceleration,
+    };
+    pendulum_vision::tracker::TrackerConfig {
+        model,
+        q_theta: a.q_theta.unwrap_or(match model {
+            pendulum_vision::estimate::MotionModel::ConstantVelocity => d.q_theta,
+            pendulum_vision::estimate::MotionModel::ConstantAcceleration => d.q_theta_ca,
+        }),
+        q_theta_causal: match model {
+            pendulum_vision::estimate::MotionModel::ConstantVelocity => d.q_theta_causal,
+            pendulum_vision::estimate::MotionModel::ConstantAcceleration => d.q_theta_ca,
+        },
+        detector: DetectorConfig { backend, decimate: a.decimate, sigma: a.sigma, refine_edges: !a.no_refine_edges, threads: a.threads, ..DetectorConfig::default() },
+        roi: !a.no_roi,
+        smoother_lag: if a.causal { 0 } else { pendulum_vision::tracker::TrackerConfig::default().smoother_lag },
+        ..pendulum_vision::tracker::TrackerConfig::default()
+    }
+}
+
+/// Reads a rig file (intrinsics from `calibration = ...` when it names one).
+pub fn load_rig(path: &std::path::Path) -> anyhow::Result<pendulum_vision::rig::Rig> {
+    use anyhow::Context;
+    let rig = pendulum_vision::rig::Rig::load(path)?;
+    if let Some(cal) = rig.calibration_path(path) {
+        let mut rig = rig;
+        let cam = pendulum_calib::intrinsics::read_yaml(&cal).with_context(|| format!("rig {} names calibration {}", path.display(), cal.display()))?;
+        cam.apply_to(&mut rig.camera);
+        rig.validate()?;
+        return Ok(rig);
+    }
+    Ok(rig)
 }

@@ -28,10 +28,15 @@
 #![deny(missing_docs)]
 
 pub mod camera;
+pub mod detect;
 pub mod error;
+pub mod estimate;
+pub mod fit;
 pub mod image_msg;
 pub mod mcap_stream;
 pub mod rig;
+pub mod source;
 pub mod tags;
+pub mod tracker;
 
 pub use error::{Result, VisionError};

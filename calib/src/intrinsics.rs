@@ -1,0 +1,149 @@
+//! Camera intrinsics files: OpenCV FileStorage YAML (`camera_matrix`,
+//! `distortion_coefficients`, `image_width`, `image_height`) and ROS
+//! camera_info YAML, both read and written.
+
+use std::path::Path;
+
+use opencv::core::{FileNode, FileStorage, FileStorage_Mode, Mat};
+use opencv::prelude::*;
+use pendulum_vision::rig::CameraSpec;
+
+use crate::error::{CalibError, Result};
+
+/// Pinhole intrinsics with plumb_bob distortion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Intrinsics {
+    /// Image width, px.
+    pub width: u32,
+    /// Image height, px.
+    pub height: u32,
+    /// fx, fy, cx, cy, px.
+    pub k: [f64; 4],
+    /// k1, k2, p1, p2, k3.
+    pub dist: [f64; 5],
+}
+
+impl Intrinsics {
+    /// Copies these intrinsics into a rig's camera table.
+    pub fn apply_to(&self, c: &mut CameraSpec) {
+        c.width = self.width;
+        c.height = self.height;
+        [c.fx, c.fy, c.cx, c.cy] = self.k;
+        c.dist = self.dist;
+    }
+
+    /// The intrinsics of a rig's camera table.
+    pub fn from_camera(c: &CameraSpec) -> Self {
+        Self { width: c.width, height: c.height, k: [c.fx, c.fy, c.cx, c.cy], dist: c.dist }
+    }
+}
+
+fn bad(path: &Path, m: impl Into<String>) -> CalibError {
+    CalibError::BadFile { path: path.to_path_buf(), message: m.into() }
+}
+
+/// Numbers of a matrix node: an `!!opencv-matrix` or a ROS `{rows, cols, data}` map.
+fn numbers(path: &Path, node: &FileNode, name: &str) -> Result<Vec<f64>> {
+    if node.empty()? {
+        return Err(bad(path, format!("no `{name}`")));
+    }
+    let data = node.get("data")?;
+    if !data.empty()? && data.is_seq()? {
+        let mut v = Vec::new();
+        for i in 0..data.size()? {
+            v.push(data.at(i as i32)?.real()?);
+        }
+        return Ok(v);
+    }
+    let m: Mat = node.mat()?;
+    let mut f = Mat::default();
+    m.convert_to(&mut f, opencv::core::CV_64F, 1.0, 0.0)?;
+    Ok(f.data_typed::<f64>()?.to_vec())
+}
+
+/// Reads OpenCV FileStorage or ROS camera_info YAML.
+pub fn read_yaml(path: &Path) -> Result<Intrinsics> {
+    if !path.exists() {
+        return Err(bad(path, "no such file"));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| bad(path, e.to_string()))?;
+    // OpenCV needs its YAML header; ROS files have none
+    let owned;
+    let source = if text.trim_start().starts_with("%YAML") { &text } else {
+        owned = format!("%YAML:1.0\n---\n{text}");
+        &owned
+    };
+    let fs = FileStorage::new(source, FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32, "").map_err(|e| bad(path, format!("not a YAML calibration: {e}")))?;
+    let k = numbers(path, &fs.get("camera_matrix")?, "camera_matrix")?;
+    if k.len() != 9 {
+        return Err(bad(path, format!("camera_matrix has {} values, expected 9", k.len())));
+    }
+    let d = numbers(path, &fs.get("distortion_coefficients")?, "distortion_coefficients")?;
+    if d.len() < 4 || d.len() > 5 {
+        return Err(bad(path, format!("distortion_coefficients has {} values, expected 5 (k1 k2 p1 p2 k3)", d.len())));
+    }
+    let int = |name: &str| -> Result<u32> {
+        let n = fs.get(name)?;
+        if n.empty()? {
+            return Err(bad(path, format!("no `{name}`")));
+        }
+        Ok(n.to_i32()? as u32)
+    };
+    let mut dist = [0.0; 5];
+    dist[..d.len()].copy_from_slice(&d);
+    Ok(Intrinsics { width: int("image_width")?, height: int("image_height")?, k: [k[0], k[4], k[2], k[5]], dist })
+}
+
+fn mat_text(rows: usize, cols: usize, v: &[f64]) -> String {
+    let data: Vec<String> = v.iter().map(|x| format!("{x:.10e}")).collect();
+    format!("!!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]", data.join(", "))
+}
+
+/// OpenCV FileStorage YAML text.
+pub fn opencv_yaml(c: &Intrinsics) -> String {
+    let [fx, fy, cx, cy] = c.k;
+    format!(
+        "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\ncamera_matrix: {}\ndistortion_coefficients: {}\n",
+        c.width,
+        c.height,
+        mat_text(3, 3, &[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]),
+        mat_text(1, 5, &c.dist)
+    )
+}
+
+/// ROS camera_info YAML text (plumb_bob).
+pub fn ros_yaml(c: &Intrinsics, camera_name: &str) -> String {
+    let [fx, fy, cx, cy] = c.k;
+    let list = |v: &[f64]| v.iter().map(|x| format!("{x:.10e}")).collect::<Vec<_>>().join(", ");
+    format!(
+        "image_width: {}\nimage_height: {}\ncamera_name: {camera_name}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{}]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [{}]\nrectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nprojection_matrix:\n  rows: 3\n  cols: 4\n  data: [{}]\n",
+        c.width,
+        c.height,
+        list(&[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]),
+        list(&c.dist),
+        list(&[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_formats_round_trip() {
+        let c = Intrinsics { width: 640, height: 480, k: [701.5, 699.25, 321.125, 239.5], dist: [-0.21, 0.05, 0.001, -0.0007, 0.002] };
+        let dir = tempfile::tempdir().unwrap();
+        for (name, text) in [("cv.yaml", opencv_yaml(&c)), ("ros.yaml", ros_yaml(&c, "cam"))] {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            let back = read_yaml(&p).unwrap();
+            assert_eq!(back.width, 640);
+            for (a, b) in back.k.iter().chain(&back.dist).zip(c.k.iter().chain(&c.dist)) {
+                assert!((a - b).abs() < 1e-9, "{name}: {a} vs {b}");
+            }
+        }
+        let p = dir.path().join("bad.yaml");
+        std::fs::write(&p, "image_width: 640\n").unwrap();
+        assert!(read_yaml(&p).unwrap_err().to_string().contains("camera_matrix"));
+    }
+}

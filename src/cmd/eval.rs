@@ -1,0 +1,204 @@
+//! `pendulum eval`: the tracker against ground truth, beside the simulated
+//! 1° angle sensor, per dataset.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use pendulum_datasets::dataset::DatasetReader;
+use pendulum_vision::source::Frame;
+use pendulum_vision::tracker::Tracker;
+use serde_json::{json, Value};
+
+use crate::cli::EvalArgs;
+use crate::io::json_f64;
+use crate::plot::{Panel, Series};
+
+/// Error statistics of one signal, in its display unit.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ErrorStats {
+    pub n: usize,
+    pub rms: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub over_1: usize,
+}
+
+pub fn stats(errors: &[f64], threshold: f64) -> ErrorStats {
+    let mut a: Vec<f64> = errors.iter().map(|e| e.abs()).filter(|e| e.is_finite()).collect();
+    if a.is_empty() {
+        return ErrorStats { n: 0, rms: f64::NAN, p99: f64::NAN, max: f64::NAN, over_1: 0 };
+    }
+    a.sort_by(f64::total_cmp);
+    let n = a.len();
+    let rms = (a.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt();
+    let p99 = a[((0.99 * (n - 1) as f64).round() as usize).min(n - 1)];
+    ErrorStats { n, rms, p99, max: a[n - 1], over_1: a.iter().filter(|e| **e > threshold).count() }
+}
+
+fn percentile(v: &[f64], q: f64) -> f64 {
+    let mut a: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if a.is_empty() {
+        return f64::NAN;
+    }
+    a.sort_by(f64::total_cmp);
+    a[((q * (a.len() - 1) as f64).round() as usize).min(a.len() - 1)]
+}
+
+fn datasets(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let mut v: Vec<PathBuf> = std::fs::read_dir(p)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "mcap")).collect();
+            v.sort();
+            if v.is_empty() {
+                bail!("{}: no .mcap datasets in this folder", p.display());
+            }
+            out.extend(v);
+        } else if p.exists() {
+            out.push(p.clone());
+        } else {
+            bail!("{}: no such file or folder", p.display());
+        }
+    }
+    Ok(out)
+}
+
+struct Row {
+    name: String,
+    report: Value,
+    theta_err_series: Vec<(f64, f64)>,
+}
+
+fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
+    let mut reader = DatasetReader::open(path).with_context(|| format!("cannot read dataset {}", path.display()))?;
+    let rig = match &a.rig {
+        Some(r) => super::load_rig(r)?,
+        None => reader.rig.clone(),
+    };
+    // one pass gives both: the smoothed output and the causal filter values
+    let cfg = super::tracker_config(&a.tracker);
+    let mut tracker = Tracker::new(&rig, cfg)?;
+    let total = reader.metadata.get("frames").and_then(|v| v.parse().ok()).unwrap_or(0u64);
+    let bar = crate::progress::bar(total, &format!("eval {}", path.file_name().and_then(|n| n.to_str()).unwrap_or("")));
+    let mut truths = Vec::new();
+    let mut sensor = Vec::new();
+    let mut latency = Vec::new();
+    let mut ests = Vec::new();
+    while let Some(f) = reader.next_frame() {
+        let f = f?;
+        let truth = f.truth.with_context(|| format!("{}: frame {} has no ground truth", path.display(), f.frame))?;
+        truths.push(truth);
+        sensor.push(f.angle_sensor);
+        let frame = Frame { index: f.frame, t_s: f.t_s, gray: f.image };
+        let start = Instant::now();
+        let out = tracker.process(&frame)?;
+        latency.push(start.elapsed().as_secs_f64() * 1e3);
+        ests.extend(out);
+        bar.set_position(truths.len() as u64);
+    }
+    ests.extend(tracker.flush());
+    bar.finish_and_clear();
+    if truths.is_empty() {
+        bail!("{}: no frames", path.display());
+    }
+    let visible = truths.iter().filter(|t| t.visible).count();
+    let detected_visible = ests.iter().zip(&truths).filter(|(e, t)| t.visible && e.valid).count();
+    let (mut th_s, mut th_c, mut th_raw, mut w_s, mut w_c, mut x_e, mut sens) = (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+    let mut invisible_valid = 0;
+    let mut invisible_err = Vec::new();
+    let mut series = Vec::new();
+    for (e, t) in ests.iter().zip(&truths) {
+        let s = t.state;
+        if let Some((_, th)) = sensor[e.frame] {
+            sens.push((th - s.theta_rad).to_degrees());
+        }
+        if !e.valid {
+            continue;
+        }
+        let m = e.measurement.as_ref().map_or(f64::NAN, |m| m.theta_rad);
+        if !t.visible {
+            invisible_valid += 1;
+            invisible_err.push((m - s.theta_rad).to_degrees());
+        }
+        th_s.push((e.theta_rad - s.theta_rad).to_degrees());
+        th_c.push((e.causal.0 - s.theta_rad).to_degrees());
+        th_raw.push((m - s.theta_rad).to_degrees());
+        w_s.push((e.omega_rad_s - s.omega_rad_s).to_degrees());
+        w_c.push((e.causal.1 - s.omega_rad_s).to_degrees());
+        x_e.push((e.x_m - s.x_m) * 1e3);
+        series.push((e.t_s, (e.theta_rad - s.theta_rad).to_degrees()));
+    }
+    // finite-difference ω from consecutive raw measurements (central where possible)
+    let mut w_fd = Vec::new();
+    for k in 1..ests.len().saturating_sub(1) {
+        let (p, q) = (&ests[k - 1], &ests[k + 1]);
+        if let (Some(mp), Some(mq)) = (&p.measurement, &q.measurement) {
+            let w = (mq.theta_rad - mp.theta_rad) / (q.t_s - p.t_s);
+            w_fd.push((w - truths[k].state.omega_rad_s).to_degrees());
+        }
+    }
+    let one = |v: &[f64]| stats(v, 1.0);
+    let to_json = |s: ErrorStats| json!({"n": s.n, "rms": json_f64(s.rms), "p99": json_f64(s.p99), "max": json_f64(s.max), "over_1deg": s.over_1});
+    let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("dataset").to_string();
+    let report = json!({
+        "dataset": path.display().to_string(),
+        "preset": reader.metadata.get("preset"),
+        "frames": truths.len(),
+        "visible_frames": visible,
+        "detection_rate": if visible > 0 { json_f64(detected_visible as f64 / visible as f64) } else { Value::Null },
+        "valid_on_hidden_frames": invisible_valid,
+        "hidden_frames_theta_err_max_deg": json_f64(stats(&invisible_err, 1.0).max),
+        "theta_deg": {"smoothed": to_json(one(&th_s)), "causal": to_json(one(&th_c)), "raw_fit": to_json(one(&th_raw))},
+        "omega_deg_s": {"smoothed_rms": json_f64(one(&w_s).rms), "causal_rms": json_f64(one(&w_c).rms), "finite_difference_rms": json_f64(one(&w_fd).rms)},
+        "x_mm_rms": json_f64(one(&x_e).rms),
+        "latency_ms": {"p50": json_f64(percentile(&latency, 0.5)), "p99": json_f64(percentile(&latency, 0.99))},
+        "full_frame_searches": tracker.full_frame_searches(),
+        "angle_sensor_deg": to_json(one(&sens)),
+    });
+    Ok(Row { name, report, theta_err_series: series })
+}
+
+pub fn run(a: &EvalArgs) -> Result<()> {
+    let files = datasets(&a.datasets)?;
+    let mut rows = Vec::new();
+    for f in &files {
+        rows.push(eval_one(f, a)?);
+    }
+    if let Some(p) = &a.plot {
+        let panels: Vec<Panel> = rows.iter().map(|r| Panel { y_label: format!("{} θ error (deg)", r.name), series: vec![Series { name: "smoothed − truth".into(), points: r.theta_err_series.clone() }] }).collect();
+        crate::plot::stacked(p, "tracker θ error against ground truth", "t (s)", &panels)?;
+    }
+    if a.json {
+        let v: Vec<&Value> = rows.iter().map(|r| &r.report).collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    let f = |v: &Value, d: usize| v.as_f64().map_or("—".into(), |x| format!("{x:.d$}"));
+    println!("| dataset | detection | θ RMS (°) | θ p99 (°) | θ max (°) | > 1° | causal θ RMS (°) | ω RMS smoothed / causal / finite diff. (°/s) | x RMS (mm) | latency p50 / p99 (ms) | angle sensor θ RMS / max (°), > 1° | valid on hidden frames |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        let v = &r.report;
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} | {} / {} | {} / {}, {} | {} |",
+            r.name,
+            v["detection_rate"].as_f64().map_or("—".into(), |d| format!("{:.2} %", 100.0 * d)),
+            f(&v["theta_deg"]["smoothed"]["rms"], 4),
+            f(&v["theta_deg"]["smoothed"]["p99"], 4),
+            f(&v["theta_deg"]["smoothed"]["max"], 4),
+            v["theta_deg"]["smoothed"]["over_1deg"],
+            f(&v["theta_deg"]["causal"]["rms"], 4),
+            f(&v["omega_deg_s"]["smoothed_rms"], 2),
+            f(&v["omega_deg_s"]["causal_rms"], 2),
+            f(&v["omega_deg_s"]["finite_difference_rms"], 2),
+            f(&v["x_mm_rms"], 3),
+            f(&v["latency_ms"]["p50"], 3),
+            f(&v["latency_ms"]["p99"], 3),
+            f(&v["angle_sensor_deg"]["rms"], 3),
+            f(&v["angle_sensor_deg"]["max"], 3),
+            v["angle_sensor_deg"]["over_1deg"],
+            v["valid_on_hidden_frames"],
+        );
+    }
+    Ok(())
+}

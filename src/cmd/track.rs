@@ -1,0 +1,151 @@
+//! `pendulum track`: angle, angular velocity and cart position from video.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use opencv::core::{Mat, Point, Scalar, Size};
+use opencv::prelude::*;
+use opencv::{imgproc, videoio};
+use pendulum_datasets::recording::{seconds_to_ns, Recorder, ESTIMATE};
+use pendulum_vision::rig::Rig;
+use pendulum_vision::source;
+use pendulum_vision::tracker::{StateEstimate, Tracker};
+use serde_json::json;
+
+use crate::cli::TrackArgs;
+use crate::io::{csv_f64, write_output};
+
+/// Draws the tags, the fitted rod and the angle on a grey frame.
+pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
+    let mut img = Mat::default();
+    imgproc::cvt_color_def(gray, &mut img, imgproc::COLOR_GRAY2BGR)?;
+    let pt = |p: nalgebra::Point2<f64>| Point::new(p.x.round() as i32, p.y.round() as i32);
+    for d in &est.detections {
+        for k in 0..4 {
+            imgproc::line(&mut img, pt(d.corners_px[k]), pt(d.corners_px[(k + 1) % 4]), Scalar::new(0.0, 200.0, 255.0, 0.0), 1, imgproc::LINE_AA, 0)?;
+        }
+        imgproc::put_text(&mut img, &d.id.to_string(), pt(d.corners_px[0]), imgproc::FONT_HERSHEY_SIMPLEX, 0.4, Scalar::new(0.0, 200.0, 255.0, 0.0), 1, imgproc::LINE_AA, false)?;
+    }
+    let cam = rig.camera_model();
+    if est.theta_rad.is_finite() {
+        let x = if est.x_m.is_finite() { est.x_m } else { 0.0 };
+        let (s, c) = est.theta_rad.sin_cos();
+        let y = -0.5 * rig.pendulum.rod_thickness;
+        let (a, b) = (nalgebra::Point3::new(x, y, 0.0), nalgebra::Point3::new(x + rig.pendulum.length * s, y, rig.pendulum.length * c));
+        if let (Some(pa), Some(pb)) = (cam.project(&a), cam.project(&b)) {
+            let color = if est.valid { Scalar::new(60.0, 220.0, 60.0, 0.0) } else { Scalar::new(60.0, 60.0, 230.0, 0.0) };
+            imgproc::line(&mut img, pt(pa), pt(pb), color, 2, imgproc::LINE_AA, 0)?;
+        }
+    }
+    let label = format!("#{} t={:.3}s theta={:.3} deg{}", est.frame, est.t_s, est.theta_rad.to_degrees(), if est.valid { "" } else { " (no measurement)" });
+    imgproc::put_text(&mut img, &label, Point::new(8, 20), imgproc::FONT_HERSHEY_SIMPLEX, 0.55, Scalar::new(255.0, 255.0, 255.0, 0.0), 1, imgproc::LINE_AA, false)?;
+    Ok(img)
+}
+
+fn row(e: &StateEstimate) -> String {
+    let (std, rms, tags) = match &e.measurement {
+        Some(m) => (m.covariance[(0, 0)].sqrt(), m.rms_px, m.rod_tags + m.cart_tags),
+        None => (f64::NAN, f64::NAN, 0),
+    };
+    format!(
+        "{},{},{},{},{},{},{},{},{},{}\n",
+        e.frame,
+        csv_f64(e.t_s),
+        csv_f64(e.theta_rad),
+        csv_f64(e.omega_rad_s),
+        csv_f64(e.x_m),
+        e.valid as u8,
+        csv_f64(std),
+        csv_f64(rms),
+        tags,
+        e.full_frame as u8
+    )
+}
+
+pub fn run(a: &TrackArgs) -> Result<()> {
+    let rig = super::load_rig(&a.rig)?;
+    let mut src = source::open(&a.video, a.fps, a.topic.as_deref())?;
+    let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
+    let mut csv = String::from("frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n");
+    let mut rec = a.mcap.as_deref().map(Recorder::create).transpose().with_context(|| "cannot create the MCAP output")?;
+    let mut writer = None;
+    let mut annotate_tmp = None;
+    let mut frames: std::collections::VecDeque<Mat> = Default::default();
+    let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "tracking");
+    let (mut n, mut valid) = (0usize, 0usize);
+    let mut emit = |ests: Vec<StateEstimate>, latency: &mut std::collections::VecDeque<f64>, frames: &mut std::collections::VecDeque<Mat>, writer: &mut Option<videoio::VideoWriter>, csv: &mut String, rec: &mut Option<Recorder>| -> Result<()> {
+        for e in ests {
+            csv.push_str(&row(&e));
+            valid += e.valid as usize;
+            let lat = latency.pop_front().unwrap_or(f64::NAN);
+            let img = frames.pop_front();
+            if let Some(r) = rec.as_mut() {
+                let v = json!({"t": e.t_s, "theta": crate::io::json_f64(e.theta_rad), "omega": crate::io::json_f64(e.omega_rad_s), "x": crate::io::json_f64(e.x_m), "valid": e.valid, "latency_ms": crate::io::json_f64(lat)});
+                r.write_json(&ESTIMATE, seconds_to_ns(e.t_s), &v)?;
+            }
+            if let (Some(w), Some(img)) = (writer.as_mut(), img) {
+                w.write(&annotate(&rig, &img, &e)?)?;
+            }
+        }
+        Ok(())
+    };
+    let mut latency = std::collections::VecDeque::new();
+    let exposure_s = a.exposure_ms * 1e-3;
+    while let Some(frame) = src.next_frame() {
+        let mut frame = frame?;
+        frame.t_s += 0.5 * exposure_s;
+        if let Some(path) = &a.annotate {
+            if writer.is_none() {
+                let (tmp, w) = open_video(path, frame.gray.cols(), frame.gray.rows(), 60.0)?;
+                annotate_tmp = Some(tmp);
+                writer = Some(w);
+            }
+            frames.push_back(frame.gray.clone());
+        }
+        let start = Instant::now();
+        let ests = tracker.process(&frame).with_context(|| format!("{}: frame {}", a.video, frame.index))?;
+        latency.push_back(start.elapsed().as_secs_f64() * 1e3);
+        emit(ests, &mut latency, &mut frames, &mut writer, &mut csv, &mut rec)?;
+        n += 1;
+        bar.set_position(n as u64);
+    }
+    emit(tracker.flush(), &mut latency, &mut frames, &mut writer, &mut csv, &mut rec)?;
+    bar.finish_and_clear();
+    if n == 0 {
+        anyhow::bail!("{}: no frames could be read", a.video);
+    }
+    write_output(&a.csv, csv.as_bytes())?;
+    if let Some(r) = rec {
+        r.finish()?;
+    }
+    if let (Some(mut w), Some(tmp), Some(path)) = (writer, annotate_tmp, &a.annotate) {
+        w.release()?;
+        pendulum_datasets::output::set_public(tmp.path())?;
+        tmp.persist(path).map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
+    }
+    if valid == 0 {
+        tracing::warn!("no tag of the rig was found in any of the {n} frames: every row has valid = 0 (check the rig's tag ids and sizes)");
+        eprintln!("warning: no tag of the rig was found in any of the {n} frames; every row has valid = 0");
+    }
+    println!("{}: {n} frames, {valid} with a measurement, {} full-frame searches", a.csv.display(), tracker.full_frame_searches());
+    Ok(())
+}
+
+/// A video writer on a temporary beside `path` (FFV1 for .mkv, MJPG for .avi).
+pub fn open_video(path: &Path, w: i32, h: i32, fps: f64) -> Result<(tempfile::NamedTempFile, videoio::VideoWriter)> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let cc = match ext.as_str() {
+        "mkv" => videoio::VideoWriter::fourcc('F', 'F', 'V', '1')?,
+        "avi" => videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?,
+        "mp4" => videoio::VideoWriter::fourcc('m', 'p', '4', 'v')?,
+        e => anyhow::bail!("--annotate {} must end in .mkv, .avi or .mp4, not .{e}", path.display()),
+    };
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let tmp = tempfile::Builder::new().prefix(".pendulum-video-").suffix(&format!(".{ext}")).tempfile_in(dir).with_context(|| format!("cannot write {}", path.display()))?;
+    let vw = videoio::VideoWriter::new(tmp.path(), cc, fps, Size::new(w, h), true)?;
+    if !vw.is_opened()? {
+        anyhow::bail!("OpenCV cannot open a video writer for {}", path.display());
+    }
+    Ok((tmp, vw))
+}

@@ -1,0 +1,76 @@
+//! Frame-to-estimate time on rendered 640×480 `clean` frames, one core:
+//! ROI tracking against full-frame AprilTag (decimate 1 and 2) and OpenCV
+//! aruco, in the same run. Decoding is not included (frames are in memory).
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use opencv::core::Mat;
+use opencv::prelude::*;
+use pendulum_datasets::dataset::render_frame;
+use pendulum_datasets::presets::Preset;
+use pendulum_datasets::render::Renderer;
+use pendulum_datasets::rng::Rng;
+use pendulum_vision::detect::{Backend, Detector, DetectorConfig};
+use pendulum_vision::fit::{fit, FitConfig};
+use pendulum_vision::source::Frame;
+use pendulum_vision::tracker::{Tracker, TrackerConfig};
+
+fn frames(n: usize) -> (Preset, Vec<Frame>) {
+    let preset = Preset::by_name("clean").unwrap();
+    let traj = preset.motion.trajectory(1, n as f64 / preset.fps + 1.0).unwrap();
+    let r = Renderer::new(&preset.rig, preset.render.clone()).unwrap();
+    let mut rng = Rng::new(1, 1);
+    let frames = (0..n)
+        .map(|k| {
+            let (px, truth) = render_frame(&r, &preset, traj.as_ref(), k, &mut rng);
+            let m = Mat::from_slice(&px).unwrap().reshape(1, 480).unwrap().try_clone().unwrap();
+            Frame { index: k, t_s: truth.t_s, gray: m }
+        })
+        .collect();
+    (preset, frames)
+}
+
+fn bench(c: &mut Criterion) {
+    let (preset, frames) = frames(120);
+    let mut g = c.benchmark_group("track_640x480");
+    let mut tracker = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).unwrap();
+    // warm the filter so ROI tracking is in steady state
+    for f in &frames {
+        tracker.process(f).unwrap();
+    }
+    let mut k = 0usize;
+    let mut t_offset = frames.last().unwrap().t_s;
+    g.bench_function("roi_tracking_frame_to_estimate", |b| {
+        b.iter(|| {
+            k += 1;
+            if k % frames.len() == 0 {
+                tracker = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).unwrap();
+                t_offset = 0.0;
+            }
+            let f = &frames[k % frames.len()];
+            let frame = Frame { index: k, t_s: f.t_s + t_offset, gray: f.gray.clone() };
+            black_box(tracker.process(&frame).unwrap())
+        })
+    });
+    for (name, backend, decimate) in [("full_frame_apriltag_decimate1", Backend::AprilTag, 1.0), ("full_frame_apriltag_decimate2", Backend::AprilTag, 2.0), ("full_frame_opencv_aruco", Backend::Aruco, 1.0)] {
+        let mut det = Detector::new(DetectorConfig { backend, decimate, ..DetectorConfig::default() }).unwrap();
+        let cam = preset.rig.camera_model();
+        let mut k = 0usize;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                k += 1;
+                let f = &frames[k % frames.len()];
+                let dets = det.detect(&f.gray, None).unwrap();
+                black_box(fit(&preset.rig, &cam, &dets, None, &FitConfig::default()).ok())
+            })
+        });
+    }
+    let cam = preset.rig.camera_model();
+    let mut det = Detector::new(DetectorConfig::default()).unwrap();
+    let dets = det.detect(&frames[0].gray, None).unwrap();
+    g.bench_function("fit_only", |b| b.iter(|| black_box(fit(&preset.rig, &cam, &dets, Some((0.2, 0.0)), &FitConfig::default()).ok())));
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

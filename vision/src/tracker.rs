@@ -1,0 +1,359 @@
+//! The tracking pipeline: `Frame → TagDetection → AngleMeasurement →
+//! StateEstimate`, with region-of-interest detection around the predicted
+//! tags and full-frame fallback, the angle fit, and the Kalman filter with
+//! an optional fixed-lag RTS smoother.
+//!
+//! The tracker is a state machine fed frames by its caller; it never reads
+//! a clock, so a replay gives the same numbers every time.
+
+use std::collections::VecDeque;
+
+use nalgebra::Point2;
+use opencv::core::Rect;
+use opencv::prelude::*;
+
+use crate::camera::CameraModel;
+use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
+use crate::error::Result;
+use crate::estimate::{rts, AxisFilter, MotionModel, Step};
+use crate::fit::{fit, AngleMeasurement, FitConfig};
+use crate::rig::Rig;
+use crate::source::Frame;
+use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
+
+/// Tracker settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackerConfig {
+    /// Detector settings.
+    pub detector: DetectorConfig,
+    /// Fit settings.
+    pub fit: FitConfig,
+    /// Detect in crops around the predicted tags (fast), falling back to the
+    /// full frame when a predicted tag is missed. Default true.
+    pub roi: bool,
+    /// Crop margin around a predicted tag, as a fraction of its size in
+    /// pixels, plus 4 px. Larger tolerates worse predictions, costs time. Default 0.1 (the filter predicts to well under a pixel at 60 fps).
+    pub roi_padding: f64,
+    /// AprilTag decimation inside the crops when every predicted tag's black
+    /// square is at least `roi_decimate_min_px` wide: faster, and edge
+    /// refinement keeps the corners accurate. Default 1.5.
+    pub roi_decimate: f32,
+    /// Smallest predicted tag side (black square, px) for `roi_decimate`;
+    /// smaller tags are searched at full resolution. Default 24.
+    pub roi_decimate_min_px: f64,
+    /// Motion model. Default constant velocity.
+    pub model: MotionModel,
+    /// θ process noise density of the filter behind the smoother, rad²/s³
+    /// (CV) or rad²/s⁵ (CA). Smaller smooths more; with the whole sequence
+    /// the smoother removes the lag that costs. Default 0.05 (swept on the
+    /// `clean` and `blur` datasets: best smoothed ω).
+    pub q_theta: f64,
+    /// θ process noise density of the causal filter (live mode, the `causal`
+    /// fields, ROI prediction). Larger follows fast motion with less lag and
+    /// more noise. Default 3 (best causal θ on `blur`).
+    pub q_theta_causal: f64,
+    /// θ process noise density for the constant-acceleration model, rad²/s⁵. Default 1e5.
+    pub q_theta_ca: f64,
+    /// x process noise density, m²/s³ (CV). Default 2.
+    pub q_x: f64,
+    /// Frames of fixed-lag smoothing; 0 = causal (what live mode produces).
+    /// Default 30.
+    pub smoother_lag: usize,
+    /// After this long without a measurement the estimate is NaN rather
+    /// than a prediction, s. Default 0.5.
+    pub max_coast_s: f64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            detector: DetectorConfig::default(),
+            fit: FitConfig::default(),
+            roi: true,
+            roi_padding: 0.1,
+            roi_decimate: 1.5,
+            roi_decimate_min_px: 24.0,
+            model: MotionModel::ConstantVelocity,
+            q_theta: 0.05,
+            q_theta_causal: 3.0,
+            q_theta_ca: 1e5,
+            q_x: 2.0,
+            smoother_lag: 30,
+            max_coast_s: 0.5,
+        }
+    }
+}
+
+/// One frame's output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateEstimate {
+    /// Frame index in the input.
+    pub frame: usize,
+    /// Frame time, s.
+    pub t_s: f64,
+    /// θ, rad (NaN when nothing could be estimated).
+    pub theta_rad: f64,
+    /// ω, rad/s.
+    pub omega_rad_s: f64,
+    /// x, m (NaN when the rig cannot observe it).
+    pub x_m: f64,
+    /// v, m/s.
+    pub v_m_s: f64,
+    /// This frame's image produced a measurement.
+    pub valid: bool,
+    /// The raw fit of this frame, if any.
+    pub measurement: Option<AngleMeasurement>,
+    /// Tags accepted in this frame.
+    pub detections: Vec<TagDetection>,
+    /// Whether the ROI missed and the full frame was searched.
+    pub full_frame: bool,
+    /// The causal (filter) θ and ω of this frame, whatever the smoothing.
+    pub causal: (f64, f64),
+}
+
+struct Pending {
+    est: StateEstimate,
+    steps: Option<(Step, Step)>,
+}
+
+/// The tracker.
+pub struct Tracker {
+    rig: Rig,
+    cam: CameraModel,
+    cfg: TrackerConfig,
+    detector: Detector,
+    ids: Vec<u32>,
+    theta: AxisFilter,
+    x: AxisFilter,
+    theta_causal: AxisFilter,
+    x_causal: AxisFilter,
+    last_measurement_s: f64,
+    window: VecDeque<Pending>,
+    full_frame_count: usize,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker").field("cfg", &self.cfg).finish()
+    }
+}
+
+impl Tracker {
+    /// A tracker for a rig; the camera model comes from the rig.
+    pub fn new(rig: &Rig, cfg: TrackerConfig) -> Result<Self> {
+        rig.validate()?;
+        let ids = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
+        Ok(Self {
+            cam: rig.camera_model(),
+            rig: rig.clone(),
+            detector: Detector::new(cfg.detector.clone())?,
+            theta: AxisFilter::new(cfg.model, cfg.q_theta),
+            x: AxisFilter::new(cfg.model, cfg.q_x),
+            theta_causal: AxisFilter::new(cfg.model, cfg.q_theta_causal),
+            x_causal: AxisFilter::new(cfg.model, cfg.q_x),
+            cfg,
+            ids,
+            last_measurement_s: f64::NEG_INFINITY,
+            window: VecDeque::new(),
+            full_frame_count: 0,
+        })
+    }
+
+    /// Frames on which the ROI missed and the whole image was searched.
+    pub fn full_frame_searches(&self) -> usize {
+        self.full_frame_count
+    }
+
+    /// The state predicted to `t_s` (latency compensation): (θ, ω, x, v).
+    pub fn predict(&self, t_s: f64) -> Option<(f64, f64, f64, f64)> {
+        if !self.theta_causal.initialised() {
+            return None;
+        }
+        let (th, w) = self.theta_causal.predicted(t_s);
+        let (x, v) = self.x_causal.predicted(t_s);
+        Some((th, w, x, v))
+    }
+
+    /// Crops around each predicted tag (printed area plus padding), merged
+    /// where they overlap, clipped to the image.
+    fn rois(&self, theta: f64, x: f64) -> (Vec<Rect>, f64) {
+        let mut smallest = f64::INFINITY;
+        for t in &self.rig.tags {
+            let c: Vec<_> = self.rig.rod_tag_corners(t, theta, x).iter().filter_map(|w| self.cam.project(w)).collect();
+            if c.len() == 4 {
+                smallest = smallest.min((c[1] - c[0]).norm().min((c[3] - c[0]).norm()));
+            }
+        }
+        let margin = TAG36H11_TOTAL_CELLS as f64 / TAG36H11_BLACK_CELLS as f64;
+        let mut quads: Vec<[Point2<f64>; 4]> = Vec::new();
+        let mut push = |world: [nalgebra::Point3<f64>; 4]| {
+            let px: Vec<_> = world.iter().filter_map(|w| self.cam.project(w)).collect();
+            if px.len() == 4 {
+                quads.push([px[0], px[1], px[2], px[3]]);
+            }
+        };
+        for t in &self.rig.tags {
+            push(self.rig.rod_tag_corners(&crate::rig::RodTag { size: t.size * margin, ..t.clone() }, theta, x));
+        }
+        for t in &self.rig.cart_tags {
+            push(self.rig.cart_tag_corners(&crate::rig::CartTag { size: t.size * margin, ..t.clone() }, x));
+        }
+        let (w, h) = (self.cam.width as f64, self.cam.height as f64);
+        let mut boxes: Vec<[f64; 4]> = quads
+            .iter()
+            .map(|q| {
+                let (x0, x1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
+                let (y0, y1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
+                let pad = self.cfg.roi_padding * (x1 - x0).max(y1 - y0) + 4.0;
+                [(x0 - pad).max(0.0), (y0 - pad).max(0.0), (x1 + pad).min(w), (y1 + pad).min(h)]
+            })
+            .filter(|b| b[2] > b[0] && b[3] > b[1])
+            .collect();
+        // merge overlapping boxes until none overlap
+        let mut merged = true;
+        while merged {
+            merged = false;
+            'outer: for i in 0..boxes.len() {
+                for j in i + 1..boxes.len() {
+                    let (a, b) = (boxes[i], boxes[j]);
+                    if a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3] {
+                        boxes[i] = [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])];
+                        boxes.remove(j);
+                        merged = true;
+                        break 'outer;
+                    }
+                }
+            }
+        }
+        (boxes.iter().map(|b| Rect::new(b[0] as i32, b[1] as i32, (b[2] - b[0]).ceil() as i32, (b[3] - b[1]).ceil() as i32)).collect(), smallest)
+    }
+
+    fn detect(&mut self, frame: &Frame, prediction: Option<(f64, f64)>) -> Result<(Vec<TagDetection>, bool)> {
+        if self.cfg.roi {
+            if let Some((theta, x)) = prediction {
+                let (rois, smallest_px) = self.rois(theta, x);
+                if !rois.is_empty() {
+                    let decimate = if smallest_px >= self.cfg.roi_decimate_min_px { self.cfg.roi_decimate } else { 1.0 };
+                    self.detector.set_decimation(decimate.max(self.cfg.detector.decimate));
+                    let dets = self.detector.detect_rois(&frame.gray, &rois);
+                    self.detector.set_decimation(self.cfg.detector.decimate);
+                    let dets = filter_detections(dets?, &self.ids);
+                    // every rod tag predicted inside the image must be found
+                    let expected = self.rig.tags.len();
+                    if dets.iter().filter(|d| self.rig.tags.iter().any(|t| t.id == d.id)).count() == expected {
+                        return Ok((dets, false));
+                    }
+                }
+            }
+        }
+        self.full_frame_count += 1;
+        let dets = self.detector.detect(&frame.gray, None)?;
+        Ok((filter_detections(dets, &self.ids), true))
+    }
+
+    /// Processes one frame. Returns the estimates now final: the frame
+    /// itself in causal mode, the frame `smoother_lag` back otherwise.
+    pub fn process(&mut self, frame: &Frame) -> Result<Vec<StateEstimate>> {
+        if frame.gray.cols() as u32 != self.cam.width || frame.gray.rows() as u32 != self.cam.height {
+            return Err(crate::error::VisionError::BadRig(format!(
+                "frame {} is {}x{} but the rig's camera is {}x{}",
+                frame.index,
+                frame.gray.cols(),
+                frame.gray.rows(),
+                self.cam.width,
+                self.cam.height
+            )));
+        }
+        let t = frame.t_s;
+        // a frame older than the filter is out of order: no update, no prediction
+        let in_order = self.theta.time().is_none_or(|t0| t >= t0);
+        let prediction = if in_order && t - self.last_measurement_s <= self.cfg.max_coast_s { self.predict(t).map(|p| (p.0, p.2)) } else { None };
+        let (dets, full_frame) = self.detect(frame, prediction)?;
+        let measured = fit(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit);
+        let steps = if in_order {
+            let pt = self.theta.predict_to(t);
+            let px = self.x.predict_to(t);
+            self.theta_causal.predict_to(t);
+            self.x_causal.predict_to(t);
+            if let Ok(m) = &measured {
+                let (rt, rx) = (m.covariance[(0, 0)], m.covariance[(1, 1)].max(1e-12));
+                self.theta.update(m.theta_rad, rt, t);
+                self.x.update(m.x_m, rx, t);
+                self.theta_causal.update(m.theta_rad, rt, t);
+                self.x_causal.update(m.x_m, rx, t);
+                self.last_measurement_s = t;
+            }
+            match (pt, px) {
+                (Some(a), Some(b)) => Some((self.theta.snapshot(&a), self.x.snapshot(&b))),
+                // the frame that initialised the filters starts the smoother's chain
+                _ => self.theta.initial_step().zip(self.x.initial_step()),
+            }
+        } else {
+            None
+        };
+        let fresh = t - self.last_measurement_s <= self.cfg.max_coast_s && self.theta.initialised();
+        // live mode reports the causal filter; the smoother refines the other
+        let (f_theta, f_x) = if self.cfg.smoother_lag == 0 { (&self.theta_causal, &self.x_causal) } else { (&self.theta, &self.x) };
+        let (th, mut w) = f_theta.state();
+        let (x, mut v) = f_x.state();
+        let (cth, mut cw) = self.theta_causal.state();
+        let nan = f64::NAN;
+        // one measurement gives no velocity: say so rather than report 0
+        if self.theta.updates() < 2 {
+            w = nan;
+            v = nan;
+            cw = nan;
+        }
+        let valid = measured.is_ok() && in_order;
+        let est = StateEstimate {
+            frame: frame.index,
+            t_s: t,
+            theta_rad: if fresh { th } else { nan },
+            omega_rad_s: if fresh { w } else { nan },
+            x_m: if fresh { x } else { nan },
+            v_m_s: if fresh { v } else { nan },
+            valid,
+            measurement: measured.ok(),
+            detections: dets,
+            full_frame,
+            causal: (if fresh { cth } else { nan }, if fresh { cw } else { nan }),
+        };
+        if self.cfg.smoother_lag == 0 {
+            return Ok(vec![est]);
+        }
+        self.window.push_back(Pending { est, steps });
+        let mut out = Vec::new();
+        if self.window.len() > self.cfg.smoother_lag {
+            out.push(self.smoothed_front());
+        }
+        Ok(out)
+    }
+
+    /// Smooths the window and pops its oldest estimate.
+    fn smoothed_front(&mut self) -> StateEstimate {
+        // the run of consecutive steps at the front (a gap breaks the chain)
+        let ts: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.0)).collect();
+        let xs: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.1)).collect();
+        let Some(mut front) = self.window.pop_front().map(|p| p.est) else {
+            return StateEstimate { frame: 0, t_s: f64::NAN, theta_rad: f64::NAN, omega_rad_s: f64::NAN, x_m: f64::NAN, v_m_s: f64::NAN, valid: false, measurement: None, detections: vec![], full_frame: false, causal: (f64::NAN, f64::NAN) };
+        };
+        if ts.len() >= 2 && front.theta_rad.is_finite() {
+            let (th, w) = rts(&ts)[0];
+            let (x, v) = rts(&xs)[0];
+            front.theta_rad = th;
+            front.omega_rad_s = w;
+            front.x_m = x;
+            front.v_m_s = v;
+        }
+        front
+    }
+
+    /// At the end of the input: the estimates still in the smoother window.
+    pub fn flush(&mut self) -> Vec<StateEstimate> {
+        let mut out = Vec::new();
+        while !self.window.is_empty() {
+            out.push(self.smoothed_front());
+        }
+        out
+    }
+}
