@@ -10,6 +10,14 @@ mod progress;
 use clap::Parser;
 
 fn main() {
+    // FFmpeg and OpenCV print their own multi-line complaints about bad
+    // input; our errors already say what failed, in one line. A user who
+    // wants them can set these variables.
+    for (k, v) in [("OPENCV_FFMPEG_LOGLEVEL", "-8"), ("OPENCV_LOG_LEVEL", "ERROR")] {
+        if std::env::var_os(k).is_none() {
+            std::env::set_var(k, v);
+        }
+    }
     let cli = match cli::Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

@@ -13,6 +13,12 @@ use crate::error::{Result, VisionError};
 /// (pixel centres at integers): measured +0.499/+0.503 px on rendered frames.
 pub const APRILTAG_PIXEL_OFFSET: f64 = 0.5;
 
+/// OpenCV's CORNER_REFINE_APRILTAG runs the AprilTag library's quad code and
+/// inherits its half-pixel convention: measured against our AprilTag
+/// corners on rendered frames, aruco's are +0.51/+0.32 px off before this
+/// correction.
+pub const ARUCO_APRILTAG_REFINE_OFFSET: f64 = 0.5;
+
 /// One detected tag.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TagDetection {
@@ -222,7 +228,7 @@ impl Detector {
             // TL, TR, BR, BL are the upright tag's BR, BL, TL, TR
             let p = |k: usize| -> Result<Point2<f64>> {
                 let q = c.get(k)?;
-                Ok(Point2::new(q.x as f64 + ox, q.y as f64 + oy))
+                Ok(Point2::new(q.x as f64 - ARUCO_APRILTAG_REFINE_OFFSET + ox, q.y as f64 - ARUCO_APRILTAG_REFINE_OFFSET + oy))
             };
             out.push(TagDetection { id: id as u32, corners_px: [p(1)?, p(0)?, p(3)?, p(2)?], margin: 0.0 });
         }
