@@ -233,6 +233,9 @@ pub enum DatasetCommand {
         /// Override the preset's motion: random, chirp, steps, balance, freefall.
         #[arg(long)]
         motion: Option<String>,
+        /// Override the preset's frame rate, Hz.
+        #[arg(long)]
+        fps: Option<f64>,
         /// Output .mcap file.
         #[arg(short, long, value_name = "OUT.mcap")]
         output: PathBuf,

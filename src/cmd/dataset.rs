@@ -14,10 +14,16 @@ use crate::io::{csv_f64, write_output};
 
 pub fn run(c: &DatasetCommand) -> Result<()> {
     match c {
-        DatasetCommand::Generate { preset, seed, frames, motion, output } => {
+        DatasetCommand::Generate { preset, seed, frames, motion, fps, output } => {
             let mut p = Preset::by_name(preset)?;
             if let Some(m) = motion {
                 p.motion = Motion::by_name(m)?;
+            }
+            if let Some(f) = fps {
+                if !(*f > 0.0 && f.is_finite()) || 1.0 / f < p.effects.exposure_s {
+                    bail!("--fps {f} must be positive and leave room for the {} ms exposure", p.effects.exposure_s * 1e3);
+                }
+                p.fps = *f;
             }
             if *frames == 0 {
                 bail!("--frames must be at least 1");

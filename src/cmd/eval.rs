@@ -138,6 +138,16 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
             w_fd.push((w - truths[k].state.omega_rad_s).to_degrees());
         }
     }
+    // causal lag: the time shift τ that best explains causal − truth ≈ −τ·ω
+    let (mut num, mut den) = (0.0, 0.0);
+    for (e, t) in ests.iter().zip(&truths) {
+        if e.valid && e.causal.0.is_finite() {
+            num += (e.causal.0 - t.state.theta_rad) * t.state.omega_rad_s;
+            den += t.state.omega_rad_s * t.state.omega_rad_s;
+        }
+    }
+    let lag_ms = if den > 0.0 { -num / den * 1e3 } else { f64::NAN };
+    let frame_ms = if truths.len() > 1 { (truths[truths.len() - 1].t_s - truths[0].t_s) / (truths.len() - 1) as f64 * 1e3 } else { f64::NAN };
     let one = |v: &[f64]| stats(v, 1.0);
     let to_json = |s: ErrorStats| json!({"n": s.n, "rms": json_f64(s.rms), "p99": json_f64(s.p99), "max": json_f64(s.max), "over_1deg": s.over_1});
     let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("dataset").to_string();
@@ -152,6 +162,8 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         "theta_deg": {"smoothed": to_json(one(&th_s)), "causal": to_json(one(&th_c)), "raw_fit": to_json(one(&th_raw))},
         "omega_deg_s": {"smoothed_rms": json_f64(one(&w_s).rms), "causal_rms": json_f64(one(&w_c).rms), "finite_difference_rms": json_f64(one(&w_fd).rms)},
         "x_mm_rms": json_f64(one(&x_e).rms),
+        "causal_lag_ms": json_f64(lag_ms),
+        "frame_interval_ms": json_f64(frame_ms),
         "latency_ms": {"p50": json_f64(percentile(&latency, 0.5)), "p99": json_f64(percentile(&latency, 0.99))},
         "full_frame_searches": tracker.full_frame_searches(),
         "angle_sensor_deg": to_json(one(&sens)),
@@ -175,12 +187,12 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         return Ok(());
     }
     let f = |v: &Value, d: usize| v.as_f64().map_or("—".into(), |x| format!("{x:.d$}"));
-    println!("| dataset | detection | θ RMS (°) | θ p99 (°) | θ max (°) | > 1° | causal θ RMS (°) | ω RMS smoothed / causal / finite diff. (°/s) | x RMS (mm) | latency p50 / p99 (ms) | angle sensor θ RMS / max (°), > 1° | valid on hidden frames |");
+    println!("| dataset | detection | θ RMS (°) | θ p99 (°) | θ max (°) | > 1° | causal θ RMS (°), lag (ms) | ω RMS smoothed / causal / finite diff. (°/s) | x RMS (mm) | latency p50 / p99 (ms) | angle sensor θ RMS / max (°), > 1° | valid on hidden frames |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         let v = &r.report;
         println!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} | {} / {} | {} / {}, {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {}, {} | {} / {} / {} | {} | {} / {} | {} / {}, {} | {} |",
             r.name,
             v["detection_rate"].as_f64().map_or("—".into(), |d| format!("{:.2} %", 100.0 * d)),
             f(&v["theta_deg"]["smoothed"]["rms"], 4),
@@ -188,6 +200,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             f(&v["theta_deg"]["smoothed"]["max"], 4),
             v["theta_deg"]["smoothed"]["over_1deg"],
             f(&v["theta_deg"]["causal"]["rms"], 4),
+            f(&v["causal_lag_ms"], 2),
             f(&v["omega_deg_s"]["smoothed_rms"], 2),
             f(&v["omega_deg_s"]["causal_rms"], 2),
             f(&v["omega_deg_s"]["finite_difference_rms"], 2),
