@@ -27,11 +27,7 @@ build: deps
 	$(CARGO) build --release --locked
 
 run: build
-	@mkdir -p out
-	$(PENDULUM) sim --preset paper --controller fuzzy-pid --sensor angle-sensor --duration 20 \
-	  --theta0 0.0873 --disturbance impulse:0.5@7 --disturbance impulse:-0.5@14 \
-	  --json out/summary.json --mcap out/run.mcap --plot out/run.svg --csv out/run.csv
-	@echo "wrote out/summary.json out/run.mcap out/run.svg out/run.csv"
+	$(PENDULUM) demo --out out
 
 # Release: the build `make run` already made is reused, and the renderer and
 # detector tests run several times faster than in debug.

@@ -21,6 +21,14 @@ pub enum Command {
     Model(ModelArgs),
     /// Simulate the cart-pole, open or closed loop.
     Sim(SimArgs),
+    /// The main job: the vision-in-the-loop fuzzy-PID run on the paper cart-pole, written to out/.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+    /// Camera fps against latency for each controller, with the vision sensor in the loop.
+    Sweep(SweepArgs),
     /// Compare PD, PID, fuzzy and fuzzy-PID on the same runs (a Markdown table).
     Compare(CompareArgs),
     /// Track the pendulum in a video, image sequence or MCAP recording.
@@ -136,6 +144,8 @@ pub enum SensorKind {
     Ideal,
     /// HiTechnic NXT angle sensor: 1° steps, offset, its own sample rate.
     AngleSensor,
+    /// The camera: rendered frames, tracked causally, latency-compensated.
+    Vision,
 }
 
 impl SensorKind {
@@ -143,6 +153,7 @@ impl SensorKind {
         match self {
             SensorKind::Ideal => "ideal",
             SensorKind::AngleSensor => "angle-sensor",
+            SensorKind::Vision => "vision",
         }
     }
 }
@@ -172,6 +183,22 @@ pub struct SimArgs {
     /// Physics (RK4) step, s.
     #[arg(long, default_value_t = 1e-3)]
     pub dt: f64,
+    /// Camera frame rate for --sensor vision, Hz.
+    #[arg(long, default_value_t = 60.0)]
+    pub camera_fps: f64,
+    /// Camera exposure, ms.
+    #[arg(long, default_value_t = 2.0)]
+    pub exposure_ms: f64,
+    /// Camera readout and transfer after the exposure, ms (the loop's latency
+    /// is half the exposure plus this).
+    #[arg(long, default_value_t = 8.0)]
+    pub transfer_ms: f64,
+    /// Fraction of camera frames dropped, 0..1.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_rate: f64,
+    /// Seed of the camera's noise and drops.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
     /// Angle-sensor mounting offset, degrees.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub sensor_offset_deg: f64,
@@ -354,4 +381,20 @@ pub struct EvalArgs {
     pub plot: Option<PathBuf>,
     #[command(flatten)]
     pub tracker: TrackerArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Camera frame rates, Hz.
+    #[arg(long, value_delimiter = ',', default_value = "30,60,120,240")]
+    pub fps: Vec<f64>,
+    /// Extra latencies (transfer after the exposure), ms.
+    #[arg(long, value_delimiter = ',', default_value = "0,20,40,60")]
+    pub latency_ms: Vec<f64>,
+    /// Length of each run, s.
+    #[arg(long, default_value_t = 8.0)]
+    pub duration: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }

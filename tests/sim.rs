@@ -144,3 +144,21 @@ fn compare_reproduces_pd_beating_pid_on_the_paper_preset() {
     assert!(settle(0) < settle(1), "PD settles faster than PID, as in the paper");
     assert!(fails(&["compare", "--theta0", "0"]).contains("theta0"));
 }
+
+#[test]
+fn vision_in_the_loop_balances_and_records_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    ok(&["sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--duration", "3", "--json", &p("s.json"), "--mcap", &p("r.mcap")]);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("s.json")).unwrap()).unwrap();
+    assert_eq!(v["sensor"], "vision");
+    assert_eq!(v["balanced"], true);
+    assert_eq!(v["frames"], 180, "60 fps for 3 s");
+    assert!(v["frames_valid"].as_u64().unwrap() >= 178);
+    // the latency-compensated camera estimate is far better than 1° quantisation
+    assert!(v["estimate_rms_deg"].as_f64().unwrap() < 0.15, "{}", v["estimate_rms_deg"]);
+    let msgs = mcap_messages(std::path::Path::new(&p("r.mcap")));
+    let images = msgs.iter().filter(|m| m.0 == "/camera/image").count();
+    assert!(images >= 178, "{images} camera frames recorded");
+    assert!(msgs.iter().any(|m| m.0 == "/camera/image" && m.1 == "foxglove.CompressedImage"));
+}

@@ -143,7 +143,8 @@ pub struct RunSummary {
     pub response: StepInfo,
     /// Mean of θ over the last second, degrees: the steady-state error.
     pub steady_state_error_deg: f64,
-    /// RMS of (measured − true) θ, degrees; NaN for an open-loop run.
+    /// RMS of (measured − true) θ over ticks with a measurement, degrees;
+    /// NaN for an open-loop run.
     pub measurement_rms_deg: f64,
 }
 
@@ -183,7 +184,7 @@ pub fn summarize(
     };
     let last_second = window(duration_s - 1.0, f64::INFINITY);
     let tail = &th[last_second.0..last_second.1];
-    let errs: Vec<f64> = samples.iter().filter_map(|s| s.measurement.map(|m| m.theta_rad - s.state.theta_rad)).collect();
+    let errs: Vec<f64> = samples.iter().filter_map(|s| s.measurement.map(|m| m.theta_rad - s.state.theta_rad)).filter(|e| e.is_finite()).collect();
     RunSummary {
         duration_s,
         balanced,

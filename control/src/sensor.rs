@@ -5,11 +5,14 @@ use crate::error::{ControlError, Result};
 use crate::plant::State;
 
 /// Produces the controller's view of the plant at a control tick.
-pub trait Sensor: Send {
+pub trait Sensor {
     /// Short name (`ideal`, `angle-sensor`, `vision`).
     fn name(&self) -> &str;
     /// The measurement available at `t_s` when the true state is `state`.
     fn measure(&mut self, t_s: f64, state: &State) -> Measurement;
+    /// Sees the true state at every physics step (a camera integrates its
+    /// exposure from these). The default ignores it.
+    fn observe(&mut self, _t_s: f64, _state: &State) {}
 }
 
 /// Perfect, instantaneous θ, ω, x and v.

@@ -162,6 +162,9 @@ pub fn simulate<S: Sensor + ?Sized, C: Controller + ?Sized>(
     let control_dt = dt * substeps as f64;
     let ticks = (cfg.duration_s / control_dt).round() as usize;
     let mut state = cfg.initial;
+    if let Some((sensor, _)) = loop_.as_mut() {
+        sensor.observe(0.0, &state);
+    }
     for k in 0..ticks {
         let t = k as f64 * control_dt;
         let (measurement, command) = match loop_.as_mut() {
@@ -177,6 +180,9 @@ pub fn simulate<S: Sensor + ?Sized, C: Controller + ?Sized>(
             let ts = t + j as f64 * dt;
             let disturbance: f64 = cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum();
             state = plant.rk4_step(&state, command.force_n + disturbance, dt);
+            if let Some((sensor, _)) = loop_.as_mut() {
+                sensor.observe(ts + dt, &state);
+            }
         }
     }
     Ok(state)

@@ -29,6 +29,7 @@ pub mod recording;
 pub mod rng;
 pub mod sensors;
 pub mod trajectory;
+pub mod vision_loop;
 
 pub use error::{DatasetError, Result};
 pub mod render;

@@ -25,7 +25,8 @@ fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f
         impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
     let cfg = SimConfig { duration_s: a.duration, initial: State::at_angle(theta0), disturbances: disturbances.clone(), ..SimConfig::default() };
     let mut controller = build_controller(kind, Some(PositionLoop::default()), None)?.expect("a controller");
-    let mut sensor = build_sensor(a.sensor, 0.0)?;
+    let camera = super::sim::CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms: 8.0, drop_rate: 0.0, seed: 0, record: false };
+    let mut sensor = build_sensor(a.sensor, 0.0, &camera)?;
     let mut samples = Vec::new();
     simulate(&plant, &cfg, Some((sensor.as_mut(), controller.as_mut())), &mut samples)?;
     let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);

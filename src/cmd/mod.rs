@@ -7,6 +7,7 @@ mod track;
 mod fuzzy;
 mod model;
 mod sim;
+mod sweep;
 
 use anyhow::Result;
 
@@ -18,6 +19,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sim(a) => sim::run(&a),
         Command::Fuzzy(c) => fuzzy::run(&c),
         Command::Compare(a) => compare::run(&a),
+        Command::Demo { out } => sweep::demo(&out),
+        Command::Sweep(a) => sweep::run(&a),
         Command::Dataset(c) => dataset::run(&c),
         Command::Track(a) => track::run(&a),
         Command::Eval(a) => eval::run(&a),

@@ -7,6 +7,8 @@ use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::plant::{Plant, State};
 use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, IdealSensor, Sensor};
 use pendulum_control::sim::{simulate, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_datasets::effects::ImageEffects;
+use pendulum_datasets::vision_loop::{loop_rig, CameraTiming, VisionSensor};
 use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ESTIMATE, TRUTH};
 use serde_json::{json, Value};
 
@@ -49,10 +51,28 @@ pub fn build_controller(kind: ControllerKind, position: Option<PositionLoop>, en
     })
 }
 
-pub fn build_sensor(kind: SensorKind, offset_deg: f64) -> Result<Box<dyn Sensor>> {
+/// Camera settings of a vision run.
+#[derive(Debug, Clone)]
+pub struct CameraArgs {
+    pub fps: f64,
+    pub exposure_ms: f64,
+    pub transfer_ms: f64,
+    pub drop_rate: f64,
+    pub seed: u64,
+    pub record: bool,
+}
+
+pub fn vision_sensor(c: &CameraArgs) -> Result<VisionSensor> {
+    let effects = ImageEffects { exposure_s: c.exposure_ms * 1e-3, ..ImageEffects::default() };
+    let timing = CameraTiming { fps: c.fps, transfer_s: c.transfer_ms * 1e-3, drop_rate: c.drop_rate, ..CameraTiming::default() };
+    Ok(VisionSensor::new(&loop_rig(), effects, timing, c.seed, c.record)?)
+}
+
+pub fn build_sensor(kind: SensorKind, offset_deg: f64, camera: &CameraArgs) -> Result<Box<dyn Sensor>> {
     Ok(match kind {
         SensorKind::Ideal => Box::new(IdealSensor),
         SensorKind::AngleSensor => Box::new(AngleSensor::new(AngleSensorConfig { offset_deg, ..AngleSensorConfig::default() })?),
+        SensorKind::Vision => Box::new(vision_sensor(camera)?),
     })
 }
 
@@ -79,16 +99,32 @@ pub fn run(a: &SimArgs) -> Result<()> {
     }
     let position = (!a.no_position_loop).then(PositionLoop::default);
     let mut controller = build_controller(a.controller, position, a.engine.as_deref())?;
-    let mut sensor = build_sensor(a.sensor, a.sensor_offset_deg)?;
+    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some() };
     let mut samples: Vec<Sample> = Vec::with_capacity((a.duration * a.rate) as usize + 1);
-    let looped = controller.as_mut().map(|c| (sensor.as_mut(), c.as_mut()));
-    simulate(&plant, &cfg, looped, &mut samples)?;
+    let mut vision = None;
+    if a.sensor == SensorKind::Vision && controller.is_some() {
+        let mut v = vision_sensor(&camera)?;
+        let bar = crate::progress::bar(0, "simulating with the camera in the loop");
+        simulate(&plant, &cfg, controller.as_mut().map(|c| (&mut v, c.as_mut())), &mut samples)?;
+        bar.finish_and_clear();
+        vision = Some(v);
+    } else {
+        let mut sensor = build_sensor(a.sensor, a.sensor_offset_deg, &camera)?;
+        let looped = controller.as_mut().map(|c| (sensor.as_mut(), c.as_mut()));
+        simulate(&plant, &cfg, looped, &mut samples)?;
+    }
 
     let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let times: Vec<f64> = disturbances.iter().map(|d| d.at_s).collect();
     let summary = summarize(&samples, a.theta0, &times, track, &StepInfoConfig::default());
     let sensor_name = if a.controller == ControllerKind::None { "none" } else { a.sensor.name() };
-    let report = summary_json(&preset, a, sensor_name, &summary, &samples);
+    let mut report = summary_json(&preset, a, sensor_name, &summary, &samples);
+    if let Some(v) = &vision {
+        report["frames"] = json!(v.stats().frames);
+        report["frames_valid"] = json!(v.stats().frames_valid);
+        report["camera_fps"] = json!(a.camera_fps);
+        report["camera_latency_ms"] = json!(v.latency_s() * 1e3);
+    }
 
     if let Some(path) = &a.csv {
         write_output(path, trajectory_csv(&samples).as_bytes())?;
@@ -97,7 +133,9 @@ pub fn run(a: &SimArgs) -> Result<()> {
         write_output(path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())?;
     }
     if let Some(path) = &a.mcap {
-        write_mcap(path, &samples, a.sensor).with_context(|| format!("cannot write {}", path.display()))?;
+        let images = vision.as_ref().map(|v| v.recorded.as_slice()).unwrap_or(&[]);
+        let latency_ms = vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
+        write_mcap(path, &samples, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &a.plot {
         let title = format!("{} · {} · {}", preset, a.controller.name(), sensor_name);
@@ -168,17 +206,24 @@ pub fn trajectory_csv(samples: &[Sample]) -> String {
     out
 }
 
-fn write_mcap(path: &std::path::Path, samples: &[Sample], sensor: SensorKind) -> Result<()> {
+fn write_mcap(path: &std::path::Path, samples: &[Sample], sensor: SensorKind, images: &[(f64, Vec<u8>)], latency_ms: f64) -> Result<()> {
     let mut rec = Recorder::create(path)?;
+    let mut images = images.iter().peekable();
     for s in samples {
         let ns = seconds_to_ns(s.t_s);
+        while let Some((t, jpeg)) = images.next_if(|(t, _)| *t <= s.t_s) {
+            let tns = seconds_to_ns(*t);
+            let ts = foxglove::messages::Timestamp::new((tns / 1_000_000_000) as u32, (tns % 1_000_000_000) as u32);
+            let msg = foxglove::messages::CompressedImage { timestamp: Some(ts), frame_id: "camera".into(), data: jpeg.clone().into(), format: "jpeg".into() };
+            rec.write_foxglove("/camera/image", tns, &msg)?;
+        }
         let st = s.state;
         rec.write_json(&TRUTH, ns, &json!({"t": s.t_s, "theta": st.theta_rad, "omega": st.omega_rad_s, "x": st.x_m, "v": st.v_m_s}))?;
         if let Some(m) = s.measurement {
             if sensor == SensorKind::AngleSensor {
                 rec.write_json(&ANGLE_SENSOR, ns, &json!({"t": m.t_s, "theta": m.theta_rad}))?;
             }
-            let est = json!({"t": m.t_s, "theta": m.theta_rad, "omega": m.omega_rad_s, "x": m.x_m, "valid": true, "latency_ms": 0.0});
+            let est = json!({"t": m.t_s, "theta": json_f64(m.theta_rad), "omega": m.omega_rad_s, "x": m.x_m, "valid": m.theta_rad.is_finite(), "latency_ms": latency_ms});
             rec.write_json(&ESTIMATE, ns, &est)?;
             let mut cmd = json!({"t": s.t_s, "force": s.command.force_n});
             if let Some(g) = s.command.gains {

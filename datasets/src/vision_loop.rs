@@ -1,0 +1,204 @@
+//! The camera in the simulated loop: a [`Sensor`] that renders what the
+//! camera sees of the simulated state (exposure blur from the physics
+//! steps), delivers each frame after the camera's latency, tracks it with
+//! the causal tracker, and hands the controller the state predicted to
+//! "now" (latency compensation).
+
+use std::collections::VecDeque;
+
+use opencv::prelude::*;
+use pendulum_control::controller::Measurement;
+use pendulum_control::plant::State;
+use pendulum_control::sensor::Sensor;
+use pendulum_vision::rig::Rig;
+use pendulum_vision::source::Frame;
+use pendulum_vision::tracker::{Tracker, TrackerConfig};
+
+use crate::effects::ImageEffects;
+use crate::error::{DatasetError, Result};
+use crate::render::{RenderConfig, Renderer, SceneState, Shutter};
+use crate::rng::Rng;
+
+/// The camera's timing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraTiming {
+    /// Frame rate, Hz. Default 60.
+    pub fps: f64,
+    /// Readout plus transfer after the exposure ends, s: the frame reaches
+    /// the tracker this long after its exposure ends. Default 0.008.
+    pub transfer_s: f64,
+    /// Fraction of frames lost in transfer, 0..1 (seeded). Default 0.
+    pub drop_rate: f64,
+    /// Render every camera frame at this many blur sub-frames across the
+    /// exposure (from the 1 ms physics states). Default 4.
+    pub blur_subframes: usize,
+}
+
+impl Default for CameraTiming {
+    fn default() -> Self {
+        Self { fps: 60.0, transfer_s: 0.008, drop_rate: 0.0, blur_subframes: 4 }
+    }
+}
+
+/// A rendered frame waiting for its delivery time.
+struct InFlight {
+    ready_s: f64,
+    frame: Frame,
+    jpeg: Option<Vec<u8>>,
+}
+
+/// Per-run statistics of the camera.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VisionStats {
+    /// Frames exposed.
+    pub frames: usize,
+    /// Frames delivered (not dropped).
+    pub delivered: usize,
+    /// Delivered frames that produced a measurement.
+    pub frames_valid: usize,
+}
+
+/// The camera-and-tracker sensor.
+pub struct VisionSensor {
+    renderer: Renderer,
+    effects: ImageEffects,
+    timing: CameraTiming,
+    tracker: Tracker,
+    history: VecDeque<(f64, State)>,
+    next_frame: usize,
+    in_flight: VecDeque<InFlight>,
+    rng: Rng,
+    stats: VisionStats,
+    /// Delivered frames as JPEG (for the recording), with their times.
+    pub recorded: Vec<(f64, Vec<u8>)>,
+    record_jpeg: bool,
+}
+
+impl std::fmt::Debug for VisionSensor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VisionSensor").field("timing", &self.timing).field("stats", &self.stats).finish()
+    }
+}
+
+impl VisionSensor {
+    /// A camera of `rig` with these effects and timing, tracked causally.
+    pub fn new(rig: &Rig, effects: ImageEffects, timing: CameraTiming, seed: u64, record_jpeg: bool) -> Result<Self> {
+        effects.validate()?;
+        if !(timing.fps > 0.0 && 1.0 / timing.fps >= effects.exposure_s && timing.transfer_s >= 0.0 && (0.0..1.0).contains(&timing.drop_rate) && timing.blur_subframes >= 1) {
+            return Err(DatasetError::Invalid(format!("invalid camera timing {timing:?} for a {} ms exposure", effects.exposure_s * 1e3)));
+        }
+        let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        Ok(Self {
+            renderer: Renderer::new(rig, RenderConfig::default())?,
+            effects,
+            timing,
+            tracker,
+            history: VecDeque::new(),
+            next_frame: 0,
+            in_flight: VecDeque::new(),
+            rng: Rng::new(seed, 0xca3),
+            stats: VisionStats::default(),
+            recorded: Vec::new(),
+            record_jpeg,
+        })
+    }
+
+    /// Counts so far.
+    pub fn stats(&self) -> &VisionStats {
+        &self.stats
+    }
+
+    /// Latency from mid-exposure to delivery, s.
+    pub fn latency_s(&self) -> f64 {
+        0.5 * self.effects.exposure_s + self.timing.transfer_s
+    }
+
+    fn state_at(&self, t: f64) -> State {
+        // linear interpolation between the two physics states around t
+        let k = self.history.partition_point(|(ts, _)| *ts < t);
+        match (k.checked_sub(1).and_then(|i| self.history.get(i)), self.history.get(k)) {
+            (Some(a), Some(b)) if b.0 > a.0 => {
+                let u = (t - a.0) / (b.0 - a.0);
+                let l = |p: f64, q: f64| p + (q - p) * u;
+                State { x_m: l(a.1.x_m, b.1.x_m), v_m_s: l(a.1.v_m_s, b.1.v_m_s), theta_rad: l(a.1.theta_rad, b.1.theta_rad), omega_rad_s: l(a.1.omega_rad_s, b.1.omega_rad_s) }
+            }
+            (_, Some(b)) => b.1,
+            (Some(a), None) => a.1,
+            (None, None) => State::default(),
+        }
+    }
+
+    fn expose(&mut self, k: usize) {
+        let start = k as f64 / self.timing.fps;
+        let exp = self.effects.exposure_s;
+        let n = self.timing.blur_subframes;
+        let (w, h) = (self.renderer.width(), self.renderer.height());
+        let mut acc = vec![0.0f32; w * h];
+        let mut buf = Vec::new();
+        for i in 0..n {
+            let t = start + exp * (i as f64 + 0.5) / n as f64;
+            let s = self.state_at(t);
+            self.renderer.render_into(&mut buf, Shutter::Global(&SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }));
+            acc.iter_mut().zip(&buf).for_each(|(a, b)| *a += b / n as f32);
+        }
+        let px = self.effects.apply(&acc, w, h, &mut self.rng);
+        self.stats.frames += 1;
+        if self.timing.drop_rate > 0.0 && self.rng.uniform() < self.timing.drop_rate {
+            return;
+        }
+        let t_mid = start + 0.5 * exp;
+        let jpeg = if self.record_jpeg { crate::effects::encode(&px, w, h, ".jpg", 80).ok() } else { None };
+        let Ok(flat) = opencv::core::Mat::from_slice(&px) else { return };
+        let Ok(gray) = flat.reshape(1, h as i32).and_then(|m| m.try_clone()) else { return };
+        self.in_flight.push_back(InFlight { ready_s: start + exp + self.timing.transfer_s, frame: Frame { index: k, t_s: t_mid, gray }, jpeg });
+    }
+}
+
+impl Sensor for VisionSensor {
+    fn name(&self) -> &str {
+        "vision"
+    }
+
+    fn observe(&mut self, t_s: f64, state: &State) {
+        self.history.push_back((t_s, *state));
+        // expose every frame whose exposure has ended
+        loop {
+            let end = self.next_frame as f64 / self.timing.fps + self.effects.exposure_s;
+            if end > t_s {
+                break;
+            }
+            let k = self.next_frame;
+            self.expose(k);
+            self.next_frame += 1;
+        }
+        // keep a little more history than one exposure
+        let keep_from = self.next_frame as f64 / self.timing.fps - 0.05;
+        while self.history.len() > 2 && self.history[1].0 < keep_from {
+            self.history.pop_front();
+        }
+    }
+
+    fn measure(&mut self, t_s: f64, _state: &State) -> Measurement {
+        while self.in_flight.front().is_some_and(|f| f.ready_s <= t_s + 1e-9) {
+            let Some(f) = self.in_flight.pop_front() else { break };
+            self.stats.delivered += 1;
+            if let Ok(est) = self.tracker.process(&f.frame) {
+                if est.iter().any(|e| e.valid) {
+                    self.stats.frames_valid += 1;
+                }
+            }
+            if let Some(j) = f.jpeg {
+                self.recorded.push((f.frame.t_s, j));
+            }
+        }
+        match self.tracker.predict(t_s) {
+            Some((theta, omega, x, v)) if theta.is_finite() => Measurement { t_s, theta_rad: theta, omega_rad_s: omega.is_finite().then_some(omega), x_m: x.is_finite().then_some(x), v_m_s: v.is_finite().then_some(v) },
+            _ => Measurement { t_s, theta_rad: f64::NAN, omega_rad_s: None, x_m: None, v_m_s: None },
+        }
+    }
+}
+
+/// The rig of the closed-loop demo: the interfaces.md example rig.
+pub fn loop_rig() -> Rig {
+    crate::presets::Preset::by_name("clean").map(|p| p.rig).unwrap_or_else(|e| panic!("built-in preset: {e}"))
+}

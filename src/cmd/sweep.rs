@@ -1,0 +1,109 @@
+//! `pendulum sweep` and `pendulum demo`: the camera in the loop.
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use pendulum_control::controller::PositionLoop;
+use pendulum_control::metrics::{summarize, StepInfoConfig};
+use pendulum_control::plant::{Params, Plant, State};
+use pendulum_control::sim::{simulate, Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use serde_json::json;
+
+use super::sim::{build_controller, vision_sensor, CameraArgs};
+use crate::cli::{ControllerKind, PlantArgs, Preset, SensorKind, SimArgs, SweepArgs};
+
+const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
+
+/// The main job's settings: the `paper` cart-pole, fuzzy-PID, the camera in
+/// the loop at 60 fps with 2 ms exposure and 8 ms transfer, 20 s from 5°,
+/// with ±0.5 N·s impulses at 7 s and 14 s.
+pub fn demo_args(out: &Path) -> SimArgs {
+    SimArgs {
+        plant: PlantArgs { preset: Preset::Paper, params: None },
+        controller: ControllerKind::FuzzyPid,
+        sensor: SensorKind::Vision,
+        duration: 20.0,
+        theta0: 0.0873,
+        disturbance: vec!["impulse:0.5@7".into(), "impulse:-0.5@14".into()],
+        rate: 100.0,
+        dt: 1e-3,
+        camera_fps: 60.0,
+        exposure_ms: 2.0,
+        transfer_ms: 8.0,
+        drop_rate: 0.0,
+        seed: 0,
+        sensor_offset_deg: 0.0,
+        engine: None,
+        no_position_loop: false,
+        csv: Some(out.join("run.csv")),
+        json: Some(out.join("summary.json")),
+        mcap: Some(out.join("run.mcap")),
+        plot: Some(out.join("run.svg")),
+    }
+}
+
+pub fn demo(out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.display()))?;
+    super::sim::run(&demo_args(out))?;
+    println!("wrote {0}/run.mcap (open it in Foxglove), {0}/run.svg, {0}/summary.json, {0}/run.csv", out.display());
+    Ok(())
+}
+
+pub fn run(a: &SweepArgs) -> Result<()> {
+    if a.fps.iter().any(|f| !(*f > 0.0)) || a.latency_ms.iter().any(|l| !(*l >= 0.0)) || !(a.duration > 0.0) {
+        bail!("--fps must be > 0, --latency-ms ≥ 0 and --duration > 0");
+    }
+    let plant = Plant::new(Params::paper())?;
+    let mut rows = Vec::new();
+    let total = (CONTROLLERS.len() * a.fps.len() * a.latency_ms.len()) as u64;
+    let bar = crate::progress::bar(total, "sweeping");
+    for kind in CONTROLLERS {
+        for &fps in &a.fps {
+            for &lat in &a.latency_ms {
+                // exposure: 2 ms, or the whole frame interval when shorter
+                let exposure_ms = (1000.0 / fps).min(2.0);
+                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, drop_rate: 0.0, seed: 0, record: false };
+                let mut sensor = vision_sensor(&cam)?;
+                let mut ctl = build_controller(kind, Some(PositionLoop::default()), None)?.expect("controller");
+                let cfg = SimConfig {
+                    duration_s: a.duration,
+                    initial: State::at_angle(0.0873),
+                    disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 0.5 * a.duration }],
+                    ..SimConfig::default()
+                };
+                let mut samples = Vec::new();
+                simulate(&plant, &cfg, Some((&mut sensor, ctl.as_mut())), &mut samples)?;
+                let s = summarize(&samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());
+                rows.push((kind, fps, lat, sensor.latency_s() * 1e3, s.balanced, s.theta_rms_deg));
+                bar.inc(1);
+            }
+        }
+    }
+    bar.finish_and_clear();
+    if a.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|r| json!({"controller": r.0.name(), "fps": r.1, "transfer_ms": r.2, "latency_ms": r.3, "balanced": r.4, "theta_rms_deg": crate::io::json_f64(r.5)}))
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!("θ RMS (°) with the camera in the loop; ✗ = fell or left the track. Latency = half the exposure + transfer.\n");
+    let mut header = String::from("| controller | fps |");
+    for l in &a.latency_ms {
+        header += &format!(" +{l} ms |");
+    }
+    println!("{header}");
+    println!("|---|---|{}", "---|".repeat(a.latency_ms.len()));
+    for kind in CONTROLLERS {
+        for &fps in &a.fps {
+            let mut line = format!("| {} | {fps} |", kind.name());
+            for &lat in &a.latency_ms {
+                let r = rows.iter().find(|r| r.0 == kind && r.1 == fps && r.2 == lat).expect("row");
+                line += &if r.4 { format!(" {:.3} |", r.5) } else { " ✗ |".to_string() };
+            }
+            println!("{line}");
+        }
+    }
+    Ok(())
+}
