@@ -35,6 +35,8 @@ pub enum Command {
     Track(TrackArgs),
     /// Measure the tracker against ground truth on datasets.
     Eval(EvalArgs),
+    /// Balance a real cart from a live camera (or a GStreamer pipeline).
+    Live(LiveArgs),
     /// Generate, export and preview synthetic datasets with ground truth.
     #[command(subcommand)]
     Dataset(DatasetCommand),
@@ -397,4 +399,47 @@ pub struct SweepArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct LiveArgs {
+    /// V4L2 device index or path, or a GStreamer pipeline (anything with `!`).
+    #[arg(long, value_name = "DEVICE_OR_PIPELINE")]
+    pub camera: String,
+    /// Rig file.
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: PathBuf,
+    /// sim, nxt:/dev/rfcomm0, ev3:[SYSFS_DIR] or serial:/dev/ttyUSB0.
+    #[arg(long, default_value = "sim")]
+    pub cart: String,
+    /// Balancing controller.
+    #[arg(long, value_enum, default_value = "fuzzy-pid")]
+    pub controller: ControllerKind,
+    /// Engine for a fuzzy controller (.fll or .fis).
+    #[arg(long, value_name = "ENGINE.fll")]
+    pub engine: Option<PathBuf>,
+    /// Record estimates, commands and the angle sensor to MCAP.
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
+    /// Write one row per processed frame: source_frame,t,theta,omega,x,valid,force,latency_ms.
+    #[arg(long, value_name = "OUT.csv")]
+    pub csv: Option<PathBuf>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Stop the motors beyond this |θ|, degrees.
+    #[arg(long, default_value_t = 30.0)]
+    pub theta_limit_deg: f64,
+    /// Stop the motors beyond this |x|, m.
+    #[arg(long, default_value_t = 0.4)]
+    pub track_limit_m: f64,
+    /// Stop the motors after this long without a valid estimate, ms.
+    #[arg(long, default_value_t = 250.0)]
+    pub watchdog_ms: f64,
+    /// Frame rate for timestamps when the camera reports none.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Serve the live scene to the Foxglove app on ws://127.0.0.1:8765.
+    #[arg(long)]
+    pub view: bool,
 }

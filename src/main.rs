@@ -1,6 +1,7 @@
 //! `pendulum`: a camera as the angle sensor of an inverted pendulum on a cart,
 //! balanced by fuzzy and PID controllers. See README.md for every verb.
 
+mod carts;
 mod cli;
 mod cmd;
 mod io;
@@ -17,6 +18,11 @@ fn main() {
         if std::env::var_os(k).is_none() {
             std::env::set_var(k, v);
         }
+    }
+    // OpenCV reads OPENCV_LOG_LEVEL when the library loads, before main:
+    // set the level directly too
+    if std::env::var_os("OPENCV_LOG_LEVEL").is_none_or(|v| v == "ERROR") {
+        let _ = opencv::core::set_log_level(opencv::core::LogLevel::LOG_LEVEL_ERROR);
     }
     let cli = match cli::Cli::try_parse() {
         Ok(c) => c,

@@ -41,6 +41,9 @@ pub enum ControlError {
         /// What is wrong there.
         message: String,
     },
+    /// A cart did not answer as its protocol says.
+    #[error("cart: {0}")]
+    Cart(String),
     /// A fuzzy engine is structurally invalid or was fed wrong inputs.
     #[error("fuzzy engine: {0}")]
     Fuzzy(String),

@@ -34,6 +34,7 @@
 //!   direct-acting: F = Kp·θ + Kd·ω + ….
 #![deny(missing_docs)]
 
+pub mod cart;
 pub mod controller;
 pub mod error;
 pub mod fuzzy;

@@ -3,6 +3,7 @@
 mod compare;
 mod dataset;
 mod eval;
+mod live;
 mod track;
 mod fuzzy;
 mod model;
@@ -23,6 +24,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sweep(a) => sweep::run(&a),
         Command::Dataset(c) => dataset::run(&c),
         Command::Track(a) => track::run(&a),
+        Command::Live(a) => live::run(&a),
         Command::Eval(a) => eval::run(&a),
     }
 }

@@ -1,0 +1,216 @@
+//! End-to-end: `pendulum live` fed by a real-time GStreamer pipeline of
+//! rendered frames, driving the `serial:` protocol against a simulated
+//! board on a pseudo-terminal, and every safety stop.
+mod common;
+use common::*;
+use std::io::{BufRead, BufReader, Write};
+use std::os::fd::FromRawFd;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+
+/// A pseudo-terminal pair: the master side for the fake board, the slave's path for the driver.
+fn pty() -> (std::fs::File, String, std::fs::File) {
+    let (mut master, mut slave) = (0, 0);
+    let rc = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
+    assert_eq!(rc, 0, "openpty");
+    let name = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(slave)) }.to_string_lossy().to_string();
+    unsafe { (std::fs::File::from_raw_fd(master), name, std::fs::File::from_raw_fd(slave)) }
+}
+
+fn crc8(data: &[u8]) -> u8 {
+    let mut crc = 0u8;
+    for &b in data {
+        crc ^= b;
+        for _ in 0..8 {
+            crc = if crc & 0x80 != 0 { (crc << 1) ^ 0x07 } else { crc << 1 };
+        }
+    }
+    crc
+}
+
+/// A board speaking the documented line protocol; records every body it receives.
+fn fake_board(master: std::fs::File, answer: bool) -> Arc<Mutex<Vec<String>>> {
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let l = log.clone();
+    std::thread::spawn(move || {
+        let mut w = master.try_clone().unwrap();
+        let mut r = BufReader::new(master);
+        let mut line = String::new();
+        let mut counts = 0i64;
+        loop {
+            line.clear();
+            match r.read_line(&mut line) {
+                Ok(0) | Err(_) => return,
+                Ok(_) => {}
+            }
+            let t = line.trim();
+            let Some(inner) = t.strip_prefix('$') else { continue };
+            let Some((body, crc)) = inner.rsplit_once('*') else { continue };
+            let ok = u8::from_str_radix(crc, 16).ok() == Some(crc8(body.as_bytes()));
+            l.lock().unwrap().push(if ok { body.to_string() } else { format!("BADCRC {body}") });
+            if !answer {
+                continue;
+            }
+            let reply = if !ok {
+                "ERR CRC".to_string()
+            } else if body == "V" {
+                "V fakeboard 1".into()
+            } else if let Some(mn) = body.strip_prefix("F ") {
+                counts += mn.parse::<i64>().unwrap_or(0).signum();
+                "OK F".into()
+            } else if body == "E" {
+                format!("E {counts} 489")
+            } else if let Some(seq) = body.strip_prefix("H ") {
+                format!("H {seq}")
+            } else if body == "S" {
+                "OK S".into()
+            } else {
+                "ERR ?".into()
+            };
+            let _ = w.write_all(format!("${reply}*{:02X}\n", crc8(reply.as_bytes())).as_bytes());
+        }
+    });
+    log
+}
+
+fn pipeline(frames_dir: &Path) -> String {
+    format!(
+        "multifilesrc location={}/%05d.png index=0 caps=image/png,framerate=60/1 ! pngdec ! videoconvert ! video/x-raw,format=BGR ! appsink sync=true",
+        frames_dir.display()
+    )
+}
+
+/// A dataset exported as PNG frames; returns (frames dir, rig path, gt path).
+fn frames(dir: &Path, preset: &str, motion: Option<&str>, n: &str) -> (std::path::PathBuf, String, std::path::PathBuf) {
+    let ds = dir.join(format!("{preset}.mcap"));
+    let mut args = vec!["dataset", "generate", "--preset", preset, "--seed", "3", "--frames", n, "-o", ds.to_str().unwrap()];
+    if let Some(m) = motion {
+        args.extend(["--motion", m]);
+    }
+    ok(&args);
+    let out = dir.join(format!("{preset}/frames/%05d.png"));
+    ok(&["dataset", "export", ds.to_str().unwrap(), "--video", out.to_str().unwrap()]);
+    let side = dir.join(preset);
+    (side.join("frames"), side.join("rig.toml").to_str().unwrap().to_string(), side.join("gt.csv"))
+}
+
+fn live(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(["live"]).args(args).stdin(Stdio::null()).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string())
+}
+
+#[test]
+fn live_tracks_a_real_time_pipeline_and_drives_the_serial_cart() {
+    let dir = tempfile::tempdir().unwrap();
+    let (fdir, rig, gt) = frames(dir.path(), "clean", None, "120");
+    let (master, name, _slave) = pty();
+    let log = fake_board(master, true);
+    let csv = dir.path().join("live.csv");
+    let mcap = dir.path().join("live.mcap");
+    let cart = format!("serial:{name}");
+    let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "1.5", "--csv", csv.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
+    assert!(ok_, "{err}");
+    assert!(err.contains("duration reached"), "{err}");
+    let bodies = log.lock().unwrap().clone();
+    assert_eq!(bodies.first().map(String::as_str), Some("V"), "hello before anything");
+    assert!(bodies.iter().filter(|b| b.starts_with("F ")).count() > 40, "a force per frame");
+    assert_eq!(bodies.last().map(String::as_str), Some("S"), "stop last: {:?}", &bodies[bodies.len().saturating_sub(3)..]);
+    assert!(!bodies.iter().any(|b| b.starts_with("BADCRC")));
+    // the live estimates match the truth as `track` does
+    let truth: Vec<f64> = std::fs::read_to_string(gt).unwrap().lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse().unwrap()).collect();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut sq = 0.0;
+    let mut n = 0;
+    for l in text.lines().skip(1) {
+        let v: Vec<&str> = l.split(',').collect();
+        if v[5] == "1" {
+            let k: usize = v[0].parse().unwrap();
+            let th: f64 = v[2].parse().unwrap();
+            sq += (th - truth[k]).to_degrees().powi(2);
+            n += 1;
+        }
+    }
+    assert!(n > 40, "{n} valid frames");
+    let rms = (sq / n as f64).sqrt();
+    assert!(rms < 0.05, "live θ RMS {rms:.4}°");
+    let msgs = mcap_messages(&mcap);
+    assert!(msgs.iter().filter(|m| m.0 == "/cart/command").count() > 40);
+}
+
+#[test]
+fn every_safety_stop_stops_the_motors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (clean, rig, _) = frames(dir.path(), "clean", None, "40");
+    let (fall, fall_rig, _) = frames(dir.path(), "far", Some("freefall"), "120");
+    let cases: Vec<(String, String, Vec<String>, &str)> = vec![
+        // the stream ends after 40 frames: the watchdog fires
+        (pipeline(&clean), rig.clone(), vec!["--duration".into(), "5".into()], "watchdog"),
+        // the rod falls past 30°
+        (pipeline(&fall), fall_rig.clone(), vec!["--duration".into(), "5".into()], "exceeds the 30.0° limit"),
+        // the cart (random motion, ±0.1 m) passes a 1 cm track limit
+        (pipeline(&clean), rig.clone(), vec!["--duration".into(), "5".into(), "--track-limit-m".into(), "0.01".into()], "track limit"),
+    ];
+    for (pipe, rig, extra, want) in cases {
+        let (master, name, _slave) = pty();
+        let log = fake_board(master, true);
+        let cart = format!("serial:{name}");
+        let mut args = vec!["--camera", pipe.as_str(), "--rig", rig.as_str(), "--cart", cart.as_str(), "--controller", "pd"];
+        args.extend(extra.iter().map(String::as_str));
+        let (ok_, err) = live(&args);
+        assert!(!ok_, "a safety stop is a failure exit");
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+        let bodies = log.lock().unwrap().clone();
+        assert_eq!(bodies.last().map(String::as_str), Some("S"), "{want}: the motors were stopped");
+        if want == "watchdog" {
+            assert!(bodies.iter().any(|b| b.starts_with("H ")), "heartbeats keep the link alive while no command is due");
+        }
+    }
+}
+
+#[test]
+fn sigterm_and_errors_stop_the_motors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (clean, rig, _) = frames(dir.path(), "clean", None, "240");
+    let (master, name, _slave) = pty();
+    let log = fake_board(master, true);
+    let cart = format!("serial:{name}");
+    let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
+        .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "30"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    assert_eq!(log.lock().unwrap().last().map(String::as_str), Some("S"));
+    // a board that stops answering mid-run: an error, and a stop attempt
+    let (master, name, _slave) = pty();
+    let log = fake_board(master, false);
+    let cart = format!("serial:{name}");
+    let (ok_, err) = live(&["--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--duration", "3"]);
+    assert!(!ok_);
+    assert!(err.contains("does not answer"), "{err}");
+    assert!(log.lock().unwrap().iter().all(|b| !b.starts_with("F ")), "no force before the cart answered");
+}
+
+#[test]
+fn bad_setups_fail_before_the_motors_are_enabled() {
+    let dir = tempfile::tempdir().unwrap();
+    let (clean, rig, _) = frames(dir.path(), "clean", None, "30");
+    let (master, name, _slave) = pty();
+    let log = fake_board(master, true);
+    let cart = format!("serial:{name}");
+    let e = fails(&["live", "--camera", "videotestsrc ! nosuchelement ! appsink", "--rig", &rig, "--cart", &cart]);
+    assert!(e.contains("camera") || e.contains("pipeline"), "{e}");
+    let small = std::fs::read_to_string(&rig).unwrap().replace("width = 640", "width = 320");
+    let small_rig = dir.path().join("small.toml");
+    std::fs::write(&small_rig, small).unwrap();
+    let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", small_rig.to_str().unwrap(), "--cart", &cart]);
+    assert!(e.contains("rig mismatch"), "{e}");
+    assert!(fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "warp:drive"]).contains("unknown --cart"));
+    assert!(log.lock().unwrap().is_empty(), "the cart was never commanded: {:?}", log.lock().unwrap());
+}
