@@ -321,3 +321,129 @@ impl Cart for Ev3Cart {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::fd::FromRawFd;
+
+    fn pty() -> (std::fs::File, String, std::fs::File) {
+        let (mut master, mut slave) = (0, 0);
+        let rc = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
+        assert_eq!(rc, 0);
+        let name = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(slave)) }.to_string_lossy().to_string();
+        unsafe { (std::fs::File::from_raw_fd(master), name, std::fs::File::from_raw_fd(slave)) }
+    }
+
+    /// A simulated NXT brick: answers direct commands as the firmware does
+    /// (Bluetooth framing), with a motor that turns by its power each
+    /// SETOUTPUTSTATE and a HiTechnic sensor reading 91°.
+    fn fake_nxt(master: std::fs::File) -> std::sync::Arc<std::sync::Mutex<Vec<Vec<u8>>>> {
+        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let l = log.clone();
+        std::thread::spawn(move || {
+            let mut r = master.try_clone().unwrap();
+            let mut w = master;
+            let mut rotation: i32 = 0;
+            let mut ls_pending = false;
+            loop {
+                let mut len = [0u8; 2];
+                if r.read_exact(&mut len).is_err() {
+                    return;
+                }
+                let mut t = vec![0u8; u16::from_le_bytes(len) as usize];
+                if r.read_exact(&mut t).is_err() {
+                    return;
+                }
+                l.lock().unwrap().push(t.clone());
+                let op = t[1];
+                let reply: Vec<u8> = match op {
+                    nxt::SET_OUTPUT_STATE => {
+                        rotation += t[3] as i8 as i32;
+                        vec![0x02, op, 0]
+                    }
+                    nxt::GET_OUTPUT_STATE => {
+                        let mut v = vec![0x02, op, 0, t[2], 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
+                        v.extend_from_slice(&rotation.to_le_bytes());
+                        v
+                    }
+                    nxt::SET_INPUT_MODE => vec![0x02, op, 0],
+                    nxt::LS_WRITE => {
+                        ls_pending = t[5] == nxt::HITECHNIC_ADDRESS && t[6] == nxt::HITECHNIC_ANGLE_REGISTER;
+                        vec![0x02, op, 0]
+                    }
+                    nxt::LS_READ if ls_pending => {
+                        let mut v = vec![0x02, op, 0, 2, 45, 1];
+                        v.resize(3 + 1 + 16, 0);
+                        v
+                    }
+                    _ => vec![0x02, op, 0xDD],
+                };
+                let _ = w.write_all(&nxt::frame(&reply));
+            }
+        });
+        log
+    }
+
+    #[test]
+    fn nxt_driver_against_a_simulated_brick() {
+        let (master, name, _slave) = pty();
+        let log = fake_nxt(master);
+        let mut cart = NxtCart::open(&name).unwrap();
+        cart.connect().unwrap();
+        cart.command(5.0).unwrap();
+        let x = cart.encoder_m().unwrap().unwrap();
+        let p = force_to_percent(5.0, 0.0).round();
+        assert!((x - p * 2.0 * NXT_ENCODER_M_PER_COUNT).abs() < 1e-12, "both motors turned by {p}: x = {x}");
+        let a = cart.angle_sensor_rad().unwrap().unwrap();
+        assert!((a.to_degrees() - 91.0).abs() < 1e-9);
+        cart.stop().unwrap();
+        let sent = log.lock().unwrap().clone();
+        let last = sent.last().unwrap();
+        assert_eq!((last[1], last[3], last[4]), (nxt::SET_OUTPUT_STATE, 0, nxt::MODE_BRAKE), "stop brakes at power 0");
+    }
+
+    #[test]
+    fn nxt_driver_reports_a_silent_brick() {
+        let (_master, name, _slave) = pty();
+        let mut cart = NxtCart::open(&name).unwrap();
+        let e = cart.connect().unwrap_err().to_string();
+        assert!(e.contains("no reply"), "{e}");
+    }
+
+    #[test]
+    fn ev3_driver_against_a_fake_sysfs_tree() {
+        let dir = tempfile::tempdir().unwrap();
+        for m in ["motor0", "motor1"] {
+            let d = dir.path().join(m);
+            std::fs::create_dir(&d).unwrap();
+            for (f, v) in [("address", "outA\n"), ("count_per_rot", "360\n"), ("position", "720\n"), ("command", ""), ("duty_cycle_sp", "0"), ("stop_action", "coast")] {
+                std::fs::write(d.join(f), v).unwrap();
+            }
+        }
+        let mut cart = Ev3Cart::open(dir.path()).unwrap();
+        cart.connect().unwrap();
+        cart.command(-3.0).unwrap();
+        let m0 = dir.path().join("motor0");
+        assert_eq!(std::fs::read_to_string(m0.join("command")).unwrap(), "run-direct");
+        let duty: i32 = std::fs::read_to_string(m0.join("duty_cycle_sp")).unwrap().parse().unwrap();
+        assert_eq!(duty, force_to_percent(-3.0, 0.0).round() as i32);
+        let x = cart.encoder_m().unwrap().unwrap();
+        assert!((x - 2.0 * 2.0 * std::f64::consts::PI * 0.028).abs() < 1e-12, "two turns of a 28 mm wheel");
+        cart.stop().unwrap();
+        assert_eq!(std::fs::read_to_string(m0.join("command")).unwrap(), "stop");
+        assert_eq!(std::fs::read_to_string(m0.join("stop_action")).unwrap(), "brake");
+        assert!(Ev3Cart::open(&dir.path().join("none")).is_err());
+    }
+
+    #[test]
+    fn sim_cart_runs_in_real_time() {
+        let mut c = SimCart::new();
+        c.connect().unwrap();
+        c.command(2.0).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        let x = c.encoder_m().unwrap().unwrap();
+        assert!(x > 0.0, "the force moved the cart: {x}");
+        assert!(open("bogus").is_err());
+    }
+}
