@@ -15,6 +15,7 @@
 //! - World frame of `shared/interfaces.md` §1.
 #![deny(missing_docs)]
 
+pub mod camera;
 pub mod error;
 pub mod intrinsics;
 

@@ -20,6 +20,7 @@
 //!   message is the same time in seconds.
 #![deny(missing_docs)]
 
+pub mod board;
 pub mod dataset;
 pub mod effects;
 pub mod error;

@@ -1,0 +1,237 @@
+//! Camera intrinsics from views of a chessboard: subpixel corners, OpenCV's
+//! `calibrateCameraExtended`, RMS and per-view errors, parameter standard
+//! deviations, and warnings about poor coverage of the image.
+
+use opencv::core::{Mat, Point2f, Point3f, Size, TermCriteria, TermCriteria_Type, Vector};
+use opencv::prelude::*;
+
+use crate::error::{CalibError, Result};
+use crate::intrinsics::Intrinsics;
+
+/// A calibration board.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Board {
+    /// `chess:COLSxROWS:SQUARE_M`: inner corners, square edge in metres.
+    Chess {
+        /// Inner corners along the width.
+        cols: usize,
+        /// Inner corners along the height.
+        rows: usize,
+        /// Square edge, m.
+        square_m: f64,
+    },
+}
+
+impl Board {
+    /// Parses `chess:9x6:0.025`.
+    pub fn parse(spec: &str) -> Result<Self> {
+        let bad = || CalibError::Other(format!("bad --board `{spec}`: expected chess:COLSxROWS:SQUARE_M (inner corners, metres), e.g. chess:9x6:0.025"));
+        let parts: Vec<&str> = spec.split(':').collect();
+        match parts.as_slice() {
+            ["chess", dims, square] => {
+                let (c, r) = dims.split_once('x').ok_or_else(bad)?;
+                let (cols, rows): (usize, usize) = (c.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?);
+                let square_m: f64 = square.parse().map_err(|_| bad())?;
+                if cols < 2 || rows < 2 || !(square_m > 0.0) {
+                    return Err(bad());
+                }
+                Ok(Board::Chess { cols, rows, square_m })
+            }
+            [kind, ..] if *kind == "charuco" || *kind == "aprilgrid" => Err(CalibError::Other(format!("--board {kind}: not supported yet; use a chessboard (chess:COLSxROWS:SQUARE_M)"))),
+            _ => Err(bad()),
+        }
+    }
+
+    fn object_points(&self) -> Vector<Point3f> {
+        let Board::Chess { cols, rows, square_m } = *self;
+        let mut v = Vector::new();
+        for r in 0..rows {
+            for c in 0..cols {
+                v.push(Point3f::new(((c + 1) as f64 * square_m) as f32, ((r + 1) as f64 * square_m) as f32, 0.0));
+            }
+        }
+        v
+    }
+}
+
+/// Subpixel chessboard corners in a grey image, or None without a board.
+pub fn detect(gray: &Mat, board: &Board) -> Result<Option<Vector<Point2f>>> {
+    let Board::Chess { cols, rows, .. } = *board;
+    let mut corners = Vector::<Point2f>::new();
+    let flags = opencv::calib3d::CALIB_CB_ADAPTIVE_THRESH | opencv::calib3d::CALIB_CB_NORMALIZE_IMAGE;
+    if !opencv::calib3d::find_chessboard_corners(gray, Size::new(cols as i32, rows as i32), &mut corners, flags)? {
+        return Ok(None);
+    }
+    let crit = TermCriteria::new(TermCriteria_Type::COUNT as i32 | TermCriteria_Type::EPS as i32, 50, 1e-4)?;
+    opencv::imgproc::corner_sub_pix(gray, &mut corners, Size::new(5, 5), Size::new(-1, -1), crit)?;
+    Ok(Some(corners))
+}
+
+/// Options of the fit.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CalibOptions {
+    /// Keep the principal point at the image centre.
+    pub fix_principal_point: bool,
+    /// Do not estimate k3 (often better with few views or mild lenses).
+    pub fix_k3: bool,
+    /// Assume no tangential distortion.
+    pub zero_tangent: bool,
+}
+
+/// Views needed at least: 5 to constrain 9 parameters with margin.
+pub const MIN_VIEWS: usize = 5;
+/// Views whose board normals all lie within this angle are degenerate, rad.
+const PARALLEL_VIEWS_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// The calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraCalibration {
+    /// The intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Overall RMS reprojection error, px.
+    pub rms_px: f64,
+    /// RMS per view, px.
+    pub per_view_rms_px: Vec<f64>,
+    /// Standard deviations of fx, fy, cx, cy, k1, k2, p1, p2, k3.
+    pub std_dev: [f64; 9],
+    /// Image regions (of a 3 × 3 grid) that no corner reached.
+    pub missing_regions: Vec<&'static str>,
+}
+
+const REGIONS: [&str; 9] = ["top-left", "top", "top-right", "left", "centre", "right", "bottom-left", "bottom", "bottom-right"];
+
+/// Calibrates from the corners of each view.
+pub fn calibrate(views: &[Vector<Point2f>], board: &Board, width: u32, height: u32, opts: &CalibOptions) -> Result<CameraCalibration> {
+    if views.len() < MIN_VIEWS {
+        return Err(CalibError::TooFewViews { found: views.len(), needed: MIN_VIEWS });
+    }
+    let obj: Vector<Vector<Point3f>> = views.iter().map(|_| board.object_points()).collect();
+    let img: Vector<Vector<Point2f>> = views.iter().cloned().collect();
+    let mut k = Mat::eye(3, 3, opencv::core::CV_64F)?.to_mat()?;
+    *k.at_2d_mut::<f64>(0, 2)? = (width as f64 - 1.0) / 2.0;
+    *k.at_2d_mut::<f64>(1, 2)? = (height as f64 - 1.0) / 2.0;
+    let mut dist = Mat::zeros(5, 1, opencv::core::CV_64F)?.to_mat()?;
+    let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
+    let (mut std_in, mut std_ex, mut per_view) = (Mat::default(), Mat::default(), Mat::default());
+    let mut flags = 0;
+    if opts.fix_principal_point {
+        flags |= opencv::calib3d::CALIB_FIX_PRINCIPAL_POINT;
+    }
+    if opts.fix_k3 {
+        flags |= opencv::calib3d::CALIB_FIX_K3;
+    }
+    if opts.zero_tangent {
+        flags |= opencv::calib3d::CALIB_ZERO_TANGENT_DIST;
+    }
+    let crit = TermCriteria::new(TermCriteria_Type::COUNT as i32 | TermCriteria_Type::EPS as i32, 100, 1e-12)?;
+    let rms = opencv::calib3d::calibrate_camera_extended(
+        &obj, &img, Size::new(width as i32, height as i32), &mut k, &mut dist, &mut rvecs, &mut tvecs, &mut std_in, &mut std_ex, &mut per_view, flags, crit,
+    )?;
+    // degenerate: every board normal within a few degrees of the others
+    let normals: Vec<nalgebra::Vector3<f64>> = rvecs
+        .iter()
+        .filter_map(|r| {
+            let v = r.data_typed::<f64>().ok()?.to_vec();
+            Some(nalgebra::Rotation3::new(nalgebra::Vector3::new(v[0], v[1], v[2])) * nalgebra::Vector3::z())
+        })
+        .collect();
+    let spread = normals.iter().flat_map(|a| normals.iter().map(move |b| a.angle(b))).fold(0.0, f64::max);
+    if spread < PARALLEL_VIEWS_RAD {
+        return Err(CalibError::Degenerate(format!(
+            "all {} views are nearly parallel (board normals within {:.1}°): tilt the board by 20–40° in different directions",
+            views.len(),
+            spread.to_degrees()
+        )));
+    }
+    let kv = |r: i32, c: i32| k.at_2d::<f64>(r, c).copied().unwrap_or(f64::NAN);
+    let d: Vec<f64> = dist.data_typed::<f64>()?.to_vec();
+    let mut dd = [0.0; 5];
+    dd[..d.len().min(5)].copy_from_slice(&d[..d.len().min(5)]);
+    let s: Vec<f64> = std_in.data_typed::<f64>()?.to_vec();
+    let mut std_dev = [f64::NAN; 9];
+    for (i, v) in s.iter().take(9).enumerate() {
+        std_dev[i] = *v;
+    }
+    let mut seen = [false; 9];
+    for v in views {
+        for p in v.iter() {
+            let (cx, cy) = ((p.x as f64 * 3.0 / width as f64) as usize, (p.y as f64 * 3.0 / height as f64) as usize);
+            seen[cy.min(2) * 3 + cx.min(2)] = true;
+        }
+    }
+    Ok(CameraCalibration {
+        intrinsics: Intrinsics { width, height, k: [kv(0, 0), kv(1, 1), kv(0, 2), kv(1, 2)], dist: dd },
+        rms_px: rms,
+        per_view_rms_px: per_view.data_typed::<f64>()?.to_vec(),
+        std_dev,
+        missing_regions: REGIONS.iter().zip(seen).filter(|(_, s)| !s).map(|(r, _)| *r).collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, Vector3};
+    use pendulum_datasets::board::{render_board, Chessboard};
+    use pendulum_vision::camera::CameraModel;
+
+    /// Views of a 9×6, 30 mm board from a camera with known intrinsics,
+    /// tilted up to ±35° about both axes across the image.
+    fn views(cam: &CameraModel, n: usize) -> Vec<Vector<Point2f>> {
+        let board = Chessboard { cols: 9, rows: 6, square_m: 0.03 };
+        let spec = Board::Chess { cols: 9, rows: 6, square_m: 0.03 };
+        let mut out = Vec::new();
+        for k in 0..n {
+            let a = k as f64 / n as f64 * std::f64::consts::TAU;
+            let r = Rotation3::from_euler_angles(0.55 * a.sin(), 0.55 * a.cos(), 0.3 * (2.0 * a).sin());
+            // board centre placed at different image positions, 0.45–0.6 m away
+            let centre = Vector3::new(0.08 * (3.0 * a).cos(), 0.06 * (2.0 * a).sin(), 0.5 + 0.05 * a.cos());
+            let t = centre - r * Vector3::new(0.15, 0.105, 0.0);
+            let px = render_board(cam, &board, &r, &t, 8).unwrap();
+            let m = Mat::from_slice(&px).unwrap().reshape(1, cam.height as i32).unwrap().try_clone().unwrap();
+            if let Some(c) = detect(&m, &spec).unwrap() {
+                out.push(c);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn recovers_known_intrinsics_from_rendered_views() {
+        let truth = CameraModel::new(640, 480, [700.0, 705.0, 322.0, 238.0], [-0.2, 0.05, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]);
+        let v = views(&truth, 18);
+        assert!(v.len() >= 15, "boards found in {} of 18 views", v.len());
+        let spec = Board::Chess { cols: 9, rows: 6, square_m: 0.03 };
+        let cal = calibrate(&v, &spec, 640, 480, &CalibOptions { fix_k3: true, zero_tangent: true, ..CalibOptions::default() }).unwrap();
+        let k = cal.intrinsics.k;
+        assert!((k[0] / 700.0 - 1.0).abs() < 0.003 && (k[1] / 705.0 - 1.0).abs() < 0.003, "fx, fy {k:?}");
+        assert!((k[2] - 322.0).abs() < 1.0 && (k[3] - 238.0).abs() < 1.0, "cx, cy {k:?}");
+        assert!((cal.intrinsics.dist[0] + 0.2).abs() < 0.01, "k1 {}", cal.intrinsics.dist[0]);
+        assert!(cal.rms_px < 0.2, "rms {}", cal.rms_px);
+        assert_eq!(cal.per_view_rms_px.len(), v.len());
+        assert!(cal.std_dev[0] > 0.0);
+    }
+
+    #[test]
+    fn too_few_and_parallel_views_are_reported() {
+        let truth = CameraModel::new(640, 480, [700.0, 700.0, 320.0, 240.0], [0.0; 5], [0.0; 3], [0.0; 3]);
+        let spec = Board::Chess { cols: 9, rows: 6, square_m: 0.03 };
+        let v = views(&truth, 3);
+        match calibrate(&v, &spec, 640, 480, &CalibOptions::default()) {
+            Err(CalibError::TooFewViews { found, needed }) => assert_eq!((found, needed), (v.len(), MIN_VIEWS)),
+            other => panic!("{other:?}"),
+        }
+        // the same frontal view six times, shifted: parallel
+        let board = Chessboard { cols: 9, rows: 6, square_m: 0.03 };
+        let mut par = Vec::new();
+        for k in 0..6 {
+            let t = Vector3::new(-0.15 + 0.01 * k as f64, -0.1, 0.55);
+            let px = render_board(&truth, &board, &Rotation3::identity(), &t, 4).unwrap();
+            let m = Mat::from_slice(&px).unwrap().reshape(1, 480).unwrap().try_clone().unwrap();
+            par.push(detect(&m, &spec).unwrap().unwrap());
+        }
+        let e = calibrate(&par, &spec, 640, 480, &CalibOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("parallel"), "{e}");
+        assert!(Board::parse("chess:9x6").is_err() && Board::parse("chess:9x6:0.03").is_ok());
+    }
+}
