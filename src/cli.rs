@@ -37,6 +37,9 @@ pub enum Command {
     Eval(EvalArgs),
     /// Balance a real cart from a live camera (or a GStreamer pipeline).
     Live(LiveArgs),
+    /// Calibrate the camera (intrinsics) or the rig (extrinsics).
+    #[command(subcommand)]
+    Calibrate(CalibrateCommand),
     /// Generate, export and preview synthetic datasets with ground truth.
     #[command(subcommand)]
     Dataset(DatasetCommand),
@@ -442,4 +445,59 @@ pub struct LiveArgs {
     /// Serve the live scene to the Foxglove app on ws://127.0.0.1:8765.
     #[arg(long)]
     pub view: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CalibrateCommand {
+    /// Intrinsics from a folder of board images or a video.
+    Camera {
+        /// Folder of images (.png, .jpg), or a video file.
+        input: PathBuf,
+        /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres).
+        #[arg(long)]
+        board: String,
+        /// Output OpenCV FileStorage YAML.
+        #[arg(short, long, value_name = "cam.yaml")]
+        output: PathBuf,
+        /// Also write ROS camera_info YAML.
+        #[arg(long, value_name = "cam_ros.yaml")]
+        ros: Option<PathBuf>,
+        /// Keep the principal point at the image centre.
+        #[arg(long)]
+        fix_principal_point: bool,
+        /// Do not estimate k3.
+        #[arg(long)]
+        fix_k3: bool,
+        /// Assume no tangential distortion.
+        #[arg(long)]
+        zero_tangent: bool,
+        /// Most views to use from a video (well spread over the sequence).
+        #[arg(long, default_value_t = 40)]
+        max_views: usize,
+    },
+    /// Extrinsics (rvec, tvec) from an image of a chessboard held flat on the
+    /// rig's front plane with known placement; writes a complete rig.toml.
+    Rig {
+        /// Image of the board (any format OpenCV reads).
+        input: PathBuf,
+        /// Intrinsics (OpenCV or ROS YAML).
+        #[arg(long, value_name = "cam.yaml")]
+        calib: PathBuf,
+        /// The rig to complete (its pendulum and tags are kept).
+        #[arg(long, value_name = "rig.toml")]
+        rig_template: PathBuf,
+        /// chess:COLSxROWS:SQUARE_M.
+        #[arg(long)]
+        board: String,
+        /// World position (x,z, m) of the board's first inner corner; board
+        /// columns run along +X and rows along −Z, in the plane y = −offset.
+        #[arg(long, value_delimiter = ',', value_name = "X,Z", allow_hyphen_values = true)]
+        board_origin: Vec<f64>,
+        /// Distance of the board plane in front of the pivot axis (toward the camera), m.
+        #[arg(long, default_value_t = 0.0)]
+        board_offset: f64,
+        /// Output rig.toml.
+        #[arg(short, long, value_name = "rig.toml")]
+        output: PathBuf,
+    },
 }

@@ -1,5 +1,6 @@
 //! One module per verb.
 
+mod calibrate;
 mod compare;
 mod dataset;
 mod eval;
@@ -25,6 +26,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Dataset(c) => dataset::run(&c),
         Command::Track(a) => track::run(&a),
         Command::Live(a) => live::run(&a),
+        Command::Calibrate(c) => calibrate::run(&c),
         Command::Eval(a) => eval::run(&a),
     }
 }

@@ -1,0 +1,154 @@
+//! `pendulum calibrate camera | rig`.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use opencv::core::{Mat, Point2f, Point3f, Vector};
+use opencv::prelude::*;
+use pendulum_calib::camera::{calibrate, detect, Board, CalibOptions};
+use pendulum_calib::intrinsics::{opencv_yaml, read_yaml, ros_yaml};
+use pendulum_vision::source::{FrameSource, VideoSource};
+
+use crate::cli::CalibrateCommand;
+use crate::io::write_output;
+
+pub fn run(c: &CalibrateCommand) -> Result<()> {
+    match c {
+        CalibrateCommand::Camera { input, board, output, ros, fix_principal_point, fix_k3, zero_tangent, max_views } => {
+            let board = Board::parse(board)?;
+            let opts = CalibOptions { fix_principal_point: *fix_principal_point, fix_k3: *fix_k3, zero_tangent: *zero_tangent };
+            camera(input, &board, output, ros.as_deref(), &opts, *max_views)
+        }
+        CalibrateCommand::Rig { input, calib, rig_template, board, board_origin, board_offset, output } => rig(input, calib, rig_template, board, board_origin, *board_offset, output),
+    }
+}
+
+fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)> {
+    if input.is_dir() {
+        let mut files: Vec<_> = std::fs::read_dir(input)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "jpg", "jpeg", "bmp", "tif", "tiff"].contains(&e.to_ascii_lowercase().as_str())))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            bail!("{}: no images (.png, .jpg, …) in this folder", input.display());
+        }
+        let mut out = Vec::new();
+        for f in files {
+            let m = opencv::imgcodecs::imread(&f, opencv::imgcodecs::IMREAD_GRAYSCALE)?;
+            if m.empty() {
+                bail!("{}: not an image OpenCV can read", f.display());
+            }
+            out.push((f.display().to_string(), m));
+        }
+        let n = out.len();
+        return Ok((out, n));
+    }
+    // a video: take frames evenly over the sequence (a spread of poses)
+    let mut src = VideoSource::open_file(&input.to_string_lossy(), None)?;
+    let total = src.len_hint().unwrap_or(0).max(1);
+    let step = (total / (3 * max_views).max(1)).max(1);
+    let mut out = Vec::new();
+    let mut seen = 0;
+    while let Some(f) = src.next_frame() {
+        let f = f?;
+        seen += 1;
+        if f.index % step == 0 {
+            out.push((format!("frame {}", f.index), f.gray));
+        }
+    }
+    Ok((out, seen))
+}
+
+fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: &CalibOptions, max_views: usize) -> Result<()> {
+    let (imgs, _) = images(input, max_views)?;
+    let (w, h) = (imgs[0].1.cols() as u32, imgs[0].1.rows() as u32);
+    let bar = crate::progress::bar(imgs.len() as u64, "finding the board");
+    let mut views = Vec::new();
+    let mut skipped = Vec::new();
+    for (name, m) in &imgs {
+        if (m.cols() as u32, m.rows() as u32) != (w, h) {
+            bail!("{name} is {}x{} but the first image is {w}x{h}", m.cols(), m.rows());
+        }
+        match detect(m, board)? {
+            Some(c) => views.push((name.clone(), c)),
+            None => skipped.push(name.clone()),
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    // from a video, keep at most max_views spread evenly
+    if views.len() > max_views {
+        let step = views.len() as f64 / max_views as f64;
+        views = (0..max_views).map(|i| views[(i as f64 * step) as usize].clone()).collect();
+    }
+    let corners: Vec<Vector<Point2f>> = views.iter().map(|v| v.1.clone()).collect();
+    let cal = calibrate(&corners, board, w, h, opts).with_context(|| format!("{} views with a board, {} without", views.len(), skipped.len()))?;
+    write_output(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
+    if let Some(r) = ros {
+        write_output(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
+    }
+    let k = cal.intrinsics.k;
+    let d = cal.intrinsics.dist;
+    let s = cal.std_dev;
+    println!("{} views used, {} images without a board skipped", views.len(), skipped.len());
+    println!("RMS reprojection error {:.4} px", cal.rms_px);
+    println!("fx {:.3} ± {:.3}  fy {:.3} ± {:.3}  cx {:.3} ± {:.3}  cy {:.3} ± {:.3} (px)", k[0], s[0], k[1], s[1], k[2], s[2], k[3], s[3]);
+    println!("k1 {:.5} ± {:.5}  k2 {:.5} ± {:.5}  p1 {:.5}  p2 {:.5}  k3 {:.5}", d[0], s[4], d[1], s[5], d[2], d[3], d[4]);
+    for ((name, _), e) in views.iter().zip(&cal.per_view_rms_px) {
+        println!("  {name}: {e:.4} px");
+    }
+    if !cal.missing_regions.is_empty() {
+        eprintln!("warning: no board corner reached the {} of the image: distortion there is extrapolated; add views with the board there", cal.missing_regions.join(", "));
+    }
+    Ok(())
+}
+
+fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64], offset: f64, output: &Path) -> Result<()> {
+    let board = Board::parse(board)?;
+    let Board::Chess { cols, rows, square_m } = board;
+    if origin.len() != 2 {
+        bail!("--board-origin takes X,Z in metres");
+    }
+    let intr = read_yaml(calib)?;
+    let mut rig = pendulum_vision::rig::Rig::load(template).or_else(|_| -> Result<_> {
+        // a template may name no valid camera yet: read it without validation
+        let text = std::fs::read_to_string(template).with_context(|| format!("cannot read {}", template.display()))?;
+        Ok(toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", template.display(), crate::io::one_line(&e.to_string())))?)
+    })?;
+    intr.apply_to(&mut rig.camera);
+    rig.camera.calibration = None;
+    let img = opencv::imgcodecs::imread(input, opencv::imgcodecs::IMREAD_GRAYSCALE)?;
+    if img.empty() {
+        bail!("{}: not an image OpenCV can read", input.display());
+    }
+    let corners = detect(&img, &board)?.with_context(|| format!("{}: no {cols}x{rows} chessboard found", input.display()))?;
+    // world points: columns along +X, rows along −Z, in the plane y = −offset
+    let obj: Vector<Point3f> = (0..rows)
+        .flat_map(|r| (0..cols).map(move |c| (r, c)))
+        .map(|(r, c)| Point3f::new((origin[0] + c as f64 * square_m) as f32, (-offset) as f32, (origin[1] - r as f64 * square_m) as f32))
+        .collect();
+    let [fx, fy, cx, cy] = intr.k;
+    let k = Mat::from_slice_2d(&[[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])?;
+    let dist = Mat::from_slice(&intr.dist)?.try_clone()?;
+    let (mut rvec, mut tvec) = (Mat::default(), Mat::default());
+    if !opencv::calib3d::solve_pnp(&obj, &corners, &k, &dist, &mut rvec, &mut tvec, false, opencv::calib3d::SOLVEPNP_ITERATIVE)? {
+        bail!("solvePnP failed on the board view");
+    }
+    let r = rvec.data_typed::<f64>()?.to_vec();
+    let t = tvec.data_typed::<f64>()?.to_vec();
+    rig.camera.rvec = [r[0], r[1], r[2]];
+    rig.camera.tvec = [t[0], t[1], t[2]];
+    rig.validate()?;
+    // reprojection check of the board through the new rig
+    let cam = rig.camera_model();
+    let mut worst = 0.0f64;
+    for (o, p) in obj.iter().zip(corners.iter()) {
+        if let Some(q) = cam.project(&nalgebra::Point3::new(o.x as f64, o.y as f64, o.z as f64)) {
+            worst = worst.max(((q.x - p.x as f64).powi(2) + (q.y - p.y as f64).powi(2)).sqrt());
+        }
+    }
+    write_output(output, rig.to_toml().as_bytes())?;
+    println!("rvec [{:.6}, {:.6}, {:.6}] tvec [{:.5}, {:.5}, {:.5}]; board reprojection error ≤ {worst:.3} px", r[0], r[1], r[2], t[0], t[1], t[2]);
+    Ok(())
+}

@@ -1,0 +1,86 @@
+//! End-to-end: `pendulum calibrate camera | rig` on rendered views with known truth.
+mod common;
+use common::*;
+use nalgebra::{Rotation3, Vector3};
+use pendulum_datasets::board::{render_board, Chessboard};
+use pendulum_vision::camera::CameraModel;
+
+fn save(path: &std::path::Path, px: &[u8], h: i32) {
+    use opencv::prelude::*;
+    let m = opencv::core::Mat::from_slice(px).unwrap().reshape(1, h).unwrap().try_clone().unwrap();
+    assert!(opencv::imgcodecs::imwrite(path.to_str().unwrap(), &m, &opencv::core::Vector::new()).unwrap());
+}
+
+#[test]
+fn camera_intrinsics_from_a_folder_of_board_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let imgs = dir.path().join("views");
+    std::fs::create_dir(&imgs).unwrap();
+    let truth = CameraModel::new(640, 480, [695.0, 702.0, 318.5, 243.0], [-0.18, 0.04, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]);
+    let board = Chessboard { cols: 9, rows: 6, square_m: 0.03 };
+    for k in 0..16 {
+        let a = k as f64 / 16.0 * std::f64::consts::TAU;
+        let r = Rotation3::from_euler_angles(0.5 * a.sin(), 0.5 * a.cos(), 0.25 * (2.0 * a).sin());
+        let c = Vector3::new(0.08 * (3.0 * a).cos(), 0.06 * (2.0 * a).sin(), 0.5 + 0.05 * a.cos());
+        let t = c - r * Vector3::new(0.15, 0.105, 0.0);
+        save(&imgs.join(format!("view{k:02}.png")), &render_board(&truth, &board, &r, &t, 8).unwrap(), 480);
+    }
+    // an image without a board is skipped and counted
+    save(&imgs.join("blank.png"), &vec![128u8; 640 * 480], 480);
+    let cam = dir.path().join("cam.yaml");
+    let ros = dir.path().join("cam_ros.yaml");
+    let out = ok(&["calibrate", "camera", imgs.to_str().unwrap(), "--board", "chess:9x6:0.03", "-o", cam.to_str().unwrap(), "--ros", ros.to_str().unwrap(), "--fix-k3", "--zero-tangent"]);
+    assert!(out.contains("images without a board skipped") && !out.contains("blank.png:"), "{out}");
+    assert!(out.contains("RMS reprojection error"));
+    for file in [&cam, &ros] {
+        let c = pendulum_calib::intrinsics::read_yaml(file).unwrap();
+        assert!((c.k[0] / 695.0 - 1.0).abs() < 0.003 && (c.k[1] / 702.0 - 1.0).abs() < 0.003, "{:?}", c.k);
+        assert!((c.k[2] - 318.5).abs() < 1.0 && (c.k[3] - 243.0).abs() < 1.0, "{:?}", c.k);
+        assert!((c.dist[0] + 0.18).abs() < 0.01, "{:?}", c.dist);
+        assert_eq!((c.width, c.height), (640, 480));
+    }
+    let text = std::fs::read_to_string(&cam).unwrap();
+    assert!(text.contains("camera_matrix") && text.contains("distortion_coefficients") && text.contains("image_width"));
+    // too few views: says how many are missing
+    let few = dir.path().join("few");
+    std::fs::create_dir(&few).unwrap();
+    for k in 0..3 {
+        std::fs::copy(imgs.join(format!("view{k:02}.png")), few.join(format!("v{k}.png"))).unwrap();
+    }
+    let e = fails(&["calibrate", "camera", few.to_str().unwrap(), "--board", "chess:9x6:0.03", "-o", dir.path().join("x.yaml").to_str().unwrap()]);
+    assert!(e.contains("3 usable views, 5 needed (2 more)"), "{e}");
+    assert!(fails(&["calibrate", "camera", imgs.to_str().unwrap(), "--board", "chess:9x6", "-o", cam.to_str().unwrap()]).contains("--board"));
+}
+
+#[test]
+fn rig_extrinsics_from_a_board_on_the_front_plane() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = pendulum_vision::rig::Rig::from_toml(pendulum_vision::rig::EXAMPLE_RIG, std::path::Path::new("r.toml")).unwrap();
+    // the true camera: yawed and pitched a little
+    let (rv, tv) = pendulum_vision::camera::look_at(nalgebra::Point3::new(0.12, -0.95, 0.33), nalgebra::Point3::new(0.0, 0.0, 0.22));
+    let cam = CameraModel::new(640, 480, [700.0, 700.0, 320.0, 240.0], [-0.1, 0.02, 0.0, 0.0, 0.0], rv, tv);
+    // a 50 mm board spans 0.4 × 0.25 m of the front plane
+    let board = Chessboard { cols: 9, rows: 6, square_m: 0.05 };
+    let (x0, z0, offset) = (-0.2, 0.5, 0.02);
+    // board frame: x → +X, y → −Z, z → +Y; its first inner corner at (x0, −offset, z0)
+    let r_wb = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0));
+    let o_b = Vector3::new(x0 - 0.05, -offset, z0 + 0.05);
+    let r_cb = cam.r_cam_world * r_wb;
+    let t_cb = cam.r_cam_world * o_b + cam.t_cam_world;
+    let img = dir.path().join("board.png");
+    save(&img, &render_board(&cam, &board, &r_cb, &t_cb, 8).unwrap(), 480);
+    let cal = dir.path().join("cam.yaml");
+    let intr = pendulum_calib::intrinsics::Intrinsics { width: 640, height: 480, k: [700.0, 700.0, 320.0, 240.0], dist: [-0.1, 0.02, 0.0, 0.0, 0.0] };
+    std::fs::write(&cal, pendulum_calib::intrinsics::opencv_yaml(&intr)).unwrap();
+    let template = dir.path().join("template.toml");
+    std::fs::write(&template, rig.to_toml()).unwrap();
+    let out = dir.path().join("rig.toml");
+    ok(&["calibrate", "rig", img.to_str().unwrap(), "--calib", cal.to_str().unwrap(), "--rig-template", template.to_str().unwrap(), "--board", "chess:9x6:0.05", "--board-origin", &format!("{x0},{z0}"), "--board-offset", &offset.to_string(), "-o", out.to_str().unwrap()]);
+    let got = pendulum_vision::rig::Rig::load(&out).unwrap();
+    let r_got = Rotation3::new(Vector3::from(got.camera.rvec));
+    let angle = (r_got.inverse() * cam.r_cam_world).angle().to_degrees();
+    assert!(angle < 0.1, "rotation off by {angle:.4}°");
+    let dt = (Vector3::from(got.camera.tvec) - cam.t_cam_world).norm();
+    assert!(dt < 0.002, "translation off by {:.2} mm", dt * 1e3);
+    assert_eq!(got.tags, rig.tags, "the template's pendulum and tags are kept");
+}
