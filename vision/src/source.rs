@@ -81,6 +81,10 @@ impl VideoSource {
         }
         .map_err(|e| source_err(spec, format!("OpenCV cannot open the camera: {e}")))?;
         if !cap.is_opened()? {
+            // Disposing a GStreamer pipeline that failed to start makes GLib
+            // print CRITICAL warnings (the elements are still READY); the
+            // process is about to report the error and exit, so let it go.
+            std::mem::forget(cap);
             return Err(source_err(spec, "the camera or pipeline cannot be opened"));
         }
         let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
