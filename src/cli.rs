@@ -262,7 +262,7 @@ pub enum DatasetCommand {
         /// Number of frames.
         #[arg(long, default_value_t = 600)]
         frames: usize,
-        /// Override the preset's motion: random, chirp, steps, balance, freefall.
+        /// Override the preset's motion: random, chirp, steps, balance, freefall, hang.
         #[arg(long)]
         motion: Option<String>,
         /// Override the preset's frame rate, Hz.
@@ -474,6 +474,21 @@ pub enum CalibrateCommand {
         /// Most views to use from a video (well spread over the sequence).
         #[arg(long, default_value_t = 40)]
         max_views: usize,
+    },
+    /// The pivot (from a recording of the rod swinging) and the zero angle
+    /// (from a recording of it hanging at rest); writes the corrected rig.
+    Pivot {
+        /// Recording of the pendulum swinging (video, pattern or MCAP).
+        swing: String,
+        /// Recording of the pendulum hanging at rest (for the zero angle).
+        #[arg(long)]
+        rest: Option<String>,
+        /// The rig with calibrated camera and extrinsics.
+        #[arg(long, value_name = "rig.toml")]
+        rig: PathBuf,
+        /// Output rig.toml.
+        #[arg(short, long, value_name = "rig.toml")]
+        output: PathBuf,
     },
     /// Extrinsics (rvec, tvec) from an image of a chessboard held flat on the
     /// rig's front plane with known placement; writes a complete rig.toml.

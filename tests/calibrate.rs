@@ -84,3 +84,30 @@ fn rig_extrinsics_from_a_board_on_the_front_plane() {
     assert!(dt < 0.002, "translation off by {:.2} mm", dt * 1e3);
     assert_eq!(got.tags, rig.tags, "the template's pendulum and tags are kept");
 }
+
+#[test]
+fn pivot_and_zero_angle_from_swing_and_rest_recordings() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    // the `far` camera sees the rod both upright and hanging
+    ok(&["dataset", "generate", "--preset", "far", "--motion", "freefall", "--seed", "1", "--frames", "300", "-o", &p("swing.mcap")]);
+    ok(&["dataset", "generate", "--preset", "far", "--motion", "hang", "--seed", "1", "--frames", "20", "-o", &p("rest.mcap")]);
+    let truth = pendulum_datasets::presets::Preset::by_name("far").unwrap().rig;
+    // a rig whose world origin is 8 mm below the pivot and turned by 0.6°
+    // (its cart tags where they really are), and whose cart tag dx is 10 mm off
+    let mut wrong = pendulum_calib::pivot::corrected_rig(&truth, (0.0, -0.008), 0.6f64.to_radians());
+    wrong.cart_tags[0].dz += 0.008;
+    wrong.cart_tags[0].dx += 0.010;
+    std::fs::write(p("wrong.toml"), wrong.to_toml()).unwrap();
+    let out = ok(&["calibrate", "pivot", &p("swing.mcap"), "--rest", &p("rest.mcap"), "--rig", &p("wrong.toml"), "-o", &p("rig.toml")]);
+    assert!(out.contains("pivot at"), "{out}");
+    let got = pendulum_vision::rig::Rig::load(std::path::Path::new(&p("rig.toml"))).unwrap();
+    let (ct, cg) = (truth.camera_model(), got.camera_model());
+    // the pivot: where the corrected world origin sits in the true world
+    let pivot = ct.r_cam_world.inverse() * (cg.t_cam_world - ct.t_cam_world);
+    assert!(pivot.norm() < 0.001, "pivot off by {:.3} mm", pivot.norm() * 1e3);
+    let angle = (cg.r_cam_world.inverse() * ct.r_cam_world).angle().to_degrees();
+    assert!(angle < 0.05, "zero angle off by {angle:.4}°");
+    let (dx, dz) = (got.cart_tags[0].dx - truth.cart_tags[0].dx, got.cart_tags[0].dz - truth.cart_tags[0].dz);
+    assert!(dx.abs() < 0.001 && dz.abs() < 0.001, "cart tag offsets off by {:.2}, {:.2} mm", dx * 1e3, dz * 1e3);
+}

@@ -18,5 +18,6 @@
 pub mod camera;
 pub mod error;
 pub mod intrinsics;
+pub mod pivot;
 
 pub use error::{CalibError, Result};

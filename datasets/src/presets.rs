@@ -51,7 +51,7 @@ pub enum Motion {
 }
 
 /// Names accepted by `--motion`.
-pub const MOTIONS: [&str; 5] = ["random", "chirp", "steps", "balance", "freefall"];
+pub const MOTIONS: [&str; 6] = ["random", "chirp", "steps", "balance", "freefall", "hang"];
 
 impl Motion {
     /// A motion by name with the presets' amplitudes.
@@ -62,6 +62,7 @@ impl Motion {
             "steps" => Motion::Steps { levels_rad: vec![-0.3, 0.1, 0.35, -0.1, 0.0] },
             "balance" => Motion::Balance,
             "freefall" => Motion::FreeFall { theta0_rad: 0.05 },
+            "hang" => Motion::Steps { levels_rad: vec![std::f64::consts::PI] },
             _ => return Err(DatasetError::Invalid(format!("unknown motion `{name}` (expected one of: {})", MOTIONS.join(", ")))),
         })
     }

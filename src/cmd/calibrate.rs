@@ -20,6 +20,7 @@ pub fn run(c: &CalibrateCommand) -> Result<()> {
             camera(input, &board, output, ros.as_deref(), &opts, *max_views)
         }
         CalibrateCommand::Rig { input, calib, rig_template, board, board_origin, board_offset, output } => rig(input, calib, rig_template, board, board_origin, *board_offset, output),
+        CalibrateCommand::Pivot { swing, rest, rig, output } => pivot(swing, rest.as_deref(), rig, output),
     }
 }
 
@@ -150,5 +151,66 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     }
     write_output(output, rig.to_toml().as_bytes())?;
     println!("rvec [{:.6}, {:.6}, {:.6}] tvec [{:.5}, {:.5}, {:.5}]; board reprojection error ≤ {worst:.3} px", r[0], r[1], r[2], t[0], t[1], t[2]);
+    Ok(())
+}
+
+/// Rod-tag centres on the rod plane over a whole recording.
+fn tag_points(input: &str, rig: &pendulum_vision::rig::Rig) -> Result<Vec<(u32, (f64, f64))>> {
+    let mut src = pendulum_vision::source::open(input, None, None)?;
+    let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
+    let ids: Vec<u32> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
+    let mut out = Vec::new();
+    let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "finding the rod tags");
+    while let Some(f) = src.next_frame() {
+        let f = f?;
+        let dets = pendulum_vision::detect::filter_detections(det.detect(&f.gray, None)?, &ids);
+        // the pivot moves with the cart: measure in the cart's frame when its tags are seen
+        let (x_cart, moving) = match pendulum_calib::pivot::cart_x(rig, &dets) {
+            Some(x) => (x, true),
+            None => (0.0, false),
+        };
+        if !rig.cart_tags.is_empty() && !moving {
+            continue;
+        }
+        for d in dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)) {
+            if let Some(p) = pendulum_calib::pivot::tag_centre_on_plane(rig, d) {
+                out.push((d.id, (p.0 - x_cart, p.1)));
+            }
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Result<()> {
+    let rig = super::load_rig(rig_path)?;
+    let points = tag_points(swing, &rig)?;
+    let fit = pendulum_calib::pivot::fit_pivot(&points).with_context(|| format!("{swing}: rod-tag positions"))?;
+    let delta = match rest {
+        Some(r) => {
+            let pts: Vec<(f64, f64)> = tag_points(r, &rig)?.into_iter().map(|p| p.1).collect();
+            pendulum_calib::pivot::zero_offset(fit.pivot_xz_m, &pts).with_context(|| format!("{r}: no rod tag seen at rest"))?
+        }
+        None => 0.0,
+    };
+    let out = pendulum_calib::pivot::apply_pivot(&rig, &fit, delta);
+    for (id, r) in &fit.radii_m {
+        if let Some(t) = rig.tags.iter().find(|t| t.id == *id) {
+            if (t.s - r).abs() > 0.005 {
+                eprintln!("warning: tag {id} circles the pivot at {r:.4} m but the rig says s = {:.4} m", t.s);
+            }
+        }
+    }
+    write_output(output, out.to_toml().as_bytes())?;
+    println!(
+        "pivot at x = {:.2} mm, z = {:.2} mm of the old origin ({}; {} points, RMS {:.2} mm); zero angle {}",
+        fit.pivot_xz_m.0 * 1e3,
+        fit.pivot_xz_m.1 * 1e3,
+        if rig.cart_tags.is_empty() { "fixed pivot: world origin moved onto it" } else { "in the cart's frame: cart tags' dx and the world height corrected" },
+        fit.points,
+        fit.rms_m * 1e3,
+        if rest.is_some() { format!("corrected by {:.4}°", delta.to_degrees()) } else { "unchanged (no --rest recording)".into() }
+    );
     Ok(())
 }

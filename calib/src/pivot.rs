@@ -1,0 +1,161 @@
+//! The pivot and the zero angle, from the rod tags' paths.
+//!
+//! With the extrinsics known, each rod tag's centre (the intersection of its
+//! undistorted diagonals) is back-projected onto the rod plane
+//! y = −rod_thickness/2. Swinging, every tag traces a circle about the
+//! pivot: one common centre and a radius per tag are fitted by
+//! Gauss–Newton. When the cart moves, the frame's cart position (from its
+//! cart tags) is subtracted first, so the circles are about the pivot in
+//! the cart's frame. The zero angle comes from a recording of the rod at rest,
+//! hanging: the mean direction from the pivot to the tags is θ = π.
+
+use nalgebra::{DMatrix, DVector, Point2, Point3, Rotation3, Vector3};
+use pendulum_vision::detect::TagDetection;
+use pendulum_vision::rig::Rig;
+
+use crate::error::{CalibError, Result};
+
+/// Result of the swing fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PivotFit {
+    /// Pivot in the rig's current world frame, (x, z), m.
+    pub pivot_xz_m: (f64, f64),
+    /// Fitted radius of each tag's circle, m, with its id.
+    pub radii_m: Vec<(u32, f64)>,
+    /// RMS distance of the points from their circles, m.
+    pub rms_m: f64,
+    /// Points used.
+    pub points: usize,
+}
+
+/// A tag's centre on the plane y = `plane_y`, in world (x, z).
+pub fn tag_centre_on(rig: &Rig, d: &TagDetection, plane_y: f64) -> Option<(f64, f64)> {
+    let cam = rig.camera_model();
+    let c: Vec<Point2<f64>> = d.corners_px.iter().map(|p| {
+        let u = cam.undistort_pixel(*p);
+        Point2::new(u.x, u.y)
+    }).collect();
+    // intersection of the diagonals BL–TR and BR–TL (exact under perspective)
+    let (p, r) = (c[0], c[2] - c[0]);
+    let (q, s) = (c[1], c[3] - c[1]);
+    let den = r.x * s.y - r.y * s.x;
+    if den.abs() < 1e-15 {
+        return None;
+    }
+    let t = ((q.x - p.x) * s.y - (q.y - p.y) * s.x) / den;
+    let m = p + r * t;
+    let dir = cam.r_cam_world.inverse() * Vector3::new(m.x, m.y, 1.0);
+    let o = cam.centre_world();
+    let lambda = (plane_y - o.y) / dir.y;
+    (lambda > 0.0).then(|| (o.x + lambda * dir.x, o.z + lambda * dir.z))
+}
+
+/// A rod tag's centre on the rod plane, in world (x, z).
+pub fn tag_centre_on_plane(rig: &Rig, d: &TagDetection) -> Option<(f64, f64)> {
+    tag_centre_on(rig, d, -0.5 * rig.pendulum.rod_thickness)
+}
+
+/// The cart's x in a frame, from its cart tags (mean over those seen).
+pub fn cart_x(rig: &Rig, dets: &[TagDetection]) -> Option<f64> {
+    let xs: Vec<f64> = dets
+        .iter()
+        .filter_map(|d| {
+            let t = rig.cart_tags.iter().find(|t| t.id == d.id)?;
+            tag_centre_on(rig, d, -t.dy).map(|(x, _)| x - t.dx)
+        })
+        .collect();
+    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+}
+
+/// Fits the pivot to per-tag point sets.
+pub fn fit_pivot(points: &[(u32, (f64, f64))]) -> Result<PivotFit> {
+    let mut ids: Vec<u32> = points.iter().map(|p| p.0).collect();
+    ids.sort();
+    ids.dedup();
+    if points.len() < 10 {
+        return Err(CalibError::TooFewViews { found: points.len(), needed: 10 });
+    }
+    // start: the centroid shifted down by a typical radius
+    let n = points.len() as f64;
+    let (mx, mz) = points.iter().fold((0.0, 0.0), |a, p| (a.0 + p.1 .0 / n, a.1 + p.1 .1 / n));
+    let mut x = DVector::from_element(2 + ids.len(), 0.0);
+    x[0] = mx;
+    x[1] = mz;
+    for (k, id) in ids.iter().enumerate() {
+        let pts: Vec<_> = points.iter().filter(|p| p.0 == *id).collect();
+        x[2 + k] = pts.iter().map(|p| ((p.1 .0 - mx).powi(2) + (p.1 .1 - mz).powi(2)).sqrt()).sum::<f64>() / pts.len() as f64;
+    }
+    for _ in 0..50 {
+        let mut j = DMatrix::zeros(points.len(), x.len());
+        let mut r = DVector::zeros(points.len());
+        for (i, (id, (px, pz))) in points.iter().enumerate() {
+            let k = ids.iter().position(|v| v == id).unwrap_or(0);
+            let (dx, dz) = (px - x[0], pz - x[1]);
+            let d = (dx * dx + dz * dz).sqrt().max(1e-12);
+            r[i] = d - x[2 + k];
+            j[(i, 0)] = -dx / d;
+            j[(i, 1)] = -dz / d;
+            j[(i, 2 + k)] = -1.0;
+        }
+        let step = (j.transpose() * &j).try_inverse().ok_or_else(|| CalibError::Degenerate("the tag paths do not constrain a circle: swing the pendulum through a wider arc".into()))? * (j.transpose() * &r);
+        x -= &step;
+        if step.norm() < 1e-12 {
+            break;
+        }
+    }
+    let mut sq = 0.0;
+    for (id, (px, pz)) in points {
+        let k = ids.iter().position(|v| v == id).unwrap_or(0);
+        sq += (((px - x[0]).powi(2) + (pz - x[1]).powi(2)).sqrt() - x[2 + k]).powi(2);
+    }
+    Ok(PivotFit { pivot_xz_m: (x[0], x[1]), radii_m: ids.iter().enumerate().map(|(k, id)| (*id, x[2 + k])).collect(), rms_m: (sq / n).sqrt(), points: points.len() })
+}
+
+/// The zero-angle correction δ, rad: the mean direction from the pivot to
+/// the tags of a hanging rod, measured like θ, minus π.
+pub fn zero_offset(pivot_xz_m: (f64, f64), rest_points: &[(f64, f64)]) -> Result<f64> {
+    if rest_points.is_empty() {
+        return Err(CalibError::TooFewViews { found: 0, needed: 1 });
+    }
+    let (mut s, mut c) = (0.0, 0.0);
+    for (x, z) in rest_points {
+        let phi = (x - pivot_xz_m.0).atan2(z - pivot_xz_m.1);
+        s += phi.sin();
+        c += phi.cos();
+    }
+    let phi = s.atan2(c);
+    let d = phi - std::f64::consts::PI;
+    Ok((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI)
+}
+
+/// Moves the rig's world frame onto the fitted pivot and turns it by δ about
+/// Y, so that θ = 0 is upright: `R' = R·R_y(δ)`, `t' = R·p + t`.
+pub fn corrected_rig(rig: &Rig, pivot_xz_m: (f64, f64), delta_rad: f64) -> Rig {
+    let cam = rig.camera_model();
+    let p = Point3::new(pivot_xz_m.0, 0.0, pivot_xz_m.1);
+    let r_new = cam.r_cam_world * Rotation3::from_axis_angle(&Vector3::y_axis(), delta_rad);
+    let t_new = cam.r_cam_world * p.coords + cam.t_cam_world;
+    let mut out = rig.clone();
+    let v = r_new.scaled_axis();
+    out.camera.rvec = [v.x, v.y, v.z];
+    out.camera.tvec = [t_new.x, t_new.y, t_new.z];
+    out
+}
+
+/// Applies a fitted pivot and zero angle to a rig. With cart tags the pivot
+/// was measured in the cart's frame: its x is a correction of the cart tags'
+/// `dx` (x = 0 stays the rig's convention), its z moves the world origin (and
+/// the cart tags' `dz` with it, so they stay where they are). Without cart
+/// tags the pivot is fixed and the world origin moves onto it.
+pub fn apply_pivot(rig: &Rig, fit: &PivotFit, delta_rad: f64) -> Rig {
+    let (px, pz) = fit.pivot_xz_m;
+    if rig.cart_tags.is_empty() {
+        return corrected_rig(rig, (px, pz), delta_rad);
+    }
+    let mut out = corrected_rig(rig, (0.0, pz), delta_rad);
+    for t in &mut out.cart_tags {
+        t.dx -= px;
+        t.dz -= pz;
+    }
+    out
+}
