@@ -244,6 +244,9 @@ pub struct CompareArgs {
     /// Length of each run, s.
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
+    /// Bisection steps of the largest-impulse search (each halves a 20 N·s bracket).
+    #[arg(long, default_value_t = 12)]
+    pub robustness_steps: usize,
     /// Print JSON instead of a Markdown table.
     #[arg(long)]
     pub json: bool,

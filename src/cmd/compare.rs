@@ -14,8 +14,6 @@ use crate::io::json_f64;
 const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
 /// When the impulse starts in the impulse run and in the robustness search, s.
 const IMPULSE_AT_S: f64 = 1.0;
-/// Bisection steps of the robustness search: 2⁻¹² of the 20 N·s bracket = 5 mN·s.
-const BISECTION_STEPS: usize = 12;
 const IMPULSE_BRACKET_N_S: f64 = 20.0;
 
 fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f64>) -> Result<(RunSummary, Vec<Sample>)> {
@@ -53,7 +51,7 @@ fn max_impulse(a: &CompareArgs, kind: ControllerKind) -> Result<f64> {
     if recovers(a, kind, hi)? {
         return Ok(hi);
     }
-    for _ in 0..BISECTION_STEPS {
+    for _ in 0..a.robustness_steps {
         let mid = 0.5 * (lo + hi);
         if recovers(a, kind, mid)? {
             lo = mid;
