@@ -27,6 +27,26 @@ pub fn force_to_percent(force_n: f64, v_m_s: f64) -> f64 {
     (MotorModel::nxt_pair().voltage_v(force_n, v_m_s) / BATTERY_V * 100.0).clamp(-100.0, 100.0)
 }
 
+/// Cart velocity from successive encoder positions (for the motor model's back-EMF).
+#[derive(Default)]
+struct VelocityFromPosition {
+    last: Option<(Instant, f64)>,
+    v_m_s: f64,
+}
+
+impl VelocityFromPosition {
+    fn update(&mut self, x: f64) {
+        let now = Instant::now();
+        if let Some((t0, x0)) = self.last {
+            let dt = (now - t0).as_secs_f64();
+            if dt > 0.0 {
+                self.v_m_s = (x - x0) / dt;
+            }
+        }
+        self.last = Some((now, x));
+    }
+}
+
 /// Opens a cart from its spec.
 pub fn open(spec: &str) -> Result<Box<dyn Cart>> {
     let (kind, arg) = spec.split_once(':').unwrap_or((spec, ""));
@@ -177,14 +197,13 @@ impl Cart for SerialCart {
 pub struct NxtCart {
     path: String,
     port: Box<dyn serialport::SerialPort>,
-    last_x: Option<(Instant, f64)>,
-    v_m_s: f64,
+    velocity: VelocityFromPosition,
 }
 
 impl NxtCart {
     /// Opens the link.
     pub fn open(path: &str) -> Result<Self> {
-        Ok(Self { path: path.to_string(), port: open_port(path)?, last_x: None, v_m_s: 0.0 })
+        Ok(Self { path: path.to_string(), port: open_port(path)?, velocity: VelocityFromPosition::default() })
     }
 
     fn transact(&mut self, telegram: &[u8], opcode: u8) -> pendulum_control::Result<Vec<u8>> {
@@ -207,7 +226,7 @@ impl Cart for NxtCart {
         Ok(())
     }
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
-        let p = force_to_percent(force_n, self.v_m_s).round() as i8;
+        let p = force_to_percent(force_n, self.velocity.v_m_s).round() as i8;
         for port in [0u8, 1] {
             self.transact(&nxt::set_output_state(port, p, true), nxt::SET_OUTPUT_STATE)?;
         }
@@ -216,14 +235,7 @@ impl Cart for NxtCart {
     fn encoder_m(&mut self) -> pendulum_control::Result<Option<f64>> {
         let payload = self.transact(&nxt::get_output_state(0), nxt::GET_OUTPUT_STATE)?;
         let x = nxt::rotation_count(&payload).map_err(cart_err)? as f64 * NXT_ENCODER_M_PER_COUNT;
-        let now = Instant::now();
-        if let Some((t0, x0)) = self.last_x {
-            let dt = (now - t0).as_secs_f64();
-            if dt > 0.0 {
-                self.v_m_s = (x - x0) / dt;
-            }
-        }
-        self.last_x = Some((now, x));
+        self.velocity.update(x);
         Ok(Some(x))
     }
     fn angle_sensor_rad(&mut self) -> pendulum_control::Result<Option<f64>> {
@@ -247,8 +259,7 @@ pub struct Ev3Cart {
     motors: Vec<PathBuf>,
     counts_per_rot: f64,
     running: bool,
-    last_x: Option<(Instant, f64)>,
-    v_m_s: f64,
+    velocity: VelocityFromPosition,
 }
 
 impl Ev3Cart {
@@ -263,7 +274,7 @@ impl Ev3Cart {
         if motors.is_empty() {
             bail!("no tacho motor under {}", root.display());
         }
-        Ok(Self { motors, counts_per_rot: 360.0, running: false, last_x: None, v_m_s: 0.0 })
+        Ok(Self { motors, counts_per_rot: 360.0, running: false, velocity: VelocityFromPosition::default() })
     }
 
     fn write(&self, motor: &Path, attr: &str, value: &str) -> pendulum_control::Result<()> {
@@ -288,7 +299,7 @@ impl Cart for Ev3Cart {
         Ok(())
     }
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
-        let duty = force_to_percent(force_n, self.v_m_s).round() as i32;
+        let duty = force_to_percent(force_n, self.velocity.v_m_s).round() as i32;
         for m in &self.motors {
             self.write(m, "duty_cycle_sp", &duty.to_string())?;
             if !self.running {
@@ -302,14 +313,7 @@ impl Cart for Ev3Cart {
         let pos = self.read(&self.motors[0], "position")?;
         let counts: f64 = pos.parse().map_err(|_| cart_err(format!("bad position `{pos}`")))?;
         let x = counts / self.counts_per_rot * 2.0 * std::f64::consts::PI * 0.028;
-        let now = Instant::now();
-        if let Some((t0, x0)) = self.last_x {
-            let dt = (now - t0).as_secs_f64();
-            if dt > 0.0 {
-                self.v_m_s = (x - x0) / dt;
-            }
-        }
-        self.last_x = Some((now, x));
+        self.velocity.update(x);
         Ok(Some(x))
     }
     fn stop(&mut self) -> pendulum_control::Result<()> {

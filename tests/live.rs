@@ -18,16 +18,8 @@ fn pty() -> (std::fs::File, String, std::fs::File) {
     unsafe { (std::fs::File::from_raw_fd(master), name, std::fs::File::from_raw_fd(slave)) }
 }
 
-fn crc8(data: &[u8]) -> u8 {
-    let mut crc = 0u8;
-    for &b in data {
-        crc ^= b;
-        for _ in 0..8 {
-            crc = if crc & 0x80 != 0 { (crc << 1) ^ 0x07 } else { crc << 1 };
-        }
-    }
-    crc
-}
+// the CRC itself is checked against the CRC-8/SMBUS check value in the control crate
+use pendulum_control::cart::crc8;
 
 /// A board speaking the documented line protocol; records every body it receives.
 fn fake_board(master: std::fs::File, answer: bool) -> Arc<Mutex<Vec<String>>> {

@@ -34,12 +34,35 @@ pub const FUZZY_PID_OUTPUTS: [&str; 2] = ["kp", "kd"];
 /// (the PID's own derivative filter constant).
 const RATE_FILTER_S: f64 = 0.01;
 
+/// The angle error from the position loop's lean set-point, and its rate
+/// (the measured ω when there is one, else a filtered difference).
+#[derive(Debug, Clone)]
+struct AngleError {
+    position: Option<PositionLoop>,
+    rate: DerivativeFilter,
+}
+
+impl AngleError {
+    fn new(position: Option<PositionLoop>) -> Self {
+        Self { position, rate: DerivativeFilter::new(RATE_FILTER_S) }
+    }
+
+    /// (θ − θ_ref, dθ/dt), rad and rad/s.
+    fn update(&mut self, m: &Measurement, dt_s: f64) -> (f64, f64) {
+        let theta_ref = self.position.map_or(0.0, |p| p.setpoint_rad(m.x_m, m.v_m_s));
+        let rate = match m.omega_rad_s {
+            Some(w) if w.is_finite() => self.rate.set(m.theta_rad, w),
+            _ => self.rate.update(m.theta_rad, dt_s),
+        };
+        (m.theta_rad - theta_ref, rate)
+    }
+}
+
 /// Mamdani balancing controller.
 #[derive(Debug, Clone)]
 pub struct FuzzyBalancer {
     engine: Engine,
-    position: Option<PositionLoop>,
-    rate: DerivativeFilter,
+    error: AngleError,
     force_limit_n: f64,
     invalid: u64,
 }
@@ -49,7 +72,7 @@ impl FuzzyBalancer {
     /// and output `force` (N); any other signature is rejected here.
     pub fn new(engine: Engine, force_limit_n: f64, position: Option<PositionLoop>) -> Result<Self> {
         engine.expect_signals(&FUZZY_INPUTS, &FUZZY_OUTPUTS)?;
-        Ok(Self { engine, position, rate: DerivativeFilter::new(RATE_FILTER_S), force_limit_n, invalid: 0 })
+        Ok(Self { engine, error: AngleError::new(position), force_limit_n, invalid: 0 })
     }
 
     /// The shipped engine with the default position loop.
@@ -70,12 +93,7 @@ impl Controller for FuzzyBalancer {
     }
 
     fn update(&mut self, m: &Measurement, dt_s: f64) -> Command {
-        let theta_ref = self.position.map_or(0.0, |p| p.setpoint_rad(m.x_m, m.v_m_s));
-        let e = m.theta_rad - theta_ref;
-        let rate = match m.omega_rad_s {
-            Some(w) if w.is_finite() => self.rate.set(m.theta_rad, w),
-            _ => self.rate.update(m.theta_rad, dt_s),
-        };
+        let (e, rate) = self.error.update(m, dt_s);
         let force = match self.engine.process(&[e.to_degrees(), rate.to_degrees()]) {
             Ok(out) if out[0].is_finite() => out[0].clamp(-self.force_limit_n, self.force_limit_n),
             _ => {
@@ -87,7 +105,7 @@ impl Controller for FuzzyBalancer {
     }
 
     fn reset(&mut self) {
-        self.rate.reset();
+        self.error.rate.reset();
         self.invalid = 0;
     }
 }
@@ -97,8 +115,7 @@ impl Controller for FuzzyBalancer {
 pub struct FuzzyPid {
     engine: Engine,
     inner: PidBalancer,
-    position: Option<PositionLoop>,
-    rate: DerivativeFilter,
+    error: AngleError,
     ki: f64,
 }
 
@@ -108,7 +125,7 @@ impl FuzzyPid {
     pub fn new(engine: Engine, ki: f64, force_limit_n: f64, position: Option<PositionLoop>) -> Result<Self> {
         engine.expect_signals(&FUZZY_PID_INPUTS, &FUZZY_PID_OUTPUTS)?;
         let inner = PidBalancer::new(Gains { ki, ..PAPER_PD }, force_limit_n, position)?;
-        Ok(Self { engine, inner, position, rate: DerivativeFilter::new(RATE_FILTER_S), ki })
+        Ok(Self { engine, inner, error: AngleError::new(position), ki })
     }
 
     /// The shipped scheduler on the tuned PD, with the default position loop.
@@ -123,12 +140,7 @@ impl Controller for FuzzyPid {
     }
 
     fn update(&mut self, m: &Measurement, dt_s: f64) -> Command {
-        let theta_ref = self.position.map_or(0.0, |p| p.setpoint_rad(m.x_m, m.v_m_s));
-        let e = m.theta_rad - theta_ref;
-        let rate = match m.omega_rad_s {
-            Some(w) if w.is_finite() => self.rate.set(m.theta_rad, w),
-            _ => self.rate.update(m.theta_rad, dt_s),
-        };
+        let (e, rate) = self.error.update(m, dt_s);
         // keep the last good gains when the scheduler cannot answer
         if let Ok(out) = self.engine.process(&[e.to_degrees(), rate.to_degrees()]) {
             if out[0].is_finite() && out[1].is_finite() {
@@ -142,6 +154,6 @@ impl Controller for FuzzyPid {
 
     fn reset(&mut self) {
         self.inner.reset();
-        self.rate.reset();
+        self.error.rate.reset();
     }
 }
