@@ -445,9 +445,12 @@ pub struct LiveArgs {
     /// Frame rate for timestamps when the camera reports none.
     #[arg(long)]
     pub fps: Option<f64>,
-    /// Serve the live scene to the Foxglove app on ws://127.0.0.1:8765.
+    /// Serve the live scene to the Foxglove app over WebSocket on 127.0.0.1.
     #[arg(long)]
     pub view: bool,
+    /// Port of the --view server (0 picks a free one and prints it).
+    #[arg(long, default_value_t = 8765)]
+    pub view_port: u16,
 }
 
 #[derive(Debug, Subcommand)]

@@ -206,3 +206,78 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     assert!(fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "warp:drive"]).contains("unknown --cart"));
     assert!(log.lock().unwrap().is_empty(), "the cart was never commanded: {:?}", log.lock().unwrap());
 }
+
+/// Reads one server→client WebSocket frame (unmasked); returns (opcode, payload).
+fn ws_frame(s: &mut std::net::TcpStream) -> (u8, Vec<u8>) {
+    use std::io::Read;
+    let mut h = [0u8; 2];
+    s.read_exact(&mut h).unwrap();
+    let mut len = (h[1] & 0x7f) as u64;
+    if len == 126 {
+        let mut b = [0u8; 2];
+        s.read_exact(&mut b).unwrap();
+        len = u16::from_be_bytes(b) as u64;
+    } else if len == 127 {
+        let mut b = [0u8; 8];
+        s.read_exact(&mut b).unwrap();
+        len = u64::from_be_bytes(b);
+    }
+    let mut payload = vec![0u8; len as usize];
+    s.read_exact(&mut payload).unwrap();
+    (h[0] & 0x0f, payload)
+}
+
+#[test]
+fn view_serves_the_live_scene_to_foxglove_on_loopback() {
+    use std::io::Read;
+    let dir = tempfile::tempdir().unwrap();
+    let (clean, rig, _) = frames(dir.path(), "clean", None, "300");
+    // a free port on loopback
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
+        .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "sim", "--duration", "4", "--view", "--view-port", &port.to_string()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // connect once the server is up
+    let mut stream = None;
+    for _ in 0..100 {
+        if let Ok(s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+            stream = Some(s);
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let mut s = stream.expect("the view server listens on 127.0.0.1");
+    s.set_read_timeout(Some(std::time::Duration::from_secs(5))).unwrap();
+    let req = format!("GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n");
+    s.write_all(req.as_bytes()).unwrap();
+    let mut head = Vec::new();
+    let mut b = [0u8; 1];
+    while !head.ends_with(b"\r\n\r\n") {
+        s.read_exact(&mut b).unwrap();
+        head.push(b[0]);
+    }
+    let head = String::from_utf8_lossy(&head).to_string();
+    assert!(head.starts_with("HTTP/1.1 101"), "{head}");
+    // text frames: serverInfo, then channel advertisements
+    let mut topics = String::new();
+    for _ in 0..10 {
+        let (op, payload) = ws_frame(&mut s);
+        if op == 1 {
+            topics += &String::from_utf8_lossy(&payload);
+        }
+        if topics.contains("/camera/image") && topics.contains("/pendulum/estimate") && topics.contains("/cart/command") {
+            break;
+        }
+    }
+    assert!(topics.contains("serverInfo"), "{topics}");
+    for t in ["/camera/image", "/pendulum/estimate", "/cart/command"] {
+        assert!(topics.contains(t), "advertised {t}: {topics}");
+    }
+    drop(s);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains(&format!("ws://127.0.0.1:{port}")), "{err}");
+}

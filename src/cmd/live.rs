@@ -54,9 +54,6 @@ fn capture(spec: String, fps: Option<f64>, slot: Arc<Slot>, stop: Arc<AtomicBool
 }
 
 pub fn run(a: &LiveArgs) -> Result<()> {
-    if a.view {
-        bail!("--view is not available in this build: the Foxglove WebSocket server is not wired yet (record with --mcap and open the file in Foxglove)");
-    }
     let rig = super::load_rig(&a.rig)?;
     let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
     if !(safety.theta_limit_rad > 0.0 && safety.track_limit_m > 0.0 && safety.watchdog_s > 0.0) {
@@ -94,6 +91,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let start = first.1;
     let mut supervisor = Supervisor::new(safety, 0.0);
     let mut rec = a.mcap.as_deref().map(Recorder::create).transpose()?;
+    let view = if a.view { Some(crate::view::LiveView::start(a.view_port)?) } else { None };
     let mut csv = String::from("source_frame,t,theta,omega,x,valid,force,latency_ms\n");
     let mut pending = Some(first);
     let mut last_t: Option<f64> = None;
@@ -128,13 +126,18 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             }
             let dt = last_t.map_or(1.0 / 60.0, |l| (now - l).max(1e-4));
             last_t = Some(now);
-            let force = match predicted {
+            let (force, gains) = match predicted {
                 Some((th, w, x, v)) if th.is_finite() => {
                     let m = Measurement { t_s: now, theta_rad: th, omega_rad_s: w.is_finite().then_some(w), x_m: x.is_finite().then_some(x), v_m_s: v.is_finite().then_some(v) };
-                    controller.update(&m, dt).force_n
+                    let c = controller.update(&m, dt);
+                    (c.force_n, c.gains)
                 }
-                _ => 0.0,
+                _ => (0.0, None),
             };
+            let mut command = json!({"t": now, "force": force});
+            if let Some(g) = gains {
+                command["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});
+            }
             cart.command(force)?;
             cart.heartbeat()?;
             let latency_ms = captured.elapsed().as_secs_f64() * 1e3;
@@ -143,10 +146,23 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             let e = est.as_ref();
             let (th, w, x) = e.map_or((f64::NAN, f64::NAN, f64::NAN), |e| (e.theta_rad, e.omega_rad_s, e.x_m));
             csv += &format!("{},{},{},{},{},{},{},{}\n", frame.index, csv_f64(t), csv_f64(th), csv_f64(w), csv_f64(x), valid as u8, csv_f64(force), csv_f64(latency_ms));
+            if let Some(v) = &view {
+                let mut buf = opencv::core::Vector::<u8>::new();
+                if let Some(e) = est.as_ref() {
+                    let annotated = super::track::annotate(&rig, &frame.gray, e)?;
+                    opencv::imgcodecs::imencode(".jpg", &annotated, &mut buf, &opencv::core::Vector::new())?;
+                }
+                v.publish(
+                    seconds_to_ns(t),
+                    buf.to_vec(),
+                    &json!({"t": t, "theta": json_f64(th), "omega": json_f64(w), "x": json_f64(x), "valid": valid, "latency_ms": latency_ms}),
+                    &command,
+                );
+            }
             if let Some(r) = rec.as_mut() {
                 let ns = seconds_to_ns(t);
                 r.write_json(&ESTIMATE, ns, &json!({"t": t, "theta": json_f64(th), "omega": json_f64(w), "x": json_f64(x), "valid": valid, "latency_ms": latency_ms}))?;
-                r.write_json(&COMMAND, seconds_to_ns(now), &json!({"t": now, "force": force}))?;
+                r.write_json(&COMMAND, seconds_to_ns(now), &command)?;
                 if let Some(angle) = cart.angle_sensor_rad()? {
                     r.write_json(&ANGLE_SENSOR, seconds_to_ns(now), &json!({"t": now, "theta": angle}))?;
                 }
