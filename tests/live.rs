@@ -23,6 +23,11 @@ use pendulum_control::cart::crc8;
 
 /// A board speaking the documented line protocol; records every body it receives.
 fn fake_board(master: std::fs::File, answer: bool) -> Arc<Mutex<Vec<String>>> {
+    fake_board_until(master, answer, usize::MAX)
+}
+
+/// The same board, falling silent after `replies` answers (a cable pulled mid-run).
+fn fake_board_until(master: std::fs::File, answer: bool, replies: usize) -> Arc<Mutex<Vec<String>>> {
     let log = Arc::new(Mutex::new(Vec::new()));
     let l = log.clone();
     std::thread::spawn(move || {
@@ -41,7 +46,7 @@ fn fake_board(master: std::fs::File, answer: bool) -> Arc<Mutex<Vec<String>>> {
             let Some((body, crc)) = inner.rsplit_once('*') else { continue };
             let ok = u8::from_str_radix(crc, 16).ok() == Some(crc8(body.as_bytes()));
             l.lock().unwrap().push(if ok { body.to_string() } else { format!("BADCRC {body}") });
-            if !answer {
+            if !answer || l.lock().unwrap().len() > replies {
                 continue;
             }
             let reply = if !ok {
@@ -187,6 +192,16 @@ fn sigterm_and_errors_stop_the_motors() {
     assert!(!ok_);
     assert!(err.contains("does not answer"), "{err}");
     assert!(log.lock().unwrap().iter().all(|b| !b.starts_with("F ")), "no force before the cart answered");
+    // a board that answers 30 lines, then falls silent mid-run: an error exit, and a stop attempt
+    let (master, name, _slave) = pty();
+    let log = fake_board_until(master, true, 30);
+    let cart = format!("serial:{name}");
+    let (ok_, err) = live(&["--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3"]);
+    assert!(!ok_);
+    assert!(err.contains("motors stopped: error") && err.contains("no answer"), "{err}");
+    let bodies = log.lock().unwrap().clone();
+    assert!(bodies.len() > 30 && bodies.iter().filter(|b| b.starts_with("F ")).count() >= 25, "ran before the fault: {}", bodies.len());
+    assert_eq!(bodies.last().map(String::as_str), Some("S"), "the stop was still sent after the error");
 }
 
 #[test]
