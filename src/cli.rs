@@ -455,9 +455,10 @@ pub struct LiveArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum CalibrateCommand {
-    /// Intrinsics from a folder of board images or a video.
+    /// Intrinsics from a folder of board images, a video or a live camera.
     Camera {
-        /// Folder of images (.png, .jpg), or a video file.
+        /// Folder of images (.png, .jpg), a video file, or a camera (device
+        /// index, /dev/videoN or a GStreamer pipeline).
         input: PathBuf,
         /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres).
         #[arg(long)]
@@ -477,7 +478,7 @@ pub enum CalibrateCommand {
         /// Assume no tangential distortion.
         #[arg(long)]
         zero_tangent: bool,
-        /// Most views to use from a video (well spread over the sequence).
+        /// Most views to use from a video or camera (the sharp, well-spread ones).
         #[arg(long, default_value_t = 40)]
         max_views: usize,
     },

@@ -11,20 +11,68 @@ fn save(path: &std::path::Path, px: &[u8], h: i32) {
     assert!(opencv::imgcodecs::imwrite(path.to_str().unwrap(), &m, &opencv::core::Vector::new()).unwrap());
 }
 
+/// Renders `n` views of a 9×6, 30 mm board as view00.png… into `dir`.
+fn render_views(dir: &std::path::Path, n: usize) -> CameraModel {
+    let truth = CameraModel::new(640, 480, [695.0, 702.0, 318.5, 243.0], [-0.18, 0.04, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]);
+    let board = Chessboard { cols: 9, rows: 6, square_m: 0.03 };
+    for k in 0..n {
+        let a = k as f64 / n as f64 * std::f64::consts::TAU;
+        let r = Rotation3::from_euler_angles(0.5 * a.sin(), 0.5 * a.cos(), 0.25 * (2.0 * a).sin());
+        let c = Vector3::new(0.08 * (3.0 * a).cos(), 0.06 * (2.0 * a).sin(), 0.5 + 0.05 * a.cos());
+        let t = c - r * Vector3::new(0.15, 0.105, 0.0);
+        save(&dir.join(format!("view{k:02}.png")), &render_board(&truth, &board, &r, &t, 8).unwrap(), 480);
+    }
+    truth
+}
+
+fn check_intrinsics(file: &std::path::Path) {
+    let c = pendulum_calib::intrinsics::read_yaml(file).unwrap();
+    assert!((c.k[0] / 695.0 - 1.0).abs() < 0.003 && (c.k[1] / 702.0 - 1.0).abs() < 0.003, "{:?}", c.k);
+    assert!((c.k[2] - 318.5).abs() < 1.0 && (c.k[3] - 243.0).abs() < 1.0, "{:?}", c.k);
+    assert!((c.dist[0] + 0.18).abs() < 0.01, "{:?}", c.dist);
+    assert_eq!((c.width, c.height), (640, 480));
+}
+
+#[test]
+fn camera_intrinsics_from_a_video_and_a_live_pipeline() {
+    let dir = tempfile::tempdir().unwrap();
+    let views = dir.path().join("views");
+    std::fs::create_dir(&views).unwrap();
+    render_views(&views, 12);
+    // a lossless video: each view held for 5 frames, plus blurred copies that must be dropped
+    let video = dir.path().join("board.mkv");
+    {
+        use opencv::prelude::*;
+        let cc = opencv::videoio::VideoWriter::fourcc('F', 'F', 'V', '1').unwrap();
+        let mut w = opencv::videoio::VideoWriter::new(video.to_str().unwrap(), cc, 30.0, opencv::core::Size::new(640, 480), false).unwrap();
+        for k in 0..12 {
+            let m = opencv::imgcodecs::imread(views.join(format!("view{k:02}.png")).to_str().unwrap(), opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
+            let mut blur = opencv::core::Mat::default();
+            opencv::imgproc::gaussian_blur_def(&m, &mut blur, opencv::core::Size::new(0, 0), 2.5).unwrap();
+            for _ in 0..5 {
+                w.write(&m).unwrap();
+            }
+            w.write(&blur).unwrap();
+        }
+        w.release().unwrap();
+    }
+    let cam = dir.path().join("video.yaml");
+    let out = ok(&["calibrate", "camera", video.to_str().unwrap(), "--board", "chess:9x6:0.03", "-o", cam.to_str().unwrap(), "--fix-k3", "--zero-tangent", "--max-views", "12"]);
+    assert!(out.contains("views used"), "{out}");
+    check_intrinsics(&cam);
+    // a camera: the views through a real-time GStreamer pipeline, one every 0.5 s
+    let pipe = format!("multifilesrc location={}/view%02d.png index=0 caps=image/png,framerate=2/1 ! pngdec ! videoconvert ! video/x-raw,format=BGR ! appsink sync=true", views.display());
+    let cam2 = dir.path().join("live.yaml");
+    ok(&["calibrate", "camera", &pipe, "--board", "chess:9x6:0.03", "-o", cam2.to_str().unwrap(), "--fix-k3", "--zero-tangent", "--max-views", "12"]);
+    check_intrinsics(&cam2);
+}
+
 #[test]
 fn camera_intrinsics_from_a_folder_of_board_images() {
     let dir = tempfile::tempdir().unwrap();
     let imgs = dir.path().join("views");
     std::fs::create_dir(&imgs).unwrap();
-    let truth = CameraModel::new(640, 480, [695.0, 702.0, 318.5, 243.0], [-0.18, 0.04, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]);
-    let board = Chessboard { cols: 9, rows: 6, square_m: 0.03 };
-    for k in 0..16 {
-        let a = k as f64 / 16.0 * std::f64::consts::TAU;
-        let r = Rotation3::from_euler_angles(0.5 * a.sin(), 0.5 * a.cos(), 0.25 * (2.0 * a).sin());
-        let c = Vector3::new(0.08 * (3.0 * a).cos(), 0.06 * (2.0 * a).sin(), 0.5 + 0.05 * a.cos());
-        let t = c - r * Vector3::new(0.15, 0.105, 0.0);
-        save(&imgs.join(format!("view{k:02}.png")), &render_board(&truth, &board, &r, &t, 8).unwrap(), 480);
-    }
+    render_views(&imgs, 16);
     // an image without a board is skipped and counted
     save(&imgs.join("blank.png"), &vec![128u8; 640 * 480], 480);
     let cam = dir.path().join("cam.yaml");
@@ -33,11 +81,7 @@ fn camera_intrinsics_from_a_folder_of_board_images() {
     assert!(out.contains("images without a board skipped") && !out.contains("blank.png:"), "{out}");
     assert!(out.contains("RMS reprojection error"));
     for file in [&cam, &ros] {
-        let c = pendulum_calib::intrinsics::read_yaml(file).unwrap();
-        assert!((c.k[0] / 695.0 - 1.0).abs() < 0.003 && (c.k[1] / 702.0 - 1.0).abs() < 0.003, "{:?}", c.k);
-        assert!((c.k[2] - 318.5).abs() < 1.0 && (c.k[3] - 243.0).abs() < 1.0, "{:?}", c.k);
-        assert!((c.dist[0] + 0.18).abs() < 0.01, "{:?}", c.dist);
-        assert_eq!((c.width, c.height), (640, 480));
+        check_intrinsics(file);
     }
     let text = std::fs::read_to_string(&cam).unwrap();
     assert!(text.contains("camera_matrix") && text.contains("distortion_coefficients") && text.contains("image_width"));
@@ -108,6 +152,14 @@ fn pivot_and_zero_angle_from_swing_and_rest_recordings() {
     assert!(pivot.norm() < 0.001, "pivot off by {:.3} mm", pivot.norm() * 1e3);
     let angle = (cg.r_cam_world.inverse() * ct.r_cam_world).angle().to_degrees();
     assert!(angle < 0.05, "zero angle off by {angle:.4}°");
+    // a template whose tag size is wrong is flagged
+    let mut bad = truth.clone();
+    bad.tags[0].size = 0.038;
+    std::fs::write(p("bad.toml"), bad.to_toml()).unwrap();
+    let out = pendulum(&["calibrate", "pivot", &p("swing.mcap"), "--rig", &p("bad.toml"), "-o", &p("rig2.toml")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("tag 0 measures") && err.contains("size = 38.00 mm"), "{err}");
+    assert!(!err.contains("tag 1 measures"), "the right tag is not flagged: {err}");
     let (dx, dz) = (got.cart_tags[0].dx - truth.cart_tags[0].dx, got.cart_tags[0].dz - truth.cart_tags[0].dz);
     assert!(dx.abs() < 0.001 && dz.abs() < 0.001, "cart tag offsets off by {:.2}, {:.2} mm", dx * 1e3, dz * 1e3);
 }

@@ -50,6 +50,26 @@ pub fn tag_centre_on(rig: &Rig, d: &TagDetection, plane_y: f64) -> Option<(f64, 
     (lambda > 0.0).then(|| (o.x + lambda * dir.x, o.z + lambda * dir.z))
 }
 
+/// The side of a rod tag's black square measured on the rod plane, m (mean
+/// of its four edges, each corner back-projected through the camera model).
+pub fn tag_size_on_plane(rig: &Rig, d: &TagDetection) -> Option<f64> {
+    let cam = rig.camera_model();
+    let o = cam.centre_world();
+    let y = -0.5 * rig.pendulum.rod_thickness;
+    let pts: Option<Vec<(f64, f64)>> = d
+        .corners_px
+        .iter()
+        .map(|p| {
+            let (_, dir) = cam.ray_world(*p);
+            let lambda = (y - o.y) / dir.y;
+            (lambda > 0.0).then(|| (o.x + lambda * dir.x, o.z + lambda * dir.z))
+        })
+        .collect();
+    let pts = pts?;
+    let edge = |a: (f64, f64), b: (f64, f64)| ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt();
+    Some((0..4).map(|k| edge(pts[k], pts[(k + 1) % 4])).sum::<f64>() / 4.0)
+}
+
 /// A rod tag's centre on the rod plane, in world (x, z).
 pub fn tag_centre_on_plane(rig: &Rig, d: &TagDetection) -> Option<(f64, f64)> {
     tag_centre_on(rig, d, -0.5 * rig.pendulum.rod_thickness)

@@ -24,7 +24,82 @@ pub fn run(c: &CalibrateCommand) -> Result<()> {
     }
 }
 
+/// Whether INPUT names a live camera: a device index, a /dev/video path or a GStreamer pipeline.
+fn is_camera(input: &Path) -> bool {
+    let s = input.to_string_lossy();
+    s.parse::<u32>().is_ok() || s.starts_with("/dev/video") || s.contains('!')
+}
+
+/// Sharpness of a view: the variance of its Laplacian.
+fn sharpness(m: &Mat) -> Result<f64> {
+    let mut lap = Mat::default();
+    opencv::imgproc::laplacian(m, &mut lap, opencv::core::CV_64F, 1, 1.0, 0.0, opencv::core::BORDER_DEFAULT)?;
+    let (mut mean, mut std) = (Mat::default(), Mat::default());
+    opencv::core::mean_std_dev(&lap, &mut mean, &mut std, &opencv::core::no_array())?;
+    Ok(std.at::<f64>(0).map(|s| s * s).unwrap_or(0.0))
+}
+
+/// From candidate views with a board, drops the blurry ones (sharpness
+/// under half the median) and keeps up to `max` spread over the image:
+/// greedy farthest-point selection on the board's centre and apparent size.
+fn pick_views(mut views: Vec<(String, Vector<Point2f>, f64)>, max: usize, w: u32, h: u32) -> Vec<(String, Vector<Point2f>)> {
+    if views.is_empty() {
+        return Vec::new();
+    }
+    let mut sharp: Vec<f64> = views.iter().map(|v| v.2).collect();
+    sharp.sort_by(f64::total_cmp);
+    let median = sharp[sharp.len() / 2];
+    views.retain(|v| v.2 >= 0.5 * median);
+    let feature = |c: &Vector<Point2f>| {
+        let n = c.len().max(1) as f64;
+        let (mx, my) = c.iter().fold((0.0, 0.0), |a, p| (a.0 + p.x as f64 / n, a.1 + p.y as f64 / n));
+        let spread = c.iter().map(|p| ((p.x as f64 - mx).powi(2) + (p.y as f64 - my).powi(2)).sqrt()).sum::<f64>() / n;
+        [mx / w as f64, my / h as f64, spread / w as f64]
+    };
+    let feats: Vec<[f64; 3]> = views.iter().map(|v| feature(&v.1)).collect();
+    let mut chosen = vec![0usize];
+    while chosen.len() < max.min(views.len()) {
+        let next = (0..views.len())
+            .filter(|i| !chosen.contains(i))
+            .max_by(|&a, &b| {
+                let d = |i: usize| chosen.iter().map(|&j| (0..3).map(|k| (feats[i][k] - feats[j][k]).powi(2)).sum::<f64>()).fold(f64::INFINITY, f64::min);
+                d(a).total_cmp(&d(b))
+            });
+        match next {
+            Some(i) => chosen.push(i),
+            None => break,
+        }
+    }
+    chosen.sort();
+    chosen.into_iter().map(|i| (views[i].0.clone(), views[i].1.clone())).collect()
+}
+
 fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)> {
+    if is_camera(input) {
+        // a live camera: one candidate every 0.5 s for up to 60 s, while the user moves the board
+        let spec = input.to_string_lossy().to_string();
+        let mut src = VideoSource::open_camera(&spec, None)?;
+        let start = std::time::Instant::now();
+        let mut next = 0.0;
+        let mut out = Vec::new();
+        eprintln!("calibrating from {spec}: move the board through the view (up to 60 s, {} candidates)", 3 * max_views);
+        while let Some(f) = src.next_frame() {
+            let f = f?;
+            let t = start.elapsed().as_secs_f64();
+            if t >= next {
+                out.push((format!("frame {}", f.index), f.gray));
+                next = t + 0.5;
+            }
+            if t > 60.0 || out.len() >= 3 * max_views {
+                break;
+            }
+        }
+        let n = out.len();
+        if n == 0 {
+            bail!("{spec}: no frame from the camera");
+        }
+        return Ok((out, n));
+    }
     if input.is_dir() {
         let mut files: Vec<_> = std::fs::read_dir(input)?
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -65,24 +140,21 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
     let (imgs, _) = images(input, max_views)?;
     let (w, h) = (imgs[0].1.cols() as u32, imgs[0].1.rows() as u32);
     let bar = crate::progress::bar(imgs.len() as u64, "finding the board");
-    let mut views = Vec::new();
+    let mut candidates = Vec::new();
     let mut skipped = Vec::new();
     for (name, m) in &imgs {
         if (m.cols() as u32, m.rows() as u32) != (w, h) {
             bail!("{name} is {}x{} but the first image is {w}x{h}", m.cols(), m.rows());
         }
         match detect(m, board)? {
-            Some(c) => views.push((name.clone(), c)),
+            Some(c) => candidates.push((name.clone(), c, sharpness(m)?)),
             None => skipped.push(name.clone()),
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
-    // from a video, keep at most max_views spread evenly
-    if views.len() > max_views {
-        let step = views.len() as f64 / max_views as f64;
-        views = (0..max_views).map(|i| views[(i as f64 * step) as usize].clone()).collect();
-    }
+    // from a folder every view counts; from a video or camera, the sharp and well-spread ones
+    let views = if input.is_dir() { candidates.into_iter().map(|(n, c, _)| (n, c)).collect() } else { pick_views(candidates, max_views, w, h) };
     let corners: Vec<Vector<Point2f>> = views.iter().map(|v| v.1.clone()).collect();
     let cal = calibrate(&corners, board, w, h, opts).with_context(|| format!("{} views with a board, {} without", views.len(), skipped.len()))?;
     write_output(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
@@ -154,8 +226,27 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     Ok(())
 }
 
-/// Rod-tag centres on the rod plane over a whole recording.
+/// Rod-tag centres on the rod plane over a whole recording, and each tag's
+/// measured size (mean over the frames).
 fn tag_points(input: &str, rig: &pendulum_vision::rig::Rig) -> Result<Vec<(u32, (f64, f64))>> {
+    let mut sizes = std::collections::BTreeMap::<u32, (f64, usize)>::new();
+    let points = tag_points_and_sizes(input, rig, &mut sizes)?;
+    for (id, (sum, n)) in sizes {
+        if let Some(t) = rig.tags.iter().find(|t| t.id == id) {
+            let measured = sum / n as f64;
+            if (measured / t.size - 1.0).abs() > TAG_SIZE_TOLERANCE {
+                eprintln!("warning: tag {id} measures {:.2} mm in the images but the rig says size = {:.2} mm", measured * 1e3, t.size * 1e3);
+            }
+        }
+    }
+    Ok(points)
+}
+
+/// Relative disagreement between a tag's measured and stated size that
+/// earns a warning: the back-projected size is good to ~0.5 % on clean frames.
+const TAG_SIZE_TOLERANCE: f64 = 0.02;
+
+fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mut std::collections::BTreeMap<u32, (f64, usize)>) -> Result<Vec<(u32, (f64, f64))>> {
     let mut src = pendulum_vision::source::open(input, None, None)?;
     let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
     let ids: Vec<u32> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
@@ -175,6 +266,11 @@ fn tag_points(input: &str, rig: &pendulum_vision::rig::Rig) -> Result<Vec<(u32, 
         for d in dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)) {
             if let Some(p) = pendulum_calib::pivot::tag_centre_on_plane(rig, d) {
                 out.push((d.id, (p.0 - x_cart, p.1)));
+            }
+            if let Some(size) = pendulum_calib::pivot::tag_size_on_plane(rig, d) {
+                let e = sizes.entry(d.id).or_insert((0.0, 0));
+                e.0 += size;
+                e.1 += 1;
             }
         }
         bar.inc(1);
