@@ -328,11 +328,11 @@ pub struct TrackerArgs {
     /// Causal estimates only (what live mode produces), no smoothing.
     #[arg(long)]
     pub causal: bool,
-    /// θ process noise density of the Kalman filter (rad²/s³ for cv, rad²/s⁵ for ca).
+    /// θ process noise density of the smoother's Kalman filter (rad²/s⁵ for ca, rad²/s³ for cv).
     #[arg(long)]
     pub q_theta: Option<f64>,
-    /// Motion model of the Kalman filter.
-    #[arg(long, value_enum, default_value = "cv")]
+    /// Motion model of the smoother's Kalman filter (the causal filter is cv).
+    #[arg(long, value_enum, default_value = "ca")]
     pub model: ModelArg,
 }
 

@@ -39,6 +39,9 @@ pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::P
     }
 }
 
+/// Best smoother noise density for the CV model, rad²/s³ (swept on `clean` and `blur`).
+const SMOOTHER_Q_CV: f64 = 0.05;
+
 /// Tracker settings from the command line.
 pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::TrackerConfig {
     use pendulum_vision::detect::{Backend, DetectorConfig};
@@ -46,21 +49,15 @@ pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::
         crate::cli::BackendArg::Apriltag => Backend::AprilTag,
         crate::cli::BackendArg::Aruco => Backend::Aruco,
     };
-    let d = pendulum_vision::tracker::TrackerConfig::default();
-    let model = match a.model {
-        crate::cli::ModelArg::Cv => pendulum_vision::estimate::MotionModel::ConstantVelocity,
-        crate::cli::ModelArg::Ca => pendulum_vision::estimate::MotionModel::ConstantAcceleration,
+    use pendulum_vision::estimate::MotionModel;
+    // the smoother's model; the causal filter keeps its own (CV) defaults
+    let (model, q_default) = match a.model {
+        crate::cli::ModelArg::Cv => (MotionModel::ConstantVelocity, SMOOTHER_Q_CV),
+        crate::cli::ModelArg::Ca => (MotionModel::ConstantAcceleration, pendulum_vision::tracker::TrackerConfig::default().q_theta),
     };
     pendulum_vision::tracker::TrackerConfig {
         model,
-        q_theta: a.q_theta.unwrap_or(match model {
-            pendulum_vision::estimate::MotionModel::ConstantVelocity => d.q_theta,
-            pendulum_vision::estimate::MotionModel::ConstantAcceleration => d.q_theta_ca,
-        }),
-        q_theta_causal: match model {
-            pendulum_vision::estimate::MotionModel::ConstantVelocity => d.q_theta_causal,
-            pendulum_vision::estimate::MotionModel::ConstantAcceleration => d.q_theta_ca,
-        },
+        q_theta: a.q_theta.unwrap_or(q_default),
         detector: DetectorConfig { backend, decimate: a.decimate, sigma: a.sigma, refine_edges: !a.no_refine_edges, threads: a.threads, ..DetectorConfig::default() },
         roi: !a.no_roi,
         smoother_lag: if a.causal { 0 } else { pendulum_vision::tracker::TrackerConfig::default().smoother_lag },

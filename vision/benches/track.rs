@@ -33,25 +33,27 @@ fn frames(n: usize) -> (Preset, Vec<Frame>) {
 fn bench(c: &mut Criterion) {
     let (preset, frames) = frames(120);
     let mut g = c.benchmark_group("track_640x480");
-    let mut tracker = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).unwrap();
-    // warm the filter so ROI tracking is in steady state
-    for f in &frames {
-        tracker.process(f).unwrap();
-    }
-    let mut k = 0usize;
-    let mut t_offset = frames.last().unwrap().t_s;
+    // steady state: each sample tracks frames 1..N with a tracker that
+    // already locked on frame 0 (outside the timing); per-frame time is the
+    // sample time over N − 1 (criterion's throughput line)
+    g.throughput(criterion::Throughput::Elements(frames.len() as u64 - 1));
     g.bench_function("roi_tracking_frame_to_estimate", |b| {
-        b.iter(|| {
-            k += 1;
-            if k % frames.len() == 0 {
-                tracker = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).unwrap();
-                t_offset = 0.0;
-            }
-            let f = &frames[k % frames.len()];
-            let frame = Frame { index: k, t_s: f.t_s + t_offset, gray: f.gray.clone() };
-            black_box(tracker.process(&frame).unwrap())
-        })
+        b.iter_batched(
+            || {
+                let mut t = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).unwrap();
+                t.process(&frames[0]).unwrap();
+                t
+            },
+            |mut t| {
+                for f in &frames[1..] {
+                    black_box(t.process(f).unwrap());
+                }
+                t
+            },
+            criterion::BatchSize::LargeInput,
+        )
     });
+    g.throughput(criterion::Throughput::Elements(1));
     for (name, backend, decimate) in [("full_frame_apriltag_decimate1", Backend::AprilTag, 1.0), ("full_frame_apriltag_decimate2", Backend::AprilTag, 2.0), ("full_frame_opencv_aruco", Backend::Aruco, 1.0)] {
         let mut det = Detector::new(DetectorConfig { backend, decimate, ..DetectorConfig::default() }).unwrap();
         let cam = preset.rig.camera_model();

@@ -257,3 +257,26 @@ pub fn plausible_quad(c: &[Point2<f64>; 4]) -> bool {
     let area: f64 = (0..4).map(|k| c[k].x * c[(k + 1) % 4].y - c[(k + 1) % 4].x * c[k].y).sum::<f64>() * 0.5;
     turns.iter().all(|t| *t < 0.0) && area < -4.0
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quad(id: u32, x0: f64, s: f64) -> TagDetection {
+        // BL, BR, TR, TL of an upright tag (y down in the image)
+        let c = [Point2::new(x0, 100.0 + s), Point2::new(x0 + s, 100.0 + s), Point2::new(x0 + s, 100.0), Point2::new(x0, 100.0)];
+        TagDetection { id, corners_px: c, margin: 50.0 }
+    }
+
+    #[test]
+    fn stray_duplicate_and_impossible_tags_are_dropped() {
+        let mut mirrored = quad(1, 300.0, 20.0);
+        mirrored.corners_px.swap(0, 1);
+        let dets = vec![quad(0, 10.0, 20.0), quad(7, 50.0, 20.0), quad(1, 100.0, 20.0), quad(1, 200.0, 20.0), quad(2, 400.0, 1.0), mirrored.clone()];
+        let kept = filter_detections(dets, &[0, 1, 2]);
+        // 7: not in the rig; 1: seen twice, cannot tell which is real; 2: 1 px², degenerate
+        assert_eq!(kept.iter().map(|d| d.id).collect::<Vec<_>>(), vec![0]);
+        assert!(plausible_quad(&quad(3, 0.0, 10.0).corners_px));
+        assert!(!plausible_quad(&mirrored.corners_px));
+    }
+}

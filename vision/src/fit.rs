@@ -253,12 +253,57 @@ mod tests {
         // one rod tag alone still gives both unknowns
         let one: Vec<_> = dets.iter().filter(|d| d.id == 1).cloned().collect();
         assert!(fit(&rig, &cam, &one, None, &FitConfig::default()).is_ok());
-        // cart tag alone gives no θ
+        // cart tag alone gives no θ, but x
         let cart: Vec<_> = dets.iter().filter(|d| d.id == 10).cloned().collect();
         assert_eq!(fit(&rig, &cam, &cart, None, &FitConfig::default()), Err(FitFailure::NoRodTags));
+        let (x, var) = fit_cart_x(&rig, &cam, &cart, 0.0, &FitConfig::default()).unwrap();
+        assert!((x - 0.01).abs() < 1e-3 && var > 0.0, "{x}");
         // a corrupted tag makes the fit implausible
         let mut bad = dets.clone();
         bad[0].corners_px[2].x += 25.0;
         assert!(matches!(fit(&rig, &cam, &bad, None, &FitConfig::default()), Err(FitFailure::Implausible { .. })));
     }
+}
+
+/// x alone from the cart tags, when no rod tag is seen: a 1-D Gauss–Newton
+/// on the cart tags' corners. Returns (x, variance) or None.
+pub fn fit_cart_x(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess_x: f64, cfg: &FitConfig) -> Option<(f64, f64)> {
+    let obs: Vec<(usize, [Point2<f64>; 4])> = dets.iter().filter_map(|d| rig.cart_tags.iter().position(|t| t.id == d.id).map(|i| (i, d.corners_px))).collect();
+    if obs.is_empty() {
+        return None;
+    }
+    let residuals = |x: f64| -> Option<Vec<f64>> {
+        let mut r = Vec::new();
+        for (i, c) in &obs {
+            for (w, o) in rig.cart_tag_corners(&rig.cart_tags[*i], x).iter().zip(c) {
+                let p = cam.project(w)?;
+                r.push(p.x - o.x);
+                r.push(p.y - o.y);
+            }
+        }
+        Some(r)
+    };
+    let mut x = if guess_x.is_finite() { guess_x } else { 0.0 };
+    let mut jj = 0.0;
+    for _ in 0..cfg.max_iterations {
+        let (r, rp, rm) = (residuals(x)?, residuals(x + 1e-6)?, residuals(x - 1e-6)?);
+        let j: Vec<f64> = rp.iter().zip(&rm).map(|(a, b)| (a - b) / 2e-6).collect();
+        jj = j.iter().map(|v| v * v).sum::<f64>();
+        let jr: f64 = j.iter().zip(&r).map(|(a, b)| a * b).sum();
+        if jj <= 0.0 {
+            return None;
+        }
+        let step = jr / jj;
+        x -= step;
+        if step.abs() < 1e-12 {
+            break;
+        }
+    }
+    let r = residuals(x)?;
+    let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();
+    if !(rms <= cfg.max_rms_px) {
+        return None;
+    }
+    let sigma2 = (rms * rms * r.len() as f64 / (r.len() - 1).max(1) as f64).max(cfg.min_sigma_px * cfg.min_sigma_px);
+    Some((x, sigma2 / jj))
 }

@@ -16,7 +16,7 @@ use crate::camera::CameraModel;
 use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
 use crate::error::Result;
 use crate::estimate::{rts, AxisFilter, MotionModel, Step};
-use crate::fit::{fit, AngleMeasurement, FitConfig};
+use crate::fit::{fit, fit_cart_x, AngleMeasurement, FitConfig, FitFailure};
 use crate::rig::Rig;
 use crate::source::Frame;
 use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
@@ -41,20 +41,22 @@ pub struct TrackerConfig {
     /// Smallest predicted tag side (black square, px) for `roi_decimate`;
     /// smaller tags are searched at full resolution. Default 24.
     pub roi_decimate_min_px: f64,
-    /// Motion model. Default constant velocity.
+    /// Motion model of the θ filter behind the smoother. Default constant
+    /// acceleration: with the whole sequence available it follows the
+    /// pendulum's accelerations without lag (swept: best smoothed ω on
+    /// `clean`, `blur` and `far`).
     pub model: MotionModel,
-    /// θ process noise density of the filter behind the smoother, rad²/s³
-    /// (CV) or rad²/s⁵ (CA). Smaller smooths more; with the whole sequence
-    /// the smoother removes the lag that costs. Default 0.05 (swept on the
-    /// `clean` and `blur` datasets: best smoothed ω).
+    /// θ process noise density of the filter behind the smoother, rad²/s⁵
+    /// (CA) or rad²/s³ (CV). Smaller smooths more. Default 100 (CA; 0.05 is
+    /// the best CV value).
     pub q_theta: f64,
-    /// θ process noise density of the causal filter (live mode, the `causal`
-    /// fields, ROI prediction). Larger follows fast motion with less lag and
-    /// more noise. Default 3 (best causal θ on `blur`).
+    /// Motion model of the causal filter (live mode, the `causal` fields, ROI
+    /// prediction). Default constant velocity.
+    pub causal_model: MotionModel,
+    /// θ process noise density of the causal filter. Larger follows fast
+    /// motion with less lag and more noise. Default 3 (CV; best causal θ on `blur`).
     pub q_theta_causal: f64,
-    /// θ process noise density for the constant-acceleration model, rad²/s⁵. Default 1e5.
-    pub q_theta_ca: f64,
-    /// x process noise density, m²/s³ (CV). Default 2.
+    /// x process noise density, m²/s³ (both x filters are CV). Default 2.
     pub q_x: f64,
     /// Frames of fixed-lag smoothing; 0 = causal (what live mode produces).
     /// Default 30.
@@ -70,13 +72,13 @@ impl Default for TrackerConfig {
             detector: DetectorConfig::default(),
             fit: FitConfig::default(),
             roi: true,
-            roi_padding: 0.1,
+            roi_padding: 0.0,
             roi_decimate: 1.5,
             roi_decimate_min_px: 24.0,
-            model: MotionModel::ConstantVelocity,
-            q_theta: 0.05,
+            model: MotionModel::ConstantAcceleration,
+            q_theta: 100.0,
+            causal_model: MotionModel::ConstantVelocity,
             q_theta_causal: 3.0,
-            q_theta_ca: 1e5,
             q_x: 2.0,
             smoother_lag: 30,
             max_coast_s: 0.5,
@@ -128,6 +130,7 @@ pub struct Tracker {
     theta_causal: AxisFilter,
     x_causal: AxisFilter,
     last_measurement_s: f64,
+    last_x_measurement_s: f64,
     window: VecDeque<Pending>,
     full_frame_count: usize,
 }
@@ -148,12 +151,13 @@ impl Tracker {
             rig: rig.clone(),
             detector: Detector::new(cfg.detector.clone())?,
             theta: AxisFilter::new(cfg.model, cfg.q_theta),
-            x: AxisFilter::new(cfg.model, cfg.q_x),
-            theta_causal: AxisFilter::new(cfg.model, cfg.q_theta_causal),
-            x_causal: AxisFilter::new(cfg.model, cfg.q_x),
+            x: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
+            theta_causal: AxisFilter::new(cfg.causal_model, cfg.q_theta_causal),
+            x_causal: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
             cfg,
             ids,
             last_measurement_s: f64::NEG_INFINITY,
+            last_x_measurement_s: f64::NEG_INFINITY,
             window: VecDeque::new(),
             full_frame_count: 0,
         })
@@ -204,7 +208,7 @@ impl Tracker {
             .map(|q| {
                 let (x0, x1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
                 let (y0, y1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
-                let pad = self.cfg.roi_padding * (x1 - x0).max(y1 - y0) + 4.0;
+                let pad = self.cfg.roi_padding * (x1 - x0).max(y1 - y0) + 2.0;
                 [(x0 - pad).max(0.0), (y0 - pad).max(0.0), (x1 + pad).min(w), (y1 + pad).min(h)]
             })
             .filter(|b| b[2] > b[0] && b[3] > b[1])
@@ -282,6 +286,15 @@ impl Tracker {
                 self.theta_causal.update(m.theta_rad, rt, t);
                 self.x_causal.update(m.x_m, rx, t);
                 self.last_measurement_s = t;
+                self.last_x_measurement_s = t;
+            } else if measured == Err(FitFailure::NoRodTags) {
+                // cart tags alone still give x
+                let guess = if self.x_causal.initialised() { self.x_causal.state().0 } else { 0.0 };
+                if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &dets, guess, &self.cfg.fit) {
+                    self.x.update(x, var.max(1e-12), t);
+                    self.x_causal.update(x, var.max(1e-12), t);
+                    self.last_x_measurement_s = t;
+                }
             }
             match (pt, px) {
                 (Some(a), Some(b)) => Some((self.theta.snapshot(&a), self.x.snapshot(&b))),
@@ -292,6 +305,7 @@ impl Tracker {
             None
         };
         let fresh = t - self.last_measurement_s <= self.cfg.max_coast_s && self.theta.initialised();
+        let x_fresh = t - self.last_x_measurement_s <= self.cfg.max_coast_s && self.x.initialised();
         // live mode reports the causal filter; the smoother refines the other
         let (f_theta, f_x) = if self.cfg.smoother_lag == 0 { (&self.theta_causal, &self.x_causal) } else { (&self.theta, &self.x) };
         let (th, mut w) = f_theta.state();
@@ -310,8 +324,8 @@ impl Tracker {
             t_s: t,
             theta_rad: if fresh { th } else { nan },
             omega_rad_s: if fresh { w } else { nan },
-            x_m: if fresh { x } else { nan },
-            v_m_s: if fresh { v } else { nan },
+            x_m: if x_fresh { x } else { nan },
+            v_m_s: if x_fresh { v } else { nan },
             valid,
             measurement: measured.ok(),
             detections: dets,
