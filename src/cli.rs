@@ -460,7 +460,8 @@ pub enum CalibrateCommand {
         /// Folder of images (.png, .jpg), a video file, or a camera (device
         /// index, /dev/videoN or a GStreamer pipeline).
         input: PathBuf,
-        /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres).
+        /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres), or
+        /// aprilgrid:COLSxROWS:TAG_M:GAP_M (tag36h11 ids 0… row by row).
         #[arg(long)]
         board: String,
         /// Output OpenCV FileStorage YAML.

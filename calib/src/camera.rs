@@ -20,30 +20,56 @@ pub enum Board {
         /// Square edge, m.
         square_m: f64,
     },
+    /// `aprilgrid:COLSxROWS:TAG_M:GAP_M`: tag36h11 tags with ids 0, 1, …
+    /// row by row, black squares `TAG_M` wide and `GAP_M` apart.
+    AprilGrid {
+        /// Tags per row.
+        cols: usize,
+        /// Rows of tags.
+        rows: usize,
+        /// Black-square side, m.
+        tag_m: f64,
+        /// Gap between black squares, m.
+        gap_m: f64,
+    },
 }
+
+/// One view: board points (board frame, z = 0) and where they were seen.
+pub type View = (Vector<Point3f>, Vector<Point2f>);
 
 impl Board {
     /// Parses `chess:9x6:0.025`.
     pub fn parse(spec: &str) -> Result<Self> {
-        let bad = || CalibError::Other(format!("bad --board `{spec}`: expected chess:COLSxROWS:SQUARE_M (inner corners, metres), e.g. chess:9x6:0.025"));
+        let bad = || CalibError::Other(format!("bad --board `{spec}`: expected chess:COLSxROWS:SQUARE_M (inner corners, metres, e.g. chess:9x6:0.025) or aprilgrid:COLSxROWS:TAG_M:GAP_M"));
+        let dims = |d: &str| -> Result<(usize, usize)> {
+            let (c, r) = d.split_once('x').ok_or_else(bad)?;
+            Ok((c.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?))
+        };
         let parts: Vec<&str> = spec.split(':').collect();
         match parts.as_slice() {
-            ["chess", dims, square] => {
-                let (c, r) = dims.split_once('x').ok_or_else(bad)?;
-                let (cols, rows): (usize, usize) = (c.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?);
+            ["chess", d, square] => {
+                let (cols, rows) = dims(d)?;
                 let square_m: f64 = square.parse().map_err(|_| bad())?;
                 if cols < 2 || rows < 2 || !(square_m > 0.0) {
                     return Err(bad());
                 }
                 Ok(Board::Chess { cols, rows, square_m })
             }
-            [kind, ..] if *kind == "charuco" || *kind == "aprilgrid" => Err(CalibError::Other(format!("--board {kind}: not supported yet; use a chessboard (chess:COLSxROWS:SQUARE_M)"))),
+            ["aprilgrid", d, tag, gap] => {
+                let (cols, rows) = dims(d)?;
+                let (tag_m, gap_m): (f64, f64) = (tag.parse().map_err(|_| bad())?, gap.parse().map_err(|_| bad())?);
+                if cols < 1 || rows < 1 || !(tag_m > 0.0) || !(gap_m >= tag_m / 4.0) {
+                    return Err(bad());
+                }
+                Ok(Board::AprilGrid { cols, rows, tag_m, gap_m })
+            }
+            [kind, ..] if *kind == "charuco" => Err(CalibError::Other("--board charuco: not supported yet; use chess:… or aprilgrid:…".into())),
             _ => Err(bad()),
         }
     }
 
-    fn object_points(&self) -> Vector<Point3f> {
-        let Board::Chess { cols, rows, square_m } = *self;
+    /// A chessboard's inner corners, row by row.
+    fn chess_points(cols: usize, rows: usize, square_m: f64) -> Vector<Point3f> {
         let mut v = Vector::new();
         for r in 0..rows {
             for c in 0..cols {
@@ -52,11 +78,47 @@ impl Board {
         }
         v
     }
+
+    /// Corners BL, BR, TR, TL of grid tag `id` (board x right, y down).
+    fn grid_tag_points(&self, id: u32) -> Option<[Point3f; 4]> {
+        let Board::AprilGrid { cols, rows, tag_m, gap_m } = *self else { return None };
+        let id = id as usize;
+        if id >= cols * rows {
+            return None;
+        }
+        let pitch = tag_m + gap_m;
+        let (x0, y0) = ((id % cols) as f64 * pitch, (id / cols) as f64 * pitch);
+        let p = |x: f64, y: f64| Point3f::new(x as f32, y as f32, 0.0);
+        Some([p(x0, y0 + tag_m), p(x0 + tag_m, y0 + tag_m), p(x0 + tag_m, y0), p(x0, y0)])
+    }
 }
 
-/// Subpixel chessboard corners in a grey image, or None without a board.
-pub fn detect(gray: &Mat, board: &Board) -> Result<Option<Vector<Point2f>>> {
-    let Board::Chess { cols, rows, .. } = *board;
+/// Tags a grid view needs at least (4 tags = 16 points, spread enough).
+const MIN_GRID_TAGS: usize = 4;
+
+/// The board's points found in a grey image, or None without a board.
+pub fn detect(gray: &Mat, board: &Board) -> Result<Option<View>> {
+    match *board {
+        Board::Chess { cols, rows, square_m } => Ok(detect_chess(gray, cols, rows)?.map(|c| (Board::chess_points(cols, rows, square_m), c))),
+        Board::AprilGrid { .. } => {
+            let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
+            let (mut obj, mut img) = (Vector::new(), Vector::new());
+            let mut tags = 0;
+            for d in det.detect(gray, None)? {
+                if let Some(pts) = board.grid_tag_points(d.id) {
+                    for (o, p) in pts.iter().zip(&d.corners_px) {
+                        obj.push(*o);
+                        img.push(Point2f::new(p.x as f32, p.y as f32));
+                    }
+                    tags += 1;
+                }
+            }
+            Ok((tags >= MIN_GRID_TAGS).then_some((obj, img)))
+        }
+    }
+}
+
+fn detect_chess(gray: &Mat, cols: usize, rows: usize) -> Result<Option<Vector<Point2f>>> {
     let mut corners = Vector::<Point2f>::new();
     let flags = opencv::calib3d::CALIB_CB_ADAPTIVE_THRESH | opencv::calib3d::CALIB_CB_NORMALIZE_IMAGE;
     if !opencv::calib3d::find_chessboard_corners(gray, Size::new(cols as i32, rows as i32), &mut corners, flags)? {
@@ -100,13 +162,13 @@ pub struct CameraCalibration {
 
 const REGIONS: [&str; 9] = ["top-left", "top", "top-right", "left", "centre", "right", "bottom-left", "bottom", "bottom-right"];
 
-/// Calibrates from the corners of each view.
-pub fn calibrate(views: &[Vector<Point2f>], board: &Board, width: u32, height: u32, opts: &CalibOptions) -> Result<CameraCalibration> {
+/// Calibrates from the board points of each view.
+pub fn calibrate(views: &[View], width: u32, height: u32, opts: &CalibOptions) -> Result<CameraCalibration> {
     if views.len() < MIN_VIEWS {
         return Err(CalibError::TooFewViews { found: views.len(), needed: MIN_VIEWS });
     }
-    let obj: Vector<Vector<Point3f>> = views.iter().map(|_| board.object_points()).collect();
-    let img: Vector<Vector<Point2f>> = views.iter().cloned().collect();
+    let obj: Vector<Vector<Point3f>> = views.iter().map(|v| v.0.clone()).collect();
+    let img: Vector<Vector<Point2f>> = views.iter().map(|v| v.1.clone()).collect();
     let mut k = Mat::eye(3, 3, opencv::core::CV_64F)?.to_mat()?;
     *k.at_2d_mut::<f64>(0, 2)? = (width as f64 - 1.0) / 2.0;
     *k.at_2d_mut::<f64>(1, 2)? = (height as f64 - 1.0) / 2.0;
@@ -154,7 +216,7 @@ pub fn calibrate(views: &[Vector<Point2f>], board: &Board, width: u32, height: u
     }
     let mut seen = [false; 9];
     for v in views {
-        for p in v.iter() {
+        for p in v.1.iter() {
             let (cx, cy) = ((p.x as f64 * 3.0 / width as f64) as usize, (p.y as f64 * 3.0 / height as f64) as usize);
             seen[cy.min(2) * 3 + cx.min(2)] = true;
         }
@@ -177,7 +239,7 @@ mod tests {
 
     /// Views of a 9×6, 30 mm board from a camera with known intrinsics,
     /// tilted up to ±35° about both axes across the image.
-    fn views(cam: &CameraModel, n: usize) -> Vec<Vector<Point2f>> {
+    fn views(cam: &CameraModel, n: usize) -> Vec<View> {
         let board = Chessboard { cols: 9, rows: 6, square_m: 0.03 };
         let spec = Board::Chess { cols: 9, rows: 6, square_m: 0.03 };
         let mut out = Vec::new();
@@ -202,7 +264,8 @@ mod tests {
         let v = views(&truth, 18);
         assert!(v.len() >= 15, "boards found in {} of 18 views", v.len());
         let spec = Board::Chess { cols: 9, rows: 6, square_m: 0.03 };
-        let cal = calibrate(&v, &spec, 640, 480, &CalibOptions { fix_k3: true, zero_tangent: true, ..CalibOptions::default() }).unwrap();
+        let _ = &spec;
+        let cal = calibrate(&v, 640, 480, &CalibOptions { fix_k3: true, zero_tangent: true, ..CalibOptions::default() }).unwrap();
         let k = cal.intrinsics.k;
         assert!((k[0] / 700.0 - 1.0).abs() < 0.003 && (k[1] / 705.0 - 1.0).abs() < 0.003, "fx, fy {k:?}");
         assert!((k[2] - 322.0).abs() < 1.0 && (k[3] - 238.0).abs() < 1.0, "cx, cy {k:?}");
@@ -217,7 +280,7 @@ mod tests {
         let truth = CameraModel::new(640, 480, [700.0, 700.0, 320.0, 240.0], [0.0; 5], [0.0; 3], [0.0; 3]);
         let spec = Board::Chess { cols: 9, rows: 6, square_m: 0.03 };
         let v = views(&truth, 3);
-        match calibrate(&v, &spec, 640, 480, &CalibOptions::default()) {
+        match calibrate(&v, 640, 480, &CalibOptions::default()) {
             Err(CalibError::TooFewViews { found, needed }) => assert_eq!((found, needed), (v.len(), MIN_VIEWS)),
             other => panic!("{other:?}"),
         }
@@ -230,8 +293,35 @@ mod tests {
             let m = Mat::from_slice(&px).unwrap().reshape(1, 480).unwrap().try_clone().unwrap();
             par.push(detect(&m, &spec).unwrap().unwrap());
         }
-        let e = calibrate(&par, &spec, 640, 480, &CalibOptions::default()).unwrap_err().to_string();
+        let e = calibrate(&par, 640, 480, &CalibOptions::default()).unwrap_err().to_string();
         assert!(e.contains("parallel"), "{e}");
         assert!(Board::parse("chess:9x6").is_err() && Board::parse("chess:9x6:0.03").is_ok());
+        assert!(Board::parse("aprilgrid:6x4:0.04:0.012").is_ok() && Board::parse("aprilgrid:6x4:0.04:0.001").is_err());
+    }
+
+    #[test]
+    fn recovers_known_intrinsics_from_an_april_grid() {
+        use pendulum_datasets::board::TagGrid;
+        let truth = CameraModel::new(640, 480, [700.0, 705.0, 322.0, 238.0], [-0.2, 0.05, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]);
+        let grid = TagGrid::new(6, 4, 0.04, 0.012).unwrap();
+        let spec = Board::parse("aprilgrid:6x4:0.04:0.012").unwrap();
+        let mut v = Vec::new();
+        for k in 0..16 {
+            let a = k as f64 / 16.0 * std::f64::consts::TAU;
+            let r = Rotation3::from_euler_angles(0.5 * a.sin(), 0.5 * a.cos(), 0.3 * (2.0 * a).sin());
+            let centre = Vector3::new(0.08 * (3.0 * a).cos(), 0.06 * (2.0 * a).sin(), 0.55 + 0.05 * a.cos());
+            let t = centre - r * Vector3::new(0.15, 0.098, 0.0);
+            let px = render_board(&truth, &grid, &r, &t, 8).unwrap();
+            let m = Mat::from_slice(&px).unwrap().reshape(1, 480).unwrap().try_clone().unwrap();
+            if let Some(view) = detect(&m, &spec).unwrap() {
+                v.push(view);
+            }
+        }
+        assert!(v.len() >= 14, "grids found in {} of 16 views", v.len());
+        let cal = calibrate(&v, 640, 480, &CalibOptions { fix_k3: true, zero_tangent: true, ..CalibOptions::default() }).unwrap();
+        let k = cal.intrinsics.k;
+        assert!((k[0] / 700.0 - 1.0).abs() < 0.003 && (k[1] / 705.0 - 1.0).abs() < 0.003, "fx, fy {k:?}");
+        assert!((k[2] - 322.0).abs() < 1.0 && (k[3] - 238.0).abs() < 1.0, "cx, cy {k:?}");
+        assert!((cal.intrinsics.dist[0] + 0.2).abs() < 0.01, "k1 {}", cal.intrinsics.dist[0]);
     }
 }

@@ -7,6 +7,68 @@ use pendulum_vision::camera::CameraModel;
 use crate::error::{DatasetError, Result};
 use crate::render::sample_offsets;
 
+/// A flat calibration target: what its surface looks like at (x, y), m.
+pub trait BoardPattern {
+    /// Region id (for edge detection) and shade (0 black … 1 white).
+    fn shade(&self, x: f64, y: f64) -> (u32, f32);
+}
+
+impl BoardPattern for Chessboard {
+    fn shade(&self, x: f64, y: f64) -> (u32, f32) {
+        Chessboard::shade(self, x, y)
+    }
+}
+
+/// A grid of tag36h11 tags (ids 0, 1, … row by row), `tag_m` black squares
+/// `gap_m` apart, each with its white margin; board x right, y down, tags
+/// upright (their top toward −y).
+#[derive(Debug, Clone)]
+pub struct TagGrid {
+    /// Tags per row.
+    pub cols: usize,
+    /// Rows.
+    pub rows: usize,
+    /// Black-square side, m.
+    pub tag_m: f64,
+    /// Gap between black squares, m (≥ 2 cells for the margins).
+    pub gap_m: f64,
+    bitmaps: Vec<pendulum_vision::tags::TagBitmap>,
+}
+
+impl TagGrid {
+    /// A grid; fails when the gap leaves no room for the tags' margins.
+    pub fn new(cols: usize, rows: usize, tag_m: f64, gap_m: f64) -> Result<Self> {
+        if gap_m < 2.0 * tag_m / 8.0 {
+            return Err(DatasetError::Invalid("the gap must leave a one-cell white margin around each tag".into()));
+        }
+        let bitmaps = (0..cols * rows).map(|id| pendulum_vision::tags::tag36h11(id as u32).map_err(|e| DatasetError::Invalid(e.to_string()))).collect::<Result<_>>()?;
+        Ok(Self { cols, rows, tag_m, gap_m, bitmaps })
+    }
+}
+
+impl BoardPattern for TagGrid {
+    fn shade(&self, x: f64, y: f64) -> (u32, f32) {
+        let pitch = self.tag_m + self.gap_m;
+        let cell = self.tag_m / 8.0;
+        let (w, h) = (self.cols as f64 * pitch - self.gap_m, self.rows as f64 * pitch - self.gap_m);
+        if x < -self.gap_m || y < -self.gap_m || x > w + self.gap_m || y > h + self.gap_m {
+            return (0, 0.35);
+        }
+        let (i, j) = ((x / pitch).floor(), (y / pitch).floor());
+        if i >= 0.0 && j >= 0.0 && (i as usize) < self.cols && (j as usize) < self.rows {
+            let (lx, ly) = (x - i * pitch, y - j * pitch);
+            // the tag image (10 cells) starts one cell before the black square
+            let (col, row) = ((lx / cell + 1.0).floor(), (ly / cell + 1.0).floor());
+            if (0.0..10.0).contains(&col) && (0.0..10.0).contains(&row) {
+                let k = j as usize * self.cols + i as usize;
+                let white = self.bitmaps[k].white(row as usize, col as usize);
+                return (2 + (k * 100 + row as usize * 10 + col as usize) as u32, if white { 0.95 } else { 0.05 });
+            }
+        }
+        (1, 0.95)
+    }
+}
+
 /// A chessboard: `cols × rows` inner corners (OpenCV's patternSize) of
 /// squares `square_m` wide, with a white border one square wide.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,7 +111,7 @@ impl Chessboard {
 }
 
 /// Renders a board whose frame maps to the camera frame by `X_c = R·X_b + t`.
-pub fn render_board(cam: &CameraModel, board: &Chessboard, r_cam_board: &Rotation3<f64>, t_cam_board: &Vector3<f64>, supersample: usize) -> Result<Vec<u8>> {
+pub fn render_board(cam: &CameraModel, board: &dyn BoardPattern, r_cam_board: &Rotation3<f64>, t_cam_board: &Vector3<f64>, supersample: usize) -> Result<Vec<u8>> {
     let (w, h) = (cam.width as usize, cam.height as usize);
     if w == 0 || h == 0 {
         return Err(DatasetError::Invalid("zero-size image".into()));

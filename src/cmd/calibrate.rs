@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use opencv::core::{Mat, Point2f, Point3f, Vector};
 use opencv::prelude::*;
-use pendulum_calib::camera::{calibrate, detect, Board, CalibOptions};
+use pendulum_calib::camera::{calibrate, detect, Board, CalibOptions, View};
 use pendulum_calib::intrinsics::{opencv_yaml, read_yaml, ros_yaml};
 use pendulum_vision::source::{FrameSource, VideoSource};
 
@@ -42,7 +42,7 @@ fn sharpness(m: &Mat) -> Result<f64> {
 /// From candidate views with a board, drops the blurry ones (sharpness
 /// under half the median) and keeps up to `max` spread over the image:
 /// greedy farthest-point selection on the board's centre and apparent size.
-fn pick_views(mut views: Vec<(String, Vector<Point2f>, f64)>, max: usize, w: u32, h: u32) -> Vec<(String, Vector<Point2f>)> {
+fn pick_views(mut views: Vec<(String, View, f64)>, max: usize, w: u32, h: u32) -> Vec<(String, View)> {
     if views.is_empty() {
         return Vec::new();
     }
@@ -56,7 +56,7 @@ fn pick_views(mut views: Vec<(String, Vector<Point2f>, f64)>, max: usize, w: u32
         let spread = c.iter().map(|p| ((p.x as f64 - mx).powi(2) + (p.y as f64 - my).powi(2)).sqrt()).sum::<f64>() / n;
         [mx / w as f64, my / h as f64, spread / w as f64]
     };
-    let feats: Vec<[f64; 3]> = views.iter().map(|v| feature(&v.1)).collect();
+    let feats: Vec<[f64; 3]> = views.iter().map(|v| feature(&v.1 .1)).collect();
     let mut chosen = vec![0usize];
     while chosen.len() < max.min(views.len()) {
         let next = (0..views.len())
@@ -155,8 +155,8 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
     bar.finish_and_clear();
     // from a folder every view counts; from a video or camera, the sharp and well-spread ones
     let views = if input.is_dir() { candidates.into_iter().map(|(n, c, _)| (n, c)).collect() } else { pick_views(candidates, max_views, w, h) };
-    let corners: Vec<Vector<Point2f>> = views.iter().map(|v| v.1.clone()).collect();
-    let cal = calibrate(&corners, board, w, h, opts).with_context(|| format!("{} views with a board, {} without", views.len(), skipped.len()))?;
+    let corners: Vec<View> = views.iter().map(|v| v.1.clone()).collect();
+    let cal = calibrate(&corners, w, h, opts).with_context(|| format!("{} views with a board, {} without", views.len(), skipped.len()))?;
     write_output(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
     if let Some(r) = ros {
         write_output(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
@@ -179,7 +179,9 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
 
 fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64], offset: f64, output: &Path) -> Result<()> {
     let board = Board::parse(board)?;
-    let Board::Chess { cols, rows, square_m } = board;
+    let Board::Chess { cols, rows, square_m } = board else {
+        bail!("calibrate rig takes a chessboard (chess:COLSxROWS:SQUARE_M)");
+    };
     if origin.len() != 2 {
         bail!("--board-origin takes X,Z in metres");
     }
@@ -195,7 +197,7 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     if img.empty() {
         bail!("{}: not an image OpenCV can read", input.display());
     }
-    let corners = detect(&img, &board)?.with_context(|| format!("{}: no {cols}x{rows} chessboard found", input.display()))?;
+    let corners = detect(&img, &board)?.with_context(|| format!("{}: no {cols}x{rows} chessboard found", input.display()))?.1;
     // world points: columns along +X, rows along −Z, in the plane y = −offset
     let obj: Vector<Point3f> = (0..rows)
         .flat_map(|r| (0..cols).map(move |c| (r, c)))
