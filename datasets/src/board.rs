@@ -162,3 +162,29 @@ pub fn render_board(cam: &CameraModel, board: &dyn BoardPattern, r_cam_board: &R
     }
     Ok(out)
 }
+
+/// Any board drawn as an image (e.g. OpenCV's `CharucoBoard::draw`): the
+/// image's pixel (col, row) covers board (x, y) = ((col, row) + ½)/scale, m.
+#[derive(Debug, Clone)]
+pub struct ImageBoard {
+    /// Grey pixels, row-major.
+    pub pixels: Vec<u8>,
+    /// Width, px.
+    pub width: usize,
+    /// Height, px.
+    pub height: usize,
+    /// Pixels per metre.
+    pub px_per_m: f64,
+}
+
+impl BoardPattern for ImageBoard {
+    fn shade(&self, x: f64, y: f64) -> (u32, f32) {
+        let (c, r) = ((x * self.px_per_m).floor(), (y * self.px_per_m).floor());
+        if c < 0.0 || r < 0.0 || c as usize >= self.width || r as usize >= self.height {
+            return (0, 0.35);
+        }
+        let v = self.pixels[r as usize * self.width + c as usize];
+        // region: the texel itself, so every texel edge is supersampled
+        (1 + (r as usize * self.width + c as usize) as u32, v as f32 / 255.0)
+    }
+}
