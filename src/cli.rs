@@ -378,7 +378,8 @@ pub struct EvalArgs {
     /// Dataset .mcap files, or folders of them.
     #[arg(required = true)]
     pub datasets: Vec<PathBuf>,
-    /// Use this rig instead of each dataset's true rig (to measure what calibration costs).
+    /// Use this rig instead of each dataset's true rig; the true rig runs
+    /// beside it and both θ errors are reported (what calibration costs).
     #[arg(long, value_name = "RIG.toml")]
     pub rig: Option<PathBuf>,
     /// Print JSON instead of a table.

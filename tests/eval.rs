@@ -31,6 +31,20 @@ fn eval_reports_accuracy_beside_the_angle_sensor() {
     // frames not fully visible may still have one tag: any valid angle there must be right
     assert!(occ["hidden_frames_theta_err_max_deg"].as_f64().map_or(true, |e| e < 0.5));
     assert!(std::fs::read_to_string(p("err.svg")).unwrap().contains("polyline"));
+    // another rig runs beside the true one: the same rig gives the same error,
+    // a rig whose pivot height is 1 mm off gives a worse one
+    ok(&["dataset", "export", &p("clean.mcap"), "--video", &p("x/v.mkv")]);
+    let same: serde_json::Value = serde_json::from_str(&ok(&["eval", &p("clean.mcap"), "--rig", &p("x/rig.toml"), "--json"])).unwrap();
+    assert_eq!(same[0]["true_rig_theta_deg"]["rms"], same[0]["theta_deg"]["smoothed"]["rms"]);
+    let rig = std::fs::read_to_string(p("x/rig.toml")).unwrap();
+    let moved = rig.replace("tvec = [0.0, 0.25, 1.0]", "tvec = [0.0, 0.251, 1.0]");
+    assert_ne!(moved, rig, "the rig file has the example tvec");
+    std::fs::write(p("moved.toml"), moved).unwrap();
+    let off: serde_json::Value = serde_json::from_str(&ok(&["eval", &p("clean.mcap"), "--rig", &p("moved.toml"), "--json"])).unwrap();
+    let (with, truth) = (off[0]["theta_deg"]["smoothed"]["rms"].as_f64().unwrap(), off[0]["true_rig_theta_deg"]["rms"].as_f64().unwrap());
+    assert!(with > 2.0 * truth, "{with} vs {truth}");
+    let table = ok(&["eval", &p("clean.mcap"), "--rig", &p("moved.toml")]);
+    assert!(table.contains("θ RMS with the true rig"), "{table}");
     // a table by default
     let table = ok(&["eval", &p("clean.mcap")]);
     assert!(table.starts_with("| dataset |") && table.contains("| clean |"), "{table}");

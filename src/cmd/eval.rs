@@ -78,7 +78,13 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
     };
     // one pass gives both: the smoothed output and the causal filter values
     let cfg = super::tracker_config(&a.tracker);
-    let mut tracker = Tracker::new(&rig, cfg)?;
+    let mut tracker = Tracker::new(&rig, cfg.clone())?;
+    // with --rig, the dataset's true rig runs beside it on the same frames
+    let mut reference = match &a.rig {
+        Some(_) => Some(Tracker::new(&reader.rig, cfg)?),
+        None => None,
+    };
+    let mut ref_errors = Vec::new();
     let total = reader.metadata.get("frames").and_then(|v| v.parse().ok()).unwrap_or(0u64);
     let bar = crate::progress::bar(total, &format!("eval {}", path.file_name().and_then(|n| n.to_str()).unwrap_or("")));
     let mut truths = Vec::new();
@@ -95,9 +101,16 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         let out = tracker.process(&frame)?;
         latency.push(start.elapsed().as_secs_f64() * 1e3);
         ests.extend(out);
+        if let Some(r) = reference.as_mut() {
+            ref_errors.extend(r.process(&frame)?.into_iter().map(|e| (e.frame, e.valid, e.theta_rad)));
+        }
         bar.set_position(truths.len() as u64);
     }
     ests.extend(tracker.flush());
+    if let Some(r) = reference.as_mut() {
+        ref_errors.extend(r.flush().into_iter().map(|e| (e.frame, e.valid, e.theta_rad)));
+    }
+    let true_rig_theta: Vec<f64> = ref_errors.iter().filter(|e| e.1).map(|e| (e.2 - truths[e.0].state.theta_rad).to_degrees()).collect();
     bar.finish_and_clear();
     if truths.is_empty() {
         bail!("{}: no frames", path.display());
@@ -167,6 +180,7 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         "latency_ms": {"p50": json_f64(percentile(&latency, 0.5)), "p99": json_f64(percentile(&latency, 0.99))},
         "full_frame_searches": tracker.full_frame_searches(),
         "angle_sensor_deg": to_json(one(&sens)),
+        "true_rig_theta_deg": if a.rig.is_some() { to_json(one(&true_rig_theta)) } else { Value::Null },
     });
     Ok(Row { name, report, theta_err_series: series })
 }
@@ -180,6 +194,16 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if let Some(p) = &a.plot {
         let panels: Vec<Panel> = rows.iter().map(|r| Panel { y_label: format!("{} θ error (deg)", r.name), series: vec![Series { name: "smoothed − truth".into(), points: r.theta_err_series.clone() }] }).collect();
         crate::plot::stacked(p, "tracker θ error against ground truth", "t (s)", &panels)?;
+    }
+    if a.rig.is_some() && !a.json {
+        println!("| dataset | θ RMS with --rig (°) | θ RMS with the true rig (°) | θ max with --rig / true (°) |");
+        println!("|---|---|---|---|");
+        for r in &rows {
+            let v = &r.report;
+            let f = |x: &Value| x.as_f64().map_or("—".into(), |x| format!("{x:.4}"));
+            println!("| {} | {} | {} | {} / {} |", r.name, f(&v["theta_deg"]["smoothed"]["rms"]), f(&v["true_rig_theta_deg"]["rms"]), f(&v["theta_deg"]["smoothed"]["max"]), f(&v["true_rig_theta_deg"]["max"]));
+        }
+        println!();
     }
     if a.json {
         let v: Vec<&Value> = rows.iter().map(|r| &r.report).collect();
