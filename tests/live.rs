@@ -169,21 +169,24 @@ fn every_safety_stop_stops_the_motors() {
 fn sigterm_and_errors_stop_the_motors() {
     let dir = tempfile::tempdir().unwrap();
     let (clean, rig, _) = frames(dir.path(), "clean", None, "240");
-    let (master, name, _slave) = pty();
-    let log = fake_board(master, true);
-    let cart = format!("serial:{name}");
-    let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
-        .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "30"])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
-    assert!(err.contains("interrupted"), "{err}");
-    assert_eq!(log.lock().unwrap().last().map(String::as_str), Some("S"));
+    // SIGTERM, and SIGINT (what Ctrl-C sends)
+    for signal in [libc::SIGTERM, libc::SIGINT] {
+        let (master, name, _slave) = pty();
+        let log = fake_board(master, true);
+        let cart = format!("serial:{name}");
+        let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
+            .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "30"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        unsafe { libc::kill(child.id() as i32, signal) };
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "signal {signal}: {err}");
+        assert!(err.contains("interrupted"), "{err}");
+        assert_eq!(log.lock().unwrap().last().map(String::as_str), Some("S"), "signal {signal}");
+    }
     // a board that stops answering mid-run: an error, and a stop attempt
     let (master, name, _slave) = pty();
     let log = fake_board(master, false);
