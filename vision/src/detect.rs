@@ -159,11 +159,7 @@ impl Detector {
         const GAP: usize = 6;
         let w: usize = rois.iter().map(|r| r.width as usize + GAP).sum::<usize>() + GAP;
         let h: usize = rois.iter().map(|r| r.height as usize).max().unwrap_or(0) + 2 * GAP;
-        let reuse = matches!(&self.scratch, Some(img) if img.width() == w && img.height() == h);
-        if !reuse {
-            self.scratch = Some(Image::zeros_with_alignment(w, h, 96).map_err(other)?);
-        }
-        let img = self.scratch.as_mut().ok_or_else(|| other("scratch image"))?;
+        let img = scratch(&mut self.scratch, w, h)?;
         let stride = img.stride();
         let dst = img.as_slice_mut();
         dst.fill(128);
@@ -181,23 +177,17 @@ impl Detector {
         let det = self.april.as_mut().ok_or_else(|| other("no AprilTag detector"))?;
         let mut out = Vec::new();
         for d in det.detect(img).iter() {
-            let c = d.corners();
             // which crop the tag's centre lies in
             let cx = d.center()[0];
             let Some(&(mx, r)) = offsets.iter().find(|(mx, r)| cx >= *mx as f64 && cx < (*mx + r.width as usize) as f64) else { continue };
-            let p = |k: usize| Point2::new(c[k][0] - APRILTAG_PIXEL_OFFSET - mx as f64 + r.x as f64, c[k][1] - APRILTAG_PIXEL_OFFSET - GAP as f64 + r.y as f64);
-            out.push(TagDetection { id: d.id() as u32, corners_px: [p(0), p(1), p(2), p(3)], margin: d.decision_margin() as f64 });
+            out.push(from_apriltag(d, r.x as f64 - mx as f64, r.y as f64 - GAP as f64));
         }
         Ok(out)
     }
 
     fn detect_april(&mut self, view: &impl MatTraitConst, ox: f64, oy: f64) -> Result<Vec<TagDetection>> {
         let (w, h) = (view.cols() as usize, view.rows() as usize);
-        let reuse = matches!(&self.scratch, Some(img) if img.width() == w && img.height() == h);
-        if !reuse {
-            self.scratch = Some(Image::zeros_with_alignment(w, h, 96).map_err(other)?);
-        }
-        let img = self.scratch.as_mut().ok_or_else(|| other("scratch image"))?;
+        let img = scratch(&mut self.scratch, w, h)?;
         let stride = img.stride();
         let dst = img.as_slice_mut();
         for y in 0..h {
@@ -206,14 +196,7 @@ impl Detector {
         }
         let det = self.april.as_mut().ok_or_else(|| other("no AprilTag detector"))?;
         let dets = det.detect(img);
-        Ok(dets
-            .iter()
-            .map(|d| {
-                let c = d.corners();
-                let p = |k: usize| Point2::new(c[k][0] - APRILTAG_PIXEL_OFFSET + ox, c[k][1] - APRILTAG_PIXEL_OFFSET + oy);
-                TagDetection { id: d.id() as u32, corners_px: [p(0), p(1), p(2), p(3)], margin: d.decision_margin() as f64 }
-            })
-            .collect())
+        Ok(dets.iter().map(|d| from_apriltag(d, ox, oy)).collect())
     }
 
     fn detect_aruco(&mut self, view: &impl opencv::core::ToInputArray, ox: f64, oy: f64) -> Result<Vec<TagDetection>> {
@@ -234,6 +217,22 @@ impl Detector {
         }
         Ok(out)
     }
+}
+
+/// The detector's scratch image, reallocated only when the size changes.
+fn scratch(slot: &mut Option<Image>, w: usize, h: usize) -> Result<&mut Image> {
+    if !matches!(slot, Some(img) if img.width() == w && img.height() == h) {
+        *slot = Some(Image::zeros_with_alignment(w, h, 96).map_err(other)?);
+    }
+    slot.as_mut().ok_or_else(|| other("scratch image"))
+}
+
+/// An AprilTag detection in OpenCV pixels of the full frame: the library's
+/// +0.5 px removed, the crop's origin (ox, oy) added.
+fn from_apriltag(d: &apriltag::Detection, ox: f64, oy: f64) -> TagDetection {
+    let c = d.corners();
+    let p = |k: usize| Point2::new(c[k][0] - APRILTAG_PIXEL_OFFSET + ox, c[k][1] - APRILTAG_PIXEL_OFFSET + oy);
+    TagDetection { id: d.id() as u32, corners_px: [p(0), p(1), p(2), p(3)], margin: d.decision_margin() as f64 }
 }
 
 /// Keeps detections whose id is in `ids`, drops every id seen twice (we
