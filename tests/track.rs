@@ -186,6 +186,7 @@ fn bad_inputs() {
     assert!(e.contains("cut.mcap"), "{e}");
     assert!(!csv.exists(), "no partial CSV");
     assert!(fails(&["track", &ds, "--rig", d.join("nope.toml").to_str().unwrap(), "--csv", c]).contains("nope.toml"));
+    assert!(fails(&["track", d.join("v.mkv").to_str().unwrap(), "--rig", r, "--csv", c, "--fps", "0"]).contains("frame rate"));
     // a rig whose tags never appear: a warning and valid = 0 throughout
     let other = std::fs::read_to_string(&rig).unwrap().replace("id = 0", "id = 20").replace("id = 1\n", "id = 21\n").replace("id = 10", "id = 30");
     let rig2 = d.join("other.toml");

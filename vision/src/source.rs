@@ -49,10 +49,18 @@ fn source_err(name: &str, reason: impl Into<String>) -> VisionError {
     VisionError::Source { path: name.to_string(), reason: reason.into() }
 }
 
+fn check_fps(name: &str, fps: Option<f64>) -> Result<()> {
+    match fps {
+        Some(f) if !(f > 0.0 && f.is_finite()) => Err(source_err(name, format!("the frame rate must be a positive number, got {f}"))),
+        _ => Ok(()),
+    }
+}
+
 impl VideoSource {
     /// Opens a file or pattern (`frames/%05d.png`). `fps` overrides the
     /// container's rate for index-based timestamps.
     pub fn open_file(path: &str, fps: Option<f64>) -> Result<Self> {
+        check_fps(path, fps)?;
         let pattern = path.contains('%');
         if !pattern && !Path::new(path).exists() {
             return Err(source_err(path, "no such file"));
@@ -72,6 +80,7 @@ impl VideoSource {
     /// a GStreamer pipeline (anything with `!`). Timestamps are index/fps
     /// unless the backend reports them.
     pub fn open_camera(spec: &str, fps: Option<f64>) -> Result<Self> {
+        check_fps(spec, fps)?;
         let cap = if spec.contains('!') {
             videoio::VideoCapture::from_file(spec, videoio::CAP_GSTREAMER)
         } else if let Ok(i) = spec.parse::<i32>() {
