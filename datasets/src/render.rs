@@ -146,6 +146,9 @@ pub struct Renderer {
     /// Per pixel corner: what is seen when no moving object is in front
     /// (wall or rail).
     background: Vec<(u32, f32)>,
+    /// The image with no moving object (`width × height`): a global-shutter
+    /// frame starts from it and redraws only the pixels the moving boxes touch.
+    background_image: Vec<f32>,
     rod_tags: Vec<TagPlacement>,
     cart_tags: Vec<TagPlacement>,
     /// Sample offsets inside a pixel for edge pixels.
@@ -209,12 +212,22 @@ impl Renderer {
             slopes,
             wall: Vec::new(),
             background: Vec::new(),
+            background_image: Vec::new(),
             rod_tags: rig.tags.iter().map(|t| placement(t.id, t.size, 0.0, t.s)).collect::<Result<_>>()?,
             cart_tags: rig.cart_tags.iter().map(|t| placement(t.id, t.size, t.dx, t.dz)).collect::<Result<_>>()?,
             offsets: sample_offsets(cfg.supersample),
         };
         r.wall = r.slopes.iter().map(|s| r.wall_shade(s[0], s[1])).collect();
         r.background = r.slopes.iter().zip(&r.wall).map(|(s, w)| r.classify_static(s[0], s[1], *w)).collect();
+        let stride = w + 1;
+        let mut image = vec![0.0f32; w * h];
+        for j in 0..h {
+            let (top, bottom) = (&r.background[j * stride..(j + 1) * stride], &r.background[(j + 1) * stride..(j + 2) * stride]);
+            for i in 0..w {
+                image[j * w + i] = r.pixel(i, j, top, bottom, |a, b, wall| r.classify_static(a, b, wall));
+            }
+        }
+        r.background_image = image;
         Ok(r)
     }
 
@@ -388,64 +401,141 @@ impl Renderer {
         }
     }
 
+    /// One pixel from its four corners' classes: their mean when they
+    /// agree, else the mean of the supersamples classified by `classify`.
+    #[inline]
+    fn pixel(&self, i: usize, j: usize, top: &[(u32, f32)], bottom: &[(u32, f32)], classify: impl Fn(f64, f64, f32) -> (u32, f32)) -> f32 {
+        let stride = self.width + 1;
+        let (c00, c10, c01, c11) = (top[i], top[i + 1], bottom[i], bottom[i + 1]);
+        if c00.0 == c10.0 && c00.0 == c01.0 && c00.0 == c11.0 {
+            return 0.25 * (c00.1 + c10.1 + c01.1 + c11.1);
+        }
+        let k = j * stride + i;
+        let (s00, s10, s01, s11) = (self.slopes[k], self.slopes[k + 1], self.slopes[k + stride], self.slopes[k + stride + 1]);
+        let (w00, w10, w01, w11) = (self.wall[k], self.wall[k + 1], self.wall[k + stride], self.wall[k + stride + 1]);
+        let mut acc = 0.0;
+        for &(fx, fy) in &self.offsets {
+            let lerp = |q: usize| {
+                let top = s00[q] + (s10[q] - s00[q]) * fx;
+                let bot = s01[q] + (s11[q] - s01[q]) * fx;
+                top + (bot - top) * fy
+            };
+            // the wall texture is smooth: interpolate it like the rays
+            let (fxs, fys) = (fx as f32, fy as f32);
+            let wt = w00 + (w10 - w00) * fxs;
+            let wb = w01 + (w11 - w01) * fxs;
+            acc += classify(lerp(0), lerp(1), wt + (wb - wt) * fys).1;
+        }
+        acc * (1.0 / self.offsets.len() as f32)
+    }
+
+    /// Pixel columns of row `j` whose corners a moving box touches, merged.
+    fn touched_columns(&self, j: usize, boxes: &[[f64; 4]], out: &mut Vec<(usize, usize)>) {
+        out.clear();
+        let (w, stride) = (self.width, self.width + 1);
+        let (y0, y1) = (j as f64 - 0.5, j as f64 + 0.5);
+        for b in boxes {
+            if y1 < b[1] || y0 > b[3] {
+                continue;
+            }
+            // as classify_row: corners i0..=i1 are inside; pixel i uses corners i and i+1
+            let i0 = (b[0] + 0.5).floor().max(0.0) as usize;
+            let i1 = ((b[2] + 0.5).ceil().max(0.0) as usize).min(stride - 1);
+            if i0 > i1 {
+                continue;
+            }
+            out.push((i0.saturating_sub(1), i1.min(w - 1)));
+        }
+        out.sort_unstable();
+        let mut merged: Vec<(usize, usize)> = Vec::with_capacity(out.len());
+        for &(a, b) in out.iter() {
+            match merged.last_mut() {
+                Some(m) if a <= m.1 + 1 => m.1 = m.1.max(b),
+                _ => merged.push((a, b)),
+            }
+        }
+        *out = merged;
+    }
+
     /// Renders into `out` (row-major, `width × height`, 0..1). With
-    /// [`Shutter::Rolling`] each image row is drawn at its own state.
+    /// [`Shutter::Rolling`] each image row is drawn at its own state. A
+    /// global-shutter frame copies the cached background and redraws only
+    /// the pixels that the moving objects' boxes touch; every other pixel's
+    /// corners are background, so it is the same value either way.
     pub fn render_into(&self, out: &mut Vec<f32>, shutter: Shutter<'_>) {
         let (w, h) = (self.width, self.height);
-        out.clear();
-        out.resize(w * h, 0.0);
         let stride = w + 1;
         let mut top: Vec<(u32, f32)> = vec![(0, 0.0); stride];
         let mut bottom: Vec<(u32, f32)> = vec![(0, 0.0); stride];
-        let inv = 1.0 / self.offsets.len() as f32;
-        let global = match shutter {
-            Shutter::Global(st) => Some(self.frame(st)),
-            Shutter::Rolling(_) => None,
-        };
+        out.clear();
+        if let Shutter::Global(st) = shutter {
+            out.extend_from_slice(&self.background_image);
+            let f = self.frame(st);
+            let mut columns = Vec::new();
+            let mut have_top_for = usize::MAX;
+            for j in 0..h {
+                self.touched_columns(j, &f.boxes, &mut columns);
+                if columns.is_empty() {
+                    continue;
+                }
+                if have_top_for == j {
+                    std::mem::swap(&mut top, &mut bottom);
+                } else {
+                    self.classify_row(&mut top, j, &f);
+                }
+                self.classify_row(&mut bottom, j + 1, &f);
+                have_top_for = j + 1;
+                for &(a, b) in &columns {
+                    for i in a..=b {
+                        out[j * w + i] = self.pixel(i, j, &top, &bottom, |x, y, wall| self.classify(x, y, &f, Some(wall)));
+                    }
+                }
+            }
+            return;
+        }
+        out.resize(w * h, 0.0);
         let mut row_state;
         let mut row_frame;
         for j in 0..h {
-            let st: &Frame<'_> = match (&global, shutter) {
-                (Some(f), _) => f,
-                (None, Shutter::Rolling(f)) => {
+            let st: &Frame<'_> = match shutter {
+                Shutter::Rolling(f) => {
                     row_state = f(j);
                     row_frame = self.frame(&row_state);
                     &row_frame
                 }
-                (None, Shutter::Global(_)) => unreachable!(),
+                Shutter::Global(_) => unreachable!("handled above"),
             };
-            match shutter {
-                // global: the previous row's bottom corners are this row's top
-                Shutter::Global(_) if j > 0 => std::mem::swap(&mut top, &mut bottom),
-                _ => self.classify_row(&mut top, j, st),
-            }
+            self.classify_row(&mut top, j, st);
             self.classify_row(&mut bottom, j + 1, st);
             for i in 0..w {
-                let (c00, c10, c01, c11) = (top[i], top[i + 1], bottom[i], bottom[i + 1]);
-                let v = if c00.0 == c10.0 && c00.0 == c01.0 && c00.0 == c11.0 {
-                    0.25 * (c00.1 + c10.1 + c01.1 + c11.1)
-                } else {
-                    let k = j * stride + i;
-                    let (s00, s10, s01, s11) = (self.slopes[k], self.slopes[k + 1], self.slopes[k + stride], self.slopes[k + stride + 1]);
-                    let (w00, w10, w01, w11) = (self.wall[k], self.wall[k + 1], self.wall[k + stride], self.wall[k + stride + 1]);
-                    let mut acc = 0.0;
-                    for &(fx, fy) in &self.offsets {
-                        let lerp = |q: usize| {
-                            let top = s00[q] + (s10[q] - s00[q]) * fx;
-                            let bot = s01[q] + (s11[q] - s01[q]) * fx;
-                            top + (bot - top) * fy
-                        };
-                        // the wall texture is smooth: interpolate it like the rays
-                        let (fxs, fys) = (fx as f32, fy as f32);
-                        let wt = w00 + (w10 - w00) * fxs;
-                        let wb = w01 + (w11 - w01) * fxs;
-                        acc += self.classify(lerp(0), lerp(1), st, Some(wt + (wb - wt) * fys)).1;
-                    }
-                    acc * inv
-                };
-                out[j * w + i] = v;
+                out[j * w + i] = self.pixel(i, j, &top, &bottom, |x, y, wall| self.classify(x, y, st, Some(wall)));
             }
         }
+    }
+
+    /// Renders every pixel of a global-shutter frame, with no cached
+    /// background: the reference the fast path is tested against.
+    pub fn render_full(&self, st: &SceneState) -> Vec<f32> {
+        let (w, h) = (self.width, self.height);
+        let stride = w + 1;
+        let f = self.frame(st);
+        let mut top: Vec<(u32, f32)> = vec![(0, 0.0); stride];
+        let mut bottom: Vec<(u32, f32)> = vec![(0, 0.0); stride];
+        let mut out = vec![0.0; w * h];
+        for j in 0..h {
+            for (i, c) in top.iter_mut().enumerate() {
+                let k = j * stride + i;
+                *c = self.classify(self.slopes[k][0], self.slopes[k][1], &f, Some(self.wall[k]));
+            }
+            for (i, c) in bottom.iter_mut().enumerate() {
+                let k = (j + 1) * stride + i;
+                *c = self.classify(self.slopes[k][0], self.slopes[k][1], &f, Some(self.wall[k]));
+            }
+            for i in 0..w {
+                out[j * w + i] = self.pixel(i, j, &top, &bottom, |x, y, wall| self.classify(x, y, &f, Some(wall)));
+            }
+        }
+        out
     }
 
     /// Renders a global-shutter frame.

@@ -5,7 +5,7 @@ use opencv::core::{Mat, Point2d, Point3d, Vector};
 use opencv::prelude::*;
 use pendulum_vision::rig::{Rig, EXAMPLE_RIG};
 
-use super::render::{RenderConfig, Renderer, SceneState};
+use super::render::{RenderConfig, Renderer, SceneState, Shutter};
 
 /// A close-up rig: the camera 0.5 m in front of the rod, 8 cm tags, so a
 /// tag cell is 14 px and an edge profile has room on both sides.
@@ -165,4 +165,22 @@ fn rendered_edges_follow_the_distorted_projection() {
     // a single row's area estimate carries the supersampling quantisation
     // (1/64 of a pixel at 8×8) and the edge's curvature within the pixel
     assert!(worst < 0.05, "worst row error {worst:.4} px");
+}
+
+#[test]
+fn the_cached_background_path_matches_a_full_render() {
+    // the fast path redraws only the moving boxes over a cached background;
+    // a full render classifies every pixel corner. Same frames, to one grey level.
+    let oblique = close_rig([-0.22, 0.05, 0.0, 0.0, 0.0], [1.45, 0.12, 0.08]);
+    for rig in [Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("rig.toml")).unwrap(), oblique] {
+        let r = Renderer::new(&rig, RenderConfig::default()).unwrap();
+        let mut fast = Vec::new();
+        for k in 0..12 {
+            let st = SceneState { x_m: 0.15 * (k as f64 * 0.7).sin(), theta_rad: 0.6 * (k as f64 * 1.3).sin(), occluders: vec![] };
+            r.render_into(&mut fast, Shutter::Global(&st));
+            let full = r.render_full(&st);
+            let worst = fast.iter().zip(&full).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst * 255.0 <= 1.0, "state {k}: {} grey levels apart", worst * 255.0);
+        }
+    }
 }
