@@ -410,12 +410,13 @@ pub struct SweepArgs {
 
 #[derive(Debug, Args)]
 pub struct LiveArgs {
-    /// V4L2 device index or path, or a GStreamer pipeline (anything with `!`).
+    /// V4L2 device index or path, a GStreamer pipeline (anything with `!`),
+    /// or `sim`: the simulated rig rendered in real time (needs --cart sim).
     #[arg(long, value_name = "DEVICE_OR_PIPELINE")]
     pub camera: String,
-    /// Rig file.
+    /// Rig file (optional with --camera sim: the built-in rig).
     #[arg(long, value_name = "RIG.toml")]
-    pub rig: PathBuf,
+    pub rig: Option<PathBuf>,
     /// sim, nxt:/dev/rfcomm0, ev3:[SYSFS_DIR] or serial:/dev/ttyUSB0.
     #[arg(long, default_value = "sim")]
     pub cart: String,
@@ -425,23 +426,33 @@ pub struct LiveArgs {
     /// Engine for a fuzzy controller (.fll or .fis).
     #[arg(long, value_name = "ENGINE.fll")]
     pub engine: Option<PathBuf>,
-    /// Record estimates, commands and the angle sensor to MCAP.
+    /// Record the camera frames, estimates, commands, encoder and angle sensor to MCAP.
     #[arg(long, value_name = "OUT.mcap")]
     pub mcap: Option<PathBuf>,
     /// Write one row per processed frame: source_frame,t,theta,omega,x,valid,force,latency_ms.
     #[arg(long, value_name = "OUT.csv")]
     pub csv: Option<PathBuf>,
     /// Stop after this many seconds.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
+    /// The camera's delay from mid-exposure to a frame's arrival, ms
+    /// (default: the rig's `latency_ms`, which `calibrate latency` measures).
+    #[arg(long, allow_negative_numbers = true)]
+    pub latency_ms: Option<f64>,
+    /// Delay from a command to the force acting on the cart, ms (the link and the motor driver).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub actuator_delay_ms: f64,
+    /// Control rate when no frame arrives, Hz (a frame always triggers a tick).
+    #[arg(long, default_value_t = 100.0)]
+    pub rate: f64,
     /// Stop the motors beyond this |θ|, degrees.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub theta_limit_deg: f64,
     /// Stop the motors beyond this |x|, m.
-    #[arg(long, default_value_t = 0.4)]
+    #[arg(long, default_value_t = 0.4, allow_negative_numbers = true)]
     pub track_limit_m: f64,
-    /// Stop the motors after this long without a valid estimate, ms.
-    #[arg(long, default_value_t = 250.0)]
+    /// Stop the motors after this long without an angle reading, ms.
+    #[arg(long, default_value_t = 250.0, allow_negative_numbers = true)]
     pub watchdog_ms: f64,
     /// Frame rate for timestamps when the camera reports none.
     #[arg(long)]
@@ -452,6 +463,30 @@ pub struct LiveArgs {
     /// Port of the --view server (0 picks a free one and prints it).
     #[arg(long, default_value_t = 8765)]
     pub view_port: u16,
+    /// --camera sim: frame rate, Hz.
+    #[arg(long, default_value_t = 60.0)]
+    pub sim_fps: f64,
+    /// --camera sim: exposure, ms.
+    #[arg(long, default_value_t = 2.0)]
+    pub sim_exposure_ms: f64,
+    /// --camera sim: the camera's true latency, ms (default: the latency the loop assumes).
+    #[arg(long, allow_negative_numbers = true)]
+    pub sim_latency_ms: Option<f64>,
+    /// --camera sim: fraction of frames lost, 0..1.
+    #[arg(long, default_value_t = 0.0)]
+    pub sim_drop_rate: f64,
+    /// --camera sim: the camera stalls (delivers nothing more) after this many seconds.
+    #[arg(long)]
+    pub sim_freeze_s: Option<f64>,
+    /// --cart sim with --camera sim: the rod's angle when released, rad.
+    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
+    pub sim_theta0: f64,
+    /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T after the start).
+    #[arg(long, value_name = "KIND:VALUE@T")]
+    pub sim_disturbance: Vec<String>,
+    /// Seed of the simulated camera's drops and noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 #[derive(Debug, Subcommand)]

@@ -44,6 +44,18 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
     pendulum_datasets::output::write_atomic(path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// Fails unless the output's folder exists (checked before any work or motion).
+pub fn check_output_dir(path: &Path) -> Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        bail!("cannot write {}: folder {} does not exist", path.display(), dir.display());
+    }
+    Ok(())
+}
+
 /// Formats a float for CSV: full precision, `nan` for NaN.
 pub fn csv_f64(v: f64) -> String {
     if v.is_nan() {

@@ -175,13 +175,19 @@ fn viridis(t: f64) -> RGBColor {
     RGBColor(mix(stops[i].0, stops[i + 1].0), mix(stops[i].1, stops[i + 1].1), mix(stops[i].2, stops[i + 1].2))
 }
 
-/// θ (true and measured), x and force of a simulation run.
+/// θ (readings, the controller's estimate, and the truth drawn last, on
+/// top), x and force of a simulation run.
 pub fn trajectory(path: &Path, title: &str, samples: &[Sample]) -> Result<()> {
     let pts = |f: &dyn Fn(&Sample) -> f64| samples.iter().map(|s| (s.t_s, f(s))).collect::<Vec<_>>();
-    let mut theta = vec![Series { name: "θ true".into(), points: pts(&|s| s.state.theta_rad.to_degrees()) }];
-    if samples.iter().any(|s| s.measurement.is_some()) {
-        theta.push(Series { name: "θ measured".into(), points: pts(&|s| s.measurement.map_or(f64::NAN, |m| m.theta_rad.to_degrees())) });
+    let mut theta = Vec::new();
+    if samples.iter().any(|s| s.reading.is_some()) {
+        let readings = samples.iter().filter_map(|s| s.reading).map(|(t, th)| (t, th.to_degrees())).collect();
+        theta.push(Series { name: "θ readings".into(), points: readings });
     }
+    if samples.iter().any(|s| s.estimate.is_some()) {
+        theta.push(Series { name: "θ estimate".into(), points: pts(&|s| s.estimate.map_or(f64::NAN, |e| e.state.theta_rad.to_degrees())) });
+    }
+    theta.push(Series { name: "θ true".into(), points: pts(&|s| s.state.theta_rad.to_degrees()) });
     let panels = [
         Panel { y_label: "θ (deg)".into(), series: theta },
         Panel { y_label: "x (m)".into(), series: vec![Series { name: "cart".into(), points: pts(&|s| s.state.x_m) }] },

@@ -1,9 +1,11 @@
-//! Simulated seconds per wall second of a 1 kHz PD loop on the `paper` preset.
+//! Simulated seconds per wall second of a 1 kHz PD loop on the `paper`
+//! preset, through the whole control step (observer, controller, safety).
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use pendulum_control::controller::{PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
 use pendulum_control::plant::{Params, Plant, State};
 use pendulum_control::sensor::IdealSensor;
-use pendulum_control::sim::{simulate, Sample, SampleSink, SimConfig};
+use pendulum_control::sim::{sim_safety, simulate, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::step::{ControlStep, StepConfig};
 
 struct Discard;
 impl SampleSink for Discard {
@@ -20,8 +22,10 @@ fn pd_loop(c: &mut Criterion) {
     g.throughput(Throughput::Elements(1));
     g.bench_function("pd_1khz_one_simulated_second", |b| {
         b.iter(|| {
-            let mut pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
-            simulate(&plant, &cfg, Some((&mut IdealSensor, &mut pd)), &mut Discard).unwrap()
+            let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+            let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
+            let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0).unwrap();
+            simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut Discard).unwrap()
         })
     });
     g.finish();

@@ -1,5 +1,5 @@
 //! Carts: the [`Cart`] trait, the wire protocols of the supported carts as
-//! pure encoders and decoders, and the safety [`Supervisor`].
+//! pure encoders and decoders. The safety supervisor is in [`crate::safety`].
 //!
 //! The drivers that move bytes (serial ports, sysfs, the real-time
 //! simulator) live in the binary; everything here is testable without I/O.
@@ -169,114 +169,6 @@ pub mod nxt {
     }
 }
 
-/// Why the motors were stopped.
-#[derive(Debug, Clone, PartialEq)]
-pub enum StopReason {
-    /// |θ| beyond the limit.
-    ThetaLimit {
-        /// The angle, rad.
-        theta_rad: f64,
-        /// The limit, rad.
-        limit_rad: f64,
-    },
-    /// The cart beyond its track.
-    TrackLimit {
-        /// Position, m.
-        x_m: f64,
-        /// Limit, m.
-        limit_m: f64,
-    },
-    /// No valid estimate for too long.
-    Watchdog {
-        /// Time since the last valid estimate, s.
-        silent_s: f64,
-    },
-    /// Ctrl-C or SIGTERM.
-    Signal,
-    /// An error anywhere in the loop.
-    Error(String),
-    /// The requested duration ended.
-    Done,
-}
-
-impl std::fmt::Display for StopReason {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            StopReason::ThetaLimit { theta_rad, limit_rad } => write!(f, "|θ| = {:.1}° exceeds the {:.1}° limit", theta_rad.abs().to_degrees(), limit_rad.to_degrees()),
-            StopReason::TrackLimit { x_m, limit_m } => write!(f, "cart at x = {x_m:.3} m is past the ±{limit_m:.3} m track limit"),
-            StopReason::Watchdog { silent_s } => write!(f, "no valid estimate for {:.0} ms (watchdog)", silent_s * 1e3),
-            StopReason::Signal => write!(f, "interrupted (Ctrl-C or SIGTERM)"),
-            StopReason::Error(e) => write!(f, "error: {e}"),
-            StopReason::Done => write!(f, "duration reached"),
-        }
-    }
-}
-
-/// Safety limits.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SafetyConfig {
-    /// |θ| beyond which the motors stop, rad. Default 30°: past it no
-    /// controller here recovers, and the rod would swing the cart hard.
-    pub theta_limit_rad: f64,
-    /// |x| beyond which the motors stop, m. Default 0.4.
-    pub track_limit_m: f64,
-    /// Longest time without a valid estimate, s. Default 0.25 (15 frames at 60 fps).
-    pub watchdog_s: f64,
-}
-
-impl Default for SafetyConfig {
-    fn default() -> Self {
-        Self { theta_limit_rad: 30f64.to_radians(), track_limit_m: 0.4, watchdog_s: 0.25 }
-    }
-}
-
-/// Latches the first reason to stop; once stopped it stays stopped.
-#[derive(Debug, Clone)]
-pub struct Supervisor {
-    cfg: SafetyConfig,
-    last_valid_s: Option<f64>,
-    stopped: Option<StopReason>,
-}
-
-impl Supervisor {
-    /// A supervisor armed at `t0_s` (the watchdog counts from there).
-    pub fn new(cfg: SafetyConfig, t0_s: f64) -> Self {
-        Self { cfg, last_valid_s: Some(t0_s), stopped: None }
-    }
-
-    /// Feeds an estimate (None = no valid estimate this frame); returns the
-    /// stop reason once there is one.
-    pub fn check(&mut self, t_s: f64, estimate: Option<(f64, Option<f64>)>) -> Option<&StopReason> {
-        if self.stopped.is_none() {
-            if let Some((theta, x)) = estimate.filter(|(t, _)| t.is_finite()) {
-                self.last_valid_s = Some(t_s);
-                if theta.abs() > self.cfg.theta_limit_rad {
-                    self.stopped = Some(StopReason::ThetaLimit { theta_rad: theta, limit_rad: self.cfg.theta_limit_rad });
-                } else if let Some(x) = x.filter(|x| x.abs() > self.cfg.track_limit_m) {
-                    self.stopped = Some(StopReason::TrackLimit { x_m: x, limit_m: self.cfg.track_limit_m });
-                }
-            }
-            if self.stopped.is_none() {
-                let silent = t_s - self.last_valid_s.unwrap_or(t_s);
-                if silent > self.cfg.watchdog_s {
-                    self.stopped = Some(StopReason::Watchdog { silent_s: silent });
-                }
-            }
-        }
-        self.stopped.as_ref()
-    }
-
-    /// Stops for an outside reason (signal, error, end), unless already stopped.
-    pub fn trip(&mut self, reason: StopReason) -> &StopReason {
-        self.stopped.get_or_insert(reason)
-    }
-
-    /// The reason, if stopped.
-    pub fn stopped(&self) -> Option<&StopReason> {
-        self.stopped.as_ref()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -302,22 +194,5 @@ mod tests {
         assert!(nxt::check_reply(&[0x02, 0x06, 0x20], nxt::GET_OUTPUT_STATE).is_err());
         let ls = [0x02, 0x10, 0x00, 2, 45, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
         assert_eq!(nxt::hitechnic_angle_deg(nxt::check_reply(&ls, nxt::LS_READ).unwrap()).unwrap(), 91);
-    }
-
-    #[test]
-    fn supervisor_latches_each_reason() {
-        let cfg = SafetyConfig::default();
-        let mut s = Supervisor::new(cfg.clone(), 0.0);
-        assert!(s.check(0.01, Some((0.1, Some(0.0)))).is_none());
-        assert!(matches!(s.check(0.02, Some((0.6, Some(0.0)))), Some(StopReason::ThetaLimit { .. })));
-        assert!(matches!(s.check(0.03, Some((0.0, Some(0.0)))), Some(StopReason::ThetaLimit { .. })), "latched");
-        let mut s = Supervisor::new(cfg.clone(), 0.0);
-        assert!(matches!(s.check(0.01, Some((0.0, Some(0.5)))), Some(StopReason::TrackLimit { .. })));
-        let mut s = Supervisor::new(cfg.clone(), 0.0);
-        assert!(s.check(0.2, None).is_none());
-        assert!(matches!(s.check(0.3, None), Some(StopReason::Watchdog { .. })));
-        let mut s = Supervisor::new(cfg, 0.0);
-        assert_eq!(s.trip(StopReason::Signal), &StopReason::Signal);
-        assert_eq!(s.trip(StopReason::Done), &StopReason::Signal, "the first reason wins");
     }
 }

@@ -5,20 +5,26 @@
 //! [`linear::TransferFunction`] → poles and zeros), a [`pid::Pid`], the
 //! [`controller::Controller`] trait with the PD/PID balancer
 //! ([`controller::PidBalancer`]), the fuzzy engine and controllers ([`fuzzy`]),
-//! sensor models ([`sensor`]), the simulation loop ([`sim::simulate`]) and
-//! python-control-style metrics ([`metrics::step_info`]).
+//! sensor models producing timestamped readings ([`sensor`]), the
+//! delay-aware state observer ([`observer::Observer`]), the safety
+//! supervisor ([`safety`]), the one control step every loop drives
+//! ([`step::ControlStep`]: readings in, a command or a stop out), the
+//! simulation loop ([`sim::simulate`]) and python-control-style metrics
+//! ([`metrics::step_info`]).
 //!
 //! The crate knows only nalgebra: no OpenCV, no files, no clock. Every
 //! controller and sensor is a state machine driven by its caller.
 //!
 //! ```
-//! use pendulum_control::{controller::*, plant::*, sensor::IdealSensor, sim::*};
+//! use pendulum_control::{controller::*, plant::*, sensor::IdealSensor, sim::*, step::*};
 //!
 //! let plant = Plant::new(Params::paper()).unwrap();
 //! let cfg = SimConfig { duration_s: 5.0, initial: State::at_angle(0.05), ..SimConfig::default() };
-//! let mut pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+//! let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+//! let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
+//! let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0).unwrap();
 //! let mut trajectory = Vec::new();
-//! let end = simulate(&plant, &cfg, Some((&mut IdealSensor, &mut pd)), &mut trajectory).unwrap();
+//! let end = simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut trajectory).unwrap();
 //! assert!(end.theta_rad.abs() < 0.01);
 //! ```
 //!
@@ -40,9 +46,12 @@ pub mod error;
 pub mod fuzzy;
 pub mod linear;
 pub mod metrics;
+pub mod observer;
 pub mod pid;
 pub mod plant;
+pub mod safety;
 pub mod sensor;
 pub mod sim;
+pub mod step;
 
 pub use error::{ControlError, Result};

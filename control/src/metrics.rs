@@ -143,9 +143,12 @@ pub struct RunSummary {
     pub response: StepInfo,
     /// Mean of θ over the last second, degrees: the steady-state error.
     pub steady_state_error_deg: f64,
-    /// RMS of (measured − true) θ over ticks with a measurement, degrees;
-    /// NaN for an open-loop run.
-    pub measurement_rms_deg: f64,
+    /// RMS of (estimated − true) θ over ticks where the controller had an
+    /// estimate, degrees: the error of what the controller acted on. NaN for
+    /// an open-loop run.
+    pub estimate_rms_deg: f64,
+    /// RMS of (estimated − true) ω over the same ticks, °/s.
+    pub estimate_omega_rms_deg_s: f64,
 }
 
 /// Summarises a run. `theta0` is the initial angle; `first_disturbance_s` the
@@ -184,7 +187,8 @@ pub fn summarize(
     };
     let last_second = window(duration_s - 1.0, f64::INFINITY);
     let tail = &th[last_second.0..last_second.1];
-    let errs: Vec<f64> = samples.iter().filter_map(|s| s.measurement.map(|m| m.theta_rad - s.state.theta_rad)).filter(|e| e.is_finite()).collect();
+    let errs: Vec<f64> = samples.iter().filter_map(|s| s.estimate.map(|e| e.state.theta_rad - s.state.theta_rad)).collect();
+    let omega_errs: Vec<f64> = samples.iter().filter_map(|s| s.estimate.map(|e| e.state.omega_rad_s - s.state.omega_rad_s)).collect();
     RunSummary {
         duration_s,
         balanced,
@@ -194,7 +198,8 @@ pub fn summarize(
         force_max_n: samples.iter().fold(0.0_f64, |m, s| m.max(s.command.force_n.abs())),
         response,
         steady_state_error_deg: (tail.iter().sum::<f64>() / tail.len() as f64).to_degrees(),
-        measurement_rms_deg: if errs.is_empty() { f64::NAN } else { rms(&errs).to_degrees() },
+        estimate_rms_deg: if errs.is_empty() { f64::NAN } else { rms(&errs).to_degrees() },
+        estimate_omega_rms_deg_s: if omega_errs.is_empty() { f64::NAN } else { rms(&omega_errs).to_degrees() },
     }
 }
 

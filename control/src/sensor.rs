@@ -1,15 +1,18 @@
-//! Sensor models that turn the true state into a [`Measurement`].
+//! Sensor models that turn the true state into timestamped
+//! [`SensorReading`]s for the observer.
 
-use crate::controller::Measurement;
 use crate::error::{ControlError, Result};
+use crate::observer::{Reading, SensorReading};
 use crate::plant::State;
 
-/// Produces the controller's view of the plant at a control tick.
+/// Produces readings of the plant as a loop would receive them.
 pub trait Sensor {
     /// Short name (`ideal`, `angle-sensor`, `vision`).
     fn name(&self) -> &str;
-    /// The measurement available at `t_s` when the true state is `state`.
-    fn measure(&mut self, t_s: f64, state: &State) -> Measurement;
+    /// Appends to `out` the readings that have arrived by the control tick
+    /// at `t_s`, each stamped with the time it describes; `state` is the
+    /// true state at `t_s`.
+    fn poll(&mut self, t_s: f64, state: &State, out: &mut Vec<SensorReading>);
     /// Sees the true state at every physics step (a camera integrates its
     /// exposure from these). The default ignores it.
     fn observe(&mut self, _t_s: f64, _state: &State) {}
@@ -23,8 +26,8 @@ impl Sensor for IdealSensor {
     fn name(&self) -> &str {
         "ideal"
     }
-    fn measure(&mut self, t_s: f64, s: &State) -> Measurement {
-        Measurement { t_s, theta_rad: s.theta_rad, omega_rad_s: Some(s.omega_rad_s), x_m: Some(s.x_m), v_m_s: Some(s.v_m_s) }
+    fn poll(&mut self, t_s: f64, s: &State, out: &mut Vec<SensorReading>) {
+        out.push(SensorReading { t_s, reading: Reading::FullState(*s) });
     }
 }
 
@@ -71,20 +74,18 @@ pub fn quantise(value: f64, step: f64) -> f64 {
 }
 
 /// The HiTechnic angle sensor plus a quantised cart encoder. It reports no
-/// angular velocity: the controller differentiates θ itself.
+/// angular velocity: the observer estimates ω from the model.
 #[derive(Debug, Clone)]
 pub struct AngleSensor {
     cfg: AngleSensorConfig,
     next_sample_s: f64,
-    held_theta_rad: f64,
-    prev_x: Option<(f64, f64)>,
 }
 
 impl AngleSensor {
     /// A sensor whose first sample is taken at the first call.
     pub fn new(cfg: AngleSensorConfig) -> Result<Self> {
         cfg.validate()?;
-        Ok(Self { cfg, next_sample_s: f64::NEG_INFINITY, held_theta_rad: 0.0, prev_x: None })
+        Ok(Self { cfg, next_sample_s: f64::NEG_INFINITY })
     }
 
     /// The angle the sensor reports for a true angle, rad.
@@ -97,20 +98,16 @@ impl Sensor for AngleSensor {
     fn name(&self) -> &str {
         "angle-sensor"
     }
-    fn measure(&mut self, t_s: f64, s: &State) -> Measurement {
+    fn poll(&mut self, t_s: f64, s: &State, out: &mut Vec<SensorReading>) {
         // Tolerance against float drift of the tick clock: 1 µs.
         if t_s + 1e-6 >= self.next_sample_s {
-            self.held_theta_rad = self.reading_rad(s.theta_rad);
+            let reading = Reading::AngleSensor { theta_rad: self.reading_rad(s.theta_rad), step_rad: self.cfg.resolution_deg.to_radians() };
+            out.push(SensorReading { t_s, reading });
             let period = 1.0 / self.cfg.sample_rate_hz;
             self.next_sample_s = if self.next_sample_s.is_finite() { self.next_sample_s + period } else { t_s + period };
         }
-        let x = quantise(s.x_m, self.cfg.encoder_m_per_count);
-        let v = match self.prev_x {
-            Some((t0, x0)) if t_s > t0 => (x - x0) / (t_s - t0),
-            _ => 0.0,
-        };
-        self.prev_x = Some((t_s, x));
-        Measurement { t_s, theta_rad: self.held_theta_rad, omega_rad_s: None, x_m: Some(x), v_m_s: Some(v) }
+        let step_m = self.cfg.encoder_m_per_count;
+        out.push(SensorReading { t_s, reading: Reading::Encoder { x_m: quantise(s.x_m, step_m), step_m } });
     }
 }
 
@@ -126,12 +123,16 @@ mod tests {
     }
 
     #[test]
-    fn holds_between_samples() {
+    fn samples_the_angle_at_its_rate_and_the_encoder_every_tick() {
         let mut s = AngleSensor::new(AngleSensorConfig { sample_rate_hz: 10.0, ..Default::default() }).unwrap();
-        let a = s.measure(0.0, &State::at_angle(0.1));
-        let b = s.measure(0.05, &State::at_angle(0.2));
-        let c = s.measure(0.1, &State::at_angle(0.2));
-        assert_eq!(a.theta_rad, b.theta_rad);
-        assert!(c.theta_rad > b.theta_rad);
+        let mut out = Vec::new();
+        for k in 0..=10 {
+            s.poll(k as f64 * 0.01, &State::at_angle(0.1 + 0.01 * k as f64), &mut out);
+        }
+        let angles: Vec<_> = out.iter().filter_map(|r| match r.reading { Reading::AngleSensor { theta_rad, .. } => Some((r.t_s, theta_rad)), _ => None }).collect();
+        assert_eq!(angles.len(), 2, "at 0 s and 0.1 s: {angles:?}");
+        assert_eq!(angles[0].1.to_degrees().round(), 6.0);
+        assert_eq!(angles[1].1.to_degrees().round(), 11.0);
+        assert_eq!(out.iter().filter(|r| matches!(r.reading, Reading::Encoder { .. })).count(), 11);
     }
 }

@@ -2,10 +2,12 @@
 //! controller at its own rate, and a zero-order hold on the force between
 //! controller ticks.
 
-use crate::controller::{Command, Controller, Measurement};
+use crate::controller::Command;
 use crate::error::{ControlError, Result};
+use crate::observer::{ObservedState, Reading, SensorReading};
 use crate::plant::{Plant, State};
 use crate::sensor::Sensor;
+use crate::step::{ControlStep, Tick};
 
 /// A force disturbance applied to the cart.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -129,10 +131,17 @@ pub struct Sample {
     pub t_s: f64,
     /// True state at that time.
     pub state: State,
-    /// What the controller saw (None for an open-loop run).
-    pub measurement: Option<Measurement>,
-    /// Force commanded for this tick (held until the next), N. Excludes disturbances.
+    /// The observer's state the controller acted on (None for an open-loop
+    /// run, before the first angle reading, and once stopped).
+    pub estimate: Option<ObservedState>,
+    /// The newest raw θ reading (camera fit or angle sensor) applied at
+    /// this tick, rad, stamped with the time it describes.
+    pub reading: Option<(f64, f64)>,
+    /// Force commanded for this tick (held until the next), N. Excludes
+    /// disturbances; 0 once the step has stopped.
     pub command: Command,
+    /// The step has stopped the motors (a safety limit tripped).
+    pub stopped: bool,
 }
 
 /// Receives every sample as the run produces it (for streaming sinks).
@@ -148,14 +157,11 @@ impl SampleSink for Vec<Sample> {
     }
 }
 
-/// Runs the plant with an optional controller and sensor. With `None` the
-/// force is 0 (the uncontrolled plant). Returns the final state.
-pub fn simulate<S: Sensor + ?Sized, C: Controller + ?Sized>(
-    plant: &Plant,
-    cfg: &SimConfig,
-    mut loop_: Option<(&mut S, &mut C)>,
-    sink: &mut dyn SampleSink,
-) -> Result<State> {
+/// Runs the plant with an optional sensor and [`ControlStep`]. With `None`
+/// the force is 0 (the uncontrolled plant). Each tick the sensor's readings
+/// that have arrived go to the step, which returns the command held until
+/// the next tick (0 N once it stops). Returns the final state.
+pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: Option<(&mut S, &mut ControlStep)>, sink: &mut dyn SampleSink) -> Result<State> {
     cfg.validate()?;
     let substeps = cfg.substeps();
     let dt = cfg.physics_dt_s;
@@ -165,21 +171,35 @@ pub fn simulate<S: Sensor + ?Sized, C: Controller + ?Sized>(
     if let Some((sensor, _)) = loop_.as_mut() {
         sensor.observe(0.0, &state);
     }
+    let mut readings: Vec<SensorReading> = Vec::new();
     for k in 0..ticks {
         let t = k as f64 * control_dt;
-        let (measurement, command) = match loop_.as_mut() {
-            Some((sensor, controller)) => {
-                let m = sensor.measure(t, &state);
-                let c = controller.update(&m, control_dt);
-                (Some(m), c)
+        let mut sample = Sample { t_s: t, state, estimate: None, reading: None, command: Command { force_n: 0.0, gains: None }, stopped: false };
+        if let Some((sensor, step)) = loop_.as_mut() {
+            readings.clear();
+            sensor.poll(t, &state, &mut readings);
+            for r in &readings {
+                step.on_measurement(*r, t)?;
+                match r.reading {
+                    Reading::Camera { theta_rad, .. } | Reading::AngleSensor { theta_rad, .. } => sample.reading = Some((r.t_s, theta_rad)),
+                    Reading::FullState(s) => sample.reading = Some((r.t_s, s.theta_rad)),
+                    Reading::Encoder { .. } | Reading::Gyro { .. } => {}
+                }
             }
-            None => (None, Command { force_n: 0.0, gains: None }),
-        };
-        sink.push(&Sample { t_s: t, state, measurement, command })?;
+            match step.on_tick(t) {
+                Tick::Command(out) => {
+                    sample.estimate = out.estimate;
+                    sample.command = out.command;
+                }
+                Tick::Stop(_) => sample.stopped = true,
+            }
+        }
+        sink.push(&sample)?;
+        let force = sample.command.force_n;
         for j in 0..substeps {
             let ts = t + j as f64 * dt;
             let disturbance: f64 = cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum();
-            state = plant.rk4_step(&state, command.force_n + disturbance, dt);
+            state = plant.rk4_step(&state, force + disturbance, dt);
             if let Some((sensor, _)) = loop_.as_mut() {
                 sensor.observe(ts + dt, &state);
             }
@@ -188,10 +208,18 @@ pub fn simulate<S: Sensor + ?Sized, C: Controller + ?Sized>(
     Ok(state)
 }
 
+/// The safety limits of a simulated run: the fall criterion's 45° and the
+/// track's half-length, and a 0.5 s watchdog. A stop zeroes the force for
+/// the rest of the run, which then falls, as a real cart would.
+pub fn sim_safety(track_half_length_m: f64) -> crate::safety::SafetyConfig {
+    crate::safety::SafetyConfig { theta_limit_rad: FALLEN_THETA_RAD, track_limit_m: track_half_length_m, watchdog_s: 0.5 }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::controller::{PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
+    use crate::step::StepConfig;
     use crate::linear::linearise;
     use crate::plant::Params;
     use crate::sensor::IdealSensor;
@@ -213,7 +241,7 @@ mod tests {
         let theta0 = 0.5f64.to_radians();
         let cfg = SimConfig { duration_s: 0.5, initial: State::at_angle(theta0), ..SimConfig::default() };
         let mut traj = Vec::new();
-        simulate::<IdealSensor, PidBalancer>(&plant, &cfg, None, &mut traj).unwrap();
+        simulate::<IdealSensor>(&plant, &cfg, None, &mut traj).unwrap();
         // linear model integrated with the same RK4 step
         let mut z = Vector4::new(0.0, 0.0, theta0, 0.0);
         let a: Matrix4<f64> = ss.a;
@@ -244,10 +272,12 @@ mod tests {
             disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 5.0 }],
             ..SimConfig::default()
         };
-        let mut ctl = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let ctl = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
+        let mut step = ControlStep::new(plant, Box::new(ctl), &step_cfg, 0.0).unwrap();
         let mut sensor = IdealSensor;
         let mut traj = Vec::new();
-        let end = simulate(&plant, &cfg, Some((&mut sensor, &mut ctl)), &mut traj).unwrap();
+        let end = simulate(&plant, &cfg, Some((&mut sensor, &mut step)), &mut traj).unwrap();
         let max_theta = traj.iter().map(|s| s.state.theta_rad.abs()).fold(0.0, f64::max);
         assert!(max_theta < 10f64.to_radians(), "{max_theta}");
         let after_impulse = traj.iter().filter(|s| s.t_s > 5.0).map(|s| s.state.theta_rad.abs()).fold(0.0, f64::max);
@@ -261,7 +291,7 @@ mod tests {
         let plant = Plant::new(Params::paper()).unwrap();
         let cfg = SimConfig { duration_s: 3.0, initial: State::at_angle(0.05), ..SimConfig::default() };
         let mut traj = Vec::new();
-        let end = simulate::<IdealSensor, PidBalancer>(&plant, &cfg, None, &mut traj).unwrap();
+        let end = simulate::<IdealSensor>(&plant, &cfg, None, &mut traj).unwrap();
         assert!(end.theta_rad.abs() > FALLEN_THETA_RAD);
         assert_eq!(traj.len(), 300);
         assert!(traj.iter().all(|s| s.command.force_n == 0.0));
@@ -272,7 +302,7 @@ mod tests {
         let plant = Plant::new(Params::paper()).unwrap();
         for d in [-1.0, 0.0, f64::NAN] {
             let cfg = SimConfig { duration_s: d, ..SimConfig::default() };
-            assert!(simulate::<IdealSensor, PidBalancer>(&plant, &cfg, None, &mut Vec::new()).is_err());
+            assert!(simulate::<IdealSensor>(&plant, &cfg, None, &mut Vec::new()).is_err());
         }
     }
 }

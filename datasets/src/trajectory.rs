@@ -3,7 +3,8 @@
 use pendulum_control::controller::{PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
 use pendulum_control::plant::{Params, Plant, State};
 use pendulum_control::sensor::IdealSensor;
-use pendulum_control::sim::{simulate, Disturbance, DisturbanceKind, SimConfig};
+use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::step::{ControlStep, StepConfig};
 
 use crate::error::{DatasetError, Result};
 use crate::rng::Rng;
@@ -129,10 +130,12 @@ impl Sampled {
         };
         let mut samples = Vec::new();
         let run = if balance {
-            let mut pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).map_err(|e| DatasetError::Invalid(e.to_string()))?;
-            simulate(&plant, &cfg, Some((&mut IdealSensor, &mut pd)), &mut samples)
+            let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+            let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
+            let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+            simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut samples)
         } else {
-            simulate::<IdealSensor, PidBalancer>(&plant, &cfg, None, &mut samples)
+            simulate::<IdealSensor>(&plant, &cfg, None, &mut samples)
         };
         run.map_err(|e| DatasetError::Invalid(e.to_string()))?;
         Ok(Self { dt_s: dt, states: samples.iter().map(|s| s.state).collect() })

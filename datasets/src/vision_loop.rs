@@ -1,15 +1,16 @@
 //! The camera in the simulated loop: a [`Sensor`] that renders what the
 //! camera sees of the simulated state (exposure blur from the physics
 //! steps), delivers each frame after the camera's latency, tracks it with
-//! the causal tracker, and hands the controller the state predicted to
-//! "now" (latency compensation).
+//! the causal tracker, and hands each fit to the loop's observer as a
+//! reading stamped at mid-exposure (the observer predicts it to "now").
 
 use std::collections::VecDeque;
 
 use opencv::prelude::*;
-use pendulum_control::controller::Measurement;
+use pendulum_control::observer::{Reading, SensorReading};
 use pendulum_control::plant::State;
 use pendulum_control::sensor::Sensor;
+use pendulum_vision::fit::AngleMeasurement;
 use pendulum_vision::rig::Rig;
 use pendulum_vision::source::Frame;
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
@@ -178,24 +179,37 @@ impl Sensor for VisionSensor {
         }
     }
 
-    fn measure(&mut self, t_s: f64, _state: &State) -> Measurement {
+    fn poll(&mut self, t_s: f64, _state: &State, out: &mut Vec<SensorReading>) {
         while self.in_flight.front().is_some_and(|f| f.ready_s <= t_s + 1e-9) {
             let Some(f) = self.in_flight.pop_front() else { break };
             self.stats.delivered += 1;
             if let Ok(est) = self.tracker.process(&f.frame) {
-                if est.iter().any(|e| e.valid) {
+                for m in est.iter().filter(|e| e.valid).filter_map(|e| e.measurement.as_ref().map(|m| (e.t_s, m))) {
                     self.stats.frames_valid += 1;
+                    out.extend(camera_reading(m.0, m.1));
                 }
             }
             if let Some(j) = f.jpeg {
                 self.recorded.push((f.frame.t_s, j));
             }
         }
-        match self.tracker.predict(t_s) {
-            Some((theta, omega, x, v)) if theta.is_finite() => Measurement { t_s, theta_rad: theta, omega_rad_s: omega.is_finite().then_some(omega), x_m: x.is_finite().then_some(x), v_m_s: v.is_finite().then_some(v) },
-            _ => Measurement { t_s, theta_rad: f64::NAN, omega_rad_s: None, x_m: None, v_m_s: None },
-        }
     }
+}
+
+/// The observer's reading of one fit: θ, and x when the fit has it, with
+/// the fit's covariance (a residual-free fit's zero variance becomes the
+/// observer's floor). None for a fit without a finite θ and variance.
+pub fn camera_reading(t_s: f64, m: &AngleMeasurement) -> Option<SensorReading> {
+    let c = &m.covariance;
+    let finite = |v: f64| v.is_finite().then_some(v);
+    let theta_var = finite(c[(0, 0)])?.max(f64::MIN_POSITIVE);
+    finite(m.theta_rad)?;
+    let x = finite(m.x_m).zip(finite(c[(1, 1)])).zip(finite(c[(0, 1)]));
+    let reading = match x {
+        Some(((x_m, x_var), cov)) => Reading::Camera { theta_rad: m.theta_rad, x_m: Some(x_m), theta_var_rad2: theta_var, x_var_m2: x_var.max(f64::MIN_POSITIVE), theta_x_cov: cov },
+        None => Reading::Camera { theta_rad: m.theta_rad, x_m: None, theta_var_rad2: theta_var, x_var_m2: 0.0, theta_x_cov: 0.0 },
+    };
+    Some(SensorReading { t_s, reading })
 }
 
 /// The rig of the closed-loop demo: the interfaces.md example rig.

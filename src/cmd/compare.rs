@@ -3,12 +3,13 @@
 use anyhow::{bail, Result};
 use pendulum_control::controller::PositionLoop;
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
-use pendulum_control::plant::{Plant, State};
-use pendulum_control::sim::{simulate, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::observer::ObserverConfig;
+use pendulum_control::plant::State;
+use pendulum_control::sim::{Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use serde_json::json;
 
-use super::sim::{build_controller, build_sensor};
-use crate::cli::{CompareArgs, ControllerKind};
+use super::sim::{run_loop, CameraArgs, LoopSpec, SensorChoice};
+use crate::cli::{CompareArgs, ControllerKind, SensorKind};
 use crate::io::json_f64;
 
 const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
@@ -18,15 +19,16 @@ const IMPULSE_BRACKET_N_S: f64 = 20.0;
 
 fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f64>) -> Result<(RunSummary, Vec<Sample>)> {
     let (_, params) = super::plant_params(&a.plant)?;
-    let plant = Plant::new(params)?;
     let disturbances: Vec<Disturbance> =
         impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
     let cfg = SimConfig { duration_s: a.duration, initial: State::at_angle(theta0), disturbances: disturbances.clone(), ..SimConfig::default() };
-    let mut controller = build_controller(kind, Some(PositionLoop::default()), None)?.expect("a controller");
-    let camera = super::sim::CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms: 8.0, drop_rate: 0.0, seed: 0, record: false };
-    let mut sensor = build_sensor(a.sensor, 0.0, &camera)?;
-    let mut samples = Vec::new();
-    simulate(&plant, &cfg, Some((sensor.as_mut(), controller.as_mut())), &mut samples)?;
+    let sensor = match a.sensor {
+        SensorKind::Ideal => SensorChoice::Ideal,
+        SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: 0.0 },
+        SensorKind::Vision => SensorChoice::Vision(CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms: 8.0, drop_rate: 0.0, seed: 0, record: false }),
+    };
+    let spec = LoopSpec { params, cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor, observer: ObserverConfig::default() };
+    let samples = run_loop(&spec, None)?.samples;
     let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let times: Vec<f64> = disturbances.iter().map(|d| d.at_s).collect();
     Ok((summarize(&samples, theta0, &times, track, &StepInfoConfig::default()), samples))

@@ -1,5 +1,7 @@
-//! `pendulum live`: capture on its own thread (the newest frame wins),
-//! track and control on every frame, command the cart, stop safely.
+//! `pendulum live`: I/O around the control crate's `ControlStep`. Capture
+//! runs on its own thread (the newest frame wins); each frame is tracked and
+//! handed to the step as a camera reading stamped at its mid-exposure
+//! (arrival − the rig's latency); the step's command goes to the cart.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -7,9 +9,16 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use opencv::prelude::*;
-use pendulum_control::cart::{SafetyConfig, StopReason, Supervisor};
-use pendulum_control::controller::{Measurement, PositionLoop};
-use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ESTIMATE};
+use pendulum_control::cart::Cart;
+use pendulum_control::controller::PositionLoop;
+use pendulum_control::observer::{ObserverConfig, Reading, SensorReading};
+use pendulum_control::plant::{Params, Plant, State};
+use pendulum_control::safety::{SafetyConfig, StopReason};
+use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
+use pendulum_control::step::{ControlStep, StepConfig, Tick};
+use pendulum_datasets::live_rig::{LiveCameraConfig, LiveRig};
+use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ENCODER, ESTIMATE, TRUTH};
+use pendulum_datasets::vision_loop::camera_reading;
 use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 use serde_json::json;
@@ -22,20 +31,12 @@ struct Slot {
     frame: Mutex<Option<(Frame, Instant)>>,
     ready: Condvar,
     ended: AtomicBool,
+    /// Why capture ended, when it was not the end of the stream.
+    error: Mutex<Option<String>>,
     stale: AtomicUsize,
 }
 
-fn capture(spec: String, fps: Option<f64>, slot: Arc<Slot>, stop: Arc<AtomicBool>, opened: std::sync::mpsc::Sender<Result<(), String>>) {
-    let mut src = match VideoSource::open_camera(&spec, fps) {
-        Ok(s) => {
-            let _ = opened.send(Ok(()));
-            s
-        }
-        Err(e) => {
-            let _ = opened.send(Err(e.to_string()));
-            return;
-        }
-    };
+fn capture(mut src: Box<dyn FrameSource + Send>, slot: Arc<Slot>, stop: Arc<AtomicBool>) {
     while !stop.load(Ordering::Relaxed) {
         match src.next_frame() {
             Some(Ok(f)) => {
@@ -46,126 +47,255 @@ fn capture(spec: String, fps: Option<f64>, slot: Arc<Slot>, stop: Arc<AtomicBool
                 }
                 slot.ready.notify_one();
             }
-            _ => break,
+            Some(Err(e)) => {
+                *slot.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
+                break;
+            }
+            None => break,
         }
     }
     slot.ended.store(true, Ordering::Relaxed);
     slot.ready.notify_one();
 }
 
-pub fn run(a: &LiveArgs) -> Result<()> {
-    let rig = super::load_rig(&a.rig)?;
-    let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
-    if !(safety.theta_limit_rad > 0.0 && safety.track_limit_m > 0.0 && safety.watchdog_s > 0.0) {
-        bail!("--theta-limit-deg, --track-limit-m and --watchdog-ms must be positive");
+/// Opens the camera on the capture thread (OpenCV captures stay on the
+/// thread that opened them) and starts capturing.
+fn start_capture(a: &LiveArgs, sim: Option<(&LiveRig, &pendulum_vision::rig::Rig, LiveCameraConfig)>, slot: Arc<Slot>, stop: Arc<AtomicBool>) -> Result<std::thread::JoinHandle<()>> {
+    if let Some((rig, r, cfg)) = sim {
+        let cam = rig.camera(r, cfg)?;
+        return Ok(std::thread::spawn(move || capture(Box::new(cam), slot, stop)));
     }
-    let mut controller = super::sim::build_controller(a.controller, Some(PositionLoop::default()), a.engine.as_deref())?.context("--controller none cannot balance a cart")?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (spec, fps) = (a.camera.clone(), a.fps);
+    let handle = std::thread::spawn(move || match VideoSource::open_camera(&spec, fps) {
+        Ok(src) => {
+            let _ = tx.send(Ok(()));
+            capture(Box::new(src), slot, stop)
+        }
+        Err(e) => {
+            let _ = tx.send(Err(e.to_string()));
+        }
+    });
+    match rx.recv_timeout(Duration::from_secs(10)) {
+        Ok(Ok(())) => Ok(handle),
+        Ok(Err(e)) => bail!("{e}"),
+        Err(_) => bail!("{}: the camera did not open within 10 s", a.camera),
+    }
+}
+
+/// The checked settings of a run, before anything opens.
+struct Settings {
+    safety: SafetyConfig,
+    observer: ObserverConfig,
+    latency_s: f64,
+    duration_s: Option<f64>,
+}
+
+fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
+    let finite_non_negative = |flag: &str, v: f64| -> Result<f64> {
+        if !(v >= 0.0 && v.is_finite()) {
+            bail!("{flag} must be a finite number ≥ 0, got {v}");
+        }
+        Ok(v)
+    };
+    let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
+    safety.validate().map_err(|_| {
+        anyhow::anyhow!(
+            "--theta-limit-deg (0, 180], --track-limit-m and --watchdog-ms must be finite and positive, got {}, {} and {}",
+            a.theta_limit_deg,
+            a.track_limit_m,
+            a.watchdog_ms
+        )
+    })?;
+    let latency_ms = finite_non_negative("--latency-ms", a.latency_ms.unwrap_or(rig_latency_ms))?;
+    let actuator_ms = finite_non_negative("--actuator-delay-ms", a.actuator_delay_ms)?;
+    let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, ..ObserverConfig::default() };
+    observer.validate()?;
+    if latency_ms * 1e-3 >= observer.history_s {
+        bail!("--latency-ms {latency_ms} is beyond the observer's {} ms history", observer.history_s * 1e3);
+    }
+    let duration_s = match a.duration {
+        Some(d) if !(d > 0.0 && d.is_finite()) => bail!("--duration must be a positive number of seconds, got {d}"),
+        d => d,
+    };
+    Ok(Settings { safety, observer, latency_s: latency_ms * 1e-3, duration_s })
+}
+
+/// The simulated camera's settings from the `--sim-*` flags.
+fn sim_camera(a: &LiveArgs, latency_s: f64) -> Result<LiveCameraConfig> {
+    let latency_s = a.sim_latency_ms.map_or(latency_s, |l| l * 1e-3);
+    let cfg = LiveCameraConfig { fps: a.sim_fps, exposure_s: a.sim_exposure_ms * 1e-3, latency_s, drop_rate: a.sim_drop_rate, freeze_after_s: a.sim_freeze_s, seed: a.seed };
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+pub fn run(a: &LiveArgs) -> Result<()> {
+    let simulated = a.camera == "sim";
+    if simulated && a.cart != "sim" {
+        bail!("--camera sim renders the simulated rig: it needs --cart sim");
+    }
+    let rig = match &a.rig {
+        Some(p) => super::load_rig(p)?,
+        None if simulated => pendulum_datasets::vision_loop::loop_rig(),
+        None => bail!("--rig RIG.toml is required with a real camera"),
+    };
+    let rig_name = a.rig.as_ref().map_or("the built-in rig".to_string(), |p| p.display().to_string());
+    let s = settings(a, rig.camera.latency_ms)?;
+    for out in [&a.csv, &a.mcap].into_iter().flatten() {
+        crate::io::check_output_dir(out)?;
+    }
+    let mut disturbances = Vec::new();
+    for d in &a.sim_disturbance {
+        disturbances.push(super::sim::parse_disturbance(d)?);
+    }
+    let controller = super::sim::build_controller(a.controller, Some(PositionLoop::default()), a.engine.as_deref())?.context("--controller none cannot balance a cart")?;
     let mut tracker = Tracker::new(&rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
         ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C/SIGTERM handler")?;
     }
-    // 1. the camera, on its own thread
-    let slot = Arc::new(Slot { frame: Mutex::new(None), ready: Condvar::new(), ended: AtomicBool::new(false), stale: AtomicUsize::new(0) });
-    let stop_capture = Arc::new(AtomicBool::new(false));
-    let (tx, rx) = std::sync::mpsc::channel();
-    let cap = {
-        let (slot, stop, spec, fps) = (slot.clone(), stop_capture.clone(), a.camera.clone(), a.fps);
-        std::thread::spawn(move || capture(spec, fps, slot, stop, tx))
+    let sim_rig = if simulated {
+        if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() < 0.5) {
+            bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", a.sim_theta0);
+        }
+        Some(LiveRig::start(Plant::new(Params::paper())?, State::at_angle(a.sim_theta0), disturbances))
+    } else {
+        None
     };
-    match rx.recv_timeout(Duration::from_secs(10)) {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => bail!("{e}"),
-        Err(_) => bail!("{}: the camera did not open within 10 s", a.camera),
-    }
+    // 1. the camera, on its own thread
+    let slot = Arc::new(Slot { frame: Mutex::new(None), ready: Condvar::new(), ended: AtomicBool::new(false), error: Mutex::new(None), stale: AtomicUsize::new(0) });
+    let stop_capture = Arc::new(AtomicBool::new(false));
+    let sim_cam = match &sim_rig {
+        Some(r) => Some((r, &rig, sim_camera(a, s.latency_s)?)),
+        None => None,
+    };
+    let cap = start_capture(a, sim_cam, slot.clone(), stop_capture.clone())?;
     // 2. the first frame must match the rig, before any motor moves
     let first = wait_frame(&slot, Duration::from_secs(5)).with_context(|| format!("{}: no frame within 5 s", a.camera))?;
     if first.0.gray.cols() as u32 != rig.camera.width || first.0.gray.rows() as u32 != rig.camera.height {
         stop_capture.store(true, Ordering::Relaxed);
-        bail!("rig mismatch: the camera gives {}x{} frames but {} says {}x{}", first.0.gray.cols(), first.0.gray.rows(), a.rig.display(), rig.camera.width, rig.camera.height);
+        bail!("rig mismatch: the camera gives {}x{} frames but {} says {}x{}", first.0.gray.cols(), first.0.gray.rows(), rig_name, rig.camera.width, rig.camera.height);
     }
     // 3. the cart must answer, motors still off
-    let mut cart = crate::carts::open(&a.cart)?;
+    let mut cart: Box<dyn Cart> = match &sim_rig {
+        Some(r) => Box::new(r.cart()),
+        None => crate::carts::open(&a.cart)?,
+    };
     cart.connect().with_context(|| format!("cart {} does not answer", a.cart))?;
     let start = first.1;
-    let mut supervisor = Supervisor::new(safety, 0.0);
+    let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();
+    let mut step = ControlStep::new(Plant::new(Params::paper())?, controller, &StepConfig { observer: s.observer.clone(), safety: s.safety.clone() }, 0.0)?;
     let mut rec = a.mcap.as_deref().map(Recorder::create).transpose()?;
+    if let Some(r) = rec.as_mut() {
+        let mut used = rig.clone();
+        used.camera.latency_ms = s.latency_s * 1e3;
+        r.attach("rig.toml", "application/toml", used.to_toml().as_bytes())?;
+    }
     let view = if a.view { Some(crate::view::LiveView::start(a.view_port)?) } else { None };
     let mut csv = String::from("source_frame,t,theta,omega,x,valid,force,latency_ms\n");
     let mut pending = Some(first);
-    let mut last_t: Option<f64> = None;
     let mut frames = 0usize;
     let mut latencies = Vec::new();
+    let mut truth_until = f64::NEG_INFINITY;
+    let tick_s = 1.0 / a.rate;
+    let mut next_tick = 0.0;
     let result: Result<StopReason> = (|| {
         loop {
             if interrupted.load(Ordering::SeqCst) {
                 return Ok(StopReason::Signal);
             }
             let now_s = start.elapsed().as_secs_f64();
-            if a.duration.is_some_and(|d| now_s >= d) {
+            if s.duration_s.is_some_and(|d| now_s >= d) {
                 return Ok(StopReason::Done);
             }
-            let next = pending.take().or_else(|| wait_frame(&slot, Duration::from_millis(20)));
-            let Some((frame, captured)) = next else {
-                if let Some(r) = supervisor.check(start.elapsed().as_secs_f64(), None) {
-                    return Ok(r.clone());
+            let wait = Duration::from_secs_f64((next_tick - now_s).clamp(0.0, tick_s));
+            let next = pending.take().or_else(|| wait_frame(&slot, wait));
+            if next.is_none() && slot.ended.load(Ordering::Relaxed) && slot.frame.lock().unwrap_or_else(|p| p.into_inner()).is_none() {
+                if let Some(e) = slot.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+                    bail!("the camera failed: {e}");
                 }
-                cart.heartbeat()?;
-                continue;
-            };
-            let t = (captured - start).as_secs_f64();
-            let frame = Frame { t_s: t, ..frame };
-            let est = tracker.process(&frame)?.pop();
-            let valid = est.as_ref().is_some_and(|e| e.valid);
+                return Ok(StopReason::EndOfStream);
+            }
+            let mut row = None;
+            if let Some((frame, captured)) = next {
+                let arrived = since(captured);
+                let t_mid = arrived - s.latency_s;
+                let frame = Frame { t_s: t_mid, ..frame };
+                let est = tracker.process(&frame)?.pop();
+                if let Some(m) = est.as_ref().filter(|e| e.valid).and_then(|e| e.measurement.as_ref()) {
+                    if let Some(r) = camera_reading(t_mid, m) {
+                        step.on_measurement(r, arrived)?;
+                    }
+                }
+                if let Some(r) = rec.as_mut() {
+                    let mut buf = opencv::core::Vector::<u8>::new();
+                    opencv::imgcodecs::imencode(".jpg", &frame.gray, &mut buf, &opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 90]))?;
+                    let tns = seconds_to_ns(t_mid);
+                    let ts = foxglove::messages::Timestamp::new((tns / 1_000_000_000) as u32, (tns % 1_000_000_000) as u32);
+                    r.write_foxglove("/camera/image", tns, &foxglove::messages::CompressedImage { timestamp: Some(ts), frame_id: "camera".into(), data: buf.to_vec().into(), format: "jpeg".into() })?;
+                }
+                row = Some((frame, captured, est));
+            }
             let now = start.elapsed().as_secs_f64();
-            let predicted = tracker.predict(now);
-            let verdict = supervisor.check(now, if valid { est.as_ref().map(|e| (e.theta_rad, e.x_m.is_finite().then_some(e.x_m))) } else { None }).cloned();
-            if let Some(r) = verdict {
-                return Ok(r);
+            if row.is_none() && now < next_tick {
+                continue;
             }
-            let dt = last_t.map_or(1.0 / 60.0, |l| (now - l).max(1e-4));
-            last_t = Some(now);
-            let (force, gains) = match predicted {
-                Some((th, w, x, v)) if th.is_finite() => {
-                    let m = Measurement { t_s: now, theta_rad: th, omega_rad_s: w.is_finite().then_some(w), x_m: x.is_finite().then_some(x), v_m_s: v.is_finite().then_some(v) };
-                    let c = controller.update(&m, dt);
-                    (c.force_n, c.gains)
+            // the cart's own sensors, stamped when read
+            if let Some(x) = cart.encoder_m()? {
+                step.on_measurement(SensorReading { t_s: now, reading: Reading::Encoder { x_m: x, step_m: NXT_ENCODER_M_PER_COUNT } }, now)?;
+                if let Some(r) = rec.as_mut() {
+                    r.write_json(&ENCODER, seconds_to_ns(now), &json!({"t": now, "x": x}))?;
                 }
-                _ => (0.0, None),
-            };
-            let mut command = json!({"t": now, "force": force});
-            if let Some(g) = gains {
-                command["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});
             }
+            if let Some(angle) = cart.angle_sensor_rad()? {
+                step.on_measurement(SensorReading { t_s: now, reading: Reading::AngleSensor { theta_rad: angle, step_rad: 1f64.to_radians() } }, now)?;
+                if let Some(r) = rec.as_mut() {
+                    r.write_json(&ANGLE_SENSOR, seconds_to_ns(now), &json!({"t": now, "theta": angle}))?;
+                }
+            }
+            next_tick = now + tick_s;
+            let out = match step.on_tick(now) {
+                Tick::Stop(reason) => return Ok(reason),
+                Tick::Command(out) => out,
+            };
+            let force = out.command.force_n;
             cart.command(force)?;
             cart.heartbeat()?;
+            let mut command = json!({"t": now, "force": force});
+            if let Some(g) = out.command.gains {
+                command["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});
+            }
+            let estimate = out.estimate.map(|e| json!({"t": now, "theta": e.state.theta_rad, "omega": e.state.omega_rad_s, "x": e.state.x_m, "valid": true, "latency_ms": e.horizon_s * 1e3}));
+            if let Some(r) = rec.as_mut() {
+                if let Some(e) = &estimate {
+                    r.write_json(&ESTIMATE, seconds_to_ns(now), e)?;
+                }
+                r.write_json(&COMMAND, seconds_to_ns(now), &command)?;
+                if let Some(sim) = &sim_rig {
+                    let offset = since(sim.t0());
+                    for (t, st) in sim.truth_since(truth_until - offset) {
+                        let tl = t + offset;
+                        truth_until = tl;
+                        r.write_json(&TRUTH, seconds_to_ns(tl), &json!({"t": tl, "theta": st.theta_rad, "omega": st.omega_rad_s, "x": st.x_m, "v": st.v_m_s}))?;
+                    }
+                }
+            }
+            let Some((frame, captured, est)) = row else { continue };
             let latency_ms = captured.elapsed().as_secs_f64() * 1e3;
             latencies.push(latency_ms);
             frames += 1;
-            let e = est.as_ref();
-            let (th, w, x) = e.map_or((f64::NAN, f64::NAN, f64::NAN), |e| (e.theta_rad, e.omega_rad_s, e.x_m));
-            csv += &format!("{},{},{},{},{},{},{},{}\n", frame.index, csv_f64(t), csv_f64(th), csv_f64(w), csv_f64(x), valid as u8, csv_f64(force), csv_f64(latency_ms));
+            let valid = est.as_ref().is_some_and(|e| e.valid);
+            let (th, w, x) = est.as_ref().map_or((f64::NAN, f64::NAN, f64::NAN), |e| (e.theta_rad, e.omega_rad_s, e.x_m));
+            csv += &format!("{},{},{},{},{},{},{},{}\n", frame.index, csv_f64(frame.t_s), csv_f64(th), csv_f64(w), csv_f64(x), valid as u8, csv_f64(force), csv_f64(latency_ms));
             if let Some(v) = &view {
                 let mut buf = opencv::core::Vector::<u8>::new();
                 if let Some(e) = est.as_ref() {
                     let annotated = super::track::annotate(&rig, &frame.gray, e)?;
                     opencv::imgcodecs::imencode(".jpg", &annotated, &mut buf, &opencv::core::Vector::new())?;
                 }
-                v.publish(
-                    seconds_to_ns(t),
-                    buf.to_vec(),
-                    &json!({"t": t, "theta": json_f64(th), "omega": json_f64(w), "x": json_f64(x), "valid": valid, "latency_ms": latency_ms}),
-                    &command,
-                );
-            }
-            if let Some(r) = rec.as_mut() {
-                let ns = seconds_to_ns(t);
-                r.write_json(&ESTIMATE, ns, &json!({"t": t, "theta": json_f64(th), "omega": json_f64(w), "x": json_f64(x), "valid": valid, "latency_ms": latency_ms}))?;
-                r.write_json(&COMMAND, seconds_to_ns(now), &command)?;
-                if let Some(angle) = cart.angle_sensor_rad()? {
-                    r.write_json(&ANGLE_SENSOR, seconds_to_ns(now), &json!({"t": now, "theta": angle}))?;
-                }
+                let shown = estimate.unwrap_or_else(|| json!({"t": now, "theta": json_f64(th), "omega": json_f64(w), "x": json_f64(x), "valid": valid, "latency_ms": latency_ms}));
+                v.publish(seconds_to_ns(frame.t_s), buf.to_vec(), &shown, &command);
             }
             tracing::debug!("frame {} θ={:.3}° F={force:.2} N latency {latency_ms:.2} ms", frame.index, th.to_degrees());
         }
@@ -174,10 +304,11 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let stopped = cart.stop();
     stop_capture.store(true, Ordering::Relaxed);
     let reason = match result {
-        Ok(r) => supervisor.trip(r).clone(),
-        Err(e) => supervisor.trip(StopReason::Error(format!("{e:#}"))).clone(),
+        Ok(r) => step.trip(r).clone(),
+        Err(e) => step.trip(StopReason::Error(format!("{e:#}"))).clone(),
     };
     drop(cap);
+    let stats = step.observer().stats();
     if let Some(p) = &a.csv {
         write_output(p, csv.as_bytes())?;
     }
@@ -187,12 +318,13 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     latencies.sort_by(f64::total_cmp);
     let p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
     eprintln!(
-        "live: {frames} frames, {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms; motors stopped: {reason}",
-        slot.stale.load(Ordering::Relaxed)
+        "live: {frames} frames, {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed; motors stopped: {reason}",
+        slot.stale.load(Ordering::Relaxed),
+        stats.replayed
     );
     stopped.with_context(|| "the cart did not confirm the stop")?;
     match reason {
-        StopReason::Done | StopReason::Signal => Ok(()),
+        r if r.is_normal() => Ok(()),
         StopReason::Error(e) => bail!("motors stopped: {e}"),
         r => bail!("motors stopped: {r}"),
     }

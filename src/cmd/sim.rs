@@ -4,9 +4,11 @@ use anyhow::{bail, Context, Result};
 use pendulum_control::controller::{Controller, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD, PAPER_PID};
 use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY_FLL, FUZZY_PID_FLL}, Engine};
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
-use pendulum_control::plant::{Plant, State};
-use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, IdealSensor, Sensor};
-use pendulum_control::sim::{simulate, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::observer::{ObserverConfig, ObserverStats};
+use pendulum_control::plant::{Params, Plant, State};
+use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, IdealSensor};
+use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
 use pendulum_datasets::vision_loop::{loop_rig, CameraTiming, VisionSensor};
 use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ESTIMATE, TRUTH};
@@ -68,17 +70,83 @@ pub fn vision_sensor(c: &CameraArgs) -> Result<VisionSensor> {
     Ok(VisionSensor::new(&loop_rig(), effects, timing, c.seed, c.record)?)
 }
 
-pub fn build_sensor(kind: SensorKind, offset_deg: f64, camera: &CameraArgs) -> Result<Box<dyn Sensor>> {
-    Ok(match kind {
-        SensorKind::Ideal => Box::new(IdealSensor),
-        SensorKind::AngleSensor => Box::new(AngleSensor::new(AngleSensorConfig { offset_deg, ..AngleSensorConfig::default() })?),
-        SensorKind::Vision => Box::new(vision_sensor(camera)?),
-    })
+/// What closes a simulated loop.
+#[derive(Debug, Clone)]
+pub enum SensorChoice {
+    Ideal,
+    AngleSensor { offset_deg: f64 },
+    Vision(CameraArgs),
+}
+
+/// One simulated run: the plant, the run's settings, the controller and
+/// the sensor, all driven through the same `ControlStep` as `live`.
+pub struct LoopSpec<'a> {
+    pub params: Params,
+    pub cfg: SimConfig,
+    pub controller: ControllerKind,
+    pub engine: Option<&'a std::path::Path>,
+    pub position: Option<PositionLoop>,
+    pub sensor: SensorChoice,
+    pub observer: ObserverConfig,
+}
+
+/// What a run produced.
+pub struct LoopRun {
+    pub samples: Vec<Sample>,
+    pub vision: Option<VisionSensor>,
+    pub observer: Option<ObserverStats>,
+}
+
+/// Forwards samples to a vector and ticks a progress bar.
+struct Progress<'a> {
+    samples: &'a mut Vec<Sample>,
+    bar: Option<&'a indicatif::ProgressBar>,
+}
+
+impl SampleSink for Progress<'_> {
+    fn push(&mut self, sample: &Sample) -> pendulum_control::Result<()> {
+        self.samples.push(*sample);
+        if let Some(b) = self.bar {
+            b.inc(1);
+        }
+        Ok(())
+    }
+}
+
+/// Runs one loop; `bar`, when given, advances once per control tick.
+pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result<LoopRun> {
+    let plant = Plant::new(spec.params)?;
+    spec.cfg.validate()?;
+    let mut samples = Vec::with_capacity((spec.cfg.duration_s * spec.cfg.control_rate_hz) as usize + 1);
+    let mut sink = Progress { samples: &mut samples, bar };
+    let Some(controller) = build_controller(spec.controller, spec.position, spec.engine)? else {
+        simulate::<IdealSensor>(&plant, &spec.cfg, None, &mut sink)?;
+        return Ok(LoopRun { samples, vision: None, observer: None });
+    };
+    let track = spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
+    let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track) };
+    let mut step = ControlStep::new(plant, controller, &step_cfg, 0.0)?;
+    let mut vision = None;
+    match &spec.sensor {
+        SensorChoice::Ideal => {
+            simulate(&plant, &spec.cfg, Some((&mut IdealSensor, &mut step)), &mut sink)?;
+        }
+        SensorChoice::AngleSensor { offset_deg } => {
+            let mut s = AngleSensor::new(AngleSensorConfig { offset_deg: *offset_deg, ..AngleSensorConfig::default() })?;
+            simulate(&plant, &spec.cfg, Some((&mut s, &mut step)), &mut sink)?;
+        }
+        SensorChoice::Vision(c) => {
+            let mut v = vision_sensor(c)?;
+            simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
+            vision = Some(v);
+        }
+    }
+    Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()) })
 }
 
 pub fn run(a: &SimArgs) -> Result<()> {
     let (preset, params) = super::plant_params(&a.plant)?;
-    let plant = Plant::new(params)?;
+    Plant::new(params)?;
     if !(a.duration > 0.0 && a.duration.is_finite()) {
         bail!("--duration must be a positive number of seconds, got {}", a.duration);
     }
@@ -97,49 +165,67 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if let Some(p) = &a.plot {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
-    let position = (!a.no_position_loop).then(PositionLoop::default);
-    let mut controller = build_controller(a.controller, position, a.engine.as_deref())?;
     let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some() };
-    let mut samples: Vec<Sample> = Vec::with_capacity((a.duration * a.rate) as usize + 1);
-    let mut vision = None;
-    if a.sensor == SensorKind::Vision && controller.is_some() {
-        let mut v = vision_sensor(&camera)?;
-        let bar = crate::progress::bar(0, "simulating with the camera in the loop");
-        simulate(&plant, &cfg, controller.as_mut().map(|c| (&mut v, c.as_mut())), &mut samples)?;
-        bar.finish_and_clear();
-        vision = Some(v);
-    } else {
-        let mut sensor = build_sensor(a.sensor, a.sensor_offset_deg, &camera)?;
-        let looped = controller.as_mut().map(|c| (sensor.as_mut(), c.as_mut()));
-        simulate(&plant, &cfg, looped, &mut samples)?;
+    let sensor = match a.sensor {
+        SensorKind::Ideal => SensorChoice::Ideal,
+        SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: a.sensor_offset_deg },
+        SensorKind::Vision => {
+            vision_sensor(&camera)?; // checks the camera settings before the run
+            SensorChoice::Vision(camera)
+        }
+    };
+    let spec = LoopSpec {
+        params,
+        cfg,
+        controller: a.controller,
+        engine: a.engine.as_deref(),
+        position: (!a.no_position_loop).then(PositionLoop::default),
+        sensor,
+        observer: ObserverConfig::default(),
+    };
+    let ticks = (a.duration * a.rate).round() as u64;
+    let bar = (a.sensor == SensorKind::Vision).then(|| crate::progress::bar(ticks, "simulating with the camera in the loop"));
+    let run = run_loop(&spec, bar.as_ref())?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
     }
+    let samples = &run.samples;
 
     let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let times: Vec<f64> = disturbances.iter().map(|d| d.at_s).collect();
-    let summary = summarize(&samples, a.theta0, &times, track, &StepInfoConfig::default());
+    let summary = summarize(samples, a.theta0, &times, track, &StepInfoConfig::default());
     let sensor_name = if a.controller == ControllerKind::None { "none" } else { a.sensor.name() };
-    let mut report = summary_json(&preset, a, sensor_name, &summary, &samples);
-    if let Some(v) = &vision {
+    let mut report = summary_json(&preset, a, sensor_name, &summary, samples);
+    if let Some(v) = &run.vision {
         report["frames"] = json!(v.stats().frames);
         report["frames_valid"] = json!(v.stats().frames_valid);
+        report["frames_delivered"] = json!(v.stats().delivered);
         report["camera_fps"] = json!(a.camera_fps);
         report["camera_latency_ms"] = json!(v.latency_s() * 1e3);
+        report["drop_rate"] = json!(a.drop_rate);
+    }
+    if let Some(o) = run.observer {
+        report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old, "gated": o.gated});
     }
 
+    let latency_ms = run.vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
+    let mut outputs: Vec<(&std::path::Path, Vec<u8>)> = Vec::new();
     if let Some(path) = &a.csv {
-        write_output(path, trajectory_csv(&samples).as_bytes())?;
+        outputs.push((path, trajectory_csv(samples).into_bytes()));
     }
     if let Some(path) = &a.json {
-        write_output(path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())?;
+        outputs.push((path, format!("{}\n", serde_json::to_string_pretty(&report)?).into_bytes()));
+    }
+    for (path, bytes) in &outputs {
+        write_output(path, bytes)?;
     }
     if let Some(path) = &a.mcap {
-        let images = vision.as_ref().map(|v| v.recorded.as_slice()).unwrap_or(&[]);
-        let latency_ms = vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
-        write_mcap(path, &samples, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
+        let images = run.vision.as_ref().map(|v| v.recorded.as_slice()).unwrap_or(&[]);
+        write_mcap(path, samples, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &a.plot {
         let title = format!("{} · {} · {}", preset, a.controller.name(), sensor_name);
-        crate::plot::trajectory(path, &title, &samples)?;
+        crate::plot::trajectory(path, &title, samples)?;
     }
     print_summary(&report);
     Ok(())
@@ -147,7 +233,9 @@ pub fn run(a: &SimArgs) -> Result<()> {
 
 fn summary_json(preset: &str, a: &SimArgs, sensor: &str, s: &RunSummary, samples: &[Sample]) -> Value {
     let gains = samples.first().and_then(|s| s.command.gains).map(|g| json!({"kp": g.kp, "ki": g.ki, "kd": g.kd}));
-    let estimate_rms = if a.sensor == SensorKind::Ideal || a.controller == ControllerKind::None { Value::Null } else { json_f64(s.measurement_rms_deg) };
+    let looped = a.controller != ControllerKind::None;
+    let estimate_rms = if a.sensor == SensorKind::Ideal || !looped { Value::Null } else { json_f64(s.estimate_rms_deg) };
+    let estimate_omega_rms = if a.sensor == SensorKind::Ideal || !looped { Value::Null } else { json_f64(s.estimate_omega_rms_deg_s) };
     json!({
         "preset": preset,
         "controller": a.controller.name(),
@@ -165,6 +253,8 @@ fn summary_json(preset: &str, a: &SimArgs, sensor: &str, s: &RunSummary, samples
         "rise_time_s": json_f64(s.response.rise_time_s),
         "steady_state_error_deg": json_f64(s.steady_state_error_deg),
         "estimate_rms_deg": estimate_rms,
+        "estimate_omega_rms_deg_s": estimate_omega_rms,
+        "stopped": samples.iter().any(|s| s.stopped),
         "frames": Value::Null,
         "frames_valid": Value::Null,
         "gains": gains,
@@ -219,12 +309,15 @@ fn write_mcap(path: &std::path::Path, samples: &[Sample], sensor: SensorKind, im
         }
         let st = s.state;
         rec.write_json(&TRUTH, ns, &json!({"t": s.t_s, "theta": st.theta_rad, "omega": st.omega_rad_s, "x": st.x_m, "v": st.v_m_s}))?;
-        if let Some(m) = s.measurement {
-            if sensor == SensorKind::AngleSensor {
-                rec.write_json(&ANGLE_SENSOR, ns, &json!({"t": m.t_s, "theta": m.theta_rad}))?;
-            }
-            let est = json!({"t": m.t_s, "theta": json_f64(m.theta_rad), "omega": m.omega_rad_s, "x": m.x_m, "valid": m.theta_rad.is_finite(), "latency_ms": latency_ms});
+        if let (Some((t, theta)), SensorKind::AngleSensor) = (s.reading, sensor) {
+            rec.write_json(&ANGLE_SENSOR, seconds_to_ns(t), &json!({"t": t, "theta": theta}))?;
+        }
+        if let Some(e) = s.estimate {
+            let st = e.state;
+            let est = json!({"t": e.t_s, "theta": st.theta_rad, "omega": st.omega_rad_s, "x": st.x_m, "valid": true, "latency_ms": latency_ms, "horizon_ms": e.horizon_s * 1e3});
             rec.write_json(&ESTIMATE, ns, &est)?;
+        }
+        if !s.stopped {
             let mut cmd = json!({"t": s.t_s, "force": s.command.force_n});
             if let Some(g) = s.command.gains {
                 cmd["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});

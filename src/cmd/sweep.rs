@@ -5,11 +5,12 @@ use std::path::Path;
 use anyhow::{bail, Result};
 use pendulum_control::controller::PositionLoop;
 use pendulum_control::metrics::{summarize, StepInfoConfig};
-use pendulum_control::plant::{Params, Plant, State};
-use pendulum_control::sim::{simulate, Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::observer::ObserverConfig;
+use pendulum_control::plant::{Params, State};
+use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use serde_json::json;
 
-use super::sim::{build_controller, vision_sensor, CameraArgs};
+use super::sim::{run_loop, CameraArgs, LoopSpec, SensorChoice};
 use crate::cli::{ControllerKind, PlantArgs, Preset, SensorKind, SimArgs, SweepArgs};
 
 const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
@@ -53,7 +54,6 @@ pub fn run(a: &SweepArgs) -> Result<()> {
     if a.fps.iter().any(|f| !(*f > 0.0)) || a.latency_ms.iter().any(|l| !(*l >= 0.0)) || !(a.duration > 0.0) {
         bail!("--fps must be > 0, --latency-ms ≥ 0 and --duration > 0");
     }
-    let plant = Plant::new(Params::paper())?;
     let mut rows = Vec::new();
     let total = (CONTROLLERS.len() * a.fps.len() * a.latency_ms.len()) as u64;
     let bar = crate::progress::bar(total, "sweeping");
@@ -63,18 +63,17 @@ pub fn run(a: &SweepArgs) -> Result<()> {
                 // exposure: 2 ms, or the whole frame interval when shorter
                 let exposure_ms = (1000.0 / fps).min(2.0);
                 let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, drop_rate: 0.0, seed: 0, record: false };
-                let mut sensor = vision_sensor(&cam)?;
-                let mut ctl = build_controller(kind, Some(PositionLoop::default()), None)?.expect("controller");
                 let cfg = SimConfig {
                     duration_s: a.duration,
                     initial: State::at_angle(0.0873),
                     disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 0.5 * a.duration }],
                     ..SimConfig::default()
                 };
-                let mut samples = Vec::new();
-                simulate(&plant, &cfg, Some((&mut sensor, ctl.as_mut())), &mut samples)?;
-                let s = summarize(&samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());
-                rows.push((kind, fps, lat, sensor.latency_s() * 1e3, s.balanced, s.theta_rms_deg));
+                let spec = LoopSpec { params: Params::paper(), cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default() };
+                let run = run_loop(&spec, None)?;
+                let latency_ms = run.vision.as_ref().map_or(f64::NAN, |v| v.latency_s() * 1e3);
+                let s = summarize(&run.samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());
+                rows.push((kind, fps, lat, latency_ms, s.balanced, s.theta_rms_deg));
                 bar.inc(1);
             }
         }

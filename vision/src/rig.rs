@@ -46,6 +46,22 @@ pub struct CameraSpec {
     /// ignored and read from it (by the calib crate).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration: Option<String>,
+    /// From the middle of the exposure to the frame's arrival in the
+    /// program, ms (≥ 0). The observer predicts every frame over this
+    /// delay; `pendulum calibrate latency` measures it. Default 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub latency_ms: f64,
+    /// Exposure time, ms (≥ 0). Default 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub exposure_ms: f64,
+    /// Rolling-shutter readout, top row to bottom row, ms (≥ 0); 0 is a
+    /// global shutter. Default 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub readout_ms: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// `[pendulum]`.
@@ -188,6 +204,11 @@ impl Rig {
         }
         if ![c.cx, c.cy].iter().chain(&c.dist).chain(&c.rvec).chain(&c.tvec).all(|v| v.is_finite()) {
             return bad("camera values must be finite".into());
+        }
+        for (key, v) in [("latency_ms", c.latency_ms), ("exposure_ms", c.exposure_ms), ("readout_ms", c.readout_ms)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(format!("camera {key} must be a finite number ≥ 0, got {v}"));
+            }
         }
         let p = &self.pendulum;
         if !(p.length > 0.0 && p.rod_width > 0.0 && p.rod_thickness >= 0.0) {

@@ -1,0 +1,686 @@
+//! A delay-aware state observer for the cart-pole.
+//!
+//! An extended Kalman filter on (x, v, θ, ω, b): the cart-pole's state plus
+//! a slowly varying force bias b (friction the model lacks, a mounting
+//! offset). It propagates with the nonlinear plant of [`crate::plant`]
+//! (RK4 for the mean, the numerical Jacobian for the covariance) and with
+//! the history of commanded forces, and fuses [`SensorReading`]s stamped
+//! with the time they describe:
+//! - the camera's θ and x at mid-exposure, with the fit's covariance;
+//! - the cart encoder's x and the angle sensor's θ, both quantised (the
+//!   rounding error enters as uniform noise, step²/12);
+//! - a gyro's ω;
+//! - the full state (the ideal sensor of the simulator).
+//!
+//! A reading that is older than the newest one is not dropped: the filter
+//! rewinds to the last state before it, applies it, and replays every later
+//! reading through the stored commands (a ring buffer of
+//! [`ObserverConfig::history_s`]). Late, out-of-order and missing frames are
+//! therefore the normal case, and the estimate at a control tick is the
+//! filtered state predicted to that tick through every force applied since.
+//!
+//! Sans-io: no clock, no device. Times are seconds on the caller's base.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix5, RowVector5, SMatrix, SVector, Vector5};
+
+use crate::error::{ControlError, Result};
+use crate::plant::{Plant, State};
+
+/// One reading of one sensor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reading {
+    /// The camera's fit: θ and, when the rig sees the cart, x.
+    Camera {
+        /// θ, rad.
+        theta_rad: f64,
+        /// x, m, when observable.
+        x_m: Option<f64>,
+        /// Variance of θ, rad².
+        theta_var_rad2: f64,
+        /// Variance of x, m² (ignored without `x_m`).
+        x_var_m2: f64,
+        /// Covariance of θ and x, rad·m.
+        theta_x_cov: f64,
+    },
+    /// A cart encoder's position, quantised to `step_m`.
+    Encoder {
+        /// x, m.
+        x_m: f64,
+        /// One count, m.
+        step_m: f64,
+    },
+    /// A gyro's angular velocity.
+    Gyro {
+        /// ω, rad/s.
+        omega_rad_s: f64,
+        /// Noise standard deviation, rad/s.
+        std_rad_s: f64,
+    },
+    /// An absolute angle sensor, quantised to `step_rad` (HiTechnic: 1°).
+    AngleSensor {
+        /// θ, rad.
+        theta_rad: f64,
+        /// One step, rad.
+        step_rad: f64,
+    },
+    /// The whole state, exactly (the simulator's ideal sensor).
+    FullState(State),
+}
+
+impl Reading {
+    /// True when the reading measures θ (what the watchdog waits for).
+    pub fn measures_angle(&self) -> bool {
+        matches!(self, Reading::Camera { .. } | Reading::AngleSensor { .. } | Reading::FullState(_))
+    }
+
+    fn validate(&self) -> Result<()> {
+        let ok = match *self {
+            Reading::Camera { theta_rad, x_m, theta_var_rad2, x_var_m2, theta_x_cov } => {
+                theta_rad.is_finite()
+                    && theta_var_rad2 > 0.0
+                    && theta_var_rad2.is_finite()
+                    && x_m.is_none_or(|x| x.is_finite() && x_var_m2 > 0.0 && x_var_m2.is_finite() && theta_x_cov.is_finite())
+            }
+            Reading::Encoder { x_m, step_m } => x_m.is_finite() && step_m > 0.0 && step_m.is_finite(),
+            Reading::Gyro { omega_rad_s, std_rad_s } => omega_rad_s.is_finite() && std_rad_s > 0.0 && std_rad_s.is_finite(),
+            Reading::AngleSensor { theta_rad, step_rad } => theta_rad.is_finite() && step_rad > 0.0 && step_rad.is_finite(),
+            Reading::FullState(s) => [s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s].iter().all(|v| v.is_finite()),
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(ControlError::BadConfig { what: "sensor reading", reason: format!("{self:?} has a non-finite value or a non-positive noise") })
+        }
+    }
+}
+
+/// A reading and the time it describes (mid-exposure for a camera).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorReading {
+    /// The time the reading describes, s.
+    pub t_s: f64,
+    /// What was read.
+    pub reading: Reading,
+}
+
+/// The observer's knobs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObserverConfig {
+    /// Unmodelled force on the cart, white, as a spectral density, N²·s.
+    /// Larger follows pushes and model errors faster but passes more
+    /// measurement noise into v and ω. Default [`DEFAULT_FORCE_NOISE_N2_S`].
+    pub force_noise_n2_s: f64,
+    /// Unmodelled angular acceleration of the rod, white, rad²/s³. Covers
+    /// pivot friction and inertia errors the force noise cannot. Default
+    /// [`DEFAULT_ROD_NOISE_RAD2_S3`].
+    pub rod_noise_rad2_s3: f64,
+    /// Random walk of the force bias, N²/s. Larger tracks a changing
+    /// friction faster and lets pushes leak into the bias. Default
+    /// [`DEFAULT_BIAS_WALK_N2_S`].
+    pub bias_walk_n2_s: f64,
+    /// How far back a late reading may be, s: the ring buffer of readings
+    /// and commands spans this. It must exceed the largest latency.
+    /// Default 0.5 s.
+    pub history_s: f64,
+    /// Longest integration step, s. Smaller is more exact and costs more per
+    /// replay. Default 2 ms (the rod's time constant is 260 ms).
+    pub max_step_s: f64,
+    /// Delay from a command to the force acting on the cart, s (the link and
+    /// the motor driver). Default 0: the simulator applies forces at once.
+    pub actuator_delay_s: f64,
+    /// Floor on the camera's θ standard deviation, rad: a fit's covariance
+    /// from its residuals can be optimistic. Default 0.005° (the tracker's
+    /// measured error on clean frames).
+    pub camera_theta_floor_rad: f64,
+    /// Floor on the camera's x standard deviation, m. Default 0.05 mm.
+    pub camera_x_floor_m: f64,
+    /// Innovation gate, in standard deviations. A reading further than this
+    /// from the prediction (a push the model did not know of) inflates the
+    /// covariance until it fits, so the filter follows at once instead of
+    /// slowly. Default 4.
+    pub gate_sigma: f64,
+}
+
+/// Default force noise density, N²·s: a 0.5 N·s push in one frame is a
+/// 6 σ event at 60 fps, so the gate rather than the noise catches it.
+pub const DEFAULT_FORCE_NOISE_N2_S: f64 = 0.5;
+/// Default rod noise density, rad²/s³.
+pub const DEFAULT_ROD_NOISE_RAD2_S3: f64 = 0.05;
+/// Default bias random walk, N²/s: 0.3 N of drift in 1 s is 1 σ.
+pub const DEFAULT_BIAS_WALK_N2_S: f64 = 0.1;
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self {
+            force_noise_n2_s: DEFAULT_FORCE_NOISE_N2_S,
+            rod_noise_rad2_s3: DEFAULT_ROD_NOISE_RAD2_S3,
+            bias_walk_n2_s: DEFAULT_BIAS_WALK_N2_S,
+            history_s: 0.5,
+            max_step_s: 2e-3,
+            actuator_delay_s: 0.0,
+            camera_theta_floor_rad: 0.005f64.to_radians(),
+            camera_x_floor_m: 5e-5,
+            gate_sigma: 4.0,
+        }
+    }
+}
+
+impl ObserverConfig {
+    /// Checks every knob: finite, noises ≥ 0, steps and history > 0.
+    pub fn validate(&self) -> Result<()> {
+        let fields = [
+            ("force_noise_n2_s", self.force_noise_n2_s, false),
+            ("rod_noise_rad2_s3", self.rod_noise_rad2_s3, false),
+            ("bias_walk_n2_s", self.bias_walk_n2_s, false),
+            ("history_s", self.history_s, true),
+            ("max_step_s", self.max_step_s, true),
+            ("actuator_delay_s", self.actuator_delay_s, false),
+            ("camera_theta_floor_rad", self.camera_theta_floor_rad, false),
+            ("camera_x_floor_m", self.camera_x_floor_m, false),
+            ("gate_sigma", self.gate_sigma, true),
+        ];
+        for (name, v, strictly) in fields {
+            let ok = v.is_finite() && if strictly { v > 0.0 } else { v >= 0.0 };
+            if !ok {
+                let range = if strictly { "(0, ∞)" } else { "[0, ∞)" };
+                return Err(ControlError::BadConfig { what: "observer", reason: format!("{name} = {v} is outside {range}") });
+            }
+        }
+        if self.actuator_delay_s >= self.history_s {
+            return Err(ControlError::BadConfig { what: "observer", reason: format!("actuator_delay_s = {} must be shorter than history_s = {}", self.actuator_delay_s, self.history_s) });
+        }
+        Ok(())
+    }
+}
+
+/// The observer's answer at a tick: what the controller acts on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObservedState {
+    /// The time the state is predicted to, s.
+    pub t_s: f64,
+    /// x, v, θ, ω.
+    pub state: State,
+    /// The force bias, N.
+    pub bias_n: f64,
+    /// Standard deviation of θ at the newest reading, rad.
+    pub theta_std_rad: f64,
+    /// How far the prediction reaches past the newest reading, s.
+    pub horizon_s: f64,
+}
+
+/// Counts of what the observer was fed.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ObserverStats {
+    /// Readings applied.
+    pub applied: usize,
+    /// Readings that arrived older than a later one (replayed).
+    pub replayed: usize,
+    /// Readings older than the ring buffer (dropped).
+    pub too_old: usize,
+    /// Readings whose innovation exceeded the gate (covariance inflated).
+    pub gated: usize,
+}
+
+type Z = Vector5<f64>;
+type P = Matrix5<f64>;
+
+#[derive(Debug, Clone, Copy)]
+struct Snapshot {
+    t_s: f64,
+    z: Z,
+    p: P,
+}
+
+/// The observer. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct Observer {
+    plant: Plant,
+    cfg: ObserverConfig,
+    /// (time the force starts acting, force), sorted by time.
+    commands: VecDeque<(f64, f64)>,
+    /// Readings in the window, sorted by time; `post[i]` is the state after `log[i]`.
+    log: VecDeque<SensorReading>,
+    post: VecDeque<Snapshot>,
+    /// The state before `log[0]`.
+    base: Option<Snapshot>,
+    stats: ObserverStats,
+}
+
+/// Prior standard deviations when the first angle reading starts the filter.
+const PRIOR_STD: [f64; 5] = [0.05, 0.5, 0.05, 1.0, 0.5];
+/// Variance left on the state after a full-state reading.
+const EXACT_VAR: f64 = 1e-14;
+
+impl Observer {
+    /// An observer of `plant`. It has no estimate until its first angle reading.
+    pub fn new(plant: Plant, cfg: ObserverConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(Self { plant, cfg, commands: VecDeque::new(), log: VecDeque::new(), post: VecDeque::new(), base: None, stats: ObserverStats::default() })
+    }
+
+    /// The knobs in force.
+    pub fn config(&self) -> &ObserverConfig {
+        &self.cfg
+    }
+
+    /// What the observer has been fed so far.
+    pub fn stats(&self) -> ObserverStats {
+        self.stats
+    }
+
+    /// Records a command issued at `t_s`; it acts from `t_s + actuator_delay_s`
+    /// until the next one. Commands must come in time order.
+    pub fn on_command(&mut self, t_s: f64, force_n: f64) {
+        let at = t_s + self.cfg.actuator_delay_s;
+        if self.commands.back().is_some_and(|&(t, _)| at < t) || !force_n.is_finite() {
+            return;
+        }
+        self.commands.push_back((at, force_n));
+    }
+
+    /// Fuses a reading. Readings may come late and in any order.
+    pub fn on_reading(&mut self, r: SensorReading) -> Result<()> {
+        r.reading.validate()?;
+        if !r.t_s.is_finite() {
+            return Err(ControlError::BadConfig { what: "sensor reading", reason: format!("time {} is not finite", r.t_s) });
+        }
+        let Some(base) = self.base else {
+            if !r.reading.measures_angle() {
+                return Ok(()); // nothing to anchor θ yet
+            }
+            let prior = self.prior(&r);
+            self.base = Some(prior);
+            self.log.push_back(r);
+            let s = self.apply(prior, &r);
+            self.post.push_back(s);
+            self.stats.applied += 1;
+            return Ok(());
+        };
+        if r.t_s < base.t_s {
+            self.stats.too_old += 1;
+            return Ok(());
+        }
+        let k = self.log.partition_point(|q| q.t_s <= r.t_s);
+        if k < self.log.len() {
+            self.stats.replayed += 1;
+        }
+        self.post.truncate(k);
+        self.log.insert(k, r);
+        let mut snap = if k == 0 { base } else { self.post[k - 1] };
+        for i in k..self.log.len() {
+            let r = self.log[i];
+            snap = self.apply(snap, &r);
+            self.post.push_back(snap);
+        }
+        self.stats.applied += 1;
+        self.prune();
+        Ok(())
+    }
+
+    /// The state predicted to `t_s` through the commands, from the newest
+    /// reading. None before the first angle reading.
+    pub fn estimate(&self, t_s: f64) -> Option<ObservedState> {
+        let last = self.post.back().copied().or(self.base)?;
+        let z = self.propagate_mean(last.z, last.t_s, t_s);
+        Some(ObservedState {
+            t_s,
+            state: State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] },
+            bias_n: z[4],
+            theta_std_rad: last.p[(2, 2)].max(0.0).sqrt(),
+            horizon_s: t_s - last.t_s,
+        })
+    }
+
+    fn prior(&self, r: &SensorReading) -> Snapshot {
+        let mut z = Z::zeros();
+        match r.reading {
+            Reading::Camera { theta_rad, x_m, .. } => {
+                z[2] = theta_rad;
+                z[0] = x_m.unwrap_or(0.0);
+            }
+            Reading::AngleSensor { theta_rad, .. } => z[2] = theta_rad,
+            Reading::FullState(s) => z = Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, 0.0),
+            Reading::Encoder { .. } | Reading::Gyro { .. } => {}
+        }
+        let p = P::from_diagonal(&Vector5::from_iterator(PRIOR_STD.iter().map(|s| s * s)));
+        Snapshot { t_s: r.t_s, z, p }
+    }
+
+    /// Drops readings older than the window, keeping one state before them.
+    fn prune(&mut self) {
+        let newest = self.log.back().map_or(f64::NEG_INFINITY, |r| r.t_s);
+        while self.log.len() > 1 && self.log[0].t_s < newest - self.cfg.history_s {
+            self.log.pop_front();
+            self.base = self.post.pop_front();
+        }
+        if let Some(b) = self.base {
+            // keep the command in force at the base time
+            while self.commands.len() > 1 && self.commands[1].0 <= b.t_s {
+                self.commands.pop_front();
+            }
+        }
+    }
+
+    /// The force acting at `t` (excluding the bias), and when it next changes.
+    fn force_at(&self, t: f64) -> (f64, f64) {
+        let k = self.commands.partition_point(|&(tc, _)| tc <= t);
+        let force = if k == 0 { 0.0 } else { self.commands[k - 1].1 };
+        let next = self.commands.get(k).map_or(f64::INFINITY, |c| c.0);
+        (force, next)
+    }
+
+    /// Steps of at most `max_step_s` from `t0` to `t1` that end where the force changes.
+    fn steps(&self, t0: f64, t1: f64, mut each: impl FnMut(f64, f64)) {
+        let mut t = t0;
+        while t < t1 - 1e-12 {
+            let (force, next) = self.force_at(t);
+            let end = t1.min(next).min(t + self.cfg.max_step_s);
+            let end = if end <= t { t1.min(t + self.cfg.max_step_s) } else { end };
+            each(force, end - t);
+            t = end;
+        }
+    }
+
+    fn rk4(&self, z: &Z, force_n: f64, dt: f64) -> Z {
+        let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
+        let n = self.plant.rk4_step(&s, force_n + z[4], dt);
+        Z::new(n.x_m, n.v_m_s, n.theta_rad, n.omega_rad_s, z[4])
+    }
+
+    fn propagate_mean(&self, mut z: Z, t0: f64, t1: f64) -> Z {
+        self.steps(t0, t1, |force, dt| z = self.rk4(&z, force, dt));
+        z
+    }
+
+    /// d(ẋ, v̇, θ̇, ω̇, ḃ)/d(x, v, θ, ω, b), and the response to a unit force.
+    fn jacobian(&self, z: &Z, force_n: f64) -> (P, (f64, f64)) {
+        let f = |z: &Z| {
+            let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
+            self.plant.accelerations(&s, force_n + z[4])
+        };
+        let mut a = P::zeros();
+        a[(0, 1)] = 1.0;
+        a[(2, 3)] = 1.0;
+        for j in [1usize, 2, 3] {
+            let h = 1e-6 * (1.0 + z[j].abs());
+            let (mut zp, mut zm) = (*z, *z);
+            zp[j] += h;
+            zm[j] -= h;
+            let (p, m) = (f(&zp), f(&zm));
+            a[(1, j)] = (p.0 - m.0) / (2.0 * h);
+            a[(3, j)] = (p.1 - m.1) / (2.0 * h);
+        }
+        // the accelerations are linear in the force, and the bias is a force
+        let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
+        let (x0, t0) = self.plant.accelerations(&s, 0.0);
+        let (x1, t1) = self.plant.accelerations(&s, 1.0);
+        let unit = (x1 - x0, t1 - t0);
+        a[(1, 4)] = unit.0;
+        a[(3, 4)] = unit.1;
+        (a, unit)
+    }
+
+    fn propagate(&self, snap: Snapshot, t1: f64) -> Snapshot {
+        let (mut z, mut p) = (snap.z, snap.p);
+        self.steps(snap.t_s, t1, |force, dt| {
+            let (a, unit) = self.jacobian(&z, force);
+            let phi = P::identity() + a * dt + a * a * (0.5 * dt * dt);
+            let g = Vector5::new(0.0, unit.0, 0.0, unit.1, 0.0);
+            let mut q = g * g.transpose() * (self.cfg.force_noise_n2_s * dt);
+            q[(3, 3)] += self.cfg.rod_noise_rad2_s3 * dt;
+            q[(4, 4)] += self.cfg.bias_walk_n2_s * dt;
+            p = phi * p * phi.transpose() + q;
+            z = self.rk4(&z, force, dt);
+        });
+        Snapshot { t_s: t1.max(snap.t_s), z, p: 0.5 * (p + p.transpose()) }
+    }
+
+    /// Propagates `snap` to the reading's time and applies it.
+    fn apply(&mut self, snap: Snapshot, r: &SensorReading) -> Snapshot {
+        if let Reading::FullState(s) = r.reading {
+            let mut p = P::zeros();
+            for i in 0..4 {
+                p[(i, i)] = EXACT_VAR;
+            }
+            p[(4, 4)] = snap.p[(4, 4)];
+            return Snapshot { t_s: r.t_s, z: Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, snap.z[4]), p };
+        }
+        let s = self.propagate(snap, r.t_s);
+        let row = |i: usize| {
+            let mut h = RowVector5::zeros();
+            h[i] = 1.0;
+            h
+        };
+        match r.reading {
+            Reading::Camera { theta_rad, x_m: Some(x), theta_var_rad2, x_var_m2, theta_x_cov } => {
+                let (ft, fx) = (self.cfg.camera_theta_floor_rad.powi(2), self.cfg.camera_x_floor_m.powi(2));
+                let h = SMatrix::<f64, 2, 5>::from_rows(&[row(2), row(0)]);
+                let rm = SMatrix::<f64, 2, 2>::new(theta_var_rad2.max(ft), theta_x_cov, theta_x_cov, x_var_m2.max(fx));
+                self.update(s, &h, &SVector::<f64, 2>::new(theta_rad, x), &rm)
+            }
+            Reading::Camera { theta_rad, x_m: None, theta_var_rad2, .. } => {
+                let rv = theta_var_rad2.max(self.cfg.camera_theta_floor_rad.powi(2));
+                self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(2)]), &SVector::<f64, 1>::new(theta_rad), &SMatrix::<f64, 1, 1>::new(rv))
+            }
+            Reading::Encoder { x_m, step_m } => self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(0)]), &SVector::<f64, 1>::new(x_m), &SMatrix::<f64, 1, 1>::new(step_m * step_m / 12.0)),
+            Reading::Gyro { omega_rad_s, std_rad_s } => self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(3)]), &SVector::<f64, 1>::new(omega_rad_s), &SMatrix::<f64, 1, 1>::new(std_rad_s * std_rad_s)),
+            Reading::AngleSensor { theta_rad, step_rad } => self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(2)]), &SVector::<f64, 1>::new(theta_rad), &SMatrix::<f64, 1, 1>::new(step_rad * step_rad / 12.0)),
+            Reading::FullState(_) => unreachable!("handled above"),
+        }
+    }
+
+    /// The Kalman update (Joseph form), with covariance inflation when the
+    /// innovation is beyond the gate.
+    fn update<const M: usize>(&mut self, s: Snapshot, h: &SMatrix<f64, M, 5>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
+        let innovation = y - h * s.z;
+        let mut p = s.p;
+        let gate = self.cfg.gate_sigma * self.cfg.gate_sigma * M as f64;
+        let s_mat = h * p * h.transpose() + r;
+        let Some(s_inv) = s_mat.try_inverse() else { return s };
+        let nis = (innovation.transpose() * s_inv * innovation)[(0, 0)];
+        let s_inv = if nis > gate {
+            // a push the model did not know of: widen the dynamic states
+            // until the reading sits on the gate, then update
+            self.stats.gated += 1;
+            let factor = (nis / gate).min(1e6);
+            for i in 0..4 {
+                for j in 0..4 {
+                    p[(i, j)] *= factor;
+                }
+            }
+            match (h * p * h.transpose() + r).try_inverse() {
+                Some(inv) => inv,
+                None => return s,
+            }
+        } else {
+            s_inv
+        };
+        let k = p * h.transpose() * s_inv;
+        let i_kh = P::identity() - k * h;
+        let p = i_kh * p * i_kh.transpose() + k * r * k.transpose();
+        Snapshot { t_s: s.t_s, z: s.z + k * innovation, p: 0.5 * (p + p.transpose()) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Params;
+
+    fn plant() -> Plant {
+        Plant::new(Params::paper()).unwrap()
+    }
+
+    /// The true trajectory under a force schedule, sampled every ms.
+    fn truth(force: impl Fn(f64) -> f64, t_end: f64, s0: State) -> Vec<(f64, State)> {
+        let p = plant();
+        let mut s = s0;
+        let mut out = vec![(0.0, s)];
+        let dt = 1e-3;
+        for k in 0..(t_end / dt).round() as usize {
+            let t = k as f64 * dt;
+            s = p.rk4_step(&s, force(t), dt);
+            out.push((t + dt, s));
+        }
+        out
+    }
+
+    fn camera(t: f64, s: &State, noise_rad: f64) -> SensorReading {
+        SensorReading { t_s: t, reading: Reading::Camera { theta_rad: s.theta_rad + noise_rad, x_m: Some(s.x_m), theta_var_rad2: 1e-8, x_var_m2: 1e-8, theta_x_cov: 0.0 } }
+    }
+
+    #[test]
+    fn late_camera_frames_are_predicted_through_the_commands_to_now() {
+        // a swinging rod pushed by a known ±10 N square wave; frames at 60 fps
+        // arrive 50 ms late. The estimate at "now" must follow the truth.
+        let force = |t: f64| if (t * 4.0).floor() as i64 % 2 == 0 { 10.0 } else { -10.0 };
+        let traj = truth(force, 2.0, State::at_angle(0.02));
+        let mut obs = Observer::new(plant(), ObserverConfig::default()).unwrap();
+        let latency = 0.05;
+        let mut worst: f64 = 0.0;
+        for (k, &(t, _)) in traj.iter().enumerate().step_by(10) {
+            // commands at 100 Hz, as the loop sends them
+            obs.on_command(t, force(t));
+            // frames whose exposure mid-point + latency has passed
+            for f in 0..=120 {
+                let tf = f as f64 / 60.0;
+                if tf + latency <= t && tf + latency > t - 0.01 {
+                    let i = (tf * 1000.0).round() as usize;
+                    obs.on_reading(camera(traj[i].0, &traj[i].1, 0.0)).unwrap();
+                }
+            }
+            if t > 0.5 {
+                let e = obs.estimate(t).unwrap();
+                worst = worst.max((e.state.theta_rad - traj[k].1.theta_rad).abs());
+            }
+        }
+        // a constant-velocity guess over 50 ms of a 10 N push is off by
+        // ½·θ̈·t² ≈ 0.3° here; the model-based prediction must do far better
+        assert!(worst.to_degrees() < 0.02, "worst θ error {}°", worst.to_degrees());
+    }
+
+    #[test]
+    fn out_of_order_readings_give_the_same_answer_as_in_order_ones() {
+        let force = |t: f64| 3.0 * (5.0 * t).sin();
+        let traj = truth(force, 0.6, State::at_angle(0.01));
+        let frames: Vec<SensorReading> = (0..36).map(|f| {
+            let i = f * 1000 / 60;
+            camera(traj[i].0, &traj[i].1, if f % 2 == 0 { 1e-4 } else { -1e-4 })
+        }).collect();
+        let feed = |order: &[usize]| {
+            let mut obs = Observer::new(plant(), ObserverConfig::default()).unwrap();
+            for k in 0..60 {
+                obs.on_command(k as f64 * 0.01, force(k as f64 * 0.01));
+            }
+            for &i in order {
+                obs.on_reading(frames[i]).unwrap();
+            }
+            (obs.estimate(0.6).unwrap(), obs.stats())
+        };
+        let in_order: Vec<usize> = (0..36).collect();
+        // after the first frame, reverse runs of 5: frames up to 4 late
+        let mut shuffled = in_order.clone();
+        for c in shuffled[1..].chunks_mut(5) {
+            c.reverse();
+        }
+        let (a, sa) = feed(&in_order);
+        let (b, sb) = feed(&shuffled);
+        assert_eq!(sa.replayed, 0);
+        assert!(sb.replayed > 0);
+        // the replay applies the same readings in the same order: equal to rounding
+        assert!((a.state.theta_rad - b.state.theta_rad).abs() < 1e-12, "{} vs {}", a.state.theta_rad, b.state.theta_rad);
+        assert!((a.state.omega_rad_s - b.state.omega_rad_s).abs() < 1e-10);
+    }
+
+    #[test]
+    fn quantised_angle_and_encoder_estimate_omega_better_than_differences() {
+        // the 1° sensor at 100 Hz and the 0.49 mm encoder on a swing
+        let traj = truth(|_| 0.0, 1.5, State::at_angle(0.05));
+        let mut obs = Observer::new(plant(), ObserverConfig::default()).unwrap();
+        let step = 1f64.to_radians();
+        let (mut err_obs, mut err_fd) = (Vec::new(), Vec::new());
+        let mut prev: Option<(f64, f64)> = None;
+        for k in (0..traj.len()).step_by(10) {
+            let (t, s) = traj[k];
+            let q = (s.theta_rad / step).round() * step;
+            obs.on_reading(SensorReading { t_s: t, reading: Reading::AngleSensor { theta_rad: q, step_rad: step } }).unwrap();
+            obs.on_reading(SensorReading { t_s: t, reading: Reading::Encoder { x_m: s.x_m, step_m: 4.9e-4 } }).unwrap();
+            obs.on_command(t, 0.0);
+            if t > 0.5 && s.theta_rad.abs() < 0.5 {
+                err_obs.push(obs.estimate(t).unwrap().state.omega_rad_s - s.omega_rad_s);
+                if let Some((t0, q0)) = prev {
+                    err_fd.push((q - q0) / (t - t0) - s.omega_rad_s);
+                }
+            }
+            prev = Some((t, q));
+        }
+        let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
+        assert!(rms(&err_obs) < 0.5 * rms(&err_fd), "observer {} vs differences {}", rms(&err_obs), rms(&err_fd));
+    }
+
+    #[test]
+    fn a_constant_force_bias_is_learnt_in_the_loop() {
+        // the cart feels 1.5 N more than commanded (a tilted rail, say); a PD
+        // balances on the observer's estimate from 60 fps camera frames
+        use crate::controller::{Controller, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
+        let p = plant();
+        let mut pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let mut obs = Observer::new(p, ObserverConfig::default()).unwrap();
+        let mut s = State::at_angle(0.02);
+        let mut force = 0.0;
+        for k in 0..6000 {
+            let t = k as f64 * 1e-3;
+            if k % 16 == 0 {
+                obs.on_reading(camera(t, &s, 0.0)).unwrap();
+            }
+            if k % 10 == 0 {
+                if let Some(e) = obs.estimate(t) {
+                    let m = crate::controller::Measurement { t_s: t, theta_rad: e.state.theta_rad, omega_rad_s: Some(e.state.omega_rad_s), x_m: Some(e.state.x_m), v_m_s: Some(e.state.v_m_s) };
+                    force = pd.update(&m, 0.01).force_n;
+                }
+                obs.on_command(t, force);
+            }
+            s = p.rk4_step(&s, force + 1.5, 1e-3);
+        }
+        assert!(s.theta_rad.abs() < 0.05, "balanced: θ = {}", s.theta_rad);
+        let b = obs.estimate(6.0).unwrap().bias_n;
+        assert!((b - 1.5).abs() < 0.15, "bias {b}");
+    }
+
+    #[test]
+    fn too_old_readings_are_counted_not_applied_and_bad_ones_are_errors() {
+        let mut obs = Observer::new(plant(), ObserverConfig { history_s: 0.1, ..ObserverConfig::default() }).unwrap();
+        assert!(obs.estimate(0.0).is_none(), "no estimate before an angle reading");
+        obs.on_reading(SensorReading { t_s: 0.0, reading: Reading::Encoder { x_m: 0.0, step_m: 1e-3 } }).unwrap();
+        assert!(obs.estimate(0.0).is_none(), "an encoder alone does not anchor θ");
+        for k in 0..30 {
+            obs.on_reading(camera(k as f64 * 0.01, &State::default(), 0.0)).unwrap();
+        }
+        obs.on_reading(camera(0.05, &State::at_angle(0.3), 0.0)).unwrap();
+        assert_eq!(obs.stats().too_old, 1);
+        assert!(obs.estimate(0.3).unwrap().state.theta_rad.abs() < 1e-3);
+        assert!(obs.on_reading(camera(0.31, &State::at_angle(f64::NAN), 0.0)).is_err());
+        let bad = SensorReading { t_s: 0.32, reading: Reading::AngleSensor { theta_rad: 0.0, step_rad: -1.0 } };
+        assert!(obs.on_reading(bad).is_err());
+        for cfg in [
+            ObserverConfig { force_noise_n2_s: f64::NAN, ..ObserverConfig::default() },
+            ObserverConfig { history_s: 0.0, ..ObserverConfig::default() },
+            ObserverConfig { actuator_delay_s: -0.01, ..ObserverConfig::default() },
+            ObserverConfig { actuator_delay_s: 1.0, ..ObserverConfig::default() },
+        ] {
+            assert!(Observer::new(plant(), cfg).is_err());
+        }
+    }
+
+    #[test]
+    fn the_actuator_delay_shifts_when_a_command_acts() {
+        let cfg = ObserverConfig { actuator_delay_s: 0.03, ..ObserverConfig::default() };
+        let mut obs = Observer::new(plant(), cfg).unwrap();
+        obs.on_reading(SensorReading { t_s: 0.0, reading: Reading::FullState(State::default()) }).unwrap();
+        obs.on_command(0.0, 10.0);
+        assert!(obs.estimate(0.03).unwrap().state.v_m_s.abs() < 1e-12, "nothing acts before the delay");
+        assert!(obs.estimate(0.05).unwrap().state.v_m_s > 0.1);
+    }
+}

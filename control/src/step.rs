@@ -1,0 +1,239 @@
+//! One control step for every loop: the simulator, the camera in the loop,
+//! and the live cart all drive this same sans-io state machine.
+//!
+//! [`ControlStep`] owns the [`Observer`], the [`Controller`] and the safety
+//! [`Supervisor`]. Its caller feeds it readings as they arrive
+//! ([`ControlStep::on_measurement`]) and asks it for a command at each
+//! control tick ([`ControlStep::on_tick`]), which returns a
+//! [`Tick::Command`] or, once any safety limit trips, [`Tick::Stop`]
+//! forever after. It reads no clock and touches no device: a replay gives
+//! the same commands every time.
+//!
+//! The handoffs are named: [`SensorReading`] in, [`ObservedState`] to the
+//! controller (as its [`Measurement`]), [`ControlOutput`] out to the cart.
+
+use crate::controller::{Command, Controller, Measurement};
+use crate::error::Result;
+use crate::observer::{ObservedState, Observer, ObserverConfig, Reading, SensorReading};
+use crate::plant::Plant;
+use crate::safety::{SafetyConfig, SafetyInputs, StopReason, Supervisor};
+
+/// Settings of a [`ControlStep`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StepConfig {
+    /// The observer's knobs.
+    pub observer: ObserverConfig,
+    /// The limits that stop the motors.
+    pub safety: SafetyConfig,
+}
+
+impl StepConfig {
+    /// Checks both parts.
+    pub fn validate(&self) -> Result<()> {
+        self.observer.validate()?;
+        self.safety.validate()
+    }
+}
+
+/// What one tick hands the cart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// The tick's time, s.
+    pub t_s: f64,
+    /// The state the controller acted on; None before the first angle
+    /// reading (the command is then 0 N).
+    pub estimate: Option<ObservedState>,
+    /// The command.
+    pub command: Command,
+}
+
+/// The outcome of a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Tick {
+    /// Send this to the cart.
+    Command(ControlOutput),
+    /// Stop the motors and brake; the step stays stopped.
+    Stop(StopReason),
+}
+
+/// The loop's state machine. See the module documentation.
+pub struct ControlStep {
+    observer: Observer,
+    controller: Box<dyn Controller>,
+    supervisor: Supervisor,
+    last_tick_s: Option<f64>,
+    last_angle_arrival_s: Option<f64>,
+    x_observed: bool,
+}
+
+impl std::fmt::Debug for ControlStep {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControlStep").field("controller", &self.controller.name()).field("stopped", &self.supervisor.stopped()).finish()
+    }
+}
+
+/// Tick interval assumed for the controller's first tick, s (100 Hz).
+const FIRST_TICK_DT_S: f64 = 0.01;
+
+impl ControlStep {
+    /// A step for `plant` with `controller`, armed at `t0_s` (the watchdog
+    /// counts from there).
+    pub fn new(plant: Plant, controller: Box<dyn Controller>, cfg: &StepConfig, t0_s: f64) -> Result<Self> {
+        cfg.validate()?;
+        Ok(Self {
+            observer: Observer::new(plant, cfg.observer.clone())?,
+            controller,
+            supervisor: Supervisor::new(cfg.safety.clone(), t0_s)?,
+            last_tick_s: None,
+            last_angle_arrival_s: None,
+            x_observed: false,
+        })
+    }
+
+    /// The controller's name.
+    pub fn controller_name(&self) -> &str {
+        self.controller.name()
+    }
+
+    /// The observer (for its statistics and estimates).
+    pub fn observer(&self) -> &Observer {
+        &self.observer
+    }
+
+    /// A reading that arrived at `arrived_s` (the loop's time), describing
+    /// the time in its stamp. An invalid reading (NaN, negative noise) is an
+    /// error and is not applied.
+    pub fn on_measurement(&mut self, r: SensorReading, arrived_s: f64) -> Result<()> {
+        self.observer.on_reading(r)?;
+        if r.reading.measures_angle() {
+            self.last_angle_arrival_s = Some(self.last_angle_arrival_s.map_or(arrived_s, |t| t.max(arrived_s)));
+        }
+        if matches!(r.reading, Reading::Camera { x_m: Some(_), .. } | Reading::Encoder { .. } | Reading::FullState(_)) {
+            self.x_observed = true;
+        }
+        Ok(())
+    }
+
+    /// The control tick at `now_s`: the command, or the reason to stop.
+    pub fn on_tick(&mut self, now_s: f64) -> Tick {
+        if let Some(r) = self.supervisor.stopped() {
+            return Tick::Stop(r.clone());
+        }
+        let estimate = self.observer.estimate(now_s);
+        let inputs = SafetyInputs {
+            now_s,
+            theta_rad: estimate.map(|e| e.state.theta_rad),
+            x_m: estimate.filter(|_| self.x_observed).map(|e| e.state.x_m),
+            last_angle_arrival_s: self.last_angle_arrival_s,
+        };
+        if let Some(r) = self.supervisor.check(&inputs) {
+            let r = r.clone();
+            self.observer.on_command(now_s, 0.0);
+            return Tick::Stop(r);
+        }
+        let dt = self.last_tick_s.map_or(FIRST_TICK_DT_S, |t| (now_s - t).max(1e-6));
+        self.last_tick_s = Some(now_s);
+        let command = match estimate {
+            Some(e) => {
+                let s = e.state;
+                let known = self.x_observed;
+                let m = Measurement {
+                    t_s: now_s,
+                    theta_rad: s.theta_rad,
+                    omega_rad_s: Some(s.omega_rad_s),
+                    x_m: known.then_some(s.x_m),
+                    v_m_s: known.then_some(s.v_m_s),
+                };
+                self.controller.update(&m, dt)
+            }
+            None => Command { force_n: 0.0, gains: None },
+        };
+        let command = if command.force_n.is_finite() { command } else { Command { force_n: 0.0, ..command } };
+        self.observer.on_command(now_s, command.force_n);
+        Tick::Command(ControlOutput { t_s: now_s, estimate, command })
+    }
+
+    /// Stops for an outside reason (signal, error, end of stream, duration),
+    /// unless already stopped; returns the reason in force.
+    pub fn trip(&mut self, reason: StopReason) -> &StopReason {
+        self.supervisor.trip(reason)
+    }
+
+    /// The reason, once stopped.
+    pub fn stopped(&self) -> Option<&StopReason> {
+        self.supervisor.stopped()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::{PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
+    use crate::plant::{Params, State};
+
+    fn step(safety: SafetyConfig) -> ControlStep {
+        let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        ControlStep::new(Plant::new(Params::paper()).unwrap(), Box::new(pd), &StepConfig { safety, ..StepConfig::default() }, 0.0).unwrap()
+    }
+
+    fn full(t: f64, s: State) -> SensorReading {
+        SensorReading { t_s: t, reading: Reading::FullState(s) }
+    }
+
+    #[test]
+    fn no_force_before_the_first_angle_reading_then_the_controller_acts() {
+        let mut s = step(SafetyConfig::default());
+        let Tick::Command(out) = s.on_tick(0.0) else { panic!("stopped") };
+        assert_eq!(out.command.force_n, 0.0);
+        assert!(out.estimate.is_none());
+        s.on_measurement(full(0.01, State::at_angle(0.05)), 0.01).unwrap();
+        let Tick::Command(out) = s.on_tick(0.01) else { panic!("stopped") };
+        // F = Kp·(θ − θ_ref) at rest: direct-acting, toward the lean
+        assert!((out.command.force_n - PAPER_PD.kp * 0.05).abs() < 0.5, "{}", out.command.force_n);
+    }
+
+    #[test]
+    fn each_safety_limit_stops_and_stays_stopped() {
+        let mut s = step(SafetyConfig::default());
+        s.on_measurement(full(0.0, State::at_angle(0.7)), 0.0).unwrap();
+        assert!(matches!(s.on_tick(0.0), Tick::Stop(StopReason::ThetaLimit { .. })));
+        s.on_measurement(full(0.01, State::at_angle(0.0)), 0.01).unwrap();
+        assert!(matches!(s.on_tick(0.01), Tick::Stop(StopReason::ThetaLimit { .. })), "latched");
+
+        let mut s = step(SafetyConfig::default());
+        s.on_measurement(full(0.0, State { x_m: 0.5, ..State::default() }), 0.0).unwrap();
+        assert!(matches!(s.on_tick(0.0), Tick::Stop(StopReason::TrackLimit { .. })));
+
+        let mut s = step(SafetyConfig::default());
+        s.on_measurement(full(0.0, State::default()), 0.0).unwrap();
+        assert!(matches!(s.on_tick(0.2), Tick::Command(_)));
+        assert!(matches!(s.on_tick(0.3), Tick::Stop(StopReason::Watchdog { .. })), "no angle reading for 300 ms");
+
+        let mut s = step(SafetyConfig::default());
+        s.trip(StopReason::Signal);
+        assert_eq!(s.on_tick(0.0), Tick::Stop(StopReason::Signal));
+    }
+
+    #[test]
+    fn an_encoder_reading_does_not_feed_the_watchdog() {
+        let mut s = step(SafetyConfig::default());
+        s.on_measurement(full(0.0, State::default()), 0.0).unwrap();
+        for k in 1..40 {
+            let t = k as f64 * 0.01;
+            s.on_measurement(SensorReading { t_s: t, reading: Reading::Encoder { x_m: 0.0, step_m: 1e-3 } }, t).unwrap();
+            if let Tick::Stop(r) = s.on_tick(t) {
+                assert!(matches!(r, StopReason::Watchdog { .. }));
+                assert!(t > 0.25);
+                return;
+            }
+        }
+        panic!("the watchdog never fired");
+    }
+
+    #[test]
+    fn invalid_limits_refuse_to_build_a_step() {
+        let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, None).unwrap();
+        let cfg = StepConfig { safety: SafetyConfig { theta_limit_rad: f64::INFINITY, ..SafetyConfig::default() }, ..StepConfig::default() };
+        assert!(ControlStep::new(Plant::new(Params::paper()).unwrap(), Box::new(pd), &cfg, 0.0).is_err());
+    }
+}

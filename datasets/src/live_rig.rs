@@ -1,0 +1,359 @@
+//! The simulated rig in real time, for `pendulum live --camera sim --cart sim`.
+//!
+//! [`LiveRig`] integrates the cart-pole on its own thread against the wall
+//! clock (1 ms RK4 steps) under the force the cart was last commanded. Its
+//! [`LiveRig::camera`] is a [`FrameSource`] like a real camera: a render
+//! thread exposes each frame when its exposure has ended (the state at
+//! mid-exposure), and `next_frame` hands it over only once the camera's
+//! latency has passed, so the loop sees exactly what a webcam would give it.
+//! Its [`LiveRig::cart`] is the matching [`Cart`]. The rod is held at its
+//! initial angle until the first command, as a hand lets it go.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use opencv::prelude::*;
+use pendulum_control::cart::Cart;
+use pendulum_control::plant::{Plant, State};
+use pendulum_control::sim::Disturbance;
+use pendulum_vision::rig::Rig;
+use pendulum_vision::source::{Frame, FrameSource};
+
+use crate::effects::ImageEffects;
+use crate::error::{DatasetError, Result};
+use crate::render::{RenderConfig, Renderer, SceneState, Shutter};
+use crate::rng::Rng;
+
+/// The simulated camera's timing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveCameraConfig {
+    /// Frame rate, Hz (> 0). Default 60.
+    pub fps: f64,
+    /// Exposure, s (≤ the frame interval). Default 2 ms.
+    pub exposure_s: f64,
+    /// From mid-exposure to delivery, s: the webcam's latency. Default 40 ms.
+    pub latency_s: f64,
+    /// Fraction of frames lost, [0, 1). Default 0.
+    pub drop_rate: f64,
+    /// The camera stops delivering (a stalled USB camera) after this many
+    /// seconds; None never. Default None.
+    pub freeze_after_s: Option<f64>,
+    /// Seed of the drops and the sensor noise. Default 0.
+    pub seed: u64,
+}
+
+impl Default for LiveCameraConfig {
+    fn default() -> Self {
+        Self { fps: 60.0, exposure_s: 0.002, latency_s: 0.04, drop_rate: 0.0, freeze_after_s: None, seed: 0 }
+    }
+}
+
+impl LiveCameraConfig {
+    /// Checks every field: finite, in range.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: String| Err(DatasetError::Invalid(format!("simulated camera: {what}")));
+        if !(self.fps > 0.0 && self.fps.is_finite()) {
+            return bad(format!("fps = {} must be a positive number", self.fps));
+        }
+        if !(self.exposure_s >= 0.0 && self.exposure_s <= 1.0 / self.fps) {
+            return bad(format!("exposure = {} s must be in [0, the frame interval {} s]", self.exposure_s, 1.0 / self.fps));
+        }
+        if !(self.latency_s >= 0.5 * self.exposure_s && self.latency_s <= 1.0) {
+            return bad(format!("latency = {} s must be in [half the exposure, 1 s]", self.latency_s));
+        }
+        if !(0.0..1.0).contains(&self.drop_rate) {
+            return bad(format!("drop rate = {} must be in [0, 1)", self.drop_rate));
+        }
+        if let Some(f) = self.freeze_after_s {
+            if !(f >= 0.0 && f.is_finite()) {
+                return bad(format!("freeze time = {f} s must be ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Physics states kept for the camera, s.
+const HISTORY_S: f64 = 1.0;
+/// The physics step, s.
+const PHYSICS_DT_S: f64 = 1e-3;
+
+struct Physics {
+    plant: Plant,
+    state: State,
+    t_s: f64,
+    force_n: f64,
+    released: bool,
+    disturbances: Vec<Disturbance>,
+    history: VecDeque<(f64, State)>,
+}
+
+struct Shared {
+    t0: Instant,
+    physics: Mutex<Physics>,
+    stop: AtomicBool,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Physics> {
+        self.physics.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Integrates up to the wall clock.
+    fn advance(&self) {
+        let now = self.t0.elapsed().as_secs_f64();
+        let mut p = self.lock();
+        while p.t_s + PHYSICS_DT_S <= now {
+            let t = p.t_s;
+            if p.released {
+                let push: f64 = p.disturbances.iter().map(|d| d.force_n(t, PHYSICS_DT_S)).sum();
+                let f = p.force_n + push;
+                p.state = p.plant.rk4_step(&p.state, f, PHYSICS_DT_S);
+            }
+            p.t_s = t + PHYSICS_DT_S;
+            let entry = (p.t_s, p.state);
+            p.history.push_back(entry);
+            while p.history.front().is_some_and(|h| h.0 < p.t_s - HISTORY_S) {
+                p.history.pop_front();
+            }
+        }
+    }
+}
+
+/// The simulated rig: the plant on its own thread, with a camera and a cart.
+pub struct LiveRig {
+    shared: Arc<Shared>,
+    physics: Option<std::thread::JoinHandle<()>>,
+}
+
+impl LiveRig {
+    /// Starts the physics thread: `plant` from `initial`, held until the
+    /// first command; `disturbances` act at their times after the release.
+    pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>) -> Self {
+        let physics = Physics { plant, state: initial, t_s: 0.0, force_n: 0.0, released: false, disturbances, history: VecDeque::from([(0.0, initial)]) };
+        let shared = Arc::new(Shared { t0: Instant::now(), physics: Mutex::new(physics), stop: AtomicBool::new(false) });
+        let s = shared.clone();
+        let handle = std::thread::spawn(move || {
+            while !s.stop.load(Ordering::Relaxed) {
+                s.advance();
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        });
+        Self { shared, physics: Some(handle) }
+    }
+
+    /// The instant the rig's time counts from.
+    pub fn t0(&self) -> Instant {
+        self.shared.t0
+    }
+
+    /// The true state and its time (s from [`LiveRig::t0`]).
+    pub fn truth(&self) -> (f64, State) {
+        let p = self.shared.lock();
+        (p.t_s, p.state)
+    }
+
+    /// The true states since `after_s` (s from [`LiveRig::t0`]), ms apart.
+    pub fn truth_since(&self, after_s: f64) -> Vec<(f64, State)> {
+        self.shared.lock().history.iter().filter(|h| h.0 > after_s).copied().collect()
+    }
+
+    /// The cart of this rig.
+    pub fn cart(&self) -> LiveCart {
+        LiveCart { shared: self.shared.clone(), stopped: false }
+    }
+
+    /// The camera of this rig, rendering `rig`'s view.
+    pub fn camera(&self, rig: &Rig, cfg: LiveCameraConfig) -> Result<LiveCamera> {
+        cfg.validate()?;
+        let renderer = Renderer::new(rig, RenderConfig::default())?;
+        let effects = ImageEffects { exposure_s: cfg.exposure_s, ..ImageEffects::default() };
+        let queue = Arc::new((Mutex::new(VecDeque::new()), Condvar::new()));
+        let (q, shared, stop) = (queue.clone(), self.shared.clone(), Arc::new(AtomicBool::new(false)));
+        let stop_render = stop.clone();
+        let c = cfg.clone();
+        let handle = std::thread::spawn(move || render_loop(&shared, &renderer, &effects, &c, &q, &stop_render));
+        Ok(LiveCamera { queue, stop, render: Some(handle), index: 0 })
+    }
+}
+
+impl Drop for LiveRig {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.physics.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+type Queue = (Mutex<VecDeque<(Instant, Frame)>>, Condvar);
+
+/// Renders each frame once its exposure has ended and queues it for
+/// delivery at mid-exposure + latency.
+fn render_loop(shared: &Shared, renderer: &Renderer, effects: &ImageEffects, cfg: &LiveCameraConfig, queue: &Queue, stop: &AtomicBool) {
+    let mut rng = Rng::new(cfg.seed, 0x11fe);
+    let (w, h) = (renderer.width(), renderer.height());
+    let mut buf = Vec::new();
+    let mut delivered = 0usize;
+    for k in 0usize.. {
+        if stop.load(Ordering::Relaxed) || shared.stop.load(Ordering::Relaxed) {
+            return;
+        }
+        let start = k as f64 / cfg.fps;
+        let mid = start + 0.5 * cfg.exposure_s;
+        let end = start + cfg.exposure_s;
+        // wait for the exposure to end on the wall clock
+        let wait = end + PHYSICS_DT_S - shared.t0.elapsed().as_secs_f64();
+        if wait > 0.0 {
+            std::thread::sleep(Duration::from_secs_f64(wait));
+        }
+        shared.advance();
+        let dropped = cfg.drop_rate > 0.0 && rng.uniform() < cfg.drop_rate;
+        let frozen = cfg.freeze_after_s.is_some_and(|f| mid > f);
+        if dropped || frozen {
+            continue;
+        }
+        let s = state_at(&shared.lock().history, mid);
+        renderer.render_into(&mut buf, Shutter::Global(&SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }));
+        let px = effects.apply(&buf, w, h, &mut rng);
+        let Ok(gray) = opencv::core::Mat::from_slice(&px).and_then(|m| m.reshape(1, h as i32).and_then(|m| m.try_clone())) else { continue };
+        let deliver_at = shared.t0 + Duration::from_secs_f64(mid + cfg.latency_s);
+        let (lock, ready) = queue;
+        let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
+        // stamped with the delivery order; the loop puts its own time on it
+        q.push_back((deliver_at, Frame { index: delivered, t_s: mid, gray }));
+        delivered += 1;
+        ready.notify_all();
+    }
+}
+
+/// Linear interpolation in the 1 ms history.
+fn state_at(history: &VecDeque<(f64, State)>, t: f64) -> State {
+    let k = history.partition_point(|h| h.0 < t);
+    match (k.checked_sub(1).and_then(|i| history.get(i)), history.get(k)) {
+        (Some(a), Some(b)) if b.0 > a.0 => {
+            let u = (t - a.0) / (b.0 - a.0);
+            let l = |p: f64, q: f64| p + (q - p) * u;
+            State { x_m: l(a.1.x_m, b.1.x_m), v_m_s: l(a.1.v_m_s, b.1.v_m_s), theta_rad: l(a.1.theta_rad, b.1.theta_rad), omega_rad_s: l(a.1.omega_rad_s, b.1.omega_rad_s) }
+        }
+        (_, Some(b)) => b.1,
+        (Some(a), None) => a.1,
+        (None, None) => State::default(),
+    }
+}
+
+/// The simulated camera: frames arrive after the configured latency.
+pub struct LiveCamera {
+    queue: Arc<Queue>,
+    stop: Arc<AtomicBool>,
+    render: Option<std::thread::JoinHandle<()>>,
+    index: usize,
+}
+
+impl FrameSource for LiveCamera {
+    /// Blocks until the next frame is due. Its `t_s` is the true
+    /// mid-exposure on the rig's clock (a capture stamp a camera would not
+    /// give); `live` stamps frames from their arrival and the rig's latency.
+    fn next_frame(&mut self) -> Option<pendulum_vision::Result<Frame>> {
+        let (lock, ready) = &*self.queue;
+        let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            if let Some(&(due, _)) = q.front() {
+                let now = Instant::now();
+                if due <= now {
+                    let (_, mut f) = q.pop_front()?;
+                    f.index = self.index;
+                    self.index += 1;
+                    return Some(Ok(f));
+                }
+                q = ready.wait_timeout(q, due - now).unwrap_or_else(|p| p.into_inner()).0;
+            } else {
+                if self.render.as_ref().is_none_or(|h| h.is_finished()) {
+                    return None;
+                }
+                q = ready.wait_timeout(q, Duration::from_millis(50)).unwrap_or_else(|p| p.into_inner()).0;
+            }
+        }
+    }
+}
+
+impl Drop for LiveCamera {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.render.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// The rig's cart: a command sets the force from now on. The encoder
+/// reports the true x in NXT counts (0.49 mm).
+pub struct LiveCart {
+    shared: Arc<Shared>,
+    stopped: bool,
+}
+
+impl LiveCart {
+    /// Whether `stop` was called.
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+}
+
+impl Cart for LiveCart {
+    fn name(&self) -> &str {
+        "sim"
+    }
+    fn connect(&mut self) -> pendulum_control::Result<()> {
+        Ok(())
+    }
+    fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
+        self.shared.advance();
+        let mut p = self.shared.lock();
+        p.force_n = if self.stopped { 0.0 } else { force_n };
+        p.released = true;
+        Ok(())
+    }
+    fn encoder_m(&mut self) -> pendulum_control::Result<Option<f64>> {
+        self.shared.advance();
+        let step = pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
+        Ok(Some(pendulum_control::sensor::quantise(self.shared.lock().state.x_m, step)))
+    }
+    fn stop(&mut self) -> pendulum_control::Result<()> {
+        self.shared.advance();
+        self.stopped = true;
+        self.shared.lock().force_n = 0.0;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pendulum_control::plant::Params;
+
+    #[test]
+    fn frames_arrive_after_the_latency_with_the_state_at_mid_exposure() {
+        let rig = crate::vision_loop::loop_rig();
+        let live = LiveRig::start(Plant::new(Params::paper()).unwrap(), State::at_angle(0.05), vec![]);
+        let mut cart = live.cart();
+        cart.command(0.0).unwrap(); // release the rod: it falls
+        let cfg = LiveCameraConfig { latency_s: 0.05, ..LiveCameraConfig::default() };
+        let mut cam = live.camera(&rig, cfg).unwrap();
+        let mut tracker = pendulum_vision::tracker::Tracker::new(&rig, pendulum_vision::tracker::TrackerConfig { smoother_lag: 0, ..Default::default() }).unwrap();
+        for _ in 0..6 {
+            let f = cam.next_frame().unwrap().unwrap();
+            let arrived = live.t0().elapsed().as_secs_f64();
+            // never early; a loaded machine may be late, so no upper bound here
+            assert!(arrived >= f.t_s + 0.05 - 1e-3, "arrived {arrived} for mid-exposure {}", f.t_s);
+            let est = tracker.process(&f).unwrap().pop().unwrap();
+            let truth = state_at(&live.shared.lock().history, f.t_s);
+            assert!(est.valid);
+            assert!((est.theta_rad - truth.theta_rad).abs() < 0.2f64.to_radians(), "{} vs {}", est.theta_rad, truth.theta_rad);
+        }
+        assert!(LiveCameraConfig { drop_rate: 1.0, ..LiveCameraConfig::default() }.validate().is_err());
+        assert!(LiveCameraConfig { latency_s: f64::NAN, ..LiveCameraConfig::default() }.validate().is_err());
+    }
+}
