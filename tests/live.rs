@@ -141,9 +141,15 @@ fn every_safety_stop_stops_the_motors() {
     let dir = tempfile::tempdir().unwrap();
     let (clean, rig, _) = frames(dir.path(), "clean", None, "40");
     let (fall, fall_rig, _) = frames(dir.path(), "far", Some("freefall"), "120");
+    // the stream ends after 40 frames: a normal end, motors stopped, exit 0
+    let (master, name, _slave) = pty();
+    let log = fake_board(master, true);
+    let cart = format!("serial:{name}");
+    let (ok_, err) = live(&["--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "5"]);
+    assert!(ok_, "the end of the stream is a normal end: {err}");
+    assert!(err.contains("motors stopped: end of stream"), "{err}");
+    assert_eq!(log.lock().unwrap().last().map(String::as_str), Some("S"));
     let cases: Vec<(String, String, Vec<String>, &str)> = vec![
-        // the stream ends after 40 frames: the watchdog fires
-        (pipeline(&clean), rig.clone(), vec!["--duration".into(), "5".into()], "watchdog"),
         // the rod falls past 30°
         (pipeline(&fall), fall_rig.clone(), vec!["--duration".into(), "5".into(), "--watchdog-ms".into(), "2000".into()], "exceeds the 30.0° limit"),
         // the cart (random motion, ±0.1 m) passes a 1 cm track limit
@@ -160,10 +166,96 @@ fn every_safety_stop_stops_the_motors() {
         assert!(err.contains(want), "expected `{want}` in: {err}");
         let bodies = log.lock().unwrap().clone();
         assert_eq!(bodies.last().map(String::as_str), Some("S"), "{want}: the motors were stopped");
-        if want == "watchdog" {
-            assert!(bodies.iter().any(|b| b.starts_with("H ")), "heartbeats keep the link alive while no command is due");
-        }
     }
+}
+
+/// `/pendulum/truth` of a live recording: (t, θ) in the loop's time.
+fn truth(mcap: &Path) -> Vec<(f64, f64)> {
+    mcap_messages(mcap)
+        .iter()
+        .filter(|m| m.0 == "/pendulum/truth")
+        .map(|m| {
+            let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
+            (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap())
+        })
+        .collect()
+}
+
+/// The last `/cart/command` of a recording: the stop, with its reason.
+fn last_command(mcap: &Path) -> serde_json::Value {
+    let msgs = mcap_messages(mcap);
+    let m = msgs.iter().rev().find(|m| m.0 == "/cart/command").expect("commands were recorded");
+    serde_json::from_slice(&m.5).unwrap()
+}
+
+#[test]
+fn live_balances_the_simulated_rig_through_webcam_latency() {
+    // the whole live path in real time: the rig rendered on its own thread,
+    // frames delivered 40 ms after mid-exposure with 5 % lost, a push at 5 s
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("sim.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "sim", "--controller", "fuzzy-pid", "--latency-ms", "40", "--sim-drop-rate", "0.05",
+        "--sim-disturbance", "impulse:0.3@5", "--duration", "10", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_, "{err}");
+    assert!(err.contains("duration reached"), "{err}");
+    let th = truth(&mcap);
+    assert!(th.last().unwrap().0 > 9.5, "truth recorded to the end: {:?}", th.last());
+    let worst = th.iter().map(|p| p.1.abs()).fold(0.0, f64::max).to_degrees();
+    let late: Vec<f64> = th.iter().filter(|p| p.0 > 8.0).map(|p| p.1.to_degrees()).collect();
+    let rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    // it stays up through the push (the 30° limit would have stopped it) and settles
+    assert!(worst < 15.0, "max |θ| {worst:.2}°");
+    assert!(rms < 1.0, "θ RMS over the last 2 s {rms:.3}°");
+    let frames = mcap_messages(&mcap).iter().filter(|m| m.0 == "/camera/image").count();
+    assert!(frames > 400 && frames < 590, "{frames} of 600 frames delivered with 5 % dropped");
+    let stop = last_command(&mcap);
+    assert_eq!(stop["stop"], true, "{stop}");
+}
+
+#[test]
+fn every_safety_stop_of_the_simulated_rig_sends_a_stop() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: Vec<(Vec<&str>, &str, bool)> = vec![
+        (vec!["--sim-disturbance", "impulse:4@1"], "exceeds the 30.0° limit", false),
+        (vec!["--track-limit-m", "0.005", "--sim-disturbance", "impulse:0.3@0.5"], "track limit", false),
+        (vec!["--sim-freeze-s", "1"], "watchdog", false),
+        (vec![], "duration reached", true),
+    ];
+    for (k, (extra, want, success)) in cases.into_iter().enumerate() {
+        let mcap = dir.path().join(format!("{k}.mcap"));
+        let mut args = vec!["--camera", "sim", "--cart", "sim", "--latency-ms", "40", "--duration", "3", "--mcap", mcap.to_str().unwrap()];
+        args.extend(extra);
+        let (ok_, err) = live(&args);
+        assert_eq!(ok_, success, "{want}: {err}");
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+        let stop = last_command(&mcap);
+        assert_eq!(stop["stop"], true, "{want}: {stop}");
+        assert!(stop["reason"].as_str().unwrap().contains(want), "{stop}");
+    }
+    // a signal mid-run
+    let mcap = dir.path().join("signal.mcap");
+    let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
+        .args(["live", "--camera", "sim", "--cart", "sim", "--duration", "30", "--mcap", mcap.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(last_command(&mcap)["stop"], true);
+}
+
+#[test]
+fn live_refuses_invalid_safety_settings_before_anything_moves() {
+    for (flag, value) in [("--theta-limit-deg", "inf"), ("--theta-limit-deg", "nan"), ("--track-limit-m", "inf"), ("--track-limit-m", "0"), ("--watchdog-ms", "inf"), ("--watchdog-ms", "-5"), ("--duration", "nan"), ("--duration", "-1"), ("--latency-ms", "nan"), ("--latency-ms", "-3")] {
+        let e = fails(&["live", "--camera", "sim", "--cart", "sim", flag, value]);
+        assert!(e.contains(flag), "{flag} {value}: {e}");
+    }
+    let e = fails(&["live", "--camera", "sim", "--cart", "serial:/dev/null"]);
+    assert!(e.contains("--cart sim"), "{e}");
 }
 
 #[test]

@@ -44,9 +44,11 @@ pub enum Reading {
         /// Covariance of θ and x, rad·m.
         theta_x_cov: f64,
     },
-    /// A cart encoder's position, quantised to `step_m`.
+    /// A cart encoder's position, quantised to `step_m`. An encoder counts
+    /// from wherever it was zeroed: the observer learns that offset to the
+    /// world's x from its estimate at the first encoder reading.
     Encoder {
-        /// x, m.
+        /// x since the encoder was zeroed, m.
         x_m: f64,
         /// One count, m.
         step_m: f64,
@@ -136,15 +138,10 @@ pub struct ObserverConfig {
     pub camera_theta_floor_rad: f64,
     /// Floor on the camera's x standard deviation, m. Default 0.05 mm.
     pub camera_x_floor_m: f64,
-    /// Innovation gate, in standard deviations. A reading further than this
-    /// from the prediction (a push the model did not know of) inflates the
-    /// covariance until it fits, so the filter follows at once instead of
-    /// slowly. Default 4.
-    pub gate_sigma: f64,
 }
 
-/// Default force noise density, N²·s: a 0.5 N·s push in one frame is a
-/// 6 σ event at 60 fps, so the gate rather than the noise catches it.
+/// Default force noise density, N²·s: large enough that a 0.5 N·s push
+/// shows in the next frame's innovation and is followed within a few frames.
 pub const DEFAULT_FORCE_NOISE_N2_S: f64 = 0.5;
 /// Default rod noise density, rad²/s³.
 pub const DEFAULT_ROD_NOISE_RAD2_S3: f64 = 0.05;
@@ -162,7 +159,6 @@ impl Default for ObserverConfig {
             actuator_delay_s: 0.0,
             camera_theta_floor_rad: 0.005f64.to_radians(),
             camera_x_floor_m: 5e-5,
-            gate_sigma: 4.0,
         }
     }
 }
@@ -179,7 +175,6 @@ impl ObserverConfig {
             ("actuator_delay_s", self.actuator_delay_s, false),
             ("camera_theta_floor_rad", self.camera_theta_floor_rad, false),
             ("camera_x_floor_m", self.camera_x_floor_m, false),
-            ("gate_sigma", self.gate_sigma, true),
         ];
         for (name, v, strictly) in fields {
             let ok = v.is_finite() && if strictly { v > 0.0 } else { v >= 0.0 };
@@ -219,8 +214,6 @@ pub struct ObserverStats {
     pub replayed: usize,
     /// Readings older than the ring buffer (dropped).
     pub too_old: usize,
-    /// Readings whose innovation exceeded the gate (covariance inflated).
-    pub gated: usize,
 }
 
 type Z = Vector5<f64>;
@@ -245,6 +238,8 @@ pub struct Observer {
     post: VecDeque<Snapshot>,
     /// The state before `log[0]`.
     base: Option<Snapshot>,
+    /// World x minus encoder x, learnt at the first encoder reading.
+    encoder_offset_m: Option<f64>,
     stats: ObserverStats,
 }
 
@@ -257,7 +252,7 @@ impl Observer {
     /// An observer of `plant`. It has no estimate until its first angle reading.
     pub fn new(plant: Plant, cfg: ObserverConfig) -> Result<Self> {
         cfg.validate()?;
-        Ok(Self { plant, cfg, commands: VecDeque::new(), log: VecDeque::new(), post: VecDeque::new(), base: None, stats: ObserverStats::default() })
+        Ok(Self { plant, cfg, commands: VecDeque::new(), log: VecDeque::new(), post: VecDeque::new(), base: None, encoder_offset_m: None, stats: ObserverStats::default() })
     }
 
     /// The knobs in force.
@@ -286,6 +281,20 @@ impl Observer {
         if !r.t_s.is_finite() {
             return Err(ControlError::BadConfig { what: "sensor reading", reason: format!("time {} is not finite", r.t_s) });
         }
+        let r = match r.reading {
+            Reading::Encoder { x_m, step_m } if self.base.is_some() => {
+                let offset = match self.encoder_offset_m {
+                    Some(o) => o,
+                    None => {
+                        let o = self.estimate(r.t_s).map_or(0.0, |e| e.state.x_m) - x_m;
+                        self.encoder_offset_m = Some(o);
+                        o
+                    }
+                };
+                SensorReading { t_s: r.t_s, reading: Reading::Encoder { x_m: x_m + offset, step_m } }
+            }
+            _ => r,
+        };
         let Some(base) = self.base else {
             if !r.reading.measures_angle() {
                 return Ok(()); // nothing to anchor θ yet
@@ -438,7 +447,7 @@ impl Observer {
     }
 
     /// Propagates `snap` to the reading's time and applies it.
-    fn apply(&mut self, snap: Snapshot, r: &SensorReading) -> Snapshot {
+    fn apply(&self, snap: Snapshot, r: &SensorReading) -> Snapshot {
         if let Reading::FullState(s) = r.reading {
             let mut p = P::zeros();
             for i in 0..4 {
@@ -471,35 +480,13 @@ impl Observer {
         }
     }
 
-    /// The Kalman update (Joseph form), with covariance inflation when the
-    /// innovation is beyond the gate.
-    fn update<const M: usize>(&mut self, s: Snapshot, h: &SMatrix<f64, M, 5>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
+    /// The Kalman update (Joseph form).
+    fn update<const M: usize>(&self, s: Snapshot, h: &SMatrix<f64, M, 5>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
         let innovation = y - h * s.z;
-        let mut p = s.p;
-        let gate = self.cfg.gate_sigma * self.cfg.gate_sigma * M as f64;
-        let s_mat = h * p * h.transpose() + r;
-        let Some(s_inv) = s_mat.try_inverse() else { return s };
-        let nis = (innovation.transpose() * s_inv * innovation)[(0, 0)];
-        let s_inv = if nis > gate {
-            // a push the model did not know of: widen the dynamic states
-            // until the reading sits on the gate, then update
-            self.stats.gated += 1;
-            let factor = (nis / gate).min(1e6);
-            for i in 0..4 {
-                for j in 0..4 {
-                    p[(i, j)] *= factor;
-                }
-            }
-            match (h * p * h.transpose() + r).try_inverse() {
-                Some(inv) => inv,
-                None => return s,
-            }
-        } else {
-            s_inv
-        };
-        let k = p * h.transpose() * s_inv;
+        let Some(s_inv) = (h * s.p * h.transpose() + r).try_inverse() else { return s };
+        let k = s.p * h.transpose() * s_inv;
         let i_kh = P::identity() - k * h;
-        let p = i_kh * p * i_kh.transpose() + k * r * k.transpose();
+        let p = i_kh * s.p * i_kh.transpose() + k * r * k.transpose();
         Snapshot { t_s: s.t_s, z: s.z + k * innovation, p: 0.5 * (p + p.transpose()) }
     }
 }

@@ -98,15 +98,17 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
         }
         Ok(v)
     };
+    if !(a.theta_limit_deg > 0.0 && a.theta_limit_deg <= 180.0) {
+        bail!("--theta-limit-deg must be in (0, 180], got {}", a.theta_limit_deg);
+    }
+    if !(a.track_limit_m > 0.0 && a.track_limit_m.is_finite()) {
+        bail!("--track-limit-m must be a finite number > 0, got {}", a.track_limit_m);
+    }
+    if !(a.watchdog_ms > 0.0 && a.watchdog_ms.is_finite()) {
+        bail!("--watchdog-ms must be a finite number > 0, got {}", a.watchdog_ms);
+    }
     let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
-    safety.validate().map_err(|_| {
-        anyhow::anyhow!(
-            "--theta-limit-deg (0, 180], --track-limit-m and --watchdog-ms must be finite and positive, got {}, {} and {}",
-            a.theta_limit_deg,
-            a.track_limit_m,
-            a.watchdog_ms
-        )
-    })?;
+    safety.validate()?;
     let latency_ms = finite_non_negative("--latency-ms", a.latency_ms.unwrap_or(rig_latency_ms))?;
     let actuator_ms = finite_non_negative("--actuator-delay-ms", a.actuator_delay_ms)?;
     let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, ..ObserverConfig::default() };
@@ -121,9 +123,14 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     Ok(Settings { safety, observer, latency_s: latency_ms * 1e-3, duration_s })
 }
 
-/// The simulated camera's settings from the `--sim-*` flags.
+/// The built-in simulated camera's latency, ms: a USB webcam's.
+const SIM_LATENCY_MS: f64 = 40.0;
+
+/// The simulated camera's settings from the `--sim-*` flags; its latency is
+/// the one the loop assumes unless `--sim-latency-ms` says otherwise (and
+/// never less than half the exposure).
 fn sim_camera(a: &LiveArgs, latency_s: f64) -> Result<LiveCameraConfig> {
-    let latency_s = a.sim_latency_ms.map_or(latency_s, |l| l * 1e-3);
+    let latency_s = a.sim_latency_ms.map_or(latency_s.max(0.5e-3 * a.sim_exposure_ms), |l| l * 1e-3);
     let cfg = LiveCameraConfig { fps: a.sim_fps, exposure_s: a.sim_exposure_ms * 1e-3, latency_s, drop_rate: a.sim_drop_rate, freeze_after_s: a.sim_freeze_s, seed: a.seed };
     cfg.validate()?;
     Ok(cfg)
@@ -136,11 +143,19 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     let rig = match &a.rig {
         Some(p) => super::load_rig(p)?,
-        None if simulated => pendulum_datasets::vision_loop::loop_rig(),
+        None if simulated => {
+            // a webcam-like camera: 40 ms from mid-exposure to arrival
+            let mut r = pendulum_datasets::vision_loop::loop_rig();
+            r.camera.latency_ms = SIM_LATENCY_MS;
+            r
+        }
         None => bail!("--rig RIG.toml is required with a real camera"),
     };
     let rig_name = a.rig.as_ref().map_or("the built-in rig".to_string(), |p| p.display().to_string());
     let s = settings(a, rig.camera.latency_ms)?;
+    if !(a.rate > 0.0 && a.rate.is_finite()) {
+        bail!("--rate must be a positive number of Hz, got {}", a.rate);
+    }
     for out in [&a.csv, &a.mcap].into_iter().flatten() {
         crate::io::check_output_dir(out)?;
     }
@@ -199,6 +214,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let mut latencies = Vec::new();
     let mut truth_until = f64::NEG_INFINITY;
     let tick_s = 1.0 / a.rate;
+    let fuse_encoder = rig.cart_tags.is_empty();
     let mut next_tick = 0.0;
     let result: Result<StopReason> = (|| {
         loop {
@@ -241,16 +257,21 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             if row.is_none() && now < next_tick {
                 continue;
             }
-            // the cart's own sensors, stamped when read
-            if let Some(x) = cart.encoder_m()? {
-                step.on_measurement(SensorReading { t_s: now, reading: Reading::Encoder { x_m: x, step_m: NXT_ENCODER_M_PER_COUNT } }, now)?;
-                if let Some(r) = rec.as_mut() {
-                    r.write_json(&ENCODER, seconds_to_ns(now), &json!({"t": now, "x": x}))?;
+            // the cart's own sensors, stamped when read. The encoder closes
+            // the x loop only when the camera cannot see the cart; the 1° angle
+            // sensor is recorded beside the camera, not fused with it.
+            if fuse_encoder || rec.is_some() {
+                if let Some(x) = cart.encoder_m()? {
+                    if fuse_encoder {
+                        step.on_measurement(SensorReading { t_s: now, reading: Reading::Encoder { x_m: x, step_m: NXT_ENCODER_M_PER_COUNT } }, now)?;
+                    }
+                    if let Some(r) = rec.as_mut() {
+                        r.write_json(&ENCODER, seconds_to_ns(now), &json!({"t": now, "x": x}))?;
+                    }
                 }
             }
-            if let Some(angle) = cart.angle_sensor_rad()? {
-                step.on_measurement(SensorReading { t_s: now, reading: Reading::AngleSensor { theta_rad: angle, step_rad: 1f64.to_radians() } }, now)?;
-                if let Some(r) = rec.as_mut() {
+            if let Some(r) = rec.as_mut() {
+                if let Some(angle) = cart.angle_sensor_rad()? {
                     r.write_json(&ANGLE_SENSOR, seconds_to_ns(now), &json!({"t": now, "theta": angle}))?;
                 }
             }
@@ -312,7 +333,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let Some(p) = &a.csv {
         write_output(p, csv.as_bytes())?;
     }
-    if let Some(r) = rec {
+    if let Some(mut r) = rec {
+        // the stop, as the cart confirmed it
+        let t = start.elapsed().as_secs_f64();
+        r.write_json(&COMMAND, seconds_to_ns(t), &json!({"t": t, "force": 0.0, "stop": stopped.is_ok(), "reason": reason.to_string()}))?;
         r.finish()?;
     }
     latencies.sort_by(f64::total_cmp);

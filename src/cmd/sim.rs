@@ -205,7 +205,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
         report["drop_rate"] = json!(a.drop_rate);
     }
     if let Some(o) = run.observer {
-        report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old, "gated": o.gated});
+        report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old});
     }
 
     let latency_ms = run.vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
