@@ -5,12 +5,16 @@ SHELL := /bin/bash
 APT_PACKAGES := build-essential pkg-config clang libclang-dev cmake \
 	libopencv-dev libopencv-contrib-dev \
 	gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-tools \
-	fonts-dejavu-core fuzzylite
+	fonts-dejavu-core fuzzylite \
+	libsqlite3-dev python3-venv
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 PENDULUM := target/release/pendulum
+# Python writers of ROS 2 bags (rosbags, mcap-ros2-support) for tests/rosbag.rs
+PYENV := target/pyenv
+PY_REQUIREMENTS := tests/scripts/requirements.txt
 
-.PHONY: deps build run test bench clean
+.PHONY: deps build run test bench clean pyenv
 
 deps:
 	@missing=""; for p in $(APT_PACKAGES); do \
@@ -29,9 +33,16 @@ build: deps
 run: build
 	$(PENDULUM) demo --out out
 
+pyenv: $(PYENV)/.installed
+
+$(PYENV)/.installed: $(PY_REQUIREMENTS) | deps
+	python3 -m venv $(PYENV)
+	$(PYENV)/bin/pip install --quiet --disable-pip-version-check -r $(PY_REQUIREMENTS)
+	touch $@
+
 # Release: the build `make run` already made is reused, and the renderer and
 # detector tests run several times faster than in debug.
-test: deps
+test: deps pyenv
 	$(CARGO) test --workspace --release --locked
 
 bench: deps

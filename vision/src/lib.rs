@@ -27,7 +27,9 @@
 //! - Units: metres, radians, seconds.
 #![deny(missing_docs)]
 
+pub mod bag_source;
 pub mod camera;
+pub mod db3;
 pub mod detect;
 pub mod error;
 pub mod estimate;
@@ -35,6 +37,7 @@ pub mod fit;
 pub mod image_msg;
 pub mod mcap_stream;
 pub mod rig;
+pub mod rosbag;
 pub mod source;
 pub mod tags;
 pub mod tracker;

@@ -59,7 +59,7 @@ pub enum McapItem {
 /// A pull reader over an MCAP file's data section.
 pub struct McapStream {
     path: PathBuf,
-    file: File,
+    input: Box<dyn Read + Send>,
     reader: LinearReader,
     schemas: HashMap<u16, (String, String)>,
     channels: HashMap<u16, Arc<ChannelInfo>>,
@@ -79,7 +79,18 @@ impl McapStream {
     /// Opens a file.
     pub fn open(path: &Path) -> Result<Self> {
         let file = File::open(path).map_err(|source| VisionError::Io { path: path.to_path_buf(), source })?;
-        Ok(Self { path: path.to_path_buf(), file, reader: LinearReader::new(), schemas: HashMap::new(), channels: HashMap::new(), past_data_end: false })
+        Ok(Self::from_reader(path, Box::new(file)))
+    }
+
+    /// Reads MCAP bytes from `input` (a decompressing reader, say); `path`
+    /// names it in errors.
+    pub fn from_reader(path: &Path, input: Box<dyn Read + Send>) -> Self {
+        Self { path: path.to_path_buf(), input, reader: LinearReader::new(), schemas: HashMap::new(), channels: HashMap::new(), past_data_end: false }
+    }
+
+    /// The file these records come from.
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     fn err(&self, e: impl std::fmt::Display) -> VisionError {
@@ -96,7 +107,7 @@ impl McapStream {
             match event {
                 LinearReadEvent::ReadRequest(need) => {
                     let buf = self.reader.insert(need.clamp(1, READ_CHUNK));
-                    match self.file.read(buf) {
+                    match self.input.read(buf) {
                         Ok(n) => self.reader.notify_read(n),
                         Err(e) => return Some(Err(VisionError::Io { path: self.path.clone(), source: e })),
                     }

@@ -1,5 +1,6 @@
-//! Frame sources: video files (OpenCV/FFmpeg), image sequences, MCAP files
-//! (our datasets and ROS 2 bags), live cameras (V4L2 or GStreamer).
+//! Frame sources: video files (OpenCV/FFmpeg), image sequences, live
+//! cameras (V4L2 or GStreamer); recordings (MCAP files, rosbag2 folders and
+//! their `.db3` files) come through [`crate::bag_source`].
 //!
 //! Each yields grey frames with a timestamp in seconds: the container's (or
 //! the message's) when it has one, otherwise `index / fps`.
@@ -10,9 +11,10 @@ use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio;
 
+use crate::bag_source::BagSource;
 use crate::error::{Result, VisionError};
-use crate::image_msg::{self, IMAGE_SCHEMAS};
-use crate::mcap_stream::{McapItem, McapStream};
+use crate::image_msg;
+use crate::rosbag::{self, BagPlan};
 
 /// A grey frame and its time.
 pub struct Frame {
@@ -138,87 +140,26 @@ impl FrameSource for VideoSource {
     }
 }
 
-/// Images of one topic of an MCAP file (Foxglove or ROS 2 messages).
-pub struct McapSource {
-    stream: McapStream,
-    topic: Option<String>,
-    name: String,
-    index: usize,
-    total: Option<usize>,
-}
-
-impl McapSource {
-    /// Opens a file; `topic` picks the image topic (default: the first
-    /// channel with an image schema).
-    pub fn open(path: &Path, topic: Option<&str>) -> Result<Self> {
-        let stream = McapStream::open(path)?;
-        let total = Self::count_from_summary(path, topic);
-        Ok(Self { stream, topic: topic.map(str::to_string), name: path.display().to_string(), index: 0, total })
-    }
-
-    fn count_from_summary(path: &Path, topic: Option<&str>) -> Option<usize> {
-        // the summary's statistics give message counts per channel without
-        // reading the data; best effort (used only for progress bars)
-        // (files above 64 MiB are not read twice: no count, a spinner instead)
-        let len = std::fs::metadata(path).ok()?.len();
-        if len > 64 << 20 {
-            return None;
-        }
-        let bytes = std::fs::read(path).ok()?;
-        let summary = mcap::Summary::read(&bytes).ok()??;
-        let stats = summary.stats?;
-        let ch = summary.channels.values().find(|c| match topic {
-            Some(t) => c.topic == t,
-            None => c.schema.as_ref().is_some_and(|s| IMAGE_SCHEMAS.contains(&s.name.as_str())),
-        })?;
-        stats.channel_message_counts.get(&ch.id).map(|n| *n as usize)
-    }
-}
-
-impl FrameSource for McapSource {
-    fn next_frame(&mut self) -> Option<Result<Frame>> {
-        loop {
-            match self.stream.next_item()? {
-                Err(e) => return Some(Err(e)),
-                Ok(McapItem::Message { channel, log_time_ns, data }) => {
-                    let wanted = match &self.topic {
-                        Some(t) => &channel.topic == t,
-                        None => IMAGE_SCHEMAS.contains(&channel.schema_name.as_str()),
-                    };
-                    if !wanted {
-                        continue;
-                    }
-                    if self.topic.is_none() {
-                        self.topic = Some(channel.topic.clone());
-                    }
-                    let img = match image_msg::decode(&channel.schema_name, &data).and_then(|d| Ok((image_msg::to_gray(&d.mat)?, d.stamp_ns))) {
-                        Ok(v) => v,
-                        Err(e) => return Some(Err(source_err(&self.name, format!("frame {}: {e}", self.index)))),
-                    };
-                    // the message's header stamp when it has one, else log time
-                    let ns = img.1.filter(|s| *s > 0).unwrap_or(log_time_ns);
-                    let f = Frame { index: self.index, t_s: ns as f64 * 1e-9, gray: img.0 };
-                    self.index += 1;
-                    return Some(Ok(f));
-                }
-                Ok(_) => continue,
-            }
-        }
-    }
-
-    fn len_hint(&self) -> Option<usize> {
-        self.total
-    }
-}
-
-/// Opens VIDEO as `track` reads it: `.mcap` files through [`McapSource`],
-/// everything else through OpenCV.
+/// Opens VIDEO as `track` reads it: a rosbag2 folder (or its
+/// `metadata.yaml`), a storage file (`.mcap`, `.db3`, or a file that starts
+/// like one) through [`BagSource`]; image patterns and everything else
+/// through OpenCV.
 pub fn open(input: &str, fps: Option<f64>, topic: Option<&str>) -> Result<Box<dyn FrameSource>> {
-    if input.to_ascii_lowercase().ends_with(".mcap") {
-        if !Path::new(input).exists() {
+    let path = Path::new(input);
+    if !input.contains('%') {
+        if path.is_dir() {
+            return Ok(Box::new(BagSource::open(BagPlan::from_dir(path)?, topic)?));
+        }
+        if path.file_name().is_some_and(|n| n == rosbag::METADATA_FILE) {
+            let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            return Ok(Box::new(BagSource::open(BagPlan::from_dir(dir)?, topic)?));
+        }
+        if !path.exists() {
             return Err(source_err(input, "no such file"));
         }
-        return Ok(Box::new(McapSource::open(Path::new(input), topic)?));
+        if let Some(plan) = BagPlan::from_file(path)? {
+            return Ok(Box::new(BagSource::open(plan, topic)?));
+        }
     }
     Ok(Box::new(VideoSource::open_file(input, fps)?))
 }
