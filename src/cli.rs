@@ -346,7 +346,7 @@ pub enum ModelArg {
 
 #[derive(Debug, Args)]
 pub struct TrackArgs {
-    /// Video file, image-sequence pattern (frames/%05d.png) or .mcap file.
+    /// Video file, image-sequence pattern (frames/%05d.png), .mcap or .db3 file, or rosbag2 folder.
     pub video: String,
     /// Rig file.
     #[arg(long, value_name = "RIG.toml")]
@@ -366,7 +366,7 @@ pub struct TrackArgs {
     /// Exposure time, ms: container timestamps mark the exposure start, so t = stamp + exposure/2.
     #[arg(long, default_value_t = 0.0)]
     pub exposure_ms: f64,
-    /// MCAP image topic (default: the first image channel).
+    /// Image topic of an MCAP file or ROS 2 bag (default: the first image topic).
     #[arg(long)]
     pub topic: Option<String>,
     #[command(flatten)]
