@@ -88,11 +88,6 @@ impl McapStream {
         Self { path: path.to_path_buf(), input, reader: LinearReader::new(), schemas: HashMap::new(), channels: HashMap::new(), past_data_end: false }
     }
 
-    /// The file these records come from.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     fn err(&self, e: impl std::fmt::Display) -> VisionError {
         VisionError::Source { path: self.path.display().to_string(), reason: format!("not a readable MCAP file: {e}") }
     }
