@@ -3,6 +3,8 @@
 //!
 //! The drivers that move bytes (serial ports, sysfs, the real-time
 //! simulator) live in the binary; everything here is testable without I/O.
+//! The NXT's direct commands and its sensor-polling state machine are in
+//! [`nxt`].
 //!
 //! # The `serial:` line protocol (Arduino/ESP32-class boards)
 //!
@@ -23,25 +25,68 @@
 
 use crate::error::{ControlError, Result};
 
+/// What a cart's own sensor measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReadingKind {
+    /// The cart position from the motor encoder, m.
+    Encoder {
+        /// Position along +X, m (0 where the driver connected).
+        x_m: f64,
+    },
+    /// The rod angle from an angle sensor on the pivot (NXT + HiTechnic), rad.
+    AngleSensor {
+        /// θ, rad, wrapped to (−π, π], 0 upright.
+        theta_rad: f64,
+    },
+}
+
+/// One timestamped measurement from a cart's sensors, for a state observer
+/// that takes delayed measurements.
+///
+/// `t` is the driver's best estimate of when the quantity was sampled:
+/// the midpoint between the request leaving the host and its reply
+/// arriving, so the sample lies within `±t_uncertainty` of it. A reading
+/// reaches the caller later still (it waits in the driver until
+/// [`Cart::readings`] takes it). The instant is on the host's monotonic
+/// clock; the caller converts it to its own time base.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CartReading {
+    /// What was measured.
+    pub kind: ReadingKind,
+    /// When it was sampled (best estimate).
+    pub t: std::time::Instant,
+    /// Half the round trip the reading took: the sample is within ±this of `t`.
+    pub t_uncertainty: std::time::Duration,
+}
+
 /// A cart that can be commanded.
+///
+/// Drivers never make the control loop wait on their link: `command` hands
+/// the force to the driver (the newest command wins) and `readings` takes
+/// what the driver's own thread has read so far.
 pub trait Cart {
     /// Short name (`sim`, `nxt`, `ev3`, `serial`).
     fn name(&self) -> &str;
-    /// Checks that the cart answers; motors stay off.
+    /// Checks that the cart answers and starts its reading thread; motors stay off.
     fn connect(&mut self) -> Result<()>;
     /// Commands a force, N (converted to power or duty by the driver).
+    /// Returns at once; an error the driver met since the last call is returned here.
     fn command(&mut self, force_n: f64) -> Result<()>;
-    /// The cart position from its encoder, m, when it has one.
-    fn encoder_m(&mut self) -> Result<Option<f64>>;
-    /// An angle-sensor reading, rad, when the cart carries one (NXT + HiTechnic).
-    fn angle_sensor_rad(&mut self) -> Result<Option<f64>> {
-        Ok(None)
-    }
-    /// Stops and brakes the motors. Must be safe to call repeatedly.
+    /// The readings taken since the last call, oldest first. Never blocks;
+    /// an error the driver met (a sensor lost, the link gone) is returned here.
+    fn readings(&mut self) -> Result<Vec<CartReading>>;
+    /// Stops and brakes the motors and waits for the cart to confirm.
+    /// Must be safe to call repeatedly, and after an error.
     fn stop(&mut self) -> Result<()>;
-    /// Keeps the link alive between commands (serial heartbeat).
+    /// Kept for loops written before the drivers had their own threads:
+    /// drivers now keep their links alive themselves, so this does nothing.
     fn heartbeat(&mut self) -> Result<()> {
         Ok(())
+    }
+    /// One line on what the link did (commands sent, their cost, reading
+    /// rates, retries), for the end of a run.
+    fn link_summary(&self) -> Option<String> {
+        None
     }
 }
 
@@ -76,98 +121,7 @@ pub fn serial_parse(line: &str) -> Result<String> {
     Ok(body.to_string())
 }
 
-/// LEGO NXT direct commands (Bluetooth Developer Kit framing: a 2-byte
-/// little-endian length, then the telegram).
-pub mod nxt {
-    /// Direct command, reply required.
-    pub const DIRECT_REPLY: u8 = 0x00;
-    /// Reply telegram type.
-    pub const REPLY: u8 = 0x02;
-    /// SETOUTPUTSTATE.
-    pub const SET_OUTPUT_STATE: u8 = 0x04;
-    /// SETINPUTMODE.
-    pub const SET_INPUT_MODE: u8 = 0x05;
-    /// GETOUTPUTSTATE.
-    pub const GET_OUTPUT_STATE: u8 = 0x06;
-    /// LSGETSTATUS.
-    pub const LS_GET_STATUS: u8 = 0x0E;
-    /// LSWRITE.
-    pub const LS_WRITE: u8 = 0x0F;
-    /// LSREAD.
-    pub const LS_READ: u8 = 0x10;
-    /// Motor mode bits: MOTORON | BRAKE | REGULATED.
-    pub const MODE_ON_BRAKE_REGULATED: u8 = 0x07;
-    /// Motor mode bits: BRAKE only (stop).
-    pub const MODE_BRAKE: u8 = 0x02;
-    /// Run state RUNNING.
-    pub const RUN_STATE_RUNNING: u8 = 0x20;
-    /// Sensor type LOWSPEED_9V (I²C with 9 V supply).
-    pub const LOWSPEED_9V: u8 = 0x0B;
-    /// HiTechnic angle sensor's I²C address.
-    pub const HITECHNIC_ADDRESS: u8 = 0x02;
-    /// Register of the angle / 2 (then the low bit).
-    pub const HITECHNIC_ANGLE_REGISTER: u8 = 0x42;
-
-    /// Prefixes a telegram with its 2-byte little-endian length.
-    pub fn frame(telegram: &[u8]) -> Vec<u8> {
-        let mut v = (telegram.len() as u16).to_le_bytes().to_vec();
-        v.extend_from_slice(telegram);
-        v
-    }
-
-    /// SETOUTPUTSTATE for a port (0–2, 0xFF = all) at `power` % (−100..100).
-    pub fn set_output_state(port: u8, power: i8, running: bool) -> Vec<u8> {
-        let (mode, run) = if running { (MODE_ON_BRAKE_REGULATED, RUN_STATE_RUNNING) } else { (MODE_BRAKE, 0x00) };
-        // regulation 0 (idle), turn ratio 0, tacho limit 0 (run forever)
-        frame(&[DIRECT_REPLY, SET_OUTPUT_STATE, port, power as u8, mode, 0x00, 0x00, run, 0, 0, 0, 0])
-    }
-
-    /// GETOUTPUTSTATE for a port.
-    pub fn get_output_state(port: u8) -> Vec<u8> {
-        frame(&[DIRECT_REPLY, GET_OUTPUT_STATE, port])
-    }
-
-    /// SETINPUTMODE: an I²C sensor on `port` (0–3), raw mode.
-    pub fn set_input_lowspeed(port: u8) -> Vec<u8> {
-        frame(&[DIRECT_REPLY, SET_INPUT_MODE, port, LOWSPEED_9V, 0x00])
-    }
-
-    /// LSWRITE: ask the HiTechnic angle sensor for its 2 angle bytes.
-    pub fn ls_write_angle(port: u8) -> Vec<u8> {
-        frame(&[DIRECT_REPLY, LS_WRITE, port, 2, 2, HITECHNIC_ADDRESS, HITECHNIC_ANGLE_REGISTER])
-    }
-
-    /// LSREAD.
-    pub fn ls_read(port: u8) -> Vec<u8> {
-        frame(&[DIRECT_REPLY, LS_READ, port])
-    }
-
-    /// Checks a reply telegram (without the length prefix) to `opcode` and
-    /// returns its payload after the status byte.
-    pub fn check_reply(telegram: &[u8], opcode: u8) -> Result<&[u8], String> {
-        match telegram {
-            [REPLY, op, 0, rest @ ..] if *op == opcode => Ok(rest),
-            [REPLY, op, status, ..] if *op == opcode => Err(format!("NXT error status 0x{status:02X} for opcode 0x{opcode:02X}")),
-            _ => Err(format!("unexpected NXT reply {telegram:02X?} to opcode 0x{opcode:02X}")),
-        }
-    }
-
-    /// Rotation count (degrees) from a GETOUTPUTSTATE reply payload.
-    pub fn rotation_count(payload: &[u8]) -> Result<i32, String> {
-        // port, power, mode, regulation, turn, run state, tacho limit (4),
-        // tacho count (4), block tacho count (4), rotation count (4)
-        let b = payload.get(18..22).ok_or("GETOUTPUTSTATE reply too short")?;
-        Ok(i32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-    }
-
-    /// Angle in degrees (0–359) from an LSREAD reply payload.
-    pub fn hitechnic_angle_deg(payload: &[u8]) -> Result<u16, String> {
-        match payload {
-            [n, a, b, ..] if *n >= 2 => Ok(2 * *a as u16 + (*b & 1) as u16),
-            _ => Err("LSREAD reply has fewer than 2 bytes".into()),
-        }
-    }
-}
+pub mod nxt;
 
 /// Why the motors were stopped.
 #[derive(Debug, Clone, PartialEq)]
@@ -289,19 +243,6 @@ mod tests {
         assert_eq!(serial_parse(f.trim_end()).unwrap(), "F 1500");
         assert!(serial_parse("$F 1500*00").unwrap_err().to_string().contains("CRC mismatch"));
         assert!(serial_parse("F 1500").is_err());
-    }
-
-    #[test]
-    fn nxt_telegrams() {
-        let t = nxt::set_output_state(0, -40, true);
-        assert_eq!(&t[..2], &[12, 0], "length prefix");
-        assert_eq!(t[2..6], [0x00, 0x04, 0x00, (-40i8) as u8]);
-        let reply = [0x02, 0x06, 0x00, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x68, 0x01, 0, 0];
-        let payload = nxt::check_reply(&reply, nxt::GET_OUTPUT_STATE).unwrap();
-        assert_eq!(nxt::rotation_count(payload).unwrap(), 360);
-        assert!(nxt::check_reply(&[0x02, 0x06, 0x20], nxt::GET_OUTPUT_STATE).is_err());
-        let ls = [0x02, 0x10, 0x00, 2, 45, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
-        assert_eq!(nxt::hitechnic_angle_deg(nxt::check_reply(&ls, nxt::LS_READ).unwrap()).unwrap(), 91);
     }
 
     #[test]
