@@ -9,7 +9,8 @@ use anyhow::{bail, Context, Result};
 use opencv::prelude::*;
 use pendulum_control::cart::{SafetyConfig, StopReason, Supervisor};
 use pendulum_control::controller::{Measurement, PositionLoop};
-use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ESTIMATE};
+use pendulum_control::cart::{CartReading, ReadingKind};
+use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ENCODER, ESTIMATE};
 use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 use serde_json::json;
@@ -163,10 +164,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 let ns = seconds_to_ns(t);
                 r.write_json(&ESTIMATE, ns, &json!({"t": t, "theta": json_f64(th), "omega": json_f64(w), "x": json_f64(x), "valid": valid, "latency_ms": latency_ms}))?;
                 r.write_json(&COMMAND, seconds_to_ns(now), &command)?;
-                if let Some(angle) = cart.angle_sensor_rad()? {
-                    r.write_json(&ANGLE_SENSOR, seconds_to_ns(now), &json!({"t": now, "theta": angle}))?;
-                }
             }
+            record_cart_readings(cart.readings()?, start, rec.as_mut())?;
             tracing::debug!("frame {} θ={:.3}° F={force:.2} N latency {latency_ms:.2} ms", frame.index, th.to_degrees());
         }
     })();
@@ -190,6 +189,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         "live: {frames} frames, {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms; motors stopped: {reason}",
         slot.stale.load(Ordering::Relaxed)
     );
+    if let Some(s) = cart.link_summary() {
+        eprintln!("{s}");
+    }
     stopped.with_context(|| "the cart did not confirm the stop")?;
     match reason {
         StopReason::Done | StopReason::Signal => Ok(()),
@@ -202,4 +204,18 @@ fn wait_frame(slot: &Slot, timeout: Duration) -> Option<(Frame, Instant)> {
     let g = slot.frame.lock().unwrap_or_else(|p| p.into_inner());
     let (mut g, _) = slot.ready.wait_timeout_while(g, timeout, |f| f.is_none() && !slot.ended.load(Ordering::Relaxed)).unwrap_or_else(|p| p.into_inner());
     g.take()
+}
+
+/// The cart's own readings, on the run's clock (seconds from the first
+/// frame), to `/cart/encoder` {t, x} and `/pendulum/angle_sensor` {t, theta}.
+fn record_cart_readings(readings: Vec<CartReading>, start: Instant, rec: Option<&mut Recorder>) -> Result<()> {
+    let Some(rec) = rec else { return Ok(()) };
+    for r in readings {
+        let t = r.t.checked_duration_since(start).map_or(0.0, |d| d.as_secs_f64());
+        match r.kind {
+            ReadingKind::Encoder { x_m } => rec.write_json(&ENCODER, seconds_to_ns(t), &json!({"t": t, "x": x_m}))?,
+            ReadingKind::AngleSensor { theta_rad } => rec.write_json(&ANGLE_SENSOR, seconds_to_ns(t), &json!({"t": t, "theta": theta_rad}))?,
+        }
+    }
+    Ok(())
 }

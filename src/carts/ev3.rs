@@ -1,0 +1,257 @@
+//! ev3dev tacho motors through sysfs (`/sys/class/tacho-motor/motorN`),
+//! chosen by port address and driver name as ev3dev2 does.
+//!
+//! Spec: `ev3:[DIR][?ports=outA,outB][&driver=lego-ev3-l-motor][&stop=brake|coast]`.
+//! The first port's motor is the encoder. sysfs is local to the brick, so
+//! the calls write and read attributes directly: a `duty_cycle_sp` write
+//! per motor per command, a `position` read per `readings()` call.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use pendulum_control::cart::{Cart, CartReading, ReadingKind};
+
+use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode};
+
+/// The driver name of the EV3 large motor.
+pub const LARGE_MOTOR: &str = "lego-ev3-l-motor";
+/// Wheel radius the encoder's turns are converted with, m (as the NXT's).
+const WHEEL_RADIUS_M: f64 = 0.028;
+
+/// Which motors, and how they stop.
+#[derive(Debug, Clone)]
+pub struct Ev3Options {
+    /// The tacho-motor class directory.
+    pub root: PathBuf,
+    /// Output ports, as in `address` (`outA`, or `ev3-ports:outA`).
+    pub ports: Vec<String>,
+    /// The `driver_name` every chosen motor must have.
+    pub driver: String,
+    /// What `stop` sets `stop_action` to.
+    pub stop: StopMode,
+}
+
+impl Ev3Options {
+    pub(super) fn from_spec(spec: &mut Spec) -> Result<Self> {
+        let root = PathBuf::from(if spec.path.is_empty() { "/sys/class/tacho-motor" } else { spec.path.as_str() });
+        let ports: Vec<String> = spec.take("ports").unwrap_or_else(|| "outA,outB".into()).split(',').map(|p| p.trim().to_string()).collect();
+        if ports.iter().any(|p| p.is_empty()) {
+            bail!("--cart ev3: ports= needs a comma-separated list such as outA,outB");
+        }
+        let driver = spec.take("driver").unwrap_or_else(|| LARGE_MOTOR.into());
+        let stop = stop_mode(spec)?;
+        spec.finish("ports, driver, stop")?;
+        Ok(Self { root, ports, driver, stop })
+    }
+}
+
+/// The chosen tacho motors.
+pub struct Ev3Cart {
+    motors: Vec<(String, PathBuf)>,
+    stop: StopMode,
+    counts_per_rot: f64,
+    origin: f64,
+    running: bool,
+    v_m_s: f64,
+    last_x: Option<(Instant, f64)>,
+    write_ms: Vec<f64>,
+    reads: usize,
+}
+
+fn read_attr(dir: &Path, attr: &str) -> std::io::Result<String> {
+    std::fs::read_to_string(dir.join(attr)).map(|s| s.trim().to_string())
+}
+
+fn port_matches(address: &str, port: &str) -> bool {
+    address == port || address.rsplit_once(':').is_some_and(|(_, p)| p == port)
+}
+
+impl Ev3Cart {
+    /// Finds the motor on each port under `opts.root` and checks its driver;
+    /// nothing is written.
+    pub fn open(opts: &Ev3Options) -> Result<Self> {
+        let root = &opts.root;
+        let mut found = Vec::new();
+        for e in std::fs::read_dir(root).with_context(|| format!("cannot read {} (is this an ev3dev brick?)", root.display()))? {
+            let dir = e.with_context(|| format!("cannot list {}", root.display()))?.path();
+            if !dir.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("motor")) {
+                continue;
+            }
+            let address = read_attr(&dir, "address").with_context(|| format!("{}: no address", dir.display()))?;
+            let driver = read_attr(&dir, "driver_name").with_context(|| format!("{}: no driver_name", dir.display()))?;
+            found.push((address, driver, dir));
+        }
+        found.sort();
+        let listing = if found.is_empty() { "none".to_string() } else { found.iter().map(|(a, d, _)| format!("{a} {d}")).collect::<Vec<_>>().join(", ") };
+        let mut motors: Vec<(String, PathBuf)> = Vec::new();
+        for port in &opts.ports {
+            if motors.iter().any(|(p, _)| p == port) {
+                bail!("ev3 {}: port {port} given twice", root.display());
+            }
+            let Some((_, driver, dir)) = found.iter().find(|(a, _, _)| port_matches(a, port)) else {
+                bail!("ev3 {}: no motor on {port} (found: {listing})", root.display());
+            };
+            if *driver != opts.driver {
+                bail!("ev3 {}: the motor on {port} is a {driver}, expected {}", root.display(), opts.driver);
+            }
+            motors.push((port.clone(), dir.clone()));
+        }
+        if motors.is_empty() {
+            bail!("ev3 {}: no port given", root.display());
+        }
+        Ok(Self { motors, stop: opts.stop, counts_per_rot: 360.0, origin: 0.0, running: false, v_m_s: 0.0, last_x: None, write_ms: Vec::new(), reads: 0 })
+    }
+
+    fn write(&self, motor: &Path, attr: &str, value: &str) -> pendulum_control::Result<()> {
+        std::fs::write(motor.join(attr), value).map_err(|e| cart_err(format!("{}: {e}", motor.join(attr).display())))
+    }
+
+    fn read(&self, motor: &Path, attr: &str) -> pendulum_control::Result<String> {
+        read_attr(motor, attr).map_err(|e| cart_err(format!("{}: {e}", motor.join(attr).display())))
+    }
+
+    fn position_counts(&self) -> pendulum_control::Result<f64> {
+        let pos = self.read(&self.motors[0].1, "position")?;
+        pos.parse().map_err(|_| cart_err(format!("{}: bad position `{pos}`", self.motors[0].1.display())))
+    }
+}
+
+impl Cart for Ev3Cart {
+    fn name(&self) -> &str {
+        "ev3"
+    }
+    fn connect(&mut self) -> pendulum_control::Result<()> {
+        let mut cprs = Vec::new();
+        for (_, m) in &self.motors {
+            let cpr = self.read(m, "count_per_rot")?;
+            let cpr: f64 = cpr.parse().map_err(|_| cart_err(format!("{}: bad count_per_rot `{cpr}`", m.display())))?;
+            if !(cpr > 0.0) {
+                return Err(cart_err(format!("{}: count_per_rot must be positive", m.display())));
+            }
+            cprs.push(cpr);
+        }
+        // the first port's motor is the encoder
+        self.counts_per_rot = cprs[0];
+        self.origin = self.position_counts()?;
+        Ok(())
+    }
+    fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
+        let t0 = Instant::now();
+        let duty = force_to_percent(force_n, self.v_m_s).round() as i32;
+        for (_, m) in &self.motors {
+            self.write(m, "duty_cycle_sp", &duty.to_string())?;
+            if !self.running {
+                self.write(m, "command", "run-direct")?;
+            }
+        }
+        self.running = true;
+        self.write_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        Ok(())
+    }
+    /// Reads `position` now: one encoder reading.
+    fn readings(&mut self) -> pendulum_control::Result<Vec<CartReading>> {
+        let t0 = Instant::now();
+        let counts = self.position_counts()?;
+        let half = t0.elapsed() / 2;
+        let t = t0 + half;
+        let x_m = (counts - self.origin) / self.counts_per_rot * 2.0 * std::f64::consts::PI * WHEEL_RADIUS_M;
+        if let Some((t_last, x_last)) = self.last_x {
+            let dt = (t - t_last).as_secs_f64();
+            if dt > 0.0 {
+                self.v_m_s = (x_m - x_last) / dt;
+            }
+        }
+        self.last_x = Some((t, x_m));
+        self.reads += 1;
+        Ok(vec![CartReading { kind: ReadingKind::Encoder { x_m }, t, t_uncertainty: half }])
+    }
+    fn stop(&mut self) -> pendulum_control::Result<()> {
+        let action = match self.stop {
+            StopMode::Brake => "brake",
+            StopMode::Coast => "coast",
+        };
+        let mut first_err = None;
+        // every motor is stopped even if one write fails
+        for (_, m) in &self.motors {
+            if let Err(e) = self.write(m, "stop_action", action).and_then(|_| self.write(m, "command", "stop")) {
+                first_err.get_or_insert(e);
+            }
+        }
+        self.running = false;
+        first_err.map_or(Ok(()), Err)
+    }
+    fn link_summary(&self) -> Option<String> {
+        let mut w = self.write_ms.clone();
+        w.sort_by(f64::total_cmp);
+        let p50 = w.get(w.len() / 2).copied().unwrap_or(f64::NAN);
+        let ports: Vec<&str> = self.motors.iter().map(|(p, _)| p.as_str()).collect();
+        Some(format!("ev3: {} commands to {} (duty_cycle_sp per motor), p50 {p50:.3} ms each; {} position reads", w.len(), ports.join(","), self.reads))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fake tacho-motor class directory: (name, address, driver) per motor.
+    fn tree(motors: &[(&str, &str, &str)]) -> tempfile::TempDir {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, address, driver) in motors {
+            let d = dir.path().join(name);
+            std::fs::create_dir(&d).unwrap();
+            for (f, v) in [("address", format!("{address}\n")), ("driver_name", format!("{driver}\n")), ("count_per_rot", "360\n".into()), ("position", "720\n".into()), ("duty_cycle_sp", "0".into()), ("stop_action", "coast".into())] {
+                std::fs::write(d.join(f), v).unwrap();
+            }
+        }
+        dir
+    }
+
+    fn opts(root: &Path, query: &str) -> Result<Ev3Options> {
+        let mut s = Spec::parse("ev3", &format!("{}{query}", root.display()))?;
+        Ev3Options::from_spec(&mut s)
+    }
+
+    #[test]
+    fn motors_are_chosen_by_port_and_driver() {
+        // sysfs lists motor0 on outC (a medium motor): it must not be driven
+        let dir = tree(&[("motor0", "ev3-ports:outC", "lego-ev3-m-motor"), ("motor1", "ev3-ports:outB", LARGE_MOTOR), ("motor2", "outA", LARGE_MOTOR)]);
+        let mut cart = Ev3Cart::open(&opts(dir.path(), "").unwrap()).unwrap();
+        assert_eq!(cart.motors.iter().map(|(p, d)| (p.as_str(), d.file_name().unwrap().to_str().unwrap())).collect::<Vec<_>>(), [("outA", "motor2"), ("outB", "motor1")]);
+        cart.connect().unwrap();
+        cart.command(-3.0).unwrap();
+        let a = dir.path().join("motor2");
+        assert_eq!(std::fs::read_to_string(a.join("command")).unwrap(), "run-direct");
+        let duty: i32 = std::fs::read_to_string(a.join("duty_cycle_sp")).unwrap().parse().unwrap();
+        assert_eq!(duty, force_to_percent(-3.0, 0.0).round() as i32);
+        assert!(!dir.path().join("motor0/command").exists(), "the medium motor on outC was left alone");
+        std::fs::write(a.join("position"), "1080\n").unwrap();
+        let r = cart.readings().unwrap();
+        let ReadingKind::Encoder { x_m } = r[0].kind else { panic!() };
+        assert!((x_m - 2.0 * std::f64::consts::PI * WHEEL_RADIUS_M).abs() < 1e-12, "one turn since connect: {x_m}");
+        cart.stop().unwrap();
+        for m in ["motor1", "motor2"] {
+            assert_eq!(std::fs::read_to_string(dir.path().join(m).join("command")).unwrap(), "stop");
+            assert_eq!(std::fs::read_to_string(dir.path().join(m).join("stop_action")).unwrap(), "brake");
+        }
+        // other ports, by option; coast only when asked
+        let mut c = Ev3Cart::open(&opts(dir.path(), "?ports=outC&driver=lego-ev3-m-motor&stop=coast").unwrap()).unwrap();
+        c.stop().unwrap();
+        assert_eq!(std::fs::read_to_string(dir.path().join("motor0/stop_action")).unwrap(), "coast");
+    }
+
+    #[test]
+    fn a_missing_or_wrong_motor_is_an_error_before_anything_moves() {
+        let dir = tree(&[("motor0", "ev3-ports:outA", LARGE_MOTOR), ("motor1", "ev3-ports:outC", "lego-ev3-m-motor")]);
+        let e = Ev3Cart::open(&opts(dir.path(), "").unwrap()).err().unwrap().to_string();
+        assert!(e.contains("no motor on outB") && e.contains("ev3-ports:outC lego-ev3-m-motor"), "{e}");
+        let e = Ev3Cart::open(&opts(dir.path(), "?ports=outA,outC").unwrap()).err().unwrap().to_string();
+        assert!(e.contains("the motor on outC is a lego-ev3-m-motor, expected lego-ev3-l-motor"), "{e}");
+        assert!(Ev3Cart::open(&opts(dir.path(), "?ports=outA,outA").unwrap()).is_err());
+        assert!(Ev3Cart::open(&opts(&dir.path().join("none"), "").unwrap()).is_err());
+        assert!(opts(dir.path(), "?ports=outA,").is_err());
+        for m in ["motor0", "motor1"] {
+            assert!(!dir.path().join(m).join("command").exists(), "nothing was written");
+        }
+    }
+}

@@ -1,0 +1,137 @@
+//! Cart drivers behind `pendulum_control::cart::Cart`: `sim`, `nxt:PATH`,
+//! `ev3:[SYSFS_DIR]`, `serial:PATH`, each optionally followed by
+//! `?key=value&…` options. The wire formats are in the control crate; this
+//! module moves the bytes. The NXT and serial drivers read on their own
+//! thread and never make the control loop wait on the link.
+
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use pendulum_control::cart::Cart;
+use pendulum_control::plant::MotorModel;
+use pendulum_control::ControlError;
+
+mod ev3;
+mod link;
+mod nxt;
+mod serial;
+mod sim;
+
+pub use ev3::Ev3Cart;
+pub use nxt::NxtCart;
+pub use serial::SerialCart;
+pub use sim::SimCart;
+
+/// NXT battery voltage the power percentage refers to, V.
+const BATTERY_V: f64 = 9.0;
+/// Serial link timeout for a reply.
+const REPLY_TIMEOUT: Duration = Duration::from_millis(300);
+
+fn cart_err(e: impl std::fmt::Display) -> ControlError {
+    ControlError::Cart(e.to_string())
+}
+
+/// Motor power (−100..100 %) for a force at a cart velocity, through the
+/// NXT motor model (two motors, 28 mm wheels) and a 9 V battery.
+pub fn force_to_percent(force_n: f64, v_m_s: f64) -> f64 {
+    (MotorModel::nxt_pair().voltage_v(force_n, v_m_s) / BATTERY_V * 100.0).clamp(-100.0, 100.0)
+}
+
+/// `PATH?key=value&key=value`: the path and its options, each taken once.
+struct Spec {
+    kind: String,
+    path: String,
+    opts: Vec<(String, String)>,
+}
+
+impl Spec {
+    fn parse(kind: &str, arg: &str) -> Result<Self> {
+        let (path, query) = arg.split_once('?').unwrap_or((arg, ""));
+        let mut opts = Vec::new();
+        for kv in query.split('&').filter(|s| !s.is_empty()) {
+            let (k, v) = kv.split_once('=').with_context(|| format!("--cart {kind}: option `{kv}` is not key=value"))?;
+            opts.push((k.to_string(), v.to_string()));
+        }
+        Ok(Self { kind: kind.to_string(), path: path.to_string(), opts })
+    }
+
+    /// Removes and returns an option.
+    fn take(&mut self, key: &str) -> Option<String> {
+        let i = self.opts.iter().position(|(k, _)| k == key)?;
+        Some(self.opts.remove(i).1)
+    }
+
+    /// Fails on options nobody took.
+    fn finish(&self, known: &str) -> Result<()> {
+        if let Some((k, _)) = self.opts.first() {
+            bail!("--cart {}: unknown option `{k}` (known: {known})", self.kind);
+        }
+        Ok(())
+    }
+}
+
+/// What a stop leaves the motors doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopMode {
+    /// Actively held (the default; every safety stop relies on it).
+    Brake,
+    /// Left floating: the cart rolls on. Only when asked for.
+    Coast,
+}
+
+fn stop_mode(spec: &mut Spec) -> Result<StopMode> {
+    match spec.take("stop").as_deref() {
+        None | Some("brake") => Ok(StopMode::Brake),
+        Some("coast") => Ok(StopMode::Coast),
+        Some(o) => bail!("--cart {}: stop={o}: expected brake or coast", spec.kind),
+    }
+}
+
+/// Opens a cart from its spec.
+pub fn open(spec: &str) -> Result<Box<dyn Cart>> {
+    let (kind, arg) = spec.split_once(':').unwrap_or((spec, ""));
+    let mut s = Spec::parse(kind, arg)?;
+    Ok(match kind {
+        "sim" => Box::new(SimCart::new()),
+        "serial" if !s.path.is_empty() => {
+            s.finish("none")?;
+            Box::new(SerialCart::open(&s.path)?)
+        }
+        "nxt" if !s.path.is_empty() => {
+            let opts = nxt::NxtOptions::from_spec(&mut s)?;
+            Box::new(NxtCart::open(&s.path, opts)?)
+        }
+        "ev3" => Box::new(Ev3Cart::open(&ev3::Ev3Options::from_spec(&mut s)?)?),
+        _ => bail!("unknown --cart `{spec}` (expected sim, nxt:/dev/rfcomm0[?…], ev3:[SYSFS_DIR][?…] or serial:/dev/ttyUSB0)"),
+    })
+}
+
+fn open_port(path: &str) -> Result<Box<dyn serialport::SerialPort>> {
+    serialport::new(path, 115_200).timeout(REPLY_TIMEOUT).open().with_context(|| format!("cannot open the cart's port {path}"))
+}
+
+/// A pseudo-terminal pair for the driver tests: (master, slave path, slave).
+#[cfg(test)]
+fn pty() -> (std::fs::File, String, std::fs::File) {
+    use std::os::fd::FromRawFd;
+    let (mut master, mut slave) = (0, 0);
+    let rc = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
+    assert_eq!(rc, 0);
+    let name = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(slave)) }.to_string_lossy().to_string();
+    unsafe { (std::fs::File::from_raw_fd(master), name, std::fs::File::from_raw_fd(slave)) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn specs_and_their_options() {
+        assert!(open("bogus").is_err());
+        let e = open("nxt:/dev/null?motors=AB&frobnicate=1").err().unwrap().to_string();
+        assert!(e.contains("unknown option `frobnicate`"), "{e}");
+        let e = open("nxt:/dev/null?stop=float").err().unwrap().to_string();
+        assert!(e.contains("brake or coast"), "{e}");
+        assert!(open("ev3:/x?ports").err().unwrap().to_string().contains("key=value"));
+    }
+}

@@ -1,0 +1,333 @@
+//! LEGO NXT over Bluetooth (rfcomm) or a USB-serial link: motors on two
+//! output ports, the encoder on the first, the HiTechnic angle sensor on an
+//! input port.
+//!
+//! Spec: `nxt:PATH[?motors=AB][&angle=1|none][&stop=brake|coast][&poll_ms=10]`.
+//!
+//! Two threads, so the control loop never waits on the link:
+//! - the motor thread writes the newest command as one SETOUTPUTSTATE per
+//!   motor with no reply requested (0x80): a write, nothing to wait for;
+//! - the sensor thread polls ([`SensorPoll`]): one burst of telegrams, one
+//!   round trip, one encoder and one angle reading, every `poll_ms` or as
+//!   fast as the link turns around, whichever is slower.
+//!
+//! A stop brakes at once (0x80, even while the sensor thread waits on a
+//! reply), then, once the threads are done, brakes again asking for replies:
+//! the last telegrams of every run are the confirmed brake.
+
+use std::io::{Read, Write};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use pendulum_control::cart::nxt::{self, OutputState, PollConfig, SensorPoll};
+use pendulum_control::cart::{Cart, CartReading, ReadingKind};
+use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
+
+use super::link::Link;
+use super::{cart_err, force_to_percent, open_port, stop_mode, Spec, StopMode};
+
+type Port = Box<dyn serialport::SerialPort>;
+
+/// Longest wait for the sensor port to settle after SETINPUTMODE (the
+/// firmware takes about 20 ms).
+const SETTLE_TIMEOUT: Duration = Duration::from_secs(1);
+/// Default poll period: 100 Hz at most, the rate the angle-sensor model samples at.
+const DEFAULT_POLL: Duration = Duration::from_millis(10);
+
+/// Ports and behaviour.
+#[derive(Debug, Clone)]
+pub struct NxtOptions {
+    /// Output ports driven (0 = A, 1 = B, 2 = C); the first one's rotation count is the encoder.
+    pub motors: Vec<u8>,
+    /// Input port of the HiTechnic angle sensor (0 = port 1), or none.
+    pub sensor: Option<u8>,
+    /// What a stop sends.
+    pub stop: StopMode,
+    /// Shortest time between two sensor polls.
+    pub poll_period: Duration,
+}
+
+impl NxtOptions {
+    pub(super) fn from_spec(spec: &mut Spec) -> Result<Self> {
+        let letters = spec.take("motors").unwrap_or_else(|| "AB".into());
+        let mut motors = Vec::new();
+        for c in letters.chars() {
+            let p = match c.to_ascii_uppercase() {
+                'A' => 0,
+                'B' => 1,
+                'C' => 2,
+                _ => bail!("--cart nxt: motors={letters}: ports are A, B and C"),
+            };
+            if motors.contains(&p) {
+                bail!("--cart nxt: motors={letters}: port {c} given twice");
+            }
+            motors.push(p);
+        }
+        if motors.is_empty() {
+            bail!("--cart nxt: motors= is empty");
+        }
+        let sensor = match spec.take("angle").as_deref() {
+            None => Some(0),
+            Some("none") => None,
+            Some(n @ ("1" | "2" | "3" | "4")) => Some(n.as_bytes()[0] - b'1'),
+            Some(o) => bail!("--cart nxt: angle={o}: expected 1, 2, 3, 4 or none"),
+        };
+        let poll_period = match spec.take("poll_ms") {
+            None => DEFAULT_POLL,
+            Some(ms) => match ms.parse::<u64>() {
+                Ok(ms @ 1..=1000) => Duration::from_millis(ms),
+                _ => bail!("--cart nxt: poll_ms={ms}: expected 1 to 1000"),
+            },
+        };
+        let stop = stop_mode(spec)?;
+        spec.finish("motors, angle, stop, poll_ms")?;
+        Ok(Self { motors, sensor, stop, poll_period })
+    }
+
+    fn stop_state(&self) -> OutputState {
+        match self.stop {
+            StopMode::Brake => OutputState::brake(),
+            StopMode::Coast => OutputState::coast(),
+        }
+    }
+
+    /// The stop telegram for every motor.
+    fn stop_bytes(&self, reply: bool) -> Vec<u8> {
+        self.motors.iter().flat_map(|&m| nxt::set_output_state(m, &self.stop_state(), reply)).collect()
+    }
+}
+
+fn port_letter(p: u8) -> char {
+    (b'A' + p) as char
+}
+
+/// Reads one telegram (2-byte length, then the body).
+fn read_telegram(port: &mut Port) -> std::io::Result<Vec<u8>> {
+    let mut len = [0u8; 2];
+    port.read_exact(&mut len)?;
+    let mut body = vec![0u8; u16::from_le_bytes(len) as usize];
+    port.read_exact(&mut body)?;
+    Ok(body)
+}
+
+fn lock(p: &Mutex<Port>) -> MutexGuard<'_, Port> {
+    p.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The NXT driver.
+pub struct NxtCart {
+    path: String,
+    opts: NxtOptions,
+    writer: Arc<Mutex<Port>>,
+    reader: Arc<Mutex<Port>>,
+    link: Arc<Link>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl NxtCart {
+    /// Opens the link; nothing is sent until `connect`.
+    pub fn open(path: &str, opts: NxtOptions) -> Result<Self> {
+        let reader = open_port(path)?;
+        let writer = reader.try_clone().with_context(|| format!("{path}: cannot share the port"))?;
+        Ok(Self { path: path.to_string(), opts, writer: Arc::new(Mutex::new(writer)), reader: Arc::new(Mutex::new(reader)), link: Arc::new(Link::default()), threads: Vec::new() })
+    }
+
+    fn err(&self, e: impl std::fmt::Display) -> pendulum_control::ControlError {
+        cart_err(format!("nxt {}: {e}", self.path))
+    }
+
+    /// Sends a telegram and waits for its reply (connect and stop only, when
+    /// no sensor thread reads); replies to other opcodes, left over from a
+    /// poll cut short, are skipped.
+    fn transact(&self, telegram: &[u8], opcode: u8) -> pendulum_control::Result<Vec<u8>> {
+        lock(&self.writer).write_all(telegram).map_err(|e| self.err(format!("write failed: {e}")))?;
+        let mut reader = lock(&self.reader);
+        for _ in 0..16 {
+            let body = read_telegram(&mut reader).map_err(|e| self.err(format!("no reply to opcode 0x{opcode:02X} ({}): {e}", nxt::opcode_name(opcode))))?;
+            if body.get(1) == Some(&opcode) {
+                return nxt::check_reply(&body, opcode).map(|p| p.to_vec()).map_err(|e| self.err(e));
+            }
+        }
+        Err(self.err(format!("no reply to opcode 0x{opcode:02X} among 16 telegrams")))
+    }
+}
+
+/// Writes the newest command, as 0x80 telegrams, until stopped or failed.
+fn motor_thread(writer: Arc<Mutex<Port>>, link: Arc<Link>, motors: Vec<u8>, path: String) {
+    loop {
+        {
+            let mut g = link.lock();
+            while g.command.is_none() && !g.stopping && g.fault.is_none() {
+                g = link.wake.wait(g).unwrap_or_else(|p| p.into_inner());
+            }
+        }
+        // the port first, then the state: a stop or a fault, which take them
+        // in the same order, can never be overtaken by a command
+        let mut port = lock(&writer);
+        let (force_n, handed, v) = {
+            let mut g = link.lock();
+            if g.stopping || g.fault.is_some() {
+                return;
+            }
+            match g.take_command() {
+                Some((f, h)) => (f, h, g.v_m_s),
+                None => continue,
+            }
+        };
+        let power = force_to_percent(force_n, v).round() as i8;
+        let bytes: Vec<u8> = motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
+        if let Err(e) = port.write_all(&bytes).and_then(|_| port.flush()) {
+            drop(port);
+            link.fail(format!("nxt {path}: write failed: {e}"));
+            return;
+        }
+        link.lock().written(handed);
+    }
+}
+
+/// What the sensor thread needs.
+struct Poller {
+    path: String,
+    opts: NxtOptions,
+    writer: Arc<Mutex<Port>>,
+    reader: Arc<Mutex<Port>>,
+    link: Arc<Link>,
+    origin_deg: i32,
+}
+
+impl Poller {
+    /// Brakes at once (no reply) and records the fault.
+    fn fail(&self, msg: String) {
+        let mut port = lock(&self.writer);
+        self.link.fail(format!("nxt {}: {msg}; motors braked", self.path));
+        let _ = port.write_all(&self.opts.stop_bytes(false));
+        let _ = port.flush();
+    }
+
+    fn run(self) {
+        let mut poll = SensorPoll::<(Instant, Duration)>::new(PollConfig { sensor_port: self.opts.sensor, encoder_port: self.opts.motors[0], ..PollConfig::default() });
+        loop {
+            if self.link.stopping() || self.link.fault().is_some() {
+                return;
+            }
+            let burst = poll.burst();
+            let sent = Instant::now();
+            if let Err(e) = lock(&self.writer).write_all(&burst.bytes) {
+                return self.fail(format!("write failed: {e}"));
+            }
+            let mut replies = Vec::with_capacity(burst.expect.len());
+            {
+                let mut reader = lock(&self.reader);
+                for &op in &burst.expect {
+                    match read_telegram(&mut reader) {
+                        Ok(t) => replies.push(t),
+                        Err(e) => {
+                            drop(reader);
+                            return self.fail(format!("no reply to opcode 0x{op:02X} ({}): {e}", nxt::opcode_name(op)));
+                        }
+                    }
+                }
+            }
+            let half = sent.elapsed() / 2;
+            match poll.on_replies(&replies, (sent + half, half)) {
+                Ok(o) => {
+                    let mut g = self.link.lock();
+                    if let Some(deg) = o.rotation_deg {
+                        let x_m = (deg - self.origin_deg) as f64 * NXT_ENCODER_M_PER_COUNT;
+                        g.push(ReadingKind::Encoder { x_m }, sent + half, half);
+                    }
+                    if let Some((deg, (t, unc))) = o.angle_deg {
+                        // 0–359° with 0 upright: wrap to (−180°, 180°]
+                        let deg = deg as f64;
+                        let wrapped = if deg > 180.0 { deg - 360.0 } else { deg };
+                        g.push(ReadingKind::AngleSensor { theta_rad: wrapped.to_radians() }, t, unc);
+                    }
+                    g.stats.retries += o.retrying.is_some() as usize;
+                }
+                Err(lost) => {
+                    let what = if lost.error.to_string().contains("GETOUTPUTSTATE") {
+                        format!("the encoder on port {}", port_letter(self.opts.motors[0]))
+                    } else {
+                        format!("the angle sensor on port {}", self.opts.sensor.map_or(0, |s| s + 1))
+                    };
+                    return self.fail(format!("{lost}: {what} is lost"));
+                }
+            }
+            if let Some(rest) = self.opts.poll_period.checked_sub(sent.elapsed()) {
+                std::thread::sleep(rest);
+            }
+        }
+    }
+}
+
+impl Cart for NxtCart {
+    fn name(&self) -> &str {
+        "nxt"
+    }
+    /// GETOUTPUTSTATE (the brick answers; the encoder's origin), then
+    /// SETINPUTMODE and GETINPUTVALUES until the port reads valid; then the
+    /// threads start. Motors stay off.
+    fn connect(&mut self) -> pendulum_control::Result<()> {
+        let enc = self.opts.motors[0];
+        let payload = self.transact(&nxt::get_output_state(enc), nxt::GET_OUTPUT_STATE)?;
+        let origin_deg = nxt::rotation_count(&payload).map_err(|e| self.err(e))?;
+        if let Some(s) = self.opts.sensor {
+            self.transact(&nxt::set_input_lowspeed(s), nxt::SET_INPUT_MODE)?;
+            let start = Instant::now();
+            loop {
+                let p = self.transact(&nxt::get_input_values(s), nxt::GET_INPUT_VALUES)?;
+                if nxt::input_valid(&p).map_err(|e| self.err(e))? {
+                    break;
+                }
+                if start.elapsed() > SETTLE_TIMEOUT {
+                    return Err(self.err(format!("sensor port {} still invalid {} ms after SETINPUTMODE", s + 1, SETTLE_TIMEOUT.as_millis())));
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        let (w, l, m, p) = (self.writer.clone(), self.link.clone(), self.opts.motors.clone(), self.path.clone());
+        let motors = std::thread::Builder::new().name("nxt-motors".into()).spawn(move || motor_thread(w, l, m, p)).map_err(cart_err)?;
+        self.threads.push(motors);
+        let poller = Poller { path: self.path.clone(), opts: self.opts.clone(), writer: self.writer.clone(), reader: self.reader.clone(), link: self.link.clone(), origin_deg };
+        let sensors = std::thread::Builder::new().name("nxt-sensors".into()).spawn(move || poller.run()).map_err(cart_err)?;
+        self.threads.push(sensors);
+        Ok(())
+    }
+    fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
+        self.link.hand(force_n)
+    }
+    fn readings(&mut self) -> pendulum_control::Result<Vec<CartReading>> {
+        self.link.take_readings()
+    }
+    fn stop(&mut self) -> pendulum_control::Result<()> {
+        // 1. brake now, ahead of anything the threads would still send
+        let immediate = {
+            let mut port = lock(&self.writer);
+            self.link.lock().stopping = true;
+            port.write_all(&self.opts.stop_bytes(false)).and_then(|_| port.flush())
+        };
+        self.link.wake.notify_all();
+        // 2. the threads end (the sensor thread after its poll's replies)
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        // 3. brake again, each motor confirming
+        for &m in &self.opts.motors {
+            self.transact(&nxt::set_output_state(m, &self.opts.stop_state(), true), nxt::SET_OUTPUT_STATE)?;
+        }
+        immediate.map_err(|e| self.err(format!("write failed: {e}")))
+    }
+    fn link_summary(&self) -> Option<String> {
+        Some(self.link.lock().summary("nxt", "motor commands as 0x80 telegrams (no reply)"))
+    }
+}
+
+#[cfg(test)]
+#[path = "../../tests/common/nxt_brick.rs"]
+mod nxt_brick;
+
+#[cfg(test)]
+#[path = "nxt_tests.rs"]
+mod tests;

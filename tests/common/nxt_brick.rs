@@ -1,0 +1,223 @@
+//! A simulated LEGO NXT brick on the master side of a pseudo-terminal, with
+//! the firmware's timing as LEGO's Direct Commands document and nxt-python
+//! describe it (written for these tests, shared by the driver's unit tests
+//! and the end-to-end tests):
+//! - every telegram is executed when it arrives; the reply to one asking for
+//!   it (type 0x00) is written `turnaround` later (a Bluetooth link's
+//!   turnaround; replies to a burst come back together), none for 0x80;
+//! - SETINPUTMODE marks the port invalid for `settle`: GETINPUTVALUES
+//!   answers valid = 0 and LSWRITE status 0xE0 meanwhile;
+//! - LSWRITE starts an I²C transaction of `i2c_transaction`; LSGETSTATUS and
+//!   LSREAD answer 0x20 until it is done; LSWRITE during it answers 0x20;
+//! - the I²C transactions numbered in `glitches` end in a bus error (0xDD);
+//!   `always` = (opcode, status) answers every telegram of that opcode with it;
+//! - a motor turns at `deg_per_s_per_percent` × power while running, and
+//!   stands still when braked or idle.
+#![allow(dead_code)]
+
+use std::io::{Read, Write};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use pendulum_control::cart::nxt;
+
+/// How the simulated brick behaves.
+#[derive(Debug, Clone)]
+pub struct BrickConfig {
+    pub turnaround: Duration,
+    pub i2c_transaction: Duration,
+    pub settle: Duration,
+    pub glitches: Vec<usize>,
+    pub always: Option<(u8, u8)>,
+    pub angle_deg: u16,
+    pub deg_per_s_per_percent: f64,
+}
+
+impl Default for BrickConfig {
+    fn default() -> Self {
+        Self { turnaround: Duration::ZERO, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0 }
+    }
+}
+
+/// One telegram the brick received (without the length prefix) and the status it answered, if asked.
+#[derive(Debug, Clone)]
+pub struct Received {
+    pub at: Instant,
+    pub telegram: Vec<u8>,
+    pub status: Option<u8>,
+}
+
+impl Received {
+    pub fn opcode(&self) -> u8 {
+        self.telegram.get(1).copied().unwrap_or(0xFF)
+    }
+    pub fn wants_reply(&self) -> bool {
+        self.telegram.first() == Some(&nxt::DIRECT_REPLY)
+    }
+}
+
+pub type BrickLog = Arc<Mutex<Vec<Received>>>;
+
+#[derive(Clone, Copy)]
+enum I2c {
+    Idle,
+    Busy { done_at: Instant, ok: bool, rx: u8 },
+}
+
+#[derive(Clone, Copy, Default)]
+struct Motor {
+    power: i8,
+    mode: u8,
+    regulation: u8,
+    run_state: u8,
+    rotation: f64,
+}
+
+struct Brick {
+    cfg: BrickConfig,
+    motors: [Motor; 3],
+    last: Instant,
+    sensor_type: [u8; 4],
+    invalid_until: [Option<Instant>; 4],
+    i2c: [I2c; 4],
+    transactions: usize,
+}
+
+impl Brick {
+    fn advance(&mut self, now: Instant) {
+        let dt = (now - self.last).as_secs_f64();
+        self.last = now;
+        for m in &mut self.motors {
+            let driven = m.mode & nxt::MODE_ON != 0 && m.run_state == nxt::RUN_STATE_RUNNING;
+            if driven {
+                m.rotation += m.power as f64 * self.cfg.deg_per_s_per_percent * dt;
+            }
+        }
+    }
+
+    fn valid(&self, port: usize, now: Instant) -> bool {
+        self.invalid_until[port].is_none_or(|t| now >= t)
+    }
+
+    /// Executes a telegram; returns (status, payload).
+    fn execute(&mut self, t: &[u8], now: Instant) -> (u8, Vec<u8>) {
+        self.advance(now);
+        let op = t[1];
+        if let Some((o, s)) = self.cfg.always {
+            if o == op {
+                return (s, Vec::new());
+            }
+        }
+        let port = t.get(2).copied().unwrap_or(0) as usize;
+        match op {
+            nxt::SET_OUTPUT_STATE if port < 3 && t.len() >= 12 => {
+                let m = &mut self.motors[port];
+                (m.power, m.mode, m.regulation, m.run_state) = (t[3] as i8, t[4], t[5], t[7]);
+                (0, Vec::new())
+            }
+            nxt::GET_OUTPUT_STATE if port < 3 => {
+                let m = self.motors[port];
+                let mut p = vec![port as u8, m.power as u8, m.mode, m.regulation, 0, m.run_state, 0, 0, 0, 0];
+                let r = m.rotation.round() as i32;
+                for v in [r, r, r] {
+                    p.extend_from_slice(&v.to_le_bytes());
+                }
+                (0, p)
+            }
+            nxt::SET_INPUT_MODE if port < 4 && t.len() >= 5 => {
+                self.sensor_type[port] = t[3];
+                self.invalid_until[port] = Some(now + self.cfg.settle);
+                self.i2c[port] = I2c::Idle;
+                (0, Vec::new())
+            }
+            nxt::GET_INPUT_VALUES if port < 4 => {
+                let mut p = vec![port as u8, self.valid(port, now) as u8, 0, self.sensor_type[port], 0];
+                p.extend_from_slice(&[0; 8]);
+                (0, p)
+            }
+            nxt::LS_WRITE if port < 4 && t.len() >= 5 => {
+                if self.sensor_type[port] != nxt::LOWSPEED_9V || !self.valid(port, now) {
+                    return (nxt::STATUS_NOT_READY, Vec::new());
+                }
+                if let I2c::Busy { done_at, .. } = self.i2c[port] {
+                    if now < done_at {
+                        return (nxt::STATUS_PENDING, Vec::new());
+                    }
+                }
+                let addressed = t.get(5..7) == Some(&[nxt::HITECHNIC_ADDRESS, nxt::HITECHNIC_ANGLE_REGISTER][..]);
+                let ok = addressed && !self.cfg.glitches.contains(&self.transactions);
+                self.transactions += 1;
+                self.i2c[port] = I2c::Busy { done_at: now + self.cfg.i2c_transaction, ok, rx: t[4] };
+                (0, Vec::new())
+            }
+            nxt::LS_GET_STATUS if port < 4 => match self.i2c[port] {
+                I2c::Idle => (0, vec![0]),
+                I2c::Busy { done_at, .. } if now < done_at => (nxt::STATUS_PENDING, Vec::new()),
+                I2c::Busy { ok: false, .. } => (nxt::STATUS_BUS_ERROR, Vec::new()),
+                I2c::Busy { rx, .. } => (0, vec![rx]),
+            },
+            nxt::LS_READ if port < 4 => match self.i2c[port] {
+                I2c::Busy { done_at, .. } if now < done_at => (nxt::STATUS_PENDING, Vec::new()),
+                I2c::Busy { ok: true, rx, .. } => {
+                    self.i2c[port] = I2c::Idle;
+                    let a = self.cfg.angle_deg;
+                    let mut p = vec![rx, (a / 2) as u8, (a % 2) as u8];
+                    p.resize(17, 0);
+                    (0, p)
+                }
+                _ => {
+                    self.i2c[port] = I2c::Idle;
+                    (nxt::STATUS_BUS_ERROR, Vec::new())
+                }
+            },
+            _ => (0xBE, Vec::new()),
+        }
+    }
+}
+
+/// Starts the brick on `master`; returns the log of what it received.
+pub fn spawn(master: std::fs::File, cfg: BrickConfig) -> BrickLog {
+    let log: BrickLog = Arc::new(Mutex::new(Vec::new()));
+    let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>)>();
+    let mut w = master.try_clone().unwrap();
+    // replies leave `turnaround` after their telegram arrived, in order
+    std::thread::spawn(move || {
+        for (due, bytes) in rx {
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            if w.write_all(&bytes).is_err() {
+                return;
+            }
+        }
+    });
+    let l = log.clone();
+    std::thread::spawn(move || {
+        let mut r = master;
+        let turnaround = cfg.turnaround;
+        let mut brick = Brick { cfg, motors: [Motor::default(); 3], last: Instant::now(), sensor_type: [0; 4], invalid_until: [None; 4], i2c: [I2c::Idle; 4], transactions: 0 };
+        loop {
+            let mut len = [0u8; 2];
+            if r.read_exact(&mut len).is_err() {
+                return;
+            }
+            let mut t = vec![0u8; u16::from_le_bytes(len) as usize];
+            if t.len() < 2 || r.read_exact(&mut t).is_err() {
+                return;
+            }
+            let now = Instant::now();
+            let (status, payload) = brick.execute(&t, now);
+            let wants = t[0] == nxt::DIRECT_REPLY;
+            l.lock().unwrap().push(Received { at: now, telegram: t.clone(), status: wants.then_some(status) });
+            if wants {
+                let mut reply = vec![nxt::REPLY, t[1], status];
+                reply.extend(payload);
+                if tx.send((now + turnaround, nxt::frame(&reply))).is_err() {
+                    return;
+                }
+            }
+        }
+    });
+    log
+}
