@@ -149,7 +149,7 @@ fn every_safety_stop_stops_the_motors() {
         // the cart (random motion, ±0.1 m) passes a 1 cm track limit
         (pipeline(&clean), rig.clone(), vec!["--duration".into(), "5".into(), "--track-limit-m".into(), "0.01".into(), "--watchdog-ms".into(), "2000".into()], "track limit"),
     ];
-    for (pipe, rig, extra, want) in cases {
+    for (pipe, rig, extra, want) in &cases {
         let (master, name, _slave) = pty();
         let log = fake_board(master, true);
         let cart = format!("serial:{name}");
@@ -160,10 +160,117 @@ fn every_safety_stop_stops_the_motors() {
         assert!(err.contains(want), "expected `{want}` in: {err}");
         let bodies = log.lock().unwrap().clone();
         assert_eq!(bodies.last().map(String::as_str), Some("S"), "{want}: the motors were stopped");
-        if want == "watchdog" {
+        if *want == "watchdog" {
             assert!(bodies.iter().any(|b| b.starts_with("H ")), "heartbeats keep the link alive while no command is due");
         }
     }
+    // the same stops on the NXT (over a 30 ms Bluetooth turnaround) and the EV3
+    for (pipe, rig, extra, want) in &cases {
+        let (master, name, _slave) = pty();
+        let log = nxt_brick::spawn(master, nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), ..Default::default() });
+        let cart = format!("nxt:{name}");
+        let mut args = vec!["--camera", pipe.as_str(), "--rig", rig.as_str(), "--cart", cart.as_str(), "--controller", "pd"];
+        args.extend(extra.iter().map(String::as_str));
+        let (ok_, err) = live(&args);
+        assert!(!ok_ && err.contains(want), "nxt: expected `{want}` in: {err}");
+        assert_nxt_ends_braking(&log.lock().unwrap(), want);
+        let tree = ev3_tree(&[("motor0", "ev3-ports:outA"), ("motor1", "ev3-ports:outB")]);
+        let cart = format!("ev3:{}", tree.path().display());
+        let mut args = vec!["--camera", pipe.as_str(), "--rig", rig.as_str(), "--cart", cart.as_str(), "--controller", "pd"];
+        args.extend(extra.iter().map(String::as_str));
+        let (ok_, err) = live(&args);
+        assert!(!ok_ && err.contains(want), "ev3: expected `{want}` in: {err}");
+        for m in ["motor0", "motor1"] {
+            let read = |f: &str| std::fs::read_to_string(tree.path().join(m).join(f)).unwrap();
+            assert_eq!((read("stop_action").as_str(), read("command").as_str()), ("brake", "stop"), "ev3 {m}, {want}");
+        }
+    }
+}
+
+#[path = "common/nxt_brick.rs"]
+mod nxt_brick;
+
+/// The NXT run ended with the confirmed brake of both motors (power 0,
+/// MOTORON|BRAKE|REGULATED, speed regulation, RUNNING) and nothing ran after the first brake.
+fn assert_nxt_ends_braking(log: &[nxt_brick::Received], what: &str) {
+    use pendulum_control::cart::nxt;
+    let brake = |port| nxt::set_output_state(port, &nxt::OutputState::brake(), true)[2..].to_vec();
+    let last: Vec<Vec<u8>> = log.iter().rev().take(2).map(|r| r.telegram.clone()).collect();
+    assert!(last.contains(&brake(0)) && last.contains(&brake(1)), "{what}: last telegrams {last:02X?}");
+    let states: Vec<nxt::OutputState> = log.iter().filter_map(|r| nxt::parse_set_output_state(&r.telegram)).map(|(_, s)| s).collect();
+    let first = states.iter().position(|s| s.is_brake()).unwrap();
+    assert!(states[first..].iter().all(|s| s.is_brake()), "{what}: a motor ran after the brake");
+}
+
+/// A fake ev3dev tacho-motor tree: (directory, address) of large motors.
+fn ev3_tree(motors: &[(&str, &str)]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, address) in motors {
+        let d = dir.path().join(name);
+        std::fs::create_dir(&d).unwrap();
+        for (f, v) in [("address", *address), ("driver_name", "lego-ev3-l-motor"), ("count_per_rot", "360"), ("position", "0"), ("duty_cycle_sp", "0"), ("stop_action", "coast")] {
+            std::fs::write(d.join(f), format!("{v}\n")).unwrap();
+        }
+    }
+    dir
+}
+
+/// The issue-14 goal: a 60 fps camera loop over a 30 ms Bluetooth turnaround.
+/// Asserted: no motor command asked for a reply, the readings arrive and are
+/// recorded, the run ends braking. Measured and printed (run with
+/// --nocapture): frames processed, stale frames, the command's cost, the
+/// reading rates.
+#[test]
+fn live_keeps_a_60fps_loop_over_a_30ms_nxt_link() {
+    use pendulum_control::cart::nxt;
+    let dir = tempfile::tempdir().unwrap();
+    let (fdir, rig, _) = frames(dir.path(), "clean", None, "240");
+    let (master, name, _slave) = pty();
+    let log = nxt_brick::spawn(master, nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), ..Default::default() });
+    let csv = dir.path().join("live.csv");
+    let mcap = dir.path().join("live.mcap");
+    let cart = format!("nxt:{name}");
+    let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000", "--csv", csv.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
+    assert!(ok_ && err.contains("duration reached"), "{err}");
+    let log = log.lock().unwrap().clone();
+    let running: Vec<&nxt_brick::Received> = log.iter().filter(|r| nxt::parse_set_output_state(&r.telegram).is_some_and(|(_, s)| !s.is_brake())).collect();
+    assert!(!running.is_empty() && running.iter().all(|r| !r.wants_reply()), "every motor command is a 0x80 telegram");
+    assert_nxt_ends_braking(&log, "duration");
+    // source frames skipped between processed ones, once the loop runs (the
+    // first gap is the cart's connect, before any motor moves)
+    let skipped = |csv: &std::path::Path| -> (usize, i64, i64) {
+        let idx: Vec<i64> = std::fs::read_to_string(csv).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+        let gaps: Vec<i64> = idx.windows(2).map(|w| w[1] - w[0] - 1).collect();
+        (idx.len(), gaps.first().copied().unwrap_or(0), gaps.iter().skip(1).sum())
+    };
+    let (rows, at_connect, in_loop) = skipped(&csv);
+    let msgs = mcap_messages(&mcap);
+    let times = |topic: &str| -> Vec<f64> {
+        msgs.iter().filter(|m| m.0 == topic).map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["t"].as_f64().unwrap()).collect()
+    };
+    let rate = |t: &[f64]| (t.len() as f64 - 1.0) / (t.last().unwrap() - t.first().unwrap());
+    let (enc, ang) = (times("/cart/encoder"), times("/pendulum/angle_sensor"));
+    // generous floors (the goal is ≥ 15 Hz each over ~3 s): the readings flow and are recorded
+    assert!(enc.len() >= 10 && ang.len() >= 10, "{} encoder, {} angle readings", enc.len(), ang.len());
+    for m in msgs.iter().filter(|m| m.0 == "/pendulum/angle_sensor") {
+        let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
+        assert!((v["theta"].as_f64().unwrap().to_degrees() - 91.0).abs() < 1e-9, "{v}");
+    }
+    let summary = err.lines().find(|l| l.starts_with("nxt:")).unwrap_or("");
+    let stale = err.lines().find(|l| l.starts_with("live:")).unwrap_or("");
+    // the same pipeline with the in-process simulator: the frames this machine drops without any link
+    let sim_csv = dir.path().join("sim.csv");
+    let sim_mcap = dir.path().join("sim.mcap");
+    let (ok_, sim_err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", "sim", "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000", "--csv", sim_csv.to_str().unwrap(), "--mcap", sim_mcap.to_str().unwrap()]);
+    assert!(ok_, "{sim_err}");
+    let sim = sim_err.lines().find(|l| l.starts_with("live:")).unwrap_or("");
+    let (sim_rows, _, sim_in_loop) = skipped(&sim_csv);
+    eprintln!(
+        "MEASURED 30 ms turnaround: {rows} frames processed, {at_connect} skipped while the cart connected, {in_loop} skipped in the loop (sim cart: {sim_rows} processed, {sim_in_loop} skipped in the loop); {} motor telegrams; encoder {:.1} Hz, angle sensor {:.1} Hz\n  nxt: {stale}\n  {summary}\n  sim: {sim}",
+        running.len(),
+        rate(&enc),
+        rate(&ang)
+    );
 }
 
 #[test]
@@ -196,15 +303,16 @@ fn sigterm_and_errors_stop_the_motors() {
     assert!(!ok_);
     assert!(err.contains("does not answer"), "{err}");
     assert!(log.lock().unwrap().iter().all(|b| !b.starts_with("F ")), "no force before the cart answered");
-    // a board that answers 30 lines, then falls silent mid-run: an error exit, and a stop attempt
+    // a board that answers 60 lines (forces, encoder polls, heartbeats), then
+    // falls silent mid-run: an error exit, and a stop attempt
     let (master, name, _slave) = pty();
-    let log = fake_board_until(master, true, 30);
+    let log = fake_board_until(master, true, 60);
     let cart = format!("serial:{name}");
     let (ok_, err) = live(&["--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000"]);
     assert!(!ok_);
     assert!(err.contains("motors stopped: error") && err.contains("no answer"), "{err}");
     let bodies = log.lock().unwrap().clone();
-    assert!(bodies.len() > 30 && bodies.iter().filter(|b| b.starts_with("F ")).count() >= 20, "ran before the fault: {}", bodies.len());
+    assert!(bodies.len() > 60 && bodies.iter().filter(|b| b.starts_with("F ")).count() >= 20, "ran before the fault: {}", bodies.len());
     assert_eq!(bodies.last().map(String::as_str), Some("S"), "the stop was still sent after the error");
 }
 
@@ -223,6 +331,11 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", small_rig.to_str().unwrap(), "--cart", &cart]);
     assert!(e.contains("rig mismatch"), "{e}");
     assert!(fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "warp:drive"]).contains("unknown --cart"));
+    // an EV3 with a motor on outA only: a one-line error, nothing written
+    let tree = ev3_tree(&[("motor0", "ev3-ports:outA")]);
+    let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &format!("ev3:{}", tree.path().display())]);
+    assert!(e.contains("no motor on outB"), "{e}");
+    assert!(!tree.path().join("motor0/command").exists(), "the EV3 motor was never commanded");
     assert!(log.lock().unwrap().is_empty(), "the cart was never commanded: {:?}", log.lock().unwrap());
 }
 

@@ -178,7 +178,9 @@ fn motor_thread(writer: Arc<Mutex<Port>>, link: Arc<Link>, motors: Vec<u8>, path
         };
         let power = force_to_percent(force_n, v).round() as i8;
         let bytes: Vec<u8> = motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
-        if let Err(e) = port.write_all(&bytes).and_then(|_| port.flush()) {
+        // no flush: on a tty that is tcdrain, a wait for the far end to take
+        // the bytes; the kernel sends them anyway
+        if let Err(e) = port.write_all(&bytes) {
             drop(port);
             link.fail(format!("nxt {path}: write failed: {e}"));
             return;
