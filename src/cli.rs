@@ -416,7 +416,8 @@ pub struct LiveArgs {
     /// Rig file.
     #[arg(long, value_name = "RIG.toml")]
     pub rig: PathBuf,
-    /// sim, nxt:/dev/rfcomm0, ev3:[SYSFS_DIR] or serial:/dev/ttyUSB0.
+    /// sim, nxt:/dev/rfcomm0[?motors=AB&angle=1|none&stop=brake|coast&poll_ms=10],
+    /// ev3:[SYSFS_DIR][?ports=outA,outB&driver=lego-ev3-l-motor&stop=brake|coast] or serial:/dev/ttyUSB0.
     #[arg(long, default_value = "sim")]
     pub cart: String,
     /// Balancing controller.
@@ -425,7 +426,7 @@ pub struct LiveArgs {
     /// Engine for a fuzzy controller (.fll or .fis).
     #[arg(long, value_name = "ENGINE.fll")]
     pub engine: Option<PathBuf>,
-    /// Record estimates, commands and the angle sensor to MCAP.
+    /// Record estimates, commands and the cart's encoder and angle-sensor readings to MCAP.
     #[arg(long, value_name = "OUT.mcap")]
     pub mcap: Option<PathBuf>,
     /// Write one row per processed frame: source_frame,t,theta,omega,x,valid,force,latency_ms.

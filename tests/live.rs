@@ -314,6 +314,16 @@ fn sigterm_and_errors_stop_the_motors() {
     let bodies = log.lock().unwrap().clone();
     assert!(bodies.len() > 60 && bodies.iter().filter(|b| b.starts_with("F ")).count() >= 20, "ran before the fault: {}", bodies.len());
     assert_eq!(bodies.last().map(String::as_str), Some("S"), "the stop was still sent after the error");
+    // an NXT whose bus keeps failing: retried, then one error line naming opcode and status, motors braked
+    let (master, name, _slave) = pty();
+    let cfg = nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), always: Some((0x0E, 0xDD)), ..Default::default() };
+    let log = nxt_brick::spawn(master, cfg);
+    let cart = format!("nxt:{name}");
+    let (ok_, err) = live(&["--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000"]);
+    assert!(!ok_);
+    let line = err.lines().find(|l| l.starts_with("error:")).unwrap_or_default();
+    assert!(line.contains("NXT error status 0xDD (communication bus error) for opcode 0x0E (LSGETSTATUS) after 5 tries") && line.contains("motors braked"), "{err}");
+    assert_nxt_ends_braking(&log.lock().unwrap(), "bus error");
 }
 
 #[test]
