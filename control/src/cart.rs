@@ -44,8 +44,9 @@ pub enum ReadingKind {
 /// that takes delayed measurements.
 ///
 /// `t` is the driver's best estimate of when the quantity was sampled:
-/// the midpoint between the request leaving the host and its reply
-/// arriving, so the sample lies within `±t_uncertainty` of it. A reading
+/// the midpoint between the request that sampled it leaving the host and
+/// its reply arriving (for the NXT's angle sensor, the LSWRITE that started
+/// the I²C transaction), so the sample lies within `±t_uncertainty` of it. A reading
 /// reaches the caller later still (it waits in the driver until
 /// [`Cart::readings`] takes it). The instant is on the host's monotonic
 /// clock; the caller converts it to its own time base.

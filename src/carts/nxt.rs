@@ -326,6 +326,16 @@ impl Cart for NxtCart {
     }
 }
 
+/// A cart dropped while running (an early return past the loop's stop)
+/// still brakes and ends its threads.
+impl Drop for NxtCart {
+    fn drop(&mut self) {
+        if !self.threads.is_empty() {
+            let _ = self.stop();
+        }
+    }
+}
+
 #[cfg(test)]
 #[path = "../../tests/common/nxt_brick.rs"]
 mod nxt_brick;

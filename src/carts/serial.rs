@@ -174,3 +174,12 @@ impl Cart for SerialCart {
         Some(self.link.lock().summary("serial", "`F` lines"))
     }
 }
+
+/// A cart dropped while running still stops the board and ends its thread.
+impl Drop for SerialCart {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.stop();
+        }
+    }
+}
