@@ -15,7 +15,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use opencv::prelude::*;
-use pendulum_control::cart::Cart;
+use pendulum_control::cart::{Cart, CartReading, ReadingKind};
 use pendulum_control::plant::{Plant, State};
 use pendulum_control::sim::Disturbance;
 use pendulum_vision::rig::Rig;
@@ -316,10 +316,12 @@ impl Cart for LiveCart {
         p.released = true;
         Ok(())
     }
-    fn encoder_m(&mut self) -> pendulum_control::Result<Option<f64>> {
+    /// One encoder reading, at the time of the call.
+    fn readings(&mut self) -> pendulum_control::Result<Vec<CartReading>> {
         self.shared.advance();
         let step = pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
-        Ok(Some(pendulum_control::sensor::quantise(self.shared.lock().state.x_m, step)))
+        let x_m = pendulum_control::sensor::quantise(self.shared.lock().state.x_m, step);
+        Ok(vec![CartReading { kind: ReadingKind::Encoder { x_m }, t: Instant::now(), t_uncertainty: Duration::ZERO }])
     }
     fn stop(&mut self) -> pendulum_control::Result<()> {
         self.shared.advance();

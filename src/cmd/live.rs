@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use opencv::prelude::*;
-use pendulum_control::cart::Cart;
+use pendulum_control::cart::{Cart, ReadingKind};
 use pendulum_control::controller::PositionLoop;
 use pendulum_control::observer::{ObserverConfig, Reading, SensorReading};
 use pendulum_control::plant::{Params, Plant, State};
@@ -257,22 +257,25 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             if row.is_none() && now < next_tick {
                 continue;
             }
-            // the cart's own sensors, stamped when read. The encoder closes
-            // the x loop only when the camera cannot see the cart; the 1° angle
-            // sensor is recorded beside the camera, not fused with it.
-            if fuse_encoder || rec.is_some() {
-                if let Some(x) = cart.encoder_m()? {
-                    if fuse_encoder {
-                        step.on_measurement(SensorReading { t_s: now, reading: Reading::Encoder { x_m: x, step_m: NXT_ENCODER_M_PER_COUNT } }, now)?;
+            // the cart's own sensors, stamped by its driver. The encoder
+            // closes the x loop only when the camera cannot see the cart; the
+            // 1° angle sensor is recorded beside the camera, not fused with it.
+            for reading in cart.readings()? {
+                let t = since(reading.t);
+                match reading.kind {
+                    ReadingKind::Encoder { x_m } => {
+                        if fuse_encoder {
+                            step.on_measurement(SensorReading { t_s: t, reading: Reading::Encoder { x_m, step_m: NXT_ENCODER_M_PER_COUNT } }, now)?;
+                        }
+                        if let Some(r) = rec.as_mut() {
+                            r.write_json(&ENCODER, seconds_to_ns(t), &json!({"t": t, "x": x_m}))?;
+                        }
                     }
-                    if let Some(r) = rec.as_mut() {
-                        r.write_json(&ENCODER, seconds_to_ns(now), &json!({"t": now, "x": x}))?;
+                    ReadingKind::AngleSensor { theta_rad } => {
+                        if let Some(r) = rec.as_mut() {
+                            r.write_json(&ANGLE_SENSOR, seconds_to_ns(t), &json!({"t": t, "theta": theta_rad}))?;
+                        }
                     }
-                }
-            }
-            if let Some(r) = rec.as_mut() {
-                if let Some(angle) = cart.angle_sensor_rad()? {
-                    r.write_json(&ANGLE_SENSOR, seconds_to_ns(now), &json!({"t": now, "theta": angle}))?;
                 }
             }
             next_tick = now + tick_s;
@@ -282,7 +285,6 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             };
             let force = out.command.force_n;
             cart.command(force)?;
-            cart.heartbeat()?;
             let mut command = json!({"t": now, "force": force});
             if let Some(g) = out.command.gains {
                 command["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});
@@ -346,6 +348,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         slot.stale.load(Ordering::Relaxed),
         stats.replayed
     );
+    if let Some(s) = cart.link_summary() {
+        eprintln!("{s}");
+    }
     stopped.with_context(|| "the cart did not confirm the stop")?;
     match reason {
         r if r.is_normal() => Ok(()),
