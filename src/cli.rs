@@ -129,6 +129,8 @@ pub enum ControllerKind {
     Fuzzy,
     /// Fuzzy self-tuning PD (angle error, rate → Kp, Kd).
     FuzzyPid,
+    /// The paper's fuzzy self-tuning PD: the angle error alone → Kp, Kd.
+    FuzzyPidPaper,
 }
 
 impl ControllerKind {
@@ -139,8 +141,17 @@ impl ControllerKind {
             ControllerKind::Pid => "pid",
             ControllerKind::Fuzzy => "fuzzy",
             ControllerKind::FuzzyPid => "fuzzy-pid",
+            ControllerKind::FuzzyPidPaper => "fuzzy-pid-paper",
         }
     }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CompareModel {
+    /// The nonlinear cart-pole with its position loop.
+    Full,
+    /// The paper's linear Θ(s)/F(s).
+    Tf,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -245,8 +256,18 @@ pub struct CompareArgs {
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
     /// Bisection steps of the largest-impulse search (each halves a 20 N·s bracket).
-    #[arg(long, default_value_t = 12)]
-    pub robustness_steps: usize,
+    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u32).range(0..=30))]
+    pub robustness_steps: u32,
+    /// The plant: the full nonlinear cart-pole, or `tf`, the paper's analysis
+    /// (the linear Θ(s)/F(s) alone, ideal sensor, no position loop).
+    #[arg(long = "plant", value_enum, default_value = "full")]
+    pub model: CompareModel,
+    /// --sensor vision: transfer after the exposure, ms (latency = 1 ms + this).
+    #[arg(long, default_value_t = 8.0)]
+    pub transfer_ms: f64,
+    /// --sensor vision: fraction of frames lost, 0..1.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_rate: f64,
     /// Print JSON instead of a Markdown table.
     #[arg(long)]
     pub json: bool,

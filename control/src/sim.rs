@@ -208,6 +208,42 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
     Ok(state)
 }
 
+/// The paper's analysis: its transfer function Θ(s)/F(s) as the plant.
+///
+/// The linearised model is integrated (RK4, zero-order hold) with the
+/// controller acting on θ and ω alone, exactly and at once (an ideal
+/// sensor, no observer, no position loop: Θ(s)/F(s) has no x in it). The
+/// cart's x is the integral of v, reported but never fed back.
+pub fn simulate_linear(ss: &crate::linear::StateSpace, cfg: &SimConfig, controller: &mut dyn crate::controller::Controller, sink: &mut dyn SampleSink) -> Result<State> {
+    cfg.validate()?;
+    let substeps = cfg.substeps();
+    let dt = cfg.physics_dt_s;
+    let control_dt = dt * substeps as f64;
+    let ticks = (cfg.duration_s / control_dt).round() as usize;
+    let s0 = cfg.initial;
+    let mut z = nalgebra::Vector4::new(s0.x_m, s0.v_m_s, s0.theta_rad, s0.omega_rad_s);
+    let state = |z: &nalgebra::Vector4<f64>| State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
+    for k in 0..ticks {
+        let t = k as f64 * control_dt;
+        let st = state(&z);
+        let m = crate::controller::Measurement { t_s: t, theta_rad: st.theta_rad, omega_rad_s: Some(st.omega_rad_s), x_m: None, v_m_s: None };
+        let command = controller.update(&m, control_dt);
+        let estimate = ObservedState { t_s: t, state: st, bias_n: 0.0, theta_std_rad: 0.0, horizon_s: 0.0 };
+        sink.push(&Sample { t_s: t, state: st, estimate: Some(estimate), reading: Some((t, st.theta_rad)), command, stopped: false })?;
+        for j in 0..substeps {
+            let ts = t + j as f64 * dt;
+            let f = command.force_n + cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum::<f64>();
+            let deriv = |z: &nalgebra::Vector4<f64>| ss.a * z + ss.b * f;
+            let k1 = deriv(&z);
+            let k2 = deriv(&(z + 0.5 * dt * k1));
+            let k3 = deriv(&(z + 0.5 * dt * k2));
+            let k4 = deriv(&(z + dt * k3));
+            z += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        }
+    }
+    Ok(state(&z))
+}
+
 /// The safety limits of a simulated run: the fall criterion's 45° and the
 /// track's half-length, and a 0.5 s watchdog. A stop zeroes the force for
 /// the rest of the run, which then falls, as a real cart would.

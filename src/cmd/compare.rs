@@ -1,34 +1,47 @@
-//! `pendulum compare`: the four controllers on the same runs, side by side.
+//! `pendulum compare`: the controllers on the same runs, side by side, on
+//! the full plant or (`--model tf`) on the paper's Θ(s)/F(s) alone.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
+use pendulum_control::linear::linearise;
 use pendulum_control::controller::PositionLoop;
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
-use pendulum_control::sim::{Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::sim::{simulate_linear, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use serde_json::json;
 
-use super::sim::{run_loop, CameraArgs, LoopSpec, SensorChoice};
-use crate::cli::{CompareArgs, ControllerKind, SensorKind};
+use super::sim::{build_controller, run_loop, CameraArgs, LoopSpec, SensorChoice};
+use crate::cli::{CompareArgs, CompareModel, ControllerKind, SensorKind};
 use crate::io::json_f64;
 
-const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
+const CONTROLLERS: [ControllerKind; 5] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid, ControllerKind::FuzzyPidPaper];
 /// When the impulse starts in the impulse run and in the robustness search, s.
 const IMPULSE_AT_S: f64 = 1.0;
 const IMPULSE_BRACKET_N_S: f64 = 20.0;
+/// Longest run compare accepts, s (a run costs ~1 ms per simulated second
+/// with an ideal sensor, and real time with the camera).
+const MAX_DURATION_S: f64 = 600.0;
 
 fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f64>) -> Result<(RunSummary, Vec<Sample>)> {
     let (_, params) = super::plant_params(&a.plant)?;
     let disturbances: Vec<Disturbance> =
         impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
     let cfg = SimConfig { duration_s: a.duration, initial: State::at_angle(theta0), disturbances: disturbances.clone(), ..SimConfig::default() };
-    let sensor = match a.sensor {
-        SensorKind::Ideal => SensorChoice::Ideal,
-        SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: 0.0 },
-        SensorKind::Vision => SensorChoice::Vision(CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms: 8.0, drop_rate: 0.0, seed: 0, record: false }),
+    let samples = if a.model == CompareModel::Tf {
+        // the paper's analysis: Θ(s)/F(s) alone, so no position loop
+        let mut controller = build_controller(kind, None, None)?.context("a controller")?;
+        let mut samples = Vec::new();
+        simulate_linear(&linearise(&params)?, &cfg, controller.as_mut(), &mut samples)?;
+        samples
+    } else {
+        let sensor = match a.sensor {
+            SensorKind::Ideal => SensorChoice::Ideal,
+            SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: 0.0 },
+            SensorKind::Vision => SensorChoice::Vision(CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms: a.transfer_ms, drop_rate: a.drop_rate, seed: 0, record: false }),
+        };
+        let spec = LoopSpec { params, cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor, observer: ObserverConfig::default() };
+        run_loop(&spec, None)?.samples
     };
-    let spec = LoopSpec { params, cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor, observer: ObserverConfig::default() };
-    let samples = run_loop(&spec, None)?.samples;
     let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let times: Vec<f64> = disturbances.iter().map(|d| d.at_s).collect();
     Ok((summarize(&samples, theta0, &times, track, &StepInfoConfig::default()), samples))
@@ -48,12 +61,16 @@ fn recovers(a: &CompareArgs, kind: ControllerKind, impulse: f64) -> Result<bool>
 }
 
 /// Largest impulse (N·s) the controller recovers from, by bisection.
-fn max_impulse(a: &CompareArgs, kind: ControllerKind) -> Result<f64> {
+fn max_impulse(a: &CompareArgs, kind: ControllerKind, bar: &indicatif::ProgressBar) -> Result<f64> {
     let (mut lo, mut hi) = (0.0, IMPULSE_BRACKET_N_S);
-    if recovers(a, kind, hi)? {
+    let first = recovers(a, kind, hi)?;
+    bar.inc(1);
+    if first {
+        bar.inc(a.robustness_steps as u64);
         return Ok(hi);
     }
     for _ in 0..a.robustness_steps {
+        bar.inc(1);
         let mid = 0.5 * (lo + hi);
         if recovers(a, kind, mid)? {
             lo = mid;
@@ -65,15 +82,34 @@ fn max_impulse(a: &CompareArgs, kind: ControllerKind) -> Result<f64> {
 }
 
 pub fn run(a: &CompareArgs) -> Result<()> {
-    if !(a.duration > 0.0 && a.duration.is_finite()) || !a.theta0.is_finite() || a.theta0 == 0.0 || !(a.impulse > 0.0) {
-        bail!("--duration and --impulse must be > 0 and --theta0 non-zero");
+    // the impulse run needs the push and a second after it to judge recovery
+    if !(a.duration >= IMPULSE_AT_S + 2.0 && a.duration <= MAX_DURATION_S) {
+        bail!("--duration must be in [{}, {MAX_DURATION_S}] s (the impulse comes at {IMPULSE_AT_S} s), got {}", IMPULSE_AT_S + 2.0, a.duration);
     }
+    if !(a.theta0.is_finite() && a.theta0 != 0.0 && a.theta0.abs() < 0.7) {
+        bail!("--theta0 must be a non-zero angle within ±0.7 rad, got {}", a.theta0);
+    }
+    if !(a.impulse > 0.0 && a.impulse.is_finite()) {
+        bail!("--impulse must be a positive number of N·s, got {}", a.impulse);
+    }
+    if a.model == CompareModel::Tf && a.sensor != SensorKind::Ideal {
+        bail!("--plant tf is the paper's analysis of Θ(s)/F(s) with an ideal sensor; drop --sensor");
+    }
+    if !(a.transfer_ms >= 0.0 && a.transfer_ms <= 200.0) || !(0.0..1.0).contains(&a.drop_rate) {
+        bail!("--transfer-ms must be in [0, 200] and --drop-rate in [0, 1)");
+    }
+    // 2 runs, then the bracket check and the bisection steps, per controller
+    let per = 3 + a.robustness_steps as u64;
+    let bar = crate::progress::bar(per * CONTROLLERS.len() as u64, "comparing controllers");
     let mut rows = Vec::new();
     for kind in CONTROLLERS {
         let (initial, _) = run_one(a, kind, a.theta0, None)?;
+        bar.inc(1);
         let (impulse, _) = run_one(a, kind, 0.0, Some(a.impulse))?;
-        rows.push((kind, initial, impulse, max_impulse(a, kind)?));
+        bar.inc(1);
+        rows.push((kind, initial, impulse, max_impulse(a, kind, &bar)?));
     }
+    bar.finish_and_clear();
     if a.json {
         let v: Vec<_> = rows
             .iter()
@@ -112,5 +148,17 @@ pub fn run(a: &CompareArgs) -> Result<()> {
             f(*m, 2),
         );
     }
+    let pd = pendulum_control::controller::PAPER_PD;
+    let pid = pendulum_control::controller::PAPER_PID;
+    let position = if a.model == CompareModel::Tf {
+        "no position loop (Θ(s)/F(s) has no x)".to_string()
+    } else {
+        let p = PositionLoop::default();
+        format!("position loop kx = {} rad/m, kv = {} rad·s/m", p.kx_rad_m, p.kv_rad_s_m)
+    };
+    println!(
+        "\nGains: pd Kp = {} N/rad, Kd = {} N·s/rad; pid adds Ki = {} N/(rad·s); fuzzy-pid and fuzzy-pid-paper schedule Kp and Kd from control/engines/fuzzy-pid.fll and fuzzy-pid-paper.fll; {position}.",
+        pd.kp, pd.kd, pid.ki
+    );
     Ok(())
 }

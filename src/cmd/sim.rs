@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::controller::{Controller, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD, PAPER_PID};
-use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY_FLL, FUZZY_PID_FLL}, Engine};
+use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY_FLL, FUZZY_PID_FLL, FUZZY_PID_PAPER_FLL}, Engine};
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::{ObserverConfig, ObserverStats};
 use pendulum_control::plant::{Params, Plant, State};
@@ -34,7 +34,7 @@ pub fn parse_disturbance(spec: &str) -> Result<Disturbance> {
 
 /// The controller a run asks for; `engine` replaces a fuzzy controller's shipped engine.
 pub fn build_controller(kind: ControllerKind, position: Option<PositionLoop>, engine: Option<&std::path::Path>) -> Result<Option<Box<dyn Controller>>> {
-    if engine.is_some() && !matches!(kind, ControllerKind::Fuzzy | ControllerKind::FuzzyPid) {
+    if engine.is_some() && !matches!(kind, ControllerKind::Fuzzy | ControllerKind::FuzzyPid | ControllerKind::FuzzyPidPaper) {
         bail!("--engine applies only to --controller fuzzy or fuzzy-pid");
     }
     let load = |shipped: &str| -> Result<Engine> {
@@ -50,6 +50,7 @@ pub fn build_controller(kind: ControllerKind, position: Option<PositionLoop>, en
         ControllerKind::Pid => Some(Box::new(PidBalancer::new(PAPER_PID, limit, position)?)),
         ControllerKind::Fuzzy => Some(Box::new(FuzzyBalancer::new(load(FUZZY_FLL)?, limit, position).context("--engine")?)),
         ControllerKind::FuzzyPid => Some(Box::new(FuzzyPid::new(load(FUZZY_PID_FLL)?, 0.0, limit, position).context("--engine")?)),
+        ControllerKind::FuzzyPidPaper => Some(Box::new(FuzzyPid::new(load(FUZZY_PID_PAPER_FLL)?, 0.0, limit, position).context("--engine")?)),
     })
 }
 

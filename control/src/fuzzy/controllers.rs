@@ -20,6 +20,8 @@ use crate::pid::{DerivativeFilter, Gains};
 pub const FUZZY_FLL: &str = include_str!("../../engines/fuzzy.fll");
 /// The shipped gain-scheduling engine (FLL text).
 pub const FUZZY_PID_FLL: &str = include_str!("../../engines/fuzzy-pid.fll");
+/// The paper's one-input scheduler: the angle error alone sets Kp and Kd.
+pub const FUZZY_PID_PAPER_FLL: &str = include_str!("../../engines/fuzzy-pid-paper.fll");
 
 /// Input names the `fuzzy` controller requires, in order.
 pub const FUZZY_INPUTS: [&str; 2] = ["angle", "angular_velocity"];
@@ -27,6 +29,8 @@ pub const FUZZY_INPUTS: [&str; 2] = ["angle", "angular_velocity"];
 pub const FUZZY_OUTPUTS: [&str; 1] = ["force"];
 /// Input names the `fuzzy-pid` scheduler requires, in order.
 pub const FUZZY_PID_INPUTS: [&str; 2] = ["error", "error_rate"];
+/// Input names of the paper's one-input form of the scheduler.
+pub const FUZZY_PID_PAPER_INPUTS: [&str; 1] = ["error"];
 /// Output names the `fuzzy-pid` scheduler requires, in order.
 pub const FUZZY_PID_OUTPUTS: [&str; 2] = ["kp", "kd"];
 
@@ -117,15 +121,23 @@ pub struct FuzzyPid {
     inner: PidBalancer,
     error: AngleError,
     ki: f64,
+    /// The scheduler reads the error rate too (two inputs), or not (the paper's form).
+    with_rate: bool,
 }
 
 impl FuzzyPid {
-    /// Wraps a scheduler with inputs `error` (deg), `error_rate` (deg/s) and
-    /// outputs `kp` (N/rad), `kd` (N·s/rad). `ki` stays fixed (0 for the PD).
+    /// Wraps a scheduler with inputs `error` (deg) and `error_rate` (deg/s),
+    /// or `error` alone (the paper's form), and outputs `kp` (N/rad) and
+    /// `kd` (N·s/rad). `ki` stays fixed (0 for the PD).
     pub fn new(engine: Engine, ki: f64, force_limit_n: f64, position: Option<PositionLoop>) -> Result<Self> {
-        engine.expect_signals(&FUZZY_PID_INPUTS, &FUZZY_PID_OUTPUTS)?;
+        let with_rate = engine.input_names().len() != 1;
+        if with_rate {
+            engine.expect_signals(&FUZZY_PID_INPUTS, &FUZZY_PID_OUTPUTS)?;
+        } else {
+            engine.expect_signals(&FUZZY_PID_PAPER_INPUTS, &FUZZY_PID_OUTPUTS)?;
+        }
         let inner = PidBalancer::new(Gains { ki, ..PAPER_PD }, force_limit_n, position)?;
-        Ok(Self { engine, inner, error: AngleError::new(position), ki })
+        Ok(Self { engine, inner, error: AngleError::new(position), ki, with_rate })
     }
 
     /// The shipped scheduler on the tuned PD, with the default position loop.
@@ -136,13 +148,18 @@ impl FuzzyPid {
 
 impl Controller for FuzzyPid {
     fn name(&self) -> &str {
-        "fuzzy-pid"
+        if self.with_rate {
+            "fuzzy-pid"
+        } else {
+            "fuzzy-pid-paper"
+        }
     }
 
     fn update(&mut self, m: &Measurement, dt_s: f64) -> Command {
         let (e, rate) = self.error.update(m, dt_s);
         // keep the last good gains when the scheduler cannot answer
-        if let Ok(out) = self.engine.process(&[e.to_degrees(), rate.to_degrees()]) {
+        let inputs = [e.to_degrees(), rate.to_degrees()];
+        if let Ok(out) = self.engine.process(&inputs[..if self.with_rate { 2 } else { 1 }]) {
             if out[0].is_finite() && out[1].is_finite() {
                 self.inner.pid_mut().set_gains(Gains { kp: out[0], ki: self.ki, kd: out[1] });
             }
