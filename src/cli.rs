@@ -212,6 +212,10 @@ pub struct SimArgs {
     /// Fraction of camera frames dropped, 0..1.
     #[arg(long, default_value_t = 0.0)]
     pub drop_rate: f64,
+    /// --sensor vision: the camera alone, without the cart's motor encoder
+    /// (by default the encoder's x, in 0.49 mm NXT counts, is read every tick too).
+    #[arg(long)]
+    pub no_encoder: bool,
     /// Seed of the camera's noise and drops.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -225,6 +229,10 @@ pub struct SimArgs {
     /// Disable the outer loop that keeps the cart near the track centre.
     #[arg(long)]
     pub no_position_loop: bool,
+    /// The observer's unmodelled-force noise density, N²·s: larger follows
+    /// pushes faster, smaller filters the measurement noise harder.
+    #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_FORCE_NOISE_N2_S)]
+    pub force_noise: f64,
     /// Write the trajectory: t,theta,omega,x,v,force, one row per control step.
     #[arg(long, value_name = "TRAJ.csv")]
     pub csv: Option<PathBuf>,
@@ -464,6 +472,10 @@ pub struct LiveArgs {
     /// Delay from a command to the force acting on the cart, ms (the link and the motor driver).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub actuator_delay_ms: f64,
+    /// Do not fuse the cart's encoder (its readings are still recorded): for
+    /// wheels that slip, or frames the cart does not move (a replayed video).
+    #[arg(long)]
+    pub no_encoder: bool,
     /// Control rate when no frame arrives, Hz (a frame always triggers a tick).
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,

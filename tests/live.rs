@@ -107,7 +107,8 @@ fn live_tracks_a_real_time_pipeline_and_drives_the_serial_cart() {
     let mcap = dir.path().join("live.mcap");
     let cart = format!("serial:{name}");
     // a generous watchdog: a loaded test machine can stall the pipeline for a moment
-    let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "1.5", "--watchdog-ms", "2000", "--csv", csv.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
+    // replayed frames that the cart does not move: its encoder is recorded, not fused
+    let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "1.5", "--watchdog-ms", "2000", "--no-encoder", "--csv", csv.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
     assert!(ok_, "{err}");
     assert!(err.contains("duration reached"), "{err}");
     let bodies = log.lock().unwrap().clone();
@@ -325,7 +326,7 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
 fn every_safety_stop_of_the_simulated_rig_sends_a_stop() {
     let dir = tempfile::tempdir().unwrap();
     let cases: Vec<(Vec<&str>, &str, bool)> = vec![
-        (vec!["--sim-disturbance", "impulse:4@1"], "exceeds the 30.0° limit", false),
+        (vec!["--sim-disturbance", "impulse:4@1", "--track-limit-m", "5"], "exceeds the 30.0° limit", false),
         (vec!["--track-limit-m", "0.005", "--sim-disturbance", "impulse:0.3@0.5"], "track limit", false),
         (vec!["--sim-freeze-s", "1"], "watchdog", false),
         (vec![], "duration reached", true),
@@ -469,7 +470,7 @@ fn view_serves_the_live_scene_to_foxglove_on_loopback() {
     // a free port on loopback
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
-        .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "sim", "--duration", "4", "--watchdog-ms", "2000", "--view", "--view-port", &port.to_string()])
+        .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "sim", "--no-encoder", "--duration", "4", "--watchdog-ms", "2000", "--view", "--view-port", &port.to_string()])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();

@@ -111,6 +111,47 @@ impl Sensor for AngleSensor {
     }
 }
 
+/// The cart's motor encoder alone: x quantised to its count, every tick.
+#[derive(Debug, Clone, Copy)]
+pub struct CartEncoder {
+    /// One count, m (> 0).
+    pub step_m: f64,
+}
+
+impl Default for CartEncoder {
+    fn default() -> Self {
+        Self { step_m: NXT_ENCODER_M_PER_COUNT }
+    }
+}
+
+impl Sensor for CartEncoder {
+    fn name(&self) -> &str {
+        "encoder"
+    }
+    fn poll(&mut self, t_s: f64, s: &State, out: &mut Vec<SensorReading>) {
+        out.push(SensorReading { t_s, reading: Reading::Encoder { x_m: quantise(s.x_m, self.step_m), step_m: self.step_m } });
+    }
+}
+
+/// Two sensors read together (a camera and the cart's encoder, say); the
+/// name is the first one's.
+#[derive(Debug, Clone)]
+pub struct Both<A, B>(pub A, pub B);
+
+impl<A: Sensor, B: Sensor> Sensor for Both<A, B> {
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+    fn poll(&mut self, t_s: f64, s: &State, out: &mut Vec<SensorReading>) {
+        self.0.poll(t_s, s, out);
+        self.1.poll(t_s, s, out);
+    }
+    fn observe(&mut self, t_s: f64, s: &State) {
+        self.0.observe(t_s, s);
+        self.1.observe(t_s, s);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -214,7 +214,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let mut latencies = Vec::new();
     let mut truth_until = f64::NEG_INFINITY;
     let tick_s = 1.0 / a.rate;
-    let fuse_encoder = rig.cart_tags.is_empty();
+    let fuse_encoder = !a.no_encoder;
     let mut next_tick = 0.0;
     let result: Result<StopReason> = (|| {
         loop {
@@ -257,8 +257,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             if row.is_none() && now < next_tick {
                 continue;
             }
-            // the cart's own sensors, stamped by its driver. The encoder
-            // closes the x loop only when the camera cannot see the cart; the
+            // the cart's own sensors, stamped by its driver. The encoder sees a
+            // push at once, long before the camera's frame of it arrives; the
             // 1° angle sensor is recorded beside the camera, not fused with it.
             for reading in cart.readings()? {
                 let t = since(reading.t);

@@ -6,7 +6,7 @@ use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::{ObserverConfig, ObserverStats};
 use pendulum_control::plant::{Params, Plant, State};
-use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, IdealSensor};
+use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor};
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
@@ -63,6 +63,8 @@ pub struct CameraArgs {
     pub drop_rate: f64,
     pub seed: u64,
     pub record: bool,
+    /// The cart's motor encoder (NXT counts) is read every tick beside the camera.
+    pub encoder: bool,
 }
 
 pub fn vision_sensor(c: &CameraArgs) -> Result<VisionSensor> {
@@ -136,6 +138,11 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
             let mut s = AngleSensor::new(AngleSensorConfig { offset_deg: *offset_deg, ..AngleSensorConfig::default() })?;
             simulate(&plant, &spec.cfg, Some((&mut s, &mut step)), &mut sink)?;
         }
+        SensorChoice::Vision(c) if c.encoder => {
+            let mut v = Both(vision_sensor(c)?, CartEncoder::default());
+            simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
+            vision = Some(v.0);
+        }
         SensorChoice::Vision(c) => {
             let mut v = vision_sensor(c)?;
             simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
@@ -166,7 +173,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if let Some(p) = &a.plot {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
-    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some() };
+    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some(), encoder: !a.no_encoder };
     let sensor = match a.sensor {
         SensorKind::Ideal => SensorChoice::Ideal,
         SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: a.sensor_offset_deg },
@@ -182,8 +189,9 @@ pub fn run(a: &SimArgs) -> Result<()> {
         engine: a.engine.as_deref(),
         position: (!a.no_position_loop).then(PositionLoop::default),
         sensor,
-        observer: ObserverConfig::default(),
+        observer: ObserverConfig { force_noise_n2_s: a.force_noise, ..ObserverConfig::default() },
     };
+    spec.observer.validate().context("--force-noise")?;
     let ticks = (a.duration * a.rate).round() as u64;
     let bar = (a.sensor == SensorKind::Vision).then(|| crate::progress::bar(ticks, "simulating with the camera in the loop"));
     let run = run_loop(&spec, bar.as_ref())?;

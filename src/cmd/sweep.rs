@@ -15,9 +15,10 @@ use crate::cli::{ControllerKind, PlantArgs, Preset, SensorKind, SimArgs, SweepAr
 
 const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
 
-/// The main job's settings: the `paper` cart-pole, fuzzy-PID, the camera in
-/// the loop at 60 fps with 2 ms exposure and 8 ms transfer, 20 s from 5°,
-/// with ±0.5 N·s impulses at 7 s and 14 s.
+/// The main job's settings: the `paper` cart-pole, fuzzy-PID, a webcam-like
+/// camera in the loop (60 fps, 2 ms exposure, 39 ms transfer: 40 ms from
+/// mid-exposure to arrival, 5 % of frames lost), 20 s from 5°, with ±0.5 N·s
+/// impulses at 7 s and 14 s.
 pub fn demo_args(out: &Path) -> SimArgs {
     SimArgs {
         plant: PlantArgs { preset: Preset::Paper, params: None },
@@ -30,12 +31,14 @@ pub fn demo_args(out: &Path) -> SimArgs {
         dt: 1e-3,
         camera_fps: 60.0,
         exposure_ms: 2.0,
-        transfer_ms: 8.0,
-        drop_rate: 0.0,
+        transfer_ms: 39.0,
+        drop_rate: 0.05,
+        no_encoder: false,
         seed: 0,
         sensor_offset_deg: 0.0,
         engine: None,
         no_position_loop: false,
+        force_noise: pendulum_control::observer::DEFAULT_FORCE_NOISE_N2_S,
         csv: Some(out.join("run.csv")),
         json: Some(out.join("summary.json")),
         mcap: Some(out.join("run.mcap")),
@@ -62,7 +65,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
             for &lat in &a.latency_ms {
                 // exposure: 2 ms, or the whole frame interval when shorter
                 let exposure_ms = (1000.0 / fps).min(2.0);
-                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, drop_rate: 0.0, seed: 0, record: false };
+                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, drop_rate: 0.0, seed: 0, record: false, encoder: true };
                 let cfg = SimConfig {
                     duration_s: a.duration,
                     initial: State::at_angle(0.0873),
