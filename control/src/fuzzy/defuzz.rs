@@ -6,6 +6,34 @@ use super::ops::{is_eq, is_ge, is_gt, is_le, is_lt};
 /// fuzzylite's default resolution of integral defuzzifiers.
 pub const DEFAULT_RESOLUTION: usize = 100;
 
+/// How a weighted defuzzifier turns an activated term into a value z
+/// (fuzzylite's `WeightedDefuzzifier::Type`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Weighting {
+    /// z = the term's membership at the activation degree w (Constant,
+    /// Linear, Function; any other term is evaluated at w too).
+    TakagiSugeno,
+    /// z = [`Term::tsukamoto`](super::term::Term::tsukamoto): the monotonic
+    /// terms inverted at w, every other term's membership at w.
+    Tsukamoto,
+    /// fuzzylite 6's default. It means to infer the type from the terms,
+    /// but fuzzylite 6.0 always takes the Tsukamoto path (its inference
+    /// inspects the activated wrapper, never the term), which is
+    /// TakagiSugeno for Constant, Linear and Function terms; we do the same.
+    Automatic,
+}
+
+impl Weighting {
+    /// The FLL name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Weighting::TakagiSugeno => "TakagiSugeno",
+            Weighting::Tsukamoto => "Tsukamoto",
+            Weighting::Automatic => "Automatic",
+        }
+    }
+}
+
 /// How an output's fuzzy set becomes a number.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Defuzzifier {
@@ -19,10 +47,10 @@ pub enum Defuzzifier {
     LargestOfMaximum(usize),
     /// Mean of the first plateau of maximum membership.
     MeanOfMaximum(usize),
-    /// Σ wᵢ zᵢ / Σ wᵢ over fired rules (Takagi–Sugeno).
-    WeightedAverage,
-    /// Σ wᵢ zᵢ over fired rules (Takagi–Sugeno).
-    WeightedSum,
+    /// Σ wᵢ zᵢ / Σ wᵢ over fired rules (Takagi–Sugeno or Tsukamoto).
+    WeightedAverage(Weighting),
+    /// Σ wᵢ zᵢ over fired rules (Takagi–Sugeno or Tsukamoto).
+    WeightedSum(Weighting),
 }
 
 impl Defuzzifier {
@@ -34,8 +62,8 @@ impl Defuzzifier {
             Defuzzifier::SmallestOfMaximum(_) => "SmallestOfMaximum",
             Defuzzifier::LargestOfMaximum(_) => "LargestOfMaximum",
             Defuzzifier::MeanOfMaximum(_) => "MeanOfMaximum",
-            Defuzzifier::WeightedAverage => "WeightedAverage",
-            Defuzzifier::WeightedSum => "WeightedSum",
+            Defuzzifier::WeightedAverage(_) => "WeightedAverage",
+            Defuzzifier::WeightedSum(_) => "WeightedSum",
         }
     }
 
@@ -47,6 +75,14 @@ impl Defuzzifier {
             | Defuzzifier::SmallestOfMaximum(r)
             | Defuzzifier::LargestOfMaximum(r)
             | Defuzzifier::MeanOfMaximum(r) => Some(r),
+            _ => None,
+        }
+    }
+
+    /// The weighting of a weighted defuzzifier, None for an integral one.
+    pub fn weighting(&self) -> Option<Weighting> {
+        match *self {
+            Defuzzifier::WeightedAverage(w) | Defuzzifier::WeightedSum(w) => Some(w),
             _ => None,
         }
     }
@@ -66,15 +102,16 @@ impl Defuzzifier {
             "LargestOfMaximum" => Defuzzifier::LargestOfMaximum(res()?),
             "MeanOfMaximum" => Defuzzifier::MeanOfMaximum(res()?),
             "WeightedAverage" | "WeightedSum" => {
-                if let Some(t) = arg {
-                    if t != "TakagiSugeno" && t != "Automatic" {
-                        return Err(format!("{name} {t}: only TakagiSugeno weighting is supported"));
-                    }
-                }
+                let w = match arg {
+                    None | Some("Automatic") => Weighting::Automatic,
+                    Some("TakagiSugeno") => Weighting::TakagiSugeno,
+                    Some("Tsukamoto") => Weighting::Tsukamoto,
+                    Some(t) => return Err(format!("{name} {t}: expected Automatic, TakagiSugeno or Tsukamoto")),
+                };
                 if name == "WeightedAverage" {
-                    Defuzzifier::WeightedAverage
+                    Defuzzifier::WeightedAverage(w)
                 } else {
-                    Defuzzifier::WeightedSum
+                    Defuzzifier::WeightedSum(w)
                 }
             }
             _ => return Err(format!("unknown defuzzifier `{name}`")),
@@ -158,7 +195,7 @@ pub fn integral(kind: Defuzzifier, y: &[f64], min: f64, max: f64) -> f64 {
             }
             (xl + xs) / 2.0
         }
-        Defuzzifier::WeightedAverage | Defuzzifier::WeightedSum => f64::NAN,
+        Defuzzifier::WeightedAverage(_) | Defuzzifier::WeightedSum(_) => f64::NAN,
     }
 }
 
@@ -220,5 +257,8 @@ mod tests {
         assert_eq!(Defuzzifier::parse("Bisector", None).unwrap(), Defuzzifier::Bisector(100));
         assert!(Defuzzifier::parse("Centroid", Some("x")).is_err());
         assert!(Defuzzifier::parse("Middle", None).is_err());
+        assert_eq!(Defuzzifier::parse("WeightedSum", Some("Tsukamoto")).unwrap(), Defuzzifier::WeightedSum(Weighting::Tsukamoto));
+        assert_eq!(Defuzzifier::parse("WeightedAverage", None).unwrap(), Defuzzifier::WeightedAverage(Weighting::Automatic));
+        assert!(Defuzzifier::parse("WeightedAverage", Some("Inverse")).is_err());
     }
 }

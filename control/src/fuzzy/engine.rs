@@ -14,7 +14,7 @@
 //! term merge first (`max_i I(μ, dᵢ) = I(μ, max_i dᵢ)` for every monotone
 //! T-norm), which is exact, not an approximation.
 
-use super::defuzz::{integral, sample_x, Defuzzifier};
+use super::defuzz::{integral, sample_x, Defuzzifier, Weighting};
 use super::ops::{is_gt, Hedge, SNorm, TNorm};
 use super::rule::{parse_rule, Expr, Proposition};
 use super::term::Term;
@@ -23,7 +23,8 @@ use crate::error::{ControlError, Result};
 /// A named term of a variable.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TermSpec {
-    /// Term name, unique within its variable.
+    /// Term name. Names may repeat within a variable (fuzzylite keeps
+    /// duplicates); a rule naming one uses the first.
     pub name: String,
     /// Its membership function.
     pub term: Term,
@@ -36,7 +37,7 @@ pub struct InputSpec {
     pub name: String,
     /// Free text.
     pub description: String,
-    /// Disabled inputs are an error at compile time (not supported).
+    /// A proposition on a disabled input is 0 (fuzzylite), `any` included.
     pub enabled: bool,
     /// Range lower end.
     pub min: f64,
@@ -55,7 +56,8 @@ pub struct OutputSpec {
     pub name: String,
     /// Free text.
     pub description: String,
-    /// A disabled output is not computed (its value is NaN).
+    /// A disabled output is not computed (its value is NaN); rules do not
+    /// activate it and propositions on it are 0.
     pub enabled: bool,
     /// Range lower end.
     pub min: f64,
@@ -159,11 +161,13 @@ struct Activation {
 #[derive(Debug, Clone)]
 struct OutputState {
     aggregation: Option<SNorm>,
-    /// `grid[term]` = term samples at the defuzzifier's x (integral only).
-    grid: Vec<Vec<f64>>,
+    /// `grid[term]` = term samples at the defuzzifier's x (integral only);
+    /// None for a term that reads the engine's variables (sampled per call).
+    grid: Vec<Option<Vec<f64>>>,
     activations: Vec<Activation>,
     merged: Vec<f64>,
     samples: Vec<f64>,
+    scratch: Vec<f64>,
     previous: f64,
 }
 
@@ -191,51 +195,36 @@ impl Engine {
     /// came from a file) and the unknown variable or term.
     pub fn new(spec: EngineSpec) -> Result<Self> {
         let fuzzy = |m: String| ControlError::Fuzzy(m);
+        let mut spec = spec;
+        resolve_functions(&mut spec).map_err(fuzzy)?;
         if spec.inputs.is_empty() || spec.outputs.is_empty() {
             return Err(fuzzy(format!("engine `{}` needs at least one input and one output", spec.name)));
         }
         let mut names = std::collections::HashSet::new();
-        for (name, lo, hi, terms, enabled) in spec
-            .inputs
-            .iter()
-            .map(|v| (&v.name, v.min, v.max, &v.terms, v.enabled))
-            .chain(spec.outputs.iter().map(|v| (&v.name, v.min, v.max, &v.terms, true)))
-        {
+        for (name, lo, hi) in spec.inputs.iter().map(|v| (&v.name, v.min, v.max)).chain(spec.outputs.iter().map(|v| (&v.name, v.min, v.max))) {
             if !names.insert(name.clone()) {
                 return Err(fuzzy(format!("variable `{name}` is defined twice")));
-            }
-            if !enabled {
-                return Err(fuzzy(format!("input `{name}` is disabled; disabled inputs are not supported")));
             }
             if lo.is_nan() || hi.is_nan() || lo > hi {
                 return Err(fuzzy(format!("variable `{name}` has an invalid range [{lo}, {hi}]")));
             }
-            let mut tn = std::collections::HashSet::new();
-            for t in terms.iter() {
-                if !tn.insert(&t.name) {
-                    return Err(fuzzy(format!("term `{}` of `{name}` is defined twice", t.name)));
-                }
-            }
-        }
-        for v in &spec.inputs {
-            if let Some(t) = v.terms.iter().find(|t| matches!(t.term, Term::Linear { .. } | Term::Constant { .. })) {
-                return Err(fuzzy(format!("input `{}` term `{}`: {} terms belong to outputs", v.name, t.name, t.term.class_name())));
-            }
         }
         let n_in = spec.inputs.len();
-        for v in &spec.outputs {
-            for t in &v.terms {
+        for v in spec.inputs.iter().map(|v| (&v.name, &v.terms)).chain(spec.outputs.iter().map(|v| (&v.name, &v.terms))) {
+            for t in v.1 {
                 if let Term::Linear { coefficients } = &t.term {
                     if coefficients.len() != n_in && coefficients.len() != n_in + 1 {
                         return Err(fuzzy(format!(
-                            "output `{}` term `{}`: Linear needs {n_in} coefficients (one per input) plus an optional constant, got {}",
-                            v.name,
+                            "variable `{}` term `{}`: Linear needs {n_in} coefficients (one per input) plus an optional constant, got {}",
+                            v.0,
                             t.name,
                             coefficients.len()
                         )));
                     }
                 }
             }
+        }
+        for v in &spec.outputs {
             match v.defuzzifier {
                 None => return Err(fuzzy(format!("output `{}` has no defuzzifier", v.name))),
                 Some(d) if d.resolution().is_some() => {
@@ -246,17 +235,7 @@ impl Engine {
                         return Err(fuzzy(format!("output `{}` needs a finite range for {}", v.name, d.name())));
                     }
                 }
-                Some(d) => {
-                    if let Some(t) = v.terms.iter().find(|t| !matches!(t.term, Term::Constant { .. } | Term::Linear { .. })) {
-                        return Err(fuzzy(format!(
-                            "output `{}` uses {} but term `{}` is a {} (Tsukamoto is not supported; use Constant or Linear)",
-                            v.name,
-                            d.name(),
-                            t.name,
-                            t.term.class_name()
-                        )));
-                    }
-                }
+                Some(_) => {}
             }
         }
         let mut blocks = Vec::new();
@@ -283,11 +262,19 @@ impl Engine {
             .iter()
             .map(|v| {
                 let grid = match v.defuzzifier.and_then(|d| d.resolution()) {
-                    Some(r) => v.terms.iter().map(|t| sample_x(v.min, v.max, r).map(|x| t.term.membership(x, &[])).collect()).collect(),
+                    Some(r) => v.terms.iter().map(|t| (!t.term.is_dynamic()).then(|| sample_x(v.min, v.max, r).map(|x| t.term.membership(x, &[])).collect())).collect(),
                     None => Vec::new(),
                 };
                 let res = v.defuzzifier.and_then(|d| d.resolution()).unwrap_or(0);
-                OutputState { aggregation: v.aggregation, grid, activations: Vec::new(), merged: vec![0.0; v.terms.len()], samples: vec![0.0; res], previous: f64::NAN }
+                OutputState {
+                    aggregation: v.aggregation,
+                    grid,
+                    activations: Vec::new(),
+                    merged: vec![0.0; v.terms.len()],
+                    samples: vec![0.0; res],
+                    scratch: vec![0.0; res],
+                    previous: f64::NAN,
+                }
             })
             .collect();
         let input_mu = spec.inputs.iter().map(|v| vec![0.0; v.terms.len()]).collect();
@@ -335,10 +322,13 @@ impl Engine {
             if x.is_nan() {
                 return Err(ControlError::Fuzzy(format!("input `{}` is NaN", v.name)));
             }
-            let x = if v.lock_range { x.clamp(v.min, v.max) } else { x };
-            self.input_values[i] = x;
+            self.input_values[i] = if v.lock_range { x.clamp(v.min, v.max) } else { x };
+        }
+        // after all inputs are set: a Function term may read any of them
+        for (i, v) in self.spec.inputs.iter().enumerate() {
+            let x = self.input_values[i];
             for (mu, t) in self.input_mu[i].iter_mut().zip(&v.terms) {
-                *mu = t.term.membership(x, &[]);
+                *mu = t.term.membership_in(x, &self.input_values, &self.values);
             }
         }
         for o in &mut self.outputs {
@@ -349,13 +339,18 @@ impl Engine {
                 continue;
             }
             for r in &b.rules {
-                let degree = r.weight * eval(&r.antecedent, b, &self.input_mu, &self.outputs);
+                let mut degree = r.weight * eval(&r.antecedent, b, &self.input_mu, &self.outputs, &self.spec);
                 if !is_gt(degree, 0.0) {
                     continue;
                 }
+                // fuzzylite's Consequent::modify: each conclusion's hedges
+                // modify the running degree, so they pile up left to right
                 for c in &r.consequents {
-                    let d = c.hedges.iter().rev().fold(degree, |acc, h| h.apply(acc));
-                    self.outputs[c.output].activations.push(Activation { term: c.term, degree: d, implication: b.implication });
+                    if !self.spec.outputs[c.output].enabled {
+                        continue;
+                    }
+                    degree = c.hedges.iter().rev().fold(degree, |acc, h| h.apply(acc));
+                    self.outputs[c.output].activations.push(Activation { term: c.term, degree, implication: b.implication });
                 }
             }
         }
@@ -371,7 +366,9 @@ impl Engine {
                     v.default_value
                 }
             } else {
-                defuzzify(v, o, &self.input_values)
+                // outputs before this one already hold their new value, this
+                // one and later ones their previous one (fuzzylite's order)
+                defuzzify(v, o, &self.input_values, &self.values)
             };
             if v.lock_range && value.is_finite() {
                 value = value.clamp(v.min, v.max);
@@ -385,37 +382,55 @@ impl Engine {
     }
 }
 
-fn defuzzify(v: &OutputSpec, o: &mut OutputState, inputs: &[f64]) -> f64 {
+fn defuzzify(v: &OutputSpec, o: &mut OutputState, inputs: &[f64], outputs: &[f64]) -> f64 {
     let Some(def) = v.defuzzifier else { return f64::NAN };
-    if def.resolution().is_none() {
+    if let Some(weighting) = def.weighting() {
         let (mut sum, mut weights) = (0.0, 0.0);
         for a in &o.activations {
-            let z = v.terms[a.term].term.membership(a.degree, inputs);
+            let term = &v.terms[a.term].term;
+            let z = match weighting {
+                Weighting::TakagiSugeno => term.membership_in(a.degree, inputs, outputs),
+                Weighting::Tsukamoto | Weighting::Automatic => term.tsukamoto(a.degree, v.min, v.max, inputs, outputs),
+            };
             sum += a.degree * z;
             weights += a.degree;
         }
-        return if def == Defuzzifier::WeightedSum { sum } else { sum / weights };
+        return if matches!(def, Defuzzifier::WeightedSum(_)) { sum } else { sum / weights };
+    }
+    let OutputState { grid, activations, merged, samples, scratch, .. } = o;
+    // a term's samples: precomputed, or taken now for a variable-dependent term
+    fn term_samples<'a>(grid: &'a [Option<Vec<f64>>], scratch: &'a mut [f64], v: &OutputSpec, t: usize, vars: (&[f64], &[f64])) -> &'a [f64] {
+        match &grid[t] {
+            Some(g) => g,
+            None => {
+                let res = scratch.len();
+                for (y, x) in scratch.iter_mut().zip(sample_x(v.min, v.max, res)) {
+                    *y = v.terms[t].term.membership_in(x, vars.0, vars.1);
+                }
+                scratch
+            }
+        }
     }
     let agg = v.aggregation.unwrap_or(SNorm::Maximum);
-    o.samples.iter_mut().for_each(|y| *y = 0.0);
-    let same_implication = o.activations.windows(2).all(|w| w[0].implication == w[1].implication);
+    samples.iter_mut().for_each(|y| *y = 0.0);
+    let same_implication = activations.windows(2).all(|w| w[0].implication == w[1].implication);
     if agg == SNorm::Maximum && same_implication {
-        o.merged.iter_mut().for_each(|d| *d = 0.0);
-        for a in &o.activations {
-            o.merged[a.term] = o.merged[a.term].max(a.degree);
+        merged.iter_mut().for_each(|d| *d = 0.0);
+        for a in activations.iter() {
+            merged[a.term] = merged[a.term].max(a.degree);
         }
-        let imp = o.activations[0].implication.unwrap_or(TNorm::Minimum);
-        for (t, &d) in o.merged.iter().enumerate() {
+        let imp = activations[0].implication.unwrap_or(TNorm::Minimum);
+        for (t, &d) in merged.iter().enumerate() {
             if d > 0.0 {
-                accumulate(&mut o.samples, &o.grid[t], d, imp, agg);
+                accumulate(samples, term_samples(grid, scratch, v, t, (inputs, outputs)), d, imp, agg);
             }
         }
     } else {
-        for a in &o.activations {
-            accumulate(&mut o.samples, &o.grid[a.term], a.degree, a.implication.unwrap_or(TNorm::Minimum), agg);
+        for a in activations.iter() {
+            accumulate(samples, term_samples(grid, scratch, v, a.term, (inputs, outputs)), a.degree, a.implication.unwrap_or(TNorm::Minimum), agg);
         }
     }
-    integral(def, &o.samples, v.min, v.max)
+    integral(def, samples, v.min, v.max)
 }
 
 #[inline]
@@ -427,8 +442,10 @@ fn accumulate(y: &mut [f64], mu: &[f64], d: f64, imp: TNorm, agg: SNorm) {
     }
 }
 
-fn eval(n: &Node, b: &Block, input_mu: &[Vec<f64>], outputs: &[OutputState]) -> f64 {
+fn eval(n: &Node, b: &Block, input_mu: &[Vec<f64>], outputs: &[OutputState], spec: &EngineSpec) -> f64 {
     match n {
+        Node::Input { var, .. } if !spec.inputs[*var].enabled => 0.0,
+        Node::Output { var, .. } if !spec.outputs[*var].enabled => 0.0,
         Node::Input { var, term, hedges } => {
             let mu = term.map_or(f64::NAN, |t| input_mu[*var][t]);
             hedges.iter().rev().fold(mu, |acc, h| h.apply(acc))
@@ -443,8 +460,8 @@ fn eval(n: &Node, b: &Block, input_mu: &[Vec<f64>], outputs: &[OutputState]) -> 
             });
             hedges.iter().rev().fold(mu, |acc, h| h.apply(acc))
         }
-        Node::And(l, r) => b.conjunction.map_or(f64::NAN, |t| t.compute(eval(l, b, input_mu, outputs), eval(r, b, input_mu, outputs))),
-        Node::Or(l, r) => b.disjunction.map_or(f64::NAN, |s| s.compute(eval(l, b, input_mu, outputs), eval(r, b, input_mu, outputs))),
+        Node::And(l, r) => b.conjunction.map_or(f64::NAN, |t| t.compute(eval(l, b, input_mu, outputs, spec), eval(r, b, input_mu, outputs, spec))),
+        Node::Or(l, r) => b.disjunction.map_or(f64::NAN, |s| s.compute(eval(l, b, input_mu, outputs, spec), eval(r, b, input_mu, outputs, spec))),
     }
 }
 
@@ -507,4 +524,21 @@ fn unknown_variable(name: &str, spec: &EngineSpec) -> String {
 fn unknown_term(term: &str, var: &str, terms: &[TermSpec]) -> String {
     let known: Vec<&str> = terms.iter().map(|t| t.name.as_str()).collect();
     format!("unknown term `{term}` of `{var}` (known: {})", known.join(", "))
+}
+
+/// Binds every Function term's variables to the engine's inputs and outputs.
+/// The error names the variable, the term and the unknown name.
+pub fn resolve_functions(spec: &mut EngineSpec) -> std::result::Result<(), String> {
+    let inputs: Vec<String> = spec.inputs.iter().map(|v| v.name.clone()).collect();
+    let outputs: Vec<String> = spec.outputs.iter().map(|v| v.name.clone()).collect();
+    let (i, o): (Vec<&str>, Vec<&str>) = (inputs.iter().map(String::as_str).collect(), outputs.iter().map(String::as_str).collect());
+    let vars = spec.inputs.iter_mut().map(|v| (&v.name, &mut v.terms)).chain(spec.outputs.iter_mut().map(|v| (&v.name, &mut v.terms)));
+    for (name, terms) in vars {
+        for t in terms.iter_mut() {
+            if let Term::Function(f) = &mut t.term {
+                f.resolve(&i, &o).map_err(|m| format!("variable `{name}` term `{}`: {m}", t.name))?;
+            }
+        }
+    }
+    Ok(())
 }

@@ -1,21 +1,45 @@
-//! MATLAB Fuzzy Logic Toolbox FIS text import (the subset fuzzylite reads).
+//! MATLAB Fuzzy Logic Toolbox FIS text import, read the way fuzzylite 6's
+//! `FisImporter` reads it, so a `.fis` file means here what it means to the
+//! fuzzylite tool (the reference we test against):
+//!
+//! - `#` and `//` start a comment anywhere on a line, `%` at its start;
+//!   quotes are dropped; spaces around `=`, `:` and `,` are free (Octave).
+//! - Variable and term names are normalised as fuzzylite does: only ASCII
+//!   letters, digits, `_` and `.` are kept (`LDL-Level` → `LDLLevel`), so
+//!   CSV columns use the normalised names.
+//! - `[System]` keys: `Name`, `Type` (any value, `hybrid` included: fuzzylite
+//!   ignores it, only `DefuzzMethod` picks the defuzzifier of every output),
+//!   `Version`, `Num*`, and the five methods. Variables: `Name`, `Range`,
+//!   `NumMFs`, `MFn`, `Enabled`; outputs also `Default`, `LockPrevious` and
+//!   `LockRange`.
+//! - Membership functions: MATLAB's (`trimf`, `gbellmf`, …), fuzzylite's own
+//!   (`rampmf`, `cosinemf`, `discretemf`, `concavemf`, `spikemf`, `rectmf`,
+//!   `binarymf`, `function`) and any fuzzylite class name (`Triangle`).
+//!   One parameter beyond a shape's count is its height, as in fuzzylite 6
+//!   (MATLAB ignores it: an old `trimf [-1 0 1 0]` is a zero-height term to
+//!   fuzzylite and to us); further ones are ignored.
+//! - Rules: `in… , out… (weight) : 1|2`. Indices may be written `1.000`; the
+//!   fraction is a hedge (fuzzylite's codes, a superset of Octave's):
+//!   `.05` somewhat, `.2` very, `.3` extremely, `.4` very very, `.01`
+//!   seldom, `.99` any; a minus sign is `not` (`-2.3` = not extremely, term
+//!   2). Octave evaluates `.3` as μ³ and any `.xy` as μ^x.y; fuzzylite's
+//!   (and our) `extremely` is its S-curve, and other fractions are an error.
+//!   Output indices take hedges too: they apply in the consequent.
 //!
 //! Integral defuzzifiers get fuzzylite's resolution of 100 midpoint samples
 //! (MATLAB samples 101 points including the ends, so centroids can differ in
-//! the third decimal); we follow fuzzylite, the reference we test against.
+//! the third decimal); we follow fuzzylite.
 
-use super::defuzz::{Defuzzifier, DEFAULT_RESOLUTION};
-use super::engine::{EngineSpec, InputSpec, OutputSpec, RuleBlockSpec, RuleSpec, TermSpec};
-use super::ops::{SNorm, TNorm};
+use super::defuzz::{Defuzzifier, Weighting, DEFAULT_RESOLUTION};
+use super::engine::{resolve_functions, EngineSpec, InputSpec, OutputSpec, RuleBlockSpec, RuleSpec, TermSpec};
+use super::fll::{parse_number, valid_name};
+use super::function::Function;
+use super::ops::{is_eq, SNorm, TNorm};
 use super::term::Term;
 use crate::error::{ControlError, Result};
 
 fn perr(line: usize, message: impl Into<String>) -> ControlError {
     ControlError::Parse { line, message: message.into() }
-}
-
-fn unquote(s: &str) -> &str {
-    s.trim().trim_matches('\'')
 }
 
 fn tnorm(line: usize, s: &str) -> Result<TNorm> {
@@ -27,7 +51,7 @@ fn tnorm(line: usize, s: &str) -> Result<TNorm> {
         "einstein_product" => TNorm::EinsteinProduct,
         "hamacher_product" => TNorm::HamacherProduct,
         "nilpotent_minimum" => TNorm::NilpotentMinimum,
-        _ => return Err(perr(line, format!("unknown T-norm method `{s}`"))),
+        _ => return TNorm::from_name(s).ok_or_else(|| perr(line, format!("unknown T-norm method `{s}`"))),
     })
 }
 
@@ -42,85 +66,113 @@ fn snorm(line: usize, s: &str) -> Result<SNorm> {
         "hamacher_sum" => SNorm::HamacherSum,
         "nilpotent_maximum" => SNorm::NilpotentMaximum,
         "normalized_sum" => SNorm::NormalizedSum,
-        _ => return Err(perr(line, format!("unknown S-norm method `{s}`"))),
+        _ => return SNorm::from_name(s).ok_or_else(|| perr(line, format!("unknown S-norm method `{s}`"))),
     })
 }
 
-fn numbers(line: usize, s: &str) -> Result<Vec<f64>> {
-    let inner = s.trim().trim_start_matches('[').trim_end_matches(']');
-    inner
-        .split(|c: char| c.is_whitespace() || c == ',')
-        .filter(|t| !t.is_empty())
-        .map(|t| super::fll::parse_number(t).ok_or_else(|| perr(line, format!("expected a number, found `{t}`"))))
-        .collect()
+fn number(line: usize, what: &str, s: &str) -> Result<f64> {
+    parse_number(s.trim()).ok_or_else(|| perr(line, format!("{what}: expected a number, found `{s}`")))
 }
 
-/// `'name':'type',[params]` → a term.
+/// fuzzylite's `Op::isEq(value, 1.0)` reading of a 0/1 flag.
+fn flag(line: usize, key: &str, s: &str) -> Result<bool> {
+    Ok(is_eq(number(line, key, s)?, 1.0))
+}
+
+/// The fuzzylite class of a FIS membership-function type.
+fn class_of(kind: &str) -> &str {
+    match kind {
+        "binarymf" => "Binary",
+        "concavemf" => "Concave",
+        "constant" => "Constant",
+        "cosinemf" => "Cosine",
+        "discretemf" => "Discrete",
+        "function" => "Function",
+        "gbellmf" => "Bell",
+        "gaussmf" => "Gaussian",
+        "gauss2mf" => "GaussianProduct",
+        "linear" => "Linear",
+        "pimf" => "PiShape",
+        "rampmf" => "Ramp",
+        "rectmf" => "Rectangle",
+        "smf" => "SShape",
+        "sigmf" => "Sigmoid",
+        "dsigmf" => "SigmoidDifference",
+        "psigmf" => "SigmoidProduct",
+        "spikemf" => "Spike",
+        "trapmf" => "Trapezoid",
+        "trimf" => "Triangle",
+        "zmf" => "ZShape",
+        other => other,
+    }
+}
+
+/// `name : type , [params]` → a term.
 fn membership(line: usize, s: &str) -> Result<TermSpec> {
-    let (name, rest) = s.split_once(':').ok_or_else(|| perr(line, "expected 'name':'type',[params]"))?;
-    let (kind, params) = rest.split_once(',').ok_or_else(|| perr(line, "expected 'name':'type',[params]"))?;
-    let (name, kind, p) = (unquote(name).to_string(), unquote(kind), numbers(line, params)?);
-    let need = |n: usize| if p.len() == n { Ok(()) } else { Err(perr(line, format!("{kind} `{name}` takes {n} parameters, got {}", p.len()))) };
-    let term = match kind {
-        "trimf" => {
-            need(3)?;
-            Term::Triangle { a: p[0], b: p[1], c: p[2], height: 1.0 }
+    let bad = || perr(line, format!("expected 'name':'type',[params], found `{s}`"));
+    let s2: String = s.chars().filter(|&c| c != '[' && c != ']').collect();
+    let parts: Vec<&str> = s2.split(':').collect();
+    let [name, rest] = parts[..] else { return Err(bad()) };
+    let parts: Vec<&str> = rest.split(',').collect();
+    let [kind, params] = parts[..] else { return Err(bad()) };
+    let (name, kind) = (valid_name(name), kind.trim());
+    let class = class_of(kind);
+    let tokens: Vec<&str> = params.split_whitespace().collect();
+    let term = if class == "Function" {
+        // fuzzylite joins a function's tokens without spaces
+        Term::Function(Box::new(Function::parse(&tokens.concat()).map_err(|m| perr(line, format!("term `{name}`: {m}")))?))
+    } else {
+        let mut p = tokens.iter().map(|t| number(line, &format!("term `{name}`"), t)).collect::<Result<Vec<f64>>>()?;
+        // MATLAB's parameter orders → fuzzylite's
+        let order: &[usize] = match kind {
+            "gbellmf" => &[2, 0, 1],
+            "gaussmf" | "sigmf" => &[1, 0],
+            "gauss2mf" => &[1, 0, 3, 2],
+            "dsigmf" | "psigmf" => &[1, 0, 2, 3],
+            _ => &[],
+        };
+        if p.len() >= order.len() {
+            let head: Vec<f64> = order.iter().map(|&i| p[i]).collect();
+            p[..order.len()].copy_from_slice(&head);
         }
-        "trapmf" => {
-            need(4)?;
-            Term::Trapezoid { a: p[0], b: p[1], c: p[2], d: p[3], height: 1.0 }
+        if let Some(n) = Term::required_parameters(class) {
+            if class == "Constant" && p.len() != 1 {
+                return Err(perr(line, format!("{kind} `{name}` takes 1 parameter, got {}", p.len())));
+            }
+            if p.len() < n {
+                return Err(perr(line, format!("{kind} `{name}` takes {n} parameters, got {}", p.len())));
+            }
+            p.truncate(n + 1);
         }
-        "gaussmf" => {
-            need(2)?;
-            Term::Gaussian { mean: p[1], sd: p[0], height: 1.0 }
-        }
-        "gauss2mf" => {
-            need(4)?;
-            Term::GaussianProduct { mean_a: p[1], sd_a: p[0], mean_b: p[3], sd_b: p[2], height: 1.0 }
-        }
-        "gbellmf" => {
-            need(3)?;
-            Term::Bell { center: p[2], width: p[0], slope: p[1], height: 1.0 }
-        }
-        "sigmf" => {
-            need(2)?;
-            Term::Sigmoid { inflection: p[1], slope: p[0], height: 1.0 }
-        }
-        "dsigmf" => {
-            need(4)?;
-            Term::SigmoidDifference { left: p[1], rising: p[0], falling: p[2], right: p[3], height: 1.0 }
-        }
-        "psigmf" => {
-            need(4)?;
-            Term::SigmoidProduct { left: p[1], rising: p[0], falling: p[2], right: p[3], height: 1.0 }
-        }
-        "smf" => {
-            need(2)?;
-            Term::SShape { start: p[0], end: p[1], height: 1.0 }
-        }
-        "zmf" => {
-            need(2)?;
-            Term::ZShape { start: p[0], end: p[1], height: 1.0 }
-        }
-        "pimf" => {
-            need(4)?;
-            Term::PiShape { bottom_left: p[0], top_left: p[1], top_right: p[2], bottom_right: p[3], height: 1.0 }
-        }
-        "constant" => {
-            need(1)?;
-            Term::Constant { value: p[0] }
-        }
-        "linear" => Term::Linear { coefficients: p },
-        _ => return Err(perr(line, format!("unknown membership function `{kind}`"))),
+        Term::from_parameters(class, &p).map_err(|m| perr(line, format!("{kind} `{name}`: {m}")))?
     };
     Ok(TermSpec { name, term })
 }
 
-#[derive(Default)]
 struct Var {
+    line: usize,
     name: String,
+    enabled: bool,
     range: Option<(f64, f64)>,
+    default_value: f64,
+    lock_previous: bool,
+    lock_range: bool,
     terms: Vec<TermSpec>,
+}
+
+impl Var {
+    fn new(line: usize) -> Self {
+        Var { line, name: "unnamed".into(), enabled: true, range: None, default_value: f64::NAN, lock_previous: false, lock_range: false, terms: vec![] }
+    }
+}
+
+#[derive(PartialEq)]
+enum Section {
+    None,
+    System,
+    Input,
+    Output,
+    Rules,
 }
 
 /// Parses FIS text into a spec.
@@ -129,85 +181,91 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
     let mut inputs: Vec<Var> = Vec::new();
     let mut outputs: Vec<Var> = Vec::new();
     let mut rules: Vec<(usize, String)> = Vec::new();
-    #[derive(PartialEq)]
-    enum S {
-        None,
-        System,
-        Input,
-        Output,
-        Rules,
-    }
-    let mut section = S::None;
+    let mut section = Section::None;
     for (i, raw) in text.lines().enumerate() {
         let line = i + 1;
-        let l = raw.split('%').next().unwrap_or("").trim();
-        if l.is_empty() {
+        let l = raw.split("//").next().unwrap_or("");
+        let l = l.split('#').next().unwrap_or("").trim();
+        if l.is_empty() || l.starts_with('%') {
             continue;
         }
-        if l.starts_with('[') && l.ends_with(']') {
-            let name = &l[1..l.len() - 1];
-            section = if name == "System" {
-                S::System
-            } else if name.starts_with("Input") {
-                inputs.push(Var::default());
-                S::Input
-            } else if name.starts_with("Output") {
-                outputs.push(Var::default());
-                S::Output
-            } else if name == "Rules" {
-                S::Rules
+        let l = l.replace('\'', "");
+        if l.starts_with('[') {
+            section = if l.starts_with("[System]") {
+                Section::System
+            } else if l.starts_with("[Input") {
+                inputs.push(Var::new(line));
+                Section::Input
+            } else if l.starts_with("[Output") {
+                outputs.push(Var::new(line));
+                Section::Output
+            } else if l.starts_with("[Rules]") {
+                Section::Rules
             } else {
-                return Err(perr(line, format!("unknown section [{name}]")));
+                return Err(perr(line, format!("unknown section {l}")));
             };
             continue;
         }
-        if section == S::Rules {
-            rules.push((line, l.to_string()));
+        if section == Section::Rules {
+            rules.push((line, l));
             continue;
         }
         let (k, v) = l.split_once('=').ok_or_else(|| perr(line, format!("expected key=value, found `{l}`")))?;
         let (k, v) = (k.trim(), v.trim());
         match section {
-            S::None => return Err(perr(line, "expected [System] first")),
-            S::System => system.push((line, k.to_string(), v.to_string())),
-            S::Input | S::Output => {
-                let var = if section == S::Input { inputs.last_mut() } else { outputs.last_mut() }.ok_or_else(|| perr(line, "no variable"))?;
+            Section::None => return Err(perr(line, format!("`{l}` does not belong to any section (expected [System] first)"))),
+            Section::System => match k {
+                "Name" | "Type" | "Version" | "NumInputs" | "NumOutputs" | "NumRules" | "NumMFs" | "AndMethod" | "OrMethod" | "ImpMethod" | "AggMethod" | "DefuzzMethod" => {
+                    system.push((line, k.to_string(), v.replace('=', "")))
+                }
+                _ => return Err(perr(line, format!("unknown key `{k}` in [System]"))),
+            },
+            Section::Input | Section::Output => {
+                let is_out = section == Section::Output;
+                let var = if is_out { outputs.last_mut() } else { inputs.last_mut() }.ok_or_else(|| perr(line, "no variable"))?;
                 match k {
-                    "Name" => var.name = unquote(v).to_string(),
+                    "Name" => var.name = valid_name(v),
+                    "Enabled" => var.enabled = flag(line, k, v)?,
                     "Range" => {
-                        let r = numbers(line, v)?;
-                        if r.len() != 2 {
-                            return Err(perr(line, "Range takes two numbers"));
-                        }
-                        var.range = Some((r[0], r[1]));
+                        let r: Vec<&str> = v.trim_start_matches('[').trim_end_matches(']').split_whitespace().collect();
+                        let [lo, hi] = r[..] else { return Err(perr(line, format!("Range takes [min max], found `{v}`"))) };
+                        var.range = Some((number(line, k, lo)?, number(line, k, hi)?));
                     }
                     "NumMFs" => {}
                     _ if k.starts_with("MF") => var.terms.push(membership(line, v)?),
-                    _ => return Err(perr(line, format!("unknown key `{k}`"))),
+                    "Default" if is_out => var.default_value = number(line, k, v)?,
+                    "LockPrevious" if is_out => var.lock_previous = flag(line, k, v)?,
+                    "LockRange" if is_out => var.lock_range = flag(line, k, v)?,
+                    _ => return Err(perr(line, format!("unknown key `{k}` in [{}]", if is_out { "Output" } else { "Input" }))),
                 }
             }
-            S::Rules => unreachable!(),
+            Section::Rules => unreachable!("handled above"),
         }
     }
     let get = |key: &str, default: &str| -> (usize, String) {
-        system.iter().find(|(_, k, _)| k == key).map(|(l, _, v)| (*l, unquote(v).to_string())).unwrap_or((0, default.to_string()))
+        system.iter().rev().find(|(_, k, _)| k == key).map(|(l, _, v)| (*l, v.trim().to_string())).unwrap_or((0, default.to_string()))
     };
     let (_, name) = get("Name", "fis");
-    let (tl, kind) = get("Type", "mamdani");
-    let sugeno = match kind.as_str() {
-        "mamdani" => false,
-        "sugeno" => true,
-        k => return Err(perr(tl, format!("unknown Type `{k}`"))),
+    let (_, kind) = get("Type", "mamdani");
+    // an empty method (`AndMethod=''`) is none, as in fuzzylite
+    let t = |key: &str, default: &str| -> Result<Option<TNorm>> {
+        let (l, m) = get(key, default);
+        if m.is_empty() {
+            Ok(None)
+        } else {
+            tnorm(l, &m).map(Some)
+        }
     };
-    let (l, and_m) = get("AndMethod", "min");
-    let conjunction = tnorm(l, &and_m)?;
-    let (l, or_m) = get("OrMethod", "max");
-    let disjunction = snorm(l, &or_m)?;
-    let (l, imp) = get("ImpMethod", "min");
-    let implication = if sugeno { None } else { Some(tnorm(l, &imp)?) };
-    let (l, agg) = get("AggMethod", "max");
-    let aggregation = if sugeno { None } else { Some(snorm(l, &agg)?) };
-    let (l, dm) = get("DefuzzMethod", if sugeno { "wtaver" } else { "centroid" });
+    let s = |key: &str, default: &str| -> Result<Option<SNorm>> {
+        let (l, m) = get(key, default);
+        if m.is_empty() {
+            Ok(None)
+        } else {
+            snorm(l, &m).map(Some)
+        }
+    };
+    let (conjunction, disjunction, implication, aggregation) = (t("AndMethod", "min")?, s("OrMethod", "max")?, t("ImpMethod", "min")?, s("AggMethod", "max")?);
+    let (l, dm) = get("DefuzzMethod", if kind == "sugeno" { "wtaver" } else { "centroid" });
     let r = DEFAULT_RESOLUTION;
     let defuzzifier = match dm.as_str() {
         "centroid" => Defuzzifier::Centroid(r),
@@ -215,86 +273,122 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
         "mom" => Defuzzifier::MeanOfMaximum(r),
         "som" => Defuzzifier::SmallestOfMaximum(r),
         "lom" => Defuzzifier::LargestOfMaximum(r),
-        "wtaver" => Defuzzifier::WeightedAverage,
-        "wtsum" => Defuzzifier::WeightedSum,
-        d => return Err(perr(l, format!("unknown DefuzzMethod `{d}`"))),
+        "wtaver" => Defuzzifier::WeightedAverage(Weighting::Automatic),
+        "wtsum" => Defuzzifier::WeightedSum(Weighting::Automatic),
+        d => Defuzzifier::parse(d, None).map_err(|_| perr(l, format!("unknown DefuzzMethod `{d}`")))?,
     };
     let range = |v: &Var| v.range.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
     let mut spec = EngineSpec { name: name.clone(), ..EngineSpec::default() };
     for v in &inputs {
         let (min, max) = range(v);
-        spec.inputs.push(InputSpec { name: v.name.clone(), description: String::new(), enabled: true, min, max, lock_range: false, terms: v.terms.clone() });
+        spec.inputs.push(InputSpec { name: v.name.clone(), description: String::new(), enabled: v.enabled, min, max, lock_range: false, terms: v.terms.clone() });
     }
     for v in &outputs {
         let (min, max) = range(v);
         spec.outputs.push(OutputSpec {
             name: v.name.clone(),
             description: String::new(),
-            enabled: true,
+            enabled: v.enabled,
             min,
             max,
-            lock_range: false,
+            lock_range: v.lock_range,
             aggregation,
             defuzzifier: Some(defuzzifier),
-            default_value: f64::NAN,
-            lock_previous: false,
+            default_value: v.default_value,
+            lock_previous: v.lock_previous,
             terms: v.terms.clone(),
         });
+    }
+    // a Function's unknown variable is reported at its variable's section
+    if let Err(m) = resolve_functions(&mut spec) {
+        let at = inputs.iter().chain(&outputs).find(|v| m.starts_with(&format!("variable `{}` ", v.name))).map_or(0, |v| v.line);
+        return Err(perr(at, m));
     }
     let mut block = RuleBlockSpec {
         name: String::new(),
         description: String::new(),
         enabled: true,
-        conjunction: Some(conjunction),
-        disjunction: Some(disjunction),
+        conjunction,
+        disjunction,
         implication,
         rules: vec![],
     };
     for (line, text) in rules {
-        block.rules.push(RuleSpec { text: fis_rule(line, &text, &inputs, &outputs)?, line });
+        if let Some(rule) = fis_rule(line, &text, &inputs, &outputs)? {
+            block.rules.push(RuleSpec { text: rule, line });
+        }
     }
     spec.rule_blocks.push(block);
     Ok(spec)
 }
 
-/// `1 -2, 1 (0.5) : 1` → `if a is A1 and b is not B2 then y is Y1 with 0.5`.
-fn fis_rule(line: usize, text: &str, inputs: &[Var], outputs: &[Var]) -> Result<String> {
+/// One rule code → `var is [not] [hedges] [term]` (fuzzylite's
+/// `FisImporter::translateProposition`); None for code 0.
+fn proposition(code: f64, var: &Var) -> std::result::Result<Option<String>, String> {
+    if is_eq(code, 0.0) {
+        return Ok(None);
+    }
+    let index = code.abs().floor() as i64 - 1;
+    let fraction = code.abs() % 1.0;
+    if index >= var.terms.len() as i64 {
+        return Err(format!("code {code} refers to term {} of `{}`, which has {}", index + 1, var.name, var.terms.len()));
+    }
+    let mut s = format!("{} is", var.name);
+    if code < 0.0 {
+        s += " not";
+    }
+    let hedge = [(0.01, " seldom"), (0.05, " somewhat"), (0.2, " very"), (0.3, " extremely"), (0.4, " very very"), (0.99, " any")]
+        .into_iter()
+        .find(|(f, _)| is_eq(fraction, *f));
+    match hedge {
+        Some((_, h)) => s += h,
+        None if !is_eq(fraction, 0.0) => return Err(format!("code {code}: fraction {fraction:.4} is no hedge (.01 .05 .2 .3 .4 .99)")),
+        None => {}
+    }
+    if index >= 0 {
+        s += " ";
+        s += &var.terms[index as usize].name;
+    }
+    Ok(Some(s))
+}
+
+/// `1 -2.3, 1 (0.5) : 1` → `if a is A1 and b is not extremely B2 then y is Y1 with 0.5`.
+/// A rule whose input (or output) codes are all 0 can never fire: fuzzylite
+/// keeps it unloaded, inert; we leave it out (None).
+fn fis_rule(line: usize, text: &str, inputs: &[Var], outputs: &[Var]) -> Result<Option<String>> {
     let bad = |m: &str| perr(line, format!("rule `{text}`: {m}"));
     let (lhs, rest) = text.split_once(',').ok_or_else(|| bad("expected `inputs, outputs (weight) : connection`"))?;
     let (outs, conn) = rest.split_once(':').ok_or_else(|| bad("missing `: connection`"))?;
     let (outs, weight) = match outs.split_once('(') {
-        Some((o, w)) => (o, w.trim().trim_end_matches(')').trim().parse::<f64>().map_err(|_| bad("bad weight"))?),
+        Some((o, w)) => (o, number(line, "rule weight", w.trim().trim_end_matches(')'))?),
         None => (outs, 1.0),
     };
+    let props = |codes: &str, vars: &[Var], what: &str| -> Result<Vec<String>> {
+        let codes: Vec<&str> = codes.split_whitespace().collect();
+        if codes.len() != vars.len() {
+            return Err(bad(&format!("expected {} {what} codes, found {}", vars.len(), codes.len())));
+        }
+        let mut v = Vec::new();
+        for (c, var) in codes.iter().zip(vars) {
+            let code = number(line, &format!("rule `{text}`"), c)?;
+            v.extend(proposition(code, var).map_err(|m| bad(&m))?);
+        }
+        Ok(v)
+    };
+    let ante = props(lhs, inputs, "input")?;
+    let cons = props(outs, outputs, "output")?;
+    if ante.is_empty() || cons.is_empty() {
+        return Ok(None);
+    }
     let join = match conn.trim() {
+        _ if ante.len() == 1 => "and",
         "1" => "and",
         "2" => "or",
         c => return Err(bad(&format!("connection must be 1 (and) or 2 (or), found `{c}`"))),
     };
-    let index = |s: &str| -> Result<i64> { s.parse::<i64>().map_err(|_| bad(&format!("term index `{s}` must be an integer"))) };
-    let props = |idx: Vec<&str>, vars: &[Var], what: &str| -> Result<Vec<String>> {
-        if idx.len() != vars.len() {
-            return Err(bad(&format!("expected {} {what} indices, found {}", vars.len(), idx.len())));
-        }
-        let mut v = Vec::new();
-        for (k, s) in idx.iter().enumerate() {
-            let i = index(s)?;
-            if i == 0 {
-                continue;
-            }
-            let term = vars[k].terms.get(i.unsigned_abs() as usize - 1).ok_or_else(|| bad(&format!("{what} {} has no term {}", vars[k].name, i.abs())))?;
-            v.push(format!("{} is {}{}", vars[k].name, if i < 0 { "not " } else { "" }, term.name));
-        }
-        Ok(v)
-    };
-    let ante = props(lhs.split_whitespace().collect(), inputs, "input")?;
-    let cons = props(outs.split_whitespace().collect(), outputs, "output")?;
-    if ante.is_empty() || cons.is_empty() {
-        return Err(bad("a rule needs at least one input and one output term"));
-    }
     let mut s = format!("if {} then {}", ante.join(&format!(" {join} ")), cons.join(" and "));
-    if weight != 1.0 {
+    if !is_eq(weight, 1.0) {
         s += &format!(" with {weight}");
     }
-    Ok(s)
+    Ok(Some(s))
 }

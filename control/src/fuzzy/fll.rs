@@ -1,7 +1,13 @@
 //! fuzzylite Language (FLL): import and export.
+//!
+//! Variable and term names are normalised as fuzzylite does ([`valid_name`]).
+//! A `Function` term takes the rest of its line as its formula
+//! (`term: f Function sin(x)/x`); its variables are checked once the whole
+//! file is read, and an unknown one is an error naming the term's line.
 
 use super::defuzz::Defuzzifier;
-use super::engine::{EngineSpec, InputSpec, OutputSpec, RuleBlockSpec, RuleSpec, TermSpec};
+use super::engine::{resolve_functions, EngineSpec, InputSpec, OutputSpec, RuleBlockSpec, RuleSpec, TermSpec};
+use super::function::Function;
 use super::ops::{SNorm, TNorm};
 use super::term::Term;
 use crate::error::{ControlError, Result};
@@ -18,6 +24,15 @@ pub fn parse_number(s: &str) -> Option<f64> {
         "-inf" | "-Inf" => Some(f64::NEG_INFINITY),
         _ => s.parse::<f64>().ok(),
     }
+}
+
+/// fuzzylite's `Op::validName`: keeps ASCII letters, digits, `_` and `.`
+/// (so `LDL-Level` becomes `LDLLevel`); a blank name becomes `unnamed`.
+pub fn valid_name(name: &str) -> String {
+    if name.trim().is_empty() {
+        return "unnamed".into();
+    }
+    name.chars().filter(|c| c.is_ascii_alphanumeric() || *c == '_' || *c == '.').collect()
 }
 
 fn number(line: usize, key: &str, s: &str) -> Result<f64> {
@@ -50,9 +65,15 @@ fn term_line(line: usize, value: &str) -> Result<TermSpec> {
     let mut it = value.split_whitespace();
     let name = it.next().ok_or_else(|| perr(line, "`term` expects a name, a class and parameters"))?;
     let class = it.next().ok_or_else(|| perr(line, format!("term `{name}` has no class")))?;
+    let name = valid_name(name);
+    if class == "Function" {
+        let formula = it.collect::<Vec<_>>().join(" ");
+        let f = Function::parse(&formula).map_err(|m| perr(line, format!("term `{name}`: {m}")))?;
+        return Ok(TermSpec { name, term: Term::Function(Box::new(f)) });
+    }
     let params = it.map(|p| number(line, "term", p)).collect::<Result<Vec<f64>>>()?;
     let term = Term::from_parameters(class, &params).map_err(|m| perr(line, format!("term `{name}`: {m}")))?;
-    Ok(TermSpec { name: name.to_string(), term })
+    Ok(TermSpec { name, term })
 }
 
 fn range(line: usize, value: &str) -> Result<(f64, f64)> {
@@ -75,6 +96,8 @@ enum Section {
 pub fn parse(text: &str) -> Result<EngineSpec> {
     let mut spec = EngineSpec::default();
     let mut section = Section::None;
+    // the line of each term, to name it when its formula cannot be resolved
+    let mut term_lines: Vec<(String, String, usize)> = Vec::new();
     for (i, raw) in text.lines().enumerate() {
         let line = i + 1;
         let content = raw.split('#').next().unwrap_or("").trim();
@@ -91,7 +114,7 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
             }
             "InputVariable" => {
                 spec.inputs.push(InputSpec {
-                    name: value.to_string(),
+                    name: valid_name(value),
                     description: String::new(),
                     enabled: true,
                     min: f64::NEG_INFINITY,
@@ -104,7 +127,7 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
             }
             "OutputVariable" => {
                 spec.outputs.push(OutputSpec {
-                    name: value.to_string(),
+                    name: valid_name(value),
                     description: String::new(),
                     enabled: true,
                     min: f64::NEG_INFINITY,
@@ -148,7 +171,11 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
                     "enabled" => v.enabled = boolean(line, key, value)?,
                     "range" => (v.min, v.max) = range(line, value)?,
                     "lock-range" => v.lock_range = boolean(line, key, value)?,
-                    "term" => v.terms.push(term_line(line, value)?),
+                    "term" => {
+                        let t = term_line(line, value)?;
+                        term_lines.push((v.name.clone(), t.name.clone(), line));
+                        v.terms.push(t);
+                    }
                     _ => return Err(unknown()),
                 }
             }
@@ -159,7 +186,8 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
                     "enabled" => v.enabled = boolean(line, key, value)?,
                     "range" => (v.min, v.max) = range(line, value)?,
                     "lock-range" => v.lock_range = boolean(line, key, value)?,
-                    "aggregation" => v.aggregation = snorm(line, key, value)?,
+                    // `accumulation` is fuzzylite 5's name, still read by 6
+                    "aggregation" | "accumulation" => v.aggregation = snorm(line, key, value)?,
                     "defuzzifier" => {
                         let mut it = value.split_whitespace();
                         v.defuzzifier = match it.next() {
@@ -170,7 +198,11 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
                     "default" => v.default_value = number(line, key, value)?,
                     "lock-previous" => v.lock_previous = boolean(line, key, value)?,
                     "lock-valid" => v.lock_previous = boolean(line, key, value)?,
-                    "term" => v.terms.push(term_line(line, value)?),
+                    "term" => {
+                        let t = term_line(line, value)?;
+                        term_lines.push((v.name.clone(), t.name.clone(), line));
+                        v.terms.push(t);
+                    }
                     _ => return Err(unknown()),
                 }
             }
@@ -182,6 +214,8 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
                     "conjunction" => b.conjunction = tnorm(line, key, value)?,
                     "disjunction" => b.disjunction = snorm(line, key, value)?,
                     "implication" => b.implication = tnorm(line, key, value)?,
+                    // fuzzylite 5 wrote the implication T-norm as `activation`
+                    "activation" if TNorm::from_name(value).is_some() => b.implication = TNorm::from_name(value),
                     "activation" => {
                         if !(value == "General" || value == "none" || value.is_empty()) {
                             return Err(perr(line, format!("activation `{value}` is not supported (only General)")));
@@ -195,6 +229,10 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
     }
     if spec.name.is_empty() && spec.inputs.is_empty() {
         return Err(perr(1, "not an FLL engine (no `Engine:` or variables)"));
+    }
+    if let Err(m) = resolve_functions(&mut spec) {
+        let at = term_lines.iter().find(|(v, t, _)| m.starts_with(&format!("variable `{v}` term `{t}`:"))).map_or(0, |x| x.2);
+        return Err(perr(at, m));
     }
     Ok(spec)
 }
@@ -222,8 +260,7 @@ pub fn export(spec: &EngineSpec) -> String {
     }
     let terms = |s: &mut String, ts: &[TermSpec]| {
         for t in ts {
-            let p: Vec<String> = t.term.parameters().into_iter().map(num).collect();
-            *s += &format!("  term: {} {} {}\n", t.name, t.term.class_name(), p.join(" "));
+            *s += &format!("  term: {} {} {}\n", t.name, t.term.class_name(), t.term.parameter_text());
         }
     };
     for v in &spec.inputs {
@@ -243,9 +280,10 @@ pub fn export(spec: &EngineSpec) -> String {
         s += &format!("  aggregation: {}\n", v.aggregation.map_or("none", |a| a.name()));
         let d = match v.defuzzifier {
             None => "none".to_string(),
-            Some(d) => match d.resolution() {
-                Some(r) => format!("{} {r}", d.name()),
-                None => format!("{} TakagiSugeno", d.name()),
+            Some(d) => match (d.resolution(), d.weighting()) {
+                (Some(r), _) => format!("{} {r}", d.name()),
+                (None, Some(w)) => format!("{} {}", d.name(), w.name()),
+                (None, None) => d.name().to_string(),
             },
         };
         s += &format!("  defuzzifier: {d}\n  default: {}\n  lock-previous: {}\n", num(v.default_value), v.lock_previous);

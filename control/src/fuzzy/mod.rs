@@ -20,6 +20,7 @@ pub mod defuzz;
 pub mod engine;
 pub mod fis;
 pub mod fll;
+pub mod function;
 pub mod ops;
 pub mod rule;
 pub mod surface;

@@ -1,8 +1,17 @@
 //! Rules in fuzzylite's syntax:
 //! `if A is [hedges] T [and|or …] then Y is [hedges] U [and Z is V] [with w]`,
 //! with parentheses, `and` binding tighter than `or`.
+//!
+//! The parser and the evaluator recurse, so a rule is bounded: at most
+//! [`MAX_NESTING`] levels of parentheses and [`MAX_PROPOSITIONS`]
+//! propositions (a longer rule is an error, never a stack overflow).
 
 use super::ops::Hedge;
+
+/// Deepest parenthesis nesting a rule may have.
+pub const MAX_NESTING: usize = 64;
+/// Most propositions a rule's antecedent may have.
+pub const MAX_PROPOSITIONS: usize = 4096;
 
 /// A proposition `variable is [hedges] term` (term absent after `any`).
 #[derive(Debug, Clone, PartialEq)]
@@ -61,6 +70,8 @@ fn tokenize(text: &str) -> Vec<String> {
 struct Parser {
     tokens: Vec<String>,
     pos: usize,
+    depth: usize,
+    propositions: usize,
 }
 
 impl Parser {
@@ -106,9 +117,18 @@ impl Parser {
     fn primary(&mut self) -> Result<Expr, String> {
         if self.peek() == Some("(") {
             self.pos += 1;
+            self.depth += 1;
+            if self.depth > MAX_NESTING {
+                return Err(format!("parentheses nested deeper than {MAX_NESTING}"));
+            }
             let e = self.or_expr()?;
             self.expect(")")?;
+            self.depth -= 1;
             return Ok(e);
+        }
+        self.propositions += 1;
+        if self.propositions > MAX_PROPOSITIONS {
+            return Err(format!("more than {MAX_PROPOSITIONS} propositions"));
         }
         Ok(Expr::Prop(self.proposition(false)?))
     }
@@ -136,7 +156,7 @@ fn is_keyword(t: &str) -> bool {
 
 /// Parses one rule. The error says what was expected and what was found.
 pub fn parse_rule(text: &str) -> Result<ParsedRule, String> {
-    let mut p = Parser { tokens: tokenize(text), pos: 0 };
+    let mut p = Parser { tokens: tokenize(text), pos: 0, depth: 0, propositions: 0 };
     p.expect("if")?;
     let antecedent = p.or_expr()?;
     p.expect("then")?;
@@ -224,5 +244,9 @@ mod tests {
         assert!(parse_rule("if (a is x then o is w").unwrap_err().contains("`)`"));
         assert!(parse_rule("if a is x then o is w with 2").unwrap_err().contains("[0, 1]"));
         assert!(parse_rule("if a is x then o is w extra").unwrap_err().contains("unexpected"));
+        let deep = format!("if {}a is x{} then o is w", "(".repeat(100_000), ")".repeat(100_000));
+        assert!(parse_rule(&deep).unwrap_err().contains("nested deeper"));
+        let long = format!("if {} then o is w", vec!["a is x"; MAX_PROPOSITIONS + 1].join(" and "));
+        assert!(parse_rule(&long).unwrap_err().contains("propositions"));
     }
 }

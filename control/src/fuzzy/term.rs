@@ -1,9 +1,14 @@
 //! Membership functions, with fuzzylite 6's formulas and edge cases (and
 //! MATLAB's, where both define a shape: they agree on every shape we share).
 //!
-//! Every term except [`Term::Constant`] and [`Term::Linear`] takes an
-//! optional trailing `height` parameter (default 1) that scales it.
+//! Every term except [`Term::Constant`], [`Term::Linear`] and
+//! [`Term::Function`] takes an optional trailing `height` parameter
+//! (default 1) that scales it.
+//!
+//! [`Term::tsukamoto`] inverts the monotonic terms (Ramp, Sigmoid, SShape,
+//! ZShape, Concave) for Tsukamoto engines, with fuzzylite 6's formulas.
 
+use super::function::Function;
 use super::ops::{is_eq, is_ge, is_gt, is_le, is_lt};
 
 /// A membership function. Field names are fuzzylite's parameter names, in
@@ -43,6 +48,8 @@ pub enum Term {
     Spike { center: f64, width: f64, height: f64 },
     /// Concave curve through (inflection, 0.5) reaching 1 at end.
     Concave { inflection: f64, end: f64, height: f64 },
+    /// height if x ≥ start (direction > start) or x ≤ start (direction < start), else 0.
+    Binary { start: f64, direction: f64, height: f64 },
     /// Piecewise linear through (x, y) points sorted by x; constant beyond the ends.
     Discrete { xy: Vec<(f64, f64)>, height: f64 },
     /// A constant (Takagi–Sugeno consequent).
@@ -50,6 +57,8 @@ pub enum Term {
     /// c₀·in₀ + c₁·in₁ + … + constant (first-order Takagi–Sugeno consequent).
     /// Has one coefficient per input variable, plus an optional constant.
     Linear { coefficients: Vec<f64> },
+    /// A formula of `x` and the engine's variables (see [`Function`]).
+    Function(Box<Function>),
 }
 
 /// Smooth step used by SShape and PiShape (fuzzylite's SShape body).
@@ -102,6 +111,35 @@ impl Term {
             Term::Discrete { .. } => "Discrete",
             Term::Constant { .. } => "Constant",
             Term::Linear { .. } => "Linear",
+            Term::Binary { .. } => "Binary",
+            Term::Function(_) => "Function",
+        }
+    }
+
+    /// How many shape parameters a class takes before its optional height;
+    /// None for the classes with a variable count (Discrete, Linear, Function)
+    /// or an unknown class.
+    pub fn required_parameters(class: &str) -> Option<usize> {
+        Some(match class {
+            "Constant" => 1,
+            "Rectangle" | "Gaussian" | "Sigmoid" | "Ramp" | "SShape" | "ZShape" | "Cosine" | "Spike" | "Concave" | "Binary" => 2,
+            "Triangle" | "Bell" => 3,
+            "Trapezoid" | "GaussianProduct" | "SigmoidDifference" | "SigmoidProduct" | "PiShape" => 4,
+            _ => return None,
+        })
+    }
+
+    /// Whether the membership depends on the engine's variable values
+    /// (Linear and Function), so it cannot be sampled ahead of time.
+    pub fn is_dynamic(&self) -> bool {
+        matches!(self, Term::Linear { .. } | Term::Function(_))
+    }
+
+    /// The parameters as FLL writes them after the class name.
+    pub fn parameter_text(&self) -> String {
+        match self {
+            Term::Function(f) => f.formula().to_string(),
+            _ => self.parameters().into_iter().map(super::fll::format_number).collect::<Vec<_>>().join(" "),
         }
     }
 
@@ -174,6 +212,8 @@ impl Term {
                 Term::Constant { value: p[0] }
             }
             "Linear" => Term::Linear { coefficients: p.to_vec() },
+            "Binary" => Term::Binary { height: shape(2, "start direction")?, start: p[0], direction: p[1] },
+            "Function" => return Err("Function takes a formula, not numbers".into()),
             _ => return Err(format!("unknown term `{class}`")),
         })
     }
@@ -208,13 +248,21 @@ impl Term {
             Term::Discrete { xy, height } => with_h(xy.iter().flat_map(|(x, y)| [*x, *y]).collect(), *height),
             Term::Constant { value } => vec![*value],
             Term::Linear { coefficients } => coefficients.clone(),
+            Term::Binary { start, direction, height } => with_h(vec![*start, *direction], *height),
+            Term::Function(_) => Vec::new(),
         }
     }
 
     /// Membership degree of `x`. `inputs` are the engine's input values, used
-    /// only by [`Term::Linear`]. NaN in gives NaN out.
+    /// only by [`Term::Linear`] and [`Term::Function`]. NaN in gives NaN out.
     pub fn membership(&self, x: f64, inputs: &[f64]) -> f64 {
-        if x.is_nan() && !matches!(self, Term::Constant { .. } | Term::Linear { .. }) {
+        self.membership_in(x, inputs, &[])
+    }
+
+    /// [`Self::membership`] with the engine's output values too, which a
+    /// [`Term::Function`] may read.
+    pub fn membership_in(&self, x: f64, inputs: &[f64], outputs: &[f64]) -> f64 {
+        if x.is_nan() && !matches!(self, Term::Constant { .. } | Term::Linear { .. } | Term::Function(_)) {
             return f64::NAN;
         }
         match *self {
@@ -329,13 +377,64 @@ impl Term {
             Term::Discrete { ref xy, height } => height * discrete(xy, x),
             Term::Constant { value } => value,
             Term::Linear { ref coefficients } => {
-                let n = inputs.len().min(coefficients.len());
-                let mut y: f64 = coefficients[..n].iter().zip(inputs).map(|(c, v)| c * v).sum();
+                // fuzzylite: Σ cᵢ·inᵢ over the inputs that have a coefficient,
+                // plus the last coefficient when there are more than inputs
+                let mut y: f64 = coefficients.iter().zip(inputs).map(|(c, v)| c * v).sum();
                 if coefficients.len() > inputs.len() {
-                    y += coefficients[inputs.len()];
+                    y += coefficients[coefficients.len() - 1];
                 }
                 y
             }
+            Term::Binary { start, direction, height } => {
+                if (direction > start && is_ge(x, start)) || (direction < start && is_le(x, start)) {
+                    height
+                } else {
+                    0.0
+                }
+            }
+            Term::Function(ref f) => f.evaluate(x, inputs, outputs),
+        }
+    }
+
+    /// The value z this term gives an activation degree w in a Tsukamoto
+    /// engine (fuzzylite's `Term::tsukamoto`): the inverse of the monotonic
+    /// terms, and the membership of w for every other term.
+    pub fn tsukamoto(&self, w: f64, min: f64, max: f64, inputs: &[f64], outputs: &[f64]) -> f64 {
+        let mu = |x: f64| self.membership_in(x, inputs, outputs);
+        match *self {
+            Term::Ramp { start, end, .. } => (end - start) * w + start,
+            Term::Sigmoid { inflection, slope, .. } => {
+                if is_eq(w, 1.0) {
+                    if is_ge(slope, 0.0) {
+                        max
+                    } else {
+                        min
+                    }
+                } else if is_eq(w, 0.0) {
+                    if is_ge(slope, 0.0) {
+                        min
+                    } else {
+                        max
+                    }
+                } else {
+                    inflection + (1.0 / w - 1.0).ln() / -slope
+                }
+            }
+            Term::SShape { start, end, .. } | Term::ZShape { start, end, .. } => {
+                let d2 = (end - start) * (end - start);
+                let (a, b) = if matches!(self, Term::SShape { .. }) {
+                    (start + (0.5 * w * d2).sqrt(), end + (-0.5 * (w - 1.0) * d2).sqrt())
+                } else {
+                    (start + (-0.5 * (w - 1.0) * d2).sqrt(), end + (0.5 * w * d2).sqrt())
+                };
+                if (w - mu(a)).abs() < (w - mu(b)).abs() {
+                    a
+                } else {
+                    b
+                }
+            }
+            Term::Concave { inflection, end, .. } => (inflection - end) / mu(w) + 2.0 * end - inflection,
+            _ => mu(w),
         }
     }
 }
