@@ -191,6 +191,14 @@ fn number(token: &str) -> Option<f64> {
     }
 }
 
+/// A formula as error messages quote it: whole, or its first 60 characters.
+fn quoted(formula: &str) -> String {
+    match formula.char_indices().nth(60) {
+        Some((i, _)) => format!("`{}…`", &formula[..i]),
+        None => format!("`{formula}`"),
+    }
+}
+
 impl Function {
     /// Parses a formula. The error says what is wrong, in one line.
     pub fn parse(formula: &str) -> Result<Function, String> {
@@ -198,12 +206,13 @@ impl Function {
         if formula.is_empty() {
             return Err("Function needs a formula".into());
         }
+        let shown = quoted(formula);
         let mut spaced = formula.to_string();
         for s in SPACED {
             spaced = spaced.replace(s, &format!(" {s} "));
         }
         let tokens: Vec<&str> = spaced.split_whitespace().collect();
-        let mismatch = || format!("mismatching parentheses in `{formula}`");
+        let mismatch = || format!("mismatching parentheses in {shown}");
         // shunting-yard, step for step as fuzzylite 6's Function::toPostfix
         let mut queue: Vec<&str> = Vec::new();
         let mut stack: Vec<&str> = Vec::new();
@@ -245,7 +254,7 @@ impl Function {
                 }
                 (_, None) => {
                     if tokens.get(k + 1) == Some(&"(") && number(token).is_none() {
-                        return Err(format!("unknown function `{token}` in `{formula}`"));
+                        return Err(format!("unknown function `{token}` in {shown}"));
                     }
                     queue.push(token);
                 }
@@ -264,7 +273,7 @@ impl Function {
                 let arity = if matches!(info.element, Element::Unary(_)) { 1 } else { 2 };
                 if depth < arity {
                     let what = if info.is_function { "function" } else { "operator" };
-                    return Err(format!("{what} `{token}` takes {arity} operand{} in `{formula}`", if arity == 1 { "" } else { "s" }));
+                    return Err(format!("{what} `{token}` takes {arity} operand{} in {shown}", if arity == 1 { "" } else { "s" }));
                 }
                 depth -= arity - 1;
                 f.code.push(Code::Apply(info.element));
@@ -284,7 +293,7 @@ impl Function {
             }
         }
         if depth != 1 {
-            return Err(format!("ill-formed formula `{formula}`"));
+            return Err(format!("ill-formed formula {shown}"));
         }
         f.slots = vec![Slot::Unresolved; f.names.len()];
         Ok(f)
@@ -312,7 +321,7 @@ impl Function {
                 Slot::Output(o)
             } else {
                 let known: Vec<&str> = inputs.iter().chain(outputs).copied().collect();
-                return Err(format!("unknown variable `{name}` in `{}` (known: x, {})", self.formula, known.join(", ")));
+                return Err(format!("unknown variable `{name}` in {} (known: x, {})", quoted(&self.formula), known.join(", ")));
             };
         }
         Ok(())
