@@ -125,7 +125,11 @@ fn plot(engine_path: &Path, out: &Path, surface_output: Option<&str>) -> Result<
         let (lo, hi) = draw_range(min, max);
         let series = terms
             .iter()
-            .filter(|t| !matches!(t.term, pendulum_control::fuzzy::term::Term::Linear { .. }))
+            // terms that read the engine's variables have no curve of x alone
+            .filter(|t| match &t.term {
+                pendulum_control::fuzzy::term::Term::Function(f) => f.variables().next().is_none(),
+                term => !term.is_dynamic(),
+            })
             .map(|t| Series { name: t.name.clone(), points: sample_x(lo, hi, 400).map(|x| (x, t.term.membership(x, &[]))).collect() })
             .collect();
         panels.push((name.clone(), Panel { y_label: "membership".into(), series }));

@@ -1,12 +1,14 @@
 //! A fuzzy inference engine with fuzzylite 6 semantics.
 //!
-//! - [`term::Term`]: the nineteen membership functions.
+//! - [`term::Term`]: the twenty-one membership functions, [`function`]'s
+//!   formulas (`Function` terms) among them.
 //! - [`ops`]: T-norms, S-norms, hedges, and fuzzylite's tolerant comparisons.
 //! - [`rule`]: the rule language (`if … then … with w`).
 //! - [`defuzz::Defuzzifier`]: integral (Centroid, Bisector, S/L/MeanOfMaximum)
 //!   and weighted (Takagi–Sugeno) defuzzifiers.
 //! - [`engine::EngineSpec`] (data) → [`engine::Engine`] (compiled, evaluable).
-//! - [`fll`] and [`fis`]: fuzzylite's FLL and MATLAB's FIS formats.
+//! - [`fll`] and [`fis`]: fuzzylite's FLL and the FIS format as MATLAB,
+//!   Octave and fuzzylite write it, read as fuzzylite 6 reads them.
 //! - [`surface::Surface`]: a precomputed lookup table for real-time loops.
 //! - [`controllers`]: the paper's Mamdani controller and the fuzzy
 //!   self-tuning PID, with engines shipped in `control/engines/`.
@@ -25,6 +27,8 @@ pub mod ops;
 pub mod rule;
 pub mod surface;
 pub mod term;
+#[cfg(test)]
+mod dialect_tests;
 #[cfg(test)]
 mod tests;
 
