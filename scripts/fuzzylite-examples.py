@@ -146,28 +146,21 @@ def main():
                 continue
             for k in (count, c):
                 k["we load"] += 1
-            why = agree(want, got, outs)
-            if why:
-                print(f"{rel}: differs: {why}")
-            else:
-                for k in (count, c):
-                    k["agree"] += 1
             exported = os.path.join(d, "exported.fll")
             rc, msg = run([a.pendulum, "fuzzy", "export", path, "-o", exported])
-            got2, msg2 = ours_eval(a.pendulum, exported, names, rows, d) if rc == 0 else (None, msg[0])
-            why2 = agree(want, got2, outs) if got2 is not None else msg2
-            if why2:
-                print(f"{rel}: after export: {why2}")
-            else:
-                for k in (count, c):
-                    k["agree after export"] += 1
-            ref2, msg3 = fuzzylite_eval(exported, rows, d) if rc == 0 else (None, msg[0])
-            why3 = agree(want, ref2, outs) if ref2 is not None else msg3
-            if why3:
-                print(f"{rel}: fuzzylite on our export: {why3}")
-            else:
-                for k in (count, c):
-                    k["fuzzylite agrees on our export"] += 1
+            checks = [
+                ("agree", "differs", lambda: (got, "")),
+                ("agree after export", "after export", lambda: ours_eval(a.pendulum, exported, names, rows, d)),
+                ("fuzzylite agrees on our export", "fuzzylite on our export", lambda: fuzzylite_eval(exported, rows, d)),
+            ]
+            for key, label, evaluate in checks:
+                values, why = evaluate() if key == "agree" or rc == 0 else (None, msg[0])
+                why = agree(want, values, outs) if values is not None else why
+                if why:
+                    print(f"{rel}: {label}: {why}")
+                else:
+                    for k in (count, c):
+                        k[key] += 1
     for ext, c in sorted(per_ext.items()):
         print(f".{ext}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
     print("all: " + ", ".join(f"{k} {v}" for k, v in count.items()))

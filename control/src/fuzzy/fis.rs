@@ -248,23 +248,17 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
     let (_, name) = get("Name", "fis");
     let (_, kind) = get("Type", "mamdani");
     // an empty method (`AndMethod=''`) is none, as in fuzzylite
-    let t = |key: &str, default: &str| -> Result<Option<TNorm>> {
-        let (l, m) = get(key, default);
+    fn method<T>((line, m): (usize, String), parse: fn(usize, &str) -> Result<T>) -> Result<Option<T>> {
         if m.is_empty() {
             Ok(None)
         } else {
-            tnorm(l, &m).map(Some)
+            parse(line, &m).map(Some)
         }
-    };
-    let s = |key: &str, default: &str| -> Result<Option<SNorm>> {
-        let (l, m) = get(key, default);
-        if m.is_empty() {
-            Ok(None)
-        } else {
-            snorm(l, &m).map(Some)
-        }
-    };
-    let (conjunction, disjunction, implication, aggregation) = (t("AndMethod", "min")?, s("OrMethod", "max")?, t("ImpMethod", "min")?, s("AggMethod", "max")?);
+    }
+    let conjunction = method(get("AndMethod", "min"), tnorm)?;
+    let disjunction = method(get("OrMethod", "max"), snorm)?;
+    let implication = method(get("ImpMethod", "min"), tnorm)?;
+    let aggregation = method(get("AggMethod", "max"), snorm)?;
     let (l, dm) = get("DefuzzMethod", if kind == "sugeno" { "wtaver" } else { "centroid" });
     let r = DEFAULT_RESOLUTION;
     let defuzzifier = match dm.as_str() {

@@ -4,8 +4,8 @@
 //!   formulas (`Function` terms) among them.
 //! - [`ops`]: T-norms, S-norms, hedges, and fuzzylite's tolerant comparisons.
 //! - [`rule`]: the rule language (`if … then … with w`).
-//! - [`defuzz::Defuzzifier`]: integral (Centroid, Bisector, S/L/MeanOfMaximum)
-//!   and weighted (Takagi–Sugeno) defuzzifiers.
+//! - [`defuzz`]: the integral defuzzifiers (Centroid, Bisector,
+//!   S/L/MeanOfMaximum) and the weighted ones (Takagi–Sugeno, Tsukamoto).
 //! - [`engine::EngineSpec`] (data) → [`engine::Engine`] (compiled, evaluable).
 //! - [`fll`] and [`fis`]: fuzzylite's FLL and the FIS format as MATLAB,
 //!   Octave and fuzzylite write it, read as fuzzylite 6 reads them.
