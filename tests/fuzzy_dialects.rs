@@ -12,7 +12,8 @@
 //! file, ours on the FLL that `pendulum fuzzy export` writes from it, and
 //! fuzzylite on that export. All must agree to 1e-6 of each output's range:
 //! the goal for engines of other tools. fuzzylite prints 12 decimals and we
-//! compute its formulas, so in practice they agree to ~1e-11.
+//! compute its formulas, so in practice they agree far closer (all of these
+//! pass at 1e-10 of the range too).
 mod common;
 use common::*;
 use std::path::Path;

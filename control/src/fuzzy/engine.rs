@@ -8,6 +8,13 @@
 //! defuzzifier samples the result. An output with no fired rule takes its
 //! `default` value (or its previous value with `lock-previous`).
 //!
+//! As in fuzzylite, a rule's conclusions share one running degree: each
+//! conclusion's hedges modify it before its term is activated, so in
+//! `then a is very X and b is somewhat Y`, Y gets somewhat(very(w)).
+//! Weighted defuzzifiers take z from each activated term: its membership at
+//! the degree (Takagi–Sugeno) or its Tsukamoto inverse
+//! ([`Term::tsukamoto`](super::term::Term::tsukamoto)).
+//!
 //! Speed: the engine samples every output term on the defuzzifier's grid
 //! once, when compiled, so an evaluation only combines stored samples
 //! with the activation degrees. With Maximum aggregation, rules sharing a
