@@ -1,12 +1,14 @@
 //! A fuzzy inference engine with fuzzylite 6 semantics.
 //!
-//! - [`term::Term`]: the nineteen membership functions.
+//! - [`term::Term`]: the twenty-one membership functions, [`function`]'s
+//!   formulas (`Function` terms) among them.
 //! - [`ops`]: T-norms, S-norms, hedges, and fuzzylite's tolerant comparisons.
 //! - [`rule`]: the rule language (`if … then … with w`).
-//! - [`defuzz::Defuzzifier`]: integral (Centroid, Bisector, S/L/MeanOfMaximum)
-//!   and weighted (Takagi–Sugeno) defuzzifiers.
+//! - [`defuzz`]: the integral defuzzifiers (Centroid, Bisector,
+//!   S/L/MeanOfMaximum) and the weighted ones (Takagi–Sugeno, Tsukamoto).
 //! - [`engine::EngineSpec`] (data) → [`engine::Engine`] (compiled, evaluable).
-//! - [`fll`] and [`fis`]: fuzzylite's FLL and MATLAB's FIS formats.
+//! - [`fll`] and [`fis`]: fuzzylite's FLL and the FIS format as MATLAB,
+//!   Octave and fuzzylite write it, read as fuzzylite 6 reads them.
 //! - [`surface::Surface`]: a precomputed lookup table for real-time loops.
 //! - [`controllers`]: the paper's Mamdani controller and the fuzzy
 //!   self-tuning PID, with engines shipped in `control/engines/`.
@@ -20,10 +22,13 @@ pub mod defuzz;
 pub mod engine;
 pub mod fis;
 pub mod fll;
+pub mod function;
 pub mod ops;
 pub mod rule;
 pub mod surface;
 pub mod term;
+#[cfg(test)]
+mod dialect_tests;
 #[cfg(test)]
 mod tests;
 
