@@ -69,32 +69,66 @@ impl ImageEffects {
 
     /// Applies the pixel effects to a 0..1 image and quantises to 8 bits.
     pub fn apply(&self, img: &[f32], width: usize, height: usize, rng: &mut Rng) -> Vec<u8> {
-        let (cx, cy) = ((width as f32 - 1.0) * 0.5, (height as f32 - 1.0) * 0.5);
-        let r2max = cx * cx + cy * cy;
-        let noisy = self.full_well_e > 0.0 || self.read_noise > 0.0;
-        let mut out = Vec::with_capacity(img.len());
-        for (k, &v0) in img.iter().enumerate() {
-            let mut v = v0;
-            if self.vignetting > 0.0 {
-                let (x, y) = ((k % width) as f32 - cx, (k / width) as f32 - cy);
-                v *= 1.0 - self.vignetting * (x * x + y * y) / r2max;
-            }
-            v *= self.gain;
-            if noisy {
-                let mut sigma2 = 0.0;
-                if self.full_well_e > 0.0 {
-                    sigma2 += v.max(0.0) / self.full_well_e;
-                }
-                let rn = self.read_noise / 255.0;
-                sigma2 += rn * rn;
-                v += sigma2.sqrt() * rng.gaussian() as f32;
-            }
-            if self.gamma != 1.0 {
-                v = v.max(0.0).powf(1.0 / self.gamma);
-            }
-            out.push((v.clamp(0.0, 1.0) * 255.0).round() as u8);
+        let at = PixelGeometry::new(width, height);
+        img.iter().enumerate().map(|(k, &v)| self.pixel(&at, k, v, rng)).collect()
+    }
+
+    /// True when every pixel's output depends only on its value and
+    /// position (no shot or read noise): then a pixel that did not change
+    /// keeps its output.
+    pub fn is_deterministic(&self) -> bool {
+        self.full_well_e == 0.0 && self.read_noise == 0.0
+    }
+
+    /// [`ImageEffects::apply`] on the pixels `first..first + values.len()`
+    /// of a `width × height` image, into `out` (the same pixels). Only for
+    /// [`ImageEffects::is_deterministic`] effects: noise would need the whole
+    /// image's random draws in order.
+    pub fn apply_span(&self, values: &[f32], first: usize, width: usize, height: usize, out: &mut [u8]) {
+        debug_assert!(self.is_deterministic());
+        let at = PixelGeometry::new(width, height);
+        let mut no_noise = Rng::new(0, 0);
+        for (k, (v, o)) in values.iter().zip(out.iter_mut()).enumerate() {
+            *o = self.pixel(&at, first + k, *v, &mut no_noise);
         }
-        out
+    }
+
+    #[inline]
+    fn pixel(&self, at: &PixelGeometry, k: usize, v0: f32, rng: &mut Rng) -> u8 {
+        let mut v = v0;
+        if self.vignetting > 0.0 {
+            let (x, y) = ((k % at.width) as f32 - at.cx, (k / at.width) as f32 - at.cy);
+            v *= 1.0 - self.vignetting * (x * x + y * y) / at.r2max;
+        }
+        v *= self.gain;
+        if self.full_well_e > 0.0 || self.read_noise > 0.0 {
+            let mut sigma2 = 0.0;
+            if self.full_well_e > 0.0 {
+                sigma2 += v.max(0.0) / self.full_well_e;
+            }
+            let rn = self.read_noise / 255.0;
+            sigma2 += rn * rn;
+            v += sigma2.sqrt() * rng.gaussian() as f32;
+        }
+        if self.gamma != 1.0 {
+            v = v.max(0.0).powf(1.0 / self.gamma);
+        }
+        (v.clamp(0.0, 1.0) * 255.0).round() as u8
+    }
+}
+
+/// The image geometry the vignetting needs.
+struct PixelGeometry {
+    width: usize,
+    cx: f32,
+    cy: f32,
+    r2max: f32,
+}
+
+impl PixelGeometry {
+    fn new(width: usize, height: usize) -> Self {
+        let (cx, cy) = ((width as f32 - 1.0) * 0.5, (height as f32 - 1.0) * 0.5);
+        Self { width, cx, cy, r2max: cx * cx + cy * cy }
     }
 }
 

@@ -20,6 +20,9 @@ use pendulum_vision::tags::{tag36h11, TagBitmap, TAG36H11_BLACK_CELLS, TAG36H11_
 
 use crate::error::{DatasetError, Result};
 
+mod moving;
+pub use moving::{Patch, Run};
+
 /// An opaque rectangle in a plane y = const (toward the camera is −Y).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Occluder {
@@ -153,6 +156,8 @@ pub struct Renderer {
     cart_tags: Vec<TagPlacement>,
     /// Sample offsets inside a pixel for edge pixels.
     offsets: Vec<(f64, f64)>,
+    /// The same offsets as arrays.
+    samples: moving::Samples,
 }
 
 /// `n²` sample offsets in [0, 1)² stratified along both axes: x takes all
@@ -216,6 +221,7 @@ impl Renderer {
             rod_tags: rig.tags.iter().map(|t| placement(t.id, t.size, 0.0, t.s)).collect::<Result<_>>()?,
             cart_tags: rig.cart_tags.iter().map(|t| placement(t.id, t.size, t.dx, t.dz)).collect::<Result<_>>()?,
             offsets: sample_offsets(cfg.supersample),
+            samples: moving::Samples::new(&sample_offsets(cfg.supersample)),
         };
         r.wall = r.slopes.iter().map(|s| r.wall_shade(s[0], s[1])).collect();
         r.background = r.slopes.iter().zip(&r.wall).map(|(s, w)| r.classify_static(s[0], s[1], *w)).collect();
@@ -229,6 +235,12 @@ impl Renderer {
         }
         r.background_image = image;
         Ok(r)
+    }
+
+    /// The image with no moving object (`width × height`, 0..1): a
+    /// global-shutter frame is this with a [`Patch`] written over it.
+    pub fn background(&self) -> &[f32] {
+        &self.background_image
     }
 
     /// Image width, px.
@@ -429,39 +441,10 @@ impl Renderer {
         acc * (1.0 / self.offsets.len() as f32)
     }
 
-    /// Pixel columns of row `j` whose corners a moving box touches, merged.
-    fn touched_columns(&self, j: usize, boxes: &[[f64; 4]], out: &mut Vec<(usize, usize)>) {
-        out.clear();
-        let (w, stride) = (self.width, self.width + 1);
-        let (y0, y1) = (j as f64 - 0.5, j as f64 + 0.5);
-        for b in boxes {
-            if y1 < b[1] || y0 > b[3] {
-                continue;
-            }
-            // as classify_row: corners i0..=i1 are inside; pixel i uses corners i and i+1
-            let i0 = (b[0] + 0.5).floor().max(0.0) as usize;
-            let i1 = ((b[2] + 0.5).ceil().max(0.0) as usize).min(stride - 1);
-            if i0 > i1 {
-                continue;
-            }
-            out.push((i0.saturating_sub(1), i1.min(w - 1)));
-        }
-        out.sort_unstable();
-        let mut merged: Vec<(usize, usize)> = Vec::with_capacity(out.len());
-        for &(a, b) in out.iter() {
-            match merged.last_mut() {
-                Some(m) if a <= m.1 + 1 => m.1 = m.1.max(b),
-                _ => merged.push((a, b)),
-            }
-        }
-        *out = merged;
-    }
-
     /// Renders into `out` (row-major, `width × height`, 0..1). With
     /// [`Shutter::Rolling`] each image row is drawn at its own state. A
     /// global-shutter frame copies the cached background and redraws only
-    /// the pixels that the moving objects' boxes touch; every other pixel's
-    /// corners are background, so it is the same value either way.
+    /// the pixels near the moving objects ([`Renderer::render_patch`]).
     pub fn render_into(&self, out: &mut Vec<f32>, shutter: Shutter<'_>) {
         let (w, h) = (self.width, self.height);
         let stride = w + 1;
@@ -470,27 +453,9 @@ impl Renderer {
         out.clear();
         if let Shutter::Global(st) = shutter {
             out.extend_from_slice(&self.background_image);
-            let f = self.frame(st);
-            let mut columns = Vec::new();
-            let mut have_top_for = usize::MAX;
-            for j in 0..h {
-                self.touched_columns(j, &f.boxes, &mut columns);
-                if columns.is_empty() {
-                    continue;
-                }
-                if have_top_for == j {
-                    std::mem::swap(&mut top, &mut bottom);
-                } else {
-                    self.classify_row(&mut top, j, &f);
-                }
-                self.classify_row(&mut bottom, j + 1, &f);
-                have_top_for = j + 1;
-                for &(a, b) in &columns {
-                    for i in a..=b {
-                        out[j * w + i] = self.pixel(i, j, &top, &bottom, |x, y, wall| self.classify(x, y, &f, Some(wall)));
-                    }
-                }
-            }
+            let mut patch = Patch::default();
+            self.render_patch(st, &mut patch);
+            patch.write_into(out, w);
             return;
         }
         out.resize(w * h, 0.0);

@@ -180,7 +180,11 @@ fn the_cached_background_path_matches_a_full_render() {
             r.render_into(&mut fast, Shutter::Global(&st));
             let full = r.render_full(&st);
             let worst = fast.iter().zip(&full).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            let bad: Vec<_> = fast.iter().zip(&full).enumerate().filter(|(_, (a, b))| (*a - *b).abs() * 255.0 > 1.0).map(|(k, (a, b))| (k % 640, k / 640, *a, *b)).take(20).collect();
+            eprintln!("DEBUG state {k} worst {} bad {:?}", worst * 255.0, bad);
             assert!(worst * 255.0 <= 1.0, "state {k}: {} grey levels apart", worst * 255.0);
         }
     }
 }
+
+

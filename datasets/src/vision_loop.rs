@@ -16,8 +16,9 @@ use pendulum_vision::source::Frame;
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
 use crate::effects::ImageEffects;
+use crate::exposure::{Exposure, RenderPath};
 use crate::error::{DatasetError, Result};
-use crate::render::{RenderConfig, Renderer, SceneState, Shutter};
+use crate::render::{RenderConfig, Renderer, SceneState};
 use crate::rng::Rng;
 
 /// The camera's timing.
@@ -61,7 +62,8 @@ pub struct VisionStats {
 
 /// The camera-and-tracker sensor.
 pub struct VisionSensor {
-    renderer: Renderer,
+    exposure: Exposure,
+    path: RenderPath,
     effects: ImageEffects,
     timing: CameraTiming,
     tracker: Tracker,
@@ -90,7 +92,8 @@ impl VisionSensor {
         }
         let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).map_err(|e| DatasetError::Invalid(e.to_string()))?;
         Ok(Self {
-            renderer: Renderer::new(rig, RenderConfig::default())?,
+            exposure: Exposure::new(Renderer::new(rig, RenderConfig::default())?, effects.clone()),
+            path: RenderPath::default(),
             effects,
             timing,
             tracker,
@@ -102,6 +105,12 @@ impl VisionSensor {
             recorded: Vec::new(),
             record_jpeg,
         })
+    }
+
+    /// Draws the frames with `path` from now on (the default is
+    /// [`RenderPath::Patched`]; [`RenderPath::Reference`] is for comparing).
+    pub fn set_render_path(&mut self, path: RenderPath) {
+        self.path = path;
     }
 
     /// Counts so far.
@@ -133,23 +142,28 @@ impl VisionSensor {
         let start = k as f64 / self.timing.fps;
         let exp = self.effects.exposure_s;
         let n = self.timing.blur_subframes;
-        let (w, h) = (self.renderer.width(), self.renderer.height());
-        let mut acc = vec![0.0f32; w * h];
-        let mut buf = Vec::new();
-        for i in 0..n {
-            let t = start + exp * (i as f64 + 0.5) / n as f64;
-            let s = self.state_at(t);
-            self.renderer.render_into(&mut buf, Shutter::Global(&SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }));
-            acc.iter_mut().zip(&buf).for_each(|(a, b)| *a += b / n as f32);
-        }
-        let px = self.effects.apply(&acc, w, h, &mut self.rng);
+        let (w, h) = (self.exposure.renderer().width(), self.exposure.renderer().height());
+        let states: Vec<SceneState> = (0..n)
+            .map(|i| {
+                let s = self.state_at(start + exp * (i as f64 + 0.5) / n as f64);
+                SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }
+            })
+            .collect();
+        let reference;
+        let px: &[u8] = match self.path {
+            RenderPath::Patched => self.exposure.expose(&states, &mut self.rng),
+            RenderPath::Reference => {
+                reference = self.exposure.expose_reference(&states, &mut self.rng);
+                &reference
+            }
+        };
         self.stats.frames += 1;
         if self.timing.drop_rate > 0.0 && self.rng.uniform() < self.timing.drop_rate {
             return;
         }
         let t_mid = start + 0.5 * exp;
-        let jpeg = if self.record_jpeg { crate::effects::encode(&px, w, h, ".jpg", 80).ok() } else { None };
-        let Ok(flat) = opencv::core::Mat::from_slice(&px) else { return };
+        let jpeg = if self.record_jpeg { crate::effects::encode(px, w, h, ".jpg", 80).ok() } else { None };
+        let Ok(flat) = opencv::core::Mat::from_slice(px) else { return };
         let Ok(gray) = flat.reshape(1, h as i32).and_then(|m| m.try_clone()) else { return };
         self.in_flight.push_back(InFlight { ready_s: start + exp + self.timing.transfer_s, frame: Frame { index: k, t_s: t_mid, gray }, jpeg });
     }
