@@ -347,36 +347,6 @@ impl Renderer {
         Some(spans)
     }
 
-    /// The region and shade a pixel corner sees with the moving objects.
-    #[inline]
-    fn moving_corner(&self, f: &MovingFrame<'_>, row: usize, col: usize) -> (u32, f32) {
-        let k = row * (self.width + 1) + col;
-        let bg = self.background[k];
-        let s = self.slopes[k];
-        if s[0].is_nan() {
-            return bg;
-        }
-        for o in &f.objects {
-            if !o.in_span(row, col) {
-                continue;
-            }
-            if o.kind == Kind::Rod && bg.0 == REGION_RAIL {
-                // the rail is in front of the rod
-                return bg;
-            }
-            let (p, q) = o.map.at(s);
-            if o.holds(p, q) {
-                for (n, t) in o.tags.iter().enumerate() {
-                    if let Some(hit) = self.tag_lookup(t, p, q, o.tag_index + n as u32) {
-                        return hit;
-                    }
-                }
-                return (o.region, o.shade);
-            }
-        }
-        bg
-    }
-
     /// Draws the pixels of a global-shutter frame that the moving objects
     /// may touch into `patch` (the rest is [`Renderer::background`]): the
     /// same values as [`Renderer::render_full`], to rounding.
@@ -427,13 +397,33 @@ impl Renderer {
         }
     }
 
+    /// Classifies the corners `need` of one row: the background, then each
+    /// object over its span from the back to the front, so the front-most
+    /// hit stays (as the reference's first hit).
     fn moving_corner_row(&self, f: &MovingFrame<'_>, row: usize, need: (usize, usize), out: &mut [(u32, f32)]) {
         let base = row * (self.width + 1);
         out[need.0..=need.1].copy_from_slice(&self.background[base + need.0..=base + need.1]);
-        let (lo, hi) = f.objects.iter().fold((i64::MAX, i64::MIN), |a, o| (a.0.min(o.spans[row].0), a.1.max(o.spans[row].1)));
-        let (lo, hi) = (lo.max(need.0 as i64), hi.min(need.1 as i64));
-        for i in lo.max(0)..=hi {
-            out[i as usize] = self.moving_corner(f, row, i as usize);
+        for o in f.objects.iter().rev() {
+            let (lo, hi) = o.spans[row];
+            let (lo, hi) = (lo.max(need.0 as i64), hi.min(need.1 as i64));
+            if lo > hi {
+                continue;
+            }
+            for i in lo as usize..=hi as usize {
+                let k = base + i;
+                let s = self.slopes[k];
+                let (p, q) = o.map.at(s);
+                // NaN slopes fail `holds`; the rail is in front of the rod
+                if !o.holds(p, q) || (o.kind == Kind::Rod && self.background[k].0 == REGION_RAIL) {
+                    continue;
+                }
+                out[i] = o
+                    .tags
+                    .iter()
+                    .enumerate()
+                    .find_map(|(n, t)| self.tag_lookup(t, p, q, o.tag_index + n as u32))
+                    .unwrap_or((o.region, o.shade));
+            }
         }
     }
 
