@@ -2,13 +2,15 @@
 //! `clean` preset's rig at 60 fps, 2 ms exposure, 4 blur sub-frames, the
 //! causal tracker) fed a swinging trajectory at the 1 kHz physics rate.
 //! One iteration is one simulated second, so criterion's `elem/s` is
-//! simulated seconds per wall second on one core.
+//! simulated seconds per wall second on one core. `_reference` draws the
+//! same frames with `RenderPath::Reference` (every sub-frame rendered whole).
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use pendulum_control::plant::State;
 use pendulum_control::sensor::Sensor;
 use pendulum_datasets::effects::ImageEffects;
+use pendulum_datasets::exposure::RenderPath;
 use pendulum_datasets::vision_loop::{loop_rig, CameraTiming, VisionSensor};
 
 /// A swing of a few degrees with the cart moving, as when balancing through a disturbance.
@@ -36,16 +38,19 @@ fn vision_loop(c: &mut Criterion) {
     let mut g = c.benchmark_group("vision_loop");
     g.throughput(Throughput::Elements(1));
     g.sample_size(10);
-    let mut sensor = VisionSensor::new(&loop_rig(), ImageEffects::default(), CameraTiming::default(), 1, false).unwrap();
-    let (mut step, mut readings) = (0usize, Vec::new());
-    g.bench_function("sim_second_60fps", |b| {
-        b.iter(|| {
-            readings.clear();
-            run_one_second(&mut sensor, &mut step, &mut readings);
-            black_box(readings.len())
-        })
-    });
-    assert!(sensor.stats().frames_valid > 0, "the tracker measured nothing: {:?}", sensor.stats());
+    for (name, path) in [("sim_second_60fps", RenderPath::Patched), ("sim_second_60fps_reference", RenderPath::Reference)] {
+        let mut sensor = VisionSensor::new(&loop_rig(), ImageEffects::default(), CameraTiming::default(), 1, false).unwrap();
+        sensor.set_render_path(path);
+        let (mut step, mut readings) = (0usize, Vec::new());
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                readings.clear();
+                run_one_second(&mut sensor, &mut step, &mut readings);
+                black_box(readings.len())
+            })
+        });
+        assert!(sensor.stats().frames_valid > 0, "the tracker measured nothing: {:?}", sensor.stats());
+    }
     g.finish();
 }
 

@@ -40,3 +40,5 @@ pub mod render;
 mod render_tests;
 #[cfg(test)]
 mod dataset_tests;
+#[cfg(test)]
+mod exposure_tests;

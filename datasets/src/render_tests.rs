@@ -169,22 +169,25 @@ fn rendered_edges_follow_the_distorted_projection() {
 
 #[test]
 fn the_cached_background_path_matches_a_full_render() {
-    // the fast path redraws only the moving boxes over a cached background;
-    // a full render classifies every pixel corner. Same frames, to one grey level.
+    // the fast path redraws only what moves, as patches over a cached
+    // background; a full render classifies every pixel corner. Same frames,
+    // to one grey level: swings, the rod leaving the frame, occluders.
     let oblique = close_rig([-0.22, 0.05, 0.0, 0.0, 0.0], [1.45, 0.12, 0.08]);
+    let occluder = |x_m: f64| crate::render::Occluder { y_m: -0.3, x_m, z_m: 0.25, width_m: 0.06, height_m: 0.1 };
     for rig in [Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("rig.toml")).unwrap(), oblique] {
         let r = Renderer::new(&rig, RenderConfig::default()).unwrap();
         let mut fast = Vec::new();
-        for k in 0..12 {
-            let st = SceneState { x_m: 0.15 * (k as f64 * 0.7).sin(), theta_rad: 0.6 * (k as f64 * 1.3).sin(), occluders: vec![] };
+        for k in 0..14 {
+            let occluders = if k >= 12 { vec![occluder(0.02 * k as f64 - 0.25)] } else { vec![] };
+            let st = SceneState { x_m: 0.15 * (k as f64 * 0.7).sin(), theta_rad: 0.6 * (k as f64 * 1.3).sin(), occluders };
             r.render_into(&mut fast, Shutter::Global(&st));
             let full = r.render_full(&st);
             let worst = fast.iter().zip(&full).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-            let bad: Vec<_> = fast.iter().zip(&full).enumerate().filter(|(_, (a, b))| (*a - *b).abs() * 255.0 > 1.0).map(|(k, (a, b))| (k % 640, k / 640, *a, *b)).take(20).collect();
-            eprintln!("DEBUG state {k} worst {} bad {:?}", worst * 255.0, bad);
-            assert!(worst * 255.0 <= 1.0, "state {k}: {} grey levels apart", worst * 255.0);
+            let bad: Vec<_> = fast.iter().zip(&full).enumerate().filter(|(_, (a, b))| (*a - *b).abs() * 255.0 > 1.0).map(|(k, _)| (k % r.width(), k / r.width())).take(8).collect();
+            assert!(worst * 255.0 <= 1.0, "state {k}: {} grey levels apart, at {bad:?}", worst * 255.0);
+            // the state is seen: the frame is not the bare background
+            let moved = full.iter().zip(r.background()).filter(|(a, b)| (*a - *b).abs() > 0.05).count();
+            assert!(moved > 1000, "state {k}: only {moved} pixels differ from the background");
         }
     }
 }
-
-
