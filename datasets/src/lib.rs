@@ -23,6 +23,7 @@
 pub mod board;
 pub mod dataset;
 pub mod effects;
+pub mod exposure;
 pub mod live_rig;
 pub mod error;
 pub mod output;
@@ -39,3 +40,5 @@ pub mod render;
 mod render_tests;
 #[cfg(test)]
 mod dataset_tests;
+#[cfg(test)]
+mod exposure_tests;
