@@ -518,6 +518,14 @@ pub struct LiveArgs {
     /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T after the start).
     #[arg(long, value_name = "KIND:VALUE@T")]
     pub sim_disturbance: Vec<String>,
+    /// --cart sim with --camera sim: a hand holds the rod still (only the cart moves).
+    #[arg(long)]
+    pub sim_hold_rod: bool,
+    /// Instead of balancing, move the cart back and forth: x follows
+    /// AMP_M·sin(2π·HZ·t) (the rod held or hanging), a recording for
+    /// `calibrate latency`. Only the track limit and the watchdog stop it.
+    #[arg(long, value_name = "AMP_M@HZ")]
+    pub excite: Option<String>,
     /// Seed of the simulated camera's drops and noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -566,6 +574,19 @@ pub enum CalibrateCommand {
         rig: PathBuf,
         /// Output rig.toml.
         #[arg(short, long, value_name = "rig.toml")]
+        output: PathBuf,
+    },
+    /// The camera's latency (mid-exposure to arrival) from a `live --mcap`
+    /// recording of the cart moving (`live --excite`): the shift that aligns
+    /// the camera's cart x with the encoder's; writes it as the rig's `latency_ms`.
+    Latency {
+        /// Recording with `/camera/image` and `/cart/encoder` (from `live --mcap`).
+        recording: PathBuf,
+        /// The rig (its cart tags give the camera's x).
+        #[arg(long, value_name = "RIG.toml")]
+        rig: PathBuf,
+        /// Output rig.toml (the input rig with `latency_ms` set).
+        #[arg(short, long, value_name = "RIG.toml")]
         output: PathBuf,
     },
     /// Extrinsics (rvec, tvec) from an image of a chessboard held flat on the

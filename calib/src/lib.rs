@@ -18,6 +18,7 @@
 pub mod camera;
 pub mod error;
 pub mod intrinsics;
+pub mod latency;
 pub mod pivot;
 
 pub use error::{CalibError, Result};

@@ -86,6 +86,8 @@ struct Physics {
     t_s: f64,
     force_n: f64,
     released: bool,
+    /// A hand holds the rod at its initial angle; only the cart moves.
+    hold_rod: bool,
     disturbances: Vec<Disturbance>,
     history: VecDeque<(f64, State)>,
 }
@@ -110,7 +112,12 @@ impl Shared {
             if p.released {
                 let push: f64 = p.disturbances.iter().map(|d| d.force_n(t, PHYSICS_DT_S)).sum();
                 let f = p.force_n + push;
+                let held = p.state;
                 p.state = p.plant.rk4_step(&p.state, f, PHYSICS_DT_S);
+                if p.hold_rod {
+                    p.state.theta_rad = held.theta_rad;
+                    p.state.omega_rad_s = 0.0;
+                }
             }
             p.t_s = t + PHYSICS_DT_S;
             let entry = (p.t_s, p.state);
@@ -131,8 +138,10 @@ pub struct LiveRig {
 impl LiveRig {
     /// Starts the physics thread: `plant` from `initial`, held until the
     /// first command; `disturbances` act at their times after the release.
-    pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>) -> Self {
-        let physics = Physics { plant, state: initial, t_s: 0.0, force_n: 0.0, released: false, disturbances, history: VecDeque::from([(0.0, initial)]) };
+    /// With `hold_rod` a hand keeps the rod at its initial angle throughout
+    /// (for timing the camera against the encoder with the cart moving).
+    pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>, hold_rod: bool) -> Self {
+        let physics = Physics { plant, state: initial, t_s: 0.0, force_n: 0.0, released: false, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
         let shared = Arc::new(Shared { t0: Instant::now(), physics: Mutex::new(physics), stop: AtomicBool::new(false) });
         let s = shared.clone();
         let handle = std::thread::spawn(move || {
@@ -339,7 +348,7 @@ mod tests {
     #[test]
     fn frames_arrive_after_the_latency_with_the_state_at_mid_exposure() {
         let rig = crate::vision_loop::loop_rig();
-        let live = LiveRig::start(Plant::new(Params::paper()).unwrap(), State::at_angle(0.05), vec![]);
+        let live = LiveRig::start(Plant::new(Params::paper()).unwrap(), State::at_angle(0.05), vec![], false);
         let mut cart = live.cart();
         cart.command(0.0).unwrap(); // release the rod: it falls
         let cfg = LiveCameraConfig { latency_s: 0.05, ..LiveCameraConfig::default() };

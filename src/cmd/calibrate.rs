@@ -21,6 +21,7 @@ pub fn run(c: &CalibrateCommand) -> Result<()> {
         }
         CalibrateCommand::Rig { input, calib, rig_template, board, board_origin, board_offset, output } => rig(input, calib, rig_template, board, board_origin, *board_offset, output),
         CalibrateCommand::Pivot { swing, rest, rig, output } => pivot(swing, rest.as_deref(), rig, output),
+        CalibrateCommand::Latency { recording, rig, output } => latency(recording, rig, output),
     }
 }
 
@@ -309,6 +310,79 @@ fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Res
         fit.points,
         fit.rms_m * 1e3,
         if rest.is_some() { format!("corrected by {:.4}°", delta.to_degrees()) } else { "unchanged (no --rest recording)".into() }
+    );
+    Ok(())
+}
+
+/// The latency its frames were stamped with, the encoder's (t, x), and the
+/// camera's cart x at each frame's stamp, from a `live --mcap` recording.
+fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, Vec<(f64, f64)>, Vec<(f64, f64)>)> {
+    use pendulum_vision::mcap_stream::{McapItem, McapStream};
+    let mut stream = McapStream::open(rec)?;
+    let mut stamped_ms = None;
+    let mut encoder = Vec::new();
+    while let Some(item) = stream.next_item() {
+        match item? {
+            McapItem::Attachment { name, data, .. } if name == "rig.toml" => {
+                let text = String::from_utf8(data).map_err(|_| anyhow::anyhow!("{}: the rig.toml attachment is not UTF-8", rec.display()))?;
+                stamped_ms = Some(pendulum_vision::rig::Rig::from_toml(&text, rec)?.camera.latency_ms);
+            }
+            McapItem::Message { channel, data, .. } if channel.topic == "/cart/encoder" => {
+                let v: serde_json::Value = serde_json::from_slice(&data).with_context(|| format!("{}: a /cart/encoder message is not JSON", rec.display()))?;
+                if let (Some(t), Some(x)) = (v["t"].as_f64(), v["x"].as_f64()) {
+                    encoder.push((t, x));
+                }
+            }
+            _ => {}
+        }
+    }
+    let stamped_ms = stamped_ms.with_context(|| format!("{}: no rig.toml attachment, so the latency its frames were stamped with is unknown (record it with `pendulum live --mcap`)", rec.display()))?;
+    if encoder.is_empty() {
+        bail!("{}: no /cart/encoder messages: the recording needs the cart's encoder (record with a cart that has one)", rec.display());
+    }
+    if rig.cart_tags.is_empty() {
+        bail!("the rig has no cart tags: the camera cannot see the cart's x to time it against the encoder");
+    }
+    encoder.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut src = pendulum_vision::source::open(&rec.to_string_lossy(), None, Some("/camera/image"))?;
+    let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
+    let ids: Vec<u32> = rig.cart_tags.iter().map(|t| t.id).collect();
+    let mut camera = Vec::new();
+    let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "finding the cart tags");
+    while let Some(f) = src.next_frame() {
+        let f = f?;
+        let dets = pendulum_vision::detect::filter_detections(det.detect(&f.gray, None)?, &ids);
+        if let Some(x) = pendulum_calib::pivot::cart_x(rig, &dets) {
+            camera.push((f.t_s, x));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok((stamped_ms, encoder, camera))
+}
+
+fn latency(rec: &Path, rig_path: &Path, output: &Path) -> Result<()> {
+    crate::io::check_output_dir(output)?;
+    let rig = super::load_rig(rig_path)?;
+    let (stamped_ms, encoder, camera) = latency_inputs(rec, &rig)?;
+    let fit = pendulum_calib::latency::fit_latency(&camera, &encoder, &pendulum_calib::latency::LatencySearch::default()).map_err(|e| anyhow::anyhow!("{}: {e}", rec.display()))?;
+    let latency_ms = stamped_ms + fit.shift_s * 1e3;
+    if !(latency_ms >= 0.0) {
+        bail!("{}: the fit puts the camera {:.1} ms ahead of the encoder, which no camera is: check the encoder's timestamps", rec.display(), -latency_ms);
+    }
+    let mut out = rig.clone();
+    out.camera.latency_ms = (latency_ms * 100.0).round() / 100.0;
+    write_output(output, out.to_toml().as_bytes())?;
+    println!(
+        "camera latency {:.2} ms (frames were stamped with {:.2} ms; shift {:+.2} ms), from {} frames against {} encoder readings; residual {:.2} mm RMS, cart motion {:.1} mm RMS; wrote {}",
+        out.camera.latency_ms,
+        stamped_ms,
+        fit.shift_s * 1e3,
+        fit.samples,
+        encoder.len(),
+        fit.residual_rms_m * 1e3,
+        fit.motion_std_m * 1e3,
+        output.display()
     );
     Ok(())
 }

@@ -174,7 +174,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() < 0.5) {
             bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", a.sim_theta0);
         }
-        Some(LiveRig::start(Plant::new(Params::paper())?, State::at_angle(a.sim_theta0), disturbances))
+        Some(LiveRig::start(Plant::new(Params::paper())?, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
     } else {
         None
     };
@@ -200,7 +200,13 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     cart.connect().with_context(|| format!("cart {} does not answer", a.cart))?;
     let start = first.1;
     let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();
-    let mut step = ControlStep::new(Plant::new(Params::paper())?, controller, &StepConfig { observer: s.observer.clone(), safety: s.safety.clone() }, 0.0)?;
+    let excite = a.excite.as_deref().map(parse_excite).transpose()?;
+    let mut safety = s.safety.clone();
+    if excite.is_some() {
+        // the rod is held or hanging: only the track limit and the watchdog apply
+        safety.theta_limit_rad = std::f64::consts::PI;
+    }
+    let mut step = ControlStep::new(Plant::new(Params::paper())?, controller, &StepConfig { observer: s.observer.clone(), safety }, 0.0)?;
     let mut rec = a.mcap.as_deref().map(Recorder::create).transpose()?;
     if let Some(r) = rec.as_mut() {
         let mut used = rig.clone();
@@ -283,7 +289,16 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 Tick::Stop(reason) => return Ok(reason),
                 Tick::Command(out) => out,
             };
-            let force = out.command.force_n;
+            let force = match (excite, out.estimate) {
+                // a position servo on the estimate follows x_ref = A·sin(2πft)
+                (Some((amp, hz)), Some(e)) => {
+                    let w = 2.0 * std::f64::consts::PI * hz;
+                    let (x_ref, v_ref) = (amp * (w * now).sin(), amp * w * (w * now).cos());
+                    (EXCITE_KP_N_M * (x_ref - e.state.x_m) + EXCITE_KD_N_S_M * (v_ref - e.state.v_m_s)).clamp(-EXCITE_MAX_N, EXCITE_MAX_N)
+                }
+                (Some(_), None) => 0.0,
+                (None, _) => out.command.force_n,
+            };
             cart.command(force)?;
             let mut command = json!({"t": now, "force": force});
             if let Some(g) = out.command.gains {
@@ -357,6 +372,24 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         StopReason::Error(e) => bail!("motors stopped: {e}"),
         r => bail!("motors stopped: {r}"),
     }
+}
+
+/// The excitation servo's stiffness, N/m: a 0.1 m error asks for 4 N.
+const EXCITE_KP_N_M: f64 = 40.0;
+/// Its damping, N·s/m (about critical for the NXT cart's 0.85 kg).
+const EXCITE_KD_N_S_M: f64 = 10.0;
+/// Its force limit, N.
+const EXCITE_MAX_N: f64 = 10.0;
+
+/// `AMP_M@HZ`: the cart's x follows AMP_M·sin(2π·HZ·t).
+fn parse_excite(spec: &str) -> Result<(f64, f64)> {
+    let err = || anyhow::anyhow!("bad --excite `{spec}`: expected AMP_M@HZ with 0 < AMP_M ≤ 0.3 and 0 < HZ ≤ 5, e.g. 0.05@1");
+    let (a, f) = spec.split_once('@').ok_or_else(err)?;
+    let (amp, hz): (f64, f64) = (a.trim().parse().map_err(|_| err())?, f.trim().parse().map_err(|_| err())?);
+    if !(amp > 0.0 && amp <= 0.3 && hz > 0.0 && hz <= 5.0) {
+        return Err(err());
+    }
+    Ok((amp, hz))
 }
 
 fn wait_frame(slot: &Slot, timeout: Duration) -> Option<(Frame, Instant)> {
