@@ -426,10 +426,14 @@ pub struct SweepArgs {
     /// Camera frame rates, Hz.
     #[arg(long, value_delimiter = ',', default_value = "30,60,120,240")]
     pub fps: Vec<f64>,
-    /// Extra latencies (transfer after the exposure), ms.
-    #[arg(long, value_delimiter = ',', default_value = "0,20,40,60")]
-    pub latency_ms: Vec<f64>,
-    /// Length of each run, s.
+    /// Transfer after the exposure, ms (what `sim` calls --transfer-ms; the
+    /// latency is half the exposure plus this).
+    #[arg(long, alias = "latency-ms", value_delimiter = ',', default_value = "0,20,40,60,80,100")]
+    pub transfer_ms: Vec<f64>,
+    /// Fraction of frames lost, 0..1.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_rate: f64,
+    /// Length of each run, s (a 0.5 N·s impulse comes half-way).
     #[arg(long, default_value_t = 8.0)]
     pub duration: f64,
     /// Print JSON instead of a table.

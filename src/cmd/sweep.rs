@@ -13,7 +13,7 @@ use serde_json::json;
 use super::sim::{run_loop, CameraArgs, LoopSpec, SensorChoice};
 use crate::cli::{ControllerKind, PlantArgs, Preset, SensorKind, SimArgs, SweepArgs};
 
-const CONTROLLERS: [ControllerKind; 4] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid];
+const CONTROLLERS: [ControllerKind; 5] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid, ControllerKind::FuzzyPidPaper];
 
 /// The main job's settings: the `paper` cart-pole, fuzzy-PID, a webcam-like
 /// camera in the loop (60 fps, 2 ms exposure, 39 ms transfer: 40 ms from
@@ -54,18 +54,27 @@ pub fn demo(out: &Path) -> Result<()> {
 }
 
 pub fn run(a: &SweepArgs) -> Result<()> {
-    if a.fps.iter().any(|f| !(*f > 0.0)) || a.latency_ms.iter().any(|l| !(*l >= 0.0)) || !(a.duration > 0.0) {
-        bail!("--fps must be > 0, --latency-ms ≥ 0 and --duration > 0");
+    if a.fps.iter().any(|f| !(*f > 0.0 && *f <= 1000.0)) {
+        bail!("--fps must be in (0, 1000] Hz, got {:?}", a.fps);
+    }
+    if a.transfer_ms.iter().any(|l| !(*l >= 0.0 && *l <= 300.0)) {
+        bail!("--transfer-ms must be in [0, 300] ms (the observer keeps 500 ms), got {:?}", a.transfer_ms);
+    }
+    if !(a.duration >= 2.0 && a.duration <= 600.0) {
+        bail!("--duration must be in [2, 600] s, got {}", a.duration);
+    }
+    if !(0.0..1.0).contains(&a.drop_rate) {
+        bail!("--drop-rate must be in [0, 1), got {}", a.drop_rate);
     }
     let mut rows = Vec::new();
-    let total = (CONTROLLERS.len() * a.fps.len() * a.latency_ms.len()) as u64;
+    let total = (CONTROLLERS.len() * a.fps.len() * a.transfer_ms.len()) as u64;
     let bar = crate::progress::bar(total, "sweeping");
     for kind in CONTROLLERS {
         for &fps in &a.fps {
-            for &lat in &a.latency_ms {
+            for &lat in &a.transfer_ms {
                 // exposure: 2 ms, or the whole frame interval when shorter
                 let exposure_ms = (1000.0 / fps).min(2.0);
-                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, drop_rate: 0.0, seed: 0, record: false, encoder: true };
+                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true };
                 let cfg = SimConfig {
                     duration_s: a.duration,
                     initial: State::at_angle(0.0873),
@@ -90,17 +99,17 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
-    println!("θ RMS (°) with the camera in the loop; ✗ = fell or left the track. Latency = half the exposure + transfer.\n");
+    println!("θ RMS (°) with the camera and the cart encoder in the loop, {:.0} % of frames dropped; ✗ = fell or left the track. Columns: transfer after the exposure (latency = half the exposure + transfer).\n", a.drop_rate * 100.0);
     let mut header = String::from("| controller | fps |");
-    for l in &a.latency_ms {
+    for l in &a.transfer_ms {
         header += &format!(" +{l} ms |");
     }
     println!("{header}");
-    println!("|---|---|{}", "---|".repeat(a.latency_ms.len()));
+    println!("|---|---|{}", "---|".repeat(a.transfer_ms.len()));
     for kind in CONTROLLERS {
         for &fps in &a.fps {
             let mut line = format!("| {} | {fps} |", kind.name());
-            for &lat in &a.latency_ms {
+            for &lat in &a.transfer_ms {
                 let r = rows.iter().find(|r| r.0 == kind && r.1 == fps && r.2 == lat).expect("row");
                 line += &if r.4 { format!(" {:.3} |", r.5) } else { " ✗ |".to_string() };
             }
