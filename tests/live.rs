@@ -234,7 +234,7 @@ fn live_keeps_a_60fps_loop_over_a_30ms_nxt_link() {
     let csv = dir.path().join("live.csv");
     let mcap = dir.path().join("live.mcap");
     let cart = format!("nxt:{name}");
-    let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000", "--csv", csv.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
+    let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000", "--no-encoder", "--csv", csv.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
     assert!(ok_ && err.contains("duration reached"), "{err}");
     let log = log.lock().unwrap().clone();
     let running: Vec<&nxt_brick::Received> = log.iter().filter(|r| nxt::parse_set_output_state(&r.telegram).is_some_and(|(_, s)| !s.is_brake())).collect();
@@ -308,6 +308,7 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
     ]);
     assert!(ok_, "{err}");
     assert!(err.contains("duration reached"), "{err}");
+    assert!(err.contains("capture-stamped"), "the simulated camera's capture stamps are used: {err}");
     let th = truth(&mcap);
     assert!(th.last().unwrap().0 > 9.5, "truth recorded to the end: {:?}", th.last());
     let worst = th.iter().map(|p| p.1.abs()).fold(0.0, f64::max).to_degrees();

@@ -323,6 +323,32 @@ mod tests {
     }
 
     #[test]
+    fn on_the_papers_transfer_function_pd_drifts_and_pid_settles() {
+        // Θ(s)/F(s)'s zero at s = 0: PD cannot move the closed loop's
+        // negative constant term (a pole at ≈ +0.107 s⁻¹), the integral can
+        use crate::controller::{Controller, PAPER_PID};
+        let ss = linearise(&Params::paper()).unwrap();
+        let cfg = SimConfig { duration_s: 40.0, initial: State::at_angle(5f64.to_radians()), ..SimConfig::default() };
+        let mut run = |c: &mut dyn Controller| {
+            let mut traj = Vec::new();
+            simulate_linear(&ss, &cfg, c, &mut traj).unwrap();
+            let at = |t: f64| traj.iter().find(|s| s.t_s >= t).unwrap().state;
+            (at(20.0), at(39.9))
+        };
+        let mut pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, None).unwrap();
+        let (mid, end) = run(&mut pd);
+        // the drift grows by e^(0.107·19.9) ≈ 8.4 between 20 s and 40 s
+        let growth = end.v_m_s / mid.v_m_s;
+        assert!((growth - (0.107f64 * 19.9).exp()).abs() < 0.5, "growth {growth}");
+        // the PID settles θ; its integral then holds the force that friction
+        // takes at a constant cart speed (nothing in Θ(s)/F(s) sees x)
+        let mut pid = PidBalancer::new(PAPER_PID, DEFAULT_FORCE_LIMIT_N, None).unwrap();
+        let (mid, end) = run(&mut pid);
+        assert!(end.theta_rad.abs() < 1e-6, "{end:?}");
+        assert!((end.v_m_s - mid.v_m_s).abs() < 1e-4, "{mid:?} → {end:?}");
+    }
+
+    #[test]
     fn uncontrolled_plant_falls() {
         let plant = Plant::new(Params::paper()).unwrap();
         let cfg = SimConfig { duration_s: 3.0, initial: State::at_angle(0.05), ..SimConfig::default() };

@@ -262,9 +262,14 @@ pub struct LiveCamera {
 }
 
 impl FrameSource for LiveCamera {
+    /// Its frames carry capture stamps: the true mid-exposure on the rig's clock.
+    fn capture_stamped(&self) -> bool {
+        true
+    }
+
     /// Blocks until the next frame is due. Its `t_s` is the true
-    /// mid-exposure on the rig's clock (a capture stamp a camera would not
-    /// give); `live` stamps frames from their arrival and the rig's latency.
+    /// mid-exposure on the rig's clock, a capture stamp (as a V4L2 buffer
+    /// time is): `live` uses it only to remove the delivery jitter.
     fn next_frame(&mut self) -> Option<pendulum_vision::Result<Frame>> {
         let (lock, ready) = &*self.queue;
         let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());

@@ -26,9 +26,13 @@ use serde_json::json;
 use crate::cli::LiveArgs;
 use crate::io::{csv_f64, json_f64, write_output};
 
+/// A captured frame: the frame, when it arrived, and whether its `t_s` is
+/// the camera's capture stamp.
+type Captured = (Frame, Instant, bool);
+
 /// The newest captured frame, replaced by each new one.
 struct Slot {
-    frame: Mutex<Option<(Frame, Instant)>>,
+    frame: Mutex<Option<Captured>>,
     ready: Condvar,
     ended: AtomicBool,
     /// Why capture ended, when it was not the end of the stream.
@@ -41,8 +45,9 @@ fn capture(mut src: Box<dyn FrameSource + Send>, slot: Arc<Slot>, stop: Arc<Atom
         match src.next_frame() {
             Some(Ok(f)) => {
                 let now = Instant::now();
+                let stamped = src.capture_stamped();
                 let mut g = slot.frame.lock().unwrap_or_else(|p| p.into_inner());
-                if g.replace((f, now)).is_some() {
+                if g.replace((f, now, stamped)).is_some() {
                     slot.stale.fetch_add(1, Ordering::Relaxed);
                 }
                 slot.ready.notify_one();
@@ -199,6 +204,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     };
     cart.connect().with_context(|| format!("cart {} does not answer", a.cart))?;
     let start = first.1;
+    let stamps = first.2;
     let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();
     let excite = a.excite.as_deref().map(parse_excite).transpose()?;
     let mut safety = s.safety.clone();
@@ -219,6 +225,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let mut frames = 0usize;
     let mut latencies = Vec::new();
     let mut truth_until = f64::NEG_INFINITY;
+    let mut fastest = f64::INFINITY;
     let tick_s = 1.0 / a.rate;
     let fuse_encoder = !a.no_encoder;
     let mut next_tick = 0.0;
@@ -240,9 +247,19 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 return Ok(StopReason::EndOfStream);
             }
             let mut row = None;
-            if let Some((frame, captured)) = next {
+            if let Some((frame, captured, stamped)) = next {
                 let arrived = since(captured);
-                let t_mid = arrived - s.latency_s;
+                // with capture stamps, the frame that came soonest after its
+                // stamp fixes the clock offset, and every later one is put back
+                // by its extra delivery delay
+                let jitter = if stamped {
+                    let d = arrived - frame.t_s;
+                    fastest = fastest.min(d);
+                    d - fastest
+                } else {
+                    0.0
+                };
+                let t_mid = arrived - jitter - s.latency_s;
                 let frame = Frame { t_s: t_mid, ..frame };
                 let est = tracker.process(&frame)?.pop();
                 if let Some(m) = est.as_ref().filter(|e| e.valid).and_then(|e| e.measurement.as_ref()) {
@@ -359,7 +376,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     latencies.sort_by(f64::total_cmp);
     let p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
     eprintln!(
-        "live: {frames} frames, {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed; motors stopped: {reason}",
+        "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed; motors stopped: {reason}",
+        if stamps { "capture-stamped" } else { "stamped on arrival" },
         slot.stale.load(Ordering::Relaxed),
         stats.replayed
     );
@@ -392,7 +410,7 @@ fn parse_excite(spec: &str) -> Result<(f64, f64)> {
     Ok((amp, hz))
 }
 
-fn wait_frame(slot: &Slot, timeout: Duration) -> Option<(Frame, Instant)> {
+fn wait_frame(slot: &Slot, timeout: Duration) -> Option<Captured> {
     let g = slot.frame.lock().unwrap_or_else(|p| p.into_inner());
     let (mut g, _) = slot.ready.wait_timeout_while(g, timeout, |f| f.is_none() && !slot.ended.load(Ordering::Relaxed)).unwrap_or_else(|p| p.into_inner());
     g.take()

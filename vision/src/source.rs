@@ -34,6 +34,13 @@ pub trait FrameSource {
     fn len_hint(&self) -> Option<usize> {
         None
     }
+    /// True when the last frame's `t_s` is a live camera's capture stamp on
+    /// the camera's own clock (a V4L2 buffer timestamp, a GStreamer buffer
+    /// time), rather than index / fps. A live loop then uses the stamps to
+    /// remove the delivery jitter.
+    fn capture_stamped(&self) -> bool {
+        false
+    }
 }
 
 /// Video files, image-sequence patterns, devices and GStreamer pipelines.
@@ -43,6 +50,9 @@ pub struct VideoSource {
     index: usize,
     fps: f64,
     use_container_time: bool,
+    /// A live camera: stamps come from the backend when it reports them.
+    camera: bool,
+    stamped: bool,
     last_t: f64,
     total: Option<usize>,
 }
@@ -75,7 +85,7 @@ impl VideoSource {
         let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
         let total = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok().filter(|n| *n > 0.0).map(|n| n as usize);
         let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(60.0);
-        Ok(Self { cap, name: path.to_string(), index: 0, fps, use_container_time: !pattern, last_t: f64::NEG_INFINITY, total })
+        Ok(Self { cap, name: path.to_string(), index: 0, fps, use_container_time: !pattern, camera: false, stamped: false, last_t: f64::NEG_INFINITY, total })
     }
 
     /// Opens a live camera: a device index (`0`), a path (`/dev/video0`) or
@@ -100,7 +110,7 @@ impl VideoSource {
         }
         let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
         let fps = fps.or((container_fps > 0.0).then_some(container_fps)).unwrap_or(60.0);
-        Ok(Self { cap, name: spec.to_string(), index: 0, fps, use_container_time: false, last_t: f64::NEG_INFINITY, total: None })
+        Ok(Self { cap, name: spec.to_string(), index: 0, fps, use_container_time: false, camera: true, stamped: false, last_t: f64::NEG_INFINITY, total: None })
     }
 
     /// Frame rate used for index-based timestamps.
@@ -122,10 +132,13 @@ impl FrameSource for VideoSource {
             Err(e) => return Some(Err(e)),
         };
         let index_t = self.index as f64 / self.fps;
-        let t = if self.use_container_time {
+        let t = if self.use_container_time || self.camera {
             let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
-            // containers without timestamps report 0 or repeat values
-            if ms.is_finite() && ms * 1e-3 > self.last_t { ms * 1e-3 } else { index_t }
+            // containers without timestamps report 0 or repeat values, and
+            // so do cameras whose backend keeps no buffer time
+            let real = ms.is_finite() && ms > 0.0 && ms * 1e-3 > self.last_t;
+            self.stamped = self.camera && real;
+            if real { ms * 1e-3 } else { index_t }
         } else {
             index_t
         };
@@ -137,6 +150,10 @@ impl FrameSource for VideoSource {
 
     fn len_hint(&self) -> Option<usize> {
         self.total
+    }
+
+    fn capture_stamped(&self) -> bool {
+        self.stamped
     }
 }
 
