@@ -231,7 +231,7 @@ pub struct SimArgs {
     pub no_position_loop: bool,
     /// The observer's unmodelled-force noise density, N²·s: larger follows
     /// pushes faster, smaller filters the measurement noise harder.
-    #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_FORCE_NOISE_N2_S)]
+    #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_FORCE_NOISE_N2_S, allow_negative_numbers = true)]
     pub force_noise: f64,
     /// Write the trajectory: t,theta,omega,x,v,force, one row per control step.
     #[arg(long, value_name = "TRAJ.csv")]

@@ -50,6 +50,13 @@ fn bad_sim_input_fails_cleanly_without_outputs() {
     assert!(fails(&["sim", "--disturbance", "kick:1@2", "--csv", c]).contains("disturbance"));
     assert!(fails(&["sim", "--frobnicate"]).contains("frobnicate"));
     assert!(fails(&["sim", "--rate", "0"]).contains("rate"));
+    // nonsense that once hung, aborted or reported a balanced run
+    for (flag, value) in [("--duration", "1e12"), ("--duration", "nan"), ("--dt", "1e-12"), ("--theta0", "1e300"), ("--force-noise", "nan"), ("--force-noise", "-1")] {
+        let e = fails(&["sim", flag, value, "--csv", c]);
+        assert!(e.contains(flag), "{flag} {value}: {e}");
+    }
+    let e = fails(&["sim", "--sensor", "vision", "--transfer-ms", "inf", "--csv", c]);
+    assert!(e.contains("--transfer-ms"), "{e}");
     assert!(entries(dir.path()).is_empty(), "no output files: {:?}", entries(dir.path()));
     // an output folder that does not exist
     let e = fails(&["sim", "--duration", "1", "--csv", dir.path().join("no/such/t.csv").to_str().unwrap()]);
@@ -134,7 +141,7 @@ fn compare_reproduces_pd_beating_pid_on_the_paper_preset() {
     let v: serde_json::Value = serde_json::from_str(&ok(&["compare", "--json"])).unwrap();
     let rows = v.as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["controller"].as_str().unwrap()).collect();
-    assert_eq!(names, ["pd", "pid", "fuzzy", "fuzzy-pid"]);
+    assert_eq!(names, ["pd", "pid", "fuzzy", "fuzzy-pid", "fuzzy-pid-paper"]);
     for r in rows {
         assert_eq!(r["initial_angle"]["balanced"], true, "{r}");
         assert_eq!(r["impulse"]["balanced"], true, "{r}");
@@ -143,6 +150,23 @@ fn compare_reproduces_pd_beating_pid_on_the_paper_preset() {
     let settle = |i: usize| rows[i]["initial_angle"]["settling_time_s"].as_f64().unwrap();
     assert!(settle(0) < settle(1), "PD settles faster than PID, as in the paper");
     assert!(fails(&["compare", "--theta0", "0"]).contains("theta0"));
+    // the impulse comes at 1 s: a shorter run could not show recovery
+    assert!(fails(&["compare", "--duration", "1"]).contains("--duration"));
+    assert!(fails(&["compare", "--duration", "1e12"]).contains("--duration"));
+}
+
+#[test]
+fn compare_on_the_papers_transfer_function() {
+    // the paper's Θ(s)/F(s) alone: PD leaves a pole at +0.107 s⁻¹, so it never
+    // holds the 2 % band; the PID's integral does
+    let v: serde_json::Value = serde_json::from_str(&ok(&["compare", "--plant", "tf", "--json", "--robustness-steps", "0"])).unwrap();
+    let rows = v.as_array().unwrap();
+    let settle = |i: usize| rows[i]["initial_angle"]["settling_time_s"].clone();
+    assert!(settle(0).is_null(), "PD does not settle on Θ(s)/F(s): {}", rows[0]);
+    let pid = settle(1).as_f64().unwrap();
+    assert!(pid > 2.0 && pid < 5.0, "PID settles: {pid}");
+    assert!(rows[0]["initial_angle"]["x_max_m"].as_f64().unwrap() > 1.0, "the PD's cart drifts away");
+    assert!(fails(&["compare", "--plant", "tf", "--sensor", "vision"]).contains("--plant tf"));
 }
 
 #[test]
@@ -155,10 +179,27 @@ fn vision_in_the_loop_balances_and_records_images() {
     assert_eq!(v["balanced"], true);
     assert_eq!(v["frames"], 180, "60 fps for 3 s");
     assert!(v["frames_valid"].as_u64().unwrap() >= 178);
-    // the latency-compensated camera estimate is far better than 1° quantisation
+    // the observer's estimate (what the controller acted on) is far better than 1° quantisation
     assert!(v["estimate_rms_deg"].as_f64().unwrap() < 0.15, "{}", v["estimate_rms_deg"]);
+    assert!(v["estimate_omega_rms_deg_s"].as_f64().unwrap() < 10.0, "{}", v["estimate_omega_rms_deg_s"]);
+    assert!(v["observer"]["readings"].as_u64().unwrap() >= 178);
     let msgs = mcap_messages(std::path::Path::new(&p("r.mcap")));
     let images = msgs.iter().filter(|m| m.0 == "/camera/image").count();
     assert!(images >= 178, "{images} camera frames recorded");
     assert!(msgs.iter().any(|m| m.0 == "/camera/image" && m.1 == "foxglove.CompressedImage"));
+}
+
+#[test]
+fn the_camera_loop_survives_webcam_latency_with_drops() {
+    // 60 fps, 50 ms transfer, 5 % of frames lost, a push at 5 s: the observer
+    // predicts every late frame to the tick with the model and the encoder
+    let dir = tempfile::tempdir().unwrap();
+    let j = dir.path().join("s.json");
+    ok(&["sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--transfer-ms", "50", "--drop-rate", "0.05", "--duration", "8", "--disturbance", "impulse:0.5@5", "--json", j.to_str().unwrap()]);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    assert_eq!(v["balanced"], true, "{v}");
+    assert_eq!(v["stopped"], false, "{v}");
+    let delivered = v["frames_delivered"].as_u64().unwrap();
+    assert!((430..475).contains(&delivered), "about 5 % of 480 frames lost: {delivered}");
+    assert!(v["theta_rms_deg"].as_f64().unwrap() < 1.0, "{v}");
 }

@@ -152,14 +152,28 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()) })
 }
 
+/// Longest simulated run, s: an hour of 100 Hz samples is 360,000 rows.
+const MAX_DURATION_S: f64 = 3600.0;
+/// Smallest physics step, s: below it a run of any length takes hours.
+const MIN_DT_S: f64 = 1e-5;
+
 pub fn run(a: &SimArgs) -> Result<()> {
     let (preset, params) = super::plant_params(&a.plant)?;
     Plant::new(params)?;
-    if !(a.duration > 0.0 && a.duration.is_finite()) {
-        bail!("--duration must be a positive number of seconds, got {}", a.duration);
+    if !(a.duration > 0.0 && a.duration <= MAX_DURATION_S) {
+        bail!("--duration must be in (0, {MAX_DURATION_S}] s, got {}", a.duration);
     }
-    if !a.theta0.is_finite() {
-        bail!("--theta0 must be finite");
+    if !(a.theta0.abs() <= std::f64::consts::PI) {
+        bail!("--theta0 must be an angle in [−π, π] rad, got {}", a.theta0);
+    }
+    if !(a.dt >= MIN_DT_S && a.dt <= 0.01) {
+        bail!("--dt must be in [{MIN_DT_S}, 0.01] s, got {}", a.dt);
+    }
+    if !(a.rate > 0.0 && a.rate <= 10_000.0) {
+        bail!("--rate must be in (0, 10000] Hz, got {}", a.rate);
+    }
+    if a.sensor == SensorKind::Vision && !(a.transfer_ms >= 0.0 && a.transfer_ms <= 400.0) {
+        bail!("--transfer-ms must be in [0, 400] ms (the observer keeps 500 ms of readings), got {}", a.transfer_ms);
     }
     let disturbances = a.disturbance.iter().map(|d| parse_disturbance(d)).collect::<Result<Vec<_>>>()?;
     let cfg = SimConfig {
