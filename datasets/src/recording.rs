@@ -42,13 +42,13 @@ pub const ANGLE_SENSOR: JsonTopic = JsonTopic {
 pub const ESTIMATE: JsonTopic = JsonTopic {
     topic: "/pendulum/estimate",
     schema_name: "pendulum.Estimate",
-    schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"]}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+    schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"ms from the newest reading to the time of the estimate"},"horizon_ms":{"type":"number","description":"sim: ms the observer predicted past its newest reading"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
 };
 /// `/cart/command`: {t, force, gains?}.
 pub const COMMAND: JsonTopic = JsonTopic {
     topic: "/cart/command",
     schema_name: "pendulum.Command",
-    schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"force":{"type":"number","description":"N"},"gains":{"type":"object","properties":{"kp":{"type":"number"},"ki":{"type":"number"},"kd":{"type":"number"}}}},"required":["t","force"]}"#,
+    schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"force":{"type":"number","description":"N"},"gains":{"type":"object","properties":{"kp":{"type":"number"},"ki":{"type":"number"},"kd":{"type":"number"}}},"stop":{"type":"boolean","description":"the final message of a live run: the cart confirmed the stop"},"reason":{"type":"string","description":"why the motors were stopped"}},"required":["t","force"]}"#,
 };
 /// `/pendulum/gyro`: {t, omega} from the simulated gyro.
 pub const GYRO: JsonTopic = JsonTopic {
