@@ -1,12 +1,31 @@
-//! The angle fit: (θ, x) of the rig model that best reprojects every
-//! detected corner of every rod and cart tag through the calibrated camera.
+//! The angle fit: θ of the rod and x of the pivot, from the detected corners
+//! of the rig's tags through the calibrated camera.
 //!
-//! Gauss–Newton with Levenberg–Marquardt damping, from the prediction (or a
-//! coarse search over θ when there is none). Per-tag PnP is never used: a
-//! planar tag's pose flips by tens of degrees under noise, but the rig model
-//! has only two unknowns and no such ambiguity. The covariance is
-//! σ²·(JᵀJ)⁻¹ with σ² from the residuals; fits whose RMS residual exceeds
-//! `max_rms_px` are rejected.
+//! θ comes from the rod whenever the rod tags fix the rod's line (two or
+//! more rod tags in view): Gauss–Newton with Levenberg–Marquardt damping
+//! fits (θ, x) of the rod model to their corners, with the pivot's x a free
+//! nuisance parameter. The cart tags give the cart's x by their own fit,
+//! shifted by the cart-to-pivot offset that the caller estimates online
+//! ([`CartOffset`], [`crate::cart_offset`]) from earlier frames' rod-minus-cart
+//! differences; this frame's difference is returned as the next observation
+//! of it. The pivot's x so obtained is fused into the rod fit as a prior on x
+//! (a Kalman update), which narrows θ through the rod fit's θ–x
+//! correlation. The rig's cart-tag `dx` never enters θ: a cart tag glued a
+//! millimetre from where the rig puts it moves the cart's x and the offset by
+//! the same millimetre, and the prior is unchanged. With the offset's
+//! variance large (no observation yet) the prior is void and θ is the rod's
+//! alone.
+//!
+//! With one rod tag in view, its four corners fix θ poorly against the
+//! pivot's x, so x comes from the cart tags and θ is fitted with x held
+//! there; x's uncertainty is carried into θ's variance and into the θ–x
+//! covariance (θ̂ moves by k·δx, k = −(J_θᵀJ_x)/(J_θᵀJ_θ)). With one rod tag
+//! and no cart tag, that tag alone gives both.
+//!
+//! Per-tag PnP is never used: a planar tag's pose flips by tens of degrees
+//! under noise, but the rig model has only two unknowns and no such
+//! ambiguity. The covariance is σ²·(JᵀJ)⁻¹ with σ² from the residuals; fits
+//! whose RMS residual exceeds `max_rms_px` are rejected.
 
 use nalgebra::{Matrix2, Point2, Vector2};
 
@@ -36,21 +55,37 @@ impl Default for FitConfig {
     }
 }
 
+/// The pivot's x minus the cart tags' x (the x at which the rig's cart-tag
+/// offsets reproject the cart tags), with its variance. Zero when the rig's
+/// `dx` values are exact.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CartOffset {
+    /// Offset, m.
+    pub offset_m: f64,
+    /// Its variance, m².
+    pub var_m2: f64,
+}
+
 /// One frame's measurement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AngleMeasurement {
     /// θ, rad.
     pub theta_rad: f64,
-    /// x, m (NaN when unobservable: fixed pivot without cart tags is not that case).
+    /// The pivot's x, m: the cart tags' (plus the offset) fused with the rod
+    /// tags' when both are seen, else whichever is.
     pub x_m: f64,
-    /// Covariance of (θ, x).
+    /// Covariance of (θ, x), off-diagonal included (θ and the pivot's x are
+    /// correlated through the rod's geometry).
     pub covariance: Matrix2<f64>,
-    /// RMS reprojection residual, px.
+    /// RMS reprojection residual of the corners θ was fitted to, px.
     pub rms_px: f64,
     /// Rod tags used.
     pub rod_tags: usize,
     /// Cart tags used.
     pub cart_tags: usize,
+    /// The rod's pivot minus the cart tags' x, when both were measured (two
+    /// or more rod tags and a cart tag): one observation of [`CartOffset`].
+    pub cart_offset_observed: Option<CartOffset>,
 }
 
 /// Why a fit failed.
@@ -69,19 +104,21 @@ pub enum FitFailure {
     Degenerate,
 }
 
-struct Obs<'a> {
-    rig: &'a Rig,
-    cam: &'a CameraModel,
-    corners: Vec<(Kind, [Point2<f64>; 4])>,
-}
-
 #[derive(Clone, Copy)]
 enum Kind {
     Rod(usize),
     Cart(usize),
 }
 
+/// Detected corners of some of the rig's tags.
+struct Obs<'a> {
+    rig: &'a Rig,
+    cam: &'a CameraModel,
+    corners: Vec<(Kind, [Point2<f64>; 4])>,
+}
+
 impl Obs<'_> {
+    /// Reprojection residuals at (θ, x); false when a corner falls behind the camera.
     fn residuals(&self, theta: f64, x: f64, out: &mut Vec<f64>) -> bool {
         out.clear();
         for (kind, obs) in &self.corners {
@@ -97,92 +134,85 @@ impl Obs<'_> {
         }
         true
     }
-}
 
-fn sum_sq(v: &[f64]) -> f64 {
-    v.iter().map(|r| r * r).sum()
-}
+    fn cost(&self, theta: f64, x: f64, scratch: &mut Vec<f64>) -> f64 {
+        if self.residuals(theta, x, scratch) {
+            scratch.iter().map(|r| r * r).sum()
+        } else {
+            f64::INFINITY
+        }
+    }
 
-/// Fits (θ, x) to the detections of rig tags; `guess` is the prediction.
-pub fn fit(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f64, f64)>, cfg: &FitConfig) -> Result<AngleMeasurement, FitFailure> {
-    let mut corners = Vec::new();
-    for d in dets {
-        if let Some(i) = rig.tags.iter().position(|t| t.id == d.id) {
-            corners.push((Kind::Rod(i), d.corners_px));
-        } else if let Some(i) = rig.cart_tags.iter().position(|t| t.id == d.id) {
-            corners.push((Kind::Cart(i), d.corners_px));
+    /// Central-difference Jacobian columns (∂r/∂θ, ∂r/∂x) as JᵀJ and Jᵀr.
+    fn normal_equations(&self, theta: f64, x: f64) -> Option<(Matrix2<f64>, Vector2<f64>, usize)> {
+        let h = 1e-6;
+        let (mut r, mut rp, mut rm) = (Vec::new(), Vec::new(), Vec::new());
+        if !self.residuals(theta, x, &mut r) {
+            return None;
         }
-    }
-    let rod_tags = corners.iter().filter(|c| matches!(c.0, Kind::Rod(_))).count();
-    let cart_tags = corners.len() - rod_tags;
-    if corners.is_empty() {
-        return Err(FitFailure::NoTags);
-    }
-    if rod_tags == 0 {
-        return Err(FitFailure::NoRodTags);
-    }
-    let obs = Obs { rig, cam, corners };
-    let fixed = cfg.fixed_x_m;
-    let mut r = Vec::new();
-    let cost = |theta: f64, x: f64, r: &mut Vec<f64>| if obs.residuals(theta, x, r) { sum_sq(r) } else { f64::INFINITY };
-    // start: the prediction, or the best of a coarse θ search
-    let (mut theta, mut x) = match guess {
-        Some((t, x0)) if t.is_finite() && x0.is_finite() => (t, fixed.unwrap_or(x0)),
-        _ => {
-            let x0 = fixed.unwrap_or(0.0);
-            let mut best = (0.0, f64::INFINITY);
-            for k in -36..36 {
-                let t = k as f64 * std::f64::consts::PI / 36.0;
-                let c = cost(t, x0, &mut r);
-                if c < best.1 {
-                    best = (t, c);
-                }
-            }
-            (best.0, x0)
-        }
-    };
-    let n_params = if fixed.is_some() { 1 } else { 2 };
-    let mut lambda = 1e-3;
-    let mut current = cost(theta, x, &mut r);
-    let (mut rp, mut rm) = (Vec::new(), Vec::new());
-    let mut jtj = Matrix2::zeros();
-    for _ in 0..cfg.max_iterations {
-        // numerical Jacobian, central differences (smooth, two columns)
-        let (ht, hx) = (1e-6, 1e-6);
-        obs.residuals(theta, x, &mut r);
-        let mut jt = vec![0.0; r.len()];
-        let mut jx = vec![0.0; r.len()];
-        obs.residuals(theta + ht, x, &mut rp);
-        obs.residuals(theta - ht, x, &mut rm);
-        for k in 0..r.len() {
-            jt[k] = (rp[k] - rm[k]) / (2.0 * ht);
-        }
-        if fixed.is_none() {
-            obs.residuals(theta, x + hx, &mut rp);
-            obs.residuals(theta, x - hx, &mut rm);
-            for k in 0..r.len() {
-                jx[k] = (rp[k] - rm[k]) / (2.0 * hx);
-            }
-        }
+        let mut column = |dt: f64, dx: f64| -> Option<Vec<f64>> {
+            let ok = self.residuals(theta + dt, x + dx, &mut rp) && self.residuals(theta - dt, x - dx, &mut rm);
+            ok.then(|| rp.iter().zip(&rm).map(|(p, m)| (p - m) / (2.0 * h)).collect())
+        };
+        let jt = column(h, 0.0)?;
+        let jx = column(0.0, h)?;
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
-        jtj = Matrix2::new(dot(&jt, &jt), dot(&jt, &jx), dot(&jx, &jt), dot(&jx, &jx));
-        if fixed.is_some() {
-            jtj[(1, 1)] = 1.0;
-        }
-        let g = Vector2::new(dot(&jt, &r), dot(&jx, &r));
+        let jtj = Matrix2::new(dot(&jt, &jt), dot(&jt, &jx), dot(&jx, &jt), dot(&jx, &jx));
+        Some((jtj, Vector2::new(dot(&jt, &r), dot(&jx, &r)), r.len()))
+    }
+}
+
+/// A converged least-squares fit.
+struct Solution {
+    theta: f64,
+    x: f64,
+    /// Sum of squared residuals, px².
+    cost: f64,
+    /// Number of residuals.
+    n: usize,
+    /// JᵀJ at the solution, both columns (even when x was held).
+    jtj: Matrix2<f64>,
+}
+
+/// Which of (θ, x) a fit moves.
+#[derive(Clone, Copy, PartialEq)]
+enum Free {
+    Both,
+    Theta,
+    X,
+}
+
+/// Levenberg–Marquardt on the `free` parameters of (θ, x).
+fn solve(obs: &Obs, start: (f64, f64), free: Free, max_iterations: usize) -> Result<Solution, FitFailure> {
+    let (mut theta, mut x) = start;
+    let mut scratch = Vec::new();
+    let mut current = obs.cost(theta, x, &mut scratch);
+    let mut lambda = 1e-3;
+    for _ in 0..max_iterations {
+        let Some((jtj, g, _)) = obs.normal_equations(theta, x) else { break };
         let mut improved = false;
         for _ in 0..8 {
-            let damped = jtj + Matrix2::from_diagonal(&Vector2::new(jtj[(0, 0)], jtj[(1, 1)])) * lambda;
-            let Some(step) = damped.try_inverse().map(|inv| -(inv * g)) else { return Err(FitFailure::Degenerate) };
-            let (t2, x2) = (theta + step[0], if fixed.is_some() { x } else { x + step[1] });
-            let c2 = cost(t2, x2, &mut rp);
+            let step = if free == Free::Both {
+                let damped = jtj + Matrix2::from_diagonal(&Vector2::new(jtj[(0, 0)], jtj[(1, 1)])) * lambda;
+                damped.try_inverse().map(|inv| -(inv * g)).ok_or(FitFailure::Degenerate)?
+            } else {
+                let k = if free == Free::Theta { 0 } else { 1 };
+                let d = jtj[(k, k)] * (1.0 + lambda);
+                if !(d > 0.0) {
+                    return Err(FitFailure::Degenerate);
+                }
+                let mut v = Vector2::zeros();
+                v[k] = -g[k] / d;
+                v
+            };
+            let (t2, x2) = (theta + step[0], x + step[1]);
+            let c2 = obs.cost(t2, x2, &mut scratch);
             if c2 < current {
-                let small = step.norm() < 1e-10;
                 theta = t2;
                 x = x2;
                 current = c2;
                 lambda = (lambda * 0.3).max(1e-9);
-                improved = !small;
+                improved = step.norm() >= 1e-10;
                 break;
             }
             lambda *= 10.0;
@@ -191,20 +221,142 @@ pub fn fit(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f
             break;
         }
     }
-    let n = r.len();
-    let rms = (current / n as f64).sqrt();
-    if !(rms <= cfg.max_rms_px) {
-        return Err(FitFailure::Implausible { rms_px: rms });
+    let (jtj, _, n) = obs.normal_equations(theta, x).ok_or(FitFailure::Degenerate)?;
+    if !current.is_finite() {
+        return Err(FitFailure::Degenerate);
     }
-    let dof = (n.saturating_sub(n_params)).max(1) as f64;
-    let sigma2 = (current / dof).max(cfg.min_sigma_px * cfg.min_sigma_px);
-    let mut cov = jtj.try_inverse().ok_or(FitFailure::Degenerate)? * sigma2;
-    if fixed.is_some() {
-        cov[(0, 1)] = 0.0;
-        cov[(1, 0)] = 0.0;
-        cov[(1, 1)] = 0.0;
+    Ok(Solution { theta, x, cost: current, n, jtj })
+}
+
+/// The best θ of a 5° grid at a given x: the start when there is no prediction.
+fn coarse_theta(obs: &Obs, x: f64) -> f64 {
+    let mut scratch = Vec::new();
+    let mut best = (0.0, f64::INFINITY);
+    for k in -36..36 {
+        let t = k as f64 * std::f64::consts::PI / 36.0;
+        let c = obs.cost(t, x, &mut scratch);
+        if c < best.1 {
+            best = (t, c);
+        }
     }
-    Ok(AngleMeasurement { theta_rad: theta, x_m: x, covariance: cov, rms_px: rms, rod_tags, cart_tags })
+    best.0
+}
+
+/// σ² of one residual: the residuals' own, over the degrees of freedom, floored.
+fn sigma2(s: &Solution, n_params: usize, cfg: &FitConfig) -> f64 {
+    let dof = s.n.saturating_sub(n_params).max(1) as f64;
+    (s.cost / dof).max(cfg.min_sigma_px * cfg.min_sigma_px)
+}
+
+fn rms_checked(s: &Solution, cfg: &FitConfig) -> Result<f64, FitFailure> {
+    let rms = (s.cost / s.n.max(1) as f64).sqrt();
+    if rms <= cfg.max_rms_px {
+        Ok(rms)
+    } else {
+        Err(FitFailure::Implausible { rms_px: rms })
+    }
+}
+
+/// The rig's tags among the detections: rod corners and cart corners.
+fn split(rig: &Rig, dets: &[TagDetection]) -> (Vec<(Kind, [Point2<f64>; 4])>, Vec<(Kind, [Point2<f64>; 4])>) {
+    let (mut rod, mut cart) = (Vec::new(), Vec::new());
+    for d in dets {
+        if let Some(i) = rig.tags.iter().position(|t| t.id == d.id) {
+            rod.push((Kind::Rod(i), d.corners_px));
+        } else if let Some(i) = rig.cart_tags.iter().position(|t| t.id == d.id) {
+            cart.push((Kind::Cart(i), d.corners_px));
+        }
+    }
+    (rod, cart)
+}
+
+/// Fits θ and the pivot's x to the detections of rig tags; `guess` is the
+/// prediction (θ, x), `cart_offset` the current estimate of the pivot minus
+/// the cart tags' x (`CartOffset::default()` trusts the rig).
+pub fn fit(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f64, f64)>, cfg: &FitConfig, cart_offset: CartOffset) -> Result<AngleMeasurement, FitFailure> {
+    let (rod, cart) = split(rig, dets);
+    let (rod_tags, cart_tags) = (rod.len(), cart.len());
+    if rod.is_empty() {
+        return Err(if cart.is_empty() { FitFailure::NoTags } else { FitFailure::NoRodTags });
+    }
+    let guess = guess.filter(|(t, x)| t.is_finite() && x.is_finite());
+    // the pivot's x from the cart tags, with its variance
+    let cart_x = match cfg.fixed_x_m {
+        Some(_) => None,
+        None if cart.is_empty() => None,
+        None => cart_x_of(&Obs { rig, cam, corners: cart }, guess.map_or(0.0, |g| g.1 - cart_offset.offset_m), cfg),
+    };
+    let pivot_from_cart = cart_x.map(|(x, var)| (x + cart_offset.offset_m, var + cart_offset.var_m2));
+    // x is held at a fixed pivot, or at the cart's when one rod tag cannot fix the line
+    let held_x = cfg.fixed_x_m.or(if rod_tags < 2 { pivot_from_cart.map(|p| p.0) } else { None });
+    let rod_obs = Obs { rig, cam, corners: rod };
+    let start_x = held_x.or(pivot_from_cart.map(|p| p.0)).unwrap_or(0.0);
+    let start = match guess {
+        Some((t, x)) => (t, held_x.unwrap_or(x)),
+        None => (coarse_theta(&rod_obs, start_x), start_x),
+    };
+    let s = solve(&rod_obs, start, if held_x.is_none() { Free::Both } else { Free::Theta }, cfg.max_iterations)?;
+    let rms_px = rms_checked(&s, cfg)?;
+    let (x_m, covariance, cart_offset_observed) = match held_x {
+        None => {
+            let p = s.jtj.try_inverse().ok_or(FitFailure::Degenerate)? * sigma2(&s, 2, cfg);
+            match (pivot_from_cart, cart_x) {
+                (Some((prior_x, prior_var)), Some((xc, var_c))) => {
+                    // the rod's own (θ, x) fused with the cart's x as a prior on x:
+                    // a Kalman update with H = [0 1], so the cart tags sharpen θ
+                    // only through the rod fit's θ–x correlation, and only by
+                    // the offset-corrected x (a wrong `dx` is in the offset)
+                    let observed = CartOffset { offset_m: s.x - xc, var_m2: p[(1, 1)] + var_c };
+                    let innovation_var = p[(1, 1)] + prior_var;
+                    let gain = Vector2::new(p[(0, 1)], p[(1, 1)]) / innovation_var;
+                    let fused = s.x + gain[1] * (prior_x - s.x);
+                    let theta = s.theta + gain[0] * (prior_x - s.x);
+                    let cov = p - gain * Vector2::new(p[(1, 0)], p[(1, 1)]).transpose();
+                    let cov = 0.5 * (cov + cov.transpose());
+                    return Ok(AngleMeasurement { theta_rad: theta, x_m: fused, covariance: cov, rms_px, rod_tags, cart_tags, cart_offset_observed: Some(observed) });
+                }
+                _ => (s.x, p, None),
+            }
+        }
+        Some(x) => {
+            let jtt = s.jtj[(0, 0)];
+            if !(jtt > 0.0) {
+                return Err(FitFailure::Degenerate);
+            }
+            let var_theta = sigma2(&s, 1, cfg) / jtt;
+            match pivot_from_cart.filter(|_| cfg.fixed_x_m.is_none()) {
+                Some((_, var_x)) => {
+                    // θ̂(x) moves by k per metre of x: carry x's variance into θ's
+                    let k = -s.jtj[(0, 1)] / jtt;
+                    (x, Matrix2::new(var_theta + k * k * var_x, k * var_x, k * var_x, var_x), None)
+                }
+                None => (x, Matrix2::new(var_theta, 0.0, 0.0, 0.0), None),
+            }
+        }
+    };
+    Ok(AngleMeasurement { theta_rad: s.theta, x_m, covariance, rms_px, rod_tags, cart_tags, cart_offset_observed })
+}
+
+/// x of the cart tags alone (the rig's offsets taken as they are): a 1-D
+/// Gauss–Newton. (x, variance), or None when implausible.
+fn cart_x_of(obs: &Obs, guess_x: f64, cfg: &FitConfig) -> Option<(f64, f64)> {
+    let start = if guess_x.is_finite() { guess_x } else { 0.0 };
+    let s = solve(obs, (0.0, start), Free::X, cfg.max_iterations).ok()?;
+    let jxx = s.jtj[(1, 1)];
+    if rms_checked(&s, cfg).is_err() || !(jxx > 0.0) {
+        return None;
+    }
+    Some((s.x, sigma2(&s, 1, cfg) / jxx))
+}
+
+/// x alone from the cart tags, when no rod tag is seen: the pivot's x is
+/// this plus the cart offset. Returns (x, variance) or None.
+pub fn fit_cart_x(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess_x: f64, cfg: &FitConfig) -> Option<(f64, f64)> {
+    let (_, cart) = split(rig, dets);
+    if cart.is_empty() {
+        return None;
+    }
+    cart_x_of(&Obs { rig, cam, corners: cart }, guess_x, cfg)
 }
 
 #[cfg(test)]
@@ -212,98 +364,155 @@ mod tests {
     use super::*;
     use crate::rig::EXAMPLE_RIG;
 
-    fn synth(rig: &Rig, theta: f64, x: f64, noise: f64) -> Vec<TagDetection> {
-        let cam = rig.camera_model();
-        let mut k = 0u64;
-        let mut jitter = || {
-            k = k.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            noise * (((k >> 11) as f64 / (1u64 << 53) as f64) - 0.5)
-        };
-        let mut v = Vec::new();
-        for t in &rig.tags {
-            let c = rig.rod_tag_corners(t, theta, x).map(|w| cam.project(&w).unwrap());
-            v.push(TagDetection { id: t.id, corners_px: c.map(|p| Point2::new(p.x + jitter(), p.y + jitter())), margin: 50.0 });
+    fn rig() -> Rig {
+        Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("r.toml")).unwrap()
+    }
+
+    /// A deterministic noise source: the sum of 4 uniforms (near-Gaussian), σ = `sigma` px.
+    struct Noise(u64);
+    impl Noise {
+        fn next(&mut self, sigma: f64) -> f64 {
+            let mut s = 0.0;
+            for _ in 0..4 {
+                self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                s += ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 0.5;
+            }
+            // var of a uniform on [−½, ½] is 1/12; four of them: 1/3
+            s * sigma * 3f64.sqrt()
         }
-        for t in &rig.cart_tags {
-            let c = rig.cart_tag_corners(t, x).map(|w| cam.project(&w).unwrap());
-            v.push(TagDetection { id: t.id, corners_px: c.map(|p| Point2::new(p.x + jitter(), p.y + jitter())), margin: 50.0 });
+    }
+
+    /// Detections of every tag of `truth` at (θ, x), corners jittered by σ px.
+    fn synth(truth: &Rig, theta: f64, x: f64, sigma: f64, seed: u64) -> Vec<TagDetection> {
+        let cam = truth.camera_model();
+        let mut noise = Noise(seed);
+        let mut jitter = |c: [nalgebra::Point3<f64>; 4]| c.map(|w| cam.project(&w).unwrap()).map(|p| Point2::new(p.x + noise.next(sigma), p.y + noise.next(sigma)));
+        let mut v = Vec::new();
+        for t in &truth.tags {
+            v.push(TagDetection { id: t.id, corners_px: jitter(truth.rod_tag_corners(t, theta, x)), margin: 50.0 });
+        }
+        for t in &truth.cart_tags {
+            v.push(TagDetection { id: t.id, corners_px: jitter(truth.cart_tag_corners(t, x)), margin: 50.0 });
         }
         v
     }
 
+    fn fit0(rig: &Rig, dets: &[TagDetection], guess: Option<(f64, f64)>) -> Result<AngleMeasurement, FitFailure> {
+        fit(rig, &rig.camera_model(), dets, guess, &FitConfig::default(), CartOffset::default())
+    }
+
     #[test]
     fn recovers_theta_and_x_without_a_guess() {
-        let rig = Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("r.toml")).unwrap();
-        let cam = rig.camera_model();
+        let rig = rig();
         for (theta, x) in [(0.0, 0.0), (0.4, 0.05), (-0.7, -0.08), (2.5, 0.0)] {
-            let dets = synth(&rig, theta, x, 0.0);
-            let m = fit(&rig, &cam, &dets, None, &FitConfig::default()).unwrap();
+            let m = fit0(&rig, &synth(&rig, theta, x, 0.0, 1), None).unwrap();
             assert!((m.theta_rad - theta).abs() < 1e-8, "{theta}: {m:?}");
             assert!((m.x_m - x).abs() < 1e-8);
+            let seen = m.cart_offset_observed.unwrap();
+            assert!(seen.offset_m.abs() < 1e-8 && seen.var_m2 > 0.0, "{seen:?}");
         }
     }
 
     #[test]
     fn noise_gives_a_covariance_and_outliers_are_rejected() {
-        let rig = Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("r.toml")).unwrap();
+        let rig = rig();
         let cam = rig.camera_model();
-        let dets = synth(&rig, 0.2, 0.01, 0.5);
-        let m = fit(&rig, &cam, &dets, Some((0.19, 0.0)), &FitConfig::default()).unwrap();
+        let dets = synth(&rig, 0.2, 0.01, 0.3, 7);
+        let m = fit0(&rig, &dets, Some((0.19, 0.0))).unwrap();
         assert!((m.theta_rad - 0.2).abs() < 2e-3 && m.covariance[(0, 0)] > 0.0);
         // one rod tag alone still gives both unknowns
         let one: Vec<_> = dets.iter().filter(|d| d.id == 1).cloned().collect();
-        assert!(fit(&rig, &cam, &one, None, &FitConfig::default()).is_ok());
+        let m1 = fit0(&rig, &one, None).unwrap();
+        assert!(m1.covariance[(1, 1)] > 0.0 && m1.cart_offset_observed.is_none());
         // cart tag alone gives no θ, but x
         let cart: Vec<_> = dets.iter().filter(|d| d.id == 10).cloned().collect();
-        assert_eq!(fit(&rig, &cam, &cart, None, &FitConfig::default()), Err(FitFailure::NoRodTags));
+        assert_eq!(fit0(&rig, &cart, None), Err(FitFailure::NoRodTags));
+        assert_eq!(fit0(&rig, &[], None), Err(FitFailure::NoTags));
         let (x, var) = fit_cart_x(&rig, &cam, &cart, 0.0, &FitConfig::default()).unwrap();
         assert!((x - 0.01).abs() < 1e-3 && var > 0.0, "{x}");
         // a corrupted tag makes the fit implausible
         let mut bad = dets.clone();
         bad[0].corners_px[2].x += 25.0;
-        assert!(matches!(fit(&rig, &cam, &bad, None, &FitConfig::default()), Err(FitFailure::Implausible { .. })));
+        assert!(matches!(fit0(&rig, &bad, None), Err(FitFailure::Implausible { .. })));
     }
-}
 
-/// x alone from the cart tags, when no rod tag is seen: a 1-D Gauss–Newton
-/// on the cart tags' corners. Returns (x, variance) or None.
-pub fn fit_cart_x(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess_x: f64, cfg: &FitConfig) -> Option<(f64, f64)> {
-    let obs: Vec<(usize, [Point2<f64>; 4])> = dets.iter().filter_map(|d| rig.cart_tags.iter().position(|t| t.id == d.id).map(|i| (i, d.corners_px))).collect();
-    if obs.is_empty() {
-        return None;
+    #[test]
+    fn a_cart_tag_off_by_a_millimetre_leaves_theta_alone_and_shows_as_the_offset() {
+        let truth = rig();
+        let mut wrong = truth.clone();
+        wrong.cart_tags[0].dx += 0.001;
+        let cfg = FitConfig::default();
+        for (k, (theta, x)) in [(0.0, 0.0), (0.3, 0.04), (-0.5, -0.07)].into_iter().enumerate() {
+            let dets = synth(&truth, theta, x, 0.1, k as u64);
+            // no offset known yet: the prior on x (σ 5 mm) is nearly void and θ
+            // nearly the rod's alone; the goal is 0.002° = 3.5e-5 rad
+            let void = CartOffset { offset_m: 0.0, var_m2: 0.005f64.powi(2) };
+            let a = fit(&truth, &truth.camera_model(), &dets, None, &cfg, void).unwrap();
+            let b = fit(&wrong, &wrong.camera_model(), &dets, None, &cfg, void).unwrap();
+            assert!((a.theta_rad - b.theta_rad).abs() < 1e-5, "{} vs {}", a.theta_rad, b.theta_rad);
+            // the rig puts the tag 1 mm right, so the cart's x reads 1 mm left of the rod's pivot
+            let seen = b.cart_offset_observed.unwrap().offset_m - a.cart_offset_observed.unwrap().offset_m;
+            assert!((seen - 0.001).abs() < 1e-6, "{seen}");
+            // with the offsets each rig has learned, θ and x are the same to
+            // the solver's convergence (goal: 0.002° = 3.5e-5 rad)
+            let learned = |o: f64| CartOffset { offset_m: o, var_m2: 1e-10 };
+            let c = fit(&truth, &truth.camera_model(), &dets, None, &cfg, learned(0.0)).unwrap();
+            let d = fit(&wrong, &wrong.camera_model(), &dets, None, &cfg, learned(0.001)).unwrap();
+            assert!((c.theta_rad - d.theta_rad).abs() < 1e-9 && (c.x_m - d.x_m).abs() < 1e-9, "{c:?} vs {d:?}");
+            // trusting the wrong rig outright is what biased θ before
+            let e = fit(&wrong, &wrong.camera_model(), &dets, None, &cfg, CartOffset::default()).unwrap();
+            assert!((e.theta_rad - c.theta_rad).abs() > 1e-4, "{} vs {}", e.theta_rad, c.theta_rad);
+        }
     }
-    let residuals = |x: f64| -> Option<Vec<f64>> {
-        let mut r = Vec::new();
-        for (i, c) in &obs {
-            for (w, o) in rig.cart_tag_corners(&rig.cart_tags[*i], x).iter().zip(c) {
-                let p = cam.project(w)?;
-                r.push(p.x - o.x);
-                r.push(p.y - o.y);
+
+    #[test]
+    fn one_rod_tag_takes_x_from_the_cart_and_carries_its_variance() {
+        let rig = rig();
+        let cam = rig.camera_model();
+        let dets: Vec<_> = synth(&rig, 0.25, 0.02, 0.2, 3).into_iter().filter(|d| d.id != 0).collect();
+        let base = CartOffset { offset_m: 0.0, var_m2: 1e-8 };
+        let m = fit(&rig, &cam, &dets, None, &FitConfig::default(), base).unwrap();
+        assert_eq!((m.rod_tags, m.cart_tags), (1, 1));
+        assert!(m.cart_offset_observed.is_none());
+        // x's variance includes the offset's
+        assert!(m.covariance[(1, 1)] > 1e-8);
+        // the θ–x covariance predicts how θ moves with the offset: dθ = (cov_θx / var_x)·dx
+        let dx = 2e-4;
+        let shifted = fit(&rig, &cam, &dets, None, &FitConfig::default(), CartOffset { offset_m: dx, ..base }).unwrap();
+        let k = m.covariance[(0, 1)] / m.covariance[(1, 1)];
+        let moved = shifted.theta_rad - m.theta_rad;
+        assert!(k.abs() > 0.1, "{k}");
+        assert!((moved - k * dx).abs() < 0.02 * (k * dx).abs(), "moved {moved}, predicted {}", k * dx);
+        assert!((shifted.x_m - m.x_m - dx).abs() < 1e-12);
+        // and θ's variance is more than that of θ at a known x
+        let sure = fit(&rig, &cam, &dets, None, &FitConfig::default(), CartOffset::default()).unwrap();
+        assert!(m.covariance[(0, 0)] > sure.covariance[(0, 0)]);
+    }
+
+    #[test]
+    fn the_covariance_matches_the_scatter_of_the_estimates() {
+        // 400 noisy frames of one pose: the reported variances of θ and x
+        // should match their sample variances (within ±30 %: the sampling
+        // error of a variance from 400 draws is ±7 % at 1σ, and σ² from the
+        // residuals of 8–12 corners each is itself noisy)
+        let rig = rig();
+        for two_rod_tags in [true, false] {
+            let (mut th, mut xs, mut var_th, mut var_x) = (vec![], vec![], 0.0, 0.0);
+            let n = 400;
+            for k in 0..n {
+                let dets: Vec<_> = synth(&rig, 0.1, 0.03, 0.3, 100 + k).into_iter().filter(|d| two_rod_tags || d.id != 0).collect();
+                let m = fit0(&rig, &dets, Some((0.1, 0.03))).unwrap();
+                th.push(m.theta_rad);
+                xs.push(m.x_m);
+                var_th += m.covariance[(0, 0)] / n as f64;
+                var_x += m.covariance[(1, 1)] / n as f64;
             }
-        }
-        Some(r)
-    };
-    let mut x = if guess_x.is_finite() { guess_x } else { 0.0 };
-    let mut jj = 0.0;
-    for _ in 0..cfg.max_iterations {
-        let (r, rp, rm) = (residuals(x)?, residuals(x + 1e-6)?, residuals(x - 1e-6)?);
-        let j: Vec<f64> = rp.iter().zip(&rm).map(|(a, b)| (a - b) / 2e-6).collect();
-        jj = j.iter().map(|v| v * v).sum::<f64>();
-        let jr: f64 = j.iter().zip(&r).map(|(a, b)| a * b).sum();
-        if jj <= 0.0 {
-            return None;
-        }
-        let step = jr / jj;
-        x -= step;
-        if step.abs() < 1e-12 {
-            break;
+            let sample_var = |v: &[f64]| {
+                let mean = v.iter().sum::<f64>() / v.len() as f64;
+                v.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / (v.len() - 1) as f64
+            };
+            let (rt, rx) = (sample_var(&th) / var_th, sample_var(&xs) / var_x);
+            assert!((0.7..1.3).contains(&rt) && (0.7..1.3).contains(&rx), "two rod tags {two_rod_tags}: θ ratio {rt}, x ratio {rx}");
         }
     }
-    let r = residuals(x)?;
-    let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();
-    if !(rms <= cfg.max_rms_px) {
-        return None;
-    }
-    let sigma2 = (rms * rms * r.len() as f64 / (r.len() - 1).max(1) as f64).max(cfg.min_sigma_px * cfg.min_sigma_px);
-    Some((x, sigma2 / jj))
 }

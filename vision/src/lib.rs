@@ -29,6 +29,7 @@
 
 pub mod bag_source;
 pub mod camera;
+pub mod cart_offset;
 pub mod db3;
 pub mod detect;
 pub mod error;

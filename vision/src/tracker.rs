@@ -16,7 +16,8 @@ use crate::camera::CameraModel;
 use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
 use crate::error::Result;
 use crate::estimate::{rts, AxisFilter, MotionModel, Step};
-use crate::fit::{fit, fit_cart_x, AngleMeasurement, FitConfig, FitFailure};
+use crate::cart_offset::CartOffsetFilter;
+use crate::fit::{fit, fit_cart_x, AngleMeasurement, CartOffset, FitConfig, FitFailure};
 use crate::rig::Rig;
 use crate::source::Frame;
 use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
@@ -64,6 +65,15 @@ pub struct TrackerConfig {
     /// After this long without a measurement the estimate is NaN rather
     /// than a prediction, s. Default 0.5.
     pub max_coast_s: f64,
+    /// Prior standard deviation of the cart offset (the pivot's x minus the
+    /// cart tags' x as the rig places them), m. Smaller trusts the rig's
+    /// cart-tag `dx` longer; it only matters until a few frames with two rod
+    /// tags and a cart tag have measured the offset. Default 0.005.
+    pub cart_offset_sigma_m: f64,
+    /// Random-walk density of the cart offset, m²/s. Larger follows a tag
+    /// that slips; smaller averages more frames. Default 1e-10 (10 µm/√s:
+    /// the offset of a rig is a constant, but let it drift over minutes).
+    pub cart_offset_q_m2_s: f64,
 }
 
 impl Default for TrackerConfig {
@@ -82,6 +92,8 @@ impl Default for TrackerConfig {
             q_x: 2.0,
             smoother_lag: 30,
             max_coast_s: 0.5,
+            cart_offset_sigma_m: 0.005,
+            cart_offset_q_m2_s: 1e-10,
         }
     }
 }
@@ -133,6 +145,7 @@ pub struct Tracker {
     last_x_measurement_s: f64,
     window: VecDeque<Pending>,
     full_frame_count: usize,
+    cart_offset: CartOffsetFilter,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -154,6 +167,7 @@ impl Tracker {
             x: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
             theta_causal: AxisFilter::new(cfg.causal_model, cfg.q_theta_causal),
             x_causal: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
+            cart_offset: CartOffsetFilter::new(cfg.cart_offset_sigma_m, cfg.cart_offset_q_m2_s),
             cfg,
             ids,
             last_measurement_s: f64::NEG_INFINITY,
@@ -166,6 +180,19 @@ impl Tracker {
     /// Frames on which the ROI missed and the whole image was searched.
     pub fn full_frame_searches(&self) -> usize {
         self.full_frame_count
+    }
+
+    /// The cart offset estimated so far (the pivot's x minus the cart tags'
+    /// x as the rig places them), once frames with two rod tags and a cart
+    /// tag have measured it.
+    pub fn cart_offset(&self) -> Option<CartOffset> {
+        self.cart_offset.estimate()
+    }
+
+    /// Whether the cart offset is larger than `tolerance_m` and clearly
+    /// non-zero: the rig's cart-tag `dx` disagrees with the images.
+    pub fn cart_offset_disagrees_with_rig(&self, tolerance_m: f64) -> bool {
+        self.cart_offset.disagrees_with_rig(tolerance_m)
     }
 
     /// The state predicted to `t_s` (latency compensation): (θ, ω, x, v).
@@ -199,8 +226,10 @@ impl Tracker {
         for t in &self.rig.tags {
             push(self.rig.rod_tag_corners(&crate::rig::RodTag { size: t.size * margin, ..t.clone() }, theta, x));
         }
+        // the cart tags are where the rig puts them relative to the cart, not the pivot
+        let cart_x = x - self.cart_offset.estimate().map_or(0.0, |o| o.offset_m);
         for t in &self.rig.cart_tags {
-            push(self.rig.cart_tag_corners(&crate::rig::CartTag { size: t.size * margin, ..t.clone() }, x));
+            push(self.rig.cart_tag_corners(&crate::rig::CartTag { size: t.size * margin, ..t.clone() }, cart_x));
         }
         let (w, h) = (self.cam.width as f64, self.cam.height as f64);
         let mut boxes: Vec<[f64; 4]> = quads
@@ -273,7 +302,8 @@ impl Tracker {
         let in_order = self.theta.time().is_none_or(|t0| t >= t0);
         let prediction = if in_order && t - self.last_measurement_s <= self.cfg.max_coast_s { self.predict(t).map(|p| (p.0, p.2)) } else { None };
         let (dets, full_frame) = self.detect(frame, prediction)?;
-        let measured = fit(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit);
+        let offset = self.cart_offset.at(t);
+        let measured = fit(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit, offset);
         let steps = if in_order {
             let pt = self.theta.predict_to(t);
             let px = self.x.predict_to(t);
@@ -287,10 +317,13 @@ impl Tracker {
                 self.x_causal.update(m.x_m, rx, t);
                 self.last_measurement_s = t;
                 self.last_x_measurement_s = t;
+                if let Some(seen) = m.cart_offset_observed {
+                    self.cart_offset.update(seen, t);
+                }
             } else if measured == Err(FitFailure::NoRodTags) {
-                // cart tags alone still give x
-                let guess = if self.x_causal.initialised() { self.x_causal.state().0 } else { 0.0 };
-                if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &dets, guess, &self.cfg.fit) {
+                // cart tags alone still give x (the pivot's: plus the offset)
+                let guess = if self.x_causal.initialised() { self.x_causal.state().0 - offset.offset_m } else { 0.0 };
+                if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &dets, guess, &self.cfg.fit).map(|(x, var)| (x + offset.offset_m, var + offset.var_m2)) {
                     self.x.update(x, var.max(1e-12), t);
                     self.x_causal.update(x, var.max(1e-12), t);
                     self.last_x_measurement_s = t;
