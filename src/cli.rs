@@ -360,12 +360,13 @@ pub struct TrackArgs {
     /// Write a video with the tags, the fitted rod and the angle drawn.
     #[arg(long, value_name = "OUT.mkv")]
     pub annotate: Option<PathBuf>,
-    /// Frame rate for inputs without timestamps (default: the container's, else 60).
+    /// Frame rate for inputs without timestamps, such as image sequences (default: the container's, else 60).
     #[arg(long)]
     pub fps: Option<f64>,
-    /// Exposure time, ms: container timestamps mark the exposure start, so t = stamp + exposure/2.
-    #[arg(long, default_value_t = 0.0)]
-    pub exposure_ms: f64,
+    /// Exposure time, ms: t = stamp + exposure/2 [default: the rig's exposure_ms for video files and
+    /// image sequences, whose stamps mark the exposure start; 0 for recordings' header stamps].
+    #[arg(long)]
+    pub exposure_ms: Option<f64>,
     /// Image topic of an MCAP file or ROS 2 bag (default: the first image topic).
     #[arg(long)]
     pub topic: Option<String>,

@@ -133,7 +133,12 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
         std::fs::rename(&kept, frames_dir).with_context(|| format!("cannot create {}", frames_dir.display()))?;
     }
     write_output(&side.join("gt.csv"), gt.as_bytes())?;
-    write_output(&side.join("rig.toml"), reader.rig.to_toml().as_bytes())?;
+    // the frames' stamps (and index / fps) mark the exposure start; the rig says how long it lasts
+    let mut rig = reader.rig.clone();
+    if let Some(e) = reader.metadata.get("exposure_s").and_then(|v| v.parse::<f64>().ok()).filter(|e| *e >= 0.0) {
+        rig.camera.exposure_ms = e * 1e3;
+    }
+    write_output(&side.join("rig.toml"), rig.to_toml().as_bytes())?;
     println!("{}: {n} frames, gt.csv and rig.toml in {}", out.display(), side.display());
     Ok(())
 }

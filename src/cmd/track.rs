@@ -43,6 +43,10 @@ pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
     Ok(img)
 }
 
+/// A cart offset beyond this (and beyond 3σ) is reported: half a millimetre
+/// is a millimetre-scale ruler's reading error, and shifts x visibly.
+const CART_OFFSET_WARN_M: f64 = 0.5e-3;
+
 fn row(e: &StateEstimate) -> String {
     let (std, rms, tags) = match &e.measurement {
         Some(m) => (m.covariance[(0, 0)].sqrt(), m.rms_px, m.rod_tags + m.cart_tags),
@@ -91,8 +95,16 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         Ok(())
     };
     let mut latency = std::collections::VecDeque::new();
-    let exposure_s = a.exposure_ms * 1e-3;
+    let exposure_ms = a.exposure_ms.unwrap_or(if src.stamps_at_exposure_start() { rig.camera.exposure_ms } else { 0.0 });
+    if !(exposure_ms >= 0.0 && exposure_ms.is_finite()) {
+        anyhow::bail!("--exposure-ms must be a finite number ≥ 0, got {exposure_ms}");
+    }
+    let exposure_s = exposure_ms * 1e-3;
     while let Some(frame) = src.next_frame() {
+        for w in src.take_warnings() {
+            tracing::warn!("{w}");
+            eprintln!("warning: {w}");
+        }
         let mut frame = frame?;
         frame.t_s += 0.5 * exposure_s;
         if let Some(path) = &a.annotate {
@@ -123,6 +135,20 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         w.release()?;
         pendulum_datasets::output::set_public(tmp.path())?;
         tmp.persist(path).map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
+    }
+    for w in src.take_warnings() {
+        tracing::warn!("{w}");
+        eprintln!("warning: {w}");
+    }
+    // the cart tags checked against the rig: x is corrected either way, θ never used them
+    if let Some(o) = tracker.cart_offset().filter(|_| tracker.cart_offset_disagrees_with_rig(CART_OFFSET_WARN_M)) {
+        let w = format!(
+            "the cart tags sit {:+.2} mm (± {:.2}) along X from where the rig puts them relative to the pivot; x was corrected by it, θ does not depend on it; check the rig's cart_tags dx",
+            -o.offset_m * 1e3,
+            o.var_m2.sqrt() * 1e3
+        );
+        tracing::warn!("{w}");
+        eprintln!("warning: {w}");
     }
     if valid == 0 {
         tracing::warn!("no tag of the rig was found in any of the {n} frames: every row has valid = 0 (check the rig's tag ids and sizes)");

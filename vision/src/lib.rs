@@ -41,6 +41,7 @@ pub mod rig;
 pub mod rosbag;
 pub mod source;
 pub mod tags;
+pub mod timebase;
 pub mod tracker;
 
 pub use error::{Result, VisionError};

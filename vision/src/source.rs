@@ -3,7 +3,11 @@
 //! their `.db3` files) come through [`crate::bag_source`].
 //!
 //! Each yields grey frames with a timestamp in seconds: the container's (or
-//! the message's) when it has one, otherwise `index / fps`.
+//! the message's) when it has one, otherwise `index / fps`. Video files'
+//! stamps go through [`crate::timebase::Timebase`]: a constant-rate stream
+//! under coarse (millisecond) stamps gets the fitted line's times, 30 frames
+//! of look-ahead later. Image sequences have no stamps: `index / fps`, 60 fps
+//! unless told.
 
 use std::path::Path;
 
@@ -15,6 +19,7 @@ use crate::bag_source::BagSource;
 use crate::error::{Result, VisionError};
 use crate::image_msg;
 use crate::rosbag::{self, BagPlan};
+use crate::timebase::{Timebase, DEFAULT_LOOKAHEAD};
 
 /// A grey frame and its time.
 pub struct Frame {
@@ -34,6 +39,17 @@ pub trait FrameSource {
     fn len_hint(&self) -> Option<usize> {
         None
     }
+    /// Warnings about the input raised since the last call (timestamps
+    /// that repeat or go backwards, a rate that stops being constant).
+    fn take_warnings(&mut self) -> Vec<String> {
+        Vec::new()
+    }
+    /// Whether the times mark the start of each exposure, as a video file's
+    /// stamps and `index / fps` do (a message's header stamp is taken as
+    /// given): the caller then adds half the exposure.
+    fn stamps_at_exposure_start(&self) -> bool {
+        false
+    }
 }
 
 /// Video files, image-sequence patterns, devices and GStreamer pipelines.
@@ -42,10 +58,16 @@ pub struct VideoSource {
     name: String,
     index: usize,
     fps: f64,
-    use_container_time: bool,
-    last_t: f64,
+    /// Container stamps through the time base; None: `index / fps`.
+    timebase: Option<Timebase<(usize, Mat)>>,
+    ended: bool,
+    /// A file or image sequence (not a live camera).
+    file: bool,
     total: Option<usize>,
 }
+
+/// Frame rate of inputs that have none (image sequences), unless `--fps` says.
+pub const DEFAULT_FPS: f64 = 60.0;
 
 fn source_err(name: &str, reason: impl Into<String>) -> VisionError {
     VisionError::Source { path: name.to_string(), reason: reason.into() }
@@ -72,10 +94,12 @@ impl VideoSource {
         if !cap.is_opened()? {
             return Err(source_err(path, if pattern { "OpenCV finds no image matching the pattern" } else { "OpenCV/FFmpeg cannot decode it as a video" }));
         }
-        let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
+        // OpenCV reports 1 fps for an image sequence: it has no rate of its own
+        let container_fps = if pattern { 0.0 } else { cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0) };
         let total = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok().filter(|n| *n > 0.0).map(|n| n as usize);
-        let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(60.0);
-        Ok(Self { cap, name: path.to_string(), index: 0, fps, use_container_time: !pattern, last_t: f64::NEG_INFINITY, total })
+        let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
+        let timebase = (!pattern).then(|| Timebase::new(fps, DEFAULT_LOOKAHEAD));
+        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, total })
     }
 
     /// Opens a live camera: a device index (`0`), a path (`/dev/video0`) or
@@ -99,8 +123,8 @@ impl VideoSource {
             return Err(source_err(spec, "the camera or pipeline cannot be opened"));
         }
         let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
-        let fps = fps.or((container_fps > 0.0).then_some(container_fps)).unwrap_or(60.0);
-        Ok(Self { cap, name: spec.to_string(), index: 0, fps, use_container_time: false, last_t: f64::NEG_INFINITY, total: None })
+        let fps = fps.or((container_fps > 0.0).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
+        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, total: None })
     }
 
     /// Frame rate used for index-based timestamps.
@@ -109,8 +133,9 @@ impl VideoSource {
     }
 }
 
-impl FrameSource for VideoSource {
-    fn next_frame(&mut self) -> Option<Result<Frame>> {
+impl VideoSource {
+    /// The next decoded frame in file order; None at the end.
+    fn decode(&mut self) -> Option<Result<(usize, Mat)>> {
         let mut m = Mat::default();
         match self.cap.read(&mut m) {
             Ok(true) if !m.empty() => {}
@@ -121,22 +146,49 @@ impl FrameSource for VideoSource {
             Ok(g) => g,
             Err(e) => return Some(Err(e)),
         };
-        let index_t = self.index as f64 / self.fps;
-        let t = if self.use_container_time {
-            let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
-            // containers without timestamps report 0 or repeat values
-            if ms.is_finite() && ms * 1e-3 > self.last_t { ms * 1e-3 } else { index_t }
-        } else {
-            index_t
-        };
-        self.last_t = t;
-        let f = Frame { index: self.index, t_s: t, gray };
+        let index = self.index;
         self.index += 1;
-        Some(Ok(f))
+        Some(Ok((index, gray)))
+    }
+}
+
+impl FrameSource for VideoSource {
+    fn next_frame(&mut self) -> Option<Result<Frame>> {
+        if self.timebase.is_none() {
+            return self.decode().map(|r| r.map(|(index, gray)| Frame { index, t_s: index as f64 / self.fps, gray }));
+        }
+        loop {
+            if let Some((t_s, (index, gray))) = self.timebase.as_mut().and_then(|tb| if self.ended { tb.pop_at_end() } else { tb.pop() }) {
+                return Some(Ok(Frame { index, t_s, gray }));
+            }
+            if self.ended {
+                return None;
+            }
+            match self.decode() {
+                Some(Ok(frame)) => {
+                    // the stamp of the frame just read; NaN when the backend has none
+                    let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
+                    if let Some(tb) = self.timebase.as_mut() {
+                        tb.push(ms * 1e-3, frame);
+                    }
+                }
+                Some(Err(e)) => return Some(Err(e)),
+                None => self.ended = true,
+            }
+        }
     }
 
     fn len_hint(&self) -> Option<usize> {
         self.total
+    }
+
+    fn take_warnings(&mut self) -> Vec<String> {
+        let name = &self.name;
+        self.timebase.as_mut().map(|tb| tb.take_warnings().into_iter().map(|w| format!("{name}: {w}")).collect()).unwrap_or_default()
+    }
+
+    fn stamps_at_exposure_start(&self) -> bool {
+        self.file
     }
 }
 
