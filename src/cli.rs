@@ -271,6 +271,10 @@ pub enum DatasetCommand {
         /// Override the preset's frame rate, Hz.
         #[arg(long)]
         fps: Option<f64>,
+        /// Render this rig (camera, rod, rod and cart tags) instead of the preset's;
+        /// the preset keeps its motion and camera effects.
+        #[arg(long, value_name = "RIG.toml")]
+        rig: Option<PathBuf>,
         /// Output .mcap file.
         #[arg(short, long, value_name = "OUT.mcap")]
         output: PathBuf,
@@ -376,9 +380,12 @@ pub struct TrackArgs {
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// Dataset .mcap files, or folders of them.
+    /// Dataset .mcap files, folders of them, or folders `dataset export` wrote (a video or frames/, gt.csv, rig.toml).
     #[arg(required = true)]
     pub datasets: Vec<PathBuf>,
+    /// Frame rate of exported image sequences (default 60).
+    #[arg(long)]
+    pub fps: Option<f64>,
     /// Use this rig instead of each dataset's true rig; the true rig runs
     /// beside it and both θ errors are reported (what calibration costs).
     #[arg(long, value_name = "RIG.toml")]

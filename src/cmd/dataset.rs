@@ -14,8 +14,11 @@ use crate::io::{csv_f64, write_output};
 
 pub fn run(c: &DatasetCommand) -> Result<()> {
     match c {
-        DatasetCommand::Generate { preset, seed, frames, motion, fps, output } => {
+        DatasetCommand::Generate { preset, seed, frames, motion, fps, rig, output } => {
             let mut p = Preset::by_name(preset)?;
+            if let Some(r) = rig {
+                p.rig = super::load_rig(r)?;
+            }
             if let Some(m) = motion {
                 p.motion = Motion::by_name(m)?;
             }

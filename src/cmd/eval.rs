@@ -1,18 +1,18 @@
 //! `pendulum eval`: the tracker against ground truth, beside the simulated
-//! 1° angle sensor, per dataset.
+//! 1° angle sensor, per dataset (an MCAP, or a folder `dataset export` wrote).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
-use pendulum_datasets::dataset::DatasetReader;
-use pendulum_vision::source::Frame;
+use anyhow::{bail, Result};
 use pendulum_vision::tracker::Tracker;
 use serde_json::{json, Value};
 
 use crate::cli::EvalArgs;
 use crate::io::json_f64;
 use crate::plot::{Panel, Series};
+
+use super::eval_input::{is_export, EvalInput};
 
 /// Error statistics of one signal, in its display unit.
 #[derive(Debug, Clone, Copy, Default)]
@@ -36,6 +36,16 @@ pub fn stats(errors: &[f64], threshold: f64) -> ErrorStats {
     ErrorStats { n, rms, p99, max: a[n - 1], over_1: a.iter().filter(|e| **e > threshold).count() }
 }
 
+/// Mean of the finite values (NaN when there are none).
+fn mean(v: &[f64]) -> f64 {
+    let a: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if a.is_empty() {
+        f64::NAN
+    } else {
+        a.iter().sum::<f64>() / a.len() as f64
+    }
+}
+
 fn percentile(v: &[f64], q: f64) -> f64 {
     let mut a: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     if a.is_empty() {
@@ -48,11 +58,13 @@ fn percentile(v: &[f64], q: f64) -> f64 {
 fn datasets(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for p in inputs {
-        if p.is_dir() {
+        if p.is_dir() && is_export(p) {
+            out.push(p.clone());
+        } else if p.is_dir() {
             let mut v: Vec<PathBuf> = std::fs::read_dir(p)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "mcap")).collect();
             v.sort();
             if v.is_empty() {
-                bail!("{}: no .mcap datasets in this folder", p.display());
+                bail!("{}: no .mcap datasets in this folder, and no gt.csv with rig.toml", p.display());
             }
             out.extend(v);
         } else if p.exists() {
@@ -71,32 +83,32 @@ struct Row {
 }
 
 fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
-    let mut reader = DatasetReader::open(path).with_context(|| format!("cannot read dataset {}", path.display()))?;
+    let (mut input, true_rig, preset, total) = EvalInput::open(path, a.fps)?;
     let rig = match &a.rig {
         Some(r) => super::load_rig(r)?,
-        None => reader.rig.clone(),
+        None => true_rig.clone(),
     };
     // one pass gives both: the smoothed output and the causal filter values
     let cfg = super::tracker_config(&a.tracker);
     let mut tracker = Tracker::new(&rig, cfg.clone())?;
     // with --rig, the dataset's true rig runs beside it on the same frames
     let mut reference = match &a.rig {
-        Some(_) => Some(Tracker::new(&reader.rig, cfg)?),
+        Some(_) => Some(Tracker::new(&true_rig, cfg)?),
         None => None,
     };
     let mut ref_errors = Vec::new();
-    let total = reader.metadata.get("frames").and_then(|v| v.parse().ok()).unwrap_or(0u64);
     let bar = crate::progress::bar(total, &format!("eval {}", path.file_name().and_then(|n| n.to_str()).unwrap_or("")));
     let mut truths = Vec::new();
     let mut sensor = Vec::new();
     let mut latency = Vec::new();
     let mut ests = Vec::new();
-    while let Some(f) = reader.next_frame() {
+    let mut t_err = Vec::new();
+    while let Some(f) = input.next(path) {
         let f = f?;
-        let truth = f.truth.with_context(|| format!("{}: frame {} has no ground truth", path.display(), f.frame))?;
-        truths.push(truth);
+        let frame = f.frame;
+        truths.push(f.truth);
         sensor.push(f.angle_sensor);
-        let frame = Frame { index: f.frame, t_s: f.t_s, gray: f.image };
+        t_err.push((frame.t_s - f.truth.t_s) * 1e3);
         let start = Instant::now();
         let out = tracker.process(&frame)?;
         latency.push(start.elapsed().as_secs_f64() * 1e3);
@@ -163,10 +175,10 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
     let frame_ms = if truths.len() > 1 { (truths[truths.len() - 1].t_s - truths[0].t_s) / (truths.len() - 1) as f64 * 1e3 } else { f64::NAN };
     let one = |v: &[f64]| stats(v, 1.0);
     let to_json = |s: ErrorStats| json!({"n": s.n, "rms": json_f64(s.rms), "p99": json_f64(s.p99), "max": json_f64(s.max), "over_1deg": s.over_1});
-    let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("dataset").to_string();
+    let name = if path.is_dir() { path.file_name() } else { path.file_stem() }.and_then(|s| s.to_str()).unwrap_or("dataset").to_string();
     let report = json!({
         "dataset": path.display().to_string(),
-        "preset": reader.metadata.get("preset"),
+        "preset": preset,
         "frames": truths.len(),
         "visible_frames": visible,
         "detection_rate": if visible > 0 { json_f64(detected_visible as f64 / visible as f64) } else { Value::Null },
@@ -175,6 +187,9 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         "theta_deg": {"smoothed": to_json(one(&th_s)), "causal": to_json(one(&th_c)), "raw_fit": to_json(one(&th_raw))},
         "omega_deg_s": {"smoothed_rms": json_f64(one(&w_s).rms), "causal_rms": json_f64(one(&w_c).rms), "finite_difference_rms": json_f64(one(&w_fd).rms)},
         "x_mm_rms": json_f64(one(&x_e).rms),
+        "theta_bias_deg": json_f64(mean(&th_s)),
+        "t_err_ms": {"rms": json_f64(one(&t_err).rms), "max": json_f64(one(&t_err).max), "mean": json_f64(mean(&t_err))},
+        "cart_offsets_mm": tracker.cart_offsets().iter().map(|o| o.map_or(Value::Null, |o| json!({"offset": json_f64(o.offset_m * 1e3), "std": json_f64(o.var_m2.sqrt() * 1e3)}))).collect::<Vec<_>>(),
         "causal_lag_ms": json_f64(lag_ms),
         "frame_interval_ms": json_f64(frame_ms),
         "latency_ms": {"p50": json_f64(percentile(&latency, 0.5)), "p99": json_f64(percentile(&latency, 0.99))},
@@ -211,15 +226,16 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         return Ok(());
     }
     let f = |v: &Value, d: usize| v.as_f64().map_or("—".into(), |x| format!("{x:.d$}"));
-    println!("| dataset | detection | θ RMS (°) | θ p99 (°) | θ max (°) | > 1° | causal θ RMS (°), lag (ms) | ω RMS smoothed / causal / finite diff. (°/s) | x RMS (mm) | latency p50 / p99 (ms) | angle sensor θ RMS / max (°), > 1° | valid on hidden frames |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| dataset | detection | θ RMS (°) | θ bias (°) | θ p99 (°) | θ max (°) | > 1° | causal θ RMS (°), lag (ms) | ω RMS smoothed / causal / finite diff. (°/s) | x RMS (mm) | t error RMS / max (ms) | latency p50 / p99 (ms) | angle sensor θ RMS / max (°), > 1° | valid on hidden frames |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         let v = &r.report;
         println!(
-            "| {} | {} | {} | {} | {} | {} | {}, {} | {} / {} / {} | {} | {} / {} | {} / {}, {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {}, {} | {} / {} / {} | {} | {} / {} | {} / {} | {} / {}, {} | {} |",
             r.name,
             v["detection_rate"].as_f64().map_or("—".into(), |d| format!("{:.2} %", 100.0 * d)),
             f(&v["theta_deg"]["smoothed"]["rms"], 4),
+            f(&v["theta_bias_deg"], 4),
             f(&v["theta_deg"]["smoothed"]["p99"], 4),
             f(&v["theta_deg"]["smoothed"]["max"], 4),
             v["theta_deg"]["smoothed"]["over_1deg"],
@@ -229,6 +245,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             f(&v["omega_deg_s"]["causal_rms"], 2),
             f(&v["omega_deg_s"]["finite_difference_rms"], 2),
             f(&v["x_mm_rms"], 3),
+            f(&v["t_err_ms"]["rms"], 3),
+            f(&v["t_err_ms"]["max"], 3),
             f(&v["latency_ms"]["p50"], 3),
             f(&v["latency_ms"]["p99"], 3),
             f(&v["angle_sensor_deg"]["rms"], 3),

@@ -4,6 +4,7 @@ mod calibrate;
 mod compare;
 mod dataset;
 mod eval;
+mod eval_input;
 mod live;
 mod track;
 mod fuzzy;

@@ -140,10 +140,10 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         tracing::warn!("{w}");
         eprintln!("warning: {w}");
     }
-    // the cart tags checked against the rig: x is corrected either way, θ never used them
-    if let Some(o) = tracker.cart_offset().filter(|_| tracker.cart_offset_disagrees_with_rig(CART_OFFSET_WARN_M)) {
+    // the cart tags checked against the rig: x is corrected either way, θ never used their dx
+    for (id, o) in tracker.cart_tags_off_the_rig(CART_OFFSET_WARN_M) {
         let w = format!(
-            "the cart tags sit {:+.2} mm (± {:.2}) along X from where the rig puts them relative to the pivot; x was corrected by it, θ does not depend on it; check the rig's cart_tags dx",
+            "cart tag {id} sits {:+.2} mm (± {:.2}) along X from where the rig puts it relative to the pivot; x was corrected by it and θ does not depend on it; check its dx in the rig",
             -o.offset_m * 1e3,
             o.var_m2.sqrt() * 1e3
         );

@@ -11,7 +11,7 @@ use pendulum_datasets::presets::Preset;
 use pendulum_datasets::render::Renderer;
 use pendulum_datasets::rng::Rng;
 use pendulum_vision::detect::{Backend, Detector, DetectorConfig};
-use pendulum_vision::fit::{fit, CartOffset, FitConfig};
+use pendulum_vision::fit::{fit, FitConfig};
 use pendulum_vision::source::Frame;
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
@@ -63,14 +63,14 @@ fn bench(c: &mut Criterion) {
                 k += 1;
                 let f = &frames[k % frames.len()];
                 let dets = det.detect(&f.gray, None).unwrap();
-                black_box(fit(&preset.rig, &cam, &dets, None, &FitConfig::default(), CartOffset::default()).ok())
+                black_box(fit(&preset.rig, &cam, &dets, None, &FitConfig::default()).ok())
             })
         });
     }
     let cam = preset.rig.camera_model();
     let mut det = Detector::new(DetectorConfig::default()).unwrap();
     let dets = det.detect(&frames[0].gray, None).unwrap();
-    g.bench_function("fit_only", |b| b.iter(|| black_box(fit(&preset.rig, &cam, &dets, Some((0.2, 0.0)), &FitConfig::default(), CartOffset::default()).ok())));
+    g.bench_function("fit_only", |b| b.iter(|| black_box(fit(&preset.rig, &cam, &dets, Some((0.2, 0.0)), &FitConfig::default()).ok())));
     g.finish();
 }
 

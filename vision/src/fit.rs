@@ -4,15 +4,16 @@
 //! θ comes from the rod whenever the rod tags fix the rod's line (two or
 //! more rod tags in view): Gauss–Newton with Levenberg–Marquardt damping
 //! fits (θ, x) of the rod model to their corners, with the pivot's x a free
-//! nuisance parameter. The cart tags give the cart's x by their own fit,
-//! shifted by the cart-to-pivot offset that the caller estimates online
-//! ([`CartOffset`], [`crate::cart_offset`]) from earlier frames' rod-minus-cart
-//! differences; this frame's difference is returned as the next observation
-//! of it. The pivot's x so obtained is fused into the rod fit as a prior on x
+//! nuisance parameter. Each cart tag gives the cart's x by its own fit,
+//! shifted by that tag's offset to the pivot, which the caller estimates
+//! online ([`CartOffset`], [`crate::cart_offset`]) from earlier frames'
+//! rod-minus-tag differences; this frame's differences are returned as the
+//! next observations. The pivot's x so obtained is fused into the rod fit as a prior on x
 //! (a Kalman update), which narrows θ through the rod fit's θ–x
 //! correlation. The rig's cart-tag `dx` never enters θ: a cart tag glued a
-//! millimetre from where the rig puts it moves the cart's x and the offset by
-//! the same millimetre, and the prior is unchanged. With the offset's
+//! millimetre from where the rig puts it moves its x and its offset by the
+//! same millimetre, and the prior is unchanged (its residuals too: each tag
+//! is fitted alone, so tags that disagree with each other do not inflate σ). With the offset's
 //! variance large (no observation yet) the prior is void and θ is the rod's
 //! alone.
 //!
@@ -55,9 +56,9 @@ impl Default for FitConfig {
     }
 }
 
-/// The pivot's x minus the cart tags' x (the x at which the rig's cart-tag
-/// offsets reproject the cart tags), with its variance. Zero when the rig's
-/// `dx` values are exact.
+/// One cart tag's offset: the pivot's x minus the x at which the rig's
+/// `dx` of that tag reprojects it, with its variance. Zero when the tag's
+/// `dx` is exact.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CartOffset {
     /// Offset, m.
@@ -83,9 +84,6 @@ pub struct AngleMeasurement {
     pub rod_tags: usize,
     /// Cart tags used.
     pub cart_tags: usize,
-    /// The rod's pivot minus the cart tags' x, when both were measured (two
-    /// or more rod tags and a cart tag): one observation of [`CartOffset`].
-    pub cart_offset_observed: Option<CartOffset>,
 }
 
 /// Why a fit failed.
@@ -270,10 +268,55 @@ fn split(rig: &Rig, dets: &[TagDetection]) -> (Vec<(Kind, [Point2<f64>; 4])>, Ve
     (rod, cart)
 }
 
+/// A fit of the rig, with what it observed of each cart tag's offset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigFit {
+    /// The measurement.
+    pub measurement: AngleMeasurement,
+    /// For each cart tag seen in a frame where two or more rod tags fixed
+    /// the pivot: its index in `rig.cart_tags` and the rod's pivot minus the
+    /// x at which that tag reprojects, one observation of its [`CartOffset`].
+    pub cart_offsets_observed: Vec<(usize, CartOffset)>,
+}
+
+/// The pivot's x from the cart tags: each tag's own x (a 1-D fit of its
+/// corners) plus its offset, combined by inverse variance. Returns the
+/// pivot's (x, variance) and each tag's (index, x, variance) before its offset.
+fn pivot_from_cart_tags(rig: &Rig, cam: &CameraModel, cart: &[(Kind, [Point2<f64>; 4])], guess_x: f64, cfg: &FitConfig, offsets: &[CartOffset]) -> Option<((f64, f64), Vec<(usize, f64, f64)>)> {
+    let offset = |i: usize| offsets.get(i).copied().unwrap_or_default();
+    let mut fits = Vec::new();
+    let (mut cost, mut n) = (0.0, 0usize);
+    for c in cart {
+        let Kind::Cart(i) = c.0 else { continue };
+        let start = guess_x - offset(i).offset_m;
+        let s = solve(&Obs { rig, cam, corners: vec![*c] }, (0.0, if start.is_finite() { start } else { 0.0 }), Free::X, cfg.max_iterations).ok()?;
+        if rms_checked(&s, cfg).is_err() || !(s.jtj[(1, 1)] > 0.0) {
+            return None;
+        }
+        cost += s.cost;
+        n += s.n;
+        fits.push((i, s.x, s.jtj[(1, 1)]));
+    }
+    if fits.is_empty() {
+        return None;
+    }
+    // one σ² for every cart corner of the frame, over its degrees of freedom
+    let sigma2 = (cost / n.saturating_sub(fits.len()).max(1) as f64).max(cfg.min_sigma_px * cfg.min_sigma_px);
+    let tags: Vec<(usize, f64, f64)> = fits.iter().map(|&(i, x, jxx)| (i, x, sigma2 / jxx)).collect();
+    let (mut wsum, mut wx) = (0.0, 0.0);
+    for &(i, x, var) in &tags {
+        let w = 1.0 / (var + offset(i).var_m2);
+        wsum += w;
+        wx += w * (x + offset(i).offset_m);
+    }
+    Some(((wx / wsum, 1.0 / wsum), tags))
+}
+
 /// Fits θ and the pivot's x to the detections of rig tags; `guess` is the
-/// prediction (θ, x), `cart_offset` the current estimate of the pivot minus
-/// the cart tags' x (`CartOffset::default()` trusts the rig).
-pub fn fit(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f64, f64)>, cfg: &FitConfig, cart_offset: CartOffset) -> Result<AngleMeasurement, FitFailure> {
+/// prediction (θ, x), `cart_offsets` the current estimate of each cart
+/// tag's offset, indexed like `rig.cart_tags` (missing ones, or
+/// `CartOffset::default()`, trust the rig).
+pub fn fit_rig(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f64, f64)>, cfg: &FitConfig, cart_offsets: &[CartOffset]) -> Result<RigFit, FitFailure> {
     let (rod, cart) = split(rig, dets);
     let (rod_tags, cart_tags) = (rod.len(), cart.len());
     if rod.is_empty() {
@@ -281,12 +324,11 @@ pub fn fit(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f
     }
     let guess = guess.filter(|(t, x)| t.is_finite() && x.is_finite());
     // the pivot's x from the cart tags, with its variance
-    let cart_x = match cfg.fixed_x_m {
+    let from_cart = match cfg.fixed_x_m {
         Some(_) => None,
-        None if cart.is_empty() => None,
-        None => cart_x_of(&Obs { rig, cam, corners: cart }, guess.map_or(0.0, |g| g.1 - cart_offset.offset_m), cfg),
+        None => pivot_from_cart_tags(rig, cam, &cart, guess.map_or(0.0, |g| g.1), cfg, cart_offsets),
     };
-    let pivot_from_cart = cart_x.map(|(x, var)| (x + cart_offset.offset_m, var + cart_offset.var_m2));
+    let pivot_from_cart = from_cart.as_ref().map(|f| f.0);
     // x is held at a fixed pivot, or at the cart's when one rod tag cannot fix the line
     let held_x = cfg.fixed_x_m.or(if rod_tags < 2 { pivot_from_cart.map(|p| p.0) } else { None });
     let rod_obs = Obs { rig, cam, corners: rod };
@@ -297,66 +339,50 @@ pub fn fit(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f
     };
     let s = solve(&rod_obs, start, if held_x.is_none() { Free::Both } else { Free::Theta }, cfg.max_iterations)?;
     let rms_px = rms_checked(&s, cfg)?;
-    let (x_m, covariance, cart_offset_observed) = match held_x {
-        None => {
-            let p = s.jtj.try_inverse().ok_or(FitFailure::Degenerate)? * sigma2(&s, 2, cfg);
-            match (pivot_from_cart, cart_x) {
-                (Some((prior_x, prior_var)), Some((xc, var_c))) => {
-                    // the rod's own (θ, x) fused with the cart's x as a prior on x:
-                    // a Kalman update with H = [0 1], so the cart tags sharpen θ
-                    // only through the rod fit's θ–x correlation, and only by
-                    // the offset-corrected x (a wrong `dx` is in the offset)
-                    let observed = CartOffset { offset_m: s.x - xc, var_m2: p[(1, 1)] + var_c };
-                    let innovation_var = p[(1, 1)] + prior_var;
-                    let gain = Vector2::new(p[(0, 1)], p[(1, 1)]) / innovation_var;
-                    let fused = s.x + gain[1] * (prior_x - s.x);
-                    let theta = s.theta + gain[0] * (prior_x - s.x);
-                    let cov = p - gain * Vector2::new(p[(1, 0)], p[(1, 1)]).transpose();
-                    let cov = 0.5 * (cov + cov.transpose());
-                    return Ok(AngleMeasurement { theta_rad: theta, x_m: fused, covariance: cov, rms_px, rod_tags, cart_tags, cart_offset_observed: Some(observed) });
-                }
-                _ => (s.x, p, None),
-            }
-        }
-        Some(x) => {
-            let jtt = s.jtj[(0, 0)];
-            if !(jtt > 0.0) {
-                return Err(FitFailure::Degenerate);
-            }
-            let var_theta = sigma2(&s, 1, cfg) / jtt;
-            match pivot_from_cart.filter(|_| cfg.fixed_x_m.is_none()) {
-                Some((_, var_x)) => {
-                    // θ̂(x) moves by k per metre of x: carry x's variance into θ's
-                    let k = -s.jtj[(0, 1)] / jtt;
-                    (x, Matrix2::new(var_theta + k * k * var_x, k * var_x, k * var_x, var_x), None)
-                }
-                None => (x, Matrix2::new(var_theta, 0.0, 0.0, 0.0), None),
-            }
-        }
+    let measurement = |theta_rad: f64, x_m: f64, covariance: Matrix2<f64>| AngleMeasurement { theta_rad, x_m, covariance, rms_px, rod_tags, cart_tags };
+    let Some(x) = held_x else {
+        let p = s.jtj.try_inverse().ok_or(FitFailure::Degenerate)? * sigma2(&s, 2, cfg);
+        let Some(((prior_x, prior_var), tags)) = from_cart else {
+            return Ok(RigFit { measurement: measurement(s.theta, s.x, p), cart_offsets_observed: Vec::new() });
+        };
+        // the rod's own (θ, x) fused with the cart's x as a prior on x: a
+        // Kalman update with H = [0 1], so the cart tags sharpen θ only
+        // through the rod fit's θ–x correlation, and only by the
+        // offset-corrected x (a wrong `dx` is in its tag's offset)
+        let observed = tags.iter().map(|&(i, xc, var_c)| (i, CartOffset { offset_m: s.x - xc, var_m2: p[(1, 1)] + var_c })).collect();
+        let gain = Vector2::new(p[(0, 1)], p[(1, 1)]) / (p[(1, 1)] + prior_var);
+        let innovation = prior_x - s.x;
+        let cov = p - gain * Vector2::new(p[(1, 0)], p[(1, 1)]).transpose();
+        let cov = 0.5 * (cov + cov.transpose());
+        return Ok(RigFit { measurement: measurement(s.theta + gain[0] * innovation, s.x + gain[1] * innovation, cov), cart_offsets_observed: observed });
     };
-    Ok(AngleMeasurement { theta_rad: s.theta, x_m, covariance, rms_px, rod_tags, cart_tags, cart_offset_observed })
-}
-
-/// x of the cart tags alone (the rig's offsets taken as they are): a 1-D
-/// Gauss–Newton. (x, variance), or None when implausible.
-fn cart_x_of(obs: &Obs, guess_x: f64, cfg: &FitConfig) -> Option<(f64, f64)> {
-    let start = if guess_x.is_finite() { guess_x } else { 0.0 };
-    let s = solve(obs, (0.0, start), Free::X, cfg.max_iterations).ok()?;
-    let jxx = s.jtj[(1, 1)];
-    if rms_checked(&s, cfg).is_err() || !(jxx > 0.0) {
-        return None;
+    let jtt = s.jtj[(0, 0)];
+    if !(jtt > 0.0) {
+        return Err(FitFailure::Degenerate);
     }
-    Some((s.x, sigma2(&s, 1, cfg) / jxx))
+    let var_theta = sigma2(&s, 1, cfg) / jtt;
+    let cov = match pivot_from_cart.filter(|_| cfg.fixed_x_m.is_none()) {
+        Some((_, var_x)) => {
+            // θ̂(x) moves by k per metre of x: carry x's variance into θ's
+            let k = -s.jtj[(0, 1)] / jtt;
+            Matrix2::new(var_theta + k * k * var_x, k * var_x, k * var_x, var_x)
+        }
+        None => Matrix2::new(var_theta, 0.0, 0.0, 0.0),
+    };
+    Ok(RigFit { measurement: measurement(s.theta, x, cov), cart_offsets_observed: Vec::new() })
 }
 
-/// x alone from the cart tags, when no rod tag is seen: the pivot's x is
-/// this plus the cart offset. Returns (x, variance) or None.
-pub fn fit_cart_x(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess_x: f64, cfg: &FitConfig) -> Option<(f64, f64)> {
+/// [`fit_rig`] with every cart tag where the rig puts it: the measurement alone.
+pub fn fit(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Option<(f64, f64)>, cfg: &FitConfig) -> Result<AngleMeasurement, FitFailure> {
+    fit_rig(rig, cam, dets, guess, cfg, &[]).map(|f| f.measurement)
+}
+
+/// The pivot's x from the cart tags alone, when no rod tag is seen: each
+/// tag's x plus its offset (`cart_offsets` indexed like `rig.cart_tags`).
+/// Returns (x, variance) or None.
+pub fn fit_cart_x(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess_x: f64, cfg: &FitConfig, cart_offsets: &[CartOffset]) -> Option<(f64, f64)> {
     let (_, cart) = split(rig, dets);
-    if cart.is_empty() {
-        return None;
-    }
-    cart_x_of(&Obs { rig, cam, corners: cart }, guess_x, cfg)
+    pivot_from_cart_tags(rig, cam, &cart, guess_x, cfg, cart_offsets).map(|f| f.0)
 }
 
 #[cfg(test)]
@@ -398,18 +424,24 @@ mod tests {
     }
 
     fn fit0(rig: &Rig, dets: &[TagDetection], guess: Option<(f64, f64)>) -> Result<AngleMeasurement, FitFailure> {
-        fit(rig, &rig.camera_model(), dets, guess, &FitConfig::default(), CartOffset::default())
+        fit(rig, &rig.camera_model(), dets, guess, &FitConfig::default())
+    }
+
+    /// The fit with one offset for the (single) cart tag.
+    fn fit1(rig: &Rig, dets: &[TagDetection], offset: CartOffset) -> RigFit {
+        fit_rig(rig, &rig.camera_model(), dets, None, &FitConfig::default(), &[offset]).unwrap()
     }
 
     #[test]
     fn recovers_theta_and_x_without_a_guess() {
         let rig = rig();
         for (theta, x) in [(0.0, 0.0), (0.4, 0.05), (-0.7, -0.08), (2.5, 0.0)] {
-            let m = fit0(&rig, &synth(&rig, theta, x, 0.0, 1), None).unwrap();
+            let f = fit1(&rig, &synth(&rig, theta, x, 0.0, 1), CartOffset::default());
+            let m = f.measurement;
             assert!((m.theta_rad - theta).abs() < 1e-8, "{theta}: {m:?}");
             assert!((m.x_m - x).abs() < 1e-8);
-            let seen = m.cart_offset_observed.unwrap();
-            assert!(seen.offset_m.abs() < 1e-8 && seen.var_m2 > 0.0, "{seen:?}");
+            let (i, seen) = f.cart_offsets_observed[0];
+            assert!(i == 0 && seen.offset_m.abs() < 1e-8 && seen.var_m2 > 0.0, "{seen:?}");
         }
     }
 
@@ -422,14 +454,16 @@ mod tests {
         assert!((m.theta_rad - 0.2).abs() < 2e-3 && m.covariance[(0, 0)] > 0.0);
         // one rod tag alone still gives both unknowns
         let one: Vec<_> = dets.iter().filter(|d| d.id == 1).cloned().collect();
-        let m1 = fit0(&rig, &one, None).unwrap();
-        assert!(m1.covariance[(1, 1)] > 0.0 && m1.cart_offset_observed.is_none());
+        let m1 = fit_rig(&rig, &cam, &one, None, &FitConfig::default(), &[]).unwrap();
+        assert!(m1.measurement.covariance[(1, 1)] > 0.0 && m1.cart_offsets_observed.is_empty());
         // cart tag alone gives no θ, but x
         let cart: Vec<_> = dets.iter().filter(|d| d.id == 10).cloned().collect();
         assert_eq!(fit0(&rig, &cart, None), Err(FitFailure::NoRodTags));
         assert_eq!(fit0(&rig, &[], None), Err(FitFailure::NoTags));
-        let (x, var) = fit_cart_x(&rig, &cam, &cart, 0.0, &FitConfig::default()).unwrap();
+        let (x, var) = fit_cart_x(&rig, &cam, &cart, 0.0, &FitConfig::default(), &[]).unwrap();
         assert!((x - 0.01).abs() < 1e-3 && var > 0.0, "{x}");
+        let (x2, var2) = fit_cart_x(&rig, &cam, &cart, 0.0, &FitConfig::default(), &[CartOffset { offset_m: 0.002, var_m2: 1e-8 }]).unwrap();
+        assert!((x2 - x - 0.002).abs() < 1e-9 && var2 > var);
         // a corrupted tag makes the fit implausible
         let mut bad = dets.clone();
         bad[0].corners_px[2].x += 25.0;
@@ -441,26 +475,25 @@ mod tests {
         let truth = rig();
         let mut wrong = truth.clone();
         wrong.cart_tags[0].dx += 0.001;
-        let cfg = FitConfig::default();
         for (k, (theta, x)) in [(0.0, 0.0), (0.3, 0.04), (-0.5, -0.07)].into_iter().enumerate() {
             let dets = synth(&truth, theta, x, 0.1, k as u64);
             // no offset known yet: the prior on x (σ 5 mm) is nearly void and θ
             // nearly the rod's alone; the goal is 0.002° = 3.5e-5 rad
             let void = CartOffset { offset_m: 0.0, var_m2: 0.005f64.powi(2) };
-            let a = fit(&truth, &truth.camera_model(), &dets, None, &cfg, void).unwrap();
-            let b = fit(&wrong, &wrong.camera_model(), &dets, None, &cfg, void).unwrap();
-            assert!((a.theta_rad - b.theta_rad).abs() < 1e-5, "{} vs {}", a.theta_rad, b.theta_rad);
-            // the rig puts the tag 1 mm right, so the cart's x reads 1 mm left of the rod's pivot
-            let seen = b.cart_offset_observed.unwrap().offset_m - a.cart_offset_observed.unwrap().offset_m;
+            let (a, b) = (fit1(&truth, &dets, void), fit1(&wrong, &dets, void));
+            let (ma, mb) = (a.measurement, b.measurement);
+            assert!((ma.theta_rad - mb.theta_rad).abs() < 1e-5, "{} vs {}", ma.theta_rad, mb.theta_rad);
+            // the rig puts the tag 1 mm right, so the tag's x reads 1 mm left of the rod's pivot
+            let seen = b.cart_offsets_observed[0].1.offset_m - a.cart_offsets_observed[0].1.offset_m;
             assert!((seen - 0.001).abs() < 1e-6, "{seen}");
             // with the offsets each rig has learned, θ and x are the same to
             // the solver's convergence (goal: 0.002° = 3.5e-5 rad)
             let learned = |o: f64| CartOffset { offset_m: o, var_m2: 1e-10 };
-            let c = fit(&truth, &truth.camera_model(), &dets, None, &cfg, learned(0.0)).unwrap();
-            let d = fit(&wrong, &wrong.camera_model(), &dets, None, &cfg, learned(0.001)).unwrap();
+            let (c, d) = (fit1(&truth, &dets, learned(0.0)).measurement, fit1(&wrong, &dets, learned(0.001)).measurement);
             assert!((c.theta_rad - d.theta_rad).abs() < 1e-9 && (c.x_m - d.x_m).abs() < 1e-9, "{c:?} vs {d:?}");
+            assert!((c.covariance - d.covariance).norm() < 1e-12 * c.covariance.norm());
             // trusting the wrong rig outright is what biased θ before
-            let e = fit(&wrong, &wrong.camera_model(), &dets, None, &cfg, CartOffset::default()).unwrap();
+            let e = fit1(&wrong, &dets, CartOffset::default()).measurement;
             assert!((e.theta_rad - c.theta_rad).abs() > 1e-4, "{} vs {}", e.theta_rad, c.theta_rad);
         }
     }
@@ -468,24 +501,24 @@ mod tests {
     #[test]
     fn one_rod_tag_takes_x_from_the_cart_and_carries_its_variance() {
         let rig = rig();
-        let cam = rig.camera_model();
         let dets: Vec<_> = synth(&rig, 0.25, 0.02, 0.2, 3).into_iter().filter(|d| d.id != 0).collect();
         let base = CartOffset { offset_m: 0.0, var_m2: 1e-8 };
-        let m = fit(&rig, &cam, &dets, None, &FitConfig::default(), base).unwrap();
+        let f = fit1(&rig, &dets, base);
+        let m = f.measurement;
         assert_eq!((m.rod_tags, m.cart_tags), (1, 1));
-        assert!(m.cart_offset_observed.is_none());
+        assert!(f.cart_offsets_observed.is_empty());
         // x's variance includes the offset's
         assert!(m.covariance[(1, 1)] > 1e-8);
         // the θ–x covariance predicts how θ moves with the offset: dθ = (cov_θx / var_x)·dx
         let dx = 2e-4;
-        let shifted = fit(&rig, &cam, &dets, None, &FitConfig::default(), CartOffset { offset_m: dx, ..base }).unwrap();
+        let shifted = fit1(&rig, &dets, CartOffset { offset_m: dx, ..base }).measurement;
         let k = m.covariance[(0, 1)] / m.covariance[(1, 1)];
         let moved = shifted.theta_rad - m.theta_rad;
         assert!(k.abs() > 0.1, "{k}");
         assert!((moved - k * dx).abs() < 0.02 * (k * dx).abs(), "moved {moved}, predicted {}", k * dx);
         assert!((shifted.x_m - m.x_m - dx).abs() < 1e-12);
         // and θ's variance is more than that of θ at a known x
-        let sure = fit(&rig, &cam, &dets, None, &FitConfig::default(), CartOffset::default()).unwrap();
+        let sure = fit0(&rig, &dets, None).unwrap();
         assert!(m.covariance[(0, 0)] > sure.covariance[(0, 0)]);
     }
 

@@ -17,7 +17,7 @@ use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
 use crate::error::Result;
 use crate::estimate::{rts, AxisFilter, MotionModel, Step};
 use crate::cart_offset::CartOffsetFilter;
-use crate::fit::{fit, fit_cart_x, AngleMeasurement, CartOffset, FitConfig, FitFailure};
+use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure};
 use crate::rig::Rig;
 use crate::source::Frame;
 use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
@@ -145,7 +145,8 @@ pub struct Tracker {
     last_x_measurement_s: f64,
     window: VecDeque<Pending>,
     full_frame_count: usize,
-    cart_offset: CartOffsetFilter,
+    /// One per cart tag, indexed like `rig.cart_tags`.
+    cart_offsets: Vec<CartOffsetFilter>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -167,7 +168,7 @@ impl Tracker {
             x: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
             theta_causal: AxisFilter::new(cfg.causal_model, cfg.q_theta_causal),
             x_causal: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
-            cart_offset: CartOffsetFilter::new(cfg.cart_offset_sigma_m, cfg.cart_offset_q_m2_s),
+            cart_offsets: vec![CartOffsetFilter::new(cfg.cart_offset_sigma_m, cfg.cart_offset_q_m2_s); rig.cart_tags.len()],
             cfg,
             ids,
             last_measurement_s: f64::NEG_INFINITY,
@@ -182,17 +183,22 @@ impl Tracker {
         self.full_frame_count
     }
 
-    /// The cart offset estimated so far (the pivot's x minus the cart tags'
-    /// x as the rig places them), once frames with two rod tags and a cart
-    /// tag have measured it.
-    pub fn cart_offset(&self) -> Option<CartOffset> {
-        self.cart_offset.estimate()
+    /// Each cart tag's offset estimated so far (the pivot's x minus the x at
+    /// which the rig's `dx` reprojects the tag), indexed like
+    /// `rig.cart_tags`; None for a tag not yet seen beside two rod tags.
+    pub fn cart_offsets(&self) -> Vec<Option<CartOffset>> {
+        self.cart_offsets.iter().map(|f| f.estimate()).collect()
     }
 
-    /// Whether the cart offset is larger than `tolerance_m` and clearly
-    /// non-zero: the rig's cart-tag `dx` disagrees with the images.
-    pub fn cart_offset_disagrees_with_rig(&self, tolerance_m: f64) -> bool {
-        self.cart_offset.disagrees_with_rig(tolerance_m)
+    /// The cart tags (their ids and offsets) whose offset is larger than
+    /// `tolerance_m` and clearly non-zero: their `dx` in the rig disagrees
+    /// with the images.
+    pub fn cart_tags_off_the_rig(&self, tolerance_m: f64) -> Vec<(u32, CartOffset)> {
+        self.rig.cart_tags.iter().zip(&self.cart_offsets).filter(|(_, f)| f.disagrees_with_rig(tolerance_m)).filter_map(|(t, f)| f.estimate().map(|e| (t.id, e))).collect()
+    }
+
+    fn offsets_at(&self, t_s: f64) -> Vec<CartOffset> {
+        self.cart_offsets.iter().map(|f| f.at(t_s)).collect()
     }
 
     /// The state predicted to `t_s` (latency compensation): (θ, ω, x, v).
@@ -226,10 +232,10 @@ impl Tracker {
         for t in &self.rig.tags {
             push(self.rig.rod_tag_corners(&crate::rig::RodTag { size: t.size * margin, ..t.clone() }, theta, x));
         }
-        // the cart tags are where the rig puts them relative to the cart, not the pivot
-        let cart_x = x - self.cart_offset.estimate().map_or(0.0, |o| o.offset_m);
-        for t in &self.rig.cart_tags {
-            push(self.rig.cart_tag_corners(&crate::rig::CartTag { size: t.size * margin, ..t.clone() }, cart_x));
+        // each cart tag is its offset away from where the rig puts it relative to the pivot
+        for (t, f) in self.rig.cart_tags.iter().zip(&self.cart_offsets) {
+            let tag_x = x - f.estimate().map_or(0.0, |o| o.offset_m);
+            push(self.rig.cart_tag_corners(&crate::rig::CartTag { size: t.size * margin, ..t.clone() }, tag_x));
         }
         let (w, h) = (self.cam.width as f64, self.cam.height as f64);
         let mut boxes: Vec<[f64; 4]> = quads
@@ -302,8 +308,10 @@ impl Tracker {
         let in_order = self.theta.time().is_none_or(|t0| t >= t0);
         let prediction = if in_order && t - self.last_measurement_s <= self.cfg.max_coast_s { self.predict(t).map(|p| (p.0, p.2)) } else { None };
         let (dets, full_frame) = self.detect(frame, prediction)?;
-        let offset = self.cart_offset.at(t);
-        let measured = fit(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit, offset);
+        let offsets = self.offsets_at(t);
+        let fitted = fit_rig(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit, &offsets);
+        let observed = fitted.as_ref().map(|f| f.cart_offsets_observed.clone()).unwrap_or_default();
+        let measured = fitted.map(|f| f.measurement);
         let steps = if in_order {
             let pt = self.theta.predict_to(t);
             let px = self.x.predict_to(t);
@@ -317,13 +325,15 @@ impl Tracker {
                 self.x_causal.update(m.x_m, rx, t);
                 self.last_measurement_s = t;
                 self.last_x_measurement_s = t;
-                if let Some(seen) = m.cart_offset_observed {
-                    self.cart_offset.update(seen, t);
+                for (i, seen) in &observed {
+                    if let Some(f) = self.cart_offsets.get_mut(*i) {
+                        f.update(*seen, t);
+                    }
                 }
             } else if measured == Err(FitFailure::NoRodTags) {
-                // cart tags alone still give x (the pivot's: plus the offset)
-                let guess = if self.x_causal.initialised() { self.x_causal.state().0 - offset.offset_m } else { 0.0 };
-                if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &dets, guess, &self.cfg.fit).map(|(x, var)| (x + offset.offset_m, var + offset.var_m2)) {
+                // cart tags alone still give x (the pivot's: each tag's plus its offset)
+                let guess = if self.x_causal.initialised() { self.x_causal.state().0 } else { 0.0 };
+                if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &dets, guess, &self.cfg.fit, &offsets) {
                     self.x.update(x, var.max(1e-12), t);
                     self.x_causal.update(x, var.max(1e-12), t);
                     self.last_x_measurement_s = t;

@@ -1,0 +1,156 @@
+//! End-to-end accuracy of `pendulum track` on recordings made in ways our
+//! presets are not: every container `dataset export` writes (FFV1 `.mkv`
+//! with millisecond stamps, MJPG `.avi`, mp4v `.mp4`, PNG sequence), other
+//! frame rates (50 and 120 fps), another cart-tag layout, and a rig whose
+//! cart tags are a millimetre off. Each dataset is rendered by `dataset
+//! generate`, tracked by the binary, and compared with the exported gt.csv.
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+
+/// θ RMS goal on `clean` in any container, degrees (the goal; we
+/// measure 0.0056–0.0058° on 600 frames, the bound leaves room for the
+/// shorter clips here and for the smoother's start-up).
+const THETA_RMS_GOAL_DEG: f64 = 0.01;
+/// Largest time error on a container with millisecond stamps, ms: the raw
+/// stamps are up to 0.5 ms off, the fitted line within 0.1 ms of the truth.
+const MS_STAMP_ERR_MAX_MS: f64 = 0.1;
+/// A 1 mm error in a cart tag's dx may move θ by at most this, degrees.
+const CART_DX_THETA_MAX_DEG: f64 = 0.002;
+
+struct Row {
+    t: f64,
+    theta: f64,
+    valid: bool,
+}
+
+fn read(path: &Path) -> Vec<Row> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t, theta) = (col("t"), col("theta"));
+    let valid = header.iter().position(|h| *h == "valid").or_else(|| header.iter().position(|h| *h == "visible")).unwrap();
+    lines
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| if x == "nan" { f64::NAN } else { x.parse().unwrap() }).collect();
+            Row { t: v[t], theta: v[theta], valid: v[valid] == 1.0 }
+        })
+        .collect()
+}
+
+/// (θ RMS °, largest |t error| ms, valid fraction) of a track against gt.csv.
+fn score(track: &Path, gt: &Path) -> (f64, f64, f64) {
+    let (rows, truth) = (read(track), read(gt));
+    assert_eq!(rows.len(), truth.len(), "one row per frame");
+    let (mut sq, mut n, mut t_max) = (0.0, 0usize, 0.0f64);
+    for (r, g) in rows.iter().zip(&truth) {
+        assert!(r.t.is_finite(), "t is never NaN");
+        t_max = t_max.max((r.t - g.t).abs() * 1e3);
+        if r.valid {
+            sq += (r.theta - g.theta).to_degrees().powi(2);
+            n += 1;
+        }
+    }
+    ((sq / n.max(1) as f64).sqrt(), t_max, n as f64 / rows.len() as f64)
+}
+
+fn generate(dir: &Path, name: &str, extra: &[&str]) -> String {
+    let p = dir.join(format!("{name}.mcap"));
+    let mut args = vec!["dataset", "generate", "--preset", "clean", "--seed", "5", "--frames", "150", "-o", p.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    ok(&args);
+    p.to_str().unwrap().to_string()
+}
+
+/// Exports `ds` as `video` under `dir`, tracks it with `rig` (default: the
+/// exported one); returns the folder with gt.csv and the track CSV's path.
+fn export_and_track(ds: &str, dir: &Path, video: &str, rig: Option<&Path>) -> (PathBuf, PathBuf, String) {
+    let out = dir.join(video);
+    ok(&["dataset", "export", ds, "--video", out.to_str().unwrap()]);
+    let side = if video.contains('%') { out.parent().unwrap().parent().unwrap().to_path_buf() } else { out.parent().unwrap().to_path_buf() };
+    let csv = side.join(format!("track-{}.csv", rig.is_some()));
+    let rig = rig.map_or(side.join("rig.toml"), Path::to_path_buf);
+    let o = pendulum(&["track", out.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (side, csv, String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+#[test]
+fn clean_in_every_container_and_at_other_frame_rates() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ds = generate(d, "clean", &[]);
+    // (video, largest time error allowed, ms): MJPG and mp4 stamps are exact
+    // (frame / fps), PNG sequences are frame / 60 fps, FFV1 in Matroska is
+    // rounded to 1 ms and fitted
+    for (video, t_bound) in [("mkv/v.mkv", MS_STAMP_ERR_MAX_MS), ("avi/v.avi", 1e-3), ("mp4/v.mp4", 1e-3), ("png/frames/%05d.png", 1e-3)] {
+        let (side, csv, _) = export_and_track(&ds, d, video, None);
+        let (rms, t_err, valid) = score(&csv, &side.join("gt.csv"));
+        println!("{video}: θ RMS {rms:.4}°, t error max {t_err:.4} ms, valid {valid}");
+        assert!(valid >= 0.98, "{video}: valid {valid}");
+        assert!(rms <= THETA_RMS_GOAL_DEG, "{video}: θ RMS {rms:.4}° (goal {THETA_RMS_GOAL_DEG})");
+        assert!(t_err <= t_bound, "{video}: t error {t_err:.4} ms (bound {t_bound})");
+    }
+    for fps in ["50", "120"] {
+        let ds = generate(d, &format!("clean{fps}"), &["--fps", fps]);
+        let (side, csv, _) = export_and_track(&ds, d, &format!("fps{fps}/v.mkv"), None);
+        let (rms, t_err, valid) = score(&csv, &side.join("gt.csv"));
+        println!("{fps} fps .mkv: θ RMS {rms:.4}°, t error max {t_err:.4} ms");
+        assert!(valid >= 0.98 && rms <= THETA_RMS_GOAL_DEG && t_err <= MS_STAMP_ERR_MAX_MS, "{fps} fps: θ RMS {rms}, t error {t_err} ms, valid {valid}");
+    }
+    // an image sequence at another rate needs --fps; without it, 60 fps
+    let seq = d.join("fps120/frames/%05d.png");
+    ok(&["dataset", "export", &d.join("clean120.mcap").to_string_lossy(), "--video", seq.to_str().unwrap()]);
+    let csv = d.join("seq120.csv");
+    ok(&["track", seq.to_str().unwrap(), "--rig", d.join("fps120/rig.toml").to_str().unwrap(), "--csv", csv.to_str().unwrap(), "--fps", "120"]);
+    let (rms, t_err, _) = score(&csv, &d.join("fps120/gt.csv"));
+    assert!(rms <= THETA_RMS_GOAL_DEG && t_err < 1e-3, "120 fps sequence: θ RMS {rms}, t error {t_err} ms");
+    ok(&["track", seq.to_str().unwrap(), "--rig", d.join("fps120/rig.toml").to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+    let rows = read(&csv);
+    assert!((rows[60].t - rows[0].t - 1.0).abs() < 1e-9, "60 frames are 1 s apart by default: {}", rows[60].t - rows[0].t);
+}
+
+#[test]
+fn a_cart_tag_a_millimetre_off_does_not_move_theta() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // another cart-tag layout: two tags, left and right of the pivot, lower down
+    let rig = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/two_cart_tags.toml")).unwrap();
+    let true_rig = d.join("true.toml");
+    std::fs::write(&true_rig, &rig).unwrap();
+    let ds = generate(d, "two", &["--rig", true_rig.to_str().unwrap()]);
+    // the same rig, but its first cart tag's dx 1 mm too far right
+    let wrong = d.join("wrong.toml");
+    std::fs::write(&wrong, rig.replacen("dx = -0.07", "dx = -0.069", 1)).unwrap();
+    assert_ne!(std::fs::read_to_string(&wrong).unwrap(), rig);
+    let (side, good, err) = export_and_track(&ds, d, "two/v.mkv", Some(&true_rig));
+    assert!(!err.contains("sits"), "the true rig gives no warning: {err}");
+    let out = d.join("two/v.mkv");
+    let track = |rig: &Path, csv: &Path| {
+        let o = pendulum(&["track", out.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let bad = side.join("wrong.csv");
+    track(&wrong, &bad);
+    let (a, b) = (read(&good), read(&bad));
+    let worst = a.iter().zip(&b).filter(|(p, q)| p.valid && q.valid).map(|(p, q)| (p.theta - q.theta).to_degrees().abs()).fold(0.0, f64::max);
+    println!("largest θ change from 1 mm of cart-tag dx: {worst:.6}°");
+    assert!(worst < CART_DX_THETA_MAX_DEG, "θ moved by {worst}°");
+    let (rms, _, valid) = score(&bad, &side.join("gt.csv"));
+    assert!(rms <= THETA_RMS_GOAL_DEG && valid >= 0.98, "θ RMS {rms}, valid {valid}");
+    // both cart tags 1 mm off (measured from a wrong reference): each reported, θ still unmoved
+    let both = d.join("both.toml");
+    std::fs::write(&both, rig.replacen("dx = -0.07", "dx = -0.069", 1).replacen("dx = 0.07", "dx = 0.071", 1)).unwrap();
+    let csv = side.join("both.csv");
+    let err = track(&both, &csv);
+    for id in [20, 21] {
+        // "cart tag 20 sits -1.10 mm (± 0.01) …": 1 mm, plus the ~0.1 mm the true rig shows too
+        let mm: f64 = err.split(&format!("warning: cart tag {id} sits ")).nth(1).and_then(|r| r.split(' ').next()).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("no warning for tag {id}: {err}"));
+        assert!((mm + 1.0).abs() < 0.2, "tag {id}: {mm} mm");
+    }
+    let c = read(&csv);
+    let worst = a.iter().zip(&c).filter(|(p, q)| p.valid && q.valid).map(|(p, q)| (p.theta - q.theta).to_degrees().abs()).fold(0.0, f64::max);
+    assert!(worst < CART_DX_THETA_MAX_DEG, "θ moved by {worst}°");
+}
