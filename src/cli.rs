@@ -300,6 +300,10 @@ pub enum DatasetCommand {
         /// Override the preset's frame rate, Hz.
         #[arg(long)]
         fps: Option<f64>,
+        /// Render this rig (camera, rod, rod and cart tags) instead of the preset's;
+        /// the preset keeps its motion and camera effects.
+        #[arg(long, value_name = "RIG.toml")]
+        rig: Option<PathBuf>,
         /// Output .mcap file.
         #[arg(short, long, value_name = "OUT.mcap")]
         output: PathBuf,
@@ -389,12 +393,13 @@ pub struct TrackArgs {
     /// Write a video with the tags, the fitted rod and the angle drawn.
     #[arg(long, value_name = "OUT.mkv")]
     pub annotate: Option<PathBuf>,
-    /// Frame rate for inputs without timestamps (default: the container's, else 60).
+    /// Frame rate for inputs without timestamps, such as image sequences (default: the container's, else 60).
     #[arg(long)]
     pub fps: Option<f64>,
-    /// Exposure time, ms: container timestamps mark the exposure start, so t = stamp + exposure/2.
-    #[arg(long, default_value_t = 0.0)]
-    pub exposure_ms: f64,
+    /// Exposure time, ms: t = stamp + exposure/2 [default: the rig's exposure_ms for video files and
+    /// image sequences, whose stamps mark the exposure start; 0 for recordings' header stamps].
+    #[arg(long)]
+    pub exposure_ms: Option<f64>,
     /// Image topic of an MCAP file or ROS 2 bag (default: the first image topic).
     #[arg(long)]
     pub topic: Option<String>,
@@ -404,9 +409,12 @@ pub struct TrackArgs {
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// Dataset .mcap files, or folders of them.
+    /// Dataset .mcap files, folders of them, or folders `dataset export` wrote (a video or frames/, gt.csv, rig.toml).
     #[arg(required = true)]
     pub datasets: Vec<PathBuf>,
+    /// Frame rate of exported image sequences (default 60).
+    #[arg(long)]
+    pub fps: Option<f64>,
     /// Use this rig instead of each dataset's true rig; the true rig runs
     /// beside it and both θ errors are reported (what calibration costs).
     #[arg(long, value_name = "RIG.toml")]

@@ -29,6 +29,7 @@
 
 pub mod bag_source;
 pub mod camera;
+pub mod cart_offset;
 pub mod db3;
 pub mod detect;
 pub mod error;
@@ -40,6 +41,7 @@ pub mod rig;
 pub mod rosbag;
 pub mod source;
 pub mod tags;
+pub mod timebase;
 pub mod tracker;
 
 pub use error::{Result, VisionError};
