@@ -37,7 +37,7 @@ pub enum Command {
     Eval(EvalArgs),
     /// Balance a real cart from a live camera (or a GStreamer pipeline).
     Live(LiveArgs),
-    /// Calibrate the camera (intrinsics) or the rig (extrinsics).
+    /// Calibrate the camera (intrinsics), the rig (extrinsics) or the pivot and zero angle.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
     /// Generate, export and preview synthetic datasets with ground truth.
@@ -348,9 +348,10 @@ pub enum ModelArg {
 pub struct TrackArgs {
     /// Video file, image-sequence pattern (frames/%05d.png), .mcap or .db3 file, or rosbag2 folder.
     pub video: String,
-    /// Rig file.
+    /// Rig file (default for an MCAP input: its `rig.toml` attachment, which
+    /// datasets and `live --mcap` recordings carry).
     #[arg(long, value_name = "RIG.toml")]
-    pub rig: PathBuf,
+    pub rig: Option<PathBuf>,
     /// Output CSV: frame,t,theta,omega,x,valid (+ theta_std,rms_px,tags,full_frame).
     #[arg(long, value_name = "OUT.csv")]
     pub csv: PathBuf,
@@ -497,7 +498,9 @@ pub enum CalibrateCommand {
         /// Folder of images (.png, .jpg), a video file, or a camera (device
         /// index, /dev/videoN or a GStreamer pipeline).
         input: PathBuf,
-        /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres), or
+        /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres),
+        /// charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT (squares, e.g.
+        /// charuco:7x5:0.04:0.03:DICT_5X5_100) or
         /// aprilgrid:COLSxROWS:TAG_M:GAP_M (tag36h11 ids 0… row by row).
         #[arg(long)]
         board: String,

@@ -41,7 +41,16 @@ pub fn one_line(s: &str) -> String {
 
 /// Writes a file atomically (temporary + rename), with the path in any error.
 pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
-    pendulum_datasets::output::write_atomic(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+    pendulum_datasets::output::write_atomic(path, bytes).map_err(|e| write_error(path, e))
+}
+
+/// "cannot write PATH: why", naming the path once (an I/O error of the
+/// datasets crate already carries it).
+pub fn write_error(path: &Path, e: pendulum_datasets::DatasetError) -> anyhow::Error {
+    match e {
+        pendulum_datasets::DatasetError::Io { error, .. } => anyhow::anyhow!("cannot write {}: {error}", path.display()),
+        e => anyhow::anyhow!("cannot write {}: {e}", path.display()),
+    }
 }
 
 /// Fails unless the output's folder exists (checked before any work or motion).
@@ -56,10 +65,16 @@ pub fn check_output_dir(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Formats a float for CSV: full precision, `nan` for NaN.
+/// Formats a float for CSV: the shortest text that reads back as the same
+/// value, `nan` for NaN. Rust's `{}` never uses an exponent, so 1e-16 would
+/// come out as 0.0000000000000001; very small and very large magnitudes get
+/// scientific notation instead (`1.054711873393899e-16`), which every CSV
+/// reader parses.
 pub fn csv_f64(v: f64) -> String {
     if v.is_nan() {
         "nan".into()
+    } else if v != 0.0 && v.is_finite() && !(1e-5..1e16).contains(&v.abs()) {
+        format!("{v:e}")
     } else {
         format!("{v}")
     }
@@ -87,4 +102,25 @@ pub fn read_engine(path: &Path) -> Result<pendulum_control::fuzzy::Engine> {
     }
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read engine {}", path.display()))?;
     pendulum_control::fuzzy::engine_from_text(&text, &ext).with_context(|| format!("{}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::csv_f64;
+
+    #[test]
+    fn csv_numbers_are_short_and_read_back_exactly() {
+        // the value `fuzzy eval` used to write as 0.0000000000000001054711873393899
+        let tiny = 1.054711873393899e-16;
+        assert_eq!(csv_f64(tiny), "1.054711873393899e-16");
+        assert_eq!(csv_f64(-2.5e20), "-2.5e20");
+        assert_eq!(csv_f64(0.1), "0.1");
+        assert_eq!(csv_f64(-0.000125), "-0.000125");
+        assert_eq!(csv_f64(12345.678), "12345.678");
+        assert_eq!(csv_f64(0.0), "0");
+        assert_eq!(csv_f64(f64::NAN), "nan");
+        for v in [tiny, 1.0 / 3.0, 6.02214076e23, -1e-300, 9.999999e-6, 1e-5, 123456789.125] {
+            assert_eq!(csv_f64(v).parse::<f64>().unwrap().to_bits(), v.to_bits(), "{v}");
+        }
+    }
 }

@@ -33,10 +33,7 @@ fn main() {
                 let _ = e.print();
                 std::process::exit(if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand { 2 } else { 0 });
             }
-            // one line: clap's first line names the problem
-            let text = e.render().to_string();
-            let first = text.lines().next().unwrap_or("invalid arguments");
-            eprintln!("{first} (see --help)");
+            eprintln!("{} (see --help)", clap_one_line(&e.render().to_string()));
             std::process::exit(2);
         }
     };
@@ -47,6 +44,23 @@ fn main() {
     }
 }
 
+/// Clap's message in one line: its first line names the problem, and the
+/// indented lines under it (until the usage) name the arguments concerned,
+/// e.g. which required ones are missing.
+fn clap_one_line(text: &str) -> String {
+    let mut lines = text.lines();
+    let mut out = lines.next().unwrap_or("invalid arguments").trim_end().trim_end_matches(':').to_string();
+    let rest: Vec<&str> = lines.take_while(|l| !l.trim_start().starts_with("Usage:")).map(str::trim).filter(|l| !l.is_empty()).collect();
+    let (tips, listed): (Vec<&str>, Vec<&str>) = rest.into_iter().partition(|l| l.starts_with("tip:"));
+    if !listed.is_empty() {
+        out = format!("{out}: {}", listed.join(", "));
+    }
+    for t in tips {
+        out = format!("{out} ({t})");
+    }
+    out
+}
+
 fn init_logging(verbose: u8) {
     let default = match verbose {
         0 => "warn",
@@ -54,5 +68,7 @@ fn init_logging(verbose: u8) {
         _ => "debug",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
+    // colours only for a terminal: a log redirected to a file stays plain text
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi).with_target(false).init();
 }

@@ -65,6 +65,48 @@ fn camera_intrinsics_from_a_video_and_a_live_pipeline() {
     let cam2 = dir.path().join("live.yaml");
     ok(&["calibrate", "camera", &pipe, "--board", "chess:9x6:0.03", "-o", cam2.to_str().unwrap(), "--fix-k3", "--zero-tangent", "--max-views", "12"]);
     check_intrinsics(&cam2);
+    // a pipeline that cannot start: one line saying so, no GStreamer-CRITICAL blocks
+    let bad = format!("multifilesrc location={}/missing%02d.png index=0 caps=image/png,framerate=2/1 ! pngdec ! videoconvert ! video/x-raw,format=BGR ! appsink", views.display());
+    let e = fails(&["calibrate", "camera", &bad, "--board", "chess:9x6:0.03", "-o", cam2.to_str().unwrap()]);
+    assert!(e.contains("cannot be opened") && !e.contains("CRITICAL"), "{e}");
+}
+
+/// The issue-15 case: a video that holds each of 8 poses for 30 frames
+/// (each frame with its own sensor noise, as a camera gives) must be
+/// calibrated from 8 views, one per pose, not from 40 copies of them.
+#[test]
+fn a_video_of_held_poses_gives_one_view_per_pose() {
+    use opencv::prelude::*;
+    let dir = tempfile::tempdir().unwrap();
+    let views = dir.path().join("views");
+    std::fs::create_dir(&views).unwrap();
+    let poses = 8;
+    render_views(&views, poses);
+    let video = dir.path().join("held.mkv");
+    let cc = opencv::videoio::VideoWriter::fourcc('F', 'F', 'V', '1').unwrap();
+    let mut w = opencv::videoio::VideoWriter::new(video.to_str().unwrap(), cc, 30.0, opencv::core::Size::new(640, 480), false).unwrap();
+    let mut seed = 12345u64;
+    for k in 0..poses {
+        let m = opencv::imgcodecs::imread(views.join(format!("view{k:02}.png")).to_str().unwrap(), opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
+        for _ in 0..30 {
+            // ±2 grey levels of noise, different in every frame
+            let mut px = m.data_bytes().unwrap().to_vec();
+            for p in px.iter_mut() {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                *p = (*p as i32 + ((seed >> 33) % 5) as i32 - 2).clamp(0, 255) as u8;
+            }
+            let noisy = opencv::core::Mat::from_slice(&px).unwrap().reshape(1, 480).unwrap().try_clone().unwrap();
+            w.write(&noisy).unwrap();
+        }
+    }
+    w.release().unwrap();
+    let cam = dir.path().join("held.yaml");
+    let out = ok(&["calibrate", "camera", video.to_str().unwrap(), "--board", "chess:9x6:0.03", "-o", cam.to_str().unwrap(), "--fix-k3", "--zero-tangent"]);
+    let used: usize = out.split(" views used").next().and_then(|n| n.trim().parse().ok()).unwrap_or_else(|| panic!("{out}"));
+    assert!(used <= poses && used >= 5, "{used} views from {poses} poses: {out}");
+    let per_view = out.lines().filter(|l| l.trim_start().starts_with("frame ")).count();
+    assert_eq!(per_view, used, "{out}");
+    check_intrinsics(&cam);
 }
 
 #[test]

@@ -55,7 +55,9 @@ fn eval_rejects_what_is_not_a_dataset() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
     ok(&["sim", "--duration", "1", "--mcap", &p("sim.mcap")]);
-    assert!(fails(&["eval", &p("sim.mcap")]).contains("not a pendulum dataset"));
+    // what is missing, and how to make a dataset instead
+    let e = fails(&["eval", &p("sim.mcap")]);
+    assert!(e.contains("no `rig.toml` attachment") && e.contains("ground truth") && e.contains("pendulum dataset generate --preset"), "{e}");
     assert!(fails(&["eval", &p("nothing.mcap")]).contains("nothing.mcap"));
     std::fs::create_dir(p("empty")).unwrap();
     assert!(fails(&["eval", &p("empty")]).contains("no .mcap"));

@@ -217,9 +217,14 @@ fn eval_bad_input_and_nan_rows() {
     assert!(fails(&["fuzzy", "eval", e, "--inputs", csv.to_str().unwrap(), "--csv", out.to_str().unwrap()]).contains(":2"));
     assert!(!out.exists(), "no partial output");
     std::fs::write(&csv, "angle,angular_velocity\n1,nan\n0,0\n").unwrap();
-    ok(&["fuzzy", "eval", e, "--inputs", csv.to_str().unwrap(), "--csv", out.to_str().unwrap()]);
+    let run = pendulum(&["fuzzy", "eval", e, "--inputs", csv.to_str().unwrap(), "--csv", out.to_str().unwrap()]);
+    assert!(run.status.success());
     let text = std::fs::read_to_string(&out).unwrap();
     assert_eq!(text.lines().nth(1), Some("1,nan,nan"), "NaN in, nan out");
+    // the warning about it, written to a pipe, carries no terminal colour codes
+    let log = String::from_utf8_lossy(&run.stderr);
+    assert!(log.contains("NaN input"), "{log}");
+    assert!(!log.contains('\u{1b}'), "ANSI escapes in a log that is not a terminal: {log:?}");
     let bad = dir.path().join("bad.fll");
     std::fs::write(&bad, std::fs::read_to_string(&engine).unwrap().replace("then force is N4", "then force is N9")).unwrap();
     let msg = fails(&["fuzzy", "eval", bad.to_str().unwrap(), "--inputs", csv.to_str().unwrap(), "--csv", out.to_str().unwrap()]);

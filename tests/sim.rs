@@ -21,6 +21,21 @@ fn model_json_has_the_contract_shape_and_paper_poles() {
 }
 
 #[test]
+fn model_text_prints_b_as_a_column_without_negative_zeros() {
+    let out = ok(&["model", "--preset", "paper"]);
+    assert!(!out.contains("-0.00000"), "{out}");
+    // four rows [A row] [B entry]; B = (0, 1/(M+m)·…, 0, −…) as a column
+    let rows: Vec<&str> = out.lines().filter(|l| l.trim_start().starts_with('[')).collect();
+    assert_eq!(rows.len(), 4, "{out}");
+    let b: Vec<f64> = rows.iter().map(|r| r.rsplit('[').next().unwrap().trim_end_matches(']').trim().parse().unwrap()).collect();
+    assert_eq!(b[0], 0.0);
+    assert_eq!(b[2], 0.0);
+    assert!(b[1] > 0.0 && b[3] < 0.0, "{b:?}");
+    // a missing argument is named in the one-line error
+    assert!(fails(&["track", "x.mkv"]).contains("--csv"));
+}
+
+#[test]
 fn model_reads_a_params_file_and_rejects_a_malformed_one() {
     let dir = tempfile::tempdir().unwrap();
     let good = dir.path().join("rig.toml");

@@ -197,4 +197,38 @@ fn bad_inputs() {
     let (_, rows) = read_csv(&csv);
     assert_eq!(rows.len(), 20);
     assert!(rows.iter().all(|r| r[5] == 0.0 && r[2].is_nan()));
+    // a rig 8 mm off: every fit is rejected, and the end of the run says why
+    let broken = std::fs::read_to_string(&rig).unwrap().replace("tvec = [0.0, 0.25, 1.0]", "tvec = [0.0, 0.258, 1.0]");
+    assert!(broken.contains("0.258"), "the rig has the example tvec");
+    std::fs::write(d.join("broken.toml"), broken).unwrap();
+    let out = pendulum(&["track", &ds, "--rig", d.join("broken.toml").to_str().unwrap(), "--csv", c]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("20 of 20 frames gave no measurement: 20 fits rejected for an RMS residual of") && err.contains("above the 1.5 px limit"), "{err}");
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+}
+
+#[test]
+fn a_dataset_carries_its_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ds = dataset(d, "clean", "20");
+    ok(&["dataset", "export", &ds, "--video", d.join("v.mkv").to_str().unwrap()]);
+    let (with, without) = (d.join("with.csv"), d.join("without.csv"));
+    ok(&["track", &ds, "--rig", d.join("rig.toml").to_str().unwrap(), "--csv", with.to_str().unwrap()]);
+    // no --rig: the rig.toml attached to the dataset, and the output says so
+    let out = ok(&["track", &ds, "--csv", without.to_str().unwrap()]);
+    assert!(out.contains("rig: the `rig.toml` attached to"), "{out}");
+    assert_eq!(std::fs::read_to_string(&with).unwrap(), std::fs::read_to_string(&without).unwrap());
+    // a video carries no rig: --rig is asked for
+    let e = fails(&["track", d.join("v.mkv").to_str().unwrap(), "--csv", without.to_str().unwrap()]);
+    assert!(e.contains("--rig RIG.toml is needed"), "{e}");
+    // an MCAP recording without the attachment
+    let sim = d.join("sim.mcap");
+    ok(&["sim", "--duration", "0.5", "--mcap", sim.to_str().unwrap()]);
+    let e = fails(&["track", sim.to_str().unwrap(), "--csv", without.to_str().unwrap()]);
+    assert!(e.contains("no `rig.toml` attachment"), "{e}");
+    // a missing rig file is named once, with the OS's reason once
+    let e = fails(&["track", &ds, "--rig", d.join("nope.toml").to_str().unwrap(), "--csv", without.to_str().unwrap()]);
+    assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
 }

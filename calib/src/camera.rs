@@ -77,7 +77,7 @@ pub type View = (Vector<Point3f>, Vector<Point2f>);
 impl Board {
     /// Parses `chess:9x6:0.025`.
     pub fn parse(spec: &str) -> Result<Self> {
-        let bad = || CalibError::Other(format!("bad --board `{spec}`: expected chess:COLSxROWS:SQUARE_M (inner corners, metres, e.g. chess:9x6:0.025) or aprilgrid:COLSxROWS:TAG_M:GAP_M"));
+        let bad = || CalibError::Other(format!("bad --board `{spec}`: expected chess:COLSxROWS:SQUARE_M (inner corners, metres, e.g. chess:9x6:0.025), charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT or aprilgrid:COLSxROWS:TAG_M:GAP_M"));
         let dims = |d: &str| -> Result<(usize, usize)> {
             let (c, r) = d.split_once('x').ok_or_else(bad)?;
             Ok((c.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?))
@@ -209,6 +209,49 @@ pub struct CalibOptions {
     pub fix_k3: bool,
     /// Assume no tangential distortion.
     pub zero_tangent: bool,
+}
+
+/// Two views whose shared corners lie within this RMS distance of each
+/// other, px, show the board in the same pose: a video that holds the board
+/// still gives many such frames, and calibrating on all of them counts one
+/// pose many times, which shrinks the reported uncertainty without adding
+/// information. Corner noise between frames of a still board is ~0.05 px;
+/// 2 px keeps poses that differ by a barely visible move as one, and any
+/// deliberate move of the board (tens of px) as two. Default for
+/// [`distinct_poses`].
+pub const SAME_POSE_PX: f64 = 2.0;
+
+/// Corners two views must share for [`view_distance_px`] to compare them.
+const MIN_SHARED_CORNERS: usize = 4;
+
+/// RMS image distance, px, between the corners two views share, matched by
+/// their board point (so partial ChArUco or grid views compare on what both
+/// saw). None when they share fewer than 4 corners: their poses are then
+/// taken as different.
+pub fn view_distance_px(a: &View, b: &View) -> Option<f64> {
+    let key = |p: Point3f| (p.x.to_bits(), p.y.to_bits(), p.z.to_bits());
+    let theirs: std::collections::HashMap<_, Point2f> = b.0.iter().zip(b.1.iter()).map(|(o, p)| (key(o), p)).collect();
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for (o, p) in a.0.iter().zip(a.1.iter()) {
+        if let Some(q) = theirs.get(&key(o)) {
+            sum += ((p.x - q.x) as f64).powi(2) + ((p.y - q.y) as f64).powi(2);
+            n += 1;
+        }
+    }
+    (n >= MIN_SHARED_CORNERS).then(|| (sum / n as f64).sqrt())
+}
+
+/// Indices of the views that show distinct poses: `views` in order of
+/// preference (the first is always kept); a view is dropped when it lies
+/// within `same_pose_px` ([`view_distance_px`]) of a view already kept.
+pub fn distinct_poses(views: &[&View], same_pose_px: f64) -> Vec<usize> {
+    let mut kept: Vec<usize> = Vec::new();
+    for (i, v) in views.iter().enumerate() {
+        if !kept.iter().any(|&k| view_distance_px(views[k], v).is_some_and(|d| d < same_pose_px)) {
+            kept.push(i);
+        }
+    }
+    kept
 }
 
 /// Views needed at least: 5 to constrain 9 parameters with margin.
@@ -436,5 +479,25 @@ mod tests {
         assert!((k[0] / 700.0 - 1.0).abs() < 0.003 && (k[1] / 705.0 - 1.0).abs() < 0.003, "fx, fy {k:?}");
         assert!((k[2] - 322.0).abs() < 1.0 && (k[3] - 238.0).abs() < 1.0, "cx, cy {k:?}");
         assert!((cal.intrinsics.dist[0] + 0.2).abs() < 0.01, "k1 {}", cal.intrinsics.dist[0]);
+    }
+
+    #[test]
+    fn views_of_one_pose_are_told_apart_from_moved_boards() {
+        let board = Board::chess_points(9, 6, 0.03);
+        let image = |dx: f32, dy: f32, k: usize| -> Vector<Point2f> { board.iter().enumerate().map(|(i, p)| Point2f::new(100.0 + 900.0 * p.x + dx + 0.03 * ((i * 7 + k) % 5) as f32, 80.0 + 900.0 * p.y + dy)).collect() };
+        let still: Vec<View> = (0..5).map(|k| (board.clone(), image(0.0, 0.0, k))).collect();
+        let moved = (board.clone(), image(12.0, -3.0, 0));
+        let d = view_distance_px(&still[0], &still[3]).unwrap();
+        assert!(d < 0.1, "corner noise only: {d}");
+        assert!((view_distance_px(&still[0], &moved).unwrap() - (12.0f64.powi(2) + 9.0).sqrt()).abs() < 0.1);
+        // a partial view is compared on the corners both have
+        let part: View = (board.iter().take(10).collect(), image(0.0, 0.0, 1).iter().take(10).collect());
+        assert!(view_distance_px(&part, &still[0]).unwrap() < 0.1);
+        let three: View = (board.iter().take(3).collect(), image(0.0, 0.0, 1).iter().take(3).collect());
+        assert_eq!(view_distance_px(&three, &still[0]), None, "too few shared corners to compare");
+        let mut all: Vec<&View> = still.iter().collect();
+        all.insert(2, &moved);
+        all.push(&three);
+        assert_eq!(distinct_poses(&all, SAME_POSE_PX), vec![0, 2, 6]);
     }
 }

@@ -282,7 +282,10 @@ impl DatasetReader {
                 }
             }
         }
-        let rig = rig.ok_or_else(|| DatasetError::Invalid(format!("{}: no `{RIG_ATTACHMENT}` attachment: not a pendulum dataset", path.display())))?;
+        let rig = rig.ok_or_else(|| DatasetError::Invalid(format!(
+                "{}: no `{RIG_ATTACHMENT}` attachment, so not a dataset: a dataset carries its rig and each frame's ground truth, which recordings of `sim --mcap` and `demo` do not; make one with `pendulum dataset generate --preset clean --seed 1 -o clean.mcap` (or track the recording's frames with `pendulum track REC.mcap --rig RIG.toml`)",
+                path.display()
+            )))?;
         buffered.reverse();
         Ok(Self { stream, rig, metadata, pending: None, next_frame: 0, buffered, angle_sensor: None })
     }

@@ -7,13 +7,13 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum DatasetError {
     /// A file could not be created, written or read.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The OS error.
-        #[source]
-        source: std::io::Error,
+        /// The OS error; part of the message, not a separate `source()`,
+        /// so that an error chain names it once.
+        error: std::io::Error,
     },
     /// The MCAP library failed.
     #[error("mcap: {0}")]

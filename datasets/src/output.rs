@@ -24,13 +24,13 @@ impl AtomicFile {
             _ => PathBuf::from("."),
         };
         if !dir.is_dir() {
-            return Err(DatasetError::Io { path: dest.to_path_buf(), source: std::io::Error::new(std::io::ErrorKind::NotFound, "folder does not exist") });
+            return Err(DatasetError::Io { path: dest.to_path_buf(), error: std::io::Error::new(std::io::ErrorKind::NotFound, format!("folder {} does not exist", dir.display())) });
         }
         let tmp = tempfile::Builder::new()
             .prefix(".pendulum-")
             .suffix(".part")
             .tempfile_in(&dir)
-            .map_err(|source| DatasetError::Io { path: dest.to_path_buf(), source })?;
+            .map_err(|error| DatasetError::Io { path: dest.to_path_buf(), error })?;
         Ok(Self { tmp, dest: dest.to_path_buf() })
     }
 
@@ -41,7 +41,7 @@ impl AtomicFile {
 
     /// A second handle on the temporary (for writers that take ownership).
     pub fn reopen(&self) -> Result<File> {
-        self.tmp.reopen().map_err(|source| DatasetError::Io { path: self.dest.clone(), source })
+        self.tmp.reopen().map_err(|error| DatasetError::Io { path: self.dest.clone(), error })
     }
 
     /// The final path.
@@ -53,9 +53,9 @@ impl AtomicFile {
     /// tool writes; temporaries start private) and renames into place.
     pub fn commit(self) -> Result<()> {
         let dest = self.dest.clone();
-        self.tmp.as_file().sync_all().map_err(|source| DatasetError::Io { path: dest.clone(), source })?;
-        set_public(self.tmp.path()).map_err(|source| DatasetError::Io { path: dest.clone(), source })?;
-        self.tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, source: e.error })?;
+        self.tmp.as_file().sync_all().map_err(|error| DatasetError::Io { path: dest.clone(), error })?;
+        set_public(self.tmp.path()).map_err(|error| DatasetError::Io { path: dest.clone(), error })?;
+        self.tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, error: e.error })?;
         Ok(())
     }
 }
@@ -66,7 +66,7 @@ pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<()> {
     let path = dest.to_path_buf();
     {
         let mut w = BufWriter::new(f.file());
-        w.write_all(bytes).and_then(|_| w.flush()).map_err(|source| DatasetError::Io { path, source })?;
+        w.write_all(bytes).and_then(|_| w.flush()).map_err(|error| DatasetError::Io { path, error })?;
     }
     f.commit()
 }

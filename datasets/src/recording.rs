@@ -183,7 +183,7 @@ impl Recorder {
         if let Some(mut w) = self.writer.take() {
             w.finish()?;
             let mut inner = w.into_inner();
-            std::io::Write::flush(&mut inner).map_err(|source| DatasetError::Io { path: self.dest(), source })?;
+            std::io::Write::flush(&mut inner).map_err(|error| DatasetError::Io { path: self.dest(), error })?;
         }
         if let Some(f) = self.file.take() {
             f.commit()?;

@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use opencv::core::{Mat, Point2f, Point3f, Vector};
 use opencv::prelude::*;
-use pendulum_calib::camera::{calibrate, detect, Board, CalibOptions, View};
+use pendulum_calib::camera::{calibrate, detect, distinct_poses, Board, CalibOptions, View, SAME_POSE_PX};
 use pendulum_calib::intrinsics::{opencv_yaml, read_yaml, ros_yaml};
 use pendulum_vision::source::{FrameSource, VideoSource};
 
@@ -39,17 +39,40 @@ fn sharpness(m: &Mat) -> Result<f64> {
     Ok(std.at::<f64>(0).map(|s| s * s).unwrap_or(0.0))
 }
 
-/// From candidate views with a board, drops the blurry ones (sharpness
-/// under half the median) and keeps up to `max` spread over the image:
-/// greedy farthest-point selection on the board's centre and apparent size.
-fn pick_views(mut views: Vec<(String, View, f64)>, max: usize, w: u32, h: u32) -> Vec<(String, View)> {
+/// What view selection kept and dropped.
+struct Picked {
+    views: Vec<(String, View)>,
+    blurry: usize,
+    same_pose: usize,
+}
+
+/// From candidate views with a board: drops the blurry ones (sharpness under
+/// half the median; only with `drop_blurry`), then the views of a pose
+/// already seen (the sharpest view of each pose stays: a board held still
+/// for many frames is one view, not many), and keeps up to `max` of the
+/// rest spread over the image: greedy farthest-point selection on the
+/// board's centre and apparent size.
+fn pick_views(mut views: Vec<(String, View, f64)>, max: usize, w: u32, h: u32, drop_blurry: bool) -> Picked {
     if views.is_empty() {
-        return Vec::new();
+        return Picked { views: Vec::new(), blurry: 0, same_pose: 0 };
     }
-    let mut sharp: Vec<f64> = views.iter().map(|v| v.2).collect();
-    sharp.sort_by(f64::total_cmp);
-    let median = sharp[sharp.len() / 2];
-    views.retain(|v| v.2 >= 0.5 * median);
+    let before = views.len();
+    if drop_blurry {
+        let mut sharp: Vec<f64> = views.iter().map(|v| v.2).collect();
+        sharp.sort_by(f64::total_cmp);
+        let median = sharp[sharp.len() / 2];
+        views.retain(|v| v.2 >= 0.5 * median);
+    }
+    let blurry = before - views.len();
+    // the sharpest first, so that each pose keeps its sharpest view; then
+    // back in input order
+    let mut order: Vec<usize> = (0..views.len()).collect();
+    order.sort_by(|&a, &b| views[b].2.total_cmp(&views[a].2));
+    let by_sharpness: Vec<&View> = order.iter().map(|&i| &views[i].1).collect();
+    let mut keep: Vec<usize> = distinct_poses(&by_sharpness, SAME_POSE_PX).into_iter().map(|k| order[k]).collect();
+    keep.sort();
+    let same_pose = views.len() - keep.len();
+    let views: Vec<(String, View, f64)> = keep.into_iter().map(|i| views[i].clone()).collect();
     let feature = |c: &Vector<Point2f>| {
         let n = c.len().max(1) as f64;
         let (mx, my) = c.iter().fold((0.0, 0.0), |a, p| (a.0 + p.x as f64 / n, a.1 + p.y as f64 / n));
@@ -71,7 +94,7 @@ fn pick_views(mut views: Vec<(String, View, f64)>, max: usize, w: u32, h: u32) -
         }
     }
     chosen.sort();
-    chosen.into_iter().map(|i| (views[i].0.clone(), views[i].1.clone())).collect()
+    Picked { views: chosen.into_iter().map(|i| (views[i].0.clone(), views[i].1.clone())).collect(), blurry, same_pose }
 }
 
 fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)> {
@@ -126,12 +149,18 @@ fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)>
     let step = (total / (3 * max_views).max(1)).max(1);
     let mut out = Vec::new();
     let mut seen = 0;
+    let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "reading the video");
     while let Some(f) = src.next_frame() {
         let f = f?;
         seen += 1;
         if f.index % step == 0 {
             out.push((format!("frame {}", f.index), f.gray));
         }
+        bar.set_position(seen as u64);
+    }
+    bar.finish_and_clear();
+    if out.is_empty() {
+        bail!("{}: no frame could be read", input.display());
     }
     Ok((out, seen))
 }
@@ -153,10 +182,14 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
         bar.inc(1);
     }
     bar.finish_and_clear();
-    // from a folder every view counts; from a video or camera, the sharp and well-spread ones
-    let views = if input.is_dir() { candidates.into_iter().map(|(n, c, _)| (n, c)).collect() } else { pick_views(candidates, max_views, w, h) };
+    // from a folder every distinct pose counts; from a video or camera, the
+    // sharp and well-spread ones
+    let found = candidates.len();
+    let folder = input.is_dir();
+    let picked = pick_views(candidates, if folder { usize::MAX } else { max_views }, w, h, !folder);
+    let views = &picked.views;
     let corners: Vec<View> = views.iter().map(|v| v.1.clone()).collect();
-    let cal = calibrate(&corners, w, h, opts).with_context(|| format!("{} views with a board, {} without", views.len(), skipped.len()))?;
+    let cal = calibrate(&corners, w, h, opts).with_context(|| format!("{found} images with a board ({} of the same pose as another, {} blurry), {} without", picked.same_pose, picked.blurry, skipped.len()))?;
     write_output(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
     if let Some(r) = ros {
         write_output(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
@@ -164,7 +197,13 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
     let k = cal.intrinsics.k;
     let d = cal.intrinsics.dist;
     let s = cal.std_dev;
-    println!("{} views used, {} images without a board skipped", views.len(), skipped.len());
+    println!(
+        "{} views used: {found} images with a board, {} of them showing a pose already seen (within {SAME_POSE_PX} px RMS), {} blurry; {} images without a board skipped",
+        views.len(),
+        picked.same_pose,
+        picked.blurry,
+        skipped.len()
+    );
     println!("RMS reprojection error {:.4} px", cal.rms_px);
     println!("fx {:.3} ± {:.3}  fy {:.3} ± {:.3}  cx {:.3} ± {:.3}  cy {:.3} ± {:.3} (px)", k[0], s[0], k[1], s[1], k[2], s[2], k[3], s[3]);
     println!("k1 {:.5} ± {:.5}  k2 {:.5} ± {:.5}  p1 {:.5}  p2 {:.5}  k3 {:.5}", d[0], s[4], d[1], s[5], d[2], d[3], d[4]);

@@ -29,7 +29,7 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
                 bail!("--frames must be at least 1");
             }
             let bar = crate::progress::bar(*frames as u64, "rendering");
-            let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).with_context(|| format!("cannot write {}", output.display()))?;
+            let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).map_err(|e| crate::io::write_error(output, e))?;
             bar.finish_and_clear();
             println!("{}: {} frames ({} with every rod tag visible), {} sensor readings", output.display(), s.frames, s.visible_frames, s.readings);
             Ok(())
@@ -64,7 +64,7 @@ fn fourcc(ext: &str) -> Result<(i32, &'static str)> {
 }
 
 fn export(dataset: &Path, out: &Path) -> Result<()> {
-    let mut reader = DatasetReader::open(dataset).with_context(|| format!("cannot read dataset {}", dataset.display()))?;
+    let mut reader = DatasetReader::open(dataset)?;
     let fps: f64 = reader.metadata.get("fps").and_then(|v| v.parse().ok()).unwrap_or(60.0);
     let total: u64 = reader.metadata.get("frames").and_then(|v| v.parse().ok()).unwrap_or(0);
     let text = out.to_string_lossy().to_string();
@@ -153,7 +153,7 @@ fn preview(dataset: &Path, out: &Path, count: usize) -> Result<()> {
     if count == 0 {
         bail!("--count must be at least 1");
     }
-    let mut reader = DatasetReader::open(dataset).with_context(|| format!("cannot read dataset {}", dataset.display()))?;
+    let mut reader = DatasetReader::open(dataset)?;
     let total: usize = reader.metadata.get("frames").and_then(|v| v.parse().ok()).unwrap_or(count);
     let step = (total / count).max(1);
     let (tw, th) = (320, 240);

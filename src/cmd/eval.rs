@@ -71,7 +71,7 @@ struct Row {
 }
 
 fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
-    let mut reader = DatasetReader::open(path).with_context(|| format!("cannot read dataset {}", path.display()))?;
+    let mut reader = DatasetReader::open(path)?;
     let rig = match &a.rig {
         Some(r) => super::load_rig(r)?,
         None => reader.rig.clone(),
@@ -112,6 +112,9 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
     }
     let true_rig_theta: Vec<f64> = ref_errors.iter().filter(|e| e.1).map(|e| (e.2 - truths[e.0].state.theta_rad).to_degrees()).collect();
     bar.finish_and_clear();
+    if let Some(line) = super::fit_failure_line(&tracker, truths.len()) {
+        eprintln!("{}: {line}", path.display());
+    }
     if truths.is_empty() {
         bail!("{}: no frames", path.display());
     }

@@ -67,8 +67,13 @@ pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::
 
 /// Reads a rig file (intrinsics from `calibration = ...` when it names one).
 pub fn load_rig(path: &std::path::Path) -> anyhow::Result<pendulum_vision::rig::Rig> {
+    with_calibration(pendulum_vision::rig::Rig::load(path)?, path)
+}
+
+/// Applies the intrinsics file a rig names (`calibration = ...`, relative
+/// to `path`'s folder), if any.
+fn with_calibration(rig: pendulum_vision::rig::Rig, path: &std::path::Path) -> anyhow::Result<pendulum_vision::rig::Rig> {
     use anyhow::Context;
-    let rig = pendulum_vision::rig::Rig::load(path)?;
     if let Some(cal) = rig.calibration_path(path) {
         let mut rig = rig;
         let cam = pendulum_calib::intrinsics::read_yaml(&cal).with_context(|| format!("rig {} names calibration {}", path.display(), cal.display()))?;
@@ -77,4 +82,62 @@ pub fn load_rig(path: &std::path::Path) -> anyhow::Result<pendulum_vision::rig::
         return Ok(rig);
     }
     Ok(rig)
+}
+
+/// The rig to track a recording with, and how to name it: `--rig` when
+/// given, else the `rig.toml` attached to an MCAP input (datasets of
+/// `dataset generate` and `live --mcap` recordings carry one).
+pub fn rig_for_input(rig: Option<&std::path::Path>, input: &str) -> anyhow::Result<(pendulum_vision::rig::Rig, String)> {
+    use pendulum_datasets::dataset::RIG_ATTACHMENT;
+    if let Some(p) = rig {
+        return Ok((load_rig(p)?, p.display().to_string()));
+    }
+    let path = std::path::Path::new(input);
+    let is_mcap = path.is_file() && {
+        let mut head = [0u8; 8];
+        std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head)).is_ok() && &head == b"\x89MCAP0\r\n"
+    };
+    if !is_mcap {
+        anyhow::bail!("{input}: --rig RIG.toml is needed (only an MCAP recording can carry its rig, as the attachment `{RIG_ATTACHMENT}`)");
+    }
+    let Some(bytes) = pendulum_vision::mcap_stream::read_attachment(path, RIG_ATTACHMENT)? else {
+        anyhow::bail!("{input}: --rig RIG.toml is needed: this MCAP file has no `{RIG_ATTACHMENT}` attachment (datasets of `pendulum dataset generate` and `live --mcap` recordings carry one)");
+    };
+    let text = String::from_utf8(bytes).map_err(|_| anyhow::anyhow!("{input}: its `{RIG_ATTACHMENT}` attachment is not UTF-8 text"))?;
+    let name = std::path::PathBuf::from(format!("{input} (attachment {RIG_ATTACHMENT})"));
+    let rig = pendulum_vision::rig::Rig::from_toml(&text, &name)?;
+    Ok((with_calibration(rig, path)?, format!("the `{RIG_ATTACHMENT}` attached to {input}")))
+}
+
+/// One line on why the frames without a measurement had none (None when
+/// every frame had one): the counts of each reason, and for fits rejected
+/// for their residual, the residuals against the limit.
+pub fn fit_failure_line(tracker: &pendulum_vision::tracker::Tracker, frames: usize) -> Option<String> {
+    let f = tracker.fit_failures();
+    if f.total() == 0 {
+        return None;
+    }
+    let mut why = Vec::new();
+    if !f.implausible_rms_px.is_empty() {
+        let mut r = f.implausible_rms_px.clone();
+        r.sort_by(f64::total_cmp);
+        why.push(format!(
+            "{} fits rejected for an RMS residual of {:.2}–{:.2} px (median {:.2}) above the {} px limit: the rig file does not match what the camera sees (check the camera's extrinsics, the pivot, the tags' `s` and the cart tags' offsets; `calibrate pivot` corrects the last three)",
+            r.len(),
+            r[0],
+            r[r.len() - 1],
+            r[r.len() / 2],
+            tracker.max_rms_px()
+        ));
+    }
+    if f.no_tags > 0 {
+        why.push(format!("{} with no tag of the rig detected (check the tag ids and sizes in the rig)", f.no_tags));
+    }
+    if f.no_rod_tags > 0 {
+        why.push(format!("{} with cart tags only (x measured, θ not)", f.no_rod_tags));
+    }
+    if f.degenerate > 0 {
+        why.push(format!("{} with a degenerate fit", f.degenerate));
+    }
+    Some(format!("{} of {frames} frames gave no measurement: {}", f.total(), why.join("; ")))
 }

@@ -35,9 +35,18 @@ pub fn run(a: &ModelArgs) -> Result<()> {
     let fmt = |z: &nalgebra::Complex<f64>| if z.im == 0.0 { format!("{:.4}", z.re) } else { format!("{:.4}{:+.4}i", z.re, z.im) };
     println!("poles   {}", pz.poles.iter().map(fmt).collect::<Vec<_>>().join(", "));
     println!("zeros   {}", pz.zeros.iter().map(fmt).collect::<Vec<_>>().join(", "));
-    println!("A =\n{:.5}", ss.a);
-    println!("B = {:.5}", ss.b.transpose());
+    println!("state [x, v, θ, ω]; A, and B (the force's column):");
+    for i in 0..4 {
+        let row: Vec<String> = (0..4).map(|j| fixed5(ss.a[(i, j)])).collect();
+        println!("  [{}]   [{}]", row.join(" "), fixed5(ss.b[i]));
+    }
     Ok(())
+}
+
+/// `{:10.5}`, without the sign of a value that rounds to zero (no `-0.00000`).
+fn fixed5(v: f64) -> String {
+    let v = if (v * 1e5).round() == 0.0 { 0.0 } else { v };
+    format!("{v:10.5}")
 }
 
 fn poly(c: &[f64]) -> String {

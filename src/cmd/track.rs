@@ -64,7 +64,7 @@ fn row(e: &StateEstimate) -> String {
 }
 
 pub fn run(a: &TrackArgs) -> Result<()> {
-    let rig = super::load_rig(&a.rig)?;
+    let (rig, rig_name) = super::rig_for_input(a.rig.as_deref(), &a.video)?;
     let mut src = source::open(&a.video, a.fps, a.topic.as_deref())?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
     let mut csv = String::from("frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n");
@@ -124,11 +124,12 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         pendulum_datasets::output::set_public(tmp.path())?;
         tmp.persist(path).map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
     }
-    if valid == 0 {
-        tracing::warn!("no tag of the rig was found in any of the {n} frames: every row has valid = 0 (check the rig's tag ids and sizes)");
-        eprintln!("warning: no tag of the rig was found in any of the {n} frames; every row has valid = 0");
+    if valid == 0 && tracker.fit_failures().no_tags == n {
+        eprintln!("warning: no tag of the rig was found in any of the {n} frames; every row has valid = 0 (check the rig's tag ids and sizes)");
+    } else if let Some(line) = super::fit_failure_line(&tracker, n) {
+        eprintln!("{}: {line}", if valid == 0 { "warning" } else { "note" });
     }
-    println!("{}: {n} frames, {valid} with a measurement, {} full-frame searches", a.csv.display(), tracker.full_frame_searches());
+    println!("{}: {n} frames, {valid} with a measurement, {} full-frame searches; rig: {rig_name}", a.csv.display(), tracker.full_frame_searches());
     Ok(())
 }
 

@@ -82,7 +82,7 @@ impl BagSource {
         let name = file.path.display().to_string();
         let storage = match file.kind {
             StorageKind::Mcap if file.file_zstd => {
-                let f = File::open(&file.path).map_err(|source| VisionError::Io { path: file.path.clone(), source })?;
+                let f = File::open(&file.path).map_err(|error| VisionError::Io { path: file.path.clone(), error })?;
                 let z = zstd::Decoder::new(f).map_err(|e| source_err(&name, format!("cannot decompress it (zstd): {e}")))?;
                 Storage::Mcap(McapStream::from_reader(&file.path, Box::new(z)))
             }
@@ -177,28 +177,28 @@ fn plan_count(plan: &BagPlan, topic: Option<&str>) -> Option<usize> {
     Some(t.count as usize)
 }
 
-/// Message count of the image channel from an MCAP summary, without reading
-/// the data; best effort, for progress bars only (files above 64 MiB are not
-/// read twice: no count, a spinner instead).
+/// Message count of the image channel from an MCAP summary, read by
+/// seeking to the footer (the data is not read); for progress bars only.
 fn mcap_count_from_summary(path: &Path, topic: Option<&str>) -> Option<usize> {
-    let len = std::fs::metadata(path).ok()?.len();
-    if len > 64 << 20 {
-        return None;
-    }
-    let bytes = std::fs::read(path).ok()?;
-    let summary = mcap::Summary::read(&bytes).ok()??;
+    let summary = crate::mcap_stream::read_summary(path).ok()??;
     let stats = summary.stats?;
-    let ch = summary.channels.values().find(|c| match topic {
-        Some(t) => c.topic == t,
-        None => c.schema.as_ref().is_some_and(|s| IMAGE_SCHEMAS.contains(&s.name.as_str())),
-    })?;
+    // without --topic the reader takes the first image channel met; writers
+    // number channels in the order they first write to them
+    let ch = summary
+        .channels
+        .values()
+        .filter(|c| match topic {
+            Some(t) => c.topic == t,
+            None => c.schema.as_ref().is_some_and(|s| IMAGE_SCHEMAS.contains(&s.name.as_str())),
+        })
+        .min_by_key(|c| c.id)?;
     stats.channel_message_counts.get(&ch.id).map(|n| *n as usize)
 }
 
 fn decompress_to_temp(path: &Path) -> Result<tempfile::NamedTempFile> {
     let name = path.display().to_string();
     let fail = |e: std::io::Error| source_err(&name, format!("cannot decompress it (zstd): {e}"));
-    let f = File::open(path).map_err(|source| VisionError::Io { path: path.to_path_buf(), source })?;
+    let f = File::open(path).map_err(|error| VisionError::Io { path: path.to_path_buf(), error })?;
     let mut tmp = tempfile::Builder::new().prefix(".pendulum-db3-").suffix(".db3").tempfile().map_err(fail)?;
     let mut z = zstd::Decoder::new(f).map_err(fail)?;
     std::io::copy(&mut z, tmp.as_file_mut()).map_err(fail)?;

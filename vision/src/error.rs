@@ -18,13 +18,13 @@ pub enum VisionError {
     #[error("invalid rig: {0}")]
     BadRig(String),
     /// A file could not be read.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The OS error.
-        #[source]
-        source: std::io::Error,
+        /// The OS error; part of the message, not a separate `source()`,
+        /// so that an error chain names it once.
+        error: std::io::Error,
     },
     /// OpenCV failed.
     #[error("opencv: {0}")]

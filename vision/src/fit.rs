@@ -69,6 +69,38 @@ pub enum FitFailure {
     Degenerate,
 }
 
+/// Why frames gave no measurement, counted over a run: what a user needs
+/// when a rig detects nothing, which check rejected the fits.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FitFailureCounts {
+    /// Frames where no tag of the rig was detected.
+    pub no_tags: usize,
+    /// Frames with cart tags only (x is measured, θ is not).
+    pub no_rod_tags: usize,
+    /// The RMS residual, px, of each fit rejected as implausible (above
+    /// [`FitConfig::max_rms_px`]).
+    pub implausible_rms_px: Vec<f64>,
+    /// Fits whose normal equations were singular.
+    pub degenerate: usize,
+}
+
+impl FitFailureCounts {
+    /// Counts one failure.
+    pub fn record(&mut self, failure: FitFailure) {
+        match failure {
+            FitFailure::NoTags => self.no_tags += 1,
+            FitFailure::NoRodTags => self.no_rod_tags += 1,
+            FitFailure::Implausible { rms_px } => self.implausible_rms_px.push(rms_px),
+            FitFailure::Degenerate => self.degenerate += 1,
+        }
+    }
+
+    /// Frames that failed, for any reason.
+    pub fn total(&self) -> usize {
+        self.no_tags + self.no_rod_tags + self.implausible_rms_px.len() + self.degenerate
+    }
+}
+
 struct Obs<'a> {
     rig: &'a Rig,
     cam: &'a CameraModel,

@@ -78,7 +78,7 @@ const READ_CHUNK: usize = 1 << 20;
 impl McapStream {
     /// Opens a file.
     pub fn open(path: &Path) -> Result<Self> {
-        let file = File::open(path).map_err(|source| VisionError::Io { path: path.to_path_buf(), source })?;
+        let file = File::open(path).map_err(|error| VisionError::Io { path: path.to_path_buf(), error })?;
         Ok(Self::from_reader(path, Box::new(file)))
     }
 
@@ -104,7 +104,7 @@ impl McapStream {
                     let buf = self.reader.insert(need.clamp(1, READ_CHUNK));
                     match self.input.read(buf) {
                         Ok(n) => self.reader.notify_read(n),
-                        Err(e) => return Some(Err(VisionError::Io { path: self.path.clone(), source: e })),
+                        Err(e) => return Some(Err(VisionError::Io { path: self.path.clone(), error: e })),
                     }
                 }
                 LinearReadEvent::Record { opcode, data } => {
@@ -148,5 +148,55 @@ impl Iterator for McapStream {
     type Item = Result<McapItem>;
     fn next(&mut self) -> Option<Self::Item> {
         self.next_item()
+    }
+}
+
+/// An MCAP file's summary section (channels, statistics, attachment
+/// index), read by seeking to the footer: a few kB of I/O whatever the
+/// file's size. None when the file has no summary (a writer that stopped
+/// early, say).
+pub fn read_summary(path: &Path) -> Result<Option<mcap::Summary>> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+    use std::io::Seek;
+    let io = |error| VisionError::Io { path: path.to_path_buf(), error };
+    let bad = |e: mcap::McapError| VisionError::Source { path: path.display().to_string(), reason: format!("not a readable MCAP file: {e}") };
+    let mut file = File::open(path).map_err(io)?;
+    let mut reader = SummaryReader::new();
+    while let Some(event) = reader.next_event() {
+        match event.map_err(bad)? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let n = file.read(reader.insert(need)).map_err(io)?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file.seek(to).map_err(io)?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    Ok(reader.finish())
+}
+
+/// The bytes of the attachment called `name`, found through the summary's
+/// attachment index (only that record is read). None when the file has no
+/// summary or no such attachment.
+pub fn read_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
+    use std::io::{Seek, SeekFrom};
+    let Some(summary) = read_summary(path)? else { return Ok(None) };
+    let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else { return Ok(None) };
+    let io = |error| VisionError::Io { path: path.to_path_buf(), error };
+    let bad = |why: String| VisionError::Source { path: path.display().to_string(), reason: format!("attachment `{name}`: {why}") };
+    // the index's length covers the whole record: opcode, u64 length, body
+    if index.length < 9 || index.length > 1 << 30 {
+        return Err(bad(format!("implausible record length {}", index.length)));
+    }
+    let mut file = File::open(path).map_err(io)?;
+    file.seek(SeekFrom::Start(index.offset)).map_err(io)?;
+    let mut record = vec![0u8; index.length as usize];
+    file.read_exact(&mut record).map_err(io)?;
+    match mcap::parse_record(record[0], &record[9..]) {
+        Ok(Record::Attachment { data, .. }) => Ok(Some(data.into_owned())),
+        Ok(_) => Err(bad("the index points at another kind of record".into())),
+        Err(e) => Err(bad(e.to_string())),
     }
 }

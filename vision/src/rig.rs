@@ -178,7 +178,7 @@ impl Rig {
 
     /// Reads a rig file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| VisionError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|error| VisionError::Io { path: path.to_path_buf(), error })?;
         Self::from_toml(&text, path)
     }
 

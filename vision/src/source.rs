@@ -16,6 +16,34 @@ use crate::error::{Result, VisionError};
 use crate::image_msg;
 use crate::rosbag::{self, BagPlan};
 
+/// Runs `f` with the process's stderr (file descriptor 2, where GLib and
+/// OpenCV write) sent to a temporary file, and returns what was written
+/// meanwhile. Anything another thread prints in that window goes there too:
+/// call it only around short, single-threaded set-up steps. Falls back to
+/// running `f` as is when the redirection cannot be made.
+fn with_stderr_captured<T>(f: impl FnOnce() -> T) -> (T, String) {
+    use std::io::{Read, Seek};
+    use std::os::fd::AsRawFd;
+    let Ok(mut file) = tempfile::tempfile() else { return (f(), String::new()) };
+    // SAFETY: dup/dup2/close on descriptors we own or on fd 2, which is
+    // restored before returning.
+    let saved = unsafe { libc::dup(2) };
+    if saved < 0 || unsafe { libc::dup2(file.as_raw_fd(), 2) } < 0 {
+        if saved >= 0 {
+            unsafe { libc::close(saved) };
+        }
+        return (f(), String::new());
+    }
+    let out = f();
+    unsafe {
+        libc::dup2(saved, 2);
+        libc::close(saved);
+    }
+    let mut text = String::new();
+    let _ = file.rewind().and_then(|_| file.read_to_string(&mut text));
+    (out, text)
+}
+
 /// A grey frame and its time.
 pub struct Frame {
     /// 0-based index in the input.
@@ -84,7 +112,15 @@ impl VideoSource {
     pub fn open_camera(spec: &str, fps: Option<f64>) -> Result<Self> {
         check_fps(spec, fps)?;
         let cap = if spec.contains('!') {
-            videoio::VideoCapture::from_file(spec, videoio::CAP_GSTREAMER)
+            // A pipeline that fails to start makes GStreamer print
+            // multi-line CRITICAL warnings while OpenCV gives up on it; our
+            // error says in one line what failed, so keep them off the
+            // terminal (and pass on anything printed by a pipeline that works).
+            let (cap, printed) = with_stderr_captured(|| videoio::VideoCapture::from_file(spec, videoio::CAP_GSTREAMER));
+            if cap.as_ref().is_ok_and(|c| c.is_opened().unwrap_or(false)) {
+                eprint!("{printed}");
+            }
+            cap
         } else if let Ok(i) = spec.parse::<i32>() {
             videoio::VideoCapture::new(i, videoio::CAP_V4L2)
         } else {

@@ -16,7 +16,7 @@ use crate::camera::CameraModel;
 use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
 use crate::error::Result;
 use crate::estimate::{rts, AxisFilter, MotionModel, Step};
-use crate::fit::{fit, fit_cart_x, AngleMeasurement, FitConfig, FitFailure};
+use crate::fit::{fit, fit_cart_x, AngleMeasurement, FitConfig, FitFailure, FitFailureCounts};
 use crate::rig::Rig;
 use crate::source::Frame;
 use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
@@ -133,6 +133,7 @@ pub struct Tracker {
     last_x_measurement_s: f64,
     window: VecDeque<Pending>,
     full_frame_count: usize,
+    failures: FitFailureCounts,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -160,12 +161,23 @@ impl Tracker {
             last_x_measurement_s: f64::NEG_INFINITY,
             window: VecDeque::new(),
             full_frame_count: 0,
+            failures: FitFailureCounts::default(),
         })
     }
 
     /// Frames on which the ROI missed and the whole image was searched.
     pub fn full_frame_searches(&self) -> usize {
         self.full_frame_count
+    }
+
+    /// Why the frames so far that gave no measurement gave none.
+    pub fn fit_failures(&self) -> &FitFailureCounts {
+        &self.failures
+    }
+
+    /// The fit's limit on the RMS residual, px.
+    pub fn max_rms_px(&self) -> f64 {
+        self.cfg.fit.max_rms_px
     }
 
     /// The state predicted to `t_s` (latency compensation): (θ, ω, x, v).
@@ -274,6 +286,9 @@ impl Tracker {
         let prediction = if in_order && t - self.last_measurement_s <= self.cfg.max_coast_s { self.predict(t).map(|p| (p.0, p.2)) } else { None };
         let (dets, full_frame) = self.detect(frame, prediction)?;
         let measured = fit(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit);
+        if let Err(why) = measured {
+            self.failures.record(why);
+        }
         let steps = if in_order {
             let pt = self.theta.predict_to(t);
             let px = self.x.predict_to(t);
