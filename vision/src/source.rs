@@ -16,32 +16,48 @@ use crate::error::{Result, VisionError};
 use crate::image_msg;
 use crate::rosbag::{self, BagPlan};
 
-/// Runs `f` with the process's stderr (file descriptor 2, where GLib and
-/// OpenCV write) sent to a temporary file, and returns what was written
-/// meanwhile. Anything another thread prints in that window goes there too:
-/// call it only around short, single-threaded set-up steps. Falls back to
-/// running `f` as is when the redirection cannot be made.
-fn with_stderr_captured<T>(f: impl FnOnce() -> T) -> (T, String) {
-    use std::io::{Read, Seek};
-    use std::os::fd::AsRawFd;
-    let Ok(mut file) = tempfile::tempfile() else { return (f(), String::new()) };
-    // SAFETY: dup/dup2/close on descriptors we own or on fd 2, which is
-    // restored before returning.
-    let saved = unsafe { libc::dup(2) };
-    if saved < 0 || unsafe { libc::dup2(file.as_raw_fd(), 2) } < 0 {
-        if saved >= 0 {
-            unsafe { libc::close(saved) };
-        }
-        return (f(), String::new());
-    }
-    let out = f();
+/// GStreamer's CRITICAL and WARNING log messages (GLib domain
+/// "GStreamer") dropped while a handler from [`quiet_gstreamer`] is
+/// installed.
+extern "C" fn drop_glib_message(_domain: *const std::ffi::c_char, _level: std::ffi::c_int, _message: *const std::ffi::c_char, _data: *mut std::ffi::c_void) {}
+
+/// GLib's G_LOG_LEVEL_CRITICAL | G_LOG_LEVEL_WARNING.
+const GLIB_CRITICAL_AND_WARNING: std::ffi::c_int = 8 | 16;
+
+/// Drops GStreamer's CRITICAL and WARNING messages until
+/// [`loud_gstreamer`] is called with the returned handler id. A pipeline
+/// that fails to start makes GStreamer print multi-line CRITICAL warnings
+/// about its own clean-up, while OpenCV opens it and again from its
+/// streaming threads afterwards; our error already says in one line what
+/// failed. GLib is found at run time (it is loaded with OpenCV's GStreamer
+/// backend); None when it is not there, and then nothing changes.
+fn quiet_gstreamer() -> Option<std::ffi::c_uint> {
+    type Handler = extern "C" fn(*const std::ffi::c_char, std::ffi::c_int, *const std::ffi::c_char, *mut std::ffi::c_void);
+    type SetHandler = unsafe extern "C" fn(*const std::ffi::c_char, std::ffi::c_int, Handler, *mut std::ffi::c_void) -> std::ffi::c_uint;
+    // SAFETY: g_log_set_handler has this signature in every GLib 2.x; the
+    // handler is a function that lives as long as the process.
     unsafe {
-        libc::dup2(saved, 2);
-        libc::close(saved);
+        let sym = libc::dlsym(libc::RTLD_DEFAULT, c"g_log_set_handler".as_ptr());
+        if sym.is_null() {
+            return None;
+        }
+        let set: SetHandler = std::mem::transmute::<*mut std::ffi::c_void, SetHandler>(sym);
+        Some(set(c"GStreamer".as_ptr(), GLIB_CRITICAL_AND_WARNING, drop_glib_message, std::ptr::null_mut()))
     }
-    let mut text = String::new();
-    let _ = file.rewind().and_then(|_| file.read_to_string(&mut text));
-    (out, text)
+}
+
+/// Removes a handler of [`quiet_gstreamer`]: GStreamer's messages print again.
+fn loud_gstreamer(id: std::ffi::c_uint) {
+    type RemoveHandler = unsafe extern "C" fn(*const std::ffi::c_char, std::ffi::c_uint);
+    // SAFETY: g_log_remove_handler's signature in every GLib 2.x; `id` came
+    // from g_log_set_handler for the same domain.
+    unsafe {
+        let sym = libc::dlsym(libc::RTLD_DEFAULT, c"g_log_remove_handler".as_ptr());
+        if !sym.is_null() {
+            let remove: RemoveHandler = std::mem::transmute::<*mut std::ffi::c_void, RemoveHandler>(sym);
+            remove(c"GStreamer".as_ptr(), id);
+        }
+    }
 }
 
 /// A grey frame and its time.
@@ -112,13 +128,13 @@ impl VideoSource {
     pub fn open_camera(spec: &str, fps: Option<f64>) -> Result<Self> {
         check_fps(spec, fps)?;
         let cap = if spec.contains('!') {
-            // A pipeline that fails to start makes GStreamer print
-            // multi-line CRITICAL warnings while OpenCV gives up on it; our
-            // error says in one line what failed, so keep them off the
-            // terminal (and pass on anything printed by a pipeline that works).
-            let (cap, printed) = with_stderr_captured(|| videoio::VideoCapture::from_file(spec, videoio::CAP_GSTREAMER));
-            if cap.as_ref().is_ok_and(|c| c.is_opened().unwrap_or(false)) {
-                eprint!("{printed}");
+            // a pipeline that fails to start makes GStreamer complain about
+            // its clean-up, now and later from its threads: quiet for good
+            // then; a pipeline that works keeps GStreamer's messages
+            let quiet = quiet_gstreamer();
+            let cap = videoio::VideoCapture::from_file(spec, videoio::CAP_GSTREAMER);
+            if let (Some(id), true) = (quiet, cap.as_ref().is_ok_and(|c| c.is_opened().unwrap_or(false))) {
+                loud_gstreamer(id);
             }
             cap
         } else if let Ok(i) = spec.parse::<i32>() {
