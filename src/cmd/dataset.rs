@@ -149,6 +149,25 @@ pub fn c_format(pattern: &str, k: usize) -> Result<String> {
     Ok(format!("{}{}{}", &pattern[..start], num, &rest[end + 1..]))
 }
 
+/// Space around a contact-sheet label inside its strip, px.
+const LABEL_PAD_PX: i32 = 4;
+/// The label's font scale when it fits (Hershey simplex, ~13 px caps).
+const LABEL_SCALE: f64 = 0.45;
+
+/// The largest font scale up to [`LABEL_SCALE`] at which `text` fits in
+/// `width` px, with the text's size and baseline at that scale.
+fn label_fit(text: &str, width: i32) -> Result<(f64, Size, i32)> {
+    let mut scale = LABEL_SCALE;
+    loop {
+        let mut baseline = 0;
+        let size = imgproc::get_text_size(text, imgproc::FONT_HERSHEY_SIMPLEX, scale, 1, &mut baseline)?;
+        if size.width <= width || scale <= 0.2 {
+            return Ok((scale, size, baseline));
+        }
+        scale *= 0.95;
+    }
+}
+
 fn preview(dataset: &Path, out: &Path, count: usize) -> Result<()> {
     if count == 0 {
         bail!("--count must be at least 1");
@@ -175,8 +194,10 @@ fn preview(dataset: &Path, out: &Path, count: usize) -> Result<()> {
             ),
             None => (format!("#{} (no truth)", f.frame), Scalar::new(200.0, 200.0, 200.0, 0.0)),
         };
-        imgproc::rectangle_def(&mut bgr, opencv::core::Rect::new(0, 0, tw, 22), Scalar::all(0.0))?;
-        imgproc::put_text(&mut bgr, &label, Point::new(4, 16), imgproc::FONT_HERSHEY_SIMPLEX, 0.45, color, 1, imgproc::LINE_AA, false)?;
+        let (scale, size, baseline) = label_fit(&label, tw - 2 * LABEL_PAD_PX)?;
+        let strip = size.height + baseline + 2 * LABEL_PAD_PX;
+        imgproc::rectangle(&mut bgr, opencv::core::Rect::new(0, 0, tw, strip), Scalar::all(0.0), imgproc::FILLED, imgproc::LINE_8, 0)?;
+        imgproc::put_text(&mut bgr, &label, Point::new(LABEL_PAD_PX, LABEL_PAD_PX + size.height), imgproc::FONT_HERSHEY_SIMPLEX, scale, color, 1, imgproc::LINE_AA, false)?;
         tiles.push(bgr);
     }
     if tiles.is_empty() {
@@ -201,6 +222,15 @@ fn preview(dataset: &Path, out: &Path, count: usize) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_longest_preview_label_fits_its_tile() {
+        let label = "#12345 t=205.83s theta=-123.45 deg HIDDEN";
+        let (_, size, _) = super::label_fit(label, 320 - 2 * super::LABEL_PAD_PX).unwrap();
+        assert!(size.width <= 320 - 2 * super::LABEL_PAD_PX, "{size:?}");
+        // a short one keeps the full size
+        assert_eq!(super::label_fit("#1 t=0.02s theta=1.00 deg", 312).unwrap().0, super::LABEL_SCALE);
+    }
+
     #[test]
     fn printf_patterns() {
         assert_eq!(super::c_format("%05d.png", 7).unwrap(), "00007.png");

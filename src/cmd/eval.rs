@@ -130,6 +130,8 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
             sens.push((th - s.theta_rad).to_degrees());
         }
         if !e.valid {
+            // no measurement: a gap in the plotted line, not a straight line across
+            series.push((e.t_s, f64::NAN));
             continue;
         }
         let m = e.measurement.as_ref().map_or(f64::NAN, |m| m.theta_rad);

@@ -100,7 +100,7 @@ impl Figure for EngineFigure {
             None => (root.clone(), root.clone()),
         };
         for (area, (label, panel)) in top.split_evenly((self.panels.len(), 1)).iter().zip(&self.panels) {
-            draw_panel(area, label, panel)?;
+            draw_panel(area, label, panel, None)?;
         }
         if let Some(s) = &self.surface {
             draw_heatmap(&bottom, &s.caption, (s.x.0, s.x.1, &s.x.2), (s.y.0, s.y.1, &s.y.2), &s.z)?;

@@ -131,7 +131,7 @@ pub fn fit_failure_line(tracker: &pendulum_vision::tracker::Tracker, frames: usi
         ));
     }
     if f.no_tags > 0 {
-        why.push(format!("{} with no tag of the rig detected (check the tag ids and sizes in the rig)", f.no_tags));
+        why.push(format!("{} with no tag of the rig detected (hidden, out of view, or not the ids and sizes the rig names)", f.no_tags));
     }
     if f.no_rod_tags > 0 {
         why.push(format!("{} with cart tags only (x measured, θ not)", f.no_rod_tags));
