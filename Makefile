@@ -1,6 +1,7 @@
 # Two commands set up a fresh Debian 12 machine (as root or with sudo):
 #   make run    install what is missing, build, run the default demo
 #   make test   install what is missing, then every test
+#   make install   the binary to $(PREFIX)/bin (default /usr/local; PREFIX=~/.local)
 SHELL := /bin/bash
 APT_PACKAGES := build-essential pkg-config clang libclang-dev cmake \
 	libopencv-dev libopencv-contrib-dev \
@@ -10,11 +11,12 @@ APT_PACKAGES := build-essential pkg-config clang libclang-dev cmake \
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 PENDULUM := target/release/pendulum
+PREFIX ?= /usr/local
 # Python writers of ROS 2 bags (rosbags, mcap-ros2-support) for tests/rosbag.rs
 PYENV := target/pyenv
 PY_REQUIREMENTS := tests/scripts/requirements.txt
 
-.PHONY: deps build run test bench clean pyenv
+.PHONY: deps build run test bench clean pyenv install
 
 deps:
 	@missing=""; for p in $(APT_PACKAGES); do \
@@ -32,6 +34,11 @@ build: deps
 
 run: build
 	$(PENDULUM) demo --out out
+
+install: build
+	install -d "$(DESTDIR)$(PREFIX)/bin"
+	install -m 755 $(PENDULUM) "$(DESTDIR)$(PREFIX)/bin/pendulum"
+	@echo "installed $(DESTDIR)$(PREFIX)/bin/pendulum"
 
 pyenv: $(PYENV)/.installed
 
