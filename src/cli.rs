@@ -68,8 +68,8 @@ pub enum FuzzyCommand {
         /// Output image (.svg or .png).
         #[arg(short, long, value_name = "FILE.svg")]
         output: PathBuf,
-        /// Which output variable the surface shows (name; default the first).
-        #[arg(long)]
+        /// Which output variable the surface shows (default the first).
+        #[arg(long, value_name = "NAME")]
         surface_output: Option<String>,
     },
     /// Write an engine (e.g. one imported from FIS) as FLL.
@@ -265,7 +265,9 @@ pub enum DatasetCommand {
         /// Number of frames.
         #[arg(long, default_value_t = 600)]
         frames: usize,
-        /// Override the preset's motion: random, chirp, steps, balance, freefall, hang.
+        /// Override the preset's motion: random, chirp, steps, balance,
+        /// freefall (let go from upright: a swing for calibrate pivot) or
+        /// hang (at rest: the zero angle for calibrate pivot --rest).
         #[arg(long)]
         motion: Option<String>,
         /// Override the preset's frame rate, Hz.
@@ -519,24 +521,10 @@ pub enum CalibrateCommand {
         /// Assume no tangential distortion.
         #[arg(long)]
         zero_tangent: bool,
-        /// Most views to use from a video or camera (the sharp, well-spread ones).
+        /// Most views to use from a video or camera: the sharp ones, one per
+        /// pose, spread over the image.
         #[arg(long, default_value_t = 40)]
         max_views: usize,
-    },
-    /// The pivot (from a recording of the rod swinging) and the zero angle
-    /// (from a recording of it hanging at rest); writes the corrected rig.
-    Pivot {
-        /// Recording of the pendulum swinging (video, pattern or MCAP).
-        swing: String,
-        /// Recording of the pendulum hanging at rest (for the zero angle).
-        #[arg(long)]
-        rest: Option<String>,
-        /// The rig with calibrated camera and extrinsics.
-        #[arg(long, value_name = "rig.toml")]
-        rig: PathBuf,
-        /// Output rig.toml.
-        #[arg(short, long, value_name = "rig.toml")]
-        output: PathBuf,
     },
     /// Extrinsics (rvec, tvec) from an image of a chessboard held flat on the
     /// rig's front plane with known placement; writes a complete rig.toml.
@@ -549,7 +537,7 @@ pub enum CalibrateCommand {
         /// The rig to complete (its pendulum and tags are kept).
         #[arg(long, value_name = "rig.toml")]
         rig_template: PathBuf,
-        /// chess:COLSxROWS:SQUARE_M.
+        /// chess:COLSxROWS:SQUARE_M (a chessboard only: inner corners, square edge in metres).
         #[arg(long)]
         board: String,
         /// World position (x,z, m) of the board's first inner corner; board
@@ -559,6 +547,24 @@ pub enum CalibrateCommand {
         /// Distance of the board plane in front of the pivot axis (toward the camera), m.
         #[arg(long, default_value_t = 0.0)]
         board_offset: f64,
+        /// Output rig.toml.
+        #[arg(short, long, value_name = "rig.toml")]
+        output: PathBuf,
+    },
+    /// The pivot (from a recording of the rod swinging) and the zero angle
+    /// (from a recording of it hanging at rest); writes the rig with rvec,
+    /// tvec and the cart tags' dx and dz corrected.
+    Pivot {
+        /// Recording of the rod let go from upright and swinging freely
+        /// (video, image pattern or MCAP; synthetic: dataset generate --motion freefall).
+        swing: String,
+        /// Recording of the rod hanging still, for the zero angle
+        /// (synthetic: dataset generate --motion hang).
+        #[arg(long, value_name = "REC")]
+        rest: Option<String>,
+        /// The rig with calibrated camera and extrinsics.
+        #[arg(long, value_name = "rig.toml")]
+        rig: PathBuf,
         /// Output rig.toml.
         #[arg(short, long, value_name = "rig.toml")]
         output: PathBuf,
