@@ -122,7 +122,7 @@ pub fn fit_failure_line(tracker: &pendulum_vision::tracker::Tracker, frames: usi
         let mut r = f.implausible_rms_px.clone();
         r.sort_by(f64::total_cmp);
         why.push(format!(
-            "{} fits rejected for an RMS residual of {:.2}–{:.2} px (median {:.2}) above the {} px limit: the rig file does not match what the camera sees (check the camera's extrinsics, the pivot, the tags' `s` and the cart tags' offsets; `calibrate pivot` corrects the last three)",
+            "{} fits rejected for an RMS residual of {:.2}–{:.2} px (median {:.2}) above the {} px limit: the rig file does not match what the camera sees (check the camera's extrinsics, the pivot, the tags' `s` and the cart tags' offsets; `calibrate pivot` corrects the pivot, the zero angle and the cart tags' offsets)",
             r.len(),
             r[0],
             r[r.len() - 1],
