@@ -37,7 +37,7 @@ pub enum Command {
     Eval(EvalArgs),
     /// Balance a real cart from a live camera (or a GStreamer pipeline).
     Live(LiveArgs),
-    /// Calibrate the camera (intrinsics) or the rig (extrinsics).
+    /// Calibrate the camera (intrinsics), the rig (extrinsics) or the pivot and zero angle.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
     /// Generate, export and preview synthetic datasets with ground truth.
@@ -68,8 +68,8 @@ pub enum FuzzyCommand {
         /// Output image (.svg or .png).
         #[arg(short, long, value_name = "FILE.svg")]
         output: PathBuf,
-        /// Which output variable the surface shows (name; default the first).
-        #[arg(long)]
+        /// Which output variable the surface shows (default the first).
+        #[arg(long, value_name = "NAME")]
         surface_output: Option<String>,
     },
     /// Write an engine (e.g. one imported from FIS) as FLL.
@@ -294,7 +294,9 @@ pub enum DatasetCommand {
         /// Number of frames.
         #[arg(long, default_value_t = 600)]
         frames: usize,
-        /// Override the preset's motion: random, chirp, steps, balance, freefall, hang.
+        /// Override the preset's motion: random, chirp, steps, balance,
+        /// freefall (let go from upright: a swing for calibrate pivot) or
+        /// hang (at rest: the zero angle for calibrate pivot --rest).
         #[arg(long)]
         motion: Option<String>,
         /// Override the preset's frame rate, Hz.
@@ -381,9 +383,10 @@ pub enum ModelArg {
 pub struct TrackArgs {
     /// Video file, image-sequence pattern (frames/%05d.png), .mcap or .db3 file, or rosbag2 folder.
     pub video: String,
-    /// Rig file.
+    /// Rig file (default for an MCAP input: its `rig.toml` attachment, which
+    /// datasets and `live --mcap` recordings carry).
     #[arg(long, value_name = "RIG.toml")]
-    pub rig: PathBuf,
+    pub rig: Option<PathBuf>,
     /// Output CSV: frame,t,theta,omega,x,valid (+ theta_std,rms_px,tags,full_frame).
     #[arg(long, value_name = "OUT.csv")]
     pub csv: PathBuf,
@@ -550,7 +553,9 @@ pub enum CalibrateCommand {
         /// Folder of images (.png, .jpg), a video file, or a camera (device
         /// index, /dev/videoN or a GStreamer pipeline).
         input: PathBuf,
-        /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres), or
+        /// chess:COLSxROWS:SQUARE_M (inner corners, square edge in metres),
+        /// charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT (squares, e.g.
+        /// charuco:7x5:0.04:0.03:DICT_5X5_100) or
         /// aprilgrid:COLSxROWS:TAG_M:GAP_M (tag36h11 ids 0… row by row).
         #[arg(long)]
         board: String,
@@ -569,17 +574,46 @@ pub enum CalibrateCommand {
         /// Assume no tangential distortion.
         #[arg(long)]
         zero_tangent: bool,
-        /// Most views to use from a video or camera (the sharp, well-spread ones).
+        /// Most views to use from a video or camera: the sharp ones, one per
+        /// pose, spread over the image.
         #[arg(long, default_value_t = 40)]
         max_views: usize,
     },
-    /// The pivot (from a recording of the rod swinging) and the zero angle
-    /// (from a recording of it hanging at rest); writes the corrected rig.
-    Pivot {
-        /// Recording of the pendulum swinging (video, pattern or MCAP).
-        swing: String,
-        /// Recording of the pendulum hanging at rest (for the zero angle).
+    /// Extrinsics (rvec, tvec) from an image of a chessboard held flat on the
+    /// rig's front plane with known placement; writes a complete rig.toml.
+    Rig {
+        /// Image of the board (any format OpenCV reads).
+        input: PathBuf,
+        /// Intrinsics (OpenCV or ROS YAML).
+        #[arg(long, value_name = "cam.yaml")]
+        calib: PathBuf,
+        /// The rig to complete (its pendulum and tags are kept).
+        #[arg(long, value_name = "rig.toml")]
+        rig_template: PathBuf,
+        /// chess:COLSxROWS:SQUARE_M (a chessboard only: inner corners, square edge in metres).
         #[arg(long)]
+        board: String,
+        /// World position (x,z, m) of the board's first inner corner; board
+        /// columns run along +X and rows along −Z, in the plane y = −offset.
+        #[arg(long, value_delimiter = ',', value_name = "X,Z", allow_hyphen_values = true)]
+        board_origin: Vec<f64>,
+        /// Distance of the board plane in front of the pivot axis (toward the camera), m.
+        #[arg(long, default_value_t = 0.0)]
+        board_offset: f64,
+        /// Output rig.toml.
+        #[arg(short, long, value_name = "rig.toml")]
+        output: PathBuf,
+    },
+    /// The pivot (from a recording of the rod swinging) and the zero angle
+    /// (from a recording of it hanging at rest); writes the rig with rvec,
+    /// tvec and the cart tags' dx and dz corrected.
+    Pivot {
+        /// Recording of the rod let go from upright and swinging freely
+        /// (video, image pattern or MCAP; synthetic: dataset generate --motion freefall).
+        swing: String,
+        /// Recording of the rod hanging still, for the zero angle
+        /// (synthetic: dataset generate --motion hang).
+        #[arg(long, value_name = "REC")]
         rest: Option<String>,
         /// The rig with calibrated camera and extrinsics.
         #[arg(long, value_name = "rig.toml")]
@@ -599,31 +633,6 @@ pub enum CalibrateCommand {
         rig: PathBuf,
         /// Output rig.toml (the input rig with `latency_ms` set).
         #[arg(short, long, value_name = "RIG.toml")]
-        output: PathBuf,
-    },
-    /// Extrinsics (rvec, tvec) from an image of a chessboard held flat on the
-    /// rig's front plane with known placement; writes a complete rig.toml.
-    Rig {
-        /// Image of the board (any format OpenCV reads).
-        input: PathBuf,
-        /// Intrinsics (OpenCV or ROS YAML).
-        #[arg(long, value_name = "cam.yaml")]
-        calib: PathBuf,
-        /// The rig to complete (its pendulum and tags are kept).
-        #[arg(long, value_name = "rig.toml")]
-        rig_template: PathBuf,
-        /// chess:COLSxROWS:SQUARE_M.
-        #[arg(long)]
-        board: String,
-        /// World position (x,z, m) of the board's first inner corner; board
-        /// columns run along +X and rows along −Z, in the plane y = −offset.
-        #[arg(long, value_delimiter = ',', value_name = "X,Z", allow_hyphen_values = true)]
-        board_origin: Vec<f64>,
-        /// Distance of the board plane in front of the pivot axis (toward the camera), m.
-        #[arg(long, default_value_t = 0.0)]
-        board_offset: f64,
-        /// Output rig.toml.
-        #[arg(short, long, value_name = "rig.toml")]
         output: PathBuf,
     },
 }

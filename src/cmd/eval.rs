@@ -124,6 +124,9 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
     }
     let true_rig_theta: Vec<f64> = ref_errors.iter().filter(|e| e.1).map(|e| (e.2 - truths[e.0].state.theta_rad).to_degrees()).collect();
     bar.finish_and_clear();
+    if let Some(line) = super::fit_failure_line(&tracker, truths.len()) {
+        eprintln!("{}: {line}", path.display());
+    }
     if truths.is_empty() {
         bail!("{}: no frames", path.display());
     }
@@ -139,6 +142,8 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
             sens.push((th - s.theta_rad).to_degrees());
         }
         if !e.valid {
+            // no measurement: a gap in the plotted line, not a straight line across
+            series.push((e.t_s, f64::NAN));
             continue;
         }
         let m = e.measurement.as_ref().map_or(f64::NAN, |m| m.theta_rad);

@@ -21,6 +21,50 @@ use crate::image_msg;
 use crate::rosbag::{self, BagPlan};
 use crate::timebase::{Timebase, DEFAULT_LOOKAHEAD};
 
+/// GStreamer's CRITICAL and WARNING log messages (GLib domain
+/// "GStreamer") dropped while a handler from [`quiet_gstreamer`] is
+/// installed.
+extern "C" fn drop_glib_message(_domain: *const std::ffi::c_char, _level: std::ffi::c_int, _message: *const std::ffi::c_char, _data: *mut std::ffi::c_void) {}
+
+/// GLib's G_LOG_LEVEL_CRITICAL | G_LOG_LEVEL_WARNING.
+const GLIB_CRITICAL_AND_WARNING: std::ffi::c_int = 8 | 16;
+
+/// Drops GStreamer's CRITICAL and WARNING messages until
+/// [`loud_gstreamer`] is called with the returned handler id. A pipeline
+/// that fails to start makes GStreamer print multi-line CRITICAL warnings
+/// about its own clean-up, while OpenCV opens it and again from its
+/// streaming threads afterwards; our error already says in one line what
+/// failed. GLib is found at run time (it is loaded with OpenCV's GStreamer
+/// backend); None when it is not there, and then nothing changes.
+fn quiet_gstreamer() -> Option<std::ffi::c_uint> {
+    type Handler = extern "C" fn(*const std::ffi::c_char, std::ffi::c_int, *const std::ffi::c_char, *mut std::ffi::c_void);
+    type SetHandler = unsafe extern "C" fn(*const std::ffi::c_char, std::ffi::c_int, Handler, *mut std::ffi::c_void) -> std::ffi::c_uint;
+    // SAFETY: g_log_set_handler has this signature in every GLib 2.x; the
+    // handler is a function that lives as long as the process.
+    unsafe {
+        let sym = libc::dlsym(libc::RTLD_DEFAULT, c"g_log_set_handler".as_ptr());
+        if sym.is_null() {
+            return None;
+        }
+        let set: SetHandler = std::mem::transmute::<*mut std::ffi::c_void, SetHandler>(sym);
+        Some(set(c"GStreamer".as_ptr(), GLIB_CRITICAL_AND_WARNING, drop_glib_message, std::ptr::null_mut()))
+    }
+}
+
+/// Removes a handler of [`quiet_gstreamer`]: GStreamer's messages print again.
+fn loud_gstreamer(id: std::ffi::c_uint) {
+    type RemoveHandler = unsafe extern "C" fn(*const std::ffi::c_char, std::ffi::c_uint);
+    // SAFETY: g_log_remove_handler's signature in every GLib 2.x; `id` came
+    // from g_log_set_handler for the same domain.
+    unsafe {
+        let sym = libc::dlsym(libc::RTLD_DEFAULT, c"g_log_remove_handler".as_ptr());
+        if !sym.is_null() {
+            let remove: RemoveHandler = std::mem::transmute::<*mut std::ffi::c_void, RemoveHandler>(sym);
+            remove(c"GStreamer".as_ptr(), id);
+        }
+    }
+}
+
 /// A grey frame and its time.
 pub struct Frame {
     /// 0-based index in the input.
@@ -118,7 +162,15 @@ impl VideoSource {
     pub fn open_camera(spec: &str, fps: Option<f64>) -> Result<Self> {
         check_fps(spec, fps)?;
         let cap = if spec.contains('!') {
-            videoio::VideoCapture::from_file(spec, videoio::CAP_GSTREAMER)
+            // a pipeline that fails to start makes GStreamer complain about
+            // its clean-up, now and later from its threads: quiet for good
+            // then; a pipeline that works keeps GStreamer's messages
+            let quiet = quiet_gstreamer();
+            let cap = videoio::VideoCapture::from_file(spec, videoio::CAP_GSTREAMER);
+            if let (Some(id), true) = (quiet, cap.as_ref().is_ok_and(|c| c.is_opened().unwrap_or(false))) {
+                loud_gstreamer(id);
+            }
+            cap
         } else if let Ok(i) = spec.parse::<i32>() {
             videoio::VideoCapture::new(i, videoio::CAP_V4L2)
         } else {

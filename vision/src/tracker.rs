@@ -17,7 +17,7 @@ use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
 use crate::error::Result;
 use crate::estimate::{rts, AxisFilter, MotionModel, Step};
 use crate::cart_offset::CartOffsetFilter;
-use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure};
+use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure, FitFailureCounts};
 use crate::rig::Rig;
 use crate::source::Frame;
 use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
@@ -147,6 +147,7 @@ pub struct Tracker {
     full_frame_count: usize,
     /// One per cart tag, indexed like `rig.cart_tags`.
     cart_offsets: Vec<CartOffsetFilter>,
+    failures: FitFailureCounts,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -175,6 +176,7 @@ impl Tracker {
             last_x_measurement_s: f64::NEG_INFINITY,
             window: VecDeque::new(),
             full_frame_count: 0,
+            failures: FitFailureCounts::default(),
         })
     }
 
@@ -199,6 +201,16 @@ impl Tracker {
 
     fn offsets_at(&self, t_s: f64) -> Vec<CartOffset> {
         self.cart_offsets.iter().map(|f| f.at(t_s)).collect()
+    }
+
+    /// Why the frames so far that gave no measurement gave none.
+    pub fn fit_failures(&self) -> &FitFailureCounts {
+        &self.failures
+    }
+
+    /// The fit's limit on the RMS residual, px.
+    pub fn max_rms_px(&self) -> f64 {
+        self.cfg.fit.max_rms_px
     }
 
     /// The state predicted to `t_s` (latency compensation): (θ, ω, x, v).
@@ -312,6 +324,9 @@ impl Tracker {
         let fitted = fit_rig(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit, &offsets);
         let observed = fitted.as_ref().map(|f| f.cart_offsets_observed.clone()).unwrap_or_default();
         let measured = fitted.map(|f| f.measurement);
+        if let Err(why) = measured {
+            self.failures.record(why);
+        }
         let steps = if in_order {
             let pt = self.theta.predict_to(t);
             let px = self.x.predict_to(t);
