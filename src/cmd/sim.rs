@@ -255,7 +255,15 @@ pub fn run(a: &SimArgs) -> Result<()> {
 }
 
 fn summary_json(preset: &str, a: &SimArgs, sensor: &str, s: &RunSummary, samples: &[Sample]) -> Value {
-    let gains = samples.first().and_then(|s| s.command.gains).map(|g| json!({"kp": g.kp, "ki": g.ki, "kd": g.kd}));
+    // the angle loop's gains over the whole run, the same definition for
+    // every sensor: first (at the first tick that had an estimate), and the
+    // range a scheduling controller (fuzzy-PID) swept
+    let all: Vec<_> = samples.iter().filter_map(|s| s.command.gains).collect();
+    let range = |f: &dyn Fn(&pendulum_control::pid::Gains) -> f64| {
+        let (lo, hi) = all.iter().map(f).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        json!([json_f64(lo), json_f64(hi)])
+    };
+    let gains = all.first().map(|g| json!({"kp": g.kp, "ki": g.ki, "kd": g.kd, "kp_range": range(&|g| g.kp), "kd_range": range(&|g| g.kd)}));
     let looped = a.controller != ControllerKind::None;
     let estimate_rms = if a.sensor == SensorKind::Ideal || !looped { Value::Null } else { json_f64(s.estimate_rms_deg) };
     let estimate_omega_rms = if a.sensor == SensorKind::Ideal || !looped { Value::Null } else { json_f64(s.estimate_omega_rms_deg_s) };
