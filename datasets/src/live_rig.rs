@@ -25,6 +25,7 @@ use crate::effects::ImageEffects;
 use crate::error::{DatasetError, Result};
 use crate::render::{RenderConfig, Renderer, SceneState, Shutter};
 use crate::rng::Rng;
+use crate::vision_loop::state_at;
 
 /// The simulated camera's timing.
 #[derive(Debug, Clone, PartialEq)]
@@ -235,21 +236,6 @@ fn render_loop(shared: &Shared, renderer: &Renderer, effects: &ImageEffects, cfg
         q.push_back((deliver_at, Frame { index: delivered, t_s: mid, gray }));
         delivered += 1;
         ready.notify_all();
-    }
-}
-
-/// Linear interpolation in the 1 ms history.
-fn state_at(history: &VecDeque<(f64, State)>, t: f64) -> State {
-    let k = history.partition_point(|h| h.0 < t);
-    match (k.checked_sub(1).and_then(|i| history.get(i)), history.get(k)) {
-        (Some(a), Some(b)) if b.0 > a.0 => {
-            let u = (t - a.0) / (b.0 - a.0);
-            let l = |p: f64, q: f64| p + (q - p) * u;
-            State { x_m: l(a.1.x_m, b.1.x_m), v_m_s: l(a.1.v_m_s, b.1.v_m_s), theta_rad: l(a.1.theta_rad, b.1.theta_rad), omega_rad_s: l(a.1.omega_rad_s, b.1.omega_rad_s) }
-        }
-        (_, Some(b)) => b.1,
-        (Some(a), None) => a.1,
-        (None, None) => State::default(),
     }
 }
 

@@ -124,18 +124,7 @@ impl VisionSensor {
     }
 
     fn state_at(&self, t: f64) -> State {
-        // linear interpolation between the two physics states around t
-        let k = self.history.partition_point(|(ts, _)| *ts < t);
-        match (k.checked_sub(1).and_then(|i| self.history.get(i)), self.history.get(k)) {
-            (Some(a), Some(b)) if b.0 > a.0 => {
-                let u = (t - a.0) / (b.0 - a.0);
-                let l = |p: f64, q: f64| p + (q - p) * u;
-                State { x_m: l(a.1.x_m, b.1.x_m), v_m_s: l(a.1.v_m_s, b.1.v_m_s), theta_rad: l(a.1.theta_rad, b.1.theta_rad), omega_rad_s: l(a.1.omega_rad_s, b.1.omega_rad_s) }
-            }
-            (_, Some(b)) => b.1,
-            (Some(a), None) => a.1,
-            (None, None) => State::default(),
-        }
+        state_at(&self.history, t)
     }
 
     fn expose(&mut self, k: usize) {
@@ -224,6 +213,22 @@ pub fn camera_reading(t_s: f64, m: &AngleMeasurement) -> Option<SensorReading> {
         None => Reading::Camera { theta_rad: m.theta_rad, x_m: None, theta_var_rad2: theta_var, x_var_m2: 0.0, theta_x_cov: 0.0 },
     };
     Some(SensorReading { t_s, reading })
+}
+
+/// The state at `t` by linear interpolation between the two physics states
+/// around it in a time-sorted history (the nearest end outside it).
+pub(crate) fn state_at(history: &VecDeque<(f64, State)>, t: f64) -> State {
+    let k = history.partition_point(|(ts, _)| *ts < t);
+    match (k.checked_sub(1).and_then(|i| history.get(i)), history.get(k)) {
+        (Some(a), Some(b)) if b.0 > a.0 => {
+            let u = (t - a.0) / (b.0 - a.0);
+            let l = |p: f64, q: f64| p + (q - p) * u;
+            State { x_m: l(a.1.x_m, b.1.x_m), v_m_s: l(a.1.v_m_s, b.1.v_m_s), theta_rad: l(a.1.theta_rad, b.1.theta_rad), omega_rad_s: l(a.1.omega_rad_s, b.1.omega_rad_s) }
+        }
+        (_, Some(b)) => b.1,
+        (Some(a), None) => a.1,
+        (None, None) => State::default(),
+    }
 }
 
 /// The rig of the closed-loop demo: the interfaces.md example rig.
