@@ -21,23 +21,25 @@ pub enum Command {
     Model(ModelArgs),
     /// Simulate the cart-pole, open or closed loop.
     Sim(SimArgs),
-    /// The main job: the vision-in-the-loop fuzzy-PID run on the paper cart-pole, written to out/.
+    /// The main job: the fuzzy-PID balancing the paper cart-pole through a webcam-like
+    /// camera (40 ms latency, 5 % of frames lost), written to out/.
     Demo {
         /// Output folder.
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
-    /// Camera fps against latency for each controller, with the vision sensor in the loop.
+    /// Camera fps against transfer delay for each controller, with the camera in the loop.
     Sweep(SweepArgs),
-    /// Compare PD, PID, fuzzy and fuzzy-PID on the same runs (a Markdown table).
+    /// Compare PD, PID, fuzzy and both fuzzy-PIDs on the same runs (a Markdown table),
+    /// on the full plant or the paper's Θ(s)/F(s).
     Compare(CompareArgs),
     /// Track the pendulum in a video, image sequence or MCAP recording.
     Track(TrackArgs),
     /// Measure the tracker against ground truth on datasets.
     Eval(EvalArgs),
-    /// Balance a real cart from a live camera (or a GStreamer pipeline).
+    /// Balance a cart from a live camera or a GStreamer pipeline, or the simulated rig in real time.
     Live(LiveArgs),
-    /// Calibrate the camera (intrinsics), the rig (extrinsics) or the pivot and zero angle.
+    /// Calibrate the camera (intrinsics), the rig (extrinsics), the pivot and zero angle, or the camera's latency.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
     /// Generate, export and preview synthetic datasets with ground truth.
@@ -268,7 +270,7 @@ pub struct CompareArgs {
     pub robustness_steps: u32,
     /// The plant: the full nonlinear cart-pole, or `tf`, the paper's analysis
     /// (the linear Θ(s)/F(s) alone, ideal sensor, no position loop).
-    #[arg(long = "plant", value_enum, default_value = "full")]
+    #[arg(long = "plant", value_name = "PLANT", value_enum, default_value = "full")]
     pub model: CompareModel,
     /// --sensor vision: transfer after the exposure, ms (latency = 1 ms + this).
     #[arg(long, default_value_t = 8.0)]
