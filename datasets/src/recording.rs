@@ -42,7 +42,7 @@ pub const ANGLE_SENSOR: JsonTopic = JsonTopic {
 pub const ESTIMATE: JsonTopic = JsonTopic {
     topic: "/pendulum/estimate",
     schema_name: "pendulum.Estimate",
-    schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"ms from the newest reading to the time of the estimate"},"horizon_ms":{"type":"number","description":"sim: ms the observer predicted past its newest reading"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+    schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency, ms from mid-exposure to arrival (track: per-frame processing time)"},"horizon_ms":{"type":"number","description":"sim and live: ms the observer predicted past its newest reading"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
 };
 /// `/cart/command`: {t, force, gains?}.
 pub const COMMAND: JsonTopic = JsonTopic {

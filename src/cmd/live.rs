@@ -321,7 +321,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             if let Some(g) = out.command.gains {
                 command["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});
             }
-            let estimate = out.estimate.map(|e| json!({"t": now, "theta": e.state.theta_rad, "omega": e.state.omega_rad_s, "x": e.state.x_m, "valid": true, "latency_ms": e.horizon_s * 1e3}));
+            let estimate = out.estimate.map(|e| json!({"t": now, "theta": e.state.theta_rad, "omega": e.state.omega_rad_s, "x": e.state.x_m, "valid": true, "latency_ms": s.latency_s * 1e3, "horizon_ms": e.horizon_s * 1e3}));
             if let Some(r) = rec.as_mut() {
                 if let Some(e) = &estimate {
                     r.write_json(&ESTIMATE, seconds_to_ns(now), e)?;
