@@ -98,6 +98,8 @@ pub struct LoopRun {
     pub samples: Vec<Sample>,
     pub vision: Option<VisionSensor>,
     pub observer: Option<ObserverStats>,
+    /// Why the step stopped the motors, if it did.
+    pub stop_reason: Option<String>,
 }
 
 /// Forwards samples to a vector and ticks a progress bar.
@@ -124,7 +126,7 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     let mut sink = Progress { samples: &mut samples, bar };
     let Some(controller) = build_controller(spec.controller, spec.position, spec.engine)? else {
         simulate::<IdealSensor>(&plant, &spec.cfg, None, &mut sink)?;
-        return Ok(LoopRun { samples, vision: None, observer: None });
+        return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None });
     };
     let track = spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track) };
@@ -149,7 +151,7 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
             vision = Some(v);
         }
     }
-    Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()) })
+    Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()), stop_reason: step.stopped().map(|r| r.to_string()) })
 }
 
 /// Longest simulated run, s: an hour of 100 Hz samples is 360,000 rows.
@@ -227,6 +229,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
         report["camera_latency_ms"] = json!(v.latency_s() * 1e3);
         report["drop_rate"] = json!(a.drop_rate);
     }
+    report["stop_reason"] = json!(run.stop_reason);
     if let Some(o) = run.observer {
         report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old});
     }
