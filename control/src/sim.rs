@@ -329,7 +329,7 @@ mod tests {
         use crate::controller::{Controller, PAPER_PID};
         let ss = linearise(&Params::paper()).unwrap();
         let cfg = SimConfig { duration_s: 40.0, initial: State::at_angle(5f64.to_radians()), ..SimConfig::default() };
-        let mut run = |c: &mut dyn Controller| {
+        let run = |c: &mut dyn Controller| {
             let mut traj = Vec::new();
             simulate_linear(&ss, &cfg, c, &mut traj).unwrap();
             let at = |t: f64| traj.iter().find(|s| s.t_s >= t).unwrap().state;
