@@ -297,8 +297,37 @@ impl Cart for NxtCart {
         self.threads.push(sensors);
         Ok(())
     }
+    /// Writes the command at once when the port is free (no thread wake-up
+    /// between the frame and the bytes); otherwise hands it to the motor
+    /// thread, which writes it as soon as the sensor thread lets go.
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
-        self.link.hand(force_n)
+        let Ok(mut port) = self.writer.try_lock() else { return self.link.hand(force_n) };
+        // the port first, then the state, as the motor thread takes them
+        let handed = Instant::now();
+        let v = {
+            let mut g = self.link.lock();
+            if let Some(f) = &g.fault {
+                return Err(cart_err(f));
+            }
+            if g.stopping {
+                return Err(cart_err("the cart was stopped"));
+            }
+            // an older command still waiting for the thread is superseded
+            if g.take_command().is_some() {
+                g.stats.replaced += 1;
+            }
+            g.v_m_s
+        };
+        let power = force_to_percent(force_n, v).round() as i8;
+        let bytes: Vec<u8> = self.opts.motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
+        if let Err(e) = port.write_all(&bytes) {
+            drop(port);
+            let msg = format!("nxt {}: write failed: {e}", self.path);
+            self.link.fail(msg.clone());
+            return Err(cart_err(msg));
+        }
+        self.link.lock().written(handed);
+        Ok(())
     }
     fn readings(&mut self) -> pendulum_control::Result<Vec<CartReading>> {
         self.link.take_readings()
