@@ -53,6 +53,34 @@ pub fn write_error(path: &Path, e: pendulum_datasets::DatasetError) -> anyhow::E
     }
 }
 
+/// Two paths that name the same file: the same path once resolved, or the
+/// same device and inode (a symlink or a hard link).
+fn same_file(a: &Path, b: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => match (std::path::absolute(a), std::path::absolute(b)) {
+            (Ok(x), Ok(y)) => x == y,
+            _ => a == b,
+        },
+    }
+}
+
+/// Refuses, before any work, an output that would overwrite one of the
+/// inputs (through any path, symlink or hard link), or another output.
+/// `inputs` and `outputs` pair a flag's name with its path.
+pub fn refuse_overwrite(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> Result<()> {
+    for (i, (oflag, out)) in outputs.iter().enumerate() {
+        if let Some((iflag, _)) = inputs.iter().find(|(_, input)| same_file(out, input)) {
+            bail!("{oflag} {} is the {iflag} input: refusing to overwrite it", out.display());
+        }
+        if let Some((other, _)) = outputs[..i].iter().find(|(_, o)| same_file(out, o)) {
+            bail!("{oflag} {} is also the {other} output", out.display());
+        }
+    }
+    Ok(())
+}
+
 /// Fails unless the output's folder exists (checked before any work or motion).
 pub fn check_output_dir(path: &Path) -> Result<()> {
     let dir = match path.parent() {

@@ -38,6 +38,15 @@ fn main() {
         }
     };
     init_logging(cli.verbose);
+    // `live` stops its motors on a signal itself; every other verb removes
+    // its unfinished temporaries and exits
+    if !matches!(cli.command, cli::Command::Live(_)) {
+        let _ = ctrlc::set_handler(|| {
+            let n = pendulum_datasets::output::remove_temporaries();
+            eprintln!("interrupted: {n} unfinished output{} removed", if n == 1 { "" } else { "s" });
+            std::process::exit(130);
+        });
+    }
     if let Err(e) = cmd::run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);

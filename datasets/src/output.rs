@@ -31,6 +31,7 @@ impl AtomicFile {
             .suffix(".part")
             .tempfile_in(&dir)
             .map_err(|error| DatasetError::Io { path: dest.to_path_buf(), error })?;
+        track_temporary(tmp.path());
         Ok(Self { tmp, dest: dest.to_path_buf() })
     }
 
@@ -58,6 +59,23 @@ impl AtomicFile {
         self.tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, error: e.error })?;
         Ok(())
     }
+}
+
+/// Every temporary this process made, for [`remove_temporaries`].
+static TEMPORARIES: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Remembers a temporary file or folder so that [`remove_temporaries`] can
+/// delete it if the process is interrupted before it is renamed into place.
+pub fn track_temporary(path: &Path) {
+    TEMPORARIES.lock().unwrap_or_else(|p| p.into_inner()).push(path.to_path_buf());
+}
+
+/// Deletes every temporary still there (on Ctrl-C or SIGTERM, before the
+/// process exits). Those already renamed into place are gone from their
+/// temporary names, so only unfinished work is removed. Returns how many.
+pub fn remove_temporaries() -> usize {
+    let paths = std::mem::take(&mut *TEMPORARIES.lock().unwrap_or_else(|p| p.into_inner()));
+    paths.iter().filter(|p| if p.is_dir() { std::fs::remove_dir_all(p).is_ok() } else { std::fs::remove_file(p).is_ok() }).count()
 }
 
 /// Writes a whole buffer atomically.

@@ -167,6 +167,12 @@ fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)>
 }
 
 fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: &CalibOptions, max_views: usize) -> Result<()> {
+    let mut outputs = vec![("-o", output)];
+    outputs.extend(ros.map(|r| ("--ros", r)));
+    crate::io::refuse_overwrite(&[("INPUT", input)], &outputs)?;
+    for (_, o) in &outputs {
+        crate::io::check_output_dir(o)?;
+    }
     let (imgs, _) = images(input, max_views)?;
     let (w, h) = (imgs[0].1.cols() as u32, imgs[0].1.rows() as u32);
     let bar = crate::progress::bar(imgs.len() as u64, "finding the board");
@@ -218,6 +224,7 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
 }
 
 fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64], offset: f64, output: &Path) -> Result<()> {
+    crate::io::refuse_overwrite(&[("INPUT", input), ("--calib", calib)], &[("-o", output)])?;
     let board = Board::parse(board)?;
     let Board::Chess { cols, rows, square_m } = board else {
         bail!("calibrate rig takes a chessboard (chess:COLSxROWS:SQUARE_M)");
@@ -322,6 +329,9 @@ fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mu
 }
 
 fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Result<()> {
+    let mut inputs = vec![("SWING", Path::new(swing))];
+    inputs.extend(rest.map(|r| ("--rest", Path::new(r))));
+    crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
     let rig = super::load_rig(rig_path)?;
     let points = tag_points(swing, &rig)?;
     let fit = pendulum_calib::pivot::fit_pivot(&points).with_context(|| format!("{swing}: rod-tag positions"))?;
@@ -401,6 +411,7 @@ fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, V
 }
 
 fn latency(rec: &Path, rig_path: &Path, output: &Path) -> Result<()> {
+    crate::io::refuse_overwrite(&[("RECORDING", rec)], &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
     let rig = super::load_rig(rig_path)?;
     let (stamped_ms, encoder, camera) = latency_inputs(rec, &rig)?;

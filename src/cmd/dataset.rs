@@ -31,6 +31,10 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
             if *frames == 0 {
                 bail!("--frames must be at least 1");
             }
+            if !(p.fps >= 1.0 && p.fps <= 1000.0) {
+                bail!("--fps must be in [1, 1000] Hz, got {}", p.fps);
+            }
+            crate::io::refuse_overwrite(&rig.iter().map(|r| ("--rig", r.as_path())).collect::<Vec<_>>(), &[("-o", output.as_path())])?;
             let bar = crate::progress::bar(*frames as u64, "rendering");
             let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).map_err(|e| crate::io::write_error(output, e))?;
             bar.finish_and_clear();
@@ -73,6 +77,12 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
     let text = out.to_string_lossy().to_string();
     let pattern = text.contains('%');
     let side = sidecar_dir(out, pattern);
+    let (gt, rig_out) = (side.join("gt.csv"), side.join("rig.toml"));
+    let mut outputs = vec![("gt.csv", gt.as_path()), ("rig.toml", rig_out.as_path())];
+    if !pattern {
+        outputs.push(("--video", out));
+    }
+    crate::io::refuse_overwrite(&[("DATASET", dataset)], &outputs)?;
     std::fs::create_dir_all(&side).with_context(|| format!("cannot create {}", side.display()))?;
     let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let (w, h) = (reader.rig.camera.width as i32, reader.rig.camera.height as i32);
@@ -84,10 +94,12 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
         }
         let parent = frames_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let tmp = tempfile::Builder::new().prefix(".pendulum-frames-").tempdir_in(parent)?;
+        pendulum_datasets::output::track_temporary(tmp.path());
         (Some(tmp), None, None)
     } else {
         let (cc, _) = fourcc(&ext)?;
         let tmp = tempfile::Builder::new().prefix(".pendulum-video-").suffix(&format!(".{ext}")).tempfile_in(&side)?;
+        pendulum_datasets::output::track_temporary(tmp.path());
         let vw = videoio::VideoWriter::new(tmp.path(), cc, fps, Size::new(w, h), false)?;
         if !vw.is_opened()? {
             bail!("OpenCV cannot open a video writer for {} (codec for .{ext})", out.display());
@@ -177,6 +189,7 @@ fn label_fit(text: &str, width: i32) -> Result<(f64, Size, i32)> {
 }
 
 fn preview(dataset: &Path, out: &Path, count: usize) -> Result<()> {
+    crate::io::refuse_overwrite(&[("DATASET", dataset)], &[("-o", out)])?;
     if count == 0 {
         bail!("--count must be at least 1");
     }

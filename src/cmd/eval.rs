@@ -207,6 +207,11 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
 
 pub fn run(a: &EvalArgs) -> Result<()> {
     let files = datasets(&a.datasets)?;
+    if let Some(plot) = &a.plot {
+        let mut inputs: Vec<(&str, &Path)> = files.iter().map(|f| ("DATASET", f.as_path())).collect();
+        inputs.extend(a.rig.as_deref().map(|r| ("--rig", r)));
+        crate::io::refuse_overwrite(&inputs, &[("--plot", plot.as_path())])?;
+    }
     let mut rows = Vec::new();
     for f in &files {
         rows.push(eval_one(f, a)?);

@@ -12,9 +12,16 @@ use crate::plot::{draw_heatmap, draw_panel, render, Figure, Panel, Series};
 
 pub fn run(c: &FuzzyCommand) -> Result<()> {
     match c {
-        FuzzyCommand::Eval { engine, inputs, csv } => eval(engine, inputs, csv),
-        FuzzyCommand::Plot { engine, output, surface_output } => plot(engine, output, surface_output.as_deref()),
+        FuzzyCommand::Eval { engine, inputs, csv } => {
+            crate::io::refuse_overwrite(&[("ENGINE", engine.as_path()), ("--inputs", inputs.as_path())], &[("--csv", csv.as_path())])?;
+            eval(engine, inputs, csv)
+        }
+        FuzzyCommand::Plot { engine, output, surface_output } => {
+            crate::io::refuse_overwrite(&[("ENGINE", engine.as_path())], &[("-o", output.as_path())])?;
+            plot(engine, output, surface_output.as_deref())
+        }
         FuzzyCommand::Export { engine, output } => {
+            crate::io::refuse_overwrite(&[("ENGINE", engine.as_path())], &[("-o", output.as_path())])?;
             let e = read_engine(engine)?;
             write_output(output, fll::export(e.spec()).as_bytes())
         }

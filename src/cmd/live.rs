@@ -161,7 +161,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if !(a.rate > 0.0 && a.rate.is_finite()) {
         bail!("--rate must be a positive number of Hz, got {}", a.rate);
     }
-    for out in [&a.csv, &a.mcap].into_iter().flatten() {
+    let mut inputs = Vec::new();
+    inputs.extend(a.rig.as_deref().map(|p| ("--rig", p)));
+    inputs.extend(a.engine.as_deref().map(|p| ("--engine", p)));
+    let outputs: Vec<(&str, &std::path::Path)> = [("--csv", &a.csv), ("--mcap", &a.mcap)].into_iter().filter_map(|(f, p)| p.as_deref().map(|p| (f, p))).collect();
+    crate::io::refuse_overwrite(&inputs, &outputs)?;
+    for (_, out) in &outputs {
         crate::io::check_output_dir(out)?;
     }
     let mut disturbances = Vec::new();

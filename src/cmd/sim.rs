@@ -160,6 +160,15 @@ const MAX_DURATION_S: f64 = 3600.0;
 const MIN_DT_S: f64 = 1e-5;
 
 pub fn run(a: &SimArgs) -> Result<()> {
+    let mut inputs = Vec::new();
+    inputs.extend(a.plant.params.as_deref().map(|p| ("--params", p)));
+    inputs.extend(a.engine.as_deref().map(|p| ("--engine", p)));
+    let outputs: Vec<(&str, &std::path::Path)> =
+        [("--csv", &a.csv), ("--json", &a.json), ("--mcap", &a.mcap), ("--plot", &a.plot)].into_iter().filter_map(|(f, p)| p.as_deref().map(|p| (f, p))).collect();
+    crate::io::refuse_overwrite(&inputs, &outputs)?;
+    for (_, p) in &outputs {
+        crate::io::check_output_dir(p)?;
+    }
     let (preset, params) = super::plant_params(&a.plant)?;
     Plant::new(params)?;
     if !(a.duration > 0.0 && a.duration <= MAX_DURATION_S) {

@@ -68,6 +68,15 @@ fn row(e: &StateEstimate) -> String {
 }
 
 pub fn run(a: &TrackArgs) -> Result<()> {
+    let video = Path::new(&a.video);
+    let mut inputs = vec![("VIDEO", video)];
+    if let Some(r) = &a.rig {
+        inputs.push(("--rig", r.as_path()));
+    }
+    let mut outputs = vec![("--csv", a.csv.as_path())];
+    outputs.extend(a.mcap.as_deref().map(|p| ("--mcap", p)));
+    outputs.extend(a.annotate.as_deref().map(|p| ("--annotate", p)));
+    crate::io::refuse_overwrite(&inputs, &outputs)?;
     let (rig, rig_name) = super::rig_for_input(a.rig.as_deref(), &a.video)?;
     let mut src = source::open(&a.video, a.fps, a.topic.as_deref())?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
@@ -170,6 +179,7 @@ pub fn open_video(path: &Path, w: i32, h: i32, fps: f64) -> Result<(tempfile::Na
     };
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let tmp = tempfile::Builder::new().prefix(".pendulum-video-").suffix(&format!(".{ext}")).tempfile_in(dir).with_context(|| format!("cannot write {}", path.display()))?;
+    pendulum_datasets::output::track_temporary(tmp.path());
     let vw = videoio::VideoWriter::new(tmp.path(), cc, fps, Size::new(w, h), true)?;
     if !vw.is_opened()? {
         anyhow::bail!("OpenCV cannot open a video writer for {}", path.display());
