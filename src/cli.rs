@@ -366,7 +366,7 @@ pub struct TrackerArgs {
     #[arg(long)]
     pub causal: bool,
     /// θ process noise density of the smoother's Kalman filter (rad²/s⁵ for ca, rad²/s³ for cv).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub q_theta: Option<f64>,
     /// Motion model of the smoother's Kalman filter (the causal filter is cv).
     #[arg(long, value_enum, default_value = "ca")]

@@ -90,6 +90,8 @@ pub fn check_output_dir(path: &Path) -> Result<()> {
     if !dir.is_dir() {
         bail!("cannot write {}: folder {} does not exist", path.display(), dir.display());
     }
+    // a folder we cannot write to fails now, not after the work
+    tempfile::Builder::new().prefix(".pendulum-check-").tempfile_in(dir).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
     Ok(())
 }
 

@@ -73,3 +73,17 @@ fn an_interrupted_run_leaves_no_temporary_and_no_output() {
         assert!(entries(dir.path()).is_empty(), "signal {signal}: left {:?}", entries(dir.path()));
     }
 }
+
+#[test]
+fn tracker_flags_out_of_range_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    ok(&["dataset", "generate", "--preset", "clean", "--frames", "3", "-o", &d("ds.mcap")]);
+    for (flag, value) in [("--decimate", "1000"), ("--decimate", "inf"), ("--decimate", "nan"), ("--sigma", "nan"), ("--q-theta", "nan"), ("--q-theta", "-1"), ("--exposure-ms", "nan"), ("--threads", "0")] {
+        let e = fails(&["track", &d("ds.mcap"), "--csv", &d("t.csv"), flag, value]);
+        assert!(e.contains(flag), "{flag} {value}: {e}");
+        let e = fails(&["eval", &d("ds.mcap"), flag, value]);
+        assert!(e.contains(flag) || flag == "--exposure-ms", "eval {flag} {value}: {e}");
+    }
+    assert!(!Path::new(&d("t.csv")).exists());
+}

@@ -206,6 +206,7 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
 }
 
 pub fn run(a: &EvalArgs) -> Result<()> {
+    super::check_tracker_args(&a.tracker)?;
     let files = datasets(&a.datasets)?;
     if let Some(plot) = &a.plot {
         let mut inputs: Vec<(&str, &Path)> = files.iter().map(|f| ("DATASET", f.as_path())).collect();

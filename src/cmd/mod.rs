@@ -43,6 +43,25 @@ pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::P
 /// Best smoother noise density for the CV model, rad²/s³ (swept on `clean` and `blur`).
 const SMOOTHER_Q_CV: f64 = 0.05;
 
+/// Checks the tracker flags before any work: each finite and in its range.
+pub fn check_tracker_args(a: &crate::cli::TrackerArgs) -> Result<()> {
+    if !(a.decimate >= 1.0 && a.decimate <= 8.0) {
+        anyhow::bail!("--decimate must be in [1, 8], got {}", a.decimate);
+    }
+    if !(a.sigma >= 0.0 && a.sigma <= 10.0) {
+        anyhow::bail!("--sigma must be in [0, 10] px, got {}", a.sigma);
+    }
+    if let Some(q) = a.q_theta {
+        if !(q > 0.0 && q.is_finite()) {
+            anyhow::bail!("--q-theta must be a finite number > 0, got {q}");
+        }
+    }
+    if a.threads == 0 {
+        anyhow::bail!("--threads must be at least 1");
+    }
+    Ok(())
+}
+
 /// Tracker settings from the command line.
 pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::TrackerConfig {
     use pendulum_vision::detect::{Backend, DetectorConfig};

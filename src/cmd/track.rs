@@ -77,6 +77,12 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     outputs.extend(a.mcap.as_deref().map(|p| ("--mcap", p)));
     outputs.extend(a.annotate.as_deref().map(|p| ("--annotate", p)));
     crate::io::refuse_overwrite(&inputs, &outputs)?;
+    super::check_tracker_args(&a.tracker)?;
+    if let Some(e) = a.exposure_ms {
+        if !(e >= 0.0 && e <= 1000.0) {
+            anyhow::bail!("--exposure-ms must be in [0, 1000], got {e}");
+        }
+    }
     let (rig, rig_name) = super::rig_for_input(a.rig.as_deref(), &a.video)?;
     let mut src = source::open(&a.video, a.fps, a.topic.as_deref())?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
