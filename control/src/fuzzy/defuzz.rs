@@ -5,6 +5,10 @@ use super::ops::{is_eq, is_ge, is_gt, is_le, is_lt};
 
 /// fuzzylite's default resolution of integral defuzzifiers.
 pub const DEFAULT_RESOLUTION: usize = 100;
+/// Largest integral-defuzzifier resolution an engine may ask for: each
+/// output keeps a sampled grid per term, and a million samples (8 MB a term)
+/// is already 10,000× fuzzylite's default of 100.
+pub const MAX_RESOLUTION: usize = 1_000_000;
 
 /// How a weighted defuzzifier turns an activated term into a value z
 /// (fuzzylite's `WeightedDefuzzifier::Type`).
@@ -92,7 +96,11 @@ impl Defuzzifier {
         let res = || -> Result<usize, String> {
             match arg {
                 None => Ok(DEFAULT_RESOLUTION),
-                Some(a) => a.parse::<usize>().ok().filter(|&r| r > 0).ok_or_else(|| format!("{name} resolution must be a positive integer, got `{a}`")),
+                Some(a) => a
+                    .parse::<usize>()
+                    .ok()
+                    .filter(|&r| r > 0 && r <= MAX_RESOLUTION)
+                    .ok_or_else(|| format!("{name} resolution must be an integer in [1, {MAX_RESOLUTION}], got `{a}`")),
             }
         };
         Ok(match name {
@@ -256,6 +264,9 @@ mod tests {
         assert_eq!(Defuzzifier::parse("Centroid", Some("200")).unwrap(), Defuzzifier::Centroid(200));
         assert_eq!(Defuzzifier::parse("Bisector", None).unwrap(), Defuzzifier::Bisector(100));
         assert!(Defuzzifier::parse("Centroid", Some("x")).is_err());
+        // a resolution no memory holds is refused at load, not aborted at evaluation
+        assert!(Defuzzifier::parse("Centroid", Some("100000000000")).unwrap_err().contains("1000000"));
+        assert_eq!(Defuzzifier::parse("Centroid", Some("1000000")).unwrap(), Defuzzifier::Centroid(1_000_000));
         assert!(Defuzzifier::parse("Middle", None).is_err());
         assert_eq!(Defuzzifier::parse("WeightedSum", Some("Tsukamoto")).unwrap(), Defuzzifier::WeightedSum(Weighting::Tsukamoto));
         assert_eq!(Defuzzifier::parse("WeightedAverage", None).unwrap(), Defuzzifier::WeightedAverage(Weighting::Automatic));
