@@ -87,3 +87,36 @@ fn tracker_flags_out_of_range_are_refused_before_any_work() {
     }
     assert!(!Path::new(&d("t.csv")).exists());
 }
+
+#[test]
+fn nonsense_rigs_and_truncated_videos_are_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    ok(&["dataset", "generate", "--preset", "clean", "--frames", "30", "-o", &d("ds.mcap")]);
+    ok(&["dataset", "export", &d("ds.mcap"), "--video", &d("v/clean.mkv")]);
+    let rig = std::fs::read_to_string(d("v/rig.toml")).unwrap();
+    let v: toml::Value = toml::from_str(&rig).unwrap();
+    let s0 = v["tags"][0]["s"].as_float().unwrap();
+    let id0 = v["tags"][0]["id"].as_integer().unwrap();
+    // one bad value at a time, each named in the one-line error
+    let bad: Vec<(String, &str)> = vec![
+        (rig.replacen(&format!("s = {s0}"), "s = nan", 1), "finite"),
+        (rig.replacen(&format!("id = {id0}"), "id = 9999", 1), "outside tag36h11"),
+        (rig.replacen("length = ", "length = inf #", 1), "finite"),
+    ];
+    for (k, (text, want)) in bad.iter().enumerate() {
+        assert_ne!(text, &rig, "case {k} changed the rig");
+        let path = d(&format!("bad{k}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let e = fails(&["track", &d("v/clean.mkv"), "--rig", &path, "--csv", &d("t.csv")]);
+        assert!(e.contains(want), "case {k}: {e}");
+    }
+    // a video cut short: every frame it still holds, and a warning that counts the rest
+    let bytes = std::fs::read(d("v/clean.mkv")).unwrap();
+    std::fs::write(d("cut.mkv"), &bytes[..bytes.len() / 2]).unwrap();
+    let out = pendulum(&["track", &d("cut.mkv"), "--rig", &d("v/rig.toml"), "--csv", &d("t.csv")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("of the 30 frames its container announces") && err.contains("truncated"), "{err}");
+    assert_eq!(err.matches("truncated").count(), 1, "said once: {err}");
+}

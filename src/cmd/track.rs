@@ -117,7 +117,6 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     let exposure_s = exposure_ms * 1e-3;
     while let Some(frame) = src.next_frame() {
         for w in src.take_warnings() {
-            tracing::warn!("{w}");
             eprintln!("warning: {w}");
         }
         let mut frame = frame?;
@@ -151,8 +150,15 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         pendulum_datasets::output::set_public(tmp.path())?;
         tmp.persist(path).map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
     }
+    // a container that announces more frames than it gave is cut short
+    // (FFmpeg stops quietly at the first undecodable packet)
+    if let Some(total) = src.len_hint() {
+        if n + 1 < total {
+            let w = format!("{}: ended after {n} of the {total} frames its container announces ({} missing): the file looks truncated", a.video, total - n);
+            eprintln!("warning: {w}");
+        }
+    }
     for w in src.take_warnings() {
-        tracing::warn!("{w}");
         eprintln!("warning: {w}");
     }
     // the cart tags checked against the rig: x is corrected either way, θ never used their dx
@@ -162,7 +168,6 @@ pub fn run(a: &TrackArgs) -> Result<()> {
             -o.offset_m * 1e3,
             o.var_m2.sqrt() * 1e3
         );
-        tracing::warn!("{w}");
         eprintln!("warning: {w}");
     }
     if valid == 0 && tracker.fit_failures().no_tags == n {

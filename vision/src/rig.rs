@@ -12,6 +12,9 @@ use crate::camera::CameraModel;
 use crate::error::{Result, VisionError};
 use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
 
+/// Codes in the tag36h11 family: valid ids are 0..587.
+const TAG36H11_CODES: u32 = 587;
+
 /// `[camera]`: intrinsics (or a calibration file) and world→camera extrinsics.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -211,6 +214,9 @@ impl Rig {
             }
         }
         let p = &self.pendulum;
+        if ![p.length, p.rod_width, p.rod_thickness].iter().all(|v| v.is_finite()) {
+            return bad(format!("pendulum length, rod_width and rod_thickness must be finite, got {}, {} and {}", p.length, p.rod_width, p.rod_thickness));
+        }
         if !(p.length > 0.0 && p.rod_width > 0.0 && p.rod_thickness >= 0.0) {
             return bad(format!("pendulum length and rod_width must be > 0, got {} and {}", p.length, p.rod_width));
         }
@@ -219,8 +225,11 @@ impl Rig {
             if !ids.insert(t.id) {
                 return bad(format!("tag id {} is used twice", t.id));
             }
-            if !(t.size > 0.0) {
-                return bad(format!("tag {} has size {}", t.id, t.size));
+            if !(t.size > 0.0 && t.size.is_finite() && t.s.is_finite()) {
+                return bad(format!("tag {} must have a finite size > 0 and a finite s, got size {} and s {}", t.id, t.size, t.s));
+            }
+            if t.id >= TAG36H11_CODES {
+                return bad(format!("tag id {} is outside tag36h11 (ids 0..{})", t.id, TAG36H11_CODES - 1));
             }
             let half_printed = 0.5 * t.size * TAG36H11_TOTAL_CELLS as f64 / TAG36H11_BLACK_CELLS as f64;
             if t.s - half_printed < -1e-9 || t.s + half_printed > p.length + 1e-9 || 2.0 * half_printed > p.rod_width + 1e-9 {
@@ -240,12 +249,19 @@ impl Rig {
             if !ids.insert(t.id) {
                 return bad(format!("tag id {} is used twice", t.id));
             }
-            if !(t.size > 0.0) {
-                return bad(format!("cart tag {} has size {}", t.id, t.size));
+            if !(t.size > 0.0 && t.size.is_finite() && [t.dx, t.dy, t.dz].iter().all(|v| v.is_finite())) {
+                return bad(format!("cart tag {} must have a finite size > 0 and finite dx, dy, dz, got size {}, dx {}, dy {}, dz {}", t.id, t.size, t.dx, t.dy, t.dz));
+            }
+            if t.id >= TAG36H11_CODES {
+                return bad(format!("cart tag id {} is outside tag36h11 (ids 0..{})", t.id, TAG36H11_CODES - 1));
             }
         }
         if self.tags.is_empty() && self.cart_tags.is_empty() {
             return bad("the rig has no tags".into());
+        }
+        let k = &self.cart;
+        if !(k.width > 0.0 && k.width.is_finite() && k.height > 0.0 && k.height.is_finite() && k.drop.is_finite() && k.front_dy.is_none_or(|d| d.is_finite())) {
+            return bad(format!("[cart] width and height must be finite and > 0, drop and front_dy finite, got width {}, height {}, drop {}, front_dy {:?}", k.width, k.height, k.drop, k.front_dy));
         }
         Ok(())
     }
