@@ -62,7 +62,7 @@ fn assert_ends_braking(log: &[Received]) {
 fn motor_commands_ask_for_no_reply_and_the_stop_brakes() {
     let (mut cart, log, _slave) = start(BrickConfig { turnaround: Duration::from_millis(30), ..BrickConfig::default() }, "");
     cart.connect().unwrap();
-    // 60 commands handed over back to back: none waits on the 30 ms link; the newest wins
+    // 60 commands handed over back to back: none waits on the 30 ms link
     for i in 0..60 {
         cart.command(i as f64 * 0.1).unwrap();
     }
@@ -81,7 +81,13 @@ fn motor_commands_ask_for_no_reply_and_the_stop_brakes() {
         assert!(!reply, "a motor command asked for a reply");
         assert_eq!(*s, OutputState::run(s.power), "unregulated, braked PWM, running");
     }
-    assert!(running.len() < 2 * 60, "older commands were replaced by newer ones: {}", running.len());
+    // each command is written at once when the port is free, or waits for the
+    // motor thread, which sends only the newest: at most one telegram per
+    // command and motor, and never an older command after a newer one
+    assert!(running.len() <= 2 * 60, "{} telegrams for 60 commands", running.len());
+    let powers: Vec<i8> = running.iter().map(|(_, _, s)| s.power).collect();
+    assert!(powers.windows(2).all(|w| w[0] <= w[1]), "an older command went out after a newer one: {powers:?}");
+    assert_eq!(powers.last(), Some(&want), "the newest command went out last");
     // the immediate brake (no reply) came before the confirmed one
     assert!(states.iter().any(|(reply, _, s)| !reply && s.is_brake()));
     assert_ends_braking(&log);
