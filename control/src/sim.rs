@@ -102,6 +102,9 @@ impl SimConfig {
         if 1.0 / self.control_rate_hz < self.physics_dt_s {
             return bad("control period is shorter than the physics step".into());
         }
+        if (self.duration_s / (self.physics_dt_s * self.substeps() as f64)).round() < 1.0 {
+            return bad(format!("duration {} s is shorter than one control period ({} s)", self.duration_s, 1.0 / self.control_rate_hz));
+        }
         let s = self.initial;
         if ![s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s].iter().all(|v| v.is_finite()) {
             return bad(format!("initial state must be finite, got {s:?}"));
@@ -366,5 +369,8 @@ mod tests {
             let cfg = SimConfig { duration_s: d, ..SimConfig::default() };
             assert!(simulate::<IdealSensor>(&plant, &cfg, None, &mut Vec::new()).is_err());
         }
+        // a run shorter than one control tick would summarise nothing
+        let cfg = SimConfig { duration_s: 1.0, control_rate_hz: 0.01, ..SimConfig::default() };
+        assert!(simulate::<IdealSensor>(&plant, &cfg, None, &mut Vec::new()).is_err());
     }
 }

@@ -183,6 +183,15 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if !(a.rate > 0.0 && a.rate <= 10_000.0) {
         bail!("--rate must be in (0, 10000] Hz, got {}", a.rate);
     }
+    if a.sensor == SensorKind::Vision && !(a.camera_fps > 0.0 && a.camera_fps <= 1000.0) {
+        bail!("--camera-fps must be in (0, 1000] Hz, got {}", a.camera_fps);
+    }
+    if a.sensor == SensorKind::Vision && !(a.exposure_ms >= 0.0 && a.exposure_ms <= 1000.0 / a.camera_fps) {
+        bail!("--exposure-ms must be in [0, the frame interval {} ms], got {}", 1000.0 / a.camera_fps, a.exposure_ms);
+    }
+    if a.sensor == SensorKind::Vision && !(0.0..1.0).contains(&a.drop_rate) {
+        bail!("--drop-rate must be in [0, 1), got {}", a.drop_rate);
+    }
     if a.sensor == SensorKind::Vision && !(a.transfer_ms >= 0.0 && a.transfer_ms <= 400.0) {
         bail!("--transfer-ms must be in [0, 400] ms (the observer keeps 500 ms of readings), got {}", a.transfer_ms);
     }
