@@ -272,13 +272,6 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                         step.on_measurement(r, arrived)?;
                     }
                 }
-                if let Some(r) = rec.as_mut() {
-                    let mut buf = opencv::core::Vector::<u8>::new();
-                    opencv::imgcodecs::imencode(".jpg", &frame.gray, &mut buf, &opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 90]))?;
-                    let tns = seconds_to_ns(t_mid);
-                    let ts = foxglove::messages::Timestamp::new((tns / 1_000_000_000) as u32, (tns % 1_000_000_000) as u32);
-                    r.write_foxglove("/camera/image", tns, &foxglove::messages::CompressedImage { timestamp: Some(ts), frame_id: "camera".into(), data: buf.to_vec().into(), format: "jpeg".into() })?;
-                }
                 row = Some((frame, captured, est));
             }
             let now = start.elapsed().as_secs_f64();
@@ -344,6 +337,14 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             let Some((frame, captured, est)) = row else { continue };
             let latency_ms = captured.elapsed().as_secs_f64() * 1e3;
             latencies.push(latency_ms);
+            // the frame is recorded after its command went out: a JPEG costs ~1 ms
+            if let Some(r) = rec.as_mut() {
+                let mut buf = opencv::core::Vector::<u8>::new();
+                opencv::imgcodecs::imencode(".jpg", &frame.gray, &mut buf, &opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 90]))?;
+                let tns = seconds_to_ns(frame.t_s);
+                let ts = foxglove::messages::Timestamp::new((tns / 1_000_000_000) as u32, (tns % 1_000_000_000) as u32);
+                r.write_foxglove("/camera/image", tns, &foxglove::messages::CompressedImage { timestamp: Some(ts), frame_id: "camera".into(), data: buf.to_vec().into(), format: "jpeg".into() })?;
+            }
             frames += 1;
             let valid = est.as_ref().is_some_and(|e| e.valid);
             let (th, w, x) = est.as_ref().map_or((f64::NAN, f64::NAN, f64::NAN), |e| (e.theta_rad, e.omega_rad_s, e.x_m));
