@@ -337,6 +337,18 @@ mod tests {
     use pendulum_control::plant::Params;
 
     #[test]
+    fn the_cart_alone_moves_in_real_time_under_its_command() {
+        // as `--cart sim` uses it: the rig dropped, the cart integrating on each call
+        let mut cart = LiveRig::start(Plant::new(Params::paper()).unwrap(), State::default(), vec![], false).cart();
+        cart.connect().unwrap();
+        cart.command(2.0).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        let r = cart.readings().unwrap();
+        let ReadingKind::Encoder { x_m } = r[0].kind else { panic!("{r:?}") };
+        assert!(x_m > 0.0, "the force moved the cart: {x_m}");
+    }
+
+    #[test]
     fn frames_arrive_after_the_latency_with_the_state_at_mid_exposure() {
         let rig = crate::vision_loop::loop_rig();
         let live = LiveRig::start(Plant::new(Params::paper()).unwrap(), State::at_angle(0.05), vec![], false);

@@ -8,19 +8,17 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::cart::Cart;
-use pendulum_control::plant::MotorModel;
+use pendulum_control::plant::{MotorModel, Params, Plant, State};
 use pendulum_control::ControlError;
 
 mod ev3;
 mod link;
 mod nxt;
 mod serial;
-mod sim;
 
 pub use ev3::Ev3Cart;
 pub use nxt::NxtCart;
 pub use serial::SerialCart;
-pub use sim::SimCart;
 
 /// NXT battery voltage the power percentage refers to, V.
 const BATTERY_V: f64 = 9.0;
@@ -92,7 +90,9 @@ pub fn open(spec: &str) -> Result<Box<dyn Cart>> {
     let (kind, arg) = spec.split_once(':').unwrap_or((spec, ""));
     let mut s = Spec::parse(kind, arg)?;
     Ok(match kind {
-        "sim" => Box::new(SimCart::new()),
+        // the `paper` plant upright at rest, integrated in real time: the same
+        // rig `--camera sim` renders, here without a camera
+        "sim" => Box::new(pendulum_datasets::live_rig::LiveRig::start(Plant::new(Params::paper())?, State::default(), vec![], false).cart()),
         "serial" if !s.path.is_empty() => {
             s.finish("none")?;
             Box::new(SerialCart::open(&s.path)?)
