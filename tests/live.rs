@@ -265,7 +265,7 @@ fn live_keeps_a_60fps_loop_over_a_30ms_nxt_link() {
     // the same pipeline with the in-process simulator: the frames this machine drops without any link
     let sim_csv = dir.path().join("sim.csv");
     let sim_mcap = dir.path().join("sim.mcap");
-    let (ok_, sim_err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", "sim", "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000", "--csv", sim_csv.to_str().unwrap(), "--mcap", sim_mcap.to_str().unwrap()]);
+    let (ok_, sim_err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", "sim", "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000", "--no-encoder", "--csv", sim_csv.to_str().unwrap(), "--mcap", sim_mcap.to_str().unwrap()]);
     assert!(ok_, "{sim_err}");
     let sim = sim_err.lines().find(|l| l.starts_with("live:")).unwrap_or("");
     let (sim_rows, _, sim_in_loop) = skipped(&sim_csv);
