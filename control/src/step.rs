@@ -90,11 +90,6 @@ impl ControlStep {
         })
     }
 
-    /// The controller's name.
-    pub fn controller_name(&self) -> &str {
-        self.controller.name()
-    }
-
     /// The observer (for its statistics and estimates).
     pub fn observer(&self) -> &Observer {
         &self.observer

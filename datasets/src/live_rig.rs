@@ -159,12 +159,6 @@ impl LiveRig {
         self.shared.t0
     }
 
-    /// The true state and its time (s from [`LiveRig::t0`]).
-    pub fn truth(&self) -> (f64, State) {
-        let p = self.shared.lock();
-        (p.t_s, p.state)
-    }
-
     /// The true states since `after_s` (s from [`LiveRig::t0`]), ms apart.
     pub fn truth_since(&self, after_s: f64) -> Vec<(f64, State)> {
         self.shared.lock().history.iter().filter(|h| h.0 > after_s).copied().collect()
@@ -293,13 +287,6 @@ impl Drop for LiveCamera {
 pub struct LiveCart {
     shared: Arc<Shared>,
     stopped: bool,
-}
-
-impl LiveCart {
-    /// Whether `stop` was called.
-    pub fn stopped(&self) -> bool {
-        self.stopped
-    }
 }
 
 impl Cart for LiveCart {
