@@ -171,11 +171,13 @@ fn rendered_edges_follow_the_distorted_projection() {
 fn the_cached_background_path_matches_a_full_render() {
     // the fast path redraws only what moves, as patches over a cached
     // background; a full render classifies every pixel corner. Same frames,
-    // to one grey level: swings, the rod leaving the frame, occluders.
+    // to one grey level: swings, the rod leaving the frame, occluders; and
+    // 81 samples a pixel (two words of sample masks, the last one partial).
+    let example = Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("rig.toml")).unwrap();
     let oblique = close_rig([-0.22, 0.05, 0.0, 0.0, 0.0], [1.45, 0.12, 0.08]);
     let occluder = |x_m: f64| crate::render::Occluder { y_m: -0.3, x_m, z_m: 0.25, width_m: 0.06, height_m: 0.1 };
-    for rig in [Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("rig.toml")).unwrap(), oblique] {
-        let r = Renderer::new(&rig, RenderConfig::default()).unwrap();
+    for (rig, supersample) in [(example.clone(), 8), (oblique, 8), (example, 9)] {
+        let r = Renderer::new(&rig, RenderConfig { supersample, ..RenderConfig::default() }).unwrap();
         let mut fast = Vec::new();
         for k in 0..14 {
             let occluders = if k >= 12 { vec![occluder(0.02 * k as f64 - 0.25)] } else { vec![] };

@@ -173,8 +173,6 @@ pub(super) struct Samples {
     fx: Vec<f64>,
     fy: Vec<f64>,
     fxy: Vec<f64>,
-    /// Σ fx, Σ fy, Σ fx·fy.
-    sums: [f64; 3],
 }
 
 impl Samples {
@@ -183,51 +181,95 @@ impl Samples {
             fx: offsets.iter().map(|o| o.0).collect(),
             fy: offsets.iter().map(|o| o.1).collect(),
             fxy: offsets.iter().map(|o| o.0 * o.1).collect(),
-            sums: [offsets.iter().map(|o| o.0).sum(), offsets.iter().map(|o| o.1).sum(), offsets.iter().map(|o| o.0 * o.1).sum()],
         }
     }
 }
+
+/// Most 64-sample words a pixel's samples fill (32² samples).
+const MAX_WORDS: usize = 16;
 
 impl Samples {
-    /// Over the samples where `g` ≥ 0: their count and the sum of `w` there.
-    #[inline]
-    fn count_where(&self, g: &Bilinear, w: &Bilinear) -> (f64, f64) {
-        let (mut count, mut sum) = ([0.0f64; 4], [0.0f64; 4]);
-        let n = self.fx.len() - self.fx.len() % 4;
-        let chunks = self.fx[..n].chunks_exact(4).zip(self.fy[..n].chunks_exact(4)).zip(self.fxy[..n].chunks_exact(4));
-        for ((fx, fy), fxy) in chunks {
-            for l in 0..4 {
-                let hit = if g.at(fx[l], fy[l], fxy[l]) >= 0.0 { 1.0 } else { 0.0 };
-                count[l] += hit;
-                sum[l] += hit * w.at(fx[l], fy[l], fxy[l]);
-            }
-        }
-        for k in n..self.fx.len() {
-            if g.at(self.fx[k], self.fy[k], self.fxy[k]) >= 0.0 {
-                count[0] += 1.0;
-                sum[0] += w.at(self.fx[k], self.fy[k], self.fxy[k]);
-            }
-        }
-        (count.iter().sum(), sum.iter().sum())
+    fn len(&self) -> usize {
+        self.fx.len()
     }
 
-    /// The sum of `w` over every sample.
-    fn sum(&self, w: &Bilinear) -> f64 {
-        w.0[0] * self.fx.len() as f64 + w.0[1] * self.sums[0] + w.0[2] * self.sums[1] + w.0[3] * self.sums[2]
+    /// Sample `64·w + l` is bit `l` of word `w`: set where `g` ≥ 0.
+    fn mask(&self, g: &Bilinear, words: &mut [u64]) {
+        let chunks = self.fx.chunks(64).zip(self.fy.chunks(64)).zip(self.fxy.chunks(64));
+        for (word, ((fx, fy), fxy)) in words.iter_mut().zip(chunks) {
+            *word = if let (Ok(fx), Ok(fy), Ok(fxy)) = (<&[f64; 64]>::try_from(fx), <&[f64; 64]>::try_from(fy), <&[f64; 64]>::try_from(fxy)) {
+                // values first, then their signs: both loops vectorise
+                let mut v = [0.0f64; 64];
+                for l in 0..64 {
+                    v[l] = g.at(fx[l], fy[l], fxy[l]);
+                }
+                v.iter().enumerate().fold(0, |m, (l, v)| m | (((*v >= 0.0) as u64) << l))
+            } else {
+                (0..fx.len()).fold(0, |m, l| m | (((g.at(fx[l], fy[l], fxy[l]) >= 0.0) as u64) << l))
+            };
+        }
+    }
+
+    /// The sum of `w` over the samples of word `word` whose bits `mask` sets.
+    fn sum_where(&self, word: usize, mask: u64, w: &Bilinear) -> f64 {
+        let (mut m, mut sum) = (mask, 0.0);
+        while m != 0 {
+            let k = 64 * word + m.trailing_zeros() as usize;
+            sum += w.at(self.fx[k], self.fy[k], self.fxy[k]);
+            m &= m - 1;
+        }
+        sum
     }
 }
 
-/// Most constraints [`Renderer::single_layer`] tabulates (2^this table entries).
+/// Bit planes of how many of `masks` set each bit (at most 15 masks).
+fn count_planes(masks: impl Iterator<Item = u64>) -> [u64; 4] {
+    let mut p = [0u64; 4];
+    for m in masks {
+        // ripple-carry add of one bit per lane
+        let mut carry = m;
+        for plane in &mut p {
+            let next = *plane & carry;
+            *plane ^= carry;
+            carry = next;
+        }
+    }
+    p
+}
+
+/// The bits where the count held in `planes` equals `j`.
+fn count_is(planes: &[u64; 4], j: usize) -> u64 {
+    planes.iter().enumerate().fold(!0, |a, (b, p)| a & if (j >> b) & 1 == 1 { *p } else { !*p })
+}
+
+/// Most constraints [`Renderer::single_layer`] classifies samples by.
 const MAX_CONSTRAINTS: usize = 8;
 
 /// An object as an edge pixel sees it.
 struct Layer<'f, 'r> {
     /// None: the rail (coordinates: the cart plane's).
     obj: Option<&'f Moving<'r>>,
+    /// The object's plane coordinates at the pixel's corners, and their bounding box.
+    c: [(f64, f64); 4],
+    bb: [f64; 4],
     p: Bilinear,
     q: Bilinear,
     /// The object holds every sample of the pixel.
     all: bool,
+}
+
+/// The constraints of a [`Renderer::single_layer`] pixel, in order: the
+/// object's sides (`n_rect`), the tag's sides (`n_square`), the tag's column
+/// boundaries (`n_col`), then its row boundaries.
+struct Classes<'a> {
+    cons: &'a [Bilinear],
+    n_rect: usize,
+    n_square: usize,
+    n_col: usize,
+    /// The tag's bitmap and the (row, column) of the cell where no boundary is crossed.
+    tag: Option<(&'a pendulum_vision::tags::TagBitmap, (usize, usize))>,
+    shade: f32,
+    wall: Bilinear,
 }
 
 /// Per-frame state of the fast path.
@@ -245,6 +287,43 @@ impl Renderer {
         PlaneMap { p: [self.centre[0] - x0, k, 0.0], q: [self.centre[2] - z0, 0.0, k] }
     }
 
+    /// The outlines of the moving objects of `st`, in world coordinates, in
+    /// the order of [`MovingFrame::objects`]: the occluders, the cart face,
+    /// the rod face.
+    fn outline_quads(&self, st: &SceneState) -> Vec<[[f64; 3]; 4]> {
+        let p = &self.rig.pendulum;
+        let c = &self.rig.cart;
+        let rect3 = |x: f64, y: f64, z: f64, w: f64, h: f64| {
+            [[x - 0.5 * w, y, z - 0.5 * h], [x + 0.5 * w, y, z - 0.5 * h], [x + 0.5 * w, y, z + 0.5 * h], [x - 0.5 * w, y, z + 0.5 * h]]
+        };
+        let mut quads: Vec<_> = st.occluders.iter().map(|o| rect3(o.x_m, o.y_m, o.z_m, o.width_m, o.height_m)).collect();
+        quads.push(rect3(st.x_m, -self.rig.cart_front_dy(), -c.drop, c.width, c.height));
+        let (sin, cos) = st.theta_rad.sin_cos();
+        let (u, r) = ([sin, 0.0, cos], [cos, 0.0, -sin]);
+        let (hw, rod_y) = (0.5 * p.rod_width, -0.5 * p.rod_thickness);
+        let at = |a: f64, b: f64| [st.x_m + a * r[0] + b * u[0], rod_y, a * r[2] + b * u[2]];
+        quads.push([at(-hw, 0.0), at(hw, 0.0), at(hw, p.length), at(-hw, p.length)]);
+        quads
+    }
+
+    /// How far, in pixels, any corner of a moving object's outline moves in
+    /// the image from `a` to `b` (the scenes must hold the same occluders).
+    /// Infinite when a corner leaves the camera's front half-space.
+    pub fn motion_px(&self, a: &SceneState, b: &SceneState) -> f64 {
+        let cam = self.rig.camera_model();
+        let project = |q: &[f64; 3]| cam.project(&nalgebra::Point3::new(q[0], q[1], q[2]));
+        let mut most = 0.0f64;
+        for (qa, qb) in self.outline_quads(a).iter().zip(&self.outline_quads(b)) {
+            for (ca, cb) in qa.iter().zip(qb) {
+                match (project(ca), project(cb)) {
+                    (Some(pa), Some(pb)) => most = most.max((pa - pb).norm()),
+                    _ => return f64::INFINITY,
+                }
+            }
+        }
+        most
+    }
+
     pub(super) fn moving_frame(&self, st: &SceneState) -> MovingFrame<'_> {
         let p = &self.rig.pendulum;
         let c = &self.rig.cart;
@@ -252,10 +331,6 @@ impl Renderer {
         let rod_y = -0.5 * p.rod_thickness;
         let (sin, cos) = st.theta_rad.sin_cos();
         let mut objects = Vec::with_capacity(st.occluders.len() + 2);
-        let mut quads = Vec::with_capacity(st.occluders.len() + 2);
-        let rect3 = |x: f64, y: f64, z: f64, w: f64, h: f64| {
-            [[x - 0.5 * w, y, z - 0.5 * h], [x + 0.5 * w, y, z - 0.5 * h], [x + 0.5 * w, y, z + 0.5 * h], [x - 0.5 * w, y, z + 0.5 * h]]
-        };
         for (k, o) in st.occluders.iter().enumerate() {
             objects.push(Moving {
                 kind: Kind::Occluder,
@@ -267,7 +342,6 @@ impl Renderer {
                 tag_index: 0,
                 spans: Vec::new(),
             });
-            quads.push(rect3(o.x_m, o.y_m, o.z_m, o.width_m, o.height_m));
         }
         let cart_map = self.plane_map(cart_y, st.x_m, 0.0);
         objects.push(Moving {
@@ -280,7 +354,6 @@ impl Renderer {
             tag_index: 128,
             spans: Vec::new(),
         });
-        quads.push(rect3(st.x_m, cart_y, -c.drop, c.width, c.height));
         // rod plane: dx = x − x_m, r = dx·cos − z·sin, s = dx·sin + z·cos
         let k = rod_y - self.centre[1];
         let (dx0, z0) = (self.centre[0] - st.x_m, self.centre[2]);
@@ -295,13 +368,9 @@ impl Renderer {
             tag_index: 0,
             spans: Vec::new(),
         });
-        let (u, r) = ([sin, 0.0, cos], [cos, 0.0, -sin]);
-        let hw = 0.5 * p.rod_width;
-        let at = |a: f64, b: f64| [st.x_m + a * r[0] + b * u[0], rod_y, a * r[2] + b * u[2]];
-        quads.push([at(-hw, 0.0), at(hw, 0.0), at(hw, p.length), at(-hw, p.length)]);
         let rail_top = -c.drop - 0.5 * c.height - 0.005;
         let mut bounded = true;
-        for (o, q) in objects.iter_mut().zip(&quads) {
+        for (o, q) in objects.iter_mut().zip(&self.outline_quads(st)) {
             match self.outline_spans(q) {
                 Some(s) => o.spans = s,
                 None => bounded = false,
@@ -366,6 +435,7 @@ impl Renderer {
         let mut top_row = usize::MAX;
         let mut top_range = (0usize, 0usize);
         let mut reference = None;
+        let mut layers = Vec::with_capacity(8);
         for j in 0..h {
             let (a, b) = (corner_span(j), corner_span(j + 1));
             let lo = a.0.min(b.0);
@@ -390,7 +460,7 @@ impl Renderer {
                 let v = if c00.0 == c10.0 && c00.0 == c01.0 && c00.0 == c11.0 {
                     0.25 * (c00.1 + c10.1 + c01.1 + c11.1)
                 } else {
-                    self.edge_pixel(&f, i, j, &mut reference, st)
+                    self.edge_pixel(&f, i, j, &mut reference, st, &mut layers)
                 };
                 patch.values.push(v);
             }
@@ -428,7 +498,7 @@ impl Renderer {
     }
 
     /// A pixel whose corners see different regions.
-    fn edge_pixel<'f>(&self, f: &'f MovingFrame<'_>, i: usize, j: usize, reference: &mut Option<super::Frame<'f>>, st: &'f SceneState) -> f32 {
+    fn edge_pixel<'f, 'r>(&self, f: &'f MovingFrame<'r>, i: usize, j: usize, reference: &mut Option<super::Frame<'f>>, st: &'f SceneState, layers: &mut Vec<Layer<'f, 'r>>) -> f32 {
         let stride = self.width + 1;
         let k = j * stride + i;
         let ks = [k, k + 1, k + stride, k + stride + 1];
@@ -442,7 +512,7 @@ impl Renderer {
         let corners = |m: &PlaneMap| slopes.map(|s| m.at(s));
         let rail_rect = [f64::NEG_INFINITY, f64::INFINITY, f.rail[0], f.rail[1]];
         // the objects that may show in this pixel, front first, up to the first that holds it whole
-        let mut layers: Vec<Layer<'f, '_>> = Vec::with_capacity(4);
+        layers.clear();
         let mut rail_done = !self.cfg.track_rail;
         let candidates = f.objects.iter().filter(|o| o.in_span(j, i)).map(Some).chain(std::iter::once(None));
         'layers: for o in candidates {
@@ -451,9 +521,10 @@ impl Renderer {
             rail_done |= rail.is_some();
             for (obj, rect) in rail.into_iter().chain(o.map(|o| (Some(o), o.rect))) {
                 let c = corners(obj.map_or(&f.cart_map, |o: &Moving<'_>| &o.map));
-                let cov = cover(bbox(&c), rect);
+                let bb = bbox(&c);
+                let cov = cover(bb, rect);
                 if cov != Cover::None {
-                    layers.push(Layer { obj, p: Bilinear::new(c.map(|c| c.0)), q: Bilinear::new(c.map(|c| c.1)), all: cov == Cover::All });
+                    layers.push(Layer { obj, c, bb, p: Bilinear::new(c.map(|c| c.0)), q: Bilinear::new(c.map(|c| c.1)), all: cov == Cover::All });
                 }
                 if cov == Cover::All {
                     break 'layers;
@@ -465,7 +536,7 @@ impl Renderer {
             [] => return self.background_image[j * self.width + i],
             [l] if l.obj.is_none() => return self.background_image[j * self.width + i],
             [l] => {
-                if let Some(v) = self.single_layer(l, &slopes, &ks) {
+                if let Some(v) = self.single_layer(l, &ks) {
                     return v;
                 }
             }
@@ -476,7 +547,7 @@ impl Renderer {
         for &(fx, fy) in &self.offsets {
             let fxy = fx * fy;
             acc += 'sample: {
-                for l in &layers {
+                for l in layers.iter() {
                     let q = l.q.at(fx, fy, fxy);
                     let Some(o) = l.obj else {
                         if l.all || (q >= f.rail[0] && q <= f.rail[1]) {
@@ -513,13 +584,11 @@ impl Renderer {
     /// A pixel where one object is the only moving thing any sample can
     /// see. Each sample's shade follows from the signs of a few bilinear
     /// constraints: the object's sides that cross the pixel, and the tag's
-    /// sides and cell boundaries that do. The shades of all sign patterns are
-    /// tabulated, then each sample is classified by its pattern. None when
-    /// the pixel needs the general path (two tags, too many constraints).
-    fn single_layer(&self, l: &Layer<'_, '_>, slopes: &[[f64; 2]; 4], ks: &[usize; 4]) -> Option<f32> {
+    /// sides and cell boundaries that do (see [`Renderer::sample_sum`]). None
+    /// when the pixel needs the general path (two tags, too many constraints).
+    fn single_layer(&self, l: &Layer<'_, '_>, ks: &[usize; 4]) -> Option<f32> {
         let o = l.obj?;
-        let c = slopes.map(|s| o.map.at(s));
-        let bb = bbox(&c);
+        let (c, bb) = (l.c, l.bb);
         let mut cons = [Bilinear([0.0; 4]); MAX_CONSTRAINTS];
         let mut m = 0;
         let mut push = |b: Bilinear, m: &mut usize| -> Option<()> {
@@ -528,7 +597,7 @@ impl Renderer {
             Some(())
         };
         // the object's sides that some corner lies beyond
-        let (p, q) = (Bilinear::new(c.map(|c| c.0)), Bilinear::new(c.map(|c| c.1)));
+        let (p, q) = (l.p, l.q);
         for (b, lo, hi, vmin, vmax) in [(p, o.rect[0], o.rect[1], bb[0], bb[1]), (q, o.rect[2], o.rect[3], bb[2], bb[3])] {
             if vmin < lo {
                 push(b.minus(lo, true), &mut m)?;
@@ -580,50 +649,75 @@ impl Renderer {
             }
             first_cell = (r0, c0);
         }
-        // the shade of every sign pattern; NaN = the wall
-        let mut table = [0.0f32; 1 << MAX_CONSTRAINTS];
-        let all = |code: usize, from: usize, n: usize| (code >> from) & ((1 << n) - 1) == (1 << n) - 1;
-        for (code, t) in table.iter_mut().enumerate().take(1 << m) {
-            *t = if !all(code, 0, n_rect) {
-                f32::NAN
-            } else if let Some((_, tg, ..)) = tag.filter(|_| all(code, n_rect, n_square)) {
-                let from = n_rect + n_square;
-                let cols = ((code >> from) & ((1 << n_col) - 1)).count_ones() as usize;
-                let rows = (code >> (from + n_col)).count_ones() as usize;
-                if tg.bitmap.white(first_cell.0 + rows, first_cell.1 + cols) {
-                    self.cfg.tag_white
-                } else {
-                    self.cfg.tag_black
+        // one shade for every sample when no side of the object crosses the
+        // pixel and the cells it spans (and the object, if the tag's side
+        // crosses) share one
+        if n_rect == 0 {
+            let uniform = match tag {
+                None => Some(o.shade),
+                Some((_, tg, ..)) => {
+                    let n_row = m - n_rect - n_square - n_col;
+                    let shade = |r: usize, c: usize| if tg.bitmap.white(first_cell.0 + r, first_cell.1 + c) { self.cfg.tag_white } else { self.cfg.tag_black };
+                    let first = shade(0, 0);
+                    let same = (0..=n_row).all(|r| (0..=n_col).all(|c| shade(r, c) == first));
+                    (same && (n_square == 0 || first == o.shade)).then_some(first)
                 }
-            } else {
-                o.shade
             };
-        }
-        let table = &table[..1 << m];
-        if table.iter().all(|t| *t == table[0]) {
-            return Some(table[0]);
-        }
-        // samples outside the object see the wall: its shade interpolated
-        // bilinearly from the corners, as the reference does
-        let w = Bilinear::new(ks.map(|k| self.wall[k] as f64));
-        let s = &self.samples;
-        let n = s.fx.len();
-        let v = if m == 1 {
-            let (inside, wall_inside) = s.count_where(&cons[0], &w);
-            let wall_all = s.sum(&w);
-            let part = |t: f32, count: f64, wall: f64| if t.is_nan() { wall } else { count * t as f64 };
-            part(table[1], inside, wall_inside) + part(table[0], n as f64 - inside, wall_all - wall_inside)
-        } else {
-            let mut lanes = [0.0f64; 4];
-            for k in 0..n {
-                let (fx, fy, fxy) = (s.fx[k], s.fy[k], s.fxy[k]);
-                let code = cons[..m].iter().enumerate().fold(0, |c, (bit, g)| c | (((g.at(fx, fy, fxy) >= 0.0) as usize) << bit));
-                let t = table[code];
-                lanes[k % 4] += if t.is_nan() { w.at(fx, fy, fxy) } else { t as f64 };
+            if uniform.is_some() {
+                return uniform;
             }
-            lanes.iter().sum()
-        };
+        }
+        let w = Bilinear::new(ks.map(|k| self.wall[k] as f64));
+        let classes = Classes { cons: &cons[..m], n_rect, n_square, n_col, tag: tag.map(|(_, t, ..)| (&t.bitmap, first_cell)), shade: o.shade, wall: w };
+        let n = self.samples.len();
+        let v = if n <= 64 { self.sample_sum::<1>(&classes) } else { self.sample_sum::<MAX_WORDS>(&classes) };
         Some((v / n as f64) as f32)
+    }
+
+    /// The sum of the samples' shades of a [`Renderer::single_layer`]
+    /// pixel, from the constraints' sign masks: outside the object a sample
+    /// sees the wall (its shade interpolated bilinearly from the corners, as
+    /// the reference does); inside, the tag cell that its counts of crossed
+    /// column and row boundaries name, or the object's own shade. `W` words
+    /// of 64 samples must hold them all.
+    fn sample_sum<const W: usize>(&self, k: &Classes<'_>) -> f64 {
+        let s = &self.samples;
+        let n = s.len();
+        let words = n.div_ceil(64);
+        let mut masks = [[0u64; W]; MAX_CONSTRAINTS];
+        for (g, mk) in k.cons.iter().zip(&mut masks) {
+            s.mask(g, &mut mk[..words]);
+        }
+        let (m, from) = (k.cons.len(), k.n_rect + k.n_square);
+        let mut v = 0.0;
+        for word in 0..words {
+            let valid = if 64 * (word + 1) <= n { !0 } else { (1u64 << (n % 64)) - 1 };
+            let inside = masks[..k.n_rect].iter().fold(valid, |a, mk| a & mk[word]);
+            let (white, black, plain) = match k.tag {
+                Some((bitmap, first)) => {
+                    let square = masks[k.n_rect..from].iter().fold(inside, |a, mk| a & mk[word]);
+                    let cols = count_planes(masks[from..from + k.n_col].iter().map(|mk| mk[word]));
+                    let rows = count_planes(masks[from + k.n_col..m].iter().map(|mk| mk[word]));
+                    let mut white = 0;
+                    for r in 0..=m - from - k.n_col {
+                        for c in 0..=k.n_col {
+                            if bitmap.white(first.0 + r, first.1 + c) {
+                                white |= count_is(&rows, r) & count_is(&cols, c);
+                            }
+                        }
+                    }
+                    (square & white, square & !white, inside & !square)
+                }
+                None => (0, 0, inside),
+            };
+            let count = |b: u64| b.count_ones() as f64;
+            v += count(white) * self.cfg.tag_white as f64 + count(black) * self.cfg.tag_black as f64 + count(plain) * k.shade as f64;
+            let wall = valid & !inside;
+            if wall != 0 {
+                v += s.sum_where(word, wall, &k.wall);
+            }
+        }
+        v
     }
 
     /// One row of corners classified by the reference.
