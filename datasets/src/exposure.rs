@@ -37,7 +37,8 @@ struct StillFrame {
 pub struct Exposure {
     renderer: Renderer,
     effects: ImageEffects,
-    still: Option<StillFrame>,
+    /// The still frames of each sub-frame count met so far.
+    stills: Vec<StillFrame>,
     patches: Vec<Patch>,
     /// A sub-frame: the background with the current patch written over it.
     subframe: Vec<f32>,
@@ -58,7 +59,7 @@ impl Exposure {
     /// Frames of `renderer`'s rig through `effects` (validated by the caller).
     pub fn new(renderer: Renderer, effects: ImageEffects) -> Self {
         let subframe = renderer.background().to_vec();
-        Self { renderer, effects, still: None, patches: Vec::new(), subframe, union: Vec::new(), average: Vec::new(), pixels: Vec::new() }
+        Self { renderer, effects, stills: Vec::new(), patches: Vec::new(), subframe, union: Vec::new(), average: Vec::new(), pixels: Vec::new() }
     }
 
     /// The renderer.
@@ -76,10 +77,14 @@ impl Exposure {
         for (st, patch) in states.iter().zip(&mut self.patches) {
             self.renderer.render_patch(st, patch);
         }
-        if self.still.as_ref().is_none_or(|s| s.subframes != n) {
-            self.still = Some(self.still_frame(n));
-        }
-        let Some(still) = &self.still else { unreachable!("set above") };
+        let at = match self.stills.iter().position(|s| s.subframes == n) {
+            Some(at) => at,
+            None => {
+                self.stills.push(self.still_frame(n));
+                self.stills.len() - 1
+            }
+        };
+        let still = &self.stills[at];
         // per row, the union of the patches (each has at most one run per row)
         self.union.clear();
         self.union.resize(h, (usize::MAX, 0));

@@ -31,14 +31,65 @@ pub struct CameraTiming {
     pub transfer_s: f64,
     /// Fraction of frames lost in transfer, 0..1 (seeded). Default 0.
     pub drop_rate: f64,
-    /// Render every camera frame at this many blur sub-frames across the
-    /// exposure (from the 1 ms physics states). Default 4.
-    pub blur_subframes: usize,
+    /// How many sub-frames each exposure's blur is rendered from (the
+    /// states interpolated from the 1 ms physics steps). Default
+    /// [`BlurSampling::default`].
+    pub blur: BlurSampling,
 }
 
 impl Default for CameraTiming {
     fn default() -> Self {
-        Self { fps: 60.0, transfer_s: 0.008, drop_rate: 0.0, blur_subframes: 4 }
+        Self { fps: 60.0, transfer_s: 0.008, drop_rate: 0.0, blur: BlurSampling::default() }
+    }
+}
+
+/// How many sub-frames an exposure's motion blur averages, each rendered at
+/// the middle of its equal share of the exposure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BlurSampling {
+    /// Always this many (≥ 1).
+    Fixed(usize),
+    /// As few as keep the image motion between consecutive sub-frames
+    /// within `step_px`: ⌈D / step_px⌉ for a frame whose moving outlines'
+    /// corners move at most D px over the exposure, at least one and at
+    /// most `max`. A still frame is one render; a fast swing gets as many
+    /// as its blur needs.
+    Adaptive {
+        /// Largest image motion between consecutive sub-frames, px (> 0).
+        step_px: f64,
+        /// Most sub-frames (≥ 1).
+        max: usize,
+    },
+}
+
+impl Default for BlurSampling {
+    /// [`BlurSampling::Adaptive`] with a quarter-pixel step, at most 32.
+    fn default() -> Self {
+        Self::Adaptive { step_px: 0.25, max: 32 }
+    }
+}
+
+impl BlurSampling {
+    fn is_valid(&self) -> bool {
+        match *self {
+            Self::Fixed(n) => n >= 1,
+            Self::Adaptive { step_px, max } => step_px.is_finite() && step_px > 0.0 && max >= 1,
+        }
+    }
+
+    /// The sub-frame count for an exposure over which the image moves `motion_px`.
+    pub fn subframes(&self, motion_px: f64) -> usize {
+        match *self {
+            Self::Fixed(n) => n,
+            Self::Adaptive { step_px, max } => {
+                let n = (motion_px / step_px).ceil();
+                if n.is_nan() || n >= max as f64 {
+                    max
+                } else {
+                    (n as usize).max(1)
+                }
+            }
+        }
     }
 }
 
@@ -58,6 +109,8 @@ pub struct VisionStats {
     pub delivered: usize,
     /// Delivered frames that produced a measurement.
     pub frames_valid: usize,
+    /// Blur sub-frames rendered, over all frames.
+    pub subframes: usize,
 }
 
 /// The camera-and-tracker sensor.
@@ -87,7 +140,7 @@ impl VisionSensor {
     /// A camera of `rig` with these effects and timing, tracked causally.
     pub fn new(rig: &Rig, effects: ImageEffects, timing: CameraTiming, seed: u64, record_jpeg: bool) -> Result<Self> {
         effects.validate()?;
-        if !(timing.fps > 0.0 && 1.0 / timing.fps >= effects.exposure_s && timing.transfer_s >= 0.0 && timing.transfer_s <= 0.4 && (0.0..1.0).contains(&timing.drop_rate) && timing.blur_subframes >= 1) {
+        if !(timing.fps > 0.0 && 1.0 / timing.fps >= effects.exposure_s && timing.transfer_s >= 0.0 && timing.transfer_s <= 0.4 && (0.0..1.0).contains(&timing.drop_rate) && timing.blur.is_valid()) {
             return Err(DatasetError::Invalid(format!("invalid camera timing {timing:?} for a {} ms exposure", effects.exposure_s * 1e3)));
         }
         let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).map_err(|e| DatasetError::Invalid(e.to_string()))?;
@@ -130,14 +183,15 @@ impl VisionSensor {
     fn expose(&mut self, k: usize) {
         let start = k as f64 / self.timing.fps;
         let exp = self.effects.exposure_s;
-        let n = self.timing.blur_subframes;
         let (w, h) = (self.exposure.renderer().width(), self.exposure.renderer().height());
-        let states: Vec<SceneState> = (0..n)
-            .map(|i| {
-                let s = self.state_at(start + exp * (i as f64 + 0.5) / n as f64);
-                SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }
-            })
-            .collect();
+        let scene = |s: State| SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] };
+        let motion = match self.timing.blur {
+            BlurSampling::Fixed(_) => 0.0,
+            BlurSampling::Adaptive { .. } => self.exposure.renderer().motion_px(&scene(self.state_at(start)), &scene(self.state_at(start + exp))),
+        };
+        let n = self.timing.blur.subframes(motion);
+        self.stats.subframes += n;
+        let states: Vec<SceneState> = (0..n).map(|i| scene(self.state_at(start + exp * (i as f64 + 0.5) / n as f64))).collect();
         let reference;
         let px: &[u8] = match self.path {
             RenderPath::Patched => self.exposure.expose(&states, &mut self.rng),

@@ -243,6 +243,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
         report["frames"] = json!(v.stats().frames);
         report["frames_valid"] = json!(v.stats().frames_valid);
         report["frames_delivered"] = json!(v.stats().delivered);
+        report["blur_subframes_mean"] = json!(v.stats().subframes as f64 / v.stats().frames.max(1) as f64);
         report["camera_fps"] = json!(a.camera_fps);
         report["camera_latency_ms"] = json!(v.latency_s() * 1e3);
         report["drop_rate"] = json!(a.drop_rate);
