@@ -285,7 +285,17 @@ pub(crate) fn state_at(history: &VecDeque<(f64, State)>, t: f64) -> State {
     }
 }
 
-/// The rig of the closed-loop demo: the interfaces.md example rig.
+/// The rig of the closed-loop demo: the interfaces.md example rig seen
+/// through a webcam's wide lens.
 pub fn loop_rig() -> Rig {
-    crate::presets::Preset::by_name("clean").map(|p| p.rig).unwrap_or_else(|e| panic!("built-in preset: {e}"))
+    let mut rig = crate::presets::Preset::by_name("clean").map(|p| p.rig).unwrap_or_else(|e| panic!("built-in preset: {e}"));
+    rig.camera.fx = LOOP_FOCAL_PX;
+    rig.camera.fy = LOOP_FOCAL_PX;
+    rig
 }
+
+/// The loop rig's focal length, px: a 70° horizontal field of view at 640
+/// px, as a typical USB webcam's (e.g. 70–78°), so that the camera 1 m away
+/// sees the cart over ±0.7 m of track. The example rig's 700 px (49°)
+/// loses it at ±0.43 m.
+pub const LOOP_FOCAL_PX: f64 = 457.0;
