@@ -3,7 +3,7 @@
 //! swinging trajectory at the 1 kHz physics rate. One iteration is one
 //! simulated second, so criterion's `elem/s` is simulated seconds per wall
 //! second on one core.
-//! - `sim_second_60fps`: the default blur sampling (a sub-frame per quarter
+//! - `sim_second_60fps`: the default blur sampling (a sub-frame per tenth of a
 //!   pixel of image motion, as `sim --sensor vision` renders);
 //! - `_4_subframes`: always 4 blur sub-frames;
 //! - `_4_subframes_reference`: the same frames with `RenderPath::Reference`

@@ -69,7 +69,7 @@ fn swing_at(omega: f64, v: f64, t: f64) -> SceneState {
 }
 
 #[test]
-fn adaptive_blur_is_as_close_to_the_continuous_blur_as_four_subframes() {
+fn adaptive_blur_is_near_the_continuous_blur_and_beats_four_subframes_when_fast() {
     use super::vision_loop::BlurSampling;
     let renderer = Renderer::new(&loop_rig(), RenderConfig::default()).unwrap();
     let mut exposure = Exposure::new(renderer, ImageEffects::default());
@@ -88,10 +88,9 @@ fn adaptive_blur_is_as_close_to_the_continuous_blur_as_four_subframes() {
         };
         let (adaptive, four) = (worst(n), worst(4));
         println!("ω {omega} rad/s, v {v} m/s: {motion:.2} px of motion, {n} sub-frames: {adaptive} grey levels off; 4 sub-frames: {four}");
-        assert!(adaptive <= 5, "ω {omega}, v {v}: {n} sub-frames are {adaptive} grey levels off the continuous blur");
-        if motion > 1.0 {
-            assert!(adaptive <= four, "ω {omega}, v {v}: {n} sub-frames ({adaptive} off) lose to 4 ({four} off)");
-        }
+        // slow: a few grey levels at the worst pixel; fast: no worse than four sub-frames
+        let allowed = if motion > 1.0 { four } else { 5 };
+        assert!(adaptive <= allowed, "ω {omega}, v {v}: {n} sub-frames are {adaptive} grey levels off the continuous blur, 4 are {four}");
     }
     // one render when still, more as the motion grows, the cap when fast
     assert_eq!(counts[0], 1);

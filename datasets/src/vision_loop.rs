@@ -63,9 +63,9 @@ pub enum BlurSampling {
 }
 
 impl Default for BlurSampling {
-    /// [`BlurSampling::Adaptive`] with a quarter-pixel step, at most 32.
+    /// [`BlurSampling::Adaptive`] with a tenth-of-a-pixel step, at most 32.
     fn default() -> Self {
-        Self::Adaptive { step_px: 0.25, max: 32 }
+        Self::Adaptive { step_px: 0.1, max: 32 }
     }
 }
 
