@@ -154,3 +154,29 @@ fn a_cart_tag_a_millimetre_off_does_not_move_theta() {
     let worst = a.iter().zip(&c).filter(|(p, q)| p.valid && q.valid).map(|(p, q)| (p.theta - q.theta).to_degrees().abs()).fold(0.0, f64::max);
     assert!(worst < CART_DX_THETA_MAX_DEG, "θ moved by {worst}°");
 }
+
+#[test]
+fn a_rolling_shutter_in_the_rig_removes_its_skew_and_lag() {
+    // `stress` reads its rows over 9.6 ms (its rig says so); tracked with
+    // the rig's readout the corners are moved to the frame's time, tracked
+    // as if the shutter were global they are sheared and late
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("stress.mcap");
+    ok(&["dataset", "generate", "--preset", "stress", "--seed", "2", "--frames", "240", "-o", ds.to_str().unwrap()]);
+    ok(&["dataset", "export", ds.to_str().unwrap(), "--video", dir.path().join("stress.mkv").to_str().unwrap()]);
+    let rig = std::fs::read_to_string(dir.path().join("rig.toml")).unwrap();
+    assert!(rig.lines().any(|l| l.starts_with("readout_ms = 9.6")), "{rig}");
+    let global = dir.path().join("global.toml");
+    std::fs::write(&global, rig.lines().filter(|l| !l.starts_with("readout_ms")).collect::<Vec<_>>().join("\n")).unwrap();
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", ds.to_str().unwrap(), "--json"];
+        args.extend_from_slice(extra);
+        let v: serde_json::Value = serde_json::from_str(&ok(&args)).unwrap();
+        let v = if v.is_array() { v[0].clone() } else { v };
+        (v["theta_deg"]["smoothed"]["rms"].as_f64().unwrap(), v["causal_lag_ms"].as_f64().unwrap())
+    };
+    let (rolling, rolling_lag) = eval(&[]);
+    let (global_rms, global_lag) = eval(&["--rig", global.to_str().unwrap()]);
+    assert!(rolling < 0.7 * global_rms, "θ RMS {rolling}° with the readout against {global_rms}° without");
+    assert!(rolling_lag.abs() < 0.5 * global_lag.abs() && global_lag.abs() > 4.0, "lag {rolling_lag} ms with the readout against {global_lag} ms without");
+}

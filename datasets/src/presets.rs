@@ -221,6 +221,8 @@ impl Preset {
         }
         p.rig.validate().map_err(|e| DatasetError::Invalid(e.to_string()))?;
         p.effects.validate()?;
+        // the rig says what the camera does: a rolling shutter's readout, top row to bottom
+        p.rig.camera.readout_ms = p.effects.rolling_shutter_row_s * f64::from(p.rig.camera.height) * 1e3;
         Ok(p)
     }
 }

@@ -38,6 +38,7 @@ pub mod fit;
 pub mod image_msg;
 pub mod mcap_stream;
 pub mod rig;
+pub mod rolling;
 pub mod rosbag;
 pub mod source;
 pub mod tags;

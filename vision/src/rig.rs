@@ -58,7 +58,8 @@ pub struct CameraSpec {
     #[serde(default, skip_serializing_if = "is_zero")]
     pub exposure_ms: f64,
     /// Rolling-shutter readout, top row to bottom row, ms (≥ 0); 0 is a
-    /// global shutter. Default 0.
+    /// global shutter. The frame's time is then its middle row's, and the
+    /// tracker moves every corner to it (`rolling::deskew`). Default 0.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub readout_ms: f64,
 }

@@ -320,8 +320,14 @@ impl Tracker {
         let in_order = self.theta.time().is_none_or(|t0| t >= t0);
         let prediction = if in_order && t - self.last_measurement_s <= self.cfg.max_coast_s { self.predict(t).map(|p| (p.0, p.2)) } else { None };
         let (dets, full_frame) = self.detect(frame, prediction)?;
+        // a rolling shutter's corners, moved to the frame's time (the middle row's)
+        let readout_s = self.rig.camera.readout_ms * 1e-3;
+        let deskewed = match prediction.and_then(|_| self.predict(t)) {
+            Some(state) if readout_s > 0.0 => std::borrow::Cow::Owned(crate::rolling::deskew(&self.rig, &self.cam, &dets, state, readout_s)),
+            _ => std::borrow::Cow::Borrowed(&dets),
+        };
         let offsets = self.offsets_at(t);
-        let fitted = fit_rig(&self.rig, &self.cam, &dets, prediction, &self.cfg.fit, &offsets);
+        let fitted = fit_rig(&self.rig, &self.cam, &deskewed, prediction, &self.cfg.fit, &offsets);
         let observed = fitted.as_ref().map(|f| f.cart_offsets_observed.clone()).unwrap_or_default();
         let measured = fitted.map(|f| f.measurement);
         if let Err(why) = measured {
@@ -348,7 +354,7 @@ impl Tracker {
             } else if measured == Err(FitFailure::NoRodTags) {
                 // cart tags alone still give x (the pivot's: each tag's plus its offset)
                 let guess = if self.x_causal.initialised() { self.x_causal.state().0 } else { 0.0 };
-                if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &dets, guess, &self.cfg.fit, &offsets) {
+                if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &deskewed, guess, &self.cfg.fit, &offsets) {
                     self.x.update(x, var.max(1e-12), t);
                     self.x_causal.update(x, var.max(1e-12), t);
                     self.last_x_measurement_s = t;
