@@ -6,7 +6,6 @@ mod cli;
 mod cmd;
 mod io;
 mod plot;
-mod view;
 mod progress;
 
 use clap::Parser;

@@ -15,15 +15,15 @@ pub enum DatasetError {
         /// so that an error chain names it once.
         error: std::io::Error,
     },
-    /// The MCAP library failed.
-    #[error("mcap: {0}")]
-    Mcap(#[from] mcap::McapError),
-    /// JSON encoding failed.
-    #[error("json: {0}")]
-    Json(#[from] serde_json::Error),
-    /// A topic was written before it was declared.
-    #[error("unknown topic `{0}`")]
-    UnknownTopic(String),
+    /// A rig or tag problem, from the vision crate.
+    #[error(transparent)]
+    Vision(#[from] pendulum_vision::VisionError),
+    /// The plant or controller of a trajectory, from the control crate.
+    #[error(transparent)]
+    Control(#[from] pendulum_control::ControlError),
+    /// OpenCV failed (encoding an image).
+    #[error("opencv")]
+    OpenCv(#[from] opencv::Error),
     /// Anything else about the dataset that is invalid.
     #[error("{0}")]
     Invalid(String),

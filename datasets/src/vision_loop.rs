@@ -90,7 +90,7 @@ impl VisionSensor {
         if !(timing.fps > 0.0 && 1.0 / timing.fps >= effects.exposure_s && timing.transfer_s >= 0.0 && timing.transfer_s <= 0.4 && (0.0..1.0).contains(&timing.drop_rate) && timing.blur_subframes >= 1) {
             return Err(DatasetError::Invalid(format!("invalid camera timing {timing:?} for a {} ms exposure", effects.exposure_s * 1e3)));
         }
-        let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
         Ok(Self {
             exposure: Exposure::new(Renderer::new(rig, RenderConfig::default())?, effects.clone()),
             path: RenderPath::default(),

@@ -296,7 +296,7 @@ fn tag_points(input: &str, rig: &pendulum_vision::rig::Rig) -> Result<Vec<(u32, 
 const TAG_SIZE_TOLERANCE: f64 = 0.02;
 
 fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mut std::collections::BTreeMap<u32, (f64, usize)>) -> Result<Vec<(u32, (f64, f64))>> {
-    let mut src = pendulum_vision::source::open(input, None, None)?;
+    let mut src = pendulum_recordings::open(input, None, None)?;
     let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
     let ids: Vec<u32> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
     let mut out = Vec::new();
@@ -366,20 +366,22 @@ fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Res
 /// The latency its frames were stamped with, the encoder's (t, x), and the
 /// camera's cart x at each frame's stamp, from a `live --mcap` recording.
 fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, Vec<(f64, f64)>, Vec<(f64, f64)>)> {
-    use pendulum_vision::mcap_stream::{McapItem, McapStream};
+    use pendulum_recordings::dataset::RIG_ATTACHMENT;
+    use pendulum_recordings::mcap_stream::{McapItem, McapStream};
+    use pendulum_recordings::messages::{decode, Encoder, JsonMessage, IMAGE_TOPIC};
     let mut stream = McapStream::open(rec)?;
     let mut stamped_ms = None;
     let mut encoder = Vec::new();
     while let Some(item) = stream.next_item() {
         match item? {
-            McapItem::Attachment { name, data, .. } if name == "rig.toml" => {
+            McapItem::Attachment { name, data, .. } if name == RIG_ATTACHMENT => {
                 let text = String::from_utf8(data).map_err(|_| anyhow::anyhow!("{}: the rig.toml attachment is not UTF-8", rec.display()))?;
                 stamped_ms = Some(pendulum_vision::rig::Rig::from_toml(&text, rec)?.camera.latency_ms);
             }
-            McapItem::Message { channel, data, .. } if channel.topic == "/cart/encoder" => {
-                let v: serde_json::Value = serde_json::from_slice(&data).with_context(|| format!("{}: a /cart/encoder message is not JSON", rec.display()))?;
-                if let (Some(t), Some(x)) = (v["t"].as_f64(), v["x"].as_f64()) {
-                    encoder.push((t, x));
+            McapItem::Message { channel, log_time_ns, data } if channel.topic == Encoder::TOPIC.topic => {
+                let e: Encoder = decode(rec, log_time_ns, &data)?;
+                if e.t.is_finite() && e.x.is_finite() {
+                    encoder.push((e.t, e.x));
                 }
             }
             _ => {}
@@ -393,7 +395,7 @@ fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, V
         bail!("the rig has no cart tags: the camera cannot see the cart's x to time it against the encoder");
     }
     encoder.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut src = pendulum_vision::source::open(&rec.to_string_lossy(), None, Some("/camera/image"))?;
+    let mut src = pendulum_recordings::open(&rec.to_string_lossy(), None, Some(IMAGE_TOPIC))?;
     let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
     let ids: Vec<u32> = rig.cart_tags.iter().map(|t| t.id).collect();
     let mut camera = Vec::new();

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use opencv::core::{Mat, Point, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc, videoio};
-use pendulum_datasets::dataset::{generate, DatasetReader};
+use pendulum_recordings::dataset::{generate, DatasetReader};
 use pendulum_datasets::presets::{Motion, Preset};
 
 use crate::cli::DatasetCommand;
@@ -36,7 +36,10 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
             }
             crate::io::refuse_overwrite(&rig.iter().map(|r| ("--rig", r.as_path())).collect::<Vec<_>>(), &[("-o", output.as_path())])?;
             let bar = crate::progress::bar(*frames as u64, "rendering");
-            let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).map_err(|e| crate::io::write_error(output, e))?;
+            let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).map_err(|e| match e {
+                pendulum_recordings::RecordingError::Dataset(e) => crate::io::write_error(output, e),
+                e => anyhow::Error::new(e).context(format!("cannot write {}", output.display())),
+            })?;
             bar.finish_and_clear();
             println!("{}: {} frames ({} with every rod tag visible), {} sensor readings", output.display(), s.frames, s.visible_frames, s.readings);
             Ok(())

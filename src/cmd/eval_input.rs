@@ -7,9 +7,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::plant::State;
-use pendulum_datasets::dataset::{DatasetReader, FrameTruth};
+use pendulum_datasets::dataset::FrameTruth;
+use pendulum_recordings::dataset::DatasetReader;
 use pendulum_vision::rig::Rig;
-use pendulum_vision::source::{self, Frame, FrameSource};
+use pendulum_vision::source::{Frame, FrameSource};
 
 /// Video extensions an exported folder may hold.
 const VIDEO_EXTENSIONS: [&str; 4] = ["mkv", "avi", "mp4", "webm"];
@@ -78,7 +79,7 @@ impl EvalInput {
             let rig = super::load_rig(&path.join("rig.toml"))?;
             let truths = read_gt(&path.join("gt.csv"))?;
             let video = video_of(path)?;
-            let src = source::open(&video, fps, None)?;
+            let src = pendulum_recordings::open(&video, fps, None)?;
             let exposure_s = if src.stamps_at_exposure_start() { rig.camera.exposure_ms * 1e-3 } else { 0.0 };
             let total = truths.len() as u64;
             return Ok((EvalInput::Export { src, truths, next: 0, exposure_s, name: video }, rig, None, total));

@@ -17,14 +17,15 @@ use pendulum_control::safety::{SafetyConfig, StopReason};
 use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 use pendulum_control::step::{ControlStep, StepConfig, Tick};
 use pendulum_datasets::live_rig::{LiveCameraConfig, LiveRig};
-use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ENCODER, ESTIMATE, TRUTH};
+use pendulum_recordings::messages::{self as msg, seconds_to_ns};
+use pendulum_recordings::recorder::Recorder;
+use pendulum_recordings::view::LiveView;
 use pendulum_datasets::vision_loop::camera_reading;
 use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
-use serde_json::json;
 
 use crate::cli::LiveArgs;
-use crate::io::{csv_f64, json_f64, write_output};
+use crate::io::{csv_f64, write_output};
 
 /// A captured frame: the frame, when it arrived, and whether its `t_s` is
 /// the camera's capture stamp.
@@ -222,9 +223,13 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let Some(r) = rec.as_mut() {
         let mut used = rig.clone();
         used.camera.latency_ms = s.latency_s * 1e3;
-        r.attach("rig.toml", "application/toml", used.to_toml().as_bytes())?;
+        r.attach(pendulum_recordings::dataset::RIG_ATTACHMENT, "application/toml", used.to_toml().as_bytes())?;
     }
-    let view = if a.view { Some(crate::view::LiveView::start(a.view_port)?) } else { None };
+    // the view's clock: the run's t = 0 (the first frame's arrival) as Unix time
+    let view = if a.view { Some(LiveView::start(a.view_port, std::time::SystemTime::now() - start.elapsed())?) } else { None };
+    if let Some(v) = &view {
+        eprintln!("live view: open Foxglove and connect to ws://127.0.0.1:{}", v.port());
+    }
     let mut csv = String::from("source_frame,t,theta,omega,x,valid,force,latency_ms\n");
     let mut pending = Some(first);
     let mut frames = 0usize;
@@ -289,12 +294,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                             step.on_measurement(SensorReading { t_s: t, reading: Reading::Encoder { x_m, step_m: NXT_ENCODER_M_PER_COUNT } }, now)?;
                         }
                         if let Some(r) = rec.as_mut() {
-                            r.write_json(&ENCODER, seconds_to_ns(t), &json!({"t": t, "x": x_m}))?;
+                            r.write(seconds_to_ns(t), &msg::Encoder { t, x: x_m })?;
                         }
                     }
                     ReadingKind::AngleSensor { theta_rad } => {
                         if let Some(r) = rec.as_mut() {
-                            r.write_json(&ANGLE_SENSOR, seconds_to_ns(t), &json!({"t": t, "theta": theta_rad}))?;
+                            r.write(seconds_to_ns(t), &msg::AngleSensor { t, theta: theta_rad })?;
                         }
                     }
                 }
@@ -315,22 +320,27 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 (None, _) => out.command.force_n,
             };
             cart.command(force)?;
-            let mut command = json!({"t": now, "force": force});
-            if let Some(g) = out.command.gains {
-                command["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});
-            }
-            let estimate = out.estimate.map(|e| json!({"t": now, "theta": e.state.theta_rad, "omega": e.state.omega_rad_s, "x": e.state.x_m, "valid": true, "latency_ms": s.latency_s * 1e3, "horizon_ms": e.horizon_s * 1e3}));
+            let command = msg::Command::force(now, force, out.command.gains.map(msg::Gains::from));
+            let estimate = out.estimate.map(|e| msg::Estimate {
+                t: now,
+                theta: e.state.theta_rad,
+                omega: e.state.omega_rad_s,
+                x: e.state.x_m,
+                valid: true,
+                latency_ms: s.latency_s * 1e3,
+                horizon_ms: Some(e.horizon_s * 1e3),
+            });
             if let Some(r) = rec.as_mut() {
                 if let Some(e) = &estimate {
-                    r.write_json(&ESTIMATE, seconds_to_ns(now), e)?;
+                    r.write(seconds_to_ns(now), e)?;
                 }
-                r.write_json(&COMMAND, seconds_to_ns(now), &command)?;
+                r.write(seconds_to_ns(now), &command)?;
                 if let Some(sim) = &sim_rig {
                     let offset = since(sim.t0());
                     for (t, st) in sim.truth_since(truth_until - offset) {
                         let tl = t + offset;
                         truth_until = tl;
-                        r.write_json(&TRUTH, seconds_to_ns(tl), &json!({"t": tl, "theta": st.theta_rad, "omega": st.omega_rad_s, "x": st.x_m, "v": st.v_m_s}))?;
+                        r.write(seconds_to_ns(tl), &msg::Truth { t: tl, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: None, visible: None })?;
                     }
                 }
             }
@@ -341,9 +351,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             if let Some(r) = rec.as_mut() {
                 let mut buf = opencv::core::Vector::<u8>::new();
                 opencv::imgcodecs::imencode(".jpg", &frame.gray, &mut buf, &opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 90]))?;
-                let tns = seconds_to_ns(frame.t_s);
-                let ts = foxglove::messages::Timestamp::new((tns / 1_000_000_000) as u32, (tns % 1_000_000_000) as u32);
-                r.write_foxglove("/camera/image", tns, &foxglove::messages::CompressedImage { timestamp: Some(ts), frame_id: "camera".into(), data: buf.to_vec().into(), format: "jpeg".into() })?;
+                r.write_jpeg(seconds_to_ns(frame.t_s), buf.to_vec())?;
             }
             frames += 1;
             let valid = est.as_ref().is_some_and(|e| e.valid);
@@ -355,8 +363,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                     let annotated = super::track::annotate(&rig, &frame.gray, e)?;
                     opencv::imgcodecs::imencode(".jpg", &annotated, &mut buf, &opencv::core::Vector::new())?;
                 }
-                let shown = estimate.unwrap_or_else(|| json!({"t": now, "theta": json_f64(th), "omega": json_f64(w), "x": json_f64(x), "valid": valid, "latency_ms": latency_ms}));
-                v.publish(seconds_to_ns(frame.t_s), buf.to_vec(), &shown, &command);
+                let shown = estimate.unwrap_or(msg::Estimate { t: now, theta: th, omega: w, x, valid, latency_ms, horizon_ms: None });
+                v.publish(frame.t_s, buf.to_vec(), &shown, &command);
             }
             tracing::debug!("frame {} θ={:.3}° F={force:.2} N latency {latency_ms:.2} ms", frame.index, th.to_degrees());
         }
@@ -376,7 +384,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let Some(mut r) = rec {
         // the stop, as the cart confirmed it
         let t = start.elapsed().as_secs_f64();
-        r.write_json(&COMMAND, seconds_to_ns(t), &json!({"t": t, "force": 0.0, "stop": stopped.is_ok(), "reason": reason.to_string()}))?;
+        r.write(seconds_to_ns(t), &msg::Command { stop: Some(stopped.is_ok()), reason: Some(reason.to_string()), ..msg::Command::force(t, 0.0, None) })?;
         r.finish()?;
     }
     latencies.sort_by(f64::total_cmp);

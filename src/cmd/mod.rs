@@ -108,7 +108,7 @@ fn with_calibration(rig: pendulum_vision::rig::Rig, path: &std::path::Path) -> a
 /// given, else the `rig.toml` attached to an MCAP input (datasets of
 /// `dataset generate` and `live --mcap` recordings carry one).
 pub fn rig_for_input(rig: Option<&std::path::Path>, input: &str) -> anyhow::Result<(pendulum_vision::rig::Rig, String)> {
-    use pendulum_datasets::dataset::RIG_ATTACHMENT;
+    use pendulum_recordings::dataset::RIG_ATTACHMENT;
     if let Some(p) = rig {
         return Ok((load_rig(p)?, p.display().to_string()));
     }
@@ -120,7 +120,7 @@ pub fn rig_for_input(rig: Option<&std::path::Path>, input: &str) -> anyhow::Resu
     if !is_mcap {
         anyhow::bail!("{input}: --rig RIG.toml is needed (only an MCAP recording can carry its rig, as the attachment `{RIG_ATTACHMENT}`)");
     }
-    let Some(bytes) = pendulum_vision::mcap_stream::read_attachment(path, RIG_ATTACHMENT)? else {
+    let Some(bytes) = pendulum_recordings::mcap_stream::read_attachment(path, RIG_ATTACHMENT)? else {
         anyhow::bail!("{input}: --rig RIG.toml is needed: this MCAP file has no `{RIG_ATTACHMENT}` attachment (datasets of `pendulum dataset generate` and `live --mcap` recordings carry one)");
     };
     let text = String::from_utf8(bytes).map_err(|_| anyhow::anyhow!("{input}: its `{RIG_ATTACHMENT}` attachment is not UTF-8 text"))?;

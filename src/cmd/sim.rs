@@ -11,7 +11,8 @@ use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, 
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
 use pendulum_datasets::vision_loop::{loop_rig, CameraTiming, VisionSensor};
-use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAND, ESTIMATE, TRUTH};
+use pendulum_recordings::messages::{self as msg, seconds_to_ns};
+use pendulum_recordings::recorder::Recorder;
 use serde_json::{json, Value};
 
 use crate::cli::{ControllerKind, SensorKind, SimArgs};
@@ -354,27 +355,20 @@ fn write_mcap(path: &std::path::Path, samples: &[Sample], sensor: SensorKind, im
     for s in samples {
         let ns = seconds_to_ns(s.t_s);
         while let Some((t, jpeg)) = images.next_if(|(t, _)| *t <= s.t_s) {
-            let tns = seconds_to_ns(*t);
-            let ts = foxglove::messages::Timestamp::new((tns / 1_000_000_000) as u32, (tns % 1_000_000_000) as u32);
-            let msg = foxglove::messages::CompressedImage { timestamp: Some(ts), frame_id: "camera".into(), data: jpeg.clone().into(), format: "jpeg".into() };
-            rec.write_foxglove("/camera/image", tns, &msg)?;
+            rec.write_jpeg(seconds_to_ns(*t), jpeg.clone())?;
         }
         let st = s.state;
-        rec.write_json(&TRUTH, ns, &json!({"t": s.t_s, "theta": st.theta_rad, "omega": st.omega_rad_s, "x": st.x_m, "v": st.v_m_s}))?;
+        rec.write(ns, &msg::Truth { t: s.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: None, visible: None })?;
         if let (Some((t, theta)), SensorKind::AngleSensor) = (s.reading, sensor) {
-            rec.write_json(&ANGLE_SENSOR, seconds_to_ns(t), &json!({"t": t, "theta": theta}))?;
+            rec.write(seconds_to_ns(t), &msg::AngleSensor { t, theta })?;
         }
         if let Some(e) = s.estimate {
             let st = e.state;
-            let est = json!({"t": e.t_s, "theta": st.theta_rad, "omega": st.omega_rad_s, "x": st.x_m, "valid": true, "latency_ms": latency_ms, "horizon_ms": e.horizon_s * 1e3});
-            rec.write_json(&ESTIMATE, ns, &est)?;
+            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3) };
+            rec.write(seconds_to_ns(e.t_s), &est)?;
         }
         if !s.stopped {
-            let mut cmd = json!({"t": s.t_s, "force": s.command.force_n});
-            if let Some(g) = s.command.gains {
-                cmd["gains"] = json!({"kp": g.kp, "ki": g.ki, "kd": g.kd});
-            }
-            rec.write_json(&COMMAND, ns, &cmd)?;
+            rec.write(ns, &msg::Command::force(s.t_s, s.command.force_n, s.command.gains.map(msg::Gains::from)))?;
         }
     }
     rec.finish()?;

@@ -7,11 +7,10 @@ use anyhow::{Context, Result};
 use opencv::core::{Mat, Point, Scalar, Size};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
-use pendulum_datasets::recording::{seconds_to_ns, Recorder, ESTIMATE};
+use pendulum_recordings::messages::{seconds_to_ns, Estimate};
+use pendulum_recordings::recorder::Recorder;
 use pendulum_vision::rig::Rig;
-use pendulum_vision::source;
 use pendulum_vision::tracker::{StateEstimate, Tracker};
-use serde_json::json;
 
 use crate::cli::TrackArgs;
 use crate::io::{csv_f64, write_output};
@@ -84,7 +83,7 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         }
     }
     let (rig, rig_name) = super::rig_for_input(a.rig.as_deref(), &a.video)?;
-    let mut src = source::open(&a.video, a.fps, a.topic.as_deref())?;
+    let mut src = pendulum_recordings::open(&a.video, a.fps, a.topic.as_deref())?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
     let mut csv = String::from("frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n");
     let mut rec = a.mcap.as_deref().map(Recorder::create).transpose().with_context(|| "cannot create the MCAP output")?;
@@ -100,8 +99,8 @@ pub fn run(a: &TrackArgs) -> Result<()> {
             let lat = latency.pop_front().unwrap_or(f64::NAN);
             let img = frames.pop_front();
             if let Some(r) = rec.as_mut() {
-                let v = json!({"t": e.t_s, "theta": crate::io::json_f64(e.theta_rad), "omega": crate::io::json_f64(e.omega_rad_s), "x": crate::io::json_f64(e.x_m), "valid": e.valid, "latency_ms": crate::io::json_f64(lat)});
-                r.write_json(&ESTIMATE, seconds_to_ns(e.t_s), &v)?;
+                let v = Estimate { t: e.t_s, theta: e.theta_rad, omega: e.omega_rad_s, x: e.x_m, valid: e.valid, latency_ms: lat, horizon_ms: None };
+                r.write(seconds_to_ns(e.t_s), &v)?;
             }
             if let (Some(w), Some(img)) = (writer.as_mut(), img) {
                 w.write(&annotate(&rig, &img, &e)?)?;

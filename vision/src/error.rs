@@ -47,6 +47,10 @@ pub enum VisionError {
         /// Why it failed.
         reason: String,
     },
+    /// A frame source of another crate failed (a recording, say); its
+    /// error is kept whole as the source.
+    #[error(transparent)]
+    External(Box<dyn std::error::Error + Send + Sync>),
     /// Anything else.
     #[error("{0}")]
     Other(String),

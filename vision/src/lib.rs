@@ -27,18 +27,14 @@
 //! - Units: metres, radians, seconds.
 #![deny(missing_docs)]
 
-pub mod bag_source;
 pub mod camera;
 pub mod cart_offset;
-pub mod db3;
 pub mod detect;
 pub mod error;
 pub mod estimate;
 pub mod fit;
-pub mod image_msg;
-pub mod mcap_stream;
+pub mod gray;
 pub mod rig;
-pub mod rosbag;
 pub mod source;
 pub mod tags;
 pub mod timebase;

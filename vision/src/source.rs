@@ -1,6 +1,7 @@
 //! Frame sources: video files (OpenCV/FFmpeg), image sequences, live
 //! cameras (V4L2 or GStreamer); recordings (MCAP files, rosbag2 folders and
-//! their `.db3` files) come through [`crate::bag_source`].
+//! their `.db3` files) come through the `pendulum-recordings` crate, whose
+//! `open` picks the source for any input.
 //!
 //! Each yields grey frames with a timestamp in seconds: the container's (or
 //! the message's) when it has one, otherwise `index / fps`. Video files'
@@ -15,10 +16,8 @@ use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio;
 
-use crate::bag_source::BagSource;
 use crate::error::{Result, VisionError};
-use crate::image_msg;
-use crate::rosbag::{self, BagPlan};
+use crate::gray::to_gray;
 use crate::timebase::{Timebase, DEFAULT_LOOKAHEAD};
 
 /// GStreamer's CRITICAL and WARNING log messages (GLib domain
@@ -204,7 +203,7 @@ impl VideoSource {
             Ok(_) => return None,
             Err(e) => return Some(Err(source_err(&self.name, format!("decoding frame {}: {e}", self.index)))),
         }
-        let gray = match image_msg::to_gray(&m) {
+        let gray = match to_gray(&m) {
             Ok(g) => g,
             Err(e) => return Some(Err(e)),
         };
@@ -268,28 +267,4 @@ impl FrameSource for VideoSource {
     fn capture_stamped(&self) -> bool {
         self.stamped
     }
-}
-
-/// Opens VIDEO as `track` reads it: a rosbag2 folder (or its
-/// `metadata.yaml`), a storage file (`.mcap`, `.db3`, or a file that starts
-/// like one) through [`BagSource`]; image patterns and everything else
-/// through OpenCV.
-pub fn open(input: &str, fps: Option<f64>, topic: Option<&str>) -> Result<Box<dyn FrameSource>> {
-    let path = Path::new(input);
-    if !input.contains('%') {
-        if path.is_dir() {
-            return Ok(Box::new(BagSource::open(BagPlan::from_dir(path)?, topic)?));
-        }
-        if path.file_name().is_some_and(|n| n == rosbag::METADATA_FILE) {
-            let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-            return Ok(Box::new(BagSource::open(BagPlan::from_dir(dir)?, topic)?));
-        }
-        if !path.exists() {
-            return Err(source_err(input, "no such file"));
-        }
-        if let Some(plan) = BagPlan::from_file(path)? {
-            return Ok(Box::new(BagSource::open(plan, topic)?));
-        }
-    }
-    Ok(Box::new(VideoSource::open_file(input, fps)?))
 }

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::error::{Result, VisionError};
+use crate::error::{RecordingError, Result};
 
 /// The metadata file of a rosbag2 folder.
 pub const METADATA_FILE: &str = "metadata.yaml";
@@ -106,8 +106,8 @@ struct TopicMetadata {
     type_name: String,
 }
 
-fn bad(path: &Path, reason: impl Into<String>) -> VisionError {
-    VisionError::Source { path: path.display().to_string(), reason: reason.into() }
+fn bad(path: &Path, reason: impl Into<String>) -> RecordingError {
+    RecordingError::Source { path: path.display().to_string(), reason: reason.into() }
 }
 
 /// One line from a possibly multi-line parser message.
@@ -128,7 +128,7 @@ impl BagPlan {
         if !meta_path.is_file() {
             return Err(bad(dir, "a folder without metadata.yaml is not a rosbag2 bag (point track at the .mcap or .db3 file inside it, or restore metadata.yaml with `ros2 bag reindex`)"));
         }
-        let text = std::fs::read_to_string(&meta_path).map_err(|error| VisionError::Io { path: meta_path.clone(), error })?;
+        let text = std::fs::read_to_string(&meta_path).map_err(|error| RecordingError::Io { path: meta_path.clone(), error })?;
         let opts = serde_saphyr::options! { with_snippet: false };
         let file: MetadataFile = serde_saphyr::from_str_with_options(&text, opts).map_err(|e| bad(&meta_path, format!("not a rosbag2 metadata file: {}", one_line(&e.to_string()))))?;
         let m = file.rosbag2_bagfile_information;
@@ -201,7 +201,7 @@ fn storage_file(path: &Path) -> Result<Option<StorageFile>> {
         return Err(bad(path, "a zstd-compressed file, but not of a .mcap or .db3 storage file"));
     }
     let mut head = [0u8; 16];
-    let n = File::open(path).and_then(|mut f| read_up_to(&mut f, &mut head)).map_err(|error| VisionError::Io { path: path.to_path_buf(), error })?;
+    let n = File::open(path).and_then(|mut f| read_up_to(&mut f, &mut head)).map_err(|error| RecordingError::Io { path: path.to_path_buf(), error })?;
     let head = &head[..n];
     let kind = if head.starts_with(MCAP_MAGIC) {
         Some(StorageKind::Mcap)

@@ -5,8 +5,10 @@ use std::collections::HashMap;
 use apriltag::{DetectorBuilder, Family, Image};
 use opencv::prelude::*;
 
-use crate::dataset::{generate, DatasetReader, DATASET_TRUTH, IMAGE_TOPIC};
-use crate::presets::{Preset, PRESETS};
+use pendulum_datasets::presets::{Preset, PRESETS};
+
+use crate::dataset::{generate, DatasetReader};
+use crate::messages::{JsonMessage, Truth, IMAGE_TOPIC};
 
 /// The AprilTag library reports corners +0.5 px off OpenCV's pixel-centre
 /// convention (measured on these clean frames: +0.499, +0.503 px mean over
@@ -130,8 +132,8 @@ fn mcap_round_trip_through_the_mcap_crate() {
         e.2 += 1;
     }
     assert_eq!(topics[IMAGE_TOPIC], ("foxglove.RawImage".into(), "protobuf".into(), 10));
-    assert_eq!(topics[DATASET_TRUTH.topic].0, "pendulum.Truth");
-    assert_eq!(topics[DATASET_TRUTH.topic].2, 10);
+    assert_eq!(topics[Truth::TOPIC.topic].0, "pendulum.Truth");
+    assert_eq!(topics[Truth::TOPIC.topic].2, 10);
     assert_eq!(topics["/pendulum/angle_sensor"].1, "jsonschema");
     assert!(topics["/pendulum/gyro"].2 > topics["/pendulum/angle_sensor"].2, "the gyro runs faster");
     assert!(topics.contains_key("/cart/encoder"));

@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use rusqlite::{Connection, OpenFlags};
 
-use crate::error::{Result, VisionError};
+use crate::error::{RecordingError, Result};
 use crate::mcap_stream::ChannelInfo;
 
 /// A read-only sqlite3 bag file.
@@ -43,8 +43,8 @@ impl Db3Stream {
     /// Opens the sqlite file `file` (a decompressed copy, say), naming it
     /// `name` in errors.
     pub fn open_as(file: &Path, name: &Path) -> Result<Self> {
-        let err = |reason: String| VisionError::Source { path: name.display().to_string(), reason };
-        let sql = |e: rusqlite::Error| err(format!("not a readable rosbag2 sqlite3 file: {e}"));
+        let err = |reason: String| RecordingError::Source { path: name.display().to_string(), reason };
+        let sql = |error: rusqlite::Error| RecordingError::Sqlite { path: name.to_path_buf(), error };
         let conn = Connection::open_with_flags(file, OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX).map_err(sql)?;
         let tables: Vec<String> = conn
             .prepare("SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name")
@@ -97,8 +97,8 @@ impl Db3Stream {
         self.selected.as_ref().map(|_| self.queue.len())
     }
 
-    fn err(&self, e: rusqlite::Error) -> VisionError {
-        VisionError::Source { path: self.name.display().to_string(), reason: format!("not a readable rosbag2 sqlite3 file: {e}") }
+    fn err(&self, error: rusqlite::Error) -> RecordingError {
+        RecordingError::Sqlite { path: self.name.clone(), error }
     }
 
     /// The next message of the selected topic: its channel, timestamp (ns)

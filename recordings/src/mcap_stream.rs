@@ -1,6 +1,10 @@
 //! Streaming MCAP reading in constant memory: records are pulled from the
 //! file through mcap's sans-io `LinearReader`, chunk by chunk, so a
 //! recording of any length never sits in memory whole.
+//!
+//! Record and chunk lengths are capped by what the file can hold (see
+//! [`record_length_limit`]): a corrupt length is an error naming the file,
+//! never an attempt to allocate it.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -9,9 +13,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::records::Record;
-use mcap::sans_io::{LinearReadEvent, LinearReader};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-use crate::error::{Result, VisionError};
+use crate::error::{RecordingError, Result};
 
 /// A channel with its schema.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -75,21 +79,42 @@ impl std::fmt::Debug for McapStream {
 /// Read size per request (the reader asks for what it needs; this caps it).
 const READ_CHUNK: usize = 1 << 20;
 
+/// How many times its compressed size a chunk may decompress to: LZ4, the
+/// writers' usual codec, cannot pass about 255:1.
+const MAX_RATIO: u64 = 256;
+/// The cap on any record for small files (a 1 kB file may hold a 64 MB
+/// chunk of zeros).
+const MIN_LIMIT: u64 = 64 << 20;
+/// The cap for streams of unknown length (a whole-file zstd stream) and for
+/// any file: no single record of ours comes near it.
+const MAX_LIMIT: u64 = 4 << 30;
+
+/// The longest record (and decompressed chunk) a file of `file_len` bytes
+/// is taken to hold: `MAX_RATIO` times its length, within 64 MiB … 4 GiB.
+/// None (unknown length) gives the upper bound.
+pub fn record_length_limit(file_len: Option<u64>) -> usize {
+    let limit = file_len.map_or(MAX_LIMIT, |n| n.saturating_mul(MAX_RATIO).clamp(MIN_LIMIT, MAX_LIMIT));
+    usize::try_from(limit).unwrap_or(usize::MAX)
+}
+
 impl McapStream {
     /// Opens a file.
     pub fn open(path: &Path) -> Result<Self> {
-        let file = File::open(path).map_err(|error| VisionError::Io { path: path.to_path_buf(), error })?;
-        Ok(Self::from_reader(path, Box::new(file)))
+        let io = |error| RecordingError::Io { path: path.to_path_buf(), error };
+        let file = File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        Ok(Self::from_reader(path, Box::new(file), Some(len)))
     }
 
-    /// Reads MCAP bytes from `input` (a decompressing reader, say); `path`
-    /// names it in errors.
-    pub fn from_reader(path: &Path, input: Box<dyn Read + Send>) -> Self {
-        Self { path: path.to_path_buf(), input, reader: LinearReader::new(), schemas: HashMap::new(), channels: HashMap::new(), past_data_end: false }
+    /// Reads MCAP bytes from `input` (a decompressing reader, say), of
+    /// `len` bytes when known; `path` names it in errors.
+    pub fn from_reader(path: &Path, input: Box<dyn Read + Send>, len: Option<u64>) -> Self {
+        let reader = LinearReader::new_with_options(LinearReaderOptions::default().with_record_length_limit(record_length_limit(len)));
+        Self { path: path.to_path_buf(), input, reader, schemas: HashMap::new(), channels: HashMap::new(), past_data_end: false }
     }
 
-    fn err(&self, e: impl std::fmt::Display) -> VisionError {
-        VisionError::Source { path: self.path.display().to_string(), reason: format!("not a readable MCAP file: {e}") }
+    fn err(&self, error: mcap::McapError) -> RecordingError {
+        RecordingError::McapRead { path: self.path.clone(), error }
     }
 
     /// The next message, attachment or metadata record; None at the end.
@@ -104,7 +129,7 @@ impl McapStream {
                     let buf = self.reader.insert(need.clamp(1, READ_CHUNK));
                     match self.input.read(buf) {
                         Ok(n) => self.reader.notify_read(n),
-                        Err(e) => return Some(Err(VisionError::Io { path: self.path.clone(), error: e })),
+                        Err(e) => return Some(Err(RecordingError::Io { path: self.path.clone(), error: e })),
                     }
                 }
                 LinearReadEvent::Record { opcode, data } => {
@@ -127,7 +152,8 @@ impl McapStream {
                         }
                         Record::Message { header, data } => {
                             let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
-                                return Some(Err(self.err(format!("message on unknown channel {}", header.channel_id))));
+                                let reason = format!("not a readable MCAP file: a message on unknown channel {}", header.channel_id);
+                                return Some(Err(RecordingError::Source { path: self.path.display().to_string(), reason }));
                             };
                             return Some(Ok(McapItem::Message { channel, log_time_ns: header.log_time, data: data.into_owned() }));
                         }
@@ -156,12 +182,13 @@ impl Iterator for McapStream {
 /// file's size. None when the file has no summary (a writer that stopped
 /// early, say).
 pub fn read_summary(path: &Path) -> Result<Option<mcap::Summary>> {
-    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
     use std::io::Seek;
-    let io = |error| VisionError::Io { path: path.to_path_buf(), error };
-    let bad = |e: mcap::McapError| VisionError::Source { path: path.display().to_string(), reason: format!("not a readable MCAP file: {e}") };
+    let io = |error| RecordingError::Io { path: path.to_path_buf(), error };
+    let bad = |error: mcap::McapError| RecordingError::McapRead { path: path.to_path_buf(), error };
     let mut file = File::open(path).map_err(io)?;
-    let mut reader = SummaryReader::new();
+    let len = file.metadata().map_err(io)?.len();
+    let mut reader = SummaryReader::new_with_options(SummaryReaderOptions::default().with_record_length_limit(record_length_limit(Some(len))));
     while let Some(event) = reader.next_event() {
         match event.map_err(bad)? {
             SummaryReadEvent::ReadRequest(need) => {
@@ -184,19 +211,21 @@ pub fn read_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
     use std::io::{Seek, SeekFrom};
     let Some(summary) = read_summary(path)? else { return Ok(None) };
     let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else { return Ok(None) };
-    let io = |error| VisionError::Io { path: path.to_path_buf(), error };
-    let bad = |why: String| VisionError::Source { path: path.display().to_string(), reason: format!("attachment `{name}`: {why}") };
-    // the index's length covers the whole record: opcode, u64 length, body
-    if index.length < 9 || index.length > 1 << 30 {
-        return Err(bad(format!("implausible record length {}", index.length)));
-    }
+    let io = |error| RecordingError::Io { path: path.to_path_buf(), error };
+    let bad = |why: String| RecordingError::Source { path: path.display().to_string(), reason: format!("attachment `{name}`: {why}") };
     let mut file = File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    // the index's length covers the whole record: opcode, u64 length, body;
+    // it lies inside the file
+    if index.length < 9 || index.offset.checked_add(index.length).is_none_or(|end| end > len) {
+        return Err(bad(format!("the index gives {} bytes at offset {}, past the file's {len} bytes", index.length, index.offset)));
+    }
     file.seek(SeekFrom::Start(index.offset)).map_err(io)?;
     let mut record = vec![0u8; index.length as usize];
     file.read_exact(&mut record).map_err(io)?;
     match mcap::parse_record(record[0], &record[9..]) {
         Ok(Record::Attachment { data, .. }) => Ok(Some(data.into_owned())),
         Ok(_) => Err(bad("the index points at another kind of record".into())),
-        Err(e) => Err(bad(e.to_string())),
+        Err(error) => Err(RecordingError::McapRead { path: path.to_path_buf(), error }),
     }
 }

@@ -1,18 +1,21 @@
-//! Frames from recordings: the images of one topic of an MCAP file (our
-//! datasets, Foxglove or ROS 2), of a rosbag2 sqlite3 `.db3` file, or of a
-//! whole rosbag2 folder read file by file in its metadata's order.
+//! Frames from recordings: [`McapSource`], vision's [`FrameSource`] over the
+//! images of one topic of an MCAP file (our datasets, Foxglove or ROS 2), of
+//! a rosbag2 sqlite3 `.db3` file, or of a whole rosbag2 folder read file by
+//! file in its metadata's order; and [`open`], which picks the source for
+//! any input `track` takes.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::path::Path;
+
+use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use std::sync::Arc;
 
 use crate::db3::Db3Stream;
-use crate::error::{Result, VisionError};
+use crate::error::{RecordingError, Result};
 use crate::image_msg::{self, IMAGE_SCHEMAS};
 use crate::mcap_stream::{ChannelInfo, McapItem, McapStream};
-use crate::rosbag::{BagPlan, StorageFile, StorageKind};
-use crate::source::{Frame, FrameSource};
+use crate::rosbag::{self, BagPlan, StorageFile, StorageKind};
 
 /// One open storage file.
 enum Storage {
@@ -22,9 +25,9 @@ enum Storage {
     Db3(Db3Stream, #[allow(dead_code)] Option<tempfile::NamedTempFile>),
 }
 
-/// The images of one topic of a recording, in order, across its storage
-/// files.
-pub struct BagSource {
+/// The images of one topic of a recording (an MCAP file, or a rosbag2 bag
+/// with MCAP or sqlite3 storage), in order, across its storage files.
+pub struct McapSource {
     name: String,
     files: VecDeque<StorageFile>,
     current: Option<(String, Storage)>,
@@ -41,15 +44,15 @@ pub struct BagSource {
 /// The first bytes of a zstd frame.
 const ZSTD_MAGIC: [u8; 4] = [0x28, 0xB5, 0x2F, 0xFD];
 
-fn source_err(name: &str, reason: impl Into<String>) -> VisionError {
-    VisionError::Source { path: name.to_string(), reason: reason.into() }
+fn source_err(name: &str, reason: impl Into<String>) -> RecordingError {
+    RecordingError::Source { path: name.to_string(), reason: reason.into() }
 }
 
 fn is_image(c: &ChannelInfo) -> bool {
     IMAGE_SCHEMAS.contains(&c.schema_name.as_str())
 }
 
-impl BagSource {
+impl McapSource {
     /// Opens a recording; `topic` picks the image topic (default: the first
     /// topic with an image type). The first storage file is opened here, so
     /// a file that is not what it claims fails before any frame.
@@ -82,9 +85,9 @@ impl BagSource {
         let name = file.path.display().to_string();
         let storage = match file.kind {
             StorageKind::Mcap if file.file_zstd => {
-                let f = File::open(&file.path).map_err(|error| VisionError::Io { path: file.path.clone(), error })?;
+                let f = File::open(&file.path).map_err(|error| RecordingError::Io { path: file.path.clone(), error })?;
                 let z = zstd::Decoder::new(f).map_err(|e| source_err(&name, format!("cannot decompress it (zstd): {e}")))?;
-                Storage::Mcap(McapStream::from_reader(&file.path, Box::new(z)))
+                Storage::Mcap(McapStream::from_reader(&file.path, Box::new(z), None))
             }
             StorageKind::Mcap => Storage::Mcap(McapStream::open(&file.path)?),
             StorageKind::Sqlite3 => {
@@ -139,22 +142,26 @@ impl BagSource {
 
     /// Decodes one image message into a grey frame.
     fn frame(&self, file: &str, channel: &ChannelInfo, log_time_ns: u64, data: Vec<u8>) -> Result<Frame> {
-        let fail = |reason: String| source_err(file, format!("frame {}: {reason}", self.index));
+        let fail = |error: RecordingError| RecordingError::Frame { file: file.to_string(), index: self.index, error: Box::new(error) };
         if channel.schema_name.starts_with("sensor_msgs/") && channel.message_encoding != "cdr" {
-            return Err(fail(format!("topic {} is serialized as `{}`; only cdr is read", channel.topic, channel.message_encoding)));
+            return Err(fail(RecordingError::Image(format!("topic {} is serialized as `{}`; only cdr is read", channel.topic, channel.message_encoding))));
         }
         // rosbag2's per-message compression, told by the zstd frame magic (a
         // CDR payload starts with its 0x00 encapsulation byte), so a .db3 or
         // .mcap read without its metadata.yaml is decoded as well
-        let data = if data.starts_with(&ZSTD_MAGIC) { zstd::stream::decode_all(&data[..]).map_err(|e| fail(format!("cannot decompress the message (zstd): {e}")))? } else { data };
-        let decoded = image_msg::decode(&channel.schema_name, &data).map_err(|e| fail(e.to_string()))?;
-        let gray = image_msg::to_gray(&decoded.mat).map_err(|e| fail(e.to_string()))?;
+        let data = if data.starts_with(&ZSTD_MAGIC) {
+            zstd::stream::decode_all(&data[..]).map_err(|error| fail(RecordingError::Io { path: "the message (zstd)".into(), error }))?
+        } else {
+            data
+        };
+        let decoded = image_msg::decode(&channel.schema_name, &data).map_err(fail)?;
+        let gray = image_msg::to_gray(&decoded.mat).map_err(|e| fail(e.into()))?;
         // the message's header stamp when it has one, else the log time
         let ns = decoded.stamp_ns.filter(|s| *s > 0).unwrap_or(log_time_ns);
         Ok(Frame { index: self.index, t_s: ns as f64 * 1e-9, gray })
     }
 
-    fn no_image_error(&self) -> VisionError {
+    fn no_image_error(&self) -> RecordingError {
         let topics = if self.seen.is_empty() { "it has no messages".to_string() } else { format!("it has {}", self.seen.iter().map(|(t, ty)| format!("{t} ({ty})")).collect::<Vec<_>>().join(", ")) };
         match (&self.topic, self.asked_topic) {
             (Some(t), true) => source_err(&self.name, format!("no image on topic `{t}`; {topics}")),
@@ -198,15 +205,26 @@ fn mcap_count_from_summary(path: &Path, topic: Option<&str>) -> Option<usize> {
 fn decompress_to_temp(path: &Path) -> Result<tempfile::NamedTempFile> {
     let name = path.display().to_string();
     let fail = |e: std::io::Error| source_err(&name, format!("cannot decompress it (zstd): {e}"));
-    let f = File::open(path).map_err(|error| VisionError::Io { path: path.to_path_buf(), error })?;
+    let f = File::open(path).map_err(|error| RecordingError::Io { path: path.to_path_buf(), error })?;
     let mut tmp = tempfile::Builder::new().prefix(".pendulum-db3-").suffix(".db3").tempfile().map_err(fail)?;
     let mut z = zstd::Decoder::new(f).map_err(fail)?;
     std::io::copy(&mut z, tmp.as_file_mut()).map_err(fail)?;
     Ok(tmp)
 }
 
-impl FrameSource for BagSource {
-    fn next_frame(&mut self) -> Option<Result<Frame>> {
+impl FrameSource for McapSource {
+    fn next_frame(&mut self) -> Option<pendulum_vision::Result<Frame>> {
+        self.next_image().map(|r| r.map_err(|e| pendulum_vision::VisionError::External(Box::new(e))))
+    }
+
+    fn len_hint(&self) -> Option<usize> {
+        self.total
+    }
+}
+
+impl McapSource {
+    /// The next frame with this crate's error; None at the end.
+    pub fn next_image(&mut self) -> Option<Result<Frame>> {
         if self.finished {
             return None;
         }
@@ -241,8 +259,28 @@ impl FrameSource for BagSource {
             }
         }
     }
+}
 
-    fn len_hint(&self) -> Option<usize> {
-        self.total
+/// Opens VIDEO as `track` reads it: a rosbag2 folder (or its
+/// `metadata.yaml`), a storage file (`.mcap`, `.db3`, or a file that starts
+/// like one) through [`McapSource`]; image patterns and everything else
+/// through OpenCV ([`VideoSource`]).
+pub fn open(input: &str, fps: Option<f64>, topic: Option<&str>) -> Result<Box<dyn FrameSource>> {
+    let path = Path::new(input);
+    if !input.contains('%') {
+        if path.is_dir() {
+            return Ok(Box::new(McapSource::open(BagPlan::from_dir(path)?, topic)?));
+        }
+        if path.file_name().is_some_and(|n| n == rosbag::METADATA_FILE) {
+            let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            return Ok(Box::new(McapSource::open(BagPlan::from_dir(dir)?, topic)?));
+        }
+        if !path.exists() {
+            return Err(source_err(input, "no such file"));
+        }
+        if let Some(plan) = BagPlan::from_file(path)? {
+            return Ok(Box::new(McapSource::open(plan, topic)?));
+        }
     }
+    Ok(Box::new(VideoSource::open_file(input, fps)?))
 }

@@ -1,19 +1,38 @@
 //! Image messages of MCAP recordings → OpenCV images: Foxglove's
 //! `RawImage`/`CompressedImage` (protobuf) and ROS 2's
-//! `sensor_msgs/msg/Image`/`CompressedImage` (CDR).
+//! `sensor_msgs/msg/Image`/`CompressedImage` (CDR); and the JPEG message
+//! every writer of `/camera/image` sends.
 
 use foxglove::Decode;
 use opencv::core::{Mat, Vector, CV_8UC1, CV_8UC3};
 use opencv::prelude::*;
 use serde::Deserialize;
 
-use crate::error::{Result, VisionError};
+use crate::error::{RecordingError, Result};
+pub use pendulum_vision::gray::to_gray;
 
 /// Schema names recognised as images.
 pub const IMAGE_SCHEMAS: [&str; 4] = ["foxglove.RawImage", "foxglove.CompressedImage", "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"];
 
-fn bad(m: impl Into<String>) -> VisionError {
-    VisionError::Other(m.into())
+fn bad(m: impl Into<String>) -> RecordingError {
+    RecordingError::Image(m.into())
+}
+
+/// A Foxglove timestamp from nanoseconds (seconds saturate at u32::MAX,
+/// the year 2106).
+pub fn timestamp(t_ns: u64) -> foxglove::messages::Timestamp {
+    foxglove::messages::Timestamp::new((t_ns / 1_000_000_000).min(u32::MAX as u64) as u32, (t_ns % 1_000_000_000) as u32)
+}
+
+/// The `foxglove.CompressedImage` of a JPEG, its header stamped `t_ns`.
+pub fn jpeg_message(t_ns: u64, jpeg: Vec<u8>) -> foxglove::messages::CompressedImage {
+    foxglove::messages::CompressedImage { timestamp: Some(timestamp(t_ns)), frame_id: "camera".into(), data: jpeg.into(), format: "jpeg".into() }
+}
+
+/// The `foxglove.RawImage` of 8-bit grey pixels, row after row, its header
+/// stamped `t_ns`.
+pub fn mono8_message(t_ns: u64, pixels: Vec<u8>, width: u32, height: u32) -> foxglove::messages::RawImage {
+    foxglove::messages::RawImage { timestamp: Some(timestamp(t_ns)), frame_id: "camera".into(), width, height, encoding: "mono8".into(), step: width, data: pixels.into() }
 }
 
 /// A Mat over raw pixel rows with a given stride, converted to grey or BGR.
@@ -24,7 +43,7 @@ fn raw_to_mat(width: u32, height: u32, encoding: &str, step: u32, data: &[u8]) -
         e => return Err(bad(format!("image encoding `{e}` is not supported (mono8, rgb8, bgr8)"))),
     };
     let (w, h, step) = (width as usize, height as usize, step as usize);
-    if w == 0 || h == 0 || step < w * channels || data.len() < step * (h - 1) + w * channels {
+    if w == 0 || h == 0 || w > i32::MAX as usize || h > i32::MAX as usize || step < w * channels || (data.len() as u128) < step as u128 * (h as u128 - 1) + (w * channels) as u128 {
         return Err(bad(format!("image message too short: {}x{} step {step}, {} bytes", w, h, data.len())));
     }
     let mut m = Mat::new_rows_cols_with_default(h as i32, w as i32, typ, opencv::core::Scalar::all(0.0))?;
@@ -117,23 +136,5 @@ pub fn decode(schema: &str, data: &[u8]) -> Result<DecodedImage> {
             Ok(DecodedImage { mat: decode_compressed(&m.data)?, stamp_ns })
         }
         s => Err(bad(format!("schema `{s}` is not an image"))),
-    }
-}
-
-/// Converts any decoded image to 8-bit grey.
-pub fn to_gray(m: &Mat) -> Result<Mat> {
-    match m.channels() {
-        1 => Ok(m.clone()),
-        3 => {
-            let mut g = Mat::default();
-            opencv::imgproc::cvt_color_def(m, &mut g, opencv::imgproc::COLOR_BGR2GRAY)?;
-            Ok(g)
-        }
-        4 => {
-            let mut g = Mat::default();
-            opencv::imgproc::cvt_color_def(m, &mut g, opencv::imgproc::COLOR_BGRA2GRAY)?;
-            Ok(g)
-        }
-        c => Err(bad(format!("{c}-channel images are not supported"))),
     }
 }

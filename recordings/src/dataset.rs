@@ -1,0 +1,213 @@
+//! Dataset files: MCAP recordings of rendered frames with ground truth and
+//! sensor streams, written frame by frame in constant memory, and read back.
+//!
+//! Layout (interfaces.md §5): the rig as attachment `rig.toml`; metadata
+//! `pendulum.dataset`; `/camera/image` as `foxglove.RawImage` (mono8) or
+//! `foxglove.CompressedImage` (jpeg); `/pendulum/truth` ([`Truth`] with its
+//! `frame` and `visible`) at each frame's mid-exposure;
+//! `/pendulum/angle_sensor`, `/pendulum/gyro` and `/cart/encoder` at their
+//! own rates. The frames themselves are rendered by `pendulum-datasets`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use pendulum_control::plant::State;
+use pendulum_datasets::dataset::{render_frame, FrameTruth};
+use pendulum_datasets::effects::encode;
+use pendulum_datasets::presets::Preset;
+use pendulum_datasets::render::{RenderConfig, Renderer};
+use pendulum_datasets::rng::Rng;
+use pendulum_datasets::sensors::{AngleSensorModel, EncoderModel, GyroModel, Reading, SensorSuite};
+use pendulum_datasets::DatasetError;
+use pendulum_vision::rig::Rig;
+
+use crate::error::{RecordingError, Result};
+use crate::image_msg::{self, mono8_message};
+use crate::mcap_stream::{McapItem, McapStream};
+use crate::messages::{decode, seconds_to_ns, AngleSensor, Encoder, Gyro, JsonMessage, Truth, IMAGE_TOPIC};
+use crate::recorder::Recorder;
+
+/// Name of the rig attachment.
+pub const RIG_ATTACHMENT: &str = "rig.toml";
+/// Name of the metadata record.
+pub const METADATA_NAME: &str = "pendulum.dataset";
+
+/// What [`generate`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GenerateSummary {
+    /// Frames written.
+    pub frames: usize,
+    /// Frames with every rod tag visible.
+    pub visible_frames: usize,
+    /// Sensor readings written.
+    pub readings: usize,
+}
+
+/// Writes a dataset of `frames` frames; `progress(k)` is called after each.
+/// The output is a function of (preset, seed, frames) alone.
+pub fn generate(preset: &Preset, seed: u64, frames: usize, path: &Path, progress: &mut dyn FnMut(usize)) -> Result<GenerateSummary> {
+    if frames == 0 {
+        return Err(DatasetError::Invalid("--frames must be at least 1".into()).into());
+    }
+    let duration = frames as f64 / preset.fps + preset.effects.exposure_s;
+    let traj = preset.motion.trajectory(seed, duration)?;
+    let renderer = Renderer::new(&preset.rig, RenderConfig { texture_seed: seed, ..preset.render.clone() })?;
+    let (w, h) = (renderer.width(), renderer.height());
+    let mut rec = Recorder::create(path)?;
+    rec.attach(RIG_ATTACHMENT, "application/toml", preset.rig.to_toml().as_bytes())?;
+    let meta: BTreeMap<String, String> = [
+        ("preset", preset.name.to_string()),
+        ("seed", seed.to_string()),
+        ("frames", frames.to_string()),
+        ("fps", preset.fps.to_string()),
+        ("exposure_s", preset.effects.exposure_s.to_string()),
+        ("width", w.to_string()),
+        ("height", h.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    rec.metadata(METADATA_NAME, meta)?;
+    rec.add_json_topic(&Truth::TOPIC)?;
+    let mut sensors = SensorSuite::new(AngleSensorModel::default(), GyroModel::default(), EncoderModel::default(), seed);
+    let mut noise = Rng::new(seed, 0x1_0a5e);
+    let mut readings = Vec::new();
+    let mut summary = GenerateSummary { frames, visible_frames: 0, readings: 0 };
+    for k in 0..frames {
+        let (pixels, truth) = render_frame(&renderer, preset, traj.as_ref(), k, &mut noise);
+        readings.clear();
+        sensors.advance(traj.as_ref(), truth.t_s, &mut readings);
+        for r in &readings {
+            match *r {
+                Reading::Angle { t_s, theta_rad } => rec.write(seconds_to_ns(t_s), &AngleSensor { t: t_s, theta: theta_rad })?,
+                Reading::Gyro { t_s, omega_rad_s } => rec.write(seconds_to_ns(t_s), &Gyro { t: t_s, omega: omega_rad_s })?,
+                Reading::Encoder { t_s, x_m } => rec.write(seconds_to_ns(t_s), &Encoder { t: t_s, x: x_m })?,
+            }
+        }
+        summary.readings += readings.len();
+        let ns = seconds_to_ns(truth.t_s);
+        match preset.effects.jpeg_quality {
+            Some(q) => rec.write_jpeg(ns, encode(&pixels, w, h, ".jpg", q)?)?,
+            None => rec.write_foxglove(IMAGE_TOPIC, ns, &mono8_message(ns, pixels, w as u32, h as u32))?,
+        }
+        let s = truth.state;
+        rec.write(ns, &Truth { t: truth.t_s, theta: s.theta_rad, omega: s.omega_rad_s, x: s.x_m, v: s.v_m_s, frame: Some(k as u64), visible: Some(truth.visible) })?;
+        summary.visible_frames += truth.visible as usize;
+        progress(k + 1);
+    }
+    rec.finish()?;
+    Ok(summary)
+}
+
+/// A frame read back from a dataset.
+pub struct DatasetFrame {
+    /// Frame index.
+    pub frame: usize,
+    /// Image timestamp (log time), s.
+    pub t_s: f64,
+    /// Decoded grey image.
+    pub image: opencv::core::Mat,
+    /// Its ground truth.
+    pub truth: Option<FrameTruth>,
+    /// The newest angle-sensor reading (t, θ) recorded before this frame.
+    pub angle_sensor: Option<(f64, f64)>,
+}
+
+/// Streams a dataset's frames (constant memory).
+pub struct DatasetReader {
+    path: PathBuf,
+    stream: McapStream,
+    /// The rig stored in the file.
+    pub rig: Rig,
+    /// The metadata record.
+    pub metadata: BTreeMap<String, String>,
+    pending: Option<(f64, opencv::core::Mat)>,
+    next_frame: usize,
+    buffered: Vec<McapItem>,
+    angle_sensor: Option<(f64, f64)>,
+}
+
+impl DatasetReader {
+    /// Opens a dataset; the rig attachment must come before any frame.
+    pub fn open(path: &Path) -> Result<Self> {
+        let mut stream = McapStream::open(path)?;
+        let mut rig = None;
+        let mut metadata = BTreeMap::new();
+        let mut buffered = Vec::new();
+        let bad = |reason: String| RecordingError::Source { path: path.display().to_string(), reason };
+        while rig.is_none() || metadata.is_empty() {
+            match stream.next_item() {
+                None => break,
+                Some(Err(e)) => return Err(e),
+                Some(Ok(McapItem::Attachment { name, data, .. })) if name == RIG_ATTACHMENT => {
+                    let text = String::from_utf8(data).map_err(|_| bad(format!("the {RIG_ATTACHMENT} attachment is not UTF-8")))?;
+                    rig = Some(Rig::from_toml(&text, path)?);
+                }
+                Some(Ok(McapItem::Metadata { name, entries })) if name == METADATA_NAME => metadata = entries,
+                Some(Ok(item)) => {
+                    buffered.push(item);
+                    if buffered.len() > 16 {
+                        break;
+                    }
+                }
+            }
+        }
+        let rig = rig.ok_or_else(|| bad(format!(
+                "no `{RIG_ATTACHMENT}` attachment, so not a dataset: a dataset carries its rig and each frame's ground truth, which recordings of `sim --mcap` and `demo` do not; make one with `pendulum dataset generate --preset clean --seed 1 -o clean.mcap` (or track the recording's frames with `pendulum track REC.mcap --rig RIG.toml`)"
+            )))?;
+        buffered.reverse();
+        Ok(Self { path: path.to_path_buf(), stream, rig, metadata, pending: None, next_frame: 0, buffered, angle_sensor: None })
+    }
+
+    fn item(&mut self) -> Option<Result<McapItem>> {
+        if let Some(i) = self.buffered.pop() {
+            return Some(Ok(i));
+        }
+        self.stream.next_item()
+    }
+
+    fn emit(&mut self, t_s: f64, image: opencv::core::Mat, truth: Option<FrameTruth>) -> DatasetFrame {
+        self.next_frame += 1;
+        DatasetFrame { frame: self.next_frame - 1, t_s, image, truth, angle_sensor: self.angle_sensor }
+    }
+
+    /// The next frame with its truth; None at the end.
+    pub fn next_frame(&mut self) -> Option<Result<DatasetFrame>> {
+        loop {
+            match self.item() {
+                None => return self.pending.take().map(|(t_s, image)| Ok(self.emit(t_s, image, None))),
+                Some(Err(e)) => return Some(Err(e)),
+                Some(Ok(McapItem::Message { channel, log_time_ns, data })) => {
+                    if channel.topic == IMAGE_TOPIC {
+                        let img = match image_msg::decode(&channel.schema_name, &data).and_then(|d| Ok(image_msg::to_gray(&d.mat)?)) {
+                            Ok(m) => m,
+                            Err(e) => return Some(Err(RecordingError::Frame { file: self.path.display().to_string(), index: self.next_frame, error: Box::new(e) })),
+                        };
+                        if let Some((t_s, image)) = self.pending.replace((log_time_ns as f64 * 1e-9, img)) {
+                            return Some(Ok(self.emit(t_s, image, None)));
+                        }
+                    } else if channel.topic == AngleSensor::TOPIC.topic {
+                        if let Ok(a) = decode::<AngleSensor>(&self.path, log_time_ns, &data) {
+                            self.angle_sensor = Some((a.t, a.theta));
+                        }
+                    } else if channel.topic == Truth::TOPIC.topic {
+                        let v = match decode::<Truth>(&self.path, log_time_ns, &data) {
+                            Ok(v) => v,
+                            Err(e) => return Some(Err(e)),
+                        };
+                        let truth = FrameTruth {
+                            frame: v.frame.map_or(self.next_frame, |f| f as usize),
+                            t_s: v.t,
+                            state: State { x_m: v.x, v_m_s: v.v, theta_rad: v.theta, omega_rad_s: v.omega },
+                            visible: v.visible.unwrap_or(true),
+                        };
+                        if let Some((t_s, image)) = self.pending.take() {
+                            return Some(Ok(self.emit(t_s, image, Some(truth))));
+                        }
+                    }
+                }
+                Some(Ok(_)) => {}
+            }
+        }
+    }
+}

@@ -1,0 +1,266 @@
+//! The JSON topics of interfaces.md §5, each a typed serde struct defined
+//! once: every writer (sim, live, track, dataset generate, the live view)
+//! and every reader (dataset export and eval, calibrate latency, tests)
+//! goes through these types, so a field cannot be spelt two ways.
+//!
+//! `t` is the sample's time in seconds, on the same base as the log time
+//! (`t · 1e9` ns). Non-finite numbers are written as JSON `null` and read
+//! back as NaN.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Deserializer, Serialize};
+
+/// A JSON topic of the contract: name and JSON schema.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct JsonTopic {
+    /// Topic name.
+    pub topic: &'static str,
+    /// Schema name shown in Foxglove.
+    pub schema_name: &'static str,
+    /// The JSON schema text.
+    pub schema: &'static str,
+}
+
+/// A message type of one JSON topic.
+pub trait JsonMessage: Serialize + DeserializeOwned {
+    /// Its topic and schema.
+    const TOPIC: JsonTopic;
+}
+
+/// The image topic (`foxglove.RawImage` or `foxglove.CompressedImage`).
+pub const IMAGE_TOPIC: &str = "/camera/image";
+
+/// JSON `null` (a non-finite number as serde_json writes it) reads as NaN.
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// `/pendulum/truth`: the simulated or rendered state. Datasets add the
+/// frame it belongs to and whether every rod tag is visible.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    /// Time, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// θ, rad.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub theta: f64,
+    /// ω, rad/s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub omega: f64,
+    /// Cart position, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub x: f64,
+    /// Cart velocity, m/s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub v: f64,
+    /// Datasets: the 0-based frame this is the mid-exposure truth of.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u64>,
+    /// Datasets: every rod tag's printed area is in the image, uncovered.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub visible: Option<bool>,
+}
+
+impl JsonMessage for Truth {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/pendulum/truth",
+        schema_name: "pendulum.Truth",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":"number","description":"rad"},"omega":{"type":"number","description":"rad/s"},"x":{"type":"number","description":"m"},"v":{"type":"number","description":"m/s"},"frame":{"type":"integer","description":"datasets: the frame this is the mid-exposure truth of"},"visible":{"type":"boolean","description":"datasets: every rod tag is in the image and uncovered"}},"required":["t","theta","omega","x","v"]}"#,
+    };
+}
+
+/// `/pendulum/angle_sensor`: an encoder or angle-sensor reading of θ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AngleSensor {
+    /// Time, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// θ, rad.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub theta: f64,
+}
+
+impl JsonMessage for AngleSensor {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/pendulum/angle_sensor",
+        schema_name: "pendulum.AngleSensor",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":"number","description":"rad"}},"required":["t","theta"]}"#,
+    };
+}
+
+/// `/pendulum/gyro`: the simulated rate gyro.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gyro {
+    /// Time, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// ω, rad/s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub omega: f64,
+}
+
+impl JsonMessage for Gyro {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/pendulum/gyro",
+        schema_name: "pendulum.Gyro",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"omega":{"type":"number","description":"rad/s"}},"required":["t","omega"]}"#,
+    };
+}
+
+/// `/cart/encoder`: the cart's position encoder.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Encoder {
+    /// Time, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// Cart position, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub x: f64,
+}
+
+impl JsonMessage for Encoder {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/cart/encoder",
+        schema_name: "pendulum.Encoder",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"x":{"type":"number","description":"m"}},"required":["t","x"]}"#,
+    };
+}
+
+/// `/pendulum/estimate`: the estimated state. θ, ω and x are `null` when
+/// nothing could be estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Time, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// θ, rad.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub theta: f64,
+    /// ω, rad/s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub omega: f64,
+    /// Cart position, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub x: f64,
+    /// Whether this time's image gave a measurement.
+    pub valid: bool,
+    /// The camera's latency, ms from mid-exposure to arrival (track: the
+    /// frame's processing time).
+    #[serde(deserialize_with = "nan_if_null")]
+    pub latency_ms: f64,
+    /// sim and live: ms the observer predicted past its newest reading.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon_ms: Option<f64>,
+}
+
+impl JsonMessage for Estimate {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/pendulum/estimate",
+        schema_name: "pendulum.Estimate",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency, ms from mid-exposure to arrival (track: per-frame processing time)"},"horizon_ms":{"type":"number","description":"sim and live: ms the observer predicted past its newest reading"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+    };
+}
+
+/// A PID's gains at one instant (gain-scheduled controllers change them).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gains {
+    /// Proportional gain.
+    pub kp: f64,
+    /// Integral gain.
+    pub ki: f64,
+    /// Derivative gain.
+    pub kd: f64,
+}
+
+impl From<pendulum_control::pid::Gains> for Gains {
+    fn from(g: pendulum_control::pid::Gains) -> Self {
+        Self { kp: g.kp, ki: g.ki, kd: g.kd }
+    }
+}
+
+/// `/cart/command`: the force sent to the cart. A live run's last message
+/// is the stop, with `stop` and `reason`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Time, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// Force along +X, N.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub force: f64,
+    /// The controller's gains, when it has them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains: Option<Gains>,
+    /// The final message of a live run: whether the cart confirmed the stop.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop: Option<bool>,
+    /// Why the motors were stopped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+impl Command {
+    /// A force command, with the gains that produced it.
+    pub fn force(t: f64, force: f64, gains: Option<Gains>) -> Self {
+        Self { t, force, gains, stop: None, reason: None }
+    }
+}
+
+impl JsonMessage for Command {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/cart/command",
+        schema_name: "pendulum.Command",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"force":{"type":"number","description":"N"},"gains":{"type":"object","properties":{"kp":{"type":"number"},"ki":{"type":"number"},"kd":{"type":"number"}}},"stop":{"type":"boolean","description":"the final message of a live run: the cart confirmed the stop"},"reason":{"type":"string","description":"why the motors were stopped"}},"required":["t","force"]}"#,
+    };
+}
+
+/// Every JSON topic, for readers that list them.
+pub const JSON_TOPICS: [JsonTopic; 6] = [Truth::TOPIC, AngleSensor::TOPIC, Gyro::TOPIC, Encoder::TOPIC, Estimate::TOPIC, Command::TOPIC];
+
+/// Decodes one message of `M`'s topic; `path` and `log_time_ns` name it in
+/// the error.
+pub fn decode<M: JsonMessage>(path: &std::path::Path, log_time_ns: u64, data: &[u8]) -> crate::Result<M> {
+    serde_json::from_slice(data).map_err(|error| crate::RecordingError::Json { path: path.to_path_buf(), topic: M::TOPIC.topic, schema: M::TOPIC.schema_name, log_time_ns, error })
+}
+
+/// Seconds to MCAP nanoseconds (negative and NaN times clamp to 0).
+pub fn seconds_to_ns(t_s: f64) -> u64 {
+    (t_s.max(0.0) * 1e9).round() as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_numbers_round_trip_as_null() {
+        let e = Estimate { t: 1.5, theta: f64::NAN, omega: f64::INFINITY, x: 0.25, valid: false, latency_ms: f64::NAN, horizon_ms: None };
+        let text = serde_json::to_string(&e).unwrap();
+        assert_eq!(text, r#"{"t":1.5,"theta":null,"omega":null,"x":0.25,"valid":false,"latency_ms":null}"#);
+        let back: Estimate = serde_json::from_str(&text).unwrap();
+        assert!(back.theta.is_nan() && back.omega.is_nan() && back.x == 0.25 && !back.valid);
+    }
+
+    #[test]
+    fn optional_fields_are_left_out_and_read_back() {
+        let c = Command::force(0.5, -1.25, Some(Gains { kp: 1.0, ki: 0.0, kd: 0.5 }));
+        assert_eq!(serde_json::to_string(&c).unwrap(), r#"{"t":0.5,"force":-1.25,"gains":{"kp":1.0,"ki":0.0,"kd":0.5}}"#);
+        let t: Truth = serde_json::from_str(r#"{"t":0,"theta":0.1,"omega":0,"x":0,"v":0}"#).unwrap();
+        assert_eq!((t.frame, t.visible), (None, None));
+        let err = decode::<Truth>(std::path::Path::new("r.mcap"), 7, br#"{"t":0}"#).unwrap_err();
+        assert_eq!(err.to_string(), "r.mcap: a /pendulum/truth message at 7 ns is not a valid pendulum.Truth");
+    }
+
+    #[test]
+    fn every_schema_is_json_that_requires_what_the_type_always_writes() {
+        for t in JSON_TOPICS {
+            let v: serde_json::Value = serde_json::from_str(t.schema).unwrap();
+            let required: Vec<&str> = v["required"].as_array().unwrap().iter().map(|r| r.as_str().unwrap()).collect();
+            assert!(required.contains(&"t"), "{}", t.topic);
+            for r in required {
+                assert!(v["properties"].get(r).is_some(), "{}: {r}", t.topic);
+            }
+        }
+    }
+}
