@@ -15,8 +15,11 @@ PREFIX ?= /usr/local
 # Python writers of ROS 2 bags (rosbags, mcap-ros2-support) for tests/rosbag.rs
 PYENV := target/pyenv
 PY_REQUIREMENTS := tests/scripts/requirements.txt
+# Foxglove's own WebSocket client (@foxglove/ws-protocol, from npm) for tests/view.rs
+JSENV := target/jsenv
+JS_CLIENT := tests/scripts/view-client
 
-.PHONY: deps build run test bench clean pyenv install
+.PHONY: deps build run test bench clean pyenv jsenv install
 
 deps:
 	@missing=""; for p in $(APT_PACKAGES); do \
@@ -47,9 +50,20 @@ $(PYENV)/.installed: $(PY_REQUIREMENTS) | deps
 	$(PYENV)/bin/pip install --quiet --disable-pip-version-check -r $(PY_REQUIREMENTS)
 	touch $@
 
+# Node and npm from Debian when the machine has no npm (a machine with
+# NodeSource's nodejs has npm inside it: Debian's npm package would clash)
+jsenv: $(JSENV)/.installed
+
+$(JSENV)/.installed: $(JS_CLIENT)/package.json $(JS_CLIENT)/package-lock.json | deps
+	@command -v npm >/dev/null || { $(SUDO) apt-get update -qq && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends nodejs npm; }
+	mkdir -p $(JSENV)
+	cp $(JS_CLIENT)/package.json $(JS_CLIENT)/package-lock.json $(JSENV)/
+	cd $(JSENV) && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
 # Release: the build `make run` already made is reused, and the renderer and
 # detector tests run several times faster than in debug.
-test: deps pyenv
+test: deps pyenv jsenv
 	$(CARGO) test --workspace --release --locked
 
 bench: deps

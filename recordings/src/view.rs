@@ -111,3 +111,37 @@ impl Drop for LiveView {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The server's socket for a client gets TCP_NODELAY from the moment it
+    /// is accepted (before any WebSocket handshake), so no message of the
+    /// view waits for an ACK behind a JPEG.
+    #[test]
+    fn accepted_connections_have_tcp_nodelay() {
+        let view = LiveView::start(0, SystemTime::now()).unwrap();
+        let port = view.port();
+        assert_ne!(port, 0);
+        let listening = nodelay::sockets_on_port(port);
+        assert!(!listening.is_empty() && listening.iter().all(|fd| nodelay::is_set(*fd)), "the listening socket");
+        let client = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+        // the server's runtime accepts it on its own thread: wait for its socket
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+        let accepted = loop {
+            let now: Vec<_> = nodelay::sockets_on_port(port).into_iter().filter(|fd| !listening.contains(fd)).collect();
+            if !now.is_empty() || std::time::Instant::now() > deadline {
+                break now;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        };
+        assert!(!accepted.is_empty(), "the server never accepted the connection");
+        for fd in accepted {
+            assert!(nodelay::is_set(fd), "fd {fd} lacks TCP_NODELAY");
+        }
+        // the client's own socket is not the server's: left as it was
+        use std::os::fd::AsRawFd;
+        assert!(!nodelay::is_set(client.as_raw_fd()));
+    }
+}
