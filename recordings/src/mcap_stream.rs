@@ -229,3 +229,83 @@ pub fn read_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
         Err(error) => Err(RecordingError::McapRead { path: path.to_path_buf(), error }),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::{seconds_to_ns, Encoder};
+    use crate::recorder::Recorder;
+
+    /// A small recording: one chunk of 50 messages, uncompressed (so the
+    /// records inside it can be corrupted in place) or LZ4.
+    fn recording(dir: &Path, compression: Option<mcap::Compression>) -> PathBuf {
+        let path = dir.join(format!("r-{}.mcap", compression.is_some()));
+        let mut w = mcap::WriteOptions::new().compression(compression).create(std::io::BufWriter::new(File::create(&path).unwrap())).unwrap();
+        let sid = w.add_schema("pendulum.Encoder", "jsonschema", b"{}").unwrap();
+        let ch = w.add_channel(sid, "/cart/encoder", "json", &BTreeMap::new()).unwrap();
+        for k in 0..50u32 {
+            let header = mcap::records::MessageHeader { channel_id: ch, sequence: k, log_time: k as u64, publish_time: k as u64 };
+            w.write_to_known_channel(&header, format!("{{\"t\":{k},\"x\":0}}").as_bytes()).unwrap();
+        }
+        w.finish().unwrap();
+        drop(w);
+        path
+    }
+
+    /// Offset of the body of the first record with `opcode` after the magic.
+    fn record_body(bytes: &[u8], opcode: u8) -> usize {
+        let mut at = 8;
+        loop {
+            let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+            if bytes[at] == opcode {
+                return at + 9;
+            }
+            at += 9 + len;
+        }
+    }
+
+    fn read_all(path: &Path) -> Result<usize> {
+        let mut n = 0;
+        for item in McapStream::open(path)? {
+            item?;
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    #[test]
+    fn corrupt_lengths_are_errors_not_allocations() {
+        let dir = tempfile::tempdir().unwrap();
+        let plain = recording(dir.path(), None);
+        let lz4 = recording(dir.path(), Some(mcap::Compression::Lz4));
+        const CHUNK: u8 = 0x06;
+        // a chunk's body: start, end and uncompressed size (u64 each), crc
+        // (u32), compression (u32 length + text), records' length (u64),
+        // then its records: opcode and u64 length each
+        let cases: [(&str, &Path, fn(usize) -> usize); 3] = [
+            ("a record in a chunk", &plain, |chunk| chunk + 8 + 8 + 8 + 4 + 4 + 8 + 1),
+            ("a chunk's uncompressed size", &lz4, |chunk| chunk + 16),
+            ("a chunk's length", &lz4, |chunk| chunk - 8),
+        ];
+        for (what, good, field) in cases {
+            assert_eq!(read_all(good).unwrap(), 50);
+            let mut bad = std::fs::read(good).unwrap();
+            let at = field(record_body(&bad, CHUNK));
+            // 8 EB
+            bad[at..at + 8].copy_from_slice(&(1u64 << 63).to_le_bytes());
+            let path = dir.path().join("bad.mcap");
+            std::fs::write(&path, &bad).unwrap();
+            let e = read_all(&path).expect_err(what);
+            assert!(matches!(e, RecordingError::McapRead { .. }), "{what}: {e:?}");
+            assert!(e.to_string().starts_with(&path.display().to_string()), "{what}: the file is named: {e}");
+        }
+    }
+
+    #[test]
+    fn limits_follow_the_file_size() {
+        assert_eq!(record_length_limit(Some(0)), 64 << 20);
+        assert_eq!(record_length_limit(Some(1 << 20)), 256 << 20);
+        assert_eq!(record_length_limit(Some(1 << 40)), 4 << 30);
+        assert_eq!(record_length_limit(None), 4 << 30);
+    }
+}
