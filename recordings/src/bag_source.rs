@@ -86,7 +86,7 @@ impl McapSource {
         let storage = match file.kind {
             StorageKind::Mcap if file.file_zstd => {
                 let f = File::open(&file.path).map_err(|error| RecordingError::Io { path: file.path.clone(), error })?;
-                let z = zstd::Decoder::new(f).map_err(|e| source_err(&name, format!("cannot decompress it (zstd): {e}")))?;
+                let z = zstd::Decoder::new(f).map_err(|error| RecordingError::Zstd { what: name.clone(), error })?;
                 Storage::Mcap(McapStream::from_reader(&file.path, Box::new(z), None))
             }
             StorageKind::Mcap => Storage::Mcap(McapStream::open(&file.path)?),
@@ -150,7 +150,7 @@ impl McapSource {
         // CDR payload starts with its 0x00 encapsulation byte), so a .db3 or
         // .mcap read without its metadata.yaml is decoded as well
         let data = if data.starts_with(&ZSTD_MAGIC) {
-            zstd::stream::decode_all(&data[..]).map_err(|error| fail(RecordingError::Io { path: "the message (zstd)".into(), error }))?
+            zstd::stream::decode_all(&data[..]).map_err(|error| fail(RecordingError::Zstd { what: format!("its {} message", channel.topic), error }))?
         } else {
             data
         };
@@ -204,7 +204,7 @@ fn mcap_count_from_summary(path: &Path, topic: Option<&str>) -> Option<usize> {
 
 fn decompress_to_temp(path: &Path) -> Result<tempfile::NamedTempFile> {
     let name = path.display().to_string();
-    let fail = |e: std::io::Error| source_err(&name, format!("cannot decompress it (zstd): {e}"));
+    let fail = |error: std::io::Error| RecordingError::Zstd { what: name.clone(), error };
     let f = File::open(path).map_err(|error| RecordingError::Io { path: path.to_path_buf(), error })?;
     let mut tmp = tempfile::Builder::new().prefix(".pendulum-db3-").suffix(".db3").tempfile().map_err(fail)?;
     let mut z = zstd::Decoder::new(f).map_err(fail)?;

@@ -79,6 +79,15 @@ pub enum RecordingError {
         #[source]
         error: Box<RecordingError>,
     },
+    /// A zstd-compressed message or file that does not decompress.
+    #[error("{what}: cannot decompress it (zstd)")]
+    Zstd {
+        /// The message or file.
+        what: String,
+        /// What the decoder says.
+        #[source]
+        error: std::io::Error,
+    },
     /// An image message that cannot be turned into pixels.
     #[error("{0}")]
     Image(String),
