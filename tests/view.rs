@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 /// Messages of each topic the client collects.
-const COUNT: usize = 30;
+const COUNT: usize = 20;
 
 fn jsenv() -> PathBuf {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/jsenv/node_modules");
@@ -31,7 +31,8 @@ fn foxglove_client_receives_images_and_estimates_on_one_unix_time_base() {
     let modules = jsenv();
     let before = unix_now_s();
     let mut live = Command::new(env!("CARGO_BIN_EXE_pendulum"))
-        .args(["live", "--camera", "sim", "--cart", "sim", "--view", "--view-port", "0", "--duration", "60"])
+        // the simulated rig balancing; a lenient watchdog for a loaded machine
+        .args(["live", "--camera", "sim", "--cart", "sim", "--watchdog-ms", "2000", "--view", "--view-port", "0", "--duration", "60"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

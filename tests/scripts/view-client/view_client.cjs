@@ -68,6 +68,7 @@ const fail = (why) => { process.stderr.write(`view_client: ${why}\n`); process.e
 const timer = setTimeout(() => fail(`timed out; got ${TOPICS.map((t) => `${t}: ${got[t].length}`).join(", ")}`), 60000);
 
 client.on("error", (e) => fail(`client error: ${e && e.message ? e.message : e}`));
+client.on("close", () => fail(`the server closed the connection; got ${TOPICS.map((t) => `${t}: ${got[t].length}`).join(", ")}`));
 client.on("advertise", (channels) => {
   for (const ch of channels) {
     if (TOPICS.includes(ch.topic)) subs.set(client.subscribe(ch.id), ch);
