@@ -147,3 +147,23 @@ fn unknown_preset_is_an_error() {
     let e = Preset::by_name("sunny").unwrap_err().to_string();
     assert!(e.contains("sunny") && e.contains("clean"), "{e}");
 }
+
+/// A truth message that is not JSON: one error naming the file, the topic
+/// and the message's log time, with serde_json's reason kept as its source.
+#[test]
+fn a_corrupt_truth_message_names_the_file_and_topic() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.mcap");
+    let preset = Preset::by_name("clean").unwrap();
+    let mut rec = crate::recorder::Recorder::create(&path).unwrap();
+    rec.attach(crate::dataset::RIG_ATTACHMENT, "application/toml", preset.rig.to_toml().as_bytes()).unwrap();
+    rec.write_foxglove(IMAGE_TOPIC, 5_000_000, &crate::image_msg::mono8_message(5_000_000, vec![0; 64 * 48], 64, 48)).unwrap();
+    rec.add_json_topic(&Truth::TOPIC).unwrap();
+    rec.write_bytes(Truth::TOPIC.topic, 5_000_000, b"\x00garbage").unwrap();
+    rec.finish().unwrap();
+    let mut reader = DatasetReader::open(&path).unwrap();
+    let e = reader.next_frame().unwrap().err().expect("the corrupt truth is an error");
+    assert_eq!(e.to_string(), format!("{}: a /pendulum/truth message at 5000000 ns is not a valid pendulum.Truth", path.display()));
+    let source = std::error::Error::source(&e).expect("serde_json's error is the source");
+    assert!(source.is::<serde_json::Error>(), "{source:?}");
+}
