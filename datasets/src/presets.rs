@@ -219,7 +219,7 @@ impl Preset {
             }
             _ => return Err(DatasetError::Invalid(format!("unknown preset `{name}` (expected one of: {})", PRESETS.join(", ")))),
         }
-        p.rig.validate().map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        p.rig.validate()?;
         p.effects.validate()?;
         // the rig says what the camera does: a rolling shutter's readout, top row to bottom
         p.rig.camera.readout_ms = p.effects.rolling_shutter_row_s * f64::from(p.rig.camera.height) * 1e3;

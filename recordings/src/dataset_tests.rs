@@ -5,8 +5,10 @@ use std::collections::HashMap;
 use apriltag::{DetectorBuilder, Family, Image};
 use opencv::prelude::*;
 
-use crate::dataset::{generate, DatasetReader, DATASET_TRUTH, IMAGE_TOPIC};
-use crate::presets::{Preset, PRESETS};
+use pendulum_datasets::presets::{Preset, PRESETS};
+
+use crate::dataset::{generate, DatasetReader};
+use crate::messages::{JsonMessage, Truth, IMAGE_TOPIC};
 
 /// The AprilTag library reports corners +0.5 px off OpenCV's pixel-centre
 /// convention (measured on these clean frames: +0.499, +0.503 px mean over
@@ -130,8 +132,8 @@ fn mcap_round_trip_through_the_mcap_crate() {
         e.2 += 1;
     }
     assert_eq!(topics[IMAGE_TOPIC], ("foxglove.RawImage".into(), "protobuf".into(), 10));
-    assert_eq!(topics[DATASET_TRUTH.topic].0, "pendulum.Truth");
-    assert_eq!(topics[DATASET_TRUTH.topic].2, 10);
+    assert_eq!(topics[Truth::TOPIC.topic].0, "pendulum.Truth");
+    assert_eq!(topics[Truth::TOPIC.topic].2, 10);
     assert_eq!(topics["/pendulum/angle_sensor"].1, "jsonschema");
     assert!(topics["/pendulum/gyro"].2 > topics["/pendulum/angle_sensor"].2, "the gyro runs faster");
     assert!(topics.contains_key("/cart/encoder"));
@@ -144,4 +146,24 @@ fn mcap_round_trip_through_the_mcap_crate() {
 fn unknown_preset_is_an_error() {
     let e = Preset::by_name("sunny").unwrap_err().to_string();
     assert!(e.contains("sunny") && e.contains("clean"), "{e}");
+}
+
+/// A truth message that is not JSON: one error naming the file, the topic
+/// and the message's log time, with serde_json's reason kept as its source.
+#[test]
+fn a_corrupt_truth_message_names_the_file_and_topic() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.mcap");
+    let preset = Preset::by_name("clean").unwrap();
+    let mut rec = crate::recorder::Recorder::create(&path).unwrap();
+    rec.attach(crate::dataset::RIG_ATTACHMENT, "application/toml", preset.rig.to_toml().as_bytes()).unwrap();
+    rec.write_foxglove(IMAGE_TOPIC, 5_000_000, &crate::image_msg::mono8_message(5_000_000, vec![0; 64 * 48], 64, 48)).unwrap();
+    rec.add_json_topic(&Truth::TOPIC).unwrap();
+    rec.write_bytes(Truth::TOPIC.topic, 5_000_000, b"\x00garbage").unwrap();
+    rec.finish().unwrap();
+    let mut reader = DatasetReader::open(&path).unwrap();
+    let e = reader.next_frame().unwrap().err().expect("the corrupt truth is an error");
+    assert_eq!(e.to_string(), format!("{}: a /pendulum/truth message at 5000000 ns is not a valid pendulum.Truth", path.display()));
+    let source = std::error::Error::source(&e).expect("serde_json's error is the source");
+    assert!(source.is::<serde_json::Error>(), "{source:?}");
 }
