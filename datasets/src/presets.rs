@@ -11,7 +11,7 @@ use crate::render::{Occluder, RenderConfig};
 use crate::trajectory::{Chirp, Sampled, Sines, Steps, Trajectory};
 
 /// Preset names, in the order the CLI lists them.
-pub const PRESETS: [&str; 8] = ["clean", "blur", "noisy", "lowlight", "oblique", "far", "occlusion", "stress"];
+pub const PRESETS: [&str; 9] = ["clean", "blur", "noisy", "lowlight", "oblique", "far", "occlusion", "stress", "fast"];
 
 /// How the rig moves.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,6 +43,13 @@ pub enum Motion {
     },
     /// The simulator: PD balancing the `paper` plant through impulses.
     Balance,
+    /// A steady swing of θ, with the cart moving slowly beside it.
+    Swing {
+        /// Amplitude, rad.
+        amplitude_rad: f64,
+        /// Frequency, Hz.
+        f_hz: f64,
+    },
     /// The simulator: the uncontrolled plant falling from an angle.
     FreeFall {
         /// Initial angle, rad.
@@ -79,6 +86,7 @@ impl Motion {
                 let impulses: Vec<(f64, f64)> = (1..((duration_s / 2.0) as usize + 1)).map(|k| (if k % 2 == 0 { -1.0 } else { 1.0 } * rng.range(0.3, 0.8), k as f64 * 2.0)).collect();
                 Box::new(Sampled::simulate(Params::paper(), duration_s + 1.0, 0.0873, true, &impulses)?)
             }
+            Motion::Swing { amplitude_rad, f_hz } => Box::new(Sines { theta: vec![(*amplitude_rad, *f_hz, 0.3)], x: vec![(0.05, 0.25, 1.0)] }),
             Motion::FreeFall { theta0_rad } => Box::new(Sampled::simulate(Params::paper(), duration_s + 1.0, *theta0_rad, false, &[])?),
         })
     }
@@ -216,6 +224,14 @@ impl Preset {
                     amplitude_m: 0.6,
                     period_s: 5.0,
                 };
+            }
+            "fast" => {
+                // ±45° at 2 Hz (up to 565°/s), 120 fps, 3 ms exposures: blur of several px
+                p.name = "fast";
+                p.fps = 120.0;
+                p.effects.exposure_s = 0.003;
+                p.effects.blur_subframes = 16;
+                p.motion = Motion::Swing { amplitude_rad: std::f64::consts::FRAC_PI_4, f_hz: 2.0 };
             }
             _ => return Err(DatasetError::Invalid(format!("unknown preset `{name}` (expected one of: {})", PRESETS.join(", ")))),
         }

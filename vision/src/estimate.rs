@@ -30,7 +30,23 @@ pub struct AxisFilter {
     p: SMatrix<f64, 3, 3>,
     t_s: Option<f64>,
     updates: usize,
+    /// Adaptive process noise: `q` is multiplied by `scale`, which follows
+    /// the innovations (see [`AxisFilter::adaptive`]).
+    adaptive: bool,
+    scale: f64,
+    /// Running mean of the normalised innovation squared.
+    nis: f64,
 }
+
+/// The running mean of the normalised innovation squared (ν²/S, 1 when the
+/// model fits) above which the process noise doubles at each update.
+const NIS_HIGH: f64 = 4.0;
+/// ... below which it shrinks back by 20 % an update, to its base.
+const NIS_LOW: f64 = 1.5;
+/// Weight of the newest innovation in the running mean.
+const NIS_WEIGHT: f64 = 0.25;
+/// Largest multiple of the base process noise.
+const MAX_SCALE: f64 = 1e5;
 
 /// Snapshot of one filter step, for the smoother.
 #[derive(Debug, Clone, Copy)]
@@ -52,11 +68,30 @@ pub struct Step {
 impl AxisFilter {
     /// A filter with noise density `q` (units²/s³ for CV, units²/s⁵ for CA).
     pub fn new(model: MotionModel, q: f64) -> Self {
-        Self { model, q, x: SVector::zeros(), p: SMatrix::identity() * 1e6, t_s: None, updates: 0 }
+        Self { model, q, x: SVector::zeros(), p: SMatrix::identity() * 1e6, t_s: None, updates: 0, adaptive: false, scale: 1.0, nis: 1.0 }
+    }
+
+    /// The same filter with adaptive process noise: when the innovations
+    /// stay larger than the model expects (a running mean of ν²/S above
+    /// 4), the noise density doubles at each update, up to 10⁵× its base,
+    /// so the filter follows a fast swing instead of lagging it; when they
+    /// are back to normal (below 1.5) it shrinks to its base again, by 20 %
+    /// an update. It starts at 10⁵×: before the first innovations nothing
+    /// says the motion is slow.
+    pub fn adaptive(mut self) -> Self {
+        self.adaptive = true;
+        // nothing is known of the motion yet: start loose, tighten as the innovations allow
+        self.scale = MAX_SCALE;
+        self
+    }
+
+    /// The current multiple of the base noise density.
+    pub fn noise_scale(&self) -> f64 {
+        self.scale
     }
 
     fn fq(&self, dt: f64) -> (SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
-        let q = self.q;
+        let q = self.q * self.scale;
         match self.model {
             MotionModel::ConstantVelocity => {
                 #[rustfmt::skip]
@@ -145,6 +180,14 @@ impl AxisFilter {
         let s = self.p[(0, 0)] + r;
         let k = self.p.column(0) / s;
         let innov = z - self.x[0];
+        if self.adaptive && s > 0.0 {
+            self.nis += NIS_WEIGHT * (innov * innov / s - self.nis);
+            if self.nis > NIS_HIGH {
+                self.scale = (self.scale * 2.0).min(MAX_SCALE);
+            } else if self.nis < NIS_LOW {
+                self.scale = (self.scale * 0.8).max(1.0);
+            }
+        }
         self.x += k * innov;
         let i_kh = SMatrix::<f64, 3, 3>::identity() - k * SMatrix::<f64, 1, 3>::new(1.0, 0.0, 0.0);
         self.p = i_kh * self.p * i_kh.transpose() + k * k.transpose() * r;
