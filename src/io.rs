@@ -44,6 +44,31 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
     pendulum_datasets::output::write_atomic(path, bytes).map_err(|e| write_error(path, e))
 }
 
+/// A command's outputs, committed all or nothing (see
+/// [`pendulum_datasets::output::OutputSet`]), with the path in every error.
+#[derive(Default)]
+pub struct Outputs(pendulum_datasets::output::OutputSet);
+
+impl Outputs {
+    /// A temporary beside `dest` (same extension) to write `dest` into.
+    pub fn stage(&mut self, dest: &Path) -> Result<std::path::PathBuf> {
+        self.0.stage(dest).map_err(|e| write_error(dest, e))
+    }
+
+    /// Stages a whole buffer for `dest`.
+    pub fn bytes(&mut self, dest: &Path, bytes: &[u8]) -> Result<()> {
+        self.0.stage_bytes(dest, bytes).map_err(|e| write_error(dest, e))
+    }
+
+    /// Renames every staged output into place.
+    pub fn commit(self) -> Result<()> {
+        self.0.commit().map_err(|e| match e {
+            pendulum_datasets::DatasetError::Io { path, error } => anyhow::anyhow!("cannot write {}: {error}", path.display()),
+            e => anyhow::anyhow!("{e}"),
+        })
+    }
+}
+
 /// "cannot write PATH: why", naming the path once (an I/O error of the
 /// datasets crate already carries it).
 pub fn write_error(path: &Path, e: pendulum_datasets::DatasetError) -> anyhow::Error {
@@ -89,6 +114,9 @@ pub fn check_output_dir(path: &Path) -> Result<()> {
     };
     if !dir.is_dir() {
         bail!("cannot write {}: folder {} does not exist", path.display(), dir.display());
+    }
+    if path.is_dir() {
+        bail!("cannot write {}: it is a folder", path.display());
     }
     // a folder we cannot write to fails now, not after the work
     tempfile::Builder::new().prefix(".pendulum-check-").tempfile_in(dir).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;

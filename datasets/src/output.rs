@@ -95,3 +95,99 @@ pub fn set_public(path: &Path) -> std::io::Result<()> {
     let mode = if path.is_dir() { 0o755 } else { 0o644 };
     std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode))
 }
+
+/// Several outputs of one command, committed all or nothing: each is written
+/// to a hidden temporary in its destination's folder
+/// ([`OutputSet::stage`]), and only when every one is complete does
+/// [`OutputSet::commit`] rename them all into place. Dropped without commit
+/// (an error on a later output, a panic), every temporary is deleted; on
+/// Ctrl-C or SIGTERM, [`remove_temporaries`] deletes them.
+#[derive(Debug, Default)]
+pub struct OutputSet {
+    staged: Vec<(tempfile::TempPath, PathBuf)>,
+}
+
+impl OutputSet {
+    /// An empty set.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Reserves a temporary for `dest` and returns its path, which keeps
+    /// `dest`'s extension (video and image writers choose their format by
+    /// it). Write the output there by any means; the folder must exist.
+    pub fn stage(&mut self, dest: &Path) -> Result<PathBuf> {
+        let dir = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let io = |error| DatasetError::Io { path: dest.to_path_buf(), error };
+        if !dir.is_dir() {
+            return Err(io(std::io::Error::new(std::io::ErrorKind::NotFound, format!("folder {} does not exist", dir.display()))));
+        }
+        let ext = dest.extension().and_then(|e| e.to_str()).map(|e| format!(".{e}")).unwrap_or_default();
+        let tmp = tempfile::Builder::new().prefix(".pendulum-").suffix(&format!(".part{ext}")).tempfile_in(&dir).map_err(io)?;
+        let path = tmp.into_temp_path();
+        track_temporary(&path);
+        let p = path.to_path_buf();
+        self.staged.push((path, dest.to_path_buf()));
+        Ok(p)
+    }
+
+    /// Stages a whole buffer.
+    pub fn stage_bytes(&mut self, dest: &Path, bytes: &[u8]) -> Result<()> {
+        let tmp = self.stage(dest)?;
+        std::fs::write(&tmp, bytes).map_err(|error| DatasetError::Io { path: dest.to_path_buf(), error })
+    }
+
+    /// Flushes every temporary to disk, then renames each into place (0644).
+    /// Nothing is renamed unless every temporary is complete and no
+    /// destination is a folder.
+    pub fn commit(self) -> Result<()> {
+        for (tmp, dest) in &self.staged {
+            let io = |error| DatasetError::Io { path: dest.clone(), error };
+            if dest.is_dir() {
+                return Err(io(std::io::Error::new(std::io::ErrorKind::IsADirectory, "is a folder")));
+            }
+            File::open(tmp).and_then(|f| f.sync_all()).map_err(io)?;
+            set_public(tmp).map_err(io)?;
+        }
+        for (tmp, dest) in self.staged {
+            tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, error: e.error })?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::OutputSet;
+
+    #[test]
+    fn a_set_commits_all_or_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let names = |d: &std::path::Path| std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect::<Vec<_>>();
+        // the second output's destination is a folder: neither is written, no temporary is left
+        std::fs::create_dir(dir.path().join("b.csv")).unwrap();
+        let mut set = OutputSet::new();
+        set.stage_bytes(&dir.path().join("a.csv"), b"1\n").unwrap();
+        set.stage_bytes(&dir.path().join("b.csv"), b"2\n").unwrap();
+        assert!(set.commit().is_err());
+        assert_eq!(names(dir.path()), vec!["b.csv".to_string()]);
+        // dropped before commit: nothing left
+        let mut set = OutputSet::new();
+        let tmp = set.stage(&dir.path().join("c.mkv")).unwrap();
+        assert!(tmp.extension().unwrap() == "mkv" && tmp.exists());
+        drop(set);
+        assert_eq!(names(dir.path()), vec!["b.csv".to_string()]);
+        // committed: both in place, readable, no temporary
+        let mut set = OutputSet::new();
+        set.stage_bytes(&dir.path().join("a.csv"), b"1\n").unwrap();
+        set.stage_bytes(&dir.path().join("d.json"), b"{}").unwrap();
+        set.commit().unwrap();
+        let mut got = names(dir.path());
+        got.sort();
+        assert_eq!(got, vec!["a.csv", "b.csv", "d.json"]);
+        assert_eq!(std::fs::read(dir.path().join("a.csv")).unwrap(), b"1\n");
+    }
+}

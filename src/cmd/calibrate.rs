@@ -197,10 +197,13 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
     let views = &picked.views;
     let corners: Vec<View> = views.iter().map(|v| v.1.clone()).collect();
     let cal = calibrate(&corners, w, h, opts).with_context(|| format!("{found} images with a board ({} of the same pose as another, {} blurry), {} without", picked.same_pose, picked.blurry, skipped.len()))?;
-    write_output(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
+    // both files or neither
+    let mut out = crate::io::Outputs::default();
+    out.bytes(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
     if let Some(r) = ros {
-        write_output(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
+        out.bytes(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
     }
+    out.commit()?;
     let k = cal.intrinsics.k;
     let d = cal.intrinsics.dist;
     let s = cal.std_dev;
@@ -225,6 +228,7 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
 
 fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64], offset: f64, output: &Path) -> Result<()> {
     crate::io::refuse_overwrite(&[("INPUT", input), ("--calib", calib)], &[("-o", output)])?;
+    crate::io::check_output_dir(output)?;
     let board = Board::parse(board)?;
     let Board::Chess { cols, rows, square_m } = board else {
         bail!("calibrate rig takes a chessboard (chess:COLSxROWS:SQUARE_M)");
@@ -332,6 +336,7 @@ fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Res
     let mut inputs = vec![("SWING", Path::new(swing))];
     inputs.extend(rest.map(|r| ("--rest", Path::new(r))));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
+    crate::io::check_output_dir(output)?;
     let rig = super::load_rig(rig_path)?;
     let points = tag_points(swing, &rig)?;
     let fit = pendulum_calib::pivot::fit_pivot(&points).with_context(|| format!("{swing}: rod-tag positions"))?;

@@ -35,6 +35,7 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
                 bail!("--fps must be in [1, 1000] Hz, got {}", p.fps);
             }
             crate::io::refuse_overwrite(&rig.iter().map(|r| ("--rig", r.as_path())).collect::<Vec<_>>(), &[("-o", output.as_path())])?;
+            crate::io::check_output_dir(output)?;
             let bar = crate::progress::bar(*frames as u64, "rendering");
             let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).map_err(|e| crate::io::write_error(output, e))?;
             bar.finish_and_clear();
@@ -86,8 +87,10 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
     std::fs::create_dir_all(&side).with_context(|| format!("cannot create {}", side.display()))?;
     let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let (w, h) = (reader.rig.camera.width as i32, reader.rig.camera.height as i32);
-    // frames go to a temporary first, renamed into place when complete
-    let (tmp_dir, mut writer, tmp_video) = if pattern {
+    // frames go to a temporary first, renamed into place when complete,
+    // with gt.csv and rig.toml
+    let mut staged = crate::io::Outputs::default();
+    let (tmp_dir, mut writer) = if pattern {
         let frames_dir = out.parent().context("an image pattern needs a folder, e.g. DIR/frames/%05d.png")?;
         if frames_dir.exists() && std::fs::read_dir(frames_dir).map(|mut d| d.next().is_some()).unwrap_or(false) {
             bail!("{} already holds files; export into an empty or new folder", frames_dir.display());
@@ -95,16 +98,15 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
         let parent = frames_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let tmp = tempfile::Builder::new().prefix(".pendulum-frames-").tempdir_in(parent)?;
         pendulum_datasets::output::track_temporary(tmp.path());
-        (Some(tmp), None, None)
+        (Some(tmp), None)
     } else {
         let (cc, _) = fourcc(&ext)?;
-        let tmp = tempfile::Builder::new().prefix(".pendulum-video-").suffix(&format!(".{ext}")).tempfile_in(&side)?;
-        pendulum_datasets::output::track_temporary(tmp.path());
-        let vw = videoio::VideoWriter::new(tmp.path(), cc, fps, Size::new(w, h), false)?;
+        let tmp = staged.stage(out)?;
+        let vw = videoio::VideoWriter::new(tmp.to_str().context("a UTF-8 path")?, cc, fps, Size::new(w, h), false)?;
         if !vw.is_opened()? {
             bail!("OpenCV cannot open a video writer for {} (codec for .{ext})", out.display());
         }
-        (None, Some(vw), Some(tmp))
+        (None, Some(vw))
     };
     let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("").to_string();
     let bar = crate::progress::bar(total, "exporting");
@@ -134,10 +136,14 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
     }
     if let Some(mut vw) = writer {
         vw.release()?;
-        let tmp = tmp_video.context("video temporary")?;
-        pendulum_datasets::output::set_public(tmp.path())?;
-        tmp.persist(out).map_err(|e| anyhow::anyhow!("cannot write {}: {}", out.display(), e.error))?;
     }
+    staged.bytes(&side.join("gt.csv"), gt.as_bytes())?;
+    // the frames' stamps (and index / fps) mark the exposure start; the rig says how long it lasts
+    let mut rig = reader.rig.clone();
+    if let Some(e) = reader.metadata.get("exposure_s").and_then(|v| v.parse::<f64>().ok()).filter(|e| *e >= 0.0) {
+        rig.camera.exposure_ms = e * 1e3;
+    }
+    staged.bytes(&side.join("rig.toml"), rig.to_toml().as_bytes())?;
     if let Some(dir) = tmp_dir {
         let frames_dir = out.parent().context("pattern folder")?;
         if frames_dir.exists() {
@@ -147,13 +153,7 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
         pendulum_datasets::output::set_public(&kept)?;
         std::fs::rename(&kept, frames_dir).with_context(|| format!("cannot create {}", frames_dir.display()))?;
     }
-    write_output(&side.join("gt.csv"), gt.as_bytes())?;
-    // the frames' stamps (and index / fps) mark the exposure start; the rig says how long it lasts
-    let mut rig = reader.rig.clone();
-    if let Some(e) = reader.metadata.get("exposure_s").and_then(|v| v.parse::<f64>().ok()).filter(|e| *e >= 0.0) {
-        rig.camera.exposure_ms = e * 1e3;
-    }
-    write_output(&side.join("rig.toml"), rig.to_toml().as_bytes())?;
+    staged.commit()?;
     println!("{}: {n} frames, gt.csv and rig.toml in {}", out.display(), side.display());
     Ok(())
 }
@@ -190,6 +190,7 @@ fn label_fit(text: &str, width: i32) -> Result<(f64, Size, i32)> {
 
 fn preview(dataset: &Path, out: &Path, count: usize) -> Result<()> {
     crate::io::refuse_overwrite(&[("DATASET", dataset)], &[("-o", out)])?;
+    crate::io::check_output_dir(out)?;
     if count == 0 {
         bail!("--count must be at least 1");
     }

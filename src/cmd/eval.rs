@@ -212,6 +212,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let mut inputs: Vec<(&str, &Path)> = files.iter().map(|f| ("DATASET", f.as_path())).collect();
         inputs.extend(a.rig.as_deref().map(|r| ("--rig", r)));
         crate::io::refuse_overwrite(&inputs, &[("--plot", plot.as_path())])?;
+        crate::io::require_extension(plot, &["svg", "png"], "--plot")?;
+        crate::io::check_output_dir(plot)?;
     }
     let mut rows = Vec::new();
     for f in &files {

@@ -24,7 +24,7 @@ use pendulum_vision::tracker::{Tracker, TrackerConfig};
 use serde_json::json;
 
 use crate::cli::LiveArgs;
-use crate::io::{csv_f64, json_f64, write_output};
+use crate::io::{csv_f64, json_f64};
 
 /// A captured frame: the frame, when it arrived, and whether its `t_s` is
 /// the camera's capture stamp.
@@ -218,7 +218,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         safety.theta_limit_rad = std::f64::consts::PI;
     }
     let mut step = ControlStep::new(Plant::new(Params::paper())?, controller, &StepConfig { observer: s.observer.clone(), safety }, 0.0)?;
-    let mut rec = a.mcap.as_deref().map(Recorder::create).transpose()?;
+    // the outputs go to temporaries, renamed into place together at the end
+    let mut out = crate::io::Outputs::default();
+    let mut rec = match &a.mcap {
+        Some(p) => Some(Recorder::create(&out.stage(p)?)?),
+        None => None,
+    };
     if let Some(r) = rec.as_mut() {
         let mut used = rig.clone();
         used.camera.latency_ms = s.latency_s * 1e3;
@@ -371,7 +376,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     drop(cap);
     let stats = step.observer().stats();
     if let Some(p) = &a.csv {
-        write_output(p, csv.as_bytes())?;
+        out.bytes(p, csv.as_bytes())?;
     }
     if let Some(mut r) = rec {
         // the stop, as the cart confirmed it
@@ -379,6 +384,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         r.write_json(&COMMAND, seconds_to_ns(t), &json!({"t": t, "force": 0.0, "stop": stopped.is_ok(), "reason": reason.to_string()}))?;
         r.finish()?;
     }
+    out.commit()?;
     latencies.sort_by(f64::total_cmp);
     let p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
     eprintln!(

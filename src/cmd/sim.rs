@@ -15,7 +15,7 @@ use pendulum_datasets::recording::{seconds_to_ns, Recorder, ANGLE_SENSOR, COMMAN
 use serde_json::{json, Value};
 
 use crate::cli::{ControllerKind, SensorKind, SimArgs};
-use crate::io::{csv_f64, json_f64, write_output};
+use crate::io::{csv_f64, json_f64};
 
 /// Parses `impulse:0.5@5` or `step:-1@2.5`.
 pub fn parse_disturbance(spec: &str) -> Result<Disturbance> {
@@ -253,24 +253,23 @@ pub fn run(a: &SimArgs) -> Result<()> {
     }
 
     let latency_ms = run.vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
-    let mut outputs: Vec<(&std::path::Path, Vec<u8>)> = Vec::new();
+    // every output to a temporary; renamed into place only when all are complete
+    let mut out = crate::io::Outputs::default();
     if let Some(path) = &a.csv {
-        outputs.push((path, trajectory_csv(samples).into_bytes()));
+        out.bytes(path, trajectory_csv(samples).as_bytes())?;
     }
     if let Some(path) = &a.json {
-        outputs.push((path, format!("{}\n", serde_json::to_string_pretty(&report)?).into_bytes()));
-    }
-    for (path, bytes) in &outputs {
-        write_output(path, bytes)?;
+        out.bytes(path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())?;
     }
     if let Some(path) = &a.mcap {
         let images = run.vision.as_ref().map(|v| v.recorded.as_slice()).unwrap_or(&[]);
-        write_mcap(path, samples, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
+        write_mcap(&out.stage(path)?, samples, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &a.plot {
         let title = format!("{} · {} · {}", preset, a.controller.name(), sensor_name);
-        crate::plot::trajectory(path, &title, samples)?;
+        crate::plot::trajectory(&out.stage(path)?, &title, samples).with_context(|| format!("cannot write {}", path.display()))?;
     }
+    out.commit()?;
     print_summary(&report);
     Ok(())
 }

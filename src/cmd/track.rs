@@ -14,7 +14,7 @@ use pendulum_vision::tracker::{StateEstimate, Tracker};
 use serde_json::json;
 
 use crate::cli::TrackArgs;
-use crate::io::{csv_f64, write_output};
+use crate::io::csv_f64;
 
 /// Draws the tags, the fitted rod and the angle on a grey frame.
 pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
@@ -77,6 +77,12 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     outputs.extend(a.mcap.as_deref().map(|p| ("--mcap", p)));
     outputs.extend(a.annotate.as_deref().map(|p| ("--annotate", p)));
     crate::io::refuse_overwrite(&inputs, &outputs)?;
+    for (_, p) in &outputs {
+        crate::io::check_output_dir(p)?;
+    }
+    if let Some(p) = &a.annotate {
+        crate::io::require_extension(p, &["mkv", "avi", "mp4"], "--annotate")?;
+    }
     super::check_tracker_args(&a.tracker)?;
     if let Some(e) = a.exposure_ms {
         if !(e >= 0.0 && e <= 1000.0) {
@@ -87,9 +93,13 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     let mut src = source::open(&a.video, a.fps, a.topic.as_deref())?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
     let mut csv = String::from("frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n");
-    let mut rec = a.mcap.as_deref().map(Recorder::create).transpose().with_context(|| "cannot create the MCAP output")?;
+    // every output to a temporary; renamed into place only when all are complete
+    let mut out = crate::io::Outputs::default();
+    let mut rec = match &a.mcap {
+        Some(p) => Some(Recorder::create(&out.stage(p)?).with_context(|| format!("cannot write {}", p.display()))?),
+        None => None,
+    };
     let mut writer = None;
-    let mut annotate_tmp = None;
     let mut frames: std::collections::VecDeque<Mat> = Default::default();
     let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "tracking");
     let (mut n, mut valid) = (0usize, 0usize);
@@ -123,9 +133,7 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         frame.t_s += 0.5 * exposure_s;
         if let Some(path) = &a.annotate {
             if writer.is_none() {
-                let (tmp, w) = open_video(path, frame.gray.cols(), frame.gray.rows(), 60.0)?;
-                annotate_tmp = Some(tmp);
-                writer = Some(w);
+                writer = Some(open_video(path, &out.stage(path)?, frame.gray.cols(), frame.gray.rows(), 60.0)?);
             }
             frames.push_back(frame.gray.clone());
         }
@@ -141,15 +149,14 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     if n == 0 {
         anyhow::bail!("{}: no frames could be read", a.video);
     }
-    write_output(&a.csv, csv.as_bytes())?;
-    if let Some(r) = rec {
-        r.finish()?;
+    out.bytes(&a.csv, csv.as_bytes())?;
+    if let (Some(r), Some(p)) = (rec, &a.mcap) {
+        r.finish().with_context(|| format!("cannot write {}", p.display()))?;
     }
-    if let (Some(mut w), Some(tmp), Some(path)) = (writer, annotate_tmp, &a.annotate) {
+    if let Some(mut w) = writer {
         w.release()?;
-        pendulum_datasets::output::set_public(tmp.path())?;
-        tmp.persist(path).map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
     }
+    out.commit()?;
     // a container that announces more frames than it gave is cut short
     // (FFmpeg stops quietly at the first undecodable packet)
     if let Some(total) = src.len_hint() {
@@ -179,8 +186,9 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     Ok(())
 }
 
-/// A video writer on a temporary beside `path` (FFV1 for .mkv, MJPG for .avi).
-pub fn open_video(path: &Path, w: i32, h: i32, fps: f64) -> Result<(tempfile::NamedTempFile, videoio::VideoWriter)> {
+/// A video writer for `path` (FFV1 for .mkv, MJPG for .avi, mp4v for .mp4),
+/// writing into `staged`, the temporary that becomes it.
+pub fn open_video(path: &Path, staged: &Path, w: i32, h: i32, fps: f64) -> Result<videoio::VideoWriter> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let cc = match ext.as_str() {
         "mkv" => videoio::VideoWriter::fourcc('F', 'F', 'V', '1')?,
@@ -188,12 +196,9 @@ pub fn open_video(path: &Path, w: i32, h: i32, fps: f64) -> Result<(tempfile::Na
         "mp4" => videoio::VideoWriter::fourcc('m', 'p', '4', 'v')?,
         e => anyhow::bail!("--annotate {} must end in .mkv, .avi or .mp4, not .{e}", path.display()),
     };
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let tmp = tempfile::Builder::new().prefix(".pendulum-video-").suffix(&format!(".{ext}")).tempfile_in(dir).with_context(|| format!("cannot write {}", path.display()))?;
-    pendulum_datasets::output::track_temporary(tmp.path());
-    let vw = videoio::VideoWriter::new(tmp.path(), cc, fps, Size::new(w, h), true)?;
+    let vw = videoio::VideoWriter::new(staged.to_str().context("a UTF-8 path")?, cc, fps, Size::new(w, h), true)?;
     if !vw.is_opened()? {
         anyhow::bail!("OpenCV cannot open a video writer for {}", path.display());
     }
-    Ok((tmp, vw))
+    Ok(vw)
 }
