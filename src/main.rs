@@ -15,15 +15,15 @@ fn main() {
     // FFmpeg and OpenCV print their own multi-line complaints about bad
     // input; our errors already say what failed, in one line. A user who
     // wants them can set these variables.
-    for (k, v) in [("OPENCV_FFMPEG_LOGLEVEL", "-8"), ("OPENCV_LOG_LEVEL", "ERROR")] {
+    for (k, v) in [("OPENCV_FFMPEG_LOGLEVEL", "-8"), ("OPENCV_LOG_LEVEL", "SILENT")] {
         if std::env::var_os(k).is_none() {
             std::env::set_var(k, v);
         }
     }
     // OpenCV reads OPENCV_LOG_LEVEL when the library loads, before main:
     // set the level directly too
-    if std::env::var_os("OPENCV_LOG_LEVEL").is_none_or(|v| v == "ERROR") {
-        let _ = opencv::core::set_log_level(opencv::core::LogLevel::LOG_LEVEL_ERROR);
+    if std::env::var_os("OPENCV_LOG_LEVEL").is_none_or(|v| v == "SILENT") {
+        let _ = opencv::core::set_log_level(opencv::core::LogLevel::LOG_LEVEL_SILENT);
     }
     let cli = match cli::Cli::try_parse() {
         Ok(c) => c,
@@ -48,8 +48,32 @@ fn main() {
         });
     }
     if let Err(e) = cmd::run(cli) {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", one_line_error(&format!("{e:#}")));
         std::process::exit(1);
+    }
+}
+
+/// Longest error line printed, in characters: a message quoting a huge
+/// input is cut here (the quoting code keeps its own quotes short too).
+const MAX_ERROR_CHARS: usize = 1000;
+
+/// An error chain as one line: OpenCV's multi-line reports lose their
+/// source-file prefix (`OpenCV(4.6.0) ./modules/…cpp:674: error: `) and
+/// their `(code: …)` trailer, keeping the reason; any line breaks become
+/// spaces; a very long message is cut.
+fn one_line_error(text: &str) -> String {
+    let mut s = io::one_line(text);
+    while let Some(i) = s.find("OpenCV(") {
+        let Some(j) = s[i..].find(": error: ") else { break };
+        s.replace_range(i..i + j + ": error: ".len(), "");
+    }
+    while let Some(i) = s.find(" (code: ") {
+        let Some(j) = s[i..].find(')') else { break };
+        s.replace_range(i..i + j + 1, "");
+    }
+    match s.char_indices().nth(MAX_ERROR_CHARS) {
+        Some((end, _)) => format!("{}… (message cut at {MAX_ERROR_CHARS} characters)", &s[..end]),
+        None => s,
     }
 }
 
@@ -80,4 +104,15 @@ fn init_logging(verbose: u8) {
     // colours only for a terminal: a log redirected to a file stays plain text
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi).with_target(false).init();
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn opencv_reports_become_one_line_with_their_reason() {
+        let e = "cam.yaml: not a YAML calibration: OpenCV(4.6.0) ./modules/core/src/persistence_yml.cpp:674: error: (-212:Parsing error) parseValue in function '(9): Missing , between the elements'\n (code: StsParseError, -212)";
+        assert_eq!(super::one_line_error(e), "cam.yaml: not a YAML calibration: (-212:Parsing error) parseValue in function '(9): Missing , between the elements'");
+        let long = "x".repeat(5000);
+        assert!(super::one_line_error(&long).chars().count() < 1100);
+    }
 }

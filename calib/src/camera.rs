@@ -80,30 +80,37 @@ impl Board {
         let bad = || CalibError::Other(format!("bad --board `{spec}`: expected chess:COLSxROWS:SQUARE_M (inner corners, metres, e.g. chess:9x6:0.025), charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT or aprilgrid:COLSxROWS:TAG_M:GAP_M"));
         let dims = |d: &str| -> Result<(usize, usize)> {
             let (c, r) = d.split_once('x').ok_or_else(bad)?;
-            Ok((c.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?))
+            let (c, r): (usize, usize) = (c.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?);
+            // a board has at most a few hundred squares a side
+            if c > MAX_BOARD_SIDE || r > MAX_BOARD_SIDE {
+                return Err(bad());
+            }
+            Ok((c, r))
         };
+        // lengths in metres: positive, finite, at most a 10 m board square
+        let length = |v: &str| -> Result<f64> { v.parse::<f64>().ok().filter(|v| *v > 0.0 && *v <= 10.0).ok_or_else(bad) };
         let parts: Vec<&str> = spec.split(':').collect();
         match parts.as_slice() {
             ["chess", d, square] => {
                 let (cols, rows) = dims(d)?;
-                let square_m: f64 = square.parse().map_err(|_| bad())?;
-                if cols < 2 || rows < 2 || !(square_m > 0.0) {
+                let square_m = length(square)?;
+                if cols < 2 || rows < 2 {
                     return Err(bad());
                 }
                 Ok(Board::Chess { cols, rows, square_m })
             }
             ["aprilgrid", d, tag, gap] => {
                 let (cols, rows) = dims(d)?;
-                let (tag_m, gap_m): (f64, f64) = (tag.parse().map_err(|_| bad())?, gap.parse().map_err(|_| bad())?);
-                if cols < 1 || rows < 1 || !(tag_m > 0.0) || !(gap_m >= tag_m / 4.0) {
+                let (tag_m, gap_m) = (length(tag)?, length(gap)?);
+                if cols < 1 || rows < 1 || !(gap_m >= tag_m / 4.0) {
                     return Err(bad());
                 }
                 Ok(Board::AprilGrid { cols, rows, tag_m, gap_m })
             }
             ["charuco", d, square, marker, dict] => {
                 let (cols, rows) = dims(d)?;
-                let (square_m, marker_m): (f64, f64) = (square.parse().map_err(|_| bad())?, marker.parse().map_err(|_| bad())?);
-                if cols < 3 || rows < 3 || !(square_m > 0.0) || !(marker_m > 0.0 && marker_m < square_m) {
+                let (square_m, marker_m) = (length(square)?, length(marker)?);
+                if cols < 3 || rows < 3 || !(marker_m < square_m) {
                     return Err(bad());
                 }
                 dictionary(dict)?;
@@ -139,6 +146,10 @@ impl Board {
 }
 
 /// Tags a grid view needs at least (4 tags = 16 points, spread enough).
+/// Most squares (or tags) a board has along one side: more is a typo, and
+/// its corner arrays would be allocated before any image is read.
+const MAX_BOARD_SIDE: usize = 200;
+
 const MIN_GRID_TAGS: usize = 4;
 
 /// ChArUco corners a view needs at least.

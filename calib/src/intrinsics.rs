@@ -32,11 +32,43 @@ impl Intrinsics {
         c.dist = self.dist;
     }
 
+    /// Checks the image size (1 to 100,000 px a side), the focal lengths
+    /// (finite, > 0), the principal point and the distortion (finite).
+    /// `what` names the source in the error (a file name).
+    pub fn validate(&self, what: &str) -> Result<()> {
+        let out = |field, value, allowed| Err(CalibError::OutOfRange { what: what.to_string(), field, value, allowed });
+        for (field, v) in [("image_width", self.width), ("image_height", self.height)] {
+            if !(1..=MAX_IMAGE_SIDE_PX).contains(&v) {
+                return out(field, v as f64, "[1, 100000] px");
+            }
+        }
+        for (field, v) in [("fx", self.k[0]), ("fy", self.k[1])] {
+            if !(v > 0.0 && v.is_finite()) {
+                return out(field, v, "(0, ∞) px, finite");
+            }
+        }
+        for (field, v) in [("cx", self.k[2]), ("cy", self.k[3])] {
+            if !v.is_finite() {
+                return out(field, v, "finite px");
+            }
+        }
+        for (field, v) in ["k1", "k2", "p1", "p2", "k3"].into_iter().zip(self.dist) {
+            if !v.is_finite() {
+                return out(field, v, "finite");
+            }
+        }
+        Ok(())
+    }
+
     /// The intrinsics of a rig's camera table.
     pub fn from_camera(c: &CameraSpec) -> Self {
         Self { width: c.width, height: c.height, k: [c.fx, c.fy, c.cx, c.cy], dist: c.dist }
     }
 }
+
+/// Largest image side accepted, px (a 100-megapixel sensor is 12,000 wide):
+/// a negative width read as unsigned would otherwise become 4,294,966,976.
+pub const MAX_IMAGE_SIDE_PX: u32 = 100_000;
 
 fn bad(path: &Path, m: impl Into<String>) -> CalibError {
     CalibError::BadFile { path: path.to_path_buf(), message: m.into() }
@@ -82,16 +114,19 @@ pub fn read_yaml(path: &Path) -> Result<Intrinsics> {
     if d.len() < 4 || d.len() > 5 {
         return Err(bad(path, format!("distortion_coefficients has {} values, expected 5 (k1 k2 p1 p2 k3)", d.len())));
     }
-    let int = |name: &str| -> Result<u32> {
+    let int = |name: &'static str| -> Result<u32> {
         let n = fs.get(name)?;
         if n.empty()? {
             return Err(bad(path, format!("no `{name}`")));
         }
-        Ok(n.to_i32()? as u32)
+        let v = n.to_i32()?;
+        u32::try_from(v).map_err(|_| CalibError::OutOfRange { what: path.display().to_string(), field: name, value: v as f64, allowed: "[1, 100000] px" })
     };
     let mut dist = [0.0; 5];
     dist[..d.len()].copy_from_slice(&d);
-    Ok(Intrinsics { width: int("image_width")?, height: int("image_height")?, k: [k[0], k[4], k[2], k[5]], dist })
+    let c = Intrinsics { width: int("image_width")?, height: int("image_height")?, k: [k[0], k[4], k[2], k[5]], dist };
+    c.validate(&path.display().to_string())?;
+    Ok(c)
 }
 
 fn mat_text(rows: usize, cols: usize, v: &[f64]) -> String {
@@ -145,5 +180,21 @@ mod tests {
         let p = dir.path().join("bad.yaml");
         std::fs::write(&p, "image_width: 640\n").unwrap();
         assert!(read_yaml(&p).unwrap_err().to_string().contains("camera_matrix"));
+    }
+
+    #[test]
+    fn nonsense_intrinsics_name_their_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = Intrinsics { width: 640, height: 480, k: [700.0, 700.0, 320.0, 240.0], dist: [0.0; 5] };
+        let p = dir.path().join("neg.yaml");
+        std::fs::write(&p, opencv_yaml(&good).replace("image_width: 640", "image_width: -320")).unwrap();
+        let e = read_yaml(&p).unwrap_err().to_string();
+        assert!(e.contains("`image_width` = -320") && e.contains("neg.yaml"), "{e}");
+        let mut nan = good.clone();
+        nan.k[0] = f64::NAN;
+        assert!(nan.validate("x").unwrap_err().to_string().contains("`fx` = NaN"));
+        let mut wide = good;
+        wide.width = 4_294_966_976;
+        assert!(wide.validate("x").is_err());
     }
 }

@@ -51,3 +51,28 @@ pub enum ControlError {
 
 /// Result alias for this crate.
 pub type Result<T> = std::result::Result<T, ControlError>;
+
+/// Longest piece of an input file an error message quotes, in characters:
+/// enough to recognise a rule or a CSV cell, short enough that a 10 MB line
+/// does not flood the terminal.
+pub const MAX_QUOTED_CHARS: usize = 80;
+
+/// `text` as an error message quotes it: whole when short, else its first
+/// [`MAX_QUOTED_CHARS`] characters and how long it was.
+pub fn excerpt(text: &str) -> String {
+    match text.char_indices().nth(MAX_QUOTED_CHARS) {
+        None => text.to_string(),
+        Some((end, _)) => format!("{}… ({} characters)", &text[..end], text.chars().count()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn long_text_is_quoted_in_part() {
+        assert_eq!(super::excerpt("angle is Z"), "angle is Z");
+        let long = "é".repeat(100_000);
+        let e = super::excerpt(&long);
+        assert!(e.starts_with(&"é".repeat(80)) && e.ends_with("… (100000 characters)") && e.chars().count() < 110, "{e}");
+    }
+}

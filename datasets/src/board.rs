@@ -41,7 +41,7 @@ impl TagGrid {
         if gap_m < 2.0 * tag_m / 8.0 {
             return Err(DatasetError::Invalid("the gap must leave a one-cell white margin around each tag".into()));
         }
-        let bitmaps = (0..cols * rows).map(|id| pendulum_vision::tags::tag36h11(id as u32).map_err(|e| DatasetError::Invalid(e.to_string()))).collect::<Result<_>>()?;
+        let bitmaps = (0..cols * rows).map(|id| pendulum_vision::tags::tag36h11(id as u32)).collect::<std::result::Result<_, _>>()?;
         Ok(Self { cols, rows, tag_m, gap_m, bitmaps })
     }
 }

@@ -136,8 +136,8 @@ impl PixelGeometry {
 pub fn encode(pixels: &[u8], width: usize, height: usize, ext: &str, jpeg_quality: i32) -> Result<Vec<u8>> {
     use opencv::core::{Mat, Vector};
     use opencv::prelude::*;
-    let flat = Mat::from_slice(pixels).map_err(|e| DatasetError::Invalid(e.to_string()))?;
-    let img = flat.reshape(1, height as i32).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+    let flat = Mat::from_slice(pixels)?;
+    let img = flat.reshape(1, height as i32)?;
     debug_assert_eq!(img.cols() as usize, width);
     let mut params = Vector::<i32>::new();
     if ext == ".jpg" {
@@ -145,6 +145,6 @@ pub fn encode(pixels: &[u8], width: usize, height: usize, ext: &str, jpeg_qualit
         params.push(jpeg_quality);
     }
     let mut buf = Vector::<u8>::new();
-    opencv::imgcodecs::imencode(ext, &img, &mut buf, &params).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+    opencv::imgcodecs::imencode(ext, &img, &mut buf, &params)?;
     Ok(buf.to_vec())
 }

@@ -219,7 +219,7 @@ impl Preset {
             }
             _ => return Err(DatasetError::Invalid(format!("unknown preset `{name}` (expected one of: {})", PRESETS.join(", ")))),
         }
-        p.rig.validate().map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        p.rig.validate()?;
         p.effects.validate()?;
         Ok(p)
     }

@@ -188,14 +188,14 @@ impl std::fmt::Debug for Renderer {
 }
 
 fn placement(id: u32, size: f64, a0: f64, b0: f64) -> Result<TagPlacement> {
-    let bitmap = tag36h11(id).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+    let bitmap = tag36h11(id)?;
     Ok(TagPlacement { bitmap, cell_m: size / TAG36H11_BLACK_CELLS as f64, a0, b0 })
 }
 
 impl Renderer {
     /// Validates the rig and precomputes the rays of every pixel corner.
     pub fn new(rig: &Rig, cfg: RenderConfig) -> Result<Self> {
-        rig.validate().map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        rig.validate()?;
         cfg.validate()?;
         let cam = rig.camera_model();
         let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);

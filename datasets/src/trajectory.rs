@@ -6,7 +6,7 @@ use pendulum_control::sensor::IdealSensor;
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_control::step::{ControlStep, StepConfig};
 
-use crate::error::{DatasetError, Result};
+use crate::error::Result;
 use crate::rng::Rng;
 
 /// The state (x, v, θ, ω) at a time.
@@ -119,7 +119,7 @@ impl Sampled {
     /// when `balance` is false, otherwise the PD balancing it through the
     /// given impulses (N·s at s).
     pub fn simulate(params: Params, duration_s: f64, theta0: f64, balance: bool, impulses: &[(f64, f64)]) -> Result<Self> {
-        let plant = Plant::new(params).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        let plant = Plant::new(params)?;
         let dt = 1e-3;
         let cfg = SimConfig {
             physics_dt_s: dt,
@@ -130,14 +130,14 @@ impl Sampled {
         };
         let mut samples = Vec::new();
         let run = if balance {
-            let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+            let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default()))?;
             let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
-            let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+            let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0)?;
             simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut samples)
         } else {
             simulate::<IdealSensor>(&plant, &cfg, None, &mut samples)
         };
-        run.map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        run?;
         Ok(Self { dt_s: dt, states: samples.iter().map(|s| s.state).collect() })
     }
 }

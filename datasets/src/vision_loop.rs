@@ -42,6 +42,37 @@ impl Default for CameraTiming {
     }
 }
 
+/// Highest camera frame rate, Hz: a 1 ms physics step renders at most 1000 frames a second.
+pub const MAX_FPS: f64 = 1000.0;
+/// Longest transfer after the exposure, s: the observer keeps 500 ms of readings.
+pub const MAX_TRANSFER_S: f64 = 0.4;
+/// Most blur sub-frames per exposure: each is a full render.
+pub const MAX_BLUR_SUBFRAMES: usize = 64;
+
+impl CameraTiming {
+    /// Checks every field against its range, and that a frame interval
+    /// holds an exposure of `exposure_s`.
+    pub fn validate(&self, exposure_s: f64) -> Result<()> {
+        let out = |field, value, allowed| Err(DatasetError::OutOfRange { what: "CameraTiming", field, value, allowed });
+        if !(self.fps > 0.0 && self.fps <= MAX_FPS) {
+            return out("fps", self.fps, "(0, 1000] Hz");
+        }
+        if 1.0 / self.fps < exposure_s {
+            return Err(DatasetError::Invalid(format!("CameraTiming: a {} Hz frame interval is shorter than the {} ms exposure", self.fps, exposure_s * 1e3)));
+        }
+        if !(self.transfer_s >= 0.0 && self.transfer_s <= MAX_TRANSFER_S) {
+            return out("transfer_s", self.transfer_s, "[0, 0.4] s");
+        }
+        if !(0.0..1.0).contains(&self.drop_rate) {
+            return out("drop_rate", self.drop_rate, "[0, 1)");
+        }
+        if !(1..=MAX_BLUR_SUBFRAMES).contains(&self.blur_subframes) {
+            return out("blur_subframes", self.blur_subframes as f64, "[1, 64]");
+        }
+        Ok(())
+    }
+}
+
 /// A rendered frame waiting for its delivery time.
 struct InFlight {
     ready_s: f64,
@@ -87,10 +118,8 @@ impl VisionSensor {
     /// A camera of `rig` with these effects and timing, tracked causally.
     pub fn new(rig: &Rig, effects: ImageEffects, timing: CameraTiming, seed: u64, record_jpeg: bool) -> Result<Self> {
         effects.validate()?;
-        if !(timing.fps > 0.0 && 1.0 / timing.fps >= effects.exposure_s && timing.transfer_s >= 0.0 && timing.transfer_s <= 0.4 && (0.0..1.0).contains(&timing.drop_rate) && timing.blur_subframes >= 1) {
-            return Err(DatasetError::Invalid(format!("invalid camera timing {timing:?} for a {} ms exposure", effects.exposure_s * 1e3)));
-        }
-        let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).map_err(|e| DatasetError::Invalid(e.to_string()))?;
+        timing.validate(effects.exposure_s)?;
+        let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
         Ok(Self {
             exposure: Exposure::new(Renderer::new(rig, RenderConfig::default())?, effects.clone()),
             path: RenderPath::default(),
@@ -234,4 +263,27 @@ pub(crate) fn state_at(history: &VecDeque<(f64, State)>, t: f64) -> State {
 /// The rig of the closed-loop demo: the interfaces.md example rig.
 pub fn loop_rig() -> Rig {
     crate::presets::Preset::by_name("clean").map(|p| p.rig).unwrap_or_else(|e| panic!("built-in preset: {e}"))
+}
+
+#[cfg(test)]
+mod timing_tests {
+    use super::CameraTiming;
+    use crate::DatasetError;
+
+    #[test]
+    fn camera_timing_names_the_bad_field() {
+        assert!(CameraTiming::default().validate(0.002).is_ok());
+        for (t, field) in [
+            (CameraTiming { fps: f64::INFINITY, ..Default::default() }, "fps"),
+            (CameraTiming { transfer_s: f64::NAN, ..Default::default() }, "transfer_s"),
+            (CameraTiming { drop_rate: 1.0, ..Default::default() }, "drop_rate"),
+            (CameraTiming { blur_subframes: 0, ..Default::default() }, "blur_subframes"),
+        ] {
+            match t.validate(0.002) {
+                Err(DatasetError::OutOfRange { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+        assert!(CameraTiming { fps: 500.0, ..Default::default() }.validate(0.004).is_err(), "exposure longer than the frame");
+    }
 }

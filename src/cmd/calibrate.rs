@@ -233,8 +233,11 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     let Board::Chess { cols, rows, square_m } = board else {
         bail!("calibrate rig takes a chessboard (chess:COLSxROWS:SQUARE_M)");
     };
-    if origin.len() != 2 {
-        bail!("--board-origin takes X,Z in metres");
+    if origin.len() != 2 || !origin.iter().all(|v| v.is_finite() && v.abs() <= 100.0) {
+        bail!("--board-origin takes X,Z in metres, each finite and within ±100 m, got {}", origin.iter().map(|v| crate::io::csv_f64(*v)).collect::<Vec<_>>().join(","));
+    }
+    if !(offset.is_finite() && offset.abs() <= 100.0) {
+        bail!("--board-offset must be a finite distance within ±100 m, got {}", crate::io::csv_f64(offset));
     }
     let intr = read_yaml(calib)?;
     let mut rig = pendulum_vision::rig::Rig::load(template).or_else(|_| -> Result<_> {

@@ -84,13 +84,13 @@ fn max_impulse(a: &CompareArgs, kind: ControllerKind, bar: &indicatif::ProgressB
 pub fn run(a: &CompareArgs) -> Result<()> {
     // the impulse run needs the push and a second after it to judge recovery
     if !(a.duration >= IMPULSE_AT_S + 2.0 && a.duration <= MAX_DURATION_S) {
-        bail!("--duration must be in [{}, {MAX_DURATION_S}] s (the impulse comes at {IMPULSE_AT_S} s), got {}", IMPULSE_AT_S + 2.0, a.duration);
+        bail!("--duration must be in [{}, {MAX_DURATION_S}] s (the impulse comes at {IMPULSE_AT_S} s), got {}", IMPULSE_AT_S + 2.0, crate::io::csv_f64(a.duration));
     }
     if !(a.theta0.is_finite() && a.theta0 != 0.0 && a.theta0.abs() < 0.7) {
-        bail!("--theta0 must be a non-zero angle within ±0.7 rad, got {}", a.theta0);
+        bail!("--theta0 must be a non-zero angle within ±0.7 rad, got {}", crate::io::csv_f64(a.theta0));
     }
     if !(a.impulse > 0.0 && a.impulse.is_finite()) {
-        bail!("--impulse must be a positive number of N·s, got {}", a.impulse);
+        bail!("--impulse must be a positive number of N·s, got {}", crate::io::csv_f64(a.impulse));
     }
     if a.model == CompareModel::Tf && a.sensor != SensorKind::Ideal {
         bail!("--plant tf is the paper's analysis of Θ(s)/F(s) with an ideal sensor; drop --sensor");

@@ -32,7 +32,7 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
                 bail!("--frames must be at least 1");
             }
             if !(p.fps >= 1.0 && p.fps <= 1000.0) {
-                bail!("--fps must be in [1, 1000] Hz, got {}", p.fps);
+                bail!("--fps must be in [1, 1000] Hz, got {}", crate::io::csv_f64(p.fps));
             }
             crate::io::refuse_overwrite(&rig.iter().map(|r| ("--rig", r.as_path())).collect::<Vec<_>>(), &[("-o", output.as_path())])?;
             crate::io::check_output_dir(output)?;

@@ -34,7 +34,7 @@ pub fn is_export(dir: &Path) -> bool {
 
 fn read_gt(path: &Path) -> Result<Vec<FrameTruth>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines();
+    let mut lines = text.strip_prefix('\u{feff}').unwrap_or(&text).lines();
     if lines.next().map(str::trim) != Some("frame,t,theta,omega,x,visible") {
         bail!("{}: the header must be frame,t,theta,omega,x,visible", path.display());
     }

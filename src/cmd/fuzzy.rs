@@ -8,6 +8,7 @@ use pendulum_control::fuzzy::fll;
 
 use crate::cli::FuzzyCommand;
 use crate::io::{csv_f64, read_engine, write_output};
+use pendulum_control::error::excerpt;
 use crate::plot::{draw_heatmap, draw_panel, render, Figure, Panel, Series};
 
 pub fn run(c: &FuzzyCommand) -> Result<()> {
@@ -31,6 +32,8 @@ pub fn run(c: &FuzzyCommand) -> Result<()> {
 fn eval(engine_path: &Path, inputs: &Path, out: &Path) -> Result<()> {
     let mut engine = read_engine(engine_path)?;
     let text = std::fs::read_to_string(inputs).with_context(|| format!("cannot read inputs {}", inputs.display()))?;
+    // a spreadsheet's UTF-8 byte-order mark is not part of the first column's name
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let (_, header) = lines.next().with_context(|| format!("{}: empty file, expected a header row", inputs.display()))?;
     let cols: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
@@ -40,7 +43,7 @@ fn eval(engine_path: &Path, inputs: &Path, out: &Path) -> Result<()> {
     for n in &names {
         match cols.iter().position(|c| c == n) {
             Some(i) => index.push(i),
-            None => bail!("{}: no column for engine input `{n}` (header has: {})", inputs.display(), cols.join(", ")),
+            None => bail!("{}: no column for engine input `{n}` (header has: {})", inputs.display(), excerpt(&cols.join(", "))),
         }
     }
     let mut csv = String::new();
@@ -59,7 +62,7 @@ fn eval(engine_path: &Path, inputs: &Path, out: &Path) -> Result<()> {
         }
         let values = cells
             .iter()
-            .map(|c| fll::parse_number(c).with_context(|| format!("{}:{}: `{c}` is not a number", inputs.display(), ln + 1)))
+            .map(|c| fll::parse_number(c).with_context(|| format!("{}:{}: `{}` is not a number", inputs.display(), ln + 1, excerpt(c))))
             .collect::<Result<Vec<f64>>>()?;
         for (k, &i) in index.iter().enumerate() {
             x[k] = values[i];

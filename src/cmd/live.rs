@@ -104,13 +104,13 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
         Ok(v)
     };
     if !(a.theta_limit_deg > 0.0 && a.theta_limit_deg <= 180.0) {
-        bail!("--theta-limit-deg must be in (0, 180], got {}", a.theta_limit_deg);
+        bail!("--theta-limit-deg must be in (0, 180], got {}", crate::io::csv_f64(a.theta_limit_deg));
     }
     if !(a.track_limit_m > 0.0 && a.track_limit_m.is_finite()) {
-        bail!("--track-limit-m must be a finite number > 0, got {}", a.track_limit_m);
+        bail!("--track-limit-m must be a finite number > 0, got {}", crate::io::csv_f64(a.track_limit_m));
     }
     if !(a.watchdog_ms > 0.0 && a.watchdog_ms.is_finite()) {
-        bail!("--watchdog-ms must be a finite number > 0, got {}", a.watchdog_ms);
+        bail!("--watchdog-ms must be a finite number > 0, got {}", crate::io::csv_f64(a.watchdog_ms));
     }
     let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
     safety.validate()?;
@@ -159,7 +159,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let rig_name = a.rig.as_ref().map_or("the built-in rig".to_string(), |p| p.display().to_string());
     let s = settings(a, rig.camera.latency_ms)?;
     if !(a.rate > 0.0 && a.rate.is_finite()) {
-        bail!("--rate must be a positive number of Hz, got {}", a.rate);
+        bail!("--rate must be a positive number of Hz, got {}", crate::io::csv_f64(a.rate));
     }
     let mut inputs = Vec::new();
     inputs.extend(a.rig.as_deref().map(|p| ("--rig", p)));
@@ -182,7 +182,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     let sim_rig = if simulated {
         if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() < 0.5) {
-            bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", a.sim_theta0);
+            bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", crate::io::csv_f64(a.sim_theta0));
         }
         Some(LiveRig::start(Plant::new(Params::paper())?, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
     } else {

@@ -172,28 +172,28 @@ pub fn run(a: &SimArgs) -> Result<()> {
     let (preset, params) = super::plant_params(&a.plant)?;
     Plant::new(params)?;
     if !(a.duration > 0.0 && a.duration <= MAX_DURATION_S) {
-        bail!("--duration must be in (0, {MAX_DURATION_S}] s, got {}", a.duration);
+        bail!("--duration must be in (0, {MAX_DURATION_S}] s, got {}", crate::io::csv_f64(a.duration));
     }
     if !(a.theta0.abs() <= std::f64::consts::PI) {
-        bail!("--theta0 must be an angle in [−π, π] rad, got {}", a.theta0);
+        bail!("--theta0 must be an angle in [−π, π] rad, got {}", crate::io::csv_f64(a.theta0));
     }
     if !(a.dt >= MIN_DT_S && a.dt <= 0.01) {
-        bail!("--dt must be in [{MIN_DT_S}, 0.01] s, got {}", a.dt);
+        bail!("--dt must be in [{MIN_DT_S}, 0.01] s, got {}", crate::io::csv_f64(a.dt));
     }
     if !(a.rate > 0.0 && a.rate <= 10_000.0) {
-        bail!("--rate must be in (0, 10000] Hz, got {}", a.rate);
+        bail!("--rate must be in (0, 10000] Hz, got {}", crate::io::csv_f64(a.rate));
     }
     if a.sensor == SensorKind::Vision && !(a.camera_fps > 0.0 && a.camera_fps <= 1000.0) {
-        bail!("--camera-fps must be in (0, 1000] Hz, got {}", a.camera_fps);
+        bail!("--camera-fps must be in (0, 1000] Hz, got {}", crate::io::csv_f64(a.camera_fps));
     }
     if a.sensor == SensorKind::Vision && !(a.exposure_ms >= 0.0 && a.exposure_ms <= 1000.0 / a.camera_fps) {
         bail!("--exposure-ms must be in [0, the frame interval {} ms], got {}", 1000.0 / a.camera_fps, a.exposure_ms);
     }
     if a.sensor == SensorKind::Vision && !(0.0..1.0).contains(&a.drop_rate) {
-        bail!("--drop-rate must be in [0, 1), got {}", a.drop_rate);
+        bail!("--drop-rate must be in [0, 1), got {}", crate::io::csv_f64(a.drop_rate));
     }
     if a.sensor == SensorKind::Vision && !(a.transfer_ms >= 0.0 && a.transfer_ms <= 400.0) {
-        bail!("--transfer-ms must be in [0, 400] ms (the observer keeps 500 ms of readings), got {}", a.transfer_ms);
+        bail!("--transfer-ms must be in [0, 400] ms (the observer keeps 500 ms of readings), got {}", crate::io::csv_f64(a.transfer_ms));
     }
     let disturbances = a.disturbance.iter().map(|d| parse_disturbance(d)).collect::<Result<Vec<_>>>()?;
     let cfg = SimConfig {

@@ -61,10 +61,10 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         bail!("--transfer-ms must be in [0, 300] ms (the observer keeps 500 ms), got {:?}", a.transfer_ms);
     }
     if !(a.duration >= 2.0 && a.duration <= 600.0) {
-        bail!("--duration must be in [2, 600] s, got {}", a.duration);
+        bail!("--duration must be in [2, 600] s, got {}", crate::io::csv_f64(a.duration));
     }
     if !(0.0..1.0).contains(&a.drop_rate) {
-        bail!("--drop-rate must be in [0, 1), got {}", a.drop_rate);
+        bail!("--drop-rate must be in [0, 1), got {}", crate::io::csv_f64(a.drop_rate));
     }
     let mut rows = Vec::new();
     let total = (CONTROLLERS.len() * a.fps.len() * a.transfer_ms.len()) as u64;

@@ -7,7 +7,7 @@ use nalgebra::Point2;
 use opencv::core::{Mat, Ptr, Rect, Vector};
 use opencv::prelude::*;
 
-use crate::error::{Result, VisionError};
+use crate::error::{check, Result, VisionError};
 
 /// The AprilTag library reports corners +0.5 px off OpenCV's convention
 /// (pixel centres at integers): measured +0.499/+0.503 px on rendered frames.
@@ -69,6 +69,26 @@ impl Default for DetectorConfig {
     }
 }
 
+/// Largest AprilTag `quad_decimate`: beyond 8 a 640×480 image is 80×60
+/// and no tag the rigs use is found (and the C library misbehaves).
+pub const MAX_DECIMATE: f32 = 8.0;
+/// Largest `quad_sigma`, px: more blurs every tag away.
+pub const MAX_SIGMA_PX: f32 = 10.0;
+/// Most corrected bits: tag36h11's minimum Hamming distance is 11, and the
+/// C library's lookup tables grow steeply past 3.
+pub const MAX_HAMMING: usize = 3;
+
+impl DetectorConfig {
+    /// Checks every field against its range.
+    pub fn validate(&self) -> Result<()> {
+        let d = self.decimate;
+        check("DetectorConfig", "decimate", d as f64, "[1, 8]", (1.0..=MAX_DECIMATE).contains(&d))?;
+        check("DetectorConfig", "sigma", self.sigma as f64, "[0, 10] px", (0.0..=MAX_SIGMA_PX).contains(&self.sigma))?;
+        check("DetectorConfig", "threads", self.threads as f64, "[1, 255]", self.threads >= 1)?;
+        check("DetectorConfig", "max_hamming", self.max_hamming as f64, "[0, 3]", self.max_hamming <= MAX_HAMMING)
+    }
+}
+
 /// A configured detector.
 pub struct Detector {
     cfg: DetectorConfig,
@@ -90,9 +110,7 @@ fn other(e: impl std::fmt::Display) -> VisionError {
 impl Detector {
     /// Builds the backend.
     pub fn new(cfg: DetectorConfig) -> Result<Self> {
-        if !(cfg.decimate >= 1.0) || cfg.sigma < 0.0 || cfg.threads == 0 {
-            return Err(VisionError::Other(format!("invalid detector settings {cfg:?}")));
-        }
+        cfg.validate()?;
         let mut d = Self { cfg: cfg.clone(), april: None, aruco: None, scratch: None };
         match cfg.backend {
             Backend::AprilTag => {

@@ -47,9 +47,31 @@ pub enum VisionError {
         /// Why it failed.
         reason: String,
     },
+    /// A configuration value outside its allowed range.
+    #[error("{what}: `{field}` = {value} is outside {allowed}")]
+    OutOfRange {
+        /// Which config (`TrackerConfig`, `DetectorConfig`, `FitConfig`).
+        what: &'static str,
+        /// The field.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range, as text (`[1, 8]`).
+        allowed: &'static str,
+    },
     /// Anything else.
     #[error("{0}")]
     Other(String),
+}
+
+/// Checks one config value: `Ok` when `ok(value)`, else
+/// [`VisionError::OutOfRange`] naming the field, the value and `allowed`.
+pub(crate) fn check(what: &'static str, field: &'static str, value: f64, allowed: &'static str, ok: bool) -> Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(VisionError::OutOfRange { what, field, value, allowed })
+    }
 }
 
 /// Result alias for this crate.

@@ -33,6 +33,7 @@ use nalgebra::{Matrix2, Point2, Vector2};
 use crate::camera::CameraModel;
 use crate::detect::TagDetection;
 use crate::rig::Rig;
+use crate::error::check;
 
 /// Fit settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,6 +54,19 @@ pub struct FitConfig {
 impl Default for FitConfig {
     fn default() -> Self {
         Self { max_rms_px: 1.5, max_iterations: 12, fixed_x_m: None, min_sigma_px: 0.05 }
+    }
+}
+
+impl FitConfig {
+    /// Checks every field against its range.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        let w = "FitConfig";
+        check(w, "max_rms_px", self.max_rms_px, "(0, 100] px", self.max_rms_px > 0.0 && self.max_rms_px <= 100.0)?;
+        check(w, "max_iterations", self.max_iterations as f64, "[1, 1000]", (1..=1000).contains(&self.max_iterations))?;
+        if let Some(x) = self.fixed_x_m {
+            check(w, "fixed_x_m", x, "finite metres", x.is_finite())?;
+        }
+        check(w, "min_sigma_px", self.min_sigma_px, "(0, 10] px", self.min_sigma_px > 0.0 && self.min_sigma_px <= 10.0)
     }
 }
 

@@ -14,7 +14,7 @@ use opencv::prelude::*;
 
 use crate::camera::CameraModel;
 use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
-use crate::error::Result;
+use crate::error::{check, Result};
 use crate::estimate::{rts, AxisFilter, MotionModel, Step};
 use crate::cart_offset::CartOffsetFilter;
 use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure, FitFailureCounts};
@@ -98,6 +98,26 @@ impl Default for TrackerConfig {
     }
 }
 
+impl TrackerConfig {
+    /// Checks every field (and the detector's and fit's) against its range.
+    pub fn validate(&self) -> Result<()> {
+        let w = "TrackerConfig";
+        let pos = |v: f64| v > 0.0 && v.is_finite();
+        self.detector.validate()?;
+        self.fit.validate()?;
+        check(w, "roi_padding", self.roi_padding, "[0, 10]", (0.0..=10.0).contains(&self.roi_padding))?;
+        check(w, "roi_decimate", self.roi_decimate as f64, "[1, 8]", (1.0..=crate::detect::MAX_DECIMATE).contains(&self.roi_decimate))?;
+        check(w, "roi_decimate_min_px", self.roi_decimate_min_px, "[0, 10000] px", (0.0..=10_000.0).contains(&self.roi_decimate_min_px))?;
+        check(w, "q_theta", self.q_theta, "(0, ∞), finite", pos(self.q_theta))?;
+        check(w, "q_theta_causal", self.q_theta_causal, "(0, ∞), finite", pos(self.q_theta_causal))?;
+        check(w, "q_x", self.q_x, "(0, ∞), finite", pos(self.q_x))?;
+        check(w, "smoother_lag", self.smoother_lag as f64, "[0, 10000] frames", self.smoother_lag <= 10_000)?;
+        check(w, "max_coast_s", self.max_coast_s, "(0, 3600] s", self.max_coast_s > 0.0 && self.max_coast_s <= 3600.0)?;
+        check(w, "cart_offset_sigma_m", self.cart_offset_sigma_m, "(0, 1] m", self.cart_offset_sigma_m > 0.0 && self.cart_offset_sigma_m <= 1.0)?;
+        check(w, "cart_offset_q_m2_s", self.cart_offset_q_m2_s, "[0, 1] m²/s", (0.0..=1.0).contains(&self.cart_offset_q_m2_s))
+    }
+}
+
 /// One frame's output.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StateEstimate {
@@ -160,6 +180,7 @@ impl Tracker {
     /// A tracker for a rig; the camera model comes from the rig.
     pub fn new(rig: &Rig, cfg: TrackerConfig) -> Result<Self> {
         rig.validate()?;
+        cfg.validate()?;
         let ids = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
         Ok(Self {
             cam: rig.camera_model(),
@@ -427,5 +448,35 @@ impl Tracker {
             out.push(self.smoothed_front());
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::TrackerConfig;
+    use crate::VisionError;
+
+    #[test]
+    fn configs_name_the_field_the_value_and_the_range() {
+        assert!(TrackerConfig::default().validate().is_ok());
+        let bad = |c: TrackerConfig| match c.validate() {
+            Err(VisionError::OutOfRange { what, field, value, allowed }) => format!("{what}.{field} {value} {allowed}"),
+            other => panic!("{other:?}"),
+        };
+        let mut c = TrackerConfig::default();
+        c.q_theta = f64::NAN;
+        assert_eq!(bad(c), "TrackerConfig.q_theta NaN (0, ∞), finite");
+        let mut c = TrackerConfig::default();
+        c.detector.decimate = 1000.0;
+        assert_eq!(bad(c), "DetectorConfig.decimate 1000 [1, 8]");
+        let mut c = TrackerConfig::default();
+        c.fit.max_rms_px = -1.0;
+        assert_eq!(bad(c), "FitConfig.max_rms_px -1 (0, 100] px");
+        let mut c = TrackerConfig::default();
+        c.max_coast_s = f64::INFINITY;
+        assert_eq!(bad(c), "TrackerConfig.max_coast_s inf (0, 3600] s");
+        let mut c = TrackerConfig::default();
+        c.detector.threads = 0;
+        assert!(bad(c).contains("threads 0"));
     }
 }

@@ -25,7 +25,7 @@ use super::defuzz::{integral, sample_x, Defuzzifier, Weighting};
 use super::ops::{is_gt, Hedge, SNorm, TNorm};
 use super::rule::{parse_rule, Expr, Proposition};
 use super::term::Term;
-use crate::error::{ControlError, Result};
+use crate::error::{excerpt, ControlError, Result};
 
 /// A named term of a variable.
 #[derive(Debug, Clone, PartialEq)]
@@ -219,6 +219,10 @@ impl Engine {
         let n_in = spec.inputs.len();
         for v in spec.inputs.iter().map(|v| (&v.name, &v.terms)).chain(spec.outputs.iter().map(|v| (&v.name, &v.terms))) {
             for t in v.1 {
+                // a NaN vertex makes every membership NaN: the term could never fire
+                if t.term.parameters().iter().any(|p| p.is_nan()) {
+                    return Err(fuzzy(format!("variable `{}` term `{}`: {} {} has a NaN parameter", v.0, t.name, t.term.class_name(), t.term.parameter_text())));
+                }
                 if let Term::Linear { coefficients } = &t.term {
                     if coefficients.len() != n_in && coefficients.len() != n_in + 1 {
                         return Err(fuzzy(format!(
@@ -249,20 +253,23 @@ impl Engine {
         for b in &spec.rule_blocks {
             let mut rules = Vec::new();
             for r in &b.rules {
-                let parsed = parse_rule(&r.text).map_err(|m| err_at(r.line, format!("rule `{}`: {m}", r.text)))?;
-                let antecedent = compile_expr(&spec, b, &parsed.antecedent).map_err(|m| err_at(r.line, format!("rule `{}`: {m}", r.text)))?;
+                let parsed = parse_rule(&r.text).map_err(|m| err_at(r.line, format!("rule `{}`: {m}", excerpt(&r.text))))?;
+                let antecedent = compile_expr(&spec, b, &parsed.antecedent).map_err(|m| err_at(r.line, format!("rule `{}`: {m}", excerpt(&r.text))))?;
                 let mut consequents = Vec::new();
                 for c in &parsed.consequents {
-                    let (output, term) = resolve_output(&spec, c).map_err(|m| err_at(r.line, format!("rule `{}`: {m}", r.text)))?;
+                    let (output, term) = resolve_output(&spec, c).map_err(|m| err_at(r.line, format!("rule `{}`: {m}", excerpt(&r.text))))?;
                     let out = &spec.outputs[output];
                     if out.defuzzifier.and_then(|d| d.resolution()).is_some() && b.implication.is_none() {
-                        return Err(err_at(r.line, format!("rule `{}`: output `{}` is Mamdani but rule block `{}` has no implication", r.text, out.name, b.name)));
+                        return Err(err_at(r.line, format!("rule `{}`: output `{}` is Mamdani but rule block `{}` has no implication", excerpt(&r.text), out.name, b.name)));
                     }
                     consequents.push(Consequent { output, term, hedges: c.hedges.clone() });
                 }
                 rules.push(Rule { antecedent, consequents, weight: parsed.weight });
             }
             blocks.push(Block { enabled: b.enabled, conjunction: b.conjunction, disjunction: b.disjunction, implication: b.implication, rules });
+        }
+        if blocks.iter().all(|b| b.rules.is_empty()) {
+            return Err(fuzzy(format!("engine `{}` has no rules: every output would stay at its default", spec.name)));
         }
         let outputs = spec
             .outputs

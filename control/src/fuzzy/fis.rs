@@ -36,7 +36,7 @@ use super::fll::{parse_number, valid_name};
 use super::function::Function;
 use super::ops::{is_eq, SNorm, TNorm};
 use super::term::Term;
-use crate::error::{ControlError, Result};
+use crate::error::{excerpt, ControlError, Result};
 
 fn perr(line: usize, message: impl Into<String>) -> ControlError {
     ControlError::Parse { line, message: message.into() }
@@ -350,7 +350,7 @@ fn proposition(code: f64, var: &Var) -> std::result::Result<Option<String>, Stri
 /// A rule whose input (or output) codes are all 0 can never fire: fuzzylite
 /// keeps it unloaded, inert; we leave it out (None).
 fn fis_rule(line: usize, text: &str, inputs: &[Var], outputs: &[Var]) -> Result<Option<String>> {
-    let bad = |m: &str| perr(line, format!("rule `{text}`: {m}"));
+    let bad = |m: &str| perr(line, format!("rule `{}`: {m}", excerpt(text)));
     let (lhs, rest) = text.split_once(',').ok_or_else(|| bad("expected `inputs, outputs (weight) : connection`"))?;
     let (outs, conn) = rest.split_once(':').ok_or_else(|| bad("missing `: connection`"))?;
     let (outs, weight) = match outs.split_once('(') {
@@ -364,7 +364,7 @@ fn fis_rule(line: usize, text: &str, inputs: &[Var], outputs: &[Var]) -> Result<
         }
         let mut v = Vec::new();
         for (c, var) in codes.iter().zip(vars) {
-            let code = number(line, &format!("rule `{text}`"), c)?;
+            let code = number(line, &format!("rule `{}`", excerpt(text)), c)?;
             v.extend(proposition(code, var).map_err(|m| bad(&m))?);
         }
         Ok(v)
