@@ -23,6 +23,7 @@
 pub mod board;
 pub mod dataset;
 pub mod effects;
+pub mod eval;
 pub mod exposure;
 pub mod live_rig;
 pub mod error;

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Result};
+use pendulum_datasets::eval::{ErrorStats, EvalFrames, TrackerReport, ANGLE_THRESHOLD_DEG};
 use pendulum_vision::tracker::Tracker;
 use serde_json::{json, Value};
 
@@ -13,47 +14,6 @@ use crate::io::json_f64;
 use crate::plot::{Panel, Series};
 
 use super::eval_input::{is_export, EvalInput};
-
-/// Error statistics of one signal, in its display unit.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct ErrorStats {
-    pub n: usize,
-    pub rms: f64,
-    pub p99: f64,
-    pub max: f64,
-    pub over_1: usize,
-}
-
-pub fn stats(errors: &[f64], threshold: f64) -> ErrorStats {
-    let mut a: Vec<f64> = errors.iter().map(|e| e.abs()).filter(|e| e.is_finite()).collect();
-    if a.is_empty() {
-        return ErrorStats { n: 0, rms: f64::NAN, p99: f64::NAN, max: f64::NAN, over_1: 0 };
-    }
-    a.sort_by(f64::total_cmp);
-    let n = a.len();
-    let rms = (a.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt();
-    let p99 = a[((0.99 * (n - 1) as f64).round() as usize).min(n - 1)];
-    ErrorStats { n, rms, p99, max: a[n - 1], over_1: a.iter().filter(|e| **e > threshold).count() }
-}
-
-/// Mean of the finite values (NaN when there are none).
-fn mean(v: &[f64]) -> f64 {
-    let a: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if a.is_empty() {
-        f64::NAN
-    } else {
-        a.iter().sum::<f64>() / a.len() as f64
-    }
-}
-
-fn percentile(v: &[f64], q: f64) -> f64 {
-    let mut a: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if a.is_empty() {
-        return f64::NAN;
-    }
-    a.sort_by(f64::total_cmp);
-    a[((q * (a.len() - 1) as f64).round() as usize).min(a.len() - 1)]
-}
 
 fn datasets(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
@@ -130,79 +90,31 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
     if truths.is_empty() {
         bail!("{}: no frames", path.display());
     }
-    let visible = truths.iter().filter(|t| t.visible).count();
-    let detected_visible = ests.iter().zip(&truths).filter(|(e, t)| t.visible && e.valid).count();
-    let (mut th_s, mut th_c, mut th_raw, mut w_s, mut w_c, mut x_e, mut sens) = (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
-    let mut invisible_valid = 0;
-    let mut invisible_err = Vec::new();
-    let mut series = Vec::new();
-    for (e, t) in ests.iter().zip(&truths) {
-        let s = t.state;
-        if let Some((_, th)) = sensor[e.frame] {
-            sens.push((th - s.theta_rad).to_degrees());
-        }
-        if !e.valid {
-            // no measurement: a gap in the plotted line, not a straight line across
-            series.push((e.t_s, f64::NAN));
-            continue;
-        }
-        let m = e.measurement.as_ref().map_or(f64::NAN, |m| m.theta_rad);
-        if !t.visible {
-            invisible_valid += 1;
-            invisible_err.push((m - s.theta_rad).to_degrees());
-        }
-        th_s.push((e.theta_rad - s.theta_rad).to_degrees());
-        th_c.push((e.causal.0 - s.theta_rad).to_degrees());
-        th_raw.push((m - s.theta_rad).to_degrees());
-        w_s.push((e.omega_rad_s - s.omega_rad_s).to_degrees());
-        w_c.push((e.causal.1 - s.omega_rad_s).to_degrees());
-        x_e.push((e.x_m - s.x_m) * 1e3);
-        series.push((e.t_s, (e.theta_rad - s.theta_rad).to_degrees()));
-    }
-    // finite-difference ω from consecutive raw measurements (central where possible)
-    let mut w_fd = Vec::new();
-    for k in 1..ests.len().saturating_sub(1) {
-        let (p, q) = (&ests[k - 1], &ests[k + 1]);
-        if let (Some(mp), Some(mq)) = (&p.measurement, &q.measurement) {
-            let w = (mq.theta_rad - mp.theta_rad) / (q.t_s - p.t_s);
-            w_fd.push((w - truths[k].state.omega_rad_s).to_degrees());
-        }
-    }
-    // causal lag: the time shift τ that best explains causal − truth ≈ −τ·ω
-    let (mut num, mut den) = (0.0, 0.0);
-    for (e, t) in ests.iter().zip(&truths) {
-        if e.valid && e.causal.0.is_finite() {
-            num += (e.causal.0 - t.state.theta_rad) * t.state.omega_rad_s;
-            den += t.state.omega_rad_s * t.state.omega_rad_s;
-        }
-    }
-    let lag_ms = if den > 0.0 { -num / den * 1e3 } else { f64::NAN };
-    let frame_ms = if truths.len() > 1 { (truths[truths.len() - 1].t_s - truths[0].t_s) / (truths.len() - 1) as f64 * 1e3 } else { f64::NAN };
-    let one = |v: &[f64]| stats(v, 1.0);
-    let to_json = |s: ErrorStats| json!({"n": s.n, "rms": json_f64(s.rms), "p99": json_f64(s.p99), "max": json_f64(s.max), "over_1deg": s.over_1});
+    let r = TrackerReport::compute(&EvalFrames { estimates: &ests, truths: &truths, angle_sensor: &sensor, stamp_error_ms: &t_err, latency_ms: &latency });
+    let to_json = |s: ErrorStats| json!({"n": s.n, "rms": json_f64(s.rms), "p99": json_f64(s.p99), "max": json_f64(s.max), "over_1deg": s.over_threshold});
     let name = if path.is_dir() { path.file_name() } else { path.file_stem() }.and_then(|s| s.to_str()).unwrap_or("dataset").to_string();
     let report = json!({
         "dataset": path.display().to_string(),
         "preset": preset,
-        "frames": truths.len(),
-        "visible_frames": visible,
-        "detection_rate": if visible > 0 { json_f64(detected_visible as f64 / visible as f64) } else { Value::Null },
-        "valid_on_hidden_frames": invisible_valid,
-        "hidden_frames_theta_err_max_deg": json_f64(stats(&invisible_err, 1.0).max),
-        "theta_deg": {"smoothed": to_json(one(&th_s)), "causal": to_json(one(&th_c)), "raw_fit": to_json(one(&th_raw))},
-        "omega_deg_s": {"smoothed_rms": json_f64(one(&w_s).rms), "causal_rms": json_f64(one(&w_c).rms), "finite_difference_rms": json_f64(one(&w_fd).rms)},
-        "x_mm_rms": json_f64(one(&x_e).rms),
-        "theta_bias_deg": json_f64(mean(&th_s)),
-        "t_err_ms": {"rms": json_f64(one(&t_err).rms), "max": json_f64(one(&t_err).max), "mean": json_f64(mean(&t_err))},
+        "frames": r.frames,
+        "visible_frames": r.visible_frames,
+        "detection_rate": r.detection_rate.map_or(Value::Null, json_f64),
+        "valid_on_hidden_frames": r.valid_on_hidden_frames,
+        "hidden_frames_theta_err_max_deg": json_f64(r.hidden_frames_theta_err_max_deg),
+        "theta_deg": {"smoothed": to_json(r.theta_smoothed_deg), "causal": to_json(r.theta_causal_deg), "raw_fit": to_json(r.theta_raw_fit_deg)},
+        "omega_deg_s": {"smoothed_rms": json_f64(r.omega_smoothed_rms_deg_s), "causal_rms": json_f64(r.omega_causal_rms_deg_s), "finite_difference_rms": json_f64(r.omega_finite_difference_rms_deg_s)},
+        "x_mm_rms": json_f64(r.x_rms_mm),
+        "theta_bias_deg": json_f64(r.theta_bias_deg),
+        "t_err_ms": {"rms": json_f64(r.stamp_error_ms.rms), "max": json_f64(r.stamp_error_ms.max), "mean": json_f64(r.stamp_error_mean_ms)},
         "cart_offsets_mm": tracker.cart_offsets().iter().map(|o| o.map_or(Value::Null, |o| json!({"offset": json_f64(o.offset_m * 1e3), "std": json_f64(o.var_m2.sqrt() * 1e3)}))).collect::<Vec<_>>(),
-        "causal_lag_ms": json_f64(lag_ms),
-        "frame_interval_ms": json_f64(frame_ms),
-        "latency_ms": {"p50": json_f64(percentile(&latency, 0.5)), "p99": json_f64(percentile(&latency, 0.99))},
+        "causal_lag_ms": json_f64(r.causal_lag_ms),
+        "frame_interval_ms": json_f64(r.frame_interval_ms),
+        "latency_ms": {"p50": json_f64(r.latency_p50_ms), "p99": json_f64(r.latency_p99_ms)},
         "full_frame_searches": tracker.full_frame_searches(),
-        "angle_sensor_deg": to_json(one(&sens)),
-        "true_rig_theta_deg": if a.rig.is_some() { to_json(one(&true_rig_theta)) } else { Value::Null },
+        "angle_sensor_deg": to_json(r.angle_sensor_deg),
+        "true_rig_theta_deg": if a.rig.is_some() { to_json(ErrorStats::of(&true_rig_theta, ANGLE_THRESHOLD_DEG)) } else { Value::Null },
     });
-    Ok(Row { name, report, theta_err_series: series })
+    Ok(Row { name, report, theta_err_series: r.theta_err_series_deg })
 }
 
 pub fn run(a: &EvalArgs) -> Result<()> {
