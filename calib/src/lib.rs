@@ -2,7 +2,9 @@
 //!
 //! From nothing to a trustworthy `rig.toml`: camera intrinsics
 //! ([`intrinsics::Intrinsics`], read and written as OpenCV FileStorage or
-//! ROS camera_info YAML).
+//! ROS camera_info YAML), the rig's extrinsics from a board on the front
+//! plane ([`extrinsics::solve_rig_extrinsics`]), the pivot and zero angle
+//! ([`pivot`]) and the camera's latency ([`latency`]).
 //!
 //! ```no_run
 //! let cam = pendulum_calib::intrinsics::read_yaml(std::path::Path::new("cam.yaml")).unwrap();
@@ -17,6 +19,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod extrinsics;
 pub mod intrinsics;
 pub mod latency;
 pub mod pivot;

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use opencv::core::{Mat, Point2f, Point3f, Vector};
+use opencv::core::{Mat, Point2f, Vector};
 use opencv::prelude::*;
 use pendulum_calib::camera::{calibrate, detect, distinct_poses, Board, CalibOptions, View, SAME_POSE_PX};
 use pendulum_calib::intrinsics::{opencv_yaml, read_yaml, ros_yaml};
@@ -252,31 +252,12 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
         bail!("{}: not an image OpenCV can read", input.display());
     }
     let corners = detect(&img, &board)?.with_context(|| format!("{}: no {cols}x{rows} chessboard found", input.display()))?.1;
-    // world points: columns along +X, rows along −Z, in the plane y = −offset
-    let obj: Vector<Point3f> = (0..rows)
-        .flat_map(|r| (0..cols).map(move |c| (r, c)))
-        .map(|(r, c)| Point3f::new((origin[0] + c as f64 * square_m) as f32, (-offset) as f32, (origin[1] - r as f64 * square_m) as f32))
-        .collect();
-    let [fx, fy, cx, cy] = intr.k;
-    let k = Mat::from_slice_2d(&[[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])?;
-    let dist = Mat::from_slice(&intr.dist)?.try_clone()?;
-    let (mut rvec, mut tvec) = (Mat::default(), Mat::default());
-    if !opencv::calib3d::solve_pnp(&obj, &corners, &k, &dist, &mut rvec, &mut tvec, false, opencv::calib3d::SOLVEPNP_ITERATIVE)? {
-        bail!("solvePnP failed on the board view");
-    }
-    let r = rvec.data_typed::<f64>()?.to_vec();
-    let t = tvec.data_typed::<f64>()?.to_vec();
-    rig.camera.rvec = [r[0], r[1], r[2]];
-    rig.camera.tvec = [t[0], t[1], t[2]];
+    let plane = pendulum_calib::extrinsics::FrontPlaneBoard { cols, rows, square_m, origin_xz_m: (origin[0], origin[1]), offset_m: offset };
+    let ext = pendulum_calib::extrinsics::solve_rig_extrinsics(&intr, &plane, &corners).with_context(|| format!("{}", input.display()))?;
+    let (r, t, worst) = (ext.rvec, ext.tvec, ext.max_reprojection_px);
+    rig.camera.rvec = r;
+    rig.camera.tvec = t;
     rig.validate()?;
-    // reprojection check of the board through the new rig
-    let cam = rig.camera_model();
-    let mut worst = 0.0f64;
-    for (o, p) in obj.iter().zip(corners.iter()) {
-        if let Some(q) = cam.project(&nalgebra::Point3::new(o.x as f64, o.y as f64, o.z as f64)) {
-            worst = worst.max(((q.x - p.x as f64).powi(2) + (q.y - p.y as f64).powi(2)).sqrt());
-        }
-    }
     write_output(output, rig.to_toml().as_bytes())?;
     println!("rvec [{:.6}, {:.6}, {:.6}] tvec [{:.5}, {:.5}, {:.5}]; board reprojection error ≤ {worst:.3} px", r[0], r[1], r[2], t[0], t[1], t[2]);
     Ok(())
