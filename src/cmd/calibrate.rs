@@ -98,6 +98,17 @@ fn pick_views(mut views: Vec<(String, View, f64)>, max: usize, w: u32, h: u32, d
     Picked { views: chosen.into_iter().map(|i| (views[i].0.clone(), views[i].1.clone())).collect(), blurry, same_pose }
 }
 
+/// The images of a folder, sorted by name.
+fn folder_images(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "jpg", "jpeg", "bmp", "tif", "tiff"].contains(&e.to_ascii_lowercase().as_str())))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)> {
     if is_camera(input) {
         // a live camera: one candidate every 0.5 s for up to 60 s, while the user moves the board
@@ -125,11 +136,7 @@ fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)>
         return Ok((out, n));
     }
     if input.is_dir() {
-        let mut files: Vec<_> = std::fs::read_dir(input)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "jpg", "jpeg", "bmp", "tif", "tiff"].contains(&e.to_ascii_lowercase().as_str())))
-            .collect();
-        files.sort();
+        let files = folder_images(input)?;
         if files.is_empty() {
             bail!("{}: no images (.png, .jpg, …) in this folder", input.display());
         }
@@ -169,7 +176,11 @@ fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)>
 fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: &CalibOptions, max_views: usize) -> Result<()> {
     let mut outputs = vec![("-o", output)];
     outputs.extend(ros.map(|r| ("--ros", r)));
-    crate::io::refuse_overwrite(&[("INPUT", input)], &outputs)?;
+    // a folder's images are inputs too
+    let files = if input.is_dir() { folder_images(input)? } else { Vec::new() };
+    let mut inputs = vec![("INPUT", input)];
+    inputs.extend(files.iter().map(|f| ("INPUT", f.as_path())));
+    crate::io::refuse_overwrite(&inputs, &outputs)?;
     for (_, o) in &outputs {
         crate::io::check_output_dir(o)?;
     }

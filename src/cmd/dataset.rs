@@ -84,7 +84,11 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
         outputs.push(("--video", out));
     }
     crate::io::refuse_overwrite(&[("DATASET", dataset)], &outputs)?;
-    std::fs::create_dir_all(&side).with_context(|| format!("cannot create {}", side.display()))?;
+    if !side.exists() {
+        std::fs::create_dir_all(&side).with_context(|| format!("cannot create {}", side.display()))?;
+        // made for this export: an interrupted one removes it with what it holds
+        pendulum_datasets::output::track_temporary(&side);
+    }
     let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let (w, h) = (reader.rig.camera.width as i32, reader.rig.camera.height as i32);
     // frames go to a temporary first, renamed into place when complete,
