@@ -109,6 +109,7 @@ fn fixtures() -> &'static Path {
         let rig = std::fs::read_to_string(d("v/rig.toml")).unwrap();
         let s0 = rig.lines().find(|l| l.starts_with("s = ")).unwrap();
         write(&d("rig_snan.toml"), rig.replacen(s0, "s = nan", 1));
+        write(&d("rig_huge.toml"), rig.replacen("width = 640", "width = 4000000000", 1).replacen("height = 480", "height = 4000000000", 1));
         dir
     })
     .path()
@@ -168,7 +169,7 @@ fn track() {
         (&["track", "ds.mcap", "--csv", "t.csv", "--q-theta", "nan"], "--q-theta"),
         (&["track", "ds.mcap", "--csv", "t.csv", "--exposure-ms=-1"], "--exposure-ms"),
         (&["track", "ds.mcap", "--csv", "t.csv", "--sigma", "nan"], "--sigma"),
-        (&["track", "v/clean.mkv", "--rig", "rig_snan.toml", "--csv", "t.csv"], "finite"),
+        (&["track", "v/clean.mkv", "--rig", "rig_snan.toml", "--csv", "t.csv"], "rig_snan.toml: invalid rig"),
         // unclear
         (&["track", "v/%05q.png", "--rig", "v/rig.toml", "--csv", "t.csv"], "%05q.png"),
         (&["track", "cut.mcap", "--csv", "t.csv"], "cut.mcap"),
@@ -260,6 +261,7 @@ fn dataset_and_eval() {
         // crash
         (&["eval", "bigchunk.mcap"], "bigchunk.mcap"),
         (&["eval", "ds.mcap", "--decimate", "inf"], "--decimate"),
+        (&["dataset", "generate", "--preset", "clean", "--frames", "3", "--rig", "rig_huge.toml", "-o", "g.mcap"], "8192 px"),
         // lost data
         (&["dataset", "export", "ds.mcap", "--video", "link.mcap"], "refusing to overwrite"),
         (&["dataset", "preview", "ds.mcap", "-o", "link.mcap"], "refusing to overwrite"),
@@ -293,7 +295,9 @@ fn live_refuses_before_any_motion() {
         (with(&["--theta-limit-deg", "inf"]), "--theta-limit-deg"),
         (with(&["--track-limit-m", "inf"]), "--track-limit-m"),
         (with(&["--duration", "nan"]), "--duration"),
-        (with(&["--rig", "rig_snan.toml"]), "finite"),
+        (with(&["--rig", "rig_snan.toml"]), "rig_snan.toml: invalid rig"),
+        // crash: a rig's image size allocated before any frame
+        (with(&["--rig", "rig_huge.toml"]), "rig_huge.toml"),
     ];
     let w = work();
     for (args, want) in &list {

@@ -87,7 +87,16 @@ pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::
 
 /// Reads a rig file (intrinsics from `calibration = ...` when it names one).
 pub fn load_rig(path: &std::path::Path) -> anyhow::Result<pendulum_vision::rig::Rig> {
-    with_calibration(pendulum_vision::rig::Rig::load(path)?, path)
+    // a rig that parses but is invalid: name the file (read and syntax errors already do)
+    let named = |e: pendulum_vision::VisionError| match e {
+        e @ pendulum_vision::VisionError::BadRig(_) => anyhow::anyhow!("{}: {e}", path.display()),
+        e => e.into(),
+    };
+    let rig = pendulum_vision::rig::Rig::load(path).map_err(named)?;
+    with_calibration(rig, path).map_err(|e| match e.downcast::<pendulum_vision::VisionError>() {
+        Ok(v) => named(v),
+        Err(e) => e,
+    })
 }
 
 /// Applies the intrinsics file a rig names (`calibration = ...`, relative

@@ -166,6 +166,11 @@ fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].bytes().filter(|b| *b == b'\n').count() + 1
 }
 
+/// Largest camera image side a rig may name, px: an 8K sensor's width.
+/// Renderers and detectors allocate whole frames from it before any file is
+/// read, so a typo of 4000000000 must fail here, not abort on allocation.
+pub const MAX_IMAGE_SIDE_PX: u32 = 8192;
+
 impl Rig {
     /// Parses rig TOML; `path` is for messages and for resolving `calibration`.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
@@ -195,12 +200,13 @@ impl Rig {
         self.camera.calibration.as_ref().map(|c| rig_path.parent().unwrap_or(Path::new(".")).join(c))
     }
 
-    /// Checks sizes, intrinsics and that every tag lies on the rod or cart.
+    /// Checks sizes (an image of at most [`MAX_IMAGE_SIDE_PX`] a side),
+    /// intrinsics and that every tag lies on the rod or cart.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(VisionError::BadRig(m));
         let c = &self.camera;
-        if c.width == 0 || c.height == 0 {
-            return bad(format!("camera image size must be non-zero, got {}x{}", c.width, c.height));
+        if c.width == 0 || c.height == 0 || c.width > MAX_IMAGE_SIDE_PX || c.height > MAX_IMAGE_SIDE_PX {
+            return bad(format!("camera image size must be 1 to {MAX_IMAGE_SIDE_PX} px a side, got {}x{}", c.width, c.height));
         }
         if !(c.fx > 0.0 && c.fy > 0.0 && c.fx.is_finite() && c.fy.is_finite()) {
             return bad(format!("camera fx and fy must be > 0, got {} and {}", c.fx, c.fy));
