@@ -362,7 +362,9 @@ mod tests {
         let e = Rig::from_toml(&EXAMPLE_RIG.replace("s = 0.45", "s = 0.59"), Path::new("r.toml")).unwrap_err().to_string();
         assert!(e.contains("tag 1 lies off the rod"), "{e}");
         let e = Rig::from_toml(&EXAMPLE_RIG.replace("width = 640", "width = 0"), Path::new("r.toml")).unwrap_err().to_string();
-        assert!(e.contains("non-zero"), "{e}");
+        assert!(e.contains("1 to 8192 px"), "{e}");
+        let e = Rig::from_toml(&EXAMPLE_RIG.replace("height = 480", "height = 4000000000"), Path::new("r.toml")).unwrap_err().to_string();
+        assert!(e.contains("640x4000000000"), "{e}");
     }
 
     #[test]
