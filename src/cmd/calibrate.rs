@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use opencv::core::{Mat, Point2f, Point3f, Vector};
+use opencv::core::{Mat, Point2f, Vector};
 use opencv::prelude::*;
 use pendulum_calib::camera::{calibrate, detect, distinct_poses, Board, CalibOptions, View, SAME_POSE_PX};
 use pendulum_calib::intrinsics::{opencv_yaml, read_yaml, ros_yaml};
@@ -98,6 +98,17 @@ fn pick_views(mut views: Vec<(String, View, f64)>, max: usize, w: u32, h: u32, d
     Picked { views: chosen.into_iter().map(|i| (views[i].0.clone(), views[i].1.clone())).collect(), blurry, same_pose }
 }
 
+/// The images of a folder, sorted by name.
+fn folder_images(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "jpg", "jpeg", "bmp", "tif", "tiff"].contains(&e.to_ascii_lowercase().as_str())))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)> {
     if is_camera(input) {
         // a live camera: one candidate every 0.5 s for up to 60 s, while the user moves the board
@@ -125,11 +136,7 @@ fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)>
         return Ok((out, n));
     }
     if input.is_dir() {
-        let mut files: Vec<_> = std::fs::read_dir(input)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "jpg", "jpeg", "bmp", "tif", "tiff"].contains(&e.to_ascii_lowercase().as_str())))
-            .collect();
-        files.sort();
+        let files = folder_images(input)?;
         if files.is_empty() {
             bail!("{}: no images (.png, .jpg, …) in this folder", input.display());
         }
@@ -169,7 +176,11 @@ fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)>
 fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: &CalibOptions, max_views: usize) -> Result<()> {
     let mut outputs = vec![("-o", output)];
     outputs.extend(ros.map(|r| ("--ros", r)));
-    crate::io::refuse_overwrite(&[("INPUT", input)], &outputs)?;
+    // a folder's images are inputs too
+    let files = if input.is_dir() { folder_images(input)? } else { Vec::new() };
+    let mut inputs = vec![("INPUT", input)];
+    inputs.extend(files.iter().map(|f| ("INPUT", f.as_path())));
+    crate::io::refuse_overwrite(&inputs, &outputs)?;
     for (_, o) in &outputs {
         crate::io::check_output_dir(o)?;
     }
@@ -197,10 +208,13 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
     let views = &picked.views;
     let corners: Vec<View> = views.iter().map(|v| v.1.clone()).collect();
     let cal = calibrate(&corners, w, h, opts).with_context(|| format!("{found} images with a board ({} of the same pose as another, {} blurry), {} without", picked.same_pose, picked.blurry, skipped.len()))?;
-    write_output(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
+    // both files or neither
+    let mut out = crate::io::Outputs::default();
+    out.bytes(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
     if let Some(r) = ros {
-        write_output(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
+        out.bytes(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
     }
+    out.commit()?;
     let k = cal.intrinsics.k;
     let d = cal.intrinsics.dist;
     let s = cal.std_dev;
@@ -225,12 +239,16 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
 
 fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64], offset: f64, output: &Path) -> Result<()> {
     crate::io::refuse_overwrite(&[("INPUT", input), ("--calib", calib)], &[("-o", output)])?;
+    crate::io::check_output_dir(output)?;
     let board = Board::parse(board)?;
     let Board::Chess { cols, rows, square_m } = board else {
         bail!("calibrate rig takes a chessboard (chess:COLSxROWS:SQUARE_M)");
     };
-    if origin.len() != 2 {
-        bail!("--board-origin takes X,Z in metres");
+    if origin.len() != 2 || !origin.iter().all(|v| v.is_finite() && v.abs() <= 100.0) {
+        bail!("--board-origin takes X,Z in metres, each finite and within ±100 m, got {}", origin.iter().map(|v| crate::io::csv_f64(*v)).collect::<Vec<_>>().join(","));
+    }
+    if !(offset.is_finite() && offset.abs() <= 100.0) {
+        bail!("--board-offset must be a finite distance within ±100 m, got {}", crate::io::csv_f64(offset));
     }
     let intr = read_yaml(calib)?;
     let mut rig = pendulum_vision::rig::Rig::load(template).or_else(|_| -> Result<_> {
@@ -245,31 +263,12 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
         bail!("{}: not an image OpenCV can read", input.display());
     }
     let corners = detect(&img, &board)?.with_context(|| format!("{}: no {cols}x{rows} chessboard found", input.display()))?.1;
-    // world points: columns along +X, rows along −Z, in the plane y = −offset
-    let obj: Vector<Point3f> = (0..rows)
-        .flat_map(|r| (0..cols).map(move |c| (r, c)))
-        .map(|(r, c)| Point3f::new((origin[0] + c as f64 * square_m) as f32, (-offset) as f32, (origin[1] - r as f64 * square_m) as f32))
-        .collect();
-    let [fx, fy, cx, cy] = intr.k;
-    let k = Mat::from_slice_2d(&[[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])?;
-    let dist = Mat::from_slice(&intr.dist)?.try_clone()?;
-    let (mut rvec, mut tvec) = (Mat::default(), Mat::default());
-    if !opencv::calib3d::solve_pnp(&obj, &corners, &k, &dist, &mut rvec, &mut tvec, false, opencv::calib3d::SOLVEPNP_ITERATIVE)? {
-        bail!("solvePnP failed on the board view");
-    }
-    let r = rvec.data_typed::<f64>()?.to_vec();
-    let t = tvec.data_typed::<f64>()?.to_vec();
-    rig.camera.rvec = [r[0], r[1], r[2]];
-    rig.camera.tvec = [t[0], t[1], t[2]];
+    let plane = pendulum_calib::extrinsics::FrontPlaneBoard { cols, rows, square_m, origin_xz_m: (origin[0], origin[1]), offset_m: offset };
+    let ext = pendulum_calib::extrinsics::solve_rig_extrinsics(&intr, &plane, &corners).with_context(|| format!("{}", input.display()))?;
+    let (r, t, worst) = (ext.rvec, ext.tvec, ext.max_reprojection_px);
+    rig.camera.rvec = r;
+    rig.camera.tvec = t;
     rig.validate()?;
-    // reprojection check of the board through the new rig
-    let cam = rig.camera_model();
-    let mut worst = 0.0f64;
-    for (o, p) in obj.iter().zip(corners.iter()) {
-        if let Some(q) = cam.project(&nalgebra::Point3::new(o.x as f64, o.y as f64, o.z as f64)) {
-            worst = worst.max(((q.x - p.x as f64).powi(2) + (q.y - p.y as f64).powi(2)).sqrt());
-        }
-    }
     write_output(output, rig.to_toml().as_bytes())?;
     println!("rvec [{:.6}, {:.6}, {:.6}] tvec [{:.5}, {:.5}, {:.5}]; board reprojection error ≤ {worst:.3} px", r[0], r[1], r[2], t[0], t[1], t[2]);
     Ok(())
@@ -332,6 +331,7 @@ fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Res
     let mut inputs = vec![("SWING", Path::new(swing))];
     inputs.extend(rest.map(|r| ("--rest", Path::new(r))));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
+    crate::io::check_output_dir(output)?;
     let rig = super::load_rig(rig_path)?;
     let points = tag_points(swing, &rig)?;
     let fit = pendulum_calib::pivot::fit_pivot(&points).with_context(|| format!("{swing}: rod-tag positions"))?;

@@ -25,7 +25,7 @@ use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
 use crate::cli::LiveArgs;
-use crate::io::{csv_f64, write_output};
+use crate::io::csv_f64;
 
 /// A captured frame: the frame, when it arrived, and whether its `t_s` is
 /// the camera's capture stamp.
@@ -105,13 +105,13 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
         Ok(v)
     };
     if !(a.theta_limit_deg > 0.0 && a.theta_limit_deg <= 180.0) {
-        bail!("--theta-limit-deg must be in (0, 180], got {}", a.theta_limit_deg);
+        bail!("--theta-limit-deg must be in (0, 180], got {}", crate::io::csv_f64(a.theta_limit_deg));
     }
     if !(a.track_limit_m > 0.0 && a.track_limit_m.is_finite()) {
-        bail!("--track-limit-m must be a finite number > 0, got {}", a.track_limit_m);
+        bail!("--track-limit-m must be a finite number > 0, got {}", crate::io::csv_f64(a.track_limit_m));
     }
     if !(a.watchdog_ms > 0.0 && a.watchdog_ms.is_finite()) {
-        bail!("--watchdog-ms must be a finite number > 0, got {}", a.watchdog_ms);
+        bail!("--watchdog-ms must be a finite number > 0, got {}", crate::io::csv_f64(a.watchdog_ms));
     }
     let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
     safety.validate()?;
@@ -160,7 +160,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let rig_name = a.rig.as_ref().map_or("the built-in rig".to_string(), |p| p.display().to_string());
     let s = settings(a, rig.camera.latency_ms)?;
     if !(a.rate > 0.0 && a.rate.is_finite()) {
-        bail!("--rate must be a positive number of Hz, got {}", a.rate);
+        bail!("--rate must be a positive number of Hz, got {}", crate::io::csv_f64(a.rate));
     }
     let mut inputs = Vec::new();
     inputs.extend(a.rig.as_deref().map(|p| ("--rig", p)));
@@ -183,7 +183,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     let sim_rig = if simulated {
         if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() < 0.5) {
-            bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", a.sim_theta0);
+            bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", crate::io::csv_f64(a.sim_theta0));
         }
         Some(LiveRig::start(Plant::new(Params::paper())?, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
     } else {
@@ -219,7 +219,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         safety.theta_limit_rad = std::f64::consts::PI;
     }
     let mut step = ControlStep::new(Plant::new(Params::paper())?, controller, &StepConfig { observer: s.observer.clone(), safety }, 0.0)?;
-    let mut rec = a.mcap.as_deref().map(Recorder::create).transpose()?;
+    // the outputs go to temporaries, renamed into place together at the end
+    let mut out = crate::io::Outputs::default();
+    let mut rec = match &a.mcap {
+        Some(p) => Some(Recorder::create(&out.stage(p)?)?),
+        None => None,
+    };
     if let Some(r) = rec.as_mut() {
         let mut used = rig.clone();
         used.camera.latency_ms = s.latency_s * 1e3;
@@ -379,7 +384,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     drop(cap);
     let stats = step.observer().stats();
     if let Some(p) = &a.csv {
-        write_output(p, csv.as_bytes())?;
+        out.bytes(p, csv.as_bytes())?;
     }
     if let Some(mut r) = rec {
         // the stop, as the cart confirmed it
@@ -387,6 +392,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         r.write(seconds_to_ns(t), &msg::Command { stop: Some(stopped.is_ok()), reason: Some(reason.to_string()), ..msg::Command::force(t, 0.0, None) })?;
         r.finish()?;
     }
+    out.commit()?;
     latencies.sort_by(f64::total_cmp);
     let p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
     eprintln!(
