@@ -134,8 +134,13 @@ impl LinkState {
 
     /// Records that a command handed over at `handed` is now written.
     pub fn written(&mut self, handed: Instant) {
+        self.written_at(handed, Instant::now());
+    }
+
+    /// Records that a command handed over at `handed` was written at `at`.
+    pub fn written_at(&mut self, handed: Instant, at: Instant) {
         if self.stats.handed_to_written_ms.len() < 1_000_000 {
-            self.stats.handed_to_written_ms.push(handed.elapsed().as_secs_f64() * 1e3);
+            self.stats.handed_to_written_ms.push(at.saturating_duration_since(handed).as_secs_f64() * 1e3);
         }
     }
 

@@ -15,6 +15,7 @@ mod ev3;
 mod link;
 mod nxt;
 mod serial;
+mod wire;
 
 pub use ev3::Ev3Cart;
 pub use nxt::NxtCart;

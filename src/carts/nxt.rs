@@ -4,18 +4,24 @@
 //!
 //! Spec: `nxt:PATH[?motors=AB][&angle=1|none][&stop=brake|coast][&poll_ms=10]`.
 //!
-//! Two threads, so the control loop never waits on the link:
-//! - the motor thread writes the newest command as one SETOUTPUTSTATE per
-//!   motor with no reply requested (0x80): a write, nothing to wait for;
+//! The control loop never waits on the link:
+//! - `command()` writes one SETOUTPUTSTATE per motor with no reply requested
+//!   (0x80), itself, in one `write(2)` through the [`Wire`]: no thread woken,
+//!   no lock the sensor thread holds, nothing to wait for;
 //! - the sensor thread polls ([`SensorPoll`]): one burst of telegrams, one
 //!   round trip, one encoder and one angle reading, every `poll_ms` or as
-//!   fast as the link turns around, whichever is slower.
+//!   fast as the link turns around, whichever is slower. It writes a burst
+//!   in one call too (the kernel keeps the two writers' calls whole) and
+//!   reads the replies on its own handle of the port.
 //!
 //! A stop brakes at once (0x80, even while the sensor thread waits on a
-//! reply), then, once the threads are done, brakes again asking for replies:
-//! the last telegrams of every run are the confirmed brake.
+//! reply) and closes the wire's motor gate, then, once the sensor thread is
+//! done, brakes again asking for replies: the last telegrams of every run
+//! are the confirmed brake.
 
-use std::io::{Read, Write};
+use std::io::Read;
+use std::os::fd::{FromRawFd, IntoRawFd};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -26,7 +32,8 @@ use pendulum_control::cart::{Cart, CartReading, ReadingKind};
 use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 
 use super::link::Link;
-use super::{cart_err, force_to_percent, open_port, stop_mode, Spec, StopMode};
+use super::wire::{Refused, Wire};
+use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode, REPLY_TIMEOUT};
 
 type Port = Box<dyn serialport::SerialPort>;
 
@@ -120,18 +127,34 @@ fn lock(p: &Mutex<Port>) -> MutexGuard<'_, Port> {
 pub struct NxtCart {
     path: String,
     opts: NxtOptions,
-    writer: Arc<Mutex<Port>>,
+    wire: Arc<Wire>,
     reader: Arc<Mutex<Port>>,
     link: Arc<Link>,
+    /// The cart's velocity from the encoder, m/s (f64 bits), for the motor
+    /// model: read by `command()` without the link's lock.
+    v_m_s: Arc<AtomicU64>,
+    /// Motor commands written at real-time priority.
+    realtime_writes: AtomicUsize,
     threads: Vec<JoinHandle<()>>,
 }
 
 impl NxtCart {
     /// Opens the link; nothing is sent until `connect`.
     pub fn open(path: &str, opts: NxtOptions) -> Result<Self> {
-        let reader = open_port(path)?;
-        let writer = reader.try_clone().with_context(|| format!("{path}: cannot share the port"))?;
-        Ok(Self { path: path.to_string(), opts, writer: Arc::new(Mutex::new(writer)), reader: Arc::new(Mutex::new(reader)), link: Arc::new(Link::default()), threads: Vec::new() })
+        let reader = serialport::new(path, 115_200).timeout(REPLY_TIMEOUT).open_native().with_context(|| format!("cannot open the cart's port {path}"))?;
+        let writer = reader.try_clone_native().with_context(|| format!("{path}: cannot share the port"))?;
+        // SAFETY: the descriptor was just duplicated for us and is owned by nothing else
+        let out = unsafe { std::fs::File::from_raw_fd(writer.into_raw_fd()) };
+        Ok(Self {
+            path: path.to_string(),
+            opts,
+            wire: Arc::new(Wire::new(out)),
+            reader: Arc::new(Mutex::new(Box::new(reader))),
+            link: Arc::new(Link::default()),
+            v_m_s: Arc::new(AtomicU64::new(0f64.to_bits())),
+            realtime_writes: AtomicUsize::new(0),
+            threads: Vec::new(),
+        })
     }
 
     fn err(&self, e: impl std::fmt::Display) -> pendulum_control::ControlError {
@@ -142,7 +165,7 @@ impl NxtCart {
     /// no sensor thread reads); replies to other opcodes, left over from a
     /// poll cut short, are skipped.
     fn transact(&self, telegram: &[u8], opcode: u8) -> pendulum_control::Result<Vec<u8>> {
-        lock(&self.writer).write_all(telegram).map_err(|e| self.err(format!("write failed: {e}")))?;
+        self.wire.send(telegram).map_err(|e| self.err(format!("write failed: {e}")))?;
         let mut reader = lock(&self.reader);
         for _ in 0..16 {
             let body = read_telegram(&mut reader).map_err(|e| self.err(format!("no reply to opcode 0x{opcode:02X} ({}): {e}", nxt::opcode_name(opcode))))?;
@@ -154,58 +177,22 @@ impl NxtCart {
     }
 }
 
-/// Writes the newest command, as 0x80 telegrams, until stopped or failed.
-fn motor_thread(writer: Arc<Mutex<Port>>, link: Arc<Link>, motors: Vec<u8>, path: String) {
-    loop {
-        {
-            let mut g = link.lock();
-            while g.command.is_none() && !g.stopping && g.fault.is_none() {
-                g = link.wake.wait(g).unwrap_or_else(|p| p.into_inner());
-            }
-        }
-        // the port first, then the state: a stop or a fault, which take them
-        // in the same order, can never be overtaken by a command
-        let mut port = lock(&writer);
-        let (force_n, handed, v) = {
-            let mut g = link.lock();
-            if g.stopping || g.fault.is_some() {
-                return;
-            }
-            match g.take_command() {
-                Some((f, h)) => (f, h, g.v_m_s),
-                None => continue,
-            }
-        };
-        let power = force_to_percent(force_n, v).round() as i8;
-        let bytes: Vec<u8> = motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
-        // no flush: on a tty that is tcdrain, a wait for the far end to take
-        // the bytes; the kernel sends them anyway
-        if let Err(e) = port.write_all(&bytes) {
-            drop(port);
-            link.fail(format!("nxt {path}: write failed: {e}"));
-            return;
-        }
-        link.lock().written(handed);
-    }
-}
-
 /// What the sensor thread needs.
 struct Poller {
     path: String,
     opts: NxtOptions,
-    writer: Arc<Mutex<Port>>,
+    wire: Arc<Wire>,
     reader: Arc<Mutex<Port>>,
     link: Arc<Link>,
+    v_m_s: Arc<AtomicU64>,
     origin_deg: i32,
 }
 
 impl Poller {
-    /// Brakes at once (no reply) and records the fault.
+    /// Brakes at once (no reply), closing the motor gate, and records the fault.
     fn fail(&self, msg: String) {
-        let mut port = lock(&self.writer);
+        let _ = self.wire.close(&self.opts.stop_bytes(false));
         self.link.fail(format!("nxt {}: {msg}; motors braked", self.path));
-        let _ = port.write_all(&self.opts.stop_bytes(false));
-        let _ = port.flush();
     }
 
     fn run(self) {
@@ -216,7 +203,7 @@ impl Poller {
             }
             let burst = poll.burst();
             let sent = Instant::now();
-            if let Err(e) = lock(&self.writer).write_all(&burst.bytes) {
+            if let Err(e) = self.wire.send(&burst.bytes) {
                 return self.fail(format!("write failed: {e}"));
             }
             let mut replies = Vec::with_capacity(burst.expect.len());
@@ -239,6 +226,7 @@ impl Poller {
                     if let Some(deg) = o.rotation_deg {
                         let x_m = (deg - self.origin_deg) as f64 * NXT_ENCODER_M_PER_COUNT;
                         g.push(ReadingKind::Encoder { x_m }, sent + half, half);
+                        self.v_m_s.store(g.v_m_s.to_bits(), Ordering::Relaxed);
                     }
                     if let Some((deg, (t, unc))) = o.angle_deg {
                         // 0–359° with 0 upright: wrap to (−180°, 180°]
@@ -289,58 +277,44 @@ impl Cart for NxtCart {
                 std::thread::sleep(Duration::from_millis(2));
             }
         }
-        let (w, l, m, p) = (self.writer.clone(), self.link.clone(), self.opts.motors.clone(), self.path.clone());
-        let motors = std::thread::Builder::new().name("nxt-motors".into()).spawn(move || motor_thread(w, l, m, p)).map_err(cart_err)?;
-        self.threads.push(motors);
-        let poller = Poller { path: self.path.clone(), opts: self.opts.clone(), writer: self.writer.clone(), reader: self.reader.clone(), link: self.link.clone(), origin_deg };
+        let poller = Poller { path: self.path.clone(), opts: self.opts.clone(), wire: self.wire.clone(), reader: self.reader.clone(), link: self.link.clone(), v_m_s: self.v_m_s.clone(), origin_deg };
         let sensors = std::thread::Builder::new().name("nxt-sensors".into()).spawn(move || poller.run()).map_err(cart_err)?;
         self.threads.push(sensors);
         Ok(())
     }
-    /// Writes the command at once when the port is free (no thread wake-up
-    /// between the frame and the bytes); otherwise hands it to the motor
-    /// thread, which writes it as soon as the sensor thread lets go.
+    /// Writes the command at once, from the caller's thread: one
+    /// SETOUTPUTSTATE (0x80) per motor in one `write(2)`, at real-time
+    /// priority where allowed ([`Wire::command`]).
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
-        let Ok(mut port) = self.writer.try_lock() else { return self.link.hand(force_n) };
-        // the port first, then the state, as the motor thread takes them
         let handed = Instant::now();
-        let v = {
-            let mut g = self.link.lock();
-            if let Some(f) = &g.fault {
-                return Err(cart_err(f));
-            }
-            if g.stopping {
-                return Err(cart_err("the cart was stopped"));
-            }
-            // an older command still waiting for the thread is superseded
-            if g.take_command().is_some() {
-                g.stats.replaced += 1;
-            }
-            g.v_m_s
-        };
+        let v = f64::from_bits(self.v_m_s.load(Ordering::Relaxed));
         let power = force_to_percent(force_n, v).round() as i8;
         let bytes: Vec<u8> = self.opts.motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
-        if let Err(e) = port.write_all(&bytes) {
-            drop(port);
-            let msg = format!("nxt {}: write failed: {e}", self.path);
-            self.link.fail(msg.clone());
-            return Err(cart_err(msg));
+        match self.wire.command(&bytes) {
+            Ok(w) => {
+                self.realtime_writes.fetch_add(w.realtime as usize, Ordering::Relaxed);
+                self.link.lock().written_at(handed, w.at);
+                Ok(())
+            }
+            Err(Refused::Closed) => Err(cart_err(self.link.fault().unwrap_or_else(|| "the cart was stopped".into()))),
+            Err(Refused::Io(e)) => {
+                let msg = format!("nxt {}: write failed: {e}", self.path);
+                // a port that fails a write is gone; the brake is tried anyway
+                let _ = self.wire.close(&self.opts.stop_bytes(false));
+                self.link.fail(msg.clone());
+                Err(cart_err(msg))
+            }
         }
-        self.link.lock().written(handed);
-        Ok(())
     }
     fn readings(&mut self) -> pendulum_control::Result<Vec<CartReading>> {
         self.link.take_readings()
     }
     fn stop(&mut self) -> pendulum_control::Result<()> {
-        // 1. brake now, ahead of anything the threads would still send
-        let immediate = {
-            let mut port = lock(&self.writer);
-            self.link.lock().stopping = true;
-            port.write_all(&self.opts.stop_bytes(false)).and_then(|_| port.flush())
-        };
+        // 1. brake now and close the motor gate: no command follows
+        let immediate = self.wire.close(&self.opts.stop_bytes(false));
+        self.link.lock().stopping = true;
         self.link.wake.notify_all();
-        // 2. the threads end (the sensor thread after its poll's replies)
+        // 2. the sensor thread ends (after its poll's replies)
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
@@ -351,7 +325,10 @@ impl Cart for NxtCart {
         immediate.map_err(|e| self.err(format!("write failed: {e}")))
     }
     fn link_summary(&self) -> Option<String> {
-        Some(self.link.lock().summary("nxt", "motor commands as 0x80 telegrams (no reply)"))
+        let g = self.link.lock();
+        let n = g.stats.handed_to_written_ms.len();
+        let rt = self.realtime_writes.load(Ordering::Relaxed);
+        Some(format!("{}; {rt} of {n} written at real-time priority (SCHED_FIFO {})", g.summary("nxt", "motor commands as 0x80 telegrams (no reply)"), super::wire::RT_PRIORITY))
     }
 }
 

@@ -81,10 +81,9 @@ fn motor_commands_ask_for_no_reply_and_the_stop_brakes() {
         assert!(!reply, "a motor command asked for a reply");
         assert_eq!(*s, OutputState::run(s.power), "unregulated, braked PWM, running");
     }
-    // each command is written at once when the port is free, or waits for the
-    // motor thread, which sends only the newest: at most one telegram per
-    // command and motor, and never an older command after a newer one
-    assert!(running.len() <= 2 * 60, "{} telegrams for 60 commands", running.len());
+    // each command is written at once, by the caller, whatever the sensor
+    // thread is doing: one telegram per command and motor, in order
+    assert_eq!(running.len(), 2 * 60, "{} telegrams for 60 commands", running.len());
     let powers: Vec<i8> = running.iter().map(|(_, _, s)| s.power).collect();
     assert!(powers.windows(2).all(|w| w[0] <= w[1]), "an older command went out after a newer one: {powers:?}");
     assert_eq!(powers.last(), Some(&want), "the newest command went out last");
