@@ -328,7 +328,8 @@ impl Cart for NxtCart {
         let g = self.link.lock();
         let n = g.stats.handed_to_written_ms.len();
         let rt = self.realtime_writes.load(Ordering::Relaxed);
-        Some(format!("{}; {rt} of {n} written at real-time priority (SCHED_FIFO {})", g.summary("nxt", "motor commands as 0x80 telegrams (no reply)"), super::wire::RT_PRIORITY))
+        let hint = if rt == 0 && n > 0 { " (not permitted: CAP_SYS_NICE or an rtprio limit allows it)" } else { "" };
+        Some(format!("{}; {rt} of {n} written at real-time priority (SCHED_FIFO {}){hint}", g.summary("nxt", "motor commands as 0x80 telegrams (no reply)"), super::wire::RT_PRIORITY))
     }
 }
 
