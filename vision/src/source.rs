@@ -118,6 +118,40 @@ pub struct VideoSource {
     stamped: bool,
     last_stamp_s: f64,
     total: Option<usize>,
+    /// An MJPG file read as its raw JPEG packets, each decoded straight to
+    /// grey (see [`open_raw_jpeg`]).
+    raw_jpeg: bool,
+}
+
+/// Opens an MJPG video so that each read gives the frame's JPEG packet
+/// (FFmpeg backend, `CAP_PROP_FORMAT` = −1, OpenCV ≥ 4.5), when the first
+/// packet decodes on its own: `imdecode(IMREAD_GRAYSCALE)` then gives the
+/// Y plane (libjpeg skips the chroma's IDCT, upsampling and the colour
+/// conversion), where FFmpeg's own path decodes all three planes, converts
+/// them to BGR and `cvtColor` takes grey back. None for other codecs, or an
+/// MJPG whose packets lack their Huffman tables (webcam AVIs often do: FFmpeg
+/// supplies the standard ones, libjpeg does not): then the normal path.
+fn open_raw_jpeg(path: &str) -> Option<videoio::VideoCapture> {
+    let mjpg = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').ok()?;
+    let probe = |cap: &mut videoio::VideoCapture| -> Option<bool> {
+        if !cap.is_opened().ok()? || cap.get(videoio::CAP_PROP_FOURCC).ok()? as i32 != mjpg || !cap.set(videoio::CAP_PROP_FORMAT, -1.0).ok()? {
+            return Some(false);
+        }
+        let mut packet = Mat::default();
+        if !cap.read(&mut packet).ok()? || packet.empty() || packet.rows() != 1 {
+            return Some(false);
+        }
+        let grey = opencv::imgcodecs::imdecode(&packet, opencv::imgcodecs::IMREAD_GRAYSCALE).ok()?;
+        let (w, h) = (cap.get(videoio::CAP_PROP_FRAME_WIDTH).ok()?, cap.get(videoio::CAP_PROP_FRAME_HEIGHT).ok()?);
+        Some(grey.cols() as f64 == w && grey.rows() as f64 == h && grey.typ() == opencv::core::CV_8UC1)
+    };
+    let mut cap = videoio::VideoCapture::from_file(path, videoio::CAP_FFMPEG).ok()?;
+    if !probe(&mut cap)? {
+        return None;
+    }
+    // from the start again, in raw mode
+    let mut cap = videoio::VideoCapture::from_file(path, videoio::CAP_FFMPEG).ok()?;
+    cap.set(videoio::CAP_PROP_FORMAT, -1.0).ok()?.then_some(cap)
 }
 
 /// Frame rate of inputs that have none (image sequences), unless `--fps` says.
@@ -144,7 +178,12 @@ impl VideoSource {
             return Err(source_err(path, "no such file"));
         }
         let api = if pattern { videoio::CAP_IMAGES } else { videoio::CAP_FFMPEG };
-        let cap = videoio::VideoCapture::from_file(path, api).map_err(|e| source_err(path, format!("OpenCV cannot open it: {e}")))?;
+        let raw = if pattern { None } else { open_raw_jpeg(path) };
+        let raw_jpeg = raw.is_some();
+        let cap = match raw {
+            Some(cap) => cap,
+            None => videoio::VideoCapture::from_file(path, api).map_err(|e| source_err(path, format!("OpenCV cannot open it: {e}")))?,
+        };
         if !cap.is_opened()? {
             return Err(source_err(path, if pattern { "OpenCV finds no image matching the pattern" } else { "OpenCV/FFmpeg cannot decode it as a video" }));
         }
@@ -153,7 +192,7 @@ impl VideoSource {
         let total = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok().filter(|n| *n > 0.0).map(|n| n as usize);
         let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
         let timebase = (!pattern).then(|| Timebase::new(fps, DEFAULT_LOOKAHEAD));
-        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, last_stamp_s: f64::NEG_INFINITY, total })
+        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, last_stamp_s: f64::NEG_INFINITY, total, raw_jpeg })
     }
 
     /// Opens a live camera: a device index (`0`), a path (`/dev/video0`) or
@@ -186,12 +225,17 @@ impl VideoSource {
         }
         let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
         let fps = fps.or((container_fps > 0.0).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
-        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, last_stamp_s: f64::NEG_INFINITY, total: None })
+        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, last_stamp_s: f64::NEG_INFINITY, total: None, raw_jpeg: false })
     }
 
     /// Frame rate used for index-based timestamps.
     pub fn fps(&self) -> f64 {
         self.fps
+    }
+
+    /// Whether frames are decoded straight to grey from their JPEG packets.
+    pub fn decodes_jpeg_to_grey(&self) -> bool {
+        self.raw_jpeg
     }
 }
 
@@ -204,9 +248,20 @@ impl VideoSource {
             Ok(_) => return None,
             Err(e) => return Some(Err(source_err(&self.name, format!("decoding frame {}: {e}", self.index)))),
         }
-        let gray = match image_msg::to_gray(&m) {
-            Ok(g) => g,
-            Err(e) => return Some(Err(e)),
+        let gray = if self.raw_jpeg {
+            match opencv::imgcodecs::imdecode(&m, opencv::imgcodecs::IMREAD_GRAYSCALE) {
+                Ok(g) if !g.empty() => g,
+                Ok(_) => return Some(Err(source_err(&self.name, format!("frame {}: its JPEG does not decode", self.index)))),
+                Err(e) => return Some(Err(source_err(&self.name, format!("frame {}: its JPEG does not decode: {e}", self.index)))),
+            }
+        } else if m.channels() == 1 {
+            // already grey: no copy
+            m
+        } else {
+            match image_msg::to_gray(&m) {
+                Ok(g) => g,
+                Err(e) => return Some(Err(e)),
+            }
         };
         let index = self.index;
         self.index += 1;
