@@ -42,6 +42,21 @@ pub struct TrackerConfig {
     /// Smallest predicted tag side (black square, px) for `roi_decimate`;
     /// smaller tags are searched at full resolution. Default 24.
     pub roi_decimate_min_px: f64,
+    /// While the rod tags are not all found (hidden, or the prediction
+    /// drifted), the crops widen by this fraction of a tag's size per missed
+    /// frame, up to `roi_widen_max`. Default 0.25.
+    pub roi_widen_step: f64,
+    /// Largest crop widening, as a fraction of a tag's size. Default 1.5.
+    pub roi_widen_max: f64,
+    /// While the rod tags are not all found, the whole frame is searched on
+    /// the first such frame and then once every this many frames (the crops
+    /// alone in between): a bounded cost while the tags are hidden. Before
+    /// the first measurement every frame is searched. 1 = every frame.
+    /// Default 4.
+    pub lost_search_every: usize,
+    /// AprilTag decimation of those full-frame searches once the tracker has
+    /// locked on (the first lock uses `detector.decimate`). Default 2.
+    pub lost_search_decimate: f32,
     /// Motion model of the θ filter behind the smoother. Default constant
     /// acceleration: with the whole sequence available it follows the
     /// pendulum's accelerations without lag (swept: best smoothed ω on
@@ -85,6 +100,10 @@ impl Default for TrackerConfig {
             roi_padding: 0.0,
             roi_decimate: 1.5,
             roi_decimate_min_px: 24.0,
+            roi_widen_step: 0.25,
+            roi_widen_max: 1.5,
+            lost_search_every: 4,
+            lost_search_decimate: 2.0,
             model: MotionModel::ConstantAcceleration,
             q_theta: 100.0,
             causal_model: MotionModel::ConstantVelocity,
@@ -145,6 +164,10 @@ pub struct Tracker {
     last_x_measurement_s: f64,
     window: VecDeque<Pending>,
     full_frame_count: usize,
+    /// Consecutive frames on which not every rod tag was found.
+    misses: usize,
+    /// Whether any frame has given a measurement yet.
+    locked: bool,
     /// One per cart tag, indexed like `rig.cart_tags`.
     cart_offsets: Vec<CartOffsetFilter>,
     failures: FitFailureCounts,
@@ -176,6 +199,8 @@ impl Tracker {
             last_x_measurement_s: f64::NEG_INFINITY,
             window: VecDeque::new(),
             full_frame_count: 0,
+            misses: 0,
+            locked: false,
             failures: FitFailureCounts::default(),
         })
     }
@@ -225,7 +250,7 @@ impl Tracker {
 
     /// Crops around each predicted tag (printed area plus padding), merged
     /// where they overlap, clipped to the image.
-    fn rois(&self, theta: f64, x: f64) -> (Vec<Rect>, f64) {
+    fn rois(&self, theta: f64, x: f64, padding: f64) -> (Vec<Rect>, f64) {
         let mut smallest = f64::INFINITY;
         for t in &self.rig.tags {
             let c: Vec<_> = self.rig.rod_tag_corners(t, theta, x).iter().filter_map(|w| self.cam.project(w)).collect();
@@ -255,7 +280,7 @@ impl Tracker {
             .map(|q| {
                 let (x0, x1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
                 let (y0, y1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
-                let pad = self.cfg.roi_padding * (x1 - x0).max(y1 - y0) + 2.0;
+                let pad = padding * (x1 - x0).max(y1 - y0) + 2.0;
                 [(x0 - pad).max(0.0), (y0 - pad).max(0.0), (x1 + pad).min(w), (y1 + pad).min(h)]
             })
             .filter(|b| b[2] > b[0] && b[3] > b[1])
@@ -279,10 +304,19 @@ impl Tracker {
         (boxes.iter().map(|b| Rect::new(b[0] as i32, b[1] as i32, (b[2] - b[0]).ceil() as i32, (b[3] - b[1]).ceil() as i32)).collect(), smallest)
     }
 
+    /// The rig's tags in the frame, and whether the whole frame was
+    /// searched. Crops around the predicted tags first; while they do not
+    /// give every rod tag, the crops widen frame by frame and the whole
+    /// frame (decimated) is searched on the first such frame and then every
+    /// `lost_search_every` frames, so hidden tags cost a bounded time.
     fn detect(&mut self, frame: &Frame, prediction: Option<(f64, f64)>) -> Result<(Vec<TagDetection>, bool)> {
+        let expected = self.rig.tags.len();
+        let rod_tags = |dets: &[TagDetection], rig: &Rig| dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)).count();
+        let mut in_crops = Vec::new();
         if self.cfg.roi {
             if let Some((theta, x)) = prediction {
-                let (rois, smallest_px) = self.rois(theta, x);
+                let widen = (self.cfg.roi_widen_step * self.misses as f64).min(self.cfg.roi_widen_max);
+                let (rois, smallest_px) = self.rois(theta, x, self.cfg.roi_padding + widen);
                 if !rois.is_empty() {
                     let decimate = if smallest_px >= self.cfg.roi_decimate_min_px { self.cfg.roi_decimate } else { 1.0 };
                     self.detector.set_decimation(decimate.max(self.cfg.detector.decimate));
@@ -290,16 +324,30 @@ impl Tracker {
                     self.detector.set_decimation(self.cfg.detector.decimate);
                     let dets = filter_detections(dets?, &self.ids);
                     // every rod tag predicted inside the image must be found
-                    let expected = self.rig.tags.len();
-                    if dets.iter().filter(|d| self.rig.tags.iter().any(|t| t.id == d.id)).count() == expected {
+                    if rod_tags(&dets, &self.rig) == expected {
+                        self.misses = 0;
                         return Ok((dets, false));
                     }
+                    in_crops = dets;
                 }
             }
         }
+        self.misses += 1;
+        let every = self.cfg.lost_search_every.max(1);
+        if self.locked && (self.misses - 1) % every != 0 {
+            return Ok((in_crops, false));
+        }
         self.full_frame_count += 1;
-        let dets = self.detector.detect(&frame.gray, None)?;
-        Ok((filter_detections(dets, &self.ids), true))
+        let decimate = if self.locked { self.cfg.lost_search_decimate.max(self.cfg.detector.decimate) } else { self.cfg.detector.decimate };
+        self.detector.set_decimation(decimate);
+        let dets = self.detector.detect(&frame.gray, None);
+        self.detector.set_decimation(self.cfg.detector.decimate);
+        let dets = filter_detections(dets?, &self.ids);
+        if rod_tags(&dets, &self.rig) == expected {
+            self.misses = 0;
+        }
+        // the decimated search may miss a tag the crops found
+        Ok((if rod_tags(&in_crops, &self.rig) > rod_tags(&dets, &self.rig) { in_crops } else { dets }, true))
     }
 
     /// Processes one frame. Returns the estimates now final: the frame
@@ -340,6 +388,7 @@ impl Tracker {
                 self.x_causal.update(m.x_m, rx, t);
                 self.last_measurement_s = t;
                 self.last_x_measurement_s = t;
+                self.locked = true;
                 for (i, seen) in &observed {
                     if let Some(f) = self.cart_offsets.get_mut(*i) {
                         f.update(*seen, t);
