@@ -9,7 +9,8 @@ use opencv::prelude::*;
 use opencv::{imgproc, videoio};
 use pendulum_datasets::recording::{seconds_to_ns, Recorder, ESTIMATE};
 use pendulum_vision::rig::Rig;
-use pendulum_vision::source;
+use pendulum_vision::prefetch::{Prefetch, Queue};
+use pendulum_vision::source::{self, FrameSource};
 use pendulum_vision::tracker::{StateEstimate, Tracker};
 use serde_json::json;
 
@@ -42,6 +43,10 @@ pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
     imgproc::put_text(&mut img, &label, Point::new(8, 20), imgproc::FONT_HERSHEY_SIMPLEX, 0.55, Scalar::new(255.0, 255.0, 255.0, 0.0), 1, imgproc::LINE_AA, false)?;
     Ok(img)
 }
+
+/// Frames decoded ahead of the tracker (the memory of `track` is that of
+/// these few frames, however long the input).
+const DECODE_AHEAD: usize = 4;
 
 /// A cart offset beyond this (and beyond 3σ) is reported: half a millimetre
 /// is a millimetre-scale ruler's reading error, and shifts x visibly.
@@ -84,7 +89,9 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         }
     }
     let (rig, rig_name) = super::rig_for_input(a.rig.as_deref(), &a.video)?;
-    let mut src = source::open(&a.video, a.fps, a.topic.as_deref())?;
+    // decoded on its own thread, a few frames ahead of the tracker
+    let (video, fps, topic) = (a.video.clone(), a.fps, a.topic.clone());
+    let mut src = Prefetch::spawn(move || source::open(&video, fps, topic.as_deref()), DECODE_AHEAD, Queue::All)?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
     let mut csv = String::from("frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n");
     let mut rec = a.mcap.as_deref().map(Recorder::create).transpose().with_context(|| "cannot create the MCAP output")?;

@@ -34,6 +34,7 @@ pub mod db3;
 pub mod detect;
 pub mod error;
 pub mod estimate;
+pub mod prefetch;
 pub mod fit;
 pub mod image_msg;
 pub mod mcap_stream;

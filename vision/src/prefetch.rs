@@ -1,0 +1,249 @@
+//! A frame source decoded on its own thread, through a bounded queue: the
+//! caller tracks frame k while frame k + 1 decodes, and memory stays that
+//! of `depth` frames however long the input is.
+//!
+//! [`Queue::All`] (files) keeps every frame, the decoder waiting while the
+//! queue is full; [`Queue::Newest`] (live cameras) never waits, dropping the
+//! oldest frame instead, so the caller always gets the newest one.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+
+use crate::error::{Result, VisionError};
+use crate::source::{Frame, FrameSource};
+
+/// What a full queue does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Queue {
+    /// The decoder waits: every frame is delivered (files).
+    All,
+    /// The oldest queued frame is dropped: the newest is delivered (live).
+    Newest,
+}
+
+struct Item {
+    frame: Result<Frame>,
+    warnings: Vec<String>,
+    capture_stamped: bool,
+}
+
+#[derive(Default)]
+struct State {
+    items: VecDeque<Item>,
+    ended: bool,
+    /// The consumer is gone: the decoder stops.
+    closed: bool,
+    dropped: usize,
+}
+
+struct Shared {
+    state: Mutex<State>,
+    changed: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// A [`FrameSource`] read ahead on a thread of its own.
+pub struct Prefetch {
+    shared: Arc<Shared>,
+    len_hint: Option<usize>,
+    stamps_at_exposure_start: bool,
+    capture_stamped: bool,
+    warnings: Vec<String>,
+}
+
+impl Prefetch {
+    /// Opens the source on a new thread (`open` runs there: a source need
+    /// not be `Send`) and starts decoding up to `depth` frames ahead. An
+    /// error from `open` is returned here.
+    pub fn spawn<F>(open: F, depth: usize, queue: Queue) -> Result<Self>
+    where
+        F: FnOnce() -> Result<Box<dyn FrameSource>> + Send + 'static,
+    {
+        let depth = depth.max(1);
+        let shared = Arc::new(Shared { state: Mutex::new(State::default()), changed: Condvar::new() });
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(Option<usize>, bool)>>(1);
+        let s = shared.clone();
+        std::thread::Builder::new()
+            .name("decode".into())
+            .spawn(move || {
+                let mut src = match open() {
+                    Ok(src) => src,
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                };
+                if tx.send(Ok((src.len_hint(), src.stamps_at_exposure_start()))).is_err() {
+                    return;
+                }
+                loop {
+                    let next = src.next_frame();
+                    let mut g = s.lock();
+                    let Some(frame) = next else {
+                        g.ended = true;
+                        drop(g);
+                        s.changed.notify_all();
+                        return;
+                    };
+                    let item = Item { frame, warnings: src.take_warnings(), capture_stamped: src.capture_stamped() };
+                    while queue == Queue::All && g.items.len() >= depth && !g.closed {
+                        g = s.changed.wait(g).unwrap_or_else(|p| p.into_inner());
+                    }
+                    if g.closed {
+                        return;
+                    }
+                    if g.items.len() >= depth {
+                        // Queue::Newest: the oldest goes (its warnings stay)
+                        if let Some(old) = g.items.pop_front() {
+                            g.dropped += 1;
+                            if let Some(front) = g.items.front_mut() {
+                                front.warnings.splice(0..0, old.warnings);
+                            }
+                        }
+                    }
+                    g.items.push_back(item);
+                    drop(g);
+                    s.changed.notify_all();
+                }
+            })
+            .map_err(|e| VisionError::Source { path: String::new(), reason: format!("cannot start the decoding thread: {e}") })?;
+        let (len_hint, stamps_at_exposure_start) = rx.recv().map_err(|_| VisionError::Source { path: String::new(), reason: "the decoding thread ended while opening the input".into() })??;
+        Ok(Self { shared, len_hint, stamps_at_exposure_start, capture_stamped: false, warnings: Vec::new() })
+    }
+
+    /// Frames dropped so far because a newer one arrived ([`Queue::Newest`]).
+    pub fn dropped(&self) -> usize {
+        self.shared.lock().dropped
+    }
+}
+
+impl FrameSource for Prefetch {
+    fn next_frame(&mut self) -> Option<Result<Frame>> {
+        let mut g = self.shared.lock();
+        loop {
+            if let Some(item) = g.items.pop_front() {
+                drop(g);
+                self.shared.changed.notify_all();
+                self.warnings.extend(item.warnings);
+                self.capture_stamped = item.capture_stamped;
+                return Some(item.frame);
+            }
+            if g.ended {
+                return None;
+            }
+            g = self.shared.changed.wait(g).unwrap_or_else(|p| p.into_inner());
+        }
+    }
+
+    fn len_hint(&self) -> Option<usize> {
+        self.len_hint
+    }
+
+    fn take_warnings(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.warnings)
+    }
+
+    fn stamps_at_exposure_start(&self) -> bool {
+        self.stamps_at_exposure_start
+    }
+
+    fn capture_stamped(&self) -> bool {
+        self.capture_stamped
+    }
+}
+
+impl Drop for Prefetch {
+    fn drop(&mut self) {
+        self.shared.lock().closed = true;
+        self.shared.changed.notify_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{Mat, Scalar, CV_8UC1};
+    use opencv::prelude::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// `n` frames, each filled with its index; counts how many were decoded.
+    struct Counting {
+        n: usize,
+        k: usize,
+        decoded: Arc<AtomicUsize>,
+    }
+
+    impl FrameSource for Counting {
+        fn next_frame(&mut self) -> Option<Result<Frame>> {
+            if self.k == self.n {
+                return None;
+            }
+            let gray = Mat::new_rows_cols_with_default(4, 4, CV_8UC1, Scalar::all(self.k as f64)).unwrap();
+            self.k += 1;
+            self.decoded.fetch_add(1, Ordering::SeqCst);
+            Some(Ok(Frame { index: self.k - 1, t_s: self.k as f64, gray }))
+        }
+        fn take_warnings(&mut self) -> Vec<String> {
+            if self.k == 3 {
+                vec!["third".into()]
+            } else {
+                vec![]
+            }
+        }
+    }
+
+    fn counting(n: usize) -> (Arc<AtomicUsize>, impl FnOnce() -> Result<Box<dyn FrameSource>> + Send + 'static) {
+        let decoded = Arc::new(AtomicUsize::new(0));
+        let d = decoded.clone();
+        (decoded, move || Ok(Box::new(Counting { n, k: 0, decoded: d }) as Box<dyn FrameSource>))
+    }
+
+    #[test]
+    fn every_frame_in_order_with_the_decoder_at_most_depth_ahead() {
+        let (decoded, open) = counting(50);
+        let mut p = Prefetch::spawn(open, 3, Queue::All).unwrap();
+        let mut warnings = Vec::new();
+        for k in 0..50 {
+            let f = p.next_frame().unwrap().unwrap();
+            assert_eq!(f.index, k);
+            assert_eq!(*f.gray.at_2d::<u8>(0, 0).unwrap() as usize, k);
+            warnings.extend(p.take_warnings());
+            // wait until the decoder has filled the queue, then check it stopped there
+            while decoded.load(Ordering::SeqCst) < (k + 1 + 3).min(50) {
+                std::thread::yield_now();
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+            assert!(decoded.load(Ordering::SeqCst) <= k + 1 + 3 + 1, "decoded {} with {} taken", decoded.load(Ordering::SeqCst), k + 1);
+        }
+        assert!(p.next_frame().is_none());
+        assert_eq!(warnings, vec!["third".to_string()]);
+        assert_eq!(p.dropped(), 0);
+    }
+
+    #[test]
+    fn live_keeps_the_newest() {
+        let (decoded, open) = counting(40);
+        let mut p = Prefetch::spawn(open, 2, Queue::Newest).unwrap();
+        while decoded.load(Ordering::SeqCst) < 40 {
+            std::thread::yield_now();
+        }
+        // all 40 decoded without waiting for the caller; only the newest 2 are left
+        let a = p.next_frame().unwrap().unwrap();
+        let b = p.next_frame().unwrap().unwrap();
+        assert_eq!((a.index, b.index), (38, 39));
+        assert!(p.next_frame().is_none());
+        assert_eq!(p.dropped(), 38);
+        assert_eq!(p.take_warnings(), vec!["third".to_string()], "a dropped frame's warnings are kept");
+    }
+
+    #[test]
+    fn an_open_error_comes_back_to_the_caller() {
+        let e = Prefetch::spawn(|| Err(VisionError::Source { path: "x.avi".into(), reason: "no such file".into() }), 2, Queue::All).err().unwrap();
+        assert!(e.to_string().contains("no such file"), "{e}");
+    }
+}
