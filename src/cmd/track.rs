@@ -1,5 +1,6 @@
 //! `pendulum track`: angle, angular velocity and cart position from video.
 
+use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
@@ -15,7 +16,7 @@ use pendulum_vision::tracker::{StateEstimate, Tracker};
 use serde_json::json;
 
 use crate::cli::TrackArgs;
-use crate::io::{csv_f64, write_output};
+use crate::io::csv_f64;
 
 /// Draws the tags, the fitted rod and the angle on a grey frame.
 pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
@@ -93,16 +94,21 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     let (video, fps, topic) = (a.video.clone(), a.fps, a.topic.clone());
     let mut src = Prefetch::spawn(move || source::open(&video, fps, topic.as_deref()), DECODE_AHEAD, Queue::All)?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
-    let mut csv = String::from("frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n");
+    // rows go to the temporary as they come (memory stays flat however long
+    // the input); it takes the final name only when the run succeeds
+    let csv_out = pendulum_datasets::output::AtomicFile::create(&a.csv).map_err(|e| crate::io::write_error(&a.csv, e))?;
+    let mut csv = std::io::BufWriter::new(csv_out.reopen().map_err(|e| crate::io::write_error(&a.csv, e))?);
+    let csv_err = |e: std::io::Error| anyhow::anyhow!("cannot write {}: {e}", a.csv.display());
+    csv.write_all(b"frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n").map_err(csv_err)?;
     let mut rec = a.mcap.as_deref().map(Recorder::create).transpose().with_context(|| "cannot create the MCAP output")?;
     let mut writer = None;
     let mut annotate_tmp = None;
     let mut frames: std::collections::VecDeque<Mat> = Default::default();
     let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "tracking");
     let (mut n, mut valid) = (0usize, 0usize);
-    let mut emit = |ests: Vec<StateEstimate>, latency: &mut std::collections::VecDeque<f64>, frames: &mut std::collections::VecDeque<Mat>, writer: &mut Option<videoio::VideoWriter>, csv: &mut String, rec: &mut Option<Recorder>| -> Result<()> {
+    let mut emit = |ests: Vec<StateEstimate>, latency: &mut std::collections::VecDeque<f64>, frames: &mut std::collections::VecDeque<Mat>, writer: &mut Option<videoio::VideoWriter>, csv: &mut std::io::BufWriter<std::fs::File>, rec: &mut Option<Recorder>| -> Result<()> {
         for e in ests {
-            csv.push_str(&row(&e));
+            csv.write_all(row(&e).as_bytes()).map_err(csv_err)?;
             valid += e.valid as usize;
             let lat = latency.pop_front().unwrap_or(f64::NAN);
             let img = frames.pop_front();
@@ -148,7 +154,9 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     if n == 0 {
         anyhow::bail!("{}: no frames could be read", a.video);
     }
-    write_output(&a.csv, csv.as_bytes())?;
+    csv.flush().map_err(csv_err)?;
+    drop(csv);
+    csv_out.commit().map_err(|e| crate::io::write_error(&a.csv, e))?;
     if let Some(r) = rec {
         r.finish()?;
     }
