@@ -1,5 +1,6 @@
 //! `pendulum track`: angle, angular velocity and cart position from video.
 
+use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
@@ -10,6 +11,8 @@ use opencv::{imgproc, videoio};
 use pendulum_recordings::messages::{seconds_to_ns, Estimate};
 use pendulum_recordings::recorder::Recorder;
 use pendulum_vision::rig::Rig;
+use pendulum_vision::prefetch::{Prefetch, Queue};
+use pendulum_vision::source::FrameSource;
 use pendulum_vision::tracker::{StateEstimate, Tracker};
 
 use crate::cli::TrackArgs;
@@ -41,6 +44,10 @@ pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
     imgproc::put_text(&mut img, &label, Point::new(8, 20), imgproc::FONT_HERSHEY_SIMPLEX, 0.55, Scalar::new(255.0, 255.0, 255.0, 0.0), 1, imgproc::LINE_AA, false)?;
     Ok(img)
 }
+
+/// Frames decoded ahead of the tracker (the memory of `track` is that of
+/// these few frames, however long the input).
+const DECODE_AHEAD: usize = 4;
 
 /// A cart offset beyond this (and beyond 3σ) is reported: half a millimetre
 /// is a millimetre-scale ruler's reading error, and shifts x visibly.
@@ -89,11 +96,18 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         }
     }
     let (rig, rig_name) = super::rig_for_input(a.rig.as_deref(), &a.video)?;
-    let mut src = pendulum_recordings::open(&a.video, a.fps, a.topic.as_deref())?;
+    // decoded on its own thread, a few frames ahead of the tracker
+    let (video, fps, topic) = (a.video.clone(), a.fps, a.topic.clone());
+    let open = move || pendulum_recordings::open(&video, fps, topic.as_deref()).map_err(|e| pendulum_vision::error::VisionError::External(Box::new(e)));
+    let mut src = Prefetch::spawn(open, DECODE_AHEAD, Queue::All)?;
     let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
-    let mut csv = String::from("frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n");
     // every output to a temporary; renamed into place only when all are complete
     let mut out = crate::io::Outputs::default();
+    // rows go to their temporary as they come (memory stays flat however long the input)
+    let csv_tmp = out.stage(&a.csv)?;
+    let csv_err = |e: std::io::Error| anyhow::anyhow!("cannot write {}: {e}", a.csv.display());
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_tmp).map_err(csv_err)?);
+    csv.write_all(b"frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n").map_err(csv_err)?;
     let mut rec = match &a.mcap {
         Some(p) => Some(Recorder::create(&out.stage(p)?).with_context(|| format!("cannot write {}", p.display()))?),
         None => None,
@@ -102,9 +116,9 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     let mut frames: std::collections::VecDeque<Mat> = Default::default();
     let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "tracking");
     let (mut n, mut valid) = (0usize, 0usize);
-    let mut emit = |ests: Vec<StateEstimate>, latency: &mut std::collections::VecDeque<f64>, frames: &mut std::collections::VecDeque<Mat>, writer: &mut Option<videoio::VideoWriter>, csv: &mut String, rec: &mut Option<Recorder>| -> Result<()> {
+    let mut emit = |ests: Vec<StateEstimate>, latency: &mut std::collections::VecDeque<f64>, frames: &mut std::collections::VecDeque<Mat>, writer: &mut Option<videoio::VideoWriter>, csv: &mut std::io::BufWriter<std::fs::File>, rec: &mut Option<Recorder>| -> Result<()> {
         for e in ests {
-            csv.push_str(&row(&e));
+            csv.write_all(row(&e).as_bytes()).map_err(csv_err)?;
             valid += e.valid as usize;
             let lat = latency.pop_front().unwrap_or(f64::NAN);
             let img = frames.pop_front();
@@ -148,7 +162,8 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     if n == 0 {
         anyhow::bail!("{}: no frames could be read", a.video);
     }
-    out.bytes(&a.csv, csv.as_bytes())?;
+    csv.flush().map_err(csv_err)?;
+    drop(csv);
     if let (Some(r), Some(p)) = (rec, &a.mcap) {
         r.finish().with_context(|| format!("cannot write {}", p.display()))?;
     }

@@ -32,6 +32,7 @@ pub mod cart_offset;
 pub mod detect;
 pub mod error;
 pub mod estimate;
+pub mod prefetch;
 pub mod fit;
 pub mod gray;
 pub mod rig;
