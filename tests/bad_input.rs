@@ -242,6 +242,10 @@ fn calibrate() {
         (&["calibrate", "camera", "imgs", "--board", "chess:9x6:0.03", "-o", "imgs/view0.png"], "refusing to overwrite"),
         (&["calibrate", "rig", "board.png", "--calib", "cam.yaml", "--rig-template", "v/rig.toml", "--board", "chess:9x6:0.03", "--board-origin", "0,0.5", "-o", "cam.yaml"], "refusing to overwrite"),
         (&["calibrate", "pivot", "ds.mcap", "--rig", "v/rig.toml", "-o", "link.mcap"], "refusing to overwrite"),
+        // the rig a calibration reads is an input too: the result goes to a new file
+        (&["calibrate", "pivot", "ds.mcap", "--rig", "v/rig.toml", "-o", "v/rig.toml"], "refusing to overwrite"),
+        (&["calibrate", "latency", "ds.mcap", "--rig", "v/rig.toml", "-o", "v/./rig.toml"], "refusing to overwrite"),
+        (&["calibrate", "rig", "board.png", "--calib", "cam.yaml", "--rig-template", "v/rig.toml", "--board", "chess:9x6:0.03", "--board-origin", "0,0.5", "-o", "v/rig.toml"], "refusing to overwrite"),
         // partial: k.yaml is not written when the ROS file cannot be
         (&["calibrate", "camera", "imgs", "--board", "chess:9x6:0.03", "-o", "k.yaml", "--ros", "nodir/r.yaml"], "nodir"),
         (&["calibrate", "camera", "imgs", "--board", "chess:9x6:0.03", "-o", "k.yaml", "--ros", "v"], "v: it is a folder"),

@@ -3,19 +3,20 @@
 mod common;
 use common::*;
 
-/// Records the simulated rig for 5 s with the cart moved back and forth
-/// (the rod held), frames stamped with `assumed_ms` while the camera really
-/// delivers them `true_ms` after mid-exposure.
-fn record(dir: &std::path::Path, name: &str, assumed_ms: &str, true_ms: &str, excite: bool) -> std::path::PathBuf {
+/// Records the simulated rig for 5 s, its camera rendering `rig`, with the
+/// cart moved back and forth (the rod held), frames stamped with
+/// `assumed_ms` while the camera really delivers them `true_ms` after
+/// mid-exposure.
+fn record(dir: &std::path::Path, rig: &str, name: &str, assumed_ms: &str, true_ms: &str, excite: bool) -> std::path::PathBuf {
     let mcap = dir.join(name);
-    let mut args = vec!["live", "--camera", "sim", "--cart", "sim", "--sim-hold-rod", "--latency-ms", assumed_ms, "--sim-latency-ms", true_ms, "--duration", "5", "--mcap", mcap.to_str().unwrap()];
+    let mut args = vec!["live", "--camera", "sim", "--cart", "sim", "--rig", rig, "--sim-hold-rod", "--latency-ms", assumed_ms, "--sim-latency-ms", true_ms, "--duration", "5", "--mcap", mcap.to_str().unwrap()];
     // back and forth by ±8 cm, or by ±0.1 mm: as good as not at all
     args.extend(["--excite", if excite { "0.08@1" } else { "0.0001@1" }]);
     ok(&args);
     mcap
 }
 
-/// The built-in rig as a file (the clean preset's rig, which `live --camera sim` renders).
+/// The clean preset's rig as a file: the simulated camera renders it and the calibration reads it.
 fn rig(dir: &std::path::Path) -> String {
     let ds = dir.join("one.mcap");
     ok(&["dataset", "generate", "--preset", "clean", "--frames", "2", "-o", ds.to_str().unwrap()]);
@@ -28,7 +29,7 @@ fn a_known_camera_latency_is_recovered_within_two_milliseconds() {
     let dir = tempfile::tempdir().unwrap();
     let rig = rig(dir.path());
     for (assumed, truth) in [("30", 55.0), ("80", 20.0)] {
-        let rec = record(dir.path(), &format!("rec{assumed}.mcap"), assumed, &truth.to_string(), true);
+        let rec = record(dir.path(), &rig, &format!("rec{assumed}.mcap"), assumed, &truth.to_string(), true);
         let out = dir.path().join(format!("calibrated{assumed}.toml"));
         let said = ok(&["calibrate", "latency", rec.to_str().unwrap(), "--rig", &rig, "-o", out.to_str().unwrap()]);
         let text = std::fs::read_to_string(&out).unwrap();
@@ -47,7 +48,7 @@ fn a_recording_without_motion_or_encoder_is_refused_and_no_rig_is_written() {
     let rig = rig(dir.path());
     let out = dir.path().join("out.toml");
     // the cart held still
-    let still = record(dir.path(), "still.mcap", "40", "40", false);
+    let still = record(dir.path(), &rig, "still.mcap", "40", "40", false);
     let e = fails(&["calibrate", "latency", still.to_str().unwrap(), "--rig", &rig, "-o", out.to_str().unwrap()]);
     assert!(e.contains("hardly moved"), "{e}");
     // a simulator recording has no encoder and says nothing of its stamps

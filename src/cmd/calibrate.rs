@@ -238,7 +238,7 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
 }
 
 fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64], offset: f64, output: &Path) -> Result<()> {
-    crate::io::refuse_overwrite(&[("INPUT", input), ("--calib", calib)], &[("-o", output)])?;
+    crate::io::refuse_overwrite(&[("INPUT", input), ("--calib", calib), ("--rig-template", template)], &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
     let board = Board::parse(board)?;
     let Board::Chess { cols, rows, square_m } = board else {
@@ -330,6 +330,7 @@ fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mu
 fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Result<()> {
     let mut inputs = vec![("SWING", Path::new(swing))];
     inputs.extend(rest.map(|r| ("--rest", Path::new(r))));
+    inputs.push(("--rig", rig_path));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
     let rig = super::load_rig(rig_path)?;
@@ -413,7 +414,7 @@ fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, V
 }
 
 fn latency(rec: &Path, rig_path: &Path, output: &Path) -> Result<()> {
-    crate::io::refuse_overwrite(&[("RECORDING", rec)], &[("-o", output)])?;
+    crate::io::refuse_overwrite(&[("RECORDING", rec), ("--rig", rig_path)], &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
     let rig = super::load_rig(rig_path)?;
     let (stamped_ms, encoder, camera) = latency_inputs(rec, &rig)?;
