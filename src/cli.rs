@@ -365,11 +365,12 @@ pub struct TrackerArgs {
     /// Causal estimates only (what live mode produces), no smoothing.
     #[arg(long)]
     pub causal: bool,
-    /// θ process noise density of the smoother's Kalman filter (rad²/s⁵ for ca, rad²/s³ for cv).
+    /// θ process noise density of the smoother's Kalman filter (rad²/s⁷ for cj, rad²/s⁵ for ca,
+    /// rad²/s³ for cv; defaults 1e4, 100 and 0.05).
     #[arg(long, allow_negative_numbers = true)]
     pub q_theta: Option<f64>,
     /// Motion model of the smoother's Kalman filter (the causal filter is cv).
-    #[arg(long, value_enum, default_value = "ca")]
+    #[arg(long, value_enum, default_value = "cj")]
     pub model: ModelArg,
 }
 
@@ -379,6 +380,8 @@ pub enum ModelArg {
     Cv,
     /// Constant acceleration.
     Ca,
+    /// Constant jerk.
+    Cj,
 }
 
 #[derive(Debug, Args)]

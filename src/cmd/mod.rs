@@ -42,6 +42,8 @@ pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::P
 
 /// Best smoother noise density for the CV model, rad²/s³ (swept on `clean` and `blur`).
 const SMOOTHER_Q_CV: f64 = 0.05;
+/// ... and for the CA model, rad²/s⁵.
+const SMOOTHER_Q_CA: f64 = 100.0;
 
 /// Checks the tracker flags before any work: each finite and in its range.
 pub fn check_tracker_args(a: &crate::cli::TrackerArgs) -> Result<()> {
@@ -73,7 +75,8 @@ pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::
     // the smoother's model; the causal filter keeps its own (CV) defaults
     let (model, q_default) = match a.model {
         crate::cli::ModelArg::Cv => (MotionModel::ConstantVelocity, SMOOTHER_Q_CV),
-        crate::cli::ModelArg::Ca => (MotionModel::ConstantAcceleration, pendulum_vision::tracker::TrackerConfig::default().q_theta),
+        crate::cli::ModelArg::Ca => (MotionModel::ConstantAcceleration, SMOOTHER_Q_CA),
+        crate::cli::ModelArg::Cj => (MotionModel::ConstantJerk, pendulum_vision::tracker::TrackerConfig::default().q_theta),
     };
     pendulum_vision::tracker::TrackerConfig {
         model,

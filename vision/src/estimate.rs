@@ -1,6 +1,6 @@
 //! State estimation: a Kalman filter per axis, (θ, ω) and (x, v), with a
-//! constant-velocity (or constant-acceleration) model, and a fixed-lag
-//! Rauch–Tung–Striebel smoother for recorded input.
+//! constant-velocity, constant-acceleration or constant-jerk model, and a
+//! fixed-lag Rauch–Tung–Striebel smoother for recorded input.
 //!
 //! The filter is a pure state machine: `predict_to(t)` then `update(z, R)`.
 //! Irregular timestamps are handled by computing F and Q from each dt;
@@ -17,25 +17,56 @@ pub enum MotionModel {
     ConstantVelocity,
     /// Position, velocity and acceleration, white jerk noise.
     ConstantAcceleration,
+    /// Position, velocity, acceleration and jerk, white snap noise: follows
+    /// a fast swing (±45° at 2 Hz) without the lag of the lower orders.
+    ConstantJerk,
 }
 
-/// A 3-state Kalman filter of one axis; in constant-velocity mode the third
-/// state is held at zero (so one type serves both models).
+impl MotionModel {
+    /// How many of the filter's states the model uses (the rest stay 0).
+    fn order(self) -> usize {
+        match self {
+            MotionModel::ConstantVelocity => 2,
+            MotionModel::ConstantAcceleration => 3,
+            MotionModel::ConstantJerk => 4,
+        }
+    }
+}
+
+/// States of every axis filter: position and its first three derivatives.
+const N: usize = 4;
+type Vector = SVector<f64, N>;
+type Matrix = SMatrix<f64, N, N>;
+
+/// A 4-state Kalman filter of one axis; the states above the model's order
+/// are held at zero (so one type serves every model).
 #[derive(Debug, Clone)]
 pub struct AxisFilter {
     model: MotionModel,
-    /// Spectral density of the driving noise (acceleration for CV, jerk for CA).
+    /// Spectral density of the driving noise (acceleration for CV, jerk for
+    /// CA, snap for CJ).
     q: f64,
-    x: SVector<f64, 3>,
-    p: SMatrix<f64, 3, 3>,
+    x: Vector,
+    p: Matrix,
     t_s: Option<f64>,
     updates: usize,
-    /// Adaptive process noise: `q` is multiplied by `scale`, which follows
-    /// the innovations (see [`AxisFilter::adaptive`]).
-    adaptive: bool,
+    /// How `q` is multiplied by `scale` (see [`AxisFilter::adaptive`] and
+    /// [`AxisFilter::loose_start`]).
+    adaptation: Adaptation,
     scale: f64,
     /// Running mean of the normalised innovation squared.
     nis: f64,
+}
+
+/// How a filter's process noise changes over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Adaptation {
+    /// Fixed.
+    Off,
+    /// Starts loose and shrinks to its base; never grows again.
+    LooseStart,
+    /// Starts loose, shrinks, and grows when the innovations say the model lags.
+    Full,
 }
 
 /// The running mean of the normalised innovation squared (ν²/S, 1 when the
@@ -52,23 +83,24 @@ const MAX_SCALE: f64 = 1e5;
 #[derive(Debug, Clone, Copy)]
 pub struct Step {
     /// Filtered state after the step.
-    pub x_f: SVector<f64, 3>,
+    pub x_f: Vector,
     /// Filtered covariance.
-    pub p_f: SMatrix<f64, 3, 3>,
+    pub p_f: Matrix,
     /// Predicted state before the update.
-    pub x_p: SVector<f64, 3>,
+    pub x_p: Vector,
     /// Predicted covariance.
-    pub p_p: SMatrix<f64, 3, 3>,
+    pub p_p: Matrix,
     /// Transition used for this step.
-    pub f: SMatrix<f64, 3, 3>,
+    pub f: Matrix,
     /// Time, s.
     pub t_s: f64,
 }
 
 impl AxisFilter {
-    /// A filter with noise density `q` (units²/s³ for CV, units²/s⁵ for CA).
+    /// A filter with noise density `q` (units²/s³ for CV, units²/s⁵ for CA,
+    /// units²/s⁷ for CJ).
     pub fn new(model: MotionModel, q: f64) -> Self {
-        Self { model, q, x: SVector::zeros(), p: SMatrix::identity() * 1e6, t_s: None, updates: 0, adaptive: false, scale: 1.0, nis: 1.0 }
+        Self { model, q, x: Vector::zeros(), p: Matrix::identity() * 1e6, t_s: None, updates: 0, adaptation: Adaptation::Off, scale: 1.0, nis: 1.0 }
     }
 
     /// The same filter with adaptive process noise: when the innovations
@@ -79,40 +111,50 @@ impl AxisFilter {
     /// an update. It starts at 10⁵×: before the first innovations nothing
     /// says the motion is slow.
     pub fn adaptive(mut self) -> Self {
-        self.adaptive = true;
+        self.adaptation = Adaptation::Full;
         // nothing is known of the motion yet: start loose, tighten as the innovations allow
         self.scale = MAX_SCALE;
         self
     }
 
+    /// The same filter starting at 10⁵× its noise density and shrinking to
+    /// its base as [`AxisFilter::adaptive`] does, but never growing again.
+    /// For the filter behind a smoother: the backward pass already removes
+    /// the lag, and growing on large innovations made it follow what the
+    /// model cannot tell from lag, one-tag and blurred frames whose errors
+    /// exceed their covariance (`fast`: interior ω RMS 0.15 → 0.88°/s).
+    /// The loose start keeps the first frames, which have only the future
+    /// to be smoothed by, close to their measurements.
+    pub fn loose_start(mut self) -> Self {
+        self.adaptation = Adaptation::LooseStart;
+        self.scale = MAX_SCALE;
+        self
+    }
     /// The current multiple of the base noise density.
     pub fn noise_scale(&self) -> f64 {
         self.scale
     }
 
-    fn fq(&self, dt: f64) -> (SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
+    /// Transition and process noise over `dt` for white noise on the
+    /// model's highest derivative (density q): F is the Taylor series of the
+    /// used states, Q_ij = q·dt^(a+b+1) / (a!·b!·(a+b+1)) with a, b the
+    /// orders below the top one (the CV and CA forms of the literature).
+    fn fq(&self, dt: f64) -> (Matrix, Matrix) {
         let q = self.q * self.scale;
-        match self.model {
-            MotionModel::ConstantVelocity => {
-                #[rustfmt::skip]
-                let f = SMatrix::<f64, 3, 3>::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0);
-                let (d2, d3) = (dt * dt, dt * dt * dt);
-                #[rustfmt::skip]
-                let qm = SMatrix::<f64, 3, 3>::new(q * d3 / 3.0, q * d2 / 2.0, 0.0, q * d2 / 2.0, q * dt, 0.0, 0.0, 0.0, 0.0);
-                (f, qm)
+        let m = self.model.order();
+        let fact = |n: usize| (1..=n).product::<usize>() as f64;
+        let mut f = Matrix::zeros();
+        let mut qm = Matrix::zeros();
+        for i in 0..m {
+            for j in i..m {
+                f[(i, j)] = dt.powi((j - i) as i32) / fact(j - i);
             }
-            MotionModel::ConstantAcceleration => {
-                let (d2, d3, d4, d5) = (dt * dt, dt.powi(3), dt.powi(4), dt.powi(5));
-                #[rustfmt::skip]
-                let f = SMatrix::<f64, 3, 3>::new(1.0, dt, d2 / 2.0, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
-                #[rustfmt::skip]
-                let qm = SMatrix::<f64, 3, 3>::new(
-                    q * d5 / 20.0, q * d4 / 8.0, q * d3 / 6.0,
-                    q * d4 / 8.0, q * d3 / 3.0, q * d2 / 2.0,
-                    q * d3 / 6.0, q * d2 / 2.0, q * dt);
-                (f, qm)
+            for j in 0..m {
+                let (a, b) = (m - 1 - i, m - 1 - j);
+                qm[(i, j)] = q * dt.powi((a + b + 1) as i32) / (fact(a) * fact(b) * (a + b + 1) as f64);
             }
         }
+        (f, qm)
     }
 
     /// Whether the filter has been initialised by a measurement.
@@ -172,31 +214,35 @@ impl AxisFilter {
     pub fn update(&mut self, z: f64, r: f64, t_s: f64) {
         self.updates += 1;
         if self.t_s.is_none() {
-            self.x = SVector::from([z, 0.0, 0.0]);
-            self.p = SMatrix::from_diagonal(&SVector::from([r, 1e2, if self.model == MotionModel::ConstantAcceleration { 1e4 } else { 0.0 }]));
+            // velocity, acceleration and jerk unknown (diffuse priors); unused states 0
+            let prior = [r, 1e2, 1e4, 1e7];
+            self.x = Vector::from([z, 0.0, 0.0, 0.0]);
+            self.p = Matrix::from_diagonal(&Vector::from_fn(|i, _| if i < self.model.order() { prior[i] } else { 0.0 }));
             self.t_s = Some(t_s);
             return;
         }
         let s = self.p[(0, 0)] + r;
         let k = self.p.column(0) / s;
         let innov = z - self.x[0];
-        if self.adaptive && s > 0.0 {
+        if self.adaptation != Adaptation::Off && s > 0.0 {
             self.nis += NIS_WEIGHT * (innov * innov / s - self.nis);
-            if self.nis > NIS_HIGH {
+            if self.nis > NIS_HIGH && self.adaptation == Adaptation::Full {
                 self.scale = (self.scale * 2.0).min(MAX_SCALE);
             } else if self.nis < NIS_LOW {
                 self.scale = (self.scale * 0.8).max(1.0);
             }
         }
         self.x += k * innov;
-        let i_kh = SMatrix::<f64, 3, 3>::identity() - k * SMatrix::<f64, 1, 3>::new(1.0, 0.0, 0.0);
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[0] = 1.0;
+        let i_kh = Matrix::identity() - k * h;
         self.p = i_kh * self.p * i_kh.transpose() + k * k.transpose() * r;
     }
 
     /// The step of the initialising measurement (no prediction before it).
     pub fn initial_step(&self) -> Option<Step> {
         let t_s = self.t_s?;
-        Some(Step { x_f: self.x, p_f: self.p, x_p: self.x, p_p: self.p, f: SMatrix::identity(), t_s })
+        Some(Step { x_f: self.x, p_f: self.p, x_p: self.x, p_p: self.p, f: Matrix::identity(), t_s })
     }
 
     /// Snapshot for the smoother after an update at the current time.
@@ -218,11 +264,24 @@ pub fn rts(steps: &[Step]) -> Vec<(f64, f64)> {
     out[n - 1] = (xs[0], xs[1]);
     for k in (0..n - 1).rev() {
         let next = &steps[k + 1];
-        let Some(pinv) = next.p_p.try_inverse().or_else(|| next.p_p.pseudo_inverse(1e-15).ok()) else {
-            out[k] = (steps[k].x_f[0], steps[k].x_f[1]);
-            continue;
+        // states the model does not use have zero rows and columns: a unit
+        // diagonal there keeps P invertible without touching the used block
+        let unused = Matrix::from_diagonal(&Vector::from_fn(|i, _| if next.p_p[(i, i)] == 0.0 { 1.0 } else { 0.0 }));
+        // the gain C = P_f Fᵀ P_p⁻¹, as Cᵀ = P_p⁻¹ (F P_f) by Cholesky: P_p
+        // spans many decades (position to jerk), where an explicit inverse
+        // (nalgebra's closed form for 4×4) loses the digits that matter
+        let fp = next.f * steps[k].p_f;
+        let ct = match (next.p_p + unused).cholesky() {
+            Some(ch) => ch.solve(&fp),
+            None => match next.p_p.pseudo_inverse(1e-15) {
+                Ok(pinv) => pinv * fp,
+                Err(_) => {
+                    out[k] = (steps[k].x_f[0], steps[k].x_f[1]);
+                    continue;
+                }
+            },
         };
-        let c = steps[k].p_f * next.f.transpose() * pinv;
+        let c = ct.transpose();
         xs = steps[k].x_f + c * (xs - next.x_p);
         ps = steps[k].p_f + c * (ps - next.p_p) * c.transpose();
         out[k] = (xs[0], xs[1]);
@@ -237,25 +296,30 @@ mod tests {
 
     fn run(model: MotionModel, q: f64, smooth: bool) -> f64 {
         // θ = 0.3 sin(2π·0.5 t), measured at 60 Hz with σ = 2e-4 rad
-        let mut f = AxisFilter::new(model, q);
+        swing(AxisFilter::new(model, q), 0.3, 0.5, 60.0, 2e-4, smooth)
+    }
+
+    /// ω RMS error, rad/s, of `f` (smoothed over the whole run or not) on
+    /// θ = a·sin(2π·f_hz·t) sampled at `fps` with noise σ rad, after the first second.
+    fn swing(mut f: AxisFilter, a: f64, f_hz: f64, fps: f64, sigma: f64, smooth: bool) -> f64 {
         let mut steps = Vec::new();
         let mut state = 99u64;
         let mut noise = || {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 3f64.sqrt() * 2e-4
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 3f64.sqrt() * sigma
         };
-        let w = std::f64::consts::PI;
-        for k in 0..600 {
-            let t = k as f64 / 60.0;
-            let z = 0.3 * (w * t).sin() + noise();
+        let w = std::f64::consts::TAU * f_hz;
+        for k in 0..(10.0 * fps) as usize {
+            let t = k as f64 / fps;
+            let z = a * (w * t).sin() + noise();
             let pred = f.predict_to(t);
-            f.update(z, 4e-8, t);
+            f.update(z, sigma * sigma, t);
             if let Some(p) = pred {
                 steps.push(f.snapshot(&p));
             }
         }
         let est: Vec<(f64, f64)> = if smooth { rts(&steps) } else { steps.iter().map(|s| (s.x_f[0], s.x_f[1])).collect() };
-        let err: Vec<f64> = est.iter().zip(&steps).skip(60).map(|(e, s)| e.1 - 0.3 * w * (w * s.t_s).cos()).collect();
+        let err: Vec<f64> = est.iter().zip(&steps).skip(fps as usize).map(|(e, s)| e.1 - a * w * (w * s.t_s).cos()).collect();
         (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt()
     }
 
@@ -267,6 +331,59 @@ mod tests {
         assert!(filt < 0.05, "ω RMS {filt} rad/s");
         let ca = run(MotionModel::ConstantAcceleration, 50.0, true);
         assert!(ca < 0.05, "CA ω RMS {ca}");
+    }
+
+    #[test]
+    fn the_general_transition_is_the_textbook_cv_and_ca_one() {
+        let dt = 0.01;
+        let (f, q) = AxisFilter::new(MotionModel::ConstantAcceleration, 2.0).fq(dt);
+        #[rustfmt::skip]
+        let ca = SMatrix::<f64, 3, 3>::new(
+            dt.powi(5) / 20.0, dt.powi(4) / 8.0, dt.powi(3) / 6.0,
+            dt.powi(4) / 8.0, dt.powi(3) / 3.0, dt * dt / 2.0,
+            dt.powi(3) / 6.0, dt * dt / 2.0, dt) * 2.0;
+        assert!((q.fixed_view::<3, 3>(0, 0) - ca).norm() < 1e-18 && q.row(3).norm() == 0.0);
+        assert_eq!((f[(0, 2)], f[(1, 2)], f[(2, 2)], f[(3, 3)]), (dt * dt / 2.0, dt, 1.0, 0.0));
+        let (f, q) = AxisFilter::new(MotionModel::ConstantVelocity, 3.0).fq(dt);
+        let cv = nalgebra::Matrix2::new(dt.powi(3) / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt) * 3.0;
+        assert!((q.fixed_view::<2, 2>(0, 0) - cv).norm() < 1e-18 && q.row(2).norm() == 0.0);
+        assert_eq!((f[(0, 1)], f[(1, 1)], f[(1, 2)]), (dt, 1.0, 0.0));
+        let (f, _) = AxisFilter::new(MotionModel::ConstantJerk, 1.0).fq(dt);
+        assert_eq!((f[(0, 3)], f[(3, 3)]), (dt.powi(3) / 6.0, 1.0));
+    }
+
+    #[test]
+    fn constant_jerk_follows_a_fast_swing_that_constant_acceleration_lags() {
+        // ±45° at 2 Hz (up to 565°/s) at 120 fps, the `fast` preset's motion,
+        // each model at its default density; little noise (0.001°), so what
+        // is left is the model's lag (an independent numpy RTS of the same
+        // models gives 0.13 and 0.05°/s)
+        let (a, sigma) = (std::f64::consts::FRAC_PI_4, 2e-5);
+        let ca = swing(AxisFilter::new(MotionModel::ConstantAcceleration, 100.0), a, 2.0, 120.0, sigma, true);
+        let cj = swing(AxisFilter::new(MotionModel::ConstantJerk, 1e4), a, 2.0, 120.0, sigma, true);
+        assert!(cj < 0.5 * ca, "CJ ω RMS {cj} rad/s against CA's {ca}");
+        assert!(cj < 0.1f64.to_radians(), "CJ ω RMS {}°/s", cj.to_degrees());
+    }
+
+    #[test]
+    fn a_loose_start_shrinks_to_the_base_and_never_grows() {
+        let (mut loose, mut full) = (AxisFilter::new(MotionModel::ConstantJerk, 1e4).loose_start(), AxisFilter::new(MotionModel::ConstantJerk, 1e4).adaptive());
+        for f in [&mut loose, &mut full] {
+            for k in 0..200 {
+                let t = k as f64 / 100.0;
+                f.predict_to(t);
+                f.update(0.0, 1e-8, t);
+            }
+            assert_eq!(f.noise_scale(), 1.0);
+            // a step the model cannot follow: innovations far above their covariance
+            for k in 200..220 {
+                let t = k as f64 / 100.0;
+                f.predict_to(t);
+                f.update(0.5, 1e-8, t);
+            }
+        }
+        assert_eq!(loose.noise_scale(), 1.0);
+        assert!(full.noise_scale() > 100.0, "{}", full.noise_scale());
     }
 
     #[test]

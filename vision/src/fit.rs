@@ -323,6 +323,52 @@ pub struct RigFit {
     /// the pivot: its index in `rig.cart_tags` and the rod's pivot minus the
     /// x at which that tag reprojects, one observation of its [`CartOffset`].
     pub cart_offsets_observed: Vec<(usize, CartOffset)>,
+    /// When one rod tag was seen and the pivot's x came from the cart tags:
+    /// what it takes to redo θ once their offsets are better known.
+    pub held_pivot: Option<HeldPivot>,
+}
+
+/// A θ fitted with the pivot's x held at the cart tags' (one rod tag in
+/// view). That x carries each tag's offset as it was known then; on the
+/// first frames the offsets are still the rig's word (σ of several mm,
+/// about 1° of θ). [`HeldPivot::redo`] moves θ along the fit's own θ–x
+/// slope to the x the offsets known later give, so a smoother can revisit
+/// those frames instead of trusting a prior that has since been measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldPivot {
+    /// dθ/dx of the one-tag fit, rad/m.
+    pub slope_rad_m: f64,
+    /// θ's variance at a known x, rad². From the fit's residuals, which
+    /// include the held x's error: redone at a better x it overstates.
+    pub var_theta_rad2: f64,
+    /// The pivot's x θ was fitted at, m.
+    pub x_m: f64,
+    /// Each cart tag seen: its index in `rig.cart_tags`, its x before its
+    /// offset and that x's variance.
+    pub cart_tags: Vec<(usize, f64, f64)>,
+}
+
+impl HeldPivot {
+    /// θ, x and their covariance with the cart tags' offsets `offsets`
+    /// (indexed like `rig.cart_tags`) in place of those the fit used.
+    pub fn redo(&self, theta_rad: f64, offsets: &[CartOffset]) -> (f64, f64, Matrix2<f64>) {
+        let (x, var_x) = combine_cart_tags(&self.cart_tags, offsets);
+        let k = self.slope_rad_m;
+        (theta_rad + k * (x - self.x_m), x, Matrix2::new(self.var_theta_rad2 + k * k * var_x, k * var_x, k * var_x, var_x))
+    }
+}
+
+/// The pivot's (x, variance) from each cart tag's (index, x, variance) plus
+/// its offset, by inverse variance.
+fn combine_cart_tags(tags: &[(usize, f64, f64)], offsets: &[CartOffset]) -> (f64, f64) {
+    let offset = |i: usize| offsets.get(i).copied().unwrap_or_default();
+    let (mut wsum, mut wx) = (0.0, 0.0);
+    for &(i, x, var) in tags {
+        let w = 1.0 / (var + offset(i).var_m2);
+        wsum += w;
+        wx += w * (x + offset(i).offset_m);
+    }
+    (wx / wsum, 1.0 / wsum)
 }
 
 /// The pivot's x from the cart tags: each tag's own x (a 1-D fit of its
@@ -349,13 +395,7 @@ fn pivot_from_cart_tags(rig: &Rig, cam: &CameraModel, cart: &[(Kind, [Point2<f64
     // one σ² for every cart corner of the frame, over its degrees of freedom
     let sigma2 = (cost / n.saturating_sub(fits.len()).max(1) as f64).max(cfg.min_sigma_px * cfg.min_sigma_px);
     let tags: Vec<(usize, f64, f64)> = fits.iter().map(|&(i, x, jxx)| (i, x, sigma2 / jxx)).collect();
-    let (mut wsum, mut wx) = (0.0, 0.0);
-    for &(i, x, var) in &tags {
-        let w = 1.0 / (var + offset(i).var_m2);
-        wsum += w;
-        wx += w * (x + offset(i).offset_m);
-    }
-    Some(((wx / wsum, 1.0 / wsum), tags))
+    Some((combine_cart_tags(&tags, offsets), tags))
 }
 
 /// Fits θ and the pivot's x to the detections of rig tags; `guess` is the
@@ -389,7 +429,7 @@ pub fn fit_rig(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Optio
     let Some(x) = held_x else {
         let p = s.jtj.try_inverse().ok_or(FitFailure::Degenerate)? * sigma2(&s, 2, cfg);
         let Some(((prior_x, prior_var), tags)) = from_cart else {
-            return Ok(RigFit { measurement: measurement(s.theta, s.x, p), cart_offsets_observed: Vec::new() });
+            return Ok(RigFit { measurement: measurement(s.theta, s.x, p), cart_offsets_observed: Vec::new(), held_pivot: None });
         };
         // the rod's own (θ, x) fused with the cart's x as a prior on x: a
         // Kalman update with H = [0 1], so the cart tags sharpen θ only
@@ -400,22 +440,22 @@ pub fn fit_rig(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess: Optio
         let innovation = prior_x - s.x;
         let cov = p - gain * Vector2::new(p[(1, 0)], p[(1, 1)]).transpose();
         let cov = 0.5 * (cov + cov.transpose());
-        return Ok(RigFit { measurement: measurement(s.theta + gain[0] * innovation, s.x + gain[1] * innovation, cov), cart_offsets_observed: observed });
+        return Ok(RigFit { measurement: measurement(s.theta + gain[0] * innovation, s.x + gain[1] * innovation, cov), cart_offsets_observed: observed, held_pivot: None });
     };
     let jtt = s.jtj[(0, 0)];
     if !(jtt > 0.0) {
         return Err(FitFailure::Degenerate);
     }
     let var_theta = sigma2(&s, 1, cfg) / jtt;
-    let cov = match pivot_from_cart.filter(|_| cfg.fixed_x_m.is_none()) {
-        Some((_, var_x)) => {
+    let (cov, held_pivot) = match (pivot_from_cart.filter(|_| cfg.fixed_x_m.is_none()), from_cart) {
+        (Some((_, var_x)), Some((_, tags))) => {
             // θ̂(x) moves by k per metre of x: carry x's variance into θ's
             let k = -s.jtj[(0, 1)] / jtt;
-            Matrix2::new(var_theta + k * k * var_x, k * var_x, k * var_x, var_x)
+            (Matrix2::new(var_theta + k * k * var_x, k * var_x, k * var_x, var_x), Some(HeldPivot { slope_rad_m: k, var_theta_rad2: var_theta, x_m: x, cart_tags: tags }))
         }
-        None => Matrix2::new(var_theta, 0.0, 0.0, 0.0),
+        _ => (Matrix2::new(var_theta, 0.0, 0.0, 0.0), None),
     };
-    Ok(RigFit { measurement: measurement(s.theta, x, cov), cart_offsets_observed: Vec::new() })
+    Ok(RigFit { measurement: measurement(s.theta, x, cov), cart_offsets_observed: Vec::new(), held_pivot })
 }
 
 /// [`fit_rig`] with every cart tag where the rig puts it: the measurement alone.
@@ -566,6 +606,34 @@ mod tests {
         // and θ's variance is more than that of θ at a known x
         let sure = fit0(&rig, &dets, None).unwrap();
         assert!(m.covariance[(0, 0)] > sure.covariance[(0, 0)]);
+    }
+
+    #[test]
+    fn a_held_pivot_redone_with_later_offsets_matches_a_fit_made_with_them() {
+        // one rod tag, the cart tag 1.5 mm from where the rig puts it: fitted
+        // first with the rig's word (σ 5 mm), then redone with the offset a
+        // smoother learns later; it must equal a fit made with that offset
+        let truth = rig();
+        let mut wrong = truth.clone();
+        wrong.cart_tags[0].dx += 0.0015;
+        let dets: Vec<_> = synth(&truth, -0.35, 0.03, 0.1, 11).into_iter().filter(|d| d.id != 0).collect();
+        let prior = CartOffset { offset_m: 0.0, var_m2: 0.005f64.powi(2) };
+        let first = fit1(&wrong, &dets, prior);
+        let held = first.held_pivot.clone().expect("one rod tag holds the pivot at the cart's x");
+        let learned = CartOffset { offset_m: 0.0015, var_m2: 1e-9 };
+        let (theta, x, cov) = held.redo(first.measurement.theta_rad, &[learned]);
+        let direct = fit1(&wrong, &dets, learned).measurement;
+        // the prior's θ is off by the offset's share; the redone one is not
+        assert!((first.measurement.theta_rad + 0.35).abs() > 1e-3, "{}", first.measurement.theta_rad);
+        assert!((theta - direct.theta_rad).abs() < 2e-6 && (x - direct.x_m).abs() < 1e-9, "{theta} vs {}", direct.theta_rad);
+        // x's share of the covariance is the direct fit's; θ's own variance
+        // keeps the first fit's residuals (the held x's error in them), so it
+        // can only overstate
+        assert!((cov[(1, 1)] - direct.covariance[(1, 1)]).abs() < 1e-6 * direct.covariance[(1, 1)]);
+        assert!((cov[(0, 1)] - direct.covariance[(0, 1)]).abs() < 0.02 * direct.covariance[(0, 1)].abs(), "{cov} vs {}", direct.covariance);
+        assert!(cov[(0, 0)] >= direct.covariance[(0, 0)] && cov[(0, 0)] < 0.1 * first.measurement.covariance[(0, 0)], "{cov} vs {} and {}", direct.covariance, first.measurement.covariance);
+        // two rod tags never lean on the cart
+        assert!(fit1(&wrong, &synth(&truth, -0.35, 0.03, 0.1, 11), prior).held_pivot.is_none());
     }
 
     #[test]

@@ -17,7 +17,7 @@ use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
 use crate::error::{check, Result};
 use crate::estimate::{rts, AxisFilter, MotionModel, Step};
 use crate::cart_offset::CartOffsetFilter;
-use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure, FitFailureCounts};
+use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure, FitFailureCounts, HeldPivot};
 use crate::rig::Rig;
 use crate::source::Frame;
 use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
@@ -58,13 +58,13 @@ pub struct TrackerConfig {
     /// locked on (the first lock uses `detector.decimate`). Default 2.
     pub lost_search_decimate: f32,
     /// Motion model of the θ filter behind the smoother. Default constant
-    /// acceleration: with the whole sequence available it follows the
-    /// pendulum's accelerations without lag (swept: best smoothed ω on
-    /// `clean`, `blur` and `far`).
+    /// jerk: it follows a ±45° swing at 2 Hz (`fast`) without the lag of
+    /// constant acceleration, and smooths the slow presets at least as well
+    /// (swept on `clean`, `blur` and `fast`).
     pub model: MotionModel,
-    /// θ process noise density of the filter behind the smoother, rad²/s⁵
-    /// (CA) or rad²/s³ (CV). Smaller smooths more. Default 100 (CA; 0.05 is
-    /// the best CV value).
+    /// θ process noise density of the filter behind the smoother, rad²/s⁷
+    /// (CJ), rad²/s⁵ (CA) or rad²/s³ (CV). Smaller smooths more. Default
+    /// 10⁴ (CJ; 100 is the best CA value, 0.05 the best CV one).
     pub q_theta: f64,
     /// Motion model of the causal filter (live mode, the `causal` fields, ROI
     /// prediction). Default constant velocity.
@@ -104,8 +104,8 @@ impl Default for TrackerConfig {
             roi_widen_max: 1.5,
             lost_search_every: 4,
             lost_search_decimate: 2.0,
-            model: MotionModel::ConstantAcceleration,
-            q_theta: 100.0,
+            model: MotionModel::ConstantJerk,
+            q_theta: 1e4,
             causal_model: MotionModel::ConstantVelocity,
             q_theta_causal: 3.0,
             q_x: 2.0,
@@ -167,6 +167,30 @@ pub struct StateEstimate {
 struct Pending {
     est: StateEstimate,
     steps: Option<(Step, Step)>,
+    /// The frame's θ measurement as the smoother's filter takes it.
+    theta_obs: Option<ThetaObs>,
+}
+
+/// One θ measurement waiting in the smoother's window.
+struct ThetaObs {
+    theta_rad: f64,
+    var_rad2: f64,
+    /// Set when θ leant on the cart tags' offsets (one rod tag): redone
+    /// with the offsets known when the frame leaves the window.
+    held: Option<HeldPivot>,
+}
+
+impl ThetaObs {
+    /// (θ, variance) with the cart tags' offsets `offsets`.
+    fn with_offsets(&self, offsets: &[CartOffset]) -> (f64, f64) {
+        match &self.held {
+            Some(h) => {
+                let (theta, _, cov) = h.redo(self.theta_rad, offsets);
+                (theta, cov[(0, 0)])
+            }
+            None => (self.theta_rad, self.var_rad2),
+        }
+    }
 }
 
 /// The tracker.
@@ -177,6 +201,10 @@ pub struct Tracker {
     detector: Detector,
     ids: Vec<u32>,
     theta: AxisFilter,
+    /// The smoother's θ filter at the front of the window: each frame's θ
+    /// enters it as the frame leaves the window, with the cart offsets known
+    /// by then (see [`HeldPivot`]).
+    theta_front: AxisFilter,
     x: AxisFilter,
     theta_causal: AxisFilter,
     x_causal: AxisFilter,
@@ -209,7 +237,8 @@ impl Tracker {
             cam: rig.camera_model(),
             rig: rig.clone(),
             detector: Detector::new(cfg.detector.clone())?,
-            theta: AxisFilter::new(cfg.model, cfg.q_theta).adaptive(),
+            theta: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
+            theta_front: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             x: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
             theta_causal: AxisFilter::new(cfg.causal_model, cfg.q_theta_causal).adaptive(),
             x_causal: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
@@ -397,7 +426,10 @@ impl Tracker {
         };
         let offsets = self.offsets_at(t);
         let fitted = fit_rig(&self.rig, &self.cam, &deskewed, prediction, &self.cfg.fit, &offsets);
-        let observed = fitted.as_ref().map(|f| f.cart_offsets_observed.clone()).unwrap_or_default();
+        let (observed, held) = match &fitted {
+            Ok(f) => (f.cart_offsets_observed.clone(), f.held_pivot.clone()),
+            Err(_) => (Vec::new(), None),
+        };
         let measured = fitted.map(|f| f.measurement);
         if let Err(why) = measured {
             self.failures.record(why);
@@ -469,7 +501,8 @@ impl Tracker {
         if self.cfg.smoother_lag == 0 {
             return Ok(vec![est]);
         }
-        self.window.push_back(Pending { est, steps });
+        let theta_obs = est.measurement.filter(|_| steps.is_some()).map(|m| ThetaObs { theta_rad: m.theta_rad, var_rad2: m.covariance[(0, 0)], held });
+        self.window.push_back(Pending { est, steps, theta_obs });
         let mut out = Vec::new();
         if self.window.len() > self.cfg.smoother_lag {
             out.push(self.smoothed_front());
@@ -477,14 +510,27 @@ impl Tracker {
         Ok(out)
     }
 
-    /// Smooths the window and pops its oldest estimate.
+    /// Smooths the window and pops its oldest estimate. θ's filter is run
+    /// again over the window from its front, each measurement taken with the
+    /// cart offsets known now, so a θ that leant on an offset not yet
+    /// measured (the first frames, with one rod tag) is revisited.
     fn smoothed_front(&mut self) -> StateEstimate {
+        let offsets = self.offsets_at(self.window.back().map_or(f64::NEG_INFINITY, |p| p.est.t_s));
+        let mut filter = self.theta_front.clone();
+        let mut ts: Vec<Step> = Vec::new();
         // the run of consecutive steps at the front (a gap breaks the chain)
-        let ts: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.0)).collect();
+        for p in self.window.iter().take_while(|p| p.steps.is_some()) {
+            let Some(step) = Self::theta_step(&mut filter, p, &offsets) else { break };
+            ts.push(step);
+        }
         let xs: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.1)).collect();
-        let Some(mut front) = self.window.pop_front().map(|p| p.est) else {
+        let Some(pending) = self.window.pop_front() else {
             return StateEstimate { frame: 0, t_s: f64::NAN, theta_rad: f64::NAN, omega_rad_s: f64::NAN, x_m: f64::NAN, v_m_s: f64::NAN, valid: false, measurement: None, detections: vec![], full_frame: false, causal: (f64::NAN, f64::NAN) };
         };
+        if pending.steps.is_some() {
+            Self::theta_step(&mut self.theta_front, &pending, &offsets);
+        }
+        let mut front = pending.est;
         if ts.len() >= 2 && front.theta_rad.is_finite() {
             let (th, w) = rts(&ts)[0];
             let (x, v) = rts(&xs)[0];
@@ -494,6 +540,21 @@ impl Tracker {
             front.v_m_s = v;
         }
         front
+    }
+
+    /// Advances `filter` through one window entry (predict, then its θ
+    /// with `offsets`); the step for the smoother, None while no
+    /// measurement has initialised it.
+    fn theta_step(filter: &mut AxisFilter, p: &Pending, offsets: &[CartOffset]) -> Option<Step> {
+        let predicted = filter.predict_to(p.est.t_s);
+        if let Some(o) = &p.theta_obs {
+            let (z, r) = o.with_offsets(offsets);
+            filter.update(z, r, p.est.t_s);
+        }
+        match predicted {
+            Some(a) => Some(filter.snapshot(&a)),
+            None => filter.initial_step(),
+        }
     }
 
     /// At the end of the input: the estimates still in the smoother window.
