@@ -37,22 +37,26 @@ fn bench(c: &mut Criterion) {
     // already locked on frame 0 (outside the timing); per-frame time is the
     // sample time over N − 1 (criterion's throughput line)
     g.throughput(criterion::Throughput::Elements(frames.len() as u64 - 1));
-    g.bench_function("roi_tracking_frame_to_estimate", |b| {
-        b.iter_batched(
-            || {
-                let mut t = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).unwrap();
-                t.process(&frames[0]).unwrap();
-                t
-            },
-            |mut t| {
-                for f in &frames[1..] {
-                    black_box(t.process(f).unwrap());
-                }
-                t
-            },
-            criterion::BatchSize::LargeInput,
-        )
-    });
+    // causal (what live mode runs), then with the 30-frame smoother that
+    // recorded input gets (its window re-filtered on every frame)
+    for (name, lag) in [("roi_tracking_frame_to_estimate", 0), ("roi_tracking_smoothed", TrackerConfig::default().smoother_lag)] {
+        g.bench_function(name, |b| {
+            b.iter_batched(
+                || {
+                    let mut t = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: lag, ..TrackerConfig::default() }).unwrap();
+                    t.process(&frames[0]).unwrap();
+                    t
+                },
+                |mut t| {
+                    for f in &frames[1..] {
+                        black_box(t.process(f).unwrap());
+                    }
+                    t
+                },
+                criterion::BatchSize::LargeInput,
+            )
+        });
+    }
     g.throughput(criterion::Throughput::Elements(1));
     for (name, backend, decimate) in [("full_frame_apriltag_decimate1", Backend::AprilTag, 1.0), ("full_frame_apriltag_decimate2", Backend::AprilTag, 2.0), ("full_frame_opencv_aruco", Backend::Aruco, 1.0)] {
         let mut det = Detector::new(DetectorConfig { backend, decimate, ..DetectorConfig::default() }).unwrap();

@@ -140,18 +140,23 @@ impl AxisFilter {
     /// used states, Q_ij = q·dt^(a+b+1) / (a!·b!·(a+b+1)) with a, b the
     /// orders below the top one (the CV and CA forms of the literature).
     fn fq(&self, dt: f64) -> (Matrix, Matrix) {
+        const FACT: [f64; N] = [1.0, 1.0, 2.0, 6.0];
         let q = self.q * self.scale;
         let m = self.model.order();
-        let fact = |n: usize| (1..=n).product::<usize>() as f64;
+        // dt⁰ … dt^(2N−1)
+        let mut pow = [1.0; 2 * N];
+        for k in 1..2 * N {
+            pow[k] = pow[k - 1] * dt;
+        }
         let mut f = Matrix::zeros();
         let mut qm = Matrix::zeros();
         for i in 0..m {
             for j in i..m {
-                f[(i, j)] = dt.powi((j - i) as i32) / fact(j - i);
+                f[(i, j)] = pow[j - i] / FACT[j - i];
             }
             for j in 0..m {
                 let (a, b) = (m - 1 - i, m - 1 - j);
-                qm[(i, j)] = q * dt.powi((a + b + 1) as i32) / (fact(a) * fact(b) * (a + b + 1) as f64);
+                qm[(i, j)] = q * pow[a + b + 1] / (FACT[a] * FACT[b] * (a + b + 1) as f64);
             }
         }
         (f, qm)
