@@ -3,8 +3,8 @@
 //! handed to the step as a camera reading stamped at its mid-exposure
 //! (arrival − the rig's latency); the step's command goes to the cart.
 
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
@@ -21,6 +21,7 @@ use pendulum_recordings::messages::{self as msg, seconds_to_ns};
 use pendulum_recordings::recorder::Recorder;
 use pendulum_recordings::view::LiveView;
 use pendulum_datasets::vision_loop::camera_reading;
+use pendulum_vision::prefetch::{Fetch, Prefetch, Queue};
 use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
@@ -31,61 +32,41 @@ use crate::io::csv_f64;
 /// the camera's capture stamp.
 type Captured = (Frame, Instant, bool);
 
-/// The newest captured frame, replaced by each new one.
-struct Slot {
-    frame: Mutex<Option<Captured>>,
-    ready: Condvar,
-    ended: AtomicBool,
-    /// Why capture ended, when it was not the end of the stream.
-    error: Mutex<Option<String>>,
-    stale: AtomicUsize,
-}
-
-fn capture(mut src: Box<dyn FrameSource + Send>, slot: Arc<Slot>, stop: Arc<AtomicBool>) {
-    while !stop.load(Ordering::Relaxed) {
-        match src.next_frame() {
-            Some(Ok(f)) => {
-                let now = Instant::now();
-                let stamped = src.capture_stamped();
-                let mut g = slot.frame.lock().unwrap_or_else(|p| p.into_inner());
-                if g.replace((f, now, stamped)).is_some() {
-                    slot.stale.fetch_add(1, Ordering::Relaxed);
-                }
-                slot.ready.notify_one();
-            }
-            Some(Err(e)) => {
-                *slot.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
-                break;
-            }
-            None => break,
+/// Opens the camera on its own thread (OpenCV captures stay on the thread
+/// that opened them), which captures into a one-frame queue that keeps the
+/// newest: the loop never works on a stale frame, and each one it skips is
+/// counted ([`Prefetch::dropped`]).
+fn start_capture(a: &LiveArgs, sim: Option<(&LiveRig, &pendulum_vision::rig::Rig, LiveCameraConfig)>) -> Result<Prefetch> {
+    let open: Box<dyn FnOnce() -> pendulum_vision::error::Result<Box<dyn FrameSource>> + Send> = match sim {
+        Some((rig, r, cfg)) => {
+            let cam = rig.camera(r, cfg)?;
+            Box::new(move || Ok(Box::new(cam) as Box<dyn FrameSource>))
         }
-    }
-    slot.ended.store(true, Ordering::Relaxed);
-    slot.ready.notify_one();
-}
-
-/// Opens the camera on the capture thread (OpenCV captures stay on the
-/// thread that opened them) and starts capturing.
-fn start_capture(a: &LiveArgs, sim: Option<(&LiveRig, &pendulum_vision::rig::Rig, LiveCameraConfig)>, slot: Arc<Slot>, stop: Arc<AtomicBool>) -> Result<std::thread::JoinHandle<()>> {
-    if let Some((rig, r, cfg)) = sim {
-        let cam = rig.camera(r, cfg)?;
-        return Ok(std::thread::spawn(move || capture(Box::new(cam), slot, stop)));
-    }
+        None => {
+            let (spec, fps) = (a.camera.clone(), a.fps);
+            Box::new(move || VideoSource::open_camera(&spec, fps).map(|c| Box::new(c) as Box<dyn FrameSource>))
+        }
+    };
+    // the opening itself may hang (a device that never answers): give it 10 s
     let (tx, rx) = std::sync::mpsc::channel();
-    let (spec, fps) = (a.camera.clone(), a.fps);
-    let handle = std::thread::spawn(move || match VideoSource::open_camera(&spec, fps) {
-        Ok(src) => {
-            let _ = tx.send(Ok(()));
-            capture(Box::new(src), slot, stop)
-        }
-        Err(e) => {
-            let _ = tx.send(Err(e.to_string()));
-        }
+    std::thread::spawn(move || {
+        let _ = tx.send(Prefetch::spawn(open, 1, Queue::Newest));
     });
     match rx.recv_timeout(Duration::from_secs(10)) {
-        Ok(Ok(())) => Ok(handle),
+        Ok(Ok(p)) => Ok(p),
         Ok(Err(e)) => bail!("{e}"),
         Err(_) => bail!("{}: the camera did not open within 10 s", a.camera),
+    }
+}
+
+/// The next frame within `timeout`; Err(None) at the end of the stream,
+/// Err(Some(why)) when the camera failed.
+fn wait_frame(src: &mut Prefetch, timeout: Duration) -> std::result::Result<Option<Captured>, Option<String>> {
+    match src.next_within(timeout) {
+        Fetch::Frame { frame, arrived, capture_stamped } => Ok(Some((frame, arrived, capture_stamped))),
+        Fetch::Timeout => Ok(None),
+        Fetch::Ended => Err(None),
+        Fetch::Failed(e) => Err(Some(e.to_string())),
     }
 }
 
@@ -190,17 +171,18 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         None
     };
     // 1. the camera, on its own thread
-    let slot = Arc::new(Slot { frame: Mutex::new(None), ready: Condvar::new(), ended: AtomicBool::new(false), error: Mutex::new(None), stale: AtomicUsize::new(0) });
-    let stop_capture = Arc::new(AtomicBool::new(false));
     let sim_cam = match &sim_rig {
         Some(r) => Some((r, &rig, sim_camera(a, s.latency_s)?)),
         None => None,
     };
-    let cap = start_capture(a, sim_cam, slot.clone(), stop_capture.clone())?;
+    let mut cap = start_capture(a, sim_cam)?;
     // 2. the first frame must match the rig, before any motor moves
-    let first = wait_frame(&slot, Duration::from_secs(5)).with_context(|| format!("{}: no frame within 5 s", a.camera))?;
+    let first = match wait_frame(&mut cap, Duration::from_secs(5)) {
+        Ok(Some(f)) => f,
+        Ok(None) | Err(None) => bail!("{}: no frame within 5 s", a.camera),
+        Err(Some(e)) => bail!("the camera failed: {e}"),
+    };
     if first.0.gray.cols() as u32 != rig.camera.width || first.0.gray.rows() as u32 != rig.camera.height {
-        stop_capture.store(true, Ordering::Relaxed);
         bail!("rig mismatch: the camera gives {}x{} frames but {} says {}x{}", first.0.gray.cols(), first.0.gray.rows(), rig_name, rig.camera.width, rig.camera.height);
     }
     // 3. the cart must answer, motors still off
@@ -254,13 +236,14 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 return Ok(StopReason::Done);
             }
             let wait = Duration::from_secs_f64((next_tick - now_s).clamp(0.0, tick_s));
-            let next = pending.take().or_else(|| wait_frame(&slot, wait));
-            if next.is_none() && slot.ended.load(Ordering::Relaxed) && slot.frame.lock().unwrap_or_else(|p| p.into_inner()).is_none() {
-                if let Some(e) = slot.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
-                    bail!("the camera failed: {e}");
-                }
-                return Ok(StopReason::EndOfStream);
-            }
+            let next = match pending.take() {
+                Some(f) => Some(f),
+                None => match wait_frame(&mut cap, wait) {
+                    Ok(f) => f,
+                    Err(Some(e)) => bail!("the camera failed: {e}"),
+                    Err(None) => return Ok(StopReason::EndOfStream),
+                },
+            };
             let mut row = None;
             if let Some((frame, captured, stamped)) = next {
                 let arrived = since(captured);
@@ -376,11 +359,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     })();
     // whatever happened: motors off first
     let stopped = cart.stop();
-    stop_capture.store(true, Ordering::Relaxed);
     let reason = match result {
         Ok(r) => step.trip(r).clone(),
         Err(e) => step.trip(StopReason::Error(format!("{e:#}"))).clone(),
     };
+    // the capture thread stops at its next frame
+    let skipped = cap.dropped();
     drop(cap);
     let stats = step.observer().stats();
     if let Some(p) = &a.csv {
@@ -398,7 +382,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     eprintln!(
         "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed; motors stopped: {reason}",
         if stamps { "capture-stamped" } else { "stamped on arrival" },
-        slot.stale.load(Ordering::Relaxed),
+        skipped,
         stats.replayed
     );
     if let Some(s) = cart.link_summary() {
@@ -428,10 +412,4 @@ fn parse_excite(spec: &str) -> Result<(f64, f64)> {
         return Err(err());
     }
     Ok((amp, hz))
-}
-
-fn wait_frame(slot: &Slot, timeout: Duration) -> Option<Captured> {
-    let g = slot.frame.lock().unwrap_or_else(|p| p.into_inner());
-    let (mut g, _) = slot.ready.wait_timeout_while(g, timeout, |f| f.is_none() && !slot.ended.load(Ordering::Relaxed)).unwrap_or_else(|p| p.into_inner());
-    g.take()
 }

@@ -4,10 +4,13 @@
 //!
 //! [`Queue::All`] (files) keeps every frame, the decoder waiting while the
 //! queue is full; [`Queue::Newest`] (live cameras) never waits, dropping the
-//! oldest frame instead, so the caller always gets the newest one.
+//! oldest frame instead, so the caller always gets the newest one, with the
+//! instant it arrived ([`Prefetch::next_within`]). A decoding error is the
+//! last item: the thread stops there.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 
 use crate::error::{Result, VisionError};
 use crate::source::{Frame, FrameSource};
@@ -25,6 +28,28 @@ struct Item {
     frame: Result<Frame>,
     warnings: Vec<String>,
     capture_stamped: bool,
+    /// When the source handed the frame over.
+    arrived: Instant,
+}
+
+/// What [`Prefetch::next_within`] found.
+pub enum Fetch {
+    /// A frame, the instant the source handed it over, and whether its
+    /// `t_s` is the camera's capture stamp.
+    Frame {
+        /// The frame.
+        frame: Frame,
+        /// When it arrived.
+        arrived: Instant,
+        /// Its `t_s` is the backend's capture stamp.
+        capture_stamped: bool,
+    },
+    /// Nothing within the timeout.
+    Timeout,
+    /// The source ended.
+    Ended,
+    /// The source failed; nothing comes after.
+    Failed(VisionError),
 }
 
 #[derive(Default)]
@@ -54,6 +79,17 @@ pub struct Prefetch {
     stamps_at_exposure_start: bool,
     capture_stamped: bool,
     warnings: Vec<String>,
+}
+
+impl std::fmt::Debug for Fetch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Fetch::Frame { frame, capture_stamped, .. } => write!(f, "Frame {{ index: {}, t_s: {}, capture_stamped: {capture_stamped} }}", frame.index, frame.t_s),
+            Fetch::Timeout => write!(f, "Timeout"),
+            Fetch::Ended => write!(f, "Ended"),
+            Fetch::Failed(e) => write!(f, "Failed({e})"),
+        }
+    }
 }
 
 impl Prefetch {
@@ -90,7 +126,8 @@ impl Prefetch {
                         s.changed.notify_all();
                         return;
                     };
-                    let item = Item { frame, warnings: src.take_warnings(), capture_stamped: src.capture_stamped() };
+                    let failed = frame.is_err();
+                    let item = Item { frame, warnings: src.take_warnings(), capture_stamped: src.capture_stamped(), arrived: Instant::now() };
                     while queue == Queue::All && g.items.len() >= depth && !g.closed {
                         g = s.changed.wait(g).unwrap_or_else(|p| p.into_inner());
                     }
@@ -107,8 +144,13 @@ impl Prefetch {
                         }
                     }
                     g.items.push_back(item);
+                    // a failed source is not asked again (a camera would fail forever)
+                    g.ended |= failed;
                     drop(g);
                     s.changed.notify_all();
+                    if failed {
+                        return;
+                    }
                 }
             })
             .map_err(|e| VisionError::Source { path: String::new(), reason: format!("cannot start the decoding thread: {e}") })?;
@@ -119,6 +161,24 @@ impl Prefetch {
     /// Frames dropped so far because a newer one arrived ([`Queue::Newest`]).
     pub fn dropped(&self) -> usize {
         self.shared.lock().dropped
+    }
+
+    /// The next frame, waiting at most `timeout` for it (a live loop's
+    /// tick); its warnings go where [`FrameSource::take_warnings`] finds them.
+    pub fn next_within(&mut self, timeout: Duration) -> Fetch {
+        let g = self.shared.lock();
+        let (mut g, _) = self.shared.changed.wait_timeout_while(g, timeout, |st| st.items.is_empty() && !st.ended).unwrap_or_else(|p| p.into_inner());
+        let Some(item) = g.items.pop_front() else {
+            return if g.ended { Fetch::Ended } else { Fetch::Timeout };
+        };
+        drop(g);
+        self.shared.changed.notify_all();
+        self.warnings.extend(item.warnings);
+        self.capture_stamped = item.capture_stamped;
+        match item.frame {
+            Ok(frame) => Fetch::Frame { frame, arrived: item.arrived, capture_stamped: item.capture_stamped },
+            Err(e) => Fetch::Failed(e),
+        }
     }
 }
 
@@ -239,6 +299,57 @@ mod tests {
         assert!(p.next_frame().is_none());
         assert_eq!(p.dropped(), 38);
         assert_eq!(p.take_warnings(), vec!["third".to_string()], "a dropped frame's warnings are kept");
+    }
+
+    /// Two frames after `delay`, then an error; asked again, it would count it.
+    struct Failing {
+        k: usize,
+        delay: std::time::Duration,
+        asked_after_error: Arc<AtomicUsize>,
+    }
+
+    impl FrameSource for Failing {
+        fn next_frame(&mut self) -> Option<Result<Frame>> {
+            std::thread::sleep(self.delay);
+            self.k += 1;
+            match self.k {
+                1 | 2 => Some(Ok(Frame { index: self.k - 1, t_s: 0.0, gray: Mat::default() })),
+                3 => Some(Err(VisionError::Source { path: "cam".into(), reason: "unplugged".into() })),
+                _ => {
+                    self.asked_after_error.fetch_add(1, Ordering::SeqCst);
+                    None
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn next_within_waits_no_longer_than_told_and_a_failure_is_the_last_item() {
+        let asked = Arc::new(AtomicUsize::new(0));
+        let a = asked.clone();
+        let delay = std::time::Duration::from_millis(150);
+        let mut p = Prefetch::spawn(move || Ok(Box::new(Failing { k: 0, delay, asked_after_error: a }) as Box<dyn FrameSource>), 4, Queue::All).unwrap();
+        let asked_at = Instant::now();
+        assert!(matches!(p.next_within(std::time::Duration::from_millis(1)), Fetch::Timeout));
+        let mut got = Vec::new();
+        loop {
+            match p.next_within(std::time::Duration::from_secs(5)) {
+                Fetch::Frame { frame, arrived, .. } => {
+                    // it arrived after the source's delay, and before we took it
+                    assert!(arrived >= asked_at && arrived <= Instant::now());
+                    got.push(frame.index);
+                }
+                Fetch::Failed(e) => {
+                    assert!(e.to_string().contains("unplugged"), "{e}");
+                    break;
+                }
+                other => panic!("{other:?} after {got:?}"),
+            }
+        }
+        assert_eq!(got, vec![0, 1]);
+        assert!(matches!(p.next_within(std::time::Duration::from_secs(1)), Fetch::Ended));
+        std::thread::sleep(delay * 2);
+        assert_eq!(asked.load(Ordering::SeqCst), 0, "a failed source is not read again");
     }
 
     #[test]
