@@ -111,6 +111,8 @@ fn live_tracks_a_real_time_pipeline_and_drives_the_serial_cart() {
     let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "1.5", "--watchdog-ms", "2000", "--no-encoder", "--csv", csv.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
     assert!(ok_, "{err}");
     assert!(err.contains("duration reached"), "{err}");
+    // OpenCV's GStreamer position is the clock at the read, not a capture stamp
+    assert!(err.contains("stamped on arrival"), "{err}");
     let bodies = log.lock().unwrap().clone();
     assert_eq!(bodies.first().map(String::as_str), Some("V"), "hello before anything");
     assert!(bodies.iter().filter(|b| b.starts_with("F ")).count() > 20, "a force per frame");

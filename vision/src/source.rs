@@ -115,6 +115,14 @@ pub struct VideoSource {
     file: bool,
     /// A live camera's last frame carried the backend's capture stamp.
     stamped: bool,
+    /// The backend's `CAP_PROP_POS_MSEC` is a capture stamp (V4L2's buffer
+    /// time). Not for GStreamer: OpenCV 4.6 answers it with the sink's
+    /// position query, the pipeline clock when the frame is read (measured
+    /// on a 60 fps `multifilesrc … appsink sync=true` pipeline: arrival
+    /// + 2.2 ms, wandering by 2 ms), so it carries the delivery jitter a
+    /// capture stamp is there to remove; and on a file pipeline it runs a
+    /// frame ahead and repeats.
+    capture_stamps: bool,
     last_stamp_s: f64,
     total: Option<usize>,
     /// An MJPG file read as its raw JPEG packets, each decoded straight to
@@ -191,7 +199,7 @@ impl VideoSource {
         let total = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok().filter(|n| *n > 0.0).map(|n| n as usize);
         let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
         let timebase = (!pattern).then(|| Timebase::new(fps, DEFAULT_LOOKAHEAD));
-        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, last_stamp_s: f64::NEG_INFINITY, total, raw_jpeg })
+        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, capture_stamps: false, last_stamp_s: f64::NEG_INFINITY, total, raw_jpeg })
     }
 
     /// Opens a live camera: a device index (`0`), a path (`/dev/video0`) or
@@ -224,7 +232,8 @@ impl VideoSource {
         }
         let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
         let fps = fps.or((container_fps > 0.0).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
-        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, last_stamp_s: f64::NEG_INFINITY, total: None, raw_jpeg: false })
+        let capture_stamps = !spec.contains('!');
+        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, capture_stamps, last_stamp_s: f64::NEG_INFINITY, total: None, raw_jpeg: false })
     }
 
     /// Frame rate used for index-based timestamps.
@@ -275,7 +284,7 @@ impl FrameSource for VideoSource {
             // (it then rises frame by frame), else index / fps
             let next = self.decode()?;
             let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
-            self.stamped = ms.is_finite() && ms > 0.0 && ms * 1e-3 > self.last_stamp_s;
+            self.stamped = self.capture_stamps && ms.is_finite() && ms > 0.0 && ms * 1e-3 > self.last_stamp_s;
             if self.stamped {
                 self.last_stamp_s = ms * 1e-3;
             }
