@@ -305,8 +305,18 @@ impl FrameSource for VideoSource {
                 Some(Ok(frame)) => {
                     // the stamp of the frame just read; NaN when the backend has none
                     let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
+                    // 0 after stamped frames: FFmpeg's decoder draining its
+                    // reordered frames after the last packet (H.264 with B-frames)
+                    let drained = ms == 0.0 && self.last_stamp_s > 0.0;
+                    if ms.is_finite() {
+                        self.last_stamp_s = self.last_stamp_s.max(ms * 1e-3);
+                    }
                     if let Some(tb) = self.timebase.as_mut() {
-                        tb.push(ms * 1e-3, frame);
+                        if drained {
+                            tb.push_drained(frame);
+                        } else {
+                            tb.push(ms * 1e-3, frame);
+                        }
                     }
                 }
                 Some(Err(e)) => return Some(Err(e)),

@@ -18,7 +18,9 @@
 //!
 //! Stamps that repeat or go backwards, or are missing (NaN), give one
 //! warning; such a frame gets the previous time plus one frame interval, so
-//! frames stay in file order and no time is NaN.
+//! frames stay in file order and no time is NaN. Frames a decoder drains
+//! after the last packet ([`Timebase::push_drained`]: H.264 with B-frames,
+//! whose last frames OpenCV stamps 0) take the next slot without a warning.
 
 use std::collections::VecDeque;
 
@@ -96,6 +98,8 @@ pub struct Timebase<T> {
     warnings: Vec<String>,
     warned_order: bool,
     pushed: usize,
+    /// The slot of the newest frame that has one.
+    last_slot: f64,
 }
 
 impl<T> Timebase<T> {
@@ -115,6 +119,7 @@ impl<T> Timebase<T> {
             warnings: Vec::new(),
             warned_order: false,
             pushed: 0,
+            last_slot: f64::NEG_INFINITY,
         }
     }
 
@@ -182,15 +187,38 @@ impl<T> Timebase<T> {
             self.last_raw_s = raw_s;
         }
         let raw_s = if usable { raw_s } else { f64::NAN };
+        self.queue_frame(raw_s, slot, item);
+    }
+
+    fn queue_frame(&mut self, raw_s: f64, slot: f64, item: T) {
+        if slot.is_finite() {
+            self.last_slot = slot;
+        }
         self.queue.push_back(Pending { raw_s, slot, item });
         if self.mode == TimeMode::Learning && self.queue.len() > self.lookahead {
             self.decide();
         }
     }
 
+    /// Feeds a frame that has no stamp because the decoder drained it after
+    /// the container's last packet (OpenCV's FFmpeg backend reports 0 for
+    /// those): on a constant-rate stream it takes the next slot on the
+    /// line, otherwise one interval after the previous time; no warning.
+    pub fn push_drained(&mut self, item: T) {
+        let index = self.pushed;
+        self.pushed += 1;
+        let slot = match self.mode {
+            TimeMode::Learning => index as f64,
+            TimeMode::Fitted => self.last_slot + 1.0,
+            TimeMode::Stamps => f64::NAN,
+        };
+        self.queue_frame(f64::NAN, slot, item);
+    }
+
     /// With a full first window: constant rate or not.
     fn decide(&mut self) {
-        let stamps: Vec<(f64, f64)> = self.queue.iter().map(|p| (p.slot, p.raw_s)).collect();
+        // drained frames (no stamp) have a slot but nothing to fit
+        let stamps: Vec<(f64, f64)> = self.queue.iter().map(|p| (p.slot, p.raw_s)).filter(|(_, t)| t.is_finite()).collect();
         self.resolution_s = GRIDS_S.iter().copied().find(|g| stamps.iter().all(|(_, t)| ((t / g) - (t / g).round()).abs() < 1e-3)).unwrap_or(0.0);
         let mut fit = LineFit::default();
         for (k, t) in &stamps {
@@ -331,6 +359,32 @@ mod tests {
         assert_eq!(&out[120..], &ms[120..]);
         assert!(max_err(&out[..60], |k| k as f64 / 60.0) < 0.15e-3);
         assert_eq!(tb.take_warnings().len(), 1);
+    }
+
+    #[test]
+    fn frames_drained_at_the_end_take_the_next_slots_without_a_warning() {
+        // 1 ms stamps of 60 fps, the last 2 frames drained (both a file
+        // longer than the look-ahead and one shorter)
+        for n in [100usize, 20] {
+            let mut tb = Timebase::new(60.0, DEFAULT_LOOKAHEAD);
+            let mut out = Vec::new();
+            for k in 0..n {
+                if k + 2 < n {
+                    tb.push((k as f64 / 60.0 * 1e3).round() * 1e-3, k);
+                } else {
+                    tb.push_drained(k);
+                }
+                while let Some((t, _)) = tb.pop() {
+                    out.push(t);
+                }
+            }
+            while let Some((t, _)) = tb.pop_at_end() {
+                out.push(t);
+            }
+            assert!(tb.take_warnings().is_empty());
+            assert_eq!(tb.mode(), TimeMode::Fitted, "{n} frames");
+            assert!(max_err(&out, |k| k as f64 / 60.0) < 0.15e-3, "{n} frames: {out:?}");
+        }
     }
 
     #[test]

@@ -69,3 +69,27 @@ fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
         assert_eq!(n, 20, "{name}");
     }
 }
+
+#[test]
+fn h264_with_b_frames_keeps_its_times_to_the_last_drained_frame() {
+    // libx264 (OpenCV's FFmpeg writer) reorders frames; the decoder gives the
+    // last ones after the final packet, which OpenCV stamps 0: they take the
+    // next slots on the line, with no warning
+    let dir = tempfile::tempdir().unwrap();
+    for (name, cc, tol_s) in [("h.mp4", ['a', 'v', 'c', '1'], 1e-6), ("h.mkv", ['H', '2', '6', '4'], 0.05e-3)] {
+        let path = dir.path().join(name);
+        write_video(&path, cc, 40);
+        let want = reference(&path);
+        assert_eq!(want.len(), 40, "{name}");
+        let mut src = VideoSource::open_file(path.to_str().unwrap(), None).unwrap();
+        let mut n = 0;
+        while let Some(f) = src.next_frame() {
+            let f = f.unwrap();
+            assert!(mean_abs_diff(&f.gray, &want[n]) < 1e-9, "{name} frame {n}");
+            assert!((f.t_s - n as f64 / 60.0).abs() < tol_s, "{name} frame {n}: t {}", f.t_s);
+            n += 1;
+        }
+        assert_eq!(n, 40, "{name}");
+        assert_eq!(src.take_warnings(), Vec::<String>::new(), "{name}");
+    }
+}
