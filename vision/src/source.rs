@@ -138,6 +138,8 @@ pub struct VideoSource {
 /// them to BGR and `cvtColor` takes grey back. None for other codecs, or an
 /// MJPG whose packets lack their Huffman tables (webcam AVIs often do: FFmpeg
 /// supplies the standard ones, libjpeg does not): then the normal path.
+/// Raw packets come without stamps (OpenCV reports 0 for each), so only AVI
+/// files take it, their frame k at k / fps as the container defines them.
 fn open_raw_jpeg(path: &str) -> Option<videoio::VideoCapture> {
     let mjpg = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').ok()?;
     let probe = |cap: &mut videoio::VideoCapture| -> Option<bool> {
@@ -185,7 +187,10 @@ impl VideoSource {
             return Err(source_err(path, "no such file"));
         }
         let api = if pattern { videoio::CAP_IMAGES } else { videoio::CAP_FFMPEG };
-        let raw = if pattern { None } else { open_raw_jpeg(path) };
+        // raw packets carry no stamps (OpenCV reports 0 for each): only AVI,
+        // whose frames are one interval apart by design, takes that path
+        let avi = Path::new(path).extension().is_some_and(|e| e.eq_ignore_ascii_case("avi"));
+        let raw = if pattern || !avi { None } else { open_raw_jpeg(path) };
         let raw_jpeg = raw.is_some();
         let cap = match raw {
             Some(cap) => cap,
@@ -198,7 +203,7 @@ impl VideoSource {
         let container_fps = if pattern { 0.0 } else { cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0) };
         let total = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok().filter(|n| *n > 0.0).map(|n| n as usize);
         let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
-        let timebase = (!pattern).then(|| Timebase::new(fps, DEFAULT_LOOKAHEAD));
+        let timebase = (!pattern && !raw_jpeg).then(|| Timebase::new(fps, DEFAULT_LOOKAHEAD));
         Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, capture_stamps: false, last_stamp_s: f64::NEG_INFINITY, total, raw_jpeg })
     }
 

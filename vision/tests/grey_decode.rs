@@ -47,7 +47,8 @@ fn mean_abs_diff(a: &Mat, b: &Mat) -> f64 {
 #[test]
 fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
     let dir = tempfile::tempdir().unwrap();
-    for (name, cc, raw) in [("v.avi", ['M', 'J', 'P', 'G'], true), ("v.mp4", ['m', 'p', '4', 'v'], false)] {
+    // MJPG in Matroska keeps FFmpeg's path: raw packets carry no stamps
+    for (name, cc, raw) in [("v.avi", ['M', 'J', 'P', 'G'], true), ("v.mp4", ['m', 'p', '4', 'v'], false), ("m.mkv", ['M', 'J', 'P', 'G'], false)] {
         let path = dir.path().join(name);
         write_video(&path, cc, 20);
         let want = reference(&path);
@@ -63,10 +64,12 @@ fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
             // the JPEG's Y plane against BGR → grey: the same image to rounding
             let d = mean_abs_diff(&f.gray, &want[n]);
             assert!(d < 1.5, "{name} frame {n}: mean |Δ| {d:.2} grey levels");
-            assert!((f.t_s - n as f64 / 60.0).abs() < 1e-6, "{name} frame {n}: t {}", f.t_s);
+            // Matroska's 1 ms stamps, fitted
+            assert!((f.t_s - n as f64 / 60.0).abs() < 0.05e-3, "{name} frame {n}: t {}", f.t_s);
             n += 1;
         }
         assert_eq!(n, 20, "{name}");
+        assert_eq!(src.take_warnings(), Vec::<String>::new(), "{name}");
     }
 }
 
