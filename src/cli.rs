@@ -365,6 +365,11 @@ pub struct TrackerArgs {
     /// Causal estimates only (what live mode produces), no smoothing.
     #[arg(long)]
     pub causal: bool,
+    /// Never undo motion blur: by default a rod tag the crops miss is looked for again
+    /// with the blur its predicted motion over the exposure (the rig's `exposure_ms`,
+    /// a dataset's own) gives undone.
+    #[arg(long)]
+    pub no_deblur: bool,
     /// θ process noise density of the smoother's Kalman filter (rad²/s⁷ for cj, rad²/s⁵ for ca,
     /// rad²/s³ for cv; defaults 1e4, 100 and 0.05).
     #[arg(long, allow_negative_numbers = true)]

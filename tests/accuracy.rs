@@ -180,3 +180,27 @@ fn a_rolling_shutter_in_the_rig_removes_its_skew_and_lag() {
     assert!(rolling < 0.7 * global_rms, "θ RMS {rolling}° with the readout against {global_rms}° without");
     assert!(rolling_lag.abs() < 0.5 * global_lag.abs() && global_lag.abs() > 4.0, "lag {rolling_lag} ms with the readout against {global_lag} ms without");
 }
+
+#[test]
+fn blur_aware_detection_finds_the_smeared_tag_of_a_fast_swing() {
+    // `fast` (±45° at 2 Hz, 120 fps, 3 ms exposures): at over 400°/s the top
+    // tag smears by ~10 px and the crops lose it; with the blur its predicted
+    // motion gives undone, it is found again, so the raw fit rests on both
+    // rod tags and the whole frame need not be searched
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("fast.mcap");
+    ok(&["dataset", "generate", "--preset", "fast", "--seed", "3", "--frames", "240", "-o", ds.to_str().unwrap()]);
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", ds.to_str().unwrap(), "--json"];
+        args.extend_from_slice(extra);
+        let v: serde_json::Value = serde_json::from_str(&ok(&args)).unwrap();
+        let v = if v.is_array() { v[0].clone() } else { v };
+        (v["theta_deg"]["raw_fit"]["rms"].as_f64().unwrap(), v["full_frame_searches"].as_u64().unwrap(), v["omega_deg_s"]["smoothed_rms"].as_f64().unwrap())
+    };
+    let (raw, searches, omega) = eval(&[]);
+    let (raw_blind, searches_blind, omega_blind) = eval(&["--no-deblur"]);
+    eprintln!("fast: raw θ RMS {raw:.4}° / {raw_blind:.4}° without, full-frame searches {searches} / {searches_blind}, ω {omega:.2} / {omega_blind:.2}°/s");
+    assert!(raw < 0.7 * raw_blind, "raw θ RMS {raw}° deblurred against {raw_blind}° blind");
+    assert!(searches * 4 < searches_blind, "{searches} full-frame searches against {searches_blind}");
+    assert!(omega < omega_blind, "ω RMS {omega} against {omega_blind} °/s");
+}

@@ -49,7 +49,8 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         None => true_rig.clone(),
     };
     // one pass gives both: the smoothed output and the causal filter values
-    let cfg = super::tracker_config(&a.tracker);
+    // blur-aware detection knows the dataset's exposure
+    let cfg = pendulum_vision::tracker::TrackerConfig { exposure_s: if a.tracker.no_deblur { Some(0.0) } else { input.exposure_s(&true_rig) }, ..super::tracker_config(&a.tracker) };
     let mut tracker = Tracker::new(&rig, cfg.clone())?;
     // with --rig, the dataset's true rig runs beside it on the same frames
     let mut reference = match &a.rig {

@@ -91,6 +91,14 @@ impl EvalInput {
         Ok((EvalInput::Mcap(Box::new(reader)), rig, preset, total))
     }
 
+    /// The exposure the frames were made with, s, when the input says.
+    pub fn exposure_s(&self, rig: &Rig) -> Option<f64> {
+        match self {
+            EvalInput::Mcap(r) => r.metadata.get("exposure_s").and_then(|v| v.parse().ok()).filter(|e: &f64| e.is_finite() && *e >= 0.0),
+            EvalInput::Export { .. } => (rig.camera.exposure_ms > 0.0).then_some(rig.camera.exposure_ms * 1e-3),
+        }
+    }
+
     /// The next frame, its truth and the angle sensor.
     pub fn next(&mut self, path: &Path) -> Option<Result<EvalFrame>> {
         match self {

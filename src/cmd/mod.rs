@@ -84,6 +84,8 @@ pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::
         detector: DetectorConfig { backend, decimate: a.decimate, sigma: a.sigma, refine_edges: !a.no_refine_edges, threads: a.threads, ..DetectorConfig::default() },
         roi: !a.no_roi,
         smoother_lag: if a.causal { 0 } else { pendulum_vision::tracker::TrackerConfig::default().smoother_lag },
+        // no exposure, no blur to undo
+        exposure_s: a.no_deblur.then_some(0.0),
         ..pendulum_vision::tracker::TrackerConfig::default()
     }
 }

@@ -29,6 +29,7 @@
 
 pub mod camera;
 pub mod cart_offset;
+pub mod deblur;
 pub mod detect;
 pub mod error;
 pub mod estimate;

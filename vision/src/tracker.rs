@@ -89,6 +89,13 @@ pub struct TrackerConfig {
     /// that slips; smaller averages more frames. Default 1e-10 (10 µm/√s:
     /// the offset of a rig is a constant, but let it drift over minutes).
     pub cart_offset_q_m2_s: f64,
+    /// Exposure time, s, for blur-aware detection; None: the rig's
+    /// `exposure_ms`. A rod tag the crops miss whose predicted motion over
+    /// the exposure is at least `deblur_min_px` is looked for again in its
+    /// own crop with that motion blur undone ([`crate::deblur`]).
+    pub exposure_s: Option<f64>,
+    /// The smallest predicted blur, px, worth undoing. Default 3.
+    pub deblur_min_px: f64,
 }
 
 impl Default for TrackerConfig {
@@ -113,6 +120,8 @@ impl Default for TrackerConfig {
             max_coast_s: 0.5,
             cart_offset_sigma_m: 0.005,
             cart_offset_q_m2_s: 1e-10,
+            exposure_s: None,
+            deblur_min_px: 3.0,
         }
     }
 }
@@ -133,7 +142,11 @@ impl TrackerConfig {
         check(w, "smoother_lag", self.smoother_lag as f64, "[0, 10000] frames", self.smoother_lag <= 10_000)?;
         check(w, "max_coast_s", self.max_coast_s, "(0, 3600] s", self.max_coast_s > 0.0 && self.max_coast_s <= 3600.0)?;
         check(w, "cart_offset_sigma_m", self.cart_offset_sigma_m, "(0, 1] m", self.cart_offset_sigma_m > 0.0 && self.cart_offset_sigma_m <= 1.0)?;
-        check(w, "cart_offset_q_m2_s", self.cart_offset_q_m2_s, "[0, 1] m²/s", (0.0..=1.0).contains(&self.cart_offset_q_m2_s))
+        check(w, "cart_offset_q_m2_s", self.cart_offset_q_m2_s, "[0, 1] m²/s", (0.0..=1.0).contains(&self.cart_offset_q_m2_s))?;
+        if let Some(e) = self.exposure_s {
+            check(w, "exposure_s", e, "[0, 1] s", (0.0..=1.0).contains(&e))?;
+        }
+        check(w, "deblur_min_px", self.deblur_min_px, "(0, 1000] px", self.deblur_min_px > 0.0 && self.deblur_min_px <= 1000.0)
     }
 }
 
@@ -372,7 +385,11 @@ impl Tracker {
                     self.detector.set_decimation(decimate.max(self.cfg.detector.decimate));
                     let dets = self.detector.detect_rois(&frame.gray, &rois);
                     self.detector.set_decimation(self.cfg.detector.decimate);
-                    let dets = filter_detections(dets?, &self.ids);
+                    let mut dets = filter_detections(dets?, &self.ids);
+                    if rod_tags(&dets, &self.rig) < expected {
+                        let found = self.deblurred(frame, &dets)?;
+                        dets.extend(found);
+                    }
                     // every rod tag predicted inside the image must be found
                     if rod_tags(&dets, &self.rig) == expected {
                         self.misses = 0;
@@ -398,6 +415,50 @@ impl Tracker {
         }
         // the decimated search may miss a tag the crops found
         Ok((if rod_tags(&in_crops, &self.rig) > rod_tags(&dets, &self.rig) { in_crops } else { dets }, true))
+    }
+
+    /// The rod tags missing from `found` whose predicted motion over the
+    /// exposure smears them by `deblur_min_px` or more, each looked for in
+    /// its own crop with that blur undone (the line centred on the tag's
+    /// mid-exposure position, so its corners are the frame's).
+    fn deblurred(&mut self, frame: &Frame, found: &[TagDetection]) -> Result<Vec<TagDetection>> {
+        let exposure_s = self.cfg.exposure_s.unwrap_or(self.rig.camera.exposure_ms * 1e-3);
+        let Some((theta, omega, x, v)) = self.predict(frame.t_s).filter(|_| exposure_s > 0.0) else {
+            return Ok(Vec::new());
+        };
+        let margin = TAG36H11_TOTAL_CELLS as f64 / TAG36H11_BLACK_CELLS as f64;
+        let (w, h) = (frame.gray.cols(), frame.gray.rows());
+        let mut out = Vec::new();
+        for t in self.rig.tags.clone().iter().filter(|t| !found.iter().any(|d| d.id == t.id)) {
+            let project = |theta: f64, x: f64| -> Option<Vec<Point2<f64>>> {
+                let c: Vec<_> = self.rig.rod_tag_corners(&crate::rig::RodTag { size: t.size * margin, ..t.clone() }, theta, x).iter().filter_map(|p| self.cam.project(p)).collect();
+                (c.len() == 4).then_some(c)
+            };
+            let (Some(now), Some(later)) = (project(theta, x), project(theta + omega * exposure_s, x + v * exposure_s)) else { continue };
+            let centre = |c: &[Point2<f64>]| c.iter().fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords) / 4.0;
+            let blur = centre(&later) - centre(&now);
+            if blur.norm() < self.cfg.deblur_min_px {
+                continue;
+            }
+            let pad = blur.norm() + 4.0;
+            let (x0, x1) = now.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
+            let (y0, y1) = now.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
+            let (bx0, by0) = (((x0 - pad).floor() as i32).max(0), ((y0 - pad).floor() as i32).max(0));
+            let (bx1, by1) = (((x1 + pad).ceil() as i32).min(w), ((y1 + pad).ceil() as i32).min(h));
+            if bx1 - bx0 < 16 || by1 - by0 < 16 {
+                continue;
+            }
+            let crop = Mat::roi(&frame.gray, Rect::new(bx0, by0, bx1 - bx0, by1 - by0))?.try_clone()?;
+            let sharp = crate::deblur::wiener_motion(&crop, blur.x, blur.y)?;
+            // one detection of this tag, a plausible quad, or none
+            for mut d in filter_detections(self.detector.detect(&sharp, None)?, &[t.id]) {
+                for c in d.corners_px.iter_mut() {
+                    *c = Point2::new(c.x + bx0 as f64, c.y + by0 as f64);
+                }
+                out.push(d);
+            }
+        }
+        Ok(out)
     }
 
     /// Processes one frame. Returns the estimates now final: the frame
