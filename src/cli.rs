@@ -374,7 +374,8 @@ pub struct TrackerArgs {
     /// rad²/s³ for cv; defaults 1e4, 100 and 0.05).
     #[arg(long, allow_negative_numbers = true)]
     pub q_theta: Option<f64>,
-    /// Motion model of the smoother's Kalman filter (the causal filter is cv).
+    /// Motion model of the smoother's Kalman filter (the causal filter is cv); cj runs with
+    /// ca beside it, the two averaged by their likelihoods, ca and cv run alone.
     #[arg(long, value_enum, default_value = "cj")]
     pub model: ModelArg,
 }

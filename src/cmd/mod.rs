@@ -81,6 +81,8 @@ pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::
     pendulum_vision::tracker::TrackerConfig {
         model,
         q_theta: a.q_theta.unwrap_or(q_default),
+        // the default (constant jerk) runs with constant acceleration beside it; another model runs alone
+        second_model: if a.model == crate::cli::ModelArg::Cj { pendulum_vision::tracker::TrackerConfig::default().second_model } else { None },
         detector: DetectorConfig { backend, decimate: a.decimate, sigma: a.sigma, refine_edges: !a.no_refine_edges, threads: a.threads, ..DetectorConfig::default() },
         roi: !a.no_roi,
         smoother_lag: if a.causal { 0 } else { pendulum_vision::tracker::TrackerConfig::default().smoother_lag },

@@ -66,6 +66,14 @@ pub struct TrackerConfig {
     /// (CJ), rad²/s⁵ (CA) or rad²/s³ (CV). Smaller smooths more. Default
     /// 10⁴ (CJ; 100 is the best CA value, 0.05 the best CV one).
     pub q_theta: f64,
+    /// A second model (and its density) for the smoother's θ, run beside
+    /// the first over the same window; each frame's θ and ω are the two
+    /// smoothed estimates averaged by the likelihood of each model's
+    /// innovations over the window. Default constant acceleration at 100:
+    /// it keeps the steps in ω of a push, which constant jerk rounds off
+    /// (`stress` θ 0.039° with constant jerk alone, 0.030° with both),
+    /// while constant jerk keeps fast swings. None: the first model alone.
+    pub second_model: Option<(MotionModel, f64)>,
     /// Motion model of the causal filter (live mode, the `causal` fields, ROI
     /// prediction). Default constant velocity.
     pub causal_model: MotionModel,
@@ -113,6 +121,7 @@ impl Default for TrackerConfig {
             lost_search_decimate: 2.0,
             model: MotionModel::ConstantJerk,
             q_theta: 1e4,
+            second_model: Some((MotionModel::ConstantAcceleration, 100.0)),
             causal_model: MotionModel::ConstantVelocity,
             q_theta_causal: 3.0,
             q_x: 2.0,
@@ -137,6 +146,9 @@ impl TrackerConfig {
         check(w, "roi_decimate", self.roi_decimate as f64, "[1, 8]", (1.0..=crate::detect::MAX_DECIMATE).contains(&self.roi_decimate))?;
         check(w, "roi_decimate_min_px", self.roi_decimate_min_px, "[0, 10000] px", (0.0..=10_000.0).contains(&self.roi_decimate_min_px))?;
         check(w, "q_theta", self.q_theta, "(0, ∞), finite", pos(self.q_theta))?;
+        if let Some((_, q)) = self.second_model {
+            check(w, "second_model", q, "(0, ∞), finite", pos(q))?;
+        }
         check(w, "q_theta_causal", self.q_theta_causal, "(0, ∞), finite", pos(self.q_theta_causal))?;
         check(w, "q_x", self.q_x, "(0, ∞), finite", pos(self.q_x))?;
         check(w, "smoother_lag", self.smoother_lag as f64, "[0, 10000] frames", self.smoother_lag <= 10_000)?;
@@ -218,6 +230,8 @@ pub struct Tracker {
     /// enters it as the frame leaves the window, with the cart offsets known
     /// by then (see [`HeldPivot`]).
     theta_front: AxisFilter,
+    /// The same for [`TrackerConfig::second_model`].
+    theta_front_alt: Option<AxisFilter>,
     x: AxisFilter,
     theta_causal: AxisFilter,
     x_causal: AxisFilter,
@@ -252,6 +266,7 @@ impl Tracker {
             detector: Detector::new(cfg.detector.clone())?,
             theta: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             theta_front: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
+            theta_front_alt: cfg.second_model.map(|(m, q)| AxisFilter::new(m, q).loose_start()),
             x: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
             theta_causal: AxisFilter::new(cfg.causal_model, cfg.q_theta_causal).adaptive(),
             x_causal: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
@@ -574,26 +589,42 @@ impl Tracker {
     /// Smooths the window and pops its oldest estimate. θ's filter is run
     /// again over the window from its front, each measurement taken with the
     /// cart offsets known now, so a θ that leant on an offset not yet
-    /// measured (the first frames, with one rod tag) is revisited.
+    /// measured (the first frames, with one rod tag) is revisited; so is the
+    /// second model's, and the two are averaged by their likelihoods.
     fn smoothed_front(&mut self) -> StateEstimate {
         let offsets = self.offsets_at(self.window.back().map_or(f64::NEG_INFINITY, |p| p.est.t_s));
-        let mut filter = self.theta_front.clone();
-        let mut ts: Vec<Step> = Vec::new();
-        // the run of consecutive steps at the front (a gap breaks the chain)
-        for p in self.window.iter().take_while(|p| p.steps.is_some()) {
-            let Some(step) = Self::theta_step(&mut filter, p, &offsets) else { break };
-            ts.push(step);
-        }
+        let chain = |base: &AxisFilter, window: &VecDeque<Pending>| {
+            let mut filter = base.clone();
+            let mut ts: Vec<Step> = Vec::new();
+            let mut ll = 0.0;
+            // the run of consecutive steps at the front (a gap breaks the chain)
+            for p in window.iter().take_while(|p| p.steps.is_some()) {
+                let Some((step, l)) = Self::theta_step(&mut filter, p, &offsets) else { break };
+                ts.push(step);
+                ll += l;
+            }
+            (ts, ll)
+        };
+        let (ts, ll) = chain(&self.theta_front, &self.window);
+        let alt = self.theta_front_alt.as_ref().map(|f| chain(f, &self.window));
         let xs: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.1)).collect();
         let Some(pending) = self.window.pop_front() else {
             return StateEstimate { frame: 0, t_s: f64::NAN, theta_rad: f64::NAN, omega_rad_s: f64::NAN, x_m: f64::NAN, v_m_s: f64::NAN, valid: false, measurement: None, detections: vec![], full_frame: false, causal: (f64::NAN, f64::NAN) };
         };
         if pending.steps.is_some() {
             Self::theta_step(&mut self.theta_front, &pending, &offsets);
+            if let Some(f) = self.theta_front_alt.as_mut() {
+                Self::theta_step(f, &pending, &offsets);
+            }
         }
         let mut front = pending.est;
         if ts.len() >= 2 && front.theta_rad.is_finite() {
-            let (th, w) = rts(&ts)[0];
+            let (mut th, mut w) = rts(&ts)[0];
+            if let Some((ats, all)) = &alt {
+                if ats.len() >= 2 {
+                    (th, w) = mix((th, w), rts(ats)[0], ll, *all);
+                }
+            }
             let (x, v) = rts(&xs)[0];
             front.theta_rad = th;
             front.omega_rad_s = w;
@@ -604,17 +635,23 @@ impl Tracker {
     }
 
     /// Advances `filter` through one window entry (predict, then its θ
-    /// with `offsets`); the step for the smoother, None while no
-    /// measurement has initialised it.
-    fn theta_step(filter: &mut AxisFilter, p: &Pending, offsets: &[CartOffset]) -> Option<Step> {
+    /// with `offsets`); the step for the smoother and the log-likelihood of
+    /// its innovation (0 without one), None while no measurement has
+    /// initialised it.
+    fn theta_step(filter: &mut AxisFilter, p: &Pending, offsets: &[CartOffset]) -> Option<(Step, f64)> {
         let predicted = filter.predict_to(p.est.t_s);
+        let mut ll = 0.0;
         if let Some(o) = &p.theta_obs {
             let (z, r) = o.with_offsets(offsets);
+            if let Some(a) = &predicted {
+                let (nu, s) = (z - a.x_p[0], a.p_p[(0, 0)] + r);
+                ll = -0.5 * (nu * nu / s + s.ln());
+            }
             filter.update(z, r, p.est.t_s);
         }
         match predicted {
-            Some(a) => Some(filter.snapshot(&a)),
-            None => filter.initial_step(),
+            Some(a) => Some((filter.snapshot(&a), ll)),
+            None => filter.initial_step().map(|s| (s, 0.0)),
         }
     }
 
@@ -625,6 +662,31 @@ impl Tracker {
             out.push(self.smoothed_front());
         }
         out
+    }
+}
+
+/// Two models' estimates averaged by their posterior probabilities (equal
+/// priors) from the log-likelihoods of their innovations; the first alone
+/// when the likelihoods say nothing (NaN).
+fn mix(a: (f64, f64), b: (f64, f64), ll_a: f64, ll_b: f64) -> (f64, f64) {
+    let p = 1.0 / (1.0 + (ll_b - ll_a).exp());
+    let p = if p.is_nan() { 1.0 } else { p };
+    (p * a.0 + (1.0 - p) * b.0, p * a.1 + (1.0 - p) * b.1)
+}
+
+#[cfg(test)]
+mod mix_tests {
+    use super::mix;
+
+    #[test]
+    fn the_likelier_model_wins_and_nothing_overflows() {
+        assert_eq!(mix((1.0, 2.0), (3.0, 4.0), -5.0, -5.0), (2.0, 3.0));
+        // e² ≈ 7.4 times likelier: 88 % of the weight
+        let (t, _) = mix((1.0, 0.0), (0.0, 0.0), 0.0, -2.0);
+        assert!((t - 1.0 / (1.0 + (-2.0f64).exp())).abs() < 1e-12 && t > 0.88);
+        assert_eq!(mix((1.0, 1.0), (0.0, 0.0), -1e6, 0.0), (0.0, 0.0));
+        assert_eq!(mix((1.0, 1.0), (0.0, 0.0), 0.0, -1e6), (1.0, 1.0));
+        assert_eq!(mix((1.0, 1.0), (0.0, 0.0), f64::NAN, 0.0), (1.0, 1.0));
     }
 }
 
