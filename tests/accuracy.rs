@@ -203,4 +203,17 @@ fn blur_aware_detection_finds_the_smeared_tag_of_a_fast_swing() {
     assert!(raw < 0.7 * raw_blind, "raw θ RMS {raw}° deblurred against {raw_blind}° blind");
     assert!(searches * 4 < searches_blind, "{searches} full-frame searches against {searches_blind}");
     assert!(omega < omega_blind, "ω RMS {omega} against {omega_blind} °/s");
+    // `track` finds the dataset's exposure in its metadata, as `eval` does
+    let searches_of = |extra: &[&str]| {
+        let csv = dir.path().join("t.csv");
+        let mut args = vec!["track", ds.to_str().unwrap(), "--csv", csv.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let out = pendulum(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+        let n = text.split(" full-frame searches").next().and_then(|head| head.rsplit(' ').next()).and_then(|n| n.parse::<u64>().ok());
+        n.unwrap_or_else(|| panic!("no search count in: {text}"))
+    };
+    let (track_searches, track_blind) = (searches_of(&[]), searches_of(&["--no-deblur"]));
+    assert!((track_searches, track_blind) == (searches, searches_blind), "track: {track_searches} / {track_blind}, eval: {searches} / {searches_blind}");
 }

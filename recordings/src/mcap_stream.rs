@@ -230,6 +230,29 @@ pub fn read_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
     }
 }
 
+/// The metadata record `name` of an MCAP file, through its summary's index
+/// (nothing else is read); None when the file has no summary or no such record.
+pub fn read_metadata(path: &Path, name: &str) -> Result<Option<std::collections::BTreeMap<String, String>>> {
+    use std::io::{Seek, SeekFrom};
+    let Some(summary) = read_summary(path)? else { return Ok(None) };
+    let Some(index) = summary.metadata_indexes.iter().find(|m| m.name == name) else { return Ok(None) };
+    let io = |error| RecordingError::Io { path: path.to_path_buf(), error };
+    let bad = |why: String| RecordingError::Source { path: path.display().to_string(), reason: format!("metadata `{name}`: {why}") };
+    let mut file = File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    if index.length < 9 || index.offset.checked_add(index.length).is_none_or(|end| end > len) {
+        return Err(bad(format!("the index gives {} bytes at offset {}, past the file's {len} bytes", index.length, index.offset)));
+    }
+    file.seek(SeekFrom::Start(index.offset)).map_err(io)?;
+    let mut record = vec![0u8; index.length as usize];
+    file.read_exact(&mut record).map_err(io)?;
+    match mcap::parse_record(record[0], &record[9..]) {
+        Ok(Record::Metadata(m)) => Ok(Some(m.metadata)),
+        Ok(_) => Err(bad("the index points at another kind of record".into())),
+        Err(error) => Err(RecordingError::McapRead { path: path.to_path_buf(), error }),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -145,6 +145,17 @@ pub fn rig_for_input(rig: Option<&std::path::Path>, input: &str) -> anyhow::Resu
     Ok((with_calibration(rig, path)?, format!("the `{RIG_ATTACHMENT}` attached to {input}")))
 }
 
+/// The exposure a dataset of `pendulum dataset generate` was rendered with,
+/// s (its metadata's `exposure_s`); None for any other input.
+pub fn dataset_exposure_s(input: &str) -> Option<f64> {
+    let path = std::path::Path::new(input);
+    if !path.is_file() {
+        return None;
+    }
+    let meta = pendulum_recordings::mcap_stream::read_metadata(path, pendulum_recordings::dataset::METADATA_NAME).ok()??;
+    meta.get("exposure_s")?.parse().ok().filter(|e: &f64| e.is_finite() && (0.0..=1.0).contains(e))
+}
+
 /// One line on why the frames without a measurement had none (None when
 /// every frame had one): the counts of each reason, and for fits rejected
 /// for their residual, the residuals against the limit.

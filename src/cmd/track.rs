@@ -100,7 +100,12 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     let (video, fps, topic) = (a.video.clone(), a.fps, a.topic.clone());
     let open = move || pendulum_recordings::open(&video, fps, topic.as_deref()).map_err(|e| pendulum_vision::error::VisionError::External(Box::new(e)));
     let mut src = Prefetch::spawn(open, DECODE_AHEAD, Queue::All)?;
-    let mut tracker = Tracker::new(&rig, super::tracker_config(&a.tracker))?;
+    let mut cfg = super::tracker_config(&a.tracker);
+    if !a.tracker.no_deblur {
+        // blur-aware detection: --exposure-ms, else a dataset's own exposure, else the rig's
+        cfg.exposure_s = a.exposure_ms.map(|e| e * 1e-3).or_else(|| super::dataset_exposure_s(&a.video));
+    }
+    let mut tracker = Tracker::new(&rig, cfg)?;
     // every output to a temporary; renamed into place only when all are complete
     let mut out = crate::io::Outputs::default();
     // rows go to their temporary as they come (memory stays flat however long the input)

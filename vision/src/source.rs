@@ -94,8 +94,8 @@ pub trait FrameSource {
         false
     }
     /// True when the last frame's `t_s` is a live camera's capture stamp on
-    /// the camera's own clock (a V4L2 buffer timestamp, a GStreamer buffer
-    /// time), rather than index / fps. A live loop then uses the stamps to
+    /// the camera's own clock (a V4L2 buffer timestamp; not a GStreamer
+    /// pipeline's, see [`VideoSource`]), rather than index / fps. A live loop then uses the stamps to
     /// remove the delivery jitter.
     fn capture_stamped(&self) -> bool {
         false
