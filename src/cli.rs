@@ -287,7 +287,7 @@ pub struct CompareArgs {
 pub enum DatasetCommand {
     /// Render a dataset (MCAP with images, truth and sensor streams).
     Generate {
-        /// clean, blur, noisy, lowlight, oblique, far, occlusion or stress.
+        /// clean, blur, noisy, lowlight, oblique, far, occlusion, stress or fast.
         #[arg(long)]
         preset: String,
         /// Seed: the output is a function of (preset, seed, frames).

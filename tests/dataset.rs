@@ -70,3 +70,11 @@ fn bad_dataset_input() {
     assert!(!std::path::Path::new(&p("c/x.mkv")).exists(), "no partial video");
     assert!(fails(&["dataset", "export", &p("ok.mcap"), "--video", &p("x.gif")]).contains(".gif"));
 }
+
+#[test]
+fn generate_help_names_every_preset() {
+    let help = ok(&["dataset", "generate", "--help"]);
+    for p in pendulum_datasets::presets::PRESETS {
+        assert!(help.contains(p), "`dataset generate --help` does not name the preset `{p}`");
+    }
+}
