@@ -31,6 +31,14 @@ use crate::recorder::Recorder;
 pub const RIG_ATTACHMENT: &str = "rig.toml";
 /// Name of the metadata record.
 pub const METADATA_NAME: &str = "pendulum.dataset";
+/// The metadata key of the exposure the frames were rendered with, s.
+pub const EXPOSURE_KEY: &str = "exposure_s";
+
+/// The exposure a dataset's metadata gives, s; None when it gives none, or
+/// one that is not a number in [0, 1] s.
+pub fn exposure_s(metadata: &BTreeMap<String, String>) -> Option<f64> {
+    metadata.get(EXPOSURE_KEY)?.parse().ok().filter(|e: &f64| (0.0..=1.0).contains(e))
+}
 
 /// What [`generate`] wrote.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,7 +68,7 @@ pub fn generate(preset: &Preset, seed: u64, frames: usize, path: &Path, progress
         ("seed", seed.to_string()),
         ("frames", frames.to_string()),
         ("fps", preset.fps.to_string()),
-        ("exposure_s", preset.effects.exposure_s.to_string()),
+        (EXPOSURE_KEY, preset.effects.exposure_s.to_string()),
         ("width", w.to_string()),
         ("height", h.to_string()),
     ]

@@ -204,28 +204,39 @@ pub fn read_summary(path: &Path) -> Result<Option<mcap::Summary>> {
     Ok(reader.finish())
 }
 
+/// The record a summary index points at (`offset`, `length`: opcode, u64
+/// length and body), read on its own; `what` names it in errors.
+fn read_indexed_record(path: &Path, offset: u64, length: u64, what: &str) -> Result<Vec<u8>> {
+    use std::io::{Seek, SeekFrom};
+    let io = |error| RecordingError::Io { path: path.to_path_buf(), error };
+    let mut file = File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    // the record lies inside the file and holds at least its header
+    if length < 9 || offset.checked_add(length).is_none_or(|end| end > len) {
+        return Err(RecordingError::Source { path: path.display().to_string(), reason: format!("{what}: the index gives {length} bytes at offset {offset}, past the file's {len} bytes") });
+    }
+    file.seek(SeekFrom::Start(offset)).map_err(io)?;
+    let mut record = vec![0u8; length as usize];
+    file.read_exact(&mut record).map_err(io)?;
+    Ok(record)
+}
+
+/// The error for an index that points at another kind of record.
+fn not_that_record(path: &Path, what: &str) -> RecordingError {
+    RecordingError::Source { path: path.display().to_string(), reason: format!("{what}: the index points at another kind of record") }
+}
+
 /// The bytes of the attachment called `name`, found through the summary's
 /// attachment index (only that record is read). None when the file has no
 /// summary or no such attachment.
 pub fn read_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
-    use std::io::{Seek, SeekFrom};
     let Some(summary) = read_summary(path)? else { return Ok(None) };
     let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else { return Ok(None) };
-    let io = |error| RecordingError::Io { path: path.to_path_buf(), error };
-    let bad = |why: String| RecordingError::Source { path: path.display().to_string(), reason: format!("attachment `{name}`: {why}") };
-    let mut file = File::open(path).map_err(io)?;
-    let len = file.metadata().map_err(io)?.len();
-    // the index's length covers the whole record: opcode, u64 length, body;
-    // it lies inside the file
-    if index.length < 9 || index.offset.checked_add(index.length).is_none_or(|end| end > len) {
-        return Err(bad(format!("the index gives {} bytes at offset {}, past the file's {len} bytes", index.length, index.offset)));
-    }
-    file.seek(SeekFrom::Start(index.offset)).map_err(io)?;
-    let mut record = vec![0u8; index.length as usize];
-    file.read_exact(&mut record).map_err(io)?;
+    let what = format!("attachment `{name}`");
+    let record = read_indexed_record(path, index.offset, index.length, &what)?;
     match mcap::parse_record(record[0], &record[9..]) {
         Ok(Record::Attachment { data, .. }) => Ok(Some(data.into_owned())),
-        Ok(_) => Err(bad("the index points at another kind of record".into())),
+        Ok(_) => Err(not_that_record(path, &what)),
         Err(error) => Err(RecordingError::McapRead { path: path.to_path_buf(), error }),
     }
 }
@@ -233,22 +244,13 @@ pub fn read_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
 /// The metadata record `name` of an MCAP file, through its summary's index
 /// (nothing else is read); None when the file has no summary or no such record.
 pub fn read_metadata(path: &Path, name: &str) -> Result<Option<std::collections::BTreeMap<String, String>>> {
-    use std::io::{Seek, SeekFrom};
     let Some(summary) = read_summary(path)? else { return Ok(None) };
     let Some(index) = summary.metadata_indexes.iter().find(|m| m.name == name) else { return Ok(None) };
-    let io = |error| RecordingError::Io { path: path.to_path_buf(), error };
-    let bad = |why: String| RecordingError::Source { path: path.display().to_string(), reason: format!("metadata `{name}`: {why}") };
-    let mut file = File::open(path).map_err(io)?;
-    let len = file.metadata().map_err(io)?.len();
-    if index.length < 9 || index.offset.checked_add(index.length).is_none_or(|end| end > len) {
-        return Err(bad(format!("the index gives {} bytes at offset {}, past the file's {len} bytes", index.length, index.offset)));
-    }
-    file.seek(SeekFrom::Start(index.offset)).map_err(io)?;
-    let mut record = vec![0u8; index.length as usize];
-    file.read_exact(&mut record).map_err(io)?;
+    let what = format!("metadata `{name}`");
+    let record = read_indexed_record(path, index.offset, index.length, &what)?;
     match mcap::parse_record(record[0], &record[9..]) {
         Ok(Record::Metadata(m)) => Ok(Some(m.metadata)),
-        Ok(_) => Err(bad("the index points at another kind of record".into())),
+        Ok(_) => Err(not_that_record(path, &what)),
         Err(error) => Err(RecordingError::McapRead { path: path.to_path_buf(), error }),
     }
 }

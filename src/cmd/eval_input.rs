@@ -94,7 +94,7 @@ impl EvalInput {
     /// The exposure the frames were made with, s, when the input says.
     pub fn exposure_s(&self, rig: &Rig) -> Option<f64> {
         match self {
-            EvalInput::Mcap(r) => r.metadata.get("exposure_s").and_then(|v| v.parse().ok()).filter(|e: &f64| e.is_finite() && *e >= 0.0),
+            EvalInput::Mcap(r) => pendulum_recordings::dataset::exposure_s(&r.metadata),
             EvalInput::Export { .. } => (rig.camera.exposure_ms > 0.0).then_some(rig.camera.exposure_ms * 1e-3),
         }
     }

@@ -153,7 +153,7 @@ pub fn dataset_exposure_s(input: &str) -> Option<f64> {
         return None;
     }
     let meta = pendulum_recordings::mcap_stream::read_metadata(path, pendulum_recordings::dataset::METADATA_NAME).ok()??;
-    meta.get("exposure_s")?.parse().ok().filter(|e: &f64| e.is_finite() && (0.0..=1.0).contains(e))
+    pendulum_recordings::dataset::exposure_s(&meta)
 }
 
 /// One line on why the frames without a measurement had none (None when
