@@ -130,6 +130,7 @@ impl AxisFilter {
         self.scale = MAX_SCALE;
         self
     }
+
     /// The current multiple of the base noise density.
     pub fn noise_scale(&self) -> f64 {
         self.scale
@@ -257,7 +258,8 @@ impl AxisFilter {
 }
 
 /// RTS backward pass over a window of steps (oldest first); returns the
-/// smoothed (position, velocity) of every step.
+/// smoothed (position, velocity) of every step. Only the states are
+/// smoothed: nothing reads the smoothed covariances.
 pub fn rts(steps: &[Step]) -> Vec<(f64, f64)> {
     let n = steps.len();
     let mut out = vec![(0.0, 0.0); n];
@@ -265,33 +267,31 @@ pub fn rts(steps: &[Step]) -> Vec<(f64, f64)> {
         return out;
     }
     let mut xs = steps[n - 1].x_f;
-    let mut ps = steps[n - 1].p_f;
     out[n - 1] = (xs[0], xs[1]);
     for k in (0..n - 1).rev() {
         let next = &steps[k + 1];
         // states the model does not use have zero rows and columns: a unit
         // diagonal there keeps P invertible without touching the used block
         let unused = Matrix::from_diagonal(&Vector::from_fn(|i, _| if next.p_p[(i, i)] == 0.0 { 1.0 } else { 0.0 }));
-        // the gain C = P_f Fᵀ P_p⁻¹, as Cᵀ = P_p⁻¹ (F P_f) by Cholesky: P_p
-        // spans many decades (position to jerk), where an explicit inverse
-        // (nalgebra's closed form for 4×4) loses the digits that matter
+        // the gain C = P_f Fᵀ P_p⁻¹, as Cᵀ = P_p⁻¹ (F P_f) by Cholesky (P_p
+        // is symmetric positive definite: a solve, no explicit inverse)
         let fp = next.f * steps[k].p_f;
         let ct = match (next.p_p + unused).cholesky() {
             Some(ch) => ch.solve(&fp),
             None => match next.p_p.pseudo_inverse(1e-15) {
                 Ok(pinv) => pinv * fp,
                 Err(_) => {
-                    out[k] = (steps[k].x_f[0], steps[k].x_f[1]);
+                    // no gain: the chain restarts from this step's filtered state
+                    xs = steps[k].x_f;
+                    out[k] = (xs[0], xs[1]);
                     continue;
                 }
             },
         };
         let c = ct.transpose();
         xs = steps[k].x_f + c * (xs - next.x_p);
-        ps = steps[k].p_f + c * (ps - next.p_p) * c.transpose();
         out[k] = (xs[0], xs[1]);
     }
-    let _ = ps;
     out
 }
 
