@@ -10,7 +10,7 @@
 use opencv::core::{self, Mat, Scalar, CV_32F};
 use opencv::prelude::*;
 
-use crate::error::Result;
+use crate::error::{check, Result};
 
 /// Noise-to-signal ratio of the Wiener filter: larger smooths more, smaller
 /// sharpens more and rings more (detection held for 0.005–0.02 on `fast`).
@@ -19,9 +19,13 @@ const WIENER_K: f64 = 0.01;
 const SAMPLES_PER_PX: f64 = 8.0;
 
 /// `crop` (8-bit grey) with a motion blur of `(dx, dy)` pixels over the
-/// exposure undone; the same size and type.
+/// exposure undone; the same size and type. A blur that is not finite, or
+/// longer than the crop's larger side, is an error: nothing in the crop
+/// could be restored from it.
 pub fn wiener_motion(crop: &Mat, dx: f64, dy: f64) -> Result<Mat> {
     let (h, w) = (crop.rows(), crop.cols());
+    let len = dx.hypot(dy);
+    check("wiener_motion", "blur_px", len, "[0, the crop's larger side]", len.is_finite() && len <= f64::from(w.max(h)))?;
     // padded to a fast DFT size by replication: the filter treats the crop as periodic
     let (ph, pw) = (core::get_optimal_dft_size(h + 8)?, core::get_optimal_dft_size(w + 8)?);
     let mut padded = Mat::default();
@@ -30,7 +34,6 @@ pub fn wiener_motion(crop: &Mat, dx: f64, dy: f64) -> Result<Mat> {
     padded.convert_to(&mut f, CV_32F, 1.0, 0.0)?;
     // the point-spread function: the centred line, splatted bilinearly, wrapped round the origin
     let mut psf = Mat::new_rows_cols_with_default(ph, pw, CV_32F, Scalar::all(0.0))?;
-    let len = dx.hypot(dy);
     let n = (len * SAMPLES_PER_PX).ceil().max(1.0) as i32;
     let weight = 1.0 / (n + 1) as f64;
     for i in 0..=n {
@@ -109,6 +112,15 @@ mod tests {
         let cross = |level: f64| v.windows(2).position(|p| p[0] > level && p[1] <= level).map(|i| i as f64 + (v[i] - level) / (v[i] - v[i + 1])).unwrap();
         let (hi, mid, lo) = (20.0 + 0.9 * 210.0, 125.0, 20.0 + 0.1 * 210.0);
         (cross(mid), cross(lo) - cross(hi))
+    }
+
+    #[test]
+    fn a_blur_that_cannot_be_undone_is_refused() {
+        let (_, blurred) = blurred_square(4.0, 0.0);
+        for (dx, dy) in [(f64::NAN, 0.0), (f64::INFINITY, 1.0), (97.0, 0.0)] {
+            assert!(wiener_motion(&blurred, dx, dy).is_err(), "({dx}, {dy})");
+        }
+        assert!(wiener_motion(&blurred, 0.0, 0.0).is_ok(), "no blur: nothing to undo, still an image");
     }
 
     #[test]

@@ -444,7 +444,7 @@ impl Tracker {
         let margin = TAG36H11_TOTAL_CELLS as f64 / TAG36H11_BLACK_CELLS as f64;
         let (w, h) = (frame.gray.cols(), frame.gray.rows());
         let mut out = Vec::new();
-        for t in self.rig.tags.clone().iter().filter(|t| !found.iter().any(|d| d.id == t.id)) {
+        for t in self.rig.tags.iter().filter(|t| !found.iter().any(|d| d.id == t.id)) {
             let project = |theta: f64, x: f64| -> Option<Vec<Point2<f64>>> {
                 let c: Vec<_> = self.rig.rod_tag_corners(&crate::rig::RodTag { size: t.size * margin, ..t.clone() }, theta, x).iter().filter_map(|p| self.cam.project(p)).collect();
                 (c.len() == 4).then_some(c)
@@ -452,15 +452,18 @@ impl Tracker {
             let (Some(now), Some(later)) = (project(theta, x), project(theta + omega * exposure_s, x + v * exposure_s)) else { continue };
             let centre = |c: &[Point2<f64>]| c.iter().fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords) / 4.0;
             let blur = centre(&later) - centre(&now);
-            if blur.norm() < self.cfg.deblur_min_px {
+            let (x0, x1) = now.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
+            let (y0, y1) = now.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
+            // too little to matter, or more than twice the tag's size (a wild
+            // prediction: nothing of the tag would be left to restore)
+            if !(blur.norm() >= self.cfg.deblur_min_px && blur.norm() <= 2.0 * (x1 - x0).max(y1 - y0)) {
                 continue;
             }
             let pad = blur.norm() + 4.0;
-            let (x0, x1) = now.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
-            let (y0, y1) = now.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
             let (bx0, by0) = (((x0 - pad).floor() as i32).max(0), ((y0 - pad).floor() as i32).max(0));
             let (bx1, by1) = (((x1 + pad).ceil() as i32).min(w), ((y1 + pad).ceil() as i32).min(h));
-            if bx1 - bx0 < 16 || by1 - by0 < 16 {
+            // a crop the image edge cut to less than the blur holds too little of the tag
+            if bx1 - bx0 < 16 || by1 - by0 < 16 || f64::from((bx1 - bx0).max(by1 - by0)) < blur.norm() {
                 continue;
             }
             let crop = Mat::roi(&frame.gray, Rect::new(bx0, by0, bx1 - bx0, by1 - by0))?.try_clone()?;
