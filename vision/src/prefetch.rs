@@ -172,13 +172,20 @@ impl Prefetch {
             return if g.ended { Fetch::Ended } else { Fetch::Timeout };
         };
         drop(g);
+        let (arrived, capture_stamped) = (item.arrived, item.capture_stamped);
+        match self.take(item) {
+            Ok(frame) => Fetch::Frame { frame, arrived, capture_stamped },
+            Err(e) => Fetch::Failed(e),
+        }
+    }
+
+    /// Hands over an item popped from the queue (the lock released): the
+    /// decoder may go on, the item's warnings and stamp flag are kept.
+    fn take(&mut self, item: Item) -> Result<Frame> {
         self.shared.changed.notify_all();
         self.warnings.extend(item.warnings);
         self.capture_stamped = item.capture_stamped;
-        match item.frame {
-            Ok(frame) => Fetch::Frame { frame, arrived: item.arrived, capture_stamped: item.capture_stamped },
-            Err(e) => Fetch::Failed(e),
-        }
+        item.frame
     }
 }
 
@@ -188,10 +195,7 @@ impl FrameSource for Prefetch {
         loop {
             if let Some(item) = g.items.pop_front() {
                 drop(g);
-                self.shared.changed.notify_all();
-                self.warnings.extend(item.warnings);
-                self.capture_stamped = item.capture_stamped;
-                return Some(item.frame);
+                return Some(self.take(item));
             }
             if g.ended {
                 return None;

@@ -123,6 +123,8 @@ pub struct VideoSource {
     /// capture stamp is there to remove; and on a file pipeline it runs a
     /// frame ahead and repeats.
     capture_stamps: bool,
+    /// A live camera: the last capture stamp taken, s. A file: the largest
+    /// stamp seen so far (a 0 after it is a drained frame).
     last_stamp_s: f64,
     total: Option<usize>,
     /// An MJPG file read as its raw JPEG packets, each decoded straight to
