@@ -370,6 +370,11 @@ pub struct TrackerArgs {
     /// a dataset's own) gives undone.
     #[arg(long)]
     pub no_deblur: bool,
+    /// Run the detector on every frame: by default, while every rod tag was found on the
+    /// last frame, the tags are followed from their predicted edges and checked against
+    /// their bitmaps, and the detector runs only when a check fails.
+    #[arg(long)]
+    pub no_edge_tracking: bool,
     /// θ process noise density of the smoother's Kalman filter (rad²/s⁷ for cj, rad²/s⁵ for ca,
     /// rad²/s³ for cv; defaults 1e4, 100 and 0.05).
     #[arg(long, allow_negative_numbers = true)]

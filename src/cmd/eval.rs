@@ -112,6 +112,7 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         "frame_interval_ms": json_f64(r.frame_interval_ms),
         "latency_ms": {"p50": json_f64(r.latency_p50_ms), "p99": json_f64(r.latency_p99_ms)},
         "full_frame_searches": tracker.full_frame_searches(),
+        "edge_tracked_frames": tracker.edge_tracked_frames(),
         "angle_sensor_deg": to_json(r.angle_sensor_deg),
         "true_rig_theta_deg": if a.rig.is_some() { to_json(ErrorStats::of(&true_rig_theta, ANGLE_THRESHOLD_DEG)) } else { Value::Null },
     });

@@ -88,6 +88,7 @@ pub fn tracker_config(a: &crate::cli::TrackerArgs) -> pendulum_vision::tracker::
         smoother_lag: if a.causal { 0 } else { pendulum_vision::tracker::TrackerConfig::default().smoother_lag },
         // no exposure, no blur to undo
         exposure_s: a.no_deblur.then_some(0.0),
+        edge_tracking: if a.no_edge_tracking { None } else { pendulum_vision::tracker::TrackerConfig::default().edge_tracking },
         ..pendulum_vision::tracker::TrackerConfig::default()
     }
 }

@@ -201,7 +201,7 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     } else if let Some(line) = super::fit_failure_line(&tracker, n) {
         eprintln!("{}: {line}", if valid == 0 { "warning" } else { "note" });
     }
-    println!("{}: {n} frames, {valid} with a measurement, {} full-frame searches; rig: {rig_name}", a.csv.display(), tracker.full_frame_searches());
+    println!("{}: {n} frames, {valid} with a measurement, {} tracked from their edges, {} full-frame searches; rig: {rig_name}", a.csv.display(), tracker.edge_tracked_frames(), tracker.full_frame_searches());
     Ok(())
 }
 

@@ -26,7 +26,9 @@ pub struct TagDetection {
     pub id: u32,
     /// Corners in OpenCV pixels, order BL, BR, TR, TL.
     pub corners_px: [Point2<f64>; 4],
-    /// Detector's decoding confidence (AprilTag decision margin; 0 for aruco).
+    /// Decoding confidence: AprilTag's decision margin, 0 for aruco, and
+    /// for a tag tracked from its edges ([`crate::refine`]) the contrast
+    /// of its white and black cells in grey levels.
     pub margin: f64,
 }
 

@@ -34,6 +34,7 @@ pub mod detect;
 pub mod error;
 pub mod estimate;
 pub mod prefetch;
+pub mod refine;
 pub mod fit;
 pub mod gray;
 pub mod rig;

@@ -20,7 +20,8 @@ use crate::cart_offset::CartOffsetFilter;
 use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure, FitFailureCounts, HeldPivot};
 use crate::rig::Rig;
 use crate::source::Frame;
-use crate::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
+use crate::refine::{track_tag, GrayView, RefineConfig};
+use crate::tags::{TagBitmap, TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
 
 /// Tracker settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,7 +34,8 @@ pub struct TrackerConfig {
     /// full frame when a predicted tag is missed. Default true.
     pub roi: bool,
     /// Crop margin around a predicted tag, as a fraction of its size in
-    /// pixels, plus 4 px. Larger tolerates worse predictions, costs time. Default 0.1 (the filter predicts to well under a pixel at 60 fps).
+    /// pixels, plus 2 px. Larger tolerates worse predictions, costs time.
+    /// Default 0 (the printed tag's white margin is in the crop already).
     pub roi_padding: f64,
     /// AprilTag decimation inside the crops when every predicted tag's black
     /// square is at least `roi_decimate_min_px` wide: faster, and edge
@@ -104,6 +106,13 @@ pub struct TrackerConfig {
     pub exposure_s: Option<f64>,
     /// The smallest predicted blur, px, worth undoing. Default 3.
     pub deblur_min_px: f64,
+    /// Track the tags from their predicted corners without the detector
+    /// while every rod tag was found on the last frame ([`crate::refine`]):
+    /// each edge is found near its prediction and the tag's bitmap checked
+    /// through the fitted corners. A frame where any tag in view fails a
+    /// check, or whose predicted blur exceeds half a cell, goes to the
+    /// detector's crops as before. None: the detector on every frame.
+    pub edge_tracking: Option<RefineConfig>,
 }
 
 impl Default for TrackerConfig {
@@ -131,6 +140,7 @@ impl Default for TrackerConfig {
             cart_offset_q_m2_s: 1e-10,
             exposure_s: None,
             deblur_min_px: 3.0,
+            edge_tracking: Some(RefineConfig::default()),
         }
     }
 }
@@ -158,7 +168,11 @@ impl TrackerConfig {
         if let Some(e) = self.exposure_s {
             check(w, "exposure_s", e, "[0, 1] s", (0.0..=1.0).contains(&e))?;
         }
-        check(w, "deblur_min_px", self.deblur_min_px, "(0, 1000] px", self.deblur_min_px > 0.0 && self.deblur_min_px <= 1000.0)
+        check(w, "deblur_min_px", self.deblur_min_px, "(0, 1000] px", self.deblur_min_px > 0.0 && self.deblur_min_px <= 1000.0)?;
+        if let Some(e) = &self.edge_tracking {
+            e.validate()?;
+        }
+        Ok(())
     }
 }
 
@@ -246,6 +260,9 @@ pub struct Tracker {
     /// One per cart tag, indexed like `rig.cart_tags`.
     cart_offsets: Vec<CartOffsetFilter>,
     failures: FitFailureCounts,
+    /// Each tag's bitmap, for edge tracking, indexed like `ids`.
+    bitmaps: Vec<TagBitmap>,
+    edge_tracked_count: usize,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -259,7 +276,8 @@ impl Tracker {
     pub fn new(rig: &Rig, cfg: TrackerConfig) -> Result<Self> {
         rig.validate()?;
         cfg.validate()?;
-        let ids = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
+        let ids: Vec<u32> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
+        let bitmaps = ids.iter().map(|&id| crate::tags::tag36h11(id)).collect::<Result<Vec<_>>>()?;
         Ok(Self {
             cam: rig.camera_model(),
             rig: rig.clone(),
@@ -280,12 +298,20 @@ impl Tracker {
             misses: 0,
             locked: false,
             failures: FitFailureCounts::default(),
+            bitmaps,
+            edge_tracked_count: 0,
         })
     }
 
     /// Frames on which the ROI missed and the whole image was searched.
     pub fn full_frame_searches(&self) -> usize {
         self.full_frame_count
+    }
+
+    /// Frames whose tags were all tracked from their predicted edges,
+    /// without the detector ([`TrackerConfig::edge_tracking`]).
+    pub fn edge_tracked_frames(&self) -> usize {
+        self.edge_tracked_count
     }
 
     /// Each cart tag's offset estimated so far (the pivot's x minus the x at
@@ -391,6 +417,12 @@ impl Tracker {
         let expected = self.rig.tags.len();
         let rod_tags = |dets: &[TagDetection], rig: &Rig| dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)).count();
         let mut in_crops = Vec::new();
+        if self.cfg.roi && self.misses == 0 {
+            if let Some(dets) = self.edge_tracked(frame)? {
+                self.edge_tracked_count += 1;
+                return Ok((dets, false));
+            }
+        }
         if self.cfg.roi {
             if let Some((theta, x)) = prediction {
                 let widen = (self.cfg.roi_widen_step * self.misses as f64).min(self.cfg.roi_widen_max);
@@ -430,6 +462,65 @@ impl Tracker {
         }
         // the decimated search may miss a tag the crops found
         Ok((if rod_tags(&in_crops, &self.rig) > rod_tags(&dets, &self.rig) { in_crops } else { dets }, true))
+    }
+
+    /// Every tag in view tracked from its predicted corners
+    /// ([`crate::refine::track_tag`]), or None when edge tracking is off,
+    /// there is no prediction, a rod tag is not wholly in view, a tag's
+    /// predicted blur exceeds half a cell, or any tag in view fails.
+    fn edge_tracked(&self, frame: &Frame) -> Result<Option<Vec<TagDetection>>> {
+        let Some(cfg) = &self.cfg.edge_tracking else { return Ok(None) };
+        if frame.t_s - self.last_measurement_s > self.cfg.max_coast_s {
+            return Ok(None);
+        }
+        let Some((theta, omega, x, v)) = self.predict(frame.t_s) else { return Ok(None) };
+        let Some(img) = GrayView::new(&frame.gray) else { return Ok(None) };
+        let exposure_s = self.cfg.exposure_s.unwrap_or(self.rig.camera.exposure_ms * 1e-3);
+        let project = |w: [nalgebra::Point3<f64>; 4]| -> Option<[Point2<f64>; 4]> {
+            let mut c = [Point2::origin(); 4];
+            for (p, q) in c.iter_mut().zip(&w) {
+                *p = self.cam.project(q)?;
+            }
+            Some(c)
+        };
+        let (iw, ih) = (f64::from(frame.gray.cols()), f64::from(frame.gray.rows()));
+        let n_rod = self.rig.tags.len();
+        let mut out = Vec::with_capacity(self.ids.len());
+        for (k, bits) in self.bitmaps.iter().enumerate() {
+            let corners_at = |theta: f64, x: f64| {
+                if k < n_rod {
+                    project(self.rig.rod_tag_corners(&self.rig.tags[k], theta, x))
+                } else {
+                    let (t, f) = (&self.rig.cart_tags[k - n_rod], &self.cart_offsets[k - n_rod]);
+                    project(self.rig.cart_tag_corners(t, x - f.estimate().map_or(0.0, |o| o.offset_m)))
+                }
+            };
+            let now = corners_at(theta, x);
+            // the printed tag (white margin and all) wholly in view
+            let in_view = now.is_some_and(|c| {
+                let m = 0.25 * (0..4).map(|e| (c[(e + 1) % 4] - c[e]).norm()).sum::<f64>() / TAG36H11_BLACK_CELLS as f64 + 1.0;
+                c.iter().all(|p| p.x >= m && p.y >= m && p.x <= iw - 1.0 - m && p.y <= ih - 1.0 - m)
+            });
+            let Some(now) = now.filter(|_| in_view) else {
+                if k < n_rod {
+                    return Ok(None);
+                }
+                continue;
+            };
+            if exposure_s > 0.0 {
+                let Some(later) = corners_at(theta + omega * exposure_s, x + v * exposure_s) else { return Ok(None) };
+                let side = (now[1] - now[0]).norm().min((now[3] - now[0]).norm());
+                let blur = now.iter().zip(&later).map(|(a, b)| (b - a).norm()).fold(0.0, f64::max);
+                if !(blur <= 0.5 * side / TAG36H11_BLACK_CELLS as f64) {
+                    return Ok(None);
+                }
+            }
+            match track_tag(&img, &now, bits, cfg) {
+                Some(d) => out.push(d),
+                None => return Ok(None),
+            }
+        }
+        Ok(Some(out))
     }
 
     /// The rod tags missing from `found` whose predicted motion over the
