@@ -38,12 +38,15 @@ fn bench(c: &mut Criterion) {
     // sample time over N − 1 (criterion's throughput line)
     g.throughput(criterion::Throughput::Elements(frames.len() as u64 - 1));
     // causal (what live mode runs), then with the 30-frame smoother that
-    // recorded input gets (its window re-filtered on every frame)
-    for (name, lag) in [("roi_tracking_frame_to_estimate", 0), ("roi_tracking_smoothed", TrackerConfig::default().smoother_lag)] {
+    // recorded input gets (its window re-filtered on every frame), then
+    // causal with the detector's crops on every frame (no edge tracking)
+    let smoothed = TrackerConfig::default().smoother_lag;
+    for (name, lag, edges) in [("roi_tracking_frame_to_estimate", 0, true), ("roi_tracking_smoothed", smoothed, true), ("roi_tracking_detector_every_frame", 0, false)] {
+        let edge_tracking = if edges { TrackerConfig::default().edge_tracking } else { None };
         g.bench_function(name, |b| {
             b.iter_batched(
                 || {
-                    let mut t = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: lag, ..TrackerConfig::default() }).unwrap();
+                    let mut t = Tracker::new(&preset.rig, TrackerConfig { smoother_lag: lag, edge_tracking: edge_tracking.clone(), ..TrackerConfig::default() }).unwrap();
                     t.process(&frames[0]).unwrap();
                     t
                 },
