@@ -278,12 +278,12 @@ pub fn track_tag(img: &GrayView, predicted: &[Point2<f64>; 4], bits: &TagBitmap,
         return None;
     }
     let range = cfg.search_cells * cell;
-    // wide around the prediction, then narrow around the first fit
+    // wide around the prediction, then narrow around the first fit (but
+    // never under 1.5 px: a sharp edge's step spans two pixels)
     let mut c = *predicted;
-    for range in [range, (0.4 * cell).clamp(1.0, range)] {
+    for range in [range, (0.4 * cell).max(1.5).min(range)] {
         let l = edges(img, &c, range, cfg)?;
-        let next = [intersect(&l[3], &l[0])?, intersect(&l[0], &l[1])?, intersect(&l[1], &l[2])?, intersect(&l[2], &l[3])?];
-        c = next;
+        c = [intersect(&l[3], &l[0])?, intersect(&l[0], &l[1])?, intersect(&l[1], &l[2])?, intersect(&l[2], &l[3])?];
     }
     if c.iter().zip(predicted).any(|(a, b)| (a - b).norm() > range + cell) || !crate::detect::plausible_quad(&c) {
         return None;
