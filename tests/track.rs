@@ -232,3 +232,41 @@ fn a_dataset_carries_its_rig() {
     let e = fails(&["track", &ds, "--rig", d.join("nope.toml").to_str().unwrap(), "--csv", without.to_str().unwrap()]);
     assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
 }
+
+#[test]
+fn edge_tracking_agrees_with_the_detector_and_can_be_turned_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // the occluder sweeps over the tags: edge tracking must hand every
+    // partly covered tag back to the detector, never bend to the bar
+    let ds = dataset(d, "occlusion", "180");
+    let out = d.join("o/v.mkv");
+    ok(&["dataset", "export", &ds, "--video", out.to_str().unwrap()]);
+    let (gt, rig) = (d.join("o/gt.csv"), d.join("o/rig.toml"));
+    let tracked = |csv: &Path, extra: &[&str]| {
+        let mut args = vec!["track", out.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let msg = ok(&args);
+        let n: usize = msg.split(" tracked from their edges").next().and_then(|h| h.rsplit(' ').next()).and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("{msg}"));
+        n
+    };
+    let (a, b) = (d.join("edges.csv"), d.join("detector.csv"));
+    let (n_edges, n_none) = (tracked(&a, &[]), tracked(&b, &["--no-edge-tracking"]));
+    assert_eq!(n_none, 0);
+    assert!(n_edges >= 90, "{n_edges} of 180 frames tracked from their edges");
+    let ((rms_a, valid_a), (rms_b, valid_b)) = (compare(&a, &gt), compare(&b, &gt));
+    eprintln!("θ RMS {rms_a:.4}° on {valid_a:.3} of the frames with edge tracking, {rms_b:.4}° on {valid_b:.3} without");
+    // both carry the same one-tag frame just after the bar (0.19° off: the
+    // cart tag's offset is not learned yet), so the bound is the RMS of that
+    assert!(rms_a < 0.03 && rms_b < 0.03, "{rms_a:.4}° / {rms_b:.4}°");
+    assert!((valid_a - valid_b).abs() <= 0.02, "valid fractions {valid_a:.3} and {valid_b:.3}");
+    let ((_, ra), (_, rb), (_, rg)) = (read_csv(&a), read_csv(&b), read_csv(&gt));
+    for ((x, y), g) in ra.iter().zip(&rb).zip(&rg) {
+        if x[5] == 1.0 {
+            assert!((x[2] - g[2]).to_degrees().abs() < 0.5, "frame {}: {:.4}° off", x[0], (x[2] - g[2]).to_degrees());
+        }
+        if x[5] == 1.0 && y[5] == 1.0 {
+            assert!((x[2] - y[2]).to_degrees().abs() < 0.05, "frame {}: the two disagree by {:.4}°", x[0], (x[2] - y[2]).to_degrees());
+        }
+    }
+}
