@@ -344,7 +344,8 @@ pub enum BackendArg {
 
 #[derive(Debug, Args, Clone)]
 pub struct TrackerArgs {
-    /// Tag detector.
+    /// Tag detector (it finds the tags; edge tracking follows them from frame to frame
+    /// unless --no-edge-tracking).
     #[arg(long, value_enum, default_value = "apriltag")]
     pub backend: BackendArg,
     /// AprilTag quad_decimate (1 = full resolution).

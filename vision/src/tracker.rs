@@ -418,7 +418,7 @@ impl Tracker {
         let rod_tags = |dets: &[TagDetection], rig: &Rig| dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)).count();
         let mut in_crops = Vec::new();
         if self.cfg.roi && self.misses == 0 {
-            if let Some(dets) = self.edge_tracked(frame)? {
+            if let Some(dets) = self.edge_tracked(frame) {
                 self.edge_tracked_count += 1;
                 return Ok((dets, false));
             }
@@ -468,13 +468,13 @@ impl Tracker {
     /// ([`crate::refine::track_tag`]), or None when edge tracking is off,
     /// there is no prediction, a rod tag is not wholly in view, a tag's
     /// predicted blur exceeds half a cell, or any tag in view fails.
-    fn edge_tracked(&self, frame: &Frame) -> Result<Option<Vec<TagDetection>>> {
-        let Some(cfg) = &self.cfg.edge_tracking else { return Ok(None) };
+    fn edge_tracked(&self, frame: &Frame) -> Option<Vec<TagDetection>> {
+        let cfg = self.cfg.edge_tracking.as_ref()?;
         if frame.t_s - self.last_measurement_s > self.cfg.max_coast_s {
-            return Ok(None);
+            return None;
         }
-        let Some((theta, omega, x, v)) = self.predict(frame.t_s) else { return Ok(None) };
-        let Some(img) = GrayView::new(&frame.gray) else { return Ok(None) };
+        let (theta, omega, x, v) = self.predict(frame.t_s)?;
+        let img = GrayView::new(&frame.gray)?;
         let exposure_s = self.cfg.exposure_s.unwrap_or(self.rig.camera.exposure_ms * 1e-3);
         let project = |w: [nalgebra::Point3<f64>; 4]| -> Option<[Point2<f64>; 4]> {
             let mut c = [Point2::origin(); 4];
@@ -503,24 +503,21 @@ impl Tracker {
             });
             let Some(now) = now.filter(|_| in_view) else {
                 if k < n_rod {
-                    return Ok(None);
+                    return None;
                 }
                 continue;
             };
             if exposure_s > 0.0 {
-                let Some(later) = corners_at(theta + omega * exposure_s, x + v * exposure_s) else { return Ok(None) };
+                let later = corners_at(theta + omega * exposure_s, x + v * exposure_s)?;
                 let side = (now[1] - now[0]).norm().min((now[3] - now[0]).norm());
                 let blur = now.iter().zip(&later).map(|(a, b)| (b - a).norm()).fold(0.0, f64::max);
                 if !(blur <= 0.5 * side / TAG36H11_BLACK_CELLS as f64) {
-                    return Ok(None);
+                    return None;
                 }
             }
-            match track_tag(&img, &now, bits, cfg) {
-                Some(d) => out.push(d),
-                None => return Ok(None),
-            }
+            out.push(track_tag(&img, &now, bits, cfg)?);
         }
-        Ok(Some(out))
+        Some(out)
     }
 
     /// The rod tags missing from `found` whose predicted motion over the
