@@ -149,9 +149,9 @@ fn fit_line(pts: &[(Point2<f64>, f64)]) -> Option<(Point2<f64>, Vector2<f64>)> {
         let r = p.coords - c;
         s += *wi * r * r.transpose();
     }
-    let e = s.symmetric_eigen();
-    let i = if e.eigenvalues[0] > e.eigenvalues[1] { 0 } else { 1 };
-    Some((Point2::from(c), e.eigenvectors.column(i).into_owned()))
+    // the scatter's major axis, in closed form
+    let phi = 0.5 * (2.0 * s[(0, 1)]).atan2(s[(0, 0)] - s[(1, 1)]);
+    Some((Point2::from(c), Vector2::new(phi.cos(), phi.sin())))
 }
 
 fn intersect(a: &(Point2<f64>, Vector2<f64>), b: &(Point2<f64>, Vector2<f64>)) -> Option<Point2<f64>> {
