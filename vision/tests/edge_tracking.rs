@@ -143,3 +143,83 @@ fn the_tracker_follows_edges_and_a_frame_whose_tags_vanish_gives_no_angle() {
     eprintln!("causal θ RMS over 38 frames: edge tracking {a:.4}°, detector on every frame {b:.4}°");
     assert!(a < 0.01 && b < 0.02, "{a:.4}° / {b:.4}°");
 }
+
+/// A tag drawn by OpenCV rather than by our renderer: the bitmap at 40 px a
+/// cell on a textured background, warped by a homography at 4× and reduced
+/// by area averaging (`warpPerspective`, `resize` INTER_AREA), defocused
+/// (`GaussianBlur`) and saved as JPEG (`imencode`, quality 80). Returns the
+/// frame and the black square's true corners (BL, BR, TR, TL).
+fn opencv_frame(id: u32, quad: [(f64, f64); 4], seed: u64) -> (Mat, [Point2<f64>; 4]) {
+    use opencv::core::{Point2f, Size, Vector};
+    use opencv::{imgcodecs, imgproc};
+    const S: i32 = 40;
+    let bits = tag36h11(id).unwrap();
+    let n = bits.size as i32;
+    let mut tag = Mat::new_rows_cols_with_default(n * S, n * S, opencv::core::CV_8UC1, Scalar::all(0.0)).unwrap();
+    for r in 0..n {
+        for c in 0..n {
+            let v = if bits.white(r as usize, c as usize) { 235.0 } else { 25.0 };
+            imgproc::rectangle(&mut tag, Rect::new(c * S, r * S, S, S), Scalar::all(v), -1, imgproc::LINE_8, 0).unwrap();
+        }
+    }
+    // the black square's corners in the tag image (pixel centres at integers)
+    let (lo, hi) = (S as f32 - 0.5, (n - 1) as f32 * S as f32 - 0.5);
+    let src: Vector<Point2f> = [(lo, hi), (hi, hi), (hi, lo), (lo, lo)].iter().map(|&(x, y)| Point2f::new(x, y)).collect();
+    // the 4× frame's coordinates of the wanted 1× corners
+    let dst: Vector<Point2f> = quad.iter().map(|&(x, y)| Point2f::new(((x + 0.5) * 4.0 - 0.5) as f32, ((y + 0.5) * 4.0 - 0.5) as f32)).collect();
+    let h = imgproc::get_perspective_transform(&src, &dst, opencv::core::DECOMP_LU).unwrap();
+    let (w4, h4) = (640 * 4, 480 * 4);
+    let mut bg = Mat::new_rows_cols_with_default(480 / 8, 640 / 8, opencv::core::CV_8UC1, Scalar::all(0.0)).unwrap();
+    opencv::core::set_rng_seed(seed as i32).unwrap();
+    opencv::core::randu(&mut bg, &Scalar::all(40.0), &Scalar::all(200.0)).unwrap();
+    let mut big_bg = Mat::default();
+    imgproc::resize(&bg, &mut big_bg, Size::new(w4, h4), 0.0, 0.0, imgproc::INTER_CUBIC).unwrap();
+    let mut big = big_bg.clone();
+    imgproc::warp_perspective(&tag, &mut big, &h, Size::new(w4, h4), imgproc::INTER_LINEAR, opencv::core::BORDER_TRANSPARENT, Scalar::all(0.0)).unwrap();
+    let mut small = Mat::default();
+    imgproc::resize(&big, &mut small, Size::new(640, 480), 0.0, 0.0, imgproc::INTER_AREA).unwrap();
+    let mut soft = Mat::default();
+    imgproc::gaussian_blur(&small, &mut soft, Size::new(0, 0), 0.7, 0.0, opencv::core::BORDER_REPLICATE).unwrap();
+    let mut jpeg = Vector::<u8>::new();
+    imgcodecs::imencode(".jpg", &soft, &mut jpeg, &Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 80])).unwrap();
+    let frame = imgcodecs::imdecode(&jpeg, imgcodecs::IMREAD_GRAYSCALE).unwrap();
+    (frame, quad.map(|(x, y)| Point2::new(x, y)))
+}
+
+#[test]
+fn tags_drawn_by_opencv_defocused_and_jpeg_compressed_are_tracked_as_well_as_detected() {
+    let cfg = RefineConfig::default();
+    let mut det = Detector::new(DetectorConfig::default()).unwrap();
+    let (mut ours, mut april) = (Vec::new(), Vec::new());
+    let mut rng = Rng::new(11, 3);
+    let mut tracked = 0;
+    for k in 0..24 {
+        // 24–60 px tags, any rotation, a perspective skew of up to 15 %
+        let side = 24.0 + 36.0 * rng.uniform();
+        let turn = std::f64::consts::TAU * rng.uniform();
+        let (cx, cy) = (160.0 + 320.0 * rng.uniform(), 120.0 + 240.0 * rng.uniform());
+        let skew = 0.15 * (rng.uniform() - 0.5);
+        let r = nalgebra::Rotation2::new(turn);
+        let quad = [(-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)].map(|(u, v): (f64, f64)| {
+            let q = r * nalgebra::Vector2::new(u * (1.0 + skew * v), v) * (0.5 * side);
+            (cx + q.x, cy + q.y)
+        });
+        let id = 3 + k as u32;
+        let (m, truth) = opencv_frame(id, quad, 100 + k);
+        let img = view(&m).unwrap();
+        let predicted = off(&truth, 0.8, -0.6, 0.01);
+        if let Some(d) = track_tag(&img, &predicted, &tag36h11(id).unwrap(), &cfg) {
+            tracked += 1;
+            ours.extend(d.corners_px.iter().copied().zip(truth));
+        }
+        if let Some(a) = det.detect(&m, None).unwrap().iter().find(|a| a.id == id) {
+            april.extend(a.corners_px.iter().copied().zip(truth));
+        }
+        // never a tag that is not there
+        assert!(track_tag(&img, &predicted, &tag36h11(id + 100).unwrap(), &cfg).is_none(), "frame {k}: tag {} taken for {id}", id + 100);
+    }
+    let (e_ours, e_april) = (rms(&ours), rms(&april));
+    eprintln!("OpenCV-drawn, defocused, JPEG: edge tracking {e_ours:.4} px RMS ({tracked} of 24 tags), AprilTag {e_april:.4} px ({} of 24)", april.len() / 4);
+    assert!(tracked >= 22, "{tracked} of 24 tracked");
+    assert!(e_ours < 0.1 && e_ours <= e_april, "edge tracking {e_ours:.4} px against AprilTag's {e_april:.4} px");
+}
