@@ -56,8 +56,9 @@ pub struct TrackerConfig {
     /// the first measurement every frame is searched. 1 = every frame.
     /// Default 4.
     pub lost_search_every: usize,
-    /// AprilTag decimation of those full-frame searches once the tracker has
-    /// locked on (the first lock uses `detector.decimate`). Default 2.
+    /// AprilTag decimation of the searches while a rod tag is missed, once
+    /// the tracker has locked on: the widened crops and the full frame (the
+    /// first lock uses `detector.decimate`). Default 2.
     pub lost_search_decimate: f32,
     /// Motion model of the θ filter behind the smoother. Default constant
     /// jerk: it follows a ±45° swing at 2 Hz (`fast`) without the lag of
@@ -423,12 +424,22 @@ impl Tracker {
                 return Ok((dets, false));
             }
         }
-        if self.cfg.roi {
+        let every = self.cfg.lost_search_every.max(1);
+        // a frame whose full-frame search is due skips the widened crops:
+        // the decimated whole frame holds all they would find
+        let full_due = self.locked && self.misses > 0 && self.misses % every == 0;
+        if self.cfg.roi && !full_due {
             if let Some((theta, x)) = prediction {
                 let widen = (self.cfg.roi_widen_step * self.misses as f64).min(self.cfg.roi_widen_max);
                 let (rois, smallest_px) = self.rois(theta, x, self.cfg.roi_padding + widen);
                 if !rois.is_empty() {
-                    let decimate = if smallest_px >= self.cfg.roi_decimate_min_px { self.cfg.roi_decimate } else { 1.0 };
+                    let decimate = if smallest_px < self.cfg.roi_decimate_min_px {
+                        1.0
+                    } else if self.misses > 0 && self.locked {
+                        self.cfg.lost_search_decimate
+                    } else {
+                        self.cfg.roi_decimate
+                    };
                     self.detector.set_decimation(decimate.max(self.cfg.detector.decimate));
                     let dets = self.detector.detect_rois(&frame.gray, &rois);
                     self.detector.set_decimation(self.cfg.detector.decimate);
@@ -447,7 +458,6 @@ impl Tracker {
             }
         }
         self.misses += 1;
-        let every = self.cfg.lost_search_every.max(1);
         if self.locked && (self.misses - 1) % every != 0 {
             return Ok((in_crops, false));
         }
