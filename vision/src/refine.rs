@@ -70,13 +70,23 @@ pub struct GrayView<'a> {
 }
 
 impl<'a> GrayView<'a> {
-    /// A view of a continuous CV_8UC1 `Mat`; `None` for any other.
+    /// A view of a CV_8UC1 `Mat` of at least 2×2 pixels, its rows padded
+    /// or not (a crop of a larger image, a row stride from a ROS message);
+    /// `None` for any other.
     pub fn new(m: &'a Mat) -> Option<Self> {
-        if m.typ() != opencv::core::CV_8UC1 || !m.is_continuous() || m.cols() < 2 || m.rows() < 2 {
+        if m.typ() != opencv::core::CV_8UC1 || m.cols() < 2 || m.rows() < 2 || m.data().is_null() {
             return None;
         }
-        let data = m.data_bytes().ok()?;
-        Some(Self { data, stride: m.cols() as usize, w: m.cols() as usize, h: m.rows() as usize })
+        let (w, h) = (m.cols() as usize, m.rows() as usize);
+        let stride = m.step1(0).ok()?;
+        if stride < w {
+            return None;
+        }
+        // SAFETY: a Mat's pixels run from `data()` over `rows` rows of
+        // `step1(0)` bytes (1-byte elements), the last row `cols` long; the
+        // slice lives as long as the borrow of `m`.
+        let data = unsafe { std::slice::from_raw_parts(m.data(), (h - 1) * stride + w) };
+        Some(Self { data, stride, w, h })
     }
 
     /// Bilinear sample at (x, y), OpenCV pixel centres; `None` outside.
@@ -293,8 +303,8 @@ pub fn track_tag(img: &GrayView, predicted: &[Point2<f64>; 4], bits: &TagBitmap,
     Some(TagDetection { id: bits.id, corners_px: c, margin: contrast })
 }
 
-/// A view of `m` for [`track_tag`]; an error for an image that is not a
-/// continuous 8-bit grey one.
+/// A view of `m` for [`track_tag`]; an error for an image that is not
+/// 8-bit grey.
 pub fn view(m: &Mat) -> Result<GrayView<'_>> {
-    GrayView::new(m).ok_or_else(|| crate::error::VisionError::Other("a tracked frame must be a continuous 8-bit grey image".into()))
+    GrayView::new(m).ok_or_else(|| crate::error::VisionError::Other("a tracked frame must be an 8-bit grey image of at least 2×2 pixels".into()))
 }

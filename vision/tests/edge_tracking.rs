@@ -223,3 +223,26 @@ fn tags_drawn_by_opencv_defocused_and_jpeg_compressed_are_tracked_as_well_as_det
     assert!(tracked >= 22, "{tracked} of 24 tracked");
     assert!(e_ours < 0.1 && e_ours <= e_april, "edge tracking {e_ours:.4} px against AprilTag's {e_april:.4} px");
 }
+
+#[test]
+fn a_frame_with_padded_rows_is_tracked_like_a_continuous_one() {
+    let (preset, frames) = frames("clean", 6, 1);
+    let (m, truth) = &frames[0];
+    // the same pixels in rows of 16 more bytes (a ROS image's row stride)
+    let (w, h) = (m.cols() as usize, m.rows() as usize);
+    let src = m.data_bytes().unwrap();
+    let mut buf = vec![0u8; h * (w + 16)];
+    for y in 0..h {
+        buf[y * (w + 16)..y * (w + 16) + w].copy_from_slice(&src[y * w..(y + 1) * w]);
+    }
+    // SAFETY: `buf` holds h rows of w + 16 bytes and outlives `padded`
+    let padded = unsafe { Mat::new_rows_cols_with_data_unsafe(h as i32, w as i32, opencv::core::CV_8UC1, buf.as_mut_ptr().cast(), w + 16) }.unwrap();
+    assert!(!padded.is_continuous());
+    let cfg = RefineConfig::default();
+    for (id, c) in true_corners(&preset, truth) {
+        let bits = tag36h11(id).unwrap();
+        let a = track_tag(&view(m).unwrap(), &off(&c, 0.7, 0.4, 0.0), &bits, &cfg).unwrap();
+        let b = track_tag(&view(&padded).unwrap(), &off(&c, 0.7, 0.4, 0.0), &bits, &cfg).unwrap();
+        assert_eq!(a.corners_px, b.corners_px, "tag {id}");
+    }
+}
