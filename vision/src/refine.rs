@@ -41,6 +41,11 @@ pub struct RefineConfig {
     /// Least difference between the tag's white and black cells, grey
     /// levels. Default 30.
     pub min_contrast: f64,
+    /// Longest predicted motion blur, in cells, of a tag the tracker follows
+    /// by its edges; a longer one goes to the detector (and its
+    /// deblurring). Default 0.35: on `fast` (seeds 1–3) 0.5 cost ω 0.06°/s
+    /// RMS, and 0.2 gained nothing over 0.35.
+    pub max_blur_cells: f64,
 }
 
 impl RefineConfig {
@@ -51,13 +56,14 @@ impl RefineConfig {
         check(w, "min_edge_fraction", self.min_edge_fraction, "(0, 1]", self.min_edge_fraction > 0.0 && self.min_edge_fraction <= 1.0)?;
         check(w, "min_step", self.min_step, "[0, 255] grey levels", (0.0..=255.0).contains(&self.min_step))?;
         check(w, "max_bad_cells", self.max_bad_cells as f64, "[0, 64] cells", self.max_bad_cells <= 64)?;
-        check(w, "min_contrast", self.min_contrast, "[0, 255] grey levels", (0.0..=255.0).contains(&self.min_contrast))
+        check(w, "min_contrast", self.min_contrast, "[0, 255] grey levels", (0.0..=255.0).contains(&self.min_contrast))?;
+        check(w, "max_blur_cells", self.max_blur_cells, "[0, 8] cells", (0.0..=8.0).contains(&self.max_blur_cells))
     }
 }
 
 impl Default for RefineConfig {
     fn default() -> Self {
-        Self { search_cells: 0.75, min_edge_fraction: 0.7, min_step: 12.0, max_bad_cells: 2, min_contrast: 30.0 }
+        Self { search_cells: 0.75, min_edge_fraction: 0.7, min_step: 12.0, max_bad_cells: 2, min_contrast: 30.0, max_blur_cells: 0.35 }
     }
 }
 

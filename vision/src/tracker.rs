@@ -111,8 +111,8 @@ pub struct TrackerConfig {
     /// while every rod tag was found on the last frame ([`crate::refine`]):
     /// each edge is found near its prediction and the tag's bitmap checked
     /// through the fitted corners. A frame where any tag in view fails a
-    /// check, or whose predicted blur exceeds half a cell, goes to the
-    /// detector's crops as before. None: the detector on every frame.
+    /// check, or whose predicted blur is too long, goes to the detector's
+    /// crops as before. None: the detector on every frame.
     pub edge_tracking: Option<RefineConfig>,
 }
 
@@ -476,11 +476,19 @@ impl Tracker {
 
     /// Every tag in view tracked from its predicted corners
     /// ([`crate::refine::track_tag`]), or None when edge tracking is off,
-    /// there is no prediction, a rod tag is not wholly in view, a tag's
-    /// predicted blur exceeds half a cell, or any tag in view fails.
+    /// there is no prediction, the θ filter has not yet had the two
+    /// measurements that give a speed, a rod tag is not wholly in view, a
+    /// tag's predicted blur exceeds [`RefineConfig::max_blur_cells`], or any
+    /// tag in view fails.
+    /// A prediction too far off needs no check of its own: the edge search
+    /// then finds nothing, or the bitmap check fails.
     fn edge_tracked(&self, frame: &Frame) -> Option<Vec<TagDetection>> {
         let cfg = self.cfg.edge_tracking.as_ref()?;
         if frame.t_s - self.last_measurement_s > self.cfg.max_coast_s {
+            return None;
+        }
+        // one measurement gives no speed, so no blur can be predicted from it
+        if self.theta_causal.updates() < 2 {
             return None;
         }
         let (theta, omega, x, v) = self.predict(frame.t_s)?;
@@ -517,11 +525,10 @@ impl Tracker {
                 }
                 continue;
             };
+            let max_blur = cfg.max_blur_cells * (now[1] - now[0]).norm().min((now[3] - now[0]).norm()) / TAG36H11_BLACK_CELLS as f64;
+            let moved = |c: [Point2<f64>; 4]| now.iter().zip(&c).map(|(a, b)| (b - a).norm()).fold(0.0, f64::max);
             if exposure_s > 0.0 {
-                let later = corners_at(theta + omega * exposure_s, x + v * exposure_s)?;
-                let side = (now[1] - now[0]).norm().min((now[3] - now[0]).norm());
-                let blur = now.iter().zip(&later).map(|(a, b)| (b - a).norm()).fold(0.0, f64::max);
-                if !(blur <= 0.5 * side / TAG36H11_BLACK_CELLS as f64) {
+                if !(moved(corners_at(theta + omega * exposure_s, x + v * exposure_s)?) <= max_blur) {
                     return None;
                 }
             }
