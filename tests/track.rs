@@ -234,7 +234,7 @@ fn a_dataset_carries_its_rig() {
 }
 
 #[test]
-fn edge_tracking_agrees_with_the_detector_and_can_be_turned_off() {
+fn edge_tracking_is_never_worse_than_the_detector_and_can_be_turned_off() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     // the occluder sweeps over the tags: edge tracking must hand every
@@ -256,17 +256,20 @@ fn edge_tracking_agrees_with_the_detector_and_can_be_turned_off() {
     assert!(n_edges >= 90, "{n_edges} of 180 frames tracked from their edges");
     let ((rms_a, valid_a), (rms_b, valid_b)) = (compare(&a, &gt), compare(&b, &gt));
     eprintln!("θ RMS {rms_a:.4}° on {valid_a:.3} of the frames with edge tracking, {rms_b:.4}° on {valid_b:.3} without");
-    // both carry the same one-tag frame just after the bar (0.19° off: the
-    // cart tag's offset is not learned yet), so the bound is the RMS of that
-    assert!(rms_a < 0.03 && rms_b < 0.03, "{rms_a:.4}° / {rms_b:.4}°");
+    // the detector alone carries a one-tag frame just after the bar 0.19°
+    // off (the cart tag's offset not learned yet); with the detector's
+    // corners refined by their edges that frame is 0.003° off
+    assert!(rms_a < 0.01 && rms_b < 0.03 && rms_a <= rms_b, "{rms_a:.4}° / {rms_b:.4}°");
     assert!((valid_a - valid_b).abs() <= 0.02, "valid fractions {valid_a:.3} and {valid_b:.3}");
     let ((_, ra), (_, rb), (_, rg)) = (read_csv(&a), read_csv(&b), read_csv(&gt));
     for ((x, y), g) in ra.iter().zip(&rb).zip(&rg) {
         if x[5] == 1.0 {
             assert!((x[2] - g[2]).to_degrees().abs() < 0.5, "frame {}: {:.4}° off", x[0], (x[2] - g[2]).to_degrees());
         }
+        // on no frame is edge tracking much further from the truth
         if x[5] == 1.0 && y[5] == 1.0 {
-            assert!((x[2] - y[2]).to_degrees().abs() < 0.05, "frame {}: the two disagree by {:.4}°", x[0], (x[2] - y[2]).to_degrees());
+            let (ea, eb) = ((x[2] - g[2]).to_degrees().abs(), (y[2] - g[2]).to_degrees().abs());
+            assert!(ea < eb + 0.01, "frame {}: {ea:.4}° off with edge tracking, {eb:.4}° without", x[0]);
         }
     }
 }

@@ -41,10 +41,11 @@ pub struct RefineConfig {
     /// Least difference between the tag's white and black cells, grey
     /// levels. Default 30.
     pub min_contrast: f64,
-    /// Longest predicted motion blur, in cells, of a tag the tracker follows
-    /// by its edges; a longer one goes to the detector (and its
-    /// deblurring). Default 0.35: on `fast` (seeds 1–3) 0.5 cost ω 0.06°/s
-    /// RMS, and 0.2 gained nothing over 0.35.
+    /// Longest motion blur, in cells, of a tag followed by its edges, both
+    /// as the tracker predicts it and as the edges' steps measure it (their
+    /// median width over a sharp step's); a longer one goes to the detector
+    /// (and its deblurring). Default 0.35: on `fast` (seeds 1–3) 0.5 cost ω
+    /// 0.06°/s RMS, and 0.2 gained nothing over 0.35.
     pub max_blur_cells: f64,
 }
 
@@ -113,10 +114,19 @@ impl<'a> GrayView<'a> {
 /// Step along the normal between profile samples, px.
 const STEP_PX: f64 = 0.5;
 
+/// Widest step along the normal, px, of an edge not smeared by motion, as
+/// [`edge_point`] measures it (bilinear samples 0.5 px apart, the
+/// derivative above a tenth of its peak): 2.5 px is the median and 90th
+/// percentile of a sharp edge on `clean`, `noisy`, `far` and `stress`, and
+/// a 0.7 px defocus (`vision/tests/edge_tracking.rs`) adds about 1 px,
+/// which a blur of its own should not refuse.
+const SHARP_STEP_PX: f64 = 3.5;
+
 /// One point on an edge: the derivative's centroid along the normal from
-/// `p` (outward `n`) within ±`range` px, and the step's size; `None` if no
-/// step of the right polarity reaches `min_step`.
-fn edge_point(img: &GrayView, p: Point2<f64>, n: Vector2<f64>, range: f64, min_step: f64) -> Option<(Point2<f64>, f64)> {
+/// `p` (outward `n`) within ±`range` px, the step's size and its width
+/// along the normal, px; `None` if no step of the right polarity reaches
+/// `min_step`.
+fn edge_point(img: &GrayView, p: Point2<f64>, n: Vector2<f64>, range: f64, min_step: f64) -> Option<(Point2<f64>, f64, f64)> {
     let k = (range / STEP_PX).ceil() as usize;
     let mut prof = [0.0f64; 64];
     let m = (2 * k + 1).min(prof.len());
@@ -149,7 +159,7 @@ fn edge_point(img: &GrayView, p: Point2<f64>, n: Vector2<f64>, range: f64, min_s
         return None;
     }
     let s = sws / sw;
-    Some((p + s * n, sw))
+    Some((p + s * n, sw, (hi - lo + 1) as f64 * STEP_PX))
 }
 
 /// A line through weighted points, as (point on it, unit direction), by
@@ -177,11 +187,13 @@ fn intersect(a: &(Point2<f64>, Vector2<f64>), b: &(Point2<f64>, Vector2<f64>)) -
 }
 
 /// The four edge lines of the quad `c` (BL, BR, TR, TL), each found within
-/// ±`range` px of where `c` puts it; `None` if an edge is not found.
-fn edges(img: &GrayView, c: &[Point2<f64>; 4], range: f64, cfg: &RefineConfig) -> Option<[(Point2<f64>, Vector2<f64>); 4]> {
+/// ±`range` px of where `c` puts it; `None` if an edge is not found, or if
+/// its steps' median width exceeds `max_width` px (a blurred edge).
+fn edges(img: &GrayView, c: &[Point2<f64>; 4], range: f64, max_width: f64, cfg: &RefineConfig) -> Option<[(Point2<f64>, Vector2<f64>); 4]> {
     let centre = Point2::from(c.iter().fold(Vector2::zeros(), |a, p| a + p.coords) / 4.0);
     let mut lines = [(Point2::origin(), Vector2::zeros()); 4];
     let mut pts = Vec::with_capacity(32);
+    let mut widths = Vec::with_capacity(32);
     for e in 0..4 {
         let (a, b) = (c[e], c[(e + 1) % 4]);
         let len = (b - a).norm();
@@ -193,13 +205,19 @@ fn edges(img: &GrayView, c: &[Point2<f64>; 4], range: f64, cfg: &RefineConfig) -
         // samples over the middle 80 %: the corners' neighbourhoods mix two edges
         let m = ((len / 2.0).round() as usize).clamp(4, 32);
         pts.clear();
+        widths.clear();
         for j in 0..m {
             let t = 0.1 + 0.8 * (j as f64 + 0.5) / m as f64;
-            if let Some(q) = edge_point(img, a + t * len * u, n, range, cfg.min_step) {
-                pts.push(q);
+            if let Some((q, w, width)) = edge_point(img, a + t * len * u, n, range, cfg.min_step) {
+                pts.push((q, w));
+                widths.push(width);
             }
         }
         if (pts.len() as f64) < cfg.min_edge_fraction * m as f64 {
+            return None;
+        }
+        widths.sort_by(f64::total_cmp);
+        if widths[widths.len() / 2] > max_width {
             return None;
         }
         let mut line = fit_line(&pts)?;
@@ -240,7 +258,8 @@ fn homography(c: &[Point2<f64>; 4]) -> Option<Matrix3<f64>> {
 }
 
 /// White–black contrast of the tag's cells read through `h`, if at most
-/// `max_bad` of the black border's and data's 64 cells read wrong.
+/// `cfg.max_bad_cells` of the black border's and data's 64 cells read wrong
+/// and the contrast reaches `cfg.min_contrast`.
 fn check_bitmap(img: &GrayView, h: &Matrix3<f64>, bits: &TagBitmap, cfg: &RefineConfig) -> Option<f64> {
     let n = TAG36H11_TOTAL_CELLS;
     let mut vals = [0.0f64; 64];
@@ -285,8 +304,10 @@ fn check_bitmap(img: &GrayView, h: &Matrix3<f64>, bits: &TagBitmap, cfg: &Refine
 
 /// The tag `bits` found from its predicted black-square corners
 /// `predicted` (BL, BR, TR, TL, OpenCV pixels), or `None` when any check
-/// fails. The detection's `margin` is the white–black contrast of its
-/// cells, in grey levels.
+/// fails (a step along an edge measured wider than a sharp one by more
+/// than `cfg.max_blur_cells` is one), and for a tag under 12 px across
+/// (cells under 1.5 px: too few pixels per edge). The detection's `margin`
+/// is the white–black contrast of its cells, in grey levels.
 pub fn track_tag(img: &GrayView, predicted: &[Point2<f64>; 4], bits: &TagBitmap, cfg: &RefineConfig) -> Option<TagDetection> {
     let side = (0..4).map(|e| (predicted[(e + 1) % 4] - predicted[e]).norm()).fold(f64::INFINITY, f64::min);
     let cell = side / TAG36H11_BLACK_CELLS as f64;
@@ -296,9 +317,12 @@ pub fn track_tag(img: &GrayView, predicted: &[Point2<f64>; 4], bits: &TagBitmap,
     let range = cfg.search_cells * cell;
     // wide around the prediction, then narrow around the first fit (but
     // never under 1.5 px: a sharp edge's step spans two pixels)
+    // a step wider than a sharp one by more than the blur allowed is a
+    // smeared edge: the first pass's window is wide enough to see it
+    let max_width = SHARP_STEP_PX + cfg.max_blur_cells * cell;
     let mut c = *predicted;
-    for range in [range, (0.4 * cell).max(1.5).min(range)] {
-        let l = edges(img, &c, range, cfg)?;
+    for (pass, range) in [range, (0.4 * cell).max(1.5).min(range)].into_iter().enumerate() {
+        let l = edges(img, &c, range, if pass == 0 { max_width } else { f64::INFINITY }, cfg)?;
         c = [intersect(&l[3], &l[0])?, intersect(&l[0], &l[1])?, intersect(&l[1], &l[2])?, intersect(&l[2], &l[3])?];
     }
     if c.iter().zip(predicted).any(|(a, b)| (a - b).norm() > range + cell) || !crate::detect::plausible_quad(&c) {

@@ -410,20 +410,29 @@ impl Tracker {
     }
 
     /// The rig's tags in the frame, and whether the whole frame was
-    /// searched. Crops around the predicted tags first; while they do not
-    /// give every rod tag, the crops widen frame by frame and the whole
-    /// frame (decimated) is searched on the first such frame and then every
-    /// `lost_search_every` frames, so hidden tags cost a bounded time.
+    /// searched. Tags followed by their edges when they can be
+    /// ([`Tracker::edge_tracked`]); otherwise the detector's
+    /// ([`Tracker::detected`]), their corners then refined by their edges.
     fn detect(&mut self, frame: &Frame, prediction: Option<(f64, f64)>) -> Result<(Vec<TagDetection>, bool)> {
-        let expected = self.rig.tags.len();
-        let rod_tags = |dets: &[TagDetection], rig: &Rig| dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)).count();
-        let mut in_crops = Vec::new();
         if self.cfg.roi && self.misses == 0 {
             if let Some(dets) = self.edge_tracked(frame) {
                 self.edge_tracked_count += 1;
                 return Ok((dets, false));
             }
         }
+        let (dets, full_frame) = self.detected(frame, prediction)?;
+        Ok((self.refined(frame, dets), full_frame))
+    }
+
+    /// The detector's tags, and whether the whole frame was searched.
+    /// Crops around the predicted tags first; while they do not give every
+    /// rod tag, the crops widen frame by frame and the whole frame
+    /// (decimated) is searched on the first such frame and then every
+    /// `lost_search_every` frames, so hidden tags cost a bounded time.
+    fn detected(&mut self, frame: &Frame, prediction: Option<(f64, f64)>) -> Result<(Vec<TagDetection>, bool)> {
+        let expected = self.rig.tags.len();
+        let rod_tags = |dets: &[TagDetection], rig: &Rig| dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)).count();
+        let mut in_crops = Vec::new();
         let every = self.cfg.lost_search_every.max(1);
         // a frame whose full-frame search is due skips the widened crops:
         // the decimated whole frame holds all they would find
@@ -487,7 +496,8 @@ impl Tracker {
         if frame.t_s - self.last_measurement_s > self.cfg.max_coast_s {
             return None;
         }
-        // one measurement gives no speed, so no blur can be predicted from it
+        // one measurement gives no speed, so neither the tags' positions nor
+        // their blur can be predicted from it
         if self.theta_causal.updates() < 2 {
             return None;
         }
@@ -535,6 +545,20 @@ impl Tracker {
             out.push(track_tag(&img, &now, bits, cfg)?);
         }
         Some(out)
+    }
+
+    /// The detector's tags with their corners refined by their edges
+    /// ([`crate::refine::track_tag`] from the detector's corners): each tag
+    /// that passes the checks; the others (a step too wide: blurred) keep
+    /// the detector's corners.
+    fn refined(&self, frame: &Frame, dets: Vec<TagDetection>) -> Vec<TagDetection> {
+        let (Some(cfg), Some(img)) = (&self.cfg.edge_tracking, GrayView::new(&frame.gray)) else { return dets };
+        dets.into_iter()
+            .map(|d| {
+                let bits = self.ids.iter().position(|&id| id == d.id).map(|k| &self.bitmaps[k]);
+                bits.and_then(|b| track_tag(&img, &d.corners_px, b, cfg)).unwrap_or(d)
+            })
+            .collect()
     }
 
     /// The rod tags missing from `found` whose predicted motion over the
