@@ -112,7 +112,9 @@ pub struct TrackerConfig {
     /// each edge is found near its prediction and the tag's bitmap checked
     /// through the fitted corners. A frame where any tag in view fails a
     /// check, or whose predicted blur is too long, goes to the detector's
-    /// crops as before. None: the detector on every frame.
+    /// crops as before, and the detector's corners are then refined the
+    /// same way where the edges' steps are sharp. None: the detector's
+    /// corners on every frame.
     pub edge_tracking: Option<RefineConfig>,
 }
 
