@@ -206,6 +206,21 @@ pub struct StateEstimate {
     pub causal: (f64, f64),
 }
 
+/// θ's filter run over the smoother's window: each entry's step and the
+/// log-likelihood of its innovation, and the filter after the last.
+struct Chain {
+    steps: VecDeque<Step>,
+    lls: VecDeque<f64>,
+    end: AxisFilter,
+}
+
+impl Chain {
+    fn pop_front(&mut self) {
+        self.steps.pop_front();
+        self.lls.pop_front();
+    }
+}
+
 struct Pending {
     est: StateEstimate,
     steps: Option<(Step, Step)>,
@@ -249,6 +264,9 @@ pub struct Tracker {
     theta_front: AxisFilter,
     /// The same for [`TrackerConfig::second_model`].
     theta_front_alt: Option<AxisFilter>,
+    /// The chains of the last smoothed frame, less their first entry, for
+    /// the next ([`Tracker::chain`]).
+    chains: Option<(Chain, Option<Chain>)>,
     x: AxisFilter,
     theta_causal: AxisFilter,
     x_causal: AxisFilter,
@@ -288,6 +306,7 @@ impl Tracker {
             theta: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             theta_front: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             theta_front_alt: cfg.second_model.map(|(m, q)| AxisFilter::new(m, q).loose_start()),
+            chains: None,
             x: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
             theta_causal: AxisFilter::new(cfg.causal_model, cfg.q_theta_causal).adaptive(),
             x_causal: AxisFilter::new(MotionModel::ConstantVelocity, cfg.q_x),
@@ -727,21 +746,21 @@ impl Tracker {
     /// second model's, and the two are averaged by their likelihoods.
     fn smoothed_front(&mut self) -> StateEstimate {
         let offsets = self.offsets_at(self.window.back().map_or(f64::NEG_INFINITY, |p| p.est.t_s));
-        let chain = |base: &AxisFilter, window: &VecDeque<Pending>| {
-            let mut filter = base.clone();
-            let mut ts: Vec<Step> = Vec::new();
-            let mut ll = 0.0;
-            // the run of consecutive steps at the front (a gap breaks the chain)
-            for p in window.iter().take_while(|p| p.steps.is_some()) {
-                let Some((step, l)) = Self::theta_step(&mut filter, p, &offsets) else { break };
-                ts.push(step);
-                ll += l;
+        // last frame's chains serve again unless a θ in the window leans on
+        // the cart offsets, which may have moved since
+        let reusable = !self.window.iter().any(|p| p.theta_obs.as_ref().is_some_and(|o| o.held.is_some()));
+        let (cached, cached_alt) = self.chains.take().filter(|_| reusable).map_or((None, None), |(a, b)| (Some(a), b));
+        let mut main = Self::chain(&self.theta_front, &self.window, &offsets, cached);
+        let mut alt = self.theta_front_alt.as_ref().map(|f| Self::chain(f, &self.window, &offsets, cached_alt));
+        // the front's smoothed θ, ω (the two models mixed) and x, v
+        let smoothed = (main.steps.len() >= 2).then(|| {
+            let mut theta = rts(main.steps.make_contiguous())[0];
+            if let Some(c) = alt.as_mut().filter(|c| c.steps.len() >= 2) {
+                theta = mix(theta, rts(c.steps.make_contiguous())[0], main.lls.iter().sum(), c.lls.iter().sum());
             }
-            (ts, ll)
-        };
-        let (ts, ll) = chain(&self.theta_front, &self.window);
-        let alt = self.theta_front_alt.as_ref().map(|f| chain(f, &self.window));
-        let xs: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.1)).collect();
+            let xs: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.1)).collect();
+            (theta, rts(&xs)[0])
+        });
         let Some(pending) = self.window.pop_front() else {
             return StateEstimate { frame: 0, t_s: f64::NAN, theta_rad: f64::NAN, omega_rad_s: f64::NAN, x_m: f64::NAN, v_m_s: f64::NAN, valid: false, measurement: None, detections: vec![], full_frame: false, causal: (f64::NAN, f64::NAN) };
         };
@@ -751,21 +770,49 @@ impl Tracker {
                 Self::theta_step(f, &pending, &offsets);
             }
         }
+        // what the next frame can reuse: both chains over the whole window,
+        // less the entry just popped
+        let whole = |c: &Chain| c.steps.len() == self.window.len() + 1;
+        if pending.steps.is_some() && whole(&main) && alt.as_ref().is_none_or(whole) {
+            main.pop_front();
+            self.chains = Some((main, alt.map(|mut c| {
+                c.pop_front();
+                c
+            })));
+        }
         let mut front = pending.est;
-        if ts.len() >= 2 && front.theta_rad.is_finite() {
-            let (mut th, mut w) = rts(&ts)[0];
-            if let Some((ats, all)) = &alt {
-                if ats.len() >= 2 {
-                    (th, w) = mix((th, w), rts(ats)[0], ll, *all);
-                }
-            }
-            let (x, v) = rts(&xs)[0];
+        if let Some(((th, w), (x, v))) = smoothed.filter(|_| front.theta_rad.is_finite()) {
             front.theta_rad = th;
             front.omega_rad_s = w;
             front.x_m = x;
             front.v_m_s = v;
         }
         front
+    }
+
+    /// θ's filter run from `base` over the window's front run of entries
+    /// with steps (a gap ends it). `cached`, last frame's chain less its
+    /// first entry, is extended by the newest entry instead when it covers
+    /// all the others: the same filter over the same measurements gives the
+    /// same steps (the caller passes none while a θ in the window leans on
+    /// the cart offsets).
+    fn chain(base: &AxisFilter, window: &VecDeque<Pending>, offsets: &[CartOffset], cached: Option<Chain>) -> Chain {
+        if let Some(mut c) = cached.filter(|c| c.steps.len() + 1 == window.len()) {
+            if let Some(p) = window.back().filter(|p| p.steps.is_some()) {
+                if let Some((step, l)) = Self::theta_step(&mut c.end, p, offsets) {
+                    c.steps.push_back(step);
+                    c.lls.push_back(l);
+                }
+            }
+            return c;
+        }
+        let mut c = Chain { steps: VecDeque::new(), lls: VecDeque::new(), end: base.clone() };
+        for p in window.iter().take_while(|p| p.steps.is_some()) {
+            let Some((step, l)) = Self::theta_step(&mut c.end, p, offsets) else { break };
+            c.steps.push_back(step);
+            c.lls.push_back(l);
+        }
+        c
     }
 
     /// Advances `filter` through one window entry (predict, then its θ
