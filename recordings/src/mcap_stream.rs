@@ -258,8 +258,6 @@ pub fn read_metadata(path: &Path, name: &str) -> Result<Option<std::collections:
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{seconds_to_ns, Encoder};
-    use crate::recorder::Recorder;
 
     /// A small recording: one chunk of 50 messages, uncompressed (so the
     /// records inside it can be corrupted in place) or LZ4.
