@@ -374,6 +374,12 @@ impl Tracker {
         Some((th, w, x, v))
     }
 
+    /// The x at which the rig's `dx` places cart tag `i` when the pivot is
+    /// at `x`: its offset (learned so far, else 0) away.
+    fn cart_tag_x(&self, i: usize, x: f64) -> f64 {
+        x - self.cart_offsets[i].estimate().map_or(0.0, |o| o.offset_m)
+    }
+
     /// Crops around each predicted tag (printed area plus padding), merged
     /// where they overlap, clipped to the image.
     fn rois(&self, theta: f64, x: f64, padding: f64) -> (Vec<Rect>, f64) {
@@ -396,9 +402,8 @@ impl Tracker {
             push(self.rig.rod_tag_corners(&crate::rig::RodTag { size: t.size * margin, ..t.clone() }, theta, x));
         }
         // each cart tag is its offset away from where the rig puts it relative to the pivot
-        for (t, f) in self.rig.cart_tags.iter().zip(&self.cart_offsets) {
-            let tag_x = x - f.estimate().map_or(0.0, |o| o.offset_m);
-            push(self.rig.cart_tag_corners(&crate::rig::CartTag { size: t.size * margin, ..t.clone() }, tag_x));
+        for (i, t) in self.rig.cart_tags.iter().enumerate() {
+            push(self.rig.cart_tag_corners(&crate::rig::CartTag { size: t.size * margin, ..t.clone() }, self.cart_tag_x(i, x)));
         }
         let (w, h) = (self.cam.width as f64, self.cam.height as f64);
         let mut boxes: Vec<[f64; 4]> = quads
@@ -540,8 +545,7 @@ impl Tracker {
                 if k < n_rod {
                     project(self.rig.rod_tag_corners(&self.rig.tags[k], theta, x))
                 } else {
-                    let (t, f) = (&self.rig.cart_tags[k - n_rod], &self.cart_offsets[k - n_rod]);
-                    project(self.rig.cart_tag_corners(t, x - f.estimate().map_or(0.0, |o| o.offset_m)))
+                    project(self.rig.cart_tag_corners(&self.rig.cart_tags[k - n_rod], self.cart_tag_x(k - n_rod, x)))
                 }
             };
             let now = corners_at(theta, x);
