@@ -127,9 +127,10 @@ const SHARP_STEP_PX: f64 = 3.5;
 /// along the normal, px; `None` if no step of the right polarity reaches
 /// `min_step`.
 fn edge_point(img: &GrayView, p: Point2<f64>, n: Vector2<f64>, range: f64, min_step: f64) -> Option<(Point2<f64>, f64, f64)> {
-    let k = (range / STEP_PX).ceil() as usize;
-    let mut prof = [0.0f64; 64];
-    let m = (2 * k + 1).min(prof.len());
+    // at most 31 samples each side (±15.5 px), so the profile stays centred
+    let mut prof = [0.0f64; 63];
+    let k = ((range / STEP_PX).ceil() as usize).min(prof.len() / 2);
+    let m = 2 * k + 1;
     for (i, v) in prof.iter_mut().enumerate().take(m) {
         let s = (i as f64 - k as f64) * STEP_PX;
         *v = img.sample(p.x + s * n.x, p.y + s * n.y)?;

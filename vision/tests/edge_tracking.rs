@@ -246,3 +246,17 @@ fn a_frame_with_padded_rows_is_tracked_like_a_continuous_one() {
         assert_eq!(a.corners_px, b.corners_px, "tag {id}");
     }
 }
+
+#[test]
+fn a_tag_filling_most_of_the_frame_is_tracked_from_either_side_of_its_edges() {
+    // 340 px across, cells of 42 px: the search reaches further than the
+    // edge profile holds, and must stay centred on the prediction
+    let quad = [(150.0, 410.0), (490.0, 412.0), (488.0, 72.0), (148.0, 70.0)];
+    let (m, truth) = opencv_frame(5, quad, 7);
+    let bits = tag36h11(5).unwrap();
+    for (dx, dy) in [(3.0, -2.0), (-3.0, 2.0)] {
+        let d = track_tag(&view(&m).unwrap(), &off(&truth, dx, dy, 0.003), &bits, &RefineConfig::default()).unwrap_or_else(|| panic!("not tracked from ({dx}, {dy}) px off"));
+        let e = rms(&d.corners_px.iter().copied().zip(truth).collect::<Vec<_>>());
+        assert!(e < 0.1, "{e:.4} px from ({dx}, {dy}) px off");
+    }
+}
