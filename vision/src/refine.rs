@@ -29,7 +29,8 @@ pub struct RefineConfig {
     /// How far from the predicted edge to look, in cells of the tag (a
     /// cell is an eighth of the black square). Below one cell, so the
     /// black border's inner edge and the white margin's outer edge are
-    /// never reached. Default 0.75.
+    /// never reached. The edge profile holds at most 15.5 px each side, so
+    /// cells over 20 px search less. Default 0.75.
     pub search_cells: f64,
     /// Fraction of an edge's samples that must find it. Default 0.7.
     pub min_edge_fraction: f64,
