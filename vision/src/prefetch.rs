@@ -127,7 +127,7 @@ impl Prefetch {
                         return;
                     };
                     let failed = frame.is_err();
-                    let item = Item { frame, warnings: src.take_warnings(), capture_stamped: src.capture_stamped(), arrived: Instant::now() };
+                    let mut item = Item { frame, warnings: src.take_warnings(), capture_stamped: src.capture_stamped(), arrived: Instant::now() };
                     while queue == Queue::All && g.items.len() >= depth && !g.closed {
                         g = s.changed.wait(g).unwrap_or_else(|p| p.into_inner());
                     }
@@ -138,9 +138,9 @@ impl Prefetch {
                         // Queue::Newest: the oldest goes (its warnings stay)
                         if let Some(old) = g.items.pop_front() {
                             g.dropped += 1;
-                            if let Some(front) = g.items.front_mut() {
-                                front.warnings.splice(0..0, old.warnings);
-                            }
+                            // to the next frame out: the new front, or this one at depth 1
+                            let next = g.items.front_mut().unwrap_or(&mut item);
+                            next.warnings.splice(0..0, old.warnings);
                         }
                     }
                     g.items.push_back(item);
@@ -291,18 +291,20 @@ mod tests {
 
     #[test]
     fn live_keeps_the_newest() {
-        let (decoded, open) = counting(40);
-        let mut p = Prefetch::spawn(open, 2, Queue::Newest).unwrap();
-        while decoded.load(Ordering::SeqCst) < 40 {
-            std::thread::yield_now();
+        // depth 2, and depth 1 (what `live` runs): a dropped frame's warnings
+        // go to the next frame out even when the queue held only it
+        for depth in [2, 1] {
+            let (decoded, open) = counting(40);
+            let mut p = Prefetch::spawn(open, depth, Queue::Newest).unwrap();
+            while decoded.load(Ordering::SeqCst) < 40 {
+                std::thread::yield_now();
+            }
+            // all 40 decoded without waiting for the caller; only the newest are left
+            let left: Vec<usize> = std::iter::from_fn(|| p.next_frame()).map(|f| f.unwrap().index).collect();
+            assert_eq!(left, (40 - depth..40).collect::<Vec<_>>(), "depth {depth}");
+            assert_eq!(p.dropped(), 40 - depth);
+            assert_eq!(p.take_warnings(), vec!["third".to_string()], "depth {depth}: a dropped frame's warnings are kept");
         }
-        // all 40 decoded without waiting for the caller; only the newest 2 are left
-        let a = p.next_frame().unwrap().unwrap();
-        let b = p.next_frame().unwrap().unwrap();
-        assert_eq!((a.index, b.index), (38, 39));
-        assert!(p.next_frame().is_none());
-        assert_eq!(p.dropped(), 38);
-        assert_eq!(p.take_warnings(), vec!["third".to_string()], "a dropped frame's warnings are kept");
     }
 
     /// Two frames after `delay`, then an error; asked again, it would count it.
