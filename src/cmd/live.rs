@@ -62,7 +62,12 @@ fn start_capture(a: &LiveArgs, sim: Option<(&LiveRig, &pendulum_vision::rig::Rig
 /// The next frame within `timeout`; Err(None) at the end of the stream,
 /// Err(Some(why)) when the camera failed.
 fn wait_frame(src: &mut Prefetch, timeout: Duration) -> std::result::Result<Option<Captured>, Option<String>> {
-    match src.next_within(timeout) {
+    let fetched = src.next_within(timeout);
+    // the camera's warnings (stamps out of order…), printed as they come
+    for w in src.take_warnings() {
+        eprintln!("warning: {w}");
+    }
+    match fetched {
         Fetch::Frame { frame, arrived, capture_stamped } => Ok(Some((frame, arrived, capture_stamped))),
         Fetch::Timeout => Ok(None),
         Fetch::Ended => Err(None),
@@ -179,7 +184,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // 2. the first frame must match the rig, before any motor moves
     let first = match wait_frame(&mut cap, Duration::from_secs(5)) {
         Ok(Some(f)) => f,
-        Ok(None) | Err(None) => bail!("{}: no frame within 5 s", a.camera),
+        Ok(None) => bail!("{}: no frame within 5 s", a.camera),
+        Err(None) => bail!("{}: the stream ended before its first frame", a.camera),
         Err(Some(e)) => bail!("the camera failed: {e}"),
     };
     if first.0.gray.cols() as u32 != rig.camera.width || first.0.gray.rows() as u32 != rig.camera.height {
