@@ -147,7 +147,7 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
     staged.bytes(&side.join("gt.csv"), gt.as_bytes())?;
     // the frames' stamps (and index / fps) mark the exposure start; the rig says how long it lasts
     let mut rig = reader.rig.clone();
-    if let Some(e) = reader.metadata.get("exposure_s").and_then(|v| v.parse::<f64>().ok()).filter(|e| *e >= 0.0) {
+    if let Some(e) = pendulum_recordings::dataset::exposure_s(&reader.metadata) {
         rig.camera.exposure_ms = e * 1e3;
     }
     staged.bytes(&side.join("rig.toml"), rig.to_toml().as_bytes())?;
