@@ -1,0 +1,131 @@
+//! End-to-end: accuracy on recordings made differently from our datasets.
+//!
+//! tests/scripts/render_other.py is a second renderer that shares nothing
+//! with ours (numpy and Pillow, written from ../shared/interfaces.md): other
+//! cameras, lens distortion, tag ids and layouts, motions, a cluttered
+//! background, ray-sampled motion blur, sensor noise, JPEG or PNG frames.
+//! Each clip is evaluated the way a user would (`pendulum eval DIR --fps`,
+//! `pendulum track`), and tests/scripts/baseline.py runs the simple baseline
+//! of issue #11 beside it on the same frames, from independent tools: the
+//! AprilTag 3 detector's Python binding (two tag centres back-projected to
+//! the rod plane) and a Savitzky–Golay derivative for ω.
+//!
+//! Both scripts run from the virtual environment `make pyenv` builds under
+//! target/pyenv (tests/scripts/requirements.txt).
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn python() -> PathBuf {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
+    assert!(p.exists(), "{} is missing: run `make pyenv`, which installs numpy, Pillow and pupil-apriltags for this test", p.display());
+    p
+}
+
+fn script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts").join(name)
+}
+
+/// The AprilTag C library's tag36h11.c, from the apriltag-sys source cargo
+/// fetched for our build: the renderer draws its tags from that code table.
+fn tag36h11_source() -> PathBuf {
+    let out = Command::new(env!("CARGO"))
+        .args(["metadata", "--format-version", "1", "--locked", "--offline", "--manifest-path"])
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"))
+        .output()
+        .expect("spawn cargo metadata");
+    assert!(out.status.success(), "cargo metadata: {}", String::from_utf8_lossy(&out.stderr));
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let pkg = meta["packages"].as_array().unwrap().iter().find(|p| p["name"] == "apriltag-sys").expect("apriltag-sys in the dependency graph");
+    let dir = Path::new(pkg["manifest_path"].as_str().unwrap()).parent().unwrap().to_path_buf();
+    let c = dir.join("apriltag-src/tag36h11.c");
+    assert!(c.is_file(), "{} is missing", c.display());
+    c
+}
+
+struct Clip {
+    _dir: tempfile::TempDir,
+    path: PathBuf,
+    fps: f64,
+    ext: &'static str,
+}
+
+fn render(scenario: &str, frames: usize, ext: &'static str) -> Clip {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(scenario);
+    let out = Command::new(python())
+        .arg(script("render_other.py"))
+        .arg(&path)
+        .args(["--scenario", scenario, "--frames", &frames.to_string(), "--tag36h11"])
+        .arg(tag36h11_source())
+        .output()
+        .expect("spawn render_other.py");
+    assert!(out.status.success(), "render_other.py {scenario}: {}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let fps: f64 = stdout.lines().last().and_then(|l| l.strip_prefix("fps=")).expect("fps= on the last line").parse().unwrap();
+    Clip { _dir: dir, path, fps, ext }
+}
+
+/// `pendulum eval DIR --fps --json`: the tracker against the clip's truth.
+fn eval(clip: &Clip) -> serde_json::Value {
+    let out = ok(&["eval", clip.path.to_str().unwrap(), "--fps", &clip.fps.to_string(), "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    v.as_array().map_or(v.clone(), |a| a[0].clone())
+}
+
+/// `pendulum track` on the frames, then the baseline beside it.
+fn baseline(clip: &Clip) -> serde_json::Value {
+    let csv = clip.path.join("ours.csv");
+    let pattern = clip.path.join(format!("frames/%05d.{}", clip.ext));
+    ok(&["track", pattern.to_str().unwrap(), "--rig", clip.path.join("rig.toml").to_str().unwrap(), "--fps", &clip.fps.to_string(), "--csv", csv.to_str().unwrap()]);
+    let out = Command::new(python()).arg(script("baseline.py")).arg(&clip.path).args(["--fps", &clip.fps.to_string(), "--json", "--track"]).arg(&csv).output().expect("spawn baseline.py");
+    assert!(out.status.success(), "baseline.py: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn f(v: &serde_json::Value, path: &[&str]) -> f64 {
+    path.iter().fold(v, |v, k| &v[*k]).as_f64().unwrap_or_else(|| panic!("{path:?} is not a number in {v}"))
+}
+
+/// Checks one clip: every visible frame measured, θ and ω within the goals,
+/// and both better than the baseline's on the frames both measured.
+fn check(scenario: &str, clip: &Clip, theta_goal_deg: f64, omega_goal_deg_s: f64) {
+    let r = eval(clip);
+    let b = baseline(clip);
+    let theta = f(&r, &["theta_deg", "smoothed", "rms"]);
+    let omega = f(&r, &["omega_deg_s", "smoothed_rms"]);
+    let (ours_c, base_c) = (f(&b, &["common_ours_theta_rms_deg"]), f(&b, &["common_baseline_theta_rms_deg"]));
+    let (ours_w, base_w) = (f(&b, &["common_ours_omega_rms_deg_s"]), f(&b, &["common_baseline_omega_rms_deg_s"]));
+    eprintln!(
+        "{scenario}: θ RMS {theta:.4}° (bias {:+.4}°), ω {omega:.3}°/s, x {:.3} mm, detection {:.4}; on the {} frames both measured: θ {ours_c:.4}° against the baseline's {base_c:.4}°, ω {ours_w:.3} against {base_w:.3}°/s (SG window {})",
+        f(&r, &["theta_bias_deg"]),
+        r["x_mm_rms"].as_f64().unwrap_or(f64::NAN),
+        f(&r, &["detection_rate"]),
+        b["common"],
+        b["baseline_best_window"]
+    );
+    assert_eq!(f(&r, &["detection_rate"]), 1.0, "{scenario}: a visible frame without a measurement");
+    assert!(theta <= theta_goal_deg, "{scenario}: θ RMS {theta}° over {theta_goal_deg}°");
+    assert!(omega <= omega_goal_deg_s, "{scenario}: ω RMS {omega}°/s over {omega_goal_deg_s}°/s");
+    assert!(b["common"].as_u64().unwrap() as f64 >= 0.9 * b["visible"].as_u64().unwrap() as f64, "{scenario}: the baseline measured too few frames to compare: {b}");
+    assert!(ours_c < base_c, "{scenario}: θ {ours_c}° is not better than the baseline's {base_c}°");
+    assert!(ours_w < base_w, "{scenario}: ω {ours_w}°/s is not better than the baseline's {base_w}°/s");
+}
+
+/// An 800×600 camera, off-centre, with barrel and tangential distortion,
+/// tilted and rolled, at 50 fps with 4 ms exposures; three rod tags and a
+/// cart tag of ids our presets never use; quality-90 JPEG frames (4:2:0).
+#[test]
+fn jpeg_frames_from_a_distorting_lens_at_50_fps() {
+    let clip = render("sway50", 100, "jpg");
+    check("sway50", &clip, 0.01, 0.5);
+}
+
+/// Fast swings (±40° at 1.8 Hz with a 5.3 Hz ripple, up to ~520°/s) at
+/// 100 fps with 2.5 ms exposures, dim and noisy.
+#[test]
+fn fast_swings_at_100_fps() {
+    let clip = render("whip100", 150, "png");
+    check("whip100", &clip, 0.02, 0.5);
+}
