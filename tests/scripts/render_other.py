@@ -232,6 +232,11 @@ def background(w, h, rng):
     return np.clip(bg, 0.02, 0.95)
 
 
+def occluder_x(occ, t):
+    """The occluder's centre along X at t, within its sweep."""
+    return occ['x'][0] + (occ['x'][1] - occ['x'][0]) * (t - occ['t0']) / (occ['t1'] - occ['t0'])
+
+
 class Scene:
     def __init__(self, sc, bitmap, rng):
         self.sc = sc
@@ -268,6 +273,14 @@ class Scene:
         """Ideal normalised ray coordinates of the ROI's samples (H,W,S)."""
         return self.xn[y0:y1, x0:x1].astype(np.float64), self.yn[y0:y1, x0:x1].astype(np.float64)
 
+    def rod_axes(self, t, motion):
+        """The cart's x, u(θ), r(θ) and the rod plane's pivot point at t."""
+        th, _, x = motion(np.array(t))
+        th, x = float(th), float(x)
+        u = np.array([math.sin(th), 0, math.cos(th)])
+        r = np.array([math.cos(th), 0, -math.sin(th)])
+        return x, u, r, np.array([x, -self.sc['rod_thickness'] / 2, 0])
+
     def rois(self, t0, t1, motion):
         """Boxes covering the pixels the moving parts touch during [t0, t1]:
         four along the rod, one round the cart, one round the occluder."""
@@ -276,11 +289,7 @@ class Scene:
         edges = np.linspace(-0.03, sc['length'], 5)
         groups = [[] for _ in range(6)]
         for t in np.linspace(t0, t1, 5):
-            th, _, x = motion(np.array(t))
-            th, x = float(th), float(x)
-            u = np.array([math.sin(th), 0, math.cos(th)])
-            r = np.array([math.cos(th), 0, -math.sin(th)])
-            piv = np.array([x, -sc['rod_thickness'] / 2, 0])
+            x, u, r, piv = self.rod_axes(t, motion)
             for k in range(4):
                 for s in edges[k:k + 2]:
                     for a in (-half, half):
@@ -290,7 +299,7 @@ class Scene:
                     groups[4].append([cx, -0.04, cz])
             occ = sc.get('occluder')
             if occ and occ['t0'] <= t <= occ['t1']:
-                ox = occ['x'][0] + (occ['x'][1] - occ['x'][0]) * (t - occ['t0']) / (occ['t1'] - occ['t0'])
+                ox = occluder_x(occ, t)
                 for cx in (ox - occ['width'] / 2, ox + occ['width'] / 2):
                     for cz in occ['z']:
                         groups[5].append([cx, occ['y'], cz])
@@ -363,11 +372,7 @@ class Scene:
         sc = self.sc
         occ = sc.get('occluder')
         for t in np.linspace(t0, t1, 5):
-            th, _, x = motion(np.array(t))
-            th, x = float(th), float(x)
-            u = np.array([math.sin(th), 0, math.cos(th)])
-            r = np.array([math.cos(th), 0, -math.sin(th)])
-            piv = np.array([x, -sc['rod_thickness'] / 2, 0])
+            x, u, r, piv = self.rod_axes(t, motion)
             for _, size, s_k in sc['tags']:
                 g = np.linspace(-5, 5, 5) * size / 8
                 pts = np.array([piv + (s_k + b) * u + a * r for a in g for b in g])
@@ -375,7 +380,7 @@ class Scene:
                 if (px < -0.5).any() or (px[:, 0] > self.w - 0.5).any() or (px[:, 1] > self.h - 0.5).any():
                     return False
                 if occ and occ['t0'] <= t <= occ['t1']:
-                    ox = occ['x'][0] + (occ['x'][1] - occ['x'][0]) * (t - occ['t0']) / (occ['t1'] - occ['t0'])
+                    ox = occluder_x(occ, t)
                     # the rays from the eye through these points, at the occluder's plane
                     lam = (occ['y'] - self.eye[1]) / (pts[:, 1] - self.eye[1])
                     hx = self.eye[0] + lam * (pts[:, 0] - self.eye[0])
