@@ -110,6 +110,7 @@ fn fixtures() -> &'static Path {
         let s0 = rig.lines().find(|l| l.starts_with("s = ")).unwrap();
         write(&d("rig_snan.toml"), rig.replacen(s0, "s = nan", 1));
         write(&d("rig_huge.toml"), rig.replacen("width = 640", "width = 4000000000", 1).replacen("height = 480", "height = 4000000000", 1));
+        write(&d("rig_gamma0.toml"), rig.replacen("[camera]", "[camera]\ngamma = 0", 1));
         dir
     })
     .path()
@@ -170,6 +171,7 @@ fn track() {
         (&["track", "ds.mcap", "--csv", "t.csv", "--exposure-ms=-1"], "--exposure-ms"),
         (&["track", "ds.mcap", "--csv", "t.csv", "--sigma", "nan"], "--sigma"),
         (&["track", "v/clean.mkv", "--rig", "rig_snan.toml", "--csv", "t.csv"], "rig_snan.toml: invalid rig"),
+        (&["track", "v/clean.mkv", "--rig", "rig_gamma0.toml", "--csv", "t.csv"], "rig_gamma0.toml: invalid rig: camera gamma must be in [0.2, 5], got 0"),
         // unclear
         (&["track", "v/%05q.png", "--rig", "v/rig.toml", "--csv", "t.csv"], "%05q.png"),
         (&["track", "cut.mcap", "--csv", "t.csv"], "cut.mcap"),

@@ -239,6 +239,8 @@ impl Preset {
         p.effects.validate()?;
         // the rig says what the camera does: a rolling shutter's readout, top row to bottom
         p.rig.camera.readout_ms = p.effects.rolling_shutter_row_s * f64::from(p.rig.camera.height) * 1e3;
+        // ... and its transfer curve, as written (1.4, not 1.399999976 from f32)
+        p.rig.camera.gamma = (f64::from(p.effects.gamma) * 1e6).round() / 1e6;
         Ok(p)
     }
 }

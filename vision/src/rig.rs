@@ -62,11 +62,30 @@ pub struct CameraSpec {
     /// tracker moves every corner to it (`rolling::deskew`). Default 0.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub readout_ms: f64,
+    /// The camera's transfer curve: a pixel value v (0–255) is
+    /// 255·(L/L_max)^(1/gamma) of the light L it received. Most webcams and
+    /// video files are gamma-encoded, about 2.2 (sRGB, BT.709); 1 is a
+    /// linear camera (our renderer's). The tracker undoes it before it
+    /// looks at the edges, because motion blur and defocus average light,
+    /// not pixel values. Default 1.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub gamma: f64,
 }
 
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
+
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
+}
+
+/// The range of `[camera] gamma`.
+pub const GAMMA_RANGE: std::ops::RangeInclusive<f64> = 0.2..=5.0;
 
 /// `[pendulum]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -220,6 +239,9 @@ impl Rig {
                 return bad(format!("camera {key} must be a finite number ≥ 0, got {v}"));
             }
         }
+        if !GAMMA_RANGE.contains(&c.gamma) {
+            return bad(format!("camera gamma must be in [{}, {}], got {}", GAMMA_RANGE.start(), GAMMA_RANGE.end(), c.gamma));
+        }
         let p = &self.pendulum;
         if ![p.length, p.rod_width, p.rod_thickness].iter().all(|v| v.is_finite()) {
             return bad(format!("pendulum length, rod_width and rod_thickness must be finite, got {}, {} and {}", p.length, p.rod_width, p.rod_thickness));
@@ -366,6 +388,20 @@ mod tests {
         assert!(e.contains("1 to 8192 px"), "{e}");
         let e = Rig::from_toml(&EXAMPLE_RIG.replace("height = 480", "height = 4000000000"), Path::new("r.toml")).unwrap_err().to_string();
         assert!(e.contains("640x4000000000"), "{e}");
+    }
+
+    #[test]
+    fn gamma_is_optional_kept_and_checked() {
+        let plain = Rig::from_toml(EXAMPLE_RIG, Path::new("r.toml")).unwrap();
+        assert_eq!(plain.camera.gamma, 1.0);
+        assert!(!plain.to_toml().contains("gamma"), "a linear camera's rig stays as interfaces.md writes it");
+        let encoded = Rig::from_toml(&EXAMPLE_RIG.replace("[camera]", "[camera]\ngamma = 2.2"), Path::new("r.toml")).unwrap();
+        assert_eq!(encoded.camera.gamma, 2.2);
+        assert_eq!(Rig::from_toml(&encoded.to_toml(), Path::new("r.toml")).unwrap(), encoded);
+        for bad in ["0", "-1", "nan", "6"] {
+            let e = Rig::from_toml(&EXAMPLE_RIG.replace("[camera]", &format!("[camera]\ngamma = {bad}")), Path::new("r.toml")).unwrap_err().to_string();
+            assert!(e.contains("camera gamma must be in [0.2, 5]"), "{bad}: {e}");
+        }
     }
 
     #[test]

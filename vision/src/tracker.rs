@@ -284,6 +284,17 @@ pub struct Tracker {
     /// Each tag's bitmap, for edge tracking, indexed like `ids`.
     bitmaps: Vec<TagBitmap>,
     edge_tracked_count: usize,
+    /// For a gamma-encoded camera (`[camera] gamma` ≠ 1): the table that
+    /// maps its pixel values to linear light, and the frame so mapped
+    /// (its buffer reused from frame to frame).
+    linearise: Option<(Mat, Mat)>,
+}
+
+/// The 8-bit table from a camera's pixel values to linear light on the
+/// same scale: 255·(v/255)^gamma.
+fn linear_light_table(gamma: f64) -> Result<Mat> {
+    let values: Vec<u8> = (0..=255u32).map(|v| (255.0 * (f64::from(v) / 255.0).powf(gamma)).round().clamp(0.0, 255.0) as u8).collect();
+    Ok(Mat::from_slice(&values)?.try_clone()?)
 }
 
 impl std::fmt::Debug for Tracker {
@@ -322,6 +333,7 @@ impl Tracker {
             failures: FitFailureCounts::default(),
             bitmaps,
             edge_tracked_count: 0,
+            linearise: if rig.camera.gamma != 1.0 { Some((linear_light_table(rig.camera.gamma)?, Mat::default())) } else { None },
         })
     }
 
@@ -636,6 +648,24 @@ impl Tracker {
     /// Processes one frame. Returns the estimates now final: the frame
     /// itself in causal mode, the frame `smoother_lag` back otherwise.
     pub fn process(&mut self, frame: &Frame) -> Result<Vec<StateEstimate>> {
+        // a gamma-encoded frame in linear light: blur and defocus average
+        // light, so a blurred edge's centre and the deblurring's model of it
+        // hold there and not in the encoded values
+        let Some((table, scratch)) = self.linearise.as_mut() else { return self.process_linear(frame) };
+        if frame.gray.typ() != opencv::core::CV_8UC1 {
+            return Err(crate::error::VisionError::Other(format!("frame {} is not 8-bit grey", frame.index)));
+        }
+        opencv::core::lut(&frame.gray, table, scratch)?;
+        let linear = Frame { index: frame.index, t_s: frame.t_s, gray: std::mem::take(scratch) };
+        let out = self.process_linear(&linear);
+        if let Some((_, scratch)) = self.linearise.as_mut() {
+            *scratch = linear.gray;
+        }
+        out
+    }
+
+    /// [`Tracker::process`] of a frame in linear light.
+    fn process_linear(&mut self, frame: &Frame) -> Result<Vec<StateEstimate>> {
         if frame.gray.cols() as u32 != self.cam.width || frame.gray.rows() as u32 != self.cam.height {
             return Err(crate::error::VisionError::BadRig(format!(
                 "frame {} is {}x{} but the rig's camera is {}x{}",
@@ -872,6 +902,39 @@ mod mix_tests {
         assert_eq!(mix((1.0, 1.0), (0.0, 0.0), -1e6, 0.0), (0.0, 0.0));
         assert_eq!(mix((1.0, 1.0), (0.0, 0.0), 0.0, -1e6), (1.0, 1.0));
         assert_eq!(mix((1.0, 1.0), (0.0, 0.0), f64::NAN, 0.0), (1.0, 1.0));
+    }
+}
+
+#[cfg(test)]
+mod gamma_tests {
+    use super::*;
+
+    #[test]
+    fn the_table_maps_encoded_values_to_linear_light() {
+        let t = linear_light_table(2.2).unwrap();
+        let v = |i: i32| *t.at_2d::<u8>(0, i).unwrap();
+        assert_eq!((t.rows(), t.cols(), t.typ()), (1, 256, opencv::core::CV_8UC1));
+        assert_eq!((v(0), v(255)), (0, 255));
+        // 255·(128/255)^2.2 = 56.0; mid-grey in linear light is encoded as 186
+        assert_eq!((v(128), v(186)), (56, 127));
+        let id = linear_light_table(1.0).unwrap();
+        assert!((0..256).all(|i| i32::from(*id.at_2d::<u8>(0, i).unwrap()) == i));
+    }
+
+    #[test]
+    fn a_gamma_encoded_frame_is_tracked_in_linear_light() {
+        // the same frame, as a linear camera and as a 2.2 camera would give
+        // it: the tracker with the rig's gamma sees the first
+        let rig = Rig::from_toml(crate::rig::EXAMPLE_RIG, std::path::Path::new("r.toml")).unwrap();
+        let mut encoded_rig = rig.clone();
+        encoded_rig.camera.gamma = 2.2;
+        let img = Mat::new_rows_cols_with_default(480, 640, opencv::core::CV_8UC1, opencv::core::Scalar::all(186.0)).unwrap();
+        let frame = Frame { index: 0, t_s: 0.0, gray: img };
+        let mut t = Tracker::new(&encoded_rig, TrackerConfig::default()).unwrap();
+        t.process(&frame).unwrap();
+        let (_, linear) = t.linearise.as_ref().unwrap();
+        assert_eq!((linear.rows(), linear.cols(), *linear.at_2d::<u8>(240, 320).unwrap()), (480, 640, 127));
+        assert!(Tracker::new(&rig, TrackerConfig::default()).unwrap().linearise.is_none(), "a linear camera's frames are used as they are");
     }
 }
 
