@@ -138,27 +138,36 @@ fn jpeg_frames_from_a_distorting_lens_at_50_fps() {
 
 /// Our `fast` preset's envelope made by the other renderer: ±40° swings at
 /// 1.8 Hz with a 5.3 Hz ripple (up to ~520°/s) at 120 fps, 3 ms exposures,
-/// a cart tag beside the pivot. θ: the goal of issue #11 for `fast` (≤
-/// 0.02°). ω misses its goal (≤ 0.5°/s) here: the top tag is lost above
-/// ~300°/s, where this renderer's blur (each pixel sampled at its own
-/// instants) defeats the deblurred search more often than ours does, and
-/// the frames with one rod tag carry ω errors; the bound is today's figure
-/// with a margin (README).
+/// a cart tag beside the pivot. The goals of issue #11 for `fast` (θ ≤
+/// 0.02°, ω ≤ 0.5°/s). And the rig's `gamma`: the same frames tracked as
+/// if the camera were linear (the rig without it, in the same run) come
+/// out worse, because a blurred edge's centre and the deblurring hold in
+/// linear light only.
 #[test]
 fn fast_swings_at_120_fps() {
     let clip = render("whip120", 150, "png");
-    check("whip120", &clip, Expect { detection: 0.97, theta_deg: 0.02, omega_deg_s: 1.0 });
+    check("whip120", &clip, Expect { detection: 1.0, theta_deg: 0.02, omega_deg_s: 0.5 });
+    let rig = std::fs::read_to_string(clip.path.join("rig.toml")).unwrap();
+    assert!(rig.lines().any(|l| l == "gamma = 2.2"), "the renderer's rig names its gamma: {rig}");
+    let linear = clip.path.join("rig-as-linear.toml");
+    std::fs::write(&linear, rig.lines().filter(|l| !l.starts_with("gamma")).collect::<Vec<_>>().join("\n")).unwrap();
+    let out = ok(&["eval", clip.path.to_str().unwrap(), "--fps", &clip.fps.to_string(), "--rig", linear.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let v = v.as_array().map_or(v.clone(), |a| a[0].clone());
+    let (as_linear, with_gamma) = (f(&v, &["theta_deg", "smoothed", "rms"]), f(&v, &["true_rig_theta_deg", "rms"]));
+    eprintln!("whip120: θ RMS {with_gamma:.4}° with the rig's gamma, {as_linear:.4}° taken as linear");
+    assert!(with_gamma < as_linear, "θ {with_gamma}° with the gamma is not better than {as_linear}° without");
 }
 
 /// The same swings at 100 fps, dim (55 % of the light) and three times as
 /// noisy, with smaller tags (27 px) and no cart tag: beyond what the
-/// tracker was built for. The top tag is lost above ~200°/s and both above
-/// ~420°/s, and a frame with one rod tag and no cart tag fixes θ poorly.
-/// The bounds are today's figures with a margin (README), not goals; the
-/// baseline, from the same frames, must still lose on the frames both
-/// measured.
+/// tracker was built for. Taken as linear light (before the rig's `gamma`)
+/// it lost the top tag above ~200°/s and both above ~420°/s (72 % of the
+/// frames measured). The bounds are today's figures with a margin (README),
+/// not goals; the baseline, from the same frames, must still lose on the
+/// frames both measured.
 #[test]
 fn dim_noisy_fast_swings_at_100_fps() {
     let clip = render("whip100", 150, "png");
-    check("whip100", &clip, Expect { detection: 0.6, theta_deg: 0.15, omega_deg_s: 8.0 });
+    check("whip100", &clip, Expect { detection: 0.95, theta_deg: 0.05, omega_deg_s: 4.0 });
 }

@@ -16,8 +16,9 @@ geometry routine and no image model with ours. It is written from
   printed panel with an extra white margin;
 - scene: a textured, cluttered background, a rod, a cart whose front face
   carries the cart tags, and an occluder that can sweep across the rod;
-- sensor: vignetting, 100 Hz light flicker, shot and read noise, a gamma
-  curve, 8-bit RGB with a colour cast, written as PNG or as Pillow's JPEG;
+- sensor: vignetting, 100 Hz light flicker, shot and read noise, the 2.2
+  gamma curve of a webcam (written into the rig as `gamma`), 8-bit RGB
+  with a colour cast, written as PNG or as Pillow's JPEG;
 - motion: analytic (sums of sines, chirps), so θ and ω are exact.
 
 Usage: render_other.py OUT_DIR --scenario NAME --tag36h11 PATH/tag36h11.c
@@ -39,6 +40,7 @@ import numpy as np
 from PIL import Image
 
 SAMPLES = 16  # per pixel: a 4x4 jittered grid
+GAMMA = 2.2  # the sensor's transfer curve, v = 255 (L / L_max)^(1 / GAMMA), as webcams encode
 
 
 # --------------------------------------------------------------- scenarios
@@ -400,7 +402,7 @@ def rig_toml(sc, rot, tvec):
         'dist = [' + ', '.join(repr(float(v)) for v in sc['dist']) + ']',
         'rvec = [' + ', '.join(repr(float(v)) for v in rv) + ']',
         'tvec = [' + ', '.join(repr(float(v)) for v in tvec) + ']',
-        f'exposure_ms = {sc["exposure_ms"]!r}', '',
+        f'exposure_ms = {sc["exposure_ms"]!r}', f'gamma = {GAMMA!r}', '',
         '[pendulum]', f'length = {sc["length"]!r}', f'rod_width = {sc["rod_width"]!r}',
         f'rod_thickness = {sc["rod_thickness"]!r}', '']
     for tid, size, s in sc['tags']:
@@ -442,7 +444,7 @@ def main():
         # shot noise (∝ √signal) and read noise, in 8-bit units of the full scale
         e = sig * 255.0
         e = e + rng.normal(0, 1, e.shape) * np.sqrt(0.25 * noise * noise * e + noise * noise)
-        v = 255.0 * np.clip(e / 255.0, 0, 1) ** (1 / 2.2)
+        v = 255.0 * np.clip(e / 255.0, 0, 1) ** (1 / GAMMA)
         rgb = np.clip(np.stack([v * 1.02, v * 0.98, v * 1.05], -1) + 0.5, 0, 255).astype(np.uint8)
         img = Image.fromarray(rgb, 'RGB')
         path = out / 'frames' / f'{i:05d}.{sc["ext"]}'
