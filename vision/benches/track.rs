@@ -60,6 +60,37 @@ fn bench(c: &mut Criterion) {
             )
         });
     }
+    // causal again, for a camera that encodes its frames with a 2.2 gamma
+    // (the rig says so): the same frames so encoded, which the tracker maps
+    // back to linear light before it looks at them
+    let encode: Vec<u8> = (0..=255u32).map(|v| (255.0 * (f64::from(v) / 255.0).powf(1.0 / 2.2)).round() as u8).collect();
+    let encode = Mat::from_slice(&encode).unwrap().try_clone().unwrap();
+    let encoded: Vec<Frame> = frames
+        .iter()
+        .map(|f| {
+            let mut out = Mat::default();
+            opencv::core::lut(&f.gray, &encode, &mut out).unwrap();
+            Frame { index: f.index, t_s: f.t_s, gray: out }
+        })
+        .collect();
+    let mut rig = preset.rig.clone();
+    rig.camera.gamma = 2.2;
+    g.bench_function("roi_tracking_frame_to_estimate_gamma", |b| {
+        b.iter_batched(
+            || {
+                let mut t = Tracker::new(&rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() }).unwrap();
+                t.process(&encoded[0]).unwrap();
+                t
+            },
+            |mut t| {
+                for f in &encoded[1..] {
+                    black_box(t.process(f).unwrap());
+                }
+                t
+            },
+            criterion::BatchSize::LargeInput,
+        )
+    });
     g.throughput(criterion::Throughput::Elements(1));
     for (name, backend, decimate) in [("full_frame_apriltag_decimate1", Backend::AprilTag, 1.0), ("full_frame_apriltag_decimate2", Backend::AprilTag, 2.0), ("full_frame_opencv_aruco", Backend::Aruco, 1.0)] {
         let mut det = Detector::new(DetectorConfig { backend, decimate, ..DetectorConfig::default() }).unwrap();

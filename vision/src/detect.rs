@@ -97,6 +97,8 @@ pub struct Detector {
     april: Option<apriltag::Detector>,
     aruco: Option<(Ptr<opencv::aruco::Dictionary>, Ptr<opencv::aruco::DetectorParameters>)>,
     scratch: Option<Image>,
+    /// Maps each pixel value as it is read ([`Detector::set_table`]).
+    table: Option<Box<[u8; 256]>>,
 }
 
 impl std::fmt::Debug for Detector {
@@ -113,7 +115,7 @@ impl Detector {
     /// Builds the backend.
     pub fn new(cfg: DetectorConfig) -> Result<Self> {
         cfg.validate()?;
-        let mut d = Self { cfg: cfg.clone(), april: None, aruco: None, scratch: None };
+        let mut d = Self { cfg: cfg.clone(), april: None, aruco: None, scratch: None, table: None };
         match cfg.backend {
             Backend::AprilTag => {
                 let mut det = DetectorBuilder::new().add_family_bits(Family::tag_36h11(), cfg.max_hamming).build().map_err(other)?;
@@ -142,6 +144,18 @@ impl Detector {
         }
     }
 
+    /// Maps every pixel value through `table` as the detector reads it
+    /// (a gamma-encoded camera's values to linear light), or reads them as
+    /// they are (None).
+    pub fn set_table(&mut self, table: Option<[u8; 256]>) {
+        self.table = table.map(Box::new);
+    }
+
+    /// The table set by [`Detector::set_table`].
+    pub fn table(&self) -> Option<[u8; 256]> {
+        self.table.as_deref().copied()
+    }
+
     /// The settings.
     pub fn config(&self) -> &DetectorConfig {
         &self.cfg
@@ -156,9 +170,14 @@ impl Detector {
         }
         let view = Mat::roi(gray, r)?;
         let (ox, oy) = (r.x as f64, r.y as f64);
-        match self.cfg.backend {
-            Backend::AprilTag => self.detect_april(&view, ox, oy),
-            Backend::Aruco => self.detect_aruco(&view, ox, oy),
+        match (self.cfg.backend, &self.table) {
+            (Backend::AprilTag, _) => self.detect_april(&view, ox, oy),
+            (Backend::Aruco, None) => self.detect_aruco(&view, ox, oy),
+            (Backend::Aruco, Some(t)) => {
+                let mut mapped = Mat::default();
+                opencv::core::lut(&view, &Mat::from_slice(&t[..])?, &mut mapped)?;
+                self.detect_aruco(&mapped, ox, oy)
+            }
         }
     }
 
@@ -189,7 +208,7 @@ impl Detector {
             for y in 0..r.height as usize {
                 let row = gray.at_row::<u8>(r.y + y as i32)?;
                 let d = (y + GAP) * stride + x0;
-                dst[d..d + r.width as usize].copy_from_slice(&row[r.x as usize..(r.x + r.width) as usize]);
+                copy_row(&mut dst[d..d + r.width as usize], &row[r.x as usize..(r.x + r.width) as usize], self.table.as_deref());
             }
             offsets.push((x0, *r));
             x0 += r.width as usize + GAP;
@@ -212,7 +231,7 @@ impl Detector {
         let dst = img.as_slice_mut();
         for y in 0..h {
             let row = view.at_row::<u8>(y as i32)?;
-            dst[y * stride..y * stride + w].copy_from_slice(&row[..w]);
+            copy_row(&mut dst[y * stride..y * stride + w], &row[..w], self.table.as_deref());
         }
         let det = self.april.as_mut().ok_or_else(|| other("no AprilTag detector"))?;
         let dets = det.detect(img);
@@ -236,6 +255,15 @@ impl Detector {
             out.push(TagDetection { id: id as u32, corners_px: [p(1)?, p(0)?, p(3)?, p(2)?], margin: 0.0 });
         }
         Ok(out)
+    }
+}
+
+/// One row of pixels into the detector's image, mapped through `table` when set.
+#[inline]
+fn copy_row(dst: &mut [u8], src: &[u8], table: Option<&[u8; 256]>) {
+    match table {
+        None => dst.copy_from_slice(src),
+        Some(t) => dst.iter_mut().zip(src).for_each(|(d, &s)| *d = t[usize::from(s)]),
     }
 }
 

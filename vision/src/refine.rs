@@ -75,6 +75,9 @@ pub struct GrayView<'a> {
     stride: usize,
     w: usize,
     h: usize,
+    /// Each pixel value's meaning (linear light for a gamma-encoded
+    /// camera); None: the value itself.
+    table: Option<&'a [f64; 256]>,
 }
 
 impl<'a> GrayView<'a> {
@@ -94,7 +97,21 @@ impl<'a> GrayView<'a> {
         // `step1(0)` bytes (1-byte elements), the last row `cols` long; the
         // slice lives as long as the borrow of `m`.
         let data = unsafe { std::slice::from_raw_parts(m.data(), (h - 1) * stride + w) };
-        Some(Self { data, stride, w, h })
+        Some(Self { data, stride, w, h, table: None })
+    }
+
+    /// The same view, each pixel value read through `table` (see
+    /// `Tracker`'s linear light for a gamma-encoded camera).
+    pub fn with_table(self, table: Option<&'a [f64; 256]>) -> Self {
+        Self { table, ..self }
+    }
+
+    #[inline]
+    fn at(&self, i: usize) -> f64 {
+        match self.table {
+            None => f64::from(self.data[i]),
+            Some(t) => t[usize::from(self.data[i])],
+        }
     }
 
     /// Bilinear sample at (x, y), OpenCV pixel centres; `None` outside.
@@ -106,8 +123,8 @@ impl<'a> GrayView<'a> {
         let (x0, y0) = ((x as usize).min(self.w - 2), (y as usize).min(self.h - 2));
         let (fx, fy) = (x - x0 as f64, y - y0 as f64);
         let i = y0 * self.stride + x0;
-        let (a, b) = (self.data[i] as f64, self.data[i + 1] as f64);
-        let (c, d) = (self.data[i + self.stride] as f64, self.data[i + self.stride + 1] as f64);
+        let (a, b) = (self.at(i), self.at(i + 1));
+        let (c, d) = (self.at(i + self.stride), self.at(i + self.stride + 1));
         Some((a + (b - a) * fx) * (1.0 - fy) + (c + (d - c) * fx) * fy)
     }
 }

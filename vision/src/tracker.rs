@@ -284,17 +284,26 @@ pub struct Tracker {
     /// Each tag's bitmap, for edge tracking, indexed like `ids`.
     bitmaps: Vec<TagBitmap>,
     edge_tracked_count: usize,
-    /// For a gamma-encoded camera (`[camera] gamma` ≠ 1): the table that
-    /// maps its pixel values to linear light, and the frame so mapped
-    /// (its buffer reused from frame to frame).
-    linearise: Option<(Mat, Mat)>,
+    /// For a gamma-encoded camera (`[camera] gamma` ≠ 1): each pixel
+    /// value's linear light, on the same 0–255 scale, as the edges are read
+    /// (the detector and the deblurred crops get it rounded to 8 bits). Only
+    /// the pixels read are mapped, never the whole frame.
+    linear: Option<Box<LinearLight>>,
 }
 
-/// The 8-bit table from a camera's pixel values to linear light on the
-/// same scale: 255·(v/255)^gamma.
-fn linear_light_table(gamma: f64) -> Result<Mat> {
-    let values: Vec<u8> = (0..=255u32).map(|v| (255.0 * (f64::from(v) / 255.0).powf(gamma)).round().clamp(0.0, 255.0) as u8).collect();
-    Ok(Mat::from_slice(&values)?.try_clone()?)
+/// A gamma-encoded camera's pixel values in linear light, 255·(v/255)^gamma:
+/// exact, and rounded to 8 bits.
+struct LinearLight {
+    exact: [f64; 256],
+    rounded: [u8; 256],
+}
+
+impl LinearLight {
+    fn new(gamma: f64) -> Self {
+        let exact: [f64; 256] = std::array::from_fn(|v| 255.0 * (v as f64 / 255.0).powf(gamma));
+        let rounded = exact.map(|l| l.round().clamp(0.0, 255.0) as u8);
+        Self { exact, rounded }
+    }
 }
 
 impl std::fmt::Debug for Tracker {
@@ -313,7 +322,11 @@ impl Tracker {
         Ok(Self {
             cam: rig.camera_model(),
             rig: rig.clone(),
-            detector: Detector::new(cfg.detector.clone())?,
+            detector: {
+                let mut d = Detector::new(cfg.detector.clone())?;
+                d.set_table((rig.camera.gamma != 1.0).then(|| LinearLight::new(rig.camera.gamma).rounded));
+                d
+            },
             theta: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             theta_front: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             theta_front_alt: cfg.second_model.map(|(m, q)| AxisFilter::new(m, q).loose_start()),
@@ -333,7 +346,7 @@ impl Tracker {
             failures: FitFailureCounts::default(),
             bitmaps,
             edge_tracked_count: 0,
-            linearise: if rig.camera.gamma != 1.0 { Some((linear_light_table(rig.camera.gamma)?, Mat::default())) } else { None },
+            linear: (rig.camera.gamma != 1.0).then(|| Box::new(LinearLight::new(rig.camera.gamma))),
         })
     }
 
@@ -540,7 +553,7 @@ impl Tracker {
             return None;
         }
         let (theta, omega, x, v) = self.predict(frame.t_s)?;
-        let img = GrayView::new(&frame.gray)?;
+        let img = GrayView::new(&frame.gray)?.with_table(self.linear.as_ref().map(|l| &l.exact));
         let exposure_s = self.cfg.exposure_s.unwrap_or(self.rig.camera.exposure_ms * 1e-3);
         let project = |w: [nalgebra::Point3<f64>; 4]| -> Option<[Point2<f64>; 4]> {
             let mut c = [Point2::origin(); 4];
@@ -590,6 +603,7 @@ impl Tracker {
     /// the detector's corners.
     fn refined(&self, frame: &Frame, dets: Vec<TagDetection>) -> Vec<TagDetection> {
         let (Some(cfg), Some(img)) = (&self.cfg.edge_tracking, GrayView::new(&frame.gray)) else { return dets };
+        let img = img.with_table(self.linear.as_ref().map(|l| &l.exact));
         dets.into_iter()
             .map(|d| {
                 let bits = self.ids.iter().position(|&id| id == d.id).map(|k| &self.bitmaps[k]);
@@ -632,10 +646,20 @@ impl Tracker {
             if bx1 - bx0 < 16 || by1 - by0 < 16 || f64::from((bx1 - bx0).max(by1 - by0)) < blur.norm() {
                 continue;
             }
-            let crop = Mat::roi(&frame.gray, Rect::new(bx0, by0, bx1 - bx0, by1 - by0))?.try_clone()?;
+            let mut crop = Mat::roi(&frame.gray, Rect::new(bx0, by0, bx1 - bx0, by1 - by0))?.try_clone()?;
+            if let Some(l) = &self.linear {
+                let mut mapped = Mat::default();
+                opencv::core::lut(&crop, &Mat::from_slice(&l.rounded)?, &mut mapped)?;
+                crop = mapped;
+            }
             let sharp = crate::deblur::wiener_motion(&crop, blur.x, blur.y)?;
+            // the restored crop is in linear light already: the detector reads it as it is
+            let table = self.detector.table();
+            self.detector.set_table(None);
+            let found = self.detector.detect(&sharp, None);
+            self.detector.set_table(table);
             // one detection of this tag, a plausible quad, or none
-            for mut d in filter_detections(self.detector.detect(&sharp, None)?, &[t.id]) {
+            for mut d in filter_detections(found?, &[t.id]) {
                 for c in d.corners_px.iter_mut() {
                     *c = Point2::new(c.x + bx0 as f64, c.y + by0 as f64);
                 }
@@ -647,25 +671,12 @@ impl Tracker {
 
     /// Processes one frame. Returns the estimates now final: the frame
     /// itself in causal mode, the frame `smoother_lag` back otherwise.
+    ///
+    /// A gamma-encoded camera's pixels are read in linear light (see
+    /// [`crate::rig::CameraSpec::gamma`]): blur and defocus average light,
+    /// so a blurred edge's centre and the deblurring's model hold there and
+    /// not in the encoded values.
     pub fn process(&mut self, frame: &Frame) -> Result<Vec<StateEstimate>> {
-        // a gamma-encoded frame in linear light: blur and defocus average
-        // light, so a blurred edge's centre and the deblurring's model of it
-        // hold there and not in the encoded values
-        let Some((table, scratch)) = self.linearise.as_mut() else { return self.process_linear(frame) };
-        if frame.gray.typ() != opencv::core::CV_8UC1 {
-            return Err(crate::error::VisionError::Other(format!("frame {} is not 8-bit grey", frame.index)));
-        }
-        opencv::core::lut(&frame.gray, table, scratch)?;
-        let linear = Frame { index: frame.index, t_s: frame.t_s, gray: std::mem::take(scratch) };
-        let out = self.process_linear(&linear);
-        if let Some((_, scratch)) = self.linearise.as_mut() {
-            *scratch = linear.gray;
-        }
-        out
-    }
-
-    /// [`Tracker::process`] of a frame in linear light.
-    fn process_linear(&mut self, frame: &Frame) -> Result<Vec<StateEstimate>> {
         if frame.gray.cols() as u32 != self.cam.width || frame.gray.rows() as u32 != self.cam.height {
             return Err(crate::error::VisionError::BadRig(format!(
                 "frame {} is {}x{} but the rig's camera is {}x{}",
@@ -910,31 +921,29 @@ mod gamma_tests {
     use super::*;
 
     #[test]
-    fn the_table_maps_encoded_values_to_linear_light() {
-        let t = linear_light_table(2.2).unwrap();
-        let v = |i: i32| *t.at_2d::<u8>(0, i).unwrap();
-        assert_eq!((t.rows(), t.cols(), t.typ()), (1, 256, opencv::core::CV_8UC1));
-        assert_eq!((v(0), v(255)), (0, 255));
-        // 255·(128/255)^2.2 = 56.0; mid-grey in linear light is encoded as 186
-        assert_eq!((v(128), v(186)), (56, 127));
-        let id = linear_light_table(1.0).unwrap();
-        assert!((0..256).all(|i| i32::from(*id.at_2d::<u8>(0, i).unwrap()) == i));
+    fn the_tables_map_encoded_values_to_linear_light() {
+        let l = LinearLight::new(2.2);
+        assert_eq!((l.rounded[0], l.rounded[255]), (0, 255));
+        // 255·(128/255)^2.2 = 55.98; mid-grey in linear light is encoded as 186
+        assert!((l.exact[128] - 55.98).abs() < 0.01, "{}", l.exact[128]);
+        assert_eq!((l.rounded[128], l.rounded[186]), (56, 127));
+        assert!(l.exact.windows(2).all(|w| w[1] > w[0]), "the map is increasing");
     }
 
     #[test]
-    fn a_gamma_encoded_frame_is_tracked_in_linear_light() {
-        // the same frame, as a linear camera and as a 2.2 camera would give
-        // it: the tracker with the rig's gamma sees the first
+    fn only_a_gamma_encoded_camera_is_read_through_them() {
         let rig = Rig::from_toml(crate::rig::EXAMPLE_RIG, std::path::Path::new("r.toml")).unwrap();
+        let linear = Tracker::new(&rig, TrackerConfig::default()).unwrap();
+        assert!(linear.linear.is_none() && linear.detector.table().is_none());
         let mut encoded_rig = rig.clone();
         encoded_rig.camera.gamma = 2.2;
-        let img = Mat::new_rows_cols_with_default(480, 640, opencv::core::CV_8UC1, opencv::core::Scalar::all(186.0)).unwrap();
-        let frame = Frame { index: 0, t_s: 0.0, gray: img };
-        let mut t = Tracker::new(&encoded_rig, TrackerConfig::default()).unwrap();
-        t.process(&frame).unwrap();
-        let (_, linear) = t.linearise.as_ref().unwrap();
-        assert_eq!((linear.rows(), linear.cols(), *linear.at_2d::<u8>(240, 320).unwrap()), (480, 640, 127));
-        assert!(Tracker::new(&rig, TrackerConfig::default()).unwrap().linearise.is_none(), "a linear camera's frames are used as they are");
+        let encoded = Tracker::new(&encoded_rig, TrackerConfig::default()).unwrap();
+        assert_eq!(encoded.detector.table(), Some(LinearLight::new(2.2).rounded));
+        // edges are read through the exact table
+        let img = Mat::new_rows_cols_with_default(4, 4, opencv::core::CV_8UC1, opencv::core::Scalar::all(186.0)).unwrap();
+        let view = GrayView::new(&img).unwrap().with_table(encoded.linear.as_ref().map(|l| &l.exact));
+        assert!((view.sample(1.5, 1.5).unwrap() - 127.4).abs() < 0.1);
+        assert_eq!(GrayView::new(&img).unwrap().sample(1.5, 1.5), Some(186.0));
     }
 }
 
