@@ -257,6 +257,54 @@ impl AxisFilter {
     }
 }
 
+/// The backward pass of [`rts_front`] on the leading K×K block of each step.
+macro_rules! rts_front_block {
+    ($mat:ty, $vec:ty, $k:literal, $last:expr, $older:expr) => {{
+        let block = |m: &Matrix| -> $mat { m.fixed_view::<$k, $k>(0, 0).into_owned() };
+        let head = |v: &Vector| -> $vec { v.fixed_rows::<$k>(0).into_owned() };
+        let mut next: &Step = $last;
+        let mut xs = head(&next.x_f);
+        for cur in $older {
+            let fp = block(&next.f) * block(&cur.p_f);
+            let pp = block(&next.p_p);
+            let ct = match pp.cholesky() {
+                Some(ch) => Some(ch.solve(&fp)),
+                None => pp.pseudo_inverse(1e-15).ok().map(|pinv| pinv * fp),
+            };
+            xs = match ct {
+                Some(ct) => head(&cur.x_f) + ct.transpose() * (xs - head(&next.x_p)),
+                // no gain: the chain restarts from this step's filtered state
+                None => head(&cur.x_f),
+            };
+            next = cur;
+        }
+        (xs[0], xs[1])
+    }};
+}
+
+/// The RTS-smoothed (position, velocity) of the oldest of `steps` (oldest
+/// first), the only one a fixed-lag smoother outputs; None for no steps.
+/// The same backward pass as [`rts`], on the model's own states: a
+/// constant-velocity chain's 2×2 block and a constant-acceleration one's
+/// 3×3 (their other rows and columns are zero), so the x chain and the
+/// second θ model do not pay for four states. No step is copied.
+pub fn rts_front<'a>(steps: impl DoubleEndedIterator<Item = &'a Step>) -> Option<(f64, f64)> {
+    let mut newest_first = steps.rev();
+    let last = newest_first.next()?;
+    // the model's order: the transition's unit diagonal (the unused states' rows are zero)
+    let order = (0..N).take_while(|&i| last.f[(i, i)] == 1.0).count();
+    Some(match order {
+        2 => rts_front_block!(nalgebra::Matrix2<f64>, nalgebra::Vector2<f64>, 2, last, newest_first),
+        3 => rts_front_block!(nalgebra::Matrix3<f64>, nalgebra::Vector3<f64>, 3, last, newest_first),
+        _ => {
+            let rest: Vec<&Step> = newest_first.collect();
+            let chain: Vec<Step> = rest.into_iter().rev().chain(std::iter::once(last)).copied().collect();
+            rts(&chain)[0]
+        }
+    })
+}
+
+
 /// RTS backward pass over a window of steps (oldest first); returns the
 /// smoothed (position, velocity) of every step. Only the states are
 /// smoothed: nothing reads the smoothed covariances.
@@ -326,6 +374,31 @@ mod tests {
         let est: Vec<(f64, f64)> = if smooth { rts(&steps) } else { steps.iter().map(|s| (s.x_f[0], s.x_f[1])).collect() };
         let err: Vec<f64> = est.iter().zip(&steps).skip(fps as usize).map(|(e, s)| e.1 - a * w * (w * s.t_s).cos()).collect();
         (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn the_front_of_the_pass_on_the_models_own_states_is_the_full_pass_s() {
+        for (model, q) in [(MotionModel::ConstantVelocity, 5.0), (MotionModel::ConstantAcceleration, 50.0), (MotionModel::ConstantJerk, 1e4)] {
+            let mut f = AxisFilter::new(model, q).loose_start();
+            let mut steps = Vec::new();
+            for k in 0..40 {
+                // irregular times, a gap, a swing
+                let t = k as f64 / 60.0 + if k > 20 { 0.05 } else { 0.0 } + 1e-3 * (k % 3) as f64;
+                let pred = f.predict_to(t);
+                f.update(0.3 * (3.0 * t).sin(), 1e-6, t);
+                steps.push(match pred {
+                    Some(p) => f.snapshot(&p),
+                    None => f.initial_step().unwrap(),
+                });
+            }
+            for start in [0, 1, 10, 38, 39] {
+                let window = &steps[start..];
+                let (full, front) = (rts(window)[0], rts_front(window.iter()).unwrap());
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs());
+                assert!(close(full.0, front.0) && close(full.1, front.1), "{model:?} from {start}: {full:?} against {front:?}");
+            }
+        }
+        assert_eq!(rts_front(std::iter::empty()), None);
     }
 
     #[test]

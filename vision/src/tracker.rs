@@ -15,7 +15,7 @@ use opencv::prelude::*;
 use crate::camera::CameraModel;
 use crate::detect::{filter_detections, Detector, DetectorConfig, TagDetection};
 use crate::error::{check, Result};
-use crate::estimate::{rts, AxisFilter, MotionModel, Step};
+use crate::estimate::{rts_front, AxisFilter, MotionModel, Step};
 use crate::cart_offset::CartOffsetFilter;
 use crate::fit::{fit_cart_x, fit_rig, AngleMeasurement, CartOffset, FitConfig, FitFailure, FitFailureCounts, HeldPivot};
 use crate::rig::Rig;
@@ -319,14 +319,13 @@ impl Tracker {
         cfg.validate()?;
         let ids: Vec<u32> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
         let bitmaps = ids.iter().map(|&id| crate::tags::tag36h11(id)).collect::<Result<Vec<_>>>()?;
+        let linear = (rig.camera.gamma != 1.0).then(|| Box::new(LinearLight::new(rig.camera.gamma)));
+        let mut detector = Detector::new(cfg.detector.clone())?;
+        detector.set_table(linear.as_ref().map(|l| l.rounded));
         Ok(Self {
             cam: rig.camera_model(),
             rig: rig.clone(),
-            detector: {
-                let mut d = Detector::new(cfg.detector.clone())?;
-                d.set_table((rig.camera.gamma != 1.0).then(|| LinearLight::new(rig.camera.gamma).rounded));
-                d
-            },
+            detector,
             theta: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             theta_front: AxisFilter::new(cfg.model, cfg.q_theta).loose_start(),
             theta_front_alt: cfg.second_model.map(|(m, q)| AxisFilter::new(m, q).loose_start()),
@@ -346,7 +345,7 @@ impl Tracker {
             failures: FitFailureCounts::default(),
             bitmaps,
             edge_tracked_count: 0,
-            linear: (rig.camera.gamma != 1.0).then(|| Box::new(LinearLight::new(rig.camera.gamma))),
+            linear,
         })
     }
 
@@ -796,16 +795,20 @@ impl Tracker {
         let reusable = !self.window.iter().any(|p| p.theta_obs.as_ref().is_some_and(|o| o.held.is_some()));
         let (cached, cached_alt) = self.chains.take().filter(|_| reusable).map_or((None, None), |(a, b)| (Some(a), b));
         let mut main = Self::chain(&self.theta_front, &self.window, &offsets, cached);
-        let mut alt = self.theta_front_alt.as_ref().map(|f| Self::chain(f, &self.window, &offsets, cached_alt));
+        let alt = self.theta_front_alt.as_ref().map(|f| Self::chain(f, &self.window, &offsets, cached_alt));
         // the front's smoothed θ, ω (the two models mixed) and x, v
-        let smoothed = (main.steps.len() >= 2).then(|| {
-            let mut theta = rts(main.steps.make_contiguous())[0];
-            if let Some(c) = alt.as_mut().filter(|c| c.steps.len() >= 2) {
-                theta = mix(theta, rts(c.steps.make_contiguous())[0], main.lls.iter().sum(), c.lls.iter().sum());
-            }
-            let xs: Vec<Step> = self.window.iter().map_while(|p| p.steps.map(|s| s.1)).collect();
-            (theta, rts(&xs)[0])
-        });
+        let smoothed = (main.steps.len() >= 2)
+            .then(|| {
+                let mut theta = rts_front(main.steps.iter())?;
+                if let Some(c) = alt.as_ref().filter(|c| c.steps.len() >= 2) {
+                    theta = mix(theta, rts_front(c.steps.iter())?, main.lls.iter().sum(), c.lls.iter().sum());
+                }
+                // x's steps: the window's leading run of frames that had them
+                let n = self.window.iter().take_while(|p| p.steps.is_some()).count();
+                let x = rts_front(self.window.iter().take(n).filter_map(|p| p.steps.as_ref().map(|s| &s.1)))?;
+                Some((theta, x))
+            })
+            .flatten();
         let Some(pending) = self.window.pop_front() else {
             return StateEstimate { frame: 0, t_s: f64::NAN, theta_rad: f64::NAN, omega_rad_s: f64::NAN, x_m: f64::NAN, v_m_s: f64::NAN, valid: false, measurement: None, detections: vec![], full_frame: false, causal: (f64::NAN, f64::NAN) };
         };
