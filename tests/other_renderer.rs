@@ -29,9 +29,15 @@ fn script(name: &str) -> PathBuf {
 
 /// The AprilTag C library's tag36h11.c, from the apriltag-sys source cargo
 /// fetched for our build: the renderer draws its tags from that code table.
+/// The metadata is filtered to the host: a build fetches only the host's
+/// crates, and an unfiltered offline `cargo metadata` wants every
+/// platform's (rust-lang/cargo#8981).
 fn tag36h11_source() -> PathBuf {
+    let version = Command::new(env!("CARGO")).arg("-vV").output().expect("spawn cargo -vV");
+    let version = String::from_utf8(version.stdout).unwrap();
+    let host = version.lines().find_map(|l| l.strip_prefix("host: ")).expect("cargo -vV names the host");
     let out = Command::new(env!("CARGO"))
-        .args(["metadata", "--format-version", "1", "--locked", "--offline", "--manifest-path"])
+        .args(["metadata", "--format-version", "1", "--locked", "--offline", "--filter-platform", host, "--manifest-path"])
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"))
         .output()
         .expect("spawn cargo metadata");
@@ -154,6 +160,8 @@ fn fast_swings_at_120_fps() {
     let out = ok(&["eval", clip.path.to_str().unwrap(), "--fps", &clip.fps.to_string(), "--rig", linear.to_str().unwrap(), "--json"]);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let v = v.as_array().map_or(v.clone(), |a| a[0].clone());
+    // each over its own valid frames: the linear reading measures fewer (it
+    // loses the most blurred), which only makes this check harder to pass
     let (as_linear, with_gamma) = (f(&v, &["theta_deg", "smoothed", "rms"]), f(&v, &["true_rig_theta_deg", "rms"]));
     eprintln!("whip120: θ RMS {with_gamma:.4}° with the rig's gamma, {as_linear:.4}° taken as linear");
     assert!(with_gamma < as_linear, "θ {with_gamma}° with the gamma is not better than {as_linear}° without");
