@@ -154,7 +154,12 @@ def main():
             'common_baseline_omega_rms_deg_s': deg(rms(np.where(both & np.isfinite(oms[best]), oms[best] - g_om, math.nan))),
         })
     if args.json:
-        print(json.dumps(report))
+        # a figure with no frames behind it is null, not NaN (which JSON lacks)
+        def finite(v):
+            if isinstance(v, dict):
+                return {k: finite(x) for k, x in v.items()}
+            return None if isinstance(v, float) and not math.isfinite(v) else v
+        print(json.dumps(finite(report), allow_nan=False))
     else:
         for k, v in report.items():
             print(f'{k}: {v}')
