@@ -235,12 +235,40 @@ impl Preset {
             }
             _ => return Err(DatasetError::Invalid(format!("unknown preset `{name}` (expected one of: {})", PRESETS.join(", ")))),
         }
-        p.rig.validate()?;
         p.effects.validate()?;
-        // the rig says what the camera does: a rolling shutter's readout, top row to bottom
-        p.rig.camera.readout_ms = p.effects.rolling_shutter_row_s * f64::from(p.rig.camera.height) * 1e3;
-        // ... and its transfer curve, as written (1.4, not 1.399999976 from f32)
-        p.rig.camera.gamma = (f64::from(p.effects.gamma) * 1e6).round() / 1e6;
+        p.describe_camera()?;
         Ok(p)
+    }
+
+    /// Makes the rig say what the rendered camera does: its rolling
+    /// shutter's readout, top row to bottom, and its transfer curve (as
+    /// written: 1.4, not 1.399999976 from f32). Called again when another
+    /// rig replaces the preset's (`dataset generate --rig`); checks the rig.
+    pub fn describe_camera(&mut self) -> Result<()> {
+        self.rig.camera.readout_ms = self.effects.rolling_shutter_row_s * f64::from(self.rig.camera.height) * 1e3;
+        self.rig.camera.gamma = (f64::from(self.effects.gamma) * 1e6).round() / 1e6;
+        self.rig.validate()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rig_says_the_rendered_cameras_gamma_and_readout_even_a_replaced_one() {
+        let lowlight = Preset::by_name("lowlight").unwrap();
+        assert_eq!(lowlight.rig.camera.gamma, 1.4);
+        assert_eq!(Preset::by_name("clean").unwrap().rig.camera.gamma, 1.0);
+        let stress = Preset::by_name("stress").unwrap();
+        assert!(stress.rig.camera.readout_ms > 0.0 && stress.rig.camera.gamma == 1.2);
+        // another rig (`dataset generate --rig`) that claims a webcam's gamma
+        // and a rolling shutter: what is rendered is lowlight's camera
+        let mut p = lowlight.clone();
+        p.rig.camera.gamma = 2.2;
+        p.rig.camera.readout_ms = 9.0;
+        p.describe_camera().unwrap();
+        assert_eq!((p.rig.camera.gamma, p.rig.camera.readout_ms), (1.4, 0.0));
     }
 }

@@ -18,6 +18,8 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
             let mut p = Preset::by_name(preset)?;
             if let Some(r) = rig {
                 p.rig = super::load_rig(r)?;
+                // the rendered camera's readout and gamma are the preset's, whatever the file says
+                p.describe_camera()?;
             }
             if let Some(m) = motion {
                 p.motion = Motion::by_name(m)?;
