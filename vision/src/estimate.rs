@@ -287,7 +287,9 @@ macro_rules! rts_front_block {
 /// The same backward pass as [`rts`], on the model's own states: a
 /// constant-velocity chain's 2×2 block and a constant-acceleration one's
 /// 3×3 (their other rows and columns are zero), so the x chain and the
-/// second θ model do not pay for four states. No step is copied.
+/// second θ model do not pay for four states. No step is copied. (The
+/// steps come from one filter: only a filter's first step has an identity
+/// F, and it is the oldest, whose F the pass never reads.)
 pub fn rts_front<'a>(steps: impl DoubleEndedIterator<Item = &'a Step>) -> Option<(f64, f64)> {
     let mut newest_first = steps.rev();
     let last = newest_first.next()?;
@@ -296,11 +298,9 @@ pub fn rts_front<'a>(steps: impl DoubleEndedIterator<Item = &'a Step>) -> Option
     Some(match order {
         2 => rts_front_block!(nalgebra::Matrix2<f64>, nalgebra::Vector2<f64>, 2, last, newest_first),
         3 => rts_front_block!(nalgebra::Matrix3<f64>, nalgebra::Vector3<f64>, 3, last, newest_first),
-        _ => {
-            let rest: Vec<&Step> = newest_first.collect();
-            let chain: Vec<Step> = rest.into_iter().rev().chain(std::iter::once(last)).copied().collect();
-            rts(&chain)[0]
-        }
+        // constant jerk uses all four (so does a lone initial step, whose
+        // identity F is never used as a transition)
+        _ => rts_front_block!(Matrix, Vector, 4, last, newest_first),
     })
 }
 
