@@ -12,7 +12,8 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 PENDULUM := target/release/pendulum
 PREFIX ?= /usr/local
-# Python writers of ROS 2 bags (rosbags, mcap-ros2-support) for tests/rosbag.rs
+# Python tools the tests compare against (tests/scripts/requirements.txt): ROS 2 bag
+# writers for tests/rosbag.rs; numpy, Pillow and pupil-apriltags for tests/other_renderer.rs
 PYENV := target/pyenv
 PY_REQUIREMENTS := tests/scripts/requirements.txt
 # Foxglove's own WebSocket client (@foxglove/ws-protocol, from npm) for tests/view.rs
