@@ -284,7 +284,7 @@ macro_rules! rts_front_block {
 
 /// The RTS-smoothed (position, velocity) of the oldest of `steps` (oldest
 /// first), the only one a fixed-lag smoother outputs; None for no steps.
-/// The same backward pass as [`rts`], on the model's own states: a
+/// The textbook RTS backward pass (the tests' `rts`), on the model's own states: a
 /// constant-velocity chain's 2×2 block and a constant-acceleration one's
 /// 3×3 (their other rows and columns are zero), so the x chain and the
 /// second θ model do not pay for four states. No step is copied. (The
@@ -304,11 +304,13 @@ pub fn rts_front<'a>(steps: impl DoubleEndedIterator<Item = &'a Step>) -> Option
     })
 }
 
-
 /// RTS backward pass over a window of steps (oldest first); returns the
-/// smoothed (position, velocity) of every step. Only the states are
-/// smoothed: nothing reads the smoothed covariances.
-pub fn rts(steps: &[Step]) -> Vec<(f64, f64)> {
+/// smoothed (position, velocity) of every step, on all four states (the
+/// unused ones padded with a unit diagonal). Only the states are smoothed:
+/// nothing reads the smoothed covariances. The tracker runs [`rts_front`];
+/// this is the textbook form the tests hold it to.
+#[cfg(test)]
+fn rts(steps: &[Step]) -> Vec<(f64, f64)> {
     let n = steps.len();
     let mut out = vec![(0.0, 0.0); n];
     if n == 0 {

@@ -34,13 +34,14 @@ pub struct RefineConfig {
     pub search_cells: f64,
     /// Fraction of an edge's samples that must find it. Default 0.7.
     pub min_edge_fraction: f64,
-    /// Least step across an edge, grey levels. Default 12.
+    /// Least step across an edge, grey levels (of linear light for a
+    /// gamma-encoded camera, as the tracker reads it). Default 12.
     pub min_step: f64,
     /// Most cells of the black border and the 6×6 data that may read
     /// wrong (of 64). Default 2.
     pub max_bad_cells: usize,
     /// Least difference between the tag's white and black cells, grey
-    /// levels. Default 30.
+    /// levels (of linear light, as `min_step`). Default 30.
     pub min_contrast: f64,
     /// Longest motion blur, in cells, of a tag followed by its edges, both
     /// as the tracker predicts it and as the edges' steps measure it (their

@@ -286,8 +286,8 @@ pub struct Tracker {
     edge_tracked_count: usize,
     /// For a gamma-encoded camera (`[camera] gamma` ≠ 1): each pixel
     /// value's linear light, on the same 0–255 scale, as the edges are read
-    /// (the detector and the deblurred crops get it rounded to 8 bits). Only
-    /// the pixels read are mapped, never the whole frame.
+    /// (the detector and the deblurred crops get it rounded to 8 bits).
+    /// Pixels are mapped as they are read; nothing is mapped ahead.
     linear: Option<Box<LinearLight>>,
 }
 
@@ -645,12 +645,16 @@ impl Tracker {
             if bx1 - bx0 < 16 || by1 - by0 < 16 || f64::from((bx1 - bx0).max(by1 - by0)) < blur.norm() {
                 continue;
             }
-            let mut crop = Mat::roi(&frame.gray, Rect::new(bx0, by0, bx1 - bx0, by1 - by0))?.try_clone()?;
-            if let Some(l) = &self.linear {
-                let mut mapped = Mat::default();
-                opencv::core::lut(&crop, &Mat::from_slice(&l.rounded)?, &mut mapped)?;
-                crop = mapped;
-            }
+            // the crop copied out, in linear light for a gamma-encoded camera
+            let view = Mat::roi(&frame.gray, Rect::new(bx0, by0, bx1 - bx0, by1 - by0))?;
+            let crop = match &self.linear {
+                None => view.try_clone()?,
+                Some(l) => {
+                    let mut mapped = Mat::default();
+                    opencv::core::lut(&view, &Mat::from_slice(&l.rounded)?, &mut mapped)?;
+                    mapped
+                }
+            };
             let sharp = crate::deblur::wiener_motion(&crop, blur.x, blur.y)?;
             // the restored crop is in linear light already: the detector reads it as it is
             let table = self.detector.table();
