@@ -9,6 +9,12 @@
 //! over the tags, exported as MJPG `.avi`) unless `PENDULUM_SPEED_CLIP` names
 //! a video (its `rig.toml` beside it). Runs alternate, 3 of each
 //! (`PENDULUM_SPEED_RUNS`), and the medians are compared.
+//!
+//! `PENDULUM_SPEED_CODEC=h264` re-encodes the clip as H.264 `.mp4`
+//! (libx264 through OpenCV's writer, B-frames and all) and adds a third
+//! process to each round: `pendulum track` with GStreamer's plugins out of
+//! sight, so that H.264 goes through FFmpeg's BGR instead of straight to
+//! grey.
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -73,6 +79,23 @@ fn clip(dir: &Path, bin: &str) -> (PathBuf, PathBuf) {
     (video, dir.join("rig.toml"))
 }
 
+/// `video` re-encoded as H.264 in MP4 beside it.
+fn to_h264(video: &Path) -> PathBuf {
+    let out = video.with_extension("h264.mp4");
+    let mut cap = videoio::VideoCapture::from_file(video.to_str().unwrap(), videoio::CAP_FFMPEG).expect("the clip");
+    let size = opencv::core::Size::new(cap.get(videoio::CAP_PROP_FRAME_WIDTH).unwrap() as i32, cap.get(videoio::CAP_PROP_FRAME_HEIGHT).unwrap() as i32);
+    let fps = cap.get(videoio::CAP_PROP_FPS).unwrap();
+    let cc = videoio::VideoWriter::fourcc('a', 'v', 'c', '1').unwrap();
+    let mut w = videoio::VideoWriter::new(out.to_str().unwrap(), cc, fps, size, true).expect("an H.264 writer");
+    assert!(w.is_opened().unwrap(), "OpenCV's FFmpeg has no H.264 encoder");
+    let mut m = Mat::default();
+    while cap.read(&mut m).unwrap_or(false) && !m.empty() {
+        w.write(&m).unwrap();
+    }
+    w.release().unwrap();
+    out
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("peer") {
@@ -82,13 +105,26 @@ fn main() {
     let bin = env!("CARGO_BIN_EXE_pendulum");
     let dir = tempfile::tempdir().expect("a temporary folder");
     let (video, rig) = clip(dir.path(), bin);
+    let h264 = std::env::var("PENDULUM_SPEED_CODEC").is_ok_and(|c| c == "h264");
+    let video = if h264 { to_h264(&video) } else { video };
+    let no_plugins = dir.path().join("no-plugins");
+    std::fs::create_dir_all(&no_plugins).unwrap();
     let runs: usize = std::env::var("PENDULUM_SPEED_RUNS").ok().and_then(|r| r.parse().ok()).unwrap_or(3);
     let me = std::env::current_exe().expect("this bench's path");
-    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    let (mut ours, mut theirs, mut bgr) = (Vec::new(), Vec::new(), Vec::new());
     for k in 0..runs {
         let csv = dir.path().join(format!("track{k}.csv"));
-        ours.push(timed(Command::new(bin).args(["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()])));
+        let track = || {
+            let mut c = Command::new(bin);
+            c.args(["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+            c
+        };
+        ours.push(timed(&mut track()));
         theirs.push(timed(Command::new(&me).args(["peer", video.to_str().unwrap(), rig.to_str().unwrap()])));
+        if h264 {
+            let reg = dir.path().join("registry.bin");
+            bgr.push(timed(track().env("GST_PLUGIN_SYSTEM_PATH_1_0", &no_plugins).env("GST_PLUGIN_PATH_1_0", &no_plugins).env("GST_REGISTRY_1_0", &reg)));
+        }
     }
     let (ow, oc) = (median(ours.iter().map(|r| r.0).collect()), median(ours.iter().map(|r| r.1).collect()));
     let (pw, pc) = (median(theirs.iter().map(|r| r.0).collect()), median(theirs.iter().map(|r| r.1).collect()));
@@ -96,6 +132,11 @@ fn main() {
     println!("| process | wall (s) | CPU user+sys (s) |\n|---|---|---|");
     println!("| `pendulum track` | {ow:.2} | {oc:.2} |");
     println!("| speed peer (OpenCV decode + full-frame AprilTag, decimate 2, one thread) | {pw:.2} | {pc:.2} |");
+    if h264 {
+        let (bw, bc) = (median(bgr.iter().map(|r| r.0).collect()), median(bgr.iter().map(|r| r.1).collect()));
+        println!("| `pendulum track`, H.264 through FFmpeg's BGR (GStreamer's plugins hidden) | {bw:.2} | {bc:.2} |");
+        println!("ours through BGR / peer: wall {:.2}, CPU {:.2}", bw / pw, bc / pc);
+    }
     println!("ours / peer: wall {:.2}, CPU {:.2}", ow / pw, oc / pc);
-    println!("all runs (wall, CPU): ours {ours:.2?}, peer {theirs:.2?}");
+    println!("all runs (wall, CPU): ours {ours:.2?}, peer {theirs:.2?}, ours through BGR {bgr:.2?}");
 }

@@ -1,6 +1,7 @@
 //! End-to-end accuracy of `pendulum track` on recordings made in ways our
 //! presets are not: every container `dataset export` writes (FFV1 `.mkv`
-//! with millisecond stamps, MJPG `.avi`, mp4v `.mp4`, PNG sequence), other
+//! with millisecond stamps, MJPG `.avi`, mp4v `.mp4`, PNG sequence, and
+//! H.264 `.mp4` re-encoded by libx264), other
 //! frame rates (50 and 120 fps), another cart-tag layout, and a rig whose
 //! cart tags are a millimetre off. Each dataset is rendered by `dataset
 //! generate`, tracked by the binary, and compared with the exported gt.csv.
@@ -109,6 +110,69 @@ fn clean_in_every_container_and_at_other_frame_rates() {
     ok(&["track", seq.to_str().unwrap(), "--rig", d.join("fps120/rig.toml").to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
     let rows = read(&csv);
     assert!((rows[60].t - rows[0].t - 1.0).abs() < 1e-9, "60 frames are 1 s apart by default: {}", rows[60].t - rows[0].t);
+}
+
+/// Re-encodes a video as H.264 in MP4 (libx264 through OpenCV's writer, at
+/// its defaults: B-frames, lossy), as phones and webcam software write them.
+fn to_h264(src: &Path, out: &Path) {
+    use opencv::prelude::*;
+    use opencv::videoio;
+    let mut cap = videoio::VideoCapture::from_file(src.to_str().unwrap(), videoio::CAP_FFMPEG).unwrap();
+    let (w, h) = (cap.get(videoio::CAP_PROP_FRAME_WIDTH).unwrap() as i32, cap.get(videoio::CAP_PROP_FRAME_HEIGHT).unwrap() as i32);
+    let cc = videoio::VideoWriter::fourcc('a', 'v', 'c', '1').unwrap();
+    let mut wr = videoio::VideoWriter::new(out.to_str().unwrap(), cc, 60.0, opencv::core::Size::new(w, h), true).unwrap();
+    assert!(wr.is_opened().unwrap());
+    let mut m = opencv::core::Mat::default();
+    while cap.read(&mut m).unwrap() && !m.empty() {
+        wr.write(&m).unwrap();
+    }
+    wr.release().unwrap();
+}
+
+/// Runs `track` with GStreamer's plugins out of sight, so that H.264 takes
+/// FFmpeg's BGR path.
+fn track_without_gstreamer_plugins(video: &Path, rig: &Path, csv: &Path, scratch: &Path) -> String {
+    let empty = scratch.join("no-plugins");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pendulum"))
+        .args(["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()])
+        .env("GST_PLUGIN_SYSTEM_PATH_1_0", &empty)
+        .env("GST_PLUGIN_PATH_1_0", &empty)
+        .env("GST_REGISTRY_1_0", scratch.join("registry.bin"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn clean_in_h264_straight_to_grey_as_through_bgr() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ds = generate(d, "clean", &[]);
+    ok(&["dataset", "export", &ds, "--video", d.join("v.mkv").to_str().unwrap()]);
+    let video = d.join("h264.mp4");
+    to_h264(&d.join("v.mkv"), &video);
+    let (rig, gt) = (d.join("rig.toml"), d.join("gt.csv"));
+    let grey = d.join("grey.csv");
+    let o = pendulum(&["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", grey.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("warning"), "{stderr}");
+    let bgr = d.join("bgr.csv");
+    let stderr = track_without_gstreamer_plugins(&video, &rig, &bgr, d);
+    assert!(stderr.contains("H.264 is decoded through FFmpeg's BGR"), "{stderr}");
+    let (rms_grey, t_grey, valid_grey) = score(&grey, &gt);
+    let (rms_bgr, t_bgr, valid_bgr) = score(&bgr, &gt);
+    println!("H.264: GStreamer's luma θ RMS {rms_grey:.4}°, t error {t_grey:.4} ms; FFmpeg's BGR θ RMS {rms_bgr:.4}°, t error {t_bgr:.4} ms");
+    assert!(valid_grey >= 0.98 && valid_bgr >= 0.98, "valid {valid_grey}, {valid_bgr}");
+    assert!(rms_grey <= THETA_RMS_GOAL_DEG && rms_bgr <= THETA_RMS_GOAL_DEG, "θ RMS {rms_grey}°, {rms_bgr}° (goal {THETA_RMS_GOAL_DEG})");
+    assert!(t_grey <= 1e-3 && t_bgr <= 1e-3, "t error {t_grey} ms, {t_bgr} ms");
+    // the same frames, the same grey to rounding: the same angles, closely
+    let (a, b) = (read(&grey), read(&bgr));
+    let worst = a.iter().zip(&b).filter(|(x, y)| x.valid && y.valid).map(|(x, y)| (x.theta - y.theta).to_degrees().abs()).fold(0.0, f64::max);
+    println!("largest |Δθ| between the two paths {worst:.5}°");
+    assert!(worst < 0.005, "the two decodes disagree by {worst}°");
 }
 
 #[test]

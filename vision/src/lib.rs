@@ -37,6 +37,7 @@ pub mod prefetch;
 pub mod refine;
 pub mod fit;
 pub mod gray;
+mod gst_file;
 pub mod rig;
 pub mod rolling;
 pub mod source;

@@ -18,6 +18,7 @@ use opencv::videoio;
 
 use crate::error::{Result, VisionError};
 use crate::gray::to_gray;
+use crate::gst_file::GstGrey;
 use crate::timebase::{Timebase, DEFAULT_LOOKAHEAD};
 
 /// GStreamer's CRITICAL and WARNING log messages (GLib domain
@@ -104,7 +105,7 @@ pub trait FrameSource {
 
 /// Video files, image-sequence patterns, devices and GStreamer pipelines.
 pub struct VideoSource {
-    cap: videoio::VideoCapture,
+    cap: Decoder,
     name: String,
     index: usize,
     fps: f64,
@@ -130,6 +131,38 @@ pub struct VideoSource {
     /// An MJPG file read as its raw JPEG packets, each decoded straight to
     /// grey (see [`open_raw_jpeg`]).
     raw_jpeg: bool,
+    /// Why an H.264 file is not decoded by GStreamer (see
+    /// [`VideoSource::decodes_h264_to_grey`]).
+    gst_fallback: Option<String>,
+    /// The fallback was reported (once, with the first warnings taken).
+    fallback_told: bool,
+}
+
+/// What decodes the frames.
+enum Decoder {
+    /// OpenCV's capture: FFmpeg (BGR, or an MJPG's raw packets), image
+    /// sequences, V4L2 or a GStreamer pipeline.
+    Cv(videoio::VideoCapture),
+    /// GStreamer's own API: an H.264 file straight to its luma plane.
+    Gst(GstGrey),
+}
+
+impl Decoder {
+    /// OpenCV's capture; None for GStreamer.
+    fn cv(&self) -> Option<&videoio::VideoCapture> {
+        match self {
+            Decoder::Cv(c) => Some(c),
+            Decoder::Gst(_) => None,
+        }
+    }
+}
+
+/// Whether OpenCV's FFmpeg backend reports the stream as H.264 (`avc1` in
+/// MP4, `H264` in Matroska, and the other tags of the codec).
+fn is_h264(cap: &videoio::VideoCapture) -> bool {
+    let fourcc = cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0) as u32;
+    let tag: String = fourcc.to_le_bytes().iter().map(|b| b.to_ascii_lowercase() as char).collect();
+    matches!(tag.as_str(), "avc1" | "avc3" | "h264" | "x264" | "davc")
 }
 
 /// Opens an MJPG video so that each read gives the frame's JPEG packet
@@ -183,6 +216,17 @@ impl VideoSource {
     /// Opens a file or pattern (`frames/%05d.png`). `fps` overrides the
     /// container's rate for index-based timestamps.
     pub fn open_file(path: &str, fps: Option<f64>) -> Result<Self> {
+        Self::open_file_with(path, fps, true)
+    }
+
+    /// As [`Self::open_file`], but an H.264 file goes through OpenCV's
+    /// FFmpeg path (decode to BGR, then grey), as every codec but MJPG did
+    /// before GStreamer's grey path: for comparisons of the two.
+    pub fn open_file_via_ffmpeg(path: &str, fps: Option<f64>) -> Result<Self> {
+        Self::open_file_with(path, fps, false)
+    }
+
+    fn open_file_with(path: &str, fps: Option<f64>, gstreamer: bool) -> Result<Self> {
         check_fps(path, fps)?;
         let pattern = path.contains('%');
         if !pattern && !Path::new(path).exists() {
@@ -206,7 +250,20 @@ impl VideoSource {
         let total = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok().filter(|n| *n > 0.0).map(|n| n as usize);
         let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
         let timebase = (!pattern && !raw_jpeg).then(|| Timebase::new(fps, DEFAULT_LOOKAHEAD));
-        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, capture_stamps: false, last_stamp_s: f64::NEG_INFINITY, total, raw_jpeg })
+        // H.264 straight to its luma through GStreamer, when it can; the
+        // rate and frame count stay FFmpeg's, for the same file either way
+        let h264 = gstreamer && !pattern && !raw_jpeg && is_h264(&cap);
+        let mut gst_fallback = None;
+        let cap = match h264.then(|| GstGrey::open(path)) {
+            Some(Ok(g)) => Decoder::Gst(g),
+            // FFmpeg decodes it instead: the same frames, through BGR
+            Some(Err(why)) => {
+                gst_fallback = Some(why);
+                Decoder::Cv(cap)
+            }
+            None => Decoder::Cv(cap),
+        };
+        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, capture_stamps: false, last_stamp_s: f64::NEG_INFINITY, total, raw_jpeg, gst_fallback, fallback_told: false })
     }
 
     /// Opens a live camera: a device index (`0`), a path (`/dev/video0`) or
@@ -240,7 +297,8 @@ impl VideoSource {
         let container_fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
         let fps = fps.or((container_fps > 0.0).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
         let capture_stamps = !spec.contains('!');
-        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, capture_stamps, last_stamp_s: f64::NEG_INFINITY, total: None, raw_jpeg: false })
+        let cap = Decoder::Cv(cap);
+        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, capture_stamps, last_stamp_s: f64::NEG_INFINITY, total: None, raw_jpeg: false, gst_fallback: None, fallback_told: false })
     }
 
     /// Frame rate used for index-based timestamps.
@@ -252,17 +310,41 @@ impl VideoSource {
     pub fn decodes_jpeg_to_grey(&self) -> bool {
         self.raw_jpeg
     }
+
+    /// Whether an H.264 file is decoded straight to its luma by GStreamer
+    /// (the `gst_file` module); false for other codecs, and for an H.264
+    /// file GStreamer could not start on ([`Self::h264_fallback`]), which
+    /// FFmpeg then decodes through BGR.
+    pub fn decodes_h264_to_grey(&self) -> bool {
+        matches!(self.cap, Decoder::Gst(_))
+    }
+
+    /// Why an H.264 file is decoded by FFmpeg through BGR, not by
+    /// GStreamer straight to grey (a missing plugin, say).
+    pub fn h264_fallback(&self) -> Option<&str> {
+        self.gst_fallback.as_deref()
+    }
 }
 
 impl VideoSource {
-    /// The next decoded frame in file order; None at the end.
-    fn decode(&mut self) -> Option<Result<(usize, Mat)>> {
-        let mut m = Mat::default();
-        match self.cap.read(&mut m) {
-            Ok(true) if !m.empty() => {}
-            Ok(_) => return None,
-            Err(e) => return Some(Err(source_err(&self.name, format!("decoding frame {}: {e}", self.index)))),
-        }
+    /// The next decoded frame in file order, with its stamp in ms (NaN
+    /// when the backend has none); None at the end.
+    fn decode(&mut self) -> Option<Result<(usize, Mat, f64)>> {
+        let (m, ms) = match &mut self.cap {
+            Decoder::Gst(g) => match g.next()? {
+                Ok((gray, t_s)) => (gray, t_s.map_or(f64::NAN, |t| t * 1e3)),
+                Err(e) => return Some(Err(e)),
+            },
+            Decoder::Cv(cap) => {
+                let mut m = Mat::default();
+                match cap.read(&mut m) {
+                    Ok(true) if !m.empty() => {}
+                    Ok(_) => return None,
+                    Err(e) => return Some(Err(source_err(&self.name, format!("decoding frame {}: {e}", self.index)))),
+                }
+                (m, cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN))
+            }
+        };
         let gray = if self.raw_jpeg {
             match opencv::imgcodecs::imdecode(&m, opencv::imgcodecs::IMREAD_GRAYSCALE) {
                 Ok(g) if !g.empty() => g,
@@ -280,7 +362,7 @@ impl VideoSource {
         };
         let index = self.index;
         self.index += 1;
-        Some(Ok((index, gray)))
+        Some(Ok((index, gray, ms)))
     }
 }
 
@@ -289,17 +371,19 @@ impl FrameSource for VideoSource {
         if !self.file {
             // a live camera: the backend's buffer time when it keeps one
             // (it then rises frame by frame), else index / fps
-            let next = self.decode()?;
-            let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
+            let (index, gray, ms) = match self.decode()? {
+                Ok(next) => next,
+                Err(e) => return Some(Err(e)),
+            };
             self.stamped = self.capture_stamps && ms.is_finite() && ms > 0.0 && ms * 1e-3 > self.last_stamp_s;
             if self.stamped {
                 self.last_stamp_s = ms * 1e-3;
             }
             let stamp = self.stamped.then_some(ms * 1e-3);
-            return Some(next.map(|(index, gray)| Frame { index, t_s: stamp.unwrap_or(index as f64 / self.fps), gray }));
+            return Some(Ok(Frame { index, t_s: stamp.unwrap_or(index as f64 / self.fps), gray }));
         }
         if self.timebase.is_none() {
-            return self.decode().map(|r| r.map(|(index, gray)| Frame { index, t_s: index as f64 / self.fps, gray }));
+            return self.decode().map(|r| r.map(|(index, gray, _)| Frame { index, t_s: index as f64 / self.fps, gray }));
         }
         loop {
             if let Some((t_s, (index, gray))) = self.timebase.as_mut().and_then(|tb| if self.ended { tb.pop_at_end() } else { tb.pop() }) {
@@ -309,12 +393,12 @@ impl FrameSource for VideoSource {
                 return None;
             }
             match self.decode() {
-                Some(Ok(frame)) => {
-                    // the stamp of the frame just read; NaN when the backend has none
-                    let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
+                Some(Ok((index, gray, ms))) => {
+                    let frame = (index, gray);
                     // 0 after stamped frames: FFmpeg's decoder draining its
-                    // reordered frames after the last packet (H.264 with B-frames)
-                    let drained = ms == 0.0 && self.last_stamp_s > 0.0;
+                    // reordered frames after the last packet (H.264 with B-frames);
+                    // GStreamer stamps every frame
+                    let drained = ms == 0.0 && self.last_stamp_s > 0.0 && self.cap.cv().is_some();
                     if ms.is_finite() {
                         self.last_stamp_s = self.last_stamp_s.max(ms * 1e-3);
                     }
@@ -338,7 +422,13 @@ impl FrameSource for VideoSource {
 
     fn take_warnings(&mut self) -> Vec<String> {
         let name = &self.name;
-        self.timebase.as_mut().map(|tb| tb.take_warnings().into_iter().map(|w| format!("{name}: {w}")).collect()).unwrap_or_default()
+        let mut out = Vec::new();
+        if let (Some(why), false) = (&self.gst_fallback, self.fallback_told) {
+            self.fallback_told = true;
+            out.push(format!("{name}: H.264 is decoded through FFmpeg's BGR, not straight to grey by GStreamer ({why}; Debian's gstreamer1.0-libav has its decoder)"));
+        }
+        out.extend(self.timebase.as_mut().map(|tb| tb.take_warnings().into_iter().map(|w| format!("{name}: {w}")).collect::<Vec<_>>()).unwrap_or_default());
+        out
     }
 
     fn stamps_at_exposure_start(&self) -> bool {

@@ -1,16 +1,19 @@
-//! MJPG files are decoded straight to grey from their JPEG packets; the
-//! frames and stamps match OpenCV's own BGR path (FFmpeg decode, then
-//! cvtColor), which is kept for every other codec.
+//! MJPG files are decoded straight to grey from their JPEG packets, H.264
+//! files by GStreamer to their luma; the frames and stamps match OpenCV's
+//! own BGR path (FFmpeg decode, then cvtColor), which is kept for every
+//! other codec.
 use opencv::core::{Mat, Scalar, Size, CV_8UC3};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
 use pendulum_vision::source::{FrameSource, VideoSource};
 
-/// Writes `n` colourful 320×240 frames with OpenCV's writer.
-fn write_video(path: &std::path::Path, fourcc: [char; 4], n: usize) {
+/// Writes `n` colourful 320×240 frames with OpenCV's writer; returns them
+/// in grey, as written.
+fn write_video(path: &std::path::Path, fourcc: [char; 4], n: usize) -> Vec<Mat> {
     let cc = videoio::VideoWriter::fourcc(fourcc[0], fourcc[1], fourcc[2], fourcc[3]).unwrap();
     let mut w = videoio::VideoWriter::new(path.to_str().unwrap(), cc, 60.0, Size::new(320, 240), true).unwrap();
     assert!(w.is_opened().unwrap());
+    let mut written = Vec::new();
     for k in 0..n {
         let mut img = Mat::new_rows_cols_with_default(240, 320, CV_8UC3, Scalar::all(0.0)).unwrap();
         for y in 0..240 {
@@ -21,8 +24,12 @@ fn write_video(path: &std::path::Path, fourcc: [char; 4], n: usize) {
         }
         imgproc::rectangle(&mut img, opencv::core::Rect::new(40 + k as i32 * 4, 60, 60, 60), Scalar::new(255.0, 255.0, 255.0, 0.0), -1, imgproc::LINE_8, 0).unwrap();
         w.write(&img).unwrap();
+        let mut g = Mat::default();
+        imgproc::cvt_color_def(&img, &mut g, imgproc::COLOR_BGR2GRAY).unwrap();
+        written.push(g);
     }
     w.release().unwrap();
+    written
 }
 
 /// OpenCV's own path: decode to BGR, then grey.
@@ -39,9 +46,16 @@ fn reference(path: &std::path::Path) -> Vec<Mat> {
 }
 
 fn mean_abs_diff(a: &Mat, b: &Mat) -> f64 {
+    diff_stats(a, b).0
+}
+
+/// Mean and largest |a − b|, grey levels.
+fn diff_stats(a: &Mat, b: &Mat) -> (f64, f64) {
     let mut d = Mat::default();
     opencv::core::absdiff(a, b, &mut d).unwrap();
-    opencv::core::mean_def(&d).unwrap()[0]
+    let mut max = 0.0;
+    opencv::core::min_max_loc(&d, None, Some(&mut max), None, None, &opencv::core::no_array()).unwrap();
+    (opencv::core::mean_def(&d).unwrap()[0], max)
 }
 
 #[test]
@@ -55,6 +69,7 @@ fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
         assert_eq!(want.len(), 20);
         let mut src = VideoSource::open_file(path.to_str().unwrap(), None).unwrap();
         assert_eq!(src.decodes_jpeg_to_grey(), raw, "{name}");
+        assert!(!src.decodes_h264_to_grey(), "{name}");
         let mut n = 0;
         while let Some(f) = src.next_frame() {
             let f = f.unwrap();
@@ -74,25 +89,43 @@ fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
 }
 
 #[test]
-fn h264_with_b_frames_keeps_its_times_to_the_last_drained_frame() {
-    // libx264 (OpenCV's FFmpeg writer) reorders frames; the decoder gives the
-    // last ones after the final packet, which OpenCV stamps 0: they take the
-    // next slots on the line, with no warning
+fn h264_comes_straight_to_grey_with_its_stamps_to_the_last_reordered_frame() {
+    // libx264 (OpenCV's FFmpeg writer) reorders frames (B-frames). GStreamer
+    // decodes them to their luma, each with its own presentation time, and
+    // the luma's video range is stretched to 0–255. FFmpeg's path stamps the
+    // frames it drains after the last packet 0: those take the next slots
+    // on the line, with no warning.
     let dir = tempfile::tempdir().unwrap();
     for (name, cc, tol_s) in [("h.mp4", ['a', 'v', 'c', '1'], 1e-6), ("h.mkv", ['H', '2', '6', '4'], 0.05e-3)] {
         let path = dir.path().join(name);
-        write_video(&path, cc, 40);
+        let written = write_video(&path, cc, 40);
         let want = reference(&path);
         assert_eq!(want.len(), 40, "{name}");
-        let mut src = VideoSource::open_file(path.to_str().unwrap(), None).unwrap();
-        let mut n = 0;
-        while let Some(f) = src.next_frame() {
-            let f = f.unwrap();
-            assert!(mean_abs_diff(&f.gray, &want[n]) < 1e-9, "{name} frame {n}");
-            assert!((f.t_s - n as f64 / 60.0).abs() < tol_s, "{name} frame {n}: t {}", f.t_s);
-            n += 1;
+        let (mut luma_err, mut bgr_err) = (0.0, 0.0);
+        for gst in [true, false] {
+            let p = path.to_str().unwrap();
+            let mut src = if gst { VideoSource::open_file(p, None) } else { VideoSource::open_file_via_ffmpeg(p, None) }.unwrap();
+            assert_eq!(src.decodes_h264_to_grey(), gst, "{name}: {:?}", src.h264_fallback());
+            let mut n = 0;
+            while let Some(f) = src.next_frame() {
+                let f = f.unwrap();
+                if gst {
+                    // the luma against the frame as written: closer than FFmpeg's
+                    // BGR round trip, which clips these saturated colours
+                    let (mean, _) = diff_stats(&f.gray, &written[n]);
+                    let (bgr_mean, _) = diff_stats(&want[n], &written[n]);
+                    assert!(mean < 5.0 && mean <= bgr_mean, "{name} frame {n}: |Δ| from the frame written: mean {mean:.2} (BGR path {bgr_mean:.2})");
+                    luma_err += mean / 40.0;
+                    bgr_err += bgr_mean / 40.0;
+                } else {
+                    assert_eq!(diff_stats(&f.gray, &want[n]).1, 0.0, "{name} frame {n}: the BGR path is OpenCV's own");
+                }
+                assert!((f.t_s - n as f64 / 60.0).abs() < tol_s, "{name} frame {n}: t {}", f.t_s);
+                n += 1;
+            }
+            assert_eq!(n, 40, "{name}");
+            assert_eq!(src.take_warnings(), Vec::<String>::new(), "{name}");
         }
-        assert_eq!(n, 40, "{name}");
-        assert_eq!(src.take_warnings(), Vec::<String>::new(), "{name}");
+        println!("{name}: |Δ| from the frames written, mean: GStreamer's luma {luma_err:.2}, FFmpeg's BGR {bgr_err:.2} grey levels");
     }
 }

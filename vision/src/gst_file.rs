@@ -1,0 +1,198 @@
+//! H.264 files decoded straight to grey by GStreamer, each frame with its
+//! own presentation stamp.
+//!
+//! OpenCV 4.6's FFmpeg backend gives H.264 frames only as BGR (`swscale`
+//! from the decoder's YUV, then our `cvtColor` back to grey), and neither
+//! of its ways around that keeps a frame's stamp: its GStreamer backend
+//! answers `CAP_PROP_POS_MSEC` with a position query, and its raw-packet
+//! mode reports 0. Here GStreamer's own API runs `filesrc ! decodebin !
+//! videoconvert ! appsink`: the decoder's planar YUV reaches the sink
+//! untouched (`videoconvert` passes a planar 8-bit format through), each
+//! buffer carries its presentation time, and the Y plane is copied once into
+//! the frame's grey image. Video-range luma (16–235, as H.264 streams
+//! usually are) is stretched to 0–255 in that copy, as FFmpeg's BGR
+//! conversion and `cvtColor` would give it, so both paths show the tracker
+//! the same grey levels (to rounding, and but for colours that BGR clips).
+//!
+//! The decoder is FFmpeg's (`avdec_h264`, Debian's `gstreamer1.0-libav`).
+//! A file GStreamer cannot preroll (no such plugin, a stream it refuses)
+//! is left to OpenCV's FFmpeg path.
+
+use std::time::{Duration, Instant};
+
+use gstreamer as gst;
+use gstreamer_video::prelude::*;
+use gstreamer_app as gst_app;
+use gstreamer_video as gst_video;
+use opencv::core::{Mat, CV_8UC1};
+use opencv::prelude::*;
+
+use crate::error::{Result, VisionError};
+
+/// Planar 8-bit formats whose first plane is the full-size luma.
+const LUMA_FIRST: [&str; 6] = ["I420", "YV12", "NV12", "Y42B", "Y444", "GRAY8"];
+
+/// How long a file may take to deliver its first frame.
+const PREROLL_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// How long a frame may take once the stream runs, before the decoder is
+/// taken for stuck.
+const FRAME_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// A decoded grey frame and its presentation time, s (None: no stamp).
+pub(crate) type GreyFrame = (Mat, Option<f64>);
+
+/// A file being decoded by GStreamer to its luma plane.
+pub(crate) struct GstGrey {
+    pipeline: gst::Pipeline,
+    sink: gst_app::AppSink,
+    name: String,
+    /// Luma code → grey level: identity for full-range luma.
+    lut: [u8; 256],
+    /// The caps the table was made for.
+    caps: Option<gst::Caps>,
+    info: Option<gst_video::VideoInfo>,
+    ended: bool,
+}
+
+/// Video-range luma (16 → 0, 235 → 255, clipped), rounded as FFmpeg's
+/// conversion to BGR and back to grey round it.
+fn video_range_table() -> [u8; 256] {
+    let mut t = [0u8; 256];
+    for (y, v) in t.iter_mut().enumerate() {
+        *v = ((y as f64 - 16.0) * 255.0 / 219.0).round().clamp(0.0, 255.0) as u8;
+    }
+    t
+}
+
+fn identity_table() -> [u8; 256] {
+    std::array::from_fn(|y| y as u8)
+}
+
+fn source_err(name: &str, reason: impl Into<String>) -> VisionError {
+    VisionError::Source { path: name.to_string(), reason: reason.into() }
+}
+
+impl GstGrey {
+    /// Starts decoding `path` and waits for its first frame. An error (a
+    /// missing plugin, a stream GStreamer refuses) says why, and the caller
+    /// keeps OpenCV's FFmpeg path.
+    pub(crate) fn open(path: &str) -> std::result::Result<Self, String> {
+        gst::init().map_err(|e| format!("GStreamer does not start: {e}"))?;
+        let make = |factory: &str| gst::ElementFactory::make(factory).build().map_err(|_| format!("GStreamer has no {factory} element"));
+        let src = make("filesrc")?;
+        src.set_property("location", path);
+        let decode = make("decodebin")?;
+        let convert = make("videoconvert")?;
+        let caps = gst::Caps::builder("video/x-raw").field("format", gst::List::new(LUMA_FIRST)).build();
+        // a few decoded frames ahead, no more: memory stays bounded
+        let sink = gst_app::AppSink::builder().caps(&caps).sync(false).max_buffers(4).drop(false).enable_last_sample(false).build();
+        let pipeline = gst::Pipeline::new();
+        pipeline.add_many([&src, &decode, &convert, sink.upcast_ref()]).map_err(|e| e.to_string())?;
+        src.link(&decode).map_err(|e| e.to_string())?;
+        convert.link(&sink).map_err(|e| e.to_string())?;
+        let weak = convert.downgrade();
+        // the first video stream only; audio and other streams stay unlinked
+        decode.connect_pad_added(move |_, pad| {
+            let Some(convert) = weak.upgrade() else { return };
+            let caps = pad.current_caps().unwrap_or_else(|| pad.query_caps(None));
+            let video = caps.structure(0).is_some_and(|s| s.name().starts_with("video/"));
+            if let Some(sinkpad) = convert.static_pad("sink") {
+                if video && !sinkpad.is_linked() {
+                    let _ = pad.link(&sinkpad);
+                }
+            }
+        });
+        let me = Self { pipeline, sink, name: path.to_string(), lut: identity_table(), caps: None, info: None, ended: false };
+        me.pipeline.set_state(gst::State::Paused).map_err(|_| "GStreamer cannot start decoding it".to_string())?;
+        let bus = me.pipeline.bus().ok_or("the pipeline has no bus")?;
+        let msg = bus.timed_pop_filtered(gst::ClockTime::from_nseconds(PREROLL_TIMEOUT.as_nanos() as u64), &[gst::MessageType::AsyncDone, gst::MessageType::Error]);
+        match msg.as_ref().map(|m| m.view()) {
+            Some(gst::MessageView::AsyncDone(_)) => {}
+            Some(gst::MessageView::Error(e)) => return Err(format!("GStreamer cannot decode it: {}", e.error())),
+            _ => return Err("GStreamer gives no first frame".to_string()),
+        }
+        me.pipeline.set_state(gst::State::Playing).map_err(|_| "GStreamer cannot play it".to_string())?;
+        Ok(me)
+    }
+
+    /// The pipeline's first error message, if one is waiting on the bus.
+    fn bus_error(&self) -> Option<String> {
+        let bus = self.pipeline.bus()?;
+        let msg = bus.pop_filtered(&[gst::MessageType::Error])?;
+        match msg.view() {
+            gst::MessageView::Error(e) => Some(e.error().to_string()),
+            _ => None,
+        }
+    }
+
+    /// The next frame in presentation order; None at the end.
+    pub(crate) fn next(&mut self) -> Option<Result<GreyFrame>> {
+        if self.ended {
+            return None;
+        }
+        let start = Instant::now();
+        let sample = loop {
+            if let Some(s) = self.sink.try_pull_sample(gst::ClockTime::from_mseconds(100)) {
+                break s;
+            }
+            if let Some(e) = self.bus_error() {
+                self.ended = true;
+                return Some(Err(source_err(&self.name, format!("GStreamer stops decoding: {e}"))));
+            }
+            if self.sink.is_eos() {
+                self.ended = true;
+                return None;
+            }
+            if start.elapsed() > FRAME_TIMEOUT {
+                self.ended = true;
+                return Some(Err(source_err(&self.name, format!("GStreamer delivers no frame for {} s", FRAME_TIMEOUT.as_secs()))));
+            }
+        };
+        Some(self.grey(&sample))
+    }
+
+    fn grey(&mut self, sample: &gst::Sample) -> Result<GreyFrame> {
+        let caps = sample.caps().ok_or_else(|| source_err(&self.name, "a decoded frame without caps"))?;
+        if self.caps.as_ref().is_none_or(|c| c.as_ref() != caps) {
+            let info = gst_video::VideoInfo::from_caps(caps).map_err(|_| source_err(&self.name, format!("GStreamer's frames are not video: {caps}")))?;
+            let full = info.format() == gst_video::VideoFormat::Gray8 || info.colorimetry().range() == gst_video::VideoColorRange::Range0_255;
+            self.lut = if full { identity_table() } else { video_range_table() };
+            self.caps = Some(caps.to_owned());
+            self.info = Some(info);
+        }
+        let info = self.info.as_ref().expect("set above");
+        let buffer = sample.buffer().ok_or_else(|| source_err(&self.name, "a decoded frame without data"))?;
+        let frame = gst_video::VideoFrameRef::from_buffer_ref_readable(buffer, info).map_err(|_| source_err(&self.name, "a decoded frame that cannot be read"))?;
+        let (w, h) = (info.width() as usize, info.height() as usize);
+        let stride = frame.plane_stride()[0] as usize;
+        let plane = frame.plane_data(0).map_err(|e| source_err(&self.name, format!("a decoded frame's luma: {e}")))?;
+        if w == 0 || h == 0 || stride < w || plane.len() < stride * (h - 1) + w {
+            return Err(source_err(&self.name, format!("a decoded {w}×{h} frame with a luma plane of {} bytes", plane.len())));
+        }
+        // SAFETY: every byte of the new continuous w×h CV_8UC1 image is
+        // written below before it is read
+        let mut gray = unsafe { Mat::new_rows_cols(h as i32, w as i32, CV_8UC1) }?;
+        let out = gray.data_bytes_mut()?;
+        let identity = self.lut[16] == 16 && self.lut[235] == 235;
+        for (row, dst) in out.chunks_exact_mut(w).enumerate() {
+            let src = &plane[row * stride..row * stride + w];
+            if identity {
+                dst.copy_from_slice(src);
+            } else {
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d = self.lut[*s as usize];
+                }
+            }
+        }
+        let segment = sample.segment().and_then(|s| s.downcast_ref::<gst::ClockTime>());
+        let t_s = buffer.pts().and_then(|pts| segment.map_or(Some(pts), |s| s.to_stream_time(pts))).map(|t| t.nseconds() as f64 * 1e-9);
+        Ok((gray, t_s))
+    }
+}
+
+impl Drop for GstGrey {
+    fn drop(&mut self) {
+        let _ = self.pipeline.set_state(gst::State::Null);
+    }
+}

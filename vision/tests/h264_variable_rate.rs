@@ -1,0 +1,183 @@
+//! An H.264 file whose frames are not evenly spaced keeps each frame's own
+//! stamp on GStreamer's grey path, the last reordered frames included.
+//!
+//! OpenCV's writer makes only constant-rate files, so the test writes one
+//! (libx264, B-frames and all, in Matroska) and rewrites its blocks' stamps:
+//! the first 20 frames 25 ms apart, the last 20 10 ms apart. A Matroska
+//! block's stamp is its presentation time (16 bits, relative to its
+//! cluster's), so the new times need no change to the stream itself.
+use opencv::core::{Mat, Scalar, Size, CV_8UC3};
+use opencv::prelude::*;
+use opencv::{imgproc, videoio};
+use pendulum_vision::source::{FrameSource, VideoSource};
+
+const N: usize = 40;
+const FPS: f64 = 60.0;
+
+/// The new presentation time of the frame at slot `k` (k / 60 s before), ms.
+fn new_ms(k: usize) -> i64 {
+    if k < 20 {
+        25 * k as i64
+    } else {
+        500 + 10 * (k as i64 - 20)
+    }
+}
+
+/// An EBML variable-size integer at `at`: (value without its marker, length).
+fn vint(b: &[u8], at: usize) -> (u64, usize) {
+    let len = b[at].leading_zeros() as usize + 1;
+    assert!(len <= 8, "a vint at {at}");
+    let mut v = (b[at] as u64) & ((1u64 << (8 - len)) - 1);
+    for &x in &b[at + 1..at + len] {
+        v = (v << 8) | x as u64;
+    }
+    (v, len)
+}
+
+/// The elements in `b[start..end]`: (id with its marker, data start, data end).
+fn elements(b: &[u8], start: usize, end: usize) -> Vec<(u32, usize, usize)> {
+    let mut out = Vec::new();
+    let mut at = start;
+    while at < end {
+        let id_len = b[at].leading_zeros() as usize + 1;
+        let id = b[at..at + id_len].iter().fold(0u32, |a, &x| (a << 8) | x as u32);
+        let (size, size_len) = vint(b, at + id_len);
+        let data = at + id_len + size_len;
+        let stop = (data as u64 + size).min(end as u64) as usize;
+        out.push((id, data, stop));
+        at = stop;
+    }
+    out
+}
+
+/// `mkv` with every block of its one track moved from slot k = t·60/1000
+/// to `new_ms(k)`; returns the new file and how many blocks it moved.
+fn retimed(mkv: &[u8]) -> (Vec<u8>, usize) {
+    const SEGMENT: u32 = 0x1853_8067;
+    const CLUSTER: u32 = 0x1F43_B675;
+    const TIMECODE: u32 = 0xE7;
+    const SIMPLE_BLOCK: u32 = 0xA3;
+    const BLOCK_GROUP: u32 = 0xA0;
+    const BLOCK: u32 = 0xA1;
+    let mut out = mkv.to_vec();
+    let mut moved = 0;
+    let &(_, seg_start, seg_end) = elements(mkv, 0, mkv.len()).iter().find(|e| e.0 == SEGMENT).expect("a Segment");
+    for (_, c_start, c_end) in elements(mkv, seg_start, seg_end).into_iter().filter(|e| e.0 == CLUSTER) {
+        let children = elements(mkv, c_start, c_end);
+        let &(_, t0, t1) = children.iter().find(|e| e.0 == TIMECODE).expect("a cluster Timecode");
+        let cluster_ms = mkv[t0..t1].iter().fold(0i64, |a, &x| (a << 8) | x as i64);
+        let mut blocks: Vec<usize> = children.iter().filter(|e| e.0 == SIMPLE_BLOCK).map(|e| e.1).collect();
+        for (_, g0, g1) in children.iter().filter(|e| e.0 == BLOCK_GROUP) {
+            blocks.extend(elements(mkv, *g0, *g1).iter().filter(|e| e.0 == BLOCK).map(|e| e.1));
+        }
+        for data in blocks {
+            let (_, track_len) = vint(mkv, data);
+            let at = data + track_len;
+            let rel = i16::from_be_bytes([mkv[at], mkv[at + 1]]) as i64;
+            let slot = ((cluster_ms + rel) as f64 * FPS / 1000.0).round() as usize;
+            let rel_new = i16::try_from(new_ms(slot) - cluster_ms).expect("within the cluster's reach");
+            out[at..at + 2].copy_from_slice(&rel_new.to_be_bytes());
+            moved += 1;
+        }
+    }
+    (out, moved)
+}
+
+/// Writes the clip; returns its frames in grey, as written.
+fn write_video(path: &std::path::Path) -> Vec<Mat> {
+    let cc = videoio::VideoWriter::fourcc('H', '2', '6', '4').unwrap();
+    let mut w = videoio::VideoWriter::new(path.to_str().unwrap(), cc, FPS, Size::new(320, 240), true).unwrap();
+    assert!(w.is_opened().unwrap());
+    let mut written = Vec::new();
+    for k in 0..N {
+        let mut img = Mat::new_rows_cols_with_default(240, 320, CV_8UC3, Scalar::new(40.0, 90.0, 140.0, 0.0)).unwrap();
+        imgproc::rectangle(&mut img, opencv::core::Rect::new(20 + k as i32 * 6, 60, 50, 80), Scalar::new(250.0, 240.0, 230.0, 0.0), -1, imgproc::LINE_8, 0).unwrap();
+        imgproc::circle(&mut img, opencv::core::Point::new(160, 200 - k as i32 * 3), 12, Scalar::all(10.0), -1, imgproc::LINE_AA, 0).unwrap();
+        w.write(&img).unwrap();
+        let mut g = Mat::default();
+        imgproc::cvt_color_def(&img, &mut g, imgproc::COLOR_BGR2GRAY).unwrap();
+        written.push(g);
+    }
+    w.release().unwrap();
+    written
+}
+
+/// FFmpeg's own path: frames as grey and their stamps, ms.
+fn reference(path: &std::path::Path) -> Vec<(Mat, f64)> {
+    let mut cap = videoio::VideoCapture::from_file(path.to_str().unwrap(), videoio::CAP_FFMPEG).unwrap();
+    let mut out = Vec::new();
+    let mut m = Mat::default();
+    while cap.read(&mut m).unwrap() && !m.empty() {
+        let t = cap.get(videoio::CAP_PROP_POS_MSEC).unwrap();
+        let mut g = Mat::default();
+        imgproc::cvt_color_def(&m, &mut g, imgproc::COLOR_BGR2GRAY).unwrap();
+        out.push((g, t));
+    }
+    out
+}
+
+/// Mean and largest |a − b|, grey levels.
+fn diff_stats(a: &Mat, b: &Mat) -> (f64, f64) {
+    let mut d = Mat::default();
+    opencv::core::absdiff(a, b, &mut d).unwrap();
+    let mut max = 0.0;
+    opencv::core::min_max_loc(&d, None, Some(&mut max), None, None, &opencv::core::no_array()).unwrap();
+    (opencv::core::mean_def(&d).unwrap()[0], max)
+}
+
+#[test]
+fn a_variable_rate_h264_file_keeps_every_frame_stamp() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfr = dir.path().join("cfr.mkv");
+    let written = write_video(&cfr);
+    let (bytes, moved) = retimed(&std::fs::read(&cfr).unwrap());
+    assert_eq!(moved, N, "one block a frame");
+    let vfr = dir.path().join("vfr.mkv");
+    std::fs::write(&vfr, bytes).unwrap();
+
+    // FFmpeg reads the new stamps but for the frames its decoder drains after
+    // the last packet, which OpenCV stamps 0
+    let want = reference(&vfr);
+    assert_eq!(want.len(), N);
+    let drained = want.iter().rev().take_while(|w| w.1 == 0.0).count();
+    assert!(drained > 0, "libx264's B-frames leave frames to drain");
+    for (k, (_, t)) in want.iter().enumerate().take(N - drained) {
+        assert!((t - new_ms(k) as f64).abs() < 1e-6, "FFmpeg reads frame {k} at {t} ms, the new stamp is {}", new_ms(k));
+    }
+
+    // GStreamer's grey path: every frame at its own stamp, the drained ones too
+    let mut src = VideoSource::open_file(vfr.to_str().unwrap(), None).unwrap();
+    assert!(src.decodes_h264_to_grey(), "{:?}", src.h264_fallback());
+    let (mut n, mut luma_err, mut bgr_err) = (0, 0.0, 0.0);
+    while let Some(f) = src.next_frame() {
+        let f = f.unwrap();
+        assert!((f.t_s * 1e3 - new_ms(n) as f64).abs() < 1e-6, "frame {n}: t {} ms, its stamp {} ms", f.t_s * 1e3, new_ms(n));
+        // the luma against the frame as written: as close as FFmpeg's BGR
+        // round trip gets, or closer (that one reads 2 levels dark here)
+        let (mean, max) = diff_stats(&f.gray, &written[n]);
+        let (bgr_mean, bgr_max) = diff_stats(&want[n].0, &written[n]);
+        assert!(mean <= bgr_mean + 0.05 && mean < 1.0 && max <= bgr_max + 2.0, "frame {n}: |Δ| from the frame written: mean {mean:.2}, max {max} (BGR path {bgr_mean:.2}, {bgr_max})");
+        luma_err += mean / N as f64;
+        bgr_err += bgr_mean / N as f64;
+        n += 1;
+    }
+    assert_eq!(n, N);
+    println!("|Δ| from the frames written, mean: GStreamer's luma {luma_err:.2}, FFmpeg's BGR {bgr_err:.2} grey levels");
+    // stamps off a line from the first window on are the container's to keep: no warning
+    assert_eq!(src.take_warnings(), Vec::<String>::new());
+
+    // FFmpeg's BGR path, through the same time base: the same stamps but for
+    // the drained frames, which follow one interval after the one before
+    let mut bgr = VideoSource::open_file_via_ffmpeg(vfr.to_str().unwrap(), None).unwrap();
+    assert!(!bgr.decodes_h264_to_grey());
+    let mut times = Vec::new();
+    while let Some(f) = bgr.next_frame() {
+        times.push(f.unwrap().t_s * 1e3);
+    }
+    assert_eq!(times.len(), N);
+    for (k, t) in times.iter().enumerate().take(N - drained) {
+        assert!((t - new_ms(k) as f64).abs() < 1e-6, "FFmpeg path, frame {k}: {t} ms");
+    }
+    let off: Vec<f64> = (N - drained..N).map(|k| times[k] - new_ms(k) as f64).collect();
+    println!("FFmpeg path: the {drained} drained frames are off their stamps by {off:.3?} ms");
+}
