@@ -47,26 +47,20 @@ pub(crate) struct GstGrey {
     pipeline: gst::Pipeline,
     sink: gst_app::AppSink,
     name: String,
-    /// Luma code → grey level: identity for full-range luma.
-    lut: [u8; 256],
+    /// The stream's luma is full range (0–255): copied as it is.
+    full_range: bool,
     /// The caps the table was made for.
     caps: Option<gst::Caps>,
     info: Option<gst_video::VideoInfo>,
     ended: bool,
 }
 
-/// Video-range luma (16 → 0, 235 → 255, clipped), rounded as FFmpeg's
-/// conversion to BGR and back to grey round it.
-fn video_range_table() -> [u8; 256] {
-    let mut t = [0u8; 256];
-    for (y, v) in t.iter_mut().enumerate() {
-        *v = ((y as f64 - 16.0) * 255.0 / 219.0).round().clamp(0.0, 255.0) as u8;
-    }
-    t
-}
-
-fn identity_table() -> [u8; 256] {
-    std::array::from_fn(|y| y as u8)
+/// Video-range luma to grey levels: 16 → 0, 235 → 255, clipped, rounded
+/// to nearest as FFmpeg's conversion to BGR and `cvtColor` back round it.
+/// `convertTo`'s vector loop: a 256-entry `cv::LUT` costs 0.25 ms more a
+/// 640×480 frame (its parallel loop), a scalar table about as much.
+fn stretch_video_range(luma: &Mat, gray: &mut Mat) -> opencv::Result<()> {
+    luma.convert_to(gray, CV_8UC1, 255.0 / 219.0, -16.0 * 255.0 / 219.0)
 }
 
 fn source_err(name: &str, reason: impl Into<String>) -> VisionError {
@@ -103,7 +97,7 @@ impl GstGrey {
                 }
             }
         });
-        let me = Self { pipeline, sink, name: path.to_string(), lut: identity_table(), caps: None, info: None, ended: false };
+        let me = Self { pipeline, sink, name: path.to_string(), full_range: false, caps: None, info: None, ended: false };
         me.pipeline.set_state(gst::State::Paused).map_err(|_| "GStreamer cannot start decoding it".to_string())?;
         let bus = me.pipeline.bus().ok_or("the pipeline has no bus")?;
         let msg = bus.timed_pop_filtered(gst::ClockTime::from_nseconds(PREROLL_TIMEOUT.as_nanos() as u64), &[gst::MessageType::AsyncDone, gst::MessageType::Error]);
@@ -157,7 +151,7 @@ impl GstGrey {
         if self.caps.as_ref().is_none_or(|c| c.as_ref() != caps) {
             let info = gst_video::VideoInfo::from_caps(caps).map_err(|_| source_err(&self.name, format!("GStreamer's frames are not video: {caps}")))?;
             let full = info.format() == gst_video::VideoFormat::Gray8 || info.colorimetry().range() == gst_video::VideoColorRange::Range0_255;
-            self.lut = if full { identity_table() } else { video_range_table() };
+            self.full_range = full;
             self.caps = Some(caps.to_owned());
             self.info = Some(info);
         }
@@ -170,20 +164,15 @@ impl GstGrey {
         if w == 0 || h == 0 || stride < w || plane.len() < stride * (h - 1) + w {
             return Err(source_err(&self.name, format!("a decoded {w}×{h} frame with a luma plane of {} bytes", plane.len())));
         }
-        // SAFETY: every byte of the new continuous w×h CV_8UC1 image is
-        // written below before it is read
-        let mut gray = unsafe { Mat::new_rows_cols(h as i32, w as i32, CV_8UC1) }?;
-        let out = gray.data_bytes_mut()?;
-        let identity = self.lut[16] == 16 && self.lut[235] == 235;
-        for (row, dst) in out.chunks_exact_mut(w).enumerate() {
-            let src = &plane[row * stride..row * stride + w];
-            if identity {
-                dst.copy_from_slice(src);
-            } else {
-                for (d, s) in dst.iter_mut().zip(src) {
-                    *d = self.lut[*s as usize];
-                }
-            }
+        // SAFETY: the header borrows the mapped plane (h rows of `stride`
+        // bytes, checked above), is only read, and is dropped at the end of
+        // this function, before `frame` unmaps the buffer
+        let luma = unsafe { Mat::new_rows_cols_with_data_unsafe(h as i32, w as i32, CV_8UC1, plane.as_ptr() as *mut std::ffi::c_void, stride) }?;
+        let mut gray = Mat::default();
+        if self.full_range {
+            luma.copy_to(&mut gray)?;
+        } else {
+            stretch_video_range(&luma, &mut gray)?;
         }
         let segment = sample.segment().and_then(|s| s.downcast_ref::<gst::ClockTime>());
         let t_s = buffer.pts().and_then(|pts| segment.map_or(Some(pts), |s| s.to_stream_time(pts))).map(|t| t.nseconds() as f64 * 1e-9);
@@ -194,5 +183,25 @@ impl GstGrey {
 impl Drop for GstGrey {
     fn drop(&mut self) {
         let _ = self.pipeline.set_state(gst::State::Null);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn video_range_luma_stretches_to_full_range_rounded_and_clipped() {
+        let codes: Vec<u8> = (0..=255).collect();
+        let luma = Mat::from_slice(&codes).unwrap().try_clone().unwrap();
+        let mut gray = Mat::default();
+        stretch_video_range(&luma, &mut gray).unwrap();
+        let got = gray.data_bytes().unwrap();
+        for (y, g) in got.iter().enumerate() {
+            // the nearest level: (y − 16)·255/219 is never within 0.006 of a half
+            let want = ((y as f64 - 16.0) * 255.0 / 219.0).round().clamp(0.0, 255.0) as u8;
+            assert_eq!(*g, want, "luma {y}");
+        }
+        assert_eq!((got[16], got[235], got[0], got[255], got[126]), (0, 255, 0, 255, 128));
     }
 }
