@@ -176,6 +176,51 @@ fn clean_in_h264_straight_to_grey_as_through_bgr() {
 }
 
 #[test]
+fn a_damaged_h264_file_ends_at_its_damage_as_through_bgr() {
+    // a tenth of the file zeroed, 40 % in (FFmpeg's MP4 keeps its index at
+    // the end). Past the damage a decoder conceals: old content moved by
+    // damaged references, the rod where it was a second ago, which the
+    // tracker would measure (~10° off here). GStreamer's decoder drops the
+    // frame it fails on and goes on quietly, so the grey path ends at its
+    // first failure, as FFmpeg's does, with a warning.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ds = generate(d, "clean", &[]);
+    ok(&["dataset", "export", &ds, "--video", d.join("v.mkv").to_str().unwrap()]);
+    let intact = d.join("intact.mp4");
+    to_h264(&d.join("v.mkv"), &intact);
+    let mut bytes = std::fs::read(&intact).unwrap();
+    let n = bytes.len();
+    bytes[n * 4 / 10..n / 2].fill(0);
+    let video = d.join("damaged.mp4");
+    std::fs::write(&video, bytes).unwrap();
+    let (rig, gt) = (d.join("rig.toml"), d.join("gt.csv"));
+    let grey = d.join("grey.csv");
+    let o = pendulum(&["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", grey.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("the decoder reports damage after") && stderr.contains("truncated or damaged"), "{stderr}");
+    let bgr = d.join("bgr.csv");
+    track_without_gstreamer_plugins(&video, &rig, &bgr, d);
+    let (rows, rows_bgr) = (read(&grey), read(&bgr));
+    println!("damaged H.264: {} rows through GStreamer, {} through FFmpeg's BGR", rows.len(), rows_bgr.len());
+    assert!(rows.len() >= 20 && rows.len() < 150 && rows.len().abs_diff(rows_bgr.len()) <= 12, "{} rows, {} through BGR", rows.len(), rows_bgr.len());
+    assert!(rows.windows(2).all(|w| w[1].t > w[0].t), "t rises");
+    // every frame given out is the frame it claims to be
+    let truth = read(&gt);
+    let (mut sq, mut m) = (0.0, 0);
+    for r in rows.iter().filter(|r| r.valid) {
+        let k = ((r.t - truth[0].t) * 60.0).round() as usize;
+        assert!((truth[k].t - r.t).abs() < 1e-6, "row at {} s on gt's frame {k}", r.t);
+        sq += (r.theta - truth[k].theta).to_degrees().powi(2);
+        m += 1;
+    }
+    let rms = (sq / m as f64).sqrt();
+    println!("θ RMS on its {m} measured frames {rms:.4}°");
+    assert!(m as f64 >= 0.9 * rows.len() as f64 && rms <= THETA_RMS_GOAL_DEG, "{m} measured, θ RMS {rms}°");
+}
+
+#[test]
 fn a_cart_tag_a_millimetre_off_does_not_move_theta() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -177,10 +177,12 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     }
     out.commit()?;
     // a container that announces more frames than it gave is cut short
-    // (FFmpeg stops quietly at the first undecodable packet)
+    // (FFmpeg stops quietly at the first undecodable packet) or damaged
+    // (GStreamer's H.264 decoder drops the frames it cannot decode and goes
+    // on: their stamps keep the gap)
     if let Some(total) = src.len_hint() {
         if n + 1 < total {
-            let w = format!("{}: ended after {n} of the {total} frames its container announces ({} missing): the file looks truncated", a.video, total - n);
+            let w = format!("{}: ended after {n} of the {total} frames its container announces ({} missing): the file looks truncated or damaged", a.video, total - n);
             eprintln!("warning: {w}");
         }
     }

@@ -18,6 +18,8 @@
 //! A file GStreamer cannot preroll (no such plugin, a stream it refuses)
 //! is left to OpenCV's FFmpeg path.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use gstreamer as gst;
@@ -53,6 +55,21 @@ pub(crate) struct GstGrey {
     caps: Option<gst::Caps>,
     info: Option<gst_video::VideoInfo>,
     ended: bool,
+    /// Filled by the pipeline's threads.
+    shared: Arc<Shared>,
+    /// Frames given out so far.
+    delivered: u64,
+    warnings: Vec<String>,
+}
+
+/// What the pipeline's threads tell the reader.
+#[derive(Default)]
+struct Shared {
+    /// Frames the decoder has put out.
+    frames_out: AtomicU64,
+    /// The decoder's first warning or error: how many frames it had put
+    /// out before it, and its message.
+    damage: Mutex<Option<(u64, String)>>,
 }
 
 /// Video-range luma to grey levels: 16 → 0, 235 → 255, clipped, rounded
@@ -85,6 +102,29 @@ impl GstGrey {
         pipeline.add_many([&src, &decode, &convert, sink.upcast_ref()]).map_err(|e| e.to_string())?;
         src.link(&decode).map_err(|e| e.to_string())?;
         convert.link(&sink).map_err(|e| e.to_string())?;
+        // damage: the decoder's first warning or error, with the number of
+        // frames it had put out by then (counted on its source pad; its
+        // messages are posted from the thread that pushes its frames, so
+        // the count is exact)
+        let shared = Arc::new(Shared::default());
+        let on_add = shared.clone();
+        decode.downcast_ref::<gst::Bin>().ok_or("decodebin is not a bin")?.connect_element_added(move |_, el| {
+            if !el.factory().is_some_and(|f| f.klass().contains("Decoder")) {
+                return;
+            }
+            // GStreamer's decoders drop a frame they fail on and go on, posting
+            // nothing until `max-errors` (10) is passed: the first one is news
+            if el.has_property("max-errors") {
+                el.set_property("max-errors", 0i32);
+            }
+            if let Some(pad) = el.static_pad("src") {
+                let count = on_add.clone();
+                pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
+                    count.frames_out.fetch_add(1, Ordering::SeqCst);
+                    gst::PadProbeReturn::Ok
+                });
+            }
+        });
         let weak = convert.downgrade();
         // the first video stream only; audio and other streams stay unlinked
         decode.connect_pad_added(move |_, pad| {
@@ -97,9 +137,25 @@ impl GstGrey {
                 }
             }
         });
-        let me = Self { pipeline, sink, name: path.to_string(), full_range: false, caps: None, info: None, ended: false };
+        let bus = pipeline.bus().ok_or("the pipeline has no bus")?;
+        let on_msg = shared.clone();
+        bus.set_sync_handler(move |_, msg| {
+            let text = match msg.view() {
+                gst::MessageView::Warning(w) => w.error().to_string(),
+                gst::MessageView::Error(e) => e.error().to_string(),
+                _ => return gst::BusSyncReply::Pass,
+            };
+            let from_decoder = msg.src().and_then(|s| s.downcast_ref::<gst::Element>()).and_then(|e| e.factory()).is_some_and(|f| f.klass().contains("Decoder"));
+            if from_decoder {
+                let mut damage = on_msg.damage.lock().unwrap_or_else(|e| e.into_inner());
+                if damage.is_none() {
+                    *damage = Some((on_msg.frames_out.load(Ordering::SeqCst), text));
+                }
+            }
+            gst::BusSyncReply::Pass
+        });
+        let me = Self { pipeline, sink, name: path.to_string(), full_range: false, caps: None, info: None, ended: false, shared, delivered: 0, warnings: Vec::new() };
         me.pipeline.set_state(gst::State::Paused).map_err(|_| "GStreamer cannot start decoding it".to_string())?;
-        let bus = me.pipeline.bus().ok_or("the pipeline has no bus")?;
         let msg = bus.timed_pop_filtered(gst::ClockTime::from_nseconds(PREROLL_TIMEOUT.as_nanos() as u64), &[gst::MessageType::AsyncDone, gst::MessageType::Error]);
         match msg.as_ref().map(|m| m.view()) {
             Some(gst::MessageView::AsyncDone(_)) => {}
@@ -120,17 +176,48 @@ impl GstGrey {
         }
     }
 
-    /// The next frame in presentation order; None at the end.
+    /// Warnings raised since the last call.
+    pub(crate) fn take_warnings(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.warnings)
+    }
+
+    /// The decoder's first complaint, once every frame it had put out
+    /// before it has been given out: (frames before it, message).
+    fn damage_reached(&self) -> Option<(u64, String)> {
+        let damage = self.shared.damage.lock().unwrap_or_else(|e| e.into_inner());
+        damage.as_ref().filter(|(before, _)| self.delivered >= *before).cloned()
+    }
+
+    /// The next frame in presentation order; None at the end. The stream
+    /// ends at the first damage the decoder reports: frames after it may
+    /// be concealment (old content moved by damaged references: a
+    /// plausible image of the rod where it no longer is), and are not
+    /// given out, as FFmpeg's path stops at its first decoding error.
     pub(crate) fn next(&mut self) -> Option<Result<GreyFrame>> {
         if self.ended {
             return None;
         }
         let start = Instant::now();
-        let sample = loop {
-            if let Some(s) = self.sink.try_pull_sample(gst::ClockTime::from_mseconds(100)) {
-                break s;
+        loop {
+            // checked before each pull and after it: the damage may come while waiting
+            if let Some((before, why)) = self.damage_reached() {
+                self.ended = true;
+                self.warnings.push(format!("the decoder reports damage after {before} frames ({why}); the rest of the file is not read: frames decoded from damaged data can show old content, the rod where it no longer is"));
+                return None;
+            }
+            if let Some(sample) = self.sink.try_pull_sample(gst::ClockTime::from_mseconds(100)) {
+                if self.damage_reached().is_some() {
+                    continue;
+                }
+                self.delivered += 1;
+                return Some(self.grey(&sample));
             }
             if let Some(e) = self.bus_error() {
+                // the decoder's own error ends the stream once the frames
+                // it put out before it are given out; any other is an error
+                if self.shared.damage.lock().unwrap_or_else(|e| e.into_inner()).is_some() {
+                    continue;
+                }
                 self.ended = true;
                 return Some(Err(source_err(&self.name, format!("GStreamer stops decoding: {e}"))));
             }
@@ -142,8 +229,7 @@ impl GstGrey {
                 self.ended = true;
                 return Some(Err(source_err(&self.name, format!("GStreamer delivers no frame for {} s", FRAME_TIMEOUT.as_secs()))));
             }
-        };
-        Some(self.grey(&sample))
+        }
     }
 
     fn grey(&mut self, sample: &gst::Sample) -> Result<GreyFrame> {

@@ -427,6 +427,9 @@ impl FrameSource for VideoSource {
             self.fallback_told = true;
             out.push(format!("{name}: H.264 is decoded through FFmpeg's BGR, not straight to grey by GStreamer ({why}; Debian's gstreamer1.0-libav has its decoder)"));
         }
+        if let Decoder::Gst(g) = &mut self.cap {
+            out.extend(g.take_warnings().into_iter().map(|w| format!("{name}: {w}")));
+        }
         out.extend(self.timebase.as_mut().map(|tb| tb.take_warnings().into_iter().map(|w| format!("{name}: {w}")).collect::<Vec<_>>()).unwrap_or_default());
         out
     }

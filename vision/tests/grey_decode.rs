@@ -129,3 +129,35 @@ fn h264_comes_straight_to_grey_with_its_stamps_to_the_last_reordered_frame() {
         println!("{name}: |Δ| from the frames written, mean: GStreamer's luma {luma_err:.2}, FFmpeg's BGR {bgr_err:.2} grey levels");
     }
 }
+
+#[test]
+fn h264_beside_an_audio_track_in_a_file_gstreamer_muxed() {
+    // GStreamer's own muxer (gst-launch-1.0) puts libx264's stream beside a
+    // Vorbis track in Matroska: the audio is left alone, and every frame
+    // decodes as it does from the MP4 it came from, stamped by Matroska
+    let dir = tempfile::tempdir().unwrap();
+    let mp4 = dir.path().join("h.mp4");
+    write_video(&mp4, ['a', 'v', 'c', '1'], 40);
+    let mkv = dir.path().join("av.mkv");
+    let pipeline = format!(
+        "filesrc location={} ! qtdemux ! queue ! mux. audiotestsrc num-buffers=60 ! audioconvert ! vorbisenc ! queue ! mux. matroskamux name=mux ! filesink location={}",
+        mp4.display(),
+        mkv.display()
+    );
+    let out = std::process::Command::new("gst-launch-1.0").arg("-q").args(pipeline.split(' ')).output().expect("gst-launch-1.0 (Debian's gstreamer1.0-tools)");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut from_mp4 = VideoSource::open_file(mp4.to_str().unwrap(), None).unwrap();
+    let mut src = VideoSource::open_file(mkv.to_str().unwrap(), None).unwrap();
+    assert!(src.decodes_h264_to_grey(), "{:?}", src.h264_fallback());
+    let mut n = 0;
+    while let Some(f) = src.next_frame() {
+        let f = f.unwrap();
+        let g = from_mp4.next_frame().unwrap().unwrap();
+        assert_eq!(diff_stats(&f.gray, &g.gray).1, 0.0, "frame {n}: the same stream decodes to the same luma");
+        assert!((f.t_s - n as f64 / 60.0).abs() < 0.05e-3, "frame {n}: t {}", f.t_s);
+        n += 1;
+    }
+    assert_eq!(n, 40);
+    assert!(from_mp4.next_frame().is_none());
+    assert_eq!(src.take_warnings(), Vec::<String>::new());
+}
