@@ -145,19 +145,30 @@ fn track_without_gstreamer_plugins(video: &Path, rig: &Path, csv: &Path, scratch
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-#[test]
-fn clean_in_h264_straight_to_grey_as_through_bgr() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
+/// `clean` (150 frames) exported as FFV1 and re-encoded as `h264.mp4` in
+/// `d`, with its rig and gt.csv beside it: (video, rig, gt).
+fn clean_h264(d: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let ds = generate(d, "clean", &[]);
     ok(&["dataset", "export", &ds, "--video", d.join("v.mkv").to_str().unwrap()]);
     let video = d.join("h264.mp4");
     to_h264(&d.join("v.mkv"), &video);
-    let (rig, gt) = (d.join("rig.toml"), d.join("gt.csv"));
-    let grey = d.join("grey.csv");
-    let o = pendulum(&["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", grey.to_str().unwrap()]);
+    (video, d.join("rig.toml"), d.join("gt.csv"))
+}
+
+/// `track VIDEO --rig RIG --csv CSV`, which must succeed; its stderr.
+fn track_ok(video: &Path, rig: &Path, csv: &Path) -> String {
+    let o = pendulum(&["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn clean_in_h264_straight_to_grey_as_through_bgr() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (video, rig, gt) = clean_h264(d);
+    let grey = d.join("grey.csv");
+    let stderr = track_ok(&video, &rig, &grey);
     assert!(!stderr.contains("warning"), "{stderr}");
     let bgr = d.join("bgr.csv");
     let stderr = track_without_gstreamer_plugins(&video, &rig, &bgr, d);
@@ -185,20 +196,14 @@ fn a_damaged_h264_file_ends_at_its_damage_as_through_bgr() {
     // first failure, as FFmpeg's does, with a warning.
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let ds = generate(d, "clean", &[]);
-    ok(&["dataset", "export", &ds, "--video", d.join("v.mkv").to_str().unwrap()]);
-    let intact = d.join("intact.mp4");
-    to_h264(&d.join("v.mkv"), &intact);
+    let (intact, rig, gt) = clean_h264(d);
     let mut bytes = std::fs::read(&intact).unwrap();
     let n = bytes.len();
     bytes[n * 4 / 10..n / 2].fill(0);
     let video = d.join("damaged.mp4");
     std::fs::write(&video, bytes).unwrap();
-    let (rig, gt) = (d.join("rig.toml"), d.join("gt.csv"));
     let grey = d.join("grey.csv");
-    let o = pendulum(&["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", grey.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let stderr = track_ok(&video, &rig, &grey);
     assert!(stderr.contains("the decoder reports damage after") && stderr.contains("truncated or damaged"), "{stderr}");
     let bgr = d.join("bgr.csv");
     track_without_gstreamer_plugins(&video, &rig, &bgr, d);

@@ -2,7 +2,9 @@
 //! files by GStreamer to their luma; the frames and stamps match OpenCV's
 //! own BGR path (FFmpeg decode, then cvtColor), which is kept for every
 //! other codec.
-use opencv::core::{Mat, Scalar, Size, CV_8UC3};
+mod common;
+use common::{diff_stats, write_clip};
+use opencv::core::{Mat, Scalar, CV_8UC3};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
 use pendulum_vision::source::{FrameSource, VideoSource};
@@ -10,11 +12,7 @@ use pendulum_vision::source::{FrameSource, VideoSource};
 /// Writes `n` colourful 320×240 frames with OpenCV's writer; returns them
 /// in grey, as written.
 fn write_video(path: &std::path::Path, fourcc: [char; 4], n: usize) -> Vec<Mat> {
-    let cc = videoio::VideoWriter::fourcc(fourcc[0], fourcc[1], fourcc[2], fourcc[3]).unwrap();
-    let mut w = videoio::VideoWriter::new(path.to_str().unwrap(), cc, 60.0, Size::new(320, 240), true).unwrap();
-    assert!(w.is_opened().unwrap());
-    let mut written = Vec::new();
-    for k in 0..n {
+    write_clip(path, fourcc, 60.0, n, |k| {
         let mut img = Mat::new_rows_cols_with_default(240, 320, CV_8UC3, Scalar::all(0.0)).unwrap();
         for y in 0..240 {
             for x in 0..320 {
@@ -23,13 +21,8 @@ fn write_video(path: &std::path::Path, fourcc: [char; 4], n: usize) -> Vec<Mat> 
             }
         }
         imgproc::rectangle(&mut img, opencv::core::Rect::new(40 + k as i32 * 4, 60, 60, 60), Scalar::new(255.0, 255.0, 255.0, 0.0), -1, imgproc::LINE_8, 0).unwrap();
-        w.write(&img).unwrap();
-        let mut g = Mat::default();
-        imgproc::cvt_color_def(&img, &mut g, imgproc::COLOR_BGR2GRAY).unwrap();
-        written.push(g);
-    }
-    w.release().unwrap();
-    written
+        img
+    })
 }
 
 /// OpenCV's own path: decode to BGR, then grey.
@@ -43,19 +36,6 @@ fn reference(path: &std::path::Path) -> Vec<Mat> {
         out.push(g);
     }
     out
-}
-
-fn mean_abs_diff(a: &Mat, b: &Mat) -> f64 {
-    diff_stats(a, b).0
-}
-
-/// Mean and largest |a − b|, grey levels.
-fn diff_stats(a: &Mat, b: &Mat) -> (f64, f64) {
-    let mut d = Mat::default();
-    opencv::core::absdiff(a, b, &mut d).unwrap();
-    let mut max = 0.0;
-    opencv::core::min_max_loc(&d, None, Some(&mut max), None, None, &opencv::core::no_array()).unwrap();
-    (opencv::core::mean_def(&d).unwrap()[0], max)
 }
 
 #[test]
@@ -77,7 +57,7 @@ fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
             assert_eq!(f.gray.typ(), opencv::core::CV_8UC1);
             assert_eq!((f.gray.cols(), f.gray.rows()), (320, 240));
             // the JPEG's Y plane against BGR → grey: the same image to rounding
-            let d = mean_abs_diff(&f.gray, &want[n]);
+            let d = diff_stats(&f.gray, &want[n]).0;
             assert!(d < 1.5, "{name} frame {n}: mean |Δ| {d:.2} grey levels");
             // Matroska's 1 ms stamps, fitted
             assert!((f.t_s - n as f64 / 60.0).abs() < 0.05e-3, "{name} frame {n}: t {}", f.t_s);

@@ -6,7 +6,9 @@
 //! the first 20 frames 25 ms apart, the last 20 10 ms apart. A Matroska
 //! block's stamp is its presentation time (16 bits, relative to its
 //! cluster's), so the new times need no change to the stream itself.
-use opencv::core::{Mat, Scalar, Size, CV_8UC3};
+mod common;
+use common::{diff_stats, write_clip};
+use opencv::core::{Mat, Scalar, CV_8UC3};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
 use pendulum_vision::source::{FrameSource, VideoSource};
@@ -85,21 +87,12 @@ fn retimed(mkv: &[u8]) -> (Vec<u8>, usize) {
 
 /// Writes the clip; returns its frames in grey, as written.
 fn write_video(path: &std::path::Path) -> Vec<Mat> {
-    let cc = videoio::VideoWriter::fourcc('H', '2', '6', '4').unwrap();
-    let mut w = videoio::VideoWriter::new(path.to_str().unwrap(), cc, FPS, Size::new(320, 240), true).unwrap();
-    assert!(w.is_opened().unwrap());
-    let mut written = Vec::new();
-    for k in 0..N {
+    write_clip(path, ['H', '2', '6', '4'], FPS, N, |k| {
         let mut img = Mat::new_rows_cols_with_default(240, 320, CV_8UC3, Scalar::new(40.0, 90.0, 140.0, 0.0)).unwrap();
         imgproc::rectangle(&mut img, opencv::core::Rect::new(20 + k as i32 * 6, 60, 50, 80), Scalar::new(250.0, 240.0, 230.0, 0.0), -1, imgproc::LINE_8, 0).unwrap();
         imgproc::circle(&mut img, opencv::core::Point::new(160, 200 - k as i32 * 3), 12, Scalar::all(10.0), -1, imgproc::LINE_AA, 0).unwrap();
-        w.write(&img).unwrap();
-        let mut g = Mat::default();
-        imgproc::cvt_color_def(&img, &mut g, imgproc::COLOR_BGR2GRAY).unwrap();
-        written.push(g);
-    }
-    w.release().unwrap();
-    written
+        img
+    })
 }
 
 /// FFmpeg's own path: frames as grey and their stamps, ms.
@@ -114,15 +107,6 @@ fn reference(path: &std::path::Path) -> Vec<(Mat, f64)> {
         out.push((g, t));
     }
     out
-}
-
-/// Mean and largest |a − b|, grey levels.
-fn diff_stats(a: &Mat, b: &Mat) -> (f64, f64) {
-    let mut d = Mat::default();
-    opencv::core::absdiff(a, b, &mut d).unwrap();
-    let mut max = 0.0;
-    opencv::core::min_max_loc(&d, None, Some(&mut max), None, None, &opencv::core::no_array()).unwrap();
-    (opencv::core::mean_def(&d).unwrap()[0], max)
 }
 
 #[test]
