@@ -144,7 +144,7 @@ enum Decoder {
     /// sequences, V4L2 or a GStreamer pipeline.
     Cv(videoio::VideoCapture),
     /// GStreamer's own API: an H.264 file straight to its luma plane.
-    Gst(GstGrey),
+    Gst(Box<GstGrey>),
 }
 
 impl Decoder {
@@ -255,7 +255,7 @@ impl VideoSource {
         let h264 = gstreamer && !pattern && !raw_jpeg && is_h264(&cap);
         let mut gst_fallback = None;
         let cap = match h264.then(|| GstGrey::open(path)) {
-            Some(Ok(g)) => Decoder::Gst(g),
+            Some(Ok(g)) => Decoder::Gst(Box::new(g)),
             // FFmpeg decodes it instead: the same frames, through BGR
             Some(Err(why)) => {
                 gst_fallback = Some(why);
