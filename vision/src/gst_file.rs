@@ -10,13 +10,16 @@
 //! untouched (`videoconvert` passes a planar 8-bit format through), each
 //! buffer carries its presentation time, and the Y plane is copied once into
 //! the frame's grey image. Video-range luma (16–235, as H.264 streams
-//! usually are) is stretched to 0–255 in that copy, as FFmpeg's BGR
-//! conversion and `cvtColor` would give it, so both paths show the tracker
-//! the same grey levels (to rounding, and but for colours that BGR clips).
+//! usually are) is stretched to 0–255 in that copy, the scale FFmpeg's BGR
+//! conversion and `cvtColor` give. The grey levels come out nearer the
+//! frames as written than through that round trip, which reads flat
+//! colours 2 levels dark and clips saturated ones (`tests/grey_decode.rs`,
+//! `tests/h264_variable_rate.rs`).
 //!
 //! The decoder is FFmpeg's (`avdec_h264`, Debian's `gstreamer1.0-libav`).
 //! A file GStreamer cannot preroll (no such plugin, a stream it refuses)
-//! is left to OpenCV's FFmpeg path.
+//! is left to OpenCV's FFmpeg path. The stream ends at the decoder's first
+//! failure, as FFmpeg's path does (see [`GstGrey::next`]).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -51,7 +54,7 @@ pub(crate) struct GstGrey {
     name: String,
     /// The stream's luma is full range (0–255): copied as it is.
     full_range: bool,
-    /// The caps the table was made for.
+    /// The caps `info` and `full_range` were read from.
     caps: Option<gst::Caps>,
     info: Option<gst_video::VideoInfo>,
     ended: bool,
@@ -59,6 +62,8 @@ pub(crate) struct GstGrey {
     shared: Arc<Shared>,
     /// Frames given out so far.
     delivered: u64,
+    /// The decoder's error was taken off the bus: it puts out no more.
+    decoder_stopped: bool,
     warnings: Vec<String>,
 }
 
@@ -78,6 +83,15 @@ struct Shared {
 /// 640×480 frame (its parallel loop), a scalar table about as much.
 fn stretch_video_range(luma: &Mat, gray: &mut Mat) -> opencv::Result<()> {
     luma.convert_to(gray, CV_8UC1, 255.0 / 219.0, -16.0 * 255.0 / 219.0)
+}
+
+/// A video decoder (not an audio one: an audio track's troubles are not the
+/// video's).
+fn is_video_decoder(el: &gst::Element) -> bool {
+    el.factory().is_some_and(|f| {
+        let klass = f.klass();
+        klass.contains("Decoder") && klass.contains("Video")
+    })
 }
 
 fn source_err(name: &str, reason: impl Into<String>) -> VisionError {
@@ -109,7 +123,7 @@ impl GstGrey {
         let shared = Arc::new(Shared::default());
         let on_add = shared.clone();
         decode.downcast_ref::<gst::Bin>().ok_or("decodebin is not a bin")?.connect_element_added(move |_, el| {
-            if !el.factory().is_some_and(|f| f.klass().contains("Decoder")) {
+            if !is_video_decoder(el) {
                 return;
             }
             // GStreamer's decoders drop a frame they fail on and go on, posting
@@ -145,7 +159,7 @@ impl GstGrey {
                 gst::MessageView::Error(e) => e.error().to_string(),
                 _ => return gst::BusSyncReply::Pass,
             };
-            let from_decoder = msg.src().and_then(|s| s.downcast_ref::<gst::Element>()).and_then(|e| e.factory()).is_some_and(|f| f.klass().contains("Decoder"));
+            let from_decoder = msg.src().and_then(|s| s.downcast_ref::<gst::Element>()).is_some_and(is_video_decoder);
             if from_decoder {
                 let mut damage = on_msg.damage.lock().unwrap_or_else(|e| e.into_inner());
                 if damage.is_none() {
@@ -154,7 +168,7 @@ impl GstGrey {
             }
             gst::BusSyncReply::Pass
         });
-        let me = Self { pipeline, sink, name: path.to_string(), full_range: false, caps: None, info: None, ended: false, shared, delivered: 0, warnings: Vec::new() };
+        let me = Self { pipeline, sink, name: path.to_string(), full_range: false, caps: None, info: None, ended: false, shared, delivered: 0, decoder_stopped: false, warnings: Vec::new() };
         me.pipeline.set_state(gst::State::Paused).map_err(|_| "GStreamer cannot start decoding it".to_string())?;
         let msg = bus.timed_pop_filtered(gst::ClockTime::from_nseconds(PREROLL_TIMEOUT.as_nanos() as u64), &[gst::MessageType::AsyncDone, gst::MessageType::Error]);
         match msg.as_ref().map(|m| m.view()) {
@@ -200,10 +214,8 @@ impl GstGrey {
         let start = Instant::now();
         loop {
             // checked before each pull and after it: the damage may come while waiting
-            if let Some((before, why)) = self.damage_reached() {
-                self.ended = true;
-                self.warnings.push(format!("the decoder reports damage after {before} frames ({why}); the rest of the file is not read: frames decoded from damaged data can show old content, the rod where it no longer is"));
-                return None;
+            if self.damage_reached().is_some() {
+                return self.end_at_damage();
             }
             if let Some(sample) = self.sink.try_pull_sample(gst::ClockTime::from_mseconds(100)) {
                 if self.damage_reached().is_some() {
@@ -212,10 +224,16 @@ impl GstGrey {
                 self.delivered += 1;
                 return Some(self.grey(&sample));
             }
+            if self.decoder_stopped {
+                // its frames before the error were queued before it was
+                // posted: none left, whatever the count said
+                return self.end_at_damage();
+            }
             if let Some(e) = self.bus_error() {
                 // the decoder's own error ends the stream once the frames
                 // it put out before it are given out; any other is an error
                 if self.shared.damage.lock().unwrap_or_else(|e| e.into_inner()).is_some() {
+                    self.decoder_stopped = true;
                     continue;
                 }
                 self.ended = true;
@@ -230,6 +248,18 @@ impl GstGrey {
                 return Some(Err(source_err(&self.name, format!("GStreamer delivers no frame for {} s", FRAME_TIMEOUT.as_secs()))));
             }
         }
+    }
+
+    /// Ends the stream at the damage the decoder reported, with a warning.
+    fn end_at_damage(&mut self) -> Option<Result<GreyFrame>> {
+        self.ended = true;
+        let damage = self.shared.damage.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let why = damage.map_or_else(String::new, |(_, why)| format!(" ({why})"));
+        self.warnings.push(format!(
+            "the decoder reports damage after {} frames{why}; the rest of the file is not read: frames decoded from damaged data can show old content, the rod where it no longer is",
+            self.delivered
+        ));
+        None
     }
 
     fn grey(&mut self, sample: &gst::Sample) -> Result<GreyFrame> {

@@ -3,7 +3,7 @@
 //! own BGR path (FFmpeg decode, then cvtColor), which is kept for every
 //! other codec.
 mod common;
-use common::{diff_stats, write_clip};
+use common::{diff_stats, mkv_blocks, write_clip};
 use opencv::core::{Mat, Scalar, CV_8UC3};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
@@ -140,4 +140,30 @@ fn h264_beside_an_audio_track_in_a_file_gstreamer_muxed() {
     assert_eq!(n, 40);
     assert!(from_mp4.next_frame().is_none());
     assert_eq!(src.take_warnings(), Vec::<String>::new());
+
+    // the video's blocks 20–23 damaged, the audio intact: the stream ends at
+    // the damage, and every frame given out is the intact file's, exactly
+    // (the audio's own decoded buffers are no video frames to count)
+    let mut bytes = std::fs::read(&mkv).unwrap();
+    let blocks = mkv_blocks(&bytes);
+    let video = blocks.iter().filter(|b| b.track == 1).collect::<Vec<_>>();
+    assert_eq!(video.len(), 40, "track 1 is the video");
+    assert!(blocks.iter().any(|b| b.track == 2), "track 2 is the audio");
+    for b in &video[20..24] {
+        bytes[b.payload.0..b.payload.1].fill(0x5a);
+    }
+    let damaged = dir.path().join("damaged.mkv");
+    std::fs::write(&damaged, bytes).unwrap();
+    let mut intact = VideoSource::open_file(mkv.to_str().unwrap(), None).unwrap();
+    let mut src = VideoSource::open_file(damaged.to_str().unwrap(), None).unwrap();
+    let mut n = 0;
+    while let Some(f) = src.next_frame() {
+        let g = intact.next_frame().unwrap().unwrap();
+        assert_eq!(diff_stats(&f.unwrap().gray, &g.gray).1, 0.0, "frame {n} of the damaged file is not the intact one's");
+        n += 1;
+    }
+    let warnings = src.take_warnings();
+    println!("damaged video beside audio: {n} of 40 frames, {warnings:?}");
+    assert!((8..24).contains(&n), "{n} frames given out");
+    assert!(warnings.iter().any(|w| w.contains("the decoder reports damage after")), "{warnings:?}");
 }

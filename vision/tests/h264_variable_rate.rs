@@ -7,7 +7,7 @@
 //! block's stamp is its presentation time (16 bits, relative to its
 //! cluster's), so the new times need no change to the stream itself.
 mod common;
-use common::{diff_stats, write_clip};
+use common::{diff_stats, mkv_blocks, write_clip};
 use opencv::core::{Mat, Scalar, CV_8UC3};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
@@ -25,64 +25,19 @@ fn new_ms(k: usize) -> i64 {
     }
 }
 
-/// An EBML variable-size integer at `at`: (value without its marker, length).
-fn vint(b: &[u8], at: usize) -> (u64, usize) {
-    let len = b[at].leading_zeros() as usize + 1;
-    assert!(len <= 8, "a vint at {at}");
-    let mut v = (b[at] as u64) & ((1u64 << (8 - len)) - 1);
-    for &x in &b[at + 1..at + len] {
-        v = (v << 8) | x as u64;
-    }
-    (v, len)
-}
-
-/// The elements in `b[start..end]`: (id with its marker, data start, data end).
-fn elements(b: &[u8], start: usize, end: usize) -> Vec<(u32, usize, usize)> {
-    let mut out = Vec::new();
-    let mut at = start;
-    while at < end {
-        let id_len = b[at].leading_zeros() as usize + 1;
-        let id = b[at..at + id_len].iter().fold(0u32, |a, &x| (a << 8) | x as u32);
-        let (size, size_len) = vint(b, at + id_len);
-        let data = at + id_len + size_len;
-        let stop = (data as u64 + size).min(end as u64) as usize;
-        out.push((id, data, stop));
-        at = stop;
-    }
-    out
-}
-
 /// `mkv` with every block of its one track moved from slot k = t·60/1000
 /// to `new_ms(k)`; returns the new file and how many blocks it moved.
 fn retimed(mkv: &[u8]) -> (Vec<u8>, usize) {
-    const SEGMENT: u32 = 0x1853_8067;
-    const CLUSTER: u32 = 0x1F43_B675;
-    const TIMECODE: u32 = 0xE7;
-    const SIMPLE_BLOCK: u32 = 0xA3;
-    const BLOCK_GROUP: u32 = 0xA0;
-    const BLOCK: u32 = 0xA1;
     let mut out = mkv.to_vec();
-    let mut moved = 0;
-    let &(_, seg_start, seg_end) = elements(mkv, 0, mkv.len()).iter().find(|e| e.0 == SEGMENT).expect("a Segment");
-    for (_, c_start, c_end) in elements(mkv, seg_start, seg_end).into_iter().filter(|e| e.0 == CLUSTER) {
-        let children = elements(mkv, c_start, c_end);
-        let &(_, t0, t1) = children.iter().find(|e| e.0 == TIMECODE).expect("a cluster Timecode");
-        let cluster_ms = mkv[t0..t1].iter().fold(0i64, |a, &x| (a << 8) | x as i64);
-        let mut blocks: Vec<usize> = children.iter().filter(|e| e.0 == SIMPLE_BLOCK).map(|e| e.1).collect();
-        for (_, g0, g1) in children.iter().filter(|e| e.0 == BLOCK_GROUP) {
-            blocks.extend(elements(mkv, *g0, *g1).iter().filter(|e| e.0 == BLOCK).map(|e| e.1));
-        }
-        for data in blocks {
-            let (_, track_len) = vint(mkv, data);
-            let at = data + track_len;
-            let rel = i16::from_be_bytes([mkv[at], mkv[at + 1]]) as i64;
-            let slot = ((cluster_ms + rel) as f64 * FPS / 1000.0).round() as usize;
-            let rel_new = i16::try_from(new_ms(slot) - cluster_ms).expect("within the cluster's reach");
-            out[at..at + 2].copy_from_slice(&rel_new.to_be_bytes());
-            moved += 1;
-        }
+    let blocks = mkv_blocks(mkv);
+    for b in &blocks {
+        let at = b.stamp_at;
+        let rel = i16::from_be_bytes([mkv[at], mkv[at + 1]]) as i64;
+        let slot = ((b.cluster_ticks + rel) as f64 * FPS / 1000.0).round() as usize;
+        let rel_new = i16::try_from(new_ms(slot) - b.cluster_ticks).expect("within the cluster's reach");
+        out[at..at + 2].copy_from_slice(&rel_new.to_be_bytes());
     }
-    (out, moved)
+    (out, blocks.len())
 }
 
 /// Writes the clip; returns its frames in grey, as written.
