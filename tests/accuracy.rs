@@ -172,7 +172,7 @@ fn clean_in_h264_straight_to_grey_as_through_bgr() {
     assert!(!stderr.contains("warning"), "{stderr}");
     let bgr = d.join("bgr.csv");
     let stderr = track_without_gstreamer_plugins(&video, &rig, &bgr, d);
-    assert!(stderr.contains("H.264 is decoded through FFmpeg's BGR"), "{stderr}");
+    assert!(stderr.contains("H.264 or HEVC is decoded through FFmpeg's BGR"), "{stderr}");
     let (rms_grey, t_grey, valid_grey) = score(&grey, &gt);
     let (rms_bgr, t_bgr, valid_bgr) = score(&bgr, &gt);
     println!("H.264: GStreamer's luma θ RMS {rms_grey:.4}°, t error {t_grey:.4} ms; FFmpeg's BGR θ RMS {rms_bgr:.4}°, t error {t_bgr:.4} ms");

@@ -66,7 +66,7 @@ fn bench(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
     let path = clip(dir.path());
     let luma = VideoSource::open_file(&path, None).unwrap();
-    assert!(luma.decodes_h264_to_grey(), "GStreamer's path: {:?}", luma.h264_fallback());
+    assert!(luma.decodes_luma_by_gstreamer(), "GStreamer's path: {:?}", luma.gstreamer_fallback());
     assert_eq!(read_all(luma), FRAMES);
     assert_eq!(read_all(VideoSource::open_file_via_ffmpeg(&path, None).unwrap()), FRAMES);
     let mut g = c.benchmark_group("decode_h264_640x480");

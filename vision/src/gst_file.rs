@@ -1,7 +1,7 @@
-//! H.264 files decoded straight to grey by GStreamer, each frame with its
-//! own presentation stamp.
+//! H.264 and HEVC files decoded straight to grey by GStreamer, each frame
+//! with its own presentation stamp.
 //!
-//! OpenCV 4.6's FFmpeg backend gives H.264 frames only as BGR (`swscale`
+//! OpenCV 4.6's FFmpeg backend gives their frames only as BGR (`swscale`
 //! from the decoder's YUV, then our `cvtColor` back to grey), and neither
 //! of its ways around that keeps a frame's stamp: its GStreamer backend
 //! answers `CAP_PROP_POS_MSEC` with a position query, and its raw-packet
@@ -9,14 +9,15 @@
 //! videoconvert ! appsink`: the decoder's planar YUV reaches the sink
 //! untouched (`videoconvert` passes a planar 8-bit format through), each
 //! buffer carries its presentation time, and the Y plane is copied once into
-//! the frame's grey image. Video-range luma (16–235, as H.264 streams
+//! the frame's grey image. Video-range luma (16–235, as H.264 and HEVC streams
 //! usually are) is stretched to 0–255 in that copy, the scale FFmpeg's BGR
 //! conversion and `cvtColor` give. The grey levels come out nearer the
 //! frames as written than through that round trip, which reads flat
 //! colours 2 levels dark and clips saturated ones (`tests/grey_decode.rs`,
 //! `tests/h264_variable_rate.rs`).
 //!
-//! The decoder is FFmpeg's (`avdec_h264`, Debian's `gstreamer1.0-libav`).
+//! The decoders are FFmpeg's (`avdec_h264`, `avdec_h265`, from Debian's
+//! `gstreamer1.0-libav`).
 //! A file GStreamer cannot preroll (no such plugin, a stream it refuses)
 //! is left to OpenCV's FFmpeg path. The stream ends at the decoder's first
 //! failure, as FFmpeg's path does (see [`GstGrey::next`]).

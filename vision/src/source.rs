@@ -131,8 +131,8 @@ pub struct VideoSource {
     /// An MJPG file read as its raw JPEG packets, each decoded straight to
     /// grey (see [`open_raw_jpeg`]).
     raw_jpeg: bool,
-    /// Why an H.264 file is not decoded by GStreamer (see
-    /// [`VideoSource::decodes_h264_to_grey`]).
+    /// Why an H.264 or HEVC file is not decoded by GStreamer (see
+    /// [`VideoSource::decodes_luma_by_gstreamer`]).
     gst_fallback: Option<String>,
     /// The fallback was reported (once, with the first warnings taken).
     fallback_told: bool,
@@ -143,7 +143,7 @@ enum Decoder {
     /// OpenCV's capture: FFmpeg (BGR, or an MJPG's raw packets), image
     /// sequences, V4L2 or a GStreamer pipeline.
     Cv(videoio::VideoCapture),
-    /// GStreamer's own API: an H.264 file straight to its luma plane.
+    /// GStreamer's own API: an H.264 or HEVC file straight to its luma plane.
     Gst(Box<GstGrey>),
 }
 
@@ -158,11 +158,12 @@ impl Decoder {
 }
 
 /// Whether OpenCV's FFmpeg backend reports the stream as H.264 (`avc1` in
-/// MP4, `H264` in Matroska, and the other tags of the codec).
-fn is_h264(cap: &videoio::VideoCapture) -> bool {
+/// MP4, `H264` in Matroska, and the codec's other tags) or HEVC (`hvc1`,
+/// `hev1`, `HEVC`…): the codecs decoded straight to their luma.
+fn is_luma_codec(cap: &videoio::VideoCapture) -> bool {
     let fourcc = cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0) as u32;
     let tag: String = fourcc.to_le_bytes().iter().map(|b| b.to_ascii_lowercase() as char).collect();
-    matches!(tag.as_str(), "avc1" | "avc3" | "h264" | "x264" | "davc")
+    matches!(tag.as_str(), "avc1" | "avc3" | "h264" | "x264" | "davc" | "hvc1" | "hev1" | "hevc" | "h265" | "x265")
 }
 
 /// Opens an MJPG video so that each read gives the frame's JPEG packet
@@ -219,7 +220,7 @@ impl VideoSource {
         Self::open_file_with(path, fps, true)
     }
 
-    /// As [`Self::open_file`], but an H.264 file goes through OpenCV's
+    /// As [`Self::open_file`], but an H.264 or HEVC file goes through OpenCV's
     /// FFmpeg path (decode to BGR, then grey), as every codec but MJPG did
     /// before GStreamer's grey path: for comparisons of the two.
     pub fn open_file_via_ffmpeg(path: &str, fps: Option<f64>) -> Result<Self> {
@@ -250,11 +251,12 @@ impl VideoSource {
         let total = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok().filter(|n| *n > 0.0).map(|n| n as usize);
         let fps = fps.or((container_fps > 0.0 && container_fps.is_finite()).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
         let timebase = (!pattern && !raw_jpeg).then(|| Timebase::new(fps, DEFAULT_LOOKAHEAD));
-        // H.264 straight to its luma through GStreamer, when it can; the
-        // rate and frame count stay FFmpeg's, for the same file either way
-        let h264 = gstreamer && !pattern && !raw_jpeg && is_h264(&cap);
+        // H.264 and HEVC straight to their luma through GStreamer, when it
+        // can; the rate and frame count stay FFmpeg's, for the same file
+        // either way
+        let luma = gstreamer && !pattern && !raw_jpeg && is_luma_codec(&cap);
         let mut gst_fallback = None;
-        let cap = match h264.then(|| GstGrey::open(path)) {
+        let cap = match luma.then(|| GstGrey::open(path)) {
             Some(Ok(g)) => Decoder::Gst(Box::new(g)),
             // FFmpeg decodes it instead: the same frames, through BGR
             Some(Err(why)) => {
@@ -311,17 +313,17 @@ impl VideoSource {
         self.raw_jpeg
     }
 
-    /// Whether an H.264 file is decoded straight to its luma by GStreamer
-    /// (the `gst_file` module); false for other codecs, and for an H.264
-    /// file GStreamer could not start on ([`Self::h264_fallback`]), which
-    /// FFmpeg then decodes through BGR.
-    pub fn decodes_h264_to_grey(&self) -> bool {
+    /// Whether an H.264 or HEVC file is decoded straight to its luma by
+    /// GStreamer (the `gst_file` module); false for other codecs, and for
+    /// such a file GStreamer could not start on
+    /// ([`Self::gstreamer_fallback`]), which FFmpeg then decodes through BGR.
+    pub fn decodes_luma_by_gstreamer(&self) -> bool {
         matches!(self.cap, Decoder::Gst(_))
     }
 
-    /// Why an H.264 file is decoded by FFmpeg through BGR, not by
+    /// Why an H.264 or HEVC file is decoded by FFmpeg through BGR, not by
     /// GStreamer straight to grey (a missing plugin, say).
-    pub fn h264_fallback(&self) -> Option<&str> {
+    pub fn gstreamer_fallback(&self) -> Option<&str> {
         self.gst_fallback.as_deref()
     }
 }
@@ -425,7 +427,7 @@ impl FrameSource for VideoSource {
         let mut out = Vec::new();
         if let (Some(why), false) = (&self.gst_fallback, self.fallback_told) {
             self.fallback_told = true;
-            out.push(format!("{name}: H.264 is decoded through FFmpeg's BGR, not straight to grey by GStreamer ({why}; Debian's gstreamer1.0-libav has its decoder)"));
+            out.push(format!("{name}: H.264 or HEVC is decoded through FFmpeg's BGR, not straight to grey by GStreamer ({why}; Debian's gstreamer1.0-libav has its decoders)"));
         }
         if let Decoder::Gst(g) = &mut self.cap {
             out.extend(g.take_warnings().into_iter().map(|w| format!("{name}: {w}")));

@@ -1,5 +1,5 @@
 //! MJPG files are decoded straight to grey from their JPEG packets, H.264
-//! files by GStreamer to their luma; the frames and stamps match OpenCV's
+//! and HEVC files by GStreamer to their luma; the frames and stamps match OpenCV's
 //! own BGR path (FFmpeg decode, then cvtColor), which is kept for every
 //! other codec.
 mod common;
@@ -49,7 +49,7 @@ fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
         assert_eq!(want.len(), 20);
         let mut src = VideoSource::open_file(path.to_str().unwrap(), None).unwrap();
         assert_eq!(src.decodes_jpeg_to_grey(), raw, "{name}");
-        assert!(!src.decodes_h264_to_grey(), "{name}");
+        assert!(!src.decodes_luma_by_gstreamer(), "{name}");
         let mut n = 0;
         while let Some(f) = src.next_frame() {
             let f = f.unwrap();
@@ -69,14 +69,14 @@ fn mjpg_frames_come_straight_to_grey_and_match_the_bgr_path() {
 }
 
 #[test]
-fn h264_comes_straight_to_grey_with_its_stamps_to_the_last_reordered_frame() {
-    // libx264 (OpenCV's FFmpeg writer) reorders frames (B-frames). GStreamer
+fn h264_and_hevc_come_straight_to_grey_with_their_stamps_to_the_last_reordered_frame() {
+    // libx264 and libx265 (OpenCV's FFmpeg writer) reorder frames (B-frames). GStreamer
     // decodes them to their luma, each with its own presentation time, and
     // the luma's video range is stretched to 0–255. FFmpeg's path stamps the
     // frames it drains after the last packet 0: those take the next slots
     // on the line, with no warning.
     let dir = tempfile::tempdir().unwrap();
-    for (name, cc, tol_s) in [("h.mp4", ['a', 'v', 'c', '1'], 1e-6), ("h.mkv", ['H', '2', '6', '4'], 0.05e-3)] {
+    for (name, cc, tol_s) in [("h.mp4", ['a', 'v', 'c', '1'], 1e-6), ("h.mkv", ['H', '2', '6', '4'], 0.05e-3), ("h265.mp4", ['h', 'v', 'c', '1'], 1e-6), ("h265.mkv", ['H', 'E', 'V', 'C'], 0.05e-3)] {
         let path = dir.path().join(name);
         let written = write_video(&path, cc, 40);
         let want = reference(&path);
@@ -85,7 +85,7 @@ fn h264_comes_straight_to_grey_with_its_stamps_to_the_last_reordered_frame() {
         for gst in [true, false] {
             let p = path.to_str().unwrap();
             let mut src = if gst { VideoSource::open_file(p, None) } else { VideoSource::open_file_via_ffmpeg(p, None) }.unwrap();
-            assert_eq!(src.decodes_h264_to_grey(), gst, "{name}: {:?}", src.h264_fallback());
+            assert_eq!(src.decodes_luma_by_gstreamer(), gst, "{name}: {:?}", src.gstreamer_fallback());
             let mut n = 0;
             while let Some(f) = src.next_frame() {
                 let f = f.unwrap();
@@ -128,7 +128,7 @@ fn h264_beside_an_audio_track_in_a_file_gstreamer_muxed() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let mut from_mp4 = VideoSource::open_file(mp4.to_str().unwrap(), None).unwrap();
     let mut src = VideoSource::open_file(mkv.to_str().unwrap(), None).unwrap();
-    assert!(src.decodes_h264_to_grey(), "{:?}", src.h264_fallback());
+    assert!(src.decodes_luma_by_gstreamer(), "{:?}", src.gstreamer_fallback());
     let mut n = 0;
     while let Some(f) = src.next_frame() {
         let f = f.unwrap();

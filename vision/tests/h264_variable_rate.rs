@@ -86,7 +86,7 @@ fn a_variable_rate_h264_file_keeps_every_frame_stamp() {
 
     // GStreamer's grey path: every frame at its own stamp, the drained ones too
     let mut src = VideoSource::open_file(vfr.to_str().unwrap(), None).unwrap();
-    assert!(src.decodes_h264_to_grey(), "{:?}", src.h264_fallback());
+    assert!(src.decodes_luma_by_gstreamer(), "{:?}", src.gstreamer_fallback());
     let (mut n, mut luma_err, mut bgr_err) = (0, 0.0, 0.0);
     while let Some(f) = src.next_frame() {
         let f = f.unwrap();
@@ -108,7 +108,7 @@ fn a_variable_rate_h264_file_keeps_every_frame_stamp() {
     // FFmpeg's BGR path, through the same time base: the same stamps but for
     // the drained frames, which follow one interval after the one before
     let mut bgr = VideoSource::open_file_via_ffmpeg(vfr.to_str().unwrap(), None).unwrap();
-    assert!(!bgr.decodes_h264_to_grey());
+    assert!(!bgr.decodes_luma_by_gstreamer());
     let mut times = Vec::new();
     while let Some(f) = bgr.next_frame() {
         times.push(f.unwrap().t_s * 1e3);
