@@ -109,6 +109,17 @@ fn main() {
     let video = if h264 { to_h264(&video) } else { video };
     let no_plugins = dir.path().join("no-plugins");
     std::fs::create_dir_all(&no_plugins).unwrap();
+    let hidden = |c: &mut Command| {
+        c.env("GST_PLUGIN_SYSTEM_PATH_1_0", &no_plugins).env("GST_PLUGIN_PATH_1_0", &no_plugins).env("GST_REGISTRY_1_0", dir.path().join("registry.bin"));
+    };
+    if h264 {
+        // the third process does fall back, and says so
+        let mut c = Command::new(bin);
+        c.args(["track", video.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", dir.path().join("check.csv").to_str().unwrap()]);
+        hidden(&mut c);
+        let out = c.output().expect("pendulum runs");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("decoded through FFmpeg's BGR"), "{}", String::from_utf8_lossy(&out.stderr));
+    }
     let runs: usize = std::env::var("PENDULUM_SPEED_RUNS").ok().and_then(|r| r.parse().ok()).unwrap_or(3);
     let me = std::env::current_exe().expect("this bench's path");
     let (mut ours, mut theirs, mut bgr) = (Vec::new(), Vec::new(), Vec::new());
@@ -122,8 +133,9 @@ fn main() {
         ours.push(timed(&mut track()));
         theirs.push(timed(Command::new(&me).args(["peer", video.to_str().unwrap(), rig.to_str().unwrap()])));
         if h264 {
-            let reg = dir.path().join("registry.bin");
-            bgr.push(timed(track().env("GST_PLUGIN_SYSTEM_PATH_1_0", &no_plugins).env("GST_PLUGIN_PATH_1_0", &no_plugins).env("GST_REGISTRY_1_0", &reg)));
+            let mut c = track();
+            hidden(&mut c);
+            bgr.push(timed(&mut c));
         }
     }
     let (ow, oc) = (median(ours.iter().map(|r| r.0).collect()), median(ours.iter().map(|r| r.1).collect()));

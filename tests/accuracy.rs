@@ -206,7 +206,8 @@ fn a_damaged_h264_file_ends_at_its_damage_as_through_bgr() {
     let stderr = track_ok(&video, &rig, &grey);
     assert!(stderr.contains("the decoder reports damage after") && stderr.contains("truncated or damaged"), "{stderr}");
     let bgr = d.join("bgr.csv");
-    track_without_gstreamer_plugins(&video, &rig, &bgr, d);
+    let stderr = track_without_gstreamer_plugins(&video, &rig, &bgr, d);
+    assert!(stderr.contains("decoded through FFmpeg's BGR"), "{stderr}");
     let (rows, rows_bgr) = (read(&grey), read(&bgr));
     println!("damaged H.264: {} rows through GStreamer, {} through FFmpeg's BGR", rows.len(), rows_bgr.len());
     assert!(rows.len() >= 20 && rows.len() < 150 && rows.len().abs_diff(rows_bgr.len()) <= 12, "{} rows, {} through BGR", rows.len(), rows_bgr.len());

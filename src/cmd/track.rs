@@ -176,10 +176,9 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         w.release()?;
     }
     out.commit()?;
-    // a container that announces more frames than it gave is cut short
-    // (FFmpeg stops quietly at the first undecodable packet) or damaged
-    // (GStreamer's H.264 decoder drops the frames it cannot decode and goes
-    // on: their stamps keep the gap)
+    // a container that announces more frames than it gave is cut short or
+    // damaged: FFmpeg's path stops quietly at the first undecodable packet,
+    // GStreamer's (H.264, HEVC) at its decoder's first failure, with a warning
     if let Some(total) = src.len_hint() {
         if n + 1 < total {
             let w = format!("{}: ended after {n} of the {total} frames its container announces ({} missing): the file looks truncated or damaged", a.video, total - n);

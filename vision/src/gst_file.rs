@@ -45,7 +45,8 @@ const PREROLL_TIMEOUT: Duration = Duration::from_secs(20);
 /// taken for stuck.
 const FRAME_TIMEOUT: Duration = Duration::from_secs(30);
 
-/// A decoded grey frame and its presentation time, s (None: no stamp).
+/// A decoded grey frame and its presentation time, s, from the first
+/// frame's (None: no stamp).
 pub(crate) type GreyFrame = (Mat, Option<f64>);
 
 /// A file being decoded by GStreamer to its luma plane.
@@ -65,14 +66,18 @@ pub(crate) struct GstGrey {
     delivered: u64,
     /// The decoder's error was taken off the bus: it puts out no more.
     decoder_stopped: bool,
+    /// The first frame's stream time, ns: the stamps' origin.
+    origin_ns: Option<i64>,
     warnings: Vec<String>,
 }
 
 /// What the pipeline's threads tell the reader.
 #[derive(Default)]
 struct Shared {
-    /// Frames the decoder has put out.
+    /// Frames that have reached `videoconvert`.
     frames_out: AtomicU64,
+    /// The video decoder whose stream is linked to us, once known.
+    linked_decoder: Mutex<Option<gst::Element>>,
     /// The decoder's first warning or error: how many frames it had put
     /// out before it, and its message.
     damage: Mutex<Option<(u64, String)>>,
@@ -84,6 +89,11 @@ struct Shared {
 /// 640×480 frame (its parallel loop), a scalar table about as much.
 fn stretch_video_range(luma: &Mat, gray: &mut Mat) -> opencv::Result<()> {
     luma.convert_to(gray, CV_8UC1, 255.0 / 219.0, -16.0 * 255.0 / 219.0)
+}
+
+/// Caps of a stream that is not video (audio, subtitles, captions).
+fn not_video(caps_name: &str) -> bool {
+    ["audio/", "text/", "subpicture/", "subtitle/", "closedcaption/", "application/x-ass", "application/x-ssa", "application/x-subtitle"].iter().any(|p| caps_name.starts_with(p))
 }
 
 /// A video decoder (not an audio one: an audio track's troubles are not the
@@ -117,38 +127,64 @@ impl GstGrey {
         pipeline.add_many([&src, &decode, &convert, sink.upcast_ref()]).map_err(|e| e.to_string())?;
         src.link(&decode).map_err(|e| e.to_string())?;
         convert.link(&sink).map_err(|e| e.to_string())?;
-        // damage: the decoder's first warning or error, with the number of
-        // frames it had put out by then (counted on its source pad; its
-        // messages are posted from the thread that pushes its frames, so
-        // the count is exact)
-        let shared = Arc::new(Shared::default());
-        let on_add = shared.clone();
-        decode.downcast_ref::<gst::Bin>().ok_or("decodebin is not a bin")?.connect_element_added(move |_, el| {
-            if !is_video_decoder(el) {
-                return;
-            }
-            // GStreamer's decoders drop a frame they fail on and go on, posting
-            // nothing until `max-errors` (10) is passed: the first one is news
-            if el.has_property("max-errors") {
-                el.set_property("max-errors", 0i32);
-            }
-            if let Some(pad) = el.static_pad("src") {
-                let count = on_add.clone();
-                pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
-                    count.frames_out.fetch_add(1, Ordering::SeqCst);
-                    gst::PadProbeReturn::Ok
+        let bin = decode.downcast_ref::<gst::Bin>().ok_or("decodebin is not a bin")?;
+        // audio, subtitles and the like are left undecoded (and unlinked):
+        // nothing of theirs can fail or cost the video anything
+        decode.connect("autoplug-continue", false, |args| {
+            let caps = args.get(2).and_then(|v| v.get::<gst::Caps>().ok());
+            let name = caps.as_ref().and_then(|c| c.structure(0)).map(|s| s.name().to_string()).unwrap_or_default();
+            Some((!not_video(&name)).to_value())
+        });
+        // FFmpeg's video decoders only (`avdec_*`): what `max-errors` and the
+        // frame count below are made for; a hardware decoder ranked above
+        // them is skipped
+        if let Some(ty) = gst::glib::Type::from_name("GstAutoplugSelectResult") {
+            let nick = |nick: &str| gst::glib::EnumClass::with_type(ty).and_then(|c| c.value_by_nick(nick).map(|v| v.value()));
+            if let (Some(try_it), Some(skip)) = (nick("try"), nick("skip")) {
+                decode.connect("autoplug-select", false, move |args| {
+                    let factory = args.get(3).and_then(|v| v.get::<gst::ElementFactory>().ok());
+                    let other_video_decoder = factory.is_some_and(|f| {
+                        let klass = f.klass();
+                        klass.contains("Decoder") && klass.contains("Video") && !f.name().starts_with("avdec_")
+                    });
+                    let answer = if other_video_decoder { skip } else { try_it };
+                    // the type's zero value is "try"
+                    Some(gst::glib::EnumClass::with_type(ty).and_then(|c| c.to_value(answer)).unwrap_or_else(|| gst::glib::Value::from_type(ty)))
                 });
             }
+        }
+        bin.connect_element_added(|_, el| {
+            // a GStreamer decoder drops a frame it fails on and goes on, and by
+            // default (`max-errors` −1 in GStreamer 1.22) never says so: at 0
+            // its first failure is an error message
+            if is_video_decoder(el) && el.has_property_with_type("max-errors", i32::static_type()) {
+                el.set_property("max-errors", 0i32);
+            }
         });
+        // damage: the first warning or error of the decoder that feeds us,
+        // with the number of frames that had reached us by then (counted
+        // where they enter `videoconvert`; a decoder posts from the thread
+        // that pushes its frames, so the count is exact)
+        let shared = Arc::new(Shared::default());
+        if let Some(pad) = convert.static_pad("sink") {
+            let count = shared.clone();
+            pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
+                count.frames_out.fetch_add(1, Ordering::SeqCst);
+                gst::PadProbeReturn::Ok
+            });
+        }
         let weak = convert.downgrade();
-        // the first video stream only; audio and other streams stay unlinked
+        let on_pad = shared.clone();
+        // the first video stream only; other streams stay unlinked
         decode.connect_pad_added(move |_, pad| {
             let Some(convert) = weak.upgrade() else { return };
             let caps = pad.current_caps().unwrap_or_else(|| pad.query_caps(None));
             let video = caps.structure(0).is_some_and(|s| s.name().starts_with("video/"));
             if let Some(sinkpad) = convert.static_pad("sink") {
-                if video && !sinkpad.is_linked() {
-                    let _ = pad.link(&sinkpad);
+                if video && !sinkpad.is_linked() && pad.link(&sinkpad).is_ok() {
+                    // the decoder behind the exposed pad
+                    let decoder = pad.downcast_ref::<gst::GhostPad>().and_then(|g| g.target()).and_then(|t| t.parent_element()).filter(is_video_decoder);
+                    *on_pad.linked_decoder.lock().unwrap_or_else(|e| e.into_inner()) = decoder;
                 }
             }
         });
@@ -158,18 +194,28 @@ impl GstGrey {
             let text = match msg.view() {
                 gst::MessageView::Warning(w) => w.error().to_string(),
                 gst::MessageView::Error(e) => e.error().to_string(),
-                _ => return gst::BusSyncReply::Pass,
+                gst::MessageView::AsyncDone(_) => return gst::BusSyncReply::Pass,
+                // nothing else is read: nothing else piles up
+                _ => return gst::BusSyncReply::Drop,
             };
-            let from_decoder = msg.src().and_then(|s| s.downcast_ref::<gst::Element>()).is_some_and(is_video_decoder);
-            if from_decoder {
+            let src = msg.src().and_then(|s| s.downcast_ref::<gst::Element>());
+            // the decoder that feeds us; any video decoder while that is not known
+            let ours = match on_msg.linked_decoder.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+                Some(d) => src == Some(d),
+                None => src.is_some_and(is_video_decoder),
+            };
+            if ours {
                 let mut damage = on_msg.damage.lock().unwrap_or_else(|e| e.into_inner());
                 if damage.is_none() {
                     *damage = Some((on_msg.frames_out.load(Ordering::SeqCst), text));
                 }
             }
-            gst::BusSyncReply::Pass
+            match msg.view() {
+                gst::MessageView::Error(_) => gst::BusSyncReply::Pass,
+                _ => gst::BusSyncReply::Drop,
+            }
         });
-        let me = Self { pipeline, sink, name: path.to_string(), full_range: false, caps: None, info: None, ended: false, shared, delivered: 0, decoder_stopped: false, warnings: Vec::new() };
+        let me = Self { pipeline, sink, name: path.to_string(), full_range: false, caps: None, info: None, ended: false, shared, delivered: 0, decoder_stopped: false, origin_ns: None, warnings: Vec::new() };
         me.pipeline.set_state(gst::State::Paused).map_err(|_| "GStreamer cannot start decoding it".to_string())?;
         let msg = bus.timed_pop_filtered(gst::ClockTime::from_nseconds(PREROLL_TIMEOUT.as_nanos() as u64), &[gst::MessageType::AsyncDone, gst::MessageType::Error]);
         match msg.as_ref().map(|m| m.view()) {
@@ -230,6 +276,11 @@ impl GstGrey {
                 // posted: none left, whatever the count said
                 return self.end_at_damage();
             }
+            // the video's end first: an error posted after it spoils nothing
+            if self.sink.is_eos() {
+                self.ended = true;
+                return None;
+            }
             if let Some(e) = self.bus_error() {
                 // the decoder's own error ends the stream once the frames
                 // it put out before it are given out; any other is an error
@@ -239,10 +290,6 @@ impl GstGrey {
                 }
                 self.ended = true;
                 return Some(Err(source_err(&self.name, format!("GStreamer stops decoding: {e}"))));
-            }
-            if self.sink.is_eos() {
-                self.ended = true;
-                return None;
             }
             if start.elapsed() > FRAME_TIMEOUT {
                 self.ended = true;
@@ -292,7 +339,12 @@ impl GstGrey {
             stretch_video_range(&luma, &mut gray)?;
         }
         let segment = sample.segment().and_then(|s| s.downcast_ref::<gst::ClockTime>());
-        let t_s = buffer.pts().and_then(|pts| segment.map_or(Some(pts), |s| s.to_stream_time(pts))).map(|t| t.nseconds() as f64 * 1e-9);
+        let stream_ns = buffer.pts().and_then(|pts| segment.map_or(Some(pts), |s| s.to_stream_time(pts))).map(|t| t.nseconds() as i64);
+        // from the first frame's, as OpenCV's FFmpeg backend counts them
+        // (from the stream's start): a file cut from a longer recording
+        // starts at 0 on either path
+        let origin = *self.origin_ns.get_or_insert(stream_ns.unwrap_or(0));
+        let t_s = stream_ns.map(|t| (t - origin) as f64 * 1e-9);
         Ok((gray, t_s))
     }
 }

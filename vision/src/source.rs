@@ -1,4 +1,5 @@
-//! Frame sources: video files (OpenCV/FFmpeg), image sequences, live
+//! Frame sources: video files (OpenCV/FFmpeg; H.264 and HEVC through
+//! GStreamer straight to grey, see the `gst_file` module), image sequences, live
 //! cameras (V4L2 or GStreamer); recordings (MCAP files, rosbag2 folders and
 //! their `.db3` files) come through the `pendulum-recordings` crate, whose
 //! `open` picks the source for any input.
@@ -427,7 +428,9 @@ impl FrameSource for VideoSource {
         let mut out = Vec::new();
         if let (Some(why), false) = (&self.gst_fallback, self.fallback_told) {
             self.fallback_told = true;
-            out.push(format!("{name}: H.264 or HEVC is decoded through FFmpeg's BGR, not straight to grey by GStreamer ({why}; Debian's gstreamer1.0-libav has its decoders)"));
+            // a plugin missing is the usual cause, and has a cure
+            let hint = if why.contains("missing") || why.contains("has no") { "; Debian's gstreamer1.0-libav has the decoders" } else { "" };
+            out.push(format!("{name}: H.264 or HEVC is decoded through FFmpeg's BGR, not straight to grey by GStreamer ({why}{hint})"));
         }
         if let Decoder::Gst(g) = &mut self.cap {
             out.extend(g.take_warnings().into_iter().map(|w| format!("{name}: {w}")));

@@ -3,7 +3,7 @@
 //! own BGR path (FFmpeg decode, then cvtColor), which is kept for every
 //! other codec.
 mod common;
-use common::{diff_stats, mkv_blocks, write_clip};
+use common::{diff_stats, mkv_blocks, mkv_codec_private, write_clip};
 use opencv::core::{Mat, Scalar, CV_8UC3};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
@@ -140,6 +140,23 @@ fn h264_beside_an_audio_track_in_a_file_gstreamer_muxed() {
     assert_eq!(n, 40);
     assert!(from_mp4.next_frame().is_none());
     assert_eq!(src.take_warnings(), Vec::<String>::new());
+
+    // the audio's set-up headers garbled: the audio is never decoded, so
+    // the video neither fails to start nor stops (a Vorbis decoder given
+    // these headers fails at once, and its error stopped the whole file)
+    let mut bytes = std::fs::read(&mkv).unwrap();
+    let (p0, p1) = mkv_codec_private(&bytes, 2).expect("the audio's CodecPrivate");
+    bytes[p0 + 3..p1].fill(0x5a);
+    let bad_audio = dir.path().join("bad_audio.mkv");
+    std::fs::write(&bad_audio, bytes).unwrap();
+    let mut src = VideoSource::open_file(bad_audio.to_str().unwrap(), None).unwrap();
+    assert!(src.decodes_luma_by_gstreamer(), "{:?}", src.gstreamer_fallback());
+    let mut n = 0;
+    while let Some(f) = src.next_frame() {
+        f.unwrap();
+        n += 1;
+    }
+    assert_eq!((n, src.take_warnings()), (40, Vec::<String>::new()));
 
     // the video's blocks 20–23 damaged, the audio intact: the stream ends at
     // the damage, and every frame given out is the intact file's, exactly

@@ -120,3 +120,37 @@ fn a_variable_rate_h264_file_keeps_every_frame_stamp() {
     let off: Vec<f64> = (N - drained..N).map(|k| times[k] - new_ms(k) as f64).collect();
     println!("FFmpeg path: the {drained} drained frames are off their stamps by {off:.3?} ms");
 }
+
+#[test]
+fn a_file_cut_from_a_longer_recording_counts_from_its_first_frame_on_either_path() {
+    // every block 1 s later, as in a file cut from a longer recording:
+    // OpenCV's FFmpeg backend counts stamps from the stream's start, and so
+    // does GStreamer's grey path
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cut.mkv");
+    write_video(&path);
+    let mut bytes = std::fs::read(&path).unwrap();
+    for b in mkv_blocks(&bytes.clone()) {
+        let at = b.stamp_at;
+        let rel = i16::from_be_bytes([bytes[at], bytes[at + 1]]) + 1000;
+        bytes[at..at + 2].copy_from_slice(&rel.to_be_bytes());
+    }
+    std::fs::write(&path, bytes).unwrap();
+    let times = |mut src: VideoSource| {
+        let mut t = Vec::new();
+        while let Some(f) = src.next_frame() {
+            t.push(f.unwrap().t_s);
+        }
+        t
+    };
+    let grey = VideoSource::open_file(path.to_str().unwrap(), None).unwrap();
+    assert!(grey.decodes_luma_by_gstreamer());
+    let (grey, bgr) = (times(grey), times(VideoSource::open_file_via_ffmpeg(path.to_str().unwrap(), None).unwrap()));
+    assert_eq!((grey.len(), bgr.len()), (N, N));
+    for (k, (g, b)) in grey.iter().zip(&bgr).enumerate() {
+        // each on its line through the millisecond stamps (FFmpeg's without
+        // its two drained frames), within 0.05 ms of frame / fps
+        let t = k as f64 / FPS;
+        assert!((g - t).abs() < 0.05e-3 && (b - t).abs() < 0.05e-3, "frame {k}: {g} s on the grey path, {b} s on FFmpeg's, {t} s by its slot");
+    }
+}

@@ -97,3 +97,25 @@ pub fn mkv_blocks(mkv: &[u8]) -> Vec<MkvBlock> {
     }
     out
 }
+
+/// The CodecPrivate data (the codec's set-up headers) of track `track` in
+/// `mkv`: (start, end).
+pub fn mkv_codec_private(mkv: &[u8], track: u64) -> Option<(usize, usize)> {
+    const SEGMENT: u32 = 0x1853_8067;
+    const TRACKS: u32 = 0x1654_AE6B;
+    const TRACK_ENTRY: u32 = 0xAE;
+    const TRACK_NUMBER: u32 = 0xD7;
+    const CODEC_PRIVATE: u32 = 0x63A2;
+    for (_, s0, s1) in ebml_elements(mkv, 0, mkv.len()).into_iter().filter(|e| e.0 == SEGMENT) {
+        for (_, t0, t1) in ebml_elements(mkv, s0, s1).into_iter().filter(|e| e.0 == TRACKS) {
+            for (_, e0, e1) in ebml_elements(mkv, t0, t1).into_iter().filter(|e| e.0 == TRACK_ENTRY) {
+                let fields = ebml_elements(mkv, e0, e1);
+                let number = fields.iter().find(|f| f.0 == TRACK_NUMBER).map(|f| mkv[f.1..f.2].iter().fold(0u64, |a, &x| (a << 8) | x as u64));
+                if number == Some(track) {
+                    return fields.iter().find(|f| f.0 == CODEC_PRIVATE).map(|f| (f.1, f.2));
+                }
+            }
+        }
+    }
+    None
+}
