@@ -325,6 +325,8 @@ impl GstGrey {
         let (w, h) = (info.width() as usize, info.height() as usize);
         let stride = frame.plane_stride()[0] as usize;
         let plane = frame.plane_data(0).map_err(|e| source_err(&self.name, format!("a decoded frame's luma: {e}")))?;
+        // gst_video_frame_map has checked the plane against the buffer
+        // (plane_data is stride × height bytes); kept as the header's guard
         if w == 0 || h == 0 || stride < w || plane.len() < stride * (h - 1) + w {
             return Err(source_err(&self.name, format!("a decoded {w}×{h} frame with a luma plane of {} bytes", plane.len())));
         }
