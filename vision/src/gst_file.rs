@@ -181,10 +181,15 @@ impl GstGrey {
             let caps = pad.current_caps().unwrap_or_else(|| pad.query_caps(None));
             let video = caps.structure(0).is_some_and(|s| s.name().starts_with("video/"));
             if let Some(sinkpad) = convert.static_pad("sink") {
+                // the decoder behind the exposed pad
+                let decoder = pad.downcast_ref::<gst::GhostPad>().and_then(|g| g.target()).and_then(|t| t.parent_element()).filter(is_video_decoder);
                 if video && !sinkpad.is_linked() && pad.link(&sinkpad).is_ok() {
-                    // the decoder behind the exposed pad
-                    let decoder = pad.downcast_ref::<gst::GhostPad>().and_then(|g| g.target()).and_then(|t| t.parent_element()).filter(is_video_decoder);
                     *on_pad.linked_decoder.lock().unwrap_or_else(|e| e.into_inner()) = decoder;
+                } else if let Some(other) = decoder.filter(|d| d.has_property_with_type("max-errors", i32::static_type())) {
+                    // another video stream's decoder: back to GStreamer's
+                    // default (drop quietly, never fail), so that its
+                    // troubles cannot end the stream we read
+                    other.set_property("max-errors", -1i32);
                 }
             }
         });
@@ -276,9 +281,12 @@ impl GstGrey {
                 // posted: none left, whatever the count said
                 return self.end_at_damage();
             }
-            // the video's end first: an error posted after it spoils nothing
+            // the video's end first: an error posted by then is told, not fatal
             if self.sink.is_eos() {
                 self.ended = true;
+                if let Some(e) = self.bus_error() {
+                    self.warnings.push(format!("GStreamer reported an error by the end of the video: {e}"));
+                }
                 return None;
             }
             if let Some(e) = self.bus_error() {

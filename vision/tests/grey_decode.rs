@@ -184,3 +184,49 @@ fn h264_beside_an_audio_track_in_a_file_gstreamer_muxed() {
     assert!((8..24).contains(&n), "{n} frames given out");
     assert!(warnings.iter().any(|w| w.contains("the decoder reports damage after")), "{warnings:?}");
 }
+
+#[test]
+fn the_first_of_two_video_streams_is_read_and_the_other_cannot_stop_it() {
+    // two H.264 streams of different frames, muxed by gst-launch-1.0 into one
+    // Matroska file: one is read; damage in the other, whose decoder does not
+    // feed us, ends nothing
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a.mp4"), dir.path().join("b.mp4"));
+    write_video(&a, ['a', 'v', 'c', '1'], 40);
+    write_clip(&b, ['a', 'v', 'c', '1'], 60.0, 40, |k| Mat::new_rows_cols_with_default(240, 320, CV_8UC3, Scalar::all(4.0 * k as f64)).unwrap());
+    let mkv = dir.path().join("two.mkv");
+    let pipeline = format!(
+        "filesrc location={} ! qtdemux ! queue ! mux. filesrc location={} ! qtdemux ! queue ! mux. matroskamux name=mux ! filesink location={}",
+        a.display(),
+        b.display(),
+        mkv.display()
+    );
+    let out = std::process::Command::new("gst-launch-1.0").arg("-q").args(pipeline.split(' ')).output().expect("gst-launch-1.0 (Debian's gstreamer1.0-tools)");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let frames = |path: &std::path::Path| {
+        let mut src = VideoSource::open_file(path.to_str().unwrap(), None).unwrap();
+        assert!(src.decodes_luma_by_gstreamer(), "{:?}", src.gstreamer_fallback());
+        let mut out = Vec::new();
+        while let Some(f) = src.next_frame() {
+            out.push(f.unwrap().gray);
+        }
+        (out, src.take_warnings())
+    };
+    let (got, warnings) = frames(&mkv);
+    assert_eq!((got.len(), warnings.len()), (40, 0), "{warnings:?}");
+    let (from_a, from_b) = (frames(&a).0, frames(&b).0);
+    let same = |x: &[Mat], y: &[Mat]| x.iter().zip(y).all(|(p, q)| diff_stats(p, q).1 == 0.0);
+    let ours = if same(&got, &from_a) { 1 } else if same(&got, &from_b) { 2 } else { panic!("the frames are neither stream's") };
+    // the other stream's blocks 10–30 damaged: ours is read whole
+    let mut bytes = std::fs::read(&mkv).unwrap();
+    let other: Vec<_> = mkv_blocks(&bytes).into_iter().filter(|b| b.track == 3 - ours).collect();
+    assert_eq!(other.len(), 40);
+    for blk in &other[10..30] {
+        bytes[blk.payload.0..blk.payload.1].fill(0x5a);
+    }
+    let damaged = dir.path().join("two_damaged.mkv");
+    std::fs::write(&damaged, bytes).unwrap();
+    let (got, warnings) = frames(&damaged);
+    assert_eq!(warnings, Vec::<String>::new());
+    assert!(got.len() == 40 && same(&got, if ours == 1 { &from_a } else { &from_b }), "{} frames", got.len());
+}
