@@ -320,7 +320,8 @@ impl GstGrey {
 
     fn grey(&mut self, sample: &gst::Sample) -> Result<GreyFrame> {
         let caps = sample.caps().ok_or_else(|| source_err(&self.name, "a decoded frame without caps"))?;
-        if self.caps.as_ref().is_none_or(|c| c.as_ref() != caps) {
+        // the same caps object frame after frame: compared by pointer first
+        if self.caps.as_ref().is_none_or(|c| c.as_ptr() != caps.as_ptr() && c.as_ref() != caps) {
             let info = gst_video::VideoInfo::from_caps(caps).map_err(|_| source_err(&self.name, format!("GStreamer's frames are not video: {caps}")))?;
             let full = info.format() == gst_video::VideoFormat::Gray8 || info.colorimetry().range() == gst_video::VideoColorRange::Range0_255;
             self.full_range = full;

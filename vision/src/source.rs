@@ -148,16 +148,6 @@ enum Decoder {
     Gst(Box<GstGrey>),
 }
 
-impl Decoder {
-    /// OpenCV's capture; None for GStreamer.
-    fn cv(&self) -> Option<&videoio::VideoCapture> {
-        match self {
-            Decoder::Cv(c) => Some(c),
-            Decoder::Gst(_) => None,
-        }
-    }
-}
-
 /// Whether OpenCV's FFmpeg backend reports the stream as H.264 (`avc1` in
 /// MP4, `H264` in Matroska, and the codec's other tags) or HEVC (`hvc1`,
 /// `hev1`, `HEVC`…): the codecs decoded straight to their luma.
@@ -401,7 +391,7 @@ impl FrameSource for VideoSource {
                     // 0 after stamped frames: FFmpeg's decoder draining its
                     // reordered frames after the last packet (H.264 with B-frames);
                     // GStreamer stamps every frame
-                    let drained = ms == 0.0 && self.last_stamp_s > 0.0 && self.cap.cv().is_some();
+                    let drained = ms == 0.0 && self.last_stamp_s > 0.0 && matches!(self.cap, Decoder::Cv(_));
                     if ms.is_finite() {
                         self.last_stamp_s = self.last_stamp_s.max(ms * 1e-3);
                     }
