@@ -179,3 +179,47 @@ fn dim_noisy_fast_swings_at_100_fps() {
     let clip = render("whip100", 150, "png");
     check("whip100", &clip, Expect { detection: 0.95, theta_deg: 0.05, omega_deg_s: 4.0 });
 }
+
+/// A rolling shutter as the convention states it (row r of H exposed at
+/// t_mid + (r/H − 0.5)·readout), made by the other renderer: 640×480 at
+/// 60 fps, the camera 1 m from the rig, rod tags at s = 0.20 and 0.45 m
+/// (175 rows apart), a 25 ms readout. Tracked with the rig's `readout_ms`
+/// and without it (the same frames, in the same run): stated, the θ bias
+/// is at most 0.015° and under a tenth of the one left without, and the x
+/// error is no worse (issue #26's goals).
+fn rolling_shutter(scenario: &str) {
+    let clip = render(scenario, 180, "png");
+    let rig = std::fs::read_to_string(clip.path.join("rig.toml")).unwrap();
+    assert!(rig.lines().any(|l| l == "readout_ms = 25.0"), "the renderer's rig names its readout: {rig}");
+    let global = clip.path.join("rig-global.toml");
+    std::fs::write(&global, rig.lines().filter(|l| !l.starts_with("readout_ms")).collect::<Vec<_>>().join("\n")).unwrap();
+    let stated = eval(&clip);
+    let out = ok(&["eval", clip.path.to_str().unwrap(), "--fps", &clip.fps.to_string(), "--rig", global.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let unstated = v.as_array().map_or(v.clone(), |a| a[0].clone());
+    let (bias, bias_global) = (f(&stated, &["theta_bias_deg"]), f(&unstated, &["theta_bias_deg"]));
+    let (x, x_global) = (f(&stated, &["x_mm_rms"]), f(&unstated, &["x_mm_rms"]));
+    eprintln!(
+        "{scenario}: θ bias {bias:+.4}° with the readout, {bias_global:+.4}° without; x RMS {x:.3} against {x_global:.3} mm; θ RMS {:.4}° against {:.4}°",
+        f(&stated, &["theta_deg", "smoothed", "rms"]),
+        f(&unstated, &["theta_deg", "smoothed", "rms"])
+    );
+    assert!(f(&stated, &["detection_rate"]) == 1.0 && f(&unstated, &["detection_rate"]) == 1.0);
+    assert!(bias_global.abs() > 0.03, "{scenario}: the shear should bias θ without the readout, got {bias_global}°");
+    assert!(bias.abs() <= 0.015 && bias.abs() < 0.1 * bias_global.abs(), "{scenario}: θ bias {bias}° with the readout against {bias_global}° without");
+    assert!(x <= x_global, "{scenario}: x RMS {x} mm with the readout against {x_global} mm without");
+}
+
+/// The cart sliding at a constant 0.08 m/s, the rod upright: the shear
+/// tilts it by −0.167° by hand (the tags 9.1 ms apart, 0.73 mm of travel
+/// over 0.25 m).
+#[test]
+fn a_rolling_shutter_on_a_sliding_cart() {
+    rolling_shutter("slide60");
+}
+
+/// The rod turning at a constant 4°/s through upright, the cart still.
+#[test]
+fn a_rolling_shutter_on_a_turning_rod() {
+    rolling_shutter("turn60");
+}

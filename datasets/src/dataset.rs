@@ -102,3 +102,48 @@ pub fn render_frame(renderer: &Renderer, preset: &Preset, traj: &dyn Trajectory,
     let visible = checks.iter().all(|&t| tags_visible(&preset.rig, &scene(traj, preset, t)));
     (pixels, FrameTruth { frame: k, t_s: t_mid, state: traj.state(t_mid), visible })
 }
+
+#[cfg(test)]
+mod rolling_tests {
+    use super::*;
+
+    /// The cart sliding at a constant speed with the rod upright.
+    struct Slide(f64);
+
+    impl Trajectory for Slide {
+        fn state(&self, t_s: f64) -> State {
+            State { x_m: -0.1 + self.0 * t_s, v_m_s: self.0, ..State::default() }
+        }
+    }
+
+    /// The renderer's rolling shutter against the convention: row r of H
+    /// is exposed at t_mid + (r/H − 0.5)·readout. Each row of a rolling
+    /// frame (a 25 ms readout, the cart at 0.08 m/s) is that row of a
+    /// global-shutter frame rendered at that row's time, and differs from
+    /// the frame at t_mid where the rod's edges cross it.
+    #[test]
+    fn each_row_is_drawn_at_its_own_time_as_the_convention_says() {
+        let mut preset = Preset::by_name("clean").unwrap();
+        let readout = 0.025;
+        preset.effects = crate::effects::ImageEffects { exposure_s: 0.0, blur_subframes: 1, rolling_shutter_row_s: readout / 480.0, ..crate::effects::ImageEffects::default() };
+        let renderer = Renderer::new(&preset.rig, preset.render.clone()).unwrap();
+        let traj = Slide(0.08);
+        let (px, truth) = render_frame(&renderer, &preset, &traj, 30, &mut Rng::new(1, 2));
+        let w = renderer.width();
+        let mut global = Vec::new();
+        // rows of the upper and lower rod tags, the middle row, the rod below them
+        for row in [100usize, 240, 275, 350] {
+            let t = truth.t_s + (row as f64 / 480.0 - 0.5) * readout;
+            let s = traj.state(t);
+            renderer.render_into(&mut global, Shutter::Global(&SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }));
+            let want: Vec<u8> = global[row * w..(row + 1) * w].iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+            assert_eq!(&px[row * w..(row + 1) * w], &want[..], "row {row} is not the scene at t_mid {:+.2} ms", (t - truth.t_s) * 1e3);
+            if row != 240 {
+                let s = traj.state(truth.t_s);
+                renderer.render_into(&mut global, Shutter::Global(&SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }));
+                let at_mid: Vec<u8> = global[row * w..(row + 1) * w].iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+                assert_ne!(&px[row * w..(row + 1) * w], &at_mid[..], "row {row} looks as it does at t_mid");
+            }
+        }
+    }
+}

@@ -19,7 +19,11 @@ geometry routine and no image model with ours. It is written from
 - sensor: vignetting, 100 Hz light flicker, shot and read noise, the 2.2
   gamma curve of a webcam (written into the rig as `gamma`), 8-bit RGB
   with a colour cast, written as PNG or as Pillow's JPEG;
-- motion: analytic (sums of sines, chirps), so θ and ω are exact.
+- shutter: global, or rolling (row r of H exposed at t_mid + (r/H - 0.5)
+  readout, the convention interfaces.md states; the rig then says
+  `readout_ms`);
+- motion: analytic (sums of sines, chirps, constant rates), so θ and ω are
+  exact.
 
 Usage: render_other.py OUT_DIR --scenario NAME --tag36h11 PATH/tag36h11.c
                        [--frames N] [--seed N]
@@ -65,6 +69,19 @@ def chirp(t, amp_deg=25.0, f0=0.3, f1=2.5, duration=10.0):
     om = a * dph * np.cos(ph)
     x = 0.05 * np.sin(2 * np.pi * 0.2 * t)
     return th, om, x
+
+
+def slide(t):
+    """θ = 0 while the cart slides at a constant 0.08 m/s."""
+    t = np.asarray(t, float)
+    return np.zeros_like(t), np.zeros_like(t), -0.2 + 0.08 * t
+
+
+def turn(t):
+    """The rod turning at a constant 4°/s through upright, the cart still."""
+    t = np.asarray(t, float)
+    w = math.radians(4.0)
+    return math.radians(-10.0) + w * t, np.full_like(t, w), np.zeros_like(t)
 
 
 def whip(t):
@@ -115,6 +132,24 @@ SCENARIOS = {
         length=0.6, rod_width=0.055, rod_thickness=0.01,
         tags=[(0, 0.042, 0.22), (1, 0.042, 0.47)],
         cart_tags=[], occluder=None),
+    # A rolling shutter, as the convention states it: row r is exposed at
+    # t_mid + (r/H - 0.5) readout. 640x480 at 60 fps, the camera 1 m from
+    # the rig, rod tags at s = 0.20 and 0.45 m (175 rows apart), a 25 ms
+    # readout; the cart sliding at a constant speed, or the rod turning.
+    'slide60': dict(
+        size=(640, 480), f=(700.0, 700.0), c=(320.0, 240.0), dist=(0.0, 0.0, 0.0, 0.0, 0.0),
+        eye=(0.0, -1.0, 0.25), target=(0.0, 0.0, 0.25), roll_deg=0.0,
+        fps=60.0, exposure_ms=2.0, readout_ms=25.0, motion=slide, ext='png', noise=0.5,
+        length=0.6, rod_width=0.05, rod_thickness=0.01,
+        tags=[(3, 0.04, 0.2), (8, 0.04, 0.45)],
+        cart_tags=[(21, 0.03, -0.07, 0.03, -0.06)], occluder=None),
+    'turn60': dict(
+        size=(640, 480), f=(700.0, 700.0), c=(320.0, 240.0), dist=(0.0, 0.0, 0.0, 0.0, 0.0),
+        eye=(0.0, -1.0, 0.25), target=(0.0, 0.0, 0.25), roll_deg=0.0,
+        fps=60.0, exposure_ms=2.0, readout_ms=25.0, motion=turn, ext='png', noise=0.5,
+        length=0.6, rod_width=0.05, rod_thickness=0.01,
+        tags=[(3, 0.04, 0.2), (8, 0.04, 0.45)],
+        cart_tags=[(21, 0.03, -0.07, 0.03, -0.06)], occluder=None),
 }
 
 
@@ -402,7 +437,10 @@ def rig_toml(sc, rot, tvec):
         'dist = [' + ', '.join(repr(float(v)) for v in sc['dist']) + ']',
         'rvec = [' + ', '.join(repr(float(v)) for v in rv) + ']',
         'tvec = [' + ', '.join(repr(float(v)) for v in tvec) + ']',
-        f'exposure_ms = {sc["exposure_ms"]!r}', f'gamma = {GAMMA!r}', '',
+        f'exposure_ms = {sc["exposure_ms"]!r}', f'gamma = {GAMMA!r}']
+    if sc.get('readout_ms'):
+        lines += [f'readout_ms = {sc["readout_ms"]!r}']
+    lines += ['',
         '[pendulum]', f'length = {sc["length"]!r}', f'rod_width = {sc["rod_width"]!r}',
         f'rod_thickness = {sc["rod_thickness"]!r}', '']
     for tid, size, s in sc['tags']:
@@ -428,16 +466,20 @@ def main():
     fps, exp = sc['fps'], sc['exposure_ms'] * 1e-3
     motion = sc['motion']
     gain, noise = sc.get('gain', 1.0), sc['noise']
+    readout = sc.get('readout_ms', 0.0) * 1e-3
+    h = sc['size'][1]
+    # each row's offset from the frame's mid-exposure time (0 for a global shutter)
+    row_offset = (np.arange(h, dtype=np.float64) / h - 0.5) * readout
     rows = ['frame,t,theta,omega,x,visible']
     for i in range(args.frames):
         t0 = i / fps
         lin = scene.bg.copy()
-        for x0, x1, y0, y1 in scene.rois(t0, t0 + exp, motion):
+        for x0, x1, y0, y1 in scene.rois(t0 - readout / 2, t0 + exp + readout / 2, motion):
             xn, yn = scene.rays(x0, x1, y0, y1)
             strata = scene.strata[y0:y1, x0:x1].astype(np.float64)
             # each sample's instant: its stratum of the exposure, jittered
             # (where boxes overlap, the last box's samples are kept)
-            ts = t0 + exp * (strata + rng.uniform(0, 1, strata.shape)) / SAMPLES
+            ts = t0 + exp * (strata + rng.uniform(0, 1, strata.shape)) / SAMPLES + row_offset[y0:y1, None, None]
             lin[y0:y1, x0:x1] = scene.radiance(xn, yn, ts, motion, scene.bg[y0:y1, x0:x1]).mean(axis=2)
         flicker = 1.0 + 0.015 * math.sin(2 * math.pi * 100.0 * (t0 + exp / 2))
         sig = lin * scene.vignette * flicker * gain
@@ -454,7 +496,7 @@ def main():
             img.save(path)
         tm = t0 + exp / 2
         th, om, x = motion(np.array(tm))
-        vis = int(scene.visible(t0, t0 + exp, motion))
+        vis = int(scene.visible(t0 - readout / 2, t0 + exp + readout / 2, motion))
         rows.append(f'{i},{tm!r},{float(th)!r},{float(om)!r},{float(x)!r},{vis}')
         if (i + 1) % 50 == 0:
             print(f'{args.scenario}: {i + 1}/{args.frames} frames', file=sys.stderr)

@@ -218,6 +218,18 @@ impl AxisFilter {
     /// Fuses a position measurement of variance `r` at the current time.
     /// The first measurement initialises the filter (velocity unknown).
     pub fn update(&mut self, z: f64, r: f64, t_s: f64) {
+        self.update_offset(z, r, t_s, 0.0);
+    }
+
+    /// Fuses a measurement of the position `tau_s` after the current time
+    /// (before it, for a negative `tau_s`): H is the model's Taylor row
+    /// [1, τ, τ²/2, τ³/6], so the gain knows that the measurement moves
+    /// with the velocity too. A rolling shutter's rows are seen at such
+    /// offsets ([`crate::rolling::time_offsets`]); a gain that took the
+    /// measurement as the position now fed each velocity error back into
+    /// the next frame's measurement, and at a 25 ms readout the loop
+    /// oscillated. `tau_s = 0` is [`AxisFilter::update`].
+    pub fn update_offset(&mut self, z: f64, r: f64, t_s: f64, tau_s: f64) {
         self.updates += 1;
         if self.t_s.is_none() {
             // velocity, acceleration and jerk unknown (diffuse priors); unused states 0
@@ -227,9 +239,22 @@ impl AxisFilter {
             self.t_s = Some(t_s);
             return;
         }
-        let s = self.p[(0, 0)] + r;
-        let k = self.p.column(0) / s;
-        let innov = z - self.x[0];
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[0] = 1.0;
+        if tau_s != 0.0 {
+            const FACT: [f64; N] = [1.0, 1.0, 2.0, 6.0];
+            for i in 1..self.model.order() {
+                h[i] = tau_s.powi(i as i32) / FACT[i];
+            }
+        }
+        let (s, k, innov) = if tau_s == 0.0 {
+            let s = self.p[(0, 0)] + r;
+            (s, self.p.column(0) / s, z - self.x[0])
+        } else {
+            let ph = self.p * h.transpose();
+            let s = (h * ph)[(0, 0)] + r;
+            (s, ph / s, z - (h * self.x)[(0, 0)])
+        };
         if self.adaptation != Adaptation::Off && s > 0.0 {
             self.nis += NIS_WEIGHT * (innov * innov / s - self.nis);
             if self.nis > NIS_HIGH && self.adaptation == Adaptation::Full {
@@ -239,8 +264,6 @@ impl AxisFilter {
             }
         }
         self.x += k * innov;
-        let mut h = SMatrix::<f64, 1, N>::zeros();
-        h[0] = 1.0;
         let i_kh = Matrix::identity() - k * h;
         self.p = i_kh * self.p * i_kh.transpose() + k * k.transpose() * r;
     }
@@ -401,6 +424,41 @@ mod tests {
             }
         }
         assert_eq!(rts_front(std::iter::empty()), None);
+    }
+
+    /// A rolling shutter in miniature: each measurement is of the position
+    /// τ after the frame's time, deskewed by the filter's own predicted
+    /// velocity (z − τ·v̂), as the tracker does. Taken as the position now,
+    /// the velocity error fed back into the next measurement; with H = [1,
+    /// τ] (the shift put back, as the tracker's `RollingFit` does) the
+    /// filter settles on the truth.
+    #[test]
+    fn a_measurement_tau_later_converges_when_the_gain_knows_its_offset() {
+        let (fps, tau, v, r) = (60.0, 0.012, 0.08, 1e-8);
+        for model in [MotionModel::ConstantVelocity, MotionModel::ConstantAcceleration] {
+            let run = |offset_aware: bool| {
+                let mut f = AxisFilter::new(model, 20.0).adaptive();
+                let mut worst: f64 = 0.0;
+                for k in 0..300 {
+                    let t = k as f64 / fps;
+                    f.predict_to(t);
+                    let v_hat = if f.initialised() { f.state().1 } else { 0.0 };
+                    let deskewed = v * (t + tau) - tau * v_hat;
+                    if offset_aware {
+                        f.update_offset(deskewed + tau * v_hat, r, t, tau);
+                    } else {
+                        f.update(deskewed, r, t);
+                    }
+                    if k >= 120 {
+                        worst = worst.max((f.state().0 - v * t).abs());
+                    }
+                }
+                worst
+            };
+            let (aware, unaware) = (run(true), run(false));
+            assert!(aware < 2e-5, "{model:?}: {aware} m off with the offset in the gain");
+            assert!(unaware > 20.0 * aware, "{model:?}: the unaware gain ({unaware} m) should be far worse than {aware} m");
+        }
     }
 
     #[test]

@@ -50,6 +50,57 @@ pub fn deskew(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], state: (f64, 
         .collect()
 }
 
+/// How far in time the fit's θ and x sit from the frame's time, s, for a
+/// rolling shutter: `[[τ_θω, τ_θv], [τ_xω, τ_xv]]`, so that the fit of the
+/// sheared corners measures θ + τ_θω·ω + τ_θv·v and x + τ_xω·ω + τ_xv·v.
+///
+/// Each corner is seen at its row's offset d from the middle row, and so
+/// moves by d·(ω ∂c/∂θ + v ∂c/∂x); the fit maps those moves through its
+/// least-squares solution (AᵀA)⁻¹Aᵀ, A the corners' image Jacobian in (θ,
+/// x) at `state`, every corner weighted alike. With no rod tag among
+/// `dets` θ is not fitted: its row is 0 and x comes from the cart tags.
+/// None when nothing the rig names projects.
+pub fn time_offsets(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], state: (f64, f64, f64, f64), readout_s: f64) -> Option<[[f64; 2]; 2]> {
+    let (theta, _, x, _) = state;
+    let row_s = readout_s / cam.height as f64;
+    let middle = 0.5 * cam.height as f64;
+    let h = VELOCITY_STEP_S;
+    // per corner: ∂c/∂θ, ∂c/∂x and its row's offset
+    let mut rows: Vec<(nalgebra::Vector2<f64>, nalgebra::Vector2<f64>, f64)> = Vec::new();
+    let mut rod = false;
+    for d in dets {
+        let corners = |th: f64, xx: f64| {
+            if let Some(t) = rig.tags.iter().find(|t| t.id == d.id) {
+                Some(rig.rod_tag_corners(t, th, xx))
+            } else {
+                rig.cart_tags.iter().find(|t| t.id == d.id).map(|t| rig.cart_tag_corners(t, xx))
+            }
+        };
+        let (Some(tp), Some(tm), Some(xp), Some(xm)) = (corners(theta + h, x), corners(theta - h, x), corners(theta, x + h), corners(theta, x - h)) else { continue };
+        rod |= rig.tags.iter().any(|t| t.id == d.id);
+        for (k, c) in d.corners_px.iter().enumerate() {
+            let (Some(a), Some(b), Some(p), Some(q)) = (cam.project(&tp[k]), cam.project(&tm[k]), cam.project(&xp[k]), cam.project(&xm[k])) else { continue };
+            rows.push(((a - b) / (2.0 * h), (p - q) / (2.0 * h), (c.y - middle) * row_s));
+        }
+    }
+    if rows.is_empty() {
+        return None;
+    }
+    if !rod {
+        // x alone: (JxᵀJx)⁻¹ Jxᵀ D Jx
+        let (num, den) = rows.iter().fold((0.0, 0.0), |(n, d), (_, jx, dt)| (n + dt * jx.norm_squared(), d + jx.norm_squared()));
+        return (den > 0.0).then(|| [[0.0, 0.0], [0.0, num / den]]);
+    }
+    let (mut ata, mut atd) = (nalgebra::Matrix2::<f64>::zeros(), nalgebra::Matrix2::<f64>::zeros());
+    for (jt, jx, dt) in &rows {
+        let a = nalgebra::Matrix2::from_columns(&[*jt, *jx]);
+        ata += a.transpose() * a;
+        atd += a.transpose() * a * *dt;
+    }
+    let t = ata.try_inverse()? * atd;
+    Some([[t[(0, 0)], t[(0, 1)]], [t[(1, 0)], t[(1, 1)]]])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,6 +135,43 @@ mod tests {
             still.push(TagDetection { id, corners_px: at0, margin: 50.0 });
         }
         (rolling, still)
+    }
+
+    /// The fit's offsets in time, by hand, on the example rig (rod tags at
+    /// s = 0.20 and 0.45 m, rows 275 and 100 of 480) with a 25 ms readout:
+    /// the tags are seen d₁ = +1.82 ms and d₂ = −7.29 ms from the middle
+    /// row. From two tag positions xₖ = x + v·dₖ + sₖ(θ + ω·dₖ), with x and
+    /// θ both fitted: θ = (x₂ − x₁)/Δs, so τ_θv = (d₂ − d₁)/Δs (a cart at
+    /// 0.08 m/s tilts the rod by −0.167°) and τ_θω = (s₂d₂ − s₁d₁)/Δs; x =
+    /// x₁ − s₁θ, so τ_xv = d₁ − s₁(d₂ − d₁)/Δs. A cart tag alone is seen at
+    /// its own row's offset.
+    #[test]
+    fn the_fits_offsets_in_time_are_the_hand_computed_ones() {
+        let rig = Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("rig.toml")).unwrap();
+        let cam = rig.camera_model();
+        let readout = 0.025;
+        let state = (0.0, 0.0, 0.0, 0.0);
+        let (_, still) = rolling_view(&rig, &cam, state, readout);
+        let rod: Vec<_> = still.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)).cloned().collect();
+        let centre_row = |d: &TagDetection| d.corners_px.iter().map(|c| c.y).sum::<f64>() / 4.0;
+        let offset = |d: &TagDetection| (centre_row(d) - 240.0) * readout / 480.0;
+        let (d1, d2) = (offset(&rod[0]), offset(&rod[1]));
+        assert!((d1 - 1.82e-3).abs() < 0.05e-3 && (d2 + 7.29e-3).abs() < 0.05e-3, "{d1} {d2}");
+        let (s1, s2) = (rig.tags[0].s, rig.tags[1].s);
+        let ds = s2 - s1;
+        let t = time_offsets(&rig, &cam, &rod, state, readout).unwrap();
+        // the hand figures take each tag at its centre; the fit also reads
+        // each tag's corners, 28 rows apart, so within 5 %
+        let close = |got: f64, want: f64, what: &str| assert!((got - want).abs() < 0.05 * want.abs(), "{what}: {got} against {want} by hand");
+        close(t[0][1], (d2 - d1) / ds, "τ_θv");
+        close(t[0][1] * 0.08, -0.167f64.to_radians(), "the tilt at 0.08 m/s");
+        close(t[0][0], (s2 * d2 - s1 * d1) / ds, "τ_θω");
+        close(t[1][1], d1 - s1 * (d2 - d1) / ds, "τ_xv");
+        let cart: Vec<_> = still.iter().filter(|d| rig.cart_tags.iter().any(|t| t.id == d.id)).cloned().collect();
+        let t = time_offsets(&rig, &cam, &cart, state, readout).unwrap();
+        close(t[1][1], offset(&cart[0]), "a cart tag's τ_xv");
+        assert_eq!(t[0], [0.0, 0.0], "no θ without a rod tag");
+        assert!(time_offsets(&rig, &cam, &[], state, readout).is_none());
     }
 
     #[test]

@@ -148,6 +148,33 @@ impl Default for TrackerConfig {
     }
 }
 
+/// A rolling shutter's fit: corners deskewed at the causal filter's
+/// predicted ω and v, and the fit's offsets in time
+/// ([`crate::rolling::time_offsets`]). Each filter is updated with the fit
+/// as a measurement τ after the frame's time (its own axis's τ), that is
+/// with the first-order shift the deskewing took out put back: the
+/// deskewed corners are the linearisation, the filter's gain the model.
+#[derive(Debug, Clone, Copy)]
+struct RollingFit {
+    omega: f64,
+    v: f64,
+    offsets: [[f64; 2]; 2],
+}
+
+impl RollingFit {
+    /// θ's measurement and offset for the θ filter.
+    fn theta(&self, theta: f64) -> (f64, f64) {
+        let tau = self.offsets[0][0];
+        (theta + tau * self.omega, tau)
+    }
+
+    /// x's measurement and offset for the x filter.
+    fn x(&self, x: f64) -> (f64, f64) {
+        let tau = self.offsets[1][1];
+        (x + tau * self.v, tau)
+    }
+}
+
 impl TrackerConfig {
     /// Checks every field (and the detector's and fit's) against its range.
     pub fn validate(&self) -> Result<()> {
@@ -697,9 +724,14 @@ impl Tracker {
         let (dets, full_frame) = self.detect(frame, prediction)?;
         // a rolling shutter's corners, moved to the frame's time (the middle row's)
         let readout_s = self.rig.camera.readout_ms * 1e-3;
-        let deskewed = match prediction.and_then(|_| self.predict(t)) {
-            Some(state) if readout_s > 0.0 => std::borrow::Cow::Owned(crate::rolling::deskew(&self.rig, &self.cam, &dets, state, readout_s)),
-            _ => std::borrow::Cow::Borrowed(&dets),
+        // and how far in time the fit then sits from it, for the filters' gains
+        let (deskewed, rolling) = match prediction.and_then(|_| self.predict(t)) {
+            Some(state) if readout_s > 0.0 => {
+                let moved = crate::rolling::deskew(&self.rig, &self.cam, &dets, state, readout_s);
+                let offsets = crate::rolling::time_offsets(&self.rig, &self.cam, &moved, state, readout_s);
+                (std::borrow::Cow::Owned(moved), offsets.map(|o| RollingFit { omega: state.1, v: state.3, offsets: o }))
+            }
+            _ => (std::borrow::Cow::Borrowed(&dets), None),
         };
         let offsets = self.offsets_at(t);
         let fitted = fit_rig(&self.rig, &self.cam, &deskewed, prediction, &self.cfg.fit, &offsets);
@@ -718,10 +750,12 @@ impl Tracker {
             self.x_causal.predict_to(t);
             if let Ok(m) = &measured {
                 let (rt, rx) = (m.covariance[(0, 0)], m.covariance[(1, 1)].max(1e-12));
-                self.theta.update(m.theta_rad, rt, t);
-                self.x.update(m.x_m, rx, t);
-                self.theta_causal.update(m.theta_rad, rt, t);
-                self.x_causal.update(m.x_m, rx, t);
+                let (zt, tau_t) = rolling.as_ref().map_or((m.theta_rad, 0.0), |r| r.theta(m.theta_rad));
+                let (zx, tau_x) = rolling.as_ref().map_or((m.x_m, 0.0), |r| r.x(m.x_m));
+                self.theta.update_offset(zt, rt, t, tau_t);
+                self.x.update_offset(zx, rx, t, tau_x);
+                self.theta_causal.update_offset(zt, rt, t, tau_t);
+                self.x_causal.update_offset(zx, rx, t, tau_x);
                 self.last_measurement_s = t;
                 self.last_x_measurement_s = t;
                 self.locked = true;
@@ -734,8 +768,15 @@ impl Tracker {
                 // cart tags alone still give x (the pivot's: each tag's plus its offset)
                 let guess = if self.x_causal.initialised() { self.x_causal.state().0 } else { 0.0 };
                 if let Some((x, var)) = fit_cart_x(&self.rig, &self.cam, &deskewed, guess, &self.cfg.fit, &offsets) {
-                    self.x.update(x, var.max(1e-12), t);
-                    self.x_causal.update(x, var.max(1e-12), t);
+                    // the cart tags' own offset in time (θ is not fitted)
+                    let cart_only = rolling.as_ref().and_then(|r| {
+                        let cart: Vec<_> = deskewed.iter().filter(|d| self.rig.cart_tags.iter().any(|c| c.id == d.id)).cloned().collect();
+                        let state = self.predict(t)?;
+                        crate::rolling::time_offsets(&self.rig, &self.cam, &cart, state, readout_s).map(|offsets| RollingFit { offsets, ..*r })
+                    });
+                    let (zx, tau_x) = cart_only.as_ref().map_or((x, 0.0), |r| r.x(x));
+                    self.x.update_offset(zx, var.max(1e-12), t, tau_x);
+                    self.x_causal.update_offset(zx, var.max(1e-12), t, tau_x);
                     self.last_x_measurement_s = t;
                 }
             }
