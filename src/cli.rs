@@ -211,6 +211,11 @@ pub struct SimArgs {
     /// is half the exposure plus this).
     #[arg(long, default_value_t = 8.0)]
     pub transfer_ms: f64,
+    /// --sensor vision: a rolling shutter's readout, top row to bottom, ms (0: a
+    /// global shutter). The frame leaves --transfer-ms after its last row; the
+    /// tracker's rig says the readout.
+    #[arg(long, default_value_t = 0.0)]
+    pub readout_ms: f64,
     /// Fraction of camera frames dropped, 0..1.
     #[arg(long, default_value_t = 0.0)]
     pub drop_rate: f64,

@@ -218,3 +218,30 @@ fn the_camera_loop_survives_webcam_latency_with_drops() {
     assert!((430..475).contains(&delivered), "about 5 % of 480 frames lost: {delivered}");
     assert!(v["theta_rms_deg"].as_f64().unwrap() < 1.0, "{v}");
 }
+
+/// The camera in the loop through a rolling shutter (a 25 ms readout at
+/// 60 fps, the rig saying so): each band of rows drawn at its own time,
+/// each frame leaving the camera after its last row. Fuzzy-PID balances,
+/// and the estimate is within 30 % of a global shutter's at the same
+/// latency from mid-exposure (the README's table has the figures: 1.16–
+/// 1.26× over three seeds of 20 s).
+#[test]
+fn a_rolling_shutter_in_the_loop_costs_the_estimate_little() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str]| {
+        let json = dir.path().join("s.json");
+        let mut args = vec!["sim", "--sensor", "vision", "--controller", "fuzzy-pid", "--duration", "10", "--theta0", "0.0524", "--drop-rate", "0.05", "--json", json.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        ok(&args);
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(v["balanced"], true, "{extra:?}: {v}");
+        v["estimate_rms_deg"].as_f64().unwrap()
+    };
+    let rolling = run(&["--readout-ms", "25", "--transfer-ms", "8"]);
+    // the same latency from mid-exposure: 1 + 12.5 + 8 ms
+    let global = run(&["--transfer-ms", "20.5"]);
+    eprintln!("estimate RMS {rolling:.4}° through the rolling shutter, {global:.4}° through a global one");
+    assert!(rolling < 1.3 * global, "{rolling}° against {global}°");
+    let e = fails(&["sim", "--sensor", "vision", "--readout-ms", "nan"]);
+    assert!(e.contains("--readout-ms"), "{e}");
+}

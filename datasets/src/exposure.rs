@@ -71,12 +71,29 @@ impl Exposure {
     /// exposure (one per blur sub-frame, at least one). `rng` draws the
     /// noise.
     pub fn expose(&mut self, states: &[SceneState], rng: &mut Rng) -> &[u8] {
-        let (w, h) = (self.renderer.width(), self.renderer.height());
         let n = states.len().max(1);
         self.patches.resize_with(n, Patch::default);
         for (st, patch) in states.iter().zip(&mut self.patches) {
             self.renderer.render_patch(st, patch);
         }
+        self.compose(n, rng)
+    }
+
+    /// [`Exposure::expose`] through a rolling shutter: sub-frame i of `n`
+    /// sees `scene_at(i, r)` on image row r (its rows drawn in bands of
+    /// `band` rows, each at its middle row's state).
+    pub fn expose_rolling(&mut self, n: usize, scene_at: &dyn Fn(usize, f64) -> SceneState, band: usize, rng: &mut Rng) -> &[u8] {
+        let n = n.max(1);
+        self.patches.resize_with(n, Patch::default);
+        for (i, patch) in self.patches.iter_mut().enumerate().take(n) {
+            self.renderer.render_patch_rolling(&|r| scene_at(i, r), band, patch);
+        }
+        self.compose(n, rng)
+    }
+
+    /// The frame of the first `n` patches averaged over the still frame.
+    fn compose(&mut self, n: usize, rng: &mut Rng) -> &[u8] {
+        let (w, h) = (self.renderer.width(), self.renderer.height());
         let at = match self.stills.iter().position(|s| s.subframes == n) {
             Some(at) => at,
             None => {

@@ -35,11 +35,24 @@ pub struct CameraTiming {
     /// states interpolated from the 1 ms physics steps). Default
     /// [`BlurSampling::default`].
     pub blur: BlurSampling,
+    /// Rolling-shutter readout, top row to bottom, s; 0 (the default) is a
+    /// global shutter. Row r of H is exposed at t_mid + (r/H − 0.5)·readout,
+    /// drawn in bands of [`ROLLING_BAND_ROWS`] rows; the frame leaves the
+    /// camera `transfer_s` after its last row's exposure ends, and the
+    /// tracker's rig says the readout, as a calibrated rig would. Drawn by
+    /// [`RenderPath::Patched`] only: [`RenderPath::Reference`] stays global.
+    pub readout_s: f64,
 }
+
+/// Rows of a rolling-shutter band drawn at one instant: at a 25 ms readout
+/// over 480 rows a row sits within 0.1 ms of its own time.
+pub const ROLLING_BAND_ROWS: usize = 4;
+/// Longest rolling-shutter readout, s (a frame interval at 10 Hz).
+pub const MAX_READOUT_S: f64 = 0.1;
 
 impl Default for CameraTiming {
     fn default() -> Self {
-        Self { fps: 60.0, transfer_s: 0.008, drop_rate: 0.0, blur: BlurSampling::default() }
+        Self { fps: 60.0, transfer_s: 0.008, drop_rate: 0.0, blur: BlurSampling::default(), readout_s: 0.0 }
     }
 }
 
@@ -110,6 +123,9 @@ impl CameraTiming {
         if !(0.0..1.0).contains(&self.drop_rate) {
             return out("drop_rate", self.drop_rate, "[0, 1)");
         }
+        if !(self.readout_s >= 0.0 && self.readout_s <= MAX_READOUT_S) {
+            return out("readout_s", self.readout_s, "[0, 0.1] s");
+        }
         match self.blur {
             BlurSampling::Fixed(n) if !(1..=MAX_BLUR_SUBFRAMES).contains(&n) => return out("blur", n as f64, "[1, 64] sub-frames"),
             BlurSampling::Adaptive { step_px, .. } if !(step_px.is_finite() && step_px > 0.0) => return out("blur step_px", step_px, "(0, ∞) px"),
@@ -168,7 +184,10 @@ impl VisionSensor {
     pub fn new(rig: &Rig, effects: ImageEffects, timing: CameraTiming, seed: u64, record_jpeg: bool) -> Result<Self> {
         effects.validate()?;
         timing.validate(effects.exposure_s)?;
-        let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
+        // the tracker's rig says the simulated camera's readout
+        let mut tracked = rig.clone();
+        tracked.camera.readout_ms = timing.readout_s * 1e3;
+        let tracker = Tracker::new(&tracked, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
         Ok(Self {
             exposure: Exposure::new(Renderer::new(rig, RenderConfig::default())?, effects.clone()),
             path: RenderPath::default(),
@@ -196,9 +215,9 @@ impl VisionSensor {
         &self.stats
     }
 
-    /// Latency from mid-exposure to delivery, s.
+    /// Latency from mid-exposure (the middle row's) to delivery, s.
     pub fn latency_s(&self) -> f64 {
-        0.5 * self.effects.exposure_s + self.timing.transfer_s
+        0.5 * self.effects.exposure_s + 0.5 * self.timing.readout_s + self.timing.transfer_s
     }
 
     fn state_at(&self, t: f64) -> State {
@@ -216,11 +235,21 @@ impl VisionSensor {
         };
         let n = self.timing.blur.subframes(motion);
         self.stats.subframes += n;
-        let states: Vec<SceneState> = (0..n).map(|i| scene(self.state_at(start + exp * (i as f64 + 0.5) / n as f64))).collect();
+        let readout = self.timing.readout_s;
         let reference;
         let px: &[u8] = match self.path {
-            RenderPath::Patched => self.exposure.expose(&states, &mut self.rng),
+            RenderPath::Patched if readout > 0.0 => {
+                let rows = h as f64;
+                let history = &self.history;
+                let at = |i: usize, r: f64| scene(state_at(history, start + exp * (i as f64 + 0.5) / n as f64 + (r / rows - 0.5) * readout));
+                self.exposure.expose_rolling(n, &at, ROLLING_BAND_ROWS, &mut self.rng)
+            }
+            RenderPath::Patched => {
+                let states: Vec<SceneState> = (0..n).map(|i| scene(self.state_at(start + exp * (i as f64 + 0.5) / n as f64))).collect();
+                self.exposure.expose(&states, &mut self.rng)
+            }
             RenderPath::Reference => {
+                let states: Vec<SceneState> = (0..n).map(|i| scene(self.state_at(start + exp * (i as f64 + 0.5) / n as f64))).collect();
                 reference = self.exposure.expose_reference(&states, &mut self.rng);
                 &reference
             }
@@ -233,7 +262,7 @@ impl VisionSensor {
         let jpeg = if self.record_jpeg { crate::effects::encode(px, w, h, ".jpg", 80).ok() } else { None };
         let Ok(flat) = opencv::core::Mat::from_slice(px) else { return };
         let Ok(gray) = flat.reshape(1, h as i32).and_then(|m| m.try_clone()) else { return };
-        self.in_flight.push_back(InFlight { ready_s: start + exp + self.timing.transfer_s, frame: Frame { index: k, t_s: t_mid, gray }, jpeg });
+        self.in_flight.push_back(InFlight { ready_s: start + exp + 0.5 * readout + self.timing.transfer_s, frame: Frame { index: k, t_s: t_mid, gray }, jpeg });
     }
 }
 
@@ -246,7 +275,8 @@ impl Sensor for VisionSensor {
         self.history.push_back((t_s, *state));
         // expose every frame whose exposure has ended
         loop {
-            let end = self.next_frame as f64 / self.timing.fps + self.effects.exposure_s;
+            // the last row's exposure ends half the readout after the middle row's
+            let end = self.next_frame as f64 / self.timing.fps + self.effects.exposure_s + 0.5 * self.timing.readout_s;
             if end > t_s {
                 break;
             }

@@ -61,6 +61,8 @@ pub struct CameraArgs {
     pub fps: f64,
     pub exposure_ms: f64,
     pub transfer_ms: f64,
+    /// A rolling shutter's readout, ms (0: global).
+    pub readout_ms: f64,
     pub drop_rate: f64,
     pub seed: u64,
     pub record: bool,
@@ -70,7 +72,7 @@ pub struct CameraArgs {
 
 pub fn vision_sensor(c: &CameraArgs) -> Result<VisionSensor> {
     let effects = ImageEffects { exposure_s: c.exposure_ms * 1e-3, ..ImageEffects::default() };
-    let timing = CameraTiming { fps: c.fps, transfer_s: c.transfer_ms * 1e-3, drop_rate: c.drop_rate, ..CameraTiming::default() };
+    let timing = CameraTiming { fps: c.fps, transfer_s: c.transfer_ms * 1e-3, drop_rate: c.drop_rate, readout_s: c.readout_ms * 1e-3, ..CameraTiming::default() };
     Ok(VisionSensor::new(&loop_rig(), effects, timing, c.seed, c.record)?)
 }
 
@@ -196,6 +198,9 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if a.sensor == SensorKind::Vision && !(a.transfer_ms >= 0.0 && a.transfer_ms <= 400.0) {
         bail!("--transfer-ms must be in [0, 400] ms (the observer keeps 500 ms of readings), got {}", crate::io::csv_f64(a.transfer_ms));
     }
+    if a.sensor == SensorKind::Vision && !(a.readout_ms >= 0.0 && a.readout_ms <= 100.0) {
+        bail!("--readout-ms must be in [0, 100] ms, got {}", crate::io::csv_f64(a.readout_ms));
+    }
     let disturbances = a.disturbance.iter().map(|d| parse_disturbance(d)).collect::<Result<Vec<_>>>()?;
     let cfg = SimConfig {
         physics_dt_s: a.dt,
@@ -208,7 +213,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if let Some(p) = &a.plot {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
-    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some(), encoder: !a.no_encoder };
+    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, readout_ms: a.readout_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some(), encoder: !a.no_encoder };
     let sensor = match a.sensor {
         SensorKind::Ideal => SensorChoice::Ideal,
         SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: a.sensor_offset_deg },

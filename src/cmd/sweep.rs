@@ -32,6 +32,7 @@ pub fn demo_args(out: &Path) -> SimArgs {
         camera_fps: 60.0,
         exposure_ms: 2.0,
         transfer_ms: 39.0,
+        readout_ms: 0.0,
         drop_rate: 0.05,
         no_encoder: false,
         seed: 0,
@@ -74,7 +75,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
             for &lat in &a.transfer_ms {
                 // exposure: 2 ms, or the whole frame interval when shorter
                 let exposure_ms = (1000.0 / fps).min(2.0);
-                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true };
+                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true };
                 let cfg = SimConfig {
                     duration_s: a.duration,
                     initial: State::at_angle(0.0873),

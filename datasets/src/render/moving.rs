@@ -421,11 +421,34 @@ impl Renderer {
     /// same values as [`Renderer::render_full`], to rounding.
     pub fn render_patch(&self, st: &SceneState, patch: &mut Patch) {
         let f = self.moving_frame(st);
-        let (w, h) = (self.width, self.height);
-        let stride = w + 1;
         patch.runs.clear();
         patch.values.clear();
         patch.bounded = f.bounded;
+        self.patch_rows(&f, st, 0..self.height, patch);
+    }
+
+    /// [`Renderer::render_patch`] through a rolling shutter: the rows of
+    /// each band of `band` rows drawn at the state `scene_at(r)` gives for
+    /// the band's middle row r (so a row sits at most half a band from
+    /// its own time).
+    pub fn render_patch_rolling(&self, scene_at: &dyn Fn(f64) -> SceneState, band: usize, patch: &mut Patch) {
+        patch.runs.clear();
+        patch.values.clear();
+        patch.bounded = true;
+        let band = band.max(1);
+        for start in (0..self.height).step_by(band) {
+            let end = (start + band).min(self.height);
+            let st = scene_at(0.5 * (start + end - 1) as f64);
+            let f = self.moving_frame(&st);
+            patch.bounded &= f.bounded;
+            self.patch_rows(&f, &st, start..end, patch);
+        }
+    }
+
+    /// Appends the runs of `rows` that the moving objects of `f` may touch.
+    fn patch_rows(&self, f: &MovingFrame<'_>, st: &SceneState, rows: std::ops::Range<usize>, patch: &mut Patch) {
+        let w = self.width;
+        let stride = w + 1;
         // corner columns each corner row needs classified
         let corner_span = |row: usize| {
             f.objects.iter().fold((i64::MAX, i64::MIN), |a, o| (a.0.min(o.spans[row].0), a.1.max(o.spans[row].1)))
@@ -436,7 +459,7 @@ impl Renderer {
         let mut top_range = (0usize, 0usize);
         let mut reference = None;
         let mut layers = Vec::with_capacity(8);
-        for j in 0..h {
+        for j in rows {
             let (a, b) = (corner_span(j), corner_span(j + 1));
             let lo = a.0.min(b.0);
             let hi = a.1.max(b.1);
@@ -449,9 +472,9 @@ impl Renderer {
             if top_row == j && top_range.0 <= need.0 && top_range.1 >= need.1 {
                 std::mem::swap(&mut top, &mut bottom);
             } else {
-                self.moving_corner_row(&f, j, need, &mut top);
+                self.moving_corner_row(f, j, need, &mut top);
             }
-            self.moving_corner_row(&f, j + 1, need, &mut bottom);
+            self.moving_corner_row(f, j + 1, need, &mut bottom);
             top_row = j + 1;
             top_range = need;
             patch.runs.push(Run { row: j, col: p0, len: p1 - p0 + 1, offset: patch.values.len() });
@@ -460,7 +483,7 @@ impl Renderer {
                 let v = if c00.0 == c10.0 && c00.0 == c01.0 && c00.0 == c11.0 {
                     0.25 * (c00.1 + c10.1 + c01.1 + c11.1)
                 } else {
-                    self.edge_pixel(&f, i, j, &mut reference, st, &mut layers)
+                    self.edge_pixel(f, i, j, &mut reference, st, &mut layers)
                 };
                 patch.values.push(v);
             }
