@@ -94,6 +94,15 @@ def whip(t):
     return th, om, x
 
 
+# The scene of the rolling-shutter scenarios, whatever their motion.
+ROLLING_SCENE = dict(
+    size=(640, 480), f=(700.0, 700.0), c=(320.0, 240.0), dist=(0.0, 0.0, 0.0, 0.0, 0.0),
+    eye=(0.0, -1.0, 0.25), target=(0.0, 0.0, 0.25), roll_deg=0.0,
+    fps=60.0, exposure_ms=2.0, readout_ms=25.0, ext='png', noise=0.5,
+    length=0.6, rod_width=0.05, rod_thickness=0.01,
+    tags=[(3, 0.04, 0.2), (8, 0.04, 0.45)],
+    cart_tags=[(21, 0.03, -0.07, 0.03, -0.06)], occluder=None)
+
 # Each scenario: camera, lens, rig, motion, exposure and output format.
 SCENARIOS = {
     # An off-centre 800x600 camera with barrel distortion, tilted and
@@ -136,20 +145,8 @@ SCENARIOS = {
     # t_mid + (r/H - 0.5) readout. 640x480 at 60 fps, the camera 1 m from
     # the rig, rod tags at s = 0.20 and 0.45 m (175 rows apart), a 25 ms
     # readout; the cart sliding at a constant speed, or the rod turning.
-    'slide60': dict(
-        size=(640, 480), f=(700.0, 700.0), c=(320.0, 240.0), dist=(0.0, 0.0, 0.0, 0.0, 0.0),
-        eye=(0.0, -1.0, 0.25), target=(0.0, 0.0, 0.25), roll_deg=0.0,
-        fps=60.0, exposure_ms=2.0, readout_ms=25.0, motion=slide, ext='png', noise=0.5,
-        length=0.6, rod_width=0.05, rod_thickness=0.01,
-        tags=[(3, 0.04, 0.2), (8, 0.04, 0.45)],
-        cart_tags=[(21, 0.03, -0.07, 0.03, -0.06)], occluder=None),
-    'turn60': dict(
-        size=(640, 480), f=(700.0, 700.0), c=(320.0, 240.0), dist=(0.0, 0.0, 0.0, 0.0, 0.0),
-        eye=(0.0, -1.0, 0.25), target=(0.0, 0.0, 0.25), roll_deg=0.0,
-        fps=60.0, exposure_ms=2.0, readout_ms=25.0, motion=turn, ext='png', noise=0.5,
-        length=0.6, rod_width=0.05, rod_thickness=0.01,
-        tags=[(3, 0.04, 0.2), (8, 0.04, 0.45)],
-        cart_tags=[(21, 0.03, -0.07, 0.03, -0.06)], occluder=None),
+    'slide60': dict(ROLLING_SCENE, motion=slide),
+    'turn60': dict(ROLLING_SCENE, motion=turn),
 }
 
 
