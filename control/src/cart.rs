@@ -43,10 +43,14 @@ pub enum ReadingKind {
 /// One timestamped measurement from a cart's sensors, for a state observer
 /// that takes delayed measurements.
 ///
-/// `t` is the driver's best estimate of when the quantity was sampled:
-/// the midpoint between the request that sampled it leaving the host and
-/// its reply arriving (for the NXT's angle sensor, the LSWRITE that started
-/// the I²C transaction), so the sample lies within `±t_uncertainty` of it. A reading
+/// `t` is the driver's best estimate of when the quantity was sampled, and
+/// the sample lies within `±t_uncertainty` of it. For a request/reply link
+/// it is where the link says the device samples: the NXT executes a direct
+/// command as it arrives and its Bluetooth module delays the reply, so its
+/// readings are stamped when the request was written (for the angle sensor,
+/// the LSWRITE that started the I²C transaction), with the round trip as
+/// the uncertainty (the sample lies within it, after `t`); EV3's sysfs
+/// reads are stamped at their midpoint. A reading
 /// reaches the caller later still (it waits in the driver until
 /// [`Cart::readings`] takes it). The instant is on the host's monotonic
 /// clock; the caller converts it to its own time base.
@@ -73,6 +77,19 @@ pub trait Cart {
     /// Commands a force, N (converted to power or duty by the driver).
     /// Returns at once; an error the driver met since the last call is returned here.
     fn command(&mut self, force_n: f64) -> Result<()>;
+    /// [`Cart::command`] with the cart's velocity where the force will act,
+    /// m/s, as the loop's observer predicts it. A driver that turns a force
+    /// into a motor voltage adds the motor's back-EMF at this velocity
+    /// instead of at its own encoder's last difference, which lags the
+    /// cart by half its read interval plus the link: a lag τ adds the
+    /// back-EMF constant times τ (56.6 N·s/m × 30 ms = 1.7 kg for an NXT
+    /// pair over Bluetooth) to the mass the force sees, and the cart got
+    /// about half the force commanded (issue #27). Carts that take a force
+    /// directly ignore it.
+    fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> Result<()> {
+        let _ = v_m_s;
+        self.command(force_n)
+    }
     /// The readings taken since the last call, oldest first. Never blocks;
     /// an error the driver met (a sensor lost, the link gone) is returned here.
     fn readings(&mut self) -> Result<Vec<CartReading>>;

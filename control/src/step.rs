@@ -45,6 +45,12 @@ pub struct ControlOutput {
     pub estimate: Option<ObservedState>,
     /// The command.
     pub command: Command,
+    /// The cart's velocity halfway through the tick this command is held
+    /// for (the last tick's length), m/s: the observer's estimate predicted
+    /// through the command itself. A motor driver adds its back-EMF at it
+    /// ([`crate::cart::Cart::command_at_velocity`]). None before the first
+    /// angle reading.
+    pub hold_velocity_m_s: Option<f64>,
 }
 
 /// The outcome of a tick.
@@ -62,6 +68,7 @@ pub struct ControlStep {
     controller: Box<dyn Controller>,
     supervisor: Supervisor,
     last_tick_s: Option<f64>,
+    last_dt_s: f64,
     last_angle_arrival_s: Option<f64>,
     x_observed: bool,
 }
@@ -85,6 +92,7 @@ impl ControlStep {
             controller,
             supervisor: Supervisor::new(cfg.safety.clone(), t0_s)?,
             last_tick_s: None,
+            last_dt_s: FIRST_TICK_DT_S,
             last_angle_arrival_s: None,
             x_observed: false,
         })
@@ -145,7 +153,21 @@ impl ControlStep {
         };
         let command = if command.force_n.is_finite() { command } else { Command { force_n: 0.0, ..command } };
         self.observer.on_command(now_s, command.force_n);
-        Tick::Command(ControlOutput { t_s: now_s, estimate, command })
+        self.last_dt_s = dt;
+        let hold_velocity_m_s = self.hold_velocity(now_s);
+        Tick::Command(ControlOutput { t_s: now_s, estimate, command, hold_velocity_m_s })
+    }
+
+    /// The command the cart is sent at `t_s` instead of the tick's (an
+    /// excitation's): the observer predicts with it from then on. Returns
+    /// the velocity halfway through its hold, as [`ControlOutput`] gives.
+    pub fn replace_command(&mut self, t_s: f64, force_n: f64) -> Option<f64> {
+        self.observer.on_command(t_s, force_n);
+        self.hold_velocity(t_s)
+    }
+
+    fn hold_velocity(&self, t_s: f64) -> Option<f64> {
+        self.observer.estimate(t_s + 0.5 * self.last_dt_s).map(|e| e.state.v_m_s).filter(|v| v.is_finite())
     }
 
     /// Stops for an outside reason (signal, error, end of stream, duration),

@@ -116,19 +116,33 @@ mod rolling_tests {
         }
     }
 
+    /// The rod turning at a constant rate, the cart still.
+    struct Turn(f64);
+
+    impl Trajectory for Turn {
+        fn state(&self, t_s: f64) -> State {
+            State { theta_rad: -0.1 + self.0 * t_s, omega_rad_s: self.0, ..State::default() }
+        }
+    }
+
     /// The renderer's rolling shutter against the convention: row r of H
     /// is exposed at t_mid + (r/H − 0.5)·readout. Each row of a rolling
-    /// frame (a 25 ms readout, the cart at 0.08 m/s) is that row of a
-    /// global-shutter frame rendered at that row's time, and differs from
-    /// the frame at t_mid where the rod's edges cross it.
+    /// frame (a 25 ms readout; the cart at 0.08 m/s, or the rod turning at
+    /// 1 rad/s) is that row of a global-shutter frame rendered at that
+    /// row's time, and differs from the frame at t_mid where the rod's
+    /// edges cross it.
     #[test]
     fn each_row_is_drawn_at_its_own_time_as_the_convention_says() {
+        rows_at_their_own_time(&Slide(0.08));
+        rows_at_their_own_time(&Turn(1.0));
+    }
+
+    fn rows_at_their_own_time(traj: &dyn Trajectory) {
         let mut preset = Preset::by_name("clean").unwrap();
         let readout = 0.025;
         preset.effects = crate::effects::ImageEffects { exposure_s: 0.0, blur_subframes: 1, rolling_shutter_row_s: readout / 480.0, ..crate::effects::ImageEffects::default() };
         let renderer = Renderer::new(&preset.rig, preset.render.clone()).unwrap();
-        let traj = Slide(0.08);
-        let (px, truth) = render_frame(&renderer, &preset, &traj, 30, &mut Rng::new(1, 2));
+        let (px, truth) = render_frame(&renderer, &preset, traj, 30, &mut Rng::new(1, 2));
         let w = renderer.width();
         let mut global = Vec::new();
         // rows of the upper and lower rod tags, the middle row, the rod below them

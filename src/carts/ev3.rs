@@ -137,8 +137,13 @@ impl Cart for Ev3Cart {
         Ok(())
     }
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
+        self.command_at_velocity(force_n, self.v_m_s)
+    }
+    /// The duty cycle for `force_n` with the back-EMF at `v_m_s` (the
+    /// loop's predicted velocity; [`Cart::command`] uses the encoder's).
+    fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> pendulum_control::Result<()> {
         let t0 = Instant::now();
-        let duty = force_to_percent(force_n, self.v_m_s).round() as i32;
+        let duty = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }).round() as i32;
         for (_, m) in &self.motors {
             self.write(m, "duty_cycle_sp", &duty.to_string())?;
             if !self.running {

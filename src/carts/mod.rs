@@ -118,7 +118,10 @@ fn pty() -> (std::fs::File, String, std::fs::File) {
     let (mut master, mut slave) = (0, 0);
     let rc = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
     assert_eq!(rc, 0);
-    let name = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(slave)) }.to_string_lossy().to_string();
+    // ttyname_r: tests open ptys from several threads at once
+    let mut buf = [0 as libc::c_char; 128];
+    assert_eq!(unsafe { libc::ttyname_r(slave, buf.as_mut_ptr(), buf.len()) }, 0);
+    let name = unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().to_string();
     unsafe { (std::fs::File::from_raw_fd(master), name, std::fs::File::from_raw_fd(slave)) }
 }
 

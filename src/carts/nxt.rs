@@ -219,13 +219,20 @@ impl Poller {
                     }
                 }
             }
-            let half = sent.elapsed() / 2;
-            match poll.on_replies(&replies, (sent + half, half)) {
+            // the brick executes a direct command as it arrives (LEGO's Direct
+            // Commands document); over Bluetooth the reply then waits for the
+            // module's ~30 ms switch from receive to transmit. So a reading
+            // describes the moment its request reached the brick: stamped when
+            // it was written, and the sample lies within the round trip after
+            // that. The midpoint put every Bluetooth reading 15 ms late, and the
+            // observer's velocity, which the back-EMF is compensated with, lagged.
+            let round_trip = sent.elapsed();
+            match poll.on_replies(&replies, (sent, round_trip)) {
                 Ok(o) => {
                     let mut g = self.link.lock();
                     if let Some(deg) = o.rotation_deg {
                         let x_m = (deg - self.origin_deg) as f64 * NXT_ENCODER_M_PER_COUNT;
-                        g.push(ReadingKind::Encoder { x_m }, sent + half, half);
+                        g.push(ReadingKind::Encoder { x_m }, sent, round_trip);
                         self.v_m_s.store(g.v_m_s.to_bits(), Ordering::Relaxed);
                     }
                     if let Some((deg, (t, unc))) = o.angle_deg {
@@ -286,9 +293,14 @@ impl Cart for NxtCart {
     /// SETOUTPUTSTATE (0x80) per motor in one `write(2)`, at real-time
     /// priority where allowed ([`Wire::command`]).
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
-        let handed = Instant::now();
         let v = f64::from_bits(self.v_m_s.load(Ordering::Relaxed));
-        let power = force_to_percent(force_n, v).round() as i8;
+        self.command_at_velocity(force_n, v)
+    }
+    /// The power for `force_n` with the back-EMF at `v_m_s` (the loop's
+    /// predicted velocity; [`Cart::command`] uses the encoder's).
+    fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> pendulum_control::Result<()> {
+        let handed = Instant::now();
+        let power = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }).round() as i8;
         let bytes: Vec<u8> = self.opts.motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
         match self.wire.command(&bytes) {
             Ok(w) => {

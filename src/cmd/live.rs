@@ -303,17 +303,24 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 Tick::Stop(reason) => return Ok(reason),
                 Tick::Command(out) => out,
             };
-            let force = match (excite, out.estimate) {
-                // a position servo on the estimate follows x_ref = A·sin(2πft)
+            let (force, hold_v) = match (excite, out.estimate) {
+                // a position servo on the estimate follows x_ref = A·sin(2πft);
+                // the observer is told the force the cart is sent
                 (Some((amp, hz)), Some(e)) => {
                     let w = 2.0 * std::f64::consts::PI * hz;
                     let (x_ref, v_ref) = (amp * (w * now).sin(), amp * w * (w * now).cos());
-                    (EXCITE_KP_N_M * (x_ref - e.state.x_m) + EXCITE_KD_N_S_M * (v_ref - e.state.v_m_s)).clamp(-EXCITE_MAX_N, EXCITE_MAX_N)
+                    let f = (EXCITE_KP_N_M * (x_ref - e.state.x_m) + EXCITE_KD_N_S_M * (v_ref - e.state.v_m_s)).clamp(-EXCITE_MAX_N, EXCITE_MAX_N);
+                    (f, step.replace_command(now, f))
                 }
-                (Some(_), None) => 0.0,
-                (None, _) => out.command.force_n,
+                (Some(_), None) => (0.0, step.replace_command(now, 0.0)),
+                (None, _) => (out.command.force_n, out.hold_velocity_m_s),
             };
-            cart.command(force)?;
+            // a motor's back-EMF compensated at the observer's velocity over the
+            // tick, not the encoder's lagging difference (issue #27)
+            match hold_v {
+                Some(v) => cart.command_at_velocity(force, v)?,
+                None => cart.command(force)?,
+            }
             let command = msg::Command::force(now, force, out.command.gains.map(msg::Gains::from));
             let estimate = out.estimate.map(|e| msg::Estimate {
                 t: now,

@@ -12,7 +12,14 @@
 //! - the I²C transactions numbered in `glitches` end in a bus error (0xDD);
 //!   `always` = (opcode, status) answers every telegram of that opcode with it;
 //! - a motor turns at `deg_per_s_per_percent` × power while running, and
-//!   stands still when braked or idle.
+//!   stands still when braked or idle;
+//! - or, with `physics`, the motors drive a cart-pole: each running motor's
+//!   power is a PWM voltage (power % of the battery), the pair's force is
+//!   the DC motor's at that voltage and the cart's true velocity (back-EMF
+//!   included), integrated by RK4 in 1 ms steps between telegrams; braked,
+//!   the motors are shorted (0 V); idle, they float (no force). The
+//!   tachometers count the cart's travel, the HiTechnic sensor reads its
+//!   rod, and every step's delivered force is logged.
 #![allow(dead_code)]
 
 use std::io::{Read, Write};
@@ -21,6 +28,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use pendulum_control::cart::nxt;
+use pendulum_control::plant::{MotorModel, Plant, State};
+use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 
 /// How the simulated brick behaves.
 #[derive(Debug, Clone)]
@@ -32,11 +41,38 @@ pub struct BrickConfig {
     pub always: Option<(u8, u8)>,
     pub angle_deg: u16,
     pub deg_per_s_per_percent: f64,
+    /// Motors driving a cart-pole instead of turning at a fixed rate.
+    pub physics: Option<Physics>,
 }
+
+/// A cart-pole driven by the brick's motors.
+#[derive(Debug, Clone)]
+pub struct Physics {
+    pub plant: Plant,
+    /// The motors of all driven ports together (an NXT pair).
+    pub motor: MotorModel,
+    pub battery_v: f64,
+    pub initial: State,
+}
+
+/// One 1 ms physics step: when it ended, the force the motors delivered
+/// over it, and the cart's state at its end.
+#[derive(Debug, Clone, Copy)]
+pub struct Delivered {
+    pub at: Instant,
+    pub force_n: f64,
+    pub power: i8,
+    pub state: State,
+}
+
+pub type PhysicsLog = Arc<Mutex<Vec<Delivered>>>;
+
+/// Physics step, s.
+const PHYSICS_DT_S: f64 = 1e-3;
 
 impl Default for BrickConfig {
     fn default() -> Self {
-        Self { turnaround: Duration::ZERO, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0 }
+        Self { turnaround: Duration::ZERO, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, physics: None }
     }
 }
 
@@ -82,10 +118,36 @@ struct Brick {
     invalid_until: [Option<Instant>; 4],
     i2c: [I2c; 4],
     transactions: usize,
+    /// The cart-pole's state and the time it is at, with `cfg.physics`.
+    world: Option<(State, Instant)>,
+    delivered: PhysicsLog,
 }
 
 impl Brick {
     fn advance(&mut self, now: Instant) {
+        if let (Some(p), Some((mut s, mut t))) = (self.cfg.physics.clone(), self.world) {
+            // the first driven motor's command stands for the pair
+            let m = self.motors[0];
+            let on = m.mode & nxt::MODE_ON != 0 && m.run_state == nxt::RUN_STATE_RUNNING;
+            let volts = p.battery_v * f64::from(m.power) / 100.0;
+            let mut log = self.delivered.lock().unwrap();
+            while t + Duration::from_secs_f64(PHYSICS_DT_S) <= now {
+                let force = if on { p.motor.force_n(volts, s.v_m_s) } else { 0.0 };
+                s = p.plant.rk4_step(&s, force, PHYSICS_DT_S);
+                t += Duration::from_secs_f64(PHYSICS_DT_S);
+                log.push(Delivered { at: t, force_n: force, power: m.power, state: s });
+            }
+            drop(log);
+            self.world = Some((s, t));
+            let deg = s.x_m / NXT_ENCODER_M_PER_COUNT;
+            for m in &mut self.motors {
+                m.rotation = deg;
+            }
+            // HiTechnic: 0–359° with 0 upright
+            self.cfg.angle_deg = (s.theta_rad.to_degrees().round() as i64).rem_euclid(360) as u16;
+            self.last = now;
+            return;
+        }
         let dt = (now - self.last).as_secs_f64();
         self.last = now;
         for m in &mut self.motors {
@@ -178,7 +240,15 @@ impl Brick {
 
 /// Starts the brick on `master`; returns the log of what it received.
 pub fn spawn(master: std::fs::File, cfg: BrickConfig) -> BrickLog {
+    spawn_with_physics(master, cfg).0
+}
+
+/// [`spawn`], with the log of the force its motors delivered (empty
+/// without `cfg.physics`).
+pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> (BrickLog, PhysicsLog) {
     let log: BrickLog = Arc::new(Mutex::new(Vec::new()));
+    let delivered: PhysicsLog = Arc::new(Mutex::new(Vec::new()));
+    let world = cfg.physics.as_ref().map(|p| (p.initial, Instant::now()));
     let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>)>();
     let mut w = master.try_clone().unwrap();
     // replies leave `turnaround` after their telegram arrived, in order
@@ -193,10 +263,11 @@ pub fn spawn(master: std::fs::File, cfg: BrickConfig) -> BrickLog {
         }
     });
     let l = log.clone();
+    let d = delivered.clone();
     std::thread::spawn(move || {
         let mut r = master;
         let turnaround = cfg.turnaround;
-        let mut brick = Brick { cfg, motors: [Motor::default(); 3], last: Instant::now(), sensor_type: [0; 4], invalid_until: [None; 4], i2c: [I2c::Idle; 4], transactions: 0 };
+        let mut brick = Brick { cfg, motors: [Motor::default(); 3], last: Instant::now(), sensor_type: [0; 4], invalid_until: [None; 4], i2c: [I2c::Idle; 4], transactions: 0, world, delivered: d };
         loop {
             let mut len = [0u8; 2];
             if r.read_exact(&mut len).is_err() {
@@ -219,5 +290,5 @@ pub fn spawn(master: std::fs::File, cfg: BrickConfig) -> BrickLog {
             }
         }
     });
-    log
+    (log, delivered)
 }
