@@ -259,4 +259,108 @@ mod tests {
             assert!(!dir.path().join(m).join("command").exists(), "nothing was written");
         }
     }
+
+    /// A tacho-motor tree whose motors drive the paper's cart-pole (the rod
+    /// hanging): every 0.5 ms the first motor's `duty_cycle_sp` and
+    /// `command` are read, the pair's force is the DC motor's at that share of 9 V and
+    /// the cart's true velocity (shorted when stopped with `brake`, free
+    /// with `coast`), the plant takes an RK4 step, and each motor's
+    /// `position` is rewritten (atomically, as sysfs reads are whole).
+    struct PhysicsTree {
+        dir: tempfile::TempDir,
+        done: std::sync::Arc<std::sync::atomic::AtomicBool>,
+        delivered: std::sync::Arc<std::sync::Mutex<Vec<(Instant, f64)>>>,
+        state: std::sync::Arc<std::sync::Mutex<(Instant, pendulum_control::plant::State)>>,
+        thread: Option<std::thread::JoinHandle<()>>,
+    }
+
+    impl PhysicsTree {
+        fn start() -> Self {
+            use pendulum_control::plant::{MotorModel, Params, Plant, State};
+            use std::sync::{atomic::Ordering, Arc, Mutex};
+            let dir = tree(&[("motor0", "ev3-ports:outA", LARGE_MOTOR), ("motor1", "ev3-ports:outB", LARGE_MOTOR)]);
+            let motors: Vec<PathBuf> = ["motor0", "motor1"].iter().map(|m| dir.path().join(m)).collect();
+            fn write_position(motors: &[PathBuf], x: f64) {
+                let counts = (x / (2.0 * std::f64::consts::PI * WHEEL_RADIUS_M) * 360.0).round() as i64;
+                for m in motors {
+                    std::fs::write(m.join("position.new"), format!("{counts}\n")).unwrap();
+                    std::fs::rename(m.join("position.new"), m.join("position")).unwrap();
+                }
+            }
+            let initial = State::at_angle(std::f64::consts::PI);
+            write_position(&motors, initial.x_m);
+            let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let delivered = Arc::new(Mutex::new(Vec::new()));
+            let state = Arc::new(Mutex::new((Instant::now(), initial)));
+            let (d, l, st) = (done.clone(), delivered.clone(), state.clone());
+            let thread = std::thread::spawn(move || {
+                let plant = Plant::new(Params::paper()).unwrap();
+                let motor = MotorModel::nxt_pair();
+                let step = std::time::Duration::from_millis(1);
+                let (mut t, mut s) = (Instant::now(), initial);
+                let mut duty = 0.0;
+                while !d.load(Ordering::Relaxed) {
+                    std::thread::sleep(step / 2);
+                    // a half-written file keeps the last value
+                    if let Some(v) = std::fs::read_to_string(motors[0].join("duty_cycle_sp")).ok().and_then(|v| v.trim().parse::<f64>().ok()) {
+                        duty = v;
+                    }
+                    let command = std::fs::read_to_string(motors[0].join("command")).unwrap_or_default();
+                    let stop_action = std::fs::read_to_string(motors[0].join("stop_action")).unwrap_or_default();
+                    while t + step <= Instant::now() {
+                        let force = match (command.trim(), stop_action.trim()) {
+                            ("run-direct", _) => motor.force_n(crate::carts::BATTERY_V * duty / 100.0, s.v_m_s),
+                            ("stop", "brake" | "hold") => motor.force_n(0.0, s.v_m_s),
+                            _ => 0.0,
+                        };
+                        s = plant.rk4_step(&s, force, step.as_secs_f64());
+                        l.lock().unwrap().push((t + step / 2, force));
+                        t += step;
+                    }
+                    *st.lock().unwrap() = (t, s);
+                    write_position(&motors, s.x_m);
+                }
+            });
+            Self { dir, done, delivered, state, thread: Some(thread) }
+        }
+    }
+
+    impl Drop for PhysicsTree {
+        fn drop(&mut self) {
+            self.done.store(true, std::sync::atomic::Ordering::Relaxed);
+            if let Some(t) = self.thread.take() {
+                let _ = t.join();
+            }
+        }
+    }
+
+    /// EV3's actuator fidelity (issue #27): [`crate::carts::fidelity`]
+    /// through this driver's `duty_cycle_sp`, against [`PhysicsTree`].
+    /// sysfs is local to the brick: the link is instant. The driver reads
+    /// no angle sensor, so the rod's true angle stands for the camera's.
+    /// The fake polls files and rewrites `position` at most every 0.5 ms
+    /// (a real tacho count is read when asked), and under a loaded machine
+    /// that jitter spreads the figures (0.5 Hz: gain 0.91–1.03, phase −19°
+    /// to +3° over runs): only the observer's advantage is checked here,
+    /// and issue #27's goals on the NXT.
+    #[test]
+    fn actuator_fidelity_ev3() {
+        use crate::carts::fidelity::{check, run_all, Link, Rig, Strict};
+        let results = run_all(|_link| {
+            let tree = PhysicsTree::start();
+            let mut cart = Ev3Cart::open(&opts(tree.dir.path(), "").unwrap()).unwrap();
+            cart.connect().unwrap();
+            let (delivered, state) = (tree.delivered.clone(), tree.state.clone());
+            Rig {
+                cart: Box::new(cart),
+                delivered: Box::new(move || delivered.lock().unwrap().clone()),
+                angle: Some(Box::new(move || {
+                    let (t, s) = *state.lock().unwrap();
+                    (t, s.theta_rad)
+                })),
+                keep: Box::new(tree),
+            }
+        });
+        check("ev3", &results, &[Link::Instant], Strict::ObserverBeatsEncoder);
+    }
 }

@@ -12,6 +12,8 @@ use pendulum_control::plant::{MotorModel, Params, Plant, State};
 use pendulum_control::ControlError;
 
 mod ev3;
+#[cfg(test)]
+mod fidelity;
 mod link;
 mod nxt;
 mod serial;

@@ -190,141 +190,31 @@ fn a_silent_brick_is_reported() {
     assert!(e.contains("no reply to opcode 0x06 (GETOUTPUTSTATE)"), "{e}");
 }
 
-/// Where the driver takes the velocity for the motor's back-EMF.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum BackEmf {
-    /// None: the power is the force's voltage alone.
-    Uncompensated,
-    /// The encoder's last difference ([`Cart::command`], before issue #27).
-    Encoder,
-    /// The observer's velocity at the tick ([`Cart::command_at_velocity`]).
-    Observer,
-}
-
-/// Delivered over commanded force at one frequency.
-#[derive(Debug, Clone, Copy)]
-struct Fidelity {
-    hz: f64,
-    gain: f64,
-    phase_deg: f64,
-}
-
-/// Complex amplitude of `f(t)` at `hz` over the samples: least squares on
-/// sin, cos and a constant.
-fn phasor(samples: &[(f64, f64)], hz: f64) -> (f64, f64) {
-    let w = std::f64::consts::TAU * hz;
-    let mut ata = nalgebra::Matrix3::<f64>::zeros();
-    let mut atb = nalgebra::Vector3::<f64>::zeros();
-    for &(t, y) in samples {
-        let a = nalgebra::Vector3::new((w * t).sin(), (w * t).cos(), 1.0);
-        ata += a * a.transpose();
-        atb += a * y;
-    }
-    let c = ata.try_inverse().expect("enough samples") * atb;
-    (c[0], c[1])
-}
-
-/// Drives the NXT driver with F = A·sin(2πft) at 100 Hz for a settling
-/// period and then at least 2 s (two periods at 0.5 Hz), against the brick
-/// with `turnaround` and the paper's cart-pole (the rod hanging, the NXT
-/// pair at 9 V). The loop side is live's: the driver's encoder and angle
-/// readings into the observer, its estimate at each tick. Compares the
-/// force the brick's motors delivered with the commanded force as sent
-/// (held between ticks, as the brick holds it).
-fn fidelity(turnaround: Duration, emf: BackEmf, hz: f64, amp: f64) -> Fidelity {
-    use pendulum_control::observer::{Observer, ObserverConfig, Reading, SensorReading};
-    use pendulum_control::plant::{MotorModel, Params, Plant, State};
-    let plant = Plant::new(Params::paper()).unwrap();
-    let physics = super::nxt_brick::Physics { plant, motor: MotorModel::nxt_pair(), battery_v: crate::carts::BATTERY_V, initial: State::at_angle(std::f64::consts::PI) };
-    let (master, name, _slave) = pty();
-    let (_log, delivered) = super::nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, physics: Some(physics), ..BrickConfig::default() });
-    let mut cart = NxtCart::open(&name, options("")).unwrap();
-    cart.connect().unwrap();
-    let mut observer = Observer::new(plant, ObserverConfig::default()).unwrap();
-    let t0 = Instant::now();
-    let secs = |i: Instant| if i >= t0 { (i - t0).as_secs_f64() } else { -(t0 - i).as_secs_f64() };
-    let settle = 1.0 / hz;
-    let end = settle + (2.0 / hz).max(2.0);
-    let mut commanded = Vec::new();
-    let mut theta_last: Option<f64> = None;
-    let tick = Duration::from_millis(10);
-    let mut next = t0;
-    loop {
-        let now = Instant::now();
-        let t = secs(now);
-        if t > end {
-            break;
-        }
-        for r in cart.readings().unwrap() {
-            let reading = match r.kind {
-                ReadingKind::Encoder { x_m } => Reading::Encoder { x_m, step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT },
-                ReadingKind::AngleSensor { theta_rad } => {
-                    // the hanging rod crosses the sensor's ±180°: kept continuous
-                    let th = theta_last.map_or(theta_rad, |p| theta_rad + std::f64::consts::TAU * ((p - theta_rad) / std::f64::consts::TAU).round());
-                    theta_last = Some(th);
-                    Reading::AngleSensor { theta_rad: th, step_rad: 1f64.to_radians() }
-                }
-            };
-            observer.on_reading(SensorReading { t_s: secs(r.t), reading }).unwrap();
-        }
-        let force = amp * (std::f64::consts::TAU * hz * t).sin();
-        observer.on_command(t, force);
-        match emf {
-            BackEmf::Uncompensated => cart.command_at_velocity(force, 0.0),
-            BackEmf::Encoder => cart.command(force),
-            // as live does: the velocity halfway through the tick the force is held for
-            BackEmf::Observer => cart.command_at_velocity(force, observer.estimate(t + 0.5 * tick.as_secs_f64()).map_or(0.0, |e| e.state.v_m_s)),
-        }
-        .unwrap();
-        commanded.push((t, force));
-        next += tick;
-        if let Some(wait) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
-        }
-    }
-    cart.stop().unwrap();
-    let steps: Vec<(f64, f64)> = delivered.lock().unwrap().iter().map(|d| (secs(d.at), d.force_n)).filter(|(t, _)| *t >= settle && *t <= end).collect();
-    // the command in force at each step's middle, as sent
-    let sent: Vec<(f64, f64)> = steps.iter().map(|&(t, _)| (t, commanded.iter().rev().find(|(tc, _)| *tc <= t - 0.5e-3).map_or(0.0, |c| c.1))).collect();
-    let (ds, dc) = phasor(&steps.iter().map(|&(t, f)| (t - 0.5e-3, f)).collect::<Vec<_>>(), hz);
-    let (cs, cc) = phasor(&sent.iter().map(|&(t, f)| (t - 0.5e-3, f)).collect::<Vec<_>>(), hz);
-    let (d, c) = (nalgebra::Complex::new(ds, dc), nalgebra::Complex::new(cs, cc));
-    let ratio = d / c;
-    Fidelity { hz, gain: ratio.norm(), phase_deg: -ratio.arg().to_degrees() }
-}
-
-/// The actuator's fidelity (issue #27): delivered over commanded force for
-/// sinusoids of 0.5, 1, 2 and 5 Hz, over an instant link and one that
-/// answers each request 30 ms after it arrives, for each source of the
-/// back-EMF's velocity. With the observer's velocity the gain is within
-/// ±10 % and the phase within 10° at every frequency on both links, and
-/// the Bluetooth-timed gain within 5 % of the instant one. The README's
-/// table is this test's output (`cargo test --release --locked --bin
-/// pendulum actuator_fidelity -- --nocapture`).
+/// The NXT's actuator fidelity (issue #27): [`crate::carts::fidelity`]
+/// through this driver, against the brick driving the paper's cart-pole
+/// (the rod hanging) through its DC motor model at 9 V, over an instant
+/// link and one that answers each request 30 ms after it arrives. The
+/// README's table is this test's output (`cargo test --release --locked
+/// --bin pendulum actuator_fidelity -- --nocapture`).
 #[test]
-fn actuator_fidelity() {
-    let runs: Vec<(BackEmf, u64)> = [BackEmf::Observer, BackEmf::Encoder, BackEmf::Uncompensated].iter().flat_map(|&e| [0u64, 30].map(|ms| (e, ms))).collect();
-    // amplitudes that keep the power under ~75 % with the back-EMF added
-    let freqs = [(0.5, 1.0), (1.0, 2.0), (2.0, 3.0), (5.0, 4.0)];
-    let handles: Vec<_> = runs
-        .iter()
-        .map(|&(emf, ms)| std::thread::spawn(move || freqs.map(|(hz, amp)| fidelity(Duration::from_millis(ms), emf, hz, amp))))
-        .collect();
-    let results: Vec<((BackEmf, u64), [Fidelity; 4])> = runs.iter().copied().zip(handles.into_iter().map(|h| h.join().unwrap())).collect();
-    eprintln!("| back-EMF velocity | link | 0.5 Hz | 1 Hz | 2 Hz | 5 Hz |\n|---|---|---|---|---|---|");
-    for ((emf, ms), r) in &results {
-        let cells: Vec<String> = r.iter().map(|f| format!("{:.3}, {:+.1}°", f.gain, f.phase_deg)).collect();
-        eprintln!("| {emf:?} | {} | {} |", if *ms == 0 { "instant".to_string() } else { format!("reply {ms} ms after each request") }, cells.join(" | "));
-    }
-    let row = |emf: BackEmf, ms: u64| results.iter().find(|((e, m), _)| *e == emf && *m == ms).unwrap().1;
-    for ms in [0, 30] {
-        for f in row(BackEmf::Observer, ms) {
-            assert!((f.gain - 1.0).abs() <= 0.1 && f.phase_deg.abs() <= 10.0, "{ms} ms link, {} Hz: gain {:.3}, phase {:.1}°", f.hz, f.gain, f.phase_deg);
-        }
-    }
-    for (a, b) in row(BackEmf::Observer, 0).iter().zip(row(BackEmf::Observer, 30)) {
-        assert!((b.gain / a.gain - 1.0).abs() <= 0.05, "{} Hz: Bluetooth gain {:.3} against {:.3} instant", a.hz, b.gain, a.gain);
-    }
-    // and the encoder's lagging difference is what issue #27 found
-    assert!(row(BackEmf::Encoder, 30).iter().any(|f| f.gain < 0.8), "{:?}", row(BackEmf::Encoder, 30));
+fn actuator_fidelity_nxt() {
+    use crate::carts::fidelity::{check, run_all, Link, Rig, Strict};
+    use pendulum_control::plant::{MotorModel, Params, Plant, State};
+    let results = run_all(|link| {
+        let plant = Plant::new(Params::paper()).unwrap();
+        let physics = super::nxt_brick::Physics { plant, motor: MotorModel::nxt_pair(), battery_v: crate::carts::BATTERY_V, initial: State::at_angle(std::f64::consts::PI) };
+        let turnaround = match link {
+            Link::Instant => Duration::ZERO,
+            Link::Bluetooth => Duration::from_millis(30),
+        };
+        let (master, name, slave) = pty();
+        let (_log, delivered) = super::nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, physics: Some(physics), ..BrickConfig::default() });
+        let mut cart = NxtCart::open(&name, options("")).unwrap();
+        cart.connect().unwrap();
+        // the brick's 1 ms steps, at their middles
+        let read = move || delivered.lock().unwrap().iter().map(|d| (d.at - Duration::from_micros(500), d.force_n)).collect::<Vec<_>>();
+        // the rod's angle comes through the driver, from the HiTechnic sensor
+        Rig { cart: Box::new(cart), delivered: Box::new(read), angle: None, keep: Box::new(slave) }
+    });
+    check("nxt", &results, &[Link::Instant, Link::Bluetooth], Strict::Goals);
 }
