@@ -340,7 +340,7 @@ mod tests {
     /// no angle sensor, so the rod's true angle stands for the camera's.
     /// The fake polls files and rewrites `position` at most every 0.5 ms
     /// (a real tacho count is read when asked), and under a loaded machine
-    /// that jitter spreads the figures (0.5 Hz: gain 0.91–1.03, phase −19°
+    /// that jitter spreads the figures (0.5 Hz: gain 0.89–1.04, phase −28°
     /// to +3° over runs): only the observer's advantage is checked here,
     /// and issue #27's goals on the NXT.
     #[test]
