@@ -181,13 +181,13 @@ fn every_safety_stop_stops_the_motors() {
         assert!(!ok_ && err.contains(want), "nxt: expected `{want}` in: {err}");
         assert_nxt_ends_braking(&log.lock().unwrap(), want);
         let tree = ev3_tree(&[("motor0", "ev3-ports:outA"), ("motor1", "ev3-ports:outB")]);
-        let cart = format!("ev3:{}", tree.path().display());
+        let cart = format!("ev3:{}", tree.path().join("tacho-motor").display());
         let mut args = vec!["--camera", pipe.as_str(), "--rig", rig.as_str(), "--cart", cart.as_str(), "--controller", "pd"];
         args.extend(extra.iter().map(String::as_str));
         let (ok_, err) = live(&args);
         assert!(!ok_ && err.contains(want), "ev3: expected `{want}` in: {err}");
         for m in ["motor0", "motor1"] {
-            let read = |f: &str| std::fs::read_to_string(tree.path().join(m).join(f)).unwrap();
+            let read = |f: &str| std::fs::read_to_string(tree.path().join("tacho-motor").join(m).join(f)).unwrap();
             assert_eq!((read("stop_action").as_str(), read("command").as_str()), ("brake", "stop"), "ev3 {m}, {want}");
         }
     }
@@ -209,11 +209,16 @@ fn assert_nxt_ends_braking(log: &[nxt_brick::Received], what: &str) {
 }
 
 /// A fake ev3dev tacho-motor tree: (directory, address) of large motors.
+/// A fake sysfs class directory: `tacho-motor/` with these motors, and
+/// `power_supply/lego-ev3-battery/voltage_now` at 9 V beside it.
 fn ev3_tree(motors: &[(&str, &str)]) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
+    let battery = dir.path().join("power_supply/lego-ev3-battery");
+    std::fs::create_dir_all(&battery).unwrap();
+    std::fs::write(battery.join("voltage_now"), "9000000\n").unwrap();
     for (name, address) in motors {
-        let d = dir.path().join(name);
-        std::fs::create_dir(&d).unwrap();
+        let d = dir.path().join("tacho-motor").join(name);
+        std::fs::create_dir_all(&d).unwrap();
         for (f, v) in [("address", *address), ("driver_name", "lego-ev3-l-motor"), ("count_per_rot", "360"), ("position", "0"), ("duty_cycle_sp", "0"), ("stop_action", "coast")] {
             std::fs::write(d.join(f), format!("{v}\n")).unwrap();
         }
@@ -439,9 +444,9 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     assert!(fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "warp:drive"]).contains("unknown --cart"));
     // an EV3 with a motor on outA only: a one-line error, nothing written
     let tree = ev3_tree(&[("motor0", "ev3-ports:outA")]);
-    let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &format!("ev3:{}", tree.path().display())]);
+    let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &format!("ev3:{}", tree.path().join("tacho-motor").display())]);
     assert!(e.contains("no motor on outB"), "{e}");
-    assert!(!tree.path().join("motor0/command").exists(), "the EV3 motor was never commanded");
+    assert!(!tree.path().join("tacho-motor/motor0/command").exists(), "the EV3 motor was never commanded");
     assert!(log.lock().unwrap().is_empty(), "the cart was never commanded: {:?}", log.lock().unwrap());
 }
 

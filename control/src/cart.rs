@@ -38,6 +38,30 @@ pub enum ReadingKind {
         /// θ, rad, wrapped to (−π, π], 0 upright.
         theta_rad: f64,
     },
+    /// The battery's voltage (NXT GETBATTERYLEVEL, EV3 `voltage_now`),
+    /// read at connect and about once a second; the driver scales its
+    /// motor model by it.
+    Battery {
+        /// Volts.
+        volts: f64,
+    },
+}
+
+/// Lowest battery a motor driver starts on, V. The controllers' force
+/// limit is 20 N; at 6 V an NXT pair stalls at 20 N, so below it the cart
+/// cannot deliver what the controllers were designed to ask at rest. A
+/// fresh set of six AA cells gives 9 V, LEGO's rechargeable pack 7.4 V.
+pub const MIN_BATTERY_V: f64 = 6.0;
+
+/// Checks a battery reading before any motor moves: one line naming the
+/// cart, the voltage and the limit.
+pub fn check_battery(cart: &str, volts: f64) -> Result<f64> {
+    if !(volts.is_finite() && volts >= MIN_BATTERY_V) {
+        return Err(ControlError::Cart(format!(
+            "{cart}: the battery reads {volts:.3} V, under the {MIN_BATTERY_V} V the motors need (a 20 N force limit at stall); charge or replace it"
+        )));
+    }
+    Ok(volts)
 }
 
 /// One timestamped measurement from a cart's sensors, for a state observer

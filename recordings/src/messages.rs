@@ -127,6 +127,25 @@ impl JsonMessage for Encoder {
     };
 }
 
+/// `/cart/battery`: the cart's battery, where the cart reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Battery {
+    /// Time, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// Voltage, V.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub volts: f64,
+}
+
+impl JsonMessage for Battery {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/cart/battery",
+        schema_name: "pendulum.Battery",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"volts":{"type":"number","description":"V"}},"required":["t","volts"]}"#,
+    };
+}
+
 /// `/pendulum/estimate`: the estimated state. θ, ω and x are `null` when
 /// nothing could be estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -216,7 +235,7 @@ impl JsonMessage for Command {
 }
 
 /// Every JSON topic, for readers that list them.
-pub const JSON_TOPICS: [JsonTopic; 6] = [Truth::TOPIC, AngleSensor::TOPIC, Gyro::TOPIC, Encoder::TOPIC, Estimate::TOPIC, Command::TOPIC];
+pub const JSON_TOPICS: [JsonTopic; 7] = [Truth::TOPIC, AngleSensor::TOPIC, Gyro::TOPIC, Encoder::TOPIC, Battery::TOPIC, Estimate::TOPIC, Command::TOPIC];
 
 /// Decodes one message of `M`'s topic; `path` and `log_time_ns` name it in
 /// the error.

@@ -1,8 +1,11 @@
 //! ev3dev tacho motors through sysfs (`/sys/class/tacho-motor/motorN`),
 //! chosen by port address and driver name as ev3dev2 does.
 //!
-//! Spec: `ev3:[DIR][?ports=outA,outB][&driver=lego-ev3-l-motor][&stop=brake|coast]`.
-//! The first port's motor is the encoder. sysfs is local to the brick, so
+//! Spec: `ev3:[DIR][?ports=outA,outB][&driver=lego-ev3-l-motor][&stop=brake|coast][&battery=FILE]`.
+//! The first port's motor is the encoder. The battery's `voltage_now`
+//! (µV) is read at connect and about once a second, from
+//! `DIR/../power_supply/lego-ev3-battery/voltage_now` unless `battery=`
+//! names the file. sysfs is local to the brick, so
 //! the calls write and read attributes directly: a `duty_cycle_sp` write
 //! per motor per command, a `position` read per `readings()` call.
 
@@ -12,7 +15,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use pendulum_control::cart::{Cart, CartReading, ReadingKind};
 
-use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode};
+use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode, BATTERY_EVERY};
 
 /// The driver name of the EV3 large motor.
 pub const LARGE_MOTOR: &str = "lego-ev3-l-motor";
@@ -30,6 +33,8 @@ pub struct Ev3Options {
     pub driver: String,
     /// What `stop` sets `stop_action` to.
     pub stop: StopMode,
+    /// The battery's `voltage_now` file (µV).
+    pub battery: PathBuf,
 }
 
 impl Ev3Options {
@@ -41,8 +46,10 @@ impl Ev3Options {
         }
         let driver = spec.take("driver").unwrap_or_else(|| LARGE_MOTOR.into());
         let stop = stop_mode(spec)?;
-        spec.finish("ports, driver, stop")?;
-        Ok(Self { root, ports, driver, stop })
+        // ev3dev's classes sit side by side: /sys/class/{tacho-motor,power_supply}
+        let battery = spec.take("battery").map(PathBuf::from).unwrap_or_else(|| root.parent().unwrap_or(Path::new("/")).join("power_supply/lego-ev3-battery/voltage_now"));
+        spec.finish("ports, driver, stop, battery")?;
+        Ok(Self { root, ports, driver, stop, battery })
     }
 }
 
@@ -57,6 +64,10 @@ pub struct Ev3Cart {
     last_x: Option<(Instant, f64)>,
     write_ms: Vec<f64>,
     reads: usize,
+    battery: PathBuf,
+    /// The battery's last reading, V, and when it was taken.
+    battery_v: f64,
+    battery_read: Option<Instant>,
 }
 
 fn read_attr(dir: &Path, attr: &str) -> std::io::Result<String> {
@@ -100,13 +111,21 @@ impl Ev3Cart {
         if motors.is_empty() {
             bail!("ev3 {}: no port given", root.display());
         }
-        Ok(Self { motors, stop: opts.stop, counts_per_rot: 360.0, origin: 0.0, running: false, v_m_s: 0.0, last_x: None, write_ms: Vec::new(), reads: 0 })
+        Ok(Self { motors, stop: opts.stop, counts_per_rot: 360.0, origin: 0.0, running: false, v_m_s: 0.0, last_x: None, write_ms: Vec::new(), reads: 0, battery: opts.battery.clone(), battery_v: f64::NAN, battery_read: None })
     }
 
     fn write(&self, motor: &Path, attr: &str, value: &str) -> pendulum_control::Result<()> {
         std::fs::write(motor.join(attr), value).map_err(|e| cart_err(format!("{}: {e}", motor.join(attr).display())))
     }
 
+    /// `voltage_now` (µV), kept as the motor model's supply.
+    fn read_battery(&mut self) -> pendulum_control::Result<f64> {
+        let text = std::fs::read_to_string(&self.battery).map_err(|e| cart_err(format!("ev3: cannot read the battery's {}: {e}", self.battery.display())))?;
+        let micro: f64 = text.trim().parse().map_err(|_| cart_err(format!("ev3: {}: not a voltage in µV: `{}`", self.battery.display(), text.trim())))?;
+        self.battery_v = micro / 1e6;
+        self.battery_read = Some(Instant::now());
+        Ok(self.battery_v)
+    }
     fn read(&self, motor: &Path, attr: &str) -> pendulum_control::Result<String> {
         read_attr(motor, attr).map_err(|e| cart_err(format!("{}: {e}", motor.join(attr).display())))
     }
@@ -122,6 +141,11 @@ impl Cart for Ev3Cart {
         "ev3"
     }
     fn connect(&mut self) -> pendulum_control::Result<()> {
+        // the battery first: under the minimum nothing else is asked
+        let volts = self.read_battery()?;
+        pendulum_control::cart::check_battery(&format!("ev3 {}", self.battery.display()), volts)?;
+        // the first readings() reports it (read again)
+        self.battery_read = None;
         let mut cprs = Vec::new();
         for (_, m) in &self.motors {
             let cpr = self.read(m, "count_per_rot")?;
@@ -143,7 +167,10 @@ impl Cart for Ev3Cart {
     /// loop's predicted velocity; [`Cart::command`] uses the encoder's).
     fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> pendulum_control::Result<()> {
         let t0 = Instant::now();
-        let duty = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }).round() as i32;
+        if !self.battery_v.is_finite() {
+            return Err(cart_err("ev3: commanded before connect read the battery"));
+        }
+        let duty = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, self.battery_v).round() as i32;
         for (_, m) in &self.motors {
             self.write(m, "duty_cycle_sp", &duty.to_string())?;
             if !self.running {
@@ -169,7 +196,13 @@ impl Cart for Ev3Cart {
         }
         self.last_x = Some((t, x_m));
         self.reads += 1;
-        Ok(vec![CartReading { kind: ReadingKind::Encoder { x_m }, t, t_uncertainty: half }])
+        let mut out = vec![CartReading { kind: ReadingKind::Encoder { x_m }, t, t_uncertainty: half }];
+        if self.battery_read.is_none_or(|b| b.elapsed() >= BATTERY_EVERY) {
+            let t0 = Instant::now();
+            let volts = self.read_battery()?;
+            out.push(CartReading { kind: ReadingKind::Battery { volts }, t: t0, t_uncertainty: t0.elapsed() });
+        }
+        Ok(out)
     }
     fn stop(&mut self) -> pendulum_control::Result<()> {
         let action = match self.stop {
@@ -199,17 +232,27 @@ impl Cart for Ev3Cart {
 mod tests {
     use super::*;
 
-    /// A fake tacho-motor class directory: (name, address, driver) per motor.
+    /// A fake sysfs class directory: tacho-motor/ with (name, address,
+    /// driver) per motor, and power_supply/lego-ev3-battery at 9 V.
     fn tree(motors: &[(&str, &str, &str)]) -> tempfile::TempDir {
         let dir = tempfile::tempdir().unwrap();
+        let battery = dir.path().join("power_supply/lego-ev3-battery");
+        std::fs::create_dir_all(&battery).unwrap();
+        std::fs::write(battery.join("voltage_now"), format!("{}\n", (crate::carts::BATTERY_V * 1e6) as i64)).unwrap();
+        std::fs::create_dir(dir.path().join("tacho-motor")).unwrap();
         for (name, address, driver) in motors {
-            let d = dir.path().join(name);
+            let d = root(&dir).join(name);
             std::fs::create_dir(&d).unwrap();
             for (f, v) in [("address", format!("{address}\n")), ("driver_name", format!("{driver}\n")), ("count_per_rot", "360\n".into()), ("position", "720\n".into()), ("duty_cycle_sp", "0".into()), ("stop_action", "coast".into())] {
                 std::fs::write(d.join(f), v).unwrap();
             }
         }
         dir
+    }
+
+    /// The tree's tacho-motor class directory.
+    fn root(dir: &tempfile::TempDir) -> PathBuf {
+        dir.path().join("tacho-motor")
     }
 
     fn opts(root: &Path, query: &str) -> Result<Ev3Options> {
@@ -221,42 +264,68 @@ mod tests {
     fn motors_are_chosen_by_port_and_driver() {
         // sysfs lists motor0 on outC (a medium motor): it must not be driven
         let dir = tree(&[("motor0", "ev3-ports:outC", "lego-ev3-m-motor"), ("motor1", "ev3-ports:outB", LARGE_MOTOR), ("motor2", "outA", LARGE_MOTOR)]);
-        let mut cart = Ev3Cart::open(&opts(dir.path(), "").unwrap()).unwrap();
+        let mut cart = Ev3Cart::open(&opts(&root(&dir), "").unwrap()).unwrap();
         assert_eq!(cart.motors.iter().map(|(p, d)| (p.as_str(), d.file_name().unwrap().to_str().unwrap())).collect::<Vec<_>>(), [("outA", "motor2"), ("outB", "motor1")]);
         cart.connect().unwrap();
         cart.command(-3.0).unwrap();
-        let a = dir.path().join("motor2");
+        let a = root(&dir).join("motor2");
         assert_eq!(std::fs::read_to_string(a.join("command")).unwrap(), "run-direct");
         let duty: i32 = std::fs::read_to_string(a.join("duty_cycle_sp")).unwrap().parse().unwrap();
-        assert_eq!(duty, force_to_percent(-3.0, 0.0).round() as i32);
-        assert!(!dir.path().join("motor0/command").exists(), "the medium motor on outC was left alone");
+        assert_eq!(duty, force_to_percent(-3.0, 0.0, crate::carts::BATTERY_V).round() as i32);
+        assert!(!root(&dir).join("motor0/command").exists(), "the medium motor on outC was left alone");
         std::fs::write(a.join("position"), "1080\n").unwrap();
         let r = cart.readings().unwrap();
         let ReadingKind::Encoder { x_m } = r[0].kind else { panic!() };
         assert!((x_m - 2.0 * std::f64::consts::PI * WHEEL_RADIUS_M).abs() < 1e-12, "one turn since connect: {x_m}");
         cart.stop().unwrap();
         for m in ["motor1", "motor2"] {
-            assert_eq!(std::fs::read_to_string(dir.path().join(m).join("command")).unwrap(), "stop");
-            assert_eq!(std::fs::read_to_string(dir.path().join(m).join("stop_action")).unwrap(), "brake");
+            assert_eq!(std::fs::read_to_string(root(&dir).join(m).join("command")).unwrap(), "stop");
+            assert_eq!(std::fs::read_to_string(root(&dir).join(m).join("stop_action")).unwrap(), "brake");
         }
         // other ports, by option; coast only when asked
-        let mut c = Ev3Cart::open(&opts(dir.path(), "?ports=outC&driver=lego-ev3-m-motor&stop=coast").unwrap()).unwrap();
+        let mut c = Ev3Cart::open(&opts(&root(&dir), "?ports=outC&driver=lego-ev3-m-motor&stop=coast").unwrap()).unwrap();
         c.stop().unwrap();
-        assert_eq!(std::fs::read_to_string(dir.path().join("motor0/stop_action")).unwrap(), "coast");
+        assert_eq!(std::fs::read_to_string(root(&dir).join("motor0/stop_action")).unwrap(), "coast");
+    }
+
+    /// A battery under 6 V is refused at connect with one line, before any
+    /// motor attribute is written; a good one scales the duty cycle.
+    #[test]
+    fn the_battery_scales_the_duty_and_a_flat_one_is_refused() {
+        let dir = tree(&[("motor0", "ev3-ports:outA", LARGE_MOTOR), ("motor1", "ev3-ports:outB", LARGE_MOTOR)]);
+        let voltage = dir.path().join("power_supply/lego-ev3-battery/voltage_now");
+        std::fs::write(&voltage, "0\n").unwrap();
+        let mut cart = Ev3Cart::open(&opts(&root(&dir), "").unwrap()).unwrap();
+        let e = cart.connect().unwrap_err().to_string();
+        assert!(e.contains("the battery reads 0.000 V, under the 6 V") && !e.contains('\n'), "{e}");
+        assert!(!root(&dir).join("motor0/command").exists(), "nothing was written");
+        std::fs::write(&voltage, "7400000\n").unwrap();
+        let mut cart = Ev3Cart::open(&opts(&root(&dir), "").unwrap()).unwrap();
+        cart.connect().unwrap();
+        cart.command(5.9).unwrap();
+        let duty: i32 = std::fs::read_to_string(root(&dir).join("motor0/duty_cycle_sp")).unwrap().parse().unwrap();
+        assert_eq!(duty, force_to_percent(5.9, 0.0, 7.4).round() as i32);
+        let r = cart.readings().unwrap();
+        assert!(r.iter().any(|r| r.kind == ReadingKind::Battery { volts: 7.4 }), "{r:?}");
+        // another file by option
+        std::fs::write(dir.path().join("mine"), "8100000").unwrap();
+        let mut cart = Ev3Cart::open(&opts(&root(&dir), &format!("?battery={}", dir.path().join("mine").display())).unwrap()).unwrap();
+        cart.connect().unwrap();
+        assert_eq!(cart.battery_v, 8.1);
     }
 
     #[test]
     fn a_missing_or_wrong_motor_is_an_error_before_anything_moves() {
         let dir = tree(&[("motor0", "ev3-ports:outA", LARGE_MOTOR), ("motor1", "ev3-ports:outC", "lego-ev3-m-motor")]);
-        let e = Ev3Cart::open(&opts(dir.path(), "").unwrap()).err().unwrap().to_string();
+        let e = Ev3Cart::open(&opts(&root(&dir), "").unwrap()).err().unwrap().to_string();
         assert!(e.contains("no motor on outB") && e.contains("ev3-ports:outC lego-ev3-m-motor"), "{e}");
-        let e = Ev3Cart::open(&opts(dir.path(), "?ports=outA,outC").unwrap()).err().unwrap().to_string();
+        let e = Ev3Cart::open(&opts(&root(&dir), "?ports=outA,outC").unwrap()).err().unwrap().to_string();
         assert!(e.contains("the motor on outC is a lego-ev3-m-motor, expected lego-ev3-l-motor"), "{e}");
-        assert!(Ev3Cart::open(&opts(dir.path(), "?ports=outA,outA").unwrap()).is_err());
-        assert!(Ev3Cart::open(&opts(&dir.path().join("none"), "").unwrap()).is_err());
-        assert!(opts(dir.path(), "?ports=outA,").is_err());
+        assert!(Ev3Cart::open(&opts(&root(&dir), "?ports=outA,outA").unwrap()).is_err());
+        assert!(Ev3Cart::open(&opts(&root(&dir).join("none"), "").unwrap()).is_err());
+        assert!(opts(&root(&dir), "?ports=outA,").is_err());
         for m in ["motor0", "motor1"] {
-            assert!(!dir.path().join(m).join("command").exists(), "nothing was written");
+            assert!(!root(&dir).join(m).join("command").exists(), "nothing was written");
         }
     }
 
@@ -279,7 +348,7 @@ mod tests {
             use pendulum_control::plant::{MotorModel, Params, Plant, State};
             use std::sync::{atomic::Ordering, Arc, Mutex};
             let dir = tree(&[("motor0", "ev3-ports:outA", LARGE_MOTOR), ("motor1", "ev3-ports:outB", LARGE_MOTOR)]);
-            let motors: Vec<PathBuf> = ["motor0", "motor1"].iter().map(|m| dir.path().join(m)).collect();
+            let motors: Vec<PathBuf> = ["motor0", "motor1"].iter().map(|m| root(&dir).join(m)).collect();
             fn write_position(motors: &[PathBuf], x: f64) {
                 let counts = (x / (2.0 * std::f64::consts::PI * WHEEL_RADIUS_M) * 360.0).round() as i64;
                 for m in motors {
@@ -346,9 +415,9 @@ mod tests {
     #[test]
     fn actuator_fidelity_ev3() {
         use crate::carts::fidelity::{check, run_all, Link, Rig, Strict};
-        let results = run_all(|_link| {
+        let results = run_all(&[Link::Instant], |_link| {
             let tree = PhysicsTree::start();
-            let mut cart = Ev3Cart::open(&opts(tree.dir.path(), "").unwrap()).unwrap();
+            let mut cart = Ev3Cart::open(&opts(&root(&tree.dir), "").unwrap()).unwrap();
             cart.connect().unwrap();
             let (delivered, state) = (tree.delivered.clone(), tree.state.clone());
             Rig {

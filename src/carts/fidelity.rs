@@ -30,6 +30,8 @@ pub enum Link {
     Instant,
     /// Each reply 30 ms after its request arrived.
     Bluetooth,
+    /// The same with a 7.4 V battery (LEGO's rechargeable pack).
+    BluetoothAt7V4,
 }
 
 /// Delivered over commanded force at one frequency.
@@ -102,6 +104,7 @@ fn one(rig: Rig, emf: BackEmf, hz: f64, amp: f64) -> Fidelity {
                     theta_last = Some(th);
                     Reading::AngleSensor { theta_rad: th, step_rad: 1f64.to_radians() }
                 }
+                ReadingKind::Battery { .. } => continue,
             };
             observer.on_reading(SensorReading { t_s: secs(r.t), reading }).unwrap();
         }
@@ -136,11 +139,11 @@ fn one(rig: Rig, emf: BackEmf, hz: f64, amp: f64) -> Fidelity {
 
 /// Every back-EMF source over both links, each run on its own thread
 /// (they mostly sleep), each sinusoid on a rig fresh from `make`.
-pub fn run_all(make: impl Fn(Link) -> Rig + Sync) -> Vec<((BackEmf, Link), Vec<Fidelity>)> {
+pub fn run_all(links: &[Link], make: impl Fn(Link) -> Rig + Sync) -> Vec<((BackEmf, Link), Vec<Fidelity>)> {
     // one driver's runs at a time: the fake devices keep real time
     static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let runs: Vec<(BackEmf, Link)> = [BackEmf::Observer, BackEmf::Encoder, BackEmf::Uncompensated].iter().flat_map(|&e| [(e, Link::Instant), (e, Link::Bluetooth)]).collect();
+    let runs: Vec<(BackEmf, Link)> = [BackEmf::Observer, BackEmf::Encoder, BackEmf::Uncompensated].iter().flat_map(|&e| links.iter().map(move |&l| (e, l))).collect();
     std::thread::scope(|s| {
         let make = &make;
         let handles: Vec<_> = runs.iter().map(|&(emf, link)| s.spawn(move || RUNS.iter().map(|&(hz, amp)| one(make(link), emf, hz, amp)).collect::<Vec<_>>())).collect();
@@ -152,8 +155,9 @@ pub fn run_all(make: impl Fn(Link) -> Rig + Sync) -> Vec<((BackEmf, Link), Vec<F
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Strict {
     /// Issue #27's goals on the observer's rows: gain within ±10 %, phase
-    /// within 10°, the Bluetooth gain within 5 % of the instant one; and
-    /// the encoder's difference losing force, as the issue found.
+    /// within 10°, the Bluetooth gains (at 9 and 7.4 V) within 5 % of the
+    /// instant one; and the encoder's difference losing force, as the
+    /// issue found.
     Goals,
     /// The observer's gain closer to 1 than the encoder's at every
     /// frequency, for a fake device too coarse for the goals.
@@ -188,8 +192,10 @@ pub fn check(name: &str, results: &[((BackEmf, Link), Vec<Fidelity>)], links: &[
     // the encoder's difference lags even on an instant link (half the read interval)
     assert!(row(BackEmf::Encoder, Link::Instant).iter().any(|f| f.gain < 0.8), "{:?}", row(BackEmf::Encoder, Link::Instant));
     if links.contains(&Link::Bluetooth) {
-        for (a, b) in row(BackEmf::Observer, Link::Instant).iter().zip(row(BackEmf::Observer, Link::Bluetooth)) {
-            assert!((b.gain / a.gain - 1.0).abs() <= 0.05, "{name}, {} Hz: Bluetooth gain {:.3} against {:.3} instant", a.hz, b.gain, a.gain);
+        for link in links.iter().filter(|l| **l != Link::Instant) {
+            for (a, b) in row(BackEmf::Observer, Link::Instant).iter().zip(row(BackEmf::Observer, *link)) {
+                assert!((b.gain / a.gain - 1.0).abs() <= 0.05, "{name}, {} Hz: {link:?} gain {:.3} against {:.3} instant", a.hz, b.gain, a.gain);
+            }
         }
         assert!(row(BackEmf::Encoder, Link::Bluetooth).iter().any(|f| f.gain < 0.8), "{:?}", row(BackEmf::Encoder, Link::Bluetooth));
     }

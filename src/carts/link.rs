@@ -35,6 +35,9 @@ pub struct LinkStats {
     pub retries: usize,
     encoder: (usize, Option<Instant>, Option<Instant>),
     angle: (usize, Option<Instant>, Option<Instant>),
+    battery: (usize, Option<Instant>, Option<Instant>),
+    /// The last battery reading, V.
+    pub battery_v: Option<f64>,
 }
 
 fn rate_hz((n, first, last): (usize, Option<Instant>, Option<Instant>)) -> f64 {
@@ -117,6 +120,10 @@ impl LinkState {
                 &mut self.stats.encoder
             }
             ReadingKind::AngleSensor { .. } => &mut self.stats.angle,
+            ReadingKind::Battery { volts } => {
+                self.stats.battery_v = Some(volts);
+                &mut self.stats.battery
+            }
         };
         counter.0 += 1;
         counter.1.get_or_insert(t);
@@ -149,7 +156,7 @@ impl LinkState {
         let mut w = self.stats.handed_to_written_ms.clone();
         w.sort_by(f64::total_cmp);
         format!(
-            "{name}: {} {what}, command() to written p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {} replaced by a newer one; {} encoder readings ({:.1} Hz), {} angle readings ({:.1} Hz), {} retried reads",
+            "{name}: {} {what}, command() to written p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {} replaced by a newer one; {} encoder readings ({:.1} Hz), {} angle readings ({:.1} Hz), {} retried reads; battery {}",
             w.len(),
             percentile(&w, 0.5),
             percentile(&w, 0.99),
@@ -160,6 +167,7 @@ impl LinkState {
             self.stats.angle.0,
             rate_hz(self.stats.angle),
             self.stats.retries,
+            self.stats.battery_v.map_or("not read".to_string(), |v| format!("{v:.3} V ({} readings)", self.stats.battery.0)),
         )
     }
 }

@@ -23,8 +23,11 @@ pub use ev3::Ev3Cart;
 pub use nxt::NxtCart;
 pub use serial::SerialCart;
 
-/// NXT battery voltage the power percentage refers to, V.
+/// A fresh NXT battery, V: the fake devices' default.
+#[cfg(test)]
 const BATTERY_V: f64 = 9.0;
+/// How often a motor driver reads its battery again.
+const BATTERY_EVERY: Duration = Duration::from_secs(1);
 /// Serial link timeout for a reply.
 const REPLY_TIMEOUT: Duration = Duration::from_millis(300);
 
@@ -33,9 +36,10 @@ fn cart_err(e: impl std::fmt::Display) -> ControlError {
 }
 
 /// Motor power (−100..100 %) for a force at a cart velocity, through the
-/// NXT motor model (two motors, 28 mm wheels) and a 9 V battery.
-pub fn force_to_percent(force_n: f64, v_m_s: f64) -> f64 {
-    (MotorModel::nxt_pair().voltage_v(force_n, v_m_s) / BATTERY_V * 100.0).clamp(-100.0, 100.0)
+/// NXT motor model (two motors, 28 mm wheels) and the battery's voltage
+/// (the power is a PWM share of it).
+pub fn force_to_percent(force_n: f64, v_m_s: f64, battery_v: f64) -> f64 {
+    (MotorModel::nxt_pair().voltage_v(force_n, v_m_s) / battery_v * 100.0).clamp(-100.0, 100.0)
 }
 
 /// `PATH?key=value&key=value`: the path and its options, each taken once.

@@ -33,7 +33,7 @@ use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 
 use super::link::Link;
 use super::wire::{Refused, Wire};
-use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode, REPLY_TIMEOUT};
+use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode, BATTERY_EVERY, REPLY_TIMEOUT};
 
 type Port = Box<dyn serialport::SerialPort>;
 
@@ -133,6 +133,8 @@ pub struct NxtCart {
     /// The cart's velocity from the encoder, m/s (f64 bits), for the motor
     /// model: read by `command()` without the link's lock.
     v_m_s: Arc<AtomicU64>,
+    /// The battery's last reading, V (f64 bits): the motor model's supply.
+    battery_v: Arc<AtomicU64>,
     /// Motor commands written at real-time priority.
     realtime_writes: AtomicUsize,
     threads: Vec<JoinHandle<()>>,
@@ -152,6 +154,7 @@ impl NxtCart {
             reader: Arc::new(Mutex::new(Box::new(reader))),
             link: Arc::new(Link::default()),
             v_m_s: Arc::new(AtomicU64::new(0f64.to_bits())),
+            battery_v: Arc::new(AtomicU64::new(f64::NAN.to_bits())),
             realtime_writes: AtomicUsize::new(0),
             threads: Vec::new(),
         })
@@ -185,6 +188,7 @@ struct Poller {
     reader: Arc<Mutex<Port>>,
     link: Arc<Link>,
     v_m_s: Arc<AtomicU64>,
+    battery_v: Arc<AtomicU64>,
     origin_deg: i32,
 }
 
@@ -195,11 +199,30 @@ impl Poller {
         self.link.fail(format!("nxt {}: {msg}; motors braked", self.path));
     }
 
+    /// GETBATTERYLEVEL between two polls: the motor model's supply, and a
+    /// `Battery` reading.
+    fn read_battery(&self) -> Result<(), String> {
+        let sent = Instant::now();
+        self.wire.send(&nxt::get_battery_level()).map_err(|e| format!("write failed: {e}"))?;
+        let reply = read_telegram(&mut lock(&self.reader)).map_err(|e| format!("no reply to opcode 0x0B (GETBATTERYLEVEL): {e}"))?;
+        let volts = nxt::check_reply(&reply, nxt::GET_BATTERY_LEVEL).and_then(nxt::battery_volts).map_err(|e| e.to_string())?;
+        self.battery_v.store(volts.to_bits(), Ordering::Relaxed);
+        self.link.lock().push(ReadingKind::Battery { volts }, sent, sent.elapsed());
+        Ok(())
+    }
+
     fn run(self) {
         let mut poll = SensorPoll::<(Instant, Duration)>::new(PollConfig { sensor_port: self.opts.sensor, encoder_port: self.opts.motors[0], ..PollConfig::default() });
+        let mut battery_read = Instant::now();
         loop {
             if self.link.stopping() || self.link.fault().is_some() {
                 return;
+            }
+            if battery_read.elapsed() >= BATTERY_EVERY {
+                battery_read = Instant::now();
+                if let Err(e) = self.read_battery() {
+                    return self.fail(e);
+                }
             }
             let burst = poll.burst();
             let sent = Instant::now();
@@ -267,6 +290,12 @@ impl Cart for NxtCart {
     /// SETINPUTMODE and GETINPUTVALUES until the port reads valid; then the
     /// threads start. Motors stay off.
     fn connect(&mut self) -> pendulum_control::Result<()> {
+        // the battery first: under the minimum nothing else is asked
+        let payload = self.transact(&nxt::get_battery_level(), nxt::GET_BATTERY_LEVEL)?;
+        let volts = nxt::battery_volts(&payload).map_err(|e| self.err(e))?;
+        pendulum_control::cart::check_battery(&format!("nxt {}", self.path), volts)?;
+        self.battery_v.store(volts.to_bits(), Ordering::Relaxed);
+        self.link.lock().push(ReadingKind::Battery { volts }, Instant::now(), Duration::ZERO);
         let enc = self.opts.motors[0];
         let payload = self.transact(&nxt::get_output_state(enc), nxt::GET_OUTPUT_STATE)?;
         let origin_deg = nxt::rotation_count(&payload).map_err(|e| self.err(e))?;
@@ -284,7 +313,7 @@ impl Cart for NxtCart {
                 std::thread::sleep(Duration::from_millis(2));
             }
         }
-        let poller = Poller { path: self.path.clone(), opts: self.opts.clone(), wire: self.wire.clone(), reader: self.reader.clone(), link: self.link.clone(), v_m_s: self.v_m_s.clone(), origin_deg };
+        let poller = Poller { path: self.path.clone(), opts: self.opts.clone(), wire: self.wire.clone(), reader: self.reader.clone(), link: self.link.clone(), v_m_s: self.v_m_s.clone(), battery_v: self.battery_v.clone(), origin_deg };
         let sensors = std::thread::Builder::new().name("nxt-sensors".into()).spawn(move || poller.run()).map_err(cart_err)?;
         self.threads.push(sensors);
         Ok(())
@@ -300,7 +329,11 @@ impl Cart for NxtCart {
     /// predicted velocity; [`Cart::command`] uses the encoder's).
     fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> pendulum_control::Result<()> {
         let handed = Instant::now();
-        let power = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }).round() as i8;
+        let battery = f64::from_bits(self.battery_v.load(Ordering::Relaxed));
+        if !battery.is_finite() {
+            return Err(self.err("commanded before connect read the battery"));
+        }
+        let power = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, battery).round() as i8;
         let bytes: Vec<u8> = self.opts.motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
         match self.wire.command(&bytes) {
             Ok(w) => {

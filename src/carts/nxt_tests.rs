@@ -66,7 +66,7 @@ fn motor_commands_ask_for_no_reply_and_the_stop_brakes() {
     for i in 0..60 {
         cart.command(i as f64 * 0.1).unwrap();
     }
-    let want = force_to_percent(5.9, 0.0).round() as i8;
+    let want = force_to_percent(5.9, 0.0, crate::carts::BATTERY_V).round() as i8;
     let deadline = Instant::now() + Duration::from_secs(10);
     while !output_states(&log.lock().unwrap()).iter().any(|(_, _, s)| s.power == want) {
         assert!(Instant::now() < deadline, "the newest command never arrived");
@@ -187,28 +187,32 @@ fn a_silent_brick_is_reported() {
     let (_master, name, _slave) = pty();
     let mut cart = NxtCart::open(&name, options("")).unwrap();
     let e = cart.connect().unwrap_err().to_string();
-    assert!(e.contains("no reply to opcode 0x06 (GETOUTPUTSTATE)"), "{e}");
+    // the first thing connect asks is the battery
+    assert!(e.contains("no reply to opcode 0x0B (GETBATTERYLEVEL)"), "{e}");
 }
 
 /// The NXT's actuator fidelity (issue #27): [`crate::carts::fidelity`]
 /// through this driver, against the brick driving the paper's cart-pole
 /// (the rod hanging) through its DC motor model at 9 V, over an instant
-/// link and one that answers each request 30 ms after it arrives. The
+/// link and one that answers each request 30 ms after it arrives, and over
+/// that link at 7.4 V (the driver reads GETBATTERYLEVEL and scales). The
 /// README's table is this test's output (`cargo test --release --locked
 /// --bin pendulum actuator_fidelity -- --nocapture`).
 #[test]
 fn actuator_fidelity_nxt() {
     use crate::carts::fidelity::{check, run_all, Link, Rig, Strict};
     use pendulum_control::plant::{MotorModel, Params, Plant, State};
-    let results = run_all(|link| {
+    let links = [Link::Instant, Link::Bluetooth, Link::BluetoothAt7V4];
+    let results = run_all(&links, |link| {
         let plant = Plant::new(Params::paper()).unwrap();
-        let physics = super::nxt_brick::Physics { plant, motor: MotorModel::nxt_pair(), battery_v: crate::carts::BATTERY_V, initial: State::at_angle(std::f64::consts::PI) };
-        let turnaround = match link {
-            Link::Instant => Duration::ZERO,
-            Link::Bluetooth => Duration::from_millis(30),
+        let physics = super::nxt_brick::Physics { plant, motor: MotorModel::nxt_pair(), initial: State::at_angle(std::f64::consts::PI) };
+        let (turnaround, battery_mv) = match link {
+            Link::Instant => (Duration::ZERO, 9000),
+            Link::Bluetooth => (Duration::from_millis(30), 9000),
+            Link::BluetoothAt7V4 => (Duration::from_millis(30), 7400),
         };
         let (master, name, slave) = pty();
-        let (_log, delivered) = super::nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, physics: Some(physics), ..BrickConfig::default() });
+        let (_log, delivered) = super::nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, battery_mv, physics: Some(physics), ..BrickConfig::default() });
         let mut cart = NxtCart::open(&name, options("")).unwrap();
         cart.connect().unwrap();
         // the brick's 1 ms steps, at their middles
@@ -216,5 +220,31 @@ fn actuator_fidelity_nxt() {
         // the rod's angle comes through the driver, from the HiTechnic sensor
         Rig { cart: Box::new(cart), delivered: Box::new(read), angle: None, keep: Box::new(slave) }
     });
-    check("nxt", &results, &[Link::Instant, Link::Bluetooth], Strict::Goals);
+    check("nxt", &results, &links, Strict::Goals);
+}
+
+/// A battery the brick reports under 6 V (0 V is what a brick with a bad
+/// contact answers) is refused at connect with one line, before any
+/// motor telegram; a good one is read again about once a second while the
+/// cart runs, and reported as a reading.
+#[test]
+fn the_battery_is_read_at_connect_and_every_second_and_a_flat_one_refused() {
+    for mv in [0u16, 5900] {
+        let (mut cart, log, _slave) = start(BrickConfig { battery_mv: mv, ..BrickConfig::default() }, "");
+        let e = cart.connect().unwrap_err().to_string();
+        assert!(e.contains(&format!("the battery reads {:.3} V, under the 6 V", f64::from(mv) / 1e3)) && !e.contains('\n'), "{e}");
+        assert!(log.lock().unwrap().iter().all(|r| r.opcode() == nxt::GET_BATTERY_LEVEL), "only the battery was asked");
+    }
+    let (mut cart, log, _slave) = start(BrickConfig { battery_mv: 7400, ..BrickConfig::default() }, "");
+    cart.connect().unwrap();
+    let volts = |r: &[CartReading]| r.iter().filter_map(|r| if let ReadingKind::Battery { volts } = r.kind { Some(volts) } else { None }).collect::<Vec<_>>();
+    let all = collect(&mut cart, |r| volts(r).len() >= 3);
+    assert!(volts(&all).iter().all(|&v| v == 7.4), "{:?}", volts(&all));
+    cart.command(5.9).unwrap();
+    cart.stop().unwrap();
+    // the power is the force's voltage as a share of 7.4 V
+    let (_, _, st) = output_states(&log.lock().unwrap()).into_iter().find(|(_, _, s)| !s.is_brake()).unwrap();
+    assert_eq!(st.power, force_to_percent(5.9, 0.0, 7.4).round() as i8);
+    assert!(force_to_percent(5.9, 0.0, 7.4) > force_to_percent(5.9, 0.0, 9.0) * 1.2);
+    assert!(cart.link_summary().unwrap().contains("battery 7.400 V"), "{}", cart.link_summary().unwrap());
 }

@@ -296,6 +296,11 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                             r.write(seconds_to_ns(t), &msg::AngleSensor { t, theta: theta_rad })?;
                         }
                     }
+                    ReadingKind::Battery { volts } => {
+                        if let Some(r) = rec.as_mut() {
+                            r.write(seconds_to_ns(t), &msg::Battery { t, volts })?;
+                        }
+                    }
                 }
             }
             next_tick = now + tick_s;

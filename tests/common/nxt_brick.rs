@@ -11,10 +11,11 @@
 //!   LSREAD answer 0x20 until it is done; LSWRITE during it answers 0x20;
 //! - the I²C transactions numbered in `glitches` end in a bus error (0xDD);
 //!   `always` = (opcode, status) answers every telegram of that opcode with it;
+//! - GETBATTERYLEVEL answers `battery_mv`;
 //! - a motor turns at `deg_per_s_per_percent` × power while running, and
 //!   stands still when braked or idle;
 //! - or, with `physics`, the motors drive a cart-pole: each running motor's
-//!   power is a PWM voltage (power % of the battery), the pair's force is
+//!   power is a PWM voltage (power % of `battery_mv`), the pair's force is
 //!   the DC motor's at that voltage and the cart's true velocity (back-EMF
 //!   included), integrated by RK4 in 1 ms steps between telegrams; braked,
 //!   the motors are shorted (0 V); idle, they float (no force). The
@@ -41,6 +42,8 @@ pub struct BrickConfig {
     pub always: Option<(u8, u8)>,
     pub angle_deg: u16,
     pub deg_per_s_per_percent: f64,
+    /// What GETBATTERYLEVEL answers, mV; the motors' supply with `physics`.
+    pub battery_mv: u16,
     /// Motors driving a cart-pole instead of turning at a fixed rate.
     pub physics: Option<Physics>,
 }
@@ -51,7 +54,6 @@ pub struct Physics {
     pub plant: Plant,
     /// The motors of all driven ports together (an NXT pair).
     pub motor: MotorModel,
-    pub battery_v: f64,
     pub initial: State,
 }
 
@@ -72,7 +74,7 @@ const PHYSICS_DT_S: f64 = 1e-3;
 
 impl Default for BrickConfig {
     fn default() -> Self {
-        Self { turnaround: Duration::ZERO, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, physics: None }
+        Self { turnaround: Duration::ZERO, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None }
     }
 }
 
@@ -129,7 +131,7 @@ impl Brick {
             // the first driven motor's command stands for the pair
             let m = self.motors[0];
             let on = m.mode & nxt::MODE_ON != 0 && m.run_state == nxt::RUN_STATE_RUNNING;
-            let volts = p.battery_v * f64::from(m.power) / 100.0;
+            let volts = f64::from(self.cfg.battery_mv) * 1e-3 * f64::from(m.power) / 100.0;
             let mut log = self.delivered.lock().unwrap();
             while t + Duration::from_secs_f64(PHYSICS_DT_S) <= now {
                 let force = if on { p.motor.force_n(volts, s.v_m_s) } else { 0.0 };
@@ -187,6 +189,7 @@ impl Brick {
                 }
                 (0, p)
             }
+            nxt::GET_BATTERY_LEVEL => (0, self.cfg.battery_mv.to_le_bytes().to_vec()),
             nxt::SET_INPUT_MODE if port < 4 && t.len() >= 5 => {
                 self.sensor_type[port] = t[3];
                 self.invalid_until[port] = Some(now + self.cfg.settle);

@@ -29,6 +29,8 @@ pub const SET_INPUT_MODE: u8 = 0x05;
 pub const GET_OUTPUT_STATE: u8 = 0x06;
 /// GETINPUTVALUES.
 pub const GET_INPUT_VALUES: u8 = 0x07;
+/// GETBATTERYLEVEL: the brick's battery, millivolts.
+pub const GET_BATTERY_LEVEL: u8 = 0x0B;
 /// LSGETSTATUS.
 pub const LS_GET_STATUS: u8 = 0x0E;
 /// LSWRITE.
@@ -75,6 +77,7 @@ pub fn opcode_name(opcode: u8) -> &'static str {
         SET_INPUT_MODE => "SETINPUTMODE",
         GET_OUTPUT_STATE => "GETOUTPUTSTATE",
         GET_INPUT_VALUES => "GETINPUTVALUES",
+        GET_BATTERY_LEVEL => "GETBATTERYLEVEL",
         LS_GET_STATUS => "LSGETSTATUS",
         LS_WRITE => "LSWRITE",
         LS_READ => "LSREAD",
@@ -254,6 +257,18 @@ pub fn check_reply(telegram: &[u8], opcode: u8) -> Result<&[u8], ReplyError> {
 
 fn short(opcode: u8) -> ReplyError {
     ReplyError::Malformed { opcode, detail: "reply too short".into() }
+}
+
+/// GETBATTERYLEVEL, reply required.
+pub fn get_battery_level() -> Vec<u8> {
+    direct(true, GET_BATTERY_LEVEL, &[])
+}
+
+/// The battery's voltage, V, from a GETBATTERYLEVEL reply payload (a
+/// little-endian u16 of millivolts).
+pub fn battery_volts(payload: &[u8]) -> Result<f64, ReplyError> {
+    let b = payload.get(0..2).ok_or_else(|| short(GET_BATTERY_LEVEL))?;
+    Ok(f64::from(u16::from_le_bytes([b[0], b[1]])) / 1e3)
 }
 
 /// Rotation count (degrees) from a GETOUTPUTSTATE reply payload.
