@@ -267,6 +267,10 @@ fn live_keeps_a_60fps_loop_over_a_30ms_nxt_link() {
         let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
         assert!((v["theta"].as_f64().unwrap().to_degrees() - 91.0).abs() < 1e-9, "{v}");
     }
+    // the battery: at connect and about once a second after (the brick answers 9 V)
+    let battery: Vec<f64> = msgs.iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();
+    assert!(battery.len() >= 3 && battery.iter().all(|&v| v == 9.0), "/cart/battery: {battery:?}");
+    assert!(log.iter().filter(|r| r.opcode() == nxt::GET_BATTERY_LEVEL).count() >= 3);
     let summary = err.lines().find(|l| l.starts_with("nxt:")).unwrap_or("");
     let stale = err.lines().find(|l| l.starts_with("live:")).unwrap_or("");
     // the same pipeline with the in-process simulator: the frames this machine drops without any link
