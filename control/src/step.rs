@@ -247,6 +247,29 @@ mod tests {
         panic!("the watchdog never fired");
     }
 
+    /// The velocity a motor driver compensates its back-EMF at is the
+    /// observer's halfway through the tick, through the tick's own force;
+    /// a replaced command (an excitation) is what the observer predicts
+    /// with from then on.
+    #[test]
+    fn the_hold_velocity_is_predicted_through_the_command_sent() {
+        let plant = Plant::new(Params::paper()).unwrap();
+        let mut s = step(SafetyConfig::default());
+        let at_rest = State::at_angle(0.05);
+        s.on_measurement(full(0.0, at_rest), 0.0).unwrap();
+        let Tick::Command(out) = s.on_tick(0.0) else { panic!("stopped") };
+        let force = out.command.force_n;
+        assert!(force.abs() > 1.0, "{force}");
+        // from rest, half the first tick (10 ms) under the force
+        let want = plant.accelerations(&at_rest, force).0 * 0.005;
+        let got = out.hold_velocity_m_s.unwrap();
+        assert!((got - want).abs() < 0.02 * want.abs(), "{got} against {want} m/s");
+        let replaced = s.replace_command(0.0, -force).unwrap();
+        let want = plant.accelerations(&at_rest, -force).0 * 0.005;
+        assert!((replaced - want).abs() < 0.02 * want.abs(), "{replaced} against {want} m/s");
+        assert!(s.observer().estimate(0.01).unwrap().state.v_m_s * force < 0.0, "the observer predicts with the replaced force");
+    }
+
     #[test]
     fn invalid_limits_refuse_to_build_a_step() {
         let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, None).unwrap();

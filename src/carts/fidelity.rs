@@ -42,6 +42,10 @@ pub struct Fidelity {
     pub phase_deg: f64,
     /// RMS of delivered − commanded over the commanded amplitude.
     pub error: f64,
+    /// Delivered over the force the observer predicts with (the command
+    /// plus its force bias, as it stood at each tick): gain and phase.
+    pub model_gain: f64,
+    pub model_phase_deg: f64,
 }
 
 /// A cart on its fake device.
@@ -87,6 +91,7 @@ fn one(rig: Rig, emf: BackEmf, hz: f64, amp: f64) -> Fidelity {
     let settle = 1.0 / hz;
     let end = settle + (4.0 / hz).max(4.0);
     let mut commanded = Vec::new();
+    let mut modelled = Vec::new();
     let mut theta_last: Option<f64> = None;
     let mut next = t0;
     loop {
@@ -114,7 +119,9 @@ fn one(rig: Rig, emf: BackEmf, hz: f64, amp: f64) -> Fidelity {
             observer.on_reading(SensorReading { t_s: secs(at), reading: Reading::Camera { theta_rad, x_m: None, theta_var_rad2, x_var_m2: 0.0, theta_x_cov: 0.0 } }).unwrap();
         }
         let force = amp * (std::f64::consts::TAU * hz * t).sin();
+        let bias = observer.estimate(t).map_or(0.0, |e| e.bias_n);
         observer.on_command(t, force);
+        modelled.push((t, force + bias));
         match emf {
             BackEmf::Observer => cart.command_at_velocity(force, observer.estimate(t + 0.5 * TICK.as_secs_f64()).map_or(0.0, |e| e.state.v_m_s)),
             BackEmf::Encoder => cart.command(force),
@@ -130,11 +137,14 @@ fn one(rig: Rig, emf: BackEmf, hz: f64, amp: f64) -> Fidelity {
     cart.stop().unwrap();
     // each step's middle, and the command in force there
     let steps: Vec<(f64, f64)> = delivered().into_iter().map(|(at, f)| (secs(at), f)).filter(|(t, _)| *t >= settle && *t <= end).collect();
-    let sent: Vec<(f64, f64)> = steps.iter().map(|&(t, _)| (t, commanded.iter().rev().find(|(tc, _)| *tc <= t).map_or(0.0, |c| c.1))).collect();
     assert!(steps.len() > 1000, "{} physics steps", steps.len());
+    // a log of held values, at each step
+    let held = |log: &[(f64, f64)]| -> Vec<(f64, f64)> { steps.iter().map(|&(t, _)| (t, log.iter().rev().find(|(tc, _)| *tc <= t).map_or(0.0, |c| c.1))).collect() };
+    let (sent, model) = (held(&commanded), held(&modelled));
     let ratio = phasor(&steps, hz) / phasor(&sent, hz);
+    let model_ratio = phasor(&steps, hz) / phasor(&model, hz);
     let error = (steps.iter().zip(&sent).map(|(d, c)| (d.1 - c.1).powi(2)).sum::<f64>() / steps.len() as f64).sqrt() / amp;
-    Fidelity { hz, gain: ratio.norm(), phase_deg: -ratio.arg().to_degrees(), error }
+    Fidelity { hz, gain: ratio.norm(), phase_deg: -ratio.arg().to_degrees(), error, model_gain: model_ratio.norm(), model_phase_deg: -model_ratio.arg().to_degrees() }
 }
 
 /// Every back-EMF source over both links, each run on its own thread
@@ -169,10 +179,10 @@ pub enum Strict {
 /// the power's 1 % steps, and the observer's velocity jitter times 56.6
 /// N·s/m), and the README discusses it.
 pub fn check(name: &str, results: &[((BackEmf, Link), Vec<Fidelity>)], links: &[Link], strict: Strict) {
-    eprintln!("{name}: delivered over commanded force, gain and phase (force error RMS over the amplitude)");
+    eprintln!("{name}: delivered over commanded force, gain and phase (force error RMS over the amplitude) [over the observer's force: gain, phase]");
     eprintln!("| back-EMF velocity | link | 0.5 Hz | 1 Hz | 2 Hz | 5 Hz |\n|---|---|---|---|---|---|");
     for ((emf, link), r) in results.iter().filter(|((_, l), _)| links.contains(l)) {
-        let cells: Vec<String> = r.iter().map(|f| format!("{:.3}, {:+.1}° ({:.0} %)", f.gain, f.phase_deg, 100.0 * f.error)).collect();
+        let cells: Vec<String> = r.iter().map(|f| format!("{:.3}, {:+.1}° ({:.0} %) [{:.3}, {:+.1}°]", f.gain, f.phase_deg, 100.0 * f.error, f.model_gain, f.model_phase_deg)).collect();
         eprintln!("| {emf:?} | {link:?} | {} |", cells.join(" | "));
     }
     let row = |emf: BackEmf, link: Link| &results.iter().find(|((e, l), _)| *e == emf && *l == link).unwrap().1;
@@ -187,6 +197,8 @@ pub fn check(name: &str, results: &[((BackEmf, Link), Vec<Fidelity>)], links: &[
     for &link in links {
         for f in row(BackEmf::Observer, link) {
             assert!((f.gain - 1.0).abs() <= 0.1 && f.phase_deg.abs() <= 10.0, "{name}, {link:?}, {} Hz: gain {:.3}, phase {:.1}°", f.hz, f.gain, f.phase_deg);
+            // and the force the observer predicts with is the one the motors deliver
+            assert!((f.model_gain - 1.0).abs() <= 0.1 && f.model_phase_deg.abs() <= 10.0, "{name}, {link:?}, {} Hz: against the observer's force, gain {:.3}, phase {:.1}°", f.hz, f.model_gain, f.model_phase_deg);
         }
     }
     // the encoder's difference lags even on an instant link (half the read interval)
