@@ -193,6 +193,9 @@ fn sim_sweep_compare_model_demo() {
         (&["sim", "--dt", "1e-12", "--csv", "t.csv"], "--dt"),
         (&["sweep", "--fps", "inf"], "--fps"),
         (&["sweep", "--duration", "1e12"], "--duration"),
+        // unclear: the error names the flag as the user typed it (issue #24)
+        (&["sweep", "--latency-ms", "nan"], "--latency-ms must be"),
+        (&["sweep", "--transfer-ms", "500"], "--transfer-ms must be"),
         (&["compare", "--duration", "1e12"], "--duration"),
         // nonsense
         (&["sim", "--theta0", "1e300", "--csv", "t.csv"], "--theta0"),

@@ -59,7 +59,9 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         bail!("--fps must be in (0, 1000] Hz, got {:?}", a.fps);
     }
     if a.transfer_ms.iter().any(|l| !(*l >= 0.0 && *l <= 300.0)) {
-        bail!("--transfer-ms must be in [0, 300] ms (the observer keeps 500 ms), got {:?}", a.transfer_ms);
+        // clap does not say which of the flag's names was typed: the user's own words name it
+        let typed = if std::env::args().any(|x| x == "--latency-ms" || x.starts_with("--latency-ms=")) { "--latency-ms" } else { "--transfer-ms" };
+        bail!("{typed} must be in [0, 300] ms (the observer keeps 500 ms), got {:?}", a.transfer_ms);
     }
     if !(a.duration >= 2.0 && a.duration <= 600.0) {
         bail!("--duration must be in [2, 600] s, got {}", crate::io::csv_f64(a.duration));
