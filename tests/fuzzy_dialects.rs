@@ -539,3 +539,28 @@ fn bad_formulas_and_fis_codes_are_one_line_errors() {
         assert!(msg.contains(&format!("line {line}")) && msg.contains(want), "{to}: {msg}");
     }
 }
+
+/// A `.fis` whose `Type` is none that MATLAB reads or fuzzylite writes is
+/// refused with one line naming the file, the line and the value (fuzzylite
+/// reads it silently: a typo such as `mamdami` would go unnoticed). Every
+/// `Type` fuzzylite's own examples carry still loads, in any case.
+#[test]
+fn an_unknown_fis_type_is_refused_and_every_fuzzylite_type_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let examples = Path::new("/usr/share/doc/fuzzylite/examples");
+    let dimmer = std::fs::read_to_string(examples.join("mamdani/SimpleDimmer.fis")).expect("fuzzylite's examples (the Makefile installs fuzzylite)");
+    let banana = dir.path().join("banana.fis");
+    std::fs::write(&banana, dimmer.lines().map(|l| if l.starts_with("Type=") { "Type='banana'" } else { l }).collect::<Vec<_>>().join("\n")).unwrap();
+    let line = dimmer.lines().position(|l| l.starts_with("Type=")).unwrap() + 1;
+    let e = fails(&["fuzzy", "export", banana.to_str().unwrap(), "-o", dir.path().join("b.fll").to_str().unwrap()]);
+    assert!(e.contains("banana.fis") && e.contains(&format!("line {line}")) && e.contains("unknown Type `banana`") && e.lines().count() == 1, "{e}");
+    assert!(!dir.path().join("b.fll").exists());
+    for (sub, file) in [("mamdani", "SimpleDimmer.fis"), ("takagi-sugeno", "SimpleDimmer.fis"), ("tsukamoto", "tsukamoto.fis"), ("hybrid", "tipper.fis")] {
+        let text = std::fs::read_to_string(examples.join(sub).join(file)).unwrap();
+        assert!(text.lines().any(|l| l.starts_with("Type=")), "{sub}/{file}");
+        // the case is free: `Hybrid` as well as `hybrid`
+        let copy = dir.path().join(format!("{sub}.fis"));
+        std::fs::write(&copy, text.replace("Type='hybrid'", "Type='Hybrid'")).unwrap();
+        ok(&["fuzzy", "export", copy.to_str().unwrap(), "-o", dir.path().join(format!("{sub}.fll")).to_str().unwrap()]);
+    }
+}

@@ -7,8 +7,10 @@
 //! - Variable and term names are normalised as fuzzylite does: only ASCII
 //!   letters, digits, `_` and `.` are kept (`LDL-Level` → `LDLLevel`), so
 //!   CSV columns use the normalised names.
-//! - `[System]` keys: `Name`, `Type` (any value, `hybrid` included: fuzzylite
-//!   ignores it, only `DefuzzMethod` picks the defuzzifier of every output),
+//! - `[System]` keys: `Name`, `Type` (`mamdani`, `sugeno`, and what
+//!   fuzzylite 6 writes: `tsukamoto`, `inverse tsukamoto`, `hybrid`,
+//!   `unknown`; fuzzylite reads any value and ignores it, we refuse others
+//!   as a likely typo; only `DefuzzMethod` picks the defuzzifier of every output),
 //!   `Version`, `Num*`, and the five methods. Variables: `Name`, `Range`,
 //!   `NumMFs`, `MFn`, `Enabled`; outputs also `Default`, `LockPrevious` and
 //!   `LockRange`.
@@ -246,7 +248,14 @@ pub fn parse(text: &str) -> Result<EngineSpec> {
         system.iter().rev().find(|(_, k, _)| k == key).map(|(l, _, v)| (*l, v.trim().to_string())).unwrap_or((0, default.to_string()))
     };
     let (_, name) = get("Name", "fis");
-    let (_, kind) = get("Type", "mamdani");
+    let (type_line, kind) = get("Type", "mamdani");
+    // what MATLAB reads, and what fuzzylite 6's FisExporter writes (fuzzylite
+    // itself reads any Type and ignores it: a typo would go unnoticed)
+    const TYPES: [&str; 6] = ["mamdani", "sugeno", "tsukamoto", "inverse tsukamoto", "hybrid", "unknown"];
+    if !TYPES.contains(&kind.to_ascii_lowercase().as_str()) {
+        return Err(perr(type_line, format!("unknown Type `{kind}` (expected {})", TYPES.join(", "))));
+    }
+    let kind = kind.to_ascii_lowercase();
     // an empty method (`AndMethod=''`) is none, as in fuzzylite
     fn method<T>((line, m): (usize, String), parse: fn(usize, &str) -> Result<T>) -> Result<Option<T>> {
         if m.is_empty() {
