@@ -46,10 +46,32 @@ fn main() {
             std::process::exit(130);
         });
     }
-    if let Err(e) = cmd::run(cli) {
-        eprintln!("error: {}", one_line_error(&format!("{e:#}")));
-        std::process::exit(1);
+    // a reader that stops reading (`pendulum eval … | head`) ends the run
+    // quietly, as it ends `cat`: print! panics on the closed pipe, and
+    // unwinding (not a default SIGPIPE death) still removes unfinished
+    // outputs and, in `live`, brakes the motors
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !is_broken_pipe(info.payload()) {
+            hook(info);
+        }
+    }));
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| cmd::run(cli))) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) if e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)) => {}
+        Ok(Err(e)) => {
+            eprintln!("error: {}", one_line_error(&format!("{e:#}")));
+            std::process::exit(1);
+        }
+        Err(p) if is_broken_pipe(&*p) => {}
+        Err(p) => std::panic::resume_unwind(p),
     }
+}
+
+/// The panic `print!` raises when standard output's reader has gone.
+fn is_broken_pipe(payload: &(dyn std::any::Any + Send)) -> bool {
+    let text = payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied()).unwrap_or("");
+    text.starts_with("failed printing to stdout") && text.contains("Broken pipe")
 }
 
 /// Longest error line printed, in characters: a message quoting a huge

@@ -345,3 +345,18 @@ fn sigterm_and_sigint_remove_the_video_temporaries() {
         interrupted(w.path(), &["dataset", "export", "long.mcap", "--video", "out/x.mkv"], signal);
     }
 }
+
+/// A reader that stops reading (`pendulum model --json | head -c 1`) ends the
+/// run quietly: exit 0, nothing on stderr, no panic (issue #24). The pipe
+/// is closed before the child writes a byte.
+#[test]
+fn a_closed_stdout_ends_the_run_quietly() {
+    use std::process::{Command, Stdio};
+    for args in [&["model", "--json"][..], &["model"][..], &["fuzzy", "export", "--help"][..]] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success() && !err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {:?} {err}", out.status);
+    }
+}
