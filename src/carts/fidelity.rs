@@ -32,6 +32,9 @@ pub enum Link {
     Bluetooth,
     /// The same with a 7.4 V battery (LEGO's rechargeable pack).
     BluetoothAt7V4,
+    /// Each reply 30 ms after its request, then held for the next 50 ms
+    /// tick: replies arrive in bursts.
+    Bursts,
 }
 
 /// Delivered over commanded force at one frequency.

@@ -195,24 +195,26 @@ fn a_silent_brick_is_reported() {
 /// through this driver, against the brick driving the paper's cart-pole
 /// (the rod hanging) through its DC motor model at 9 V, over an instant
 /// link and one that answers each request 30 ms after it arrives, and over
-/// that link at 7.4 V (the driver reads GETBATTERYLEVEL and scales). The
+/// that link at 7.4 V (the driver reads GETBATTERYLEVEL and scales), and
+/// over one whose replies arrive in bursts on a 50 ms grid. The
 /// README's table is this test's output (`cargo test --release --locked
 /// --bin pendulum actuator_fidelity -- --nocapture`).
 #[test]
 fn actuator_fidelity_nxt() {
     use crate::carts::fidelity::{check, run_all, Link, Rig, Strict};
     use pendulum_control::plant::{MotorModel, Params, Plant, State};
-    let links = [Link::Instant, Link::Bluetooth, Link::BluetoothAt7V4];
+    let links = [Link::Instant, Link::Bluetooth, Link::BluetoothAt7V4, Link::Bursts];
     let results = run_all(&links, |link| {
         let plant = Plant::new(Params::paper()).unwrap();
         let physics = super::nxt_brick::Physics { plant, motor: MotorModel::nxt_pair(), initial: State::at_angle(std::f64::consts::PI) };
-        let (turnaround, battery_mv) = match link {
-            Link::Instant => (Duration::ZERO, 9000),
-            Link::Bluetooth => (Duration::from_millis(30), 9000),
-            Link::BluetoothAt7V4 => (Duration::from_millis(30), 7400),
+        let (turnaround, battery_mv, reply_every) = match link {
+            Link::Instant => (Duration::ZERO, 9000, None),
+            Link::Bluetooth => (Duration::from_millis(30), 9000, None),
+            Link::BluetoothAt7V4 => (Duration::from_millis(30), 7400, None),
+            Link::Bursts => (Duration::from_millis(30), 9000, Some(Duration::from_millis(50))),
         };
         let (master, name, slave) = pty();
-        let (_log, delivered) = super::nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, battery_mv, physics: Some(physics), ..BrickConfig::default() });
+        let (_log, delivered) = super::nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, reply_every, battery_mv, physics: Some(physics), ..BrickConfig::default() });
         let mut cart = NxtCart::open(&name, options("")).unwrap();
         cart.connect().unwrap();
         // the brick's 1 ms steps, at their middles

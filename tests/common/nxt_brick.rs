@@ -5,6 +5,8 @@
 //! - every telegram is executed when it arrives; the reply to one asking for
 //!   it (type 0x00) is written `turnaround` later (a Bluetooth link's
 //!   turnaround; replies to a burst come back together), none for 0x80;
+//!   with `reply_every`, replies are held and leave only on that period's
+//!   grid, several at once (a Bluetooth link that delivers in bursts);
 //! - SETINPUTMODE marks the port invalid for `settle`: GETINPUTVALUES
 //!   answers valid = 0 and LSWRITE status 0xE0 meanwhile;
 //! - LSWRITE starts an I²C transaction of `i2c_transaction`; LSGETSTATUS and
@@ -36,6 +38,9 @@ use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 #[derive(Debug, Clone)]
 pub struct BrickConfig {
     pub turnaround: Duration,
+    /// Replies leave only at multiples of this period after the brick
+    /// started (bursts); None sends each when it is due.
+    pub reply_every: Option<Duration>,
     pub i2c_transaction: Duration,
     pub settle: Duration,
     pub glitches: Vec<usize>,
@@ -74,7 +79,7 @@ const PHYSICS_DT_S: f64 = 1e-3;
 
 impl Default for BrickConfig {
     fn default() -> Self {
-        Self { turnaround: Duration::ZERO, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None }
+        Self { turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None }
     }
 }
 
@@ -254,9 +259,15 @@ pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> (BrickLog,
     let world = cfg.physics.as_ref().map(|p| (p.initial, Instant::now()));
     let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>)>();
     let mut w = master.try_clone().unwrap();
-    // replies leave `turnaround` after their telegram arrived, in order
+    // replies leave `turnaround` after their telegram arrived, in order (on
+    // the next tick of `reply_every`'s grid, when set)
+    let (grid, started) = (cfg.reply_every, Instant::now());
     std::thread::spawn(move || {
         for (due, bytes) in rx {
+            let due = match grid {
+                Some(g) => started + g * ((due - started).as_nanos().div_ceil(g.as_nanos()) as u32),
+                None => due,
+            };
             if let Some(wait) = due.checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
             }
