@@ -222,9 +222,9 @@ fn the_camera_loop_survives_webcam_latency_with_drops() {
 /// The camera in the loop through a rolling shutter (a 25 ms readout at
 /// 60 fps, the rig saying so): each band of rows drawn at its own time,
 /// each frame leaving the camera after its last row. Fuzzy-PID balances,
-/// and the estimate is within 30 % of a global shutter's at the same
-/// latency from mid-exposure (the README's table has the figures: 1.16–
-/// 1.26× over three seeds of 20 s).
+/// and the estimate is within issue #26's 20 % of a global shutter's at
+/// the same latency from mid-exposure (the README's table has the
+/// figures: 1.05–1.15× over three seeds of 20 s, 1.08× here).
 #[test]
 fn a_rolling_shutter_in_the_loop_costs_the_estimate_little() {
     let dir = tempfile::tempdir().unwrap();
@@ -241,7 +241,7 @@ fn a_rolling_shutter_in_the_loop_costs_the_estimate_little() {
     // the same latency from mid-exposure: 1 + 12.5 + 8 ms
     let global = run(&["--transfer-ms", "20.5"]);
     eprintln!("estimate RMS {rolling:.4}° through the rolling shutter, {global:.4}° through a global one");
-    assert!(rolling < 1.3 * global, "{rolling}° against {global}°");
+    assert!(rolling < 1.2 * global, "{rolling}° against {global}°");
     let e = fails(&["sim", "--sensor", "vision", "--readout-ms", "nan"]);
     assert!(e.contains("--readout-ms"), "{e}");
 }

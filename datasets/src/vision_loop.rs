@@ -296,9 +296,9 @@ impl Sensor for VisionSensor {
             let Some(f) = self.in_flight.pop_front() else { break };
             self.stats.delivered += 1;
             if let Ok(est) = self.tracker.process(&f.frame) {
-                for m in est.iter().filter(|e| e.valid).filter_map(|e| e.measurement.as_ref().map(|m| (e.t_s, m))) {
+                for (t, m) in est.iter().filter(|e| e.valid).filter_map(|e| e.camera_measurement()) {
                     self.stats.frames_valid += 1;
-                    out.extend(camera_reading(m.0, m.1));
+                    out.extend(camera_reading(t, &m));
                 }
             }
             if let Some(j) = f.jpeg {

@@ -266,8 +266,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 let t_mid = arrived - jitter - s.latency_s;
                 let frame = Frame { t_s: t_mid, ..frame };
                 let est = tracker.process(&frame)?.pop();
-                if let Some(m) = est.as_ref().filter(|e| e.valid).and_then(|e| e.measurement.as_ref()) {
-                    if let Some(r) = camera_reading(t_mid, m) {
+                // stamped at mid-exposure, or where a rolling shutter's fit sits
+                if let Some((t, m)) = est.as_ref().filter(|e| e.valid).and_then(|e| e.camera_measurement()) {
+                    if let Some(r) = camera_reading(t, &m) {
                         step.on_measurement(r, arrived)?;
                     }
                 }

@@ -231,6 +231,39 @@ pub struct StateEstimate {
     pub full_frame: bool,
     /// The causal (filter) θ and ω of this frame, whatever the smoothing.
     pub causal: (f64, f64),
+    /// With a rolling shutter, how the fit relates to the frame's time:
+    /// see [`StateEstimate::camera_measurement`].
+    pub rolling: Option<RollingShift>,
+}
+
+/// A rolling-shutter fit's offset in time and the causal velocities its
+/// corners were deskewed with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RollingShift {
+    /// θ's offset from the frame's time, s (`rolling::time_offsets`' τ_θω).
+    pub offset_s: f64,
+    /// The causal ω the corners were moved back with, rad/s.
+    pub omega_rad_s: f64,
+    /// The causal v the corners were moved back with, m/s.
+    pub v_m_s: f64,
+}
+
+impl StateEstimate {
+    /// The fit as a measurement for a loop's observer, and the time it
+    /// describes. With a global shutter, the fit at the frame's time. With
+    /// a rolling one the corners were deskewed with the causal filter's
+    /// predicted ω and v, which would carry that filter's noise into the
+    /// observer (τ·δω on θ); the first-order shift is put back instead and
+    /// the fit stamped at the frame's time plus θ's offset, where it
+    /// measures θ without the causal ω (x is moved there along the causal
+    /// v: its own offset differs).
+    pub fn camera_measurement(&self) -> Option<(f64, AngleMeasurement)> {
+        let m = self.measurement?;
+        Some(match self.rolling {
+            None => (self.t_s, m),
+            Some(r) => (self.t_s + r.offset_s, AngleMeasurement { theta_rad: m.theta_rad + r.offset_s * r.omega_rad_s, x_m: m.x_m + r.offset_s * r.v_m_s, ..m }),
+        })
+    }
 }
 
 /// θ's filter run over the smoother's window: each entry's step and the
@@ -815,6 +848,7 @@ impl Tracker {
             detections: dets,
             full_frame,
             causal: (if fresh { cth } else { nan }, if fresh { cw } else { nan }),
+            rolling: rolling.filter(|_| valid).map(|r| RollingShift { offset_s: r.offsets[0][0], omega_rad_s: r.omega, v_m_s: r.v }),
         };
         if self.cfg.smoother_lag == 0 {
             return Ok(vec![est]);
@@ -855,7 +889,7 @@ impl Tracker {
             })
             .flatten();
         let Some(pending) = self.window.pop_front() else {
-            return StateEstimate { frame: 0, t_s: f64::NAN, theta_rad: f64::NAN, omega_rad_s: f64::NAN, x_m: f64::NAN, v_m_s: f64::NAN, valid: false, measurement: None, detections: vec![], full_frame: false, causal: (f64::NAN, f64::NAN) };
+            return StateEstimate { frame: 0, t_s: f64::NAN, theta_rad: f64::NAN, omega_rad_s: f64::NAN, x_m: f64::NAN, v_m_s: f64::NAN, valid: false, measurement: None, detections: vec![], full_frame: false, causal: (f64::NAN, f64::NAN), rolling: None };
         };
         if pending.steps.is_some() {
             Self::theta_step(&mut self.theta_front, &pending, &offsets);
