@@ -320,8 +320,9 @@ fn interrupted(dir: &Path, args: &[&str], signal: i32) {
     let before = snapshot(dir);
     let child = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(args).current_dir(dir).stdin(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
     let temporary = |d: &Path| snapshot(d).keys().any(|k| k.file_name().is_some_and(|n| n.to_string_lossy().starts_with(".pendulum-")));
-    // bounded wait for the temporary; no assertion on how long it takes
-    for _ in 0..400 {
+    // bounded wait for the temporary (60 s: a loaded CI machine once took
+    // more than 10 s to get there); no assertion on how long it takes
+    for _ in 0..2400 {
         if temporary(dir) {
             break;
         }
