@@ -53,10 +53,18 @@ pub enum ReadingKind {
 /// fresh set of six AA cells gives 9 V, LEGO's rechargeable pack 7.4 V.
 pub const MIN_BATTERY_V: f64 = 6.0;
 
+/// Whether a battery reading may scale the motor model: finite and at
+/// least [`MIN_BATTERY_V`]. A driver keeps its last usable reading for a
+/// later one that is not (0 V from a bad contact would otherwise turn every
+/// command into full power); it still reports it.
+pub fn usable_battery(volts: f64) -> bool {
+    volts.is_finite() && volts >= MIN_BATTERY_V
+}
+
 /// Checks a battery reading before any motor moves: one line naming the
 /// cart, the voltage and the limit.
 pub fn check_battery(cart: &str, volts: f64) -> Result<f64> {
-    if !(volts.is_finite() && volts >= MIN_BATTERY_V) {
+    if !usable_battery(volts) {
         return Err(ControlError::Cart(format!(
             "{cart}: the battery reads {volts:.3} V, under the {MIN_BATTERY_V} V the motors need (a 20 N force limit at stall); charge or replace it"
         )));

@@ -118,13 +118,17 @@ impl Ev3Cart {
         std::fs::write(motor.join(attr), value).map_err(|e| cart_err(format!("{}: {e}", motor.join(attr).display())))
     }
 
-    /// `voltage_now` (µV), kept as the motor model's supply.
+    /// `voltage_now` (µV), kept as the motor model's supply while usable
+    /// (`usable_battery`); the reading is returned either way.
     fn read_battery(&mut self) -> pendulum_control::Result<f64> {
         let text = std::fs::read_to_string(&self.battery).map_err(|e| cart_err(format!("ev3: cannot read the battery's {}: {e}", self.battery.display())))?;
         let micro: f64 = text.trim().parse().map_err(|_| cart_err(format!("ev3: {}: not a voltage in µV: `{}`", self.battery.display(), text.trim())))?;
-        self.battery_v = micro / 1e6;
+        let volts = micro / 1e6;
+        if pendulum_control::cart::usable_battery(volts) {
+            self.battery_v = volts;
+        }
         self.battery_read = Some(Instant::now());
-        Ok(self.battery_v)
+        Ok(volts)
     }
     fn read(&self, motor: &Path, attr: &str) -> pendulum_control::Result<String> {
         read_attr(motor, attr).map_err(|e| cart_err(format!("{}: {e}", motor.join(attr).display())))
@@ -307,6 +311,15 @@ mod tests {
         assert_eq!(duty, force_to_percent(5.9, 0.0, 7.4).round() as i32);
         let r = cart.readings().unwrap();
         assert!(r.iter().any(|r| r.kind == ReadingKind::Battery { volts: 7.4 }), "{r:?}");
+        // a reading under the minimum mid-run is reported, not used: 0 V
+        // would make every command full power
+        std::fs::write(&voltage, "0\n").unwrap();
+        cart.battery_read = None;
+        let r = cart.readings().unwrap();
+        assert!(r.iter().any(|r| r.kind == ReadingKind::Battery { volts: 0.0 }), "{r:?}");
+        cart.command(5.9).unwrap();
+        let duty: i32 = std::fs::read_to_string(root(&dir).join("motor0/duty_cycle_sp")).unwrap().parse().unwrap();
+        assert_eq!(duty, force_to_percent(5.9, 0.0, 7.4).round() as i32, "still scaled by the last usable 7.4 V");
         // another file by option
         std::fs::write(dir.path().join("mine"), "8100000").unwrap();
         let mut cart = Ev3Cart::open(&opts(&root(&dir), &format!("?battery={}", dir.path().join("mine").display())).unwrap()).unwrap();

@@ -199,14 +199,16 @@ impl Poller {
         self.link.fail(format!("nxt {}: {msg}; motors braked", self.path));
     }
 
-    /// GETBATTERYLEVEL between two polls: the motor model's supply, and a
-    /// `Battery` reading.
+    /// GETBATTERYLEVEL between two polls: the motor model's supply (while
+    /// usable: see `usable_battery`), and a `Battery` reading.
     fn read_battery(&self) -> Result<(), String> {
         let sent = Instant::now();
         self.wire.send(&nxt::get_battery_level()).map_err(|e| format!("write failed: {e}"))?;
         let reply = read_telegram(&mut lock(&self.reader)).map_err(|e| format!("no reply to opcode 0x0B (GETBATTERYLEVEL): {e}"))?;
         let volts = nxt::check_reply(&reply, nxt::GET_BATTERY_LEVEL).and_then(nxt::battery_volts).map_err(|e| e.to_string())?;
-        self.battery_v.store(volts.to_bits(), Ordering::Relaxed);
+        if pendulum_control::cart::usable_battery(volts) {
+            self.battery_v.store(volts.to_bits(), Ordering::Relaxed);
+        }
         self.link.lock().push(ReadingKind::Battery { volts }, sent, sent.elapsed());
         Ok(())
     }
