@@ -223,6 +223,16 @@ pub struct SimArgs {
     /// (by default the encoder's x, in 0.49 mm NXT counts, is read every tick too).
     #[arg(long)]
     pub no_encoder: bool,
+    /// --sensor vision: the encoder's wheel slips from START s for DURATION s,
+    /// counting FACTOR of the cart's travel (`1:2:0.5`: half, from 1 s to 3 s).
+    /// The observer should drop the encoder and take it back; the JSON's
+    /// `faults` says when.
+    #[arg(long, value_name = "START:DURATION:FACTOR")]
+    pub encoder_slip: Option<String>,
+    /// The observer's innovation gate, in standard deviations (`inf`: fuse
+    /// every reading, and never drop a sensor).
+    #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_GATE_SIGMA)]
+    pub gate_sigma: f64,
     /// Seed of the camera's noise and drops.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

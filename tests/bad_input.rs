@@ -202,6 +202,10 @@ fn sim_sweep_compare_model_demo() {
         (&["sim", "--sensor", "vision", "--transfer-ms", "inf", "--json", "s.json"], "--transfer-ms"),
         (&["sim", "--controller", "fuzzy", "--engine", "norules.fll", "--csv", "t.csv"], "no rules"),
         (&["model", "--params", "nan.toml"], "nan.toml"),
+        (&["sim", "--sensor", "vision", "--encoder-slip", "3:2", "--json", "s.json"], "--encoder-slip"),
+        (&["sim", "--sensor", "vision", "--encoder-slip", "3:-2:0.5", "--json", "s.json"], "--encoder-slip"),
+        (&["sim", "--encoder-slip", "3:2:0.5", "--json", "s.json"], "--sensor vision"),
+        (&["sim", "--gate-sigma", "0", "--json", "s.json"], "--gate-sigma"),
         // unclear: a folder that cannot exist fails at once, not after the run
         (&["demo", "--out", "e.fll/out"], "e.fll/out"),
     ]);

@@ -245,3 +245,49 @@ fn a_rolling_shutter_in_the_loop_costs_the_estimate_little() {
     let e = fails(&["sim", "--sensor", "vision", "--readout-ms", "nan"]);
     assert!(e.contains("--readout-ms"), "{e}");
 }
+
+#[test]
+fn a_slipping_wheel_is_dropped_taken_back_and_recorded_and_the_loop_stays_up() {
+    // the encoder counts half the cart's travel from 3 s to 5 s; a push at
+    // 3.5 s makes the cart travel. 60 fps, 30 ms latency, 5 % drops.
+    let dir = tempfile::tempdir().unwrap();
+    let run = |gate: &str, name: &str| {
+        let json = dir.path().join(format!("{name}.json"));
+        let mcap = dir.path().join(format!("{name}.mcap"));
+        let args = [
+            "sim", "--controller", "pd", "--sensor", "vision", "--theta0", "0.05", "--duration", "8", "--drop-rate", "0.05", "--transfer-ms", "30",
+            "--encoder-slip", "3:2:0.5", "--disturbance", "impulse:0.3@3.5", "--gate-sigma", gate,
+            "--json", json.to_str().unwrap(), "--mcap", mcap.to_str().unwrap(),
+        ];
+        let out = pendulum(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        (v, String::from_utf8_lossy(&out.stderr).to_string(), mcap)
+    };
+    let (v, stderr, mcap) = run("5", "gated");
+    assert_eq!(v["balanced"], true, "{v}");
+    assert!(v["theta_rms_deg"].as_f64().unwrap() < 1.0, "{v}");
+    let faults = v["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 2, "{faults:?}");
+    let (drop, back) = (&faults[0], &faults[1]);
+    assert_eq!((drop["sensor"].as_str(), drop["active"].as_bool()), (Some("encoder"), Some(true)));
+    assert_eq!((back["sensor"].as_str(), back["active"].as_bool()), (Some("encoder"), Some(false)));
+    let (t_drop, t_back) = (drop["t"].as_f64().unwrap(), back["t"].as_f64().unwrap());
+    assert!(t_drop > 3.5 && t_drop < 5.0 && t_back > 5.0, "{faults:?}");
+    // one warning line each, naming the sensor and the time
+    assert_eq!(stderr.lines().filter(|l| l.contains("WARN") && l.contains("encoder:")).count(), 2, "{stderr}");
+    // the recording has both faults and every reading's test
+    let msgs = mcap_messages(&mcap);
+    let recorded: Vec<serde_json::Value> = msgs.iter().filter(|m| m.0 == "/pendulum/fault").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
+    assert_eq!(recorded.len(), 2);
+    assert_eq!(recorded[0]["t"].as_f64(), Some(t_drop));
+    assert_eq!(recorded[1]["active"], false);
+    let tests: Vec<serde_json::Value> = msgs.iter().filter(|m| m.0 == "/pendulum/innovation").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
+    let dropped_readings = tests.iter().filter(|t| t["channel"] == "encoder" && t["fused"] == false && t["t"].as_f64().unwrap() > t_drop && t["t"].as_f64().unwrap() < t_back).count();
+    assert!(dropped_readings > 50, "{dropped_readings} encoder readings left out while dropped");
+    assert!(tests.iter().any(|t| t["channel"] == "camera_theta") && tests.iter().any(|t| t["channel"] == "camera_x"));
+    // without the gate the slipping wheel drives the estimate and the rod falls
+    let (ungated, ..) = run("inf", "ungated");
+    assert_eq!(ungated["balanced"], false, "{ungated}");
+    assert!(ungated["faults"].as_array().unwrap().is_empty());
+}

@@ -92,8 +92,20 @@ pub struct CartReading {
     pub kind: ReadingKind,
     /// When it was sampled (best estimate).
     pub t: std::time::Instant,
-    /// Half the round trip the reading took: the sample is within ±this of `t`.
+    /// How far the sample may lie from `t`: within ±this of it (a stamp at
+    /// a read's midpoint, this being half its duration), or within this
+    /// after it (a stamp at a request's write, this being the round trip).
     pub t_uncertainty: std::time::Duration,
+}
+
+impl CartReading {
+    /// The standard deviation of the sampling time about `t`, s, for
+    /// [`crate::observer::SensorReading::t_std_s`]: a sample uniform
+    /// within ±`t_uncertainty` of its stamp, or anywhere in the
+    /// `t_uncertainty` after it, is off by `t_uncertainty`/√3 RMS.
+    pub fn t_std_s(&self) -> f64 {
+        self.t_uncertainty.as_secs_f64() / 3f64.sqrt()
+    }
 }
 
 /// A cart that can be commanded.

@@ -43,6 +43,7 @@
 pub mod cart;
 pub mod controller;
 pub mod error;
+pub mod faults;
 pub mod fuzzy;
 pub mod linear;
 pub mod metrics;

@@ -26,6 +26,8 @@ use std::collections::VecDeque;
 use nalgebra::{Matrix5, RowVector5, SMatrix, SVector, Vector5};
 
 use crate::error::{ControlError, Result};
+pub use crate::faults::{Channel, FaultEvent, Innovation, SensorId};
+use crate::faults::{Watch, READMIT_S};
 use crate::plant::{Plant, State};
 
 /// One reading of one sensor.
@@ -101,10 +103,30 @@ impl Reading {
 /// A reading and the time it describes (mid-exposure for a camera).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorReading {
-    /// The time the reading describes, s.
+    /// The time the reading describes, s: the best estimate of when it was
+    /// sampled.
     pub t_s: f64,
     /// What was read.
     pub reading: Reading,
+    /// How uncertain `t_s` is, s (a standard deviation; 0 when exact). A
+    /// request/reply link knows only that the device sampled somewhere in
+    /// the round trip: a sample anywhere in a window of width w around or
+    /// from its stamp is off by w/√3 RMS. The observer adds the measured
+    /// quantity's rate times this to the reading's noise, so a reading
+    /// taken while the cart moves fast weighs less.
+    pub t_std_s: f64,
+}
+
+impl SensorReading {
+    /// A reading sampled exactly at `t_s`.
+    pub fn at(t_s: f64, reading: Reading) -> Self {
+        Self { t_s, reading, t_std_s: 0.0 }
+    }
+
+    /// A reading sampled at `t_s` within a standard deviation of `t_std_s`.
+    pub fn within(t_s: f64, t_std_s: f64, reading: Reading) -> Self {
+        Self { t_s, reading, t_std_s }
+    }
 }
 
 /// The observer's knobs.
@@ -138,6 +160,14 @@ pub struct ObserverConfig {
     pub camera_theta_floor_rad: f64,
     /// Floor on the camera's x standard deviation, m. Default 0.05 mm.
     pub camera_x_floor_m: f64,
+    /// The innovation gate, in standard deviations: a channel whose residual
+    /// is beyond this is not fused (see [`crate::faults`]). Default
+    /// [`DEFAULT_GATE_SIGMA`]; infinity fuses everything.
+    pub gate_sigma: f64,
+    /// The least disagreement between the encoder and the camera's cart x
+    /// that counts against the encoder, m: a camera's x can be off by its
+    /// extrinsics' scale error, which is no slip. Default 1 cm.
+    pub encoder_slip_m: f64,
 }
 
 /// Default force noise density, N²·s: large enough that a 0.5 N·s push
@@ -147,6 +177,10 @@ pub const DEFAULT_FORCE_NOISE_N2_S: f64 = 0.5;
 pub const DEFAULT_ROD_NOISE_RAD2_S3: f64 = 0.05;
 /// Default bias random walk, N²/s: 0.3 N of drift in 1 s is 1 σ.
 pub const DEFAULT_BIAS_WALK_N2_S: f64 = 0.1;
+/// Default innovation gate, σ: a Gaussian residual passes it but for one
+/// reading in 1.7 million, and a tag fit that jumps by a few tenths of a
+/// degree does not.
+pub const DEFAULT_GATE_SIGMA: f64 = 5.0;
 
 impl Default for ObserverConfig {
     fn default() -> Self {
@@ -159,6 +193,8 @@ impl Default for ObserverConfig {
             actuator_delay_s: 0.0,
             camera_theta_floor_rad: 0.005f64.to_radians(),
             camera_x_floor_m: 5e-5,
+            gate_sigma: DEFAULT_GATE_SIGMA,
+            encoder_slip_m: 0.01,
         }
     }
 }
@@ -175,6 +211,7 @@ impl ObserverConfig {
             ("actuator_delay_s", self.actuator_delay_s, false),
             ("camera_theta_floor_rad", self.camera_theta_floor_rad, false),
             ("camera_x_floor_m", self.camera_x_floor_m, false),
+            ("encoder_slip_m", self.encoder_slip_m, false),
         ];
         for (name, v, strictly) in fields {
             let ok = v.is_finite() && if strictly { v > 0.0 } else { v >= 0.0 };
@@ -182,6 +219,9 @@ impl ObserverConfig {
                 let range = if strictly { "(0, ∞)" } else { "[0, ∞)" };
                 return Err(ControlError::BadConfig { what: "observer", reason: format!("{name} = {v} is outside {range}") });
             }
+        }
+        if !(self.gate_sigma > 0.0) {
+            return Err(ControlError::BadConfig { what: "observer", reason: format!("gate_sigma = {} must be > 0 (infinity fuses everything)", self.gate_sigma) });
         }
         if self.actuator_delay_s >= self.history_s {
             return Err(ControlError::BadConfig { what: "observer", reason: format!("actuator_delay_s = {} must be shorter than history_s = {}", self.actuator_delay_s, self.history_s) });
@@ -214,6 +254,9 @@ pub struct ObserverStats {
     pub replayed: usize,
     /// Readings older than the ring buffer (dropped).
     pub too_old: usize,
+    /// Channels of readings that failed their gate and were never
+    /// confirmed by the next one (outliers kept out).
+    pub rejected: usize,
 }
 
 type Z = Vector5<f64>;
@@ -226,6 +269,38 @@ struct Snapshot {
     p: P,
 }
 
+/// A reading in the window, with what was decided about it on arrival.
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    r: SensorReading,
+    /// Its sensor was dropped: tested, never fused.
+    excluded: bool,
+    /// Fused whatever its gate says, per channel (θ then x for a camera):
+    /// the next reading of that channel confirmed it.
+    forced: [bool; 2],
+}
+
+impl Entry {
+    fn new(r: SensorReading) -> Self {
+        Self { r, excluded: false, forced: [false; 2] }
+    }
+
+    /// The reading's `a`-th channel.
+    fn channel(&self, a: usize) -> Option<Channel> {
+        match (self.r.reading, a) {
+            (Reading::Camera { .. }, 0) => Some(Channel::CameraTheta),
+            (Reading::Camera { x_m: Some(_), .. }, 1) => Some(Channel::CameraX),
+            (Reading::Encoder { .. }, 0) => Some(Channel::Encoder),
+            (Reading::AngleSensor { .. }, 0) => Some(Channel::AngleSensor),
+            (Reading::Gyro { .. }, 0) => Some(Channel::Gyro),
+            _ => None,
+        }
+    }
+}
+
+/// Most innovations kept for [`Observer::take_innovations`] between two calls.
+const MAX_KEPT_INNOVATIONS: usize = 4096;
+
 /// The observer. See the module documentation.
 #[derive(Debug, Clone)]
 pub struct Observer {
@@ -234,12 +309,25 @@ pub struct Observer {
     /// (time the force starts acting, force), sorted by time.
     commands: VecDeque<(f64, f64)>,
     /// Readings in the window, sorted by time; `post[i]` is the state after `log[i]`.
-    log: VecDeque<SensorReading>,
+    log: VecDeque<Entry>,
     post: VecDeque<Snapshot>,
     /// The state before `log[0]`.
     base: Option<Snapshot>,
     /// World x minus encoder x, learnt at the first encoder reading.
     encoder_offset_m: Option<f64>,
+    /// While the encoder is dropped: the offset its agreement is tested with.
+    encoder_candidate_m: Option<f64>,
+    /// When the encoder last read, s (it is judged by the camera's x only while it reads).
+    encoder_last_s: f64,
+    /// The cart sensors' fault state.
+    encoder: Watch,
+    angle_sensor: Watch,
+    gyro: Watch,
+    /// Per channel, the newest reading that failed its gate, unconfirmed:
+    /// (its time, the residual's sign).
+    pending: [Option<(f64, bool)>; Channel::COUNT],
+    events: Vec<FaultEvent>,
+    innovations: VecDeque<Innovation>,
     stats: ObserverStats,
 }
 
@@ -252,7 +340,40 @@ impl Observer {
     /// An observer of `plant`. It has no estimate until its first angle reading.
     pub fn new(plant: Plant, cfg: ObserverConfig) -> Result<Self> {
         cfg.validate()?;
-        Ok(Self { plant, cfg, commands: VecDeque::new(), log: VecDeque::new(), post: VecDeque::new(), base: None, encoder_offset_m: None, stats: ObserverStats::default() })
+        Ok(Self {
+            plant,
+            cfg,
+            commands: VecDeque::new(),
+            log: VecDeque::new(),
+            post: VecDeque::new(),
+            base: None,
+            encoder_offset_m: None,
+            encoder_candidate_m: None,
+            encoder_last_s: f64::NEG_INFINITY,
+            encoder: Watch::default(),
+            angle_sensor: Watch::default(),
+            gyro: Watch::default(),
+            pending: [None; Channel::COUNT],
+            events: Vec::new(),
+            innovations: VecDeque::new(),
+            stats: ObserverStats::default(),
+        })
+    }
+
+    /// The sensors dropped and taken back since the last call, in order.
+    pub fn take_events(&mut self) -> Vec<FaultEvent> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// The innovations of the readings that arrived since the last call
+    /// (the newest [`MAX_KEPT_INNOVATIONS`]), in arrival order.
+    pub fn take_innovations(&mut self) -> Vec<Innovation> {
+        self.innovations.drain(..).collect()
+    }
+
+    /// The sensors dropped now.
+    pub fn dropped(&self) -> Vec<SensorId> {
+        [(SensorId::Encoder, &self.encoder), (SensorId::AngleSensor, &self.angle_sensor), (SensorId::Gyro, &self.gyro)].into_iter().filter(|(_, w)| w.is_dropped()).map(|(s, _)| s).collect()
     }
 
     /// The knobs in force.
@@ -281,19 +402,24 @@ impl Observer {
         if !r.t_s.is_finite() {
             return Err(ControlError::BadConfig { what: "sensor reading", reason: format!("time {} is not finite", r.t_s) });
         }
+        if !(r.t_std_s.is_finite() && r.t_std_s >= 0.0) {
+            return Err(ControlError::BadConfig { what: "sensor reading", reason: format!("time spread {} is not finite and ≥ 0", r.t_std_s) });
+        }
         let r = match r.reading {
             Reading::Encoder { x_m, step_m } if self.base.is_some() => {
-                let offset = match self.encoder_offset_m {
-                    Some(o) => o,
-                    None => {
-                        let o = self.estimate(r.t_s).map_or(0.0, |e| e.state.x_m) - x_m;
-                        self.encoder_offset_m = Some(o);
-                        o
-                    }
-                };
-                SensorReading { t_s: r.t_s, reading: Reading::Encoder { x_m: x_m + offset, step_m } }
+                // a dropped encoder is tested with an offset learnt afresh
+                let here = self.estimate(r.t_s).map_or(0.0, |e| e.state.x_m) - x_m;
+                let offset = if self.encoder.is_dropped() { *self.encoder_candidate_m.get_or_insert(here) } else { *self.encoder_offset_m.get_or_insert(here) };
+                SensorReading { reading: Reading::Encoder { x_m: x_m + offset, step_m }, ..r }
             }
             _ => r,
+        };
+        let mut entry = Entry::new(r);
+        entry.excluded = match r.reading {
+            Reading::Encoder { .. } => self.encoder.is_dropped(),
+            Reading::AngleSensor { .. } => self.angle_sensor.is_dropped(),
+            Reading::Gyro { .. } => self.gyro.is_dropped(),
+            Reading::Camera { .. } | Reading::FullState(_) => false,
         };
         let Some(base) = self.base else {
             if !r.reading.measures_angle() {
@@ -301,8 +427,10 @@ impl Observer {
             }
             let prior = self.prior(&r);
             self.base = Some(prior);
-            self.log.push_back(r);
-            let s = self.apply(prior, &r);
+            // the prior comes from this reading: it is fused, not tested
+            entry.forced = [true; 2];
+            self.log.push_back(entry);
+            let (s, _) = self.apply(prior, &entry);
             self.post.push_back(s);
             self.stats.applied += 1;
             return Ok(());
@@ -311,21 +439,159 @@ impl Observer {
             self.stats.too_old += 1;
             return Ok(());
         }
-        let k = self.log.partition_point(|q| q.t_s <= r.t_s);
+        let k = self.log.partition_point(|q| q.r.t_s <= r.t_s);
         if k < self.log.len() {
             self.stats.replayed += 1;
         }
-        self.post.truncate(k);
-        self.log.insert(k, r);
-        let mut snap = if k == 0 { base } else { self.post[k - 1] };
-        for i in k..self.log.len() {
-            let r = self.log[i];
-            snap = self.apply(snap, &r);
-            self.post.push_back(snap);
-        }
+        self.log.insert(k, entry);
+        let mut tested = self.replay_from(k, k);
         self.stats.applied += 1;
+        // a reading that fails its gate waits for the next one of its
+        // channel: a lone outlier stays out, two on the same side are
+        // believed (both fused, the window replayed from the first)
+        let mut from = None;
+        for (a, c) in tested.iter().enumerate() {
+            let Some(c) = c.filter(|_| !entry.excluded) else { continue };
+            let ch = c.channel.index();
+            if c.fused {
+                self.pending[ch] = None;
+                continue;
+            }
+            let side = c.residual > 0.0;
+            match self.pending[ch].take() {
+                Some((t0, s0)) if s0 == side => {
+                    self.log[k].forced[a] = true;
+                    let earlier = self.log.iter().position(|e| e.r.t_s == t0 && e.channel(a) == Some(c.channel));
+                    if let Some(i) = earlier {
+                        self.log[i].forced[a] = true;
+                        self.stats.rejected -= 1;
+                    }
+                    let f = earlier.unwrap_or(k).min(k);
+                    from = Some(from.map_or(f, |g: usize| g.min(f)));
+                }
+                _ => {
+                    self.pending[ch] = Some((c.t_s, side));
+                    self.stats.rejected += 1;
+                }
+            }
+        }
+        if let Some(from) = from {
+            // the tests as made on arrival, with what was fused in the end
+            let fused = self.replay_from(from, k).map(|c| c.is_some_and(|c| c.fused));
+            for (c, f) in tested.iter_mut().zip(fused) {
+                if let Some(c) = c.as_mut() {
+                    c.fused = f;
+                }
+            }
+        }
+        let mut dropped = Vec::new();
+        for c in tested.into_iter().flatten() {
+            dropped.extend(self.judge(&entry, &c));
+            if self.innovations.len() == MAX_KEPT_INNOVATIONS {
+                self.innovations.pop_front();
+            }
+            self.innovations.push_back(c);
+        }
+        // a sensor dropped now was already wrong before: its readings in the
+        // window are taken out and the window replayed without them
+        let mut first = None;
+        for sensor in dropped {
+            for (i, e) in self.log.iter_mut().enumerate() {
+                if e.channel(0).map(|c| c.sensor()) == Some(sensor) {
+                    e.excluded = true;
+                    first.get_or_insert(i);
+                }
+            }
+        }
+        if let Some(i) = first {
+            self.replay_from(i, i);
+        }
+        if matches!(r.reading, Reading::Encoder { .. }) {
+            self.encoder_last_s = self.encoder_last_s.max(r.t_s);
+        }
         self.prune();
         Ok(())
+    }
+
+    /// Re-applies every reading from `log[from]` on; returns the tests of `log[want]`.
+    fn replay_from(&mut self, from: usize, want: usize) -> [Option<Innovation>; 2] {
+        self.post.truncate(from);
+        let mut snap = match from {
+            0 => self.base.expect("a window has a base"),
+            i => self.post[i - 1],
+        };
+        let mut tested = [None; 2];
+        for i in from..self.log.len() {
+            let (next, checks) = self.apply(snap, &self.log[i]);
+            if i == want {
+                tested = checks;
+            }
+            snap = next;
+            self.post.push_back(snap);
+        }
+        tested
+    }
+
+    /// Updates the fault state from a newly arrived reading's test; returns
+    /// the sensor it drops, if it drops one.
+    fn judge(&mut self, entry: &Entry, c: &Innovation) -> Option<SensorId> {
+        let gate = self.cfg.gate_sigma;
+        let passes = c.residual.abs() <= gate * c.std;
+        let t = c.t_s;
+        match c.channel {
+            Channel::CameraTheta | Channel::CameraX => {
+                // the estimate follows a fused encoder: the camera's x moving
+                // away from it is the encoder's fault
+                let encoder_reads = t - self.encoder_last_s < 0.5;
+                if c.channel == Channel::CameraX && encoder_reads && !self.encoder.is_dropped() {
+                    let failed = !passes && c.residual.abs() > self.cfg.encoder_slip_m;
+                    if self.encoder.test(failed) {
+                        self.encoder_candidate_m = None;
+                        let reason = format!("disagrees with the camera's cart x by {:.1} mm (a slipping wheel?); dropped", c.residual.abs() * 1e3);
+                        self.events.push(FaultEvent { t_s: t, sensor: SensorId::Encoder, reason, active: true });
+                        return Some(SensorId::Encoder);
+                    }
+                }
+                None
+            }
+            Channel::Encoder | Channel::AngleSensor | Channel::Gyro => {
+                let sensor = c.channel.sensor();
+                let floor = if c.channel == Channel::Encoder { 0.5 * self.cfg.encoder_slip_m } else { 0.0 };
+                let agrees = passes || c.residual.abs() <= floor;
+                let watch = match sensor {
+                    SensorId::Encoder => &mut self.encoder,
+                    SensorId::AngleSensor => &mut self.angle_sensor,
+                    _ => &mut self.gyro,
+                };
+                if entry.excluded {
+                    // an encoder's residuals must hold still within a fifth of a slip
+                    let spread = if sensor == SensorId::Encoder { 0.2 * self.cfg.encoder_slip_m } else { f64::INFINITY };
+                    if let Some(mean) = watch.retest(t, agrees, c.residual, spread) {
+                        let reason = format!("agrees with the estimate again for {READMIT_S} s; taken back");
+                        self.events.push(FaultEvent { t_s: t, sensor, reason, active: false });
+                        if sensor == SensorId::Encoder {
+                            // the offset that makes the agreeing run's mean residual 0
+                            self.encoder_offset_m = self.encoder_candidate_m.take().map(|o| o - mean);
+                        }
+                    } else if !agrees && sensor == SensorId::Encoder {
+                        self.encoder_candidate_m = None; // learnt again at the next reading
+                    }
+                } else if watch.test(!agrees) {
+                    if sensor == SensorId::Encoder {
+                        self.encoder_candidate_m = None;
+                    }
+                    let how_far = match sensor {
+                        SensorId::Encoder => format!("{:.1} mm", c.residual.abs() * 1e3),
+                        SensorId::Gyro => format!("{:.1}°/s", c.residual.abs().to_degrees()),
+                        _ => format!("{:.2}°", c.residual.abs().to_degrees()),
+                    };
+                    let reason = format!("its readings sit {how_far} ({:.0} σ) from the estimate; dropped", c.residual.abs() / c.std);
+                    self.events.push(FaultEvent { t_s: t, sensor, reason, active: true });
+                    return Some(sensor);
+                }
+                None
+            }
+        }
     }
 
     /// The state predicted to `t_s` through the commands, from the newest
@@ -359,8 +625,8 @@ impl Observer {
 
     /// Drops readings older than the window, keeping one state before them.
     fn prune(&mut self) {
-        let newest = self.log.back().map_or(f64::NEG_INFINITY, |r| r.t_s);
-        while self.log.len() > 1 && self.log[0].t_s < newest - self.cfg.history_s {
+        let newest = self.log.back().map_or(f64::NEG_INFINITY, |e| e.r.t_s);
+        while self.log.len() > 1 && self.log[0].r.t_s < newest - self.cfg.history_s {
             self.log.pop_front();
             self.base = self.post.pop_front();
         }
@@ -446,38 +712,78 @@ impl Observer {
         Snapshot { t_s: t1.max(snap.t_s), z, p: 0.5 * (p + p.transpose()) }
     }
 
-    /// Propagates `snap` to the reading's time and applies it.
-    fn apply(&self, snap: Snapshot, r: &SensorReading) -> Snapshot {
+    /// Propagates `snap` to the reading's time, tests each channel against
+    /// the prediction and fuses those that pass (or are forced). Returns the
+    /// state after it and each channel's test.
+    fn apply(&self, snap: Snapshot, e: &Entry) -> (Snapshot, [Option<Innovation>; 2]) {
+        let r = &e.r;
         if let Reading::FullState(s) = r.reading {
             let mut p = P::zeros();
             for i in 0..4 {
                 p[(i, i)] = EXACT_VAR;
             }
             p[(4, 4)] = snap.p[(4, 4)];
-            return Snapshot { t_s: r.t_s, z: Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, snap.z[4]), p };
+            return (Snapshot { t_s: r.t_s, z: Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, snap.z[4]), p }, [None; 2]);
         }
         let s = self.propagate(snap, r.t_s);
+        // (index into the state, measured value, noise variance, channel)
+        let (ft, fx) = (self.cfg.camera_theta_floor_rad.powi(2), self.cfg.camera_x_floor_m.powi(2));
+        let mut cov = 0.0;
+        let channels: Vec<(usize, f64, f64, Channel)> = match r.reading {
+            Reading::Camera { theta_rad, x_m, theta_var_rad2, x_var_m2, theta_x_cov } => {
+                let mut c = vec![(2, theta_rad, theta_var_rad2.max(ft), Channel::CameraTheta)];
+                if let Some(x) = x_m {
+                    c.push((0, x, x_var_m2.max(fx), Channel::CameraX));
+                    cov = theta_x_cov;
+                }
+                c
+            }
+            Reading::Encoder { x_m, step_m } => vec![(0, x_m, step_m * step_m / 12.0, Channel::Encoder)],
+            Reading::Gyro { omega_rad_s, std_rad_s } => vec![(3, omega_rad_s, std_rad_s * std_rad_s, Channel::Gyro)],
+            Reading::AngleSensor { theta_rad, step_rad } => vec![(2, theta_rad, step_rad * step_rad / 12.0, Channel::AngleSensor)],
+            Reading::FullState(_) => unreachable!("handled above"),
+        };
+        // an uncertain sampling time adds the quantity's rate times its spread
+        let rate = if r.t_std_s > 0.0 { self.derivative(&s.z, r.t_s) } else { Z::zeros() };
+        let var_t = r.t_std_s * r.t_std_s;
+        let n = channels.len();
+        let mut rm = SMatrix::<f64, 2, 2>::zeros();
+        for (a, ca) in channels.iter().enumerate() {
+            for (b, cb) in channels.iter().enumerate() {
+                rm[(a, b)] = if a == b { ca.2 } else { cov } + rate[ca.0] * rate[cb.0] * var_t;
+            }
+        }
+        let mut checks = [None; 2];
+        let mut pass = [false; 2];
+        for (a, c) in channels.iter().enumerate() {
+            let residual = c.1 - s.z[c.0];
+            let std = (s.p[(c.0, c.0)] + rm[(a, a)]).max(0.0).sqrt();
+            pass[a] = !e.excluded && (e.forced[a] || residual.abs() <= self.cfg.gate_sigma * std);
+            checks[a] = Some(Innovation { t_s: r.t_s, channel: c.3, residual, std, fused: pass[a] });
+        }
         let row = |i: usize| {
             let mut h = RowVector5::zeros();
             h[i] = 1.0;
             h
         };
-        match r.reading {
-            Reading::Camera { theta_rad, x_m: Some(x), theta_var_rad2, x_var_m2, theta_x_cov } => {
-                let (ft, fx) = (self.cfg.camera_theta_floor_rad.powi(2), self.cfg.camera_x_floor_m.powi(2));
-                let h = SMatrix::<f64, 2, 5>::from_rows(&[row(2), row(0)]);
-                let rm = SMatrix::<f64, 2, 2>::new(theta_var_rad2.max(ft), theta_x_cov, theta_x_cov, x_var_m2.max(fx));
-                self.update(s, &h, &SVector::<f64, 2>::new(theta_rad, x), &rm)
+        let one = |a: usize| self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(channels[a].0)]), &SVector::<f64, 1>::new(channels[a].1), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
+        let out = match (n, pass) {
+            (2, [true, true]) => {
+                let h = SMatrix::<f64, 2, 5>::from_rows(&[row(channels[0].0), row(channels[1].0)]);
+                self.update(s, &h, &SVector::<f64, 2>::new(channels[0].1, channels[1].1), &rm)
             }
-            Reading::Camera { theta_rad, x_m: None, theta_var_rad2, .. } => {
-                let rv = theta_var_rad2.max(self.cfg.camera_theta_floor_rad.powi(2));
-                self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(2)]), &SVector::<f64, 1>::new(theta_rad), &SMatrix::<f64, 1, 1>::new(rv))
-            }
-            Reading::Encoder { x_m, step_m } => self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(0)]), &SVector::<f64, 1>::new(x_m), &SMatrix::<f64, 1, 1>::new(step_m * step_m / 12.0)),
-            Reading::Gyro { omega_rad_s, std_rad_s } => self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(3)]), &SVector::<f64, 1>::new(omega_rad_s), &SMatrix::<f64, 1, 1>::new(std_rad_s * std_rad_s)),
-            Reading::AngleSensor { theta_rad, step_rad } => self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(2)]), &SVector::<f64, 1>::new(theta_rad), &SMatrix::<f64, 1, 1>::new(step_rad * step_rad / 12.0)),
-            Reading::FullState(_) => unreachable!("handled above"),
-        }
+            (_, [true, _]) => one(0),
+            (2, [false, true]) => one(1),
+            _ => s,
+        };
+        (out, checks)
+    }
+
+    /// The state's rate of change at `t`: ẋ, v̇, θ̇, ω̇ (and 0 for the bias).
+    fn derivative(&self, z: &Z, t: f64) -> Z {
+        let st = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
+        let (xdd, tdd) = self.plant.accelerations(&st, self.force_at(t).0 + z[4]);
+        Z::new(z[1], xdd, z[3], tdd, 0.0)
     }
 
     /// The Kalman update (Joseph form).
@@ -515,7 +821,7 @@ mod tests {
     }
 
     fn camera(t: f64, s: &State, noise_rad: f64) -> SensorReading {
-        SensorReading { t_s: t, reading: Reading::Camera { theta_rad: s.theta_rad + noise_rad, x_m: Some(s.x_m), theta_var_rad2: 1e-8, x_var_m2: 1e-8, theta_x_cov: 0.0 } }
+        SensorReading::at(t, Reading::Camera { theta_rad: s.theta_rad + noise_rad, x_m: Some(s.x_m), theta_var_rad2: 1e-8, x_var_m2: 1e-8, theta_x_cov: 0.0 })
     }
 
     #[test]
@@ -592,8 +898,8 @@ mod tests {
         for k in (0..traj.len()).step_by(10) {
             let (t, s) = traj[k];
             let q = (s.theta_rad / step).round() * step;
-            obs.on_reading(SensorReading { t_s: t, reading: Reading::AngleSensor { theta_rad: q, step_rad: step } }).unwrap();
-            obs.on_reading(SensorReading { t_s: t, reading: Reading::Encoder { x_m: s.x_m, step_m: 4.9e-4 } }).unwrap();
+            obs.on_reading(SensorReading::at(t, Reading::AngleSensor { theta_rad: q, step_rad: step })).unwrap();
+            obs.on_reading(SensorReading::at(t, Reading::Encoder { x_m: s.x_m, step_m: 4.9e-4 })).unwrap();
             obs.on_command(t, 0.0);
             if t > 0.5 && s.theta_rad.abs() < 0.5 {
                 err_obs.push(obs.estimate(t).unwrap().state.omega_rad_s - s.omega_rad_s);
@@ -640,7 +946,7 @@ mod tests {
     fn too_old_readings_are_counted_not_applied_and_bad_ones_are_errors() {
         let mut obs = Observer::new(plant(), ObserverConfig { history_s: 0.1, ..ObserverConfig::default() }).unwrap();
         assert!(obs.estimate(0.0).is_none(), "no estimate before an angle reading");
-        obs.on_reading(SensorReading { t_s: 0.0, reading: Reading::Encoder { x_m: 0.0, step_m: 1e-3 } }).unwrap();
+        obs.on_reading(SensorReading::at(0.0, Reading::Encoder { x_m: 0.0, step_m: 1e-3 })).unwrap();
         assert!(obs.estimate(0.0).is_none(), "an encoder alone does not anchor θ");
         for k in 0..30 {
             obs.on_reading(camera(k as f64 * 0.01, &State::default(), 0.0)).unwrap();
@@ -649,7 +955,7 @@ mod tests {
         assert_eq!(obs.stats().too_old, 1);
         assert!(obs.estimate(0.3).unwrap().state.theta_rad.abs() < 1e-3);
         assert!(obs.on_reading(camera(0.31, &State::at_angle(f64::NAN), 0.0)).is_err());
-        let bad = SensorReading { t_s: 0.32, reading: Reading::AngleSensor { theta_rad: 0.0, step_rad: -1.0 } };
+        let bad = SensorReading::at(0.32, Reading::AngleSensor { theta_rad: 0.0, step_rad: -1.0 });
         assert!(obs.on_reading(bad).is_err());
         for cfg in [
             ObserverConfig { force_noise_n2_s: f64::NAN, ..ObserverConfig::default() },
@@ -665,9 +971,154 @@ mod tests {
     fn the_actuator_delay_shifts_when_a_command_acts() {
         let cfg = ObserverConfig { actuator_delay_s: 0.03, ..ObserverConfig::default() };
         let mut obs = Observer::new(plant(), cfg).unwrap();
-        obs.on_reading(SensorReading { t_s: 0.0, reading: Reading::FullState(State::default()) }).unwrap();
+        obs.on_reading(SensorReading::at(0.0, Reading::FullState(State::default()))).unwrap();
         obs.on_command(0.0, 10.0);
         assert!(obs.estimate(0.03).unwrap().state.v_m_s.abs() < 1e-12, "nothing acts before the delay");
         assert!(obs.estimate(0.05).unwrap().state.v_m_s > 0.1);
+    }
+
+    /// A PD balancing on the observer's estimate, 60 fps camera frames with
+    /// x (σ 1 mm), the encoder every 10 ms. `camera` and `encoder` may spoil
+    /// what they report. Returns the worst θ estimate error and the RMS x
+    /// estimate error from `judged_s` on, the final true state and the fault
+    /// events. A 1 N·s push (`push` N·s) hits the cart at 1.2 s.
+    fn balance(
+        cfg: ObserverConfig,
+        judged_s: f64,
+        push: f64,
+        camera: impl Fn(f64, &State) -> SensorReading,
+        mut encoder: impl FnMut(f64, &State) -> Option<SensorReading>,
+    ) -> (f64, f64, State, Vec<FaultEvent>) {
+        use crate::controller::{Controller, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
+        let p = plant();
+        let mut pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let mut obs = Observer::new(p, cfg).unwrap();
+        let mut s = State::at_angle(0.02);
+        let (mut force, mut worst_theta, mut x_sq, mut n) = (0.0, 0.0f64, 0.0, 0);
+        let mut events = Vec::new();
+        for k in 0..6000 {
+            let t = k as f64 * 1e-3;
+            if k % 16 == 0 {
+                obs.on_reading(camera(t, &s)).unwrap();
+            }
+            if k % 10 == 0 {
+                if let Some(r) = encoder(t, &s) {
+                    obs.on_reading(r).unwrap();
+                }
+                if let Some(e) = obs.estimate(t) {
+                    if t >= judged_s {
+                        worst_theta = worst_theta.max((e.state.theta_rad - s.theta_rad).abs());
+                        x_sq += (e.state.x_m - s.x_m).powi(2);
+                        n += 1;
+                    }
+                    let m = crate::controller::Measurement { t_s: t, theta_rad: e.state.theta_rad, omega_rad_s: Some(e.state.omega_rad_s), x_m: Some(e.state.x_m), v_m_s: Some(e.state.v_m_s) };
+                    force = pd.update(&m, 0.01).force_n;
+                }
+                obs.on_command(t, force);
+                events.extend(obs.take_events());
+            }
+            let kick = if k == 1200 { push / 1e-3 } else { 0.0 };
+            s = p.rk4_step(&s, force + kick, 1e-3);
+        }
+        (worst_theta, (x_sq / n as f64).sqrt(), s, events)
+    }
+
+    fn camera_x(t: f64, s: &State) -> SensorReading {
+        SensorReading::at(t, Reading::Camera { theta_rad: s.theta_rad, x_m: Some(s.x_m), theta_var_rad2: 1e-8, x_var_m2: 1e-6, theta_x_cov: 0.0 })
+    }
+
+    #[test]
+    fn a_slipping_wheel_is_dropped_and_taken_back_and_the_estimate_follows_the_camera() {
+        // from 1 s to 3 s the encoder counts half the cart's travel; a push
+        // at 1.2 s makes the cart travel
+        let slipping = || {
+            let mut enc = crate::sensor::CartEncoder::slipping(crate::sensor::Slip { start_s: 1.0, duration_s: 2.0, factor: 0.5 }).unwrap();
+            move |t: f64, s: &State| {
+                let mut out = Vec::new();
+                crate::sensor::Sensor::poll(&mut enc, t, s, &mut out);
+                out.pop()
+            }
+        };
+        let (_, x_err, end, events) = balance(ObserverConfig::default(), 0.5, 1.0, camera_x, slipping());
+        assert!(end.theta_rad.abs() < 0.02 && end.x_m.abs() < 0.2, "balanced: {end:?}");
+        let drop = events.iter().find(|e| e.sensor == SensorId::Encoder && e.active).expect("the encoder is dropped");
+        assert!(drop.t_s > 1.2 && drop.t_s < 3.0 && drop.reason.contains("mm"), "{drop:?}");
+        let back = events.iter().find(|e| e.sensor == SensorId::Encoder && !e.active).expect("and taken back");
+        assert!(back.t_s > 3.0, "{back:?}");
+        // without the gate the estimate follows the slipping wheel
+        let ungated = ObserverConfig { gate_sigma: f64::INFINITY, ..ObserverConfig::default() };
+        let (_, x_err_ungated, _, none) = balance(ungated, 0.5, 1.0, camera_x, slipping());
+        assert!(none.is_empty(), "{none:?}");
+        assert!(x_err < 0.4 * x_err_ungated, "x RMS error {x_err} m with the gate, {x_err_ungated} m without");
+        // a wheel that does not slip is never dropped
+        let mut enc = crate::sensor::CartEncoder::default();
+        let (_, _, _, clean) = balance(ObserverConfig::default(), 0.5, 1.0, camera_x, |t, s| {
+            let mut out = Vec::new();
+            crate::sensor::Sensor::poll(&mut enc, t, s, &mut out);
+            out.pop()
+        });
+        assert!(clean.is_empty(), "{clean:?}");
+    }
+
+    #[test]
+    fn a_tag_fit_that_jumps_for_a_frame_is_kept_out_and_a_push_gets_in() {
+        // one frame at 2 s puts θ 5° off
+        let jumping = |t: f64, s: &State| {
+            let mut r = camera_x(t, s);
+            if let Reading::Camera { theta_rad, .. } = &mut r.reading {
+                if (2.0..2.01).contains(&t) {
+                    *theta_rad += 5f64.to_radians();
+                }
+            }
+            r
+        };
+        let (theta_err, _, end, events) = balance(ObserverConfig::default(), 0.5, 0.0, jumping, |_, _| None);
+        assert!(end.theta_rad.abs() < 0.02, "{end:?}");
+        assert!(theta_err.to_degrees() < 0.05, "θ error {}°", theta_err.to_degrees());
+        assert!(events.is_empty(), "an outlier is not a fault: {events:?}");
+        let (ungated_err, ..) = balance(ObserverConfig { gate_sigma: f64::INFINITY, ..ObserverConfig::default() }, 0.5, 0.0, jumping, |_, _| None);
+        assert!(ungated_err.to_degrees() > 1.0, "without the gate the jump reaches the estimate: {}°", ungated_err.to_degrees());
+        // a 1 N·s push the model did not expect fails the gate for a frame
+        // (the estimate lags by that frame: 3° here against 1°), is confirmed
+        // by the next and replayed: from then on the estimate is as good as
+        // without a gate, and the loop stays up
+        let (pushed, _, end, events) = balance(ObserverConfig::default(), 1.25, 1.0, camera_x, |_, _| None);
+        let (pushed_ungated, ..) = balance(ObserverConfig { gate_sigma: f64::INFINITY, ..ObserverConfig::default() }, 1.25, 1.0, camera_x, |_, _| None);
+        assert!(end.theta_rad.abs() < 0.02 && events.is_empty(), "{end:?} {events:?}");
+        assert!(pushed < 1.1 * pushed_ungated + 1e-4, "θ error after a push {}° gated, {}° not", pushed.to_degrees(), pushed_ungated.to_degrees());
+    }
+
+    #[test]
+    fn a_reading_with_an_uncertain_time_weighs_less_while_the_cart_moves() {
+        // the cart is pushed to and fro; the encoder samples somewhere in the
+        // 30 ms after its stamp (a Bluetooth round trip). Told the spread, the
+        // observer leans on the camera's x while the cart moves.
+        let p = plant();
+        let force = |t: f64| 8.0 * (4.0 * t).sin();
+        let traj = truth(force, 3.0, State::default());
+        let run = |told: bool| {
+            let cfg = ObserverConfig { gate_sigma: f64::INFINITY, ..ObserverConfig::default() };
+            let mut obs = Observer::new(p, cfg).unwrap();
+            let mut sq = Vec::new();
+            for k in (0..traj.len() - 40).step_by(10) {
+                let (t, s) = traj[k];
+                obs.on_command(t, force(t));
+                if k % 16 == 0 {
+                    obs.on_reading(camera_x(t, &s)).unwrap();
+                }
+                // sampled 0–30 ms after the stamp, in a fixed pseudo-random order
+                let lag = ((k / 10 * 7919) % 31) as usize;
+                let x = traj[k + lag].1.x_m;
+                let w = 0.030;
+                let r = if told { SensorReading::within(t, w / 3f64.sqrt(), Reading::Encoder { x_m: x, step_m: 4.9e-4 }) } else { SensorReading::at(t, Reading::Encoder { x_m: x, step_m: 4.9e-4 }) };
+                obs.on_reading(r).unwrap();
+                if t > 0.5 {
+                    sq.push((obs.estimate(t).unwrap().state.x_m - s.x_m).powi(2));
+                }
+            }
+            (sq.iter().sum::<f64>() / sq.len() as f64).sqrt()
+        };
+        let (told, untold) = (run(true), run(false));
+        assert!(told < 0.7 * untold, "x RMS {told} m told the spread, {untold} m not");
     }
 }

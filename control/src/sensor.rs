@@ -27,7 +27,7 @@ impl Sensor for IdealSensor {
         "ideal"
     }
     fn poll(&mut self, t_s: f64, s: &State, out: &mut Vec<SensorReading>) {
-        out.push(SensorReading { t_s, reading: Reading::FullState(*s) });
+        out.push(SensorReading::at(t_s, Reading::FullState(*s)));
     }
 }
 
@@ -102,12 +102,12 @@ impl Sensor for AngleSensor {
         // Tolerance against float drift of the tick clock: 1 µs.
         if t_s + 1e-6 >= self.next_sample_s {
             let reading = Reading::AngleSensor { theta_rad: self.reading_rad(s.theta_rad), step_rad: self.cfg.resolution_deg.to_radians() };
-            out.push(SensorReading { t_s, reading });
+            out.push(SensorReading::at(t_s, reading));
             let period = 1.0 / self.cfg.sample_rate_hz;
             self.next_sample_s = if self.next_sample_s.is_finite() { self.next_sample_s + period } else { t_s + period };
         }
         let step_m = self.cfg.encoder_m_per_count;
-        out.push(SensorReading { t_s, reading: Reading::Encoder { x_m: quantise(s.x_m, step_m), step_m } });
+        out.push(SensorReading::at(t_s, Reading::Encoder { x_m: quantise(s.x_m, step_m), step_m }));
     }
 }
 
@@ -116,11 +116,46 @@ impl Sensor for AngleSensor {
 pub struct CartEncoder {
     /// One count, m (> 0).
     pub step_m: f64,
+    /// A wheel slipping for a while (a fault to test the observer with).
+    pub slip: Option<Slip>,
+    /// (true x, counted x) at the last reading, while a slip is set.
+    counted: Option<(f64, f64)>,
+}
+
+/// A wheel that slips: from `start_s` for `duration_s` the encoder counts
+/// `factor` of the cart's true travel, and counts all of it again after.
+/// The travel it missed stays missed, as on a real cart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slip {
+    /// When it starts, s.
+    pub start_s: f64,
+    /// How long it lasts, s.
+    pub duration_s: f64,
+    /// The share of the travel counted meanwhile (0.5: half).
+    pub factor: f64,
+}
+
+impl Slip {
+    /// Checks the times are finite and ≥ 0 and the factor finite.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.start_s.is_finite() && self.start_s >= 0.0 && self.duration_s.is_finite() && self.duration_s > 0.0 && self.factor.is_finite()) {
+            return Err(ControlError::BadConfig { what: "encoder slip", reason: format!("{self:?}: the start must be ≥ 0 s, the duration > 0 s and the factor finite") });
+        }
+        Ok(())
+    }
 }
 
 impl Default for CartEncoder {
     fn default() -> Self {
-        Self { step_m: NXT_ENCODER_M_PER_COUNT }
+        Self { step_m: NXT_ENCODER_M_PER_COUNT, slip: None, counted: None }
+    }
+}
+
+impl CartEncoder {
+    /// The NXT encoder with a wheel that slips.
+    pub fn slipping(slip: Slip) -> Result<Self> {
+        slip.validate()?;
+        Ok(Self { slip: Some(slip), ..Self::default() })
     }
 }
 
@@ -129,7 +164,17 @@ impl Sensor for CartEncoder {
         "encoder"
     }
     fn poll(&mut self, t_s: f64, s: &State, out: &mut Vec<SensorReading>) {
-        out.push(SensorReading { t_s, reading: Reading::Encoder { x_m: quantise(s.x_m, self.step_m), step_m: self.step_m } });
+        let x = match self.slip {
+            None => s.x_m,
+            Some(slip) => {
+                let (last, counted) = self.counted.unwrap_or((s.x_m, s.x_m));
+                let share = if t_s >= slip.start_s && t_s < slip.start_s + slip.duration_s { slip.factor } else { 1.0 };
+                let now = counted + share * (s.x_m - last);
+                self.counted = Some((s.x_m, now));
+                now
+            }
+        };
+        out.push(SensorReading::at(t_s, Reading::Encoder { x_m: quantise(x, self.step_m), step_m: self.step_m }));
     }
 }
 

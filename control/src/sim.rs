@@ -4,6 +4,7 @@
 
 use crate::controller::Command;
 use crate::error::{ControlError, Result};
+use crate::faults::{FaultEvent, Innovation};
 use crate::observer::{ObservedState, Reading, SensorReading};
 use crate::plant::{Plant, State};
 use crate::sensor::Sensor;
@@ -151,6 +152,12 @@ pub struct Sample {
 pub trait SampleSink {
     /// Called once per control tick, in order.
     fn push(&mut self, sample: &Sample) -> Result<()>;
+    /// Called after each tick's readings with the observer's tests of them
+    /// and the sensors it dropped or took back. Ignored by default.
+    fn observed(&mut self, innovations: &[Innovation], faults: &[FaultEvent]) -> Result<()> {
+        let _ = (innovations, faults);
+        Ok(())
+    }
 }
 
 impl SampleSink for Vec<Sample> {
@@ -195,6 +202,11 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
                     sample.command = out.command;
                 }
                 Tick::Stop(_) => sample.stopped = true,
+            }
+            let innovations = step.observer_mut().take_innovations();
+            let faults = step.observer_mut().take_events();
+            if !innovations.is_empty() || !faults.is_empty() {
+                sink.observed(&innovations, &faults)?;
             }
         }
         sink.push(&sample)?;

@@ -103,6 +103,12 @@ impl ControlStep {
         &self.observer
     }
 
+    /// The observer, to take its fault events and innovations
+    /// ([`Observer::take_events`], [`Observer::take_innovations`]).
+    pub fn observer_mut(&mut self) -> &mut Observer {
+        &mut self.observer
+    }
+
     /// A reading that arrived at `arrived_s` (the loop's time), describing
     /// the time in its stamp. An invalid reading (NaN, negative noise) is an
     /// error and is not applied.
@@ -194,7 +200,7 @@ mod tests {
     }
 
     fn full(t: f64, s: State) -> SensorReading {
-        SensorReading { t_s: t, reading: Reading::FullState(s) }
+        SensorReading::at(t, Reading::FullState(s))
     }
 
     #[test]
@@ -237,7 +243,7 @@ mod tests {
         s.on_measurement(full(0.0, State::default()), 0.0).unwrap();
         for k in 1..40 {
             let t = k as f64 * 0.01;
-            s.on_measurement(SensorReading { t_s: t, reading: Reading::Encoder { x_m: 0.0, step_m: 1e-3 } }, t).unwrap();
+            s.on_measurement(SensorReading::at(t, Reading::Encoder { x_m: 0.0, step_m: 1e-3 }), t).unwrap();
             if let Tick::Stop(r) = s.on_tick(t) {
                 assert!(matches!(r, StopReason::Watchdog { .. }));
                 assert!(t > 0.25);

@@ -321,7 +321,7 @@ pub fn camera_reading(t_s: f64, m: &AngleMeasurement) -> Option<SensorReading> {
         Some(((x_m, x_var), cov)) => Reading::Camera { theta_rad: m.theta_rad, x_m: Some(x_m), theta_var_rad2: theta_var, x_var_m2: x_var.max(f64::MIN_POSITIVE), theta_x_cov: cov },
         None => Reading::Camera { theta_rad: m.theta_rad, x_m: None, theta_var_rad2: theta_var, x_var_m2: 0.0, theta_x_cov: 0.0 },
     };
-    Some(SensorReading { t_s, reading })
+    Some(SensorReading::at(t_s, reading))
 }
 
 /// The state at `t` by linear interpolation between the two physics states

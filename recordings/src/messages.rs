@@ -146,6 +146,70 @@ impl JsonMessage for Battery {
     };
 }
 
+/// `/pendulum/fault`: a sensor the observer dropped (`active`) or took back.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    /// Time of the reading that decided it, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// `camera`, `encoder`, `angle_sensor` or `gyro`.
+    pub sensor: String,
+    /// One line on why.
+    pub reason: String,
+    /// True when dropped, false when taken back.
+    pub active: bool,
+}
+
+impl JsonMessage for Fault {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/pendulum/fault",
+        schema_name: "pendulum.Fault",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"sensor":{"type":"string"},"reason":{"type":"string"},"active":{"type":"boolean","description":"true: dropped; false: taken back"}},"required":["t","sensor","reason","active"]}"#,
+    };
+}
+
+impl From<&pendulum_control::faults::FaultEvent> for Fault {
+    fn from(e: &pendulum_control::faults::FaultEvent) -> Self {
+        Self { t: e.t_s, sensor: e.sensor.name().into(), reason: e.reason.clone(), active: e.active }
+    }
+}
+
+/// `/pendulum/innovation`: one channel of a reading tested against the
+/// observer's prediction when it arrived.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Innovation {
+    /// The time the reading describes, s.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub t: f64,
+    /// `camera_theta`, `camera_x`, `encoder`, `angle_sensor` or `gyro`.
+    pub channel: String,
+    /// Measured minus predicted (rad, m or rad/s).
+    #[serde(deserialize_with = "nan_if_null")]
+    pub residual: f64,
+    /// The residual's predicted standard deviation, same unit.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub std: f64,
+    /// (residual / std)².
+    #[serde(deserialize_with = "nan_if_null")]
+    pub nis: f64,
+    /// Whether it was fused.
+    pub fused: bool,
+}
+
+impl JsonMessage for Innovation {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/pendulum/innovation",
+        schema_name: "pendulum.Innovation",
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"channel":{"type":"string"},"residual":{"type":"number","description":"measured minus predicted: rad, m or rad/s"},"std":{"type":"number"},"nis":{"type":"number"},"fused":{"type":"boolean"}},"required":["t","channel","residual","std","nis","fused"]}"#,
+    };
+}
+
+impl From<&pendulum_control::faults::Innovation> for Innovation {
+    fn from(i: &pendulum_control::faults::Innovation) -> Self {
+        Self { t: i.t_s, channel: i.channel.name().into(), residual: i.residual, std: i.std, nis: i.nis(), fused: i.fused }
+    }
+}
+
 /// `/pendulum/estimate`: the estimated state. θ, ω and x are `null` when
 /// nothing could be estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -235,7 +299,7 @@ impl JsonMessage for Command {
 }
 
 /// Every JSON topic, for readers that list them.
-pub const JSON_TOPICS: [JsonTopic; 7] = [Truth::TOPIC, AngleSensor::TOPIC, Gyro::TOPIC, Encoder::TOPIC, Battery::TOPIC, Estimate::TOPIC, Command::TOPIC];
+pub const JSON_TOPICS: [JsonTopic; 9] = [Truth::TOPIC, AngleSensor::TOPIC, Gyro::TOPIC, Encoder::TOPIC, Battery::TOPIC, Estimate::TOPIC, Command::TOPIC, Fault::TOPIC, Innovation::TOPIC];
 
 /// Decodes one message of `M`'s topic; `path` and `log_time_ns` name it in
 /// the error.

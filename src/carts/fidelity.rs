@@ -114,12 +114,12 @@ fn one(rig: Rig, emf: BackEmf, hz: f64, amp: f64) -> Fidelity {
                 }
                 ReadingKind::Battery { .. } => continue,
             };
-            observer.on_reading(SensorReading { t_s: secs(r.t), reading }).unwrap();
+            observer.on_reading(SensorReading::within(secs(r.t), r.t_std_s(), reading)).unwrap();
         }
         if let Some((at, theta_rad)) = angle.as_ref().map(|a| a()).filter(|(at, _)| angle_last.is_none_or(|l| *at > l)) {
             angle_last = Some(at);
             let theta_var_rad2 = 0.01f64.to_radians().powi(2);
-            observer.on_reading(SensorReading { t_s: secs(at), reading: Reading::Camera { theta_rad, x_m: None, theta_var_rad2, x_var_m2: 0.0, theta_x_cov: 0.0 } }).unwrap();
+            observer.on_reading(SensorReading::at(secs(at), Reading::Camera { theta_rad, x_m: None, theta_var_rad2, x_var_m2: 0.0, theta_x_cov: 0.0 })).unwrap();
         }
         let force = amp * (std::f64::consts::TAU * hz * t).sin();
         let bias = observer.estimate(t).map_or(0.0, |e| e.bias_n);

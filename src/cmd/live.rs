@@ -286,7 +286,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 match reading.kind {
                     ReadingKind::Encoder { x_m } => {
                         if fuse_encoder {
-                            step.on_measurement(SensorReading { t_s: t, reading: Reading::Encoder { x_m, step_m: NXT_ENCODER_M_PER_COUNT } }, now)?;
+                            step.on_measurement(SensorReading::within(t, reading.t_std_s(), Reading::Encoder { x_m, step_m: NXT_ENCODER_M_PER_COUNT }), now)?;
                         }
                         if let Some(r) = rec.as_mut() {
                             r.write(seconds_to_ns(t), &msg::Encoder { t, x: x_m })?;
@@ -302,6 +302,19 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                             r.write(seconds_to_ns(t), &msg::Battery { t, volts })?;
                         }
                     }
+                }
+            }
+            // what the observer made of them: one line per sensor dropped
+            // or taken back, and every test in the recording
+            for f in step.observer_mut().take_events() {
+                tracing::warn!("t = {:.2} s: {}: {}", f.t_s, f.sensor.name(), f.reason);
+                if let Some(r) = rec.as_mut() {
+                    r.write(seconds_to_ns(f.t_s), &msg::Fault::from(&f))?;
+                }
+            }
+            for i in step.observer_mut().take_innovations() {
+                if let Some(r) = rec.as_mut() {
+                    r.write(seconds_to_ns(i.t_s), &msg::Innovation::from(&i))?;
                 }
             }
             next_tick = now + tick_s;

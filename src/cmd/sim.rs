@@ -6,7 +6,8 @@ use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::{ObserverConfig, ObserverStats};
 use pendulum_control::plant::{Params, Plant, State};
-use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor};
+use pendulum_control::faults::{FaultEvent, Innovation};
+use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor, Slip};
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
@@ -68,6 +69,18 @@ pub struct CameraArgs {
     pub record: bool,
     /// The cart's motor encoder (NXT counts) is read every tick beside the camera.
     pub encoder: bool,
+    /// The encoder's wheel slips for a while.
+    pub encoder_slip: Option<Slip>,
+}
+
+/// Parses `--encoder-slip START:DURATION:FACTOR`.
+pub fn parse_slip(spec: &str) -> Result<Slip> {
+    let err = || anyhow::anyhow!("bad --encoder-slip `{spec}`: expected START:DURATION:FACTOR in s, s and a share of the travel, e.g. 1:2:0.5");
+    let parts: Vec<f64> = spec.split(':').map(|p| p.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| err())?;
+    let [start_s, duration_s, factor] = parts[..] else { return Err(err()) };
+    let slip = Slip { start_s, duration_s, factor };
+    slip.validate().map_err(|e| anyhow::anyhow!("bad --encoder-slip `{spec}`: {e}"))?;
+    Ok(slip)
 }
 
 pub fn vision_sensor(c: &CameraArgs) -> Result<VisionSensor> {
@@ -94,6 +107,8 @@ pub struct LoopSpec<'a> {
     pub position: Option<PositionLoop>,
     pub sensor: SensorChoice,
     pub observer: ObserverConfig,
+    /// Keep the observer's tests of every reading (for a recording).
+    pub record_innovations: bool,
 }
 
 /// What a run produced.
@@ -103,12 +118,19 @@ pub struct LoopRun {
     pub observer: Option<ObserverStats>,
     /// Why the step stopped the motors, if it did.
     pub stop_reason: Option<String>,
+    /// The sensors the observer dropped and took back, in order.
+    pub faults: Vec<FaultEvent>,
+    /// The observer's tests of every reading, when the spec records them.
+    pub innovations: Vec<Innovation>,
 }
 
 /// Forwards samples to a vector and ticks a progress bar.
 struct Progress<'a> {
     samples: &'a mut Vec<Sample>,
     bar: Option<&'a indicatif::ProgressBar>,
+    faults: Vec<FaultEvent>,
+    /// Some when the innovations are kept.
+    innovations: Option<Vec<Innovation>>,
 }
 
 impl SampleSink for Progress<'_> {
@@ -119,6 +141,14 @@ impl SampleSink for Progress<'_> {
         }
         Ok(())
     }
+
+    fn observed(&mut self, innovations: &[Innovation], faults: &[FaultEvent]) -> pendulum_control::Result<()> {
+        self.faults.extend_from_slice(faults);
+        if let Some(kept) = self.innovations.as_mut() {
+            kept.extend_from_slice(innovations);
+        }
+        Ok(())
+    }
 }
 
 /// Runs one loop; `bar`, when given, advances once per control tick.
@@ -126,10 +156,10 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     let plant = Plant::new(spec.params)?;
     spec.cfg.validate()?;
     let mut samples = Vec::with_capacity((spec.cfg.duration_s * spec.cfg.control_rate_hz) as usize + 1);
-    let mut sink = Progress { samples: &mut samples, bar };
+    let mut sink = Progress { samples: &mut samples, bar, faults: Vec::new(), innovations: spec.record_innovations.then(Vec::new) };
     let Some(controller) = build_controller(spec.controller, spec.position, spec.engine)? else {
         simulate::<IdealSensor>(&plant, &spec.cfg, None, &mut sink)?;
-        return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None });
+        return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None, faults: Vec::new(), innovations: Vec::new() });
     };
     let track = spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track) };
@@ -144,7 +174,11 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
             simulate(&plant, &spec.cfg, Some((&mut s, &mut step)), &mut sink)?;
         }
         SensorChoice::Vision(c) if c.encoder => {
-            let mut v = Both(vision_sensor(c)?, CartEncoder::default());
+            let encoder = match c.encoder_slip {
+                Some(slip) => CartEncoder::slipping(slip)?,
+                None => CartEncoder::default(),
+            };
+            let mut v = Both(vision_sensor(c)?, encoder);
             simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
             vision = Some(v.0);
         }
@@ -154,7 +188,8 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
             vision = Some(v);
         }
     }
-    Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()), stop_reason: step.stopped().map(|r| r.to_string()) })
+    let Progress { faults, innovations, .. } = sink;
+    Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()), stop_reason: step.stopped().map(|r| r.to_string()), faults, innovations: innovations.unwrap_or_default() })
 }
 
 /// Longest simulated run, s: an hour of 100 Hz samples is 360,000 rows.
@@ -213,7 +248,11 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if let Some(p) = &a.plot {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
-    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, readout_ms: a.readout_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some(), encoder: !a.no_encoder };
+    let encoder_slip = a.encoder_slip.as_deref().map(parse_slip).transpose()?;
+    if encoder_slip.is_some() && (a.sensor != SensorKind::Vision || a.no_encoder) {
+        bail!("--encoder-slip needs --sensor vision with the encoder (not --no-encoder)");
+    }
+    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, readout_ms: a.readout_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some(), encoder: !a.no_encoder, encoder_slip };
     let sensor = match a.sensor {
         SensorKind::Ideal => SensorChoice::Ideal,
         SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: a.sensor_offset_deg },
@@ -229,9 +268,10 @@ pub fn run(a: &SimArgs) -> Result<()> {
         engine: a.engine.as_deref(),
         position: (!a.no_position_loop).then(PositionLoop::default),
         sensor,
-        observer: ObserverConfig { force_noise_n2_s: a.force_noise, ..ObserverConfig::default() },
+        observer: ObserverConfig { force_noise_n2_s: a.force_noise, gate_sigma: a.gate_sigma, ..ObserverConfig::default() },
+        record_innovations: a.mcap.is_some(),
     };
-    spec.observer.validate().context("--force-noise")?;
+    spec.observer.validate().context("--force-noise or --gate-sigma")?;
     let ticks = (a.duration * a.rate).round() as u64;
     let bar = (a.sensor == SensorKind::Vision).then(|| crate::progress::bar(ticks, "simulating with the camera in the loop"));
     let run = run_loop(&spec, bar.as_ref())?;
@@ -256,8 +296,12 @@ pub fn run(a: &SimArgs) -> Result<()> {
     }
     report["stop_reason"] = json!(run.stop_reason);
     if let Some(o) = run.observer {
-        report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old});
+        report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old, "rejected": o.rejected});
     }
+    for f in &run.faults {
+        tracing::warn!("t = {:.2} s: {}: {}", f.t_s, f.sensor.name(), f.reason);
+    }
+    report["faults"] = Value::Array(run.faults.iter().map(|f| json!({"t": f.t_s, "sensor": f.sensor.name(), "reason": f.reason, "active": f.active})).collect());
 
     let latency_ms = run.vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
     // every output to a temporary; renamed into place only when all are complete
@@ -270,7 +314,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
     }
     if let Some(path) = &a.mcap {
         let images = run.vision.as_ref().map(|v| v.recorded.as_slice()).unwrap_or(&[]);
-        write_mcap(&out.stage(path)?, samples, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
+        write_mcap(&out.stage(path)?, &run, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &a.plot {
         let title = format!("{} · {} · {}", preset, a.controller.name(), sensor_name);
@@ -354,13 +398,25 @@ pub fn trajectory_csv(samples: &[Sample]) -> String {
     out
 }
 
-fn write_mcap(path: &std::path::Path, samples: &[Sample], sensor: SensorKind, images: &[(f64, Vec<u8>)], latency_ms: f64) -> Result<()> {
+fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images: &[(f64, Vec<u8>)], latency_ms: f64) -> Result<()> {
+    let samples = &run.samples;
     let mut rec = Recorder::create(path)?;
+    // the observer's tests and faults in time order, between the samples
+    let mut tests: Vec<&Innovation> = run.innovations.iter().collect();
+    tests.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    let mut tests = tests.into_iter().peekable();
+    let mut faults = run.faults.iter().peekable();
     let mut images = images.iter().peekable();
     for s in samples {
         let ns = seconds_to_ns(s.t_s);
         while let Some((t, jpeg)) = images.next_if(|(t, _)| *t <= s.t_s) {
             rec.write_jpeg(seconds_to_ns(*t), jpeg.clone())?;
+        }
+        while let Some(i) = tests.next_if(|i| i.t_s <= s.t_s) {
+            rec.write(seconds_to_ns(i.t_s), &msg::Innovation::from(i))?;
+        }
+        while let Some(f) = faults.next_if(|f| f.t_s <= s.t_s) {
+            rec.write(seconds_to_ns(f.t_s), &msg::Fault::from(f))?;
         }
         let st = s.state;
         rec.write(ns, &msg::Truth { t: s.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: None, visible: None })?;

@@ -35,6 +35,8 @@ pub fn demo_args(out: &Path) -> SimArgs {
         readout_ms: 0.0,
         drop_rate: 0.05,
         no_encoder: false,
+        encoder_slip: None,
+        gate_sigma: pendulum_control::observer::DEFAULT_GATE_SIGMA,
         seed: 0,
         sensor_offset_deg: 0.0,
         engine: None,
@@ -77,14 +79,14 @@ pub fn run(a: &SweepArgs) -> Result<()> {
             for &lat in &a.transfer_ms {
                 // exposure: 2 ms, or the whole frame interval when shorter
                 let exposure_ms = (1000.0 / fps).min(2.0);
-                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true };
+                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true, encoder_slip: None };
                 let cfg = SimConfig {
                     duration_s: a.duration,
                     initial: State::at_angle(0.0873),
                     disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 0.5 * a.duration }],
                     ..SimConfig::default()
                 };
-                let spec = LoopSpec { params: Params::paper(), cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default() };
+                let spec = LoopSpec { params: Params::paper(), cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), record_innovations: false };
                 let run = run_loop(&spec, None)?;
                 let latency_ms = run.vision.as_ref().map_or(f64::NAN, |v| v.latency_s() * 1e3);
                 let s = summarize(&run.samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());
