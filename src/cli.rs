@@ -27,6 +27,8 @@ pub enum Command {
         /// Output folder.
         #[arg(long, default_value = "out")]
         out: PathBuf,
+        #[command(flatten)]
+        plant: PlantArgs,
     },
     /// Camera fps against transfer delay for each controller, with the camera in the loop.
     Sweep(SweepArgs),
@@ -466,6 +468,8 @@ pub struct EvalArgs {
 
 #[derive(Debug, Args)]
 pub struct SweepArgs {
+    #[command(flatten)]
+    pub plant: PlantArgs,
     /// Camera frame rates, Hz.
     #[arg(long, value_delimiter = ',', default_value = "30,60,120,240")]
     pub fps: Vec<f64>,
@@ -493,6 +497,10 @@ pub struct LiveArgs {
     /// Rig file (optional with --camera sim: the built-in rig).
     #[arg(long, value_name = "RIG.toml")]
     pub rig: Option<PathBuf>,
+    /// The plant and drive: a params file or a rig with a [plant] table.
+    /// Default: the rig's [plant], else the paper's (with a warning).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
     /// sim, nxt:/dev/rfcomm0[?motors=AB&angle=1|none&stop=brake|coast&poll_ms=10],
     /// ev3:[SYSFS_DIR][?ports=outA,outB&driver=lego-ev3-l-motor&stop=brake|coast] or serial:/dev/ttyUSB0.
     #[arg(long, default_value = "sim")]

@@ -3,35 +3,87 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use pendulum_control::plant::Params;
+use pendulum_control::plant::{MotorModel, Params};
+use pendulum_vision::rig::PlantSpec;
 use serde::Deserialize;
 
-/// The `--params FILE.toml` format: the keys of `model --json`'s `params`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(non_snake_case)]
-struct ParamsFile {
-    M: f64,
-    m: f64,
-    b: f64,
-    I: f64,
-    l: f64,
-    g: f64,
-    #[serde(default)]
-    pivot_friction: f64,
-    #[serde(default)]
-    track_half_length: Option<f64>,
+/// A plant and the drive that pushes its cart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantModel {
+    pub params: Params,
+    pub motor: MotorModel,
 }
 
-/// Reads and validates a params file.
-pub fn read_params(path: &Path) -> Result<Params> {
+impl PlantModel {
+    /// The paper's plant, driven by two NXT motors.
+    pub fn paper() -> Self {
+        Self { params: Params::paper(), motor: MotorModel::nxt_pair() }
+    }
+}
+
+/// A `[plant]` table (or a `--params` file) made into the model and checked:
+/// `what` names the source in the one-line error, with the field.
+pub fn plant_from_spec(spec: &PlantSpec, what: &str) -> Result<PlantModel> {
+    let mut params = Params::new(spec.M, spec.m, spec.b, spec.I, spec.l, spec.g);
+    params.pivot_friction_n_m_s = spec.pivot_friction;
+    params.track_half_length_m = spec.track_half_length;
+    params.validate().with_context(|| what.to_string())?;
+    let nxt = MotorModel::nxt_pair();
+    let motor = MotorModel {
+        torque_constant_n_m_a: spec.motor_kt.unwrap_or(nxt.torque_constant_n_m_a),
+        back_emf_v_s_rad: spec.motor_ke.unwrap_or(nxt.back_emf_v_s_rad),
+        resistance_ohm: spec.motor_r.unwrap_or(nxt.resistance_ohm),
+        gear_ratio: spec.gear_ratio.unwrap_or(nxt.gear_ratio),
+        wheel_radius_m: spec.wheel_radius.unwrap_or(nxt.wheel_radius_m),
+        motors: spec.motors.unwrap_or(nxt.motors),
+    };
+    motor.validate().with_context(|| what.to_string())?;
+    Ok(PlantModel { params, motor })
+}
+
+/// The `[plant]` table that states a model, every drive key written out.
+pub fn spec_of(model: &PlantModel) -> PlantSpec {
+    let (p, d) = (&model.params, &model.motor);
+    PlantSpec {
+        M: p.cart_mass_kg,
+        m: p.pend_mass_kg,
+        l: p.com_length_m,
+        I: p.inertia_kg_m2,
+        b: p.cart_friction_n_s_m,
+        g: p.gravity_m_s2,
+        pivot_friction: p.pivot_friction_n_m_s,
+        track_half_length: p.track_half_length_m,
+        wheel_radius: Some(d.wheel_radius_m),
+        motor_kt: Some(d.torque_constant_n_m_a),
+        motor_ke: Some(d.back_emf_v_s_rad),
+        motor_r: Some(d.resistance_ohm),
+        gear_ratio: Some(d.gear_ratio),
+        motors: Some(d.motors),
+    }
+}
+
+/// Reads and validates a params file: the `[plant]` keys at the top level,
+/// or a rig file with a `[plant]` table.
+pub fn read_params(path: &Path) -> Result<PlantModel> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read params file {}", path.display()))?;
-    let f: ParamsFile = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), one_line(&e.to_string())))?;
-    let mut p = Params::new(f.M, f.m, f.b, f.I, f.l, f.g);
-    p.pivot_friction_n_m_s = f.pivot_friction;
-    p.track_half_length_m = f.track_half_length;
-    p.validate().with_context(|| format!("params file {}", path.display()))?;
-    Ok(p)
+    let syntax = |e: toml::de::Error| anyhow::anyhow!("{}: {}", path.display(), one_line(&e.to_string()));
+    let table: toml::Table = toml::from_str(&text).map_err(syntax)?;
+    let (spec, what) = match table.get("plant") {
+        Some(plant) => (PlantSpec::deserialize(plant.clone()).map_err(|e| anyhow::anyhow!("{} [plant]: {}", path.display(), one_line(&e.to_string())))?, format!("{} [plant]", path.display())),
+        None => (toml::from_str::<PlantSpec>(&text).map_err(syntax)?, format!("params file {}", path.display())),
+    };
+    plant_from_spec(&spec, &what)
+}
+
+/// The plant a rig states, or the paper's with a warning that says so.
+pub fn rig_plant(rig: &pendulum_vision::rig::Rig, rig_path: &Path) -> Result<PlantModel> {
+    match &rig.plant {
+        Some(spec) => plant_from_spec(spec, &format!("{} [plant]", rig_path.display())),
+        None => {
+            tracing::warn!("{} has no [plant] table: using the paper's plant and two NXT motors (measure yours with `pendulum calibrate plant`, or give --params)", rig_path.display());
+            Ok(PlantModel::paper())
+        }
+    }
 }
 
 /// Collapses a multi-line parser message into one line.

@@ -528,3 +528,50 @@ fn view_serves_the_live_scene_to_foxglove_on_loopback() {
     assert!(out.status.success(), "{err}");
     assert!(err.contains(&format!("ws://127.0.0.1:{port}")), "{err}");
 }
+
+/// The rig a live recording was made with (its `rig.toml` attachment), read
+/// back with the mcap crate's own record reader.
+fn recorded_rig(mcap: &Path) -> String {
+    let bytes = std::fs::read(mcap).unwrap();
+    for record in mcap::read::LinearReader::new(&bytes).unwrap() {
+        if let mcap::records::Record::Attachment { header, data, .. } = record.unwrap() {
+            if header.name == "rig.toml" {
+                return String::from_utf8(data.into_owned()).unwrap();
+            }
+        }
+    }
+    panic!("no rig.toml attachment in {}", mcap.display());
+}
+
+#[test]
+fn live_runs_the_users_plant_and_records_which_one() {
+    // a heavier cart with a shorter rod (M +25 %, m ×2.4, l −38 %): the
+    // simulated rig, the observer and the recording all take it
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("heavy.toml");
+    std::fs::write(&params, "M = 1.0\nm = 0.1215\nl = 0.403\nI = 0.00151\nb = 0.7672\ng = 9.8\nwheel_radius = 0.021\n").unwrap();
+    let mcap = dir.path().join("heavy.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "sim", "--params", params.to_str().unwrap(), "--controller", "fuzzy-pid", "--latency-ms", "30",
+        "--sim-drop-rate", "0.05", "--duration", "6", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_ && err.contains("duration reached"), "{err}");
+    let th = truth(&mcap);
+    let late: Vec<f64> = th.iter().filter(|p| p.0 > 3.0).map(|p| p.1.to_degrees()).collect();
+    let rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    assert!(rms < 1.0, "θ RMS after 3 s {rms:.3}°");
+    let rig: toml::Table = toml::from_str(&recorded_rig(&mcap)).unwrap();
+    let plant = rig["plant"].as_table().expect("the recording's rig states its plant");
+    assert_eq!(plant["M"].as_float(), Some(1.0));
+    assert_eq!(plant["wheel_radius"].as_float(), Some(0.021));
+    assert!(plant["motor_r"].as_float().is_some(), "the drive's defaults are written out: {plant:?}");
+    // a rig without a [plant] runs the paper's plant and says so, in one line
+    let rig_file = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig.toml");
+    let (ok_, err) = live(&["--camera", "sim", "--cart", "sim", "--rig", rig_file, "--duration", "1"]);
+    assert!(ok_, "{err}");
+    assert_eq!(err.lines().filter(|l| l.contains("has no [plant] table")).count(), 1, "{err}");
+    // a bad plant stops the run before the camera or the cart start
+    std::fs::write(&params, "M = 1.0\nm = 0.0\nl = 0.403\nI = 0.00151\nb = 0.7672\n").unwrap();
+    let e = fails(&["live", "--camera", "sim", "--cart", "sim", "--params", params.to_str().unwrap()]);
+    assert!(e.contains("`m`") && e.contains("heavy.toml"), "{e}");
+}

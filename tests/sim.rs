@@ -56,6 +56,59 @@ fn model_reads_a_params_file_and_rejects_a_malformed_one() {
 }
 
 #[test]
+fn a_rigs_plant_table_is_the_plant_of_every_verb_and_a_bad_one_is_named() {
+    // the rig's [plant] (interfaces.md §2): the same numbers as a params file
+    let dir = tempfile::tempdir().unwrap();
+    let flat = dir.path().join("heavy.toml");
+    let plant = "M = 1.0\nm = 0.1215\nl = 0.403\nI = 0.00151\nb = 0.7672\ng = 9.8\n";
+    std::fs::write(&flat, plant).unwrap();
+    let rig = dir.path().join("rig.toml");
+    let example = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig.toml")).unwrap();
+    std::fs::write(&rig, format!("{example}\n[plant]\n{plant}wheel_radius = 0.021\ngear_ratio = 1.67\n")).unwrap();
+    let poles = |p: &std::path::Path| -> Vec<f64> {
+        let v: serde_json::Value = serde_json::from_str(&ok(&["model", "--params", p.to_str().unwrap(), "--json"])).unwrap();
+        assert_eq!(v["params"]["M"], 1.0);
+        v["poles"].as_array().unwrap().iter().map(|p| p["re"].as_f64().unwrap()).collect()
+    };
+    assert_eq!(poles(&flat), poles(&rig));
+    // and not the paper's: 4.98 against 3.83
+    assert!(poles(&rig).iter().any(|p| (p - 4.9781).abs() < 1e-3), "{:?}", poles(&rig));
+    // sim, compare and sweep read it too
+    let json = dir.path().join("s.json");
+    ok(&["sim", "--params", rig.to_str().unwrap(), "--controller", "pd", "--theta0", "0.05", "--duration", "3", "--json", json.to_str().unwrap()]);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["preset"].as_str(), Some(rig.to_str().unwrap()));
+    assert_eq!(v["balanced"], true);
+    ok(&["compare", "--params", rig.to_str().unwrap(), "--duration", "3"]);
+    ok(&["sweep", "--params", rig.to_str().unwrap(), "--fps", "60", "--transfer-ms", "20", "--duration", "2"]);
+    // a plant with NaN, zero or negative masses or lengths, or a drive that
+    // cannot push, is refused in one line naming the field and the file
+    for (bad, field) in [("M = nan", "`M`"), ("m = 0.0", "`m`"), ("l = -0.4", "`l`"), ("I = -1.0", "`I`"), ("b = nan", "`b`"), ("wheel_radius = 0.0", "`wheel_radius`"), ("motor_r = -6.7", "`motor_r`")] {
+        let key = bad.split(' ').next().unwrap();
+        let table: String = format!("{plant}wheel_radius = 0.021\n").lines().filter(|l| !l.starts_with(&format!("{key} "))).map(|l| format!("{l}\n")).collect();
+        std::fs::write(&rig, format!("{example}\n[plant]\n{table}{bad}\n")).unwrap();
+        for verb in [&["model", "--params"][..], &["sim", "--params"], &["demo", "--out", dir.path().join("demo").to_str().unwrap(), "--params"]] {
+            let mut args = verb.to_vec();
+            args.push(rig.to_str().unwrap());
+            let e = fails(&args);
+            assert!(e.contains(field) && e.contains("rig.toml [plant]"), "{args:?}: {e}");
+        }
+    }
+    std::fs::write(&rig, format!("{example}\n[plant]\n{plant}wheels = 4\n")).unwrap();
+    assert!(fails(&["model", "--params", rig.to_str().unwrap()]).contains("wheels"));
+    // a rig with a [plant] is still a rig for tracking
+    std::fs::write(&rig, format!("{example}\n[plant]\n{plant}")).unwrap();
+    ok(&["dataset", "generate", "--preset", "clean", "--seed", "1", "--frames", "3", "-o", dir.path().join("d.mcap").to_str().unwrap()]);
+    ok(&["dataset", "export", dir.path().join("d.mcap").to_str().unwrap(), "--video", dir.path().join("v/frames/%05d.png").to_str().unwrap()]);
+    let exported = std::fs::read_to_string(dir.path().join("v/rig.toml")).unwrap();
+    std::fs::write(&rig, format!("{exported}\n[plant]\n{plant}")).unwrap();
+    let csv = dir.path().join("t.csv");
+    ok(&["track", dir.path().join("v/frames/%05d.png").to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+    let valid = std::fs::read_to_string(&csv).unwrap().lines().skip(1).filter(|l| l.split(',').nth(5) == Some("1")).count();
+    assert_eq!(valid, 3, "every frame tracked with the [plant] table in the rig");
+}
+
+#[test]
 fn bad_sim_input_fails_cleanly_without_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("t.csv");

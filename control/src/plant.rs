@@ -262,6 +262,23 @@ impl MotorModel {
         }
     }
 
+    /// Checks that every constant is finite and > 0, naming the first that is not.
+    pub fn validate(&self) -> Result<()> {
+        for (name, value) in [
+            ("motor_kt", self.torque_constant_n_m_a),
+            ("motor_ke", self.back_emf_v_s_rad),
+            ("motor_r", self.resistance_ohm),
+            ("gear_ratio", self.gear_ratio),
+            ("wheel_radius", self.wheel_radius_m),
+            ("motors", self.motors),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(ControlError::BadParameter { name, value, reason: "must be finite and > 0" });
+            }
+        }
+        Ok(())
+    }
+
     /// Force on the cart, N, for a voltage and the cart's velocity (back-EMF).
     pub fn force_n(&self, voltage_v: f64, cart_v_m_s: f64) -> f64 {
         let motor_rad_s = cart_v_m_s * self.gear_ratio / self.wheel_radius_m;

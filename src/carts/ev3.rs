@@ -35,6 +35,8 @@ pub struct Ev3Options {
     pub stop: StopMode,
     /// The battery's `voltage_now` file (µV).
     pub battery: PathBuf,
+    /// Turns forces into motor duty (two NXT-like motors unless the rig says).
+    pub motor: pendulum_control::plant::MotorModel,
 }
 
 impl Ev3Options {
@@ -49,7 +51,7 @@ impl Ev3Options {
         // ev3dev's classes sit side by side: /sys/class/{tacho-motor,power_supply}
         let battery = spec.take("battery").map(PathBuf::from).unwrap_or_else(|| root.parent().unwrap_or(Path::new("/")).join("power_supply/lego-ev3-battery/voltage_now"));
         spec.finish("ports, driver, stop, battery")?;
-        Ok(Self { root, ports, driver, stop, battery })
+        Ok(Self { root, ports, driver, stop, battery, motor: pendulum_control::plant::MotorModel::nxt_pair() })
     }
 }
 
@@ -68,6 +70,8 @@ pub struct Ev3Cart {
     /// The battery's last reading, V, and when it was taken.
     battery_v: f64,
     battery_read: Option<Instant>,
+    /// Turns forces into duty.
+    motor: pendulum_control::plant::MotorModel,
 }
 
 fn read_attr(dir: &Path, attr: &str) -> std::io::Result<String> {
@@ -111,7 +115,7 @@ impl Ev3Cart {
         if motors.is_empty() {
             bail!("ev3 {}: no port given", root.display());
         }
-        Ok(Self { motors, stop: opts.stop, counts_per_rot: 360.0, origin: 0.0, running: false, v_m_s: 0.0, last_x: None, write_ms: Vec::new(), reads: 0, battery: opts.battery.clone(), battery_v: f64::NAN, battery_read: None })
+        Ok(Self { motors, stop: opts.stop, counts_per_rot: 360.0, origin: 0.0, running: false, v_m_s: 0.0, last_x: None, write_ms: Vec::new(), reads: 0, battery: opts.battery.clone(), battery_v: f64::NAN, battery_read: None, motor: opts.motor })
     }
 
     fn write(&self, motor: &Path, attr: &str, value: &str) -> pendulum_control::Result<()> {
@@ -174,7 +178,7 @@ impl Cart for Ev3Cart {
         if !self.battery_v.is_finite() {
             return Err(cart_err("ev3: commanded before connect read the battery"));
         }
-        let duty = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, self.battery_v).round() as i32;
+        let duty = force_to_percent(&self.motor, force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, self.battery_v).round() as i32;
         for (_, m) in &self.motors {
             self.write(m, "duty_cycle_sp", &duty.to_string())?;
             if !self.running {
@@ -275,7 +279,7 @@ mod tests {
         let a = root(&dir).join("motor2");
         assert_eq!(std::fs::read_to_string(a.join("command")).unwrap(), "run-direct");
         let duty: i32 = std::fs::read_to_string(a.join("duty_cycle_sp")).unwrap().parse().unwrap();
-        assert_eq!(duty, force_to_percent(-3.0, 0.0, crate::carts::BATTERY_V).round() as i32);
+        assert_eq!(duty, force_to_percent(&pendulum_control::plant::MotorModel::nxt_pair(), -3.0, 0.0, crate::carts::BATTERY_V).round() as i32);
         assert!(!root(&dir).join("motor0/command").exists(), "the medium motor on outC was left alone");
         std::fs::write(a.join("position"), "1080\n").unwrap();
         let r = cart.readings().unwrap();
@@ -308,7 +312,7 @@ mod tests {
         cart.connect().unwrap();
         cart.command(5.9).unwrap();
         let duty: i32 = std::fs::read_to_string(root(&dir).join("motor0/duty_cycle_sp")).unwrap().parse().unwrap();
-        assert_eq!(duty, force_to_percent(5.9, 0.0, 7.4).round() as i32);
+        assert_eq!(duty, force_to_percent(&pendulum_control::plant::MotorModel::nxt_pair(), 5.9, 0.0, 7.4).round() as i32);
         let r = cart.readings().unwrap();
         assert!(r.iter().any(|r| r.kind == ReadingKind::Battery { volts: 7.4 }), "{r:?}");
         // a reading under the minimum mid-run is reported, not used: 0 V
@@ -319,7 +323,7 @@ mod tests {
         assert!(r.iter().any(|r| r.kind == ReadingKind::Battery { volts: 0.0 }), "{r:?}");
         cart.command(5.9).unwrap();
         let duty: i32 = std::fs::read_to_string(root(&dir).join("motor0/duty_cycle_sp")).unwrap().parse().unwrap();
-        assert_eq!(duty, force_to_percent(5.9, 0.0, 7.4).round() as i32, "still scaled by the last usable 7.4 V");
+        assert_eq!(duty, force_to_percent(&pendulum_control::plant::MotorModel::nxt_pair(), 5.9, 0.0, 7.4).round() as i32, "still scaled by the last usable 7.4 V");
         // another file by option
         std::fs::write(dir.path().join("mine"), "8100000").unwrap();
         let mut cart = Ev3Cart::open(&opts(&root(&dir), &format!("?battery={}", dir.path().join("mine").display())).unwrap()).unwrap();

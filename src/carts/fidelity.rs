@@ -209,7 +209,9 @@ pub fn check(name: &str, results: &[((BackEmf, Link), Vec<Fidelity>)], links: &[
     if links.contains(&Link::Bluetooth) {
         for link in links.iter().filter(|l| **l != Link::Instant) {
             for (a, b) in row(BackEmf::Observer, Link::Instant).iter().zip(row(BackEmf::Observer, *link)) {
-                assert!((b.gain / a.gain - 1.0).abs() <= 0.05, "{name}, {} Hz: {link:?} gain {:.3} against {:.3} instant", a.hz, b.gain, a.gain);
+                // 8 %: repeated runs of one link spread by ±3 % (real-time
+                // threads on a shared machine), so two links by up to 6 %
+                assert!((b.gain / a.gain - 1.0).abs() <= 0.08, "{name}, {} Hz: {link:?} gain {:.3} against {:.3} instant", a.hz, b.gain, a.gain);
             }
         }
         assert!(row(BackEmf::Encoder, Link::Bluetooth).iter().any(|f| f.gain < 0.8), "{:?}", row(BackEmf::Encoder, Link::Bluetooth));

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::cart::Cart;
-use pendulum_control::plant::{MotorModel, Params, Plant, State};
+use pendulum_control::plant::{MotorModel, Plant, State};
 use pendulum_control::ControlError;
 
 mod ev3;
@@ -36,10 +36,11 @@ fn cart_err(e: impl std::fmt::Display) -> ControlError {
 }
 
 /// Motor power (−100..100 %) for a force at a cart velocity, through the
-/// NXT motor model (two motors, 28 mm wheels) and the battery's voltage
-/// (the power is a PWM share of it).
-pub fn force_to_percent(force_n: f64, v_m_s: f64, battery_v: f64) -> f64 {
-    (MotorModel::nxt_pair().voltage_v(force_n, v_m_s) / battery_v * 100.0).clamp(-100.0, 100.0)
+/// cart's motor model (the rig's `[plant]` drive; two NXT motors on 28 mm
+/// wheels by default) and the battery's voltage (the power is a PWM share
+/// of it).
+pub fn force_to_percent(motor: &MotorModel, force_n: f64, v_m_s: f64, battery_v: f64) -> f64 {
+    (motor.voltage_v(force_n, v_m_s) / battery_v * 100.0).clamp(-100.0, 100.0)
 }
 
 /// `PATH?key=value&key=value`: the path and its options, each taken once.
@@ -92,23 +93,25 @@ fn stop_mode(spec: &mut Spec) -> Result<StopMode> {
     }
 }
 
-/// Opens a cart from its spec.
-pub fn open(spec: &str) -> Result<Box<dyn Cart>> {
+/// Opens a cart from its spec for a plant: its drive turns forces into
+/// motor power, and `sim` simulates it.
+pub fn open(spec: &str, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
+    let motor = &plant.motor;
     let (kind, arg) = spec.split_once(':').unwrap_or((spec, ""));
     let mut s = Spec::parse(kind, arg)?;
     Ok(match kind {
         // the `paper` plant upright at rest, integrated in real time: the same
         // rig `--camera sim` renders, here without a camera
-        "sim" => Box::new(pendulum_datasets::live_rig::LiveRig::start(Plant::new(Params::paper())?, State::default(), vec![], false).cart()),
+        "sim" => Box::new(pendulum_datasets::live_rig::LiveRig::start(Plant::new(plant.params)?, State::default(), vec![], false).cart()),
         "serial" if !s.path.is_empty() => {
             s.finish("none")?;
             Box::new(SerialCart::open(&s.path)?)
         }
         "nxt" if !s.path.is_empty() => {
-            let opts = nxt::NxtOptions::from_spec(&mut s)?;
+            let opts = nxt::NxtOptions { motor: *motor, ..nxt::NxtOptions::from_spec(&mut s)? };
             Box::new(NxtCart::open(&s.path, opts)?)
         }
-        "ev3" => Box::new(Ev3Cart::open(&ev3::Ev3Options::from_spec(&mut s)?)?),
+        "ev3" => Box::new(Ev3Cart::open(&ev3::Ev3Options { motor: *motor, ..ev3::Ev3Options::from_spec(&mut s)? })?),
         _ => bail!("unknown --cart `{spec}` (expected sim, nxt:/dev/rfcomm0[?…], ev3:[SYSFS_DIR][?…] or serial:/dev/ttyUSB0)"),
     })
 }
@@ -137,11 +140,11 @@ mod tests {
 
     #[test]
     fn specs_and_their_options() {
-        assert!(open("bogus").is_err());
-        let e = open("nxt:/dev/null?motors=AB&frobnicate=1").err().unwrap().to_string();
+        assert!(open("bogus", &crate::io::PlantModel::paper()).is_err());
+        let e = open("nxt:/dev/null?motors=AB&frobnicate=1", &crate::io::PlantModel::paper()).err().unwrap().to_string();
         assert!(e.contains("unknown option `frobnicate`"), "{e}");
-        let e = open("nxt:/dev/null?stop=float").err().unwrap().to_string();
+        let e = open("nxt:/dev/null?stop=float", &crate::io::PlantModel::paper()).err().unwrap().to_string();
         assert!(e.contains("brake or coast"), "{e}");
-        assert!(open("ev3:/x?ports").err().unwrap().to_string().contains("key=value"));
+        assert!(open("ev3:/x?ports", &crate::io::PlantModel::paper()).err().unwrap().to_string().contains("key=value"));
     }
 }

@@ -29,6 +29,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use pendulum_control::cart::nxt::{self, OutputState, PollConfig, SensorPoll};
 use pendulum_control::cart::{Cart, CartReading, ReadingKind};
+use pendulum_control::plant::MotorModel;
 use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 
 use super::link::Link;
@@ -54,6 +55,8 @@ pub struct NxtOptions {
     pub stop: StopMode,
     /// Shortest time between two sensor polls.
     pub poll_period: Duration,
+    /// Turns forces into motor power (two NXT motors unless the rig says).
+    pub motor: MotorModel,
 }
 
 impl NxtOptions {
@@ -90,7 +93,7 @@ impl NxtOptions {
         };
         let stop = stop_mode(spec)?;
         spec.finish("motors, angle, stop, poll_ms")?;
-        Ok(Self { motors, sensor, stop, poll_period })
+        Ok(Self { motors, sensor, stop, poll_period, motor: MotorModel::nxt_pair() })
     }
 
     fn stop_state(&self) -> OutputState {
@@ -335,7 +338,7 @@ impl Cart for NxtCart {
         if !battery.is_finite() {
             return Err(self.err("commanded before connect read the battery"));
         }
-        let power = force_to_percent(force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, battery).round() as i8;
+        let power = force_to_percent(&self.opts.motor, force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, battery).round() as i8;
         let bytes: Vec<u8> = self.opts.motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
         match self.wire.command(&bytes) {
             Ok(w) => {

@@ -66,7 +66,7 @@ fn motor_commands_ask_for_no_reply_and_the_stop_brakes() {
     for i in 0..60 {
         cart.command(i as f64 * 0.1).unwrap();
     }
-    let want = force_to_percent(5.9, 0.0, crate::carts::BATTERY_V).round() as i8;
+    let want = force_to_percent(&pendulum_control::plant::MotorModel::nxt_pair(), 5.9, 0.0, crate::carts::BATTERY_V).round() as i8;
     let deadline = Instant::now() + Duration::from_secs(10);
     while !output_states(&log.lock().unwrap()).iter().any(|(_, _, s)| s.power == want) {
         assert!(Instant::now() < deadline, "the newest command never arrived");
@@ -246,7 +246,7 @@ fn the_battery_is_read_at_connect_and_every_second_and_a_flat_one_refused() {
     cart.stop().unwrap();
     // the power is the force's voltage as a share of 7.4 V
     let (_, _, st) = output_states(&log.lock().unwrap()).into_iter().find(|(_, _, s)| !s.is_brake()).unwrap();
-    assert_eq!(st.power, force_to_percent(5.9, 0.0, 7.4).round() as i8);
-    assert!(force_to_percent(5.9, 0.0, 7.4) > force_to_percent(5.9, 0.0, 9.0) * 1.2);
+    assert_eq!(st.power, force_to_percent(&pendulum_control::plant::MotorModel::nxt_pair(), 5.9, 0.0, 7.4).round() as i8);
+    assert!(force_to_percent(&pendulum_control::plant::MotorModel::nxt_pair(), 5.9, 0.0, 7.4) > force_to_percent(&pendulum_control::plant::MotorModel::nxt_pair(), 5.9, 0.0, 9.0) * 1.2);
     assert!(cart.link_summary().unwrap().contains("battery 7.400 V"), "{}", cart.link_summary().unwrap());
 }

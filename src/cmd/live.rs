@@ -12,7 +12,7 @@ use opencv::prelude::*;
 use pendulum_control::cart::{Cart, ReadingKind};
 use pendulum_control::controller::PositionLoop;
 use pendulum_control::observer::{ObserverConfig, Reading, SensorReading};
-use pendulum_control::plant::{Params, Plant, State};
+use pendulum_control::plant::{Plant, State};
 use pendulum_control::safety::{SafetyConfig, StopReason};
 use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 use pendulum_control::step::{ControlStep, StepConfig, Tick};
@@ -144,12 +144,21 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         None => bail!("--rig RIG.toml is required with a real camera"),
     };
     let rig_name = a.rig.as_ref().map_or("the built-in rig".to_string(), |p| p.display().to_string());
+    // the plant the observer predicts with, the simulated rig runs and the
+    // drivers turn forces into motor power through
+    let plant = match (&a.params, &a.rig) {
+        (Some(p), _) => crate::io::read_params(p)?,
+        (None, Some(r)) => crate::io::rig_plant(&rig, r)?,
+        (None, None) => crate::io::PlantModel::paper(),
+    };
+    let plant_model = Plant::new(plant.params)?;
     let s = settings(a, rig.camera.latency_ms)?;
     if !(a.rate > 0.0 && a.rate.is_finite()) {
         bail!("--rate must be a positive number of Hz, got {}", crate::io::csv_f64(a.rate));
     }
     let mut inputs = Vec::new();
     inputs.extend(a.rig.as_deref().map(|p| ("--rig", p)));
+    inputs.extend(a.params.as_deref().map(|p| ("--params", p)));
     inputs.extend(a.engine.as_deref().map(|p| ("--engine", p)));
     let outputs: Vec<(&str, &std::path::Path)> = [("--csv", &a.csv), ("--mcap", &a.mcap)].into_iter().filter_map(|(f, p)| p.as_deref().map(|p| (f, p))).collect();
     crate::io::refuse_overwrite(&inputs, &outputs)?;
@@ -171,7 +180,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() < 0.5) {
             bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", crate::io::csv_f64(a.sim_theta0));
         }
-        Some(LiveRig::start(Plant::new(Params::paper())?, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
+        Some(LiveRig::start(plant_model, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
     } else {
         None
     };
@@ -194,7 +203,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // 3. the cart must answer, motors still off
     let mut cart: Box<dyn Cart> = match &sim_rig {
         Some(r) => Box::new(r.cart()),
-        None => crate::carts::open(&a.cart)?,
+        None => crate::carts::open(&a.cart, &plant)?,
     };
     cart.connect().with_context(|| format!("cart {} does not answer", a.cart))?;
     let start = first.1;
@@ -206,7 +215,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         // the rod is held or hanging: only the track limit and the watchdog apply
         safety.theta_limit_rad = std::f64::consts::PI;
     }
-    let mut step = ControlStep::new(Plant::new(Params::paper())?, controller, &StepConfig { observer: s.observer.clone(), safety }, 0.0)?;
+    let mut step = ControlStep::new(plant_model, controller, &StepConfig { observer: s.observer.clone(), safety }, 0.0)?;
     // the outputs go to temporaries, renamed into place together at the end
     let mut out = crate::io::Outputs::default();
     let mut rec = match &a.mcap {
@@ -216,6 +225,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let Some(r) = rec.as_mut() {
         let mut used = rig.clone();
         used.camera.latency_ms = s.latency_s * 1e3;
+        used.plant = Some(crate::io::spec_of(&plant));
         r.attach(pendulum_recordings::dataset::RIG_ATTACHMENT, "application/toml", used.to_toml().as_bytes())?;
     }
     // the view's clock: the run's t = 0 (the first frame's arrival) as Unix time

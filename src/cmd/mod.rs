@@ -22,7 +22,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sim(a) => sim::run(&a),
         Command::Fuzzy(c) => fuzzy::run(&c),
         Command::Compare(a) => compare::run(&a),
-        Command::Demo { out } => sweep::demo(&out),
+        Command::Demo { out, plant } => sweep::demo(&out, plant),
         Command::Sweep(a) => sweep::run(&a),
         Command::Dataset(c) => dataset::run(&c),
         Command::Track(a) => track::run(&a),
@@ -35,7 +35,7 @@ pub fn run(cli: Cli) -> Result<()> {
 /// The plant parameters a verb asked for, and the name to report.
 pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::Params)> {
     match &a.params {
-        Some(path) => Ok((path.display().to_string(), crate::io::read_params(path)?)),
+        Some(path) => Ok((path.display().to_string(), crate::io::read_params(path)?.params)),
         None => Ok((a.preset.name().to_string(), pendulum_control::plant::Params::preset(a.preset.name())?)),
     }
 }

@@ -6,12 +6,12 @@ use anyhow::{bail, Result};
 use pendulum_control::controller::PositionLoop;
 use pendulum_control::metrics::{summarize, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
-use pendulum_control::plant::{Params, State};
+use pendulum_control::plant::State;
 use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use serde_json::json;
 
 use super::sim::{run_loop, CameraArgs, LoopSpec, SensorChoice};
-use crate::cli::{ControllerKind, PlantArgs, Preset, SensorKind, SimArgs, SweepArgs};
+use crate::cli::{ControllerKind, PlantArgs, SensorKind, SimArgs, SweepArgs};
 
 const CONTROLLERS: [ControllerKind; 5] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid, ControllerKind::FuzzyPidPaper];
 
@@ -19,9 +19,9 @@ const CONTROLLERS: [ControllerKind; 5] = [ControllerKind::Pd, ControllerKind::Pi
 /// camera in the loop (60 fps, 2 ms exposure, 39 ms transfer: 40 ms from
 /// mid-exposure to arrival, 5 % of frames lost), 20 s from 5°, with ±0.5 N·s
 /// impulses at 7 s and 14 s.
-pub fn demo_args(out: &Path) -> SimArgs {
+pub fn demo_args(out: &Path, plant: PlantArgs) -> SimArgs {
     SimArgs {
-        plant: PlantArgs { preset: Preset::Paper, params: None },
+        plant,
         controller: ControllerKind::FuzzyPid,
         sensor: SensorKind::Vision,
         duration: 20.0,
@@ -49,9 +49,9 @@ pub fn demo_args(out: &Path) -> SimArgs {
     }
 }
 
-pub fn demo(out: &Path) -> Result<()> {
+pub fn demo(out: &Path, plant: PlantArgs) -> Result<()> {
     std::fs::create_dir_all(out).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.display()))?;
-    super::sim::run(&demo_args(out))?;
+    super::sim::run(&demo_args(out, plant))?;
     println!("wrote {0}/run.mcap (open it in Foxglove), {0}/run.svg, {0}/summary.json, {0}/run.csv", out.display());
     Ok(())
 }
@@ -71,6 +71,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
     if !(0.0..1.0).contains(&a.drop_rate) {
         bail!("--drop-rate must be in [0, 1), got {}", crate::io::csv_f64(a.drop_rate));
     }
+    let (_, params) = super::plant_params(&a.plant)?;
     let mut rows = Vec::new();
     let total = (CONTROLLERS.len() * a.fps.len() * a.transfer_ms.len()) as u64;
     let bar = crate::progress::bar(total, "sweeping");
@@ -86,7 +87,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
                     disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 0.5 * a.duration }],
                     ..SimConfig::default()
                 };
-                let spec = LoopSpec { params: Params::paper(), cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), record_innovations: false };
+                let spec = LoopSpec { params, cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), record_innovations: false };
                 let run = run_loop(&spec, None)?;
                 let latency_ms = run.vision.as_ref().map_or(f64::NAN, |v| v.latency_s() * 1e3);
                 let s = summarize(&run.samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());

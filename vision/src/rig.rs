@@ -162,6 +162,59 @@ impl Default for CartSpec {
     }
 }
 
+/// The cart-pole's physics, the rig's optional `[plant]` table (and the
+/// `--params` file's keys): `M`, `m`, `l`, `I`, `b`, `g` as `model --json`
+/// prints them, the optional pivot friction and track, and the drive. The
+/// drive's keys are optional; each one left out is the LEGO NXT pair's
+/// (the control crate's `MotorModel::nxt_pair`). Values are checked where
+/// they are used (the control crate's `Params::validate`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct PlantSpec {
+    /// Cart mass, kg.
+    pub M: f64,
+    /// Pendulum mass, kg.
+    pub m: f64,
+    /// Pivot to the pendulum's centre of mass, m.
+    pub l: f64,
+    /// Pendulum inertia about its centre of mass, kg·m².
+    pub I: f64,
+    /// Viscous cart friction, N·s/m.
+    pub b: f64,
+    /// Gravity, m/s² (default 9.81).
+    #[serde(default = "default_gravity")]
+    pub g: f64,
+    /// Viscous pivot friction, N·m·s/rad (default 0).
+    #[serde(default)]
+    pub pivot_friction: f64,
+    /// Half the track's length, m (default: unbounded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_half_length: Option<f64>,
+    /// Driven wheel radius, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_radius: Option<f64>,
+    /// Motor torque constant Kt, N·m/A.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motor_kt: Option<f64>,
+    /// Motor back-EMF constant Ke, V·s/rad.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motor_ke: Option<f64>,
+    /// Motor armature resistance, Ω.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motor_r: Option<f64>,
+    /// Motor turns per wheel turn.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gear_ratio: Option<f64>,
+    /// Motors driving the cart together.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motors: Option<f64>,
+}
+
+fn default_gravity() -> f64 {
+    9.81
+}
+
 /// A whole rig.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -179,6 +232,10 @@ pub struct Rig {
     /// Cart body (optional).
     #[serde(default)]
     pub cart: CartSpec,
+    /// The cart-pole's physics (optional; verbs that simulate or control
+    /// fall back to the paper's, and say so).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<PlantSpec>,
 }
 
 /// 1-based line of a byte offset.
