@@ -75,14 +75,15 @@ pub fn read_params(path: &Path) -> Result<PlantModel> {
     plant_from_spec(&spec, &what)
 }
 
-/// The plant a rig states, or the paper's with a warning that says so.
-pub fn rig_plant(rig: &pendulum_vision::rig::Rig, rig_path: &Path) -> Result<PlantModel> {
+/// The plant a rig states, or the paper's with the warning to print once
+/// the run starts.
+pub fn rig_plant(rig: &pendulum_vision::rig::Rig, rig_path: &Path) -> Result<(PlantModel, Option<String>)> {
     match &rig.plant {
-        Some(spec) => plant_from_spec(spec, &format!("{} [plant]", rig_path.display())),
-        None => {
-            tracing::warn!("{} has no [plant] table: using the paper's plant and two NXT motors (measure yours with `pendulum calibrate plant`, or give --params)", rig_path.display());
-            Ok(PlantModel::paper())
-        }
+        Some(spec) => Ok((plant_from_spec(spec, &format!("{} [plant]", rig_path.display()))?, None)),
+        None => Ok((
+            PlantModel::paper(),
+            Some(format!("{} has no [plant] table: using the paper's plant and two NXT motors (give yours in the rig's [plant] table, or --params)", rig_path.display())),
+        )),
     }
 }
 

@@ -193,7 +193,7 @@ fn every_safety_stop_stops_the_motors() {
     }
 }
 
-#[path = "common/nxt_brick.rs"]
+#[path = "../src/carts/nxt_sim.rs"]
 mod nxt_brick;
 
 /// The NXT run ended with the confirmed brake of both motors (power 0,
@@ -574,4 +574,56 @@ fn live_runs_the_users_plant_and_records_which_one() {
     std::fs::write(&params, "M = 1.0\nm = 0.0\nl = 0.403\nI = 0.00151\nb = 0.7672\n").unwrap();
     let e = fails(&["live", "--camera", "sim", "--cart", "sim", "--params", params.to_str().unwrap()]);
     assert!(e.contains("`m`") && e.contains("heavy.toml"), "{e}");
+}
+
+#[test]
+fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
+    // hardware in the loop (issue #22): the real NXT driver over a pty to a
+    // simulated brick whose motors drive the rendered rig. From 3°, 60 fps,
+    // 30 ms latency, 5 % of frames lost, fuzzy-PID, 20 s each.
+    let dir = tempfile::tempdir().unwrap();
+    let heavy = dir.path().join("heavy.toml");
+    std::fs::write(&heavy, "M = 1.0\nm = 0.1215\nl = 0.403\nI = 0.00151\nb = 0.7672\ng = 9.8\n").unwrap();
+    let cases: [(&str, &str, Option<&Path>, f64); 4] = [
+        ("instant", "nxt:sim?link=instant", None, 9.0),
+        ("bluetooth", "nxt:sim?link=bluetooth", None, 9.0),
+        ("7.4 V over bluetooth", "nxt:sim?link=bluetooth&battery=7.4", None, 7.4),
+        ("a heavier cart with a shorter rod, 7.8 V over bluetooth", "nxt:sim?link=bluetooth&battery=7.8", Some(&heavy), 7.8),
+    ];
+    for (name, cart, params, volts) in cases {
+        let mcap = dir.path().join("hil.mcap");
+        let _ = std::fs::remove_file(&mcap);
+        let mut args = vec![
+            "--camera", "sim", "--cart", cart, "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05",
+            "--sim-theta0", "0.0524", "--duration", "20", "--mcap", mcap.to_str().unwrap(),
+        ];
+        if let Some(p) = params {
+            args.extend(["--params", p.to_str().unwrap()]);
+        }
+        let (ok_, err) = live(&args);
+        assert!(ok_ && err.contains("duration reached"), "{name}: {err}");
+        let th = truth(&mcap);
+        assert!(th.last().unwrap().0 > 19.5, "{name}: truth to the end");
+        let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+        let late: Vec<f64> = th.iter().filter(|p| p.0 > 10.0).map(|p| p.1.to_degrees()).collect();
+        let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+        assert!(rms <= 0.5, "{name}: θ RMS over 20 s {rms:.3}°");
+        assert!(late_rms <= 0.2, "{name}: θ RMS over the last 10 s {late_rms:.3}°");
+        // the brick's timing reached the driver: ~100 Hz polls on an instant
+        // link, ~32 Hz over a 30 ms turnaround; and its battery
+        let msgs = mcap_messages(&mcap);
+        let encoder = msgs.iter().filter(|m| m.0 == "/cart/encoder").count() as f64 / 20.0;
+        if cart.contains("instant") {
+            assert!(encoder > 70.0, "{name}: {encoder:.0} Hz of encoder readings");
+        } else {
+            assert!(encoder > 25.0 && encoder < 36.0, "{name}: {encoder:.0} Hz of encoder readings");
+        }
+        let battery: Vec<f64> = msgs.iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();
+        assert!(battery.len() >= 15 && battery.iter().all(|v| (v - volts).abs() < 1e-9), "{name}: {battery:?}");
+        assert!(!msgs.iter().any(|m| m.0 == "/pendulum/fault"), "{name}: no sensor dropped");
+    }
+    // the brick needs the rendered rig, and the rig a brick it knows
+    assert!(fails(&["live", "--camera", "/dev/video9", "--rig", concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig.toml"), "--cart", "nxt:sim"]).contains("--camera sim"));
+    assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?link=carrier-pigeon"]).contains("link=carrier-pigeon"));
+    assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?battery=0"]).contains("0.000 V"));
 }

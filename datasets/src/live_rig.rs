@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use opencv::prelude::*;
 use pendulum_control::cart::{Cart, CartReading, ReadingKind};
-use pendulum_control::plant::{Plant, State};
+use pendulum_control::plant::{MotorModel, Plant, State};
 use pendulum_control::sim::Disturbance;
 use pendulum_vision::rig::Rig;
 use pendulum_vision::source::{Frame, FrameSource};
@@ -81,11 +81,23 @@ const HISTORY_S: f64 = 1.0;
 /// The physics step, s.
 const PHYSICS_DT_S: f64 = 1e-3;
 
+/// What pushes the cart.
+#[derive(Debug, Clone, Copy)]
+enum Drive {
+    /// A force, N (the `sim` cart takes forces directly).
+    Force(f64),
+    /// Motors at a terminal voltage (braked: 0 V, shorted): the force is
+    /// the motors' at that voltage and the cart's velocity, every step.
+    Motors { model: MotorModel, volts: f64 },
+    /// Motors left floating: no force.
+    Floating,
+}
+
 struct Physics {
     plant: Plant,
     state: State,
     t_s: f64,
-    force_n: f64,
+    drive: Drive,
     released: bool,
     /// A hand holds the rod at its initial angle; only the cart moves.
     hold_rod: bool,
@@ -112,7 +124,12 @@ impl Shared {
             let t = p.t_s;
             if p.released {
                 let push: f64 = p.disturbances.iter().map(|d| d.force_n(t, PHYSICS_DT_S)).sum();
-                let f = p.force_n + push;
+                let drive = match p.drive {
+                    Drive::Force(f) => f,
+                    Drive::Motors { model, volts } => model.force_n(volts, p.state.v_m_s),
+                    Drive::Floating => 0.0,
+                };
+                let f = drive + push;
                 let held = p.state;
                 p.state = p.plant.rk4_step(&p.state, f, PHYSICS_DT_S);
                 if p.hold_rod {
@@ -142,7 +159,7 @@ impl LiveRig {
     /// With `hold_rod` a hand keeps the rod at its initial angle throughout
     /// (for timing the camera against the encoder with the cart moving).
     pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>, hold_rod: bool) -> Self {
-        let physics = Physics { plant, state: initial, t_s: 0.0, force_n: 0.0, released: false, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
+        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), released: false, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
         let shared = Arc::new(Shared { t0: Instant::now(), physics: Mutex::new(physics), stop: AtomicBool::new(false) });
         let s = shared.clone();
         let handle = std::thread::spawn(move || {
@@ -167,6 +184,12 @@ impl LiveRig {
     /// The cart of this rig.
     pub fn cart(&self) -> LiveCart {
         LiveCart { shared: self.shared.clone(), stopped: false }
+    }
+
+    /// The rig's motors, for a simulated motor controller (a brick) that
+    /// drives them by voltage and reads the true state back.
+    pub fn motors(&self) -> RigMotors {
+        RigMotors { shared: self.shared.clone() }
     }
 
     /// The camera of this rig, rendering `rig`'s view.
@@ -299,7 +322,7 @@ impl Cart for LiveCart {
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
         self.shared.advance();
         let mut p = self.shared.lock();
-        p.force_n = if self.stopped { 0.0 } else { force_n };
+        p.drive = Drive::Force(if self.stopped { 0.0 } else { force_n });
         p.released = true;
         Ok(())
     }
@@ -313,8 +336,47 @@ impl Cart for LiveCart {
     fn stop(&mut self) -> pendulum_control::Result<()> {
         self.shared.advance();
         self.stopped = true;
-        self.shared.lock().force_n = 0.0;
+        self.shared.lock().drive = Drive::Force(0.0);
         Ok(())
+    }
+}
+
+/// The rig's motors as a simulated motor controller sees them: a terminal
+/// voltage set from a given moment on (the rod is let go when they first
+/// run), and the true state now.
+#[derive(Clone)]
+pub struct RigMotors {
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for RigMotors {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RigMotors")
+    }
+}
+
+impl RigMotors {
+    /// From now on the motors (`model`: all driven motors together) see
+    /// `volts` (0 V: braked, shorted). The first voltage that is not 0 lets
+    /// the rod go (a driver brakes while it connects).
+    pub fn set_voltage(&self, model: &MotorModel, volts: f64) {
+        self.shared.advance();
+        let mut p = self.shared.lock();
+        let volts = if volts.is_finite() { volts } else { 0.0 };
+        p.drive = Drive::Motors { model: *model, volts };
+        p.released |= volts != 0.0;
+    }
+
+    /// From now on the motors float: no force.
+    pub fn float(&self) {
+        self.shared.advance();
+        self.shared.lock().drive = Drive::Floating;
+    }
+
+    /// The true state, integrated to now.
+    pub fn state(&self) -> State {
+        self.shared.advance();
+        self.shared.lock().state
     }
 }
 

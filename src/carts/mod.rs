@@ -16,6 +16,7 @@ mod ev3;
 mod fidelity;
 mod link;
 mod nxt;
+pub mod nxt_sim;
 mod serial;
 mod wire;
 
@@ -23,8 +24,7 @@ pub use ev3::Ev3Cart;
 pub use nxt::NxtCart;
 pub use serial::SerialCart;
 
-/// A fresh NXT battery, V: the fake devices' default.
-#[cfg(test)]
+/// A fresh NXT battery, V: the simulated devices' default.
 const BATTERY_V: f64 = 9.0;
 /// How often a motor driver reads its battery again.
 const BATTERY_EVERY: Duration = Duration::from_secs(1);
@@ -116,22 +116,75 @@ pub fn open(spec: &str, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> 
     })
 }
 
+/// The links a simulated brick can have: (name, reply turnaround, reply
+/// grid). Bluetooth: LEGO's ~30 ms from receive to transmit; bursts: that,
+/// then replies held to a 50 ms grid.
+const SIM_LINKS: [(&str, Duration, Option<Duration>); 3] =
+    [("instant", Duration::ZERO, None), ("bluetooth", Duration::from_millis(30), None), ("bursts", Duration::from_millis(30), Some(Duration::from_millis(50)))];
+
+/// `--cart nxt:sim[?link=instant|bluetooth|bursts&battery=VOLTS&…]` with
+/// `--camera sim`: the real NXT driver, on a pseudo-terminal, talking to a
+/// simulated brick whose motors drive `rig`'s cart-pole through `plant`'s
+/// drive (the driver's own options, such as `poll_ms`, apply as well).
+pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
+    let Some(arg) = spec.strip_prefix("nxt:sim") else {
+        bail!("--camera sim drives --cart sim or --cart nxt:sim[?link=…&battery=…], not `{spec}`");
+    };
+    if !(arg.is_empty() || arg.starts_with('?')) {
+        bail!("--camera sim drives --cart sim or --cart nxt:sim[?link=…&battery=…], not `{spec}`");
+    }
+    let mut s = Spec::parse("nxt", &format!("sim{arg}"))?;
+    let link = s.take("link").unwrap_or_else(|| "bluetooth".into());
+    let Some(&(_, turnaround, reply_every)) = SIM_LINKS.iter().find(|l| l.0 == link) else {
+        bail!("--cart nxt:sim: link={link}: expected instant, bluetooth or bursts");
+    };
+    let battery_v = match s.take("battery") {
+        None => BATTERY_V,
+        Some(v) => match v.parse::<f64>() {
+            Ok(v) if (0.0..=12.0).contains(&v) => v,
+            _ => bail!("--cart nxt:sim: battery={v}: expected a voltage from 0 to 12"),
+        },
+    };
+    let opts = nxt::NxtOptions { motor: plant.motor, ..nxt::NxtOptions::from_spec(&mut s)? };
+    let (master, path, slave) = pty().context("--cart nxt:sim: cannot open a pseudo-terminal")?;
+    let cfg = nxt_sim::BrickConfig {
+        turnaround,
+        reply_every,
+        battery_mv: (battery_v * 1e3).round() as u16,
+        rig: Some((std::sync::Arc::new(rig.motors()), plant.motor)),
+        ..nxt_sim::BrickConfig::default()
+    };
+    nxt_sim::spawn(master, cfg);
+    let cart = NxtCart::open(&path, opts)?;
+    // the driver holds the terminal now: ours may close
+    drop(slave);
+    Ok(Box::new(cart))
+}
+
 fn open_port(path: &str) -> Result<Box<dyn serialport::SerialPort>> {
     serialport::new(path, 115_200).timeout(REPLY_TIMEOUT).open().with_context(|| format!("cannot open the cart's port {path}"))
 }
 
-/// A pseudo-terminal pair for the driver tests: (master, slave path, slave).
-#[cfg(test)]
-fn pty() -> (std::fs::File, String, std::fs::File) {
+/// A pseudo-terminal pair, raw: (master, slave path, slave). The
+/// simulated brick and the driver tests talk over it.
+fn pty() -> std::io::Result<(std::fs::File, String, std::fs::File)> {
     use std::os::fd::FromRawFd;
     let (mut master, mut slave) = (0, 0);
-    let rc = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
-    assert_eq!(rc, 0);
-    // ttyname_r: tests open ptys from several threads at once
+    // SAFETY: openpty writes two descriptors we then own
+    if unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: both descriptors were just opened for us
+    let (master_file, slave_file) = unsafe { (std::fs::File::from_raw_fd(master), std::fs::File::from_raw_fd(slave)) };
+    // ttyname_r: ptys are opened from several threads at once
     let mut buf = [0 as libc::c_char; 128];
-    assert_eq!(unsafe { libc::ttyname_r(slave, buf.as_mut_ptr(), buf.len()) }, 0);
+    // SAFETY: the buffer outlives the call and its length is given
+    if unsafe { libc::ttyname_r(slave, buf.as_mut_ptr(), buf.len()) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: ttyname_r wrote a NUL-terminated name into buf
     let name = unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().to_string();
-    unsafe { (std::fs::File::from_raw_fd(master), name, std::fs::File::from_raw_fd(slave)) }
+    Ok((master_file, name, slave_file))
 }
 
 #[cfg(test)]

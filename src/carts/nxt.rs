@@ -393,9 +393,6 @@ impl Drop for NxtCart {
     }
 }
 
-#[cfg(test)]
-#[path = "../../tests/common/nxt_brick.rs"]
-mod nxt_brick;
 
 #[cfg(test)]
 #[path = "nxt_tests.rs"]

@@ -1,7 +1,7 @@
-//! The NXT driver against the simulated brick of `tests/common/nxt_brick.rs`
+//! The NXT driver against the simulated brick of `nxt_sim.rs`
 //! over a real pseudo-terminal.
 
-use super::nxt_brick::{spawn, BrickConfig, BrickLog, Received};
+use crate::carts::nxt_sim::{spawn, BrickConfig, BrickLog, Received};
 use super::*;
 use crate::carts::pty;
 
@@ -11,7 +11,7 @@ fn options(query: &str) -> NxtOptions {
 }
 
 fn start(cfg: BrickConfig, query: &str) -> (NxtCart, BrickLog, std::fs::File) {
-    let (master, name, slave) = pty();
+    let (master, name, slave) = pty().unwrap();
     let log = spawn(master, cfg);
     (NxtCart::open(&name, options(query)).unwrap(), log, slave)
 }
@@ -184,7 +184,7 @@ fn an_error_that_persists_is_one_line_naming_opcode_and_status_with_the_motors_b
 
 #[test]
 fn a_silent_brick_is_reported() {
-    let (_master, name, _slave) = pty();
+    let (_master, name, _slave) = pty().unwrap();
     let mut cart = NxtCart::open(&name, options("")).unwrap();
     let e = cart.connect().unwrap_err().to_string();
     // the first thing connect asks is the battery
@@ -206,15 +206,15 @@ fn actuator_fidelity_nxt() {
     let links = [Link::Instant, Link::Bluetooth, Link::BluetoothAt7V4, Link::Bursts];
     let results = run_all(&links, |link| {
         let plant = Plant::new(Params::paper()).unwrap();
-        let physics = super::nxt_brick::Physics { plant, motor: MotorModel::nxt_pair(), initial: State::at_angle(std::f64::consts::PI) };
+        let physics = crate::carts::nxt_sim::Physics { plant, motor: MotorModel::nxt_pair(), initial: State::at_angle(std::f64::consts::PI) };
         let (turnaround, battery_mv, reply_every) = match link {
             Link::Instant => (Duration::ZERO, 9000, None),
             Link::Bluetooth => (Duration::from_millis(30), 9000, None),
             Link::BluetoothAt7V4 => (Duration::from_millis(30), 7400, None),
             Link::Bursts => (Duration::from_millis(30), 9000, Some(Duration::from_millis(50))),
         };
-        let (master, name, slave) = pty();
-        let (_log, delivered) = super::nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, reply_every, battery_mv, physics: Some(physics), ..BrickConfig::default() });
+        let (master, name, slave) = pty().unwrap();
+        let (_log, delivered) = crate::carts::nxt_sim::spawn_with_physics(master, BrickConfig { turnaround, reply_every, battery_mv, physics: Some(physics), ..BrickConfig::default() });
         let mut cart = NxtCart::open(&name, options("")).unwrap();
         cart.connect().unwrap();
         // the brick's 1 ms steps, at their middles

@@ -130,7 +130,7 @@ mod tests {
 
     #[test]
     fn a_closed_gate_refuses_commands_and_the_stop_is_the_last_motor_telegram() {
-        let (mut master, _name, slave) = super::super::pty();
+        let (mut master, _name, slave) = super::super::pty().unwrap();
         let wire = Wire::new(slave);
         assert!(wire.command(b"run1").is_ok());
         wire.close(b"brake").unwrap();
@@ -146,7 +146,7 @@ mod tests {
     fn concurrent_writers_never_interleave_within_a_call() {
         // two threads write 20-byte records as fast as they can; the far end
         // must see whole records only
-        let (mut master, _name, slave) = super::super::pty();
+        let (mut master, _name, slave) = super::super::pty().unwrap();
         let wire = std::sync::Arc::new(Wire::new(slave));
         let n = 2000;
         let reader = std::thread::spawn(move || {

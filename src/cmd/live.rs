@@ -130,8 +130,12 @@ fn sim_camera(a: &LiveArgs, latency_s: f64) -> Result<LiveCameraConfig> {
 
 pub fn run(a: &LiveArgs) -> Result<()> {
     let simulated = a.camera == "sim";
-    if simulated && a.cart != "sim" {
-        bail!("--camera sim renders the simulated rig: it needs --cart sim");
+    let sim_brick = a.cart == "nxt:sim" || a.cart.starts_with("nxt:sim?");
+    if simulated && a.cart != "sim" && !sim_brick {
+        bail!("--camera sim renders the simulated rig: it needs --cart sim or --cart nxt:sim[?link=…&battery=…] (a simulated brick)");
+    }
+    if sim_brick && !simulated {
+        bail!("--cart nxt:sim is the simulated rig's brick: it needs --camera sim");
     }
     let rig = match &a.rig {
         Some(p) => super::load_rig(p)?,
@@ -146,10 +150,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let rig_name = a.rig.as_ref().map_or("the built-in rig".to_string(), |p| p.display().to_string());
     // the plant the observer predicts with, the simulated rig runs and the
     // drivers turn forces into motor power through
-    let plant = match (&a.params, &a.rig) {
-        (Some(p), _) => crate::io::read_params(p)?,
+    let (plant, plant_warning) = match (&a.params, &a.rig) {
+        (Some(p), _) => (crate::io::read_params(p)?, None),
         (None, Some(r)) => crate::io::rig_plant(&rig, r)?,
-        (None, None) => crate::io::PlantModel::paper(),
+        (None, None) => (crate::io::PlantModel::paper(), None),
     };
     let plant_model = Plant::new(plant.params)?;
     let s = settings(a, rig.camera.latency_ms)?;
@@ -202,10 +206,14 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     // 3. the cart must answer, motors still off
     let mut cart: Box<dyn Cart> = match &sim_rig {
-        Some(r) => Box::new(r.cart()),
+        Some(r) if a.cart == "sim" => Box::new(r.cart()),
+        Some(r) => crate::carts::open_on_rig(&a.cart, r, &plant)?,
         None => crate::carts::open(&a.cart, &plant)?,
     };
     cart.connect().with_context(|| format!("cart {} does not answer", a.cart))?;
+    if let Some(w) = plant_warning {
+        tracing::warn!("{w}");
+    }
     let start = first.1;
     let stamps = first.2;
     let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();

@@ -1,7 +1,9 @@
 //! A simulated LEGO NXT brick on the master side of a pseudo-terminal, with
 //! the firmware's timing as LEGO's Direct Commands document and nxt-python
-//! describe it (written for these tests, shared by the driver's unit tests
-//! and the end-to-end tests):
+//! describe it. `live --camera sim --cart nxt:sim[?…]` drives the simulated
+//! rig through it (the real driver on the real serial I/O); the driver's
+//! unit tests and the end-to-end tests use it too (`tests/live.rs` includes
+//! this file):
 //! - every telegram is executed when it arrives; the reply to one asking for
 //!   it (type 0x00) is written `turnaround` later (a Bluetooth link's
 //!   turnaround; replies to a burst come back together), none for 0x80;
@@ -22,7 +24,10 @@
 //!   included), integrated by RK4 in 1 ms steps between telegrams; braked,
 //!   the motors are shorted (0 V); idle, they float (no force). The
 //!   tachometers count the cart's travel, the HiTechnic sensor reads its
-//!   rod, and every step's delivered force is logged.
+//!   rod, and every step's delivered force is logged;
+//! - or, with `rig`, the motors drive the simulated rig's cart-pole (the one
+//!   its camera renders) in the same way, the rig's physics thread
+//!   integrating it.
 #![allow(dead_code)]
 
 use std::io::{Read, Write};
@@ -51,6 +56,9 @@ pub struct BrickConfig {
     pub battery_mv: u16,
     /// Motors driving a cart-pole instead of turning at a fixed rate.
     pub physics: Option<Physics>,
+    /// Motors driving the simulated rig's cart-pole (the motors of all
+    /// driven ports together), instead of either.
+    pub rig: Option<(Arc<pendulum_datasets::live_rig::RigMotors>, MotorModel)>,
 }
 
 /// A cart-pole driven by the brick's motors.
@@ -79,7 +87,7 @@ const PHYSICS_DT_S: f64 = 1e-3;
 
 impl Default for BrickConfig {
     fn default() -> Self {
-        Self { turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None }
+        Self { turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None, rig: None }
     }
 }
 
@@ -131,7 +139,31 @@ struct Brick {
 }
 
 impl Brick {
+    /// The first driven motor's command stands for the pair: on the rig,
+    /// a running motor's power is a PWM share of the battery, a braked one
+    /// is shorted (0 V), an idle one floats.
+    fn drive_rig(&self) {
+        let Some((rig, model)) = &self.cfg.rig else { return };
+        let m = self.motors[0];
+        if m.mode & nxt::MODE_ON != 0 && m.run_state == nxt::RUN_STATE_RUNNING {
+            rig.set_voltage(model, f64::from(self.cfg.battery_mv) * 1e-3 * f64::from(m.power) / 100.0);
+        } else if m.mode & nxt::MODE_BRAKE != 0 {
+            rig.set_voltage(model, 0.0);
+        } else {
+            rig.float();
+        }
+    }
+
     fn advance(&mut self, now: Instant) {
+        if let Some((rig, _)) = &self.cfg.rig {
+            let s = rig.state();
+            for m in &mut self.motors {
+                m.rotation = s.x_m / NXT_ENCODER_M_PER_COUNT;
+            }
+            self.cfg.angle_deg = (s.theta_rad.to_degrees().round() as i64).rem_euclid(360) as u16;
+            self.last = now;
+            return;
+        }
         if let (Some(p), Some((mut s, mut t))) = (self.cfg.physics.clone(), self.world) {
             // the first driven motor's command stands for the pair
             let m = self.motors[0];
@@ -183,6 +215,9 @@ impl Brick {
             nxt::SET_OUTPUT_STATE if port < 3 && t.len() >= 12 => {
                 let m = &mut self.motors[port];
                 (m.power, m.mode, m.regulation, m.run_state) = (t[3] as i8, t[4], t[5], t[7]);
+                if port == 0 {
+                    self.drive_rig();
+                }
                 (0, Vec::new())
             }
             nxt::GET_OUTPUT_STATE if port < 3 => {

@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""Hardware in the loop without the hardware: every controller through the
+real NXT driver and a simulated brick (`live --camera sim --cart nxt:sim`),
+over each link timing, at 7.4 V, and on a heavier cart with a shorter rod.
+Prints a Markdown table of the true θ from each run's MCAP (`/pendulum/truth`).
+
+    target/pyenv/bin/python tests/scripts/hil_matrix.py [--duration 20] [--out DIR]
+
+Each run is real time: 20 runs of 20 s take about 9 minutes.
+"""
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+
+from mcap.reader import make_reader
+
+HEAVY = "M = 1.0\nm = 0.1215\nl = 0.403\nI = 0.00151\nb = 0.7672\ng = 9.8\n"
+CASES = [
+    ("instant, 9 V", "nxt:sim?link=instant", False),
+    ("Bluetooth (30 ms), 9 V", "nxt:sim?link=bluetooth", False),
+    ("Bluetooth in 50 ms bursts, 9 V", "nxt:sim?link=bursts", False),
+    ("Bluetooth, 7.4 V", "nxt:sim?link=bluetooth&battery=7.4", False),
+    ("heavier cart, shorter rod, Bluetooth, 7.8 V", "nxt:sim?link=bluetooth&battery=7.8", True),
+]
+CONTROLLERS = ["pd", "pid", "fuzzy", "fuzzy-pid"]
+
+
+def truth(path):
+    with open(path, "rb") as f:
+        return [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/pendulum/truth"])]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--out", default=None, help="keep the recordings here")
+    ap.add_argument("--bin", default=os.path.join(os.path.dirname(__file__), "../../target/release/pendulum"))
+    a = ap.parse_args()
+    out = a.out or tempfile.mkdtemp(prefix="hil-")
+    os.makedirs(out, exist_ok=True)
+    heavy = os.path.join(out, "heavy.toml")
+    with open(heavy, "w") as f:
+        f.write(HEAVY)
+    print(f"| case | {' | '.join(CONTROLLERS)} |")
+    print("|---|" + "---|" * len(CONTROLLERS))
+    for name, cart, is_heavy in CASES:
+        cells = []
+        for c in CONTROLLERS:
+            mcap = os.path.join(out, f"{c}_{cart.split('?')[1].replace('&', '_').replace('=', '')}{'_heavy' if is_heavy else ''}.mcap")
+            args = [a.bin, "live", "--camera", "sim", "--cart", cart, "--controller", c, "--latency-ms", "30", "--sim-drop-rate", "0.05",
+                    "--sim-theta0", "0.0524", "--duration", str(a.duration), "--mcap", mcap]
+            if is_heavy:
+                args += ["--params", heavy]
+            run = subprocess.run(args, capture_output=True, text=True)
+            if run.returncode != 0 or "duration reached" not in run.stderr:
+                cells.append("stopped: " + run.stderr.strip().splitlines()[-1][:60])
+                continue
+            th = truth(mcap)
+            deg = [math.degrees(m["theta"]) for m in th]
+            late = [math.degrees(m["theta"]) for m in th if m["t"] > a.duration / 2]
+            rms = math.sqrt(sum(v * v for v in deg) / len(deg))
+            late_rms = math.sqrt(sum(v * v for v in late) / len(late))
+            cells.append(f"{rms:.2f}° ({late_rms:.3f}°)")
+        print(f"| {name} | {' | '.join(cells)} |", flush=True)
+    print(f"\nθ RMS over the whole run from 3° (over its second half); recordings in {out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
