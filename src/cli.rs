@@ -235,6 +235,14 @@ pub struct SimArgs {
     /// every reading, and never drop a sensor).
     #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_GATE_SIGMA)]
     pub gate_sigma: f64,
+    /// The force the cart gets per force commanded (0.82: a 7.4 V battery
+    /// the motor model takes for 9 V). The observer is not told.
+    #[arg(long, default_value_t = 1.0)]
+    pub actuator_gain: f64,
+    /// Let the observer learn the actuator gain, with this random walk (1/s;
+    /// try 0.001). 0 holds it at 1.
+    #[arg(long, default_value_t = 0.0)]
+    pub gain_walk: f64,
     /// Seed of the camera's noise and drops.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -527,6 +535,11 @@ pub struct LiveArgs {
     /// Delay from a command to the force acting on the cart, ms (the link and the motor driver).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub actuator_delay_ms: f64,
+    /// Let the observer learn the actuator gain (force delivered per force
+    /// commanded) with this random walk, 1/s (try 0.001); 0 holds it at 1.
+    /// Learnt under `--excite`; biased while balancing (see the README).
+    #[arg(long, default_value_t = 0.0)]
+    pub gain_walk: f64,
     /// Do not fuse the cart's encoder (its readings are still recorded): for
     /// wheels that slip, or frames the cart does not move (a replayed video).
     #[arg(long)]

@@ -8,8 +8,13 @@ use common::*;
 /// `assumed_ms` while the camera really delivers them `true_ms` after
 /// mid-exposure.
 fn record(dir: &std::path::Path, rig: &str, name: &str, assumed_ms: &str, true_ms: &str, excite: bool) -> std::path::PathBuf {
+    record_through(dir, rig, name, assumed_ms, true_ms, excite, "sim")
+}
+
+/// [`record`], with the cart `cart` (`sim`, or a simulated NXT brick).
+fn record_through(dir: &std::path::Path, rig: &str, name: &str, assumed_ms: &str, true_ms: &str, excite: bool, cart: &str) -> std::path::PathBuf {
     let mcap = dir.join(name);
-    let mut args = vec!["live", "--camera", "sim", "--cart", "sim", "--rig", rig, "--sim-hold-rod", "--latency-ms", assumed_ms, "--sim-latency-ms", true_ms, "--duration", "5", "--mcap", mcap.to_str().unwrap()];
+    let mut args = vec!["live", "--camera", "sim", "--cart", cart, "--rig", rig, "--sim-hold-rod", "--latency-ms", assumed_ms, "--sim-latency-ms", true_ms, "--duration", "5", "--mcap", mcap.to_str().unwrap()];
     // back and forth by ±8 cm, or by ±0.1 mm: as good as not at all
     args.extend(["--excite", if excite { "0.08@1" } else { "0.0001@1" }]);
     ok(&args);
@@ -40,6 +45,20 @@ fn a_known_camera_latency_is_recovered_within_two_milliseconds() {
         let input: toml::Value = toml::from_str(&std::fs::read_to_string(&rig).unwrap()).unwrap();
         assert_eq!(v["tags"], input["tags"]);
     }
+}
+
+#[test]
+fn the_latency_is_recovered_through_the_nxt_driver_over_a_bluetooth_link() {
+    // the encoder read by the real NXT driver from a simulated brick that
+    // answers each request 30 ms after it arrives (~32 readings a second)
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig(dir.path());
+    let rec = record_through(dir.path(), &rig, "bt.mcap", "30", "55", true, "nxt:sim?link=bluetooth");
+    let out = dir.path().join("bt.toml");
+    let said = ok(&["calibrate", "latency", rec.to_str().unwrap(), "--rig", &rig, "-o", out.to_str().unwrap()]);
+    let v: toml::Value = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let got = v["camera"]["latency_ms"].as_float().unwrap();
+    assert!((got - 55.0).abs() <= 2.0, "true 55 ms, calibrated {got} ms: {said}");
 }
 
 #[test]

@@ -344,3 +344,28 @@ fn a_slipping_wheel_is_dropped_taken_back_and_recorded_and_the_loop_stays_up() {
     assert_eq!(ungated["balanced"], false, "{ungated}");
     assert!(ungated["faults"].as_array().unwrap().is_empty());
 }
+
+#[test]
+fn a_cart_that_gets_less_force_than_commanded_still_balances_and_the_gain_is_reported() {
+    // a 7.4 V battery the motor model takes for 9 V: the cart gets 0.82 of
+    // every force. Camera in the loop, 60 fps, 30 ms, with pushes.
+    let dir = tempfile::tempdir().unwrap();
+    let run = |gain: &str, walk: &str| {
+        let json = dir.path().join(format!("g{gain}_{walk}.json"));
+        ok(&[
+            "sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0.05", "--duration", "12", "--transfer-ms", "30",
+            "--actuator-gain", gain, "--gain-walk", walk, "--disturbance", "impulse:0.3@4", "--disturbance", "impulse:-0.3@8", "--json", json.to_str().unwrap(),
+        ]);
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(v["balanced"], true, "{v}");
+        (v["actuator_gain"].as_f64().unwrap(), v["force_max_n"].as_f64().unwrap())
+    };
+    let (exact, force_exact) = run("1", "0");
+    let (held, force_weak) = run("0.82", "0");
+    assert_eq!((exact, held), (1.0, 1.0), "without a walk the observer's gain stays 1");
+    assert!((force_weak - force_exact).abs() > 0.1, "the weaker actuator changes the run: {force_weak} N against {force_exact} N at most");
+    let (learnt, _) = run("0.82", "0.001");
+    assert!(learnt != 1.0 && learnt.is_finite(), "with a walk it is learnt (and reported): {learnt}");
+    assert!(fails(&["sim", "--actuator-gain", "0", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--actuator-gain"));
+    assert!(fails(&["sim", "--gain-walk=-1", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--gain-walk"));
+}

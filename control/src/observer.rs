@@ -23,7 +23,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix5, RowVector5, SMatrix, SVector, Vector5};
+use nalgebra::{Matrix6, RowVector6, SMatrix, SVector, Vector6};
 
 use crate::error::{ControlError, Result};
 pub use crate::faults::{Channel, FaultEvent, Innovation, SensorId};
@@ -164,6 +164,14 @@ pub struct ObserverConfig {
     /// is beyond this is not fused (see [`crate::faults`]). Default
     /// [`DEFAULT_GATE_SIGMA`]; infinity fuses everything.
     pub gate_sigma: f64,
+    /// Random walk of the actuator gain k (the force delivered is k times
+    /// the force commanded, plus the bias), 1/s; when > 0, k is learnt from
+    /// a prior of 1 ± 0.2. 0 (the default) holds k at 1. Under an
+    /// excitation the loop does not shape (an open-loop sine) k is learnt;
+    /// in a balancing loop it is not (the force follows the estimate's own
+    /// errors: closed-loop identification's bias, 1.14 for a true 0.82 in
+    /// the README's run), so no verb turns it on by default.
+    pub gain_walk_per_s: f64,
     /// The least disagreement between the encoder and the camera's cart x
     /// that counts against the encoder, m: a camera's x can be off by its
     /// extrinsics' scale error, which is no slip. Default 1 cm.
@@ -177,6 +185,9 @@ pub const DEFAULT_FORCE_NOISE_N2_S: f64 = 0.5;
 pub const DEFAULT_ROD_NOISE_RAD2_S3: f64 = 0.05;
 /// Default bias random walk, N²/s: 0.3 N of drift in 1 s is 1 σ.
 pub const DEFAULT_BIAS_WALK_N2_S: f64 = 0.1;
+/// A random walk to learn the actuator gain with, 1/s: a gain that drifts
+/// by 0.03 in a second is 1 σ (a battery sags over minutes).
+pub const DEFAULT_GAIN_WALK_PER_S: f64 = 1e-3;
 /// Default innovation gate, σ: a Gaussian residual passes it but for one
 /// reading in 1.7 million, and a tag fit that jumps by a few tenths of a
 /// degree does not.
@@ -194,6 +205,7 @@ impl Default for ObserverConfig {
             camera_theta_floor_rad: 0.005f64.to_radians(),
             camera_x_floor_m: 5e-5,
             gate_sigma: DEFAULT_GATE_SIGMA,
+            gain_walk_per_s: 0.0,
             encoder_slip_m: 0.01,
         }
     }
@@ -212,6 +224,7 @@ impl ObserverConfig {
             ("camera_theta_floor_rad", self.camera_theta_floor_rad, false),
             ("camera_x_floor_m", self.camera_x_floor_m, false),
             ("encoder_slip_m", self.encoder_slip_m, false),
+            ("gain_walk_per_s", self.gain_walk_per_s, false),
         ];
         for (name, v, strictly) in fields {
             let ok = v.is_finite() && if strictly { v > 0.0 } else { v >= 0.0 };
@@ -239,6 +252,9 @@ pub struct ObservedState {
     pub state: State,
     /// The force bias, N.
     pub bias_n: f64,
+    /// The actuator gain: the force delivered per force commanded (1 unless
+    /// [`ObserverConfig::gain_walk_per_s`] lets it be learnt).
+    pub actuator_gain: f64,
     /// Standard deviation of θ at the newest reading, rad.
     pub theta_std_rad: f64,
     /// How far the prediction reaches past the newest reading, s.
@@ -259,8 +275,8 @@ pub struct ObserverStats {
     pub rejected: usize,
 }
 
-type Z = Vector5<f64>;
-type P = Matrix5<f64>;
+type Z = Vector6<f64>;
+type P = Matrix6<f64>;
 
 #[derive(Debug, Clone, Copy)]
 struct Snapshot {
@@ -333,6 +349,8 @@ pub struct Observer {
 
 /// Prior standard deviations when the first angle reading starts the filter.
 const PRIOR_STD: [f64; 5] = [0.05, 0.5, 0.05, 1.0, 0.5];
+/// Prior standard deviation of the actuator gain when it is learnt.
+const GAIN_PRIOR_STD: f64 = 0.2;
 /// Variance left on the state after a full-state reading.
 const EXACT_VAR: f64 = 1e-14;
 
@@ -603,6 +621,7 @@ impl Observer {
             t_s,
             state: State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] },
             bias_n: z[4],
+            actuator_gain: z[5],
             theta_std_rad: last.p[(2, 2)].max(0.0).sqrt(),
             horizon_s: t_s - last.t_s,
         })
@@ -610,16 +629,18 @@ impl Observer {
 
     fn prior(&self, r: &SensorReading) -> Snapshot {
         let mut z = Z::zeros();
+        z[5] = 1.0;
         match r.reading {
             Reading::Camera { theta_rad, x_m, .. } => {
                 z[2] = theta_rad;
                 z[0] = x_m.unwrap_or(0.0);
             }
             Reading::AngleSensor { theta_rad, .. } => z[2] = theta_rad,
-            Reading::FullState(s) => z = Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, 0.0),
+            Reading::FullState(s) => z = Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, 0.0, 1.0),
             Reading::Encoder { .. } | Reading::Gyro { .. } => {}
         }
-        let p = P::from_diagonal(&Vector5::from_iterator(PRIOR_STD.iter().map(|s| s * s)));
+        let gain_var = if self.cfg.gain_walk_per_s > 0.0 { GAIN_PRIOR_STD * GAIN_PRIOR_STD } else { 0.0 };
+        let p = P::from_diagonal(&Vector6::from_iterator(PRIOR_STD.iter().map(|s| s * s).chain([gain_var])));
         Snapshot { t_s: r.t_s, z, p }
     }
 
@@ -660,8 +681,8 @@ impl Observer {
 
     fn rk4(&self, z: &Z, force_n: f64, dt: f64) -> Z {
         let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
-        let n = self.plant.rk4_step(&s, force_n + z[4], dt);
-        Z::new(n.x_m, n.v_m_s, n.theta_rad, n.omega_rad_s, z[4])
+        let n = self.plant.rk4_step(&s, z[5] * force_n + z[4], dt);
+        Z::new(n.x_m, n.v_m_s, n.theta_rad, n.omega_rad_s, z[4], z[5])
     }
 
     fn propagate_mean(&self, mut z: Z, t0: f64, t1: f64) -> Z {
@@ -669,11 +690,11 @@ impl Observer {
         z
     }
 
-    /// d(ẋ, v̇, θ̇, ω̇, ḃ)/d(x, v, θ, ω, b), and the response to a unit force.
+    /// d(ẋ, v̇, θ̇, ω̇, ḃ, k̇)/d(x, v, θ, ω, b, k), and the response to a unit force.
     fn jacobian(&self, z: &Z, force_n: f64) -> (P, (f64, f64)) {
         let f = |z: &Z| {
             let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
-            self.plant.accelerations(&s, force_n + z[4])
+            self.plant.accelerations(&s, z[5] * force_n + z[4])
         };
         let mut a = P::zeros();
         a[(0, 1)] = 1.0;
@@ -694,6 +715,9 @@ impl Observer {
         let unit = (x1 - x0, t1 - t0);
         a[(1, 4)] = unit.0;
         a[(3, 4)] = unit.1;
+        // the delivered force is k·F + b
+        a[(1, 5)] = unit.0 * force_n;
+        a[(3, 5)] = unit.1 * force_n;
         (a, unit)
     }
 
@@ -702,10 +726,11 @@ impl Observer {
         self.steps(snap.t_s, t1, |force, dt| {
             let (a, unit) = self.jacobian(&z, force);
             let phi = P::identity() + a * dt + a * a * (0.5 * dt * dt);
-            let g = Vector5::new(0.0, unit.0, 0.0, unit.1, 0.0);
+            let g = Vector6::new(0.0, unit.0, 0.0, unit.1, 0.0, 0.0);
             let mut q = g * g.transpose() * (self.cfg.force_noise_n2_s * dt);
             q[(3, 3)] += self.cfg.rod_noise_rad2_s3 * dt;
             q[(4, 4)] += self.cfg.bias_walk_n2_s * dt;
+            q[(5, 5)] += self.cfg.gain_walk_per_s * dt;
             p = phi * p * phi.transpose() + q;
             z = self.rk4(&z, force, dt);
         });
@@ -722,8 +747,10 @@ impl Observer {
             for i in 0..4 {
                 p[(i, i)] = EXACT_VAR;
             }
-            p[(4, 4)] = snap.p[(4, 4)];
-            return (Snapshot { t_s: r.t_s, z: Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, snap.z[4]), p }, [None; 2]);
+            for i in 4..6 {
+                p[(i, i)] = snap.p[(i, i)];
+            }
+            return (Snapshot { t_s: r.t_s, z: Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, snap.z[4], snap.z[5]), p }, [None; 2]);
         }
         let s = self.propagate(snap, r.t_s);
         // (index into the state, measured value, noise variance, channel)
@@ -762,14 +789,14 @@ impl Observer {
             checks[a] = Some(Innovation { t_s: r.t_s, channel: c.3, residual, std, fused: pass[a] });
         }
         let row = |i: usize| {
-            let mut h = RowVector5::zeros();
+            let mut h = RowVector6::zeros();
             h[i] = 1.0;
             h
         };
-        let one = |a: usize| self.update(s, &SMatrix::<f64, 1, 5>::from_rows(&[row(channels[a].0)]), &SVector::<f64, 1>::new(channels[a].1), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
+        let one = |a: usize| self.update(s, &SMatrix::<f64, 1, 6>::from_rows(&[row(channels[a].0)]), &SVector::<f64, 1>::new(channels[a].1), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
         let out = match (n, pass) {
             (2, [true, true]) => {
-                let h = SMatrix::<f64, 2, 5>::from_rows(&[row(channels[0].0), row(channels[1].0)]);
+                let h = SMatrix::<f64, 2, 6>::from_rows(&[row(channels[0].0), row(channels[1].0)]);
                 self.update(s, &h, &SVector::<f64, 2>::new(channels[0].1, channels[1].1), &rm)
             }
             (_, [true, _]) => one(0),
@@ -782,12 +809,12 @@ impl Observer {
     /// The state's rate of change at `t`: ẋ, v̇, θ̇, ω̇ (and 0 for the bias).
     fn derivative(&self, z: &Z, t: f64) -> Z {
         let st = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
-        let (xdd, tdd) = self.plant.accelerations(&st, self.force_at(t).0 + z[4]);
-        Z::new(z[1], xdd, z[3], tdd, 0.0)
+        let (xdd, tdd) = self.plant.accelerations(&st, z[5] * self.force_at(t).0 + z[4]);
+        Z::new(z[1], xdd, z[3], tdd, 0.0, 0.0)
     }
 
     /// The Kalman update (Joseph form).
-    fn update<const M: usize>(&self, s: Snapshot, h: &SMatrix<f64, M, 5>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
+    fn update<const M: usize>(&self, s: Snapshot, h: &SMatrix<f64, M, 6>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
         let innovation = y - h * s.z;
         let Some(s_inv) = (h * s.p * h.transpose() + r).try_inverse() else { return s };
         let k = s.p * h.transpose() * s_inv;
@@ -1120,5 +1147,32 @@ mod tests {
         };
         let (told, untold) = (run(true), run(false));
         assert!(told < 0.7 * untold, "x RMS {told} m told the spread, {untold} m not");
+    }
+
+    #[test]
+    fn the_actuator_gain_is_learnt_from_an_open_loop_excitation() {
+        // the hanging rod's cart pushed by a 1 Hz, 3 N sine (commands at
+        // 100 Hz) that delivers only 0.82 of each force; 60 fps frames with x
+        let p = plant();
+        let run = |walk: f64| {
+            let mut obs = Observer::new(p, ObserverConfig { gain_walk_per_s: walk, ..ObserverConfig::default() }).unwrap();
+            let mut s = State::at_angle(std::f64::consts::PI);
+            let mut f = 0.0;
+            for k in 0..10_000 {
+                let t = k as f64 * 1e-3;
+                if k % 10 == 0 {
+                    f = 3.0 * (std::f64::consts::TAU * t).sin();
+                    obs.on_command(t, f);
+                }
+                if k % 16 == 0 {
+                    obs.on_reading(camera_x(t, &s)).unwrap();
+                }
+                s = p.rk4_step(&s, 0.82 * f, 1e-3);
+            }
+            obs.estimate(10.0).unwrap().actuator_gain
+        };
+        assert_eq!(run(0.0), 1.0, "without a walk the gain is held at 1");
+        let k = run(DEFAULT_GAIN_WALK_PER_S);
+        assert!((k - 0.82).abs() < 0.05, "learnt {k}");
     }
 }

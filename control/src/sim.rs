@@ -73,6 +73,9 @@ pub struct SimConfig {
     pub initial: State,
     /// Disturbances, in any order.
     pub disturbances: Vec<Disturbance>,
+    /// The force the cart gets per force commanded (a sagging battery, a
+    /// weaker motor). Default 1.
+    pub actuator_gain: f64,
 }
 
 impl Default for SimConfig {
@@ -83,6 +86,7 @@ impl Default for SimConfig {
             duration_s: 10.0,
             initial: State::default(),
             disturbances: Vec::new(),
+            actuator_gain: 1.0,
         }
     }
 }
@@ -99,6 +103,9 @@ impl SimConfig {
         }
         if !(self.control_rate_hz > 0.0 && self.control_rate_hz.is_finite()) {
             return bad(format!("control rate must be > 0 Hz, got {}", self.control_rate_hz));
+        }
+        if !(self.actuator_gain > 0.0 && self.actuator_gain.is_finite()) {
+            return bad(format!("actuator gain must be finite and > 0, got {}", self.actuator_gain));
         }
         if 1.0 / self.control_rate_hz < self.physics_dt_s {
             return bad("control period is shorter than the physics step".into());
@@ -214,7 +221,7 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         for j in 0..substeps {
             let ts = t + j as f64 * dt;
             let disturbance: f64 = cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum();
-            state = plant.rk4_step(&state, force + disturbance, dt);
+            state = plant.rk4_step(&state, cfg.actuator_gain * force + disturbance, dt);
             if let Some((sensor, _)) = loop_.as_mut() {
                 sensor.observe(ts + dt, &state);
             }
@@ -243,7 +250,7 @@ pub fn simulate_linear(ss: &crate::linear::StateSpace, cfg: &SimConfig, controll
         let st = state(&z);
         let m = crate::controller::Measurement { t_s: t, theta_rad: st.theta_rad, omega_rad_s: Some(st.omega_rad_s), x_m: None, v_m_s: None };
         let command = controller.update(&m, control_dt);
-        let estimate = ObservedState { t_s: t, state: st, bias_n: 0.0, theta_std_rad: 0.0, horizon_s: 0.0 };
+        let estimate = ObservedState { t_s: t, state: st, bias_n: 0.0, actuator_gain: 1.0, theta_std_rad: 0.0, horizon_s: 0.0 };
         sink.push(&Sample { t_s: t, state: st, estimate: Some(estimate), reading: Some((t, st.theta_rad)), command, stopped: false })?;
         for j in 0..substeps {
             let ts = t + j as f64 * dt;

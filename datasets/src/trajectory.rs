@@ -127,6 +127,7 @@ impl Sampled {
             duration_s: duration_s + 2.0 * dt,
             initial: State::at_angle(theta0),
             disturbances: impulses.iter().map(|&(n_s, at_s)| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s }).collect(),
+            ..SimConfig::default()
         };
         let mut samples = Vec::new();
         let run = if balance {

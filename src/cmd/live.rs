@@ -103,7 +103,8 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     safety.validate()?;
     let latency_ms = finite_non_negative("--latency-ms", a.latency_ms.unwrap_or(rig_latency_ms))?;
     let actuator_ms = finite_non_negative("--actuator-delay-ms", a.actuator_delay_ms)?;
-    let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, ..ObserverConfig::default() };
+    let gain_walk = finite_non_negative("--gain-walk", a.gain_walk)?;
+    let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, gain_walk_per_s: gain_walk, ..ObserverConfig::default() };
     observer.validate()?;
     if latency_ms * 1e-3 >= observer.history_s {
         bail!("--latency-ms {latency_ms} is beyond the observer's {} ms history", observer.history_s * 1e3);
@@ -367,6 +368,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 valid: true,
                 latency_ms: s.latency_s * 1e3,
                 horizon_ms: Some(e.horizon_s * 1e3),
+                actuator_gain: Some(e.actuator_gain),
             });
             if let Some(r) = rec.as_mut() {
                 if let Some(e) = &estimate {
@@ -401,7 +403,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                     let annotated = super::track::annotate(&rig, &frame.gray, e)?;
                     opencv::imgcodecs::imencode(".jpg", &annotated, &mut buf, &opencv::core::Vector::new())?;
                 }
-                let shown = estimate.unwrap_or(msg::Estimate { t: now, theta: th, omega: w, x, valid, latency_ms, horizon_ms: None });
+                let shown = estimate.unwrap_or(msg::Estimate { t: now, theta: th, omega: w, x, valid, latency_ms, horizon_ms: None, actuator_gain: None });
                 v.publish(frame.t_s, buf.to_vec(), &shown, &command);
             }
             tracing::debug!("frame {} θ={:.3}° F={force:.2} N latency {latency_ms:.2} ms", frame.index, th.to_degrees());

@@ -243,8 +243,9 @@ pub fn run(a: &SimArgs) -> Result<()> {
         duration_s: a.duration,
         initial: State::at_angle(a.theta0),
         disturbances: disturbances.clone(),
+        actuator_gain: a.actuator_gain,
     };
-    cfg.validate()?;
+    cfg.validate().context("--actuator-gain")?;
     if let Some(p) = &a.plot {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
@@ -268,10 +269,10 @@ pub fn run(a: &SimArgs) -> Result<()> {
         engine: a.engine.as_deref(),
         position: (!a.no_position_loop).then(PositionLoop::default),
         sensor,
-        observer: ObserverConfig { force_noise_n2_s: a.force_noise, gate_sigma: a.gate_sigma, ..ObserverConfig::default() },
+        observer: ObserverConfig { force_noise_n2_s: a.force_noise, gate_sigma: a.gate_sigma, gain_walk_per_s: a.gain_walk, ..ObserverConfig::default() },
         record_innovations: a.mcap.is_some(),
     };
-    spec.observer.validate().context("--force-noise or --gate-sigma")?;
+    spec.observer.validate().context("--force-noise, --gate-sigma or --gain-walk")?;
     let ticks = (a.duration * a.rate).round() as u64;
     let bar = (a.sensor == SensorKind::Vision).then(|| crate::progress::bar(ticks, "simulating with the camera in the loop"));
     let run = run_loop(&spec, bar.as_ref())?;
@@ -295,6 +296,8 @@ pub fn run(a: &SimArgs) -> Result<()> {
         report["drop_rate"] = json!(a.drop_rate);
     }
     report["stop_reason"] = json!(run.stop_reason);
+    // the observer's actuator gain at the end (1 unless --gain-walk lets it learn)
+    report["actuator_gain"] = json!(samples.iter().rev().find_map(|s| s.estimate).map(|e| e.actuator_gain));
     if let Some(o) = run.observer {
         report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old, "rejected": o.rejected});
     }
@@ -425,7 +428,7 @@ fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images:
         }
         if let Some(e) = s.estimate {
             let st = e.state;
-            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3) };
+            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), actuator_gain: Some(e.actuator_gain) };
             rec.write(seconds_to_ns(e.t_s), &est)?;
         }
         if !s.stopped {

@@ -37,6 +37,8 @@ pub fn demo_args(out: &Path, plant: PlantArgs) -> SimArgs {
         no_encoder: false,
         encoder_slip: None,
         gate_sigma: pendulum_control::observer::DEFAULT_GATE_SIGMA,
+        actuator_gain: 1.0,
+        gain_walk: 0.0,
         seed: 0,
         sensor_offset_deg: 0.0,
         engine: None,
