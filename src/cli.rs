@@ -510,6 +510,7 @@ pub struct LiveArgs {
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
     /// sim, nxt:/dev/rfcomm0[?motors=AB&angle=1|none&stop=brake|coast&poll_ms=10],
+    /// nxt:usb[?serial=…&…] (libusb), nxt:sim[?link=instant|bluetooth|bursts&battery=V&…] (with --camera sim),
     /// ev3:[SYSFS_DIR][?ports=outA,outB&driver=lego-ev3-l-motor&stop=brake|coast] or serial:/dev/ttyUSB0.
     #[arg(long, default_value = "sim")]
     pub cart: String,

@@ -446,6 +446,9 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", small_rig.to_str().unwrap(), "--cart", &cart]);
     assert!(e.contains("rig mismatch"), "{e}");
     assert!(fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "warp:drive"]).contains("unknown --cart"));
+    // an NXT over USB that is not plugged in (this machine has none)
+    let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "nxt:usb?serial=00165309ABCD"]);
+    assert!(e.contains("no NXT with serial 00165309ABCD on USB"), "{e}");
     // an EV3 with a motor on outA only: a one-line error, nothing written
     let tree = ev3_tree(&[("motor0", "ev3-ports:outA")]);
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &format!("ev3:{}", tree.path().join("tacho-motor").display())]);

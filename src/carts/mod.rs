@@ -17,6 +17,7 @@ mod fidelity;
 mod link;
 mod nxt;
 pub mod nxt_sim;
+mod nxt_usb;
 mod serial;
 mod wire;
 
@@ -107,12 +108,19 @@ pub fn open(spec: &str, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> 
             s.finish("none")?;
             Box::new(SerialCart::open(&s.path)?)
         }
+        "nxt" if s.path == "sim" => bail!("--cart nxt:sim is the simulated rig's brick: it needs --camera sim"),
+        "nxt" if s.path == "usb" => {
+            let serial = s.take("serial");
+            let opts = nxt::NxtOptions { motor: *motor, ..nxt::NxtOptions::from_spec(&mut s)? };
+            let bulk = nxt_usb::open(serial.as_deref())?;
+            Box::new(NxtCart::over_usb(&serial.map_or("usb".to_string(), |s| format!("usb {s}")), bulk, opts))
+        }
         "nxt" if !s.path.is_empty() => {
             let opts = nxt::NxtOptions { motor: *motor, ..nxt::NxtOptions::from_spec(&mut s)? };
             Box::new(NxtCart::open(&s.path, opts)?)
         }
         "ev3" => Box::new(Ev3Cart::open(&ev3::Ev3Options { motor: *motor, ..ev3::Ev3Options::from_spec(&mut s)? })?),
-        _ => bail!("unknown --cart `{spec}` (expected sim, nxt:/dev/rfcomm0[?…], ev3:[SYSFS_DIR][?…] or serial:/dev/ttyUSB0)"),
+        _ => bail!("unknown --cart `{spec}` (expected sim, nxt:/dev/rfcomm0[?…], nxt:usb[?serial=…], nxt:sim[?…] with --camera sim, ev3:[SYSFS_DIR][?…] or serial:/dev/ttyUSB0)"),
     })
 }
 

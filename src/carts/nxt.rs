@@ -36,7 +36,9 @@ use super::link::Link;
 use super::wire::{Refused, Wire};
 use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode, BATTERY_EVERY, REPLY_TIMEOUT};
 
-type Port = Box<dyn serialport::SerialPort>;
+/// The read side of the link: a port, or a USB brick's in endpoint with
+/// each reply framed as over Bluetooth.
+type Port = Box<dyn Read + Send>;
 
 /// Longest wait for the sensor port to settle after SETINPUTMODE (the
 /// firmware takes about 20 ms).
@@ -150,17 +152,27 @@ impl NxtCart {
         let writer = reader.try_clone_native().with_context(|| format!("{path}: cannot share the port"))?;
         // SAFETY: the descriptor was just duplicated for us and is owned by nothing else
         let out = unsafe { std::fs::File::from_raw_fd(writer.into_raw_fd()) };
-        Ok(Self {
+        Ok(Self::over(path, Wire::new(out), Box::new(reader), opts))
+    }
+
+    /// The brick over USB bulk transfers ([`super::nxt_usb`]); `name`
+    /// stands for it in messages.
+    pub fn over_usb(name: &str, bulk: Arc<dyn super::nxt_usb::Bulk>, opts: NxtOptions) -> Self {
+        Self::over(name, Wire::new(super::nxt_usb::UsbOut(bulk.clone())), Box::new(super::nxt_usb::UsbIn::new(bulk)), opts)
+    }
+
+    fn over(path: &str, wire: Wire, reader: Port, opts: NxtOptions) -> Self {
+        Self {
             path: path.to_string(),
             opts,
-            wire: Arc::new(Wire::new(out)),
-            reader: Arc::new(Mutex::new(Box::new(reader))),
+            wire: Arc::new(wire),
+            reader: Arc::new(Mutex::new(reader)),
             link: Arc::new(Link::default()),
             v_m_s: Arc::new(AtomicU64::new(0f64.to_bits())),
             battery_v: Arc::new(AtomicU64::new(f64::NAN.to_bits())),
             realtime_writes: AtomicUsize::new(0),
             threads: Vec::new(),
-        })
+        }
     }
 
     fn err(&self, e: impl std::fmt::Display) -> pendulum_control::ControlError {

@@ -125,7 +125,8 @@ struct Motor {
     rotation: f64,
 }
 
-struct Brick {
+/// The firmware model: executes telegrams as they arrive.
+pub struct Brick {
     cfg: BrickConfig,
     motors: [Motor; 3],
     last: Instant,
@@ -139,6 +140,12 @@ struct Brick {
 }
 
 impl Brick {
+    /// A brick just switched on, with `cfg`'s behaviour.
+    pub fn new(cfg: BrickConfig) -> Self {
+        let world = cfg.physics.as_ref().map(|p| (p.initial, Instant::now()));
+        Self { cfg, motors: [Motor::default(); 3], last: Instant::now(), sensor_type: [0; 4], invalid_until: [None; 4], i2c: [I2c::Idle; 4], transactions: 0, world, delivered: Arc::new(Mutex::new(Vec::new())) }
+    }
+
     /// The first driven motor's command stands for the pair: on the rig,
     /// a running motor's power is a PWM share of the battery, a braked one
     /// is shorted (0 V), an idle one floats.
@@ -201,8 +208,9 @@ impl Brick {
         self.invalid_until[port].is_none_or(|t| now >= t)
     }
 
-    /// Executes a telegram; returns (status, payload).
-    fn execute(&mut self, t: &[u8], now: Instant) -> (u8, Vec<u8>) {
+    /// Executes a telegram (without its length prefix) arriving at `now`;
+    /// returns (status, payload).
+    pub fn execute(&mut self, t: &[u8], now: Instant) -> (u8, Vec<u8>) {
         self.advance(now);
         let op = t[1];
         if let Some((o, s)) = self.cfg.always {
@@ -291,7 +299,6 @@ pub fn spawn(master: std::fs::File, cfg: BrickConfig) -> BrickLog {
 pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> (BrickLog, PhysicsLog) {
     let log: BrickLog = Arc::new(Mutex::new(Vec::new()));
     let delivered: PhysicsLog = Arc::new(Mutex::new(Vec::new()));
-    let world = cfg.physics.as_ref().map(|p| (p.initial, Instant::now()));
     let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>)>();
     let mut w = master.try_clone().unwrap();
     // replies leave `turnaround` after their telegram arrived, in order (on
@@ -316,7 +323,7 @@ pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> (BrickLog,
     std::thread::spawn(move || {
         let mut r = master;
         let turnaround = cfg.turnaround;
-        let mut brick = Brick { cfg, motors: [Motor::default(); 3], last: Instant::now(), sensor_type: [0; 4], invalid_until: [None; 4], i2c: [I2c::Idle; 4], transactions: 0, world, delivered: d };
+        let mut brick = Brick { delivered: d, ..Brick::new(cfg) };
         loop {
             let mut len = [0u8; 2];
             if r.read_exact(&mut len).is_err() {

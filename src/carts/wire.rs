@@ -17,7 +17,6 @@
 //!   it may not, the write runs at the thread's own priority.
 
 use std::fs::File;
-use std::io::Write;
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::{Mutex, MutexGuard};
 use std::time::Instant;
@@ -47,17 +46,30 @@ pub struct Written {
     pub realtime: bool,
 }
 
+/// Where a wire's bytes go: a port's file, or a USB brick's out endpoint.
+pub trait Sink: Send + Sync {
+    /// Writes all of `bytes` (whole telegrams) in one call.
+    fn write_all(&self, bytes: &[u8]) -> std::io::Result<()>;
+}
+
+impl Sink for File {
+    fn write_all(&self, bytes: &[u8]) -> std::io::Result<()> {
+        let mut f: &File = self;
+        std::io::Write::write_all(&mut f, bytes)
+    }
+}
+
 /// The port's write side.
 pub struct Wire {
-    out: File,
+    out: Box<dyn Sink>,
     /// Closed (true) once a stop or a fault wrote the brake.
     closed: Mutex<bool>,
     realtime: AtomicU8,
 }
 
 impl Wire {
-    pub fn new(out: File) -> Self {
-        Self { out, closed: Mutex::new(false), realtime: AtomicU8::new(UNTRIED) }
+    pub fn new(out: impl Sink + 'static) -> Self {
+        Self { out: Box::new(out), closed: Mutex::new(false), realtime: AtomicU8::new(UNTRIED) }
     }
 
     fn gate(&self) -> MutexGuard<'_, bool> {
@@ -66,7 +78,7 @@ impl Wire {
 
     /// Writes telegrams that move no motor (polls, the confirmed brake), in one call.
     pub fn send(&self, bytes: &[u8]) -> std::io::Result<()> {
-        (&self.out).write_all(bytes)
+        self.out.write_all(bytes)
     }
 
     /// Writes a motor command unless the gate is closed.
