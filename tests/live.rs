@@ -630,3 +630,22 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?link=carrier-pigeon"]).contains("link=carrier-pigeon"));
     assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?battery=0"]).contains("0.000 V"));
 }
+
+#[test]
+fn a_replayed_video_with_the_carts_encoder_fused_drops_the_encoder_and_follows_the_frames() {
+    // the frames show a cart that moves; the cart at hand (`sim`) does not
+    // move with them, so its encoder disagrees with the camera's cart x.
+    // Issue #22 found the estimate past 30° within 2 s this way.
+    let dir = tempfile::tempdir().unwrap();
+    let (fdir, rig, gt) = frames(dir.path(), "clean", None, "240");
+    let mcap = dir.path().join("replay.mcap");
+    let (ok_, err) = live(&["--camera", &pipeline(&fdir), "--rig", &rig, "--cart", "sim", "--controller", "pd", "--duration", "3.5", "--watchdog-ms", "2000", "--mcap", mcap.to_str().unwrap()]);
+    assert!(ok_ && err.contains("duration reached"), "{err}");
+    assert!(err.lines().any(|l| l.contains("WARN") && l.contains("encoder: ") && l.ends_with("dropped")), "{err}");
+    let msgs = mcap_messages(&mcap);
+    let faults: Vec<serde_json::Value> = msgs.iter().filter(|m| m.0 == "/pendulum/fault").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
+    assert!(faults.first().is_some_and(|f| f["sensor"] == "encoder" && f["active"] == true), "{faults:?}");
+    let est_max = msgs.iter().filter(|m| m.0 == "/pendulum/estimate").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["theta"].as_f64().unwrap_or(0.0).abs()).fold(0.0, f64::max);
+    let true_max = std::fs::read_to_string(gt).unwrap().lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap().abs()).fold(0.0, f64::max);
+    assert!((est_max - true_max).to_degrees().abs() < 1.0, "the estimate's largest |θ| {:.2}° against the frames' {:.2}°", est_max.to_degrees(), true_max.to_degrees());
+}
