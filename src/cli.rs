@@ -536,6 +536,11 @@ pub struct LiveArgs {
     /// Delay from a command to the force acting on the cart, ms (the link and the motor driver).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub actuator_delay_ms: f64,
+    /// Do not print the camera-in-the-loop simulator's prediction for this
+    /// plant, controller and camera before the motors start (it takes a few
+    /// seconds of CPU while the camera and the cart are set up).
+    #[arg(long)]
+    pub no_predict: bool,
     /// Let the observer learn the actuator gain (force delivered per force
     /// commanded) with this random walk, 1/s (try 0.001); 0 holds it at 1.
     /// Learnt under `--excite`; biased while balancing (see the README).

@@ -320,6 +320,11 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
     assert!(ok_, "{err}");
     assert!(err.contains("duration reached"), "{err}");
     assert!(err.contains("capture-stamped"), "the simulated camera's capture stamps are used: {err}");
+    // before any motor moved, what the simulator predicts for this setup
+    let predicted = err.lines().position(|l| l.starts_with("predicted for this plant, fuzzy-pid and the camera at 60 fps, 40 ms latency, 5 % of frames lost"));
+    let ended = err.lines().position(|l| l.starts_with("live: "));
+    assert!(predicted.is_some() && predicted < ended, "{err}");
+    assert!(err.contains("θ RMS") && err.contains("N·s recovered"), "{err}");
     let th = truth(&mcap);
     assert!(th.last().unwrap().0 > 9.5, "truth recorded to the end: {:?}", th.last());
     let worst = th.iter().map(|p| p.1.abs()).fold(0.0, f64::max).to_degrees();

@@ -47,38 +47,18 @@ fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f
     Ok((summarize(&samples, theta0, &times, track, &StepInfoConfig::default()), samples))
 }
 
-/// |θ| the rod must be back within over the run's last second, rad (1°:
-/// the angle sensor's resolution, so a quantised loop can pass too).
-const RECOVERED_BAND_RAD: f64 = std::f64::consts::PI / 180.0;
-
-/// Recovered: stayed balanced (|θ| ≤ 45°, cart on the track) and ended
-/// within [`RECOVERED_BAND_RAD`] of upright over the last second.
-fn recovers(a: &CompareArgs, kind: ControllerKind, impulse: f64) -> Result<bool> {
-    let (s, samples) = run_one(a, kind, 0.0, Some(impulse))?;
-    let end = samples.last().map_or(0.0, |x| x.t_s);
-    let settled = samples.iter().filter(|x| x.t_s >= end - 1.0).all(|x| x.state.theta_rad.abs() <= RECOVERED_BAND_RAD);
-    Ok(s.balanced && settled)
-}
-
 /// Largest impulse (N·s) the controller recovers from, by bisection.
 fn max_impulse(a: &CompareArgs, kind: ControllerKind, bar: &indicatif::ProgressBar) -> Result<f64> {
-    let (mut lo, mut hi) = (0.0, IMPULSE_BRACKET_N_S);
-    let first = recovers(a, kind, hi)?;
-    bar.inc(1);
-    if first {
-        bar.inc(a.robustness_steps as u64);
-        return Ok(hi);
-    }
-    for _ in 0..a.robustness_steps {
+    let mut runs = 0;
+    let found = super::sim::largest_impulse(IMPULSE_BRACKET_N_S, a.robustness_steps, |impulse| {
+        runs += 1;
         bar.inc(1);
-        let mid = 0.5 * (lo + hi);
-        if recovers(a, kind, mid)? {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    Ok(lo)
+        let (s, samples) = run_one(a, kind, 0.0, Some(impulse))?;
+        Ok(super::sim::recovered(&s, &samples))
+    })?;
+    // a bracket recovered at once skips the bisection's steps
+    bar.inc((1 + a.robustness_steps as u64).saturating_sub(runs));
+    Ok(found)
 }
 
 pub fn run(a: &CompareArgs) -> Result<()> {

@@ -175,12 +175,37 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         disturbances.push(super::sim::parse_disturbance(d)?);
     }
     let controller = super::sim::build_controller(a.controller, Some(PositionLoop::default()), a.engine.as_deref())?.context("--controller none cannot balance a cart")?;
+    // what the simulator predicts for this plant, controller and camera:
+    // worked out before the simulated rig, the camera and the cart start
+    // (the rig's clock and the camera's first frames would wait on it),
+    // printed once the cart answers, before any motor moves
+    let prediction = (!a.no_predict).then(|| {
+        let (fps, exposure_ms, drop_rate) = if simulated { (a.sim_fps, a.sim_exposure_ms, a.sim_drop_rate) } else { (60.0, if rig.camera.exposure_ms > 0.0 { rig.camera.exposure_ms } else { 2.0 }, 0.0) };
+        let camera = super::sim::CameraArgs {
+            fps,
+            exposure_ms,
+            transfer_ms: (s.latency_s * 1e3 - 0.5 * exposure_ms).max(0.0),
+            readout_ms: rig.camera.readout_ms,
+            drop_rate,
+            seed: a.seed,
+            record: false,
+            encoder: !a.no_encoder,
+            encoder_slip: None,
+        };
+        let setup = super::predict::Setup { params: plant.params, controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone() };
+        std::thread::spawn(move || super::predict::predict(&setup).map(|p| p.line(&setup)))
+    });
     let mut tracker = Tracker::new(&rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
         ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C/SIGTERM handler")?;
     }
+    let prediction = prediction.map(|p| match p.join() {
+        Ok(Ok(line)) => Ok(line),
+        Ok(Err(e)) => Err(format!("no prediction: {e:#}")),
+        Err(_) => Err("no prediction: the simulator's thread failed".to_string()),
+    });
     let sim_rig = if simulated {
         if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() < 0.5) {
             bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", crate::io::csv_f64(a.sim_theta0));
@@ -215,6 +240,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let Some(w) = plant_warning {
         tracing::warn!("{w}");
     }
+    match prediction {
+        Some(Ok(line)) => eprintln!("{line}"),
+        Some(Err(e)) => tracing::warn!("{e}"),
+        None => {}
+    }
+
     let start = first.1;
     let stamps = first.2;
     let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();

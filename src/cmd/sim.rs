@@ -192,6 +192,35 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()), stop_reason: step.stopped().map(|r| r.to_string()), faults, innovations: innovations.unwrap_or_default() })
 }
 
+/// |θ| the rod must be back within over a run's last second, rad (1°: the
+/// angle sensor's resolution, so a quantised loop can pass too).
+const RECOVERED_BAND_RAD: f64 = std::f64::consts::PI / 180.0;
+
+/// Recovered: stayed balanced (|θ| ≤ 45°, cart on the track) and ended
+/// within [`RECOVERED_BAND_RAD`] of upright over the last second.
+pub fn recovered(s: &RunSummary, samples: &[Sample]) -> bool {
+    let end = samples.last().map_or(0.0, |x| x.t_s);
+    s.balanced && samples.iter().filter(|x| x.t_s >= end - 1.0).all(|x| x.state.theta_rad.abs() <= RECOVERED_BAND_RAD)
+}
+
+/// The largest impulse in [0, `bracket`] N·s that `recovers`, by `steps`
+/// bisection steps (the bracket itself first).
+pub fn largest_impulse(bracket: f64, steps: u32, mut recovers: impl FnMut(f64) -> Result<bool>) -> Result<f64> {
+    if recovers(bracket)? {
+        return Ok(bracket);
+    }
+    let (mut lo, mut hi) = (0.0, bracket);
+    for _ in 0..steps {
+        let mid = 0.5 * (lo + hi);
+        if recovers(mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(lo)
+}
+
 /// Longest simulated run, s: an hour of 100 Hz samples is 360,000 rows.
 const MAX_DURATION_S: f64 = 3600.0;
 /// Smallest physics step, s: below it a run of any length takes hours.

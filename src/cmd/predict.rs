@@ -1,0 +1,123 @@
+//! What the camera-in-the-loop simulator predicts for a live run: `live`
+//! prints it before any motor moves.
+//!
+//! The run predicted: this plant, this controller and the observer `live`
+//! uses, the camera at the live loop's frame rate, exposure and latency
+//! (with the encoder when `live` fuses it), released from 3° for 10 s; and
+//! the largest impulse it recovers from, by bisection of 4 s runs pushed at
+//! 1 s. The cart's link (its read rate and round trip) is not simulated:
+//! the encoder is read at every control tick.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use pendulum_control::controller::PositionLoop;
+use pendulum_control::metrics::{summarize, StepInfoConfig};
+use pendulum_control::observer::ObserverConfig;
+use pendulum_control::plant::{Params, State};
+use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+
+use super::sim::{largest_impulse, recovered, run_loop, CameraArgs, LoopSpec, SensorChoice};
+use crate::cli::ControllerKind;
+
+/// The release angle of the predicted run, rad (3°).
+const THETA0_RAD: f64 = 0.0524;
+/// Its length, s.
+const DURATION_S: f64 = 10.0;
+/// The impulse runs: the push's time and the run's length, s.
+const IMPULSE_AT_S: f64 = 1.0;
+const IMPULSE_RUN_S: f64 = 4.0;
+/// The impulse search's bracket, N·s, and its bisection steps (4 N·s in 4
+/// steps: to 0.25 N·s).
+const BRACKET_N_S: f64 = 4.0;
+const STEPS: u32 = 4;
+
+/// The prediction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction {
+    /// The rod stayed up through the 10 s run.
+    pub balanced: bool,
+    /// True θ RMS over it, degrees.
+    pub theta_rms_deg: f64,
+    /// The largest impulse recovered, N·s (to 0.25 N·s; 4 means 4 or more).
+    pub largest_impulse_n_s: f64,
+}
+
+/// What a live run is made of, owned (the prediction runs on its own thread).
+pub struct Setup {
+    pub params: Params,
+    pub controller: ControllerKind,
+    pub engine: Option<PathBuf>,
+    pub camera: CameraArgs,
+    pub observer: ObserverConfig,
+}
+
+fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSpec<'_> {
+    let disturbances = impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
+    LoopSpec {
+        params: s.params,
+        cfg: SimConfig { duration_s, initial: State::at_angle(theta0), disturbances, ..SimConfig::default() },
+        controller: s.controller,
+        engine: s.engine.as_deref(),
+        position: Some(PositionLoop::default()),
+        sensor: SensorChoice::Vision(s.camera.clone()),
+        observer: s.observer.clone(),
+        record_innovations: false,
+    }
+}
+
+/// Runs the simulator for `s`.
+pub fn predict(s: &Setup) -> Result<Prediction> {
+    let track = s.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
+    let run = run_loop(&spec(s, DURATION_S, THETA0_RAD, None), None)?;
+    let summary = summarize(&run.samples, THETA0_RAD, &[], track, &StepInfoConfig::default());
+    let largest = largest_impulse(BRACKET_N_S, STEPS, |n_s| {
+        let run = run_loop(&spec(s, IMPULSE_RUN_S, 0.0, Some(n_s)), None)?;
+        let summary = summarize(&run.samples, 0.0, &[IMPULSE_AT_S], track, &StepInfoConfig::default());
+        Ok(recovered(&summary, &run.samples))
+    })?;
+    Ok(Prediction { balanced: summary.balanced, theta_rms_deg: summary.theta_rms_deg, largest_impulse_n_s: largest })
+}
+
+impl Prediction {
+    /// The line `live` prints.
+    pub fn line(&self, s: &Setup) -> String {
+        let c = &s.camera;
+        let latency_ms = 0.5 * c.exposure_ms + c.transfer_ms;
+        let up = if self.balanced { format!("θ RMS {:.2}° over {DURATION_S} s from 3°", self.theta_rms_deg) } else { format!("the rod falls within {DURATION_S} s of a 3° release") };
+        let impulse = if self.largest_impulse_n_s >= BRACKET_N_S { format!("impulses of {BRACKET_N_S} N·s or more recovered") } else { format!("impulses up to {:.2} N·s recovered", self.largest_impulse_n_s) };
+        format!(
+            "predicted for this plant, {} and the camera at {:.0} fps, {:.0} ms latency{} (the camera-in-the-loop simulator; the cart's link not simulated): {up}, {impulse}",
+            s.controller.name(),
+            c.fps,
+            latency_ms,
+            if c.drop_rate > 0.0 { format!(", {:.0} % of frames lost", 100.0 * c.drop_rate) } else { String::new() },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn setup(params: Params, transfer_ms: f64) -> Setup {
+        Setup {
+            params,
+            controller: ControllerKind::FuzzyPid,
+            engine: None,
+            camera: CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms, readout_ms: 0.0, drop_rate: 0.0, seed: 0, record: false, encoder: true, encoder_slip: None },
+            observer: ObserverConfig::default(),
+        }
+    }
+
+    #[test]
+    fn a_slower_camera_is_predicted_to_balance_worse() {
+        let quick = predict(&setup(Params::paper(), 8.0)).unwrap();
+        let slow = predict(&setup(Params::paper(), 150.0)).unwrap();
+        assert!(quick.balanced && quick.theta_rms_deg < 1.0, "{quick:?}");
+        assert!(slow.theta_rms_deg > quick.theta_rms_deg, "{slow:?} against {quick:?}");
+        assert!(quick.largest_impulse_n_s >= 1.0 && quick.largest_impulse_n_s < BRACKET_N_S, "{quick:?}");
+        let line = quick.line(&setup(Params::paper(), 8.0));
+        assert!(line.contains("fuzzy-pid") && line.contains("9 ms latency") && line.contains("N·s"), "{line}");
+    }
+}
