@@ -231,6 +231,10 @@ pub struct SimArgs {
     /// `faults` says when.
     #[arg(long, value_name = "START:DURATION:FACTOR")]
     pub encoder_slip: Option<String>,
+    /// --sensor vision: one count of the cart's encoder, mm (the NXT's
+    /// 360 counts a turn on 28 mm wheels: 0.4887).
+    #[arg(long, default_value_t = 1e3 * pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT)]
+    pub encoder_step_mm: f64,
     /// The observer's innovation gate, in standard deviations (`inf`: fuse
     /// every reading, and never drop a sensor).
     #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_GATE_SIGMA)]

@@ -369,3 +369,24 @@ fn a_cart_that_gets_less_force_than_commanded_still_balances_and_the_gain_is_rep
     assert!(fails(&["sim", "--actuator-gain", "0", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--actuator-gain"));
     assert!(fails(&["sim", "--gain-walk=-1", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--gain-walk"));
 }
+
+#[test]
+fn the_encoders_count_is_what_makes_the_settled_loop_chatter() {
+    // issue #22's oddity: an NXT count (0.49 mm) fused every tick makes the
+    // settled loop's force chatter; a fine encoder, or none, does not
+    let dir = tempfile::tempdir().unwrap();
+    let settled_force = |extra: &[&str]| {
+        let csv = dir.path().join("t.csv");
+        let mut args = vec!["sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0.0524", "--duration", "20", "--transfer-ms", "8", "--csv", csv.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        ok(&args);
+        let f: Vec<f64> = std::fs::read_to_string(&csv).unwrap().lines().skip(1).filter_map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            (v[0] > 10.0).then_some(v[5])
+        }).collect();
+        (f.iter().map(|x| x * x).sum::<f64>() / f.len() as f64).sqrt()
+    };
+    let (nxt, fine, none) = (settled_force(&[]), settled_force(&["--encoder-step-mm", "0.01"]), settled_force(&["--no-encoder"]));
+    assert!(nxt > 3.0 * fine && nxt > 3.0 * none, "settled force RMS: NXT count {nxt:.3} N, 10 µm {fine:.3} N, none {none:.3} N");
+    assert!(fails(&["sim", "--sensor", "vision", "--encoder-step-mm", "0", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--encoder-step-mm"));
+}

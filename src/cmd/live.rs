@@ -190,6 +190,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             seed: a.seed,
             record: false,
             encoder: !a.no_encoder,
+            encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT,
             encoder_slip: None,
         };
         let setup = super::predict::Setup { params: plant.params, controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone() };

@@ -69,6 +69,8 @@ pub struct CameraArgs {
     pub record: bool,
     /// The cart's motor encoder (NXT counts) is read every tick beside the camera.
     pub encoder: bool,
+    /// One count of the encoder, m.
+    pub encoder_step_m: f64,
     /// The encoder's wheel slips for a while.
     pub encoder_slip: Option<Slip>,
 }
@@ -174,10 +176,11 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
             simulate(&plant, &spec.cfg, Some((&mut s, &mut step)), &mut sink)?;
         }
         SensorChoice::Vision(c) if c.encoder => {
-            let encoder = match c.encoder_slip {
+            let mut encoder = match c.encoder_slip {
                 Some(slip) => CartEncoder::slipping(slip)?,
                 None => CartEncoder::default(),
             };
+            encoder.step_m = c.encoder_step_m;
             let mut v = Both(vision_sensor(c)?, encoder);
             simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
             vision = Some(v.0);
@@ -282,7 +285,21 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if encoder_slip.is_some() && (a.sensor != SensorKind::Vision || a.no_encoder) {
         bail!("--encoder-slip needs --sensor vision with the encoder (not --no-encoder)");
     }
-    let camera = CameraArgs { fps: a.camera_fps, exposure_ms: a.exposure_ms, transfer_ms: a.transfer_ms, readout_ms: a.readout_ms, drop_rate: a.drop_rate, seed: a.seed, record: a.mcap.is_some(), encoder: !a.no_encoder, encoder_slip };
+    if !(a.encoder_step_mm > 0.0 && a.encoder_step_mm <= 100.0) {
+        bail!("--encoder-step-mm must be in (0, 100] mm, got {}", crate::io::csv_f64(a.encoder_step_mm));
+    }
+    let camera = CameraArgs {
+        fps: a.camera_fps,
+        exposure_ms: a.exposure_ms,
+        transfer_ms: a.transfer_ms,
+        readout_ms: a.readout_ms,
+        drop_rate: a.drop_rate,
+        seed: a.seed,
+        record: a.mcap.is_some(),
+        encoder: !a.no_encoder,
+        encoder_step_m: a.encoder_step_mm * 1e-3,
+        encoder_slip,
+    };
     let sensor = match a.sensor {
         SensorKind::Ideal => SensorChoice::Ideal,
         SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: a.sensor_offset_deg },

@@ -36,6 +36,7 @@ pub fn demo_args(out: &Path, plant: PlantArgs) -> SimArgs {
         drop_rate: 0.05,
         no_encoder: false,
         encoder_slip: None,
+        encoder_step_mm: 1e3 * pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT,
         gate_sigma: pendulum_control::observer::DEFAULT_GATE_SIGMA,
         actuator_gain: 1.0,
         gain_walk: 0.0,
@@ -82,7 +83,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
             for &lat in &a.transfer_ms {
                 // exposure: 2 ms, or the whole frame interval when shorter
                 let exposure_ms = (1000.0 / fps).min(2.0);
-                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true, encoder_slip: None };
+                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None };
                 let cfg = SimConfig {
                     duration_s: a.duration,
                     initial: State::at_angle(0.0873),
