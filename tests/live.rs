@@ -654,3 +654,31 @@ fn a_replayed_video_with_the_carts_encoder_fused_drops_the_encoder_and_follows_t
     let true_max = std::fs::read_to_string(gt).unwrap().lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap().abs()).fold(0.0, f64::max);
     assert!((est_max - true_max).to_degrees().abs() < 1.0, "the estimate's largest |θ| {:.2}° against the frames' {:.2}°", est_max.to_degrees(), true_max.to_degrees());
 }
+
+#[test]
+fn live_says_what_it_sees_once_a_second_on_a_terminal_and_warns_of_an_unmeasured_latency() {
+    // on a terminal (util-linux's `script` gives the run one): a status line a second
+    let bin = env!("CARGO_BIN_EXE_pendulum");
+    let out = Command::new("script")
+        .args(["-qec", &format!("{bin} live --camera sim --cart sim --duration 2.5 --no-predict"), "/dev/null"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{text}");
+    let lines: Vec<&str> = text.lines().filter(|l| l.starts_with("t ") && l.contains(" fps (")).collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    for l in &lines {
+        assert!(l.contains("θ ") && l.contains(" N ") && l.contains("tags 0,1,10") && l.contains("latency 40 ms"), "{l}");
+    }
+    // not on a pipe
+    let (ok_, err) = live(&["--camera", "sim", "--cart", "sim", "--duration", "1.2", "--no-predict"]);
+    assert!(ok_ && !err.contains(" fps ("), "{err}");
+    // a rig that never had its latency measured, on a camera that has one
+    let rig = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig.toml");
+    let (ok_, err) = live(&["--camera", "sim", "--cart", "sim", "--rig", rig, "--sim-latency-ms", "30", "--duration", "1", "--no-predict"]);
+    assert!(ok_, "{err}");
+    assert_eq!(err.lines().filter(|l| l.contains("gives no camera latency") && l.contains("calibrate latency")).count(), 1, "{err}");
+    let (_, err) = live(&["--camera", "sim", "--cart", "sim", "--rig", rig, "--latency-ms", "30", "--sim-latency-ms", "30", "--duration", "1", "--no-predict"]);
+    assert!(!err.contains("gives no camera latency"), "{err}");
+}

@@ -158,6 +158,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     };
     let plant_model = Plant::new(plant.params)?;
     let s = settings(a, rig.camera.latency_ms)?;
+    // a real camera's frames stamped as if they had no delay: said once the
+    // cart answers (a simulated camera delivers after the latency assumed)
+    let unmeasured_latency = (a.latency_ms.is_none() && rig.camera.latency_ms == 0.0 && (!simulated || a.sim_latency_ms.is_some()))
+        .then(|| format!("{rig_name} gives no camera latency (`[camera] latency_ms` is 0): frames are stamped as if they arrived at mid-exposure; measure it with `pendulum calibrate latency`, or give --latency-ms"));
     if !(a.rate > 0.0 && a.rate.is_finite()) {
         bail!("--rate must be a positive number of Hz, got {}", crate::io::csv_f64(a.rate));
     }
@@ -241,6 +245,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let Some(w) = plant_warning {
         tracing::warn!("{w}");
     }
+    if let Some(w) = unmeasured_latency {
+        tracing::warn!("{w}");
+    }
     match prediction {
         Some(Ok(line)) => eprintln!("{line}"),
         Some(Err(e)) => tracing::warn!("{e}"),
@@ -277,6 +284,11 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let mut csv = String::from("source_frame,t,theta,omega,x,valid,force,latency_ms\n");
     let mut pending = Some(first);
     let mut frames = 0usize;
+    // a status line a second, on a terminal: what the loop sees and does
+    let status = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut next_status = 1.0;
+    let (mut status_frames, mut status_valid) = (0usize, 0usize);
+    let mut status_tags: std::collections::BTreeSet<u32> = Default::default();
     let mut latencies = Vec::new();
     let mut truth_until = f64::NEG_INFINITY;
     let mut fastest = f64::INFINITY;
@@ -427,6 +439,24 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             }
             frames += 1;
             let valid = est.as_ref().is_some_and(|e| e.valid);
+            if status {
+                status_frames += 1;
+                status_valid += usize::from(valid);
+                status_tags.extend(est.iter().flat_map(|e| e.detections.iter().map(|d| d.id)));
+                if now >= next_status {
+                    let e = out.estimate.map(|e| e.state);
+                    let seen = if status_tags.is_empty() { "none".to_string() } else { status_tags.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",") };
+                    eprintln!(
+                        "t {now:5.1} s  θ {}  x {}  F {force:+6.2} N  {status_frames} fps ({status_valid} valid)  tags {seen}  latency {:.0} ms",
+                        e.map_or("—".to_string(), |e| format!("{:+6.2}°", e.theta_rad.to_degrees())),
+                        e.map_or("—".to_string(), |e| format!("{:+.3} m", e.x_m)),
+                        s.latency_s * 1e3,
+                    );
+                    (status_frames, status_valid) = (0, 0);
+                    status_tags.clear();
+                    next_status += 1.0;
+                }
+            }
             let (th, w, x) = est.as_ref().map_or((f64::NAN, f64::NAN, f64::NAN), |e| (e.theta_rad, e.omega_rad_s, e.x_m));
             csv += &format!("{},{},{},{},{},{},{},{}\n", frame.index, csv_f64(frame.t_s), csv_f64(th), csv_f64(w), csv_f64(x), valid as u8, csv_f64(force), csv_f64(latency_ms));
             if let Some(v) = &view {
