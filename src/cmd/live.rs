@@ -253,7 +253,6 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         Some(Err(e)) => tracing::warn!("{e}"),
         None => {}
     }
-
     let start = first.1;
     let stamps = first.2;
     let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();
