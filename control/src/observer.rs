@@ -755,25 +755,30 @@ impl Observer {
         let s = self.propagate(snap, r.t_s);
         // (index into the state, measured value, noise variance, channel)
         let (ft, fx) = (self.cfg.camera_theta_floor_rad.powi(2), self.cfg.camera_x_floor_m.powi(2));
+        // (a fixed pair, the first `n` used: this runs for every reading of
+        // every replay)
         let mut cov = 0.0;
-        let channels: Vec<(usize, f64, f64, Channel)> = match r.reading {
+        let unused = (0, 0.0, 0.0, Channel::CameraX);
+        let (channels, n): ([(usize, f64, f64, Channel); 2], usize) = match r.reading {
             Reading::Camera { theta_rad, x_m, theta_var_rad2, x_var_m2, theta_x_cov } => {
-                let mut c = vec![(2, theta_rad, theta_var_rad2.max(ft), Channel::CameraTheta)];
-                if let Some(x) = x_m {
-                    c.push((0, x, x_var_m2.max(fx), Channel::CameraX));
-                    cov = theta_x_cov;
+                let theta = (2, theta_rad, theta_var_rad2.max(ft), Channel::CameraTheta);
+                match x_m {
+                    Some(x) => {
+                        cov = theta_x_cov;
+                        ([theta, (0, x, x_var_m2.max(fx), Channel::CameraX)], 2)
+                    }
+                    None => ([theta, unused], 1),
                 }
-                c
             }
-            Reading::Encoder { x_m, step_m } => vec![(0, x_m, step_m * step_m / 12.0, Channel::Encoder)],
-            Reading::Gyro { omega_rad_s, std_rad_s } => vec![(3, omega_rad_s, std_rad_s * std_rad_s, Channel::Gyro)],
-            Reading::AngleSensor { theta_rad, step_rad } => vec![(2, theta_rad, step_rad * step_rad / 12.0, Channel::AngleSensor)],
+            Reading::Encoder { x_m, step_m } => ([(0, x_m, step_m * step_m / 12.0, Channel::Encoder), unused], 1),
+            Reading::Gyro { omega_rad_s, std_rad_s } => ([(3, omega_rad_s, std_rad_s * std_rad_s, Channel::Gyro), unused], 1),
+            Reading::AngleSensor { theta_rad, step_rad } => ([(2, theta_rad, step_rad * step_rad / 12.0, Channel::AngleSensor), unused], 1),
             Reading::FullState(_) => unreachable!("handled above"),
         };
+        let channels = &channels[..n];
         // an uncertain sampling time adds the quantity's rate times its spread
         let rate = if r.t_std_s > 0.0 { self.derivative(&s.z, r.t_s) } else { Z::zeros() };
         let var_t = r.t_std_s * r.t_std_s;
-        let n = channels.len();
         let mut rm = SMatrix::<f64, 2, 2>::zeros();
         for (a, ca) in channels.iter().enumerate() {
             for (b, cb) in channels.iter().enumerate() {
