@@ -425,9 +425,16 @@ impl Observer {
         }
         let r = match r.reading {
             Reading::Encoder { x_m, step_m } if self.base.is_some() => {
-                // a dropped encoder is tested with an offset learnt afresh
-                let here = self.estimate(r.t_s).map_or(0.0, |e| e.state.x_m) - x_m;
-                let offset = if self.encoder.is_dropped() { *self.encoder_candidate_m.get_or_insert(here) } else { *self.encoder_offset_m.get_or_insert(here) };
+                // a dropped encoder is tested with an offset learnt afresh;
+                // the estimate is worked out only when an offset is learnt
+                let here = || self.estimate(r.t_s).map_or(0.0, |e| e.state.x_m) - x_m;
+                let known = if self.encoder.is_dropped() { self.encoder_candidate_m } else { self.encoder_offset_m };
+                let offset = known.unwrap_or_else(here);
+                if self.encoder.is_dropped() {
+                    self.encoder_candidate_m = Some(offset);
+                } else {
+                    self.encoder_offset_m = Some(offset);
+                }
                 SensorReading { reading: Reading::Encoder { x_m: x_m + offset, step_m }, ..r }
             }
             _ => r,

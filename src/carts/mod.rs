@@ -111,6 +111,9 @@ pub fn open(spec: &str, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> 
         "nxt" if s.path == "sim" => bail!("--cart nxt:sim is the simulated rig's brick: it needs --camera sim"),
         "nxt" if s.path == "usb" => {
             let serial = s.take("serial");
+            if serial.as_deref() == Some("") {
+                bail!("--cart nxt:usb: serial= is empty (give the brick's USB serial number, or leave the option out)");
+            }
             let opts = nxt::NxtOptions { motor: *motor, ..nxt::NxtOptions::from_spec(&mut s)? };
             let bulk = nxt_usb::open(serial.as_deref())?;
             Box::new(NxtCart::over_usb(&serial.map_or("usb".to_string(), |s| format!("usb {s}")), bulk, opts))

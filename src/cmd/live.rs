@@ -374,8 +374,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                     r.write(seconds_to_ns(f.t_s), &msg::Fault::from(&f))?;
                 }
             }
-            for i in step.observer_mut().take_innovations() {
-                if let Some(r) = rec.as_mut() {
+            // unrecorded, they wait in the observer's bounded queue
+            if let Some(r) = rec.as_mut() {
+                for i in step.observer_mut().take_innovations() {
                     r.write(seconds_to_ns(i.t_s), &msg::Innovation::from(&i))?;
                 }
             }
