@@ -21,6 +21,9 @@ pub enum Command {
     Model(ModelArgs),
     /// Simulate the cart-pole, open or closed loop.
     Sim(SimArgs),
+    /// Design the controllers' gains for a plant (a rig's or params file's
+    /// [plant]) by the paper preset's pole placement; write them to [gains].
+    Tune(TuneArgs),
     /// The main job: the fuzzy-PID balancing the paper cart-pole through a webcam-like
     /// camera (40 ms latency, 5 % of frames lost), written to out/.
     Demo {
@@ -119,6 +122,20 @@ pub struct ModelArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct TuneArgs {
+    /// A rig with a [plant] table, or a params file.
+    #[arg(value_name = "FILE.toml")]
+    pub file: PathBuf,
+    /// Output: the same file with its [gains] table (re)written.
+    #[arg(short, long, value_name = "OUT.toml")]
+    pub output: PathBuf,
+    /// The four closed-loop poles, s⁻¹ (default the paper preset's
+    /// -8,-12,-0.3,-1: two fast for the angle, two slow for the cart).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_name = "P1,P2,P3,P4")]
+    pub poles: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -518,7 +535,9 @@ pub struct LiveArgs {
     /// ev3:[SYSFS_DIR][?ports=outA,outB&driver=lego-ev3-l-motor&stop=brake|coast] or serial:/dev/ttyUSB0.
     #[arg(long, default_value = "sim")]
     pub cart: String,
-    /// Balancing controller.
+    /// Balancing controller; `none` records with the motors off and no
+    /// limit stopping the run (a free swing, for `calibrate pivot` and
+    /// `calibrate plant`), until --duration or Ctrl-C.
     #[arg(long, value_enum, default_value = "fuzzy-pid")]
     pub controller: ControllerKind,
     /// Engine for a fuzzy controller (.fll or .fis).
@@ -590,7 +609,7 @@ pub struct LiveArgs {
     /// --camera sim: the camera stalls (delivers nothing more) after this many seconds.
     #[arg(long)]
     pub sim_freeze_s: Option<f64>,
-    /// --cart sim with --camera sim: the rod's angle when released, rad.
+    /// --cart sim with --camera sim: the rod's angle when released, rad (π hangs).
     #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub sim_theta0: f64,
     /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T after the start).

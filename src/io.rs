@@ -3,22 +3,59 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
+use pendulum_control::controller::PositionLoop;
+use pendulum_control::pid::Gains;
 use pendulum_control::plant::{MotorModel, Params};
-use pendulum_vision::rig::PlantSpec;
+use pendulum_control::tune::Tuning;
+use pendulum_vision::rig::{GainsSpec, PlantSpec};
 use serde::Deserialize;
 
-/// A plant and the drive that pushes its cart.
+/// A plant, the drive that pushes its cart, and the gains designed for it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantModel {
     pub params: Params,
     pub motor: MotorModel,
+    /// The `[gains]` given with the plant; None: the paper's.
+    pub gains: Option<Tuning>,
 }
 
 impl PlantModel {
     /// The paper's plant, driven by two NXT motors.
     pub fn paper() -> Self {
-        Self { params: Params::paper(), motor: MotorModel::nxt_pair() }
+        Self { params: Params::paper(), motor: MotorModel::nxt_pair(), gains: None }
     }
+
+    /// The gains the controllers run with: the `[gains]` given, else the
+    /// paper's.
+    pub fn tuning(&self) -> Tuning {
+        self.gains.unwrap_or_else(Tuning::paper)
+    }
+
+    /// The warning for a plant that is not the paper's run on the paper's
+    /// gains, naming where to get its own.
+    pub fn gains_warning(&self, source: &str) -> Option<String> {
+        (self.gains.is_none() && self.params != Params::paper()).then(|| {
+            format!("{source} has a [plant] but no [gains]: the controllers run the paper's gains on it (`pendulum calibrate plant` designs gains for a plant, `pendulum tune` for one written by hand)")
+        })
+    }
+}
+
+/// A `[gains]` table made into a tuning and checked.
+pub fn tuning_from_spec(g: &GainsSpec, what: &str) -> Result<Tuning> {
+    for (name, v) in [("kp", g.kp), ("kd", g.kd), ("ki", g.ki), ("kx", g.kx), ("kv", g.kv)] {
+        let ok = if name == "ki" { v.is_finite() && v >= 0.0 } else { v.is_finite() && v > 0.0 };
+        if !ok {
+            bail!("{what} [gains]: {name} = {v} must be finite and {}", if name == "ki" { "≥ 0" } else { "> 0" });
+        }
+    }
+    let position = PositionLoop { kx_rad_m: g.kx, kv_rad_s_m: g.kv, ..PositionLoop::default() };
+    Ok(Tuning { pd: Gains { kp: g.kp, ki: 0.0, kd: g.kd }, pid: Gains { kp: g.kp, ki: g.ki, kd: g.kd }, position })
+}
+
+/// The `[gains]` table of a tuning, with the poles it was placed at.
+pub fn gains_spec(t: &Tuning, poles: &[f64]) -> GainsSpec {
+    let r = |v: f64| if v == 0.0 { 0.0 } else { let p = 10f64.powi(5 - v.abs().log10().ceil() as i32); (v * p).round() / p };
+    GainsSpec { kp: r(t.pd.kp), kd: r(t.pd.kd), ki: r(t.pid.ki), kx: r(t.position.kx_rad_m), kv: r(t.position.kv_rad_s_m), poles: Some(poles.to_vec()) }
 }
 
 /// A `[plant]` table (or a `--params` file) made into the model and checked:
@@ -38,7 +75,7 @@ pub fn plant_from_spec(spec: &PlantSpec, what: &str) -> Result<PlantModel> {
         motors: spec.motors.unwrap_or(nxt.motors),
     };
     motor.validate().with_context(|| what.to_string())?;
-    Ok(PlantModel { params, motor })
+    Ok(PlantModel { params, motor, gains: None })
 }
 
 /// The `[plant]` table that states a model, every drive key written out.
@@ -67,21 +104,32 @@ pub fn spec_of(model: &PlantModel) -> PlantSpec {
 pub fn read_params(path: &Path) -> Result<PlantModel> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read params file {}", path.display()))?;
     let syntax = |e: toml::de::Error| anyhow::anyhow!("{}: {}", path.display(), one_line(&e.to_string()));
-    let table: toml::Table = toml::from_str(&text).map_err(syntax)?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(syntax)?;
+    let gains = match table.remove("gains") {
+        Some(g) => Some(GainsSpec::deserialize(g).map_err(|e| anyhow::anyhow!("{} [gains]: {}", path.display(), one_line(&e.to_string())))?),
+        None => None,
+    };
     let (spec, what) = match table.get("plant") {
         Some(plant) => (PlantSpec::deserialize(plant.clone()).map_err(|e| anyhow::anyhow!("{} [plant]: {}", path.display(), one_line(&e.to_string())))?, format!("{} [plant]", path.display())),
-        None => (toml::from_str::<PlantSpec>(&text).map_err(syntax)?, format!("params file {}", path.display())),
+        None => (PlantSpec::deserialize(toml::Value::Table(table)).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), one_line(&e.to_string())))?, format!("params file {}", path.display())),
     };
-    plant_from_spec(&spec, &what)
+    let mut model = plant_from_spec(&spec, &what)?;
+    model.gains = gains.map(|g| tuning_from_spec(&g, &path.display().to_string())).transpose()?;
+    Ok(model)
 }
 
 /// The plant a rig states, or the paper's with the warning to print once
 /// the run starts.
 pub fn rig_plant(rig: &pendulum_vision::rig::Rig, rig_path: &Path) -> Result<(PlantModel, Option<String>)> {
     match &rig.plant {
-        Some(spec) => Ok((plant_from_spec(spec, &format!("{} [plant]", rig_path.display()))?, None)),
+        Some(spec) => {
+            let mut model = plant_from_spec(spec, &format!("{} [plant]", rig_path.display()))?;
+            model.gains = rig.gains.as_ref().map(|g| tuning_from_spec(g, &rig_path.display().to_string())).transpose()?;
+            let warning = model.gains_warning(&rig_path.display().to_string());
+            Ok((model, warning))
+        }
         None => Ok((
-            PlantModel::paper(),
+            PlantModel { gains: rig.gains.as_ref().map(|g| tuning_from_spec(g, &rig_path.display().to_string())).transpose()?, ..PlantModel::paper() },
             Some(format!("{} has no [plant] table: using the paper's plant and two NXT motors (give yours in the rig's [plant] table, or --params)", rig_path.display())),
         )),
     }

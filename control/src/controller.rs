@@ -153,6 +153,23 @@ impl Controller for PidBalancer {
     }
 }
 
+/// No control: force 0 at every tick. What `live --controller none` steps
+/// while it only records (the motors stay off).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Idle;
+
+impl Controller for Idle {
+    fn name(&self) -> &str {
+        "none"
+    }
+
+    fn update(&mut self, _m: &Measurement, _dt_s: f64) -> Command {
+        Command { force_n: 0.0, gains: None }
+    }
+
+    fn reset(&mut self) {}
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

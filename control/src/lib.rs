@@ -54,5 +54,6 @@ pub mod safety;
 pub mod sensor;
 pub mod sim;
 pub mod step;
+pub mod tune;
 
 pub use error::{ControlError, Result};

@@ -73,7 +73,8 @@ pub const DEFAULT_WATCHDOG_S: f64 = 0.25;
 /// Safety limits. Every limit is required: there is no "no limit".
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetyConfig {
-    /// |θ| of the estimate beyond which the motors stop, rad, in (0, π].
+    /// |θ| of the estimate beyond which the motors stop, rad, in (0, π]
+    /// (θ taken modulo a turn: π stops at no angle, for a hanging rod).
     /// Lower stops earlier (safer, but a hard push may trip it).
     /// Default [`DEFAULT_THETA_LIMIT_RAD`].
     pub theta_limit_rad: f64,
@@ -150,7 +151,10 @@ impl Supervisor {
     pub fn check(&mut self, i: &SafetyInputs) -> Option<&StopReason> {
         if self.stopped.is_none() {
             if let Some(theta) = i.theta_rad {
-                if !(theta.abs() <= self.cfg.theta_limit_rad) {
+                // the rod's angle from upright, however many turns it made: a
+                // limit of π never trips (a hanging rod swinging through 180°)
+                let from_upright = (theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                if !(from_upright.abs() <= self.cfg.theta_limit_rad) {
                     self.stopped = Some(StopReason::ThetaLimit { theta_rad: theta, limit_rad: self.cfg.theta_limit_rad });
                 }
             }
@@ -216,6 +220,21 @@ mod tests {
         assert!(matches!(s.check(&at(0.01, f64::NAN, 0.0, 0.01)), Some(StopReason::ThetaLimit { .. })));
         let mut s = Supervisor::new(SafetyConfig::default(), 0.0).unwrap();
         assert!(matches!(s.check(&at(0.01, 0.0, f64::NAN, 0.01)), Some(StopReason::TrackLimit { .. })));
+    }
+
+    #[test]
+    fn the_angle_limit_counts_from_upright_modulo_a_turn() {
+        let cfg = SafetyConfig { theta_limit_rad: 0.5, ..SafetyConfig::default() };
+        let mut s = Supervisor::new(cfg.clone(), 0.0).unwrap();
+        // a turn and a bit is a bit
+        assert!(s.check(&at(0.01, std::f64::consts::TAU + 0.4, 0.0, 0.01)).is_none());
+        assert!(matches!(s.check(&at(0.02, -std::f64::consts::TAU - 0.6, 0.0, 0.02)), Some(StopReason::ThetaLimit { .. })));
+        // a limit of π: a hanging rod swings through 180° and back
+        let mut s = Supervisor::new(SafetyConfig { theta_limit_rad: std::f64::consts::PI, ..cfg }, 0.0).unwrap();
+        for (i, theta) in [3.0, 3.2, 3.4, -3.3, 2.9].into_iter().enumerate() {
+            let t = 0.01 * (i + 1) as f64;
+            assert!(s.check(&at(t, theta, 0.0, t)).is_none(), "{theta}");
+        }
     }
 
     #[test]

@@ -171,6 +171,13 @@ impl LiveRig {
         Self { shared, physics: Some(handle) }
     }
 
+    /// Lets the plant go now, with no command: for a recording with the
+    /// motors off (a free swing).
+    pub fn release(&self) {
+        self.shared.advance();
+        self.shared.lock().released = true;
+    }
+
     /// The instant the rig's time counts from.
     pub fn t0(&self) -> Instant {
         self.shared.t0

@@ -3,7 +3,6 @@
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::linear::linearise;
-use pendulum_control::controller::PositionLoop;
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
@@ -23,13 +22,13 @@ const IMPULSE_BRACKET_N_S: f64 = 20.0;
 const MAX_DURATION_S: f64 = 600.0;
 
 fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f64>) -> Result<(RunSummary, Vec<Sample>)> {
-    let (_, params) = super::plant_params(&a.plant)?;
+    let (_, params, tuning) = super::plant_and_gains(&a.plant)?;
     let disturbances: Vec<Disturbance> =
         impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
     let cfg = SimConfig { duration_s: a.duration, initial: State::at_angle(theta0), disturbances: disturbances.clone(), ..SimConfig::default() };
     let samples = if a.model == CompareModel::Tf {
         // the paper's analysis: Θ(s)/F(s) alone, so no position loop
-        let mut controller = build_controller(kind, None, None)?.context("a controller")?;
+        let mut controller = build_controller(kind, &tuning, false, None)?.context("a controller")?;
         let mut samples = Vec::new();
         simulate_linear(&linearise(&params)?, &cfg, controller.as_mut(), &mut samples)?;
         samples
@@ -39,7 +38,7 @@ fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f
             SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: 0.0 },
             SensorKind::Vision => SensorChoice::Vision(CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms: a.transfer_ms, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None }),
         };
-        let spec = LoopSpec { params, cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor, observer: ObserverConfig::default(), record_innovations: false };
+        let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor, observer: ObserverConfig::default(), record_innovations: false };
         run_loop(&spec, None)?.samples
     };
     let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
@@ -128,12 +127,12 @@ pub fn run(a: &CompareArgs) -> Result<()> {
             f(*m, 2),
         );
     }
-    let pd = pendulum_control::controller::PAPER_PD;
-    let pid = pendulum_control::controller::PAPER_PID;
+    let (_, _, tuning) = super::plant_and_gains(&a.plant)?;
+    let (pd, pid) = (tuning.pd, tuning.pid);
     let position = if a.model == CompareModel::Tf {
         "no position loop (Θ(s)/F(s) has no x)".to_string()
     } else {
-        let p = PositionLoop::default();
+        let p = tuning.position;
         format!("position loop kx = {} rad/m, kv = {} rad·s/m", p.kx_rad_m, p.kv_rad_s_m)
     };
     println!(

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use opencv::prelude::*;
 use pendulum_control::cart::{Cart, ReadingKind};
-use pendulum_control::controller::PositionLoop;
+use pendulum_control::controller::{Controller, Idle};
 use pendulum_control::observer::{ObserverConfig, Reading, SensorReading};
 use pendulum_control::plant::{Plant, State};
 use pendulum_control::safety::{SafetyConfig, StopReason};
@@ -25,7 +25,7 @@ use pendulum_vision::prefetch::{Fetch, Prefetch, Queue};
 use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
-use crate::cli::LiveArgs;
+use crate::cli::{ControllerKind, LiveArgs};
 use crate::io::csv_f64;
 
 /// A captured frame: the frame, when it arrived, and whether its `t_s` is
@@ -152,7 +152,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // the plant the observer predicts with, the simulated rig runs and the
     // drivers turn forces into motor power through
     let (plant, plant_warning) = match (&a.params, &a.rig) {
-        (Some(p), _) => (crate::io::read_params(p)?, None),
+        (Some(p), _) => {
+            let model = crate::io::read_params(p)?;
+            (model, model.gains_warning(&p.display().to_string()))
+        }
         (None, Some(r)) => crate::io::rig_plant(&rig, r)?,
         (None, None) => (crate::io::PlantModel::paper(), None),
     };
@@ -178,12 +181,15 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     for d in &a.sim_disturbance {
         disturbances.push(super::sim::parse_disturbance(d)?);
     }
-    let controller = super::sim::build_controller(a.controller, Some(PositionLoop::default()), a.engine.as_deref())?.context("--controller none cannot balance a cart")?;
+    // --controller none records only: the motors stay off and no limit stops
+    // the run (a free swing passes 180°), unless --excite drives the cart
+    let motors_off = a.controller == ControllerKind::None && a.excite.is_none();
+    let controller: Box<dyn Controller> = super::sim::build_controller(a.controller, &plant.tuning(), true, a.engine.as_deref())?.unwrap_or_else(|| Box::new(Idle));
     // what the simulator predicts for this plant, controller and camera:
     // worked out before the simulated rig, the camera and the cart start
     // (the rig's clock and the camera's first frames would wait on it),
     // printed once the cart answers, before any motor moves
-    let prediction = (!a.no_predict).then(|| {
+    let prediction = (!a.no_predict && a.controller != ControllerKind::None).then(|| {
         let (fps, exposure_ms, drop_rate) = if simulated { (a.sim_fps, a.sim_exposure_ms, a.sim_drop_rate) } else { (60.0, if rig.camera.exposure_ms > 0.0 { rig.camera.exposure_ms } else { 2.0 }, 0.0) };
         let camera = super::sim::CameraArgs {
             fps,
@@ -197,7 +203,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT,
             encoder_slip: None,
         };
-        let setup = super::predict::Setup { params: plant.params, controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone() };
+        let setup = super::predict::Setup { params: plant.params, tuning: plant.tuning(), controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone() };
         std::thread::spawn(move || super::predict::predict(&setup).map(|p| p.line(&setup)))
     });
     let mut tracker = Tracker::new(&rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
@@ -212,8 +218,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         Err(_) => Err("no prediction: the simulator's thread failed".to_string()),
     });
     let sim_rig = if simulated {
-        if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() < 0.5) {
-            bail!("--sim-theta0 must be a finite angle within ±0.5 rad, got {}", crate::io::csv_f64(a.sim_theta0));
+        if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() <= std::f64::consts::PI) {
+            bail!("--sim-theta0 must be a finite angle within ±π rad (π hangs), got {}", crate::io::csv_f64(a.sim_theta0));
         }
         Some(LiveRig::start(plant_model, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
     } else {
@@ -253,6 +259,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         Some(Err(e)) => tracing::warn!("{e}"),
         None => {}
     }
+    if let (true, Some(r)) = (motors_off, &sim_rig) {
+        r.release();
+    }
     let start = first.1;
     let stamps = first.2;
     let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();
@@ -261,6 +270,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if excite.is_some() {
         // the rod is held or hanging: only the track limit and the watchdog apply
         safety.theta_limit_rad = std::f64::consts::PI;
+    }
+    if motors_off {
+        // nothing moves the cart: no limit has anything to stop
+        safety = SafetyConfig { theta_limit_rad: std::f64::consts::PI, track_limit_m: f64::MAX, watchdog_s: f64::MAX };
     }
     let mut step = ControlStep::new(plant_model, controller, &StepConfig { observer: s.observer.clone(), safety }, 0.0)?;
     // the outputs go to temporaries, renamed into place together at the end
@@ -400,6 +413,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             // a motor's back-EMF compensated at the observer's velocity over the
             // tick, not the encoder's lagging difference (issue #27)
             match hold_v {
+                _ if motors_off => {}
                 Some(v) => cart.command_at_velocity(force, v)?,
                 None => cart.command(force)?,
             }
@@ -418,7 +432,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 if let Some(e) = &estimate {
                     r.write(seconds_to_ns(now), e)?;
                 }
-                r.write(seconds_to_ns(now), &command)?;
+                if !motors_off {
+                    r.write(seconds_to_ns(now), &command)?;
+                }
                 if let Some(sim) = &sim_rig {
                     let offset = since(sim.t0());
                     for (t, st) in sim.truth_since(truth_until - offset) {
@@ -494,10 +510,11 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     latencies.sort_by(f64::total_cmp);
     let p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
     eprintln!(
-        "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed; motors stopped: {reason}",
+        "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed; {}: {reason}",
         if stamps { "capture-stamped" } else { "stamped on arrival" },
         skipped,
-        stats.replayed
+        stats.replayed,
+        if motors_off { "recorded with the motors off" } else { "motors stopped" }
     );
     if let Some(s) = cart.link_summary() {
         eprintln!("{s}");

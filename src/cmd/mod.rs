@@ -12,6 +12,7 @@ mod model;
 mod predict;
 mod sim;
 mod sweep;
+mod tune;
 
 use anyhow::Result;
 
@@ -21,6 +22,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Model(a) => model::run(&a),
         Command::Sim(a) => sim::run(&a),
+        Command::Tune(a) => tune::run(&a),
         Command::Fuzzy(c) => fuzzy::run(&c),
         Command::Compare(a) => compare::run(&a),
         Command::Demo { out, plant } => sweep::demo(&out, plant),
@@ -38,6 +40,22 @@ pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::P
     match &a.params {
         Some(path) => Ok((path.display().to_string(), crate::io::read_params(path)?.params)),
         None => Ok((a.preset.name().to_string(), pendulum_control::plant::Params::preset(a.preset.name())?)),
+    }
+}
+
+/// The plant a simulating verb asked for, the gains its controllers run
+/// with (a params file's or rig's `[gains]`, else the paper's, with a
+/// warning when the plant is not the paper's), and the name to report.
+pub fn plant_and_gains(a: &PlantArgs) -> Result<(String, pendulum_control::plant::Params, pendulum_control::tune::Tuning)> {
+    match &a.params {
+        Some(path) => {
+            let model = crate::io::read_params(path)?;
+            if let Some(w) = model.gains_warning(&path.display().to_string()) {
+                tracing::warn!("{w}");
+            }
+            Ok((path.display().to_string(), model.params, model.tuning()))
+        }
+        None => Ok((a.preset.name().to_string(), pendulum_control::plant::Params::preset(a.preset.name())?, pendulum_control::tune::Tuning::paper())),
     }
 }
 

@@ -11,7 +11,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use pendulum_control::controller::PositionLoop;
+use pendulum_control::tune::Tuning;
 use pendulum_control::metrics::{summarize, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::{Params, State};
@@ -46,6 +46,7 @@ pub struct Prediction {
 /// What a live run is made of, owned (the prediction runs on its own thread).
 pub struct Setup {
     pub params: Params,
+    pub tuning: Tuning,
     pub controller: ControllerKind,
     pub engine: Option<PathBuf>,
     pub camera: CameraArgs,
@@ -59,7 +60,8 @@ fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSp
         cfg: SimConfig { duration_s, initial: State::at_angle(theta0), disturbances, ..SimConfig::default() },
         controller: s.controller,
         engine: s.engine.as_deref(),
-        position: Some(PositionLoop::default()),
+        tuning: s.tuning,
+        position_loop: true,
         sensor: SensorChoice::Vision(s.camera.clone()),
         observer: s.observer.clone(),
         record_innovations: false,

@@ -1,7 +1,8 @@
 //! `pendulum sim`: simulation runs with CSV, JSON, MCAP and plot outputs.
 
 use anyhow::{bail, Context, Result};
-use pendulum_control::controller::{Controller, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD, PAPER_PID};
+use pendulum_control::controller::{Controller, PidBalancer, DEFAULT_FORCE_LIMIT_N};
+use pendulum_control::tune::Tuning;
 use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY_FLL, FUZZY_PID_FLL, FUZZY_PID_PAPER_FLL}, Engine};
 use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::{ObserverConfig, ObserverStats};
@@ -34,8 +35,9 @@ pub fn parse_disturbance(spec: &str) -> Result<Disturbance> {
     Ok(Disturbance { kind, at_s })
 }
 
-/// The controller a run asks for; `engine` replaces a fuzzy controller's shipped engine.
-pub fn build_controller(kind: ControllerKind, position: Option<PositionLoop>, engine: Option<&std::path::Path>) -> Result<Option<Box<dyn Controller>>> {
+/// The controller a run asks for, on `tuning`'s gains (with its position
+/// loop or without); `engine` replaces a fuzzy controller's shipped engine.
+pub fn build_controller(kind: ControllerKind, tuning: &Tuning, position_loop: bool, engine: Option<&std::path::Path>) -> Result<Option<Box<dyn Controller>>> {
     if engine.is_some() && !matches!(kind, ControllerKind::Fuzzy | ControllerKind::FuzzyPid | ControllerKind::FuzzyPidPaper) {
         bail!("--engine applies only to --controller fuzzy or fuzzy-pid");
     }
@@ -46,13 +48,15 @@ pub fn build_controller(kind: ControllerKind, position: Option<PositionLoop>, en
         }
     };
     let limit = DEFAULT_FORCE_LIMIT_N;
+    let position = position_loop.then_some(tuning.position);
+    let scale = tuning.fuzzy_scale();
     Ok(match kind {
         ControllerKind::None => None,
-        ControllerKind::Pd => Some(Box::new(PidBalancer::new(PAPER_PD, limit, position)?)),
-        ControllerKind::Pid => Some(Box::new(PidBalancer::new(PAPER_PID, limit, position)?)),
-        ControllerKind::Fuzzy => Some(Box::new(FuzzyBalancer::new(load(FUZZY_FLL)?, limit, position).context("--engine")?)),
-        ControllerKind::FuzzyPid => Some(Box::new(FuzzyPid::new(load(FUZZY_PID_FLL)?, 0.0, limit, position).context("--engine")?)),
-        ControllerKind::FuzzyPidPaper => Some(Box::new(FuzzyPid::new(load(FUZZY_PID_PAPER_FLL)?, 0.0, limit, position).context("--engine")?)),
+        ControllerKind::Pd => Some(Box::new(PidBalancer::new(tuning.pd, limit, position)?)),
+        ControllerKind::Pid => Some(Box::new(PidBalancer::new(tuning.pid, limit, position)?)),
+        ControllerKind::Fuzzy => Some(Box::new(FuzzyBalancer::new(load(FUZZY_FLL)?, limit, position).context("--engine")?.scaled(scale))),
+        ControllerKind::FuzzyPid => Some(Box::new(FuzzyPid::new(load(FUZZY_PID_FLL)?, 0.0, limit, position).context("--engine")?.scaled(scale))),
+        ControllerKind::FuzzyPidPaper => Some(Box::new(FuzzyPid::new(load(FUZZY_PID_PAPER_FLL)?, 0.0, limit, position).context("--engine")?.scaled(scale))),
     })
 }
 
@@ -106,7 +110,9 @@ pub struct LoopSpec<'a> {
     pub cfg: SimConfig,
     pub controller: ControllerKind,
     pub engine: Option<&'a std::path::Path>,
-    pub position: Option<PositionLoop>,
+    /// The gains, and whether the position loop runs.
+    pub tuning: Tuning,
+    pub position_loop: bool,
     pub sensor: SensorChoice,
     pub observer: ObserverConfig,
     /// Keep the observer's tests of every reading (for a recording).
@@ -159,7 +165,7 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     spec.cfg.validate()?;
     let mut samples = Vec::with_capacity((spec.cfg.duration_s * spec.cfg.control_rate_hz) as usize + 1);
     let mut sink = Progress { samples: &mut samples, bar, faults: Vec::new(), innovations: spec.record_innovations.then(Vec::new) };
-    let Some(controller) = build_controller(spec.controller, spec.position, spec.engine)? else {
+    let Some(controller) = build_controller(spec.controller, &spec.tuning, spec.position_loop, spec.engine)? else {
         simulate::<IdealSensor>(&plant, &spec.cfg, None, &mut sink)?;
         return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None, faults: Vec::new(), innovations: Vec::new() });
     };
@@ -239,7 +245,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
     for (_, p) in &outputs {
         crate::io::check_output_dir(p)?;
     }
-    let (preset, params) = super::plant_params(&a.plant)?;
+    let (preset, params, tuning) = super::plant_and_gains(&a.plant)?;
     Plant::new(params)?;
     if !(a.duration > 0.0 && a.duration <= MAX_DURATION_S) {
         bail!("--duration must be in (0, {MAX_DURATION_S}] s, got {}", crate::io::csv_f64(a.duration));
@@ -313,7 +319,8 @@ pub fn run(a: &SimArgs) -> Result<()> {
         cfg,
         controller: a.controller,
         engine: a.engine.as_deref(),
-        position: (!a.no_position_loop).then(PositionLoop::default),
+        tuning,
+        position_loop: !a.no_position_loop,
         sensor,
         observer: ObserverConfig { force_noise_n2_s: a.force_noise, gate_sigma: a.gate_sigma, gain_walk_per_s: a.gain_walk, ..ObserverConfig::default() },
         record_innovations: a.mcap.is_some(),

@@ -3,7 +3,6 @@
 use std::path::Path;
 
 use anyhow::{bail, Result};
-use pendulum_control::controller::PositionLoop;
 use pendulum_control::metrics::{summarize, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
@@ -74,7 +73,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
     if !(0.0..1.0).contains(&a.drop_rate) {
         bail!("--drop-rate must be in [0, 1), got {}", crate::io::csv_f64(a.drop_rate));
     }
-    let (_, params) = super::plant_params(&a.plant)?;
+    let (_, params, tuning) = super::plant_and_gains(&a.plant)?;
     let mut rows = Vec::new();
     let total = (CONTROLLERS.len() * a.fps.len() * a.transfer_ms.len()) as u64;
     let bar = crate::progress::bar(total, "sweeping");
@@ -90,7 +89,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
                     disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 0.5 * a.duration }],
                     ..SimConfig::default()
                 };
-                let spec = LoopSpec { params, cfg, controller: kind, engine: None, position: Some(PositionLoop::default()), sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), record_innovations: false };
+                let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), record_innovations: false };
                 let run = run_loop(&spec, None)?;
                 let latency_ms = run.vision.as_ref().map_or(f64::NAN, |v| v.latency_s() * 1e3);
                 let s = summarize(&run.samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());

@@ -236,6 +236,32 @@ pub struct Rig {
     /// fall back to the paper's, and say so).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<PlantSpec>,
+    /// Controller gains designed for that plant (optional; `calibrate
+    /// plant` writes them, every controller reads them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains: Option<GainsSpec>,
+}
+
+/// The rig's optional `[gains]` table: the balancing loop
+/// `F = kp·θ + kd·ω (+ ki·∫θ) + kp·kx·x + kp·kv·v` that `calibrate plant`
+/// designs for the `[plant]` (the fuzzy controllers are rescaled to kp and
+/// kd). Checked where used (the control crate's `PositionLoop::validate`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainsSpec {
+    /// Angle gain, N/rad.
+    pub kp: f64,
+    /// Angular-velocity gain, N·s/rad.
+    pub kd: f64,
+    /// The PID's integral gain, N/(rad·s).
+    pub ki: f64,
+    /// The position loop's lean per metre of cart offset, rad/m.
+    pub kx: f64,
+    /// Its lean per m/s of cart velocity, rad·s/m.
+    pub kv: f64,
+    /// The closed-loop poles the gains were placed at, s⁻¹ (a record).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poles: Option<Vec<f64>>,
 }
 
 /// 1-based line of a byte offset.

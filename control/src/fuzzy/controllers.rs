@@ -15,6 +15,7 @@ use super::engine::Engine;
 use crate::controller::{Command, Controller, Measurement, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
 use crate::error::Result;
 use crate::pid::{DerivativeFilter, Gains};
+use crate::tune::FuzzyScale;
 
 /// The shipped Mamdani balancing engine (FLL text).
 pub const FUZZY_FLL: &str = include_str!("../../engines/fuzzy.fll");
@@ -68,6 +69,7 @@ pub struct FuzzyBalancer {
     engine: Engine,
     error: AngleError,
     force_limit_n: f64,
+    scale: FuzzyScale,
     invalid: u64,
 }
 
@@ -76,7 +78,14 @@ impl FuzzyBalancer {
     /// and output `force` (N); any other signature is rejected here.
     pub fn new(engine: Engine, force_limit_n: f64, position: Option<PositionLoop>) -> Result<Self> {
         engine.expect_signals(&FUZZY_INPUTS, &FUZZY_OUTPUTS)?;
-        Ok(Self { engine, error: AngleError::new(position), force_limit_n, invalid: 0 })
+        Ok(Self { engine, error: AngleError::new(position), force_limit_n, scale: FuzzyScale::ONE, invalid: 0 })
+    }
+
+    /// The engine rescaled to other gains: its force output times
+    /// `scale.kp`, its angular-velocity universe times `1/scale.rate`
+    /// (a plant's [`crate::tune::Tuning::fuzzy_scale`]).
+    pub fn scaled(self, scale: FuzzyScale) -> Self {
+        Self { scale, ..self }
     }
 
     /// The shipped engine with the default position loop.
@@ -98,8 +107,8 @@ impl Controller for FuzzyBalancer {
 
     fn update(&mut self, m: &Measurement, dt_s: f64) -> Command {
         let (e, rate) = self.error.update(m, dt_s);
-        let force = match self.engine.process(&[e.to_degrees(), rate.to_degrees()]) {
-            Ok(out) if out[0].is_finite() => out[0].clamp(-self.force_limit_n, self.force_limit_n),
+        let force = match self.engine.process(&[e.to_degrees(), (self.scale.rate * rate).to_degrees()]) {
+            Ok(out) if out[0].is_finite() => (self.scale.kp * out[0]).clamp(-self.force_limit_n, self.force_limit_n),
             _ => {
                 self.invalid += 1;
                 0.0
@@ -123,6 +132,7 @@ pub struct FuzzyPid {
     ki: f64,
     /// The scheduler reads the error rate too (two inputs), or not (the paper's form).
     with_rate: bool,
+    scale: FuzzyScale,
 }
 
 impl FuzzyPid {
@@ -137,7 +147,15 @@ impl FuzzyPid {
             engine.expect_signals(&FUZZY_PID_PAPER_INPUTS, &FUZZY_PID_OUTPUTS)?;
         }
         let inner = PidBalancer::new(Gains { ki, ..PAPER_PD }, force_limit_n, position)?;
-        Ok(Self { engine, inner, error: AngleError::new(position), ki, with_rate })
+        Ok(Self { engine, inner, error: AngleError::new(position), ki, with_rate, scale: FuzzyScale::ONE })
+    }
+
+    /// The scheduler rescaled to other gains: its `kp` output times
+    /// `scale.kp`, its `kd` times `scale.kd` (its inputs are angles, kept).
+    pub fn scaled(mut self, scale: FuzzyScale) -> Self {
+        let g = self.inner.pid_mut().gains();
+        self.inner.pid_mut().set_gains(Gains { kp: g.kp * scale.kp, ki: g.ki, kd: g.kd * scale.kd });
+        Self { scale, ..self }
     }
 
     /// The shipped scheduler on the tuned PD, with the default position loop.
@@ -161,7 +179,7 @@ impl Controller for FuzzyPid {
         let inputs = [e.to_degrees(), rate.to_degrees()];
         if let Ok(out) = self.engine.process(&inputs[..if self.with_rate { 2 } else { 1 }]) {
             if out[0].is_finite() && out[1].is_finite() {
-                self.inner.pid_mut().set_gains(Gains { kp: out[0], ki: self.ki, kd: out[1] });
+                self.inner.pid_mut().set_gains(Gains { kp: self.scale.kp * out[0], ki: self.ki, kd: self.scale.kd * out[1] });
             }
         }
         let mut c = self.inner.update(m, dt_s);
