@@ -619,9 +619,10 @@ pub struct LiveArgs {
     #[arg(long)]
     pub sim_hold_rod: bool,
     /// Instead of balancing, move the cart back and forth: x follows
-    /// AMP_M·sin(2π·HZ·t) (the rod held or hanging), a recording for
-    /// `calibrate latency`. Only the track limit and the watchdog stop it.
-    #[arg(long, value_name = "AMP_M@HZ")]
+    /// AMP_M·sin(2π·HZ·t), or a sum of tones AMP_M@HZ1+HZ2 (the rod held or
+    /// hanging), a recording for `calibrate latency` and `calibrate plant`.
+    /// Only the track limit and the watchdog stop it.
+    #[arg(long, value_name = "AMP_M@HZ[+HZ]")]
     pub excite: Option<String>,
     /// Seed of the simulated camera's drops and noise.
     #[arg(long, default_value_t = 0)]
@@ -714,6 +715,33 @@ pub enum CalibrateCommand {
         #[arg(long, value_name = "RIG.toml")]
         rig: PathBuf,
         /// Output rig.toml (the input rig with `latency_ms` set).
+        #[arg(short, long, value_name = "RIG.toml")]
+        output: PathBuf,
+    },
+    /// The plant (M, m, l, I, b, pivot friction) from `live --mcap`
+    /// recordings of the rod swinging while it hangs (`--controller none`)
+    /// and of the cart driven (`--excite`, rod hanging); writes the rig with
+    /// its [plant] and the [gains] designed for it.
+    Plant {
+        /// Recordings (`live --mcap`): /camera/image, /cart/encoder (or cart
+        /// tags), and /cart/command for the driven ones.
+        #[arg(required = true, value_name = "REC.mcap")]
+        recordings: Vec<PathBuf>,
+        /// The rig (default: the one attached to the first recording).
+        #[arg(long, value_name = "RIG.toml")]
+        rig: Option<PathBuf>,
+        /// The rod's mass with everything on it, kg (weigh it): the
+        /// recordings give only ml and the inertia about the pivot.
+        #[arg(long, value_name = "KG")]
+        rod_mass: f64,
+        /// Pivot to the rod's centre of mass, m (where it balances on a
+        /// finger); without it the driven cart's reaction gives ml.
+        #[arg(long, value_name = "M")]
+        rod_com: Option<f64>,
+        /// The gains' four closed-loop poles, s⁻¹ (default -8,-12,-0.3,-1).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_name = "P1,P2,P3,P4")]
+        poles: Vec<f64>,
+        /// Output rig.toml.
         #[arg(short, long, value_name = "RIG.toml")]
         output: PathBuf,
     },

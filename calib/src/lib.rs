@@ -4,7 +4,7 @@
 //! ([`intrinsics::Intrinsics`], read and written as OpenCV FileStorage or
 //! ROS camera_info YAML), the rig's extrinsics from a board on the front
 //! plane ([`extrinsics::solve_rig_extrinsics`]), the pivot and zero angle
-//! ([`pivot`]) and the camera's latency ([`latency`]).
+//! ([`pivot`]), the camera's latency ([`latency`]) and the plant ([`plant`]).
 //!
 //! ```no_run
 //! let cam = pendulum_calib::intrinsics::read_yaml(std::path::Path::new("cam.yaml")).unwrap();
@@ -23,5 +23,6 @@ pub mod extrinsics;
 pub mod intrinsics;
 pub mod latency;
 pub mod pivot;
+pub mod plant;
 
 pub use error::{CalibError, Result};

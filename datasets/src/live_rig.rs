@@ -98,6 +98,11 @@ struct Physics {
     state: State,
     t_s: f64,
     drive: Drive,
+    /// Drives set by the cart since the last step, each from its wall
+    /// time on (s from t0): a step that a command falls inside is pushed
+    /// by each drive for its share of the step, so a command acts when it
+    /// was sent, not from the physics' last whole step (up to 1 ms early).
+    changes: VecDeque<(f64, Drive)>,
     released: bool,
     /// A hand holds the rod at its initial angle; only the cart moves.
     hold_rod: bool,
@@ -116,19 +121,54 @@ impl Shared {
         self.physics.lock().unwrap_or_else(|p| p.into_inner())
     }
 
+    /// The drive from now on, s from t0 (and the rod let go, if `release`).
+    fn set_drive(&self, drive: Drive, release: bool) {
+        self.advance();
+        let now = self.t0.elapsed().as_secs_f64();
+        let mut p = self.lock();
+        p.changes.push_back((now, drive));
+        p.released |= release;
+    }
+
+    /// The state at the wall clock: integrated to the last whole step, and
+    /// carried the rest of the way (under 1 ms) at its rates.
+    fn state_now(&self) -> State {
+        self.advance();
+        let now = self.t0.elapsed().as_secs_f64();
+        let p = self.lock();
+        let (s, dt) = (p.state, (now - p.t_s).max(0.0));
+        if !p.released {
+            return s;
+        }
+        let omega = if p.hold_rod { 0.0 } else { s.omega_rad_s };
+        State { x_m: s.x_m + s.v_m_s * dt, theta_rad: s.theta_rad + omega * dt, ..s }
+    }
+
     /// Integrates up to the wall clock.
     fn advance(&self) {
         let now = self.t0.elapsed().as_secs_f64();
         let mut p = self.lock();
         while p.t_s + PHYSICS_DT_S <= now {
             let t = p.t_s;
+            // each drive of the step for its share of it
+            let force_of = |d: Drive, v: f64| match d {
+                Drive::Force(f) => f,
+                Drive::Motors { model, volts } => model.force_n(volts, v),
+                Drive::Floating => 0.0,
+            };
+            let (mut impulse, mut from) = (0.0, t);
+            while let Some(&(at, next)) = p.changes.front() {
+                if at >= t + PHYSICS_DT_S {
+                    break;
+                }
+                let at = at.max(t);
+                impulse += force_of(p.drive, p.state.v_m_s) * (at - from);
+                (from, p.drive) = (at, next);
+                p.changes.pop_front();
+            }
+            let drive = (impulse + force_of(p.drive, p.state.v_m_s) * (t + PHYSICS_DT_S - from)) / PHYSICS_DT_S;
             if p.released {
                 let push: f64 = p.disturbances.iter().map(|d| d.force_n(t, PHYSICS_DT_S)).sum();
-                let drive = match p.drive {
-                    Drive::Force(f) => f,
-                    Drive::Motors { model, volts } => model.force_n(volts, p.state.v_m_s),
-                    Drive::Floating => 0.0,
-                };
                 let f = drive + push;
                 let held = p.state;
                 p.state = p.plant.rk4_step(&p.state, f, PHYSICS_DT_S);
@@ -159,7 +199,7 @@ impl LiveRig {
     /// With `hold_rod` a hand keeps the rod at its initial angle throughout
     /// (for timing the camera against the encoder with the cart moving).
     pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>, hold_rod: bool) -> Self {
-        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), released: false, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
+        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), changes: VecDeque::new(), released: false, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
         let shared = Arc::new(Shared { t0: Instant::now(), physics: Mutex::new(physics), stop: AtomicBool::new(false) });
         let s = shared.clone();
         let handle = std::thread::spawn(move || {
@@ -327,23 +367,19 @@ impl Cart for LiveCart {
         Ok(())
     }
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
-        self.shared.advance();
-        let mut p = self.shared.lock();
-        p.drive = Drive::Force(if self.stopped { 0.0 } else { force_n });
-        p.released = true;
+        let f = if self.stopped { 0.0 } else { force_n };
+        self.shared.set_drive(Drive::Force(f), true);
         Ok(())
     }
     /// One encoder reading, at the time of the call.
     fn readings(&mut self) -> pendulum_control::Result<Vec<CartReading>> {
-        self.shared.advance();
         let step = pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
-        let x_m = pendulum_control::sensor::quantise(self.shared.lock().state.x_m, step);
+        let x_m = pendulum_control::sensor::quantise(self.shared.state_now().x_m, step);
         Ok(vec![CartReading { kind: ReadingKind::Encoder { x_m }, t: Instant::now(), t_uncertainty: Duration::ZERO }])
     }
     fn stop(&mut self) -> pendulum_control::Result<()> {
-        self.shared.advance();
         self.stopped = true;
-        self.shared.lock().drive = Drive::Force(0.0);
+        self.shared.set_drive(Drive::Force(0.0), false);
         Ok(())
     }
 }
@@ -367,23 +403,19 @@ impl RigMotors {
     /// `volts` (0 V: braked, shorted). The first voltage that is not 0 lets
     /// the rod go (a driver brakes while it connects).
     pub fn set_voltage(&self, model: &MotorModel, volts: f64) {
-        self.shared.advance();
-        let mut p = self.shared.lock();
         let volts = if volts.is_finite() { volts } else { 0.0 };
-        p.drive = Drive::Motors { model: *model, volts };
-        p.released |= volts != 0.0;
+        let model = *model;
+        self.shared.set_drive(Drive::Motors { model, volts }, volts != 0.0);
     }
 
     /// From now on the motors float: no force.
     pub fn float(&self) {
-        self.shared.advance();
-        self.shared.lock().drive = Drive::Floating;
+        self.shared.set_drive(Drive::Floating, false);
     }
 
     /// The true state, integrated to now.
     pub fn state(&self) -> State {
-        self.shared.advance();
-        self.shared.lock().state
+        self.shared.state_now()
     }
 }
 

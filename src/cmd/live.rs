@@ -398,12 +398,18 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 Tick::Stop(reason) => return Ok(reason),
                 Tick::Command(out) => out,
             };
-            let (force, hold_v) = match (excite, out.estimate) {
+            let (force, hold_v) = match (&excite, out.estimate) {
                 // a position servo on the estimate follows x_ref = A·sin(2πft);
                 // the observer is told the force the cart is sent
-                (Some((amp, hz)), Some(e)) => {
-                    let w = 2.0 * std::f64::consts::PI * hz;
-                    let (x_ref, v_ref) = (amp * (w * now).sin(), amp * w * (w * now).cos());
+                (Some((amp, tones)), Some(e)) => {
+                    // the amplitude shared among the tones
+                    let a = amp / tones.len() as f64;
+                    let (mut x_ref, mut v_ref) = (0.0, 0.0);
+                    for hz in tones {
+                        let w = 2.0 * std::f64::consts::PI * hz;
+                        x_ref += a * (w * now).sin();
+                        v_ref += a * w * (w * now).cos();
+                    }
                     let f = (EXCITE_KP_N_M * (x_ref - e.state.x_m) + EXCITE_KD_N_S_M * (v_ref - e.state.v_m_s)).clamp(-EXCITE_MAX_N, EXCITE_MAX_N);
                     (f, step.replace_command(now, f))
                 }
@@ -534,13 +540,16 @@ const EXCITE_KD_N_S_M: f64 = 10.0;
 /// Its force limit, N.
 const EXCITE_MAX_N: f64 = 10.0;
 
-/// `AMP_M@HZ`: the cart's x follows AMP_M·sin(2π·HZ·t).
-fn parse_excite(spec: &str) -> Result<(f64, f64)> {
-    let err = || anyhow::anyhow!("bad --excite `{spec}`: expected AMP_M@HZ with 0 < AMP_M ≤ 0.3 and 0 < HZ ≤ 5, e.g. 0.05@1");
+/// `AMP_M@HZ[+HZ…]`: the cart's x follows AMP_M·sin(2π·HZ·t), or the sum
+/// of one sine per HZ, each AMP_M/n (two tones separate the rod's reaction
+/// from the cart's mass, for `calibrate plant`).
+fn parse_excite(spec: &str) -> Result<(f64, Vec<f64>)> {
+    let err = || anyhow::anyhow!("bad --excite `{spec}`: expected AMP_M@HZ[+HZ…] with 0 < AMP_M ≤ 0.3 and each 0 < HZ ≤ 5, e.g. 0.05@1 or 0.06@0.5+1.2");
     let (a, f) = spec.split_once('@').ok_or_else(err)?;
-    let (amp, hz): (f64, f64) = (a.trim().parse().map_err(|_| err())?, f.trim().parse().map_err(|_| err())?);
-    if !(amp > 0.0 && amp <= 0.3 && hz > 0.0 && hz <= 5.0) {
+    let amp: f64 = a.trim().parse().map_err(|_| err())?;
+    let tones: Vec<f64> = f.split('+').map(|h| h.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| err())?;
+    if !(amp > 0.0 && amp <= 0.3 && tones.iter().all(|hz| *hz > 0.0 && *hz <= 5.0)) {
         return Err(err());
     }
-    Ok((amp, hz))
+    Ok((amp, tones))
 }

@@ -9,6 +9,7 @@ mod live;
 mod track;
 mod fuzzy;
 mod model;
+mod plant;
 mod predict;
 mod sim;
 mod sweep;

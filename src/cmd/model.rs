@@ -31,15 +31,23 @@ pub fn run(a: &ModelArgs) -> Result<()> {
         "params  M = {} kg, m = {} kg, b = {} N·s/m, I = {} kg·m², l = {} m, g = {} m/s²",
         p.cart_mass_kg, p.pend_mass_kg, p.cart_friction_n_s_m, p.inertia_kg_m2, p.com_length_m, p.gravity_m_s2
     );
-    println!("Θ(s)/F(s) = {} / {}", poly(&minimal.num), poly(&minimal.den));
-    let fmt = |z: &nalgebra::Complex<f64>| if z.im == 0.0 { format!("{:.4}", z.re) } else { format!("{:.4}{:+.4}i", z.re, z.im) };
-    println!("poles   {}", pz.poles.iter().map(fmt).collect::<Vec<_>>().join(", "));
-    println!("zeros   {}", pz.zeros.iter().map(fmt).collect::<Vec<_>>().join(", "));
+    print_poles_zeros(&p)?;
     println!("state [x, v, θ, ω]; A, and B (the force's column):");
     for i in 0..4 {
         let row: Vec<String> = (0..4).map(|j| fixed5(ss.a[(i, j)])).collect();
         println!("  [{}]   [{}]", row.join(" "), fixed5(ss.b[i]));
     }
+    Ok(())
+}
+
+/// Θ(s)/F(s), its poles and its zeros, as `model` prints them.
+pub fn print_poles_zeros(p: &pendulum_control::plant::Params) -> Result<()> {
+    let tf = linearise(p)?.transfer_function();
+    let (pz, minimal) = (tf.pole_zero(), tf.minimal());
+    println!("Θ(s)/F(s) = {} / {}", poly(&minimal.num), poly(&minimal.den));
+    let fmt = |z: &nalgebra::Complex<f64>| if z.im == 0.0 { format!("{:.4}", z.re) } else { format!("{:.4}{:+.4}i", z.re, z.im) };
+    println!("poles   {}", pz.poles.iter().map(fmt).collect::<Vec<_>>().join(", "));
+    println!("zeros   {}", pz.zeros.iter().map(fmt).collect::<Vec<_>>().join(", "));
     Ok(())
 }
 

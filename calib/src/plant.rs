@@ -1,0 +1,527 @@
+//! The cart-pole's physics from recordings a user can make.
+//!
+//! The equations of motion (the control crate's `Plant`, θ from upright)
+//! are linear in the plant's constants:
+//!
+//! - the rod: `J·θ̈ + ml·cosθ·ẍ = ml·g·sinθ − c·ω`, so
+//!   `θ̈ = (ml/J)·(g·sinθ − ẍ·cosθ) − (c/J)·ω`;
+//! - the cart: `F = (M+m)·ẍ + b·v + ml·(θ̈·cosθ − ω²·sinθ)`,
+//!
+//! with `J = I + m·l²` the rod's inertia about the pivot. A recording of the
+//! rod swinging while it hangs (the cart free or still) fits the first
+//! ([`fit_rod`]); one of the cart driven by known forces (`live --excite`)
+//! fits the second as well ([`fit_cart`]). Both are least squares on the
+//! equations integrated over quarter-second spans: a span's rows need
+//! only the first derivatives at its ends (from a local cubic through
+//! each signal's samples, [`local_cubic`]) and the integral of the forces,
+//! exact for commands held between ticks. Second derivatives, and the
+//! mismatch between smoothing a force and smoothing an acceleration, never
+//! enter.
+//!
+//! The motion depends on the rod only through `ml` and `J`: m, l and I
+//! cannot all come from any recording. [`split`] takes the rod's mass
+//! (weighed), and optionally its centre of mass (found by balancing it),
+//! and gives M, m, l, I.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::{CalibError, Result};
+
+/// One recording's signals, each sorted by time, in one time base.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    /// The camera's θ, rad, at each valid frame's mid-exposure.
+    pub theta: Vec<(f64, f64)>,
+    /// The cart's x, m (its encoder, or the camera's cart tags).
+    pub x: Vec<(f64, f64)>,
+    /// The forces commanded, N, each held until the next (empty: the
+    /// motors were off).
+    pub force: Vec<(f64, f64)>,
+}
+
+/// Value, first and second derivative at `t0` of a least-squares cubic
+/// through the samples within ±`half_s` (tricube weights). None with fewer
+/// than 6 samples there, or none on one side of `t0`.
+pub fn local_cubic(samples: &[(f64, f64)], t0: f64, half_s: f64) -> Option<[f64; 3]> {
+    let lo = samples.partition_point(|s| s.0 < t0 - half_s);
+    let hi = samples.partition_point(|s| s.0 <= t0 + half_s);
+    let window = &samples[lo..hi];
+    if window.len() < 6 || window[0].0 >= t0 || window[window.len() - 1].0 <= t0 {
+        return None;
+    }
+    // normal equations in u = (t − t0)/h, for conditioning
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atb = nalgebra::Vector4::<f64>::zeros();
+    for &(t, y) in window {
+        let u = (t - t0) / half_s;
+        let w = (1.0 - u.abs().powi(3)).max(0.0).powi(3);
+        let row = nalgebra::Vector4::new(1.0, u, u * u, u * u * u);
+        ata += w * row * row.transpose();
+        atb += w * y * row;
+    }
+    let c = ata.try_inverse()? * atb;
+    Some([c[0], c[1] / half_s, 2.0 * c[2] / (half_s * half_s)])
+}
+
+/// The signals at one camera sample: θ, ω and x, v.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    t: f64,
+    theta: f64,
+    omega: f64,
+    x: f64,
+    v: f64,
+}
+
+/// The recording's points at its camera's samples, where θ (and x, when
+/// the recording has one) have a local fit; x is taken still (0) without.
+fn points(rec: &Recording, w: &Windows) -> Vec<Point> {
+    rec.theta
+        .iter()
+        .filter_map(|&(t, _)| {
+            let [theta, omega, _] = local_cubic(&rec.theta, t, w.theta_s)?;
+            let [x, v, _] = if rec.x.is_empty() { [0.0; 3] } else { local_cubic(&rec.x, t, w.x_s)? };
+            Some(Point { t, theta, omega, x, v })
+        })
+        .collect()
+}
+
+/// Spans of the points `SPAN_S` long (each point starts one), with no gap
+/// longer than `MAX_GAP_S` inside.
+fn spans(p: &[Point]) -> Vec<&[Point]> {
+    let mut out = Vec::new();
+    let mut j = 0;
+    for i in 0..p.len() {
+        j = j.max(i);
+        while j + 1 < p.len() && p[j].t - p[i].t < SPAN_S {
+            j += 1;
+            if p[j].t - p[j - 1].t > MAX_GAP_S {
+                break;
+            }
+        }
+        let s = &p[i..=j];
+        let gapless = s.windows(2).all(|w| w[1].t - w[0].t <= MAX_GAP_S);
+        if gapless && p[j].t - p[i].t >= SPAN_S && p[j].t - p[i].t < 1.5 * SPAN_S {
+            out.push(s);
+        }
+    }
+    out
+}
+
+/// Trapezoid integral of `f` over a span's points.
+fn integral(s: &[Point], f: impl Fn(&Point) -> f64) -> f64 {
+    s.windows(2).map(|w| 0.5 * (f(&w[0]) + f(&w[1])) * (w[1].t - w[0].t)).sum()
+}
+
+/// Each span's integral of the forces, `delay_s` after their commands
+/// (each command held until the next); None before the first command.
+fn impulse(force: &[(f64, f64)], t1: f64, t2: f64) -> Option<f64> {
+    let first = force.first()?.0;
+    if t1 < first {
+        return None;
+    }
+    let mut total = 0.0;
+    let start = force.partition_point(|f| f.0 <= t1) - 1;
+    for k in start..force.len() {
+        let (a, value) = force[k];
+        let b = force.get(k + 1).map_or(f64::INFINITY, |f| f.0);
+        let (lo, hi) = (a.max(t1), b.min(t2));
+        if hi > lo {
+            total += value * (hi - lo);
+        }
+        if b >= t2 {
+            break;
+        }
+    }
+    Some(total)
+}
+
+/// The local cubics' half-widths, s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Windows {
+    /// θ's (the camera's frames).
+    pub theta_s: f64,
+    /// x's (the encoder's counts, coarser and often sparser).
+    pub x_s: f64,
+}
+
+impl Default for Windows {
+    /// ±60 ms for θ (7 frames either side at 60 fps), ±100 ms for x.
+    fn default() -> Self {
+        Self { theta_s: 0.06, x_s: 0.1 }
+    }
+}
+
+/// The equations are integrated over spans this long, s: their rows take
+/// only first derivatives, at the spans' ends, and the forces' integral.
+pub const SPAN_S: f64 = 0.5;
+/// Longest gap between camera samples inside a span, s.
+pub const MAX_GAP_S: f64 = 0.1;
+
+/// A least-squares fit: coefficients, their standard errors and the RMS
+/// residual.
+#[derive(Debug, Clone)]
+struct LeastSquares {
+    coef: Vec<f64>,
+    std_err: Vec<f64>,
+    residual_rms: f64,
+}
+
+/// Solves `y ≈ X·c`. Neighbouring rows share most of their span, so the
+/// standard errors count one independent row per `per_row`.
+fn least_squares(rows: &[Vec<f64>], y: &[f64], per_row: f64) -> Option<LeastSquares> {
+    let (n, k) = (rows.len(), rows.first()?.len());
+    if n <= k {
+        return None;
+    }
+    let x = DMatrix::from_fn(n, k, |i, j| rows[i][j]);
+    let yv = DVector::from_column_slice(y);
+    let xtx = x.transpose() * &x;
+    let inv = xtx.try_inverse()?;
+    let coef = &inv * x.transpose() * &yv;
+    let resid = &yv - &x * &coef;
+    let dof = (n - k) as f64;
+    let sigma2 = resid.norm_squared() / dof;
+    let std_err = (0..k).map(|j| (inv[(j, j)] * sigma2 * per_row.max(1.0)).sqrt()).collect();
+    Some(LeastSquares { coef: coef.iter().copied().collect(), std_err, residual_rms: (resid.norm_squared() / n as f64).sqrt() })
+}
+
+/// RMS of a column.
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+    if n == 0 {
+        0.0
+    } else {
+        (s / n as f64).sqrt()
+    }
+}
+
+/// Rows per independent one: a span over the median step between rows.
+fn per_row(points: &[Point]) -> f64 {
+    let mut dt: Vec<f64> = points.windows(2).map(|w| w[1].t - w[0].t).collect();
+    if dt.is_empty() {
+        return 1.0;
+    }
+    dt.sort_by(f64::total_cmp);
+    let median = dt[dt.len() / 2];
+    if median > 0.0 {
+        SPAN_S / median
+    } else {
+        1.0
+    }
+}
+
+/// What the rod's swings gave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RodFit {
+    /// ml/J, 1/m: the inverse of the equivalent simple pendulum's length.
+    pub ml_over_j: f64,
+    /// Its standard error.
+    pub ml_over_j_std: f64,
+    /// c/J, 1/s: the pivot's damping.
+    pub c_over_j: f64,
+    /// Its standard error.
+    pub c_over_j_std: f64,
+    /// RMS of the fit's residual change of ω over a span, rad/s.
+    pub residual_rad_s: f64,
+    /// RMS of the swing's angle from hanging, rad.
+    pub swing_rms_rad: f64,
+    /// Spans used.
+    pub samples: usize,
+}
+
+/// Smallest RMS swing from hanging a rod fit accepts, rad (1°).
+pub const MIN_SWING_RMS_RAD: f64 = 0.01745;
+/// Fewest spans a fit accepts (4 s at 50 fps).
+pub const MIN_SAMPLES: usize = 200;
+
+/// Fits the rod's equation, integrated over spans, over the recordings:
+/// every recording where the camera saw θ (swinging, or driven by the
+/// cart) counts. Over a span, `J·Δω = ml·(g·∫sinθ − Δ(v·cosθ) − ∫v·ω·sinθ) − c·Δθ`.
+pub fn fit_rod(recs: &[&Recording], gravity: f64, windows: &Windows) -> Result<RodFit> {
+    let (mut rows, mut y, mut swing, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
+    for rec in recs {
+        let pts = points(rec, windows);
+        per = per.max(per_row(&pts));
+        for p in &pts {
+            // the angle from hanging, whichever way round it was counted
+            swing.push((p.theta.rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs());
+        }
+        for s in spans(&pts) {
+            let (a, b) = (s[0], s[s.len() - 1]);
+            let drive = gravity * integral(s, |p| p.theta.sin()) - (b.v * b.theta.cos() - a.v * a.theta.cos()) - integral(s, |p| p.v * p.omega * p.theta.sin());
+            rows.push(vec![drive, -(b.theta - a.theta)]);
+            y.push(b.omega - a.omega);
+        }
+    }
+    let samples = rows.len();
+    if samples < MIN_SAMPLES {
+        return Err(CalibError::Other(format!("{samples} spans of θ in view, {MIN_SAMPLES} needed: record at least 5 s of the rod swinging in view")));
+    }
+    let swing_rms = rms(swing.iter().copied());
+    if swing_rms < MIN_SWING_RMS_RAD {
+        return Err(CalibError::Other(format!(
+            "the rod hardly swings: {:.2}° RMS from hanging, {:.0}° needed; let it go from 10–20° off the bottom",
+            swing_rms.to_degrees(),
+            MIN_SWING_RMS_RAD.to_degrees()
+        )));
+    }
+    let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Degenerate("the rod's swing cannot be fitted (singular)".into()))?;
+    if !(fit.coef[0] > 0.0) {
+        return Err(CalibError::Degenerate(format!("the swing gives ml/J = {:.4} 1/m, not a hanging pendulum: is θ counted from upright?", fit.coef[0])));
+    }
+    Ok(RodFit {
+        ml_over_j: fit.coef[0],
+        ml_over_j_std: fit.std_err[0],
+        c_over_j: fit.coef[1],
+        c_over_j_std: fit.std_err[1],
+        residual_rad_s: fit.residual_rms,
+        swing_rms_rad: swing_rms,
+        samples,
+    })
+}
+
+/// What the driven cart gave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CartFit {
+    /// M + m, kg.
+    pub total_mass: f64,
+    /// Its standard error.
+    pub total_mass_std: f64,
+    /// b, N·s/m.
+    pub friction: f64,
+    /// Its standard error.
+    pub friction_std: f64,
+    /// ml, kg·m: fitted, or the one given.
+    pub ml: f64,
+    /// Its standard error (0 when given).
+    pub ml_std: f64,
+    /// The delay from a command to its force that fitted best, s.
+    pub delay_s: f64,
+    /// RMS residual impulse over a span, N·s.
+    pub residual_n_s: f64,
+    /// RMS of the cart's mean acceleration over a span, m/s².
+    pub accel_rms: f64,
+    /// Spans used.
+    pub samples: usize,
+}
+
+/// Smallest RMS cart acceleration the cart fit accepts, m/s².
+pub const MIN_ACCEL_RMS: f64 = 0.3;
+/// Command-to-force delays searched, s: a link's latency, or a clock
+/// offset between the commands' stamps and the encoder's either way.
+pub const DELAYS_S: (f64, f64) = (-0.01, 0.1);
+
+/// Fits the cart's equation, integrated over spans, over the recordings
+/// with forces: `∫F = (M+m)·Δv + b·Δx + ml·Δ(ω·cosθ)`, with `ml` fitted too
+/// unless given. The delay from a command to its force is searched on a
+/// 1 ms grid over [`DELAYS_S`].
+pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows) -> Result<CartFit> {
+    let mut best: Option<CartFit> = None;
+    let pts: Vec<(Vec<Point>, &Recording)> = recs
+        .iter()
+        .filter(|r| !r.force.is_empty())
+        .map(|r| {
+            if r.x.is_empty() {
+                return Err(CalibError::Other("a recording with forces has no cart position (no /cart/encoder and no cart tags)".into()));
+            }
+            Ok((points(r, windows), *r))
+        })
+        .collect::<Result<_>>()?;
+    let steps = ((DELAYS_S.1 - DELAYS_S.0) / 1e-3).round() as usize;
+    for k in 0..=steps {
+        let fit = fit_cart_at(&pts, ml_given, DELAYS_S.0 + k as f64 * 1e-3)?;
+        if best.as_ref().map_or(true, |b| fit.residual_n_s < b.residual_n_s) {
+            best = Some(fit);
+        }
+    }
+    let best = best.ok_or_else(|| CalibError::Other("no delay searched".into()))?;
+    if best.accel_rms < MIN_ACCEL_RMS {
+        return Err(CalibError::Other(format!(
+            "the cart hardly moves: {:.2} m/s² RMS, {MIN_ACCEL_RMS} needed; record `live --excite` with a larger amplitude or frequency",
+            best.accel_rms
+        )));
+    }
+    if !(best.total_mass > 0.0) {
+        return Err(CalibError::Degenerate(format!("the driven cart gives M + m = {:.3} kg: are the forces' signs those of +X?", best.total_mass)));
+    }
+    if ml_given.is_none() && !(best.ml > 0.0 && best.ml_std < 0.1 * best.ml) {
+        return Err(CalibError::Degenerate(format!(
+            "the driven cart cannot tell the rod's ml from the cart's mass (ml = {:.4} ± {:.4} kg·m): excite at two frequencies (`--excite 0.06@0.5+1.2`), or give the rod's centre of mass",
+            best.ml, best.ml_std
+        )));
+    }
+    Ok(best)
+}
+
+fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, delay_s: f64) -> Result<CartFit> {
+    let (mut rows, mut y, mut accel, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
+    for (pts, rec) in recs {
+        per = per.max(per_row(pts));
+        for s in spans(pts) {
+            let (a, b) = (s[0], s[s.len() - 1]);
+            let Some(f) = impulse(&rec.force, a.t - delay_s, b.t - delay_s) else { continue };
+            let rod = b.omega * b.theta.cos() - a.omega * a.theta.cos();
+            let (dv, dx) = (b.v - a.v, b.x - a.x);
+            match ml_given {
+                Some(ml) => {
+                    rows.push(vec![dv, dx]);
+                    y.push(f - ml * rod);
+                }
+                None => {
+                    rows.push(vec![dv, dx, rod]);
+                    y.push(f);
+                }
+            }
+            accel.push(dv / (b.t - a.t));
+        }
+    }
+    let samples = rows.len();
+    if samples < MIN_SAMPLES {
+        return Err(CalibError::Other(format!(
+            "{samples} spans with forces, x and θ, {MIN_SAMPLES} needed: record at least 5 s of `live --excite` with the rod in view"
+        )));
+    }
+    let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Degenerate("the driven cart cannot be fitted (singular: did the cart move?)".into()))?;
+    let (ml, ml_std) = match ml_given {
+        Some(ml) => (ml, 0.0),
+        None => (fit.coef[2], fit.std_err[2]),
+    };
+    Ok(CartFit {
+        total_mass: fit.coef[0],
+        total_mass_std: fit.std_err[0],
+        friction: fit.coef[1],
+        friction_std: fit.std_err[1],
+        ml,
+        ml_std,
+        delay_s,
+        residual_n_s: fit.residual_rms,
+        accel_rms: rms(accel.into_iter()),
+        samples,
+    })
+}
+
+/// What the user measured on the rod.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RodMeasure {
+    /// The rod's mass with everything it carries, kg (weighed).
+    pub mass_kg: f64,
+    /// Pivot to the rod's centre of mass, m (where it balances), if known.
+    pub com_m: Option<f64>,
+}
+
+/// The plant identified.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Identified {
+    /// Cart mass M, kg.
+    pub cart_mass: f64,
+    /// Pendulum mass m, kg (given).
+    pub pend_mass: f64,
+    /// Pivot to centre of mass l, m.
+    pub com_length: f64,
+    /// Inertia about the centre of mass I, kg·m².
+    pub inertia: f64,
+    /// Cart friction b, N·s/m.
+    pub cart_friction: f64,
+    /// Pivot friction c, N·m·s/rad.
+    pub pivot_friction: f64,
+}
+
+/// M, m, l, I, b and c from the fits and the rod's measurements.
+pub fn split(rod: &RodFit, cart: &CartFit, measured: &RodMeasure) -> Result<Identified> {
+    let m = measured.mass_kg;
+    if !(m.is_finite() && m > 0.0) {
+        return Err(CalibError::Other(format!("the rod's mass must be a finite number of kg > 0, got {m}")));
+    }
+    let ml = cart.ml;
+    let l = ml / m;
+    let j = ml / rod.ml_over_j;
+    let inertia = j - m * l * l;
+    if inertia < -0.05 * j {
+        return Err(CalibError::Degenerate(format!(
+            "the rod's mass and the recordings disagree: with m = {m} kg and ml = {ml:.4} kg·m the rod's inertia about its centre would be {inertia:.5} kg·m² (< 0); check the rod's mass"
+        )));
+    }
+    let cart_mass = cart.total_mass - m;
+    if !(cart_mass > 0.0) {
+        return Err(CalibError::Degenerate(format!("the driven cart's M + m = {:.3} kg is less than the rod's {m} kg", cart.total_mass)));
+    }
+    Ok(Identified {
+        cart_mass,
+        pend_mass: m,
+        com_length: l,
+        inertia: inertia.max(0.0),
+        cart_friction: cart.friction.max(0.0),
+        pivot_friction: (rod.c_over_j * j).max(0.0),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_local_cubic_gives_a_sine_and_its_derivatives() {
+        let w = 4.0;
+        let s: Vec<(f64, f64)> = (0..300).map(|i| i as f64 / 60.0).map(|t| (t, (w * t).sin())).collect();
+        let t0 = 2.0;
+        let [v, d, dd] = local_cubic(&s, t0, 0.08).unwrap();
+        assert!((v - (w * t0).sin()).abs() < 1e-4, "{v}");
+        assert!((d - w * (w * t0).cos()).abs() < 2e-3, "{d}");
+        // the cubic's second derivative loses ~(ωh)²/… of the curvature
+        assert!((dd + w * w * (w * t0).sin()).abs() < 0.02 * w * w, "{dd}");
+        assert!(local_cubic(&s, 0.0, 0.08).is_none(), "no samples before t0");
+    }
+
+    /// A frictionless hanging pendulum with a moving cart, integrated finely.
+    fn hanging(ml_over_j: f64, c_over_j: f64, xdd: impl Fn(f64) -> f64) -> Recording {
+        let (mut th, mut w) = (std::f64::consts::PI - 0.3, 0.0);
+        let dt = 1e-4;
+        let mut rec = Recording::default();
+        let (mut x, mut v) = (0.0, 0.0);
+        for k in 0..100_000 {
+            let t = k as f64 * dt;
+            if k % 166 == 0 {
+                rec.theta.push((t, th));
+                rec.x.push((t, x));
+            }
+            let a = xdd(t);
+            let tdd = ml_over_j * (9.81 * f64::sin(th) - a * th.cos()) - c_over_j * w;
+            w += tdd * dt;
+            th += w * dt;
+            v += a * dt;
+            x += v * dt;
+        }
+        rec
+    }
+
+    #[test]
+    fn the_rod_fit_recovers_the_equivalent_length_and_damping() {
+        let rec = hanging(1.0 / 0.7, 0.05, |t| 0.5 * (2.0 * t).sin());
+        let fit = fit_rod(&[&rec], 9.81, &Windows::default()).unwrap();
+        assert!((fit.ml_over_j * 0.7 - 1.0).abs() < 0.01, "{fit:?}");
+        assert!((fit.c_over_j - 0.05).abs() < 0.01, "{fit:?}");
+    }
+
+    #[test]
+    fn a_still_rod_is_refused_with_the_reason() {
+        let mut rec = Recording::default();
+        for k in 0..600 {
+            rec.theta.push((k as f64 / 60.0, std::f64::consts::PI + 1e-4 * (k as f64).sin()));
+        }
+        let e = fit_rod(&[&rec], 9.81, &Windows::default()).unwrap_err().to_string();
+        assert!(e.contains("hardly swings"), "{e}");
+    }
+
+    #[test]
+    fn the_split_needs_a_consistent_rod() {
+        let rod = RodFit { ml_over_j: 1.0 / 0.7, ml_over_j_std: 0.0, c_over_j: 0.0, c_over_j_std: 0.0, residual_rad_s: 0.0, swing_rms_rad: 0.2, samples: 1000 };
+        let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, ml: 0.05, ml_std: 0.0, delay_s: 0.0, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
+        // m = 0.1 kg: l = 0.5 m, J = 0.035, I = 0.035 − 0.025 = 0.01
+        let id = split(&rod, &cart, &RodMeasure { mass_kg: 0.1, com_m: None }).unwrap();
+        assert!((id.com_length - 0.5).abs() < 1e-12 && (id.inertia - 0.01).abs() < 1e-9 && (id.cart_mass - 0.9).abs() < 1e-12, "{id:?}");
+        // a rod so light its centre would lie beyond the equivalent length
+        let e = split(&rod, &cart, &RodMeasure { mass_kg: 0.03, com_m: None }).unwrap_err().to_string();
+        assert!(e.contains("disagree"), "{e}");
+    }
+}

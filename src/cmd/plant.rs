@@ -1,0 +1,184 @@
+//! `pendulum calibrate plant`: the plant from `live --mcap` recordings of
+//! the rod swinging while it hangs and of the cart driven by `--excite`,
+//! written to the rig's `[plant]` with the `[gains]` designed for it.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use pendulum_calib::plant::{fit_cart, fit_rod, split, Recording, RodMeasure, Windows};
+use pendulum_control::plant::Params;
+use pendulum_recordings::mcap_stream::{McapItem, McapStream};
+use pendulum_recordings::messages::{decode, Command, Encoder, JsonMessage, IMAGE_TOPIC};
+use pendulum_vision::rig::Rig;
+use pendulum_vision::tracker::{Tracker, TrackerConfig};
+
+use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
+
+/// Gravity when the rig's [plant] gives none, m/s².
+const GRAVITY: f64 = 9.81;
+
+pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, poles: &[f64], output: &Path) -> Result<()> {
+    let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
+    inputs.extend(rig_path.map(|p| ("--rig", p)));
+    crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
+    crate::io::check_output_dir(output)?;
+    if !(rod_mass.is_finite() && rod_mass > 0.0) {
+        bail!("--rod-mass must be a finite number of kg > 0, got {rod_mass}");
+    }
+    if let Some(l) = rod_com {
+        if !(l.is_finite() && l > 0.0) {
+            bail!("--rod-com must be a finite distance in m > 0, got {l}");
+        }
+    }
+    let poles = super::tune::design_poles(poles)?;
+    let first = recs[0].to_string_lossy().to_string();
+    let (rig, rig_name) = super::rig_for_input(rig_path, &first)?;
+    // what the rig already states about the drive and the world is kept
+    let given = match &rig.plant {
+        Some(spec) => plant_from_spec(spec, &format!("{rig_name} [plant]"))?,
+        None => PlantModel::paper(),
+    };
+    let gravity = rig.plant.as_ref().map_or(GRAVITY, |p| p.g);
+    let mut swings = Vec::new();
+    let mut driven = Vec::new();
+    for path in recs {
+        let rec = read(path, &rig)?;
+        let kind = if rec.force.is_empty() { "swing (no forces)" } else { "driven (forces recorded)" };
+        eprintln!("{}: {kind}, {} frames with θ, {} cart positions, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
+        if rec.force.is_empty() {
+            swings.push((path, rec));
+        } else {
+            driven.push((path, rec));
+        }
+    }
+    if driven.is_empty() {
+        bail!("no recording has forces: record the cart driven with `pendulum live --excite AMP@HZ --mcap …` (the rod hanging), and give it with the swing");
+    }
+    let all: Vec<&Recording> = swings.iter().chain(&driven).map(|(_, r)| r).collect();
+    let rod = fit_rod(&all, gravity, &Windows::default()).map_err(|e| anyhow::anyhow!("the rod's swing: {e}"))?;
+    let pushed: Vec<&Recording> = driven.iter().map(|(_, r)| r).collect();
+    let ml_given = rod_com.map(|l| rod_mass * l);
+    let cart = fit_cart(&pushed, ml_given, &Windows::default()).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
+    let id = split(&rod, &cart, &RodMeasure { mass_kg: rod_mass, com_m: rod_com })?;
+    let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
+    params.pivot_friction_n_m_s = id.pivot_friction;
+    params.track_half_length_m = given.params.track_half_length_m;
+    params.validate().context("the identified plant")?;
+    let (tuning, gains) = super::tune::design(&params, &poles)?;
+    let model = PlantModel { params, motor: given.motor, gains: Some(tuning) };
+    let mut out = rig.clone();
+    out.plant = Some(round_spec(spec_of(&model)));
+    out.gains = Some(gains);
+    write_output(output, out.to_toml().as_bytes())?;
+
+    println!(
+        "rod     ml/J = {:.4} ± {:.4} 1/m (equivalent length {:.4} m), pivot damping c/J = {:.4} ± {:.4} 1/s; {} spans of {:.1} s, swing {:.1}° RMS, residual {:.4} rad/s",
+        rod.ml_over_j,
+        rod.ml_over_j_std,
+        1.0 / rod.ml_over_j,
+        rod.c_over_j,
+        rod.c_over_j_std,
+        rod.samples,
+        pendulum_calib::plant::SPAN_S,
+        rod.swing_rms_rad.to_degrees(),
+        rod.residual_rad_s
+    );
+    println!(
+        "cart    M + m = {:.4} ± {:.4} kg, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; force delay {:.0} ms; {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
+        cart.total_mass,
+        cart.total_mass_std,
+        cart.friction,
+        cart.friction_std,
+        match ml_given {
+            Some(ml) => format!("{ml:.5} (given: --rod-mass × --rod-com)"),
+            None => format!("{:.5} ± {:.5}", cart.ml, cart.ml_std),
+        },
+        cart.delay_s * 1e3,
+        cart.samples,
+        pendulum_calib::plant::SPAN_S,
+        cart.accel_rms,
+        cart.residual_n_s
+    );
+    let p = &params;
+    println!(
+        "params  M = {:.4} kg, m = {} kg (given), b = {:.4} N·s/m, I = {:.6} kg·m², l = {:.4} m, g = {} m/s², pivot friction {:.5} N·m·s/rad",
+        p.cart_mass_kg, p.pend_mass_kg, p.cart_friction_n_s_m, p.inertia_kg_m2, p.com_length_m, p.gravity_m_s2, p.pivot_friction_n_m_s
+    );
+    super::model::print_poles_zeros(p)?;
+    super::tune::print_design(p, &tuning, &poles)?;
+    println!("wrote {} ([plant] and [gains]; the drive's keys are {}'s)", output.display(), if rig.plant.is_some() { rig_name.as_str() } else { "the NXT pair" });
+    Ok(())
+}
+
+/// Five significant figures: what the recordings can support.
+fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vision::rig::PlantSpec {
+    let r = |v: f64| if v == 0.0 || !v.is_finite() { v } else { let p = 10f64.powi(4 - v.abs().log10().floor() as i32); (v * p).round() / p };
+    s.M = r(s.M);
+    s.m = r(s.m);
+    s.l = r(s.l);
+    s.I = r(s.I);
+    s.b = r(s.b);
+    s.pivot_friction = r(s.pivot_friction);
+    s
+}
+
+/// One recording's θ (tracked from its frames), cart x (its encoder, else
+/// the camera's cart tags) and commanded forces.
+fn read(path: &Path, rig: &Rig) -> Result<Recording> {
+    let mut encoder = Vec::new();
+    let mut force = Vec::new();
+    let mut stream = McapStream::open(path)?;
+    while let Some(item) = stream.next_item() {
+        if let McapItem::Message { channel, log_time_ns, data } = item? {
+            if channel.topic == Encoder::TOPIC.topic {
+                let e: Encoder = decode(path, log_time_ns, &data)?;
+                if e.t.is_finite() && e.x.is_finite() {
+                    encoder.push((e.t, e.x));
+                }
+            } else if channel.topic == Command::TOPIC.topic {
+                let c: Command = decode(path, log_time_ns, &data)?;
+                if c.stop.is_none() && c.t.is_finite() && c.force.is_finite() {
+                    force.push((c.t, c.force));
+                }
+            }
+        }
+    }
+    // a recording whose every command was 0 N pushed nothing
+    if force.iter().all(|f| f.1 == 0.0) {
+        force.clear();
+    }
+    let mut src = pendulum_recordings::open(&path.to_string_lossy(), None, Some(IMAGE_TOPIC)).with_context(|| format!("{}: its camera frames", path.display()))?;
+    let mut tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
+    let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "tracking the rod");
+    let (mut theta, mut camera_x, mut frames) = (Vec::new(), Vec::new(), 0usize);
+    while let Some(f) = src.next_frame() {
+        let f = f?;
+        frames += 1;
+        for e in tracker.process(&f)? {
+            if let Some((t, m)) = e.camera_measurement().filter(|_| e.valid) {
+                theta.push((t, m.theta_rad));
+                if m.cart_tags > 0 {
+                    camera_x.push((t, m.x_m));
+                }
+            }
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if frames == 0 {
+        bail!("{}: no camera frames on {IMAGE_TOPIC}", path.display());
+    }
+    if theta.len() * 2 < frames {
+        bail!("{}: the rod was tracked in {} of {frames} frames: the camera must see the rod's tags hanging as well as upright (docs/rig.md)", path.display(), theta.len());
+    }
+    let by_time = |v: &mut Vec<(f64, f64)>| v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    by_time(&mut theta);
+    by_time(&mut encoder);
+    by_time(&mut camera_x);
+    force.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let x = if !encoder.is_empty() { encoder } else { camera_x };
+    if x.is_empty() && !force.is_empty() {
+        bail!("{}: forces but no cart position: record with a cart that reports its encoder, or a rig with cart tags", path.display());
+    }
+    Ok(Recording { theta, x, force })
+}
