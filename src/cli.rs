@@ -609,6 +609,11 @@ pub struct LiveArgs {
     /// --camera sim: the camera stalls (delivers nothing more) after this many seconds.
     #[arg(long)]
     pub sim_freeze_s: Option<f64>,
+    /// --camera sim: the simulated rig's true plant and drive (a params file
+    /// or a rig with [plant]); default the loop's own (--params or the
+    /// rig's). A loop that assumes one plant while the cart is another.
+    #[arg(long, value_name = "FILE.toml")]
+    pub sim_params: Option<PathBuf>,
     /// --cart sim with --camera sim: the rod's angle when released, rad (π hangs).
     #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub sim_theta0: f64,

@@ -125,8 +125,7 @@ pub fn rig_plant(rig: &pendulum_vision::rig::Rig, rig_path: &Path) -> Result<(Pl
         Some(spec) => {
             let mut model = plant_from_spec(spec, &format!("{} [plant]", rig_path.display()))?;
             model.gains = rig.gains.as_ref().map(|g| tuning_from_spec(g, &rig_path.display().to_string())).transpose()?;
-            let warning = model.gains_warning(&rig_path.display().to_string());
-            Ok((model, warning))
+            Ok((model, None))
         }
         None => Ok((
             PlantModel { gains: rig.gains.as_ref().map(|g| tuning_from_spec(g, &rig_path.display().to_string())).transpose()?, ..PlantModel::paper() },

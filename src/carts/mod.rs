@@ -137,7 +137,9 @@ const SIM_LINKS: [(&str, Duration, Option<Duration>); 3] =
 /// `--camera sim`: the real NXT driver, on a pseudo-terminal, talking to a
 /// simulated brick whose motors drive `rig`'s cart-pole through `plant`'s
 /// drive (the driver's own options, such as `poll_ms`, apply as well).
-pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
+/// `plant` is the loop's (the driver turns forces into power through its
+/// drive), `truth` the rig's (the brick's motors are its drive).
+pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant: &crate::io::PlantModel, truth: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
     let Some(arg) = spec.strip_prefix("nxt:sim") else {
         bail!("--camera sim drives --cart sim or --cart nxt:sim[?link=…&battery=…], not `{spec}`");
     };
@@ -162,7 +164,7 @@ pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant
         turnaround,
         reply_every,
         battery_mv: (battery_v * 1e3).round() as u16,
-        rig: Some((std::sync::Arc::new(rig.motors()), plant.motor)),
+        rig: Some((std::sync::Arc::new(rig.motors()), truth.motor)),
         ..nxt_sim::BrickConfig::default()
     };
     nxt_sim::spawn(master, cfg);

@@ -152,14 +152,20 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // the plant the observer predicts with, the simulated rig runs and the
     // drivers turn forces into motor power through
     let (plant, plant_warning) = match (&a.params, &a.rig) {
-        (Some(p), _) => {
-            let model = crate::io::read_params(p)?;
-            (model, model.gains_warning(&p.display().to_string()))
-        }
+        (Some(p), _) => (crate::io::read_params(p)?, None),
         (None, Some(r)) => crate::io::rig_plant(&rig, r)?,
         (None, None) => (crate::io::PlantModel::paper(), None),
     };
+    // a plant that is not the paper's on the paper's gains, said when they balance
+    let gains_source = a.params.as_ref().or(a.rig.as_ref()).map(|p| p.display().to_string());
+    let gains_warning = gains_source.and_then(|s| plant.gains_warning(&s)).filter(|_| a.controller != ControllerKind::None && a.excite.is_none());
     let plant_model = Plant::new(plant.params)?;
+    // the simulated rig's own physics: the loop's plant, unless told otherwise
+    let truth = match &a.sim_params {
+        Some(_) if !simulated => bail!("--sim-params is the simulated rig's plant: it needs --camera sim"),
+        Some(p) => crate::io::read_params(p)?,
+        None => plant,
+    };
     let s = settings(a, rig.camera.latency_ms)?;
     // a real camera's frames stamped as if they had no delay: said once the
     // cart answers (a simulated camera delivers after the latency assumed)
@@ -171,6 +177,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let mut inputs = Vec::new();
     inputs.extend(a.rig.as_deref().map(|p| ("--rig", p)));
     inputs.extend(a.params.as_deref().map(|p| ("--params", p)));
+    inputs.extend(a.sim_params.as_deref().map(|p| ("--sim-params", p)));
     inputs.extend(a.engine.as_deref().map(|p| ("--engine", p)));
     let outputs: Vec<(&str, &std::path::Path)> = [("--csv", &a.csv), ("--mcap", &a.mcap)].into_iter().filter_map(|(f, p)| p.as_deref().map(|p| (f, p))).collect();
     crate::io::refuse_overwrite(&inputs, &outputs)?;
@@ -221,7 +228,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() <= std::f64::consts::PI) {
             bail!("--sim-theta0 must be a finite angle within ±π rad (π hangs), got {}", crate::io::csv_f64(a.sim_theta0));
         }
-        Some(LiveRig::start(plant_model, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
+        Some(LiveRig::start(Plant::new(truth.params)?, State::at_angle(a.sim_theta0), disturbances, a.sim_hold_rod))
     } else {
         None
     };
@@ -244,11 +251,11 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // 3. the cart must answer, motors still off
     let mut cart: Box<dyn Cart> = match &sim_rig {
         Some(r) if a.cart == "sim" => Box::new(r.cart()),
-        Some(r) => crate::carts::open_on_rig(&a.cart, r, &plant)?,
+        Some(r) => crate::carts::open_on_rig(&a.cart, r, &plant, &truth)?,
         None => crate::carts::open(&a.cart, &plant)?,
     };
     cart.connect().with_context(|| format!("cart {} does not answer", a.cart))?;
-    if let Some(w) = plant_warning {
+    for w in [plant_warning, gains_warning].into_iter().flatten() {
         tracing::warn!("{w}");
     }
     if let Some(w) = unmeasured_latency {

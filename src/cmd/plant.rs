@@ -44,7 +44,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     for path in recs {
         let rec = read(path, &rig)?;
         let kind = if rec.force.is_empty() { "swing (no forces)" } else { "driven (forces recorded)" };
-        eprintln!("{}: {kind}, {} frames with θ, {} cart positions, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
+        println!("{}: {kind}, {} frames with θ, {} cart positions, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
         if rec.force.is_empty() {
             swings.push((path, rec));
         } else {

@@ -1,0 +1,105 @@
+//! `calibrate plant` end to end (issue #22): recordings made with `live` on
+//! the simulated rig through the NXT driver over a Bluetooth-timed link,
+//! the plant identified from them, and the loop balancing the cart on the
+//! gains designed for it.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use common::{fails, mcap_messages, ok};
+
+/// A heavier cart with a shorter rod (M +25 %, m ×2.4, l −38 %): the
+/// simulated rig's true physics, which no recording or command is told.
+const HEAVY: &str = "M = 1.0\nm = 0.1215\nl = 0.403\nI = 0.00151\nb = 0.7672\ng = 9.8\n";
+/// The brick over Bluetooth timing (a reply 30 ms after each request), on a tired battery.
+const CART: &str = "nxt:sim?link=bluetooth&battery=7.8";
+
+fn rig() -> &'static str {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig_hanging.toml")
+}
+
+fn live(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(["live"]).args(args).stdin(Stdio::null()).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success() && err.contains("duration reached"), "live {args:?}: {err}");
+    err
+}
+
+/// The real parts of `model --json`'s poles for a params file or rig, sorted.
+fn poles(params: &Path) -> Vec<f64> {
+    let v: serde_json::Value = serde_json::from_str(&ok(&["model", "--params", params.to_str().unwrap(), "--json"])).unwrap();
+    let mut p: Vec<f64> = v["poles"].as_array().unwrap().iter().map(|z| z["re"].as_f64().unwrap()).collect();
+    p.sort_by(f64::total_cmp);
+    p
+}
+
+fn truth_rms_deg(mcap: &Path) -> (f64, f64) {
+    let th: Vec<(f64, f64)> = mcap_messages(mcap)
+        .iter()
+        .filter(|m| m.0 == "/pendulum/truth")
+        .map(|m| {
+            let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
+            (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap())
+        })
+        .collect();
+    let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+    (rms, th.last().unwrap().0)
+}
+
+#[test]
+fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balance_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let heavy = dir.path().join("heavy.toml");
+    std::fs::write(&heavy, HEAVY).unwrap();
+    let (swing, excite, still) = (dir.path().join("swing.mcap"), dir.path().join("excite.mcap"), dir.path().join("still.mcap"));
+    let p = |x: &Path| x.to_str().unwrap().to_string();
+    // 1. the rod let go 17° off the bottom, the motors off
+    let err = live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--sim-theta0", "2.84", "--duration", "10", "--mcap", &p(&swing)]);
+    assert!(err.contains("recorded with the motors off"), "{err}");
+    // 2. the cart driven at two tones, the rod hanging
+    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&excite)]);
+    // 3. the plant
+    let cal = dir.path().join("cal.toml");
+    let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", "0.1215", "-o", &p(&cal)]);
+    assert!(out.contains("poles") && out.contains("zeros") && out.contains("gains"), "{out}");
+    let t: toml::Table = toml::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    let plant = t["plant"].as_table().unwrap();
+    let get = |k: &str| plant[k].as_float().unwrap();
+    for (k, want) in [("M", 1.0), ("l", 0.403), ("b", 0.7672)] {
+        assert!((get(k) / want - 1.0).abs() <= 0.05, "{k} = {} against {want}: {out}", get(k));
+    }
+    assert_eq!(get("m"), 0.1215, "the rod's mass is the one given");
+    let (got, want) = (poles(&cal), poles(&heavy));
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(&want) {
+        assert!((g / w - 1.0).abs() <= 0.03, "poles {got:?} against {want:?}");
+    }
+    let gains = t["gains"].as_table().expect("[gains] written beside [plant]");
+    assert!(gains["kp"].as_float().unwrap() > 0.0 && gains["kd"].as_float().unwrap() > 0.0, "{gains:?}");
+    // 4. the loop on what was identified, the cart being the heavy one
+    let run = dir.path().join("run.mcap");
+    live(&["--camera", "sim", "--cart", CART, "--params", &p(&cal), "--sim-params", &p(&heavy), "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05", "--sim-theta0", "0.0524", "--duration", "20", "--mcap", &p(&run)]);
+    let (rms, end) = truth_rms_deg(&run);
+    assert!(end > 19.5 && rms <= 0.5, "θ RMS {rms:.3}° over {end:.1} s");
+
+    // recordings it cannot use: each refused in one line, naming what to redo
+    let e = fails(&["calibrate", "plant", &p(&swing), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("no recording has forces") && e.contains("--excite"), "{e}");
+    for bad in ["0", "nan", "-0.1"] {
+        let e = fails(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", bad, "-o", &p(&dir.path().join("x.toml"))]);
+        assert!(e.contains("--rod-mass"), "{e}");
+    }
+    // a cart that hardly moves
+    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--excite", "0.002@0.5", "--sim-theta0", "3.14159", "--duration", "6", "--mcap", &p(&still)]);
+    let e = fails(&["calibrate", "plant", &p(&swing), &p(&still), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("hardly moves") && e.contains("--excite"), "{e}");
+    // a rod that hardly swings: the still cart's recording alone, twice
+    let e = fails(&["calibrate", "plant", &p(&still), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("hardly swings"), "{e}");
+    // a rod mass the recordings cannot hold: its centre beyond the equivalent length
+    let e = fails(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", "0.02", "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("disagree") && e.contains("rod's mass"), "{e}");
+    assert!(!dir.path().join("x.toml").exists(), "no output from a refused calibration");
+}
