@@ -743,6 +743,11 @@ pub enum CalibrateCommand {
         /// finger); without it the driven cart's reaction gives ml.
         #[arg(long, value_name = "M")]
         rod_com: Option<f64>,
+        /// From a command's stamp to its force acting, ms: the link's
+        /// one-way delay (0 for a command written at once, as every driver
+        /// does; an NXT's motor telegram over Bluetooth arrives later).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        force_delay_ms: f64,
         /// The gains' four closed-loop poles, s⁻¹ (default -8,-12,-0.3,-1).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_name = "P1,P2,P3,P4")]
         poles: Vec<f64>,

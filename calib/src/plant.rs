@@ -35,8 +35,13 @@ pub struct Recording {
     /// The cart's x, m (its encoder, or the camera's cart tags).
     pub x: Vec<(f64, f64)>,
     /// The forces commanded, N, each held until the next (empty: the
-    /// motors were off).
+    /// motors were off). For a motor drive, the force each command's
+    /// voltage pushes with at standstill (NaN: not known, its spans left
+    /// out).
     pub force: Vec<(f64, f64)>,
+    /// The drive's damping, N·s/m: the motors' back-EMF takes this times
+    /// the cart's velocity off `force`; 0 for a cart that takes forces.
+    pub back_emf_n_s_m: f64,
 }
 
 /// Value, first and second derivative at `t0` of a least-squares cubic
@@ -87,8 +92,8 @@ fn points(rec: &Recording, w: &Windows) -> Vec<Point> {
 }
 
 /// Spans of the points `SPAN_S` long (each point starts one), with no gap
-/// longer than `MAX_GAP_S` inside.
-fn spans(p: &[Point]) -> Vec<&[Point]> {
+/// longer than `MAX_GAP_S` inside, as (first, last) indices.
+fn spans(p: &[Point]) -> Vec<(usize, usize)> {
     let mut out = Vec::new();
     let mut j = 0;
     for i in 0..p.len() {
@@ -102,7 +107,7 @@ fn spans(p: &[Point]) -> Vec<&[Point]> {
         let s = &p[i..=j];
         let gapless = s.windows(2).all(|w| w[1].t - w[0].t <= MAX_GAP_S);
         if gapless && p[j].t - p[i].t >= SPAN_S && p[j].t - p[i].t < 1.5 * SPAN_S {
-            out.push(s);
+            out.push((i, j));
         }
     }
     out
@@ -113,27 +118,50 @@ fn integral(s: &[Point], f: impl Fn(&Point) -> f64) -> f64 {
     s.windows(2).map(|w| 0.5 * (f(&w[0]) + f(&w[1])) * (w[1].t - w[0].t)).sum()
 }
 
-/// Each span's integral of the forces, `delay_s` after their commands
-/// (each command held until the next); None before the first command.
-fn impulse(force: &[(f64, f64)], t1: f64, t2: f64) -> Option<f64> {
-    let first = force.first()?.0;
-    if t1 < first {
+/// The forces' running integral from the first command, and how much of
+/// that time the force was unknown (NaN), at each command.
+struct Cumulative {
+    t: Vec<f64>,
+    f: Vec<f64>,
+    g: Vec<f64>,
+    unknown: Vec<f64>,
+}
+
+impl Cumulative {
+    fn new(force: &[(f64, f64)]) -> Self {
+        let (mut g, mut unknown) = (vec![0.0], vec![0.0]);
+        for w in force.windows(2) {
+            let dt = w[1].0 - w[0].0;
+            let (gl, ul) = (g[g.len() - 1], unknown[unknown.len() - 1]);
+            g.push(gl + if w[0].1.is_finite() { w[0].1 * dt } else { 0.0 });
+            unknown.push(ul + if w[0].1.is_finite() { 0.0 } else { dt });
+        }
+        Self { t: force.iter().map(|f| f.0).collect(), f: force.iter().map(|f| f.1).collect(), g, unknown }
+    }
+
+    /// (∫F, unknown time) up to `t`; None before the first command.
+    fn at(&self, t: f64) -> Option<(f64, f64)> {
+        let k = self.t.partition_point(|c| *c <= t).checked_sub(1)?;
+        let dt = t - self.t[k];
+        let known = self.f[k].is_finite();
+        Some((self.g[k] + if known { self.f[k] * dt } else { 0.0 }, self.unknown[k] + if known { 0.0 } else { dt }))
+    }
+}
+
+/// The forces' integral (`delay_s` after their commands) at `t0`, seen
+/// through the very cubic x is: fitted at x's own sample times with x's
+/// window, so that `∫F` and x's Δx share one filter (the drive's damping
+/// times a filter's mismatch on x would show as mass). None where a force
+/// in the window is unknown, or before the first command.
+fn filtered_impulse(c: &Cumulative, xs: &[(f64, f64)], t0: f64, half_s: f64, delay_s: f64) -> Option<f64> {
+    let lo = xs.partition_point(|s| s.0 < t0 - half_s);
+    let hi = xs.partition_point(|s| s.0 <= t0 + half_s);
+    let pts: Vec<(f64, (f64, f64))> = xs[lo..hi].iter().map(|s| c.at(s.0 - delay_s).map(|g| (s.0, g))).collect::<Option<_>>()?;
+    let (first, last) = (pts.first()?.1 .1, pts.last()?.1 .1);
+    if last - first > 0.0 {
         return None;
     }
-    let mut total = 0.0;
-    let start = force.partition_point(|f| f.0 <= t1) - 1;
-    for k in start..force.len() {
-        let (a, value) = force[k];
-        let b = force.get(k + 1).map_or(f64::INFINITY, |f| f.0);
-        let (lo, hi) = (a.max(t1), b.min(t2));
-        if hi > lo {
-            total += value * (hi - lo);
-        }
-        if b >= t2 {
-            break;
-        }
-    }
-    Some(total)
+    local_cubic(&pts.iter().map(|p| (p.0, p.1 .0)).collect::<Vec<_>>(), t0, half_s).map(|v| v[0])
 }
 
 /// The local cubics' half-widths, s.
@@ -247,7 +275,8 @@ pub fn fit_rod(recs: &[&Recording], gravity: f64, windows: &Windows) -> Result<R
             // the angle from hanging, whichever way round it was counted
             swing.push((p.theta.rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs());
         }
-        for s in spans(&pts) {
+        for (i, j) in spans(&pts) {
+            let s = &pts[i..=j];
             let (a, b) = (s[0], s[s.len() - 1]);
             let drive = gravity * integral(s, |p| p.theta.sin()) - (b.v * b.theta.cos() - a.v * a.theta.cos()) - integral(s, |p| p.v * p.omega * p.theta.sin());
             rows.push(vec![drive, -(b.theta - a.theta)]);
@@ -296,7 +325,7 @@ pub struct CartFit {
     pub ml: f64,
     /// Its standard error (0 when given).
     pub ml_std: f64,
-    /// The delay from a command to its force that fitted best, s.
+    /// The delay from a command to its force assumed, s.
     pub delay_s: f64,
     /// RMS residual impulse over a span, N·s.
     pub residual_n_s: f64,
@@ -308,16 +337,16 @@ pub struct CartFit {
 
 /// Smallest RMS cart acceleration the cart fit accepts, m/s².
 pub const MIN_ACCEL_RMS: f64 = 0.3;
-/// Command-to-force delays searched, s: a link's latency, or a clock
-/// offset between the commands' stamps and the encoder's either way.
-pub const DELAYS_S: (f64, f64) = (-0.01, 0.1);
 
 /// Fits the cart's equation, integrated over spans, over the recordings
 /// with forces: `∫F = (M+m)·Δv + b·Δx + ml·Δ(ω·cosθ)`, with `ml` fitted too
-/// unless given. The delay from a command to its force is searched on a
-/// 1 ms grid over [`DELAYS_S`].
-pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows) -> Result<CartFit> {
-    let mut best: Option<CartFit> = None;
+/// unless given, each force acting `delay_s` after its command's stamp.
+///
+/// The delay is given, not fitted: for a motor drive the force's largest
+/// part is the back-EMF compensation, about the drive's damping times the
+/// cart's velocity, so a delay δ moves the fitted M + m by that damping
+/// times δ (57 g per ms for an NXT pair) while the residual barely changes.
+pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
     let pts: Vec<(Vec<Point>, &Recording)> = recs
         .iter()
         .filter(|r| !r.force.is_empty())
@@ -328,14 +357,10 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows) -
             Ok((points(r, windows), *r))
         })
         .collect::<Result<_>>()?;
-    let steps = ((DELAYS_S.1 - DELAYS_S.0) / 1e-3).round() as usize;
-    for k in 0..=steps {
-        let fit = fit_cart_at(&pts, ml_given, DELAYS_S.0 + k as f64 * 1e-3)?;
-        if best.as_ref().map_or(true, |b| fit.residual_n_s < b.residual_n_s) {
-            best = Some(fit);
-        }
+    if !delay_s.is_finite() {
+        return Err(CalibError::Other(format!("the force's delay must be a finite number of s, got {delay_s}")));
     }
-    let best = best.ok_or_else(|| CalibError::Other("no delay searched".into()))?;
+    let best = fit_cart_at(&pts, ml_given, windows, delay_s)?;
     if best.accel_rms < MIN_ACCEL_RMS {
         return Err(CalibError::Other(format!(
             "the cart hardly moves: {:.2} m/s² RMS, {MIN_ACCEL_RMS} needed; record `live --excite` with a larger amplitude or frequency",
@@ -354,13 +379,17 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows) -
     Ok(best)
 }
 
-fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, delay_s: f64) -> Result<CartFit> {
+fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
     let (mut rows, mut y, mut accel, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
     for (pts, rec) in recs {
         per = per.max(per_row(pts));
-        for s in spans(pts) {
-            let (a, b) = (s[0], s[s.len() - 1]);
-            let Some(f) = impulse(&rec.force, a.t - delay_s, b.t - delay_s) else { continue };
+        let cum = Cumulative::new(&rec.force);
+        let g: Vec<Option<f64>> = pts.iter().map(|p| filtered_impulse(&cum, &rec.x, p.t, windows.x_s, delay_s)).collect();
+        for (i, j) in spans(pts) {
+            let (a, b) = (pts[i], pts[j]);
+            let (Some(ga), Some(gb)) = (g[i], g[j]) else { continue };
+            // a motor drive's back-EMF at the cart's true velocity (∫v = Δx)
+            let f = gb - ga - rec.back_emf_n_s_m * (b.x - a.x);
             let rod = b.omega * b.theta.cos() - a.omega * a.theta.cos();
             let (dv, dx) = (b.v - a.v, b.x - a.x);
             match ml_given {

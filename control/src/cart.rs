@@ -134,6 +134,11 @@ pub trait Cart {
         let _ = v_m_s;
         self.command(force_n)
     }
+    /// Whether [`Cart::command_at_velocity`] compensates a motor's back-EMF
+    /// (the force delivered then depends on that velocity being right).
+    fn compensates_back_emf(&self) -> bool {
+        false
+    }
     /// The readings taken since the last call, oldest first. Never blocks;
     /// an error the driver met (a sensor lost, the link gone) is returned here.
     fn readings(&mut self) -> Result<Vec<CartReading>>;

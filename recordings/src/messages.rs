@@ -285,12 +285,17 @@ pub struct Command {
     /// Why the motors were stopped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// The velocity a motor-driven cart's back-EMF was compensated at,
+    /// m/s (the observer's): the force delivered is off by the motor's
+    /// damping times this minus the cart's true velocity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_velocity: Option<f64>,
 }
 
 impl Command {
     /// A force command, with the gains that produced it.
     pub fn force(t: f64, force: f64, gains: Option<Gains>) -> Self {
-        Self { t, force, gains, stop: None, reason: None }
+        Self { t, force, gains, stop: None, reason: None, hold_velocity: None }
     }
 }
 
@@ -298,7 +303,7 @@ impl JsonMessage for Command {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/cart/command",
         schema_name: "pendulum.Command",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"force":{"type":"number","description":"N"},"gains":{"type":"object","properties":{"kp":{"type":"number"},"ki":{"type":"number"},"kd":{"type":"number"}}},"stop":{"type":"boolean","description":"the final message of a live run: the cart confirmed the stop"},"reason":{"type":"string","description":"why the motors were stopped"}},"required":["t","force"]}"#,
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"force":{"type":"number","description":"N"},"gains":{"type":"object","properties":{"kp":{"type":"number"},"ki":{"type":"number"},"kd":{"type":"number"}}},"stop":{"type":"boolean","description":"the final message of a live run: the cart confirmed the stop"},"reason":{"type":"string","description":"why the motors were stopped"},"hold_velocity":{"type":"number","description":"m/s: the velocity a motor-driven cart's back-EMF was compensated at"}},"required":["t","force"]}"#,
     };
 }
 

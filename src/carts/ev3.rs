@@ -171,6 +171,9 @@ impl Cart for Ev3Cart {
     fn command(&mut self, force_n: f64) -> pendulum_control::Result<()> {
         self.command_at_velocity(force_n, self.v_m_s)
     }
+    fn compensates_back_emf(&self) -> bool {
+        true
+    }
     /// The duty cycle for `force_n` with the back-EMF at `v_m_s` (the
     /// loop's predicted velocity; [`Cart::command`] uses the encoder's).
     fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> pendulum_control::Result<()> {

@@ -342,6 +342,9 @@ impl Cart for NxtCart {
         let v = f64::from_bits(self.v_m_s.load(Ordering::Relaxed));
         self.command_at_velocity(force_n, v)
     }
+    fn compensates_back_emf(&self) -> bool {
+        true
+    }
     /// The power for `force_n` with the back-EMF at `v_m_s` (the loop's
     /// predicted velocity; [`Cart::command`] uses the encoder's).
     fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> pendulum_control::Result<()> {

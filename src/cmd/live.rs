@@ -430,7 +430,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 Some(v) => cart.command_at_velocity(force, v)?,
                 None => cart.command(force)?,
             }
-            let command = msg::Command::force(now, force, out.command.gains.map(msg::Gains::from));
+            let command = msg::Command {
+                hold_velocity: hold_v.filter(|_| cart.compensates_back_emf()),
+                ..msg::Command::force(now, force, out.command.gains.map(msg::Gains::from))
+            };
             let estimate = out.estimate.map(|e| msg::Estimate {
                 t: now,
                 theta: e.state.theta_rad,

@@ -8,7 +8,8 @@ use anyhow::{bail, Context, Result};
 use pendulum_calib::plant::{fit_cart, fit_rod, split, Recording, RodMeasure, Windows};
 use pendulum_control::plant::Params;
 use pendulum_recordings::mcap_stream::{McapItem, McapStream};
-use pendulum_recordings::messages::{decode, Command, Encoder, JsonMessage, IMAGE_TOPIC};
+use pendulum_control::plant::MotorModel;
+use pendulum_recordings::messages::{decode, Battery, Command, Encoder, JsonMessage, IMAGE_TOPIC};
 use pendulum_vision::rig::Rig;
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
@@ -17,7 +18,7 @@ use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
 /// Gravity when the rig's [plant] gives none, m/s².
 const GRAVITY: f64 = 9.81;
 
-pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, poles: &[f64], output: &Path) -> Result<()> {
+pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, force_delay_ms: f64, poles: &[f64], output: &Path) -> Result<()> {
     let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
     inputs.extend(rig_path.map(|p| ("--rig", p)));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
@@ -29,6 +30,9 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         if !(l.is_finite() && l > 0.0) {
             bail!("--rod-com must be a finite distance in m > 0, got {l}");
         }
+    }
+    if !(force_delay_ms.is_finite() && force_delay_ms.abs() <= 500.0) {
+        bail!("--force-delay-ms must be a finite number of ms within ±500, got {force_delay_ms}");
     }
     let poles = super::tune::design_poles(poles)?;
     let first = recs[0].to_string_lossy().to_string();
@@ -42,7 +46,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let mut swings = Vec::new();
     let mut driven = Vec::new();
     for path in recs {
-        let rec = read(path, &rig)?;
+        let rec = read(path, &rig, &given.motor)?;
         let kind = if rec.force.is_empty() { "swing (no forces)" } else { "driven (forces recorded)" };
         println!("{}: {kind}, {} frames with θ, {} cart positions, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
         if rec.force.is_empty() {
@@ -58,7 +62,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let rod = fit_rod(&all, gravity, &Windows::default()).map_err(|e| anyhow::anyhow!("the rod's swing: {e}"))?;
     let pushed: Vec<&Recording> = driven.iter().map(|(_, r)| r).collect();
     let ml_given = rod_com.map(|l| rod_mass * l);
-    let cart = fit_cart(&pushed, ml_given, &Windows::default()).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
+    let cart = fit_cart(&pushed, ml_given, &Windows::default(), force_delay_ms * 1e-3).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
     let id = split(&rod, &cart, &RodMeasure { mass_kg: rod_mass, com_m: rod_com })?;
     let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
     params.pivot_friction_n_m_s = id.pivot_friction;
@@ -84,7 +88,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         rod.residual_rad_s
     );
     println!(
-        "cart    M + m = {:.4} ± {:.4} kg, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; force delay {:.0} ms; {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
+        "cart    M + m = {:.4} ± {:.4} kg, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; force delay {:.1} ms (--force-delay-ms); {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
         cart.total_mass,
         cart.total_mass_std,
         cart.friction,
@@ -124,9 +128,11 @@ fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vision::rig::P
 
 /// One recording's θ (tracked from its frames), cart x (its encoder, else
 /// the camera's cart tags) and commanded forces.
-fn read(path: &Path, rig: &Rig) -> Result<Recording> {
+fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<Recording> {
     let mut encoder = Vec::new();
     let mut force = Vec::new();
+    let mut hold = Vec::new();
+    let mut battery = Vec::new();
     let mut stream = McapStream::open(path)?;
     while let Some(item) = stream.next_item() {
         if let McapItem::Message { channel, log_time_ns, data } = item? {
@@ -135,10 +141,16 @@ fn read(path: &Path, rig: &Rig) -> Result<Recording> {
                 if e.t.is_finite() && e.x.is_finite() {
                     encoder.push((e.t, e.x));
                 }
+            } else if channel.topic == Battery::TOPIC.topic {
+                let b: Battery = decode(path, log_time_ns, &data)?;
+                if b.t.is_finite() && b.volts > 0.0 {
+                    battery.push((b.t, b.volts));
+                }
             } else if channel.topic == Command::TOPIC.topic {
                 let c: Command = decode(path, log_time_ns, &data)?;
                 if c.stop.is_none() && c.t.is_finite() && c.force.is_finite() {
                     force.push((c.t, c.force));
+                    hold.push((c.t, c.hold_velocity.unwrap_or(f64::NAN)));
                 }
             }
         }
@@ -146,6 +158,7 @@ fn read(path: &Path, rig: &Rig) -> Result<Recording> {
     // a recording whose every command was 0 N pushed nothing
     if force.iter().all(|f| f.1 == 0.0) {
         force.clear();
+        hold.clear();
     }
     let mut src = pendulum_recordings::open(&path.to_string_lossy(), None, Some(IMAGE_TOPIC)).with_context(|| format!("{}: its camera frames", path.display()))?;
     let mut tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
@@ -176,9 +189,30 @@ fn read(path: &Path, rig: &Rig) -> Result<Recording> {
     by_time(&mut encoder);
     by_time(&mut camera_x);
     force.sort_by(|a, b| a.0.total_cmp(&b.0));
+    hold.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // a cart that takes forces records no velocity (a span with a command
+    // that lacks one is left out of the fit)
+    if hold.iter().all(|h| !h.1.is_finite()) {
+        hold.clear();
+    }
     let x = if !encoder.is_empty() { encoder } else { camera_x };
     if x.is_empty() && !force.is_empty() {
         bail!("{}: forces but no cart position: record with a cart that reports its encoder, or a rig with cart tags", path.display());
     }
-    Ok(Recording { theta, x, force })
+    // a motor drive: what each command's voltage pushes with at standstill
+    // (the driver's voltage for it at the velocity it compensated, clipped
+    // to the battery in whole percent), and the back-EMF to take off at the
+    // cart's velocity
+    let back_emf_n_s_m = if hold.is_empty() {
+        0.0
+    } else {
+        battery.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (f, h) in force.iter_mut().zip(&hold) {
+            let volts = battery.iter().take_while(|b| b.0 <= f.0).last().or(battery.first()).map_or(f64::NAN, |b| b.1);
+            let duty = (motor.voltage_v(f.1, h.1) / volts).clamp(-1.0, 1.0);
+            f.1 = motor.force_n((duty * 100.0).round() / 100.0 * volts, 0.0);
+        }
+        -motor.force_n(0.0, 1.0)
+    };
+    Ok(Recording { theta, x, force, back_emf_n_s_m })
 }

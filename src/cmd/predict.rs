@@ -105,6 +105,7 @@ mod tests {
     fn setup(params: Params, transfer_ms: f64) -> Setup {
         Setup {
             params,
+            tuning: Tuning::paper(),
             controller: ControllerKind::FuzzyPid,
             engine: None,
             camera: CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms, readout_ms: 0.0, drop_rate: 0.0, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None },
