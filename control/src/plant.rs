@@ -204,10 +204,17 @@ impl Plant {
 
     /// One classical fourth-order Runge–Kutta step of `dt_s` with the force held.
     pub fn rk4_step(&self, s: &State, force_n: f64, dt_s: f64) -> State {
-        let k1 = self.derivative(s, force_n);
-        let k2 = self.derivative(&s.axpy(0.5 * dt_s, &k1), force_n);
-        let k3 = self.derivative(&s.axpy(0.5 * dt_s, &k2), force_n);
-        let k4 = self.derivative(&s.axpy(dt_s, &k3), force_n);
+        self.rk4_step_with(s, |_| force_n, dt_s)
+    }
+
+    /// One RK4 step with a force that depends on the state (a motor's
+    /// back-EMF on the cart's velocity), evaluated at each stage.
+    pub fn rk4_step_with(&self, s: &State, force_n: impl Fn(&State) -> f64, dt_s: f64) -> State {
+        let stage = |x: &State| self.derivative(x, force_n(x));
+        let k1 = stage(s);
+        let k2 = stage(&s.axpy(0.5 * dt_s, &k1));
+        let k3 = stage(&s.axpy(0.5 * dt_s, &k2));
+        let k4 = stage(&s.axpy(dt_s, &k3));
         let sum = Derivative {
             x: k1.x + 2.0 * k2.x + 2.0 * k3.x + k4.x,
             v: k1.v + 2.0 * k2.v + 2.0 * k3.v + k4.v,

@@ -99,9 +99,9 @@ struct Physics {
     t_s: f64,
     drive: Drive,
     /// Drives set by the cart since the last step, each from its wall
-    /// time on (s from t0): a step that a command falls inside is pushed
-    /// by each drive for its share of the step, so a command acts when it
-    /// was sent, not from the physics' last whole step (up to 1 ms early).
+    /// time on (s from t0): a step that a command falls inside is split
+    /// there, so a command acts when it was sent, not from the physics'
+    /// last whole step (up to 1 ms early).
     changes: VecDeque<(f64, Drive)>,
     released: bool,
     /// A hand holds the rod at its initial angle; only the cart moves.
@@ -150,31 +150,34 @@ impl Shared {
         let mut p = self.lock();
         while p.t_s + PHYSICS_DT_S <= now {
             let t = p.t_s;
-            // each drive of the step for its share of it
+            // the step split where the cart's drive changed inside it
             let force_of = |d: Drive, v: f64| match d {
                 Drive::Force(f) => f,
                 Drive::Motors { model, volts } => model.force_n(volts, v),
                 Drive::Floating => 0.0,
             };
-            let (mut impulse, mut from) = (0.0, t);
-            while let Some(&(at, next)) = p.changes.front() {
-                if at >= t + PHYSICS_DT_S {
-                    break;
+            let push: f64 = p.disturbances.iter().map(|d| d.force_n(t, PHYSICS_DT_S)).sum();
+            let mut from = t;
+            loop {
+                let next = p.changes.front().copied().filter(|c| c.0 < t + PHYSICS_DT_S);
+                let until = next.map_or(t + PHYSICS_DT_S, |c| c.0.max(from));
+                if until > from && p.released {
+                    // a motor's back-EMF at each stage's velocity, not the step's start
+                    let drive = p.drive;
+                    let held = p.state;
+                    p.state = p.plant.rk4_step_with(&p.state, |s| force_of(drive, s.v_m_s) + push, until - from);
+                    if p.hold_rod {
+                        p.state.theta_rad = held.theta_rad;
+                        p.state.omega_rad_s = 0.0;
+                    }
                 }
-                let at = at.max(t);
-                impulse += force_of(p.drive, p.state.v_m_s) * (at - from);
-                (from, p.drive) = (at, next);
-                p.changes.pop_front();
-            }
-            let drive = (impulse + force_of(p.drive, p.state.v_m_s) * (t + PHYSICS_DT_S - from)) / PHYSICS_DT_S;
-            if p.released {
-                let push: f64 = p.disturbances.iter().map(|d| d.force_n(t, PHYSICS_DT_S)).sum();
-                let f = drive + push;
-                let held = p.state;
-                p.state = p.plant.rk4_step(&p.state, f, PHYSICS_DT_S);
-                if p.hold_rod {
-                    p.state.theta_rad = held.theta_rad;
-                    p.state.omega_rad_s = 0.0;
+                from = until;
+                match next {
+                    Some((_, d)) => {
+                        p.drive = d;
+                        p.changes.pop_front();
+                    }
+                    None => break,
                 }
             }
             p.t_s = t + PHYSICS_DT_S;
