@@ -737,11 +737,11 @@ pub enum CalibrateCommand {
         rig: Option<PathBuf>,
         /// The rod's mass with everything on it, kg (weigh it): the
         /// recordings give only ml and the inertia about the pivot.
-        #[arg(long, value_name = "KG")]
+        #[arg(long, value_name = "KG", allow_negative_numbers = true)]
         rod_mass: f64,
         /// Pivot to the rod's centre of mass, m (where it balances on a
         /// finger); without it the driven cart's reaction gives ml.
-        #[arg(long, value_name = "M")]
+        #[arg(long, value_name = "M", allow_negative_numbers = true)]
         rod_com: Option<f64>,
         /// From a command's stamp to its force acting, ms: the link's
         /// one-way delay (0 for a command written at once, as every driver
