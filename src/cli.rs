@@ -716,9 +716,11 @@ pub enum CalibrateCommand {
     Latency {
         /// Recording with `/camera/image` and `/cart/encoder` (from `live --mcap`).
         recording: PathBuf,
-        /// The rig (its cart tags give the camera's x).
+        /// The rig (its cart tags give the camera's x); default the one
+        /// attached to the recording (`live --mcap` attaches the rig it ran,
+        /// the built-in one included).
         #[arg(long, value_name = "RIG.toml")]
-        rig: PathBuf,
+        rig: Option<PathBuf>,
         /// Output rig.toml (the input rig with `latency_ms` set).
         #[arg(short, long, value_name = "RIG.toml")]
         output: PathBuf,

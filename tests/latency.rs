@@ -88,3 +88,23 @@ fn a_recording_without_motion_or_encoder_is_refused_and_no_rig_is_written() {
     assert!(!out.exists(), "no rig written");
     assert_eq!(entries(dir.path()).iter().filter(|n| n.contains(".part")).count(), 0);
 }
+
+#[test]
+fn the_latency_recipe_runs_as_written_on_the_built_in_rig() {
+    // issue #25: the rod is neither held nor limited (it falls and swings
+    // through 180° while the cart moves), the built-in rig needs no file
+    // (the recording carries it), and the run says its stop once
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("shake.mcap");
+    let out = pendulum(&["live", "--camera", "sim", "--cart", "sim", "--excite", "0.08@1", "--duration", "5", "--mcap", rec.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{err}");
+    assert_eq!(err.matches("motors stopped").count(), 1, "{err}");
+    assert!(err.contains("duration reached"), "{err}");
+    let cal = dir.path().join("rig.toml");
+    let said = ok(&["calibrate", "latency", rec.to_str().unwrap(), "-o", cal.to_str().unwrap()]);
+    let v: toml::Value = toml::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    // the built-in rig's simulated camera delivers 40 ms after mid-exposure
+    let got = v["camera"]["latency_ms"].as_float().unwrap();
+    assert!((got - 40.0).abs() <= 2.0, "true 40 ms, calibrated {got} ms: {said}");
+}

@@ -295,9 +295,9 @@ pub fn fit_rod(recs: &[&Recording], gravity: f64, windows: &Windows) -> Result<R
             MIN_SWING_RMS_RAD.to_degrees()
         )));
     }
-    let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Degenerate("the rod's swing cannot be fitted (singular)".into()))?;
+    let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Other("the rod's swing cannot be fitted (singular)".into()))?;
     if !(fit.coef[0] > 0.0) {
-        return Err(CalibError::Degenerate(format!("the swing gives ml/J = {:.4} 1/m, not a hanging pendulum: is θ counted from upright?", fit.coef[0])));
+        return Err(CalibError::Other(format!("the swing gives ml/J = {:.4} 1/m, not a hanging pendulum: is θ counted from upright?", fit.coef[0])));
     }
     Ok(RodFit {
         ml_over_j: fit.coef[0],
@@ -368,10 +368,10 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows, d
         )));
     }
     if !(best.total_mass > 0.0) {
-        return Err(CalibError::Degenerate(format!("the driven cart gives M + m = {:.3} kg: are the forces' signs those of +X?", best.total_mass)));
+        return Err(CalibError::Other(format!("the driven cart gives M + m = {:.3} kg: are the forces' signs those of +X?", best.total_mass)));
     }
     if ml_given.is_none() && !(best.ml > 0.0 && best.ml_std < 0.1 * best.ml) {
-        return Err(CalibError::Degenerate(format!(
+        return Err(CalibError::Other(format!(
             "the driven cart cannot tell the rod's ml from the cart's mass (ml = {:.4} ± {:.4} kg·m): excite at two frequencies (`--excite 0.06@0.5+1.2`), or give the rod's centre of mass",
             best.ml, best.ml_std
         )));
@@ -411,7 +411,7 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, windows
             "{samples} spans with forces, x and θ, {MIN_SAMPLES} needed: record at least 5 s of `live --excite` with the rod in view"
         )));
     }
-    let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Degenerate("the driven cart cannot be fitted (singular: did the cart move?)".into()))?;
+    let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Other("the driven cart cannot be fitted (singular: did the cart move?)".into()))?;
     let (ml, ml_std) = match ml_given {
         Some(ml) => (ml, 0.0),
         None => (fit.coef[2], fit.std_err[2]),
@@ -467,13 +467,13 @@ pub fn split(rod: &RodFit, cart: &CartFit, measured: &RodMeasure) -> Result<Iden
     let j = ml / rod.ml_over_j;
     let inertia = j - m * l * l;
     if inertia < -0.05 * j {
-        return Err(CalibError::Degenerate(format!(
+        return Err(CalibError::Other(format!(
             "the rod's mass and the recordings disagree: with m = {m} kg and ml = {ml:.4} kg·m the rod's inertia about its centre would be {inertia:.5} kg·m² (< 0); check the rod's mass"
         )));
     }
     let cart_mass = cart.total_mass - m;
     if !(cart_mass > 0.0) {
-        return Err(CalibError::Degenerate(format!("the driven cart's M + m = {:.3} kg is less than the rod's {m} kg", cart.total_mass)));
+        return Err(CalibError::Other(format!("the driven cart's M + m = {:.3} kg is less than the rod's {m} kg", cart.total_mass)));
     }
     Ok(Identified {
         cart_mass,

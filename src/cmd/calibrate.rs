@@ -21,7 +21,7 @@ pub fn run(c: &CalibrateCommand) -> Result<()> {
         }
         CalibrateCommand::Rig { input, calib, rig_template, board, board_origin, board_offset, output } => rig(input, calib, rig_template, board, board_origin, *board_offset, output),
         CalibrateCommand::Pivot { swing, rest, rig, output } => pivot(swing, rest.as_deref(), rig, output),
-        CalibrateCommand::Latency { recording, rig, output } => latency(recording, rig, output),
+        CalibrateCommand::Latency { recording, rig, output } => latency(recording, rig.as_deref(), output),
         CalibrateCommand::Plant { recordings, rig, rod_mass, rod_com, force_delay_ms, poles, output } => super::plant::run(recordings, rig.as_deref(), *rod_mass, *rod_com, *force_delay_ms, poles, output),
     }
 }
@@ -414,10 +414,12 @@ fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, V
     Ok((stamped_ms, encoder, camera))
 }
 
-fn latency(rec: &Path, rig_path: &Path, output: &Path) -> Result<()> {
-    crate::io::refuse_overwrite(&[("RECORDING", rec), ("--rig", rig_path)], &[("-o", output)])?;
+fn latency(rec: &Path, rig_path: Option<&Path>, output: &Path) -> Result<()> {
+    let mut inputs = vec![("RECORDING", rec)];
+    inputs.extend(rig_path.map(|p| ("--rig", p)));
+    crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
-    let rig = super::load_rig(rig_path)?;
+    let (rig, _) = super::rig_for_input(rig_path, &rec.to_string_lossy())?;
     let (stamped_ms, encoder, camera) = latency_inputs(rec, &rig)?;
     let fit = pendulum_calib::latency::fit_latency(&camera, &encoder, &pendulum_calib::latency::LatencySearch::default()).map_err(|e| anyhow::anyhow!("{}: {e}", rec.display()))?;
     let latency_ms = stamped_ms + fit.shift_s * 1e3;

@@ -6,9 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use pendulum_calib::plant::{fit_cart, fit_rod, split, Recording, RodMeasure, Windows};
-use pendulum_control::plant::Params;
+use pendulum_control::plant::{MotorModel, Params};
 use pendulum_recordings::mcap_stream::{McapItem, McapStream};
-use pendulum_control::plant::MotorModel;
 use pendulum_recordings::messages::{decode, Battery, Command, Encoder, JsonMessage, IMAGE_TOPIC};
 use pendulum_vision::rig::Rig;
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
