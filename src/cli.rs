@@ -629,6 +629,13 @@ pub struct LiveArgs {
     /// Only the track limit and the watchdog stop it.
     #[arg(long, value_name = "AMP_M@HZ[+HZ]")]
     pub excite: Option<String>,
+    /// Check the camera, the tags and the cart without moving a motor: a
+    /// report a second (fps, tags seen and missing, θ, x, the fit's
+    /// residual, the latency and its source, encoder, battery, angle
+    /// sensor), then a verdict and the next step; exits non-zero when
+    /// something must be fixed first. Runs 5 s unless --duration says.
+    #[arg(long)]
+    pub check: bool,
     /// Seed of the simulated camera's drops and noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -136,6 +136,9 @@ fn camera_intrinsics_from_a_folder_of_board_images() {
     let e = fails(&["calibrate", "camera", few.to_str().unwrap(), "--board", "chess:9x6:0.03", "-o", dir.path().join("x.yaml").to_str().unwrap()]);
     assert!(e.contains("3 usable views, 5 needed (2 more)"), "{e}");
     assert!(fails(&["calibrate", "camera", imgs.to_str().unwrap(), "--board", "chess:9x6", "-o", cam.to_str().unwrap()]).contains("--board"));
+    // the board's squares counted instead of its inner corners: the hint says so
+    let e = fails(&["calibrate", "camera", few.to_str().unwrap(), "--board", "chess:10x7:0.03", "-o", dir.path().join("x.yaml").to_str().unwrap()]);
+    assert!(e.contains("inner corners") && e.contains("chess:9x6"), "{e}");
 }
 
 #[test]

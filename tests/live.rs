@@ -682,3 +682,44 @@ fn live_says_what_it_sees_once_a_second_on_a_terminal_and_warns_of_an_unmeasured
     let (_, err) = live(&["--camera", "sim", "--cart", "sim", "--rig", rig, "--latency-ms", "30", "--sim-latency-ms", "30", "--duration", "1", "--no-predict"]);
     assert!(!err.contains("gives no camera latency"), "{err}");
 }
+
+#[test]
+fn live_check_reports_each_second_moves_no_motor_and_gives_a_verdict() {
+    // issue #25: the camera, the tags and the cart, rehearsed without motors
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("check.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_pendulum"))
+        .args(["live", "--camera", "sim", "--cart", "sim", "--check", "--duration", "3", "--mcap", mcap.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    assert!(stdout.contains("check passed") && stdout.contains("next: `pendulum live"), "{stdout}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("check t")).collect();
+    assert!(lines.len() >= 2, "a report a second: {stderr}");
+    assert!(lines.iter().all(|l| l.contains("missing none") && l.contains("latency 40 ms (the built-in rig's)") && l.contains("encoder")), "{stderr}");
+    // no motor moved: no command but the stop, and the rod held where it was
+    let commands: Vec<serde_json::Value> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
+    assert!(commands.iter().all(|c| c["stop"].is_boolean()), "{commands:?}");
+    let th = truth(&mcap);
+    assert!(th.iter().all(|p| (p.1 - 0.05).abs() < 1e-12), "the rod moved");
+    // a rig whose latency was never measured: the verdict says what to do, non-zero
+    let rig_file = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(["live", "--camera", "sim", "--cart", "sim", "--rig", rig_file, "--check", "--duration", "2"]).stdin(Stdio::null()).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    let last = stderr.lines().last().unwrap();
+    assert!(last.contains("check failed") && last.contains("calibrate latency"), "{stderr}");
+    // --check moves no motor, so it cannot excite
+    let e = fails(&["live", "--camera", "sim", "--cart", "sim", "--check", "--excite", "0.05@1"]);
+    assert!(e.contains("--check"), "{e}");
+}
+
+#[test]
+fn a_watchdog_stop_names_the_tags_not_seen_and_says_its_reason_once() {
+    let (ok_, err) = live(&["--camera", "sim", "--cart", "sim", "--latency-ms", "40", "--duration", "3", "--sim-freeze-s", "1"]);
+    assert!(!ok_, "{err}");
+    assert!(err.contains("watchdog") && err.contains("tags 0, 1 and 10 not seen for"), "{err}");
+    assert_eq!(err.matches("motors stopped").count(), 1, "{err}");
+}

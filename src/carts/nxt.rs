@@ -325,7 +325,11 @@ impl Cart for NxtCart {
                     break;
                 }
                 if start.elapsed() > SETTLE_TIMEOUT {
-                    return Err(self.err(format!("sensor port {} still invalid {} ms after SETINPUTMODE", s + 1, SETTLE_TIMEOUT.as_millis())));
+                    return Err(self.err(format!(
+                        "sensor port {} still invalid {} ms after SETINPUTMODE: the driver reads a HiTechnic angle sensor there unless told (angle=none for a cart without one, angle=2…4 for another port)",
+                        s + 1,
+                        SETTLE_TIMEOUT.as_millis()
+                    )));
                 }
                 std::thread::sleep(Duration::from_millis(2));
             }

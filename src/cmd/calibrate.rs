@@ -201,6 +201,17 @@ fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Path>, opts: 
         bar.inc(1);
     }
     bar.finish_and_clear();
+    // no board anywhere: most often a chessboard counted by its squares
+    if candidates.is_empty() {
+        if let Board::Chess { cols, rows, .. } = board {
+            bail!(
+                "no chess:{cols}x{rows} board in any of the {} images: COLSxROWS counts inner corners, one fewer than squares each way (a board of {cols}×{rows} squares is chess:{}x{})",
+                imgs.len(),
+                cols.saturating_sub(1),
+                rows.saturating_sub(1)
+            );
+        }
+    }
     // from a folder every distinct pose counts; from a video or camera, the
     // sharp and well-spread ones
     let found = candidates.len();

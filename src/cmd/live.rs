@@ -111,10 +111,15 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     }
     let duration_s = match a.duration {
         Some(d) if !(d > 0.0 && d.is_finite()) => bail!("--duration must be a positive number of seconds, got {d}"),
+        // a check looks for 5 s
+        None if a.check => Some(CHECK_S),
         d => d,
     };
     Ok(Settings { safety, observer, latency_s: latency_ms * 1e-3, duration_s })
 }
+
+/// How long `--check` looks unless --duration says, s.
+const CHECK_S: f64 = 5.0;
 
 /// The built-in simulated camera's latency, ms: a USB webcam's.
 const SIM_LATENCY_MS: f64 = 40.0;
@@ -190,13 +195,16 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     // --controller none records only: the motors stay off and no limit stops
     // the run (a free swing passes 180°), unless --excite drives the cart
-    let motors_off = a.controller == ControllerKind::None && a.excite.is_none();
+    if a.check && a.excite.is_some() {
+        bail!("--check moves no motor: it cannot --excite");
+    }
+    let motors_off = (a.controller == ControllerKind::None && a.excite.is_none()) || a.check;
     let controller: Box<dyn Controller> = super::sim::build_controller(a.controller, &plant.tuning(), true, a.engine.as_deref())?.unwrap_or_else(|| Box::new(Idle));
     // what the simulator predicts for this plant, controller and camera:
     // worked out before the simulated rig, the camera and the cart start
     // (the rig's clock and the camera's first frames would wait on it),
     // printed once the cart answers, before any motor moves
-    let prediction = (!a.no_predict && a.controller != ControllerKind::None).then(|| {
+    let prediction = (!a.no_predict && !motors_off && a.controller != ControllerKind::None).then(|| {
         let (fps, exposure_ms, drop_rate) = if simulated { (a.sim_fps, a.sim_exposure_ms, a.sim_drop_rate) } else { (60.0, if rig.camera.exposure_ms > 0.0 { rig.camera.exposure_ms } else { 2.0 }, 0.0) };
         let camera = super::sim::CameraArgs {
             fps,
@@ -266,7 +274,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         Some(Err(e)) => tracing::warn!("{e}"),
         None => {}
     }
-    if let (true, Some(r)) = (motors_off, &sim_rig) {
+    // a recording lets the simulated rod go; a check holds it where it is,
+    // as a hand would
+    if let (true, false, Some(r)) = (motors_off, a.check, &sim_rig) {
         r.release();
     }
     let start = first.1;
@@ -308,6 +318,17 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let mut next_status = 1.0;
     let (mut status_frames, mut status_valid) = (0usize, 0usize);
     let mut status_tags: std::collections::BTreeSet<u32> = Default::default();
+    // --check: a report a second whether or not on a terminal, and a verdict
+    let latency_source = match (a.latency_ms, simulated && a.rig.is_none()) {
+        (Some(l), _) => format!("{l} ms (--latency-ms)"),
+        (None, true) => format!("{:.0} ms (the built-in rig's)", rig.camera.latency_ms),
+        (None, false) if rig.camera.latency_ms > 0.0 => format!("{} ms ({rig_name}'s latency_ms)", rig.camera.latency_ms),
+        (None, false) => format!("0 ms ({rig_name} gives none: never measured)"),
+    };
+    let latency_measured = a.latency_ms.is_some() || rig.camera.latency_ms > 0.0;
+    let mut check = a.check.then(|| super::check::Check::new(&rig, latency_source, latency_measured));
+    // when each of the rig's tags was last seen, s: a watchdog's stop names the missing
+    let mut last_seen: std::collections::BTreeMap<u32, f64> = Default::default();
     let mut latencies = Vec::new();
     let mut truth_until = f64::NEG_INFINITY;
     let mut fastest = f64::INFINITY;
@@ -348,6 +369,11 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 let t_mid = arrived - jitter - s.latency_s;
                 let frame = Frame { t_s: t_mid, ..frame };
                 let est = tracker.process(&frame)?.pop();
+                if let Some(e) = &est {
+                    for d in &e.detections {
+                        last_seen.insert(d.id, arrived);
+                    }
+                }
                 // stamped at mid-exposure, or where a rolling shutter's fit sits
                 if let Some((t, m)) = est.as_ref().filter(|e| e.valid).and_then(|e| e.camera_measurement()) {
                     if let Some(r) = camera_reading(t, &m) {
@@ -365,6 +391,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             // 1° angle sensor is recorded beside the camera, not fused with it.
             for reading in cart.readings()? {
                 let t = since(reading.t);
+                if let Some(c) = check.as_mut() {
+                    c.reading(&reading.kind);
+                }
                 match reading.kind {
                     ReadingKind::Encoder { x_m } => {
                         if fuse_encoder {
@@ -471,7 +500,13 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             }
             frames += 1;
             let valid = est.as_ref().is_some_and(|e| e.valid);
-            if status {
+            if let Some(c) = check.as_mut() {
+                c.frame(est.as_ref());
+                if now >= next_status {
+                    eprintln!("{}", c.line(now));
+                    next_status += 1.0;
+                }
+            } else if status {
                 status_frames += 1;
                 status_valid += usize::from(valid);
                 status_tags.extend(est.iter().flat_map(|e| e.detections.iter().map(|d| d.id)));
@@ -523,23 +558,49 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         r.finish()?;
     }
     out.commit()?;
+    // a watchdog's stop in words: which tags went unseen
+    let detail = match &reason {
+        StopReason::Watchdog { silent_s } => {
+            let now = start.elapsed().as_secs_f64();
+            let recent: std::collections::BTreeSet<u32> = last_seen.iter().filter(|(_, t)| now - **t <= *silent_s).map(|(i, _)| *i).collect();
+            super::check::unseen_tags(&rig, &recent).map(|w| format!(": {w} for {:.0} ms", silent_s * 1e3)).unwrap_or_default()
+        }
+        _ => String::new(),
+    };
+    let written: Vec<String> = [&a.csv, &a.mcap].into_iter().flatten().map(|p| p.display().to_string()).collect();
+    let written = if written.is_empty() { String::new() } else { format!("; wrote {}", written.join(" and ")) };
     latencies.sort_by(f64::total_cmp);
     let p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
+    // the stop's reason once: here when normal, in the error line when not
     eprintln!(
-        "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed; {}: {reason}",
+        "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed{written}; {}{}",
         if stamps { "capture-stamped" } else { "stamped on arrival" },
         skipped,
         stats.replayed,
-        if motors_off { "recorded with the motors off" } else { "motors stopped" }
+        if motors_off { "recorded with the motors off" } else { "motors stopped" },
+        if reason.is_normal() { format!(": {reason}") } else { String::new() },
     );
     if let Some(s) = cart.link_summary() {
         eprintln!("{s}");
     }
     stopped.with_context(|| "the cart did not confirm the stop")?;
     match reason {
-        r if r.is_normal() => Ok(()),
+        r if r.is_normal() => {}
         StopReason::Error(e) => bail!("motors stopped: {e}"),
-        r => bail!("motors stopped: {r}"),
+        r => bail!("motors stopped: {r}{detail}"),
+    }
+    let rig_arg = match &a.rig {
+        Some(p) => format!(" --rig {}", p.display()),
+        None => String::new(),
+    };
+    let next = format!("`pendulum live --camera {}{rig_arg} --cart {}`: the motors start at once, so hold the rod upright, start it, and let go", a.camera, a.cart);
+    match check.map(|c| c.verdict(&next)) {
+        Some(Ok(v)) => {
+            println!("{v}");
+            Ok(())
+        }
+        Some(Err(e)) => bail!("{e}"),
+        None => Ok(()),
     }
 }
 

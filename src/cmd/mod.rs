@@ -1,6 +1,7 @@
 //! One module per verb.
 
 mod calibrate;
+mod check;
 mod compare;
 mod dataset;
 mod eval;

@@ -202,7 +202,14 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     } else if let Some(line) = super::fit_failure_line(&tracker, n) {
         eprintln!("{}: {line}", if valid == 0 { "warning" } else { "note" });
     }
-    println!("{}: {n} frames, {valid} with a measurement, {} tracked from their edges, {} full-frame searches; rig: {rig_name}", a.csv.display(), tracker.edge_tracked_frames(), tracker.full_frame_searches());
+    let written: Vec<String> = std::iter::once(&a.csv).chain(a.mcap.as_ref()).chain(a.annotate.as_ref()).map(|p| p.display().to_string()).collect();
+    println!(
+        "{}: {n} frames, {valid} with a measurement, {} tracked from their edges, {} full-frame searches; rig: {rig_name}; wrote {}",
+        a.csv.display(),
+        tracker.edge_tracked_frames(),
+        tracker.full_frame_searches(),
+        written.join(", ")
+    );
     Ok(())
 }
 
