@@ -573,21 +573,29 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
     // the stop's reason once: here when normal, in the error line when not
     eprintln!(
-        "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed{written}; {}{}",
+        "live: {frames} frames ({}), {} stale frames dropped, frame-to-command latency p50 {p50:.2} ms, {} late readings replayed{written}{}",
         if stamps { "capture-stamped" } else { "stamped on arrival" },
         skipped,
         stats.replayed,
-        if motors_off { "recorded with the motors off" } else { "motors stopped" },
-        if reason.is_normal() { format!(": {reason}") } else { String::new() },
+        match (motors_off, reason.is_normal()) {
+            (true, true) => format!("; recorded with the motors off: {reason}"),
+            (false, true) => format!("; motors stopped: {reason}"),
+            (true, false) => "; recorded with the motors off".to_string(),
+            (false, false) => String::new(),
+        },
     );
     if let Some(s) = cart.link_summary() {
         eprintln!("{s}");
     }
-    stopped.with_context(|| "the cart did not confirm the stop")?;
-    match reason {
-        r if r.is_normal() => {}
-        StopReason::Error(e) => bail!("motors stopped: {e}"),
-        r => bail!("motors stopped: {r}{detail}"),
+    let cause = (!reason.is_normal()).then(|| format!("motors stopped: {reason}{detail}"));
+    if let Err(e) = stopped {
+        match cause {
+            Some(c) => bail!("{c}; and the cart did not confirm the stop: {e:#}"),
+            None => return Err(e).context("the cart did not confirm the stop"),
+        }
+    }
+    if let Some(c) = cause {
+        bail!("{c}");
     }
     let rig_arg = match &a.rig {
         Some(p) => format!(" --rig {}", p.display()),
