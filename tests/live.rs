@@ -723,3 +723,48 @@ fn a_watchdog_stop_names_the_tags_not_seen_and_says_its_reason_once() {
     assert!(err.contains("watchdog") && err.contains("tags 0, 1 and 10 not seen for"), "{err}");
     assert_eq!(err.matches("motors stopped").count(), 1, "{err}");
 }
+
+/// (t, x) of a topic's messages.
+fn xs(mcap: &Path, topic: &str) -> Vec<(f64, f64)> {
+    mcap_messages(mcap)
+        .iter()
+        .filter(|m| m.0 == topic)
+        .map(|m| {
+            let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
+            (v["t"].as_f64().unwrap(), v["x"].as_f64().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn the_nxt_driver_counts_travel_with_the_rigs_own_wheel() {
+    // a cart on 21 mm wheels: a rig that says so reads the true travel, one
+    // that leaves the wheel out (the NXT's 28 mm) reads 4/3 of it
+    let dir = tempfile::tempdir().unwrap();
+    let small = dir.path().join("small.toml");
+    let default = dir.path().join("default.toml");
+    std::fs::write(&small, "M = 0.8\nm = 0.05061\nl = 0.65\nI = 0.00164\nb = 0.7672\ng = 9.8\nwheel_radius = 0.021\n").unwrap();
+    std::fs::write(&default, "M = 0.8\nm = 0.05061\nl = 0.65\nI = 0.00164\nb = 0.7672\ng = 9.8\n").unwrap();
+    for (params, want) in [(&small, 1.0), (&default, 0.028 / 0.021)] {
+        let mcap = dir.path().join("wheel.mcap");
+        let _ = std::fs::remove_file(&mcap);
+        let (ok_, err) = live(&[
+            "--camera", "sim", "--cart", "nxt:sim?link=instant", "--params", params.to_str().unwrap(), "--sim-params", small.to_str().unwrap(),
+            "--controller", "none", "--excite", "0.05@1", "--sim-hold-rod", "--duration", "3", "--mcap", mcap.to_str().unwrap(),
+        ]);
+        assert!(ok_, "{err}");
+        let (enc, truth) = (xs(&mcap, "/cart/encoder"), xs(&mcap, "/pendulum/truth"));
+        let at = |t: f64| {
+            let i = truth.partition_point(|p| p.0 < t).clamp(1, truth.len() - 1);
+            let (a, b) = (truth[i - 1], truth[i]);
+            a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)
+        };
+        // the slope of the encoder's travel against the true travel
+        let pairs: Vec<(f64, f64)> = enc.iter().filter(|e| e.0 > truth[0].0 && e.0 < truth[truth.len() - 1].0).map(|e| (at(e.0), e.1)).collect();
+        let (mx, my) = (pairs.iter().map(|p| p.0).sum::<f64>() / pairs.len() as f64, pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64);
+        let slope = pairs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / pairs.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+        let travel = pairs.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max) - pairs.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+        assert!(travel > 0.03, "the cart moved {travel} m");
+        assert!((slope / want - 1.0).abs() < 0.02, "{}: encoder/true travel {slope:.4}, expected {want:.4}", params.display());
+    }
+}

@@ -134,6 +134,11 @@ pub trait Cart {
         let _ = v_m_s;
         self.command(force_n)
     }
+    /// One count of the cart's encoder, m (its quantisation, for the
+    /// observer). Default: the NXT's on its 28 mm wheel.
+    fn encoder_step_m(&self) -> f64 {
+        crate::sensor::NXT_ENCODER_M_PER_COUNT
+    }
     /// Whether [`Cart::command_at_velocity`] compensates a motor's back-EMF
     /// (the force delivered then depends on that velocity being right).
     fn compensates_back_emf(&self) -> bool {

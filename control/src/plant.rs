@@ -286,6 +286,12 @@ impl MotorModel {
         Ok(())
     }
 
+    /// The cart's travel per degree of the motor's shaft, m: what a tacho
+    /// count is worth (2π·r / (360·G)).
+    pub fn m_per_motor_degree(&self) -> f64 {
+        2.0 * std::f64::consts::PI * self.wheel_radius_m / (360.0 * self.gear_ratio)
+    }
+
     /// Force on the cart, N, for a voltage and the cart's velocity (back-EMF).
     pub fn force_n(&self, voltage_v: f64, cart_v_m_s: f64) -> f64 {
         let motor_rad_s = cart_v_m_s * self.gear_ratio / self.wheel_radius_m;

@@ -19,8 +19,6 @@ use super::{cart_err, force_to_percent, stop_mode, Spec, StopMode, BATTERY_EVERY
 
 /// The driver name of the EV3 large motor.
 pub const LARGE_MOTOR: &str = "lego-ev3-l-motor";
-/// Wheel radius the encoder's turns are converted with, m (as the NXT's).
-const WHEEL_RADIUS_M: f64 = 0.028;
 
 /// Which motors, and how they stop.
 #[derive(Debug, Clone)]
@@ -174,6 +172,9 @@ impl Cart for Ev3Cart {
     fn compensates_back_emf(&self) -> bool {
         true
     }
+    fn encoder_step_m(&self) -> f64 {
+        360.0 * self.motor.m_per_motor_degree() / self.counts_per_rot
+    }
     /// The duty cycle for `force_n` with the back-EMF at `v_m_s` (the
     /// loop's predicted velocity; [`Cart::command`] uses the encoder's).
     fn command_at_velocity(&mut self, force_n: f64, v_m_s: f64) -> pendulum_control::Result<()> {
@@ -198,7 +199,8 @@ impl Cart for Ev3Cart {
         let counts = self.position_counts()?;
         let half = t0.elapsed() / 2;
         let t = t0 + half;
-        let x_m = (counts - self.origin) / self.counts_per_rot * 2.0 * std::f64::consts::PI * WHEEL_RADIUS_M;
+        // the tacho's turns through the rig's wheel and gearing
+        let x_m = (counts - self.origin) / self.counts_per_rot * 360.0 * self.motor.m_per_motor_degree();
         if let Some((t_last, x_last)) = self.last_x {
             let dt = (t - t_last).as_secs_f64();
             if dt > 0.0 {
@@ -242,6 +244,9 @@ impl Cart for Ev3Cart {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fake trees' wheel: the NXT pair's, as the driver's default motor model.
+    const WHEEL_RADIUS_M: f64 = 0.028;
 
     /// A fake sysfs class directory: tacho-motor/ with (name, address,
     /// driver) per motor, and power_supply/lego-ev3-battery at 9 V.

@@ -30,7 +30,6 @@ use anyhow::{bail, Context, Result};
 use pendulum_control::cart::nxt::{self, OutputState, PollConfig, SensorPoll};
 use pendulum_control::cart::{Cart, CartReading, ReadingKind};
 use pendulum_control::plant::MotorModel;
-use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 
 use super::link::Link;
 use super::wire::{Refused, Wire};
@@ -271,7 +270,8 @@ impl Poller {
                 Ok(o) => {
                     let mut g = self.link.lock();
                     if let Some(deg) = o.rotation_deg {
-                        let x_m = (deg - self.origin_deg) as f64 * NXT_ENCODER_M_PER_COUNT;
+                        // the tacho's degrees through the rig's wheel and gearing
+                        let x_m = (deg - self.origin_deg) as f64 * self.opts.motor.m_per_motor_degree();
                         g.push(ReadingKind::Encoder { x_m }, sent, round_trip);
                         self.v_m_s.store(g.v_m_s.to_bits(), Ordering::Relaxed);
                     }
@@ -348,6 +348,9 @@ impl Cart for NxtCart {
     }
     fn compensates_back_emf(&self) -> bool {
         true
+    }
+    fn encoder_step_m(&self) -> f64 {
+        self.opts.motor.m_per_motor_degree()
     }
     /// The power for `force_n` with the back-EMF at `v_m_s` (the loop's
     /// predicted velocity; [`Cart::command`] uses the encoder's).

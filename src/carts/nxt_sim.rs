@@ -37,7 +37,6 @@ use std::time::{Duration, Instant};
 
 use pendulum_control::cart::nxt;
 use pendulum_control::plant::{MotorModel, Plant, State};
-use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 
 /// How the simulated brick behaves.
 #[derive(Debug, Clone)]
@@ -162,10 +161,11 @@ impl Brick {
     }
 
     fn advance(&mut self, now: Instant) {
-        if let Some((rig, _)) = &self.cfg.rig {
+        if let Some((rig, model)) = &self.cfg.rig {
+            // the shaft turns with the cart's own wheel and gearing
             let s = rig.state();
             for m in &mut self.motors {
-                m.rotation = s.x_m / NXT_ENCODER_M_PER_COUNT;
+                m.rotation = s.x_m / model.m_per_motor_degree();
             }
             self.cfg.angle_deg = (s.theta_rad.to_degrees().round() as i64).rem_euclid(360) as u16;
             self.last = now;
@@ -185,7 +185,7 @@ impl Brick {
             }
             drop(log);
             self.world = Some((s, t));
-            let deg = s.x_m / NXT_ENCODER_M_PER_COUNT;
+            let deg = s.x_m / p.motor.m_per_motor_degree();
             for m in &mut self.motors {
                 m.rotation = deg;
             }

@@ -14,7 +14,6 @@ use pendulum_control::controller::{Controller, Idle};
 use pendulum_control::observer::{ObserverConfig, Reading, SensorReading};
 use pendulum_control::plant::{Plant, State};
 use pendulum_control::safety::{SafetyConfig, StopReason};
-use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 use pendulum_control::step::{ControlStep, StepConfig, Tick};
 use pendulum_datasets::live_rig::{LiveCameraConfig, LiveRig};
 use pendulum_recordings::messages::{self as msg, seconds_to_ns};
@@ -215,7 +214,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             seed: a.seed,
             record: false,
             encoder: !a.no_encoder,
-            encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT,
+            encoder_step_m: plant.motor.m_per_motor_degree(),
             encoder_slip: None,
         };
         let setup = super::predict::Setup { params: plant.params, tuning: plant.tuning(), controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone() };
@@ -397,7 +396,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 match reading.kind {
                     ReadingKind::Encoder { x_m } => {
                         if fuse_encoder {
-                            step.on_measurement(SensorReading::within(t, reading.t_std_s(), Reading::Encoder { x_m, step_m: NXT_ENCODER_M_PER_COUNT }), now)?;
+                            step.on_measurement(SensorReading::within(t, reading.t_std_s(), Reading::Encoder { x_m, step_m: cart.encoder_step_m() }), now)?;
                         }
                         if let Some(r) = rec.as_mut() {
                             r.write(seconds_to_ns(t), &msg::Encoder { t, x: x_m })?;
