@@ -768,3 +768,29 @@ fn the_nxt_driver_counts_travel_with_the_rigs_own_wheel() {
         assert!((slope / want - 1.0).abs() < 0.02, "{}: encoder/true travel {slope:.4}, expected {want:.4}", params.display());
     }
 }
+
+#[test]
+fn the_loop_balances_through_the_ev3_driver_on_a_fake_sysfs_tree_for_20_s() {
+    // hardware in the loop for the EV3 (issue #22): the real driver writes
+    // duty_cycle_sp and reads position on a fake ev3dev tree whose motors
+    // drive the rendered rig, on a 7.4 V battery
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("ev3.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "ev3:sim?battery=7.4", "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05",
+        "--sim-theta0", "0.0524", "--duration", "20", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_ && err.contains("duration reached"), "{err}");
+    assert!(err.contains("ev3: ") && err.contains("position reads"), "the EV3 driver ran: {err}");
+    let th = truth(&mcap);
+    assert!(th.last().unwrap().0 > 19.5, "truth to the end");
+    let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+    assert!(rms <= 0.5, "θ RMS over 20 s {rms:.3}°");
+    let volts: Vec<f64> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();
+    assert!(!volts.is_empty() && volts.iter().all(|v| (v - 7.4).abs() < 1e-6), "{volts:?}");
+    // the encoder's travel is the cart's
+    let (enc, tr) = (xs(&mcap, "/cart/encoder"), xs(&mcap, "/pendulum/truth"));
+    let last = enc.last().unwrap();
+    let near = tr.iter().min_by(|a, b| (a.0 - last.0).abs().total_cmp(&(b.0 - last.0).abs())).unwrap();
+    assert!((last.1 - near.1).abs() < 0.003, "encoder {last:?} against truth {near:?}");
+}

@@ -12,6 +12,7 @@ use pendulum_control::plant::{MotorModel, Plant, State};
 use pendulum_control::ControlError;
 
 mod ev3;
+mod ev3_sim;
 #[cfg(test)]
 mod fidelity;
 mod link;
@@ -140,8 +141,21 @@ const SIM_LINKS: [(&str, Duration, Option<Duration>); 3] =
 /// `plant` is the loop's (the driver turns forces into power through its
 /// drive), `truth` the rig's (the brick's motors are its drive).
 pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant: &crate::io::PlantModel, truth: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
+    if let Some(arg) = spec.strip_prefix("ev3:sim").filter(|a| a.is_empty() || a.starts_with('?')) {
+        // the EV3 driver on a fake sysfs tree whose motors drive the rig
+        let mut s = Spec::parse("ev3", &format!("sim{arg}"))?;
+        let battery_v = match s.take("battery") {
+            None => BATTERY_V,
+            Some(v) => match v.parse::<f64>() {
+                Ok(v) if (0.0..=12.0).contains(&v) => v,
+                _ => bail!("--cart ev3:sim: battery={v}: expected a voltage from 0 to 12"),
+            },
+        };
+        let opts = ev3::Ev3Options { motor: plant.motor, ..ev3::Ev3Options::from_spec(&mut s)? };
+        return Ok(Box::new(ev3_sim::SimEv3::open(rig.motors(), truth.motor, battery_v, opts)?));
+    }
     let Some(arg) = spec.strip_prefix("nxt:sim") else {
-        bail!("--camera sim drives --cart sim or --cart nxt:sim[?link=…&battery=…], not `{spec}`");
+        bail!("--camera sim drives --cart sim, --cart nxt:sim[?link=…&battery=…] or --cart ev3:sim[?battery=…], not `{spec}`");
     };
     if !(arg.is_empty() || arg.starts_with('?')) {
         bail!("--camera sim drives --cart sim or --cart nxt:sim[?link=…&battery=…], not `{spec}`");

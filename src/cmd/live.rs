@@ -135,12 +135,12 @@ fn sim_camera(a: &LiveArgs, latency_s: f64) -> Result<LiveCameraConfig> {
 
 pub fn run(a: &LiveArgs) -> Result<()> {
     let simulated = a.camera == "sim";
-    let sim_brick = a.cart == "nxt:sim" || a.cart.starts_with("nxt:sim?");
+    let sim_brick = ["nxt:sim", "ev3:sim"].iter().any(|k| a.cart == *k || a.cart.starts_with(&format!("{k}?")));
     if simulated && a.cart != "sim" && !sim_brick {
-        bail!("--camera sim renders the simulated rig: it needs --cart sim or --cart nxt:sim[?link=…&battery=…] (a simulated brick)");
+        bail!("--camera sim renders the simulated rig: it needs --cart sim, --cart nxt:sim[?link=…&battery=…] (a simulated brick) or --cart ev3:sim[?battery=…] (a simulated sysfs tree)");
     }
     if sim_brick && !simulated {
-        bail!("--cart nxt:sim is the simulated rig's brick: it needs --camera sim");
+        bail!("--cart {} is the simulated rig's cart: it needs --camera sim", a.cart.split('?').next().unwrap_or_default());
     }
     let rig = match &a.rig {
         Some(p) => super::load_rig(p)?,
