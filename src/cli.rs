@@ -752,6 +752,12 @@ pub enum CalibrateCommand {
         /// finger); without it the driven cart's reaction gives ml.
         #[arg(long, value_name = "M", allow_negative_numbers = true)]
         rod_com: Option<f64>,
+        /// The cart's mass without the rod, kg (weigh it with the brick and
+        /// motors): then the delay from a command to its force is fitted
+        /// (which --force-delay-ms otherwise gives), and only b is left to
+        /// find. A motor drive's force hides that delay in the mass.
+        #[arg(long, value_name = "KG", allow_negative_numbers = true)]
+        cart_mass: Option<f64>,
         /// From a command's stamp to its force acting, ms: the link's
         /// one-way delay (0 for a command written at once, as every driver
         /// does; an NXT's motor telegram over Bluetooth arrives later).

@@ -60,21 +60,33 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     assert!(err.contains("recorded with the motors off"), "{err}");
     // 2. the cart driven at two tones, the rod hanging
     live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&excite)]);
-    // 3. the plant
-    let cal = dir.path().join("cal.toml");
-    let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", "0.1215", "-o", &p(&cal)]);
+    // 3. the plant, the cart's mass not given: M, l and b within 5 %. Its
+    // slow pole hangs on b/(M+m), which a command's timing moves by 57 g a
+    // millisecond through the back-EMF (one loaded run put it 3.9 % off)
+    let fitted = dir.path().join("fitted.toml");
+    let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", "0.1215", "-o", &p(&fitted)]);
     assert!(out.contains("poles") && out.contains("zeros") && out.contains("gains"), "{out}");
-    let t: toml::Table = toml::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
-    let plant = t["plant"].as_table().unwrap();
-    let get = |k: &str| plant[k].as_float().unwrap();
+    let plant_of = |f: &Path| -> toml::Table { toml::from_str::<toml::Table>(&std::fs::read_to_string(f).unwrap()).unwrap()["plant"].as_table().unwrap().clone() };
+    let plant = plant_of(&fitted);
+    let get = |t: &toml::Table, k: &str| t[k].as_float().unwrap();
     for (k, want) in [("M", 1.0), ("l", 0.403), ("b", 0.7672)] {
-        assert!((get(k) / want - 1.0).abs() <= 0.05, "{k} = {} against {want}: {out}", get(k));
+        assert!((get(&plant, k) / want - 1.0).abs() <= 0.05, "{k} = {} against {want}: {out}", get(&plant, k));
     }
-    assert_eq!(get("m"), 0.1215, "the rod's mass is the one given");
+    assert_eq!(get(&plant, "m"), 0.1215, "the rod's mass is the one given");
+    // 3b. the cart weighed too: the delay is fitted, and l, b and every pole
+    // come within the goals whatever the timing
+    let cal = dir.path().join("cal.toml");
+    let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", "0.1215", "--cart-mass", "1.0", "-o", &p(&cal)]);
+    assert!(out.contains("fitted: the cart's mass given"), "{out}");
+    let t: toml::Table = toml::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    let plant = plant_of(&cal);
+    for (k, want) in [("l", 0.403), ("b", 0.7672)] {
+        assert!((get(&plant, k) / want - 1.0).abs() <= 0.05, "{k} = {} against {want}: {out}", get(&plant, k));
+    }
     let (got, want) = (poles(&cal), poles(&heavy));
     assert_eq!(got.len(), want.len());
     for (g, w) in got.iter().zip(&want) {
-        assert!((g / w - 1.0).abs() <= 0.03, "poles {got:?} against {want:?}");
+        assert!((g / w - 1.0).abs() <= 0.03, "poles {got:?} against {want:?}: {out}");
     }
     let gains = t["gains"].as_table().expect("[gains] written beside [plant]");
     assert!(gains["kp"].as_float().unwrap() > 0.0 && gains["kd"].as_float().unwrap() > 0.0, "{gains:?}");

@@ -325,7 +325,8 @@ pub struct CartFit {
     pub ml: f64,
     /// Its standard error (0 when given).
     pub ml_std: f64,
-    /// The delay from a command to its force assumed, s.
+    /// The delay from a command to its force: assumed, or searched when
+    /// the cart's mass is given, s.
     pub delay_s: f64,
     /// RMS residual impulse over a span, N·s.
     pub residual_n_s: f64,
@@ -342,11 +343,15 @@ pub const MIN_ACCEL_RMS: f64 = 0.3;
 /// with forces: `∫F = (M+m)·Δv + b·Δx + ml·Δ(ω·cosθ)`, with `ml` fitted too
 /// unless given, each force acting `delay_s` after its command's stamp.
 ///
-/// The delay is given, not fitted: for a motor drive the force's largest
-/// part is the back-EMF compensation, about the drive's damping times the
-/// cart's velocity, so a delay δ moves the fitted M + m by that damping
-/// times δ (57 g per ms for an NXT pair) while the residual barely changes.
-pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
+/// Without M + m, the delay is given, not fitted: for a motor drive the
+/// force's largest part is the back-EMF compensation, about the drive's
+/// damping times the cart's velocity, so a delay δ moves the fitted M + m
+/// by that damping times δ (57 g per ms for an NXT pair) while the residual
+/// barely changes. With M + m given (the cart weighed), that term cannot
+/// hide in the mass: the delay is searched over [`DELAYS_S`] in 0.5 ms
+/// steps (from `delay_s`'s side of it), the one with the least residual
+/// kept.
+pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
     let pts: Vec<(Vec<Point>, &Recording)> = recs
         .iter()
         .filter(|r| !r.force.is_empty())
@@ -360,7 +365,20 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows, d
     if !delay_s.is_finite() {
         return Err(CalibError::Other(format!("the force's delay must be a finite number of s, got {delay_s}")));
     }
-    let best = fit_cart_at(&pts, ml_given, windows, delay_s)?;
+    let best = match total_mass_given {
+        None => fit_cart_at(&pts, ml_given, None, windows, delay_s)?,
+        Some(mt) => {
+            let steps = ((DELAYS_S.1 - DELAYS_S.0) / 5e-4).round() as usize;
+            let mut best: Option<CartFit> = None;
+            for k in 0..=steps {
+                let fit = fit_cart_at(&pts, ml_given, Some(mt), windows, DELAYS_S.0 + k as f64 * 5e-4)?;
+                if best.as_ref().is_none_or(|b| fit.residual_n_s < b.residual_n_s) {
+                    best = Some(fit);
+                }
+            }
+            best.ok_or_else(|| CalibError::Other("no delay searched".into()))?
+        }
+    };
     if best.accel_rms < MIN_ACCEL_RMS {
         return Err(CalibError::Other(format!(
             "the cart hardly moves: {:.2} m/s² RMS, {MIN_ACCEL_RMS} needed; record `live --excite` with a larger amplitude or frequency",
@@ -379,7 +397,10 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, windows: &Windows, d
     Ok(best)
 }
 
-fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
+/// Command-to-force delays searched when the cart's mass is given, s.
+pub const DELAYS_S: (f64, f64) = (-0.01, 0.06);
+
+fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
     let (mut rows, mut y, mut accel, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
     for (pts, rec) in recs {
         per = per.max(per_row(pts));
@@ -392,16 +413,20 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, windows
             let f = gb - ga - rec.back_emf_n_s_m * (b.x - a.x);
             let rod = b.omega * b.theta.cos() - a.omega * a.theta.cos();
             let (dv, dx) = (b.v - a.v, b.x - a.x);
-            match ml_given {
-                Some(ml) => {
-                    rows.push(vec![dv, dx]);
-                    y.push(f - ml * rod);
-                }
-                None => {
-                    rows.push(vec![dv, dx, rod]);
-                    y.push(f);
-                }
+            // the known terms move to the left
+            let mut row = Vec::with_capacity(3);
+            let mut known = f;
+            match mt_given {
+                Some(mt) => known -= mt * dv,
+                None => row.push(dv),
             }
+            row.push(dx);
+            match ml_given {
+                Some(ml) => known -= ml * rod,
+                None => row.push(rod),
+            }
+            rows.push(row);
+            y.push(known);
             accel.push(dv / (b.t - a.t));
         }
     }
@@ -412,15 +437,26 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, windows
         )));
     }
     let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Other("the driven cart cannot be fitted (singular: did the cart move?)".into()))?;
+    // the fitted coefficients in order: [M + m], b, [ml]
+    let mut k = 0;
+    let mut next = || {
+        k += 1;
+        (fit.coef[k - 1], fit.std_err[k - 1])
+    };
+    let (total_mass, total_mass_std) = match mt_given {
+        Some(mt) => (mt, 0.0),
+        None => next(),
+    };
+    let (friction, friction_std) = next();
     let (ml, ml_std) = match ml_given {
         Some(ml) => (ml, 0.0),
-        None => (fit.coef[2], fit.std_err[2]),
+        None => next(),
     };
     Ok(CartFit {
-        total_mass: fit.coef[0],
-        total_mass_std: fit.std_err[0],
-        friction: fit.coef[1],
-        friction_std: fit.std_err[1],
+        total_mass,
+        total_mass_std,
+        friction,
+        friction_std,
         ml,
         ml_std,
         delay_s,

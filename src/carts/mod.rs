@@ -141,16 +141,20 @@ const SIM_LINKS: [(&str, Duration, Option<Duration>); 3] =
 /// `plant` is the loop's (the driver turns forces into power through its
 /// drive), `truth` the rig's (the brick's motors are its drive).
 pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant: &crate::io::PlantModel, truth: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
+    // a simulated cart's battery=VOLTS, 0 to 12
+    let battery = |s: &mut Spec, cart: &str| -> Result<f64> {
+        match s.take("battery") {
+            None => Ok(BATTERY_V),
+            Some(v) => match v.parse::<f64>() {
+                Ok(v) if (0.0..=12.0).contains(&v) => Ok(v),
+                _ => bail!("--cart {cart}: battery={v}: expected a voltage from 0 to 12"),
+            },
+        }
+    };
     if let Some(arg) = spec.strip_prefix("ev3:sim").filter(|a| a.is_empty() || a.starts_with('?')) {
         // the EV3 driver on a fake sysfs tree whose motors drive the rig
         let mut s = Spec::parse("ev3", &format!("sim{arg}"))?;
-        let battery_v = match s.take("battery") {
-            None => BATTERY_V,
-            Some(v) => match v.parse::<f64>() {
-                Ok(v) if (0.0..=12.0).contains(&v) => v,
-                _ => bail!("--cart ev3:sim: battery={v}: expected a voltage from 0 to 12"),
-            },
-        };
+        let battery_v = battery(&mut s, "ev3:sim")?;
         let opts = ev3::Ev3Options { motor: plant.motor, ..ev3::Ev3Options::from_spec(&mut s)? };
         return Ok(Box::new(ev3_sim::SimEv3::open(rig.motors(), truth.motor, battery_v, opts)?));
     }
@@ -165,13 +169,7 @@ pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant
     let Some(&(_, turnaround, reply_every)) = SIM_LINKS.iter().find(|l| l.0 == link) else {
         bail!("--cart nxt:sim: link={link}: expected instant, bluetooth or bursts");
     };
-    let battery_v = match s.take("battery") {
-        None => BATTERY_V,
-        Some(v) => match v.parse::<f64>() {
-            Ok(v) if (0.0..=12.0).contains(&v) => v,
-            _ => bail!("--cart nxt:sim: battery={v}: expected a voltage from 0 to 12"),
-        },
-    };
+    let battery_v = battery(&mut s, "nxt:sim")?;
     let opts = nxt::NxtOptions { motor: plant.motor, ..nxt::NxtOptions::from_spec(&mut s)? };
     let (master, path, slave) = pty().context("--cart nxt:sim: cannot open a pseudo-terminal")?;
     let cfg = nxt_sim::BrickConfig {

@@ -22,7 +22,7 @@ pub fn run(c: &CalibrateCommand) -> Result<()> {
         CalibrateCommand::Rig { input, calib, rig_template, board, board_origin, board_offset, output } => rig(input, calib, rig_template, board, board_origin, *board_offset, output),
         CalibrateCommand::Pivot { swing, rest, rig, output } => pivot(swing, rest.as_deref(), rig, output),
         CalibrateCommand::Latency { recording, rig, output } => latency(recording, rig.as_deref(), output),
-        CalibrateCommand::Plant { recordings, rig, rod_mass, rod_com, force_delay_ms, poles, output } => super::plant::run(recordings, rig.as_deref(), *rod_mass, *rod_com, *force_delay_ms, poles, output),
+        CalibrateCommand::Plant { recordings, rig, rod_mass, rod_com, cart_mass, force_delay_ms, poles, output } => super::plant::run(recordings, rig.as_deref(), *rod_mass, *rod_com, *cart_mass, *force_delay_ms, poles, output),
     }
 }
 

@@ -17,7 +17,7 @@ use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
 /// Gravity when the rig's [plant] gives none, m/s².
 const GRAVITY: f64 = 9.81;
 
-pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, force_delay_ms: f64, poles: &[f64], output: &Path) -> Result<()> {
+pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, cart_mass: Option<f64>, force_delay_ms: f64, poles: &[f64], output: &Path) -> Result<()> {
     let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
     inputs.extend(rig_path.map(|p| ("--rig", p)));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
@@ -28,6 +28,11 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     if let Some(l) = rod_com {
         if !(l.is_finite() && l > 0.0) {
             bail!("--rod-com must be a finite distance in m > 0, got {l}");
+        }
+    }
+    if let Some(m) = cart_mass {
+        if !(m.is_finite() && m > 0.0) {
+            bail!("--cart-mass must be a finite number of kg > 0, got {m}");
         }
     }
     if !(force_delay_ms.is_finite() && force_delay_ms.abs() <= 500.0) {
@@ -61,7 +66,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let rod = fit_rod(&all, gravity, &Windows::default()).map_err(|e| anyhow::anyhow!("the rod's swing: {e}"))?;
     let pushed: Vec<&Recording> = driven.iter().map(|(_, r)| r).collect();
     let ml_given = rod_com.map(|l| rod_mass * l);
-    let cart = fit_cart(&pushed, ml_given, &Windows::default(), force_delay_ms * 1e-3).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
+    let cart = fit_cart(&pushed, ml_given, cart_mass.map(|m| m + rod_mass), &Windows::default(), force_delay_ms * 1e-3).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
     let id = split(&rod, &cart, &RodMeasure { mass_kg: rod_mass, com_m: rod_com })?;
     let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
     params.pivot_friction_n_m_s = id.pivot_friction;
@@ -87,7 +92,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         rod.residual_rad_s
     );
     println!(
-        "cart    M + m = {:.4} ± {:.4} kg, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; force delay {:.1} ms (--force-delay-ms); {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
+        "cart    M + m = {:.4} ± {:.4} kg, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; force delay {:.1} ms ({}); {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
         cart.total_mass,
         cart.total_mass_std,
         cart.friction,
@@ -97,6 +102,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
             None => format!("{:.5} ± {:.5}", cart.ml, cart.ml_std),
         },
         cart.delay_s * 1e3,
+        if cart_mass.is_some() { "fitted: the cart's mass given" } else { "--force-delay-ms" },
         cart.samples,
         pendulum_calib::plant::SPAN_S,
         cart.accel_rms,
