@@ -52,9 +52,18 @@ pub fn tuning_from_spec(g: &GainsSpec, what: &str) -> Result<Tuning> {
     Ok(Tuning { pd: Gains { kp: g.kp, ki: 0.0, kd: g.kd }, pid: Gains { kp: g.kp, ki: g.ki, kd: g.kd }, position })
 }
 
+/// `v` to `digits` significant figures (0, NaN and ±∞ as they are).
+pub fn significant(v: f64, digits: i32) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let p = 10f64.powi(digits - 1 - v.abs().log10().floor() as i32);
+    (v * p).round() / p
+}
+
 /// The `[gains]` table of a tuning, with the poles it was placed at.
 pub fn gains_spec(t: &Tuning, poles: &[f64]) -> GainsSpec {
-    let r = |v: f64| if v == 0.0 { 0.0 } else { let p = 10f64.powi(5 - v.abs().log10().ceil() as i32); (v * p).round() / p };
+    let r = |v: f64| significant(v, 5);
     GainsSpec { kp: r(t.pd.kp), kd: r(t.pd.kd), ki: r(t.pid.ki), kx: r(t.position.kx_rad_m), kv: r(t.position.kv_rad_s_m), poles: Some(poles.to_vec()) }
 }
 

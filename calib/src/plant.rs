@@ -20,8 +20,8 @@
 //!
 //! The motion depends on the rod only through `ml` and `J`: m, l and I
 //! cannot all come from any recording. [`split`] takes the rod's mass
-//! (weighed), and optionally its centre of mass (found by balancing it),
-//! and gives M, m, l, I.
+//! (weighed) and gives M, m, l, I; a centre of mass found by balancing the
+//! rod fixes ml before the cart's fit ([`fit_cart`]'s `ml_given`).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -466,15 +466,6 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_give
     })
 }
 
-/// What the user measured on the rod.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RodMeasure {
-    /// The rod's mass with everything it carries, kg (weighed).
-    pub mass_kg: f64,
-    /// Pivot to the rod's centre of mass, m (where it balances), if known.
-    pub com_m: Option<f64>,
-}
-
 /// The plant identified.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Identified {
@@ -492,9 +483,9 @@ pub struct Identified {
     pub pivot_friction: f64,
 }
 
-/// M, m, l, I, b and c from the fits and the rod's measurements.
-pub fn split(rod: &RodFit, cart: &CartFit, measured: &RodMeasure) -> Result<Identified> {
-    let m = measured.mass_kg;
+/// M, m, l, I, b and c from the fits and the rod's mass `m`, kg (weighed;
+/// its centre of mass, when measured, reaches here inside `cart.ml`).
+pub fn split(rod: &RodFit, cart: &CartFit, m: f64) -> Result<Identified> {
     if !(m.is_finite() && m > 0.0) {
         return Err(CalibError::Other(format!("the rod's mass must be a finite number of kg > 0, got {m}")));
     }
@@ -583,10 +574,10 @@ mod tests {
         let rod = RodFit { ml_over_j: 1.0 / 0.7, ml_over_j_std: 0.0, c_over_j: 0.0, c_over_j_std: 0.0, residual_rad_s: 0.0, swing_rms_rad: 0.2, samples: 1000 };
         let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, ml: 0.05, ml_std: 0.0, delay_s: 0.0, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
         // m = 0.1 kg: l = 0.5 m, J = 0.035, I = 0.035 − 0.025 = 0.01
-        let id = split(&rod, &cart, &RodMeasure { mass_kg: 0.1, com_m: None }).unwrap();
+        let id = split(&rod, &cart, 0.1).unwrap();
         assert!((id.com_length - 0.5).abs() < 1e-12 && (id.inertia - 0.01).abs() < 1e-9 && (id.cart_mass - 0.9).abs() < 1e-12, "{id:?}");
         // a rod so light its centre would lie beyond the equivalent length
-        let e = split(&rod, &cart, &RodMeasure { mass_kg: 0.03, com_m: None }).unwrap_err().to_string();
+        let e = split(&rod, &cart, 0.03).unwrap_err().to_string();
         assert!(e.contains("disagree"), "{e}");
     }
 }

@@ -54,11 +54,6 @@ impl Tuning {
         Self { pd: PAPER_PD, pid: PAPER_PID, position: PositionLoop::default() }
     }
 
-    /// Whether these are the paper preset's gains.
-    pub fn is_paper(&self) -> bool {
-        *self == Self::paper()
-    }
-
     /// Places the closed-loop poles of the linearised plant at `poles`
     /// (real, distinct, in the left half-plane) by Ackermann's formula.
     pub fn design(params: &Params, poles: &[f64; 4]) -> Result<Self> {

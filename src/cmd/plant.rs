@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use pendulum_calib::plant::{fit_cart, fit_rod, split, Recording, RodMeasure, Windows};
+use pendulum_calib::plant::{fit_cart, fit_rod, split, Recording, Windows};
 use pendulum_control::plant::{MotorModel, Params};
 use pendulum_recordings::mcap_stream::{McapItem, McapStream};
 use pendulum_recordings::messages::{decode, Battery, Command, Encoder, JsonMessage, IMAGE_TOPIC};
@@ -67,7 +67,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let pushed: Vec<&Recording> = driven.iter().map(|(_, r)| r).collect();
     let ml_given = rod_com.map(|l| rod_mass * l);
     let cart = fit_cart(&pushed, ml_given, cart_mass.map(|m| m + rod_mass), &Windows::default(), force_delay_ms * 1e-3).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
-    let id = split(&rod, &cart, &RodMeasure { mass_kg: rod_mass, com_m: rod_com })?;
+    let id = split(&rod, &cart, rod_mass)?;
     let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
     params.pivot_friction_n_m_s = id.pivot_friction;
     params.track_half_length_m = given.params.track_half_length_m;
@@ -121,7 +121,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
 
 /// Five significant figures: what the recordings can support.
 fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vision::rig::PlantSpec {
-    let r = |v: f64| if v == 0.0 || !v.is_finite() { v } else { let p = 10f64.powi(4 - v.abs().log10().floor() as i32); (v * p).round() / p };
+    let r = |v: f64| crate::io::significant(v, 5);
     s.M = r(s.M);
     s.m = r(s.m);
     s.l = r(s.l);
