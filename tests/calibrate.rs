@@ -141,37 +141,87 @@ fn camera_intrinsics_from_a_folder_of_board_images() {
     assert!(e.contains("inner corners") && e.contains("chess:9x6"), "{e}");
 }
 
-#[test]
-fn rig_extrinsics_from_a_board_on_the_front_plane() {
-    let dir = tempfile::tempdir().unwrap();
+/// A 50 mm board of COLS × ROWS inner corners hung on the front plane, its
+/// first inner corner at (−0.2, 0.5) and 20 mm in front of the pivot axis,
+/// seen by a camera yawed and pitched a little; `turned`: the board hung
+/// turned 180° in its plane (its black corner square at the bottom right).
+/// Runs `calibrate rig` on the view: its output and the true camera.
+fn calibrate_rig_on(dir: &std::path::Path, cols: usize, rows: usize, turned: bool, origin: (f64, f64)) -> (std::process::Output, std::path::PathBuf, CameraModel, pendulum_vision::rig::Rig) {
     let rig = pendulum_vision::rig::Rig::from_toml(pendulum_vision::rig::EXAMPLE_RIG, std::path::Path::new("r.toml")).unwrap();
-    // the true camera: yawed and pitched a little
     let (rv, tv) = pendulum_vision::camera::look_at(nalgebra::Point3::new(0.12, -0.95, 0.33), nalgebra::Point3::new(0.0, 0.0, 0.22));
     let cam = CameraModel::new(640, 480, [700.0, 700.0, 320.0, 240.0], [-0.1, 0.02, 0.0, 0.0, 0.0], rv, tv);
-    // a 50 mm board spans 0.4 × 0.25 m of the front plane
-    let board = Chessboard { cols: 9, rows: 6, square_m: 0.05 };
+    let sq = 0.05;
+    let board = Chessboard { cols, rows, square_m: sq };
     let (x0, z0, offset) = (-0.2, 0.5, 0.02);
-    // board frame: x → +X, y → −Z, z → +Y; its first inner corner at (x0, −offset, z0)
-    let r_wb = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0));
-    let o_b = Vector3::new(x0 - 0.05, -offset, z0 + 0.05);
+    // board frame: x → +X, y → −Z, z → +Y; its outer corner a square beyond the first inner corner
+    let mut r_wb = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0));
+    let mut o_b = Vector3::new(x0 - sq, -offset, z0 + sq);
+    if turned {
+        // turned about its own centre, in its plane (about world Y)
+        let centre = o_b + Vector3::new(0.5 * (cols + 1) as f64 * sq, 0.0, -0.5 * (rows + 1) as f64 * sq);
+        let turn = Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI);
+        r_wb = turn * r_wb;
+        o_b = centre + turn * (o_b - centre);
+    }
     let r_cb = cam.r_cam_world * r_wb;
     let t_cb = cam.r_cam_world * o_b + cam.t_cam_world;
-    let img = dir.path().join("board.png");
+    let img = dir.join("board.png");
     save(&img, &render_board(&cam, &board, &r_cb, &t_cb, 8).unwrap(), 480);
-    let cal = dir.path().join("cam.yaml");
+    let cal = dir.join("cam.yaml");
     let intr = pendulum_calib::intrinsics::Intrinsics { width: 640, height: 480, k: [700.0, 700.0, 320.0, 240.0], dist: [-0.1, 0.02, 0.0, 0.0, 0.0] };
     std::fs::write(&cal, pendulum_calib::intrinsics::opencv_yaml(&intr)).unwrap();
-    let template = dir.path().join("template.toml");
+    let template = dir.join("template.toml");
     std::fs::write(&template, rig.to_toml()).unwrap();
-    let out = dir.path().join("rig.toml");
-    ok(&["calibrate", "rig", img.to_str().unwrap(), "--calib", cal.to_str().unwrap(), "--rig-template", template.to_str().unwrap(), "--board", "chess:9x6:0.05", "--board-origin", &format!("{x0},{z0}"), "--board-offset", &offset.to_string(), "-o", out.to_str().unwrap()]);
-    let got = pendulum_vision::rig::Rig::load(&out).unwrap();
+    let out = dir.join("rig.toml");
+    let _ = std::fs::remove_file(&out);
+    let spec = format!("chess:{cols}x{rows}:{sq}");
+    let run = pendulum(&["calibrate", "rig", img.to_str().unwrap(), "--calib", cal.to_str().unwrap(), "--rig-template", template.to_str().unwrap(), "--board", &spec, "--board-origin", &format!("{},{}", origin.0, origin.1), "--board-offset", &offset.to_string(), "-o", out.to_str().unwrap()]);
+    (run, out, cam, rig)
+}
+
+fn assert_pose(out: &std::path::Path, cam: &CameraModel) {
+    let got = pendulum_vision::rig::Rig::load(out).unwrap();
     let r_got = Rotation3::new(Vector3::from(got.camera.rvec));
     let angle = (r_got.inverse() * cam.r_cam_world).angle().to_degrees();
     assert!(angle < 0.1, "rotation off by {angle:.4}°");
     let dt = (Vector3::from(got.camera.tvec) - cam.t_cam_world).norm();
     assert!(dt < 0.002, "translation off by {:.2} mm", dt * 1e3);
+}
+
+#[test]
+fn rig_extrinsics_from_a_board_on_the_front_plane() {
+    let dir = tempfile::tempdir().unwrap();
+    let (run, out, cam, rig) = calibrate_rig_on(dir.path(), 9, 6, false, (-0.2, 0.5));
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("black corner square") && stdout.contains("every rig tag projects into the image"), "{stdout}");
+    assert_pose(&out, &cam);
+    let got = pendulum_vision::rig::Rig::load(&out).unwrap();
     assert_eq!(got.tags, rig.tags, "the template's pendulum and tags are kept");
+}
+
+#[test]
+fn a_board_hung_turned_is_refused_or_settled() {
+    let dir = tempfile::tempdir().unwrap();
+    // 9 × 6 inner corners: its black corner square marks the first corner,
+    // so the turned board is seen to be turned, and refused
+    let (run, out, _, _) = calibrate_rig_on(dir.path(), 9, 6, true, (-0.2, 0.5));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && err.contains("turned 180°") && err.contains("black corner square"), "{err}");
+    assert!(!out.exists(), "no rig is written");
+    // 8 × 6: the same board either way round; settled by the camera standing upright
+    for turned in [false, true] {
+        let (run, out, cam, _) = calibrate_rig_on(dir.path(), 8, 6, turned, (-0.2, 0.5));
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(run.status.success(), "turned {turned}: {}", String::from_utf8_lossy(&run.stderr));
+        assert!(stdout.contains("symmetric board"), "{stdout}");
+        assert_pose(&out, &cam);
+    }
+    // an origin 2 m off: the pose fits the board, but the rig's tags land outside the image
+    let (run, out, _, _) = calibrate_rig_on(dir.path(), 9, 6, false, (1.8, 0.5));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && err.contains("rod tag") && err.contains("outside the image") && err.contains("--board-origin (1.8,0.5)"), "{err}");
+    assert!(!out.exists(), "no rig is written");
 }
 
 #[test]
@@ -207,4 +257,52 @@ fn pivot_and_zero_angle_from_swing_and_rest_recordings() {
     assert!(!err.contains("tag 1 measures"), "the right tag is not flagged: {err}");
     let (dx, dz) = (got.cart_tags[0].dx - truth.cart_tags[0].dx, got.cart_tags[0].dz - truth.cart_tags[0].dz);
     assert!(dx.abs() < 0.001 && dz.abs() < 0.001, "cart tag offsets off by {:.2}, {:.2} mm", dx * 1e3, dz * 1e3);
+}
+
+#[test]
+fn pivot_refuses_a_swing_it_cannot_use_and_names_the_step_to_redo() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let gen = |preset: &str, motion: &str, frames: &str, out: &str| ok(&["dataset", "generate", "--preset", preset, "--motion", motion, "--seed", "2", "--frames", frames, "-o", &p(out)]);
+    let far = pendulum_datasets::presets::Preset::by_name("far").unwrap().rig;
+    std::fs::write(p("far.toml"), far.to_toml()).unwrap();
+    let redo = "record the swing again";
+    let refused = |swing: &str, rest: Option<&str>, rig: &str| {
+        let mut args = vec!["calibrate", "pivot", swing];
+        if let Some(r) = rest {
+            args.extend(["--rest", r]);
+        }
+        let out = p("rig.toml");
+        args.extend(["--rig", rig, "-o", &out]);
+        let e = fails(&args);
+        assert!(!std::path::Path::new(&out).exists(), "no rig is written: {e}");
+        e
+    };
+    // the rod left hanging still
+    gen("far", "hang", "40", "hang.mcap");
+    let e = refused(&p("hang.mcap"), None, &p("far.toml"));
+    assert!(e.contains("hardly swung") && e.contains(redo), "{e}");
+    // the rod rocked about upright (what balancing records): never through the bottom
+    gen("far", "random", "120", "upright.mcap");
+    let e = refused(&p("upright.mcap"), None, &p("far.toml"));
+    assert!(e.contains("does not pass through the bottom") && e.contains(redo), "{e}");
+    // the `clean` camera sees the rod upright only: falling, it leaves the view
+    gen("clean", "freefall", "200", "out_of_view.mcap");
+    let clean = pendulum_datasets::presets::Preset::by_name("clean").unwrap().rig;
+    std::fs::write(p("clean.toml"), clean.to_toml()).unwrap();
+    let e = refused(&p("out_of_view.mcap"), None, &p("clean.toml"));
+    assert!(e.contains("leaves the camera's view") && e.contains(redo), "{e}");
+    // a good swing, with a rig whose tag 1 sits 3 cm from where it says
+    gen("far", "freefall", "200", "swing.mcap");
+    let mut wrong_s = far.clone();
+    wrong_s.tags[1].s += 0.03;
+    std::fs::write(p("wrong_s.toml"), wrong_s.to_toml()).unwrap();
+    let e = refused(&p("swing.mcap"), None, &p("wrong_s.toml"));
+    assert!(e.contains("tag 1 circles the fitted pivot") && e.contains("disagree with the rig"), "{e}");
+    // a rest recording that is not the rod hanging
+    let e = refused(&p("swing.mcap"), Some(&p("upright.mcap")), &p("far.toml"));
+    assert!(e.contains("from straight down") && e.contains("hanging still"), "{e}");
+    // and the good swing passes, checked by tracking it again
+    let out = ok(&["calibrate", "pivot", &p("swing.mcap"), "--rig", &p("far.toml"), "-o", &p("rig.toml")]);
+    assert!(out.contains("check: the new rig tracks") && out.contains("wrote"), "{out}");
 }

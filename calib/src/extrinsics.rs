@@ -81,6 +81,118 @@ pub fn solve_rig_extrinsics(intr: &Intrinsics, board: &FrontPlaneBoard, corners:
     Ok(RigExtrinsics { rvec, tvec, max_reprojection_px: worst })
 }
 
+/// The mean shade of a board square: nine samples within its middle half,
+/// the square given by its centre and its two edge vectors (px). None when a
+/// sample falls outside the image.
+fn square_shade(gray: &Mat, centre: (f64, f64), u: (f64, f64), v: (f64, f64)) -> Result<Option<f64>> {
+    let mut sum = 0.0;
+    for a in [-0.25, 0.0, 0.25] {
+        for b in [-0.25, 0.0, 0.25] {
+            let (x, y) = (centre.0 + a * u.0 + b * v.0, centre.1 + a * u.1 + b * v.1);
+            let (c, r) = (x.round() as i32, y.round() as i32);
+            if !(c >= 0 && r >= 0 && c < gray.cols() && r < gray.rows()) {
+                return Ok(None);
+            }
+            sum += *gray.at_2d::<u8>(r, c)? as f64;
+        }
+    }
+    Ok(Some(sum / 9.0))
+}
+
+/// A chessboard of COLS × ROWS inner corners with COLS + ROWS odd has a
+/// marked corner: its two corner squares at the ends of the corner list are
+/// of opposite colours, and the black one is the board's top left (as
+/// OpenCV's pattern and `rig print --board` draw it). Returns the corners
+/// ordered from that end, or None for a board that looks the same turned
+/// 180° (COLS + ROWS even), whose detected order says nothing.
+pub fn marked_corner_first(gray: &Mat, cols: usize, rows: usize, corners: &Vector<Point2f>) -> Result<Option<Vector<Point2f>>> {
+    if (cols + rows) % 2 == 0 || cols < 2 || rows < 2 || corners.len() != cols * rows {
+        return Ok(None);
+    }
+    let p = |k: usize| -> Result<(f64, f64)> {
+        let q = corners.get(k)?;
+        Ok((q.x as f64, q.y as f64))
+    };
+    let n = cols * rows;
+    // the corner square beyond corner 0, and the one beyond the last corner
+    let (c0, c1, cr) = (p(0)?, p(1)?, p(cols)?);
+    let (u0, v0) = ((c1.0 - c0.0, c1.1 - c0.1), (cr.0 - c0.0, cr.1 - c0.1));
+    let first = square_shade(gray, (c0.0 - 0.5 * (u0.0 + v0.0), c0.1 - 0.5 * (u0.1 + v0.1)), u0, v0)?;
+    let (e0, e1, er) = (p(n - 1)?, p(n - 2)?, p(n - 1 - cols)?);
+    let (u1, v1) = ((e0.0 - e1.0, e0.1 - e1.1), (e0.0 - er.0, e0.1 - er.1));
+    let last = square_shade(gray, (e0.0 + 0.5 * (u1.0 + v1.0), e0.1 + 0.5 * (u1.1 + v1.1)), u1, v1)?;
+    let (Some(first), Some(last)) = (first, last) else {
+        return Err(CalibError::Other("the board's corner squares run outside the image: the whole board, its white border too, must be in view".into()));
+    };
+    if (first - last).abs() < 20.0 {
+        return Err(CalibError::Other(format!("the board's two corner squares look alike ({first:.0} and {last:.0} of 255): the picture is too dark, too bright or blurred to tell the board's black corner")));
+    }
+    Ok(Some(if first < last { corners.clone() } else { corners.iter().rev().collect() }))
+}
+
+/// Whether a camera (world → camera rotation `rvec`) stands upright: its
+/// image's down direction points down the world's Z.
+pub fn camera_upright(rvec: [f64; 3]) -> bool {
+    let r = nalgebra::Rotation3::new(nalgebra::Vector3::from(rvec));
+    // the camera's y axis in the world: the second row of R
+    r.matrix()[(1, 2)] < 0.0
+}
+
+/// Solves the extrinsics with the board's orientation settled: a marked board
+/// (COLS + ROWS odd) is taken from its black corner; a symmetric one by the
+/// camera standing upright. A pose with the camera behind the board, or
+/// upside down from a marked board (the board hung turned), is an error.
+pub fn solve_settled(intr: &Intrinsics, board: &FrontPlaneBoard, gray: &Mat, corners: &Vector<Point2f>) -> Result<RigExtrinsics> {
+    let in_front = |e: &RigExtrinsics| CameraModel::new(intr.width, intr.height, intr.k, intr.dist, e.rvec, e.tvec).centre_world().y < -board.offset_m;
+    let behind = || CalibError::Other("the solved camera sits behind the board: the corners were matched mirrored; take the picture again with the whole board in view".into());
+    match marked_corner_first(gray, board.cols, board.rows, corners)? {
+        Some(ordered) => {
+            let e = solve_rig_extrinsics(intr, board, &ordered)?;
+            if !in_front(&e) {
+                return Err(behind());
+            }
+            if !camera_upright(e.rvec) {
+                return Err(CalibError::Other(
+                    "the board hangs turned 180°: its black corner square, which marks the first inner corner, is at the bottom right as the camera sees it, so the camera would be upside down; hang the board with that square top left, where --board-origin puts the first inner corner, and take the picture again".into(),
+                ));
+            }
+            Ok(e)
+        }
+        None => {
+            let reversed: Vector<Point2f> = corners.iter().rev().collect();
+            let poses = [solve_rig_extrinsics(intr, board, corners)?, solve_rig_extrinsics(intr, board, &reversed)?];
+            let fits: Vec<RigExtrinsics> = poses.into_iter().filter(|e| in_front(e) && camera_upright(e.rvec)).collect();
+            fits.into_iter().next().ok_or_else(behind)
+        }
+    }
+}
+
+/// The rig's tags that the camera cannot see: a rod tag neither upright nor
+/// hanging with the cart at x = 0, a cart tag not at x = 0 (any corner
+/// behind the camera or outside the image).
+pub fn tags_out_of_view(rig: &pendulum_vision::rig::Rig) -> Vec<String> {
+    let cam = rig.camera_model();
+    let (w, h) = (rig.camera.width as f64, rig.camera.height as f64);
+    let seen = |corners: [Point3<f64>; 4]| {
+        corners.iter().all(|c| {
+            let in_front = (cam.r_cam_world * c.coords + cam.t_cam_world).z > 0.0;
+            in_front && cam.project(c).is_some_and(|q| q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h)
+        })
+    };
+    let mut out = Vec::new();
+    for t in &rig.tags {
+        if !seen(rig.rod_tag_corners(t, 0.0, 0.0)) && !seen(rig.rod_tag_corners(t, std::f64::consts::PI, 0.0)) {
+            out.push(format!("rod tag {}", t.id));
+        }
+    }
+    for t in &rig.cart_tags {
+        if !seen(rig.cart_tag_corners(t, 0.0)) {
+            out.push(format!("cart tag {}", t.id));
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

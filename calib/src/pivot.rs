@@ -131,6 +131,53 @@ pub fn fit_pivot(points: &[(u32, (f64, f64))]) -> Result<PivotFit> {
     Ok(PivotFit { pivot_xz_m: (x[0], x[1]), radii_m: ids.iter().enumerate().map(|(k, id)| (*id, x[2 + k])).collect(), rms_m: (sq / n).sqrt(), points: points.len() })
 }
 
+/// The arc a swing covers about a pivot, as θ is measured (0 upright, ±π
+/// hanging, positive toward +X).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SwingArc {
+    /// Where the covered arc starts, going toward +θ, rad in (−π, π].
+    pub from_rad: f64,
+    /// Its length, rad (2π for a rod that went all the way round).
+    pub span_rad: f64,
+}
+
+impl SwingArc {
+    /// Whether the arc contains θ (rad).
+    pub fn contains(&self, theta: f64) -> bool {
+        self.reaches(theta, 0.0)
+    }
+
+    /// Whether the arc, widened by `margin` (rad) at both ends, contains θ.
+    pub fn reaches(&self, theta: f64, margin: f64) -> bool {
+        (theta - self.from_rad + margin).rem_euclid(std::f64::consts::TAU) <= self.span_rad + 2.0 * margin
+    }
+
+    /// Where the arc ends, rad in (−π, π].
+    pub fn to_rad(&self) -> f64 {
+        let t = (self.from_rad + self.span_rad).rem_euclid(std::f64::consts::TAU);
+        if t > std::f64::consts::PI { t - std::f64::consts::TAU } else { t }
+    }
+}
+
+/// The smallest arc about `pivot_xz_m` that holds every point's direction:
+/// the circle less its widest gap.
+pub fn swing_arc(pivot_xz_m: (f64, f64), points: &[(f64, f64)]) -> Option<SwingArc> {
+    let mut phi: Vec<f64> = points.iter().map(|(x, z)| (x - pivot_xz_m.0).atan2(z - pivot_xz_m.1)).filter(|p| p.is_finite()).collect();
+    if phi.is_empty() {
+        return None;
+    }
+    phi.sort_by(f64::total_cmp);
+    // the widest gap between neighbours, the wrap-around one included
+    let n = phi.len();
+    let (mut gap, mut after) = (phi[0] + std::f64::consts::TAU - phi[n - 1], 0);
+    for k in 1..n {
+        if phi[k] - phi[k - 1] > gap {
+            (gap, after) = (phi[k] - phi[k - 1], k);
+        }
+    }
+    Some(SwingArc { from_rad: phi[after], span_rad: std::f64::consts::TAU - gap })
+}
+
 /// The zero-angle correction δ, rad: the mean direction from the pivot to
 /// the tags of a hanging rod, measured like θ, minus π.
 pub fn zero_offset(pivot_xz_m: (f64, f64), rest_points: &[(f64, f64)]) -> Result<f64> {
@@ -178,4 +225,37 @@ pub fn apply_pivot(rig: &Rig, fit: &PivotFit, delta_rad: f64) -> Rig {
         t.dz -= pz;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn at(theta_deg: &[f64]) -> Vec<(f64, f64)> {
+        theta_deg.iter().map(|t| (0.2 * t.to_radians().sin(), 0.2 * t.to_radians().cos())).collect()
+    }
+
+    #[test]
+    fn a_swing_through_the_bottom_covers_it_across_the_wrap() {
+        // from 150° through 180° to −160° (200°)
+        let a = swing_arc((0.0, 0.0), &at(&[150.0, 170.0, 180.0, -170.0, -160.0])).unwrap();
+        assert!((a.span_rad.to_degrees() - 50.0).abs() < 1e-9, "{a:?}");
+        assert!((a.from_rad.to_degrees() - 150.0).abs() < 1e-9 && (a.to_rad().to_degrees() + 160.0).abs() < 1e-9, "{a:?}");
+        assert!(a.contains(PI) && a.contains(-PI) && !a.contains(0.0) && !a.contains(2.0));
+    }
+
+    #[test]
+    fn a_rocking_rod_near_upright_misses_the_bottom() {
+        let a = swing_arc((0.0, 0.0), &at(&[-12.0, -3.0, 4.0, 15.0])).unwrap();
+        assert!((a.span_rad.to_degrees() - 27.0).abs() < 1e-9 && !a.contains(PI) && a.contains(0.0), "{a:?}");
+        // a full turn covers everything
+        let all: Vec<f64> = (0..36).map(|k| k as f64 * 10.0 - 180.0).collect();
+        let a = swing_arc((0.0, 0.0), &at(&all)).unwrap();
+        assert!(a.span_rad.to_degrees() > 349.0 && a.contains(PI) && a.contains(1.0));
+        // a rod at rest just beside the bottom reaches it within a margin
+        let a = swing_arc((0.0, 0.0), &at(&[178.0, 178.5])).unwrap();
+        assert!(!a.contains(PI) && a.reaches(PI, 3f64.to_radians()) && !a.reaches(PI, 1f64.to_radians()));
+        assert!(swing_arc((0.0, 0.0), &[]).is_none());
+    }
 }

@@ -276,19 +276,48 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     }
     let corners = detect(&img, &board)?.with_context(|| format!("{}: no {cols}x{rows} chessboard found", input.display()))?.1;
     let plane = pendulum_calib::extrinsics::FrontPlaneBoard { cols, rows, square_m, origin_xz_m: (origin[0], origin[1]), offset_m: offset };
-    let ext = pendulum_calib::extrinsics::solve_rig_extrinsics(&intr, &plane, &corners).with_context(|| format!("{}", input.display()))?;
+    let ext = pendulum_calib::extrinsics::solve_settled(&intr, &plane, &img, &corners).with_context(|| format!("{}", input.display()))?;
     let (r, t, worst) = (ext.rvec, ext.tvec, ext.max_reprojection_px);
     rig.camera.rvec = r;
     rig.camera.tvec = t;
     rig.validate()?;
+    // the rig this pose makes must see its own tags
+    let unseen = pendulum_calib::extrinsics::tags_out_of_view(&rig);
+    if !unseen.is_empty() {
+        bail!(
+            "{}: with this camera pose the rig's {} would be outside the image (rod tags upright or hanging, cart tags at x = 0): check --board-origin ({}) and --board-offset against where the board really hung, or move the camera so it sees the whole rod (docs/rig.md)",
+            input.display(),
+            unseen.join(", "),
+            origin.iter().map(|v| crate::io::csv_f64(*v)).collect::<Vec<_>>().join(",")
+        );
+    }
     write_output(output, rig.to_toml().as_bytes())?;
-    println!("rvec [{:.6}, {:.6}, {:.6}] tvec [{:.5}, {:.5}, {:.5}]; board reprojection error ≤ {worst:.3} px", r[0], r[1], r[2], t[0], t[1], t[2]);
+    let orientation = if (cols + rows) % 2 == 1 { "first corner by the board's black corner square" } else { "a symmetric board: first corner chosen with the camera upright" };
+    println!(
+        "rvec [{:.6}, {:.6}, {:.6}] tvec [{:.5}, {:.5}, {:.5}]; board reprojection error ≤ {worst:.3} px ({orientation}); every rig tag projects into the image; wrote {}",
+        r[0],
+        r[1],
+        r[2],
+        t[0],
+        t[1],
+        t[2],
+        output.display()
+    );
     Ok(())
 }
 
-/// Rod-tag centres on the rod plane over a whole recording, and each tag's
-/// measured size (mean over the frames).
-fn tag_points(input: &str, rig: &pendulum_vision::rig::Rig) -> Result<Vec<(u32, (f64, f64))>> {
+/// The rod tags seen over a recording: each tag's centre on the rod plane
+/// (in the cart's frame when the cart tags are seen), and how many frames
+/// showed one.
+struct TagPoints {
+    points: Vec<(u32, (f64, f64))>,
+    frames: usize,
+    frames_with_rod: usize,
+}
+
+/// Rod-tag centres over a whole recording, with a warning for each tag whose
+/// measured size (mean over the frames) is not the rig's.
+fn tag_points(input: &str, rig: &pendulum_vision::rig::Rig) -> Result<TagPoints> {
     let mut sizes = std::collections::BTreeMap::<u32, (f64, usize)>::new();
     let points = tag_points_and_sizes(input, rig, &mut sizes)?;
     for (id, (sum, n)) in sizes {
@@ -306,14 +335,16 @@ fn tag_points(input: &str, rig: &pendulum_vision::rig::Rig) -> Result<Vec<(u32, 
 /// earns a warning: the back-projected size is good to ~0.5 % on clean frames.
 const TAG_SIZE_TOLERANCE: f64 = 0.02;
 
-fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mut std::collections::BTreeMap<u32, (f64, usize)>) -> Result<Vec<(u32, (f64, f64))>> {
+fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mut std::collections::BTreeMap<u32, (f64, usize)>) -> Result<TagPoints> {
     let mut src = pendulum_recordings::open(input, None, None)?;
     let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
     let ids: Vec<u32> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).collect();
-    let mut out = Vec::new();
+    let mut out = TagPoints { points: Vec::new(), frames: 0, frames_with_rod: 0 };
     let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "finding the rod tags");
     while let Some(f) = src.next_frame() {
         let f = f?;
+        out.frames += 1;
+        bar.inc(1);
         let dets = pendulum_vision::detect::filter_detections(det.detect(&f.gray, None)?, &ids);
         // the pivot moves with the cart: measure in the cart's frame when its tags are seen
         let (x_cart, moving) = match pendulum_calib::pivot::cart_x(rig, &dets) {
@@ -323,9 +354,10 @@ fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mu
         if !rig.cart_tags.is_empty() && !moving {
             continue;
         }
+        let before = out.points.len();
         for d in dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)) {
             if let Some(p) = pendulum_calib::pivot::tag_centre_on_plane(rig, d) {
-                out.push((d.id, (p.0 - x_cart, p.1)));
+                out.points.push((d.id, (p.0 - x_cart, p.1)));
             }
             if let Some(size) = pendulum_calib::pivot::tag_size_on_plane(rig, d) {
                 let e = sizes.entry(d.id).or_insert((0.0, 0));
@@ -333,11 +365,30 @@ fn tag_points_and_sizes(input: &str, rig: &pendulum_vision::rig::Rig, sizes: &mu
                 e.1 += 1;
             }
         }
-        bar.inc(1);
+        out.frames_with_rod += usize::from(out.points.len() > before);
     }
     bar.finish_and_clear();
     Ok(out)
 }
+
+/// The shortest swing `calibrate pivot` takes, rad: a shorter arc leaves the
+/// circles' centre loose along the rod.
+const MIN_SWING_ARC_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
+
+/// How near the bottom a swing's arc must reach, rad: the rig's zero angle
+/// may be a few degrees off before this calibration.
+const BOTTOM_MARGIN_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// A tag whose fitted circle is this far from the rig's `s` is refused, m: a
+/// ruler gives `s` to a millimetre or two, so the swing did not fix the pivot
+/// (or `s` is wrong). From half of it, a warning.
+const MAX_RADIUS_ERROR_M: f64 = 0.010;
+
+/// The largest zero-angle correction taken from a rest recording, rad.
+const MAX_ZERO_CORRECTION_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
+
+/// What to do again when a swing recording cannot give the pivot.
+const REDO_SWING: &str = "record the swing again (docs/guide.md, \"The pivot\"): the camera sees the whole rod upright and hanging, and the rod, lifted 20–30° off the bottom, swings freely through it";
 
 fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Result<()> {
     let mut inputs = vec![("SWING", Path::new(swing))];
@@ -346,32 +397,67 @@ fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Res
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
     let rig = super::load_rig(rig_path)?;
-    let points = tag_points(swing, &rig)?;
-    let fit = pendulum_calib::pivot::fit_pivot(&points).with_context(|| format!("{swing}: rod-tag positions"))?;
-    let delta = match rest {
-        Some(r) => {
-            let pts: Vec<(f64, f64)> = tag_points(r, &rig)?.into_iter().map(|p| p.1).collect();
-            pendulum_calib::pivot::zero_offset(fit.pivot_xz_m, &pts).with_context(|| format!("{r}: no rod tag seen at rest"))?
-        }
-        None => 0.0,
-    };
-    let out = pendulum_calib::pivot::apply_pivot(&rig, &fit, delta);
+    let seen = tag_points(swing, &rig)?;
+    let share = seen.frames_with_rod as f64 / seen.frames.max(1) as f64;
+    if share < super::verify::MIN_TRACKED {
+        bail!(
+            "{swing}: the rod's tags were found in {} of its {} frames ({:.1} %): the rod leaves the camera's view (or the rig's tag ids and sizes are wrong){}; {REDO_SWING}",
+            seen.frames_with_rod,
+            seen.frames,
+            100.0 * share,
+            if rig.cart_tags.is_empty() { "" } else { ", or the cart's tags are out of view" }
+        );
+    }
+    // where the swing went, about the rig's pivot as it stands
+    let xz: Vec<(f64, f64)> = seen.points.iter().map(|p| p.1).collect();
+    let arc = pendulum_calib::pivot::swing_arc((0.0, 0.0), &xz).with_context(|| format!("{swing}: no rod tag found"))?;
+    let deg = |r: f64| r.to_degrees();
+    if !arc.reaches(std::f64::consts::PI, BOTTOM_MARGIN_RAD) {
+        bail!("{swing}: the swing does not pass through the bottom: the rod's tags cover θ {:.1}° to {:.1}° only, and hanging is 180°; {REDO_SWING}", deg(arc.from_rad), deg(arc.to_rad()));
+    }
+    if arc.span_rad < MIN_SWING_ARC_RAD {
+        bail!("{swing}: the rod hardly swung: its tags cover {:.1}° of arc (θ {:.1}° to {:.1}°), {:.0}° needed; {REDO_SWING}", deg(arc.span_rad), deg(arc.from_rad), deg(arc.to_rad()), deg(MIN_SWING_ARC_RAD));
+    }
+    let fit = pendulum_calib::pivot::fit_pivot(&seen.points).with_context(|| format!("{swing}: rod-tag positions"))?;
     for (id, r) in &fit.radii_m {
         if let Some(t) = rig.tags.iter().find(|t| t.id == *id) {
-            if (t.s - r).abs() > 0.005 {
+            let off = (t.s - r).abs();
+            if off > MAX_RADIUS_ERROR_M {
+                bail!(
+                    "{swing}: tag {id} circles the fitted pivot at {r:.4} m, but the rig says s = {:.4} m: the circles disagree with the rig (pivot moved by {:.1} mm); measure the tag's s along the rod again, or {REDO_SWING}",
+                    t.s,
+                    (fit.pivot_xz_m.0.powi(2) + fit.pivot_xz_m.1.powi(2)).sqrt() * 1e3
+                );
+            } else if off > 0.5 * MAX_RADIUS_ERROR_M {
                 eprintln!("warning: tag {id} circles the pivot at {r:.4} m but the rig says s = {:.4} m", t.s);
             }
         }
     }
+    let delta = match rest {
+        Some(r) => {
+            let seen = tag_points(r, &rig)?;
+            let pts: Vec<(f64, f64)> = seen.points.into_iter().map(|p| p.1).collect();
+            let d = pendulum_calib::pivot::zero_offset(fit.pivot_xz_m, &pts).with_context(|| format!("{r}: no rod tag seen at rest: the camera must see the rod hanging"))?;
+            if d.abs() > MAX_ZERO_CORRECTION_RAD {
+                bail!("{r}: the rod at rest points {:.1}° from straight down, more than the {:.0}° a zero-angle correction may take: --rest must be the rod hanging still (or the camera's extrinsics are off: `calibrate rig`)", deg(d), deg(MAX_ZERO_CORRECTION_RAD));
+            }
+            d
+        }
+        None => 0.0,
+    };
+    let out = pendulum_calib::pivot::apply_pivot(&rig, &fit, delta);
+    super::verify::verify(swing, None, &out, REDO_SWING)?;
     write_output(output, out.to_toml().as_bytes())?;
     println!(
-        "pivot at x = {:.2} mm, z = {:.2} mm of the old origin ({}; {} points, RMS {:.2} mm); zero angle {}",
+        "pivot at x = {:.2} mm, z = {:.2} mm of the old origin ({}; {} points, RMS {:.2} mm, a swing over {:.0}° of arc); zero angle {}; wrote {}",
         fit.pivot_xz_m.0 * 1e3,
         fit.pivot_xz_m.1 * 1e3,
         if rig.cart_tags.is_empty() { "fixed pivot: world origin moved onto it" } else { "in the cart's frame: cart tags' dx and the world height corrected" },
         fit.points,
         fit.rms_m * 1e3,
-        if rest.is_some() { format!("corrected by {:.4}°", delta.to_degrees()) } else { "unchanged (no --rest recording)".into() }
+        deg(arc.span_rad),
+        if rest.is_some() { format!("corrected by {:.4}°", delta.to_degrees()) } else { "unchanged (no --rest recording)".into() },
+        output.display()
     );
     Ok(())
 }

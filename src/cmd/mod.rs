@@ -15,6 +15,7 @@ mod predict;
 mod sim;
 mod sweep;
 mod tune;
+mod verify;
 
 use anyhow::Result;
 
