@@ -66,6 +66,8 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     let fitted = dir.path().join("fitted.toml");
     let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", "0.1215", "-o", &p(&fitted)]);
     assert!(out.contains("poles") && out.contains("zeros") && out.contains("gains"), "{out}");
+    // each recording's tracking is reported: the rig written keeps its camera and tags
+    assert_eq!(out.matches("the rig tracks").count(), 2, "{out}");
     let plant_of = |f: &Path| -> toml::Table { toml::from_str::<toml::Table>(&std::fs::read_to_string(f).unwrap()).unwrap()["plant"].as_table().unwrap().clone() };
     let plant = plant_of(&fitted);
     let get = |t: &toml::Table, k: &str| t[k].as_float().unwrap();

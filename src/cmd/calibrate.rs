@@ -525,6 +525,8 @@ fn latency(rec: &Path, rig_path: Option<&Path>, output: &Path) -> Result<()> {
     }
     let mut out = rig.clone();
     out.camera.latency_ms = (latency_ms * 100.0).round() / 100.0;
+    let input = rec.to_string_lossy();
+    super::verify::verify(&input, Some(pendulum_recordings::messages::IMAGE_TOPIC), &out, "the camera must see the rod's and the cart's tags while the cart moves: record it again (docs/guide.md, \"The latency\")")?;
     write_output(output, out.to_toml().as_bytes())?;
     println!(
         "camera latency {:.2} ms (frames were stamped with {:.2} ms; shift {:+.2} ms), from {} frames against {} encoder readings; residual {:.2} mm RMS, cart motion {:.1} mm RMS; wrote {}",

@@ -50,9 +50,10 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let mut swings = Vec::new();
     let mut driven = Vec::new();
     for path in recs {
-        let rec = read(path, &rig, &given.motor)?;
+        let (rec, frames) = read(path, &rig, &given.motor)?;
         let kind = if rec.force.is_empty() { "swing (no forces)" } else { "driven (forces recorded)" };
-        println!("{}: {kind}, {} frames with θ, {} cart positions, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
+        // the rig written keeps this one's camera and tags: its tracking is the check
+        println!("{}: {kind}, the rig tracks {} of its {frames} frames, {} cart positions, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
         if rec.force.is_empty() {
             swings.push((path, rec));
         } else {
@@ -133,7 +134,7 @@ fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vision::rig::P
 
 /// One recording's θ (tracked from its frames), cart x (its encoder, else
 /// the camera's cart tags) and commanded forces.
-fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<Recording> {
+fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<(Recording, usize)> {
     let mut encoder = Vec::new();
     let mut force = Vec::new();
     let mut hold = Vec::new();
@@ -186,8 +187,14 @@ fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<Recording> {
     if frames == 0 {
         bail!("{}: no camera frames on {IMAGE_TOPIC}", path.display());
     }
-    if theta.len() * 2 < frames {
-        bail!("{}: the rod was tracked in {} of {frames} frames: the camera must see the rod's tags hanging as well as upright (docs/rig.md)", path.display(), theta.len());
+    if (theta.len() as f64) < super::verify::MIN_TRACKED * frames as f64 {
+        bail!(
+            "{}: the rig tracks the rod in {} of its {frames} frames ({:.1} %, {:.0} % needed): the camera must see the rod's tags hanging as well as upright, so move it back and record again (docs/guide.md, \"The plant\")",
+            path.display(),
+            theta.len(),
+            100.0 * theta.len() as f64 / frames as f64,
+            100.0 * super::verify::MIN_TRACKED
+        );
     }
     let by_time = |v: &mut Vec<(f64, f64)>| v.sort_by(|a, b| a.0.total_cmp(&b.0));
     by_time(&mut theta);
@@ -219,5 +226,5 @@ fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<Recording> {
         }
         -motor.force_n(0.0, 1.0)
     };
-    Ok(Recording { theta, x, force, back_emf_n_s_m })
+    Ok((Recording { theta, x, force, back_emf_n_s_m }, frames))
 }
