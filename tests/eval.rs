@@ -62,3 +62,58 @@ fn eval_rejects_what_is_not_a_dataset() {
     std::fs::create_dir(p("empty")).unwrap();
     assert!(fails(&["eval", &p("empty")]).contains("no .mcap"));
 }
+
+/// Each frame's own truth in a `live --mcap` recording of the simulated rig:
+/// the `/pendulum/truth` messages that carry its ordinal, (t, θ).
+fn frame_truths(rec: &std::path::Path) -> std::collections::BTreeMap<u64, (f64, f64)> {
+    mcap_messages(rec)
+        .into_iter()
+        .filter(|m| m.0 == "/pendulum/truth")
+        .filter_map(|m| {
+            let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
+            Some((v["frame"].as_u64()?, (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap())))
+        })
+        .collect()
+}
+
+#[test]
+fn eval_pairs_a_live_recording_by_mid_exposure_and_agrees_with_track() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    // the simulated camera delivers 60 ms after mid-exposure; one run stamps
+    // its frames with that, the other with 45 ms (15 ms late)
+    for (name, assumed) in [("right.mcap", "60"), ("late.mcap", "45")] {
+        ok(&["live", "--camera", "sim", "--cart", "sim", "--sim-latency-ms", "60", "--latency-ms", assumed, "--sim-theta0", "0.05", "--duration", "3", "--mcap", &p(name)]);
+    }
+    let eval = |name: &str| -> serde_json::Value { serde_json::from_str::<serde_json::Value>(&ok(&["eval", &p(name), "--json"])).unwrap()[0].clone() };
+    let right = eval("right.mcap");
+    let t_err = right["t_err_ms"]["rms"].as_f64().unwrap();
+    assert!(t_err < 2.0, "stamped with the true latency: {t_err} ms off");
+    let late = eval("late.mcap");
+    let t_err = late["t_err_ms"]["mean"].as_f64().unwrap();
+    assert!((t_err - 15.0).abs() < 2.0, "stamped 15 ms late: eval says {t_err} ms");
+    // the first frames keep their own times: the clock leaves room before the first arrival
+    let truth = frame_truths(std::path::Path::new(&p("right.mcap")));
+    assert!(truth.len() > 150, "{} frames with their own truth", truth.len());
+    assert!(truth[&0].0 > 0.5 && truth[&1].0 > truth[&0].0, "{:?} {:?}", truth[&0], truth[&1]);
+    // eval's θ error is what `track` gives against the same truths
+    let eval_rms = right["theta_deg"]["smoothed"]["rms"].as_f64().unwrap();
+    assert!(eval_rms > 0.0 && eval_rms < 0.05, "{eval_rms}°");
+    ok(&["track", &p("right.mcap"), "--csv", &p("track.csv")]);
+    let csv = std::fs::read_to_string(p("track.csv")).unwrap();
+    let mut sq = Vec::new();
+    let mut times = Vec::new();
+    for line in csv.lines().skip(1) {
+        let v: Vec<&str> = line.split(',').collect();
+        let (frame, t, theta, valid): (u64, f64, f64, bool) = (v[0].parse().unwrap(), v[1].parse().unwrap(), v[2].parse().unwrap(), v[5] == "1");
+        let (t_true, theta_true) = truth[&frame];
+        assert!((t - t_true).abs() < 2e-3, "frame {frame}: track's t {t} s, its mid-exposure {t_true} s");
+        times.push(t);
+        if valid {
+            sq.push((theta - theta_true).to_degrees().powi(2));
+        }
+    }
+    assert!(times.windows(2).all(|w| w[1] > w[0]), "track's times rise from the first frame");
+    let track_rms = (sq.iter().sum::<f64>() / sq.len() as f64).sqrt();
+    assert!((eval_rms / track_rms - 1.0).abs() < 0.10, "eval {eval_rms:.5}° against track {track_rms:.5}°");
+}

@@ -231,6 +231,12 @@ impl LiveRig {
         self.shared.lock().history.iter().filter(|h| h.0 > after_s).copied().collect()
     }
 
+    /// The true state at `t_s` (s from [`LiveRig::t0`], within the last
+    /// second), interpolated as the camera renders it.
+    pub fn truth_at(&self, t_s: f64) -> State {
+        crate::vision_loop::state_at(&self.shared.lock().history, t_s)
+    }
+
     /// The cart of this rig.
     pub fn cart(&self) -> LiveCart {
         LiveCart { shared: self.shared.clone(), stopped: false }

@@ -40,6 +40,20 @@ pub fn exposure_s(metadata: &BTreeMap<String, String>) -> Option<f64> {
     metadata.get(EXPOSURE_KEY)?.parse().ok().filter(|e: &f64| (0.0..=1.0).contains(e))
 }
 
+/// The metadata key saying how `/pendulum/truth` pairs with the frames.
+pub const TRUTH_KEY: &str = "truth";
+/// [`TRUTH_KEY`]'s value in `live --mcap` recordings of the simulated rig:
+/// each frame's truth is the message with its ordinal in `frame`, at the
+/// frame's true mid-exposure; the messages without `frame` are the dense
+/// physics stream, for plots.
+pub const TRUTH_PER_FRAME: &str = "per_frame";
+
+/// The metadata of a `live --mcap` recording of the simulated rig, whose
+/// frames were exposed for `exposure_s`.
+pub fn live_metadata(exposure_s: f64) -> BTreeMap<String, String> {
+    [("source", "live".to_string()), (TRUTH_KEY, TRUTH_PER_FRAME.to_string()), (EXPOSURE_KEY, exposure_s.to_string())].into_iter().map(|(k, v)| (k.to_string(), v)).collect()
+}
+
 /// What [`generate`] wrote.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GenerateSummary {
@@ -133,6 +147,16 @@ pub struct DatasetReader {
     next_frame: usize,
     buffered: Vec<McapItem>,
     angle_sensor: Option<(f64, f64)>,
+    /// Truth by frame ordinal ([`TRUTH_PER_FRAME`]), with the frames
+    /// waiting for theirs.
+    per_frame: Option<PerFrame>,
+}
+
+/// Frames and truths of a [`TRUTH_PER_FRAME`] recording, matched by ordinal.
+#[derive(Default)]
+struct PerFrame {
+    frames: std::collections::VecDeque<(f64, opencv::core::Mat)>,
+    truths: BTreeMap<usize, FrameTruth>,
 }
 
 impl DatasetReader {
@@ -164,7 +188,8 @@ impl DatasetReader {
                 "no `{RIG_ATTACHMENT}` attachment, so not a dataset: a dataset carries its rig and each frame's ground truth, which recordings of `sim --mcap` and `demo` do not; make one with `pendulum dataset generate --preset clean --seed 1 -o clean.mcap` (or track the recording's frames with `pendulum track REC.mcap --rig RIG.toml`)"
             )))?;
         buffered.reverse();
-        Ok(Self { path: path.to_path_buf(), stream, rig, metadata, pending: None, next_frame: 0, buffered, angle_sensor: None })
+        let per_frame = (metadata.get(TRUTH_KEY).map(String::as_str) == Some(TRUTH_PER_FRAME)).then(PerFrame::default);
+        Ok(Self { path: path.to_path_buf(), stream, rig, metadata, pending: None, next_frame: 0, buffered, angle_sensor: None, per_frame })
     }
 
     fn item(&mut self) -> Option<Result<McapItem>> {
@@ -179,8 +204,62 @@ impl DatasetReader {
         DatasetFrame { frame: self.next_frame - 1, t_s, image, truth, angle_sensor: self.angle_sensor }
     }
 
+    /// The next frame of a [`TRUTH_PER_FRAME`] recording, with the truth
+    /// whose `frame` is its ordinal (None when the recording has none for it).
+    fn next_per_frame(&mut self) -> Option<Result<DatasetFrame>> {
+        loop {
+            let pf = self.per_frame.as_mut()?;
+            let k = self.next_frame;
+            // a frame is ready once its truth is in, or once a later frame or
+            // truth shows that its own will not come
+            if !pf.frames.is_empty() && (pf.truths.contains_key(&k) || pf.frames.len() > 1 || pf.truths.range(k + 1..).next().is_some()) {
+                let (t_s, image) = pf.frames.pop_front()?;
+                let truth = pf.truths.remove(&k);
+                pf.truths.retain(|&j, _| j > k);
+                return Some(Ok(self.emit(t_s, image, truth)));
+            }
+            match self.item() {
+                None => {
+                    let pf = self.per_frame.as_mut()?;
+                    let (t_s, image) = pf.frames.pop_front()?;
+                    let truth = pf.truths.remove(&self.next_frame);
+                    return Some(Ok(self.emit(t_s, image, truth)));
+                }
+                Some(Err(e)) => return Some(Err(e)),
+                Some(Ok(McapItem::Message { channel, log_time_ns, data })) => {
+                    if channel.topic == IMAGE_TOPIC {
+                        let img = match image_msg::decode(&channel.schema_name, &data).and_then(|d| Ok(image_msg::to_gray(&d.mat)?)) {
+                            Ok(m) => m,
+                            Err(e) => return Some(Err(RecordingError::Frame { file: self.path.display().to_string(), index: self.next_frame, error: Box::new(e) })),
+                        };
+                        self.per_frame.as_mut()?.frames.push_back((log_time_ns as f64 * 1e-9, img));
+                    } else if channel.topic == AngleSensor::TOPIC.topic {
+                        if let Ok(a) = decode::<AngleSensor>(&self.path, log_time_ns, &data) {
+                            self.angle_sensor = Some((a.t, a.theta));
+                        }
+                    } else if channel.topic == Truth::TOPIC.topic {
+                        let v = match decode::<Truth>(&self.path, log_time_ns, &data) {
+                            Ok(v) => v,
+                            Err(e) => return Some(Err(e)),
+                        };
+                        // the dense physics stream carries no ordinal
+                        if let Some(f) = v.frame {
+                            let frame = f as usize;
+                            let truth = FrameTruth { frame, t_s: v.t, state: State { x_m: v.x, v_m_s: v.v, theta_rad: v.theta, omega_rad_s: v.omega }, visible: v.visible.unwrap_or(true) };
+                            self.per_frame.as_mut()?.truths.insert(frame, truth);
+                        }
+                    }
+                }
+                Some(Ok(_)) => {}
+            }
+        }
+    }
+
     /// The next frame with its truth; None at the end.
     pub fn next_frame(&mut self) -> Option<Result<DatasetFrame>> {
+        if self.per_frame.is_some() {
+            return self.next_per_frame();
+        }
         loop {
             match self.item() {
                 None => return self.pending.take().map(|(t_s, image)| Ok(self.emit(t_s, image, None))),

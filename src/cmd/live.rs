@@ -105,6 +105,9 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     let gain_walk = finite_non_negative("--gain-walk", a.gain_walk)?;
     let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, gain_walk_per_s: gain_walk, ..ObserverConfig::default() };
     observer.validate()?;
+    if latency_ms * 1e-3 >= TIME_LEAD_S {
+        bail!("--latency-ms {latency_ms} must be under {} ms: no camera delivers a second late", TIME_LEAD_S * 1e3);
+    }
     if latency_ms * 1e-3 >= observer.history_s {
         bail!("--latency-ms {latency_ms} is beyond the observer's {} ms history", observer.history_s * 1e3);
     }
@@ -119,6 +122,12 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
 
 /// How long `--check` looks unless --duration says, s.
 const CHECK_S: f64 = 5.0;
+
+/// The run's clock reads this when the first frame arrives, s: every
+/// frame's mid-exposure (its arrival less a latency under a second) stays
+/// positive, as an MCAP log time and a header stamp must. The CSV, the
+/// recording and the view share this clock.
+pub const TIME_LEAD_S: f64 = 1.0;
 
 /// The built-in simulated camera's latency, ms: a USB webcam's.
 const SIM_LATENCY_MS: f64 = 40.0;
@@ -280,7 +289,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     let start = first.1;
     let stamps = first.2;
-    let since = |i: Instant| i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();
+    // the run's clock: the first frame arrived at t = TIME_LEAD_S
+    let since = |i: Instant| TIME_LEAD_S + i.saturating_duration_since(start).as_secs_f64() - start.saturating_duration_since(i).as_secs_f64();
+    let clock = || TIME_LEAD_S + start.elapsed().as_secs_f64();
     let excite = a.excite.as_deref().map(parse_excite).transpose()?;
     let mut safety = s.safety.clone();
     if excite.is_some() {
@@ -291,7 +302,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         // nothing moves the cart: no limit has anything to stop
         safety = SafetyConfig { theta_limit_rad: std::f64::consts::PI, track_limit_m: f64::MAX, watchdog_s: f64::MAX };
     }
-    let mut step = ControlStep::new(plant_model, controller, &StepConfig { observer: s.observer.clone(), safety }, 0.0)?;
+    let mut step = ControlStep::new(plant_model, controller, &StepConfig { observer: s.observer.clone(), safety }, TIME_LEAD_S)?;
     // the outputs go to temporaries, renamed into place together at the end
     let mut out = crate::io::Outputs::default();
     let mut rec = match &a.mcap {
@@ -303,9 +314,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         used.camera.latency_ms = s.latency_s * 1e3;
         used.plant = Some(crate::io::spec_of(&plant));
         r.attach(pendulum_recordings::dataset::RIG_ATTACHMENT, "application/toml", used.to_toml().as_bytes())?;
+        if simulated {
+            r.metadata(pendulum_recordings::dataset::METADATA_NAME, pendulum_recordings::dataset::live_metadata(a.sim_exposure_ms * 1e-3))?;
+        }
     }
     // the view's clock: the run's t = 0 (the first frame's arrival) as Unix time
-    let view = if a.view { Some(LiveView::start(a.view_port, std::time::SystemTime::now() - start.elapsed())?) } else { None };
+    let view = if a.view { Some(LiveView::start(a.view_port, std::time::SystemTime::now() - start.elapsed() - Duration::from_secs_f64(TIME_LEAD_S))?) } else { None };
     if let Some(v) = &view {
         eprintln!("live view: open Foxglove and connect to ws://127.0.0.1:{}", v.port());
     }
@@ -314,7 +328,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let mut frames = 0usize;
     // a status line a second, on a terminal: what the loop sees and does
     let status = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let mut next_status = 1.0;
+    let mut next_status = TIME_LEAD_S + 1.0;
     let (mut status_frames, mut status_valid) = (0usize, 0usize);
     let mut status_tags: std::collections::BTreeSet<u32> = Default::default();
     // --check: a report a second whether or not on a terminal, and a verdict
@@ -339,8 +353,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             if interrupted.load(Ordering::SeqCst) {
                 return Ok(StopReason::Signal);
             }
-            let now_s = start.elapsed().as_secs_f64();
-            if s.duration_s.is_some_and(|d| now_s >= d) {
+            let now_s = clock();
+            if s.duration_s.is_some_and(|d| now_s - TIME_LEAD_S >= d) {
                 return Ok(StopReason::Done);
             }
             let wait = Duration::from_secs_f64((next_tick - now_s).clamp(0.0, tick_s));
@@ -366,6 +380,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                     0.0
                 };
                 let t_mid = arrived - jitter - s.latency_s;
+                // the simulated camera's stamp is the true mid-exposure on its rig's clock
+                let capture_s = frame.t_s;
                 let frame = Frame { t_s: t_mid, ..frame };
                 let est = tracker.process(&frame)?.pop();
                 if let Some(e) = &est {
@@ -379,9 +395,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                         step.on_measurement(r, arrived)?;
                     }
                 }
-                row = Some((frame, captured, est));
+                row = Some((frame, captured, est, capture_s));
             }
-            let now = start.elapsed().as_secs_f64();
+            let now = clock();
             if row.is_none() && now < next_tick {
                 continue;
             }
@@ -488,11 +504,17 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                     }
                 }
             }
-            let Some((frame, captured, est)) = row else { continue };
+            let Some((frame, captured, est, capture_s)) = row else { continue };
             let latency_ms = captured.elapsed().as_secs_f64() * 1e3;
             latencies.push(latency_ms);
             // the frame is recorded after its command went out: a JPEG costs ~1 ms
             if let Some(r) = rec.as_mut() {
+                // a simulated frame's own truth, at its true mid-exposure: what
+                // `eval` pairs it with (the dense truth above is for plots)
+                if let Some(sim) = &sim_rig {
+                    let (t, st) = (capture_s + since(sim.t0()), sim.truth_at(capture_s));
+                    r.write(seconds_to_ns(t), &msg::Truth { t, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: Some(frames as u64), visible: None })?;
+                }
                 let mut buf = opencv::core::Vector::<u8>::new();
                 opencv::imgcodecs::imencode(".jpg", &frame.gray, &mut buf, &opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 90]))?;
                 r.write_jpeg(seconds_to_ns(frame.t_s), buf.to_vec())?;
@@ -502,7 +524,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             if let Some(c) = check.as_mut() {
                 c.frame(est.as_ref());
                 if now >= next_status {
-                    eprintln!("{}", c.line(now));
+                    eprintln!("{}", c.line(now - TIME_LEAD_S));
                     next_status += 1.0;
                 }
             } else if status {
@@ -513,7 +535,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                     let e = out.estimate.map(|e| e.state);
                     let seen = if status_tags.is_empty() { "none".to_string() } else { status_tags.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",") };
                     eprintln!(
-                        "t {now:5.1} s  θ {}  x {}  F {force:+6.2} N  {status_frames} fps ({status_valid} valid)  tags {seen}  latency {:.0} ms",
+                        "t {:5.1} s  θ {}  x {}  F {force:+6.2} N  {status_frames} fps ({status_valid} valid)  tags {seen}  latency {:.0} ms",
+                        now - TIME_LEAD_S,
                         e.map_or("—".to_string(), |e| format!("{:+6.2}°", e.theta_rad.to_degrees())),
                         e.map_or("—".to_string(), |e| format!("{:+.3} m", e.x_m)),
                         s.latency_s * 1e3,
@@ -552,7 +575,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     if let Some(mut r) = rec {
         // the stop, as the cart confirmed it
-        let t = start.elapsed().as_secs_f64();
+        let t = clock();
         r.write(seconds_to_ns(t), &msg::Command { stop: Some(stopped.is_ok()), reason: Some(reason.to_string()), ..msg::Command::force(t, 0.0, None) })?;
         r.finish()?;
     }
@@ -560,7 +583,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // a watchdog's stop in words: which tags went unseen
     let detail = match &reason {
         StopReason::Watchdog { silent_s } => {
-            let now = start.elapsed().as_secs_f64();
+            let now = clock();
             let recent: std::collections::BTreeSet<u32> = last_seen.iter().filter(|(_, t)| now - **t <= *silent_s).map(|(i, _)| *i).collect();
             super::check::unseen_tags(&rig, &recent).map(|w| format!(": {w} for {:.0} ms", silent_s * 1e3)).unwrap_or_default()
         }
