@@ -106,6 +106,17 @@ fn fixtures() -> &'static Path {
             std::fs::create_dir_all(d(name).parent().unwrap()).unwrap();
             assert!(opencv::imgcodecs::imwrite(&s(name), &grey, &opencv::core::Vector::new()).unwrap());
         }
+        // cut short: a PNG among a folder's images, a board picture, and a
+        // calibration cut inside its matrix
+        let png = std::fs::read(d("board.png")).unwrap();
+        std::fs::create_dir_all(d("imgscut")).unwrap();
+        write(&d("imgscut/view0.png"), &png);
+        write(&d("imgscut/view1.png"), &png[..png.len() / 2]);
+        write(&d("boardcut.png"), &png[..png.len() / 2]);
+        write(&d("cammat.yaml"), &cam[..cam.find("camera_matrix: !!opencv-matrix").unwrap() + "camera_matrix: !!opencv-matrix\n".len()]);
+        ok(&["dataset", "export", &s("ds.mcap"), "--video", &s("cutseq/frames/%05d.png")]);
+        let second = std::fs::read(d("cutseq/frames/00001.png")).unwrap();
+        write(&d("cutseq/frames/00001.png"), &second[..second.len() / 3]);
         let rig = std::fs::read_to_string(d("v/rig.toml")).unwrap();
         let s0 = rig.lines().find(|l| l.starts_with("s = ")).unwrap();
         write(&d("rig_snan.toml"), rig.replacen(s0, "s = nan", 1));
@@ -265,7 +276,25 @@ fn calibrate() {
         (&["calibrate", "camera", "imgs", "--board", "chess:9x6:inf", "-o", "k.yaml"], "--board"),
         // unclear: OpenCV's parser report in one line, naming the file
         (&["calibrate", "rig", "board.png", "--calib", "camcut.yaml", "--rig-template", "v/rig.toml", "--board", "chess:9x6:0.03", "--board-origin", "0,0.5", "-o", "r.toml"], "camcut.yaml"),
+        // a file cut inside its matrix: OpenCV's node assertion, with the file's name
+        (&["calibrate", "rig", "board.png", "--calib", "cammat.yaml", "--rig-template", "v/rig.toml", "--board", "chess:9x6:0.03", "--board-origin", "0,0.5", "-o", "r.toml"], "cammat.yaml: not a complete YAML calibration"),
+        // a PNG cut short: our line (with libpng's words in it), not libpng's own before it
+        (&["calibrate", "camera", "imgscut", "--board", "chess:9x6:0.03", "-o", "k.yaml"], "imgscut/view1.png: not an image OpenCV can read (libpng error"),
+        (&["calibrate", "rig", "boardcut.png", "--calib", "cam.yaml", "--rig-template", "v/rig.toml", "--board", "chess:9x6:0.03", "--board-origin", "0,0.5", "-o", "r.toml"], "boardcut.png: not an image OpenCV can read"),
+        (&["calibrate", "camera", "boardcut.png", "--board", "chess:9x6:0.03", "-o", "k.yaml"], "boardcut.png: a PNG cut short"),
     ]);
+}
+
+#[test]
+fn an_image_sequence_with_a_frame_cut_short_ends_there_with_a_warning_naming_it() {
+    let w = work();
+    let out = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(["track", "cutseq/frames/%05d.png", "--rig", "cutseq/rig.toml", "--csv", "t.csv"]).current_dir(w.path()).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("warning: cutseq/frames/00001.png: a PNG cut short") && err.contains("ends there, after 1 frame"), "{err}");
+    assert!(!err.contains("libpng"), "libpng's own line is kept off: {err}");
+    let csv = std::fs::read_to_string(w.path().join("t.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 2, "the frame before it, and no more: {csv}");
 }
 
 #[test]

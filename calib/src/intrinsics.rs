@@ -95,6 +95,15 @@ fn numbers(path: &Path, node: &FileNode, name: &str) -> Result<Vec<f64>> {
 
 /// Reads OpenCV FileStorage or ROS camera_info YAML.
 pub fn read_yaml(path: &Path) -> Result<Intrinsics> {
+    // OpenCV's own complaint about a node (a file cut short inside a matrix
+    // fails `isMap()`) names no file: it gets this one's name
+    read_yaml_nodes(path).map_err(|e| match e {
+        CalibError::OpenCv(e) => bad(path, format!("not a complete YAML calibration (OpenCV: {})", e.message.lines().next().unwrap_or("").trim())),
+        e => e,
+    })
+}
+
+fn read_yaml_nodes(path: &Path) -> Result<Intrinsics> {
     if !path.exists() {
         return Err(bad(path, "no such file"));
     }

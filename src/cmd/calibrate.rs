@@ -143,10 +143,7 @@ fn images(input: &Path, max_views: usize) -> Result<(Vec<(String, Mat)>, usize)>
         }
         let mut out = Vec::new();
         for f in files {
-            let m = opencv::imgcodecs::imread(&f, opencv::imgcodecs::IMREAD_GRAYSCALE)?;
-            if m.empty() {
-                bail!("{}: not an image OpenCV can read", f.display());
-            }
+            let m = crate::io::read_gray_image(&f)?;
             out.push((f.display().to_string(), m));
         }
         let n = out.len();
@@ -270,10 +267,7 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     })?;
     intr.apply_to(&mut rig.camera);
     rig.camera.calibration = None;
-    let img = opencv::imgcodecs::imread(input, opencv::imgcodecs::IMREAD_GRAYSCALE)?;
-    if img.empty() {
-        bail!("{}: not an image OpenCV can read", input.display());
-    }
+    let img = crate::io::read_gray_image(input)?;
     let corners = detect(&img, &board)?.with_context(|| format!("{}: no {cols}x{rows} chessboard found", input.display()))?.1;
     let plane = pendulum_calib::extrinsics::FrontPlaneBoard { cols, rows, square_m, origin_xz_m: (origin[0], origin[1]), offset_m: offset };
     let ext = pendulum_calib::extrinsics::solve_settled(&intr, &plane, &img, &corners).with_context(|| format!("{}", input.display()))?;

@@ -59,6 +59,8 @@ struct State {
     /// The consumer is gone: the decoder stops.
     closed: bool,
     dropped: usize,
+    /// What the source warned of when it ended (after its last frame).
+    last_warnings: Vec<String>,
 }
 
 struct Shared {
@@ -122,6 +124,7 @@ impl Prefetch {
                     let mut g = s.lock();
                     let Some(frame) = next else {
                         g.ended = true;
+                        g.last_warnings = src.take_warnings();
                         drop(g);
                         s.changed.notify_all();
                         return;
@@ -209,7 +212,13 @@ impl FrameSource for Prefetch {
     }
 
     fn take_warnings(&mut self) -> Vec<String> {
-        std::mem::take(&mut self.warnings)
+        let mut out = std::mem::take(&mut self.warnings);
+        let mut g = self.shared.lock();
+        // the source's last words, once every frame before them is out
+        if g.ended && g.items.is_empty() {
+            out.append(&mut g.last_warnings);
+        }
+        out
     }
 
     fn stamps_at_exposure_start(&self) -> bool {

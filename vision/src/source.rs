@@ -129,6 +129,8 @@ pub struct VideoSource {
     /// stamp seen so far (a 0 after it is a drained frame).
     last_stamp_s: f64,
     total: Option<usize>,
+    /// An image sequence: its pattern, for each frame's file.
+    sequence: Option<Sequence>,
     /// An MJPG file read as its raw JPEG packets, each decoded straight to
     /// grey (see [`open_raw_jpeg`]).
     raw_jpeg: bool,
@@ -193,6 +195,68 @@ fn open_raw_jpeg(path: &str) -> Option<videoio::VideoCapture> {
 /// Frame rate of inputs that have none (image sequences), unless `--fps` says.
 pub const DEFAULT_FPS: f64 = 60.0;
 
+/// An image sequence's files: `printf`'s `%d` or `%0Nd` in the pattern, from
+/// the first number that exists (0 to 1000, as OpenCV's sequence reader looks).
+struct Sequence {
+    prefix: String,
+    width: usize,
+    suffix: String,
+    first: usize,
+    /// The file that stopped it, and why.
+    damaged: Option<String>,
+    told: bool,
+}
+
+impl Sequence {
+    fn new(pattern: &str) -> Option<Self> {
+        let at = pattern.find('%')?;
+        let rest = &pattern[at + 1..];
+        let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+        let suffix = rest[digits.len()..].strip_prefix('d')?.to_string();
+        let width = digits.trim_start_matches('0').parse().unwrap_or(0);
+        let mut seq = Sequence { prefix: pattern[..at].to_string(), width, suffix, first: 0, damaged: None, told: false };
+        seq.first = (0..=1000).find(|&n| Path::new(&seq.name(n)).exists())?;
+        Some(seq)
+    }
+
+    fn name(&self, n: usize) -> String {
+        format!("{}{:0w$}{}", self.prefix, n, self.suffix, w = self.width)
+    }
+
+    /// The file of frame `index`, when it exists.
+    fn file(&self, index: usize) -> Option<String> {
+        let f = self.name(self.first + index);
+        Path::new(&f).exists().then_some(f)
+    }
+}
+
+/// Why an image file is cut short, for the formats whose end is marked: a
+/// PNG must end in its IEND chunk, a JPEG in its EOI marker (within its
+/// last 64 bytes: some writers pad). None for other files and whole ones.
+pub fn damaged_image(path: &Path) -> Option<String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).ok()?;
+    let len = f.metadata().ok()?.len();
+    let mut head = [0u8; 8];
+    f.read_exact(&mut head).ok()?;
+    let png = head == [0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+    let jpeg = head[..2] == [0xff, 0xd8];
+    if !png && !jpeg {
+        return None;
+    }
+    let tail_len = len.min(64);
+    f.seek(SeekFrom::Start(len - tail_len)).ok()?;
+    let mut tail = vec![0u8; tail_len as usize];
+    f.read_exact(&mut tail).ok()?;
+    if png && !tail.ends_with(&[0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82]) {
+        return Some(format!("a PNG cut short ({len} bytes, no IEND chunk at its end)"));
+    }
+    if jpeg && !tail.windows(2).any(|w| w == [0xff, 0xd9]) {
+        return Some(format!("a JPEG cut short ({len} bytes, no end-of-image marker)"));
+    }
+    None
+}
+
 fn source_err(name: &str, reason: impl Into<String>) -> VisionError {
     VisionError::Source { path: name.to_string(), reason: reason.into() }
 }
@@ -224,6 +288,14 @@ impl VideoSource {
         if !pattern && !Path::new(path).exists() {
             return Err(source_err(path, "no such file"));
         }
+        // a cut-short image stops here, before its decoder prints its own
+        // line (libpng's "Read Error"), and says which file
+        if !pattern {
+            if let Some(why) = damaged_image(Path::new(path)) {
+                return Err(source_err(path, why));
+            }
+        }
+        let sequence = pattern.then(|| Sequence::new(path)).flatten();
         let api = if pattern { videoio::CAP_IMAGES } else { videoio::CAP_FFMPEG };
         // raw packets carry no stamps (OpenCV reports 0 for each): only AVI,
         // whose frames are one interval apart by design, takes that path
@@ -256,7 +328,7 @@ impl VideoSource {
             }
             None => Decoder::Cv(cap),
         };
-        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, capture_stamps: false, last_stamp_s: f64::NEG_INFINITY, total, raw_jpeg, gst_fallback, fallback_told: false })
+        Ok(Self { cap, name: path.to_string(), index: 0, fps, timebase, ended: false, file: true, stamped: false, capture_stamps: false, last_stamp_s: f64::NEG_INFINITY, total, sequence, raw_jpeg, gst_fallback, fallback_told: false })
     }
 
     /// Opens a live camera: a device index (`0`), a path (`/dev/video0`) or
@@ -291,7 +363,7 @@ impl VideoSource {
         let fps = fps.or((container_fps > 0.0).then_some(container_fps)).unwrap_or(DEFAULT_FPS);
         let capture_stamps = !spec.contains('!');
         let cap = Decoder::Cv(cap);
-        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, capture_stamps, last_stamp_s: f64::NEG_INFINITY, total: None, raw_jpeg: false, gst_fallback: None, fallback_told: false })
+        Ok(Self { cap, name: spec.to_string(), index: 0, fps, timebase: None, ended: false, file: false, stamped: false, capture_stamps, last_stamp_s: f64::NEG_INFINITY, total: None, sequence: None, raw_jpeg: false, gst_fallback: None, fallback_told: false })
     }
 
     /// Frame rate used for index-based timestamps.
@@ -329,6 +401,16 @@ impl VideoSource {
                 Err(e) => return Some(Err(e)),
             },
             Decoder::Cv(cap) => {
+                if let Some(seq) = self.sequence.as_mut() {
+                    if seq.damaged.is_some() {
+                        return None;
+                    }
+                    let file = seq.file(self.index);
+                    if let Some(why) = file.as_deref().and_then(|f| damaged_image(Path::new(f))) {
+                        seq.damaged = Some(format!("{}: {why}; the sequence ends there, after {} frame{}", file.unwrap_or_default(), self.index, if self.index == 1 { "" } else { "s" }));
+                        return None;
+                    }
+                }
                 let mut m = Mat::default();
                 match cap.read(&mut m) {
                     Ok(true) if !m.empty() => {}
@@ -426,6 +508,10 @@ impl FrameSource for VideoSource {
             out.extend(g.take_warnings().into_iter().map(|w| format!("{name}: {w}")));
         }
         out.extend(self.timebase.as_mut().map(|tb| tb.take_warnings().into_iter().map(|w| format!("{name}: {w}")).collect::<Vec<_>>()).unwrap_or_default());
+        if let Some(why) = self.sequence.as_mut().and_then(|s| s.damaged.as_ref().filter(|_| !s.told).cloned().map(|w| (s, w))) {
+            why.0.told = true;
+            out.push(why.1);
+        }
         out
     }
 
