@@ -273,3 +273,30 @@ fn edge_tracking_is_never_worse_than_the_detector_and_can_be_turned_off() {
         }
     }
 }
+
+/// Runs the binary with `args` and returns its peak resident memory, KiB
+/// (its own `wait4` rusage: other tests' children do not count).
+fn peak_rss_kib(args: &[&str]) -> i64 {
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_pendulum")).args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let mut status = 0;
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32);
+    assert!(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0, "{args:?}: status {status}");
+    usage.ru_maxrss
+}
+
+#[test]
+fn track_annotate_memory_does_not_grow_with_the_video() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    // 5 s and 20 s: FFmpeg's Matroska muxer holds one cluster (up to 5 s)
+    // before writing it, so both are past that
+    let mut peak = Vec::new();
+    for frames in ["300", "1200"] {
+        let ds = p(&format!("c{frames}.mcap"));
+        ok(&["dataset", "generate", "--preset", "clean", "--frames", frames, "--seed", "3", "-o", &ds]);
+        peak.push(peak_rss_kib(&["track", &ds, "--csv", &p(&format!("c{frames}.csv")), "--annotate", &p(&format!("c{frames}.mkv"))]));
+    }
+    assert!((peak[1] as f64) < 1.2 * peak[0] as f64, "peak memory {} KiB at 300 frames, {} KiB at 1200", peak[0], peak[1]);
+}
