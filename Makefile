@@ -17,11 +17,15 @@ PREFIX ?= /usr/local
 # writers for tests/rosbag.rs; numpy, Pillow and pupil-apriltags for tests/other_renderer.rs
 PYENV := target/pyenv
 PY_REQUIREMENTS := tests/scripts/requirements.txt
+# pyfuzzylite 8, the reference for the terms fuzzylite 6 lacks (tests/fuzzy_dialects.rs),
+# in its own environment: it needs numpy < 2, the other tools numpy 2
+FUZZYENV := target/fuzzyenv
+FUZZY_REQUIREMENTS := tests/scripts/requirements-pyfuzzylite.txt
 # Foxglove's own WebSocket client (@foxglove/ws-protocol, from npm) for tests/view.rs
 JSENV := target/jsenv
 JS_CLIENT := tests/scripts/view-client
 
-.PHONY: deps build run test bench clean pyenv jsenv install
+.PHONY: deps build run test bench clean pyenv fuzzyenv jsenv install
 
 deps:
 	@missing=""; for p in $(APT_PACKAGES); do \
@@ -52,6 +56,13 @@ $(PYENV)/.installed: $(PY_REQUIREMENTS) | deps
 	$(PYENV)/bin/pip install --quiet --disable-pip-version-check -r $(PY_REQUIREMENTS)
 	touch $@
 
+fuzzyenv: $(FUZZYENV)/.installed
+
+$(FUZZYENV)/.installed: $(FUZZY_REQUIREMENTS) | deps
+	python3 -m venv $(FUZZYENV)
+	$(FUZZYENV)/bin/pip install --quiet --disable-pip-version-check -r $(FUZZY_REQUIREMENTS)
+	touch $@
+
 # Node and npm from Debian when the machine has no npm (a machine with
 # NodeSource's nodejs has npm inside it: Debian's npm package would clash)
 jsenv: $(JSENV)/.installed
@@ -65,7 +76,7 @@ $(JSENV)/.installed: $(JS_CLIENT)/package.json $(JS_CLIENT)/package-lock.json | 
 
 # Release: the build `make run` already made is reused, and the renderer and
 # detector tests run several times faster than in debug.
-test: deps pyenv jsenv
+test: deps pyenv fuzzyenv jsenv
 	$(CARGO) test --workspace --release --locked
 
 bench: deps

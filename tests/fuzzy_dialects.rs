@@ -564,3 +564,77 @@ fn an_unknown_fis_type_is_refused_and_every_fuzzylite_type_loads() {
         ok(&["fuzzy", "export", copy.to_str().unwrap(), "-o", dir.path().join(format!("{sub}.fll")).to_str().unwrap()]);
     }
 }
+
+/// pyfuzzylite 8 (`make fuzzyenv`) on `engine`, one row of outputs per input row.
+fn pyfuzzylite(dir: &Path, engine: &Path, rows: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let input = dir.join("py_in.txt");
+    std::fs::write(&input, rows.iter().map(|r| r.iter().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(" ") + "\n").collect::<String>()).unwrap();
+    let o = Command::new(pyfuzzylite_python()).arg(script()).arg(engine).arg(&input).output().unwrap();
+    assert!(o.status.success(), "pyfuzzylite failed on {}: {}", engine.display(), String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).lines().map(|l| l.split_whitespace().map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect()
+}
+
+fn pyfuzzylite_python() -> std::path::PathBuf {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/fuzzyenv/bin/python");
+    assert!(p.exists(), "{} is missing: run `make fuzzyenv` (or `make test`), which installs pyfuzzylite 8", p.display());
+    p
+}
+
+fn script() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/pyfuzzylite_eval.py")
+}
+
+/// Ours and pyfuzzylite on the same file and rows, and ours on our own export of it.
+fn py_parity(name: &str, text: &str, inputs: &[Var], outputs: &[Var], rows: &[Vec<f64>]) {
+    let dir = tempfile::tempdir().unwrap();
+    let engine = dir.path().join(format!("{name}.fll"));
+    std::fs::write(&engine, text).unwrap();
+    let want = pyfuzzylite(dir.path(), &engine, rows);
+    same(&format!("{name}.fll against pyfuzzylite"), &want, &ours(dir.path(), &engine, inputs, rows), outputs, rows, text);
+    let exported = dir.path().join(format!("{name}-exported.fll"));
+    ok(&["fuzzy", "export", engine.to_str().unwrap(), "-o", exported.to_str().unwrap()]);
+    same(&format!("{name}.fll exported, against pyfuzzylite"), &want, &ours(dir.path(), &exported, inputs, rows), outputs, rows, &std::fs::read_to_string(&exported).unwrap());
+}
+
+#[test]
+fn arc_and_semi_ellipse_terms_match_pyfuzzylite() {
+    // fuzzylite 6 has neither: pyfuzzylite 8 is the reference. Rising and
+    // falling arcs, heights, a semi-ellipse written end first, in inputs and
+    // outputs of a Mamdani engine
+    let terms_in = ["up Arc 2.000 6.000", "down Arc 8.000 4.000 0.8", "mid SemiEllipse 3.000 7.000", "low SemiEllipse 1.000 -1.000 0.5"];
+    let terms_out = ["a Arc 1.000 5.000", "b SemiEllipse 4.000 9.000", "c Arc 9.000 6.000 0.7"];
+    let mamdani = format!(
+        "Engine: Arcs\n{}{}{}",
+        var("InputVariable", "x", (0.0, 10.0), "", &terms_in),
+        var("OutputVariable", "y", (0.0, 10.0), "  aggregation: Maximum\n  defuzzifier: Centroid 500\n  default: nan\n  lock-previous: false\n", &terms_out),
+        block("Minimum", "Maximum", "Minimum", &["if x is up then y is a", "if x is down then y is b", "if x is mid then y is c", "if x is low then y is b"])
+    );
+    let x: Var = ("x", 0.0, 10.0);
+    py_parity("arcs", &mamdani, &[x], &[("y", 0.0, 10.0)], &rows(&[x], 61, false));
+    // a Tsukamoto engine: Arc is monotonic, and its inverse gives z
+    let tsukamoto = format!(
+        "Engine: ArcTsukamoto\n{}{}{}",
+        var("InputVariable", "x", (0.0, 10.0), "", &["lo Ramp 6.000 1.000", "hi SemiEllipse 2.000 10.000"]),
+        var("OutputVariable", "y", (0.0, 4.0), "  aggregation: none\n  defuzzifier: WeightedAverage Automatic\n  default: nan\n  lock-previous: false\n", &["rise Arc 0.500 3.500", "fall Arc 3.000 1.000 0.9"]),
+        block("none", "none", "none", &["if x is lo then y is rise", "if x is hi then y is fall"])
+    );
+    py_parity("arc_tsukamoto", &tsukamoto, &[x], &[("y", 0.0, 4.0)], &rows(&[x], 61, false));
+}
+
+#[test]
+fn pyfuzzylites_own_all_terms_example_matches_it() {
+    // a file pyfuzzylite ships, read as it wrote it
+    let o = Command::new(pyfuzzylite_python()).arg(script()).args(["--example", "all_terms"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let path = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let x: Var = ("AllInputTerms", 0.0, 6.5);
+    let (inputs, outputs, rows) = ([x], [("AllOutputTerms", 0.0, 6.5)], rows(&[x], 131, false));
+    // a bare `Centroid` is 100 divisions to fuzzylite 6 and 1000 to
+    // pyfuzzylite 8 (which leaves its default unwritten): we read fuzzylite
+    // 6's way, and match it on the file as it is
+    assert!(text.contains("defuzzifier: Centroid\n"), "the example still leaves its resolution unwritten");
+    parity("all_terms", "fll", &text, &inputs, &outputs, &rows);
+    // and with pyfuzzylite's default written out, pyfuzzylite itself
+    py_parity("all_terms_1000", &text.replace("defuzzifier: Centroid\n", "defuzzifier: Centroid 1000\n"), &inputs, &outputs, &rows);
+}

@@ -7,6 +7,10 @@
 //!
 //! [`Term::tsukamoto`] inverts the monotonic terms (Ramp, Sigmoid, SShape,
 //! ZShape, Concave) for Tsukamoto engines, with fuzzylite 6's formulas.
+//!
+//! [`Term::Arc`] and [`Term::SemiEllipse`] are pyfuzzylite 8's, which
+//! fuzzylite 6 lacks: they follow pyfuzzylite's formulas and its plain
+//! comparisons (no tolerance), Arc's Tsukamoto inverse too.
 
 use super::function::Function;
 use super::ops::{is_eq, is_ge, is_gt, is_le, is_lt};
@@ -48,6 +52,11 @@ pub enum Term {
     Spike { center: f64, width: f64, height: f64 },
     /// Concave curve through (inflection, 0.5) reaching 1 at end.
     Concave { inflection: f64, end: f64, height: f64 },
+    /// pyfuzzylite's quarter circle of radius |end − start| about `end`:
+    /// 0 at start, 1 at end and beyond (an edge, falling when start > end).
+    Arc { start: f64, end: f64, height: f64 },
+    /// pyfuzzylite's half ellipse over [start, end]: 1 at its middle.
+    SemiEllipse { start: f64, end: f64, height: f64 },
     /// height if x ≥ start (direction > start) or x ≤ start (direction < start), else 0.
     Binary { start: f64, direction: f64, height: f64 },
     /// Piecewise linear through (x, y) points sorted by x; constant beyond the ends.
@@ -108,6 +117,8 @@ impl Term {
             Term::Cosine { .. } => "Cosine",
             Term::Spike { .. } => "Spike",
             Term::Concave { .. } => "Concave",
+            Term::Arc { .. } => "Arc",
+            Term::SemiEllipse { .. } => "SemiEllipse",
             Term::Discrete { .. } => "Discrete",
             Term::Constant { .. } => "Constant",
             Term::Linear { .. } => "Linear",
@@ -122,7 +133,7 @@ impl Term {
     pub fn required_parameters(class: &str) -> Option<usize> {
         Some(match class {
             "Constant" => 1,
-            "Rectangle" | "Gaussian" | "Sigmoid" | "Ramp" | "SShape" | "ZShape" | "Cosine" | "Spike" | "Concave" | "Binary" => 2,
+            "Rectangle" | "Gaussian" | "Sigmoid" | "Ramp" | "SShape" | "ZShape" | "Cosine" | "Spike" | "Concave" | "Binary" | "Arc" | "SemiEllipse" => 2,
             "Triangle" | "Bell" => 3,
             "Trapezoid" | "GaussianProduct" | "SigmoidDifference" | "SigmoidProduct" | "PiShape" => 4,
             _ => return None,
@@ -194,6 +205,8 @@ impl Term {
             "Cosine" => Term::Cosine { height: shape(2, "center width")?, center: p[0], width: p[1] },
             "Spike" => Term::Spike { height: shape(2, "center width")?, center: p[0], width: p[1] },
             "Concave" => Term::Concave { height: shape(2, "inflection end")?, inflection: p[0], end: p[1] },
+            "Arc" => Term::Arc { height: shape(2, "start end")?, start: p[0], end: p[1] },
+            "SemiEllipse" => Term::SemiEllipse { height: shape(2, "start end")?, start: p[0], end: p[1] },
             "Discrete" => {
                 if p.len() < 2 {
                     return Err(format!("Discrete takes pairs x y (at least one), got {} values", p.len()));
@@ -245,6 +258,7 @@ impl Term {
             }
             Term::Cosine { center, width, height } | Term::Spike { center, width, height } => with_h(vec![*center, *width], *height),
             Term::Concave { inflection, end, height } => with_h(vec![*inflection, *end], *height),
+            Term::Arc { start, end, height } | Term::SemiEllipse { start, end, height } => with_h(vec![*start, *end], *height),
             Term::Discrete { xy, height } => with_h(xy.iter().flat_map(|(x, y)| [*x, *y]).collect(), *height),
             Term::Constant { value } => vec![*value],
             Term::Linear { coefficients } => coefficients.clone(),
@@ -374,6 +388,26 @@ impl Term {
                         1.0
                     }
             }
+            Term::Arc { start, end, height } => {
+                // pyfuzzylite: r = e − s and the centre c = s + r (the end)
+                let r = end - start;
+                let c = start + r;
+                let (left, right) = (start > end, start < end);
+                let y = if (left && c <= x && x <= start) || (right && start <= x && x <= c) {
+                    (r * r - (x - c) * (x - c)).sqrt() / r.abs()
+                } else if (left && x < end) || (right && x > end) {
+                    1.0
+                } else {
+                    0.0
+                };
+                height * y
+            }
+            Term::SemiEllipse { start, end, height } => {
+                let (s, e) = (start.min(end), start.max(end));
+                let r = (e - s) / 2.0;
+                let c = s + r;
+                height * if x >= s && x <= e { (r * r - (x - c) * (x - c)).sqrt() / r } else { 0.0 }
+            }
             Term::Discrete { ref xy, height } => height * discrete(xy, x),
             Term::Constant { value } => value,
             Term::Linear { ref coefficients } => {
@@ -434,6 +468,12 @@ impl Term {
                 }
             }
             Term::Concave { inflection, end, .. } => (inflection - end) / mu(w) + 2.0 * end - inflection,
+            Term::Arc { start, end, height } => {
+                // pyfuzzylite: x = c ∓ √(r² − (w·r/h)²), toward the start
+                let r = end - start;
+                let sign = if start < end { -1.0 } else { 1.0 };
+                (start + r) + sign * (r * r - (w * r / height) * (w * r / height)).sqrt()
+            }
             _ => mu(w),
         }
     }
@@ -592,8 +632,28 @@ mod tests {
     }
 
     #[test]
+    fn arc_and_semi_ellipse_as_pyfuzzylite_defines_them() {
+        // a rising quarter circle about its end: 0 at start, 1 from end on
+        let up = t("Arc", &[2.0, 6.0]);
+        assert_eq!((mu(&up, 1.0), mu(&up, 2.0), mu(&up, 6.0), mu(&up, 9.0)), (0.0, 0.0, 1.0, 1.0));
+        assert!(close(mu(&up, 4.0), (16.0f64 - 4.0).sqrt() / 4.0));
+        // falling, with a height: 0.8 up to its end, 0 past its start
+        let down = t("Arc", &[8.0, 4.0, 0.8]);
+        assert_eq!((mu(&down, 3.0), mu(&down, 4.0), mu(&down, 8.0), mu(&down, 8.5)), (0.8, 0.8, 0.0, 0.0));
+        // Tsukamoto: the inverse lands on the arc, toward its start
+        let z = up.tsukamoto(0.6, 0.0, 10.0, &[], &[]);
+        assert!(z > 2.0 && z < 6.0 && close(mu(&up, z), 0.6), "{z}");
+        // a half ellipse, written either way round; 0/0 at a zero width, as pyfuzzylite gives
+        let e = t("SemiEllipse", &[7.0, 3.0]);
+        assert_eq!((mu(&e, 5.0), mu(&e, 3.0), mu(&e, 7.5)), (1.0, 0.0, 0.0));
+        assert!(close(mu(&e, 4.0), 3f64.sqrt() / 2.0));
+        assert!(mu(&t("SemiEllipse", &[1.0, 1.0]), 1.0).is_nan());
+        assert!(mu(&up, f64::NAN).is_nan());
+    }
+
+    #[test]
     fn parameters_round_trip() {
-        for (c, p) in [("Triangle", vec![0.0, 1.0, 2.0]), ("Bell", vec![0.0, 1.0, 2.0, 0.5]), ("Discrete", vec![0.0, 1.0, 2.0, 0.0])] {
+        for (c, p) in [("Triangle", vec![0.0, 1.0, 2.0]), ("Bell", vec![0.0, 1.0, 2.0, 0.5]), ("Discrete", vec![0.0, 1.0, 2.0, 0.0]), ("Arc", vec![1.0, 0.0, 0.5]), ("SemiEllipse", vec![2.0, 4.0])] {
             let term = t(c, &p);
             assert_eq!(term.parameters(), p);
             assert_eq!(term.class_name(), c);
