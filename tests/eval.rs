@@ -92,6 +92,13 @@ fn eval_pairs_a_live_recording_by_mid_exposure_and_agrees_with_track() {
     let late = eval("late.mcap");
     let t_err = late["t_err_ms"]["mean"].as_f64().unwrap();
     assert!((t_err - 15.0).abs() < 2.0, "stamped 15 ms late: eval says {t_err} ms");
+    // a frame and its own estimate share one log time exactly; the loop's
+    // observer is on /pendulum/state, at its ticks
+    let msgs = mcap_messages(std::path::Path::new(&p("right.mcap")));
+    let at = |topic: &str| msgs.iter().filter(|m| m.0 == topic).map(|m| m.4).collect::<Vec<u64>>();
+    let (images, estimates) = (at("/camera/image"), at("/pendulum/estimate"));
+    assert!(images.len() > 150 && images == estimates, "{} images, {} estimates, not at the same stamps", images.len(), estimates.len());
+    assert!(at("/pendulum/state").len() > 150);
     // the first frames keep their own times: the clock leaves room before the first arrival
     let truth = frame_truths(std::path::Path::new(&p("right.mcap")));
     assert!(truth.len() > 150, "{} frames with their own truth", truth.len());

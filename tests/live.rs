@@ -650,7 +650,8 @@ fn a_replayed_video_with_the_carts_encoder_fused_drops_the_encoder_and_follows_t
     let msgs = mcap_messages(&mcap);
     let faults: Vec<serde_json::Value> = msgs.iter().filter(|m| m.0 == "/pendulum/fault").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
     assert!(faults.first().is_some_and(|f| f["sensor"] == "encoder" && f["active"] == true), "{faults:?}");
-    let est_max = msgs.iter().filter(|m| m.0 == "/pendulum/estimate").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["theta"].as_f64().unwrap_or(0.0).abs()).fold(0.0, f64::max);
+    // the loop's observer (the frames' own estimates are on /pendulum/estimate)
+    let est_max = msgs.iter().filter(|m| m.0 == "/pendulum/state").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["theta"].as_f64().unwrap_or(0.0).abs()).fold(0.0, f64::max);
     let true_max = std::fs::read_to_string(gt).unwrap().lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap().abs()).fold(0.0, f64::max);
     assert!((est_max - true_max).to_degrees().abs() < 1.0, "the estimate's largest |θ| {:.2}° against the frames' {:.2}°", est_max.to_degrees(), true_max.to_degrees());
 }

@@ -86,6 +86,13 @@ fn foxglove_client_receives_images_and_estimates_on_one_unix_time_base() {
         assert!((t * 1e9 - log).abs() < 1e3, "t {t} s vs log time {log} ns: {m}");
         assert!(within_run(t), "t = {t} s is not in the run [{before}, {after}]");
     }
+    // a frame and its own estimate share one stamp exactly (Foxglove lines
+    // them up): every image but those the client took before subscribing to
+    // the estimates has its estimate's log time equal to its header stamp
+    let exact = |v: &serde_json::Value| v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string());
+    let estimate_times: std::collections::BTreeSet<String> = estimates.iter().map(|m| exact(&m["log_time_ns"])).collect();
+    let paired = images.iter().filter(|m| estimate_times.contains(&exact(&m["stamp_ns"]))).count();
+    assert!(paired + 2 >= images.len(), "{paired} of {} images have an estimate with their stamp: {report}", images.len());
     // and the images and estimates interleave on that one clock
     let first_image = ns(&images[0]["log_time_ns"]) * 1e-9;
     let last_estimate = estimates.last().unwrap()["t"].as_f64().unwrap();

@@ -249,6 +249,22 @@ impl JsonMessage for Estimate {
     };
 }
 
+/// `/pendulum/state` (live): the loop's observer at each control tick, the
+/// state the controller acted on, predicted to the tick from every reading
+/// so far. `/pendulum/estimate` in a live recording is each frame's own
+/// estimate instead, stamped with the frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct LoopState(pub Estimate);
+
+impl JsonMessage for LoopState {
+    const TOPIC: JsonTopic = JsonTopic {
+        topic: "/pendulum/state",
+        schema_name: "pendulum.LoopState",
+        schema: r#"{"type":"object","description":"the loop's observer at a control tick","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency in use, ms"},"horizon_ms":{"type":"number","description":"ms the observer predicted past its newest reading"},"actuator_gain":{"type":"number","description":"the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+    };
+}
+
 /// A PID's gains at one instant (gain-scheduled controllers change them).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Gains {

@@ -120,6 +120,14 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     Ok(Settings { safety, observer, latency_s: latency_ms * 1e-3, duration_s })
 }
 
+/// A frame's own estimate (the tracker's, as in `--csv`), stamped with the
+/// frame's mid-exposure: what `/pendulum/estimate` carries beside the image
+/// in a recording and in the view.
+fn frame_estimate(t_s: f64, est: Option<&pendulum_vision::tracker::StateEstimate>, latency_ms: f64) -> msg::Estimate {
+    let (theta, omega, x, valid) = est.map_or((f64::NAN, f64::NAN, f64::NAN, false), |e| (e.theta_rad, e.omega_rad_s, e.x_m, e.valid));
+    msg::Estimate { t: t_s, theta, omega, x, valid, latency_ms, horizon_ms: None, actuator_gain: None }
+}
+
 /// How long `--check` looks unless --duration says, s.
 const CHECK_S: f64 = 5.0;
 
@@ -490,7 +498,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             });
             if let Some(r) = rec.as_mut() {
                 if let Some(e) = &estimate {
-                    r.write(seconds_to_ns(now), e)?;
+                    r.write(seconds_to_ns(now), &msg::LoopState(*e))?;
                 }
                 if !motors_off {
                     r.write(seconds_to_ns(now), &command)?;
@@ -518,6 +526,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 let mut buf = opencv::core::Vector::<u8>::new();
                 opencv::imgcodecs::imencode(".jpg", &frame.gray, &mut buf, &opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 90]))?;
                 r.write_jpeg(seconds_to_ns(frame.t_s), buf.to_vec())?;
+                // the frame's own estimate, with the frame's stamp
+                r.write(seconds_to_ns(frame.t_s), &frame_estimate(frame.t_s, est.as_ref(), latency_ms))?;
             }
             frames += 1;
             let valid = est.as_ref().is_some_and(|e| e.valid);
@@ -554,8 +564,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                     let annotated = super::track::annotate(&rig, &frame.gray, e)?;
                     opencv::imgcodecs::imencode(".jpg", &annotated, &mut buf, &opencv::core::Vector::new())?;
                 }
-                let shown = estimate.unwrap_or(msg::Estimate { t: now, theta: th, omega: w, x, valid, latency_ms, horizon_ms: None, actuator_gain: None });
-                v.publish(frame.t_s, buf.to_vec(), &shown, &command);
+                v.publish(frame.t_s, buf.to_vec(), &frame_estimate(frame.t_s, est.as_ref(), latency_ms), &command);
             }
             tracing::debug!("frame {} θ={:.3}° F={force:.2} N latency {latency_ms:.2} ms", frame.index, th.to_degrees());
         }
