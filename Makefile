@@ -7,7 +7,7 @@ APT_PACKAGES := build-essential pkg-config clang libclang-dev cmake \
 	libopencv-dev libopencv-contrib-dev \
 	gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-tools \
 	gstreamer1.0-libav libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev \
-	fonts-dejavu-core fuzzylite \
+	fonts-dejavu-core fuzzylite poppler-utils \
 	libsqlite3-dev libusb-1.0-0-dev python3-venv
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo

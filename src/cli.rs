@@ -53,6 +53,29 @@ pub enum Command {
     /// Evaluate, plot or export fuzzy engines (.fll or .fis).
     #[command(subcommand)]
     Fuzzy(FuzzyCommand),
+    /// Build a rig: print its tags and a calibration board at true scale, or write a rig file from measurements.
+    #[command(subcommand)]
+    Rig(RigCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum RigCommand {
+    /// The rig's tags (each rod tag on a patch of the rod's face, with cut
+    /// and fold marks), a 100 mm scale bar, and with --board the calibration
+    /// board, at true scale, as PDF or SVG.
+    Print {
+        /// The rig file.
+        rig: PathBuf,
+        /// TAGS.pdf or TAGS.svg.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Also the calibration board on a page of its own: chess:COLSxROWS:SQUARE_M (inner corners) or aprilgrid:COLSxROWS:TAG_M:GAP_M.
+        #[arg(long)]
+        board: Option<String>,
+        /// a4 or letter.
+        #[arg(long, default_value = "a4")]
+        paper: String,
+    },
 }
 
 #[derive(Debug, Subcommand)]

@@ -6,6 +6,7 @@ mod cli;
 mod cmd;
 mod io;
 mod plot;
+mod print;
 mod progress;
 
 use clap::Parser;

@@ -12,6 +12,7 @@ mod fuzzy;
 mod model;
 mod plant;
 mod predict;
+mod rig;
 mod sim;
 mod sweep;
 mod tune;
@@ -35,6 +36,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Live(a) => live::run(&a),
         Command::Calibrate(c) => calibrate::run(&c),
         Command::Eval(a) => eval::run(&a),
+        Command::Rig(c) => rig::run(&c),
     }
 }
 
