@@ -76,6 +76,40 @@ pub enum RigCommand {
         #[arg(long, default_value = "a4")]
         paper: String,
     },
+    /// A commented rig.toml from a few measurements; every key a
+    /// calibration refines later is marked so.
+    Init {
+        /// The rig file to write.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// The rod's length from the pivot, m.
+        #[arg(long)]
+        rod_length: f64,
+        /// The rod's face width, m (a tag and its white border must fit across it).
+        #[arg(long)]
+        rod_width: f64,
+        /// The rod's thickness, m.
+        #[arg(long, default_value_t = 0.01)]
+        rod_thickness: f64,
+        /// A rod tag as ID:SIZE:S (its black square, and its centre's distance from the pivot along the rod, m); repeat for each.
+        #[arg(long = "tag", required = true)]
+        tags: Vec<String>,
+        /// A cart tag as ID:SIZE:DX:DY:DZ (its centre from the pivot along X, toward the camera, and up Z, m); repeat for each.
+        #[arg(long = "cart-tag")]
+        cart_tags: Vec<String>,
+        /// How far in front of the pivot the camera stands, m.
+        #[arg(long)]
+        camera_distance: f64,
+        /// How far above the pivot the camera stands, m.
+        #[arg(long, default_value_t = 0.0)]
+        camera_height: f64,
+        /// The camera's image, WIDTHxHEIGHT px.
+        #[arg(long, default_value = "640x480")]
+        image: String,
+        /// The lens's horizontal field of view, degrees (a guess until `calibrate camera`).
+        #[arg(long, default_value_t = 70.0)]
+        hfov_deg: f64,
+    },
 }
 
 #[derive(Debug, Subcommand)]

@@ -108,3 +108,40 @@ fn rig_print_refuses_what_it_cannot_print() {
     let svg = std::fs::read_to_string(p("t.svg")).unwrap();
     assert!(svg.starts_with("<?xml") && svg.contains("width=\"210mm\"") && svg.contains("viewBox=\"0 0 210 ") && svg.matches("<rect").count() > 20, "{}", &svg[..300]);
 }
+
+#[test]
+fn rig_init_writes_the_rig_it_was_told_with_each_calibrated_key_marked() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let args = |out: &str, distance: &str| -> Vec<String> {
+        ["rig", "init", "-o", out, "--rod-length", "0.6", "--rod-width", "0.05", "--tag", "0:0.04:0.2", "--tag", "1:0.04:0.45", "--cart-tag", "10:0.04:0.0:0.03:-0.06", "--camera-distance", distance].iter().map(|s| s.to_string()).collect()
+    };
+    let a = args(&p("rig.toml"), "1.6");
+    let said = ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(said.contains("2 rod tags, 1 cart tag") && said.contains("rig print"), "{said}");
+    let text = std::fs::read_to_string(p("rig.toml")).unwrap();
+    // the measurements, as the hand-written fixture states the same rig
+    let got = pendulum_vision::rig::Rig::load(Path::new(&p("rig.toml"))).unwrap();
+    let fixture = pendulum_vision::rig::Rig::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig_hanging.toml"))).unwrap();
+    assert_eq!((got.tags.clone(), got.cart_tags.clone(), got.pendulum.clone()), (fixture.tags.clone(), fixture.cart_tags.clone(), fixture.pendulum.clone()));
+    assert_eq!((got.camera.fx, got.camera.tvec, got.camera.latency_ms), (457.0, [0.0, 0.0, 1.6], 0.0));
+    // every key a calibration rewrites says which
+    for (key, by) in [("fx = ", "calibrate camera"), ("rvec = ", "calibrate rig"), ("tvec = ", "calibrate pivot"), ("latency_ms = ", "calibrate latency"), ("dx = ", "calibrate pivot"), ("dz = ", "calibrate pivot")] {
+        let line = text.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("no {key}in {text}"));
+        assert!(line.contains(by), "{line}");
+    }
+    // the simulated camera renders it, and live --check sees every tag
+    let check = pendulum(&["live", "--camera", "sim", "--cart", "sim", "--rig", &p("rig.toml"), "--latency-ms", "40", "--check", "--duration", "2"]);
+    let said = String::from_utf8_lossy(&check.stdout).to_string() + &String::from_utf8_lossy(&check.stderr);
+    assert!(check.status.success() && said.contains("check passed"), "{said}");
+    // too close: the hanging rod's far tag is out of view, and it says so
+    let a = args(&p("close.toml"), "0.6");
+    let out = pendulum(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(out.status.success() && String::from_utf8_lossy(&out.stderr).contains("would not see rod tag 1"), "{}", String::from_utf8_lossy(&out.stderr));
+    // what cannot be a rig is refused, and nothing written
+    let e = fails(&["rig", "init", "-o", &p("bad.toml"), "--rod-length", "0.6", "--rod-width", "0.03", "--tag", "0:0.04:0.2", "--camera-distance", "1.6"]);
+    assert!(e.contains("tag 0 lies off the rod"), "{e}");
+    let e = fails(&["rig", "init", "-o", &p("bad.toml"), "--rod-length", "0.6", "--rod-width", "0.05", "--tag", "0:0.04", "--camera-distance", "1.6"]);
+    assert!(e.contains("--tag takes ID:SIZE:S"), "{e}");
+    assert!(!Path::new(&p("bad.toml")).exists());
+}
