@@ -255,6 +255,10 @@ fn vision_in_the_loop_balances_and_records_images() {
     let images = msgs.iter().filter(|m| m.0 == "/camera/image").count();
     assert!(images >= 178, "{images} camera frames recorded");
     assert!(msgs.iter().any(|m| m.0 == "/camera/image" && m.1 == "foxglove.CompressedImage"));
+    // each frame with its own estimate at its stamp, the observer on /pendulum/state
+    let at = |topic: &str| msgs.iter().filter(|m| m.0 == topic).map(|m| m.4).collect::<Vec<u64>>();
+    assert_eq!(at("/camera/image"), at("/pendulum/estimate"), "a frame and its estimate share one stamp");
+    assert!(at("/pendulum/state").len() >= 170, "the observer at its ticks");
 }
 
 #[test]

@@ -170,6 +170,9 @@ pub struct VisionSensor {
     stats: VisionStats,
     /// Delivered frames as JPEG (for the recording), with their times.
     pub recorded: Vec<(f64, Vec<u8>)>,
+    /// The tracker's estimate of each delivered frame, when recording:
+    /// (t, θ, ω, x, valid), t the frame's own mid-exposure.
+    pub recorded_estimates: Vec<(f64, f64, f64, f64, bool)>,
     record_jpeg: bool,
 }
 
@@ -200,6 +203,7 @@ impl VisionSensor {
             rng: Rng::new(seed, 0xca3),
             stats: VisionStats::default(),
             recorded: Vec::new(),
+            recorded_estimates: Vec::new(),
             record_jpeg,
         })
     }
@@ -296,6 +300,9 @@ impl Sensor for VisionSensor {
             let Some(f) = self.in_flight.pop_front() else { break };
             self.stats.delivered += 1;
             if let Ok(est) = self.tracker.process(&f.frame) {
+                if self.record_jpeg {
+                    self.recorded_estimates.extend(est.iter().map(|e| (e.t_s, e.theta_rad, e.omega_rad_s, e.x_m, e.valid)));
+                }
                 for (t, m) in est.iter().filter(|e| e.valid).filter_map(|e| e.camera_measurement()) {
                     self.stats.frames_valid += 1;
                     out.extend(camera_reading(t, &m));

@@ -228,8 +228,8 @@ pub struct Estimate {
     pub x: f64,
     /// Whether this time's image gave a measurement.
     pub valid: bool,
-    /// The camera's latency, ms from mid-exposure to arrival (track: the
-    /// frame's processing time).
+    /// The camera's latency, ms from mid-exposure to arrival (sim); the
+    /// frame's processing time (track, and live's per-frame estimate).
     #[serde(deserialize_with = "nan_if_null")]
     pub latency_ms: f64,
     /// sim and live: ms the observer predicted past its newest reading.
@@ -245,7 +245,7 @@ impl JsonMessage for Estimate {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/estimate",
         schema_name: "pendulum.Estimate",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency, ms from mid-exposure to arrival (track: per-frame processing time)"},"horizon_ms":{"type":"number","description":"sim and live: ms the observer predicted past its newest reading"},"actuator_gain":{"type":"number","description":"sim and live: the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency, ms from mid-exposure to arrival (sim); the frame's processing time (track, live)"},"horizon_ms":{"type":"number","description":"sim and live: ms the observer predicted past its newest reading"},"actuator_gain":{"type":"number","description":"sim and live: the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
     };
 }
 

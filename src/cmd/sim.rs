@@ -370,7 +370,8 @@ pub fn run(a: &SimArgs) -> Result<()> {
     }
     if let Some(path) = &a.mcap {
         let images = run.vision.as_ref().map(|v| v.recorded.as_slice()).unwrap_or(&[]);
-        write_mcap(&out.stage(path)?, &run, a.sensor, images, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
+        let frame_estimates = run.vision.as_ref().map(|v| v.recorded_estimates.as_slice()).unwrap_or(&[]);
+        write_mcap(&out.stage(path)?, &run, a.sensor, images, frame_estimates, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &a.plot {
         let title = format!("{} · {} · {}", preset, a.controller.name(), sensor_name);
@@ -454,7 +455,11 @@ pub fn trajectory_csv(samples: &[Sample]) -> String {
     out
 }
 
-fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images: &[(f64, Vec<u8>)], latency_ms: f64) -> Result<()> {
+/// With a camera, each frame's own estimate goes to `/pendulum/estimate` at
+/// the frame's stamp and the observer's, at each tick, to `/pendulum/state`
+/// (as `live` records them); without one, `/pendulum/estimate` is the
+/// observer's.
+fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images: &[(f64, Vec<u8>)], frame_estimates: &[(f64, f64, f64, f64, bool)], latency_ms: f64) -> Result<()> {
     let samples = &run.samples;
     let mut rec = Recorder::create(path)?;
     // the observer's tests and faults in time order, between the samples
@@ -462,11 +467,16 @@ fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images:
     tests.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     let mut tests = tests.into_iter().peekable();
     let mut faults = run.faults.iter().peekable();
+    let images_recorded = !images.is_empty();
     let mut images = images.iter().peekable();
+    let mut frames = frame_estimates.iter().peekable();
     for s in samples {
         let ns = seconds_to_ns(s.t_s);
         while let Some((t, jpeg)) = images.next_if(|(t, _)| *t <= s.t_s) {
             rec.write_jpeg(seconds_to_ns(*t), jpeg.clone())?;
+        }
+        while let Some(&(t, theta, omega, x, valid)) = frames.next_if(|e| e.0 <= s.t_s) {
+            rec.write(seconds_to_ns(t), &msg::Estimate { t, theta, omega, x, valid, latency_ms, horizon_ms: None, actuator_gain: None })?;
         }
         while let Some(i) = tests.next_if(|i| i.t_s <= s.t_s) {
             rec.write(seconds_to_ns(i.t_s), &msg::Innovation::from(i))?;
@@ -482,7 +492,11 @@ fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images:
         if let Some(e) = s.estimate {
             let st = e.state;
             let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), actuator_gain: Some(e.actuator_gain) };
-            rec.write(seconds_to_ns(e.t_s), &est)?;
+            if images_recorded {
+                rec.write(seconds_to_ns(e.t_s), &msg::LoopState(est))?;
+            } else {
+                rec.write(seconds_to_ns(e.t_s), &est)?;
+            }
         }
         if !s.stopped {
             rec.write(ns, &msg::Command::force(s.t_s, s.command.force_n, s.command.gains.map(msg::Gains::from)))?;
