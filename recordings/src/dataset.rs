@@ -152,6 +152,13 @@ pub struct DatasetReader {
     per_frame: Option<PerFrame>,
 }
 
+/// One message of a dataset's stream, parsed.
+enum Parsed {
+    Image(f64, opencv::core::Mat),
+    Truth(Truth),
+    Other,
+}
+
 /// Frames and truths of a [`TRUTH_PER_FRAME`] recording, matched by ordinal.
 #[derive(Default)]
 struct PerFrame {
@@ -204,6 +211,29 @@ impl DatasetReader {
         DatasetFrame { frame: self.next_frame - 1, t_s, image, truth, angle_sensor: self.angle_sensor }
     }
 
+    /// A message of the frames' stream: an image decoded to grey, a truth,
+    /// or neither (an angle-sensor reading is kept as the newest).
+    fn parse(&mut self, channel: &str, schema: &str, log_time_ns: u64, data: &[u8]) -> Result<Parsed> {
+        if channel == IMAGE_TOPIC {
+            let img = image_msg::decode(schema, data)
+                .and_then(|d| Ok(image_msg::to_gray(&d.mat)?))
+                .map_err(|e| RecordingError::Frame { file: self.path.display().to_string(), index: self.next_frame, error: Box::new(e) })?;
+            return Ok(Parsed::Image(log_time_ns as f64 * 1e-9, img));
+        }
+        if channel == AngleSensor::TOPIC.topic {
+            if let Ok(a) = decode::<AngleSensor>(&self.path, log_time_ns, data) {
+                self.angle_sensor = Some((a.t, a.theta));
+            }
+        } else if channel == Truth::TOPIC.topic {
+            return Ok(Parsed::Truth(decode::<Truth>(&self.path, log_time_ns, data)?));
+        }
+        Ok(Parsed::Other)
+    }
+
+    fn truth_of(v: &Truth, frame: usize) -> FrameTruth {
+        FrameTruth { frame, t_s: v.t, state: State { x_m: v.x, v_m_s: v.v, theta_rad: v.theta, omega_rad_s: v.omega }, visible: v.visible.unwrap_or(true) }
+    }
+
     /// The next frame of a [`TRUTH_PER_FRAME`] recording, with the truth
     /// whose `frame` is its ordinal (None when the recording has none for it).
     fn next_per_frame(&mut self) -> Option<Result<DatasetFrame>> {
@@ -226,30 +256,17 @@ impl DatasetReader {
                     return Some(Ok(self.emit(t_s, image, truth)));
                 }
                 Some(Err(e)) => return Some(Err(e)),
-                Some(Ok(McapItem::Message { channel, log_time_ns, data })) => {
-                    if channel.topic == IMAGE_TOPIC {
-                        let img = match image_msg::decode(&channel.schema_name, &data).and_then(|d| Ok(image_msg::to_gray(&d.mat)?)) {
-                            Ok(m) => m,
-                            Err(e) => return Some(Err(RecordingError::Frame { file: self.path.display().to_string(), index: self.next_frame, error: Box::new(e) })),
-                        };
-                        self.per_frame.as_mut()?.frames.push_back((log_time_ns as f64 * 1e-9, img));
-                    } else if channel.topic == AngleSensor::TOPIC.topic {
-                        if let Ok(a) = decode::<AngleSensor>(&self.path, log_time_ns, &data) {
-                            self.angle_sensor = Some((a.t, a.theta));
-                        }
-                    } else if channel.topic == Truth::TOPIC.topic {
-                        let v = match decode::<Truth>(&self.path, log_time_ns, &data) {
-                            Ok(v) => v,
-                            Err(e) => return Some(Err(e)),
-                        };
-                        // the dense physics stream carries no ordinal
+                Some(Ok(McapItem::Message { channel, log_time_ns, data })) => match self.parse(&channel.topic, &channel.schema_name, log_time_ns, &data) {
+                    Err(e) => return Some(Err(e)),
+                    Ok(Parsed::Image(t_s, img)) => self.per_frame.as_mut()?.frames.push_back((t_s, img)),
+                    // the dense physics stream carries no ordinal
+                    Ok(Parsed::Truth(v)) => {
                         if let Some(f) = v.frame {
-                            let frame = f as usize;
-                            let truth = FrameTruth { frame, t_s: v.t, state: State { x_m: v.x, v_m_s: v.v, theta_rad: v.theta, omega_rad_s: v.omega }, visible: v.visible.unwrap_or(true) };
-                            self.per_frame.as_mut()?.truths.insert(frame, truth);
+                            self.per_frame.as_mut()?.truths.insert(f as usize, Self::truth_of(&v, f as usize));
                         }
                     }
-                }
+                    Ok(Parsed::Other) => {}
+                },
                 Some(Ok(_)) => {}
             }
         }
@@ -264,35 +281,21 @@ impl DatasetReader {
             match self.item() {
                 None => return self.pending.take().map(|(t_s, image)| Ok(self.emit(t_s, image, None))),
                 Some(Err(e)) => return Some(Err(e)),
-                Some(Ok(McapItem::Message { channel, log_time_ns, data })) => {
-                    if channel.topic == IMAGE_TOPIC {
-                        let img = match image_msg::decode(&channel.schema_name, &data).and_then(|d| Ok(image_msg::to_gray(&d.mat)?)) {
-                            Ok(m) => m,
-                            Err(e) => return Some(Err(RecordingError::Frame { file: self.path.display().to_string(), index: self.next_frame, error: Box::new(e) })),
-                        };
-                        if let Some((t_s, image)) = self.pending.replace((log_time_ns as f64 * 1e-9, img)) {
+                Some(Ok(McapItem::Message { channel, log_time_ns, data })) => match self.parse(&channel.topic, &channel.schema_name, log_time_ns, &data) {
+                    Err(e) => return Some(Err(e)),
+                    Ok(Parsed::Image(t_s, img)) => {
+                        if let Some((t_s, image)) = self.pending.replace((t_s, img)) {
                             return Some(Ok(self.emit(t_s, image, None)));
                         }
-                    } else if channel.topic == AngleSensor::TOPIC.topic {
-                        if let Ok(a) = decode::<AngleSensor>(&self.path, log_time_ns, &data) {
-                            self.angle_sensor = Some((a.t, a.theta));
-                        }
-                    } else if channel.topic == Truth::TOPIC.topic {
-                        let v = match decode::<Truth>(&self.path, log_time_ns, &data) {
-                            Ok(v) => v,
-                            Err(e) => return Some(Err(e)),
-                        };
-                        let truth = FrameTruth {
-                            frame: v.frame.map_or(self.next_frame, |f| f as usize),
-                            t_s: v.t,
-                            state: State { x_m: v.x, v_m_s: v.v, theta_rad: v.theta, omega_rad_s: v.omega },
-                            visible: v.visible.unwrap_or(true),
-                        };
+                    }
+                    Ok(Parsed::Truth(v)) => {
+                        let truth = Self::truth_of(&v, v.frame.map_or(self.next_frame, |f| f as usize));
                         if let Some((t_s, image)) = self.pending.take() {
                             return Some(Ok(self.emit(t_s, image, Some(truth))));
                         }
                     }
-                }
+                    Ok(Parsed::Other) => {}
+                },
                 Some(Ok(_)) => {}
             }
         }
