@@ -288,14 +288,15 @@ fn live_keeps_a_60fps_loop_over_a_30ms_nxt_link() {
     );
 }
 
-/// `/pendulum/truth` of a live recording: (t, θ) in the loop's time.
+/// `/pendulum/truth` of a live recording, the physics' dense stream (not
+/// the frames' own truths, which carry `frame`): (t, θ) in the loop's time.
 fn truth(mcap: &Path) -> Vec<(f64, f64)> {
     mcap_messages(mcap)
         .iter()
         .filter(|m| m.0 == "/pendulum/truth")
-        .map(|m| {
+        .filter_map(|m| {
             let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
-            (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap())
+            v["frame"].is_null().then(|| (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap()))
         })
         .collect()
 }
@@ -730,9 +731,10 @@ fn xs(mcap: &Path, topic: &str) -> Vec<(f64, f64)> {
     mcap_messages(mcap)
         .iter()
         .filter(|m| m.0 == topic)
-        .map(|m| {
+        .filter_map(|m| {
             let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
-            (v["t"].as_f64().unwrap(), v["x"].as_f64().unwrap())
+            // a truth's dense stream only: the frames' own carry `frame`
+            v["frame"].is_null().then(|| (v["t"].as_f64().unwrap(), v["x"].as_f64().unwrap()))
         })
         .collect()
 }

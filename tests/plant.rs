@@ -39,9 +39,10 @@ fn truth_rms_deg(mcap: &Path) -> (f64, f64) {
     let th: Vec<(f64, f64)> = mcap_messages(mcap)
         .iter()
         .filter(|m| m.0 == "/pendulum/truth")
-        .map(|m| {
+        .filter_map(|m| {
             let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
-            (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap())
+            // the physics' dense stream; the frames' own truths carry `frame`
+            v["frame"].is_null().then(|| (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap()))
         })
         .collect();
     let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();

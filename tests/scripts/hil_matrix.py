@@ -31,7 +31,9 @@ CONTROLLERS = ["pd", "pid", "fuzzy", "fuzzy-pid"]
 
 def truth(path):
     with open(path, "rb") as f:
-        return [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/pendulum/truth"])]
+        # the physics' dense stream: the frames' own truths carry `frame`
+        msgs = (json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/pendulum/truth"]))
+        return [d for d in msgs if d.get("frame") is None]
 
 
 def main():
