@@ -100,8 +100,8 @@ pub enum RigCommand {
         /// How far in front of the pivot the camera stands, m.
         #[arg(long)]
         camera_distance: f64,
-        /// How far above the pivot the camera stands, m.
-        #[arg(long, default_value_t = 0.0)]
+        /// How far above the pivot the camera stands, m (below: negative).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         camera_height: f64,
         /// The camera's image, WIDTHxHEIGHT px.
         #[arg(long, default_value = "640x480")]

@@ -295,7 +295,7 @@ mod tests {
 /// Reads an image as grey through OpenCV, with what its decoder printed kept
 /// off the terminal: libpng writes its own `libpng error: …` line to stderr
 /// before OpenCV returns an empty image, so the decoder's words go into our
-/// one-line error instead.
+/// one-line error instead (and back to stderr when the image reads).
 pub fn read_gray_image(path: &Path) -> Result<opencv::core::Mat> {
     use opencv::prelude::*;
     let (m, said) = with_stderr_captured(|| opencv::imgcodecs::imread(path, opencv::imgcodecs::IMREAD_GRAYSCALE));
@@ -307,38 +307,42 @@ pub fn read_gray_image(path: &Path) -> Result<opencv::core::Mat> {
         }
         anyhow::bail!("{}: not an image OpenCV can read ({said})", path.display());
     }
+    if !said.is_empty() {
+        eprint!("{said}");
+    }
     Ok(m)
 }
 
-/// Runs `f` with file descriptor 2 sent into a pipe; returns its result and
-/// what was written there (at most the pipe's buffer: a decoder's line or
-/// two; writes beyond it fail rather than block).
+/// Runs `f` with file descriptor 2 sent into an unnamed temporary file;
+/// returns its result and what was written there. fd 2 comes back when `f`
+/// returns or unwinds; a file, unlike a pipe, never fills and blocks a writer.
 fn with_stderr_captured<T>(f: impl FnOnce() -> T) -> (T, String) {
-    use std::io::Read;
-    use std::os::fd::FromRawFd;
-    let mut fds = [0; 2];
-    // no pipe or no copy of stderr: run it as it is
-    if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC | libc::O_NONBLOCK) } != 0 {
-        return (f(), String::new());
+    use std::io::{Read, Seek};
+    use std::os::fd::AsRawFd;
+    /// Puts the saved stderr back on fd 2.
+    struct Restore(i32);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            unsafe {
+                libc::dup2(self.0, 2);
+                libc::close(self.0);
+            }
+        }
     }
+    let Ok(mut file) = tempfile::tempfile() else { return (f(), String::new()) };
     let saved = unsafe { libc::dup(2) };
-    if saved < 0 {
-        unsafe {
-            libc::close(fds[0]);
-            libc::close(fds[1]);
+    if saved < 0 || unsafe { libc::dup2(file.as_raw_fd(), 2) } < 0 {
+        if saved >= 0 {
+            unsafe { libc::close(saved) };
         }
         return (f(), String::new());
     }
-    unsafe {
-        libc::dup2(fds[1], 2);
-        libc::close(fds[1]);
-    }
+    let restore = Restore(saved);
     let out = f();
-    unsafe {
-        libc::dup2(saved, 2);
-        libc::close(saved);
+    drop(restore);
+    let mut said = String::new();
+    if file.rewind().is_ok() {
+        let _ = file.read_to_string(&mut said);
     }
-    let mut said = Vec::new();
-    let _ = unsafe { std::fs::File::from_raw_fd(fds[0]) }.read_to_end(&mut said);
-    (out, String::from_utf8_lossy(&said).into_owned())
+    (out, said)
 }

@@ -183,7 +183,8 @@ pub fn rig_sheet(rig: &Rig, rig_name: &str, board: Option<(&Board, &str)>, paper
 
 /// The calibration board on a page of its own, with its parameters.
 fn board_page(s: &mut Sheet, board: &Board, spec: &str) -> Result<()> {
-    let (w_avail, h_avail) = (s.paper.width - 2.0 * MARGIN, s.paper.height - 2.0 * MARGIN - 16.0);
+    // below its 16 mm header, with the block's 2 mm
+    let (w_avail, h_avail) = (s.paper.width - 2.0 * MARGIN, s.paper.height - 2.0 * MARGIN - 18.0);
     s.pages.push(Vec::new());
     s.y = MARGIN;
     let left = MARGIN;

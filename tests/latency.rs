@@ -41,8 +41,8 @@ fn a_known_camera_latency_is_recovered_within_two_milliseconds() {
         let v: toml::Value = toml::from_str(&text).unwrap();
         let got = v["camera"]["latency_ms"].as_float().unwrap();
         assert!((got - truth).abs() <= 2.0, "true {truth} ms, calibrated {got} ms: {said}");
-        // checked by tracking its own recording again
-        assert!(said.contains("check: the new rig tracks") && said.contains(&format!("frames of {}", rec.display())), "{said}");
+        // what the fit rests on, counted
+        assert!(said.contains("check: the cart's tags give its x in") && said.contains(&format!("frames of {}", rec.display())), "{said}");
         // the rest of the rig is the input's
         let input: toml::Value = toml::from_str(&std::fs::read_to_string(&rig).unwrap()).unwrap();
         assert_eq!(v["tags"], input["tags"]);

@@ -288,6 +288,10 @@ fn live_keeps_a_60fps_loop_over_a_30ms_nxt_link() {
     );
 }
 
+/// `live`'s clock at the first frame's arrival, s (its `TIME_LEAD_S`): a
+/// run of D s ends at LEAD_S + D.
+const LEAD_S: f64 = 1.0;
+
 /// `/pendulum/truth` of a live recording, the physics' dense stream (not
 /// the frames' own truths, which carry `frame`): (t, θ) in the loop's time.
 fn truth(mcap: &Path) -> Vec<(f64, f64)> {
@@ -327,9 +331,9 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
     assert!(predicted.is_some() && predicted < ended, "{err}");
     assert!(err.contains("θ RMS") && err.contains("N·s recovered"), "{err}");
     let th = truth(&mcap);
-    assert!(th.last().unwrap().0 > 9.5, "truth recorded to the end: {:?}", th.last());
+    assert!(th.last().unwrap().0 > LEAD_S + 9.5, "truth recorded to the end: {:?}", th.last());
     let worst = th.iter().map(|p| p.1.abs()).fold(0.0, f64::max).to_degrees();
-    let late: Vec<f64> = th.iter().filter(|p| p.0 > 8.0).map(|p| p.1.to_degrees()).collect();
+    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 8.0).map(|p| p.1.to_degrees()).collect();
     let rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
     // it stays up through the push (the 30° limit would have stopped it) and settles
     assert!(worst < 15.0, "max |θ| {worst:.2}°");
@@ -612,9 +616,9 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         let (ok_, err) = live(&args);
         assert!(ok_ && err.contains("duration reached"), "{name}: {err}");
         let th = truth(&mcap);
-        assert!(th.last().unwrap().0 > 19.5, "{name}: truth to the end");
+        assert!(th.last().unwrap().0 > LEAD_S + 19.5, "{name}: truth to the end");
         let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
-        let late: Vec<f64> = th.iter().filter(|p| p.0 > 10.0).map(|p| p.1.to_degrees()).collect();
+        let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 10.0).map(|p| p.1.to_degrees()).collect();
         let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
         assert!(rms <= 0.5, "{name}: θ RMS over 20 s {rms:.3}°");
         assert!(late_rms <= 0.2, "{name}: θ RMS over the last 10 s {late_rms:.3}°");
@@ -786,7 +790,7 @@ fn the_loop_balances_through_the_ev3_driver_on_a_fake_sysfs_tree_for_20_s() {
     assert!(ok_ && err.contains("duration reached"), "{err}");
     assert!(err.contains("ev3: ") && err.contains("position reads"), "the EV3 driver ran: {err}");
     let th = truth(&mcap);
-    assert!(th.last().unwrap().0 > 19.5, "truth to the end");
+    assert!(th.last().unwrap().0 > LEAD_S + 19.5, "truth to the end");
     let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
     assert!(rms <= 0.5, "θ RMS over 20 s {rms:.3}°");
     let volts: Vec<f64> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();

@@ -167,26 +167,43 @@ pub fn solve_settled(intr: &Intrinsics, board: &FrontPlaneBoard, gray: &Mat, cor
     }
 }
 
-/// The rig's tags that the camera cannot see: a rod tag neither upright nor
-/// hanging with the cart at x = 0, a cart tag not at x = 0 (any corner
-/// behind the camera or outside the image).
-pub fn tags_out_of_view(rig: &pendulum_vision::rig::Rig) -> Vec<String> {
+/// Whether the camera sees every corner of `corners` in front of it and
+/// inside its image.
+fn in_view(rig: &pendulum_vision::rig::Rig, corners: &[Point3<f64>]) -> bool {
     let cam = rig.camera_model();
     let (w, h) = (rig.camera.width as f64, rig.camera.height as f64);
-    let seen = |corners: [Point3<f64>; 4]| {
-        corners.iter().all(|c| {
-            let in_front = (cam.r_cam_world * c.coords + cam.t_cam_world).z > 0.0;
-            in_front && cam.project(c).is_some_and(|q| q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h)
-        })
-    };
+    corners.iter().all(|c| {
+        let in_front = (cam.r_cam_world * c.coords + cam.t_cam_world).z > 0.0;
+        in_front && cam.project(c).is_some_and(|q| q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h)
+    })
+}
+
+/// Whether every rod tag's printed area (its black square and one-cell
+/// white border) lies in the image at θ and cart x: a frame's `visible`.
+pub fn rod_tags_visible(rig: &pendulum_vision::rig::Rig, theta_rad: f64, x_m: f64) -> bool {
+    rig.tags.iter().all(|t| {
+        let border = pendulum_vision::rig::RodTag { size: t.size * 10.0 / 8.0, ..t.clone() };
+        in_view(rig, &rig.rod_tag_corners(&border, theta_rad, x_m))
+    })
+}
+
+/// Where the camera cannot see the rig's tags, in words: a rod tag upright
+/// and hanging (`each_pose`: each pose it misses, "rod tag 1 hanging";
+/// else only a rod tag it sees in neither), and a cart tag at x = 0 (any
+/// corner behind the camera or outside the image).
+pub fn tags_out_of_view(rig: &pendulum_vision::rig::Rig, each_pose: bool) -> Vec<String> {
     let mut out = Vec::new();
     for t in &rig.tags {
-        if !seen(rig.rod_tag_corners(t, 0.0, 0.0)) && !seen(rig.rod_tag_corners(t, std::f64::consts::PI, 0.0)) {
-            out.push(format!("rod tag {}", t.id));
+        let (up, down) = (in_view(rig, &rig.rod_tag_corners(t, 0.0, 0.0)), in_view(rig, &rig.rod_tag_corners(t, std::f64::consts::PI, 0.0)));
+        match (up, down, each_pose) {
+            (false, false, _) => out.push(format!("rod tag {} (upright and hanging)", t.id)),
+            (false, true, true) => out.push(format!("rod tag {} upright", t.id)),
+            (true, false, true) => out.push(format!("rod tag {} hanging", t.id)),
+            _ => {}
         }
     }
     for t in &rig.cart_tags {
-        if !seen(rig.cart_tag_corners(t, 0.0)) {
+        if !in_view(rig, &rig.cart_tag_corners(t, 0.0)) {
             out.push(format!("cart tag {}", t.id));
         }
     }

@@ -276,7 +276,7 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     rig.camera.tvec = t;
     rig.validate()?;
     // the rig this pose makes must see its own tags
-    let unseen = pendulum_calib::extrinsics::tags_out_of_view(&rig);
+    let unseen = pendulum_calib::extrinsics::tags_out_of_view(&rig, false);
     if !unseen.is_empty() {
         bail!(
             "{}: with this camera pose the rig's {} would be outside the image (rod tags upright or hanging, cart tags at x = 0): check --board-origin ({}) and --board-offset against where the board really hung, or move the camera so it sees the whole rod (docs/rig.md)",
@@ -440,7 +440,7 @@ fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Res
         None => 0.0,
     };
     let out = pendulum_calib::pivot::apply_pivot(&rig, &fit, delta);
-    super::verify::verify(swing, None, &out, REDO_SWING)?;
+    super::verify::verify(swing, &out, REDO_SWING)?;
     write_output(output, out.to_toml().as_bytes())?;
     println!(
         "pivot at x = {:.2} mm, z = {:.2} mm of the old origin ({}; {} points, RMS {:.2} mm, a swing over {:.0}° of arc); zero angle {}; wrote {}",
@@ -458,7 +458,7 @@ fn pivot(swing: &str, rest: Option<&str>, rig_path: &Path, output: &Path) -> Res
 
 /// The latency its frames were stamped with, the encoder's (t, x), and the
 /// camera's cart x at each frame's stamp, from a `live --mcap` recording.
-fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, Vec<(f64, f64)>, Vec<(f64, f64)>)> {
+fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, Vec<(f64, f64)>, Vec<(f64, f64)>, usize)> {
     use pendulum_recordings::dataset::RIG_ATTACHMENT;
     use pendulum_recordings::mcap_stream::{McapItem, McapStream};
     use pendulum_recordings::messages::{decode, Encoder, JsonMessage, IMAGE_TOPIC};
@@ -492,9 +492,11 @@ fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, V
     let mut det = pendulum_vision::detect::Detector::new(pendulum_vision::detect::DetectorConfig::default())?;
     let ids: Vec<u32> = rig.cart_tags.iter().map(|t| t.id).collect();
     let mut camera = Vec::new();
+    let mut frames = 0;
     let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "finding the cart tags");
     while let Some(f) = src.next_frame() {
         let f = f?;
+        frames += 1;
         let dets = pendulum_vision::detect::filter_detections(det.detect(&f.gray, None)?, &ids);
         if let Some(x) = pendulum_calib::pivot::cart_x(rig, &dets) {
             camera.push((f.t_s, x));
@@ -502,7 +504,7 @@ fn latency_inputs(rec: &Path, rig: &pendulum_vision::rig::Rig) -> Result<(f64, V
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok((stamped_ms, encoder, camera))
+    Ok((stamped_ms, encoder, camera, frames))
 }
 
 fn latency(rec: &Path, rig_path: Option<&Path>, output: &Path) -> Result<()> {
@@ -511,7 +513,20 @@ fn latency(rec: &Path, rig_path: Option<&Path>, output: &Path) -> Result<()> {
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
     let (rig, _) = super::rig_for_input(rig_path, &rec.to_string_lossy())?;
-    let (stamped_ms, encoder, camera) = latency_inputs(rec, &rig)?;
+    let (stamped_ms, encoder, camera, frames) = latency_inputs(rec, &rig)?;
+    // what the fit rests on: the cart's x in the frames (a new latency
+    // changes no fit, so tracking again would check nothing)
+    let share = camera.len() as f64 / frames.max(1) as f64;
+    if share < super::verify::MIN_TRACKED {
+        bail!(
+            "{}: the cart's tags give its x in {} of the {frames} frames ({:.1} %, {:.0} % needed): the camera must see the cart over its whole travel; record it again (docs/guide.md, \"The latency\")",
+            rec.display(),
+            camera.len(),
+            100.0 * share,
+            100.0 * super::verify::MIN_TRACKED
+        );
+    }
+    println!("check: the cart's tags give its x in {} of the {frames} frames of {} ({:.1} %)", camera.len(), rec.display(), 100.0 * share);
     let fit = pendulum_calib::latency::fit_latency(&camera, &encoder, &pendulum_calib::latency::LatencySearch::default()).map_err(|e| anyhow::anyhow!("{}: {e}", rec.display()))?;
     let latency_ms = stamped_ms + fit.shift_s * 1e3;
     if !(latency_ms >= 0.0) {
@@ -519,8 +534,6 @@ fn latency(rec: &Path, rig_path: Option<&Path>, output: &Path) -> Result<()> {
     }
     let mut out = rig.clone();
     out.camera.latency_ms = (latency_ms * 100.0).round() / 100.0;
-    let input = rec.to_string_lossy();
-    super::verify::verify(&input, Some(pendulum_recordings::messages::IMAGE_TOPIC), &out, "the camera must see the rod's and the cart's tags while the cart moves: record it again (docs/guide.md, \"The latency\")")?;
     write_output(output, out.to_toml().as_bytes())?;
     println!(
         "camera latency {:.2} ms (frames were stamped with {:.2} ms; shift {:+.2} ms), from {} frames against {} encoder readings; residual {:.2} mm RMS, cart motion {:.1} mm RMS; wrote {}",

@@ -105,11 +105,9 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     let gain_walk = finite_non_negative("--gain-walk", a.gain_walk)?;
     let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, gain_walk_per_s: gain_walk, ..ObserverConfig::default() };
     observer.validate()?;
-    if latency_ms * 1e-3 >= TIME_LEAD_S {
-        bail!("--latency-ms {latency_ms} must be under {} ms: no camera delivers a second late", TIME_LEAD_S * 1e3);
-    }
-    if latency_ms * 1e-3 >= observer.history_s {
-        bail!("--latency-ms {latency_ms} is beyond the observer's {} ms history", observer.history_s * 1e3);
+    let source = if a.latency_ms.is_some() { "--latency-ms" } else { "the rig's latency_ms" };
+    if latency_ms * 1e-3 >= observer.history_s.min(TIME_LEAD_S) {
+        bail!("the camera latency ({source}) {latency_ms} ms is beyond the observer's {} ms history", observer.history_s.min(TIME_LEAD_S) * 1e3);
     }
     let duration_s = match a.duration {
         Some(d) if !(d > 0.0 && d.is_finite()) => bail!("--duration must be a positive number of seconds, got {d}"),
@@ -463,11 +461,13 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 (Some((amp, tones)), Some(e)) => {
                     // the amplitude shared among the tones
                     let a = amp / tones.len() as f64;
+                    // every tone starts at 0 with the run (live's clock reads TIME_LEAD_S then)
+                    let te = now - TIME_LEAD_S;
                     let (mut x_ref, mut v_ref) = (0.0, 0.0);
                     for hz in tones {
                         let w = 2.0 * std::f64::consts::PI * hz;
-                        x_ref += a * (w * now).sin();
-                        v_ref += a * w * (w * now).cos();
+                        x_ref += a * (w * te).sin();
+                        v_ref += a * w * (w * te).cos();
                     }
                     let f = (EXCITE_KP_N_M * (x_ref - e.state.x_m) + EXCITE_KD_N_S_M * (v_ref - e.state.v_m_s)).clamp(-EXCITE_MAX_N, EXCITE_MAX_N);
                     (f, step.replace_command(now, f))
@@ -521,7 +521,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 // `eval` pairs it with (the dense truth above is for plots)
                 if let Some(sim) = &sim_rig {
                     let (t, st) = (capture_s + since(sim.t0()), sim.truth_at(capture_s));
-                    r.write(seconds_to_ns(t), &msg::Truth { t, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: Some(frames as u64), visible: None })?;
+                    let visible = pendulum_calib::extrinsics::rod_tags_visible(&rig, st.theta_rad, st.x_m);
+                    r.write(seconds_to_ns(t), &msg::Truth { t, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: Some(frames as u64), visible: Some(visible) })?;
                 }
                 let mut buf = opencv::core::Vector::<u8>::new();
                 opencv::imgcodecs::imencode(".jpg", &frame.gray, &mut buf, &opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 90]))?;

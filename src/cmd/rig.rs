@@ -119,9 +119,9 @@ pub fn init(m: &Measured, output: &std::path::Path) -> Result<()> {
     let rig = pendulum_vision::rig::Rig::from_toml(&text, output)?;
     write_output(output, text.as_bytes())?;
     println!("wrote {} ({} rod tag{}, {} cart tag{}); next: `pendulum rig print {} -o tags.pdf --board chess:9x6:0.018`, then `calibrate camera`", output.display(), rig.tags.len(), if rig.tags.len() == 1 { "" } else { "s" }, rig.cart_tags.len(), if rig.cart_tags.len() == 1 { "" } else { "s" }, output.display());
-    let unseen = pendulum_calib::extrinsics::tags_out_of_view(&rig);
+    let unseen = pendulum_calib::extrinsics::tags_out_of_view(&rig, true);
     if !unseen.is_empty() {
-        eprintln!("warning: from {} m the camera would not see {} (upright or hanging): stand it further back, or lower or raise it (--camera-distance, --camera-height)", m.camera_distance, unseen.join(", "));
+        eprintln!("warning: from {} m the camera would not see {}: `calibrate pivot` needs the rod upright and hanging in view; stand it further back, or lower or raise it (--camera-distance, --camera-height)", m.camera_distance, unseen.join(", "));
     }
     Ok(())
 }

@@ -26,10 +26,9 @@ impl Tracked {
     }
 }
 
-/// Tracks INPUT (its image topic `topic`, when given) through `rig` with
-/// the tracker's default settings.
-pub fn track_again(input: &str, topic: Option<&str>, rig: &Rig) -> Result<Tracked> {
-    let mut src = pendulum_recordings::open(input, None, topic)?;
+/// Tracks INPUT through `rig` with the tracker's default settings.
+pub fn track_again(input: &str, rig: &Rig) -> Result<Tracked> {
+    let mut src = pendulum_recordings::open(input, None, None)?;
     let mut tracker = Tracker::new(rig, TrackerConfig::default())?;
     let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "checking the new rig");
     let mut t = Tracked { frames: 0, valid: 0 };
@@ -47,8 +46,8 @@ pub fn track_again(input: &str, topic: Option<&str>, rig: &Rig) -> Result<Tracke
 /// Tracks INPUT through the rig a calibration is about to write: prints the
 /// result, or refuses the rig when it tracks under [`MIN_TRACKED`] of the
 /// frames, with `redo`, the step to take again.
-pub fn verify(input: &str, topic: Option<&str>, rig: &Rig, redo: &str) -> Result<Tracked> {
-    let t = track_again(input, topic, rig)?;
+pub fn verify(input: &str, rig: &Rig, redo: &str) -> Result<Tracked> {
+    let t = track_again(input, rig)?;
     if t.frames == 0 {
         bail!("{input}: no frames could be read to check the new rig");
     }

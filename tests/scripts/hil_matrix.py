@@ -27,6 +27,7 @@ CASES = [
     ("heavier cart, shorter rod, Bluetooth, 7.8 V", "nxt:sim?link=bluetooth&battery=7.8", True),
 ]
 CONTROLLERS = ["pd", "pid", "fuzzy", "fuzzy-pid"]
+LEAD_S = 1.0
 
 
 def truth(path):
@@ -63,7 +64,8 @@ def main():
                 continue
             th = truth(mcap)
             deg = [math.degrees(m["theta"]) for m in th]
-            late = [math.degrees(m["theta"]) for m in th if m["t"] > a.duration / 2]
+            # live's clock reads LEAD_S at the first frame: the run is [LEAD_S, LEAD_S + duration]
+            late = [math.degrees(m["theta"]) for m in th if m["t"] > LEAD_S + a.duration / 2]
             rms = math.sqrt(sum(v * v for v in deg) / len(deg))
             late_rms = math.sqrt(sum(v * v for v in late) / len(late))
             cells.append(f"{rms:.2f}° ({late_rms:.3f}°)")

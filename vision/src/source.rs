@@ -231,7 +231,7 @@ impl Sequence {
 }
 
 /// Why an image file is cut short, for the formats whose end is marked: a
-/// PNG must end in its IEND chunk, a JPEG in its EOI marker (within its
+/// PNG must end in its IEND chunk, a JPEG in its EOI marker (each within its
 /// last 64 bytes: some writers pad). None for other files and whole ones.
 pub fn damaged_image(path: &Path) -> Option<String> {
     use std::io::{Read, Seek, SeekFrom};
@@ -248,7 +248,9 @@ pub fn damaged_image(path: &Path) -> Option<String> {
     f.seek(SeekFrom::Start(len - tail_len)).ok()?;
     let mut tail = vec![0u8; tail_len as usize];
     f.read_exact(&mut tail).ok()?;
-    if png && !tail.ends_with(&[0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82]) {
+    // the IEND chunk (its length, type and CRC), near the end: some writers pad after it
+    const IEND: [u8; 12] = [0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82];
+    if png && !tail.windows(IEND.len()).any(|w| w == IEND) {
         return Some(format!("a PNG cut short ({len} bytes, no IEND chunk at its end)"));
     }
     if jpeg && !tail.windows(2).any(|w| w == [0xff, 0xd9]) {
