@@ -83,13 +83,13 @@ pub enum RigCommand {
         #[arg(short, long)]
         output: PathBuf,
         /// The rod's length from the pivot, m.
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         rod_length: f64,
         /// The rod's face width, m (a tag and its white border must fit across it).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         rod_width: f64,
         /// The rod's thickness, m.
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
         rod_thickness: f64,
         /// A rod tag as ID:SIZE:S (its black square, and its centre's distance from the pivot along the rod, m); repeat for each.
         #[arg(long = "tag", required = true)]
@@ -98,7 +98,7 @@ pub enum RigCommand {
         #[arg(long = "cart-tag")]
         cart_tags: Vec<String>,
         /// How far in front of the pivot the camera stands, m.
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         camera_distance: f64,
         /// How far above the pivot the camera stands, m (below: negative).
         #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
@@ -107,7 +107,7 @@ pub enum RigCommand {
         #[arg(long, default_value = "640x480")]
         image: String,
         /// The lens's horizontal field of view, degrees (a guess until `calibrate camera`).
-        #[arg(long, default_value_t = 70.0)]
+        #[arg(long, default_value_t = 70.0, allow_negative_numbers = true)]
         hfov_deg: f64,
     },
 }

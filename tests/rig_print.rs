@@ -143,5 +143,13 @@ fn rig_init_writes_the_rig_it_was_told_with_each_calibrated_key_marked() {
     assert!(e.contains("tag 0 lies off the rod"), "{e}");
     let e = fails(&["rig", "init", "-o", &p("bad.toml"), "--rod-length", "0.6", "--rod-width", "0.05", "--tag", "0:0.04", "--camera-distance", "1.6"]);
     assert!(e.contains("--tag takes ID:SIZE:S"), "{e}");
+    let bad = p("bad.toml");
+    for (flag, v) in [("--rod-length", "nan"), ("--rod-length", "-1"), ("--rod-width", "0")] {
+        let mut a = vec!["rig", "init", "-o", bad.as_str(), "--rod-length", "0.6", "--rod-width", "0.05", "--tag", "0:0.04:0.2", "--camera-distance", "1.6"];
+        let k = a.iter().position(|x| *x == flag).unwrap();
+        a[k + 1] = v;
+        let e = fails(&a);
+        assert!(e.contains(&format!("{flag} must be a length in m")), "{flag} {v}: {e}");
+    }
     assert!(!Path::new(&p("bad.toml")).exists());
 }

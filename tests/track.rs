@@ -290,13 +290,11 @@ fn peak_rss_kib(args: &[&str]) -> i64 {
 fn track_annotate_memory_does_not_grow_with_the_video() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
-    // 5 s and 20 s: FFmpeg's Matroska muxer holds one cluster (up to 5 s)
-    // before writing it, so both are past that
-    let mut peak = Vec::new();
-    for frames in ["300", "1200"] {
-        let ds = p(&format!("c{frames}.mcap"));
-        ok(&["dataset", "generate", "--preset", "clean", "--frames", frames, "--seed", "3", "-o", &ds]);
-        peak.push(peak_rss_kib(&["track", &ds, "--csv", &p(&format!("c{frames}.csv")), "--annotate", &p(&format!("c{frames}.mkv"))]));
-    }
-    assert!((peak[1] as f64) < 1.2 * peak[0] as f64, "peak memory {} KiB at 300 frames, {} KiB at 1200", peak[0], peak[1]);
+    // 40 s at 60 fps: the growth issue #24 measured (85 KB a frame, 153 MB
+    // at 60 frames) would put it past 350 MB; bounded, it peaks at 150–220 MB
+    // (FFmpeg's Matroska cluster, a few frames, glibc's arenas: noisy)
+    let ds = p("c.mcap");
+    ok(&["dataset", "generate", "--preset", "clean", "--frames", "2400", "--seed", "3", "-o", &ds]);
+    let peak = peak_rss_kib(&["track", &ds, "--csv", &p("c.csv"), "--annotate", &p("c.mkv")]);
+    assert!(peak < 300 * 1024, "peak memory {} MiB over 2400 frames", peak / 1024);
 }

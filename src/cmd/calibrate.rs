@@ -279,7 +279,7 @@ fn rig(input: &Path, calib: &Path, template: &Path, board: &str, origin: &[f64],
     let unseen = pendulum_calib::extrinsics::tags_out_of_view(&rig, false);
     if !unseen.is_empty() {
         bail!(
-            "{}: with this camera pose the rig's {} would be outside the image (rod tags upright or hanging, cart tags at x = 0): check --board-origin ({}) and --board-offset against where the board really hung, or move the camera so it sees the whole rod (docs/rig.md)",
+            "{}: with this camera pose the rig's {} would be outside the image: check --board-origin ({}) and --board-offset against where the board really hung, or move the camera so it sees the whole rod (docs/rig.md)",
             input.display(),
             unseen.join(", "),
             origin.iter().map(|v| crate::io::csv_f64(*v)).collect::<Vec<_>>().join(",")

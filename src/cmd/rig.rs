@@ -72,6 +72,11 @@ pub fn init_text(m: &Measured) -> Result<String> {
         .and_then(|(a, b)| Some((a.trim().parse::<u32>().ok()?, b.trim().parse::<u32>().ok()?)))
         .filter(|&(w, h)| w > 0 && h > 0)
         .ok_or_else(|| anyhow::anyhow!("--image takes WIDTHxHEIGHT in pixels, like 640x480, got `{}`", m.image))?;
+    for (flag, v) in [("--rod-length", m.rod_length), ("--rod-width", m.rod_width), ("--rod-thickness", m.rod_thickness)] {
+        if !(v > 0.0 && v <= 100.0) {
+            anyhow::bail!("{flag} must be a length in m, > 0 and at most 100, got {}", crate::io::csv_f64(v));
+        }
+    }
     if !(m.hfov_deg > 1.0 && m.hfov_deg < 170.0) {
         anyhow::bail!("--hfov-deg must be between 1 and 170 degrees, got {}", crate::io::csv_f64(m.hfov_deg));
     }
