@@ -295,12 +295,18 @@ const LEAD_S: f64 = 1.0;
 /// `/pendulum/truth` of a live recording, the physics' dense stream (not
 /// the frames' own truths, which carry `frame`): (t, θ) in the loop's time.
 fn truth(mcap: &Path) -> Vec<(f64, f64)> {
+    series(mcap, "/pendulum/truth", "theta")
+}
+
+/// (t, `field`) of each message on `topic`; of a truth, its dense stream
+/// only (the frames' own truths carry `frame`).
+fn series(mcap: &Path, topic: &str, field: &str) -> Vec<(f64, f64)> {
     mcap_messages(mcap)
         .iter()
-        .filter(|m| m.0 == "/pendulum/truth")
+        .filter(|m| m.0 == topic)
         .filter_map(|m| {
             let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
-            v["frame"].is_null().then(|| (v["t"].as_f64().unwrap(), v["theta"].as_f64().unwrap()))
+            v["frame"].is_null().then(|| (v["t"].as_f64().unwrap(), v[field].as_f64().unwrap()))
         })
         .collect()
 }
@@ -732,15 +738,7 @@ fn a_watchdog_stop_names_the_tags_not_seen_and_says_its_reason_once() {
 
 /// (t, x) of a topic's messages.
 fn xs(mcap: &Path, topic: &str) -> Vec<(f64, f64)> {
-    mcap_messages(mcap)
-        .iter()
-        .filter(|m| m.0 == topic)
-        .filter_map(|m| {
-            let v: serde_json::Value = serde_json::from_slice(&m.5).unwrap();
-            // a truth's dense stream only: the frames' own carry `frame`
-            v["frame"].is_null().then(|| (v["t"].as_f64().unwrap(), v["x"].as_f64().unwrap()))
-        })
-        .collect()
+    series(mcap, topic, "x")
 }
 
 #[test]
