@@ -160,6 +160,57 @@ pub trait Cart {
     fn link_summary(&self) -> Option<String> {
         None
     }
+    /// How the link has behaved since [`Cart::connect`]: what `live`'s
+    /// prediction simulates the cart's encoder and motors with.
+    /// Default: read at every tick, the force delivered as commanded.
+    fn link_model(&self) -> LinkModel {
+        LinkModel { encoder: EncoderLink::EachTick, battery_v: None }
+    }
+}
+
+/// How a cart's encoder readings reach the loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EncoderLink {
+    /// Read at each of the loop's ticks, at once (EV3's sysfs, the
+    /// simulated rig's own cart).
+    EachTick,
+    /// Polled on the driver's own thread, as measured.
+    Polled {
+        /// A reading every this, s.
+        period_s: f64,
+        /// Each arriving this long after its stamp, s.
+        delay_s: f64,
+        /// Its sample off the stamp by this RMS, s ([`CartReading::t_std_s`]).
+        t_std_s: f64,
+    },
+    /// Too few readings yet to tell.
+    Unmeasured,
+}
+
+/// What a driver's link does to the loop, measured once connected.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkModel {
+    /// How the encoder's readings come.
+    pub encoder: EncoderLink,
+    /// The battery, V, of a driver that turns forces into motor power
+    /// through the rig's motor model ([`crate::plant::MotorDrive`]); None
+    /// for a cart that takes forces.
+    pub battery_v: Option<f64>,
+}
+
+impl LinkModel {
+    /// The link in a few words: "encoder every 30.8 ms, 30.8 ms late; motors at 7.40 V".
+    pub fn describe(&self) -> String {
+        let encoder = match self.encoder {
+            EncoderLink::EachTick => "encoder read at every tick".to_string(),
+            EncoderLink::Polled { period_s, delay_s, .. } => format!("encoder every {:.1} ms, {:.1} ms late", period_s * 1e3, delay_s * 1e3),
+            EncoderLink::Unmeasured => "encoder timing not measured, taken as read at every tick".to_string(),
+        };
+        match self.battery_v {
+            Some(v) => format!("{encoder}; motors at {v:.2} V"),
+            None => format!("{encoder}; forces as commanded"),
+        }
+    }
 }
 
 /// CRC-8/SMBUS (poly 0x07, init 0).

@@ -308,6 +308,45 @@ impl MotorModel {
     }
 }
 
+/// A motor driver's output stage, as the NXT and EV3 drivers have it: the
+/// force commanded, with the motor's back-EMF at the loop's velocity added,
+/// becomes a whole percent of the battery's voltage (PWM), and the motors
+/// deliver the force that voltage gives at the cart's true velocity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorDrive {
+    /// The motors, gearing and wheels.
+    pub motor: MotorModel,
+    /// The supply, V (> 0).
+    pub battery_v: f64,
+}
+
+impl MotorDrive {
+    /// Checks the motor and that the battery is finite and > 0.
+    pub fn validate(&self) -> Result<()> {
+        self.motor.validate()?;
+        if !(self.battery_v > 0.0 && self.battery_v.is_finite()) {
+            return Err(ControlError::BadConfig { what: "motor drive", reason: format!("the battery must be > 0 V, got {}", self.battery_v) });
+        }
+        Ok(())
+    }
+
+    /// The power, % of the battery (±100, unrounded), that gives `force_n`
+    /// at velocity `v_m_s`.
+    pub fn percent(&self, force_n: f64, v_m_s: f64) -> f64 {
+        (self.motor.voltage_v(force_n, v_m_s) / self.battery_v * 100.0).clamp(-100.0, 100.0)
+    }
+
+    /// The whole percent a driver sends for `force_n` at `v_m_s`.
+    pub fn power(&self, force_n: f64, v_m_s: f64) -> f64 {
+        self.percent(force_n, v_m_s).round()
+    }
+
+    /// The force, N, the motors deliver at `power` % while the cart moves at `v_m_s`.
+    pub fn force_n(&self, power: f64, v_m_s: f64) -> f64 {
+        self.motor.force_n(power / 100.0 * self.battery_v, v_m_s)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -178,6 +178,61 @@ impl Sensor for CartEncoder {
     }
 }
 
+/// A sensor read over a request/reply link on a driver's own thread, as
+/// [`crate::cart::EncoderLink::Polled`] measures one: a request every
+/// `period_s` (at the physics step's resolution), sampled as it goes out,
+/// its reading stamped then with `t_std_s` of timing noise and handed to
+/// the loop at its first tick `delay_s` later.
+#[derive(Debug, Clone)]
+pub struct Polled<S> {
+    /// The sensor read.
+    pub inner: S,
+    period_s: f64,
+    delay_s: f64,
+    t_std_s: f64,
+    next_s: f64,
+    /// Readings in flight: when each arrives, and the reading.
+    in_flight: std::collections::VecDeque<(f64, SensorReading)>,
+    scratch: Vec<SensorReading>,
+}
+
+impl<S: Sensor> Polled<S> {
+    /// Checks that the period is > 0 and the delay and noise ≥ 0, all finite.
+    pub fn new(inner: S, period_s: f64, delay_s: f64, t_std_s: f64) -> Result<Self> {
+        if !(period_s > 0.0 && period_s.is_finite() && delay_s >= 0.0 && delay_s.is_finite() && t_std_s >= 0.0 && t_std_s.is_finite()) {
+            return Err(ControlError::BadConfig { what: "polled sensor", reason: format!("period {period_s} s must be > 0, delay {delay_s} s and timing noise {t_std_s} s ≥ 0") });
+        }
+        Ok(Self { inner, period_s, delay_s, t_std_s, next_s: 0.0, in_flight: Default::default(), scratch: Vec::new() })
+    }
+}
+
+impl<S: Sensor> Sensor for Polled<S> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn observe(&mut self, t_s: f64, s: &State) {
+        self.inner.observe(t_s, s);
+        // a physics step's rounding must not skip a request
+        if t_s + 1e-9 >= self.next_s {
+            self.scratch.clear();
+            self.inner.poll(t_s, s, &mut self.scratch);
+            for r in self.scratch.drain(..) {
+                self.in_flight.push_back((t_s + self.delay_s, SensorReading { t_std_s: self.t_std_s, ..r }));
+            }
+            self.next_s = t_s + self.period_s;
+        }
+    }
+    fn poll(&mut self, t_s: f64, _s: &State, out: &mut Vec<SensorReading>) {
+        while let Some(&(arrives, r)) = self.in_flight.front() {
+            if arrives > t_s + 1e-9 {
+                break;
+            }
+            out.push(r);
+            self.in_flight.pop_front();
+        }
+    }
+}
+
 /// Two sensors read together (a camera and the cart's encoder, say); the
 /// name is the first one's.
 #[derive(Debug, Clone)]
@@ -200,6 +255,36 @@ impl<A: Sensor, B: Sensor> Sensor for Both<A, B> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_polled_encoder_samples_on_its_period_and_arrives_late() {
+        let mut p = Polled::new(CartEncoder::default(), 0.031, 0.030, 0.017).unwrap();
+        let mut got = Vec::new();
+        // a cart at 1 m/s, physics every 1 ms, ticks every 10 ms
+        for k in 0..=100 {
+            let t = k as f64 * 1e-3;
+            let s = State { x_m: t, ..State::default() };
+            p.observe(t, &s);
+            if k % 10 == 0 {
+                let mut out = Vec::new();
+                p.poll(t, &s, &mut out);
+                got.extend(out.into_iter().map(|r| (t, r)));
+            }
+        }
+        // requests at 0, 31, 62, 93 ms; each handed over at the first tick ≥ 30 ms after
+        let stamps: Vec<(f64, f64)> = got.iter().map(|(tick, r)| (*tick, r.t_s)).collect();
+        assert_eq!(stamps.len(), 3, "{stamps:?}");
+        for ((tick, stamp), (want_tick, want_stamp)) in stamps.iter().zip([(0.03, 0.0), (0.07, 0.031), (0.1, 0.062)]) {
+            assert!((tick - want_tick).abs() < 1e-9 && (stamp - want_stamp).abs() < 1e-9, "{stamps:?}");
+        }
+        for (_, r) in &got {
+            let Reading::Encoder { x_m, .. } = r.reading else { panic!("{r:?}") };
+            // the position where it was sampled, to a count
+            assert!((x_m - r.t_s).abs() <= NXT_ENCODER_M_PER_COUNT, "{r:?}");
+            assert_eq!(r.t_std_s, 0.017);
+        }
+        assert!(Polled::new(CartEncoder::default(), 0.0, 0.0, 0.0).is_err());
+    }
 
     #[test]
     fn quantises_to_whole_degrees_with_offset() {

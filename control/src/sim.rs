@@ -76,6 +76,11 @@ pub struct SimConfig {
     /// The force the cart gets per force commanded (a sagging battery, a
     /// weaker motor). Default 1.
     pub actuator_gain: f64,
+    /// A motor driver between the command and the cart: the force becomes a
+    /// whole percent of its battery, with the back-EMF at the loop's hold
+    /// velocity, and the motors deliver what that gives at the true
+    /// velocity. None: the force itself (times `actuator_gain`).
+    pub drive: Option<crate::plant::MotorDrive>,
 }
 
 impl Default for SimConfig {
@@ -87,6 +92,7 @@ impl Default for SimConfig {
             initial: State::default(),
             disturbances: Vec::new(),
             actuator_gain: 1.0,
+            drive: None,
         }
     }
 }
@@ -112,6 +118,9 @@ impl SimConfig {
         }
         if (self.duration_s / (self.physics_dt_s * self.substeps() as f64)).round() < 1.0 {
             return bad(format!("duration {} s is shorter than one control period ({} s)", self.duration_s, 1.0 / self.control_rate_hz));
+        }
+        if let Some(d) = &self.drive {
+            d.validate()?;
         }
         let s = self.initial;
         if ![s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s].iter().all(|v| v.is_finite()) {
@@ -192,6 +201,8 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
     for k in 0..ticks {
         let t = k as f64 * control_dt;
         let mut sample = Sample { t_s: t, state, estimate: None, reading: None, command: Command { force_n: 0.0, gains: None }, stopped: false };
+        // the velocity a motor driver compensates the back-EMF at
+        let mut hold_v = None;
         if let Some((sensor, step)) = loop_.as_mut() {
             readings.clear();
             sensor.poll(t, &state, &mut readings);
@@ -207,6 +218,7 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
                 Tick::Command(out) => {
                     sample.estimate = out.estimate;
                     sample.command = out.command;
+                    hold_v = out.hold_velocity_m_s;
                 }
                 Tick::Stop(_) => sample.stopped = true,
             }
@@ -218,10 +230,16 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         }
         sink.push(&sample)?;
         let force = sample.command.force_n;
+        // a driver's power for the tick (0 once stopped: the motors shorted, braking)
+        let power = cfg.drive.map(|d| d.power(force, hold_v.unwrap_or(0.0)));
         for j in 0..substeps {
             let ts = t + j as f64 * dt;
             let disturbance: f64 = cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum();
-            state = plant.rk4_step(&state, cfg.actuator_gain * force + disturbance, dt);
+            state = match (cfg.drive, power) {
+                // the motors' back-EMF at each RK4 stage's velocity
+                (Some(d), Some(p)) => plant.rk4_step_with(&state, |x| cfg.actuator_gain * d.force_n(p, x.v_m_s) + disturbance, dt),
+                _ => plant.rk4_step(&state, cfg.actuator_gain * force + disturbance, dt),
+            };
             if let Some((sensor, _)) = loop_.as_mut() {
                 sensor.observe(ts + dt, &state);
             }

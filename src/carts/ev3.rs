@@ -232,6 +232,10 @@ impl Cart for Ev3Cart {
         self.running = false;
         first_err.map_or(Ok(()), Err)
     }
+    /// `position` read at every tick; the motors at the battery read last.
+    fn link_model(&self) -> pendulum_control::cart::LinkModel {
+        pendulum_control::cart::LinkModel { encoder: pendulum_control::cart::EncoderLink::EachTick, battery_v: self.battery_v.is_finite().then_some(self.battery_v) }
+    }
     fn link_summary(&self) -> Option<String> {
         let mut w = self.write_ms.clone();
         w.sort_by(f64::total_cmp);

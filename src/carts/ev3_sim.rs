@@ -149,4 +149,7 @@ impl Cart for SimEv3 {
     fn link_summary(&self) -> Option<String> {
         self.cart.link_summary()
     }
+    fn link_model(&self) -> pendulum_control::cart::LinkModel {
+        self.cart.link_model()
+    }
 }

@@ -6,12 +6,16 @@ use std::collections::VecDeque;
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use pendulum_control::cart::{CartReading, ReadingKind};
+use pendulum_control::cart::{CartReading, EncoderLink, ReadingKind};
 
 use super::cart_err;
 
 /// Readings kept for a caller that does not drain them (about 10 s at 100 Hz).
 const MAX_QUEUED_READINGS: usize = 1024;
+/// Encoder readings whose timing is kept (the first ones), and how many
+/// [`LinkState::encoder_link`] needs to tell.
+const MAX_TIMED_READINGS: usize = 4096;
+const MIN_TIMED_READINGS: usize = 8;
 
 #[derive(Default)]
 pub struct LinkState {
@@ -38,6 +42,10 @@ pub struct LinkStats {
     battery: (usize, Option<Instant>, Option<Instant>),
     /// The last battery reading, V.
     pub battery_v: Option<f64>,
+    /// Encoder readings' delay from stamp to arrival, and their stamp's
+    /// uncertainty, s (the first [`MAX_TIMED_READINGS`]).
+    encoder_delay_s: Vec<f64>,
+    encoder_uncertainty_s: Vec<f64>,
 }
 
 fn rate_hz((n, first, last): (usize, Option<Instant>, Option<Instant>)) -> f64 {
@@ -117,6 +125,11 @@ impl LinkState {
                     }
                 }
                 self.last_x = Some((t, x_m));
+                if self.stats.encoder_delay_s.len() < MAX_TIMED_READINGS {
+                    // pushed as it arrives
+                    self.stats.encoder_delay_s.push(Instant::now().saturating_duration_since(t).as_secs_f64());
+                    self.stats.encoder_uncertainty_s.push(t_uncertainty.as_secs_f64());
+                }
                 &mut self.stats.encoder
             }
             ReadingKind::AngleSensor { .. } => &mut self.stats.angle,
@@ -132,6 +145,21 @@ impl LinkState {
             self.readings.pop_front();
         }
         self.readings.push_back(CartReading { kind, t, t_uncertainty });
+    }
+
+    /// The encoder's timing so far: its rate, and its readings' median
+    /// delay and stamp uncertainty ([`CartReading::t_std_s`]).
+    pub fn encoder_link(&self) -> EncoderLink {
+        let period_s = 1.0 / rate_hz(self.stats.encoder);
+        if self.stats.encoder_delay_s.len() < MIN_TIMED_READINGS || !period_s.is_finite() {
+            return EncoderLink::Unmeasured;
+        }
+        let median = |v: &[f64]| {
+            let mut v = v.to_vec();
+            v.sort_by(f64::total_cmp);
+            percentile(&v, 0.5)
+        };
+        EncoderLink::Polled { period_s, delay_s: median(&self.stats.encoder_delay_s), t_std_s: median(&self.stats.encoder_uncertainty_s) / 3f64.sqrt() }
     }
 
     /// Takes the newest command, if one is waiting.

@@ -42,7 +42,7 @@ fn cart_err(e: impl std::fmt::Display) -> ControlError {
 /// wheels by default) and the battery's voltage (the power is a PWM share
 /// of it).
 pub fn force_to_percent(motor: &MotorModel, force_n: f64, v_m_s: f64, battery_v: f64) -> f64 {
-    (motor.voltage_v(force_n, v_m_s) / battery_v * 100.0).clamp(-100.0, 100.0)
+    pendulum_control::plant::MotorDrive { motor: *motor, battery_v }.percent(force_n, v_m_s)
 }
 
 /// `PATH?key=value&key=value`: the path and its options, each taken once.

@@ -396,6 +396,11 @@ impl Cart for NxtCart {
         }
         immediate.map_err(|e| self.err(format!("write failed: {e}")))
     }
+    /// The encoder as polled so far; the motors at the battery read last.
+    fn link_model(&self) -> pendulum_control::cart::LinkModel {
+        let battery = f64::from_bits(self.battery_v.load(Ordering::Relaxed));
+        pendulum_control::cart::LinkModel { encoder: self.link.lock().encoder_link(), battery_v: battery.is_finite().then_some(battery) }
+    }
     fn link_summary(&self) -> Option<String> {
         let g = self.link.lock();
         let n = g.stats.handed_to_written_ms.len();

@@ -173,6 +173,10 @@ impl Cart for SerialCart {
     fn link_summary(&self) -> Option<String> {
         Some(self.link.lock().summary("serial", "`F` lines"))
     }
+    /// The encoder as polled so far; the board takes forces.
+    fn link_model(&self) -> pendulum_control::cart::LinkModel {
+        pendulum_control::cart::LinkModel { encoder: self.link.lock().encoder_link(), battery_v: None }
+    }
 }
 
 /// A cart dropped while running still stops the board and ends its thread.
