@@ -674,7 +674,7 @@ pub struct LiveArgs {
     /// --cart sim with --camera sim: the rod's angle when released, rad (π hangs).
     #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub sim_theta0: f64,
-    /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T after the start).
+    /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T s after the rod is let go, at the first command).
     #[arg(long, value_name = "KIND:VALUE@T")]
     pub sim_disturbance: Vec<String>,
     /// --cart sim with --camera sim: a hand holds the rod still (only the cart moves).

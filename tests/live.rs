@@ -92,8 +92,12 @@ fn frames(dir: &Path, preset: &str, motion: Option<&str>, n: &str) -> (std::path
     (side.join("frames"), side.join("rig.toml").to_str().unwrap().to_string(), side.join("gt.csv"))
 }
 
+/// `live` with `args`. A replayed pipeline (a few seconds of frames) would
+/// run out while `live` predicts the run, which it does once the cart has
+/// answered: these runs skip the prediction (`--camera sim` runs keep it).
 fn live(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(["live"]).args(args).stdin(Stdio::null()).output().unwrap();
+    let replayed = args.iter().any(|a| a.starts_with("multifilesrc"));
+    let out = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(["live"]).args(args).args(replayed.then_some("--no-predict")).stdin(Stdio::null()).output().unwrap();
     (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string())
 }
 
@@ -332,7 +336,7 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
     assert!(err.contains("duration reached"), "{err}");
     assert!(err.contains("capture-stamped"), "the simulated camera's capture stamps are used: {err}");
     // before any motor moved, what the simulator predicts for this setup
-    let predicted = err.lines().position(|l| l.starts_with("predicted for this plant, fuzzy-pid and the camera at 60 fps, 40 ms latency, 5 % of frames lost"));
+    let predicted = err.lines().position(|l| l.starts_with("predicted for this plant, fuzzy-pid, the camera at 60 fps, 40 ms latency, 5 % of frames lost and the cart's link as measured (encoder read at every tick; forces as commanded)"));
     let ended = err.lines().position(|l| l.starts_with("live: "));
     assert!(predicted.is_some() && predicted < ended, "{err}");
     assert!(err.contains("θ RMS") && err.contains("N·s recovered"), "{err}");
@@ -404,7 +408,7 @@ fn sigterm_and_errors_stop_the_motors() {
         let log = fake_board(master, true);
         let cart = format!("serial:{name}");
         let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
-            .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "30", "--watchdog-ms", "2000"])
+            .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "30", "--watchdog-ms", "2000", "--no-predict"])
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
@@ -501,7 +505,7 @@ fn view_serves_the_live_scene_to_foxglove_on_loopback() {
     // a free port on loopback
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let child = Command::new(env!("CARGO_BIN_EXE_pendulum"))
-        .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "sim", "--no-encoder", "--duration", "4", "--watchdog-ms", "2000", "--view", "--view-port", &port.to_string()])
+        .args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "sim", "--no-encoder", "--duration", "4", "--watchdog-ms", "2000", "--no-predict", "--view", "--view-port", &port.to_string()])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -621,6 +625,18 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         }
         let (ok_, err) = live(&args);
         assert!(ok_ && err.contains("duration reached"), "{name}: {err}");
+        // the prediction simulated the link as the driver measured it: the
+        // brick's turnaround and battery
+        let predicted = err.lines().find(|l| l.starts_with("predicted for this plant")).unwrap_or_default();
+        let link = predicted.split("(encoder every ").nth(1).unwrap_or_default();
+        let ms: Vec<f64> = link.split(" ms").take(2).map(|v| v.trim_start_matches(", ").parse().unwrap_or(f64::NAN)).collect();
+        let (period, late) = (ms[0], ms[1]);
+        if cart.contains("instant") {
+            assert!(period < 15.0 && late < 5.0, "{name}: {predicted}");
+        } else {
+            assert!((28.0..40.0).contains(&period) && (28.0..40.0).contains(&late), "{name}: {predicted}");
+        }
+        assert!(link.contains(&format!("motors at {volts:.2} V)")), "{name}: {predicted}");
         let th = truth(&mcap);
         assert!(th.last().unwrap().0 > LEAD_S + 19.5, "{name}: truth to the end");
         let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();

@@ -103,7 +103,9 @@ struct Physics {
     /// there, so a command acts when it was sent, not from the physics'
     /// last whole step (up to 1 ms early).
     changes: VecDeque<(f64, Drive)>,
-    released: bool,
+    /// When the rod was let go (s from t0): the disturbances' times count
+    /// from here.
+    released_at: Option<f64>,
     /// A hand holds the rod at its initial angle; only the cart moves.
     hold_rod: bool,
     disturbances: Vec<Disturbance>,
@@ -127,7 +129,9 @@ impl Shared {
         let now = self.t0.elapsed().as_secs_f64();
         let mut p = self.lock();
         p.changes.push_back((now, drive));
-        p.released |= release;
+        if release && p.released_at.is_none() {
+            p.released_at = Some(now);
+        }
     }
 
     /// The state at the wall clock: integrated to the last whole step, and
@@ -137,7 +141,7 @@ impl Shared {
         let now = self.t0.elapsed().as_secs_f64();
         let p = self.lock();
         let (s, dt) = (p.state, (now - p.t_s).max(0.0));
-        if !p.released {
+        if p.released_at.is_none() {
             return s;
         }
         let omega = if p.hold_rod { 0.0 } else { s.omega_rad_s };
@@ -156,12 +160,15 @@ impl Shared {
                 Drive::Motors { model, volts } => model.force_n(volts, v),
                 Drive::Floating => 0.0,
             };
-            let push: f64 = p.disturbances.iter().map(|d| d.force_n(t, PHYSICS_DT_S)).sum();
+            let push: f64 = match p.released_at {
+                Some(r) => p.disturbances.iter().map(|d| d.force_n(t - r, PHYSICS_DT_S)).sum(),
+                None => 0.0,
+            };
             let mut from = t;
             loop {
                 let next = p.changes.front().copied().filter(|c| c.0 < t + PHYSICS_DT_S);
                 let until = next.map_or(t + PHYSICS_DT_S, |c| c.0.max(from));
-                if until > from && p.released {
+                if until > from && p.released_at.is_some() {
                     // a motor's back-EMF at each stage's velocity, not the step's start
                     let drive = p.drive;
                     let held = p.state;
@@ -202,7 +209,7 @@ impl LiveRig {
     /// With `hold_rod` a hand keeps the rod at its initial angle throughout
     /// (for timing the camera against the encoder with the cart moving).
     pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>, hold_rod: bool) -> Self {
-        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), changes: VecDeque::new(), released: false, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
+        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), changes: VecDeque::new(), released_at: None, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
         let shared = Arc::new(Shared { t0: Instant::now(), physics: Mutex::new(physics), stop: AtomicBool::new(false) });
         let s = shared.clone();
         let handle = std::thread::spawn(move || {
@@ -218,7 +225,8 @@ impl LiveRig {
     /// motors off (a free swing).
     pub fn release(&self) {
         self.shared.advance();
-        self.shared.lock().released = true;
+        let now = self.shared.t0.elapsed().as_secs_f64();
+        self.shared.lock().released_at.get_or_insert(now);
     }
 
     /// The instant the rig's time counts from.

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use opencv::prelude::*;
-use pendulum_control::cart::{Cart, ReadingKind};
+use pendulum_control::cart::{Cart, EncoderLink, LinkModel, ReadingKind};
 use pendulum_control::controller::{Controller, Idle};
 use pendulum_control::observer::{ObserverConfig, Reading, SensorReading};
 use pendulum_control::plant::{Plant, State};
@@ -71,6 +71,29 @@ fn wait_frame(src: &mut Prefetch, timeout: Duration) -> std::result::Result<Opti
         Fetch::Timeout => Ok(None),
         Fetch::Ended => Err(None),
         Fetch::Failed(e) => Err(Some(e.to_string())),
+    }
+}
+
+/// The first frame of a run, within 5 s.
+fn first_frame(cap: &mut Prefetch, camera: &str) -> Result<Captured> {
+    match wait_frame(cap, Duration::from_secs(5)) {
+        Ok(Some(f)) => Ok(f),
+        Ok(None) => bail!("{camera}: no frame within 5 s"),
+        Err(None) => bail!("{camera}: the stream ended before its first frame"),
+        Err(Some(e)) => bail!("the camera failed: {e}"),
+    }
+}
+
+/// The cart's link as its driver has timed it: waits up to 1 s for the
+/// encoder's first readings.
+fn measured_link(cart: &dyn Cart) -> LinkModel {
+    let until = Instant::now() + Duration::from_secs(1);
+    loop {
+        let link = cart.link_model();
+        if link.encoder != EncoderLink::Unmeasured || Instant::now() >= until {
+            return link;
+        }
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
@@ -214,11 +237,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     let motors_off = (a.controller == ControllerKind::None && a.excite.is_none()) || a.check;
     let controller: Box<dyn Controller> = super::sim::build_controller(a.controller, &plant.tuning(), true, a.engine.as_deref())?.unwrap_or_else(|| Box::new(Idle));
-    // what the simulator predicts for this plant, controller and camera:
-    // worked out before the simulated rig, the camera and the cart start
-    // (the rig's clock and the camera's first frames would wait on it),
-    // printed once the cart answers, before any motor moves
-    let prediction = (!a.no_predict && !motors_off && a.controller != ControllerKind::None).then(|| {
+    // what the simulator predicts for this plant, controller, camera and the
+    // cart's link: worked out once the cart has answered and its driver has
+    // timed its link, printed before any motor moves
+    let predict_setup = (!a.no_predict && !motors_off && a.controller != ControllerKind::None).then(|| {
         let (fps, exposure_ms, drop_rate) = if simulated { (a.sim_fps, a.sim_exposure_ms, a.sim_drop_rate) } else { (60.0, if rig.camera.exposure_ms > 0.0 { rig.camera.exposure_ms } else { 2.0 }, 0.0) };
         let camera = super::sim::CameraArgs {
             fps,
@@ -231,9 +253,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             encoder: !a.no_encoder,
             encoder_step_m: plant.motor.m_per_motor_degree(),
             encoder_slip: None,
+            encoder_link: EncoderLink::EachTick,
         };
-        let setup = super::predict::Setup { params: plant.params, tuning: plant.tuning(), controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone() };
-        std::thread::spawn(move || super::predict::predict(&setup).map(|p| p.line(&setup)))
+        let link = LinkModel { encoder: EncoderLink::Unmeasured, battery_v: None };
+        super::predict::Setup { params: plant.params, tuning: plant.tuning(), controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone(), link, motor: plant.motor }
     });
     let mut tracker = Tracker::new(&rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -241,11 +264,6 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         let flag = interrupted.clone();
         ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C/SIGTERM handler")?;
     }
-    let prediction = prediction.map(|p| match p.join() {
-        Ok(Ok(line)) => Ok(line),
-        Ok(Err(e)) => Err(format!("no prediction: {e:#}")),
-        Err(_) => Err("no prediction: the simulator's thread failed".to_string()),
-    });
     let sim_rig = if simulated {
         if !(a.sim_theta0.is_finite() && a.sim_theta0.abs() <= std::f64::consts::PI) {
             bail!("--sim-theta0 must be a finite angle within ±π rad (π hangs), got {}", crate::io::csv_f64(a.sim_theta0));
@@ -261,12 +279,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     };
     let mut cap = start_capture(a, sim_cam)?;
     // 2. the first frame must match the rig, before any motor moves
-    let first = match wait_frame(&mut cap, Duration::from_secs(5)) {
-        Ok(Some(f)) => f,
-        Ok(None) => bail!("{}: no frame within 5 s", a.camera),
-        Err(None) => bail!("{}: the stream ended before its first frame", a.camera),
-        Err(Some(e)) => bail!("the camera failed: {e}"),
-    };
+    let mut first = first_frame(&mut cap, &a.camera)?;
     if first.0.gray.cols() as u32 != rig.camera.width || first.0.gray.rows() as u32 != rig.camera.height {
         bail!("rig mismatch: the camera gives {}x{} frames but {} says {}x{}", first.0.gray.cols(), first.0.gray.rows(), rig_name, rig.camera.width, rig.camera.height);
     }
@@ -283,10 +296,17 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let Some(w) = unmeasured_latency {
         tracing::warn!("{w}");
     }
-    match prediction {
-        Some(Ok(line)) => eprintln!("{line}"),
-        Some(Err(e)) => tracing::warn!("{e}"),
-        None => {}
+    if let Some(mut setup) = predict_setup {
+        setup.link = measured_link(&*cart);
+        setup.camera.encoder_step_m = cart.encoder_step_m();
+        match super::predict::predict(&setup) {
+            Ok(p) => eprintln!("{}", p.line(&setup)),
+            Err(e) => tracing::warn!("no prediction: {e:#}"),
+        }
+        // that took seconds: the run starts on a fresh frame, and what the
+        // cart read meanwhile is not the run's
+        first = first_frame(&mut cap, &a.camera)?;
+        cart.readings()?;
     }
     // a recording lets the simulated rod go; a check holds it where it is,
     // as a hand would
@@ -330,6 +350,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         eprintln!("live view: open Foxglove and connect to ws://127.0.0.1:{}", v.port());
     }
     let mut csv = String::from("source_frame,t,theta,omega,x,valid,force,latency_ms\n");
+    // the frames the loop skipped, not those before it
+    let dropped_before = cap.dropped();
     let mut pending = Some(first);
     let mut frames = 0usize;
     // a status line a second, on a terminal: what the loop sees and does
@@ -349,7 +371,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // when each of the rig's tags was last seen, s: a watchdog's stop names the missing
     let mut last_seen: std::collections::BTreeMap<u32, f64> = Default::default();
     let mut latencies = Vec::new();
-    let mut truth_until = f64::NEG_INFINITY;
+    // the dense truth from the first frame's exposure on: the rod held
+    // before it (while the prediction ran) is not the run's
+    let mut truth_until = match (&sim_rig, &pending) {
+        (Some(sim), Some(f)) => f.0.t_s + since(sim.t0()),
+        _ => f64::NEG_INFINITY,
+    };
     let mut fastest = f64::INFINITY;
     let tick_s = 1.0 / a.rate;
     let fuse_encoder = !a.no_encoder;
@@ -577,7 +604,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         Err(e) => step.trip(StopReason::Error(format!("{e:#}"))).clone(),
     };
     // the capture thread stops at its next frame
-    let skipped = cap.dropped();
+    let skipped = cap.dropped() - dropped_before;
     drop(cap);
     let stats = step.observer().stats();
     if let Some(p) = &a.csv {

@@ -5,8 +5,10 @@
 //! uses, the camera at the live loop's frame rate, exposure and latency
 //! (with the encoder when `live` fuses it), released from 3° for 10 s; and
 //! the largest impulse it recovers from, by bisection of 4 s runs pushed at
-//! 1 s. The cart's link (its read rate and round trip) is not simulated:
-//! the encoder is read at every control tick.
+//! 1 s. The cart's link as its driver measured it once connected: the
+//! encoder polled at its rate and delivered as late as it came, and a motor
+//! driver's force turned into whole percents of the battery read, with the
+//! back-EMF at the loop's velocity ([`MotorDrive`]).
 
 use std::path::PathBuf;
 
@@ -14,7 +16,8 @@ use anyhow::Result;
 use pendulum_control::tune::Tuning;
 use pendulum_control::metrics::{summarize, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
-use pendulum_control::plant::{Params, State};
+use pendulum_control::cart::{EncoderLink, LinkModel};
+use pendulum_control::plant::{MotorDrive, MotorModel, Params, State};
 use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 
 use super::sim::{largest_impulse, recovered, run_loop, CameraArgs, LoopSpec, SensorChoice};
@@ -51,18 +54,32 @@ pub struct Setup {
     pub engine: Option<PathBuf>,
     pub camera: CameraArgs,
     pub observer: ObserverConfig,
+    /// The cart's link, and the motors its battery drives through.
+    pub link: LinkModel,
+    pub motor: MotorModel,
+}
+
+impl Setup {
+    /// The camera with the link's encoder timing (an unmeasured one read at every tick).
+    fn camera(&self) -> CameraArgs {
+        let encoder_link = match self.link.encoder {
+            EncoderLink::Unmeasured => EncoderLink::EachTick,
+            e => e,
+        };
+        CameraArgs { encoder_link, ..self.camera.clone() }
+    }
 }
 
 fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSpec<'_> {
     let disturbances = impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
     LoopSpec {
         params: s.params,
-        cfg: SimConfig { duration_s, initial: State::at_angle(theta0), disturbances, ..SimConfig::default() },
+        cfg: SimConfig { duration_s, initial: State::at_angle(theta0), disturbances, drive: s.link.battery_v.map(|battery_v| MotorDrive { motor: s.motor, battery_v }), ..SimConfig::default() },
         controller: s.controller,
         engine: s.engine.as_deref(),
         tuning: s.tuning,
         position_loop: true,
-        sensor: SensorChoice::Vision(s.camera.clone()),
+        sensor: SensorChoice::Vision(s.camera()),
         observer: s.observer.clone(),
         record_innovations: false,
     }
@@ -88,8 +105,9 @@ impl Prediction {
         let latency_ms = 0.5 * c.exposure_ms + c.transfer_ms;
         let up = if self.balanced { format!("θ RMS {:.2}° over {DURATION_S} s from 3°", self.theta_rms_deg) } else { format!("the rod falls within {DURATION_S} s of a 3° release") };
         let impulse = if self.largest_impulse_n_s >= BRACKET_N_S { format!("impulses of {BRACKET_N_S} N·s or more recovered") } else { format!("impulses up to {:.2} N·s recovered", self.largest_impulse_n_s) };
+        let link = s.link.describe();
         format!(
-            "predicted for this plant, {} and the camera at {:.0} fps, {:.0} ms latency{} (the camera-in-the-loop simulator; the cart's link not simulated): {up}, {impulse}",
+            "predicted for this plant, {}, the camera at {:.0} fps, {:.0} ms latency{} and the cart's link as measured ({link}), by the camera-in-the-loop simulator: {up}, {impulse}",
             s.controller.name(),
             c.fps,
             latency_ms,
@@ -108,9 +126,27 @@ mod tests {
             tuning: Tuning::paper(),
             controller: ControllerKind::FuzzyPid,
             engine: None,
-            camera: CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms, readout_ms: 0.0, drop_rate: 0.0, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None },
+            camera: CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms, readout_ms: 0.0, drop_rate: 0.0, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None, encoder_link: pendulum_control::cart::EncoderLink::EachTick },
             observer: ObserverConfig::default(),
+            link: LinkModel { encoder: EncoderLink::EachTick, battery_v: None },
+            motor: MotorModel::nxt_pair(),
         }
+    }
+
+    #[test]
+    fn the_link_and_the_battery_are_predicted() {
+        let ideal = setup(Params::paper(), 28.0);
+        // LEGO's Bluetooth turnaround, as the NXT driver measures it, at 7.4 V
+        let bluetooth = Setup { link: LinkModel { encoder: EncoderLink::Polled { period_s: 0.031, delay_s: 0.031, t_std_s: 0.031 / 3f64.sqrt() }, battery_v: Some(7.4) }, ..setup(Params::paper(), 28.0) };
+        let (a, b) = (predict(&ideal).unwrap(), predict(&bluetooth).unwrap());
+        assert!(a.balanced && b.balanced, "{a:?} {b:?}");
+        // the push lands on the cart, and the motors' back-EMF resists what
+        // the loop did not predict: a geared cart is harder to push
+        assert!(b.largest_impulse_n_s > a.largest_impulse_n_s, "{a:?} {b:?}");
+        let line = b.line(&bluetooth);
+        assert!(line.contains("the cart's link as measured (encoder every 31.0 ms, 31.0 ms late; motors at 7.40 V)"), "{line}");
+        let unmeasured = Setup { link: LinkModel { encoder: EncoderLink::Unmeasured, battery_v: None }, ..setup(Params::paper(), 28.0) };
+        assert!(a.line(&unmeasured).contains("(encoder timing not measured, taken as read at every tick; forces as commanded)"), "{}", a.line(&unmeasured));
     }
 
     #[test]

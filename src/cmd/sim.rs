@@ -8,7 +8,8 @@ use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::{ObserverConfig, ObserverStats};
 use pendulum_control::plant::{Params, Plant, State};
 use pendulum_control::faults::{FaultEvent, Innovation};
-use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor, Slip};
+use pendulum_control::cart::EncoderLink;
+use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor, Polled, Slip};
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
@@ -77,6 +78,8 @@ pub struct CameraArgs {
     pub encoder_step_m: f64,
     /// The encoder's wheel slips for a while.
     pub encoder_slip: Option<Slip>,
+    /// How its readings come: at every tick, or polled over a cart's link.
+    pub encoder_link: EncoderLink,
 }
 
 /// Parses `--encoder-slip START:DURATION:FACTOR`.
@@ -187,9 +190,15 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
                 None => CartEncoder::default(),
             };
             encoder.step_m = c.encoder_step_m;
-            let mut v = Both(vision_sensor(c)?, encoder);
-            simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
-            vision = Some(v.0);
+            if let EncoderLink::Polled { period_s, delay_s, t_std_s } = c.encoder_link {
+                let mut v = Both(vision_sensor(c)?, Polled::new(encoder, period_s, delay_s, t_std_s)?);
+                simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
+                vision = Some(v.0);
+            } else {
+                let mut v = Both(vision_sensor(c)?, encoder);
+                simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
+                vision = Some(v.0);
+            }
         }
         SensorChoice::Vision(c) => {
             let mut v = vision_sensor(c)?;
@@ -282,6 +291,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
         initial: State::at_angle(a.theta0),
         disturbances: disturbances.clone(),
         actuator_gain: a.actuator_gain,
+        drive: None,
     };
     cfg.validate().context("--actuator-gain")?;
     if let Some(p) = &a.plot {
@@ -305,6 +315,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
         encoder: !a.no_encoder,
         encoder_step_m: a.encoder_step_mm * 1e-3,
         encoder_slip,
+        encoder_link: EncoderLink::EachTick,
     };
     let sensor = match a.sensor {
         SensorKind::Ideal => SensorChoice::Ideal,

@@ -82,7 +82,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
             for &lat in &a.transfer_ms {
                 // exposure: 2 ms, or the whole frame interval when shorter
                 let exposure_ms = (1000.0 / fps).min(2.0);
-                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None };
+                let cam = CameraArgs { fps, exposure_ms, transfer_ms: lat, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None, encoder_link: pendulum_control::cart::EncoderLink::EachTick };
                 let cfg = SimConfig {
                     duration_s: a.duration,
                     initial: State::at_angle(0.0873),

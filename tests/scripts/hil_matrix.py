@@ -2,7 +2,9 @@
 """Hardware in the loop without the hardware: every controller through the
 real NXT driver and a simulated brick (`live --camera sim --cart nxt:sim`),
 over each link timing, at 7.4 V, and on a heavier cart with a shorter rod.
-Prints a Markdown table of the true θ from each run's MCAP (`/pendulum/truth`).
+Prints a Markdown table of the true θ from each run's MCAP (`/pendulum/truth`),
+and one of what `live` predicted for each run before its motors moved (the
+camera-in-the-loop simulator with the link as the driver measured it).
 
     target/pyenv/bin/python tests/scripts/hil_matrix.py [--duration 20] [--out DIR]
 
@@ -12,6 +14,7 @@ import argparse
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -50,8 +53,10 @@ def main():
         f.write(HEAVY)
     print(f"| case | {' | '.join(CONTROLLERS)} |")
     print("|---|" + "---|" * len(CONTROLLERS))
+    predicted = []
     for name, cart, is_heavy in CASES:
         cells = []
+        guesses = []
         for c in CONTROLLERS:
             mcap = os.path.join(out, f"{c}_{cart.split('?')[1].replace('&', '_').replace('=', '')}{'_heavy' if is_heavy else ''}.mcap")
             args = [a.bin, "live", "--camera", "sim", "--cart", cart, "--controller", c, "--latency-ms", "30", "--sim-drop-rate", "0.05",
@@ -59,6 +64,9 @@ def main():
             if is_heavy:
                 args += ["--params", heavy]
             run = subprocess.run(args, capture_output=True, text=True)
+            line = next((l for l in run.stderr.splitlines() if l.startswith("predicted for this plant")), "")
+            m = re.search(r"\(encoder every ([0-9.]+) ms, ([0-9.]+) ms late; motors at ([0-9.]+) V\).*θ RMS ([0-9.]+)°.*?(up to ([0-9.]+)|of ([0-9.]+) N·s or more)", line)
+            guesses.append(f"{m[4]}°, {m[6] or m[7] + '+'} N·s ({m[1]} ms, {m[3]} V)" if m else "no prediction")
             if run.returncode != 0 or "duration reached" not in run.stderr:
                 cells.append("stopped: " + run.stderr.strip().splitlines()[-1][:60])
                 continue
@@ -70,7 +78,12 @@ def main():
             late_rms = math.sqrt(sum(v * v for v in late) / len(late))
             cells.append(f"{rms:.2f}° ({late_rms:.3f}°)")
         print(f"| {name} | {' | '.join(cells)} |", flush=True)
+        predicted.append(f"| {name} | {' | '.join(guesses)} |")
     print(f"\nθ RMS over the whole run from 3° (over its second half); recordings in {out}", file=sys.stderr)
+    print("\nPredicted before the motors moved: θ RMS over 10 s from 3°, the largest push on the cart recovered (the encoder's period and the battery the driver measured):\n")
+    print(f"| case | {' | '.join(CONTROLLERS)} |")
+    print("|---|" + "---|" * len(CONTROLLERS))
+    print("\n".join(predicted))
 
 
 if __name__ == "__main__":
