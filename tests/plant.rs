@@ -91,6 +91,9 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     for (g, w) in got.iter().zip(&want) {
         assert!((g / w - 1.0).abs() <= 0.03, "poles {got:?} against {want:?}: {out}");
     }
+    // the gain is not fitted without the rod's centre of mass
+    assert!(out.contains("actuator gain 1 (taken"), "{out}");
+    assert_eq!(get(&plant, "motor_kt"), 0.317, "the drive's torque constant as the rig states it");
     let gains = t["gains"].as_table().expect("[gains] written beside [plant]");
     assert!(gains["kp"].as_float().unwrap() > 0.0 && gains["kd"].as_float().unwrap() > 0.0, "{gains:?}");
     // 4. the loop on what was identified, the cart being the heavy one
@@ -98,6 +101,34 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     live(&["--camera", "sim", "--cart", CART, "--params", &p(&cal), "--sim-params", &p(&heavy), "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05", "--sim-theta0", "0.0524", "--duration", "20", "--mcap", &p(&run)]);
     let (rms, end) = truth_rms_deg(&run);
     assert!(end > 19.5 && rms <= 0.5, "θ RMS {rms:.3}° over {end:.1} s");
+
+    // 5. motors a fifth weaker than the rig's drive states (another motor,
+    // other gearing): with the cart weighed and the rod's centre of mass
+    // found, the fit finds the gain (at the delay given: 0, the simulated
+    // brick's) and writes it into the torque constant; on the rig's own
+    // motors it finds 1
+    let gain = |out: &str| -> f64 { out.split("actuator gain ").nth(1).and_then(|r| r.split(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN) };
+    let weighed = ["--rod-mass", "0.1215", "--rod-com", "0.403", "--cart-mass", "1.0"];
+    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite)][..], &weighed, &["-o", &p(&dir.path().join("own.toml"))]].concat());
+    assert!((gain(&out) - 1.0).abs() <= 0.03, "{out}");
+    let weak = dir.path().join("weak.toml");
+    std::fs::write(&weak, format!("{HEAVY}motor_kt = 0.26\n")).unwrap();
+    let excite_weak = dir.path().join("excite-weak.mcap");
+    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&weak), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&excite_weak)]);
+    let cal_weak = dir.path().join("cal-weak.toml");
+    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite_weak)][..], &weighed, &["-o", &p(&cal_weak)]].concat());
+    assert!((gain(&out) / (0.26 / 0.317) - 1.0).abs() <= 0.03, "{out}");
+    let plant = plant_of(&cal_weak);
+    assert!((get(&plant, "motor_kt") / 0.26 - 1.0).abs() <= 0.03, "{out}");
+    assert!(out.contains("motor_kt 0.3170 → "), "{out}");
+    for (k, want) in [("l", 0.403), ("b", 0.7672)] {
+        assert!((get(&plant, k) / want - 1.0).abs() <= 0.05, "{k} = {} against {want}: {out}", get(&plant, k));
+    }
+    // not weighed, the weaker motors hide in a heavier cart
+    let unweighed = dir.path().join("unweighed.toml");
+    let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite_weak), "--rod-mass", "0.1215", "--rod-com", "0.403", "-o", &p(&unweighed)]);
+    assert!(out.contains("actuator gain 1 (taken"), "{out}");
+    assert!(get(&plant_of(&unweighed), "M") > 1.1, "{out}");
 
     // recordings it cannot use: each refused in one line, naming what to redo
     let e = fails(&["calibrate", "plant", &p(&swing), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);

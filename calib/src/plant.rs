@@ -325,6 +325,13 @@ pub struct CartFit {
     pub ml: f64,
     /// Its standard error (0 when given).
     pub ml_std: f64,
+    /// The actuator's gain, the force delivered per force the drive's model
+    /// gives for a command: fitted when the cart's mass and ml are given,
+    /// else 1 (a gain and the mass scale alike: only the weighed mass parts
+    /// them, and the rod's swing under the cart blurs them unless ml is known).
+    pub gain: f64,
+    /// Its standard error (0 when taken as 1).
+    pub gain_std: f64,
     /// The delay from a command to its force: assumed, or searched when
     /// the cart's mass is given, s.
     pub delay_s: f64,
@@ -340,17 +347,21 @@ pub struct CartFit {
 pub const MIN_ACCEL_RMS: f64 = 0.3;
 
 /// Fits the cart's equation, integrated over spans, over the recordings
-/// with forces: `∫F = (M+m)·Δv + b·Δx + ml·Δ(ω·cosθ)`, with `ml` fitted too
+/// with forces: `k·∫F = (M+m)·Δv + b·Δx + ml·Δ(ω·cosθ)`, with `ml` fitted too
 /// unless given, each force acting `delay_s` after its command's stamp.
+/// The actuator's gain `k` is 1 unless M + m and ml are both given (the
+/// cart weighed, the rod's centre of mass found): then it is fitted at the
+/// delay given, so that another motor, other gearing or a battery that is
+/// not the one the driver read shows as what it is.
 ///
 /// Without M + m, the delay is given, not fitted: for a motor drive the
 /// force's largest part is the back-EMF compensation, about the drive's
 /// damping times the cart's velocity, so a delay δ moves the fitted M + m
 /// by that damping times δ (57 g per ms for an NXT pair) while the residual
-/// barely changes. With M + m given (the cart weighed), that term cannot
-/// hide in the mass: the delay is searched over [`DELAYS_S`] in 0.5 ms
-/// steps (from `delay_s`'s side of it), the one with the least residual
-/// kept.
+/// barely changes. With M + m given (the cart weighed) and not ml, that
+/// term cannot hide in the mass: the delay is searched over [`DELAYS_S`]
+/// in 0.5 ms steps (from `delay_s`'s side of it), the one with the least
+/// residual kept. With ml given too, it would hide in the gain instead.
 pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
     let pts: Vec<(Vec<Point>, &Recording)> = recs
         .iter()
@@ -365,13 +376,19 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
     if !delay_s.is_finite() {
         return Err(CalibError::Other(format!("the force's delay must be a finite number of s, got {delay_s}")));
     }
+    // the gain trades with ml through the rod's swing under the cart (7 %
+    // in one simulated run): fitted only with both given. And a delay δ
+    // shifts it by the drive's damping × δ over M + m (2.6 % for 0.5 ms on
+    // a 1.12 kg NXT cart), as it shifts the mass: it is taken as given then
+    let fit_gain = total_mass_given.is_some() && ml_given.is_some();
     let best = match total_mass_given {
-        None => fit_cart_at(&pts, ml_given, None, windows, delay_s)?,
+        None => fit_cart_at(&pts, ml_given, None, false, windows, delay_s)?,
+        Some(mt) if fit_gain => fit_cart_at(&pts, ml_given, Some(mt), true, windows, delay_s)?,
         Some(mt) => {
             let steps = ((DELAYS_S.1 - DELAYS_S.0) / 5e-4).round() as usize;
             let mut best: Option<CartFit> = None;
             for k in 0..=steps {
-                let fit = fit_cart_at(&pts, ml_given, Some(mt), windows, DELAYS_S.0 + k as f64 * 5e-4)?;
+                let fit = fit_cart_at(&pts, ml_given, Some(mt), fit_gain, windows, DELAYS_S.0 + k as f64 * 5e-4)?;
                 if best.as_ref().is_none_or(|b| fit.residual_n_s < b.residual_n_s) {
                     best = Some(fit);
                 }
@@ -384,6 +401,9 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
             "the cart hardly moves: {:.2} m/s² RMS, {MIN_ACCEL_RMS} needed; record `live --excite` with a larger amplitude or frequency",
             best.accel_rms
         )));
+    }
+    if !(best.gain > 0.0) {
+        return Err(CalibError::Other(format!("the driven cart gives an actuator gain of {:.3}: are the forces' signs those of +X?", best.gain)));
     }
     if !(best.total_mass > 0.0) {
         return Err(CalibError::Other(format!("the driven cart gives M + m = {:.3} kg: are the forces' signs those of +X?", best.total_mass)));
@@ -400,7 +420,7 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
 /// Command-to-force delays searched when the cart's mass is given, s.
 pub const DELAYS_S: (f64, f64) = (-0.01, 0.06);
 
-fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
+fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_given: Option<f64>, fit_gain: bool, windows: &Windows, delay_s: f64) -> Result<CartFit> {
     let (mut rows, mut y, mut accel, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
     for (pts, rec) in recs {
         per = per.max(per_row(pts));
@@ -413,18 +433,29 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_give
             let f = gb - ga - rec.back_emf_n_s_m * (b.x - a.x);
             let rod = b.omega * b.theta.cos() - a.omega * a.theta.cos();
             let (dv, dx) = (b.v - a.v, b.x - a.x);
-            // the known terms move to the left
+            // the known terms move to the left: with the gain fitted,
+            // `k·∫F − b·Δx = (M+m)·Δv + ml·Δ(ω·cosθ)`; else `∫F = (M+m)·Δv +
+            // b·Δx + ml·Δ(ω·cosθ)` (k = 1), M + m and ml where not given
             let mut row = Vec::with_capacity(3);
-            let mut known = f;
-            match mt_given {
-                Some(mt) => known -= mt * dv,
-                None => row.push(dv),
-            }
-            row.push(dx);
-            match ml_given {
-                Some(ml) => known -= ml * rod,
-                None => row.push(rod),
-            }
+            let known = match (mt_given, ml_given) {
+                (Some(mt), Some(ml)) if fit_gain => {
+                    row.extend([f, -dx]);
+                    mt * dv + ml * rod
+                }
+                _ => {
+                    let mut known = f;
+                    match mt_given {
+                        Some(mt) => known -= mt * dv,
+                        None => row.push(dv),
+                    }
+                    row.push(dx);
+                    match ml_given {
+                        Some(ml) => known -= ml * rod,
+                        None => row.push(rod),
+                    }
+                    known
+                }
+            };
             rows.push(row);
             y.push(known);
             accel.push(dv / (b.t - a.t));
@@ -437,15 +468,16 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_give
         )));
     }
     let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Other("the driven cart cannot be fitted (singular: did the cart move?)".into()))?;
-    // the fitted coefficients in order: [M + m], b, [ml]
+    // the fitted coefficients in order: [M + m] or [the gain], b, [ml]
     let mut k = 0;
     let mut next = || {
         k += 1;
         (fit.coef[k - 1], fit.std_err[k - 1])
     };
-    let (total_mass, total_mass_std) = match mt_given {
-        Some(mt) => (mt, 0.0),
-        None => next(),
+    let ((total_mass, total_mass_std), (gain, gain_std)) = match mt_given {
+        Some(mt) if fit_gain => ((mt, 0.0), next()),
+        Some(mt) => ((mt, 0.0), (1.0, 0.0)),
+        None => (next(), (1.0, 0.0)),
     };
     let (friction, friction_std) = next();
     let (ml, ml_std) = match ml_given {
@@ -459,6 +491,8 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_give
         friction_std,
         ml,
         ml_std,
+        gain,
+        gain_std,
         delay_s,
         residual_n_s: fit.residual_rms,
         accel_rms: rms(accel.into_iter()),
@@ -569,10 +603,54 @@ mod tests {
         assert!(e.contains("hardly swings"), "{e}");
     }
 
+    /// A cart that delivers `gain` of each held command, 12 ms late,
+    /// `(M+m)·ẍ = gain·F − b·v`, the rod hanging still; the encoder read at
+    /// 100 Hz, the camera at 60 fps.
+    fn driven(gain: f64, mt: f64, b: f64) -> Recording {
+        let force = |t: f64| 2.0 * (std::f64::consts::TAU * 0.5 * t).sin() + 1.5 * (std::f64::consts::TAU * 1.2 * t).sin();
+        let (dt, delay) = (1e-4, 0.012);
+        let mut rec = Recording::default();
+        let (mut x, mut v) = (0.0, 0.0);
+        for k in 0..200_000 {
+            let t = k as f64 * dt;
+            if k % 100 == 0 {
+                rec.force.push((t, force(t)));
+                rec.x.push((t, x));
+            }
+            if k % 166 == 0 {
+                rec.theta.push((t, std::f64::consts::PI));
+            }
+            // the command in force: the last one sent `delay` ago
+            let sent = ((t - delay) / 0.01).floor() * 0.01;
+            let f = if sent >= 0.0 { gain * force(sent) } else { 0.0 };
+            v += (f - b * v) / mt * dt;
+            x += v * dt;
+        }
+        rec
+    }
+
+    #[test]
+    fn a_weighed_cart_gives_the_actuators_gain_and_an_unweighed_one_hides_it_in_the_mass() {
+        let rec = driven(0.8, 1.12, 0.77);
+        let fit = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), 0.012).unwrap();
+        assert!((fit.gain - 0.8).abs() < 0.008, "{fit:?}");
+        assert!((fit.friction - 0.77).abs() < 0.04, "{fit:?}");
+        assert_eq!(fit.delay_s, 0.012, "the delay given is kept");
+        // not weighed: the gain is taken as 1, and the mass takes it up
+        let fit = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), 0.012).unwrap();
+        assert_eq!((fit.gain, fit.gain_std), (1.0, 0.0));
+        assert!((fit.total_mass - 1.12 / 0.8).abs() < 0.02, "{fit:?}");
+        // forces of the wrong sign
+        let mut flipped = rec.clone();
+        flipped.force.iter_mut().for_each(|f| f.1 = -f.1);
+        let e = fit_cart(&[&flipped], Some(0.05), Some(1.12), &Windows::default(), 0.012).unwrap_err().to_string();
+        assert!(e.contains("actuator gain") && e.contains("signs"), "{e}");
+    }
+
     #[test]
     fn the_split_needs_a_consistent_rod() {
         let rod = RodFit { ml_over_j: 1.0 / 0.7, ml_over_j_std: 0.0, c_over_j: 0.0, c_over_j_std: 0.0, residual_rad_s: 0.0, swing_rms_rad: 0.2, samples: 1000 };
-        let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, ml: 0.05, ml_std: 0.0, delay_s: 0.0, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
+        let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, ml: 0.05, ml_std: 0.0, gain: 1.0, gain_std: 0.0, delay_s: 0.0, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
         // m = 0.1 kg: l = 0.5 m, J = 0.035, I = 0.035 − 0.025 = 0.01
         let id = split(&rod, &cart, 0.1).unwrap();
         assert!((id.com_length - 0.5).abs() < 1e-12 && (id.inertia - 0.01).abs() < 1e-9 && (id.cart_mass - 0.9).abs() < 1e-12, "{id:?}");

@@ -74,7 +74,16 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     params.track_half_length_m = given.params.track_half_length_m;
     params.validate().context("the identified plant")?;
     let (tuning, gains) = super::tune::design(&params, &poles)?;
-    let model = PlantModel { params, motor: given.motor, gains: Some(tuning) };
+    // the motors deliver the gain fitted of what the drive's model gives: a
+    // torque constant that much stronger or weaker scales the force and the
+    // back-EMF's drag alike
+    let motor_drive = driven.iter().any(|(_, r)| r.back_emf_n_s_m != 0.0);
+    let gain_fitted = cart_mass.is_some() && rod_com.is_some();
+    let mut motor = given.motor;
+    if motor_drive {
+        motor.torque_constant_n_m_a *= cart.gain;
+    }
+    let model = PlantModel { params, motor, gains: Some(tuning) };
     let mut out = rig.clone();
     out.plant = Some(round_spec(spec_of(&model)));
     out.gains = Some(gains);
@@ -93,17 +102,28 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         rod.residual_rad_s
     );
     println!(
-        "cart    M + m = {:.4} ± {:.4} kg, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; force delay {:.1} ms ({}); {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
-        cart.total_mass,
-        cart.total_mass_std,
+        "cart    M + m = {}, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; {}; force delay {:.1} ms ({}); {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
+        match cart_mass {
+            Some(_) => format!("{:.4} kg (given: --cart-mass + --rod-mass)", cart.total_mass),
+            None => format!("{:.4} ± {:.4} kg", cart.total_mass, cart.total_mass_std),
+        },
         cart.friction,
         cart.friction_std,
         match ml_given {
             Some(ml) => format!("{ml:.5} (given: --rod-mass × --rod-com)"),
             None => format!("{:.5} ± {:.5}", cart.ml, cart.ml_std),
         },
+        if gain_fitted {
+            format!("actuator gain {:.3} ± {:.3} (the force delivered per force modelled)", cart.gain, cart.gain_std)
+        } else {
+            "actuator gain 1 (taken: --cart-mass with --rod-com would measure it)".to_string()
+        },
         cart.delay_s * 1e3,
-        if cart_mass.is_some() { "fitted: the cart's mass given" } else { "--force-delay-ms" },
+        match (cart_mass, gain_fitted) {
+            (Some(_), false) => "fitted: the cart's mass given",
+            (Some(_), true) => "--force-delay-ms: with the gain fitted, a delay would hide in it",
+            _ => "--force-delay-ms",
+        },
         cart.samples,
         pendulum_calib::plant::SPAN_S,
         cart.accel_rms,
@@ -116,7 +136,25 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     );
     super::model::print_poles_zeros(p)?;
     super::tune::print_design(p, &tuning, &poles)?;
-    println!("wrote {} ([plant] and [gains]; the drive's keys are {}'s)", output.display(), if rig.plant.is_some() { rig_name.as_str() } else { "the NXT pair" });
+    let drive = if rig.plant.is_some() { rig_name.as_str() } else { "the NXT pair" };
+    match (motor_drive, gain_fitted) {
+        (true, true) => println!(
+            "wrote {} ([plant] and [gains]; the drive's keys are {drive}'s, motor_kt {:.4} → {:.4} N·m/A by the gain)",
+            output.display(),
+            given.motor.torque_constant_n_m_a,
+            motor.torque_constant_n_m_a
+        ),
+        _ => println!("wrote {} ([plant] and [gains]; the drive's keys are {drive}'s)", output.display()),
+    }
+    if gain_fitted && motor_drive && !(0.5..=2.0).contains(&cart.gain) {
+        tracing::warn!("the motors delivered {:.3} of the force their model gives: check --cart-mass (the cart without the rod) and the [plant]'s motor keys", cart.gain);
+    }
+    if gain_fitted && !motor_drive && (cart.gain - 1.0).abs() > (0.05f64).max(3.0 * cart.gain_std) {
+        tracing::warn!(
+            "the cart delivered {:.3} of the forces commanded; it takes forces, so the rig has no motor constant to hold that: scale the cart's own force, or check --cart-mass",
+            cart.gain
+        );
+    }
     Ok(())
 }
 
@@ -129,6 +167,7 @@ fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vision::rig::P
     s.I = r(s.I);
     s.b = r(s.b);
     s.pivot_friction = r(s.pivot_friction);
+    s.motor_kt = s.motor_kt.map(r);
     s
 }
 
