@@ -284,10 +284,9 @@ impl Poller {
                     g.stats.retries += o.retrying.is_some() as usize;
                 }
                 Err(lost) => {
-                    let what = if lost.error.to_string().contains("GETOUTPUTSTATE") {
-                        format!("the encoder on port {}", port_letter(self.opts.motors[0]))
-                    } else {
-                        format!("the angle sensor on port {}", self.opts.sensor.map_or(0, |s| s + 1))
+                    let what = match lost.sensor {
+                        nxt::PolledSensor::Encoder => format!("the encoder on port {}", port_letter(self.opts.motors[0])),
+                        nxt::PolledSensor::AngleSensor => format!("the angle sensor on port {}", self.opts.sensor.map_or(0, |s| s + 1)),
                     };
                     return self.fail(format!("{lost}: {what} is lost"));
                 }

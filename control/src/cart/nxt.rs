@@ -350,9 +350,31 @@ pub struct PollOutcome<T> {
     pub retrying: Option<ReplyError>,
 }
 
+/// Which of a poll's sensors was read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PolledSensor {
+    /// The motor's tacho (GETOUTPUTSTATE).
+    Encoder,
+    /// The HiTechnic angle sensor (its I²C telegrams).
+    AngleSensor,
+}
+
+impl PolledSensor {
+    /// The sensor an opcode of a poll reads.
+    pub fn of_opcode(opcode: u8) -> Self {
+        if opcode == GET_OUTPUT_STATE {
+            Self::Encoder
+        } else {
+            Self::AngleSensor
+        }
+    }
+}
+
 /// A sensor given up on after its retries.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SensorLost {
+    /// The sensor lost.
+    pub sensor: PolledSensor,
     /// The last failure.
     pub error: ReplyError,
     /// Consecutive failed reads.
@@ -433,7 +455,8 @@ impl<T: Copy> SensorPoll<T> {
         let expect = std::mem::take(&mut self.expect);
         if replies.len() != expect.len() {
             let opcode = expect.get(replies.len()).copied().unwrap_or(GET_OUTPUT_STATE);
-            return Err(SensorLost { error: ReplyError::Malformed { opcode, detail: format!("{} replies to {} telegrams", replies.len(), expect.len()) }, tries: 1 });
+            let error = ReplyError::Malformed { opcode, detail: format!("{} replies to {} telegrams", replies.len(), expect.len()) };
+            return Err(SensorLost { sensor: PolledSensor::of_opcode(opcode), error, tries: 1 });
         }
         let mut ready = false;
         // one failed poll is one try, however many of its replies failed
@@ -494,7 +517,7 @@ impl<T: Copy> SensorPoll<T> {
                     Err(e) => {
                         self.encoder_failures += 1;
                         if self.encoder_failures >= self.cfg.max_tries {
-                            return Err(SensorLost { error: e, tries: self.encoder_failures });
+                            return Err(SensorLost { sensor: PolledSensor::Encoder, error: e, tries: self.encoder_failures });
                         }
                         out.retrying = Some(e);
                     }
@@ -504,7 +527,7 @@ impl<T: Copy> SensorPoll<T> {
         if let Some(e) = failed {
             self.angle_failures += 1;
             if self.angle_failures >= self.cfg.max_tries {
-                return Err(SensorLost { error: e, tries: self.angle_failures });
+                return Err(SensorLost { sensor: PolledSensor::AngleSensor, error: e, tries: self.angle_failures });
             }
             out.retrying = Some(e);
         }
@@ -606,6 +629,22 @@ mod tests {
         let (k, e) = lost.expect("declared lost");
         assert_eq!(k + 1, DEFAULT_MAX_TRIES as usize, "after {DEFAULT_MAX_TRIES} consecutive failures");
         assert!(e.to_string().contains("0xDD") && e.to_string().contains("after 5 tries"), "{e}");
+        assert_eq!(e.sensor, PolledSensor::AngleSensor);
+        // a motor port that keeps failing: the encoder is the one lost
+        let mut p = SensorPoll::new(PollConfig { sensor_port: None, ..PollConfig::default() });
+        let e = (0..10)
+            .find_map(|k| {
+                p.burst();
+                p.on_replies(&[status(GET_OUTPUT_STATE, 0xEC)], k).err()
+            })
+            .expect("declared lost");
+        assert_eq!((e.sensor, e.tries), (PolledSensor::Encoder, DEFAULT_MAX_TRIES));
+        // a burst answered short: the first telegram unanswered names its sensor
+        let mut p = SensorPoll::new(PollConfig::default());
+        p.burst();
+        assert_eq!(p.on_replies(&[], 0).unwrap_err().sensor, PolledSensor::AngleSensor);
+        p.burst();
+        assert_eq!(p.on_replies(&[ok(LS_WRITE, &[])], 1).unwrap_err().sensor, PolledSensor::Encoder);
     }
 
     #[test]
