@@ -167,6 +167,19 @@ fn fast_swings_at_120_fps() {
     assert!(with_gamma < as_linear, "θ {with_gamma}° with the gamma is not better than {as_linear}° without");
 }
 
+/// The same scene and swings at 60 fps (issue #24): up to ~8.7° between
+/// frames, 1.5° of blur at the peaks. Every frame measured: before the
+/// tracker searched the whole frame at its own decimation until two frames
+/// had given a speed, the crops around the first measurement missed the
+/// next three frames at ~460°/s. The bounds are today's figures with a
+/// margin (README), not issue #24's goals (θ ≤ 0.01°, ω ≤ 0.5°/s), which
+/// this clip does not meet.
+#[test]
+fn fast_swings_at_60_fps() {
+    let clip = render("whip60", 180, "png");
+    check("whip60", &clip, Expect { detection: 1.0, theta_deg: 0.02, omega_deg_s: 1.2 });
+}
+
 /// The same swings at 100 fps, dim (55 % of the light) and three times as
 /// noisy, with smaller tags (27 px) and no cart tag: beyond what the
 /// tracker was built for. Taken as linear light (before the rig's `gamma`)

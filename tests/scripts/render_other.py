@@ -133,6 +133,15 @@ SCENARIOS = {
         length=0.6, rod_width=0.065, rod_thickness=0.01,
         tags=[(9, 0.05, 0.2), (14, 0.05, 0.46)],
         cart_tags=[(30, 0.032, -0.075, 0.03, -0.06)], occluder=None),
+    # The same scene and swings at 60 fps: twice the motion between frames
+    # (up to ~8.7° at the ripple's peaks), the same 3 ms exposure.
+    'whip60': dict(
+        size=(640, 480), f=(640.0, 641.0), c=(318.2, 244.9), dist=(-0.07, 0.01, 0.0, 0.0, 0.0),
+        eye=(0.02, -1.0, 0.24), target=(0.0, 0.0, 0.24), roll_deg=-1.2,
+        fps=60.0, exposure_ms=3.0, motion=whip, ext='png', noise=1.0,
+        length=0.6, rod_width=0.065, rod_thickness=0.01,
+        tags=[(9, 0.05, 0.2), (14, 0.05, 0.46)],
+        cart_tags=[(30, 0.032, -0.075, 0.03, -0.06)], occluder=None),
     # 640x480 at 100 fps, fast whip swings, 2.5 ms exposure, dim and noisy.
     'whip100': dict(
         size=(640, 480), f=(610.0, 612.0), c=(322.5, 236.0), dist=(-0.05, 0.0, 0.0, 0.0, 0.0),

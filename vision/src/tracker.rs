@@ -336,8 +336,12 @@ pub struct Tracker {
     full_frame_count: usize,
     /// Consecutive frames on which not every rod tag was found.
     misses: usize,
-    /// Whether any frame has given a measurement yet.
+    /// Whether two frames have given a measurement (the filter has a speed,
+    /// so the crops follow the rod): until then every frame's whole image
+    /// is searched at the detector's own decimation.
     locked: bool,
+    /// Frames that gave a measurement, up to 2.
+    measured_frames: u8,
     /// One per cart tag, indexed like `rig.cart_tags`.
     cart_offsets: Vec<CartOffsetFilter>,
     failures: FitFailureCounts,
@@ -402,6 +406,7 @@ impl Tracker {
             full_frame_count: 0,
             misses: 0,
             locked: false,
+            measured_frames: 0,
             failures: FitFailureCounts::default(),
             bitmaps,
             edge_tracked_count: 0,
@@ -791,7 +796,8 @@ impl Tracker {
                 self.x_causal.update_offset(zx, rx, t, tau_x);
                 self.last_measurement_s = t;
                 self.last_x_measurement_s = t;
-                self.locked = true;
+                self.measured_frames = (self.measured_frames + 1).min(2);
+                self.locked = self.measured_frames >= 2;
                 for (i, seen) in &observed {
                     if let Some(f) = self.cart_offsets.get_mut(*i) {
                         f.update(*seen, t);
