@@ -208,6 +208,11 @@ fn sim_sweep_compare_model_demo() {
         (&["sweep", "--latency-ms", "nan"], "--latency-ms must be"),
         (&["sweep", "--transfer-ms", "500"], "--transfer-ms must be"),
         (&["compare", "--duration", "1e12"], "--duration"),
+        // one transfer limit for every verb, the observer's (issue #23)
+        (&["sweep", "--transfer-ms", "401"], "[0, 400] ms"),
+        (&["compare", "--transfer-ms", "401"], "--transfer-ms must be in [0, 400] ms"),
+        (&["compare", "--drop-rate", "1"], "--drop-rate must be in [0, 1), got 1"),
+        (&["sim", "--sensor", "vision", "--transfer-ms", "401", "--json", "s.json"], "[0, 400] ms"),
         // nonsense
         (&["sim", "--theta0", "1e300", "--csv", "t.csv"], "--theta0"),
         (&["sim", "--sensor", "vision", "--transfer-ms", "inf", "--json", "s.json"], "--transfer-ms"),

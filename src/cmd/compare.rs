@@ -7,6 +7,7 @@ use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
 use pendulum_control::sim::{simulate_linear, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_datasets::vision_loop::MAX_TRANSFER_S;
 use serde_json::json;
 
 use super::sim::{build_controller, run_loop, CameraArgs, LoopSpec, SensorChoice};
@@ -74,8 +75,11 @@ pub fn run(a: &CompareArgs) -> Result<()> {
     if a.model == CompareModel::Tf && a.sensor != SensorKind::Ideal {
         bail!("--plant tf is the paper's analysis of Θ(s)/F(s) with an ideal sensor; drop --sensor");
     }
-    if !(a.transfer_ms >= 0.0 && a.transfer_ms <= 200.0) || !(0.0..1.0).contains(&a.drop_rate) {
-        bail!("--transfer-ms must be in [0, 200] and --drop-rate in [0, 1)");
+    if !(a.transfer_ms >= 0.0 && a.transfer_ms <= MAX_TRANSFER_S * 1e3) {
+        bail!("--transfer-ms must be in [0, {}] ms (the observer keeps 500 ms of readings), got {}", MAX_TRANSFER_S * 1e3, crate::io::csv_f64(a.transfer_ms));
+    }
+    if !(0.0..1.0).contains(&a.drop_rate) {
+        bail!("--drop-rate must be in [0, 1), got {}", crate::io::csv_f64(a.drop_rate));
     }
     // 2 runs, then the bracket check and the bisection steps, per controller
     let per = 3 + a.robustness_steps as u64;

@@ -13,7 +13,7 @@ use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
-use pendulum_datasets::vision_loop::{loop_rig, CameraTiming, VisionSensor};
+use pendulum_datasets::vision_loop::{loop_rig, CameraTiming, VisionSensor, MAX_TRANSFER_S};
 use pendulum_recordings::messages::{self as msg, seconds_to_ns};
 use pendulum_recordings::recorder::Recorder;
 use serde_json::{json, Value};
@@ -277,8 +277,8 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if a.sensor == SensorKind::Vision && !(0.0..1.0).contains(&a.drop_rate) {
         bail!("--drop-rate must be in [0, 1), got {}", crate::io::csv_f64(a.drop_rate));
     }
-    if a.sensor == SensorKind::Vision && !(a.transfer_ms >= 0.0 && a.transfer_ms <= 400.0) {
-        bail!("--transfer-ms must be in [0, 400] ms (the observer keeps 500 ms of readings), got {}", crate::io::csv_f64(a.transfer_ms));
+    if a.sensor == SensorKind::Vision && !(a.transfer_ms >= 0.0 && a.transfer_ms <= MAX_TRANSFER_S * 1e3) {
+        bail!("--transfer-ms must be in [0, {}] ms (the observer keeps 500 ms of readings), got {}", MAX_TRANSFER_S * 1e3, crate::io::csv_f64(a.transfer_ms));
     }
     if a.sensor == SensorKind::Vision && !(a.readout_ms >= 0.0 && a.readout_ms <= 100.0) {
         bail!("--readout-ms must be in [0, 100] ms, got {}", crate::io::csv_f64(a.readout_ms));

@@ -7,6 +7,7 @@ use pendulum_control::metrics::{summarize, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
 use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_datasets::vision_loop::MAX_TRANSFER_S;
 use serde_json::json;
 
 use super::sim::{run_loop, CameraArgs, LoopSpec, SensorChoice};
@@ -62,10 +63,10 @@ pub fn run(a: &SweepArgs) -> Result<()> {
     if a.fps.iter().any(|f| !(*f > 0.0 && *f <= 1000.0)) {
         bail!("--fps must be in (0, 1000] Hz, got {:?}", a.fps);
     }
-    if a.transfer_ms.iter().any(|l| !(*l >= 0.0 && *l <= 300.0)) {
+    if a.transfer_ms.iter().any(|l| !(*l >= 0.0 && *l <= MAX_TRANSFER_S * 1e3)) {
         // clap does not say which of the flag's names was typed: the user's own words name it
         let typed = if std::env::args().any(|x| x == "--latency-ms" || x.starts_with("--latency-ms=")) { "--latency-ms" } else { "--transfer-ms" };
-        bail!("{typed} must be in [0, 300] ms (the observer keeps 500 ms), got {:?}", a.transfer_ms);
+        bail!("{typed} must be in [0, {}] ms (the observer keeps 500 ms of readings), got {:?}", MAX_TRANSFER_S * 1e3, a.transfer_ms);
     }
     if !(a.duration >= 2.0 && a.duration <= 600.0) {
         bail!("--duration must be in [2, 600] s, got {}", crate::io::csv_f64(a.duration));
