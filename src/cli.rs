@@ -616,9 +616,10 @@ pub struct LiveArgs {
     /// Delay from a command to the force acting on the cart, ms (the link and the motor driver).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub actuator_delay_ms: f64,
-    /// Do not print the camera-in-the-loop simulator's prediction for this
-    /// plant, controller and camera before the motors start (it takes a few
-    /// seconds of CPU while the camera and the cart are set up).
+    /// Do not work out the camera-in-the-loop simulator's prediction for
+    /// this plant, controller, camera and link before the motors start (2–3
+    /// s of CPU once the cart has answered), nor refuse a setup it
+    /// predicts to fall.
     #[arg(long)]
     pub no_predict: bool,
     /// Let the observer learn the actuator gain (force delivered per force

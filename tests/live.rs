@@ -475,6 +475,19 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     assert!(e.contains("no motor on outB"), "{e}");
     assert!(!tree.path().join("tacho-motor/motor0/command").exists(), "the EV3 motor was never commanded");
     assert!(log.lock().unwrap().is_empty(), "the cart was never commanded: {:?}", log.lock().unwrap());
+    // gains too weak to hold the rod (kp 5 N/rad for a 0.7 kg cart-pole):
+    // the prediction says it falls, and the cart is never commanded
+    let weak = dir.path().join("weak-gains.toml");
+    let plant = "\n[plant]\nM = 0.5\nm = 0.2\nl = 0.3\nI = 0.006\nb = 0.1\n\n[gains]\nkp = 5.0\nkd = 0.5\nki = 0.0\nkx = 0.1\nkv = 0.1\n";
+    std::fs::write(&weak, std::fs::read_to_string(&rig).unwrap() + plant).unwrap();
+    let mcap = dir.path().join("weak.mcap");
+    let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", weak.to_str().unwrap(), "--cart", &cart, "--latency-ms", "20", "--mcap", mcap.to_str().unwrap()]);
+    assert!(e.contains("predicted for this plant") && e.contains("the rod falls within 10 s of a 3° release, so no motor moves") && e.contains("--no-predict"), "{e}");
+    assert!(!mcap.exists(), "no recording of a run that never started");
+    // the board answered (its version, encoder reads, heartbeats) and was
+    // stopped, but never given a force
+    let l = log.lock().unwrap();
+    assert!(l.first().is_some_and(|c| c == "V") && !l.iter().any(|c| c.starts_with("F ")) && l.last().is_some_and(|c| c == "S"), "{l:?}");
 }
 
 /// Reads one server→client WebSocket frame (unmasked); returns (opcode, payload).

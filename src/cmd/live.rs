@@ -300,7 +300,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         setup.link = measured_link(&*cart);
         setup.camera.encoder_step_m = cart.encoder_step_m();
         match super::predict::predict(&setup) {
-            Ok(p) => eprintln!("{}", p.line(&setup)),
+            Ok(p) if p.balanced => eprintln!("{}", p.line(&setup)),
+            Ok(p) => bail!("{}, so no motor moves: measure the plant and design its gains (`calibrate plant`), check the latency, or start anyway with --no-predict", p.line(&setup)),
             Err(e) => tracing::warn!("no prediction: {e:#}"),
         }
         // that took seconds: the run starts on a fresh frame, and what the

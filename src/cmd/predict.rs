@@ -90,11 +90,16 @@ pub fn predict(s: &Setup) -> Result<Prediction> {
     let track = s.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let run = run_loop(&spec(s, DURATION_S, THETA0_RAD, None), None)?;
     let summary = summarize(&run.samples, THETA0_RAD, &[], track, &StepInfoConfig::default());
-    let largest = largest_impulse(BRACKET_N_S, STEPS, |n_s| {
-        let run = run_loop(&spec(s, IMPULSE_RUN_S, 0.0, Some(n_s)), None)?;
-        let summary = summarize(&run.samples, 0.0, &[IMPULSE_AT_S], track, &StepInfoConfig::default());
-        Ok(recovered(&summary, &run.samples))
-    })?;
+    // a loop that does not hold a release recovers no push: not searched
+    let largest = if !summary.balanced {
+        0.0
+    } else {
+        largest_impulse(BRACKET_N_S, STEPS, |n_s| {
+            let run = run_loop(&spec(s, IMPULSE_RUN_S, 0.0, Some(n_s)), None)?;
+            let summary = summarize(&run.samples, 0.0, &[IMPULSE_AT_S], track, &StepInfoConfig::default());
+            Ok(recovered(&summary, &run.samples))
+        })?
+    };
     Ok(Prediction { balanced: summary.balanced, theta_rms_deg: summary.theta_rms_deg, largest_impulse_n_s: largest })
 }
 
@@ -103,11 +108,16 @@ impl Prediction {
     pub fn line(&self, s: &Setup) -> String {
         let c = &s.camera;
         let latency_ms = 0.5 * c.exposure_ms + c.transfer_ms;
-        let up = if self.balanced { format!("θ RMS {:.2}° over {DURATION_S} s from 3°", self.theta_rms_deg) } else { format!("the rod falls within {DURATION_S} s of a 3° release") };
-        let impulse = if self.largest_impulse_n_s >= BRACKET_N_S { format!("impulses of {BRACKET_N_S} N·s or more recovered") } else { format!("impulses up to {:.2} N·s recovered", self.largest_impulse_n_s) };
+        let outcome = if !self.balanced {
+            format!("the rod falls within {DURATION_S} s of a 3° release")
+        } else if self.largest_impulse_n_s >= BRACKET_N_S {
+            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses of {BRACKET_N_S} N·s or more recovered", self.theta_rms_deg)
+        } else {
+            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses up to {:.2} N·s recovered", self.theta_rms_deg, self.largest_impulse_n_s)
+        };
         let link = s.link.describe();
         format!(
-            "predicted for this plant, {}, the camera at {:.0} fps, {:.0} ms latency{} and the cart's link as measured ({link}), by the camera-in-the-loop simulator: {up}, {impulse}",
+            "predicted for this plant, {}, the camera at {:.0} fps, {:.0} ms latency{} and the cart's link as measured ({link}), by the camera-in-the-loop simulator: {outcome}",
             s.controller.name(),
             c.fps,
             latency_ms,
