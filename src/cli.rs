@@ -664,7 +664,7 @@ pub struct LiveArgs {
     /// --camera sim: fraction of frames lost, 0..1.
     #[arg(long, default_value_t = 0.0)]
     pub sim_drop_rate: f64,
-    /// --camera sim: the camera stalls (delivers nothing more) after this many seconds.
+    /// --camera sim: the camera stalls (delivers nothing more) this many seconds into the run (after the prediction).
     #[arg(long)]
     pub sim_freeze_s: Option<f64>,
     /// --camera sim: the simulated rig's true plant and drive (a params file
@@ -675,7 +675,7 @@ pub struct LiveArgs {
     /// --cart sim with --camera sim: the rod's angle when released, rad (π hangs).
     #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub sim_theta0: f64,
-    /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T s after the rod is let go, at the first command).
+    /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T s into the run, after the prediction).
     #[arg(long, value_name = "KIND:VALUE@T")]
     pub sim_disturbance: Vec<String>,
     /// --cart sim with --camera sim: a hand holds the rod still (only the cart moves).

@@ -103,9 +103,11 @@ struct Physics {
     /// there, so a command acts when it was sent, not from the physics'
     /// last whole step (up to 1 ms early).
     changes: VecDeque<(f64, Drive)>,
-    /// When the rod was let go (s from t0): the disturbances' times count
-    /// from here.
+    /// When the rod was let go (s from t0).
     released_at: Option<f64>,
+    /// When the run started (s from t0; [`LiveRig::start_run`], else the
+    /// release): the disturbances and the camera's stall count from here.
+    started_at: Option<f64>,
     /// A hand holds the rod at its initial angle; only the cart moves.
     hold_rod: bool,
     disturbances: Vec<Disturbance>,
@@ -131,6 +133,7 @@ impl Shared {
         p.changes.push_back((now, drive));
         if release && p.released_at.is_none() {
             p.released_at = Some(now);
+            p.started_at.get_or_insert(now);
         }
     }
 
@@ -160,7 +163,7 @@ impl Shared {
                 Drive::Motors { model, volts } => model.force_n(volts, v),
                 Drive::Floating => 0.0,
             };
-            let push: f64 = match p.released_at {
+            let push: f64 = match p.started_at.filter(|_| p.released_at.is_some()) {
                 Some(r) => p.disturbances.iter().map(|d| d.force_n(t - r, PHYSICS_DT_S)).sum(),
                 None => 0.0,
             };
@@ -209,7 +212,7 @@ impl LiveRig {
     /// With `hold_rod` a hand keeps the rod at its initial angle throughout
     /// (for timing the camera against the encoder with the cart moving).
     pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>, hold_rod: bool) -> Self {
-        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), changes: VecDeque::new(), released_at: None, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
+        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), changes: VecDeque::new(), released_at: None, started_at: None, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
         let shared = Arc::new(Shared { t0: Instant::now(), physics: Mutex::new(physics), stop: AtomicBool::new(false) });
         let s = shared.clone();
         let handle = std::thread::spawn(move || {
@@ -226,7 +229,17 @@ impl LiveRig {
     pub fn release(&self) {
         self.shared.advance();
         let now = self.shared.t0.elapsed().as_secs_f64();
-        self.shared.lock().released_at.get_or_insert(now);
+        let mut p = self.shared.lock();
+        p.released_at.get_or_insert(now);
+        p.started_at.get_or_insert(now);
+    }
+
+    /// The run starts now: the disturbances and the camera's stall count
+    /// from here (else from the release). Set up before it, while the rod
+    /// is held, takes what time it takes.
+    pub fn start_run(&self) {
+        let now = self.shared.t0.elapsed().as_secs_f64();
+        self.shared.lock().started_at.get_or_insert(now);
     }
 
     /// The instant the rig's time counts from.
@@ -302,7 +315,9 @@ fn render_loop(shared: &Shared, renderer: &Renderer, effects: &ImageEffects, cfg
         }
         shared.advance();
         let dropped = cfg.drop_rate > 0.0 && rng.uniform() < cfg.drop_rate;
-        let frozen = cfg.freeze_after_s.is_some_and(|f| mid > f);
+        // the stall counts from the run's start, as the disturbances do
+        let started_at = shared.lock().started_at;
+        let frozen = cfg.freeze_after_s.is_some_and(|f| started_at.is_some_and(|r| mid - r > f));
         if dropped || frozen {
             continue;
         }

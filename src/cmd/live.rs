@@ -314,6 +314,9 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if let (true, false, Some(r)) = (motors_off, a.check, &sim_rig) {
         r.release();
     }
+    if let Some(r) = &sim_rig {
+        r.start_run();
+    }
     let start = first.1;
     let stamps = first.2;
     // the run's clock: the first frame arrived at t = TIME_LEAD_S
