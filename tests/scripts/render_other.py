@@ -103,6 +103,16 @@ ROLLING_SCENE = dict(
     tags=[(3, 0.04, 0.2), (8, 0.04, 0.45)],
     cart_tags=[(21, 0.03, -0.07, 0.03, -0.06)], occluder=None)
 
+# 640x480, the fast swings in good light with larger tags and a cart tag
+# beside the pivot, 3 ms exposures: our `fast` preset's envelope, made here.
+WHIP_SCENE = dict(
+    size=(640, 480), f=(640.0, 641.0), c=(318.2, 244.9), dist=(-0.07, 0.01, 0.0, 0.0, 0.0),
+    eye=(0.02, -1.0, 0.24), target=(0.0, 0.0, 0.24), roll_deg=-1.2,
+    fps=120.0, exposure_ms=3.0, motion=whip, ext='png', noise=1.0,
+    length=0.6, rod_width=0.065, rod_thickness=0.01,
+    tags=[(9, 0.05, 0.2), (14, 0.05, 0.46)],
+    cart_tags=[(30, 0.032, -0.075, 0.03, -0.06)], occluder=None)
+
 # Each scenario: camera, lens, rig, motion, exposure and output format.
 SCENARIOS = {
     # An off-centre 800x600 camera with barrel distortion, tilted and
@@ -124,24 +134,11 @@ SCENARIOS = {
         tags=[(2, 0.04, 0.2), (5, 0.04, 0.46)],
         cart_tags=[(40, 0.035, -0.06, 0.03, -0.06), (41, 0.035, 0.06, 0.03, -0.06)],
         occluder=dict(t0=3.0, t1=4.5, y=-0.30, width=0.07, z=(0.05, 0.75), x=(-0.45, 0.45))),
-    # 640x480 at 120 fps, the fast swings in good light with larger tags
-    # and a cart tag beside the pivot: our `fast` preset's envelope, made here.
-    'whip120': dict(
-        size=(640, 480), f=(640.0, 641.0), c=(318.2, 244.9), dist=(-0.07, 0.01, 0.0, 0.0, 0.0),
-        eye=(0.02, -1.0, 0.24), target=(0.0, 0.0, 0.24), roll_deg=-1.2,
-        fps=120.0, exposure_ms=3.0, motion=whip, ext='png', noise=1.0,
-        length=0.6, rod_width=0.065, rod_thickness=0.01,
-        tags=[(9, 0.05, 0.2), (14, 0.05, 0.46)],
-        cart_tags=[(30, 0.032, -0.075, 0.03, -0.06)], occluder=None),
+    # The fast swings at 120 fps.
+    'whip120': dict(WHIP_SCENE),
     # The same scene and swings at 60 fps: twice the motion between frames
     # (up to ~8.7° at the ripple's peaks), the same 3 ms exposure.
-    'whip60': dict(
-        size=(640, 480), f=(640.0, 641.0), c=(318.2, 244.9), dist=(-0.07, 0.01, 0.0, 0.0, 0.0),
-        eye=(0.02, -1.0, 0.24), target=(0.0, 0.0, 0.24), roll_deg=-1.2,
-        fps=60.0, exposure_ms=3.0, motion=whip, ext='png', noise=1.0,
-        length=0.6, rod_width=0.065, rod_thickness=0.01,
-        tags=[(9, 0.05, 0.2), (14, 0.05, 0.46)],
-        cart_tags=[(30, 0.032, -0.075, 0.03, -0.06)], occluder=None),
+    'whip60': dict(WHIP_SCENE, fps=60.0),
     # 640x480 at 100 fps, fast whip swings, 2.5 ms exposure, dim and noisy.
     'whip100': dict(
         size=(640, 480), f=(610.0, 612.0), c=(322.5, 236.0), dist=(-0.05, 0.0, 0.0, 0.0, 0.0),
