@@ -110,14 +110,14 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     let gain = |out: &str| -> f64 { out.split("actuator gain ").nth(1).and_then(|r| r.split(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN) };
     let weighed = ["--rod-mass", "0.1215", "--rod-com", "0.403", "--cart-mass", "1.0"];
     let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite)][..], &weighed, &["-o", &p(&dir.path().join("own.toml"))]].concat());
-    assert!((gain(&out) - 1.0).abs() <= 0.03, "{out}");
+    assert!(!out.contains("(taken") && (gain(&out) - 1.0).abs() <= 0.03, "{out}");
     let weak = dir.path().join("weak.toml");
     std::fs::write(&weak, format!("{HEAVY}motor_kt = 0.26\n")).unwrap();
     let excite_weak = dir.path().join("excite-weak.mcap");
     live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&weak), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&excite_weak)]);
     let cal_weak = dir.path().join("cal-weak.toml");
     let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite_weak)][..], &weighed, &["-o", &p(&cal_weak)]].concat());
-    assert!((gain(&out) / (0.26 / 0.317) - 1.0).abs() <= 0.03, "{out}");
+    assert!(!out.contains("(taken") && (gain(&out) / (0.26 / 0.317) - 1.0).abs() <= 0.03, "{out}");
     let plant = plant_of(&cal_weak);
     assert!((get(&plant, "motor_kt") / 0.26 - 1.0).abs() <= 0.03, "{out}");
     assert!(out.contains("motor_kt 0.3170 → "), "{out}");

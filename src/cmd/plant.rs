@@ -17,7 +17,9 @@ use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
 /// Gravity when the rig's [plant] gives none, m/s².
 const GRAVITY: f64 = 9.81;
 
-pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, cart_mass: Option<f64>, force_delay_ms: f64, poles: &[f64], output: &Path) -> Result<()> {
+pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, cart_mass: Option<f64>, force_delay_ms: Option<f64>, poles: &[f64], output: &Path) -> Result<()> {
+    let delay_given = force_delay_ms.is_some();
+    let force_delay_ms = force_delay_ms.unwrap_or(0.0);
     let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
     inputs.extend(rig_path.map(|p| ("--rig", p)));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
@@ -145,6 +147,14 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
             motor.torque_constant_n_m_a
         ),
         _ => println!("wrote {} ([plant] and [gains]; the drive's keys are {drive}'s)", output.display()),
+    }
+    if gain_fitted && motor_drive && !delay_given {
+        // a delay δ shifts the gain by the drive's damping × δ over M + m
+        let damping = driven.iter().map(|(_, r)| r.back_emf_n_s_m).fold(0.0, f64::max);
+        tracing::warn!(
+            "the gain takes each command as acting at once (--force-delay-ms 0): each ms of delay would move it by {:.1} %; over Bluetooth measure the delay first (--cart-mass without --rod-com) and give it",
+            100.0 * damping * 1e-3 / cart.total_mass
+        );
     }
     if gain_fitted && motor_drive && !(0.5..=2.0).contains(&cart.gain) {
         tracing::warn!("the motors delivered {:.3} of the force their model gives: check --cart-mass (the cart without the rod) and the [plant]'s motor keys", cart.gain);
