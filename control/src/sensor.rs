@@ -181,8 +181,9 @@ impl Sensor for CartEncoder {
 /// A sensor read over a request/reply link on a driver's own thread, as
 /// [`crate::cart::EncoderLink::Polled`] measures one: a request every
 /// `period_s` (at the physics step's resolution), sampled as it goes out,
-/// its reading stamped then with `t_std_s` of timing noise and handed to
-/// the loop at its first tick `delay_s` later.
+/// its reading stamped then and declared uncertain in time by `t_std_s`
+/// (the observer weighs it so), and handed to the loop at its first tick
+/// `delay_s` later.
 #[derive(Debug, Clone)]
 pub struct Polled<S> {
     /// The sensor read.
@@ -219,7 +220,8 @@ impl<S: Sensor> Sensor for Polled<S> {
             for r in self.scratch.drain(..) {
                 self.in_flight.push_back((t_s + self.delay_s, SensorReading { t_std_s: self.t_std_s, ..r }));
             }
-            self.next_s = t_s + self.period_s;
+            // on the period's own grid: a step's rounding does not slow it
+            self.next_s = (self.next_s + self.period_s).max(t_s);
         }
     }
     fn poll(&mut self, t_s: f64, _s: &State, out: &mut Vec<SensorReading>) {

@@ -79,7 +79,8 @@ pub struct SimConfig {
     /// A motor driver between the command and the cart: the force becomes a
     /// whole percent of its battery, with the back-EMF at the loop's hold
     /// velocity, and the motors deliver what that gives at the true
-    /// velocity. None: the force itself (times `actuator_gain`).
+    /// velocity (times `actuator_gain`). None: the force itself (times
+    /// `actuator_gain`).
     pub drive: Option<crate::plant::MotorDrive>,
 }
 

@@ -38,8 +38,9 @@ pub struct LiveCameraConfig {
     pub latency_s: f64,
     /// Fraction of frames lost, [0, 1). Default 0.
     pub drop_rate: f64,
-    /// The camera stops delivering (a stalled USB camera) after this many
-    /// seconds; None never. Default None.
+    /// The camera stops delivering (a stalled USB camera) this many seconds
+    /// after the run's start ([`LiveRig::start_run_at`], else the release);
+    /// None never. Default None.
     pub freeze_after_s: Option<f64>,
     /// Seed of the drops and the sensor noise. Default 0.
     pub seed: u64,
@@ -208,7 +209,8 @@ pub struct LiveRig {
 
 impl LiveRig {
     /// Starts the physics thread: `plant` from `initial`, held until the
-    /// first command; `disturbances` act at their times after the release.
+    /// first command; `disturbances` act at their times after the run's
+    /// start ([`LiveRig::start_run_at`], else the release).
     /// With `hold_rod` a hand keeps the rod at its initial angle throughout
     /// (for timing the camera against the encoder with the cart moving).
     pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>, hold_rod: bool) -> Self {
@@ -234,12 +236,12 @@ impl LiveRig {
         p.started_at.get_or_insert(now);
     }
 
-    /// The run starts now: the disturbances and the camera's stall count
+    /// The run starts at `t_s` (s from [`LiveRig::t0`]; the exposure of the
+    /// loop's first frame): the disturbances and the camera's stall count
     /// from here (else from the release). Set up before it, while the rod
     /// is held, takes what time it takes.
-    pub fn start_run(&self) {
-        let now = self.shared.t0.elapsed().as_secs_f64();
-        self.shared.lock().started_at.get_or_insert(now);
+    pub fn start_run_at(&self, t_s: f64) {
+        self.shared.lock().started_at.get_or_insert(t_s);
     }
 
     /// The instant the rig's time counts from.

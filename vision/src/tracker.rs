@@ -52,8 +52,9 @@ pub struct TrackerConfig {
     pub roi_widen_max: f64,
     /// While the rod tags are not all found, the whole frame is searched on
     /// the first such frame and then once every this many frames (the crops
-    /// alone in between): a bounded cost while the tags are hidden. Before
-    /// the first measurement every frame is searched. 1 = every frame.
+    /// alone in between): a bounded cost while the tags are hidden. Until
+    /// two frames have given a measurement, every frame whose crops miss is
+    /// searched whole. 1 = every frame.
     /// Default 4.
     pub lost_search_every: usize,
     /// AprilTag decimation of the searches while a rod tag is missed, once
@@ -337,8 +338,8 @@ pub struct Tracker {
     /// Consecutive frames on which not every rod tag was found.
     misses: usize,
     /// Whether two frames have given a measurement (the filter has a speed,
-    /// so the crops follow the rod): until then every frame's whole image
-    /// is searched at the detector's own decimation.
+    /// so the crops follow the rod): until then every frame whose crops
+    /// miss is searched whole, at the detector's own decimation.
     locked: bool,
     /// Frames that gave a measurement, up to 2.
     measured_frames: u8,

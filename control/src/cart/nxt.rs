@@ -454,7 +454,7 @@ impl<T: Copy> SensorPoll<T> {
         let mut out = PollOutcome { rotation_deg: None, angle_deg: None, retrying: None };
         let expect = std::mem::take(&mut self.expect);
         if replies.len() != expect.len() {
-            let opcode = expect.get(replies.len()).copied().unwrap_or(GET_OUTPUT_STATE);
+            let opcode = expect.get(replies.len()).or(expect.first()).copied().unwrap_or(GET_OUTPUT_STATE);
             let error = ReplyError::Malformed { opcode, detail: format!("{} replies to {} telegrams", replies.len(), expect.len()) };
             return Err(SensorLost { sensor: PolledSensor::of_opcode(opcode), error, tries: 1 });
         }
