@@ -664,7 +664,7 @@ pub struct LiveArgs {
     /// --camera sim: fraction of frames lost, 0..1.
     #[arg(long, default_value_t = 0.0)]
     pub sim_drop_rate: f64,
-    /// --camera sim: the camera stalls (delivers nothing more) this many seconds into the run (after the prediction).
+    /// --camera sim: the camera stalls (delivers nothing more) this many seconds into the run (from the loop's first frame).
     #[arg(long)]
     pub sim_freeze_s: Option<f64>,
     /// --camera sim: the simulated rig's true plant and drive (a params file
@@ -675,7 +675,7 @@ pub struct LiveArgs {
     /// --cart sim with --camera sim: the rod's angle when released, rad (π hangs).
     #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub sim_theta0: f64,
-    /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T s into the run, after the prediction).
+    /// --cart sim with --camera sim: a push, repeatable: `impulse:N_S@T` or `step:N@T` (T s into the run, from the loop's first frame).
     #[arg(long, value_name = "KIND:VALUE@T")]
     pub sim_disturbance: Vec<String>,
     /// --cart sim with --camera sim: a hand holds the rod still (only the cart moves).
@@ -815,14 +815,16 @@ pub enum CalibrateCommand {
         /// (which --force-delay-ms otherwise gives), and only b is left to
         /// find. A motor drive's force hides that delay in the mass. With
         /// --rod-com too, the actuator's gain (force delivered per force
-        /// modelled) is fitted and written into the rig's motor_kt.
+        /// modelled) is fitted instead, at --force-delay-ms's delay, and
+        /// written into the rig's motor_kt.
         #[arg(long, value_name = "KG", allow_negative_numbers = true)]
         cart_mass: Option<f64>,
         /// From a command's stamp to its force acting, ms: the link's
         /// one-way delay (0 for a command written at once, as every driver
         /// does; an NXT's motor telegram over Bluetooth arrives later).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-        force_delay_ms: f64,
+        /// Default 0.
+        #[arg(long, value_name = "MS", allow_negative_numbers = true)]
+        force_delay_ms: Option<f64>,
         /// The gains' four closed-loop poles, s⁻¹ (default -8,-12,-0.3,-1).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_name = "P1,P2,P3,P4")]
         poles: Vec<f64>,

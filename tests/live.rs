@@ -482,8 +482,14 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     std::fs::write(&weak, std::fs::read_to_string(&rig).unwrap() + plant).unwrap();
     let mcap = dir.path().join("weak.mcap");
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", weak.to_str().unwrap(), "--cart", &cart, "--latency-ms", "20", "--mcap", mcap.to_str().unwrap()]);
-    assert!(e.contains("predicted for this plant") && e.contains("the rod falls within 10 s of a 3° release, so no motor moves") && e.contains("--no-predict"), "{e}");
+    assert!(e.contains("predicted for this plant") && e.contains("the rod falls or the cart leaves the track within 10 s of a 3° release, so no motor moves") && e.contains("--no-predict"), "{e}");
     assert!(!mcap.exists(), "no recording of a run that never started");
+    // a 0.5 s recording played in real time ends while the prediction runs
+    // (printed, as it balances): the error says to skip it
+    let out = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--latency-ms", "20"]).stdin(Stdio::null()).output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    let last = e.lines().last().unwrap_or_default();
+    assert!(!out.status.success() && last.starts_with("error: ") && last.contains("the stream ended while the prediction ran") && last.contains("--no-predict"), "{e}");
     // the board answered (its version, encoder reads, heartbeats) and was
     // stopped, but never given a force
     let l = log.lock().unwrap();
@@ -643,6 +649,7 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         let predicted = err.lines().find(|l| l.starts_with("predicted for this plant")).unwrap_or_default();
         let link = predicted.split("(encoder every ").nth(1).unwrap_or_default();
         let ms: Vec<f64> = link.split(" ms").take(2).map(|v| v.trim_start_matches(", ").parse().unwrap_or(f64::NAN)).collect();
+        assert_eq!(ms.len(), 2, "{name}: {predicted}");
         let (period, late) = (ms[0], ms[1]);
         if cart.contains("instant") {
             assert!(period < 15.0 && late < 5.0, "{name}: {predicted}");

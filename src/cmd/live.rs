@@ -74,12 +74,12 @@ fn wait_frame(src: &mut Prefetch, timeout: Duration) -> std::result::Result<Opti
     }
 }
 
-/// The first frame of a run, within 5 s.
-fn first_frame(cap: &mut Prefetch, camera: &str) -> Result<Captured> {
+/// The next frame, within 5 s; `ended` says what a stream's end means here.
+fn first_frame(cap: &mut Prefetch, camera: &str, ended: &str) -> Result<Captured> {
     match wait_frame(cap, Duration::from_secs(5)) {
         Ok(Some(f)) => Ok(f),
         Ok(None) => bail!("{camera}: no frame within 5 s"),
-        Err(None) => bail!("{camera}: the stream ended before its first frame"),
+        Err(None) => bail!("{camera}: {ended}"),
         Err(Some(e)) => bail!("the camera failed: {e}"),
     }
 }
@@ -240,7 +240,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     // what the simulator predicts for this plant, controller, camera and the
     // cart's link: worked out once the cart has answered and its driver has
     // timed its link, printed before any motor moves
-    let predict_setup = (!a.no_predict && !motors_off && a.controller != ControllerKind::None).then(|| {
+    let predict_setup = (!a.no_predict && !motors_off && a.controller != ControllerKind::None && a.excite.is_none()).then(|| {
         let (fps, exposure_ms, drop_rate) = if simulated { (a.sim_fps, a.sim_exposure_ms, a.sim_drop_rate) } else { (60.0, if rig.camera.exposure_ms > 0.0 { rig.camera.exposure_ms } else { 2.0 }, 0.0) };
         let camera = super::sim::CameraArgs {
             fps,
@@ -279,7 +279,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     };
     let mut cap = start_capture(a, sim_cam)?;
     // 2. the first frame must match the rig, before any motor moves
-    let mut first = first_frame(&mut cap, &a.camera)?;
+    let mut first = first_frame(&mut cap, &a.camera, "the stream ended before its first frame")?;
     if first.0.gray.cols() as u32 != rig.camera.width || first.0.gray.rows() as u32 != rig.camera.height {
         bail!("rig mismatch: the camera gives {}x{} frames but {} says {}x{}", first.0.gray.cols(), first.0.gray.rows(), rig_name, rig.camera.width, rig.camera.height);
     }
@@ -304,9 +304,12 @@ pub fn run(a: &LiveArgs) -> Result<()> {
             Ok(p) => bail!("{}, so no motor moves: measure the plant and design its gains (`calibrate plant`), check the latency, or start anyway with --no-predict", p.line(&setup)),
             Err(e) => tracing::warn!("no prediction: {e:#}"),
         }
-        // that took seconds: the run starts on a fresh frame, and what the
-        // cart read meanwhile is not the run's
-        first = first_frame(&mut cap, &a.camera)?;
+        // that took seconds: the run starts on a frame that arrives after it
+        // (the one queued arrived during it), and what the cart read
+        // meanwhile is not the run's
+        let ended = "the stream ended while the prediction ran (a recording plays on meanwhile): give --no-predict";
+        first_frame(&mut cap, &a.camera, ended)?;
+        first = first_frame(&mut cap, &a.camera, ended)?;
         cart.readings()?;
     }
     // a recording lets the simulated rod go; a check holds it where it is,
@@ -315,7 +318,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         r.release();
     }
     if let Some(r) = &sim_rig {
-        r.start_run();
+        r.start_run_at(first.0.t_s);
     }
     let start = first.1;
     let stamps = first.2;

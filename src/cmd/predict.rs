@@ -46,7 +46,7 @@ pub struct Prediction {
     pub largest_impulse_n_s: f64,
 }
 
-/// What a live run is made of, owned (the prediction runs on its own thread).
+/// What a live run is made of.
 pub struct Setup {
     pub params: Params,
     pub tuning: Tuning,
@@ -109,7 +109,7 @@ impl Prediction {
         let c = &s.camera;
         let latency_ms = 0.5 * c.exposure_ms + c.transfer_ms;
         let outcome = if !self.balanced {
-            format!("the rod falls within {DURATION_S} s of a 3° release")
+            format!("the rod falls or the cart leaves the track within {DURATION_S} s of a 3° release")
         } else if self.largest_impulse_n_s >= BRACKET_N_S {
             format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses of {BRACKET_N_S} N·s or more recovered", self.theta_rms_deg)
         } else {
