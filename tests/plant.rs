@@ -109,14 +109,19 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     // motors it finds 1
     let gain = |out: &str| -> f64 { out.split("actuator gain ").nth(1).and_then(|r| r.split(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN) };
     let weighed = ["--rod-mass", "0.1215", "--rod-com", "0.403", "--cart-mass", "1.0"];
-    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite)][..], &weighed, &["-o", &p(&dir.path().join("own.toml"))]].concat());
-    assert!(!out.contains("(taken") && (gain(&out) - 1.0).abs() <= 0.03, "{out}");
+    let given = [&weighed[..], &["--force-delay-ms", "0"]].concat();
+    let run = common::pendulum(&[&["calibrate", "plant", &p(&swing), &p(&excite)][..], &weighed, &["-o", &p(&dir.path().join("own.toml"))]].concat());
+    let (out, err) = (String::from_utf8_lossy(&run.stdout).to_string(), String::from_utf8_lossy(&run.stderr).to_string());
+    assert!(run.status.success() && !out.contains("(taken") && (gain(&out) - 1.0).abs() <= 0.03, "{out}{err}");
+    // the delay it assumed, and what each ms of one would cost (the NXT
+    // pair's 57 N·s/m over 1.12 kg: 5 % a ms)
+    assert!(err.contains("--force-delay-ms 0") && err.contains("each ms of delay would move it by 5.0 %"), "{err}");
     let weak = dir.path().join("weak.toml");
     std::fs::write(&weak, format!("{HEAVY}motor_kt = 0.26\n")).unwrap();
     let excite_weak = dir.path().join("excite-weak.mcap");
     live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&weak), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&excite_weak)]);
     let cal_weak = dir.path().join("cal-weak.toml");
-    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite_weak)][..], &weighed, &["-o", &p(&cal_weak)]].concat());
+    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite_weak)][..], &given, &["-o", &p(&cal_weak)]].concat());
     assert!(!out.contains("(taken") && (gain(&out) / (0.26 / 0.317) - 1.0).abs() <= 0.03, "{out}");
     let plant = plant_of(&cal_weak);
     assert!((get(&plant, "motor_kt") / 0.26 - 1.0).abs() <= 0.03, "{out}");
