@@ -208,6 +208,9 @@ fn sim_sweep_compare_model_demo() {
         (&["sweep", "--latency-ms", "nan"], "--latency-ms must be"),
         (&["sweep", "--transfer-ms", "500"], "--transfer-ms must be"),
         (&["compare", "--duration", "1e12"], "--duration"),
+        // a push of NaN N·s, or at an infinite time: named by the flag typed
+        (&["sim", "--disturbance", "impulse:nan@1", "--csv", "t.csv"], "bad --disturbance `impulse:nan@1`"),
+        (&["live", "--camera", "sim", "--cart", "sim", "--sim-disturbance", "step:1@inf"], "bad --sim-disturbance `step:1@inf`"),
         // one transfer limit for every verb, the observer's (issue #23)
         (&["sweep", "--transfer-ms", "401"], "[0, 400] ms"),
         (&["compare", "--transfer-ms", "401"], "--transfer-ms must be in [0, 400] ms"),

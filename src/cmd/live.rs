@@ -228,7 +228,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     let mut disturbances = Vec::new();
     for d in &a.sim_disturbance {
-        disturbances.push(super::sim::parse_disturbance(d)?);
+        disturbances.push(super::sim::parse_disturbance(d, "--sim-disturbance")?);
     }
     // --controller none records only: the motors stay off and no limit stops
     // the run (a free swing passes 180°), unless --excite drives the cart

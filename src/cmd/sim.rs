@@ -21,13 +21,17 @@ use serde_json::{json, Value};
 use crate::cli::{ControllerKind, SensorKind, SimArgs};
 use crate::io::{csv_f64, json_f64};
 
-/// Parses `impulse:0.5@5` or `step:-1@2.5`.
-pub fn parse_disturbance(spec: &str) -> Result<Disturbance> {
-    let err = || anyhow::anyhow!("bad --disturbance `{spec}`: expected impulse:N_S@T or step:N@T");
+/// Parses `impulse:0.5@5` or `step:-1@2.5`, given with `flag`: a finite
+/// value at a finite time ≥ 0.
+pub fn parse_disturbance(spec: &str, flag: &str) -> Result<Disturbance> {
+    let err = || anyhow::anyhow!("bad {flag} `{spec}`: expected impulse:N_S@T or step:N@T, a finite value at a finite time ≥ 0 s");
     let (kind, rest) = spec.split_once(':').ok_or_else(err)?;
     let (value, at) = rest.split_once('@').ok_or_else(err)?;
     let value: f64 = value.trim().parse().map_err(|_| err())?;
     let at_s: f64 = at.trim().parse().map_err(|_| err())?;
+    if !(value.is_finite() && at_s.is_finite() && at_s >= 0.0) {
+        return Err(err());
+    }
     let kind = match kind.trim() {
         "impulse" => DisturbanceKind::Impulse { n_s: value },
         "step" => DisturbanceKind::Step { force_n: value },
@@ -283,7 +287,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if a.sensor == SensorKind::Vision && !(a.readout_ms >= 0.0 && a.readout_ms <= 100.0) {
         bail!("--readout-ms must be in [0, 100] ms, got {}", crate::io::csv_f64(a.readout_ms));
     }
-    let disturbances = a.disturbance.iter().map(|d| parse_disturbance(d)).collect::<Result<Vec<_>>>()?;
+    let disturbances = a.disturbance.iter().map(|d| parse_disturbance(d, "--disturbance")).collect::<Result<Vec<_>>>()?;
     let cfg = SimConfig {
         physics_dt_s: a.dt,
         control_rate_hz: a.rate,
@@ -293,7 +297,10 @@ pub fn run(a: &SimArgs) -> Result<()> {
         actuator_gain: a.actuator_gain,
         drive: None,
     };
-    cfg.validate().context("--actuator-gain")?;
+    if !(a.actuator_gain > 0.0 && a.actuator_gain.is_finite()) {
+        bail!("--actuator-gain must be a finite number > 0, got {}", csv_f64(a.actuator_gain));
+    }
+    cfg.validate()?;
     if let Some(p) = &a.plot {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
@@ -523,11 +530,14 @@ mod tests {
 
     #[test]
     fn disturbance_specs_parse() {
-        let d = parse_disturbance("impulse:0.5@5").unwrap();
+        let d = parse_disturbance("impulse:0.5@5", "--disturbance").unwrap();
         assert_eq!(d.kind, DisturbanceKind::Impulse { n_s: 0.5 });
         assert_eq!(d.at_s, 5.0);
-        assert!(parse_disturbance("kick:1@2").is_err());
-        assert!(parse_disturbance("impulse:x@2").is_err());
-        assert!(parse_disturbance("step:1").is_err());
+        assert!(parse_disturbance("kick:1@2", "--disturbance").is_err());
+        assert!(parse_disturbance("impulse:x@2", "--disturbance").is_err());
+        assert!(parse_disturbance("step:1", "--disturbance").is_err());
+        for bad in ["impulse:nan@1", "impulse:1@inf", "step:1@-2", "step:inf@1"] {
+            assert!(parse_disturbance(bad, "--sim-disturbance").unwrap_err().to_string().contains("bad --sim-disturbance"), "{bad}");
+        }
     }
 }
