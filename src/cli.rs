@@ -321,6 +321,11 @@ pub struct SimArgs {
     /// try 0.001). 0 holds it at 1.
     #[arg(long, default_value_t = 0.0)]
     pub gain_walk: f64,
+    /// The random walk of the encoder's offset to the camera's x, m²/s: how
+    /// fast the observer lets the offset follow the camera's cart x (0: one
+    /// constant offset, settled early and then fixed).
+    #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_ENCODER_WALK_M2_S, allow_negative_numbers = true)]
+    pub encoder_walk: f64,
     /// Seed of the camera's noise and drops.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -308,20 +308,22 @@ fn a_slipping_wheel_is_dropped_taken_back_and_recorded_and_the_loop_stays_up() {
     // the encoder counts half the cart's travel from 3 s to 5 s; a push at
     // 3.5 s makes the cart travel. 60 fps, 30 ms latency, 5 % drops.
     let dir = tempfile::tempdir().unwrap();
-    let run = |gate: &str, name: &str| {
+    // `walk`: the encoder offset's random walk, the default's when None
+    let run = |gate: &str, walk: Option<&str>, name: &str| {
         let json = dir.path().join(format!("{name}.json"));
         let mcap = dir.path().join(format!("{name}.mcap"));
-        let args = [
+        let mut args = vec![
             "sim", "--controller", "pd", "--sensor", "vision", "--theta0", "0.05", "--duration", "8", "--drop-rate", "0.05", "--transfer-ms", "30",
             "--encoder-slip", "3:2:0.5", "--disturbance", "impulse:0.3@3.5", "--gate-sigma", gate,
             "--json", json.to_str().unwrap(), "--mcap", mcap.to_str().unwrap(),
         ];
+        args.extend(walk.map(|w| ["--encoder-walk", w]).into_iter().flatten());
         let out = pendulum(&args);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         (v, String::from_utf8_lossy(&out.stderr).to_string(), mcap)
     };
-    let (v, stderr, mcap) = run("5", "gated");
+    let (v, stderr, mcap) = run("5", None, "gated");
     assert_eq!(v["balanced"], true, "{v}");
     assert!(v["theta_rms_deg"].as_f64().unwrap() < 1.0, "{v}");
     let faults = v["faults"].as_array().unwrap();
@@ -343,10 +345,16 @@ fn a_slipping_wheel_is_dropped_taken_back_and_recorded_and_the_loop_stays_up() {
     let dropped_readings = tests.iter().filter(|t| t["channel"] == "encoder" && t["fused"] == false && t["t"].as_f64().unwrap() > t_drop && t["t"].as_f64().unwrap() < t_back).count();
     assert!(dropped_readings > 50, "{dropped_readings} encoder readings left out while dropped");
     assert!(tests.iter().any(|t| t["channel"] == "camera_theta") && tests.iter().any(|t| t["channel"] == "camera_x"));
-    // without the gate the slipping wheel drives the estimate and the rod falls
-    let (ungated, ..) = run("inf", "ungated");
+    // without the gate, and with the encoder's offset fixed (no walk), the
+    // slipping wheel drives the estimate and the rod falls
+    let (ungated, ..) = run("inf", Some("0"), "ungated");
     assert_eq!(ungated["balanced"], false, "{ungated}");
     assert!(ungated["faults"].as_array().unwrap().is_empty());
+    // with the offset let walk against the camera's x (the default), the
+    // slip goes into the offset even ungated: the rod stays up
+    let (refined, ..) = run("inf", None, "refined");
+    assert_eq!(refined["balanced"], true, "{refined}");
+    assert!(refined["faults"].as_array().unwrap().is_empty());
 }
 
 #[test]

@@ -1,11 +1,13 @@
 //! A delay-aware state observer for the cart-pole.
 //!
-//! An extended Kalman filter on (x, v, θ, ω, b): the cart-pole's state plus
-//! a slowly varying force bias b (friction the model lacks, a mounting
-//! offset). It propagates with the nonlinear plant of [`crate::plant`]
-//! (RK4 for the mean, the numerical Jacobian for the covariance) and with
-//! the history of commanded forces, and fuses [`SensorReading`]s stamped
-//! with the time they describe:
+//! An extended Kalman filter on (x, v, θ, ω, b, k, e): the cart-pole's state
+//! plus a slowly varying force bias b (friction the model lacks, a mounting
+//! offset), the actuator gain k (held at 1 unless it is let learn) and the
+//! encoder's error e (its offset to the world's x, refined against the
+//! camera's x after the first reading sets it). It propagates with the
+//! nonlinear plant of [`crate::plant`] (RK4 for the mean, the numerical
+//! Jacobian for the covariance) and with the history of commanded forces,
+//! and fuses [`SensorReading`]s stamped with the time they describe:
 //! - the camera's θ and x at mid-exposure, with the fit's covariance;
 //! - the cart encoder's x and the angle sensor's θ, both quantised (the
 //!   rounding error enters as uniform noise, step²/12);
@@ -23,7 +25,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix6, RowVector6, SMatrix, SVector, Vector6};
+use nalgebra::{SMatrix, SVector};
 
 use crate::error::{ControlError, Result};
 pub use crate::faults::{Channel, FaultEvent, Innovation, SensorId};
@@ -176,6 +178,15 @@ pub struct ObserverConfig {
     /// that counts against the encoder, m: a camera's x can be off by its
     /// extrinsics' scale error, which is no slip. Default 1 cm.
     pub encoder_slip_m: f64,
+    /// Random walk of the encoder's offset to the world's x, m²/s. The
+    /// offset is learnt from the estimate at the first encoder reading and
+    /// then refined as a state against the camera's x, so that the two
+    /// sensors' standing disagreement is not read as motion (a camera frame
+    /// older than the newest count, pulling x one way every frame, makes a
+    /// velocity). The walk lets it follow a creeping wheel and the camera's
+    /// scale error across the track; 0 makes it one constant, settled early
+    /// and then fixed. Default [`DEFAULT_ENCODER_WALK_M2_S`].
+    pub encoder_walk_m2_s: f64,
 }
 
 /// Default force noise density, N²·s: large enough that a 0.5 N·s push
@@ -188,6 +199,8 @@ pub const DEFAULT_BIAS_WALK_N2_S: f64 = 0.1;
 /// A random walk to learn the actuator gain with, 1/s: a gain that drifts
 /// by 0.03 in a second is 1 σ (a battery sags over minutes).
 pub const DEFAULT_GAIN_WALK_PER_S: f64 = 1e-3;
+/// Default random walk of the encoder's offset, m²/s: 1 mm in 1 s is 1 σ.
+pub const DEFAULT_ENCODER_WALK_M2_S: f64 = 1e-6;
 /// Default innovation gate, σ: a Gaussian residual passes it but for one
 /// reading in 1.7 million, and a tag fit that jumps by a few tenths of a
 /// degree does not.
@@ -207,6 +220,7 @@ impl Default for ObserverConfig {
             gate_sigma: DEFAULT_GATE_SIGMA,
             gain_walk_per_s: 0.0,
             encoder_slip_m: 0.01,
+            encoder_walk_m2_s: DEFAULT_ENCODER_WALK_M2_S,
         }
     }
 }
@@ -225,6 +239,7 @@ impl ObserverConfig {
             ("camera_x_floor_m", self.camera_x_floor_m, false),
             ("encoder_slip_m", self.encoder_slip_m, false),
             ("gain_walk_per_s", self.gain_walk_per_s, false),
+            ("encoder_walk_m2_s", self.encoder_walk_m2_s, false),
         ];
         for (name, v, strictly) in fields {
             let ok = v.is_finite() && if strictly { v > 0.0 } else { v >= 0.0 };
@@ -275,14 +290,25 @@ pub struct ObserverStats {
     pub rejected: usize,
 }
 
-type Z = Vector6<f64>;
-type P = Matrix6<f64>;
+/// The state's length: x, v, θ, ω, the force bias, the actuator gain and
+/// the encoder's error.
+const N: usize = 7;
+type Z = SVector<f64, N>;
+type P = SMatrix<f64, N, N>;
+type Row = SMatrix<f64, 1, N>;
+/// The index in the state of the encoder's error: what the encoder reads,
+/// with its offset learnt, minus x.
+const ENCODER: usize = 6;
 
 #[derive(Debug, Clone, Copy)]
 struct Snapshot {
     t_s: f64,
     z: Z,
     p: P,
+    /// The offset learnt (see [`Observer::encoder_epoch`]) that the
+    /// encoder's error in this state is the error of; None before the first
+    /// encoder reading (the error's row and column are 0 then).
+    offset_epoch: Option<u32>,
 }
 
 /// A reading in the window, with what was decided about it on arrival.
@@ -294,11 +320,13 @@ struct Entry {
     /// Fused whatever its gate says, per channel (θ then x for a camera):
     /// the next reading of that channel confirmed it.
     forced: [bool; 2],
+    /// The encoder's offset it was read with ([`Observer::encoder_epoch`]).
+    epoch: u32,
 }
 
 impl Entry {
-    fn new(r: SensorReading) -> Self {
-        Self { r, excluded: false, forced: [false; 2] }
+    fn new(r: SensorReading, epoch: u32) -> Self {
+        Self { r, excluded: false, forced: [false; 2], epoch }
     }
 
     /// The reading's `a`-th channel.
@@ -331,6 +359,10 @@ pub struct Observer {
     base: Option<Snapshot>,
     /// World x minus encoder x, learnt at the first encoder reading.
     encoder_offset_m: Option<f64>,
+    /// How many times the offset has been learnt: an encoder reading fused
+    /// with a newer offset than a state's starts the state's encoder error
+    /// afresh.
+    encoder_epoch: u32,
     /// While the encoder is dropped: the offset its agreement is tested with.
     encoder_candidate_m: Option<f64>,
     /// When the encoder last read, s (it is judged by the camera's x only while it reads).
@@ -366,6 +398,7 @@ impl Observer {
             post: VecDeque::new(),
             base: None,
             encoder_offset_m: None,
+            encoder_epoch: 0,
             encoder_candidate_m: None,
             encoder_last_s: f64::NEG_INFINITY,
             encoder: Watch::default(),
@@ -432,14 +465,15 @@ impl Observer {
                 let offset = known.unwrap_or_else(here);
                 if self.encoder.is_dropped() {
                     self.encoder_candidate_m = Some(offset);
-                } else {
+                } else if known.is_none() {
                     self.encoder_offset_m = Some(offset);
+                    self.encoder_epoch += 1;
                 }
                 SensorReading { reading: Reading::Encoder { x_m: x_m + offset, step_m }, ..r }
             }
             _ => r,
         };
-        let mut entry = Entry::new(r);
+        let mut entry = Entry::new(r, self.encoder_epoch);
         entry.excluded = match r.reading {
             Reading::Encoder { .. } => self.encoder.is_dropped(),
             Reading::AngleSensor { .. } => self.angle_sensor.is_dropped(),
@@ -597,6 +631,7 @@ impl Observer {
                         if sensor == SensorId::Encoder {
                             // the offset that makes the agreeing run's mean residual 0
                             self.encoder_offset_m = self.encoder_candidate_m.take().map(|o| o - mean);
+                            self.encoder_epoch += 1;
                         }
                     } else if !agrees && sensor == SensorId::Encoder {
                         self.encoder_candidate_m = None; // learnt again at the next reading
@@ -643,12 +678,18 @@ impl Observer {
                 z[0] = x_m.unwrap_or(0.0);
             }
             Reading::AngleSensor { theta_rad, .. } => z[2] = theta_rad,
-            Reading::FullState(s) => z = Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, 0.0, 1.0),
+            Reading::FullState(s) => {
+                z[0] = s.x_m;
+                z[1] = s.v_m_s;
+                z[2] = s.theta_rad;
+                z[3] = s.omega_rad_s;
+            }
             Reading::Encoder { .. } | Reading::Gyro { .. } => {}
         }
         let gain_var = if self.cfg.gain_walk_per_s > 0.0 { GAIN_PRIOR_STD * GAIN_PRIOR_STD } else { 0.0 };
-        let p = P::from_diagonal(&Vector6::from_iterator(PRIOR_STD.iter().map(|s| s * s).chain([gain_var])));
-        Snapshot { t_s: r.t_s, z, p }
+        // the encoder's error starts at the first encoder reading
+        let p = P::from_diagonal(&Z::from_iterator(PRIOR_STD.iter().map(|s| s * s).chain([gain_var, 0.0])));
+        Snapshot { t_s: r.t_s, z, p, offset_epoch: None }
     }
 
     /// Drops readings older than the window, keeping one state before them.
@@ -689,7 +730,12 @@ impl Observer {
     fn rk4(&self, z: &Z, force_n: f64, dt: f64) -> Z {
         let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
         let n = self.plant.rk4_step(&s, z[5] * force_n + z[4], dt);
-        Z::new(n.x_m, n.v_m_s, n.theta_rad, n.omega_rad_s, z[4], z[5])
+        let mut out = *z;
+        out[0] = n.x_m;
+        out[1] = n.v_m_s;
+        out[2] = n.theta_rad;
+        out[3] = n.omega_rad_s;
+        out
     }
 
     fn propagate_mean(&self, mut z: Z, t0: f64, t1: f64) -> Z {
@@ -697,7 +743,8 @@ impl Observer {
         z
     }
 
-    /// d(ẋ, v̇, θ̇, ω̇, ḃ, k̇)/d(x, v, θ, ω, b, k), and the response to a unit force.
+    /// d(ẋ, v̇, θ̇, ω̇, ḃ, k̇)/d(x, v, θ, ω, b, k), and the response to a
+    /// unit force (the count's error is stepped apart, in [`Self::propagate`]).
     fn jacobian(&self, z: &Z, force_n: f64) -> (P, (f64, f64)) {
         let f = |z: &Z| {
             let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
@@ -730,18 +777,22 @@ impl Observer {
 
     fn propagate(&self, snap: Snapshot, t1: f64) -> Snapshot {
         let (mut z, mut p) = (snap.z, snap.p);
+        let encoder_walk = if snap.offset_epoch.is_some() { self.cfg.encoder_walk_m2_s } else { 0.0 };
         self.steps(snap.t_s, t1, |force, dt| {
             let (a, unit) = self.jacobian(&z, force);
             let phi = P::identity() + a * dt + a * a * (0.5 * dt * dt);
-            let g = Vector6::new(0.0, unit.0, 0.0, unit.1, 0.0, 0.0);
+            let mut g = Z::zeros();
+            g[1] = unit.0;
+            g[3] = unit.1;
             let mut q = g * g.transpose() * (self.cfg.force_noise_n2_s * dt);
             q[(3, 3)] += self.cfg.rod_noise_rad2_s3 * dt;
             q[(4, 4)] += self.cfg.bias_walk_n2_s * dt;
             q[(5, 5)] += self.cfg.gain_walk_per_s * dt;
+            q[(ENCODER, ENCODER)] += encoder_walk * dt;
             p = phi * p * phi.transpose() + q;
             z = self.rk4(&z, force, dt);
         });
-        Snapshot { t_s: t1.max(snap.t_s), z, p: 0.5 * (p + p.transpose()) }
+        Snapshot { t_s: t1.max(snap.t_s), z, p: 0.5 * (p + p.transpose()), offset_epoch: snap.offset_epoch }
     }
 
     /// Propagates `snap` to the reading's time, tests each channel against
@@ -754,32 +805,61 @@ impl Observer {
             for i in 0..4 {
                 p[(i, i)] = EXACT_VAR;
             }
-            for i in 4..6 {
+            for i in 4..N {
                 p[(i, i)] = snap.p[(i, i)];
             }
-            return (Snapshot { t_s: r.t_s, z: Z::new(s.x_m, s.v_m_s, s.theta_rad, s.omega_rad_s, snap.z[4], snap.z[5]), p }, [None; 2]);
+            let mut z = snap.z;
+            z[0] = s.x_m;
+            z[1] = s.v_m_s;
+            z[2] = s.theta_rad;
+            z[3] = s.omega_rad_s;
+            return (Snapshot { t_s: r.t_s, z, p, offset_epoch: snap.offset_epoch }, [None; 2]);
         }
-        let s = self.propagate(snap, r.t_s);
-        // (index into the state, measured value, noise variance, channel)
+        let mut s = self.propagate(snap, r.t_s);
+        if let Reading::Encoder { step_m, .. } = r.reading {
+            if !e.excluded && s.offset_epoch != Some(e.epoch) {
+                // an offset learnt from the estimate: the encoder's error is
+                // the estimate's x error (and the count's rounding), so this
+                // reading tells how x moves from here on, not where it is
+                s.offset_epoch = Some(e.epoch);
+                s.z[ENCODER] = 0.0;
+                let x_row = s.p.row(0).into_owned();
+                s.p.row_mut(ENCODER).copy_from(&(-x_row));
+                s.p.column_mut(ENCODER).copy_from(&(-x_row.transpose()));
+                s.p[(ENCODER, ENCODER)] = x_row[0] + step_m * step_m / 12.0;
+            }
+        }
+        // (what it measures of the state, measured value, noise variance,
+        // channel: a fixed pair, the first `n` used, as this runs for every
+        // reading of every replay)
         let (ft, fx) = (self.cfg.camera_theta_floor_rad.powi(2), self.cfg.camera_x_floor_m.powi(2));
-        // (a fixed pair, the first `n` used: this runs for every reading of
-        // every replay)
+        let of = |i: usize| {
+            let mut h = Row::zeros();
+            h[i] = 1.0;
+            h
+        };
         let mut cov = 0.0;
-        let unused = (0, 0.0, 0.0, Channel::CameraX);
-        let (channels, n): ([(usize, f64, f64, Channel); 2], usize) = match r.reading {
+        let unused = (Row::zeros(), 0.0, 0.0, Channel::CameraX);
+        let (channels, n): ([(Row, f64, f64, Channel); 2], usize) = match r.reading {
             Reading::Camera { theta_rad, x_m, theta_var_rad2, x_var_m2, theta_x_cov } => {
-                let theta = (2, theta_rad, theta_var_rad2.max(ft), Channel::CameraTheta);
+                let theta = (of(2), theta_rad, theta_var_rad2.max(ft), Channel::CameraTheta);
                 match x_m {
                     Some(x) => {
                         cov = theta_x_cov;
-                        ([theta, (0, x, x_var_m2.max(fx), Channel::CameraX)], 2)
+                        ([theta, (of(0), x, x_var_m2.max(fx), Channel::CameraX)], 2)
                     }
                     None => ([theta, unused], 1),
                 }
             }
-            Reading::Encoder { x_m, step_m } => ([(0, x_m, step_m * step_m / 12.0, Channel::Encoder), unused], 1),
-            Reading::Gyro { omega_rad_s, std_rad_s } => ([(3, omega_rad_s, std_rad_s * std_rad_s, Channel::Gyro), unused], 1),
-            Reading::AngleSensor { theta_rad, step_rad } => ([(2, theta_rad, step_rad * step_rad / 12.0, Channel::AngleSensor), unused], 1),
+            Reading::Encoder { x_m, step_m } => {
+                // x plus the encoder's error; a dropped encoder is tested
+                // with an offset of its own, against x
+                let mut h = of(0);
+                h[ENCODER] = if e.excluded { 0.0 } else { 1.0 };
+                ([(h, x_m, step_m * step_m / 12.0, Channel::Encoder), unused], 1)
+            }
+            Reading::Gyro { omega_rad_s, std_rad_s } => ([(of(3), omega_rad_s, std_rad_s * std_rad_s, Channel::Gyro), unused], 1),
+            Reading::AngleSensor { theta_rad, step_rad } => ([(of(2), theta_rad, step_rad * step_rad / 12.0, Channel::AngleSensor), unused], 1),
             Reading::FullState(_) => unreachable!("handled above"),
         };
         let channels = &channels[..n];
@@ -789,26 +869,21 @@ impl Observer {
         let mut rm = SMatrix::<f64, 2, 2>::zeros();
         for (a, ca) in channels.iter().enumerate() {
             for (b, cb) in channels.iter().enumerate() {
-                rm[(a, b)] = if a == b { ca.2 } else { cov } + rate[ca.0] * rate[cb.0] * var_t;
+                rm[(a, b)] = if a == b { ca.2 } else { cov } + (ca.0 * rate)[0] * (cb.0 * rate)[0] * var_t;
             }
         }
         let mut checks = [None; 2];
         let mut pass = [false; 2];
         for (a, c) in channels.iter().enumerate() {
-            let residual = c.1 - s.z[c.0];
-            let std = (s.p[(c.0, c.0)] + rm[(a, a)]).max(0.0).sqrt();
+            let residual = c.1 - (c.0 * s.z)[0];
+            let std = ((c.0 * s.p * c.0.transpose())[0] + rm[(a, a)]).max(0.0).sqrt();
             pass[a] = !e.excluded && (e.forced[a] || residual.abs() <= self.cfg.gate_sigma * std);
             checks[a] = Some(Innovation { t_s: r.t_s, channel: c.3, residual, std, fused: pass[a] });
         }
-        let row = |i: usize| {
-            let mut h = RowVector6::zeros();
-            h[i] = 1.0;
-            h
-        };
-        let one = |a: usize| self.update(s, &SMatrix::<f64, 1, 6>::from_rows(&[row(channels[a].0)]), &SVector::<f64, 1>::new(channels[a].1), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
+        let one = |a: usize| self.update(s, &channels[a].0, &SVector::<f64, 1>::new(channels[a].1), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
         let out = match (n, pass) {
             (2, [true, true]) => {
-                let h = SMatrix::<f64, 2, 6>::from_rows(&[row(channels[0].0), row(channels[1].0)]);
+                let h = SMatrix::<f64, 2, N>::from_rows(&[channels[0].0, channels[1].0]);
                 self.update(s, &h, &SVector::<f64, 2>::new(channels[0].1, channels[1].1), &rm)
             }
             (_, [true, _]) => one(0),
@@ -818,21 +893,27 @@ impl Observer {
         (out, checks)
     }
 
-    /// The state's rate of change at `t`: ẋ, v̇, θ̇, ω̇ (and 0 for the bias).
+    /// The state's rate of change at `t`: ẋ, v̇, θ̇, ω̇ (and 0 for the bias,
+    /// the gain and the count's error).
     fn derivative(&self, z: &Z, t: f64) -> Z {
         let st = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
         let (xdd, tdd) = self.plant.accelerations(&st, z[5] * self.force_at(t).0 + z[4]);
-        Z::new(z[1], xdd, z[3], tdd, 0.0, 0.0)
+        let mut d = Z::zeros();
+        d[0] = z[1];
+        d[1] = xdd;
+        d[2] = z[3];
+        d[3] = tdd;
+        d
     }
 
     /// The Kalman update (Joseph form).
-    fn update<const M: usize>(&self, s: Snapshot, h: &SMatrix<f64, M, 6>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
+    fn update<const M: usize>(&self, s: Snapshot, h: &SMatrix<f64, M, N>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
         let innovation = y - h * s.z;
         let Some(s_inv) = (h * s.p * h.transpose() + r).try_inverse() else { return s };
         let k = s.p * h.transpose() * s_inv;
         let i_kh = P::identity() - k * h;
         let p = i_kh * s.p * i_kh.transpose() + k * r * k.transpose();
-        Snapshot { t_s: s.t_s, z: s.z + k * innovation, p: 0.5 * (p + p.transpose()) }
+        Snapshot { t_s: s.t_s, z: s.z + k * innovation, p: 0.5 * (p + p.transpose()), offset_epoch: s.offset_epoch }
     }
 }
 
@@ -1084,11 +1165,17 @@ mod tests {
         assert!(drop.t_s > 1.2 && drop.t_s < 3.0 && drop.reason.contains("mm"), "{drop:?}");
         let back = events.iter().find(|e| e.sensor == SensorId::Encoder && !e.active).expect("and taken back");
         assert!(back.t_s > 3.0, "{back:?}");
-        // without the gate the estimate follows the slipping wheel
-        let ungated = ObserverConfig { gate_sigma: f64::INFINITY, ..ObserverConfig::default() };
+        // without the gate, and with the encoder's offset fixed (no walk),
+        // the estimate follows the slipping wheel (22 mm against 2 mm); with
+        // the offset let walk, the state takes some of the slip even ungated
+        // (4.5 mm)
+        let ungated = ObserverConfig { gate_sigma: f64::INFINITY, encoder_walk_m2_s: 0.0, ..ObserverConfig::default() };
         let (_, x_err_ungated, _, none) = balance(ungated, 0.5, 1.0, camera_x, slipping());
         assert!(none.is_empty(), "{none:?}");
         assert!(x_err < 0.4 * x_err_ungated, "x RMS error {x_err} m with the gate, {x_err_ungated} m without");
+        let refined = ObserverConfig { gate_sigma: f64::INFINITY, ..ObserverConfig::default() };
+        let (_, x_err_refined, ..) = balance(refined, 0.5, 1.0, camera_x, slipping());
+        assert!(x_err_refined < 0.5 * x_err_ungated, "x RMS error {x_err_refined} m ungated with the offset's walk, {x_err_ungated} m without");
         // a wheel that does not slip is never dropped
         let mut enc = crate::sensor::CartEncoder::default();
         let (_, _, _, clean) = balance(ObserverConfig::default(), 0.5, 1.0, camera_x, |t, s| {
@@ -1159,6 +1246,54 @@ mod tests {
         };
         let (told, untold) = (run(true), run(false));
         assert!(told < 0.7 * untold, "x RMS {told} m told the spread, {untold} m not");
+    }
+
+    #[test]
+    fn a_standing_disagreement_of_camera_and_encoder_is_learnt_as_the_offset_not_as_motion() {
+        // the hanging rod's cart is pushed 8 cm along the track and left to
+        // stand; the camera's x is 2 % long (an extrinsics' scale error) and
+        // its frames arrive 9 ms after their exposure, behind the encoder's
+        // counts of every 10 ms. Without a walk the offset settles in the
+        // first second and stays: it leaves camera and encoder 1.6 mm apart
+        // where the cart stands, and each
+        // frame, older than the newest count, pulls x its way: a velocity
+        // that is not there (0.33 mm/s on average). Let walk, the offset
+        // takes most of the gap (0.07 mm/s).
+        let p = plant();
+        let run = |walk: f64| {
+            let cfg = ObserverConfig { encoder_walk_m2_s: walk, ..ObserverConfig::default() };
+            let mut obs = Observer::new(p, cfg).unwrap();
+            let mut s = State::at_angle(std::f64::consts::PI);
+            let mut frames = VecDeque::new();
+            let (mut v_err, mut n) = (0.0, 0);
+            for k in 0..8000 {
+                let t = k as f64 * 1e-3;
+                let f = if t < 2.0 { 0.03 } else { 0.0 };
+                if k % 10 == 0 {
+                    obs.on_command(t, f);
+                    obs.on_reading(SensorReading::at(t, Reading::Encoder { x_m: crate::sensor::quantise(s.x_m, 4.9e-4), step_m: 4.9e-4 })).unwrap();
+                }
+                if k % 16 == 0 {
+                    let mut r = camera_x(t, &s);
+                    if let Reading::Camera { x_m: Some(x), .. } = &mut r.reading {
+                        *x *= 1.02;
+                    }
+                    frames.push_back((t + 0.009, r));
+                }
+                while frames.front().is_some_and(|&(due, _)| due <= t + 1e-9) {
+                    obs.on_reading(frames.pop_front().unwrap().1).unwrap();
+                }
+                if t >= 5.0 && k % 10 == 0 {
+                    v_err += obs.estimate(t).unwrap().state.v_m_s - s.v_m_s;
+                    n += 1;
+                }
+                s = p.rk4_step(&s, f, 1e-3);
+            }
+            assert!(s.x_m > 0.03 && s.v_m_s.abs() < 0.01, "the cart stands away from the start: {s:?}");
+            (v_err / n as f64).abs()
+        };
+        let (fixed, walking) = (run(0.0), run(DEFAULT_ENCODER_WALK_M2_S));
+        assert!(walking < 0.3 * fixed && walking < 2e-4, "mean velocity error {walking} m/s with the walk, {fixed} m/s without");
     }
 
     #[test]

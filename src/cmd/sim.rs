@@ -340,10 +340,10 @@ pub fn run(a: &SimArgs) -> Result<()> {
         tuning,
         position_loop: !a.no_position_loop,
         sensor,
-        observer: ObserverConfig { force_noise_n2_s: a.force_noise, gate_sigma: a.gate_sigma, gain_walk_per_s: a.gain_walk, ..ObserverConfig::default() },
+        observer: ObserverConfig { force_noise_n2_s: a.force_noise, gate_sigma: a.gate_sigma, gain_walk_per_s: a.gain_walk, encoder_walk_m2_s: a.encoder_walk, ..ObserverConfig::default() },
         record_innovations: a.mcap.is_some(),
     };
-    spec.observer.validate().context("--force-noise, --gate-sigma or --gain-walk")?;
+    spec.observer.validate().context("--force-noise, --gate-sigma, --gain-walk or --encoder-walk")?;
     let ticks = (a.duration * a.rate).round() as u64;
     let bar = (a.sensor == SensorKind::Vision).then(|| crate::progress::bar(ticks, "simulating with the camera in the loop"));
     let run = run_loop(&spec, bar.as_ref())?;
