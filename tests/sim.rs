@@ -259,6 +259,13 @@ fn vision_in_the_loop_balances_and_records_images() {
     let at = |topic: &str| msgs.iter().filter(|m| m.0 == topic).map(|m| m.4).collect::<Vec<u64>>();
     assert_eq!(at("/camera/image"), at("/pendulum/estimate"), "a frame and its estimate share one stamp");
     assert!(at("/pendulum/state").len() >= 170, "the observer at its ticks");
+    // the loop's state carries the cart's velocity, which follows the truth's
+    let json_of = |topic: &str| msgs.iter().filter(|m| m.0 == topic).map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()).collect::<Vec<_>>();
+    let truth: std::collections::HashMap<u64, f64> = json_of("/pendulum/truth").iter().map(|t| ((t["t"].as_f64().unwrap() * 1e3).round() as u64, t["v"].as_f64().unwrap())).collect();
+    let errors: Vec<f64> = json_of("/pendulum/state").iter().filter_map(|s| truth.get(&((s["t"].as_f64().unwrap() * 1e3).round() as u64)).map(|v| s["v"].as_f64().unwrap() - v)).collect();
+    assert!(errors.len() >= 170, "{} states matched to the truth", errors.len());
+    let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    assert!(rms < 0.05, "the state's v is {rms} m/s RMS off the truth's");
 }
 
 #[test]

@@ -235,6 +235,9 @@ pub struct Estimate {
     /// sim and live: ms the observer predicted past its newest reading.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub horizon_ms: Option<f64>,
+    /// sim and live, the loop's state: the cart's velocity, m/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub v: Option<f64>,
     /// sim and live: the observer's actuator gain (force delivered per
     /// force commanded; 1 unless it is learnt).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -245,7 +248,7 @@ impl JsonMessage for Estimate {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/estimate",
         schema_name: "pendulum.Estimate",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency, ms from mid-exposure to arrival (sim); the frame's processing time (track, live)"},"horizon_ms":{"type":"number","description":"sim and live: ms the observer predicted past its newest reading"},"actuator_gain":{"type":"number","description":"sim and live: the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency, ms from mid-exposure to arrival (sim); the frame's processing time (track, live)"},"horizon_ms":{"type":"number","description":"sim and live: ms the observer predicted past its newest reading"},"v":{"type":"number","description":"sim and live, the loop's state: the cart's velocity, m/s"},"actuator_gain":{"type":"number","description":"sim and live: the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
     };
 }
 
@@ -261,7 +264,7 @@ impl JsonMessage for LoopState {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/state",
         schema_name: "pendulum.LoopState",
-        schema: r#"{"type":"object","description":"the loop's observer at a control tick","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency in use, ms"},"horizon_ms":{"type":"number","description":"ms the observer predicted past its newest reading"},"actuator_gain":{"type":"number","description":"the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+        schema: r#"{"type":"object","description":"the loop's observer at a control tick","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency in use, ms"},"horizon_ms":{"type":"number","description":"ms the observer predicted past its newest reading"},"v":{"type":"number","description":"the cart's velocity, m/s"},"actuator_gain":{"type":"number","description":"the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
     };
 }
 
@@ -343,7 +346,7 @@ mod tests {
 
     #[test]
     fn non_finite_numbers_round_trip_as_null() {
-        let e = Estimate { t: 1.5, theta: f64::NAN, omega: f64::INFINITY, x: 0.25, valid: false, latency_ms: f64::NAN, horizon_ms: None, actuator_gain: None };
+        let e = Estimate { t: 1.5, theta: f64::NAN, omega: f64::INFINITY, x: 0.25, valid: false, latency_ms: f64::NAN, horizon_ms: None, v: None, actuator_gain: None };
         let text = serde_json::to_string(&e).unwrap();
         assert_eq!(text, r#"{"t":1.5,"theta":null,"omega":null,"x":0.25,"valid":false,"latency_ms":null}"#);
         let back: Estimate = serde_json::from_str(&text).unwrap();

@@ -146,7 +146,7 @@ fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
 /// in a recording and in the view.
 fn frame_estimate(t_s: f64, est: Option<&pendulum_vision::tracker::StateEstimate>, latency_ms: f64) -> msg::Estimate {
     let (theta, omega, x, valid) = est.map_or((f64::NAN, f64::NAN, f64::NAN, false), |e| (e.theta_rad, e.omega_rad_s, e.x_m, e.valid));
-    msg::Estimate { t: t_s, theta, omega, x, valid, latency_ms, horizon_ms: None, actuator_gain: None }
+    msg::Estimate { t: t_s, theta, omega, x, valid, latency_ms, horizon_ms: None, v: None, actuator_gain: None }
 }
 
 /// How long `--check` looks unless --duration says, s.
@@ -528,6 +528,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 valid: true,
                 latency_ms: s.latency_s * 1e3,
                 horizon_ms: Some(e.horizon_s * 1e3),
+                v: Some(e.state.v_m_s),
                 actuator_gain: Some(e.actuator_gain),
             });
             if let Some(r) = rec.as_mut() {

@@ -494,7 +494,7 @@ fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images:
             rec.write_jpeg(seconds_to_ns(*t), jpeg.clone())?;
         }
         while let Some(&(t, theta, omega, x, valid)) = frames.next_if(|e| e.0 <= s.t_s) {
-            rec.write(seconds_to_ns(t), &msg::Estimate { t, theta, omega, x, valid, latency_ms, horizon_ms: None, actuator_gain: None })?;
+            rec.write(seconds_to_ns(t), &msg::Estimate { t, theta, omega, x, valid, latency_ms, horizon_ms: None, v: None, actuator_gain: None })?;
         }
         while let Some(i) = tests.next_if(|i| i.t_s <= s.t_s) {
             rec.write(seconds_to_ns(i.t_s), &msg::Innovation::from(i))?;
@@ -509,7 +509,7 @@ fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images:
         }
         if let Some(e) = s.estimate {
             let st = e.state;
-            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), actuator_gain: Some(e.actuator_gain) };
+            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), v: Some(st.v_m_s), actuator_gain: Some(e.actuator_gain) };
             if images_recorded {
                 rec.write(seconds_to_ns(e.t_s), &msg::LoopState(est))?;
             } else {

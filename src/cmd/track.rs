@@ -128,7 +128,7 @@ pub fn run(a: &TrackArgs) -> Result<()> {
             let lat = latency.pop_front().unwrap_or(f64::NAN);
             let img = frames.pop_front();
             if let Some(r) = rec.as_mut() {
-                let v = Estimate { t: e.t_s, theta: e.theta_rad, omega: e.omega_rad_s, x: e.x_m, valid: e.valid, latency_ms: lat, horizon_ms: None, actuator_gain: None };
+                let v = Estimate { t: e.t_s, theta: e.theta_rad, omega: e.omega_rad_s, x: e.x_m, valid: e.valid, latency_ms: lat, horizon_ms: None, v: None, actuator_gain: None };
                 r.write(seconds_to_ns(e.t_s), &v)?;
             }
             if let (Some(w), Some(img)) = (writer.as_mut(), img) {
