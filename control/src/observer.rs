@@ -743,8 +743,9 @@ impl Observer {
         z
     }
 
-    /// d(ẋ, v̇, θ̇, ω̇, ḃ, k̇)/d(x, v, θ, ω, b, k), and the response to a
-    /// unit force (the count's error is stepped apart, in [`Self::propagate`]).
+    /// d(ẋ, v̇, θ̇, ω̇, ḃ, k̇, ė)/d(x, v, θ, ω, b, k, e), and the response to
+    /// a unit force. The bias, the gain and the encoder's error only walk:
+    /// their rows are 0.
     fn jacobian(&self, z: &Z, force_n: f64) -> (P, (f64, f64)) {
         let f = |z: &Z| {
             let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
