@@ -827,7 +827,8 @@ pub enum CalibrateCommand {
         /// From a command's stamp to its force acting, ms: the link's
         /// one-way delay (0 for a command written at once, as every driver
         /// does; an NXT's motor telegram over Bluetooth arrives later).
-        /// Default 0.
+        /// Without it the delay is searched when --cart-mass is given
+        /// (with the actuator gain, when --rod-com is too), else taken as 0.
         #[arg(long, value_name = "MS", allow_negative_numbers = true)]
         force_delay_ms: Option<f64>,
         /// The gains' four closed-loop poles, s⁻¹ (default -8,-12,-0.3,-1).

@@ -104,18 +104,30 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
 
     // 5. motors a fifth weaker than the rig's drive states (another motor,
     // other gearing): with the cart weighed and the rod's centre of mass
-    // found, the fit finds the gain (at the delay given: 0, the simulated
-    // brick's) and writes it into the torque constant; on the rig's own
-    // motors it finds 1
+    // found, the fit finds the gain and the command's delay together (the
+    // simulated brick's: 0) and writes the gain into the torque constant;
+    // on the rig's own motors it finds 1
     let gain = |out: &str| -> f64 { out.split("actuator gain ").nth(1).and_then(|r| r.split(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN) };
+    // "actuator gain G ± S": within three of its standard errors of `want`,
+    // which must be under 4 % (fitted with the delay, the gain's error
+    // carries the delay's, about 3 %)
+    let gain_near = |out: &str, want: f64| -> bool {
+        let s: f64 = out.split("actuator gain ").nth(1).and_then(|r| r.split(' ').nth(2)).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+        s < 0.04 * want && (gain(out) - want).abs() <= 3.0 * s
+    };
+    // "force delay D ± S ms (fitted with the gain…"
+    let delay = |out: &str| -> (f64, f64) {
+        let r = out.split("force delay ").nth(1).unwrap_or("");
+        let mut w = r.split(' ');
+        let d = w.next().and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+        (d, w.nth(1).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN))
+    };
     let weighed = ["--rod-mass", "0.1215", "--rod-com", "0.403", "--cart-mass", "1.0"];
     let given = [&weighed[..], &["--force-delay-ms", "0"]].concat();
-    let run = common::pendulum(&[&["calibrate", "plant", &p(&swing), &p(&excite)][..], &weighed, &["-o", &p(&dir.path().join("own.toml"))]].concat());
-    let (out, err) = (String::from_utf8_lossy(&run.stdout).to_string(), String::from_utf8_lossy(&run.stderr).to_string());
-    assert!(run.status.success() && !out.contains("(taken") && (gain(&out) - 1.0).abs() <= 0.03, "{out}{err}");
-    // the delay it assumed, and what each ms of one would cost (the NXT
-    // pair's 57 N·s/m over 1.12 kg: 5 % a ms)
-    assert!(err.contains("--force-delay-ms 0") && err.contains("each ms of delay would move it by 5.0 %"), "{err}");
+    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite)][..], &weighed, &["-o", &p(&dir.path().join("own.toml"))]].concat());
+    assert!(!out.contains("(taken") && gain_near(&out, 1.0), "{out}");
+    let (d, d_std) = delay(&out);
+    assert!(out.contains("(fitted with the gain") && d.abs() <= 3.0 * d_std && d_std > 0.0 && d_std < 1.5, "{out}");
     let weak = dir.path().join("weak.toml");
     std::fs::write(&weak, format!("{HEAVY}motor_kt = 0.26\n")).unwrap();
     let excite_weak = dir.path().join("excite-weak.mcap");
@@ -129,6 +141,33 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     for (k, want) in [("l", 0.403), ("b", 0.7672)] {
         assert!((get(&plant, k) / want - 1.0).abs() <= 0.05, "{k} = {} against {want}: {out}", get(&plant, k));
     }
+    // the delay not given: fitted with the gain, which is then as good
+    // within its error, the error wider by what the delay's costs it
+    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite_weak)][..], &weighed, &["-o", &p(&cal_weak)]].concat());
+    let (d, d_std) = delay(&out);
+    assert!(gain_near(&out, 0.26 / 0.317) && d.abs() <= 3.0 * d_std, "{out}");
+    // 6. a link that delays every telegram 15 ms on its way to the brick:
+    // the counts come at 21 Hz, each sampled 15 ms after its stamp, and each
+    // command acts 15 ms after it. The camera's cart x finds the counts'
+    // lag; the weighed fit then finds the command's delay with the gain
+    let delayed = dir.path().join("excite-delayed.mcap");
+    live(&["--camera", "sim", "--cart", &format!("{CART}&delay_ms=15"), "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&delayed)]);
+    let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&delayed)][..], &weighed, &["-o", &p(&dir.path().join("delayed.toml"))]].concat());
+    let line = out.lines().find(|l| l.contains("excite-delayed.mcap:")).unwrap_or("");
+    let lag: f64 = line.split("sampled ").nth(1).and_then(|r| r.split(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+    assert!((lag - 15.0).abs() <= 2.0 && line.contains("restamped"), "{out}");
+    let (d, d_std) = delay(&out);
+    assert!((d - 15.0).abs() <= 3.0 * d_std && d_std < 1.5 && gain_near(&out, 1.0), "{out}");
+    assert!(out.contains("live --actuator-delay-ms 1"), "{out}");
+    // "b = B ± S N·s/m"
+    let b = out.split("b = ").nth(1).unwrap_or("").split(' ').collect::<Vec<_>>();
+    let (b, b_std): (f64, f64) = (b[0].parse().unwrap_or(f64::NAN), b.get(2).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN));
+    assert!((b - 0.7672).abs() <= 3.0 * b_std && b_std < 0.1 * 0.7672, "{out}");
+    // unweighed and the delay not given, it cannot be fitted, and the
+    // refusal says what would let it
+    let e = fails(&["calibrate", "plant", &p(&swing), &p(&delayed), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("cart's mass") && e.contains("delay"), "{e}");
+
     // not weighed, the weaker motors hide in a heavier cart
     let unweighed = dir.path().join("unweighed.toml");
     let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite_weak), "--rod-mass", "0.1215", "--rod-com", "0.403", "-o", &p(&unweighed)]);

@@ -81,6 +81,7 @@ struct Point {
 /// The recording's points at its camera's samples, where θ (and x, when
 /// the recording has one) have a local fit; x is taken still (0) without.
 fn points(rec: &Recording, w: &Windows) -> Vec<Point> {
+    let w = w.fitted_to(rec);
     rec.theta
         .iter()
         .filter_map(|&(t, _)| {
@@ -180,6 +181,24 @@ impl Default for Windows {
     }
 }
 
+/// Samples a local cubic needs either side of its centre, in sample
+/// intervals: 3.5 leaves it the 6 it must have with a margin.
+const HALF_WINDOW_SAMPLES: f64 = 3.5;
+
+impl Windows {
+    /// These windows, each widened where its signal comes too seldom to
+    /// fill it: an NXT's counts over Bluetooth come at 32 Hz (seven in
+    /// ±100 ms), and with a one-way delay on the link at 21 Hz (four).
+    pub fn fitted_to(&self, rec: &Recording) -> Windows {
+        let widen = |half_s: f64, samples: &[(f64, f64)]| {
+            let mut dt: Vec<f64> = samples.windows(2).map(|w| w[1].0 - w[0].0).filter(|d| *d > 0.0).collect();
+            dt.sort_by(f64::total_cmp);
+            dt.get(dt.len() / 2).map_or(half_s, |median| half_s.max(HALF_WINDOW_SAMPLES * median))
+        };
+        Windows { theta_s: widen(self.theta_s, &rec.theta), x_s: widen(self.x_s, &rec.x) }
+    }
+}
+
 /// The equations are integrated over spans this long, s: their rows take
 /// only first derivatives, at the spans' ends, and the forces' integral.
 pub const SPAN_S: f64 = 0.5;
@@ -237,6 +256,41 @@ fn per_row(points: &[Point]) -> f64 {
     } else {
         1.0
     }
+}
+
+/// How late one position's samples are stamped against another's of the
+/// same motion, s: the shift δ that makes `late(t)` match `reference(t + δ)`
+/// best, a constant offset between them allowed (an encoder counts from
+/// where it was zeroed). Searched over ±`max_s` in 0.5 ms steps, then at the
+/// least of the parabola through the best step and its neighbours. An
+/// NXT's count over a link with a one-way delay is sampled that delay after
+/// the request it is stamped with; the camera's cart x is stamped at its
+/// exposure. None with fewer than 100 samples of `late` inside `reference`,
+/// or when the least lies at the end of the search.
+pub fn lag_s(late: &[(f64, f64)], reference: &[(f64, f64)], max_s: f64) -> Option<f64> {
+    let step = 5e-4;
+    let at = |t: f64| -> Option<f64> {
+        let i = reference.partition_point(|r| r.0 <= t);
+        let (a, b) = (reference.get(i.checked_sub(1)?)?, reference.get(i)?);
+        Some(a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
+    };
+    let mse = |d: f64| -> Option<f64> {
+        let diffs: Vec<f64> = late.iter().filter_map(|&(t, x)| at(t + d).map(|r| x - r)).collect();
+        if diffs.len() < 100 {
+            return None;
+        }
+        let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+        Some(diffs.iter().map(|e| (e - mean) * (e - mean)).sum::<f64>() / diffs.len() as f64)
+    };
+    let n = (max_s / step).round() as i64;
+    let grid: Vec<(f64, f64)> = (-n..=n).map(|k| k as f64 * step).map(|d| mse(d).map(|m| (d, m))).collect::<Option<_>>()?;
+    let i = (0..grid.len()).min_by(|&a, &b| grid[a].1.total_cmp(&grid[b].1))?;
+    if i == 0 || i + 1 == grid.len() {
+        return None;
+    }
+    let (a, b, c) = (grid[i - 1].1, grid[i].1, grid[i + 1].1);
+    let bend = a - 2.0 * b + c;
+    Some(grid[i].0 + if bend > 0.0 { 0.5 * step * (a - c) / bend } else { 0.0 })
 }
 
 /// What the rod's swings gave.
@@ -332,9 +386,14 @@ pub struct CartFit {
     pub gain: f64,
     /// Its standard error (0 when taken as 1).
     pub gain_std: f64,
-    /// The delay from a command to its force: assumed, or searched when
-    /// the cart's mass is given, s.
+    /// The delay from a command to its force: given, taken as 0, or
+    /// searched when the cart's mass is given, s.
     pub delay_s: f64,
+    /// Its standard error when searched (0 when given or taken), s; the
+    /// other standard errors include what it costs them.
+    pub delay_std_s: f64,
+    /// Whether the delay was searched.
+    pub delay_searched: bool,
     /// RMS residual impulse over a span, N·s.
     pub residual_n_s: f64,
     /// RMS of the cart's mean acceleration over a span, m/s².
@@ -346,23 +405,33 @@ pub struct CartFit {
 /// Smallest RMS cart acceleration the cart fit accepts, m/s².
 pub const MIN_ACCEL_RMS: f64 = 0.3;
 
+/// How [`fit_cart`] has the delay from a command to its force.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Delay {
+    /// Given, s: used as it is.
+    Given(f64),
+    /// Searched when the cart's mass is given; else taken as 0.
+    Search,
+}
+
 /// Fits the cart's equation, integrated over spans, over the recordings
 /// with forces: `k·∫F = (M+m)·Δv + b·Δx + ml·Δ(ω·cosθ)`, with `ml` fitted too
-/// unless given, each force acting `delay_s` after its command's stamp.
+/// unless given, each force acting the delay after its command's stamp.
 /// The actuator's gain `k` is 1 unless M + m and ml are both given (the
-/// cart weighed, the rod's centre of mass found): then it is fitted at the
-/// delay given, so that another motor, other gearing or a battery that is
-/// not the one the driver read shows as what it is.
+/// cart weighed, the rod's centre of mass found): then it is fitted, so that
+/// another motor, other gearing or a battery that is not the one the driver
+/// read shows as what it is.
 ///
-/// Without M + m, the delay is given, not fitted: for a motor drive the
+/// Without M + m the delay cannot be searched: for a motor drive the
 /// force's largest part is the back-EMF compensation, about the drive's
 /// damping times the cart's velocity, so a delay δ moves the fitted M + m
 /// by that damping times δ (57 g per ms for an NXT pair) while the residual
-/// barely changes. With M + m given (the cart weighed) and not ml, that
-/// term cannot hide in the mass: the delay is searched over [`DELAYS_S`]
-/// in 0.5 ms steps (from `delay_s`'s side of it), the one with the least
-/// residual kept. With ml given too, it would hide in the gain instead.
-pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Option<f64>, windows: &Windows, delay_s: f64) -> Result<CartFit> {
+/// barely changes. It is the one given, or 0. With M + m given, that term
+/// cannot hide in the mass, and [`Delay::Search`] searches it over
+/// [`DELAYS_S`] ([`search_delay`]). With ml given too, the same term moves
+/// the gain (5 % a ms on an NXT cart) at a fixed delay, but not the fit's
+/// residual's least: the gain and the delay are fitted together.
+pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Option<f64>, windows: &Windows, delay: Delay) -> Result<CartFit> {
     let pts: Vec<(Vec<Point>, &Recording)> = recs
         .iter()
         .filter(|r| !r.force.is_empty())
@@ -373,28 +442,18 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
             Ok((points(r, windows), *r))
         })
         .collect::<Result<_>>()?;
-    if !delay_s.is_finite() {
-        return Err(CalibError::Other(format!("the force's delay must be a finite number of s, got {delay_s}")));
+    if let Delay::Given(d) = delay {
+        if !d.is_finite() {
+            return Err(CalibError::Other(format!("the force's delay must be a finite number of s, got {d}")));
+        }
     }
     // the gain trades with ml through the rod's swing under the cart (7 %
-    // in one simulated run): fitted only with both given. And a delay δ
-    // shifts it by the drive's damping × δ over M + m (2.6 % for 0.5 ms on
-    // a 1.12 kg NXT cart), as it shifts the mass: it is taken as given then
+    // in one simulated run): fitted only with both given
     let fit_gain = total_mass_given.is_some() && ml_given.is_some();
-    let best = match total_mass_given {
-        None => fit_cart_at(&pts, ml_given, None, false, windows, delay_s)?,
-        Some(mt) if fit_gain => fit_cart_at(&pts, ml_given, Some(mt), true, windows, delay_s)?,
-        Some(mt) => {
-            let steps = ((DELAYS_S.1 - DELAYS_S.0) / 5e-4).round() as usize;
-            let mut best: Option<CartFit> = None;
-            for k in 0..=steps {
-                let fit = fit_cart_at(&pts, ml_given, Some(mt), fit_gain, windows, DELAYS_S.0 + k as f64 * 5e-4)?;
-                if best.as_ref().is_none_or(|b| fit.residual_n_s < b.residual_n_s) {
-                    best = Some(fit);
-                }
-            }
-            best.ok_or_else(|| CalibError::Other("no delay searched".into()))?
-        }
+    let best = match (total_mass_given, delay) {
+        (Some(mt), Delay::Search) => search_delay(&pts, ml_given, mt, fit_gain, windows)?,
+        (_, Delay::Given(d)) => fit_cart_at(&pts, ml_given, total_mass_given, fit_gain, windows, d)?,
+        (None, Delay::Search) => fit_cart_at(&pts, ml_given, None, false, windows, 0.0)?,
     };
     if best.accel_rms < MIN_ACCEL_RMS {
         return Err(CalibError::Other(format!(
@@ -410,7 +469,7 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
     }
     if ml_given.is_none() && !(best.ml > 0.0 && best.ml_std < 0.1 * best.ml) {
         return Err(CalibError::Other(format!(
-            "the driven cart cannot tell the rod's ml from the cart's mass (ml = {:.4} ± {:.4} kg·m): excite at two frequencies (`--excite 0.06@0.5+1.2`), or give the rod's centre of mass",
+            "the driven cart cannot tell the rod's ml from the cart's mass (ml = {:.4} ± {:.4} kg·m): excite at two frequencies (`--excite 0.06@0.5+1.2`), give the rod's centre of mass, or, over a link that delays commands, the cart's mass (the delay is then fitted) or the delay",
             best.ml, best.ml_std
         )));
     }
@@ -419,13 +478,57 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
 
 /// Command-to-force delays searched when the cart's mass is given, s.
 pub const DELAYS_S: (f64, f64) = (-0.01, 0.06);
+/// The search's grid step, s.
+const DELAY_STEP_S: f64 = 5e-4;
+
+/// The delay with the least residual, M + m given: fitted at every step of
+/// [`DELAYS_S`], then at the least of the parabola through the best step
+/// and its neighbours. Its standard error is where that parabola's sum of
+/// squares has grown by one residual variance (the spans' overlap counted,
+/// as for every coefficient); each coefficient's error then adds its
+/// change per second of delay times it.
+fn search_delay(pts: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt: f64, fit_gain: bool, windows: &Windows) -> Result<CartFit> {
+    let steps = ((DELAYS_S.1 - DELAYS_S.0) / DELAY_STEP_S).round() as usize;
+    let at = |k: usize| DELAYS_S.0 + k as f64 * DELAY_STEP_S;
+    let fits: Vec<CartFit> = (0..=steps).map(|k| fit_cart_at(pts, ml_given, Some(mt), fit_gain, windows, at(k))).collect::<Result<_>>()?;
+    let mse = |f: &CartFit| f.residual_n_s * f.residual_n_s;
+    let i = (0..fits.len()).min_by(|&a, &b| mse(&fits[a]).total_cmp(&mse(&fits[b]))).unwrap_or(0);
+    if i == 0 || i == steps {
+        return Err(CalibError::Other(format!(
+            "the force's delay fits best at {:.1} ms, the end of the {:.0}…{:.0} ms searched: give it (--force-delay-ms)",
+            at(i) * 1e3,
+            DELAYS_S.0 * 1e3,
+            DELAYS_S.1 * 1e3
+        )));
+    }
+    let (a, b, c) = (mse(&fits[i - 1]), mse(&fits[i]), mse(&fits[i + 1]));
+    let bend = a - 2.0 * b + c;
+    let mut best = fit_cart_at(pts, ml_given, Some(mt), fit_gain, windows, at(i) + 0.5 * DELAY_STEP_S * (a - c) / bend)?;
+    let per = pts.iter().map(|(p, _)| per_row(p)).fold(1.0, f64::max);
+    let curvature = bend / (DELAY_STEP_S * DELAY_STEP_S);
+    let delay_std = (2.0 * mse(&best) * per / (best.samples as f64 * curvature)).sqrt();
+    let slope = |f: fn(&CartFit) -> f64| (f(&fits[i + 1]) - f(&fits[i - 1])) / (2.0 * DELAY_STEP_S);
+    let with_delay = |std: f64, f: fn(&CartFit) -> f64| std.hypot(slope(f) * delay_std);
+    best.friction_std = with_delay(best.friction_std, |f| f.friction);
+    if fit_gain {
+        best.gain_std = with_delay(best.gain_std, |f| f.gain);
+    }
+    if ml_given.is_none() {
+        best.ml_std = with_delay(best.ml_std, |f| f.ml);
+    }
+    best.delay_std_s = delay_std;
+    best.delay_searched = true;
+    Ok(best)
+}
 
 fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_given: Option<f64>, fit_gain: bool, windows: &Windows, delay_s: f64) -> Result<CartFit> {
     let (mut rows, mut y, mut accel, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
     for (pts, rec) in recs {
         per = per.max(per_row(pts));
         let cum = Cumulative::new(&rec.force);
-        let g: Vec<Option<f64>> = pts.iter().map(|p| filtered_impulse(&cum, &rec.x, p.t, windows.x_s, delay_s)).collect();
+        // the force filtered as x is, by the window x's rate makes
+        let x_s = windows.fitted_to(rec).x_s;
+        let g: Vec<Option<f64>> = pts.iter().map(|p| filtered_impulse(&cum, &rec.x, p.t, x_s, delay_s)).collect();
         for (i, j) in spans(pts) {
             let (a, b) = (pts[i], pts[j]);
             let (Some(ga), Some(gb)) = (g[i], g[j]) else { continue };
@@ -494,6 +597,8 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_give
         gain,
         gain_std,
         delay_s,
+        delay_std_s: 0.0,
+        delay_searched: false,
         residual_n_s: fit.residual_rms,
         accel_rms: rms(accel.into_iter()),
         samples,
@@ -632,25 +737,53 @@ mod tests {
     #[test]
     fn a_weighed_cart_gives_the_actuators_gain_and_an_unweighed_one_hides_it_in_the_mass() {
         let rec = driven(0.8, 1.12, 0.77);
-        let fit = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), 0.012).unwrap();
+        let fit = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Given(0.012)).unwrap();
         assert!((fit.gain - 0.8).abs() < 0.008, "{fit:?}");
         assert!((fit.friction - 0.77).abs() < 0.04, "{fit:?}");
         assert_eq!(fit.delay_s, 0.012, "the delay given is kept");
         // not weighed: the gain is taken as 1, and the mass takes it up
-        let fit = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), 0.012).unwrap();
+        let fit = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), Delay::Given(0.012)).unwrap();
         assert_eq!((fit.gain, fit.gain_std), (1.0, 0.0));
         assert!((fit.total_mass - 1.12 / 0.8).abs() < 0.02, "{fit:?}");
         // forces of the wrong sign
         let mut flipped = rec.clone();
         flipped.force.iter_mut().for_each(|f| f.1 = -f.1);
-        let e = fit_cart(&[&flipped], Some(0.05), Some(1.12), &Windows::default(), 0.012).unwrap_err().to_string();
+        let e = fit_cart(&[&flipped], Some(0.05), Some(1.12), &Windows::default(), Delay::Given(0.012)).unwrap_err().to_string();
         assert!(e.contains("actuator gain") && e.contains("signs"), "{e}");
+    }
+
+    #[test]
+    fn an_encoders_lag_behind_the_cameras_cart_x_is_found() {
+        // the cart's x at 60 fps, and its counts (0.49 mm, zeroed 3 cm from
+        // the camera's origin) at 21 Hz, each sampled 15 ms after its stamp
+        let x = |t: f64| 0.08 * (std::f64::consts::TAU * 0.5 * t).sin() + 0.03 * (std::f64::consts::TAU * 1.2 * t).sin();
+        let camera: Vec<(f64, f64)> = (0..1200).map(|k| k as f64 / 60.0).map(|t| (t, x(t))).collect();
+        let counts: Vec<(f64, f64)> = (0..400).map(|k| k as f64 / 21.0).map(|t| (t, ((x(t + 0.015) - 0.03) / 4.9e-4).round() * 4.9e-4)).collect();
+        let lag = lag_s(&counts, &camera, 0.1).unwrap();
+        assert!((lag - 0.015).abs() < 5e-4, "{lag}");
+        assert!(lag_s(&counts[..50], &camera, 0.1).is_none(), "too few counts");
+        // a lag beyond the search's ends is not taken for its end
+        let late: Vec<(f64, f64)> = counts.iter().map(|&(t, c)| (t - 0.2, c)).collect();
+        assert!(lag_s(&late, &camera, 0.1).is_none());
+    }
+
+    #[test]
+    fn a_weighed_cart_gives_the_gain_and_the_delay_together() {
+        // the same cart, the delay not given: searched with the gain, it
+        // comes out as the 12 ms the commands took, and the gain as 0.8
+        let rec = driven(0.8, 1.12, 0.77);
+        let fit = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Search).unwrap();
+        assert!(fit.delay_searched && fit.delay_std_s > 0.0 && fit.delay_std_s < 1e-3, "{fit:?}");
+        assert!((fit.delay_s - 0.012).abs() < 2e-4 && (fit.gain - 0.8).abs() < 0.004, "{fit:?}");
+        // the mass not given: the delay cannot be told, and is taken as 0
+        let fit = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), Delay::Search).unwrap();
+        assert!(!fit.delay_searched && fit.delay_s == 0.0, "{fit:?}");
     }
 
     #[test]
     fn the_split_needs_a_consistent_rod() {
         let rod = RodFit { ml_over_j: 1.0 / 0.7, ml_over_j_std: 0.0, c_over_j: 0.0, c_over_j_std: 0.0, residual_rad_s: 0.0, swing_rms_rad: 0.2, samples: 1000 };
-        let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, ml: 0.05, ml_std: 0.0, gain: 1.0, gain_std: 0.0, delay_s: 0.0, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
+        let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, ml: 0.05, ml_std: 0.0, gain: 1.0, gain_std: 0.0, delay_s: 0.0, delay_std_s: 0.0, delay_searched: false, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
         // m = 0.1 kg: l = 0.5 m, J = 0.035, I = 0.035 − 0.025 = 0.01
         let id = split(&rod, &cart, 0.1).unwrap();
         assert!((id.com_length - 0.5).abs() < 1e-12 && (id.inertia - 0.01).abs() < 1e-9 && (id.cart_mass - 0.9).abs() < 1e-12, "{id:?}");

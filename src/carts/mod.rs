@@ -134,10 +134,12 @@ pub fn open(spec: &str, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> 
 const SIM_LINKS: [(&str, Duration, Option<Duration>); 3] =
     [("instant", Duration::ZERO, None), ("bluetooth", Duration::from_millis(30), None), ("bursts", Duration::from_millis(30), Some(Duration::from_millis(50)))];
 
-/// `--cart nxt:sim[?link=instant|bluetooth|bursts&battery=VOLTS&…]` with
-/// `--camera sim`: the real NXT driver, on a pseudo-terminal, talking to a
-/// simulated brick whose motors drive `rig`'s cart-pole through `plant`'s
-/// drive (the driver's own options, such as `poll_ms`, apply as well).
+/// `--cart nxt:sim[?link=instant|bluetooth|bursts&battery=VOLTS&delay_ms=MS&…]`
+/// with `--camera sim`: the real NXT driver, on a pseudo-terminal, talking
+/// to a simulated brick whose motors drive `rig`'s cart-pole through
+/// `plant`'s drive (the driver's own options, such as `poll_ms`, apply as
+/// well). `delay_ms` delays every telegram on its way to the brick (a
+/// Bluetooth link's one-way delay, which `link` alone does not model).
 /// `plant` is the loop's (the driver turns forces into power through its
 /// drive), `truth` the rig's (the brick's motors are its drive).
 pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant: &crate::io::PlantModel, truth: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
@@ -170,9 +172,18 @@ pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant
         bail!("--cart nxt:sim: link={link}: expected instant, bluetooth or bursts");
     };
     let battery_v = battery(&mut s, "nxt:sim")?;
+    // a one-way delay on the link: each telegram reaches the brick this late
+    let inbound_delay = match s.take("delay_ms") {
+        None => Duration::ZERO,
+        Some(v) => match v.parse::<f64>() {
+            Ok(ms) if (0.0..=500.0).contains(&ms) => Duration::from_secs_f64(ms * 1e-3),
+            _ => bail!("--cart nxt:sim: delay_ms={v}: expected a one-way delay from 0 to 500 ms"),
+        },
+    };
     let opts = nxt::NxtOptions { motor: plant.motor, ..nxt::NxtOptions::from_spec(&mut s)? };
     let (master, path, slave) = pty().context("--cart nxt:sim: cannot open a pseudo-terminal")?;
     let cfg = nxt_sim::BrickConfig {
+        inbound_delay,
         turnaround,
         reply_every,
         battery_mv: (battery_v * 1e3).round() as u16,

@@ -4,7 +4,8 @@
 //! rig through it (the real driver on the real serial I/O); the driver's
 //! unit tests and the end-to-end tests use it too (`tests/live.rs` includes
 //! this file):
-//! - every telegram is executed when it arrives; the reply to one asking for
+//! - every telegram is executed when it arrives, or `inbound_delay` after (a
+//!   Bluetooth link's one-way delay); the reply to one asking for
 //!   it (type 0x00) is written `turnaround` later (a Bluetooth link's
 //!   turnaround; replies to a burst come back together), none for 0x80;
 //!   with `reply_every`, replies are held and leave only on that period's
@@ -41,6 +42,9 @@ use pendulum_control::plant::{MotorModel, Plant, State};
 /// How the simulated brick behaves.
 #[derive(Debug, Clone)]
 pub struct BrickConfig {
+    /// From a telegram's arrival at the brick's radio to its execution: a
+    /// Bluetooth link's one-way delay (0: executed at once).
+    pub inbound_delay: Duration,
     pub turnaround: Duration,
     /// Replies leave only at multiples of this period after the brick
     /// started (bursts); None sends each when it is due.
@@ -86,7 +90,7 @@ const PHYSICS_DT_S: f64 = 1e-3;
 
 impl Default for BrickConfig {
     fn default() -> Self {
-        Self { turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None, rig: None }
+        Self { inbound_delay: Duration::ZERO, turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None, rig: None }
     }
 }
 
@@ -320,18 +324,28 @@ pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> (BrickLog,
     });
     let l = log.clone();
     let d = delivered.clone();
+    // telegrams are stamped as they arrive and executed `inbound_delay`
+    // later, in order
+    let (arrived_tx, arrived) = mpsc::channel::<(Instant, Vec<u8>)>();
     std::thread::spawn(move || {
         let mut r = master;
-        let turnaround = cfg.turnaround;
-        let mut brick = Brick { delivered: d, ..Brick::new(cfg) };
         loop {
             let mut len = [0u8; 2];
             if r.read_exact(&mut len).is_err() {
                 return;
             }
             let mut t = vec![0u8; u16::from_le_bytes(len) as usize];
-            if t.len() < 2 || r.read_exact(&mut t).is_err() {
+            if t.len() < 2 || r.read_exact(&mut t).is_err() || arrived_tx.send((Instant::now(), t)).is_err() {
                 return;
+            }
+        }
+    });
+    std::thread::spawn(move || {
+        let (turnaround, inbound) = (cfg.turnaround, cfg.inbound_delay);
+        let mut brick = Brick { delivered: d, ..Brick::new(cfg) };
+        for (at, t) in arrived {
+            if let Some(wait) = (at + inbound).checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
             }
             let now = Instant::now();
             let (status, payload) = brick.execute(&t, now);

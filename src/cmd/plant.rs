@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use pendulum_calib::plant::{fit_cart, fit_rod, split, Recording, Windows};
+use pendulum_calib::plant::{fit_cart, fit_rod, split, Delay, Recording, Windows};
 use pendulum_control::plant::{MotorModel, Params};
 use pendulum_recordings::mcap_stream::{McapItem, McapStream};
 use pendulum_recordings::messages::{decode, Battery, Command, Encoder, JsonMessage, IMAGE_TOPIC};
@@ -16,10 +16,10 @@ use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
 
 /// Gravity when the rig's [plant] gives none, m/s².
 const GRAVITY: f64 = 9.81;
+/// The largest lag of an encoder's counts behind their stamps searched, s.
+const MAX_ENCODER_LAG_S: f64 = 0.1;
 
 pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, cart_mass: Option<f64>, force_delay_ms: Option<f64>, poles: &[f64], output: &Path) -> Result<()> {
-    let delay_given = force_delay_ms.is_some();
-    let force_delay_ms = force_delay_ms.unwrap_or(0.0);
     let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
     inputs.extend(rig_path.map(|p| ("--rig", p)));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
@@ -37,9 +37,10 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
             bail!("--cart-mass must be a finite number of kg > 0, got {m}");
         }
     }
-    if !(force_delay_ms.is_finite() && force_delay_ms.abs() <= 500.0) {
-        bail!("--force-delay-ms must be a finite number of ms within ±500, got {force_delay_ms}");
+    if let Some(d) = force_delay_ms.filter(|d| !(d.is_finite() && d.abs() <= 500.0)) {
+        bail!("--force-delay-ms must be a finite number of ms within ±500, got {d}");
     }
+    let delay = force_delay_ms.map_or(Delay::Search, |d| Delay::Given(d * 1e-3));
     let poles = super::tune::design_poles(poles)?;
     let first = recs[0].to_string_lossy().to_string();
     let (rig, rig_name) = super::rig_for_input(rig_path, &first)?;
@@ -52,10 +53,11 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let mut swings = Vec::new();
     let mut driven = Vec::new();
     for path in recs {
-        let (rec, frames) = read(path, &rig, &given.motor)?;
+        let (rec, frames, lag) = read(path, &rig, &given.motor)?;
         let kind = if rec.force.is_empty() { "swing (no forces)" } else { "driven (forces recorded)" };
+        let lag = lag.map_or(String::new(), |l| format!(" (the encoder's, sampled {:.1} ms after their stamps by the camera's cart x: restamped)", l * 1e3));
         // the rig written keeps this one's camera and tags: its tracking is the check
-        println!("{}: {kind}, the rig tracks {} of its {frames} frames, {} cart positions, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
+        println!("{}: {kind}, the rig tracks {} of its {frames} frames, {} cart positions{lag}, {} commands", path.display(), rec.theta.len(), rec.x.len(), rec.force.len());
         if rec.force.is_empty() {
             swings.push((path, rec));
         } else {
@@ -69,7 +71,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let rod = fit_rod(&all, gravity, &Windows::default()).map_err(|e| anyhow::anyhow!("the rod's swing: {e}"))?;
     let pushed: Vec<&Recording> = driven.iter().map(|(_, r)| r).collect();
     let ml_given = rod_com.map(|l| rod_mass * l);
-    let cart = fit_cart(&pushed, ml_given, cart_mass.map(|m| m + rod_mass), &Windows::default(), force_delay_ms * 1e-3).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
+    let cart = fit_cart(&pushed, ml_given, cart_mass.map(|m| m + rod_mass), &Windows::default(), delay).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
     let id = split(&rod, &cart, rod_mass)?;
     let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
     params.pivot_friction_n_m_s = id.pivot_friction;
@@ -104,7 +106,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         rod.residual_rad_s
     );
     println!(
-        "cart    M + m = {}, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; {}; force delay {:.1} ms ({}); {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
+        "cart    M + m = {}, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; {}; force delay {}; {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
         match cart_mass {
             Some(_) => format!("{:.4} kg (given: --cart-mass + --rod-mass)", cart.total_mass),
             None => format!("{:.4} ± {:.4} kg", cart.total_mass, cart.total_mass_std),
@@ -120,11 +122,11 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         } else {
             "actuator gain 1 (taken: --cart-mass with --rod-com would measure it)".to_string()
         },
-        cart.delay_s * 1e3,
-        match (cart_mass, gain_fitted) {
-            (Some(_), false) => "fitted: the cart's mass given",
-            (Some(_), true) => "--force-delay-ms: with the gain fitted, a delay would hide in it",
-            _ => "--force-delay-ms",
+        match (cart.delay_searched, force_delay_ms, gain_fitted) {
+            (true, _, true) => format!("{:.1} ± {:.1} ms (fitted with the gain: the cart's mass given)", cart.delay_s * 1e3, cart.delay_std_s * 1e3),
+            (true, _, false) => format!("{:.1} ± {:.1} ms (fitted: the cart's mass given)", cart.delay_s * 1e3, cart.delay_std_s * 1e3),
+            (false, Some(_), _) => format!("{:.1} ms (--force-delay-ms)", cart.delay_s * 1e3),
+            (false, None, _) => "0 ms (taken: --cart-mass would fit it)".to_string(),
         },
         cart.samples,
         pendulum_calib::plant::SPAN_S,
@@ -148,13 +150,8 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         ),
         _ => println!("wrote {} ([plant] and [gains]; the drive's keys are {drive}'s)", output.display()),
     }
-    if gain_fitted && motor_drive && !delay_given {
-        // a delay δ shifts the gain by the drive's damping × δ over M + m
-        let damping = driven.iter().map(|(_, r)| r.back_emf_n_s_m).fold(0.0, f64::max);
-        tracing::warn!(
-            "the gain takes each command as acting at once (--force-delay-ms 0): each ms of delay would move it by {:.1} %; over Bluetooth measure the delay first (--cart-mass without --rod-com) and give it",
-            100.0 * damping * 1e-3 / cart.total_mass
-        );
+    if cart.delay_searched && cart.delay_s >= 1e-3 {
+        println!("give `live --actuator-delay-ms {:.0}` so that the observer predicts each command from when it acts", cart.delay_s * 1e3);
     }
     if gain_fitted && motor_drive && !(0.5..=2.0).contains(&cart.gain) {
         tracing::warn!("the motors delivered {:.3} of the force their model gives: check --cart-mass (the cart without the rod) and the [plant]'s motor keys", cart.gain);
@@ -182,8 +179,10 @@ fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vision::rig::P
 }
 
 /// One recording's θ (tracked from its frames), cart x (its encoder, else
-/// the camera's cart tags) and commanded forces.
-fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<(Recording, usize)> {
+/// the camera's cart tags) and commanded forces, with how late the
+/// encoder's counts were sampled after their stamps when the camera's cart
+/// tags could tell (the counts restamped by it).
+fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<(Recording, usize, Option<f64>)> {
     let mut encoder = Vec::new();
     let mut force = Vec::new();
     let mut hold = Vec::new();
@@ -256,6 +255,12 @@ fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<(Recording, usize)
     if hold.iter().all(|h| !h.1.is_finite()) {
         hold.clear();
     }
+    // the counts restamped to when they were sampled, against the camera's
+    // cart x (stamped at its exposures, as θ is)
+    let lag = pendulum_calib::plant::lag_s(&encoder, &camera_x, MAX_ENCODER_LAG_S);
+    if let Some(l) = lag {
+        encoder.iter_mut().for_each(|e| e.0 += l);
+    }
     let x = if !encoder.is_empty() { encoder } else { camera_x };
     if x.is_empty() && !force.is_empty() {
         bail!("{}: forces but no cart position: record with a cart that reports its encoder, or a rig with cart tags", path.display());
@@ -275,5 +280,5 @@ fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<(Recording, usize)
         }
         -motor.force_n(0.0, 1.0)
     };
-    Ok((Recording { theta, x, force, back_emf_n_s_m }, frames))
+    Ok((Recording { theta, x, force, back_emf_n_s_m }, frames, lag))
 }
