@@ -817,11 +817,11 @@ pub enum CalibrateCommand {
         rod_com: Option<f64>,
         /// The cart's mass without the rod, kg (weigh it with the brick and
         /// motors): then the delay from a command to its force is fitted
-        /// (which --force-delay-ms otherwise gives), and only b is left to
-        /// find. A motor drive's force hides that delay in the mass. With
+        /// (unless --force-delay-ms gives it), and only b is left to find.
+        /// A motor drive's force hides that delay in the mass. With
         /// --rod-com too, the actuator's gain (force delivered per force
-        /// modelled) is fitted instead, at --force-delay-ms's delay, and
-        /// written into the rig's motor_kt.
+        /// modelled) is fitted with the delay, and written into the rig's
+        /// motor_kt.
         #[arg(long, value_name = "KG", allow_negative_numbers = true)]
         cart_mass: Option<f64>,
         /// From a command's stamp to its force acting, ms: the link's
