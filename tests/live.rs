@@ -677,6 +677,21 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         assert!(battery.len() >= 15 && battery.iter().all(|v| (v - volts).abs() < 1e-9), "{name}: {battery:?}");
         assert!(!msgs.iter().any(|m| m.0 == "/pendulum/fault"), "{name}: no sensor dropped");
     }
+    // a link that delays every telegram 40 ms on its way to the brick, the
+    // observer told (`--actuator-delay-ms 40`, as `calibrate plant` finds
+    // it): the controller acts on the state its command will meet. It fell
+    // in 3 s when the back-EMF was compensated at the velocity before the
+    // command acted
+    let mcap = dir.path().join("delayed.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "nxt:sim?link=bluetooth&delay_ms=40", "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05",
+        "--sim-theta0", "0.0524", "--duration", "20", "--actuator-delay-ms", "40", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_ && err.contains("duration reached"), "40 ms one-way: {err}");
+    let th = truth(&mcap);
+    let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+    assert!(th.last().unwrap().0 > LEAD_S + 19.5 && rms <= 0.5, "40 ms one-way: θ RMS over 20 s {rms:.3}°");
+    assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?delay_ms=-3"]).contains("delay_ms=-3"));
     // the brick needs the rendered rig, and the rig a brick it knows
     assert!(fails(&["live", "--camera", "/dev/video9", "--rig", concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/rig.toml"), "--cart", "nxt:sim"]).contains("--camera sim"));
     assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?link=carrier-pigeon"]).contains("link=carrier-pigeon"));

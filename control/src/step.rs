@@ -40,14 +40,16 @@ impl StepConfig {
 pub struct ControlOutput {
     /// The tick's time, s.
     pub t_s: f64,
-    /// The state the controller acted on; None before the first angle
-    /// reading (the command is then 0 N).
+    /// The state at the tick, which the controller acted on (predicted
+    /// on to when the command acts, with an actuator delay); None before the
+    /// first angle reading (the command is then 0 N).
     pub estimate: Option<ObservedState>,
     /// The command.
     pub command: Command,
     /// The cart's velocity halfway through the tick this command is held
-    /// for (the last tick's length), m/s: the observer's estimate predicted
-    /// through the command itself. A motor driver adds its back-EMF at it
+    /// for (the last tick's length, from the actuator's delay after the
+    /// tick), m/s: the observer's estimate predicted through the command
+    /// itself. A motor driver adds its back-EMF at it
     /// ([`crate::cart::Cart::command_at_velocity`]). None before the first
     /// angle reading.
     pub hold_velocity_m_s: Option<f64>,
@@ -142,7 +144,12 @@ impl ControlStep {
         }
         let dt = self.last_tick_s.map_or(FIRST_TICK_DT_S, |t| (now_s - t).max(1e-6));
         self.last_tick_s = Some(now_s);
-        let command = match estimate {
+        // the command acts `actuator_delay_s` from now: the controller acts
+        // on the state then, predicted through the commands still on their
+        // way (the same as now's without a delay)
+        let delay = self.observer.config().actuator_delay_s;
+        let acting = if delay > 0.0 { self.observer.estimate(now_s + delay) } else { estimate };
+        let command = match acting {
             Some(e) => {
                 let s = e.state;
                 let known = self.x_observed;
@@ -172,8 +179,11 @@ impl ControlStep {
         self.hold_velocity(t_s)
     }
 
+    /// The velocity halfway through the hold of a command sent at `t_s`,
+    /// which acts from `t_s` plus the actuator's delay.
     fn hold_velocity(&self, t_s: f64) -> Option<f64> {
-        self.observer.estimate(t_s + 0.5 * self.last_dt_s).map(|e| e.state.v_m_s).filter(|v| v.is_finite())
+        let mid = t_s + self.observer.config().actuator_delay_s + 0.5 * self.last_dt_s;
+        self.observer.estimate(mid).map(|e| e.state.v_m_s).filter(|v| v.is_finite())
     }
 
     /// Stops for an outside reason (signal, error, end of stream, duration),
@@ -274,6 +284,39 @@ mod tests {
         let want = plant.accelerations(&at_rest, -force).0 * 0.005;
         assert!((replaced - want).abs() < 0.02 * want.abs(), "{replaced} against {want} m/s");
         assert!(s.observer().estimate(0.01).unwrap().state.v_m_s * force < 0.0, "the observer predicts with the replaced force");
+    }
+
+    /// With a command delay, the controller acts on the state the command
+    /// will meet, and the hold velocity is the one while it is in force.
+    /// Told the delay, a loop over a 40 ms link had fallen in 3 s (`live`
+    /// over `nxt:sim?delay_ms=40`): its back-EMF was compensated at the
+    /// velocity before the command acted.
+    #[test]
+    fn with_a_command_delay_the_step_acts_on_the_state_the_command_meets() {
+        let plant = Plant::new(Params::paper()).unwrap();
+        let pd = || PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let observer = ObserverConfig { actuator_delay_s: 0.04, ..ObserverConfig::default() };
+        let mut s = ControlStep::new(plant, Box::new(pd()), &StepConfig { observer: observer.clone(), ..StepConfig::default() }, 0.0).unwrap();
+        // the rod leaning, and 10 N sent 30 ms ago, still on its way
+        let at_rest = State::at_angle(0.05);
+        s.on_measurement(full(0.0, at_rest), 0.0).unwrap();
+        s.replace_command(0.0, 10.0);
+        let Tick::Command(out) = s.on_tick(0.03) else { panic!("stopped") };
+        // the state at the tick, then as the tick's command will meet it:
+        // the 10 N acting from 40 ms for 30 ms
+        let now = out.estimate.unwrap();
+        let mut unforced = ControlStep::new(plant, Box::new(pd()), &StepConfig { observer: observer.clone(), ..StepConfig::default() }, 0.0).unwrap();
+        unforced.on_measurement(full(0.0, at_rest), 0.0).unwrap();
+        assert_eq!(now.state, unforced.observer().estimate(0.03).unwrap().state, "nothing acts before 40 ms");
+        let met = s.observer().estimate(0.07).unwrap().state;
+        let mut fresh = ControlStep::new(plant, Box::new(pd()), &StepConfig::default(), 0.0).unwrap();
+        fresh.on_measurement(full(0.03, met), 0.03).unwrap();
+        let Tick::Command(want) = fresh.on_tick(0.03) else { panic!("stopped") };
+        assert!((out.command.force_n - want.command.force_n).abs() < 1e-6 * want.command.force_n.abs().max(1.0), "{} against {}", out.command.force_n, want.command.force_n);
+        // held from 70 ms: its middle, 75 ms, under 30 ms of 10 N and 5 ms of the tick's own
+        let hold = out.hold_velocity_m_s.unwrap();
+        let want = s.observer().estimate(0.075).unwrap().state.v_m_s;
+        assert!(hold == want && hold > 0.1, "{hold} against {want} m/s");
     }
 
     #[test]
