@@ -326,6 +326,11 @@ pub struct SimArgs {
     /// constant offset, settled early and then fixed).
     #[arg(long, default_value_t = pendulum_control::observer::DEFAULT_ENCODER_WALK_M2_S, allow_negative_numbers = true)]
     pub encoder_walk: f64,
+    /// From each command to its force acting on the cart, ms (a link's
+    /// one-way delay, as `nxt:sim?delay_ms=` gives a simulated brick); the
+    /// observer is told it, as `live --actuator-delay-ms` tells it.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub command_delay_ms: f64,
     /// Seed of the camera's noise and drops.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

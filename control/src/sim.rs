@@ -82,7 +82,15 @@ pub struct SimConfig {
     /// velocity (times `actuator_gain`). None: the force itself (times
     /// `actuator_gain`).
     pub drive: Option<crate::plant::MotorDrive>,
+    /// From a command to its force acting on the cart, s (a link's one-way
+    /// delay): each tick's command, and its driver's power, act from this
+    /// long after the tick; nothing acts before the first one does.
+    /// Default 0.
+    pub command_delay_s: f64,
 }
+
+/// The longest command delay simulated, s.
+pub const MAX_COMMAND_DELAY_S: f64 = 0.5;
 
 impl Default for SimConfig {
     fn default() -> Self {
@@ -94,6 +102,7 @@ impl Default for SimConfig {
             disturbances: Vec::new(),
             actuator_gain: 1.0,
             drive: None,
+            command_delay_s: 0.0,
         }
     }
 }
@@ -113,6 +122,9 @@ impl SimConfig {
         }
         if !(self.actuator_gain > 0.0 && self.actuator_gain.is_finite()) {
             return bad(format!("actuator gain must be finite and > 0, got {}", self.actuator_gain));
+        }
+        if !(self.command_delay_s >= 0.0 && self.command_delay_s <= MAX_COMMAND_DELAY_S) {
+            return bad(format!("command delay must be from 0 to {MAX_COMMAND_DELAY_S} s, got {}", self.command_delay_s));
         }
         if 1.0 / self.control_rate_hz < self.physics_dt_s {
             return bad("control period is shorter than the physics step".into());
@@ -199,6 +211,8 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         sensor.observe(0.0, &state);
     }
     let mut readings: Vec<SensorReading> = Vec::new();
+    // commands on their way: (when it acts, the force, the driver's power)
+    let mut sent: std::collections::VecDeque<(f64, f64, Option<f64>)> = std::collections::VecDeque::new();
     for k in 0..ticks {
         let t = k as f64 * control_dt;
         let mut sample = Sample { t_s: t, state, estimate: None, reading: None, command: Command { force_n: 0.0, gains: None }, stopped: false };
@@ -233,13 +247,20 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         let force = sample.command.force_n;
         // a driver's power for the tick (0 once stopped: the motors shorted, braking)
         let power = cfg.drive.map(|d| d.power(force, hold_v.unwrap_or(0.0)));
+        sent.push_back((t + cfg.command_delay_s, force, power));
         for j in 0..substeps {
             let ts = t + j as f64 * dt;
             let disturbance: f64 = cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum();
-            state = match (cfg.drive, power) {
+            while sent.len() > 1 && sent[1].0 <= ts + 1e-9 {
+                sent.pop_front();
+            }
+            let acting = sent.front().filter(|c| c.0 <= ts + 1e-9).copied();
+            state = match (cfg.drive, acting) {
                 // the motors' back-EMF at each RK4 stage's velocity
-                (Some(d), Some(p)) => plant.rk4_step_with(&state, |x| cfg.actuator_gain * d.force_n(p, x.v_m_s) + disturbance, dt),
-                _ => plant.rk4_step(&state, cfg.actuator_gain * force + disturbance, dt),
+                (Some(d), Some((_, _, Some(p)))) => plant.rk4_step_with(&state, |x| cfg.actuator_gain * d.force_n(p, x.v_m_s) + disturbance, dt),
+                (_, Some((_, force, _))) => plant.rk4_step(&state, cfg.actuator_gain * force + disturbance, dt),
+                // nothing sent has arrived yet
+                (_, None) => plant.rk4_step(&state, disturbance, dt),
             };
             if let Some((sensor, _)) = loop_.as_mut() {
                 sensor.observe(ts + dt, &state);
@@ -398,6 +419,31 @@ mod tests {
         assert!(end.theta_rad.abs() > FALLEN_THETA_RAD);
         assert_eq!(traj.len(), 300);
         assert!(traj.iter().all(|s| s.command.force_n == 0.0));
+    }
+
+    #[test]
+    fn a_command_delay_holds_each_force_back_and_the_told_loop_balances() {
+        let plant = Plant::new(Params::paper()).unwrap();
+        // the rod leaning 5°, a PD told of a 60 ms link delay (its observer
+        // fed the whole state every tick): nothing moves the cart before the
+        // first command arrives, and the loop balances
+        let cfg = SimConfig { duration_s: 6.0, initial: State::at_angle(5f64.to_radians()), command_delay_s: 0.06, ..SimConfig::default() };
+        let ctl = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let observer = crate::observer::ObserverConfig { actuator_delay_s: 0.06, ..crate::observer::ObserverConfig::default() };
+        let mut step = ControlStep::new(plant, Box::new(ctl), &StepConfig { observer, safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M) }, 0.0).unwrap();
+        let mut traj = Vec::new();
+        let end = simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut traj).unwrap();
+        let free = {
+            let mut t = Vec::new();
+            simulate::<IdealSensor>(&plant, &SimConfig { duration_s: 0.06, ..cfg.clone() }, None, &mut t).unwrap()
+        };
+        let at_60ms = traj.iter().find(|s| s.t_s >= 0.06 - 1e-9).unwrap().state;
+        assert!(traj[1].command.force_n.abs() > 1.0 && (at_60ms.v_m_s - free.v_m_s).abs() < 1e-12, "{at_60ms:?} against {free:?}");
+        assert!(end.theta_rad.abs() < 0.2f64.to_radians(), "balanced: {end:?}");
+        for d in [-0.01, f64::NAN, 1.0] {
+            let cfg = SimConfig { command_delay_s: d, ..SimConfig::default() };
+            assert!(simulate::<IdealSensor>(&plant, &cfg, None, &mut Vec::new()).is_err(), "{d}");
+        }
     }
 
     #[test]

@@ -74,7 +74,15 @@ fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSp
     let disturbances = impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
     LoopSpec {
         params: s.params,
-        cfg: SimConfig { duration_s, initial: State::at_angle(theta0), disturbances, drive: s.link.battery_v.map(|battery_v| MotorDrive { motor: s.motor, battery_v }), ..SimConfig::default() },
+        // the commands act as late as the observer is told they do
+        cfg: SimConfig {
+            duration_s,
+            initial: State::at_angle(theta0),
+            disturbances,
+            drive: s.link.battery_v.map(|battery_v| MotorDrive { motor: s.motor, battery_v }),
+            command_delay_s: s.observer.actuator_delay_s,
+            ..SimConfig::default()
+        },
         controller: s.controller,
         engine: s.engine.as_deref(),
         tuning: s.tuning,
@@ -115,7 +123,10 @@ impl Prediction {
         } else {
             format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses up to {:.2} N·s recovered", self.theta_rms_deg, self.largest_impulse_n_s)
         };
-        let link = s.link.describe();
+        let mut link = s.link.describe();
+        if s.observer.actuator_delay_s > 0.0 {
+            link.push_str(&format!("; commands acting {:.0} ms late", s.observer.actuator_delay_s * 1e3));
+        }
         format!(
             "predicted for this plant, {}, the camera at {:.0} fps, {:.0} ms latency{} and the cart's link as measured ({link}), by the camera-in-the-loop simulator: {outcome}",
             s.controller.name(),
@@ -157,6 +168,21 @@ mod tests {
         assert!(line.contains("the cart's link as measured (encoder every 31.0 ms, 31.0 ms late; motors at 7.40 V)"), "{line}");
         let unmeasured = Setup { link: LinkModel { encoder: EncoderLink::Unmeasured, battery_v: None }, ..setup(Params::paper(), 28.0) };
         assert!(a.line(&unmeasured).contains("(encoder timing not measured, taken as read at every tick; forces as commanded)"), "{}", a.line(&unmeasured));
+    }
+
+    #[test]
+    fn a_command_delay_the_observer_is_told_is_simulated() {
+        // told of an 80 ms one-way link delay, the observer predicted for a
+        // cart whose commands acted at once, and the simulator saw the rod
+        // fall (`live` refused to start, though the loop balanced: 0.31°
+        // over 20 s); the commands now act that late there too
+        let mut delayed = Setup { observer: ObserverConfig { actuator_delay_s: 0.08, ..ObserverConfig::default() }, ..setup(Params::paper(), 29.0) };
+        delayed.camera.drop_rate = 0.05;
+        // as the NXT driver measured that link: Bluetooth's 30 ms turnaround and the 80 ms
+        delayed.link = LinkModel { encoder: EncoderLink::Polled { period_s: 0.1105, delay_s: 0.1105, t_std_s: 0.1105 / 3f64.sqrt() }, battery_v: Some(9.0) };
+        let p = predict(&delayed).unwrap();
+        assert!(p.balanced, "{p:?}");
+        assert!(p.line(&delayed).contains("; commands acting 80 ms late)"), "{}", p.line(&delayed));
     }
 
     #[test]

@@ -296,7 +296,11 @@ pub fn run(a: &SimArgs) -> Result<()> {
         disturbances: disturbances.clone(),
         actuator_gain: a.actuator_gain,
         drive: None,
+        command_delay_s: a.command_delay_ms * 1e-3,
     };
+    if !(a.command_delay_ms >= 0.0 && a.command_delay_ms < 500.0) {
+        bail!("--command-delay-ms must be in [0, 500) ms (the observer keeps 500 ms of commands), got {}", csv_f64(a.command_delay_ms));
+    }
     if !(a.actuator_gain > 0.0 && a.actuator_gain.is_finite()) {
         bail!("--actuator-gain must be a finite number > 0, got {}", csv_f64(a.actuator_gain));
     }
@@ -340,7 +344,14 @@ pub fn run(a: &SimArgs) -> Result<()> {
         tuning,
         position_loop: !a.no_position_loop,
         sensor,
-        observer: ObserverConfig { force_noise_n2_s: a.force_noise, gate_sigma: a.gate_sigma, gain_walk_per_s: a.gain_walk, encoder_walk_m2_s: a.encoder_walk, ..ObserverConfig::default() },
+        observer: ObserverConfig {
+            force_noise_n2_s: a.force_noise,
+            gate_sigma: a.gate_sigma,
+            gain_walk_per_s: a.gain_walk,
+            encoder_walk_m2_s: a.encoder_walk,
+            actuator_delay_s: a.command_delay_ms * 1e-3,
+            ..ObserverConfig::default()
+        },
         record_innovations: a.mcap.is_some(),
     };
     spec.observer.validate().context("--force-noise, --gate-sigma, --gain-walk or --encoder-walk")?;

@@ -41,6 +41,7 @@ pub fn demo_args(out: &Path, plant: PlantArgs) -> SimArgs {
         actuator_gain: 1.0,
         gain_walk: 0.0,
         encoder_walk: pendulum_control::observer::DEFAULT_ENCODER_WALK_M2_S,
+        command_delay_ms: 0.0,
         seed: 0,
         sensor_offset_deg: 0.0,
         engine: None,
