@@ -408,4 +408,7 @@ fn the_encoders_count_is_what_makes_the_settled_loop_chatter() {
     let (nxt, fine, none) = (settled_force(&[]), settled_force(&["--encoder-step-mm", "0.01"]), settled_force(&["--no-encoder"]));
     assert!(nxt > 3.0 * fine && nxt > 3.0 * none, "settled force RMS: NXT count {nxt:.3} N, 10 µm {fine:.3} N, none {none:.3} N");
     assert!(fails(&["sim", "--sensor", "vision", "--encoder-step-mm", "0", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--encoder-step-mm"));
+    for bad in ["-1", "500", "nan"] {
+        assert!(fails(&["sim", "--command-delay-ms", bad, "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--command-delay-ms"), "{bad}");
+    }
 }
