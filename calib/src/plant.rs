@@ -259,15 +259,17 @@ fn per_row(points: &[Point]) -> f64 {
 }
 
 /// How late one position's samples are stamped against another's of the
-/// same motion, s: the shift δ that makes `late(t)` match `reference(t + δ)`
+/// same motion, and its standard error, s: the shift δ that makes `late(t)`
+/// match `reference(t + δ)`
 /// best, a constant offset between them allowed (an encoder counts from
 /// where it was zeroed). Searched over ±`max_s` in 0.5 ms steps, then at the
 /// least of the parabola through the best step and its neighbours. An
 /// NXT's count over a link with a one-way delay is sampled that delay after
 /// the request it is stamped with; the camera's cart x is stamped at its
 /// exposure. None with fewer than 100 samples of `late` inside `reference`,
-/// or when the least lies at the end of the search.
-pub fn lag_s(late: &[(f64, f64)], reference: &[(f64, f64)], max_s: f64) -> Option<f64> {
+/// when the least lies at the end of the search, or when the motion cannot
+/// tell it within [`MAX_LAG_STD_S`] (a cart standing still).
+pub fn lag_s(late: &[(f64, f64)], reference: &[(f64, f64)], max_s: f64) -> Option<(f64, f64)> {
     let step = 5e-4;
     let at = |t: f64| -> Option<f64> {
         let i = reference.partition_point(|r| r.0 <= t);
@@ -290,8 +292,17 @@ pub fn lag_s(late: &[(f64, f64)], reference: &[(f64, f64)], max_s: f64) -> Optio
     }
     let (a, b, c) = (grid[i - 1].1, grid[i].1, grid[i + 1].1);
     let bend = a - 2.0 * b + c;
-    Some(grid[i].0 + if bend > 0.0 { 0.5 * step * (a - c) / bend } else { 0.0 })
+    if !(bend > 0.0) {
+        return None;
+    }
+    // the shift where the sum of squares has grown by one residual variance
+    let n = late.len() as f64;
+    let std = (2.0 * b * step * step / (n * bend)).sqrt();
+    (std < MAX_LAG_STD_S).then(|| (grid[i].0 + 0.5 * step * (a - c) / bend, std))
 }
+
+/// The least certain lag [`lag_s`] gives, s.
+pub const MAX_LAG_STD_S: f64 = 2e-3;
 
 /// What the rod's swings gave.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -503,6 +514,9 @@ fn search_delay(pts: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt: f64
     }
     let (a, b, c) = (mse(&fits[i - 1]), mse(&fits[i]), mse(&fits[i + 1]));
     let bend = a - 2.0 * b + c;
+    if !(bend > 0.0) {
+        return Err(CalibError::Other(format!("the recordings cannot tell the force's delay (the fit is as good at {:.1} ms as beside it): give it (--force-delay-ms)", at(i) * 1e3)));
+    }
     let mut best = fit_cart_at(pts, ml_given, Some(mt), fit_gain, windows, at(i) + 0.5 * DELAY_STEP_S * (a - c) / bend)?;
     let per = pts.iter().map(|(p, _)| per_row(p)).fold(1.0, f64::max);
     let curvature = bend / (DELAY_STEP_S * DELAY_STEP_S);
@@ -759,12 +773,16 @@ mod tests {
         let x = |t: f64| 0.08 * (std::f64::consts::TAU * 0.5 * t).sin() + 0.03 * (std::f64::consts::TAU * 1.2 * t).sin();
         let camera: Vec<(f64, f64)> = (0..1200).map(|k| k as f64 / 60.0).map(|t| (t, x(t))).collect();
         let counts: Vec<(f64, f64)> = (0..400).map(|k| k as f64 / 21.0).map(|t| (t, ((x(t + 0.015) - 0.03) / 4.9e-4).round() * 4.9e-4)).collect();
-        let lag = lag_s(&counts, &camera, 0.1).unwrap();
-        assert!((lag - 0.015).abs() < 5e-4, "{lag}");
+        let (lag, std) = lag_s(&counts, &camera, 0.1).unwrap();
+        assert!((lag - 0.015).abs() < 5e-4 && std > 0.0 && std < 5e-4, "{lag} ± {std}");
         assert!(lag_s(&counts[..50], &camera, 0.1).is_none(), "too few counts");
         // a lag beyond the search's ends is not taken for its end
         let late: Vec<(f64, f64)> = counts.iter().map(|&(t, c)| (t - 0.2, c)).collect();
         assert!(lag_s(&late, &camera, 0.1).is_none());
+        // nor is one a cart standing still cannot tell
+        let still: Vec<(f64, f64)> = camera.iter().map(|&(t, _)| (t, 1e-5 * (t * 7.0).sin())).collect();
+        let counts: Vec<(f64, f64)> = (0..400).map(|k| (k as f64 / 21.0, 0.0)).collect();
+        assert!(lag_s(&counts, &still, 0.1).is_none());
     }
 
     #[test]

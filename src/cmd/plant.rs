@@ -18,6 +18,9 @@ use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
 const GRAVITY: f64 = 9.81;
 /// The largest lag of an encoder's counts behind their stamps searched, s.
 const MAX_ENCODER_LAG_S: f64 = 0.1;
+/// The least lag the counts are restamped by, s: below the delay fit's own
+/// error (0.5 ms).
+const MIN_ENCODER_LAG_S: f64 = 1e-3;
 
 pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, cart_mass: Option<f64>, force_delay_ms: Option<f64>, poles: &[f64], output: &Path) -> Result<()> {
     let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
@@ -179,9 +182,9 @@ fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vision::rig::P
 }
 
 /// One recording's θ (tracked from its frames), cart x (its encoder, else
-/// the camera's cart tags) and commanded forces, with how late the
-/// encoder's counts were sampled after their stamps when the camera's cart
-/// tags could tell (the counts restamped by it).
+/// the camera's cart tags) and commanded forces, with how late a driven
+/// cart's encoder counts were sampled after their stamps when the camera's
+/// cart tags could tell it (the counts restamped by it).
 fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<(Recording, usize, Option<f64>)> {
     let mut encoder = Vec::new();
     let mut force = Vec::new();
@@ -255,9 +258,12 @@ fn read(path: &Path, rig: &Rig, motor: &MotorModel) -> Result<(Recording, usize,
     if hold.iter().all(|h| !h.1.is_finite()) {
         hold.clear();
     }
-    // the counts restamped to when they were sampled, against the camera's
-    // cart x (stamped at its exposures, as θ is)
-    let lag = pendulum_calib::plant::lag_s(&encoder, &camera_x, MAX_ENCODER_LAG_S);
+    // a driven cart's counts restamped to when they were sampled, against
+    // the camera's cart x (stamped at its exposures, as θ is), when they lag
+    // by a millisecond or more and by three times its error
+    let lag = pendulum_calib::plant::lag_s(&encoder, &camera_x, MAX_ENCODER_LAG_S)
+        .filter(|&(l, std)| !force.is_empty() && l.abs() >= MIN_ENCODER_LAG_S.max(3.0 * std))
+        .map(|(l, _)| l);
     if let Some(l) = lag {
         encoder.iter_mut().for_each(|e| e.0 += l);
     }

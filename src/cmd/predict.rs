@@ -8,7 +8,8 @@
 //! 1 s. The cart's link as its driver measured it once connected: the
 //! encoder polled at its rate and delivered as late as it came, and a motor
 //! driver's force turned into whole percents of the battery read, with the
-//! back-EMF at the loop's velocity ([`MotorDrive`]).
+//! back-EMF at the loop's velocity ([`MotorDrive`]); each command acting
+//! as late as the observer is told (`--actuator-delay-ms`).
 
 use std::path::PathBuf;
 
