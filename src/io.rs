@@ -150,13 +150,13 @@ pub fn one_line(s: &str) -> String {
 
 /// Writes a file atomically (temporary + rename), with the path in any error.
 pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
-    pendulum_datasets::output::write_atomic(path, bytes).map_err(|e| write_error(path, e))
+    pendulum_outputs::write_atomic(path, bytes).map_err(|e| write_error(path, e))
 }
 
 /// A command's outputs, committed all or nothing (see
-/// [`pendulum_datasets::output::OutputSet`]), with the path in every error.
+/// [`pendulum_outputs::OutputSet`]), with the path in every error.
 #[derive(Default)]
-pub struct Outputs(pendulum_datasets::output::OutputSet);
+pub struct Outputs(pendulum_outputs::OutputSet);
 
 impl Outputs {
     /// A temporary beside `dest` (same extension) to write `dest` into.
@@ -171,20 +171,14 @@ impl Outputs {
 
     /// Renames every staged output into place.
     pub fn commit(self) -> Result<()> {
-        self.0.commit().map_err(|e| match e {
-            pendulum_datasets::DatasetError::Io { path, error } => anyhow::anyhow!("cannot write {}: {error}", path.display()),
-            e => anyhow::anyhow!("{e}"),
-        })
+        self.0.commit().map_err(|pendulum_outputs::OutputError { path, error }| anyhow::anyhow!("cannot write {}: {error}", path.display()))
     }
 }
 
-/// "cannot write PATH: why", naming the path once (an I/O error of the
-/// datasets crate already carries it).
-pub fn write_error(path: &Path, e: pendulum_datasets::DatasetError) -> anyhow::Error {
-    match e {
-        pendulum_datasets::DatasetError::Io { error, .. } => anyhow::anyhow!("cannot write {}: {error}", path.display()),
-        e => anyhow::anyhow!("cannot write {}: {e}", path.display()),
-    }
+/// "cannot write PATH: why", naming the path once (an output error
+/// already carries it).
+pub fn write_error(path: &Path, e: pendulum_outputs::OutputError) -> anyhow::Error {
+    anyhow::anyhow!("cannot write {}: {}", path.display(), e.error)
 }
 
 /// Two paths that name the same file: the same path once resolved, or the

@@ -42,7 +42,7 @@ fn main() {
     // its unfinished temporaries and exits
     if !matches!(cli.command, cli::Command::Live(_)) {
         let _ = ctrlc::set_handler(|| {
-            let n = pendulum_datasets::output::remove_temporaries();
+            let n = pendulum_outputs::remove_temporaries();
             eprintln!("interrupted: {n} unfinished output{} removed", if n == 1 { "" } else { "s" });
             std::process::exit(130);
         });

@@ -99,7 +99,7 @@ pub fn render<F: Figure>(path: &Path, fig: &F) -> Result<()> {
         fig.draw(&root)?;
         root.present().map_err(err)?;
     }
-    pendulum_datasets::output::set_public(tmp.path())?;
+    pendulum_outputs::set_public(tmp.path())?;
     tmp.persist(path).map_err(|e| anyhow!("cannot write {}: {}", path.display(), e.error))?;
     Ok(())
 }

@@ -1,10 +1,9 @@
 //! Dataset frames: each rendered frame (blur and rolling shutter included)
-//! with its ground truth and the visibility of its tags. The dataset files
-//! themselves (MCAP, written and read back) are `pendulum-recordings`'
-//! `dataset` module.
+//! with its ground truth and the visibility of its tags. [`crate::write`]
+//! streams them into dataset files, which `pendulum-recordings`' `dataset`
+//! module reads back.
 
 use nalgebra::Point3;
-use pendulum_control::plant::State;
 use pendulum_vision::rig::Rig;
 use pendulum_vision::tags::{TAG36H11_BLACK_CELLS, TAG36H11_TOTAL_CELLS};
 
@@ -13,18 +12,8 @@ use crate::render::{Occluder, Renderer, SceneState, Shutter};
 use crate::rng::Rng;
 use crate::trajectory::Trajectory;
 
-/// Ground truth of one frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameTruth {
-    /// 0-based frame index.
-    pub frame: usize,
-    /// Mid-exposure time, s.
-    pub t_s: f64,
-    /// State at mid-exposure.
-    pub state: State,
-    /// Every rod tag's printed area is in the image and uncovered for the whole exposure.
-    pub visible: bool,
-}
+/// Ground truth of one frame, as a dataset file stores it.
+pub use pendulum_recordings::dataset::FrameTruth;
 
 /// Samples per side of a tag's printed area when testing visibility.
 const VISIBILITY_GRID: usize = 9;
@@ -106,6 +95,7 @@ pub fn render_frame(renderer: &Renderer, preset: &Preset, traj: &dyn Trajectory,
 #[cfg(test)]
 mod rolling_tests {
     use super::*;
+    use pendulum_control::plant::State;
 
     /// The cart sliding at a constant speed with the rod upright.
     struct Slide(f64);

@@ -21,6 +21,9 @@ pub enum DatasetError {
     /// The plant or controller of a trajectory, from the control crate.
     #[error(transparent)]
     Control(#[from] pendulum_control::ControlError),
+    /// A dataset file could not be written, from the recordings crate.
+    #[error(transparent)]
+    Recording(#[from] pendulum_recordings::RecordingError),
     /// OpenCV failed (encoding an image).
     #[error("opencv")]
     OpenCv(#[from] opencv::Error),

@@ -1,9 +1,9 @@
 //! # pendulum-datasets
 //!
 //! Synthetic ground truth for the vision pipeline: rendered frames with
-//! their truth, sensor models, presets, the simulated live rig; and
-//! [`output::AtomicFile`], which guarantees that no output file appears
-//! under its final name until it is complete. Recordings (MCAP files,
+//! their truth, sensor models and presets, and the dataset files they make
+//! ([`write`]). The camera-in-the-loop simulator and the real-time rig are
+//! `pendulum-sim`'s. Recordings (MCAP files,
 //! datasets on disk) are the `pendulum-recordings` crate's.
 //!
 //! # Conventions
@@ -16,14 +16,14 @@ pub mod dataset;
 pub mod effects;
 pub mod eval;
 pub mod exposure;
-pub mod live_rig;
 pub mod error;
-pub mod output;
 pub mod presets;
 pub mod rng;
 pub mod sensors;
 pub mod trajectory;
-pub mod vision_loop;
+pub mod write;
+#[cfg(test)]
+mod write_tests;
 
 pub use error::{DatasetError, Result};
 pub mod render;

@@ -272,3 +272,23 @@ mod tests {
         assert_eq!((p.rig.camera.gamma, p.rig.camera.readout_ms), (1.4, 0.0));
     }
 }
+
+/// The rig of the closed-loop demo: the interfaces.md example rig seen
+/// through a webcam's wide lens from further back, so that the camera sees
+/// the cart over ±0.9 m of the simulated 1 m track.
+pub fn loop_rig() -> Rig {
+    let mut rig = Preset::by_name("clean").map(|p| p.rig).unwrap_or_else(|e| panic!("built-in preset: {e}"));
+    rig.camera.fx = LOOP_FOCAL_PX;
+    rig.camera.fy = LOOP_FOCAL_PX;
+    rig.camera.tvec[2] = LOOP_CAMERA_DISTANCE_M;
+    rig
+}
+
+/// The loop rig's focal length, px: a 70° horizontal field of view at 640
+/// px, as a typical USB webcam's (e.g. 70–78°). The example rig's 700 px
+/// (49°) at 1 m loses the cart at ±0.43 m.
+pub const LOOP_FOCAL_PX: f64 = 457.0;
+
+/// The loop rig's camera distance from the rod's plane, m: at 70° it sees
+/// ±0.91 m there, and the rod's 4 cm tags are 14 px wide.
+pub const LOOP_CAMERA_DISTANCE_M: f64 = 1.3;

@@ -1,31 +1,24 @@
 //! Dataset files: MCAP recordings of rendered frames with ground truth and
-//! sensor streams, written frame by frame in constant memory, and read back.
+//! sensor streams, read back in constant memory. `pendulum-datasets`
+//! renders and writes them (its `write::generate`), with the names below.
 //!
 //! Layout (interfaces.md §5): the rig as attachment `rig.toml`; metadata
 //! `pendulum.dataset`; `/camera/image` as `foxglove.RawImage` (mono8) or
 //! `foxglove.CompressedImage` (jpeg); `/pendulum/truth` ([`Truth`] with its
 //! `frame` and `visible`) at each frame's mid-exposure;
 //! `/pendulum/angle_sensor`, `/pendulum/gyro` and `/cart/encoder` at their
-//! own rates. The frames themselves are rendered by `pendulum-datasets`.
+//! own rates.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use pendulum_control::plant::State;
-use pendulum_datasets::dataset::{render_frame, FrameTruth};
-use pendulum_datasets::effects::encode;
-use pendulum_datasets::presets::Preset;
-use pendulum_datasets::render::{RenderConfig, Renderer};
-use pendulum_datasets::rng::Rng;
-use pendulum_datasets::sensors::{AngleSensorModel, EncoderModel, GyroModel, Reading, SensorSuite};
-use pendulum_datasets::DatasetError;
 use pendulum_vision::rig::Rig;
 
 use crate::error::{RecordingError, Result};
-use crate::image_msg::{self, mono8_message};
+use crate::image_msg;
 use crate::mcap_stream::{McapItem, McapStream};
-use crate::messages::{decode, seconds_to_ns, AngleSensor, Encoder, Gyro, JsonMessage, Truth, IMAGE_TOPIC};
-use crate::recorder::Recorder;
+use crate::messages::{decode, AngleSensor, JsonMessage, Truth, IMAGE_TOPIC};
 
 /// Name of the rig attachment.
 pub const RIG_ATTACHMENT: &str = "rig.toml";
@@ -54,71 +47,17 @@ pub fn live_metadata(exposure_s: f64) -> BTreeMap<String, String> {
     [("source", "live".to_string()), (TRUTH_KEY, TRUTH_PER_FRAME.to_string()), (EXPOSURE_KEY, exposure_s.to_string())].into_iter().map(|(k, v)| (k.to_string(), v)).collect()
 }
 
-/// What [`generate`] wrote.
-#[derive(Debug, Clone, PartialEq)]
-pub struct GenerateSummary {
-    /// Frames written.
-    pub frames: usize,
-    /// Frames with every rod tag visible.
-    pub visible_frames: usize,
-    /// Sensor readings written.
-    pub readings: usize,
-}
-
-/// Writes a dataset of `frames` frames; `progress(k)` is called after each.
-/// The output is a function of (preset, seed, frames) alone.
-pub fn generate(preset: &Preset, seed: u64, frames: usize, path: &Path, progress: &mut dyn FnMut(usize)) -> Result<GenerateSummary> {
-    if frames == 0 {
-        return Err(DatasetError::Invalid("--frames must be at least 1".into()).into());
-    }
-    let duration = frames as f64 / preset.fps + preset.effects.exposure_s;
-    let traj = preset.motion.trajectory(seed, duration)?;
-    let renderer = Renderer::new(&preset.rig, RenderConfig { texture_seed: seed, ..preset.render.clone() })?;
-    let (w, h) = (renderer.width(), renderer.height());
-    let mut rec = Recorder::create(path)?;
-    rec.attach(RIG_ATTACHMENT, "application/toml", preset.rig.to_toml().as_bytes())?;
-    let meta: BTreeMap<String, String> = [
-        ("preset", preset.name.to_string()),
-        ("seed", seed.to_string()),
-        ("frames", frames.to_string()),
-        ("fps", preset.fps.to_string()),
-        (EXPOSURE_KEY, preset.effects.exposure_s.to_string()),
-        ("width", w.to_string()),
-        ("height", h.to_string()),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
-    rec.metadata(METADATA_NAME, meta)?;
-    rec.add_json_topic(&Truth::TOPIC)?;
-    let mut sensors = SensorSuite::new(AngleSensorModel::default(), GyroModel::default(), EncoderModel::default(), seed);
-    let mut noise = Rng::new(seed, 0x1_0a5e);
-    let mut readings = Vec::new();
-    let mut summary = GenerateSummary { frames, visible_frames: 0, readings: 0 };
-    for k in 0..frames {
-        let (pixels, truth) = render_frame(&renderer, preset, traj.as_ref(), k, &mut noise);
-        readings.clear();
-        sensors.advance(traj.as_ref(), truth.t_s, &mut readings);
-        for r in &readings {
-            match *r {
-                Reading::Angle { t_s, theta_rad } => rec.write(seconds_to_ns(t_s), &AngleSensor { t: t_s, theta: theta_rad })?,
-                Reading::Gyro { t_s, omega_rad_s } => rec.write(seconds_to_ns(t_s), &Gyro { t: t_s, omega: omega_rad_s })?,
-                Reading::Encoder { t_s, x_m } => rec.write(seconds_to_ns(t_s), &Encoder { t: t_s, x: x_m })?,
-            }
-        }
-        summary.readings += readings.len();
-        let ns = seconds_to_ns(truth.t_s);
-        match preset.effects.jpeg_quality {
-            Some(q) => rec.write_jpeg(ns, encode(&pixels, w, h, ".jpg", q)?)?,
-            None => rec.write_foxglove(IMAGE_TOPIC, ns, &mono8_message(ns, pixels, w as u32, h as u32))?,
-        }
-        let s = truth.state;
-        rec.write(ns, &Truth { t: truth.t_s, theta: s.theta_rad, omega: s.omega_rad_s, x: s.x_m, v: s.v_m_s, frame: Some(k as u64), visible: Some(truth.visible) })?;
-        summary.visible_frames += truth.visible as usize;
-        progress(k + 1);
-    }
-    rec.finish()?;
-    Ok(summary)
+/// Ground truth of one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameTruth {
+    /// 0-based frame index.
+    pub frame: usize,
+    /// Mid-exposure time, s.
+    pub t_s: f64,
+    /// State at mid-exposure.
+    pub state: State,
+    /// Every rod tag's printed area is in the image and uncovered for the whole exposure.
+    pub visible: bool,
 }
 
 /// A frame read back from a dataset.

@@ -118,9 +118,9 @@ pub enum RecordingError {
     /// A rig or camera problem, from the vision crate.
     #[error(transparent)]
     Vision(#[from] pendulum_vision::VisionError),
-    /// A dataset problem (rendering, output files), from the datasets crate.
+    /// An output file that could not be written or renamed into place.
     #[error(transparent)]
-    Dataset(#[from] pendulum_datasets::DatasetError),
+    Output(#[from] pendulum_outputs::OutputError),
     /// OpenCV failed (decoding or encoding an image).
     #[error("opencv")]
     OpenCv(#[from] opencv::Error),

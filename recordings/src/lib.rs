@@ -12,7 +12,8 @@
 //! - [`image_msg`]: Foxglove and ROS 2 image messages;
 //! - [`bag_source::McapSource`]: vision's `FrameSource` over a recording's
 //!   images, and [`bag_source::open`] for any input `track` takes;
-//! - [`dataset`]: dataset files (rendered frames with their truth);
+//! - [`dataset`]: reading dataset files (rendered frames with their truth,
+//!   written by `pendulum-datasets`);
 //! - [`view::LiveView`]: the live Foxglove WebSocket view.
 //!
 //! ```no_run
@@ -44,8 +45,6 @@ pub mod recorder;
 pub mod rosbag;
 pub mod view;
 
-#[cfg(test)]
-mod dataset_tests;
 
 pub use bag_source::{open, McapSource};
 pub use error::{RecordingError, Result};

@@ -12,7 +12,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use mcap::records::MessageHeader;
-use pendulum_datasets::output::AtomicFile;
+use pendulum_outputs::AtomicFile;
 
 use crate::error::{RecordingError, Result};
 use crate::messages::{JsonMessage, JsonTopic, IMAGE_TOPIC};

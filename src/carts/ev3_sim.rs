@@ -20,7 +20,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use pendulum_control::cart::{Cart, CartReading};
 use pendulum_control::plant::MotorModel;
-use pendulum_datasets::live_rig::RigMotors;
+use pendulum_sim::live_rig::RigMotors;
 
 use super::ev3::{Ev3Cart, Ev3Options, LARGE_MOTOR};
 

@@ -104,7 +104,7 @@ pub fn open(spec: &str, plant: &crate::io::PlantModel) -> Result<Box<dyn Cart>> 
     Ok(match kind {
         // the `paper` plant upright at rest, integrated in real time: the same
         // rig `--camera sim` renders, here without a camera
-        "sim" => Box::new(pendulum_datasets::live_rig::LiveRig::start(Plant::new(plant.params)?, State::default(), vec![], false).cart()),
+        "sim" => Box::new(pendulum_sim::live_rig::LiveRig::start(Plant::new(plant.params)?, State::default(), vec![], false).cart()),
         "serial" if !s.path.is_empty() => {
             s.finish("none")?;
             Box::new(SerialCart::open(&s.path)?)
@@ -142,7 +142,7 @@ const SIM_LINKS: [(&str, Duration, Option<Duration>); 3] =
 /// Bluetooth link's one-way delay, which `link` alone does not model).
 /// `plant` is the loop's (the driver turns forces into power through its
 /// drive), `truth` the rig's (the brick's motors are its drive).
-pub fn open_on_rig(spec: &str, rig: &pendulum_datasets::live_rig::LiveRig, plant: &crate::io::PlantModel, truth: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
+pub fn open_on_rig(spec: &str, rig: &pendulum_sim::live_rig::LiveRig, plant: &crate::io::PlantModel, truth: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
     // a simulated cart's battery=VOLTS, 0 to 12
     let battery = |s: &mut Spec, cart: &str| -> Result<f64> {
         match s.take("battery") {

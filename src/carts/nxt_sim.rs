@@ -61,7 +61,7 @@ pub struct BrickConfig {
     pub physics: Option<Physics>,
     /// Motors driving the simulated rig's cart-pole (the motors of all
     /// driven ports together), instead of either.
-    pub rig: Option<(Arc<pendulum_datasets::live_rig::RigMotors>, MotorModel)>,
+    pub rig: Option<(Arc<pendulum_sim::live_rig::RigMotors>, MotorModel)>,
 }
 
 /// A cart-pole driven by the brick's motors.

@@ -7,7 +7,7 @@ use pendulum_control::metrics::{summarize, RunSummary, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
 use pendulum_control::sim::{simulate_linear, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
-use pendulum_datasets::vision_loop::MAX_TRANSFER_S;
+use pendulum_sim::vision_loop::MAX_TRANSFER_S;
 use serde_json::json;
 
 use super::sim::{build_controller, run_loop, CameraArgs, LoopSpec, SensorChoice};

@@ -6,7 +6,8 @@ use anyhow::{bail, Context, Result};
 use opencv::core::{Mat, Point, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc, videoio};
-use pendulum_recordings::dataset::{generate, DatasetReader};
+use pendulum_datasets::write::generate;
+use pendulum_recordings::dataset::DatasetReader;
 use pendulum_datasets::presets::{Motion, Preset};
 
 use crate::cli::DatasetCommand;
@@ -40,7 +41,7 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
             crate::io::check_output_dir(output)?;
             let bar = crate::progress::bar(*frames as u64, "rendering");
             let s = generate(&p, *seed, *frames, output, &mut |k| bar.set_position(k as u64)).map_err(|e| match e {
-                pendulum_recordings::RecordingError::Dataset(e) => crate::io::write_error(output, e),
+                pendulum_datasets::DatasetError::Recording(pendulum_recordings::RecordingError::Output(e)) => crate::io::write_error(output, e),
                 e => anyhow::Error::new(e).context(format!("cannot write {}", output.display())),
             })?;
             bar.finish_and_clear();
@@ -92,7 +93,7 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
     if !side.exists() {
         std::fs::create_dir_all(&side).with_context(|| format!("cannot create {}", side.display()))?;
         // made for this export: an interrupted one removes it with what it holds
-        pendulum_datasets::output::track_temporary(&side);
+        pendulum_outputs::track_temporary(&side);
     }
     let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let (w, h) = (reader.rig.camera.width as i32, reader.rig.camera.height as i32);
@@ -106,7 +107,7 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
         }
         let parent = frames_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let tmp = tempfile::Builder::new().prefix(".pendulum-frames-").tempdir_in(parent)?;
-        pendulum_datasets::output::track_temporary(tmp.path());
+        pendulum_outputs::track_temporary(tmp.path());
         (Some(tmp), None)
     } else {
         let (cc, _) = fourcc(&ext)?;
@@ -159,7 +160,7 @@ fn export(dataset: &Path, out: &Path) -> Result<()> {
             std::fs::remove_dir(frames_dir).with_context(|| format!("cannot replace {}", frames_dir.display()))?;
         }
         let kept = dir.keep();
-        pendulum_datasets::output::set_public(&kept)?;
+        pendulum_outputs::set_public(&kept)?;
         std::fs::rename(&kept, frames_dir).with_context(|| format!("cannot create {}", frames_dir.display()))?;
     }
     staged.commit()?;

@@ -15,11 +15,11 @@ use pendulum_control::observer::{ObserverConfig, Reading, SensorReading};
 use pendulum_control::plant::{Plant, State};
 use pendulum_control::safety::{SafetyConfig, StopReason};
 use pendulum_control::step::{ControlStep, StepConfig, Tick};
-use pendulum_datasets::live_rig::{LiveCameraConfig, LiveRig};
+use pendulum_sim::live_rig::{LiveCameraConfig, LiveRig};
 use pendulum_recordings::messages::{self as msg, seconds_to_ns};
 use pendulum_recordings::recorder::Recorder;
 use pendulum_recordings::view::LiveView;
-use pendulum_datasets::vision_loop::camera_reading;
+use pendulum_sim::vision_loop::camera_reading;
 use pendulum_vision::prefetch::{Fetch, Prefetch, Queue};
 use pendulum_vision::source::{Frame, FrameSource, VideoSource};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
@@ -184,7 +184,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         Some(p) => super::load_rig(p)?,
         None if simulated => {
             // a webcam-like camera: 40 ms from mid-exposure to arrival
-            let mut r = pendulum_datasets::vision_loop::loop_rig();
+            let mut r = pendulum_datasets::presets::loop_rig();
             r.camera.latency_ms = SIM_LATENCY_MS;
             r
         }

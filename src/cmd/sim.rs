@@ -13,7 +13,8 @@ use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
-use pendulum_datasets::vision_loop::{loop_rig, CameraTiming, VisionSensor, MAX_TRANSFER_S};
+use pendulum_datasets::presets::loop_rig;
+use pendulum_sim::vision_loop::{CameraTiming, VisionSensor, MAX_TRANSFER_S};
 use pendulum_recordings::messages::{self as msg, seconds_to_ns};
 use pendulum_recordings::recorder::Recorder;
 use serde_json::{json, Value};

@@ -1,10 +1,28 @@
-//! Output files that appear under their final name only when complete.
+//! # pendulum-outputs
+//!
+//! Output files that appear under their final name only when complete:
+//! [`AtomicFile`] for one file, [`OutputSet`] for a command's outputs
+//! committed all or nothing, and [`remove_temporaries`] for an interrupted
+//! run. Every crate that writes a file uses it; it depends on none of them.
+#![deny(missing_docs)]
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::error::{DatasetError, Result};
+/// A file that could not be created, written or renamed into place.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {error}", path.display())]
+pub struct OutputError {
+    /// The destination.
+    pub path: PathBuf,
+    /// The OS error; part of the message, not a separate `source()`, so
+    /// that an error chain names it once.
+    pub error: std::io::Error,
+}
+
+/// Result alias for this crate.
+pub type Result<T> = std::result::Result<T, OutputError>;
 
 /// A file written to a hidden temporary beside its destination and renamed
 /// into place by [`AtomicFile::commit`]. Dropped without commit, the
@@ -24,13 +42,13 @@ impl AtomicFile {
             _ => PathBuf::from("."),
         };
         if !dir.is_dir() {
-            return Err(DatasetError::Io { path: dest.to_path_buf(), error: std::io::Error::new(std::io::ErrorKind::NotFound, format!("folder {} does not exist", dir.display())) });
+            return Err(OutputError { path: dest.to_path_buf(), error: std::io::Error::new(std::io::ErrorKind::NotFound, format!("folder {} does not exist", dir.display())) });
         }
         let tmp = tempfile::Builder::new()
             .prefix(".pendulum-")
             .suffix(".part")
             .tempfile_in(&dir)
-            .map_err(|error| DatasetError::Io { path: dest.to_path_buf(), error })?;
+            .map_err(|error| OutputError { path: dest.to_path_buf(), error })?;
         track_temporary(tmp.path());
         Ok(Self { tmp, dest: dest.to_path_buf() })
     }
@@ -42,7 +60,7 @@ impl AtomicFile {
 
     /// A second handle on the temporary (for writers that take ownership).
     pub fn reopen(&self) -> Result<File> {
-        self.tmp.reopen().map_err(|error| DatasetError::Io { path: self.dest.clone(), error })
+        self.tmp.reopen().map_err(|error| OutputError { path: self.dest.clone(), error })
     }
 
     /// The final path.
@@ -54,9 +72,9 @@ impl AtomicFile {
     /// tool writes; temporaries start private) and renames into place.
     pub fn commit(self) -> Result<()> {
         let dest = self.dest.clone();
-        self.tmp.as_file().sync_all().map_err(|error| DatasetError::Io { path: dest.clone(), error })?;
-        set_public(self.tmp.path()).map_err(|error| DatasetError::Io { path: dest.clone(), error })?;
-        self.tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, error: e.error })?;
+        self.tmp.as_file().sync_all().map_err(|error| OutputError { path: dest.clone(), error })?;
+        set_public(self.tmp.path()).map_err(|error| OutputError { path: dest.clone(), error })?;
+        self.tmp.persist(&dest).map_err(|e| OutputError { path: dest, error: e.error })?;
         Ok(())
     }
 }
@@ -84,7 +102,7 @@ pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<()> {
     let path = dest.to_path_buf();
     {
         let mut w = BufWriter::new(f.file());
-        w.write_all(bytes).and_then(|_| w.flush()).map_err(|error| DatasetError::Io { path, error })?;
+        w.write_all(bytes).and_then(|_| w.flush()).map_err(|error| OutputError { path, error })?;
     }
     f.commit()
 }
@@ -121,7 +139,7 @@ impl OutputSet {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
         };
-        let io = |error| DatasetError::Io { path: dest.to_path_buf(), error };
+        let io = |error| OutputError { path: dest.to_path_buf(), error };
         if !dir.is_dir() {
             return Err(io(std::io::Error::new(std::io::ErrorKind::NotFound, format!("folder {} does not exist", dir.display()))));
         }
@@ -137,7 +155,7 @@ impl OutputSet {
     /// Stages a whole buffer.
     pub fn stage_bytes(&mut self, dest: &Path, bytes: &[u8]) -> Result<()> {
         let tmp = self.stage(dest)?;
-        std::fs::write(&tmp, bytes).map_err(|error| DatasetError::Io { path: dest.to_path_buf(), error })
+        std::fs::write(&tmp, bytes).map_err(|error| OutputError { path: dest.to_path_buf(), error })
     }
 
     /// Flushes every temporary to disk, then renames each into place (0644).
@@ -145,7 +163,7 @@ impl OutputSet {
     /// destination is a folder.
     pub fn commit(self) -> Result<()> {
         for (tmp, dest) in &self.staged {
-            let io = |error| DatasetError::Io { path: dest.clone(), error };
+            let io = |error| OutputError { path: dest.clone(), error };
             if dest.is_dir() {
                 return Err(io(std::io::Error::new(std::io::ErrorKind::IsADirectory, "is a folder")));
             }
@@ -153,7 +171,7 @@ impl OutputSet {
             set_public(tmp).map_err(io)?;
         }
         for (tmp, dest) in self.staged {
-            tmp.persist(&dest).map_err(|e| DatasetError::Io { path: dest, error: e.error })?;
+            tmp.persist(&dest).map_err(|e| OutputError { path: dest, error: e.error })?;
         }
         Ok(())
     }

@@ -21,10 +21,10 @@ use pendulum_control::sim::Disturbance;
 use pendulum_vision::rig::Rig;
 use pendulum_vision::source::{Frame, FrameSource};
 
-use crate::effects::ImageEffects;
-use crate::error::{DatasetError, Result};
-use crate::render::{RenderConfig, Renderer, SceneState, Shutter};
-use crate::rng::Rng;
+use pendulum_datasets::effects::ImageEffects;
+use pendulum_datasets::{DatasetError, Result};
+use pendulum_datasets::render::{RenderConfig, Renderer, SceneState, Shutter};
+use pendulum_datasets::rng::Rng;
 use crate::vision_loop::state_at;
 
 /// The simulated camera's timing.
@@ -472,7 +472,7 @@ mod tests {
 
     #[test]
     fn frames_arrive_after_the_latency_with_the_state_at_mid_exposure() {
-        let rig = crate::vision_loop::loop_rig();
+        let rig = pendulum_datasets::presets::loop_rig();
         let live = LiveRig::start(Plant::new(Params::paper()).unwrap(), State::at_angle(0.05), vec![], false);
         let mut cart = live.cart();
         cart.command(0.0).unwrap(); // release the rod: it falls

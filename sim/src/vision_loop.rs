@@ -15,11 +15,11 @@ use pendulum_vision::rig::Rig;
 use pendulum_vision::source::Frame;
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
-use crate::effects::ImageEffects;
-use crate::exposure::{Exposure, RenderPath};
-use crate::error::{DatasetError, Result};
-use crate::render::{RenderConfig, Renderer, SceneState};
-use crate::rng::Rng;
+use pendulum_datasets::effects::ImageEffects;
+use pendulum_datasets::exposure::{Exposure, RenderPath};
+use pendulum_datasets::{DatasetError, Result};
+use pendulum_datasets::render::{RenderConfig, Renderer, SceneState};
+use pendulum_datasets::rng::Rng;
 
 /// The camera's timing.
 #[derive(Debug, Clone, PartialEq)]
@@ -263,7 +263,7 @@ impl VisionSensor {
             return;
         }
         let t_mid = start + 0.5 * exp;
-        let jpeg = if self.record_jpeg { crate::effects::encode(px, w, h, ".jpg", 80).ok() } else { None };
+        let jpeg = if self.record_jpeg { pendulum_datasets::effects::encode(px, w, h, ".jpg", 80).ok() } else { None };
         let Ok(flat) = opencv::core::Mat::from_slice(px) else { return };
         let Ok(gray) = flat.reshape(1, h as i32).and_then(|m| m.try_clone()) else { return };
         self.in_flight.push_back(InFlight { ready_s: start + exp + 0.5 * readout + self.timing.transfer_s, frame: Frame { index: k, t_s: t_mid, gray }, jpeg });
@@ -347,30 +347,10 @@ pub(crate) fn state_at(history: &VecDeque<(f64, State)>, t: f64) -> State {
     }
 }
 
-/// The rig of the closed-loop demo: the interfaces.md example rig seen
-/// through a webcam's wide lens from further back, so that the camera sees
-/// the cart over ±0.9 m of the simulated 1 m track.
-pub fn loop_rig() -> Rig {
-    let mut rig = crate::presets::Preset::by_name("clean").map(|p| p.rig).unwrap_or_else(|e| panic!("built-in preset: {e}"));
-    rig.camera.fx = LOOP_FOCAL_PX;
-    rig.camera.fy = LOOP_FOCAL_PX;
-    rig.camera.tvec[2] = LOOP_CAMERA_DISTANCE_M;
-    rig
-}
-
-/// The loop rig's focal length, px: a 70° horizontal field of view at 640
-/// px, as a typical USB webcam's (e.g. 70–78°). The example rig's 700 px
-/// (49°) at 1 m loses the cart at ±0.43 m.
-pub const LOOP_FOCAL_PX: f64 = 457.0;
-
-/// The loop rig's camera distance from the rod's plane, m: at 70° it sees
-/// ±0.91 m there, and the rod's 4 cm tags are 14 px wide.
-pub const LOOP_CAMERA_DISTANCE_M: f64 = 1.3;
-
 #[cfg(test)]
 mod timing_tests {
     use super::CameraTiming;
-    use crate::DatasetError;
+    use pendulum_datasets::DatasetError;
 
     #[test]
     fn camera_timing_names_the_bad_field() {

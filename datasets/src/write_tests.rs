@@ -5,10 +5,11 @@ use std::collections::HashMap;
 use apriltag::{DetectorBuilder, Family, Image};
 use opencv::prelude::*;
 
-use pendulum_datasets::presets::{Preset, PRESETS};
+use pendulum_recordings::dataset::DatasetReader;
+use pendulum_recordings::messages::{JsonMessage, Truth, IMAGE_TOPIC};
 
-use crate::dataset::{generate, DatasetReader};
-use crate::messages::{JsonMessage, Truth, IMAGE_TOPIC};
+use crate::presets::{Preset, PRESETS};
+use crate::write::generate;
 
 /// The AprilTag library reports corners +0.5 px off OpenCV's pixel-centre
 /// convention (measured on these clean frames: +0.499, +0.503 px mean over
@@ -162,9 +163,9 @@ fn a_corrupt_truth_message_names_the_file_and_topic() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.mcap");
     let preset = Preset::by_name("clean").unwrap();
-    let mut rec = crate::recorder::Recorder::create(&path).unwrap();
-    rec.attach(crate::dataset::RIG_ATTACHMENT, "application/toml", preset.rig.to_toml().as_bytes()).unwrap();
-    rec.write_foxglove(IMAGE_TOPIC, 5_000_000, &crate::image_msg::mono8_message(5_000_000, vec![0; 64 * 48], 64, 48)).unwrap();
+    let mut rec = pendulum_recordings::recorder::Recorder::create(&path).unwrap();
+    rec.attach(pendulum_recordings::dataset::RIG_ATTACHMENT, "application/toml", preset.rig.to_toml().as_bytes()).unwrap();
+    rec.write_foxglove(IMAGE_TOPIC, 5_000_000, &pendulum_recordings::image_msg::mono8_message(5_000_000, vec![0; 64 * 48], 64, 48)).unwrap();
     rec.add_json_topic(&Truth::TOPIC).unwrap();
     rec.write_bytes(Truth::TOPIC.topic, 5_000_000, b"\x00garbage").unwrap();
     rec.finish().unwrap();

@@ -23,7 +23,8 @@ use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, 
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
 use pendulum_datasets::exposure::RenderPath;
-use pendulum_datasets::vision_loop::{loop_rig, BlurSampling, CameraTiming, VisionSensor};
+use pendulum_datasets::presets::loop_rig;
+use pendulum_sim::vision_loop::{BlurSampling, CameraTiming, VisionSensor};
 
 /// A swing of a few degrees with the cart moving, as when balancing through a disturbance.
 fn state_at(t: f64) -> State {

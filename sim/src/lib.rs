@@ -1,0 +1,20 @@
+//! # pendulum-sim
+//!
+//! The simulated rig, on top of the renderer of `pendulum-datasets`:
+//! - [`vision_loop`]: the camera in the simulated loop, a stepped
+//!   [`pendulum_control::sensor::Sensor`] that renders what the camera sees
+//!   of the simulated state, delivers it after the camera's latency and
+//!   tracks it (`sim --sensor vision`, `compare`, `sweep`, `demo`);
+//! - [`live_rig`]: the same rig in real time on its own threads, a camera
+//!   ([`pendulum_vision::source::FrameSource`]) and a cart for
+//!   `live --camera sim`.
+//!
+//! # Conventions
+//! - Geometry and units of `shared/interfaces.md` §1 (θ from upright, positive
+//!   toward +X; SI units).
+#![deny(missing_docs)]
+
+pub mod live_rig;
+pub mod vision_loop;
+#[cfg(test)]
+mod blur_tests;
