@@ -241,11 +241,6 @@ pub fn csv_f64(v: f64) -> String {
     }
 }
 
-/// A JSON number, or null for NaN/∞.
-pub fn json_f64(v: f64) -> serde_json::Value {
-    serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
-}
-
 /// Fails when a path's extension is not one of `allowed`.
 pub fn require_extension(path: &Path, allowed: &[&str], what: &str) -> Result<()> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();

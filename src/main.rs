@@ -8,6 +8,7 @@ mod io;
 mod plot;
 mod print;
 mod progress;
+mod report;
 
 use clap::Parser;
 

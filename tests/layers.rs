@@ -1,6 +1,8 @@
 //! The crates' layers: each workspace crate depends only on crates below
 //! it, read from `cargo metadata`. Dev-dependencies are left out: a test
-//! may render frames with the crate above it.
+//! may render frames with the crate above it. And no report is built by
+//! hand with `serde_json::json!` outside tests: every report is a typed
+//! struct (`src/report.rs`).
 //!
 //! | layer | crates |
 //! |---|---|
@@ -73,3 +75,42 @@ fn every_crate_depends_only_on_crates_below_it() {
     let (_, bin) = crates.iter().find(|(n, _)| n == "pendulum").expect("the binary's package");
     assert_eq!(bin.len(), LAYERS.len() - 1, "{bin:?}");
 }
+
+/// Every `.rs` file under `dir`.
+fn rust_files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+        let p = e.expect("a folder entry").path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn no_json_macro_outside_tests() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for dir in ["src", "outputs/src", "control/src", "vision/src", "calib/src", "recordings/src", "datasets/src", "sim/src"] {
+        rust_files(&root.join(dir), &mut files);
+    }
+    assert!(files.len() > 50, "{} source files: the walk missed the tree", files.len());
+    let mut found = Vec::new();
+    for f in &files {
+        let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if name.ends_with("tests.rs") {
+            continue;
+        }
+        let text = std::fs::read_to_string(f).expect("a source file");
+        // a file's unit tests come last, after its `#[cfg(test)]`
+        let code = text.split("#[cfg(test)]").next().unwrap_or("");
+        for (i, line) in code.lines().enumerate() {
+            if line.contains(concat!("json", "!(")) || line.contains(concat!("json", "!{")) || line.contains(concat!("json", "![")) {
+                found.push(format!("{}:{}", f.strip_prefix(root).unwrap_or(f).display(), i + 1));
+            }
+        }
+    }
+    assert!(found.is_empty(), "reports built with json! instead of a typed struct: {}", found.join(", "));
+}
+

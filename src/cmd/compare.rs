@@ -8,11 +8,10 @@ use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
 use pendulum_control::sim::{simulate_linear, Disturbance, DisturbanceKind, Sample, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_sim::vision_loop::MAX_TRANSFER_S;
-use serde_json::json;
 
 use super::sim::{build_controller, run_loop, CameraArgs, LoopSpec, SensorChoice};
 use crate::cli::{CompareArgs, CompareModel, ControllerKind, SensorKind};
-use crate::io::json_f64;
+use crate::report::CompareRow;
 
 const CONTROLLERS: [ControllerKind; 5] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid, ControllerKind::FuzzyPidPaper];
 /// When the impulse starts in the impulse run and in the robustness search, s.
@@ -94,16 +93,8 @@ pub fn run(a: &CompareArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     if a.json {
-        let v: Vec<_> = rows
-            .iter()
-            .map(|(k, i, d, m)| {
-                let one = |s: &RunSummary| {
-                    json!({"balanced": s.balanced, "settling_time_s": json_f64(s.response.settling_time_s), "overshoot_pct": json_f64(s.response.overshoot_pct),
-                           "theta_rms_deg": json_f64(s.theta_rms_deg), "force_max_n": json_f64(s.force_max_n), "x_max_m": json_f64(s.x_max_m)})
-                };
-                json!({"controller": k.name(), "initial_angle": one(i), "impulse": one(d), "max_impulse_n_s": m})
-            })
-            .collect();
+        let v: Vec<CompareRow> =
+            rows.iter().map(|(k, i, d, m)| CompareRow { controller: k.name().to_string(), impulse: d.into(), initial_angle: i.into(), max_impulse_n_s: *m }).collect();
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }

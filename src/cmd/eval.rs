@@ -7,10 +7,9 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 use pendulum_datasets::eval::{ErrorStats, EvalFrames, TrackerReport, ANGLE_THRESHOLD_DEG};
 use pendulum_vision::tracker::Tracker;
-use serde_json::{json, Value};
 
 use crate::cli::EvalArgs;
-use crate::io::json_f64;
+use crate::report::{EvalReport, OffsetRow, OmegaRow, Percentiles, StampRow, ThetaRow};
 use crate::plot::{Panel, Series};
 
 use super::eval_input::{is_export, EvalInput};
@@ -38,7 +37,7 @@ fn datasets(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 struct Row {
     name: String,
-    report: Value,
+    report: EvalReport,
     theta_err_series: Vec<(f64, f64)>,
 }
 
@@ -92,30 +91,29 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         bail!("{}: no frames", path.display());
     }
     let r = TrackerReport::compute(&EvalFrames { estimates: &ests, truths: &truths, angle_sensor: &sensor, stamp_error_ms: &t_err, latency_ms: &latency });
-    let to_json = |s: ErrorStats| json!({"n": s.n, "rms": json_f64(s.rms), "p99": json_f64(s.p99), "max": json_f64(s.max), "over_1deg": s.over_threshold});
     let name = if path.is_dir() { path.file_name() } else { path.file_stem() }.and_then(|s| s.to_str()).unwrap_or("dataset").to_string();
-    let report = json!({
-        "dataset": path.display().to_string(),
-        "preset": preset,
-        "frames": r.frames,
-        "visible_frames": r.visible_frames,
-        "detection_rate": r.detection_rate.map_or(Value::Null, json_f64),
-        "valid_on_hidden_frames": r.valid_on_hidden_frames,
-        "hidden_frames_theta_err_max_deg": json_f64(r.hidden_frames_theta_err_max_deg),
-        "theta_deg": {"smoothed": to_json(r.theta_smoothed_deg), "causal": to_json(r.theta_causal_deg), "raw_fit": to_json(r.theta_raw_fit_deg)},
-        "omega_deg_s": {"smoothed_rms": json_f64(r.omega_smoothed_rms_deg_s), "causal_rms": json_f64(r.omega_causal_rms_deg_s), "finite_difference_rms": json_f64(r.omega_finite_difference_rms_deg_s)},
-        "x_mm_rms": json_f64(r.x_rms_mm),
-        "theta_bias_deg": json_f64(r.theta_bias_deg),
-        "t_err_ms": {"rms": json_f64(r.stamp_error_ms.rms), "max": json_f64(r.stamp_error_ms.max), "mean": json_f64(r.stamp_error_mean_ms)},
-        "cart_offsets_mm": tracker.cart_offsets().iter().map(|o| o.map_or(Value::Null, |o| json!({"offset": json_f64(o.offset_m * 1e3), "std": json_f64(o.var_m2.sqrt() * 1e3)}))).collect::<Vec<_>>(),
-        "causal_lag_ms": json_f64(r.causal_lag_ms),
-        "frame_interval_ms": json_f64(r.frame_interval_ms),
-        "latency_ms": {"p50": json_f64(r.latency_p50_ms), "p99": json_f64(r.latency_p99_ms)},
-        "full_frame_searches": tracker.full_frame_searches(),
-        "edge_tracked_frames": tracker.edge_tracked_frames(),
-        "angle_sensor_deg": to_json(r.angle_sensor_deg),
-        "true_rig_theta_deg": if a.rig.is_some() { to_json(ErrorStats::of(&true_rig_theta, ANGLE_THRESHOLD_DEG)) } else { Value::Null },
-    });
+    let report = EvalReport {
+        angle_sensor_deg: r.angle_sensor_deg.into(),
+        cart_offsets_mm: tracker.cart_offsets().iter().map(|o| o.map(|o| OffsetRow { offset: o.offset_m * 1e3, std: o.var_m2.sqrt() * 1e3 })).collect(),
+        causal_lag_ms: r.causal_lag_ms,
+        dataset: path.display().to_string(),
+        detection_rate: r.detection_rate,
+        edge_tracked_frames: tracker.edge_tracked_frames(),
+        frame_interval_ms: r.frame_interval_ms,
+        frames: r.frames,
+        full_frame_searches: tracker.full_frame_searches(),
+        hidden_frames_theta_err_max_deg: r.hidden_frames_theta_err_max_deg,
+        latency_ms: Percentiles { p50: r.latency_p50_ms, p99: r.latency_p99_ms },
+        omega_deg_s: OmegaRow { causal_rms: r.omega_causal_rms_deg_s, finite_difference_rms: r.omega_finite_difference_rms_deg_s, smoothed_rms: r.omega_smoothed_rms_deg_s },
+        preset,
+        t_err_ms: StampRow { max: r.stamp_error_ms.max, mean: r.stamp_error_mean_ms, rms: r.stamp_error_ms.rms },
+        theta_bias_deg: r.theta_bias_deg,
+        theta_deg: ThetaRow { causal: r.theta_causal_deg.into(), raw_fit: r.theta_raw_fit_deg.into(), smoothed: r.theta_smoothed_deg.into() },
+        true_rig_theta_deg: a.rig.is_some().then(|| ErrorStats::of(&true_rig_theta, ANGLE_THRESHOLD_DEG).into()),
+        valid_on_hidden_frames: r.valid_on_hidden_frames,
+        visible_frames: r.visible_frames,
+        x_mm_rms: r.x_rms_mm,
+    };
     Ok(Row { name, report, theta_err_series: r.theta_err_series_deg })
 }
 
@@ -142,45 +140,54 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         println!("|---|---|---|---|");
         for r in &rows {
             let v = &r.report;
-            let f = |x: &Value| x.as_f64().map_or("—".into(), |x| format!("{x:.4}"));
-            println!("| {} | {} | {} | {} / {} |", r.name, f(&v["theta_deg"]["smoothed"]["rms"]), f(&v["true_rig_theta_deg"]["rms"]), f(&v["theta_deg"]["smoothed"]["max"]), f(&v["true_rig_theta_deg"]["max"]));
+            let true_rig = v.true_rig_theta_deg;
+            println!("| {} | {} | {} | {} / {} |", r.name, fixed(v.theta_deg.smoothed.rms, 4), fixed(true_rig.map_or(f64::NAN, |t| t.rms), 4), fixed(v.theta_deg.smoothed.max, 4), fixed(true_rig.map_or(f64::NAN, |t| t.max), 4));
         }
         println!();
     }
     if a.json {
-        let v: Vec<&Value> = rows.iter().map(|r| &r.report).collect();
+        let v: Vec<&EvalReport> = rows.iter().map(|r| &r.report).collect();
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
-    let f = |v: &Value, d: usize| v.as_f64().map_or("—".into(), |x| format!("{x:.d$}"));
     println!("| dataset | detection | θ RMS (°) | θ bias (°) | θ p99 (°) | θ max (°) | > 1° | causal θ RMS (°), lag (ms) | ω RMS smoothed / causal / finite diff. (°/s) | x RMS (mm) | t error RMS / max (ms) | latency p50 / p99 (ms) | angle sensor θ RMS / max (°), > 1° | valid on hidden frames |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         let v = &r.report;
+        let (th, om) = (&v.theta_deg, &v.omega_deg_s);
         println!(
             "| {} | {} | {} | {} | {} | {} | {} | {}, {} | {} / {} / {} | {} | {} / {} | {} / {} | {} / {}, {} | {} |",
             r.name,
-            v["detection_rate"].as_f64().map_or("—".into(), |d| format!("{:.2} %", 100.0 * d)),
-            f(&v["theta_deg"]["smoothed"]["rms"], 4),
-            f(&v["theta_bias_deg"], 4),
-            f(&v["theta_deg"]["smoothed"]["p99"], 4),
-            f(&v["theta_deg"]["smoothed"]["max"], 4),
-            v["theta_deg"]["smoothed"]["over_1deg"],
-            f(&v["theta_deg"]["causal"]["rms"], 4),
-            f(&v["causal_lag_ms"], 2),
-            f(&v["omega_deg_s"]["smoothed_rms"], 2),
-            f(&v["omega_deg_s"]["causal_rms"], 2),
-            f(&v["omega_deg_s"]["finite_difference_rms"], 2),
-            f(&v["x_mm_rms"], 3),
-            f(&v["t_err_ms"]["rms"], 3),
-            f(&v["t_err_ms"]["max"], 3),
-            f(&v["latency_ms"]["p50"], 3),
-            f(&v["latency_ms"]["p99"], 3),
-            f(&v["angle_sensor_deg"]["rms"], 3),
-            f(&v["angle_sensor_deg"]["max"], 3),
-            v["angle_sensor_deg"]["over_1deg"],
-            v["valid_on_hidden_frames"],
+            v.detection_rate.filter(|d| d.is_finite()).map_or("—".into(), |d| format!("{:.2} %", 100.0 * d)),
+            fixed(th.smoothed.rms, 4),
+            fixed(v.theta_bias_deg, 4),
+            fixed(th.smoothed.p99, 4),
+            fixed(th.smoothed.max, 4),
+            th.smoothed.over_1deg,
+            fixed(th.causal.rms, 4),
+            fixed(v.causal_lag_ms, 2),
+            fixed(om.smoothed_rms, 2),
+            fixed(om.causal_rms, 2),
+            fixed(om.finite_difference_rms, 2),
+            fixed(v.x_mm_rms, 3),
+            fixed(v.t_err_ms.rms, 3),
+            fixed(v.t_err_ms.max, 3),
+            fixed(v.latency_ms.p50, 3),
+            fixed(v.latency_ms.p99, 3),
+            fixed(v.angle_sensor_deg.rms, 3),
+            fixed(v.angle_sensor_deg.max, 3),
+            v.angle_sensor_deg.over_1deg,
+            v.valid_on_hidden_frames,
         );
     }
     Ok(())
+}
+
+/// `d` decimals, or — for a number that is not finite (null in the JSON).
+fn fixed(v: f64, d: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.d$}")
+    } else {
+        "—".into()
+    }
 }

@@ -2,9 +2,9 @@
 
 use anyhow::Result;
 use pendulum_control::linear::linearise;
-use serde_json::json;
 
 use crate::cli::ModelArgs;
+use crate::report::{ComplexRow, ModelReport, ParamsRow};
 
 pub fn run(a: &ModelArgs) -> Result<()> {
     let (name, p) = super::plant_params(&a.plant)?;
@@ -12,18 +12,17 @@ pub fn run(a: &ModelArgs) -> Result<()> {
     let tf = ss.transfer_function();
     let pz = tf.pole_zero();
     let minimal = tf.minimal();
-    let cplx = |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| json!({"re": z.re, "im": z.im})).collect::<Vec<_>>();
     if a.json {
-        let out = json!({
-            "preset": name,
-            "params": {"M": p.cart_mass_kg, "m": p.pend_mass_kg, "b": p.cart_friction_n_s_m, "I": p.inertia_kg_m2, "l": p.com_length_m, "g": p.gravity_m_s2},
-            "poles": cplx(&pz.poles),
-            "zeros": cplx(&pz.zeros),
-            "gain": pz.gain,
-            "num": minimal.num,
-            "den": minimal.den,
-        });
-        println!("{out}");
+        let out = ModelReport {
+            den: minimal.den,
+            gain: pz.gain,
+            num: minimal.num,
+            params: ParamsRow { I: p.inertia_kg_m2, M: p.cart_mass_kg, b: p.cart_friction_n_s_m, g: p.gravity_m_s2, l: p.com_length_m, m: p.pend_mass_kg },
+            poles: pz.poles.iter().map(ComplexRow::from).collect(),
+            preset: name.to_string(),
+            zeros: pz.zeros.iter().map(ComplexRow::from).collect(),
+        };
+        println!("{}", serde_json::to_string(&out)?);
         return Ok(());
     }
     println!("preset {name}");

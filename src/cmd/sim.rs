@@ -17,10 +17,10 @@ use pendulum_datasets::presets::loop_rig;
 use pendulum_sim::vision_loop::{CameraTiming, VisionSensor, MAX_TRANSFER_S};
 use pendulum_recordings::messages::{self as msg, seconds_to_ns};
 use pendulum_recordings::recorder::Recorder;
-use serde_json::{json, Value};
 
 use crate::cli::{ControllerKind, SensorKind, SimArgs};
-use crate::io::{csv_f64, json_f64};
+use crate::io::csv_f64;
+use crate::report::{FaultRow, GainsRow, ObserverRow, SimReport};
 
 /// Parses `impulse:0.5@5` or `step:-1@2.5`, given with `flag`: a finite
 /// value at a finite time ≥ 0.
@@ -368,26 +368,23 @@ pub fn run(a: &SimArgs) -> Result<()> {
     let times: Vec<f64> = disturbances.iter().map(|d| d.at_s).collect();
     let summary = summarize(samples, a.theta0, &times, track, &StepInfoConfig::default());
     let sensor_name = if a.controller == ControllerKind::None { "none" } else { a.sensor.name() };
-    let mut report = summary_json(&preset, a, sensor_name, &summary, samples);
+    let mut report = sim_report(&preset, a, sensor_name, &summary, samples);
     if let Some(v) = &run.vision {
-        report["frames"] = json!(v.stats().frames);
-        report["frames_valid"] = json!(v.stats().frames_valid);
-        report["frames_delivered"] = json!(v.stats().delivered);
-        report["blur_subframes_mean"] = json!(v.stats().subframes as f64 / v.stats().frames.max(1) as f64);
-        report["camera_fps"] = json!(a.camera_fps);
-        report["camera_latency_ms"] = json!(v.latency_s() * 1e3);
-        report["drop_rate"] = json!(a.drop_rate);
+        let st = v.stats();
+        report.frames = Some(st.frames);
+        report.frames_valid = Some(st.frames_valid);
+        report.frames_delivered = Some(st.delivered);
+        report.blur_subframes_mean = Some(st.subframes as f64 / st.frames.max(1) as f64);
+        report.camera_fps = Some(a.camera_fps);
+        report.camera_latency_ms = Some(v.latency_s() * 1e3);
+        report.drop_rate = Some(a.drop_rate);
     }
-    report["stop_reason"] = json!(run.stop_reason);
-    // the observer's actuator gain at the end (1 unless --gain-walk lets it learn)
-    report["actuator_gain"] = json!(samples.iter().rev().find_map(|s| s.estimate).map(|e| e.actuator_gain));
-    if let Some(o) = run.observer {
-        report["observer"] = json!({"readings": o.applied, "replayed": o.replayed, "too_old": o.too_old, "rejected": o.rejected});
-    }
+    report.stop_reason = run.stop_reason.clone();
+    report.observer = run.observer.map(ObserverRow::from);
     for f in &run.faults {
         tracing::warn!("t = {:.2} s: {}: {}", f.t_s, f.sensor.name(), f.reason);
     }
-    report["faults"] = Value::Array(run.faults.iter().map(|f| json!({"t": f.t_s, "sensor": f.sensor.name(), "reason": f.reason, "active": f.active})).collect());
+    report.faults = run.faults.iter().map(FaultRow::from).collect();
 
     let latency_ms = run.vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
     // every output to a temporary; renamed into place only when all are complete
@@ -412,63 +409,67 @@ pub fn run(a: &SimArgs) -> Result<()> {
     Ok(())
 }
 
-fn summary_json(preset: &str, a: &SimArgs, sensor: &str, s: &RunSummary, samples: &[Sample]) -> Value {
+fn sim_report(preset: &str, a: &SimArgs, sensor: &str, s: &RunSummary, samples: &[Sample]) -> SimReport {
     // the angle loop's gains over the whole run, the same definition for
     // every sensor: first (at the first tick that had an estimate), and the
     // range a scheduling controller (fuzzy-PID) swept
     let all: Vec<_> = samples.iter().filter_map(|s| s.command.gains).collect();
     let range = |f: &dyn Fn(&pendulum_control::pid::Gains) -> f64| {
         let (lo, hi) = all.iter().map(f).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-        json!([json_f64(lo), json_f64(hi)])
+        [lo, hi]
     };
-    let gains = all.first().map(|g| json!({"kp": g.kp, "ki": g.ki, "kd": g.kd, "kp_range": range(&|g| g.kp), "kd_range": range(&|g| g.kd)}));
-    let looped = a.controller != ControllerKind::None;
-    let estimate_rms = if a.sensor == SensorKind::Ideal || !looped { Value::Null } else { json_f64(s.estimate_rms_deg) };
-    let estimate_omega_rms = if a.sensor == SensorKind::Ideal || !looped { Value::Null } else { json_f64(s.estimate_omega_rms_deg_s) };
-    json!({
-        "preset": preset,
-        "controller": a.controller.name(),
-        "sensor": sensor,
-        "duration_s": s.duration_s,
-        "balanced": s.balanced,
-        "theta0_rad": a.theta0,
-        "disturbances": a.disturbance,
-        "theta_rms_deg": json_f64(s.theta_rms_deg),
-        "theta_max_deg": json_f64(s.theta_max_deg),
-        "x_max_m": json_f64(s.x_max_m),
-        "force_max_n": json_f64(s.force_max_n),
-        "settling_time_s": json_f64(s.response.settling_time_s),
-        "overshoot_pct": json_f64(s.response.overshoot_pct),
-        "rise_time_s": json_f64(s.response.rise_time_s),
-        "steady_state_error_deg": json_f64(s.steady_state_error_deg),
-        "estimate_rms_deg": estimate_rms,
-        "estimate_omega_rms_deg_s": estimate_omega_rms,
-        "stopped": samples.iter().any(|s| s.stopped),
-        "frames": Value::Null,
-        "frames_valid": Value::Null,
-        "gains": gains,
-        "control_rate_hz": a.rate,
-    })
+    let gains = all.first().map(|g| GainsRow { kd: g.kd, kd_range: range(&|g| g.kd), ki: g.ki, kp: g.kp, kp_range: range(&|g| g.kp) });
+    let estimated = a.sensor != SensorKind::Ideal && a.controller != ControllerKind::None;
+    SimReport {
+        // the observer's actuator gain at the end (1 unless --gain-walk lets it learn)
+        actuator_gain: samples.iter().rev().find_map(|s| s.estimate).map(|e| e.actuator_gain),
+        balanced: s.balanced,
+        blur_subframes_mean: None,
+        camera_fps: None,
+        camera_latency_ms: None,
+        control_rate_hz: a.rate,
+        controller: a.controller.name().to_string(),
+        disturbances: a.disturbance.clone(),
+        drop_rate: None,
+        duration_s: s.duration_s,
+        estimate_omega_rms_deg_s: estimated.then_some(s.estimate_omega_rms_deg_s),
+        estimate_rms_deg: estimated.then_some(s.estimate_rms_deg),
+        faults: Vec::new(),
+        force_max_n: s.force_max_n,
+        frames: None,
+        frames_delivered: None,
+        frames_valid: None,
+        gains,
+        observer: None,
+        overshoot_pct: s.response.overshoot_pct,
+        preset: preset.to_string(),
+        rise_time_s: s.response.rise_time_s,
+        sensor: sensor.to_string(),
+        settling_time_s: s.response.settling_time_s,
+        steady_state_error_deg: s.steady_state_error_deg,
+        stop_reason: None,
+        stopped: samples.iter().any(|s| s.stopped),
+        theta0_rad: a.theta0,
+        theta_max_deg: s.theta_max_deg,
+        theta_rms_deg: s.theta_rms_deg,
+        x_max_m: s.x_max_m,
+    }
 }
 
-fn print_summary(r: &Value) {
-    let f = |k: &str| match &r[k] {
-        Value::Number(n) => format!("{:.4}", n.as_f64().unwrap_or(f64::NAN)),
-        Value::Null => "n/a".into(),
-        v => v.to_string(),
-    };
+fn print_summary(r: &SimReport) {
+    let f = |v: f64| if v.is_finite() { format!("{v:.4}") } else { "n/a".into() };
     println!(
         "{} / {} on {}: balanced={} θ_rms={}° θ_max={}° x_max={} m settling={} s overshoot={}% F_max={} N",
-        r["controller"].as_str().unwrap_or(""),
-        r["sensor"].as_str().unwrap_or(""),
-        r["preset"].as_str().unwrap_or(""),
-        r["balanced"],
-        f("theta_rms_deg"),
-        f("theta_max_deg"),
-        f("x_max_m"),
-        f("settling_time_s"),
-        f("overshoot_pct"),
-        f("force_max_n"),
+        r.controller,
+        r.sensor,
+        r.preset,
+        r.balanced,
+        f(r.theta_rms_deg),
+        f(r.theta_max_deg),
+        f(r.x_max_m),
+        f(r.settling_time_s),
+        f(r.overshoot_pct),
+        f(r.force_max_n),
     );
 }
 

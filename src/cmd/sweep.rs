@@ -8,10 +8,10 @@ use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::State;
 use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_sim::vision_loop::MAX_TRANSFER_S;
-use serde_json::json;
 
 use super::sim::{run_loop, CameraArgs, LoopSpec, SensorChoice};
 use crate::cli::{ControllerKind, PlantArgs, SensorKind, SimArgs, SweepArgs};
+use crate::report::SweepRow;
 
 const CONTROLLERS: [ControllerKind; 5] = [ControllerKind::Pd, ControllerKind::Pid, ControllerKind::Fuzzy, ControllerKind::FuzzyPid, ControllerKind::FuzzyPidPaper];
 
@@ -96,18 +96,14 @@ pub fn run(a: &SweepArgs) -> Result<()> {
                 let run = run_loop(&spec, None)?;
                 let latency_ms = run.vision.as_ref().map_or(f64::NAN, |v| v.latency_s() * 1e3);
                 let s = summarize(&run.samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());
-                rows.push((kind, fps, lat, latency_ms, s.balanced, s.theta_rms_deg));
+                rows.push(SweepRow { balanced: s.balanced, controller: kind.name().to_string(), fps, latency_ms, theta_rms_deg: s.theta_rms_deg, transfer_ms: lat });
                 bar.inc(1);
             }
         }
     }
     bar.finish_and_clear();
     if a.json {
-        let v: Vec<_> = rows
-            .iter()
-            .map(|r| json!({"controller": r.0.name(), "fps": r.1, "transfer_ms": r.2, "latency_ms": r.3, "balanced": r.4, "theta_rms_deg": crate::io::json_f64(r.5)}))
-            .collect();
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
     println!("θ RMS (°) with the camera and the cart encoder in the loop, {:.0} % of frames dropped; ✗ = fell or left the track. Columns: transfer after the exposure (latency = half the exposure + transfer).\n", a.drop_rate * 100.0);
@@ -117,15 +113,13 @@ pub fn run(a: &SweepArgs) -> Result<()> {
     }
     println!("{header}");
     println!("|---|---|{}", "---|".repeat(a.transfer_ms.len()));
-    for kind in CONTROLLERS {
-        for &fps in &a.fps {
-            let mut line = format!("| {} | {fps} |", kind.name());
-            for &lat in &a.transfer_ms {
-                let r = rows.iter().find(|r| r.0 == kind && r.1 == fps && r.2 == lat).expect("row");
-                line += &if r.4 { format!(" {:.3} |", r.5) } else { " ✗ |".to_string() };
-            }
-            println!("{line}");
+    // the runs above went through the transfers innermost: one line each
+    for line_rows in rows.chunks(a.transfer_ms.len()) {
+        let mut line = format!("| {} | {} |", line_rows[0].controller, line_rows[0].fps);
+        for r in line_rows {
+            line += &if r.balanced { format!(" {:.3} |", r.theta_rms_deg) } else { " ✗ |".to_string() };
         }
+        println!("{line}");
     }
     Ok(())
 }
