@@ -83,6 +83,17 @@ impl Channel {
         }
     }
 
+    /// Whether a reading of this channel that fails its gate after a quiet
+    /// spell may be fused at once with its residual clipped to the gate,
+    /// while it waits for the next reading to confirm it: a direct sensor's
+    /// (the encoder, the angle sensor, the gyro), whose readings do not jump
+    /// alone (they fail persistently, and are dropped for it), and which see
+    /// a push first. A camera fit can jump for one frame: it is held out
+    /// until confirmed.
+    pub fn clipped_while_unconfirmed(&self) -> bool {
+        !matches!(self, Channel::CameraTheta | Channel::CameraX)
+    }
+
     /// The sensor the channel belongs to.
     pub fn sensor(&self) -> SensorId {
         match self {
@@ -207,6 +218,12 @@ impl Watch {
             return Some(mean);
         }
         None
+    }
+
+    /// Drops the sensor (another test found it wrong).
+    pub fn drop_now(&mut self) {
+        self.recent.clear();
+        self.dropped = Some(Readmit::default());
     }
 
     /// True while dropped.

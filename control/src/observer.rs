@@ -320,13 +320,24 @@ struct Entry {
     /// Fused whatever its gate says, per channel (θ then x for a camera):
     /// the next reading of that channel confirmed it.
     forced: [bool; 2],
+    /// Kept out, per channel: it failed its gate and the next reading of
+    /// that channel did not confirm it (a lone outlier).
+    rejected: [bool; 2],
+    /// Fused with its residual clipped to the gate while it fails its gate
+    /// unconfirmed, per channel: a direct sensor's reading
+    /// ([`Channel::clipped_while_unconfirmed`]) when none of that channel
+    /// failed in the [`CLIP_QUIET_S`] before it, so that a push moves the
+    /// estimate at once. Other failing readings wait unfused: a camera
+    /// fit's (which can jump for a frame), and a direct sensor's that keeps
+    /// failing (a slipping wheel must not pull the estimate along).
+    clip: [bool; 2],
     /// The encoder's offset it was read with ([`Observer::encoder_epoch`]).
     epoch: u32,
 }
 
 impl Entry {
     fn new(r: SensorReading, epoch: u32) -> Self {
-        Self { r, excluded: false, forced: [false; 2], epoch }
+        Self { r, excluded: false, forced: [false; 2], rejected: [false; 2], clip: [false; 2], epoch }
     }
 
     /// The reading's `a`-th channel.
@@ -341,6 +352,19 @@ impl Entry {
         }
     }
 }
+
+/// How long, s, a direct sensor's channel must have passed its gate for its
+/// next failing reading to be fused at once, clipped to the gate: a push
+/// surprises after a quiet spell, a slipping wheel keeps failing.
+pub const CLIP_QUIET_S: f64 = 0.25;
+
+/// How much encoder history, s, the travel test keeps: camera frames come
+/// up to this late against the encoder's readings.
+pub const TRAVEL_HISTORY_S: f64 = 1.0;
+
+/// The time constant, s, over which the travel test's baseline (encoder x
+/// minus camera x) follows a slow drift: a slip moves it faster.
+pub const TRAVEL_BASELINE_S: f64 = 2.0;
 
 /// Most innovations kept for [`Observer::take_innovations`] between two calls.
 const MAX_KEPT_INNOVATIONS: usize = 4096;
@@ -367,13 +391,30 @@ pub struct Observer {
     encoder_candidate_m: Option<f64>,
     /// When the encoder last read, s (it is judged by the camera's x only while it reads).
     encoder_last_s: f64,
+
     /// The cart sensors' fault state.
     encoder: Watch,
+    /// The camera's tests of the encoder (its x against the estimate and
+    /// against the encoder's travel), apart from the encoder's own: a
+    /// wheel slipping under readings that pass their gate trips this.
+    encoder_by_camera: Watch,
     angle_sensor: Watch,
     gyro: Watch,
     /// Per channel, the newest reading that failed its gate, unconfirmed:
     /// (its time, the residual's sign).
     pending: [Option<(f64, bool)>; Channel::COUNT],
+    /// Per channel, the time of the newest reading that failed its gate on
+    /// arrival, s.
+    failed_s: [f64; Channel::COUNT],
+    /// The encoder's readings of the last [`TRAVEL_HISTORY_S`], with their
+    /// offset applied: (time, x, offset epoch), sorted by time.
+    encoder_history: VecDeque<(f64, f64, u32)>,
+    /// The slow baseline of encoder x minus camera x (what the offset's
+    /// walk has made of it) and the epoch and time it is of.
+    travel_baseline: Option<(f64, u32, f64)>,
+    /// How far the newest camera frame's encoder-minus-camera x sits from
+    /// [`Observer::travel_baseline`], m (0 when not tested).
+    travel_gap_m: f64,
     events: Vec<FaultEvent>,
     innovations: VecDeque<Innovation>,
     stats: ObserverStats,
@@ -401,10 +442,16 @@ impl Observer {
             encoder_epoch: 0,
             encoder_candidate_m: None,
             encoder_last_s: f64::NEG_INFINITY,
+
             encoder: Watch::default(),
+            encoder_by_camera: Watch::default(),
             angle_sensor: Watch::default(),
             gyro: Watch::default(),
             pending: [None; Channel::COUNT],
+            failed_s: [f64::NEG_INFINITY; Channel::COUNT],
+            encoder_history: VecDeque::new(),
+            travel_baseline: None,
+            travel_gap_m: 0.0,
             events: Vec::new(),
             innovations: VecDeque::new(),
             stats: ObserverStats::default(),
@@ -473,6 +520,7 @@ impl Observer {
             }
             _ => r,
         };
+        self.test_travel(&r);
         let mut entry = Entry::new(r, self.encoder_epoch);
         entry.excluded = match r.reading {
             Reading::Encoder { .. } => self.encoder.is_dropped(),
@@ -480,6 +528,9 @@ impl Observer {
             Reading::Gyro { .. } => self.gyro.is_dropped(),
             Reading::Camera { .. } | Reading::FullState(_) => false,
         };
+        for a in 0..2 {
+            entry.clip[a] = entry.channel(a).is_some_and(|c| c.clipped_while_unconfirmed() && r.t_s - self.failed_s[c.index()] > CLIP_QUIET_S);
+        }
         let Some(base) = self.base else {
             if !r.reading.measures_angle() {
                 return Ok(()); // nothing to anchor θ yet
@@ -506,14 +557,27 @@ impl Observer {
         let mut tested = self.replay_from(k, k);
         self.stats.applied += 1;
         // a reading that fails its gate waits for the next one of its
-        // channel: a lone outlier stays out, two on the same side are
-        // believed (both fused, the window replayed from the first)
-        let mut from = None;
+        // channel (a direct sensor's fused meanwhile, clipped to the gate):
+        // a lone outlier is then kept out, two on the same side are believed
+        // (both fused whole), and the window is replayed from the first
+        let mut from: Option<usize> = None;
+        // an unconfirmed reading is taken out, unless it went in clipped
+        // (its influence, bounded by the gate, stays)
+        let reject = |log: &mut VecDeque<Entry>, t0: f64, a: usize, ch: Channel| {
+            let i = log.iter().position(|e| e.r.t_s == t0 && e.channel(a) == Some(ch)).filter(|&i| !log[i].clip[a])?;
+            log[i].rejected[a] = true;
+            Some(i)
+        };
         for (a, c) in tested.iter().enumerate() {
             let Some(c) = c.filter(|_| !entry.excluded) else { continue };
             let ch = c.channel.index();
+            if !c.fused {
+                self.failed_s[ch] = self.failed_s[ch].max(c.t_s);
+            }
             if c.fused {
-                self.pending[ch] = None;
+                if let Some(i) = self.pending[ch].take().and_then(|(t0, _)| reject(&mut self.log, t0, a, c.channel)) {
+                    from = Some(from.map_or(i, |g| g.min(i)));
+                }
                 continue;
             }
             let side = c.residual > 0.0;
@@ -526,9 +590,12 @@ impl Observer {
                         self.stats.rejected -= 1;
                     }
                     let f = earlier.unwrap_or(k).min(k);
-                    from = Some(from.map_or(f, |g: usize| g.min(f)));
+                    from = Some(from.map_or(f, |g| g.min(f)));
                 }
-                _ => {
+                other => {
+                    if let Some(i) = other.and_then(|(t0, _)| reject(&mut self.log, t0, a, c.channel)) {
+                        from = Some(from.map_or(i, |g| g.min(i)));
+                    }
                     self.pending[ch] = Some((c.t_s, side));
                     self.stats.rejected += 1;
                 }
@@ -591,6 +658,47 @@ impl Observer {
         tested
     }
 
+    /// The travel test of a slipping wheel, independent of the estimate: an
+    /// encoder reading (offset applied) joins the history; a camera frame's
+    /// x is compared with the encoder's x at its time, and
+    /// [`Observer::travel_gap_m`] says how far their difference has moved
+    /// from its slow baseline. A push moves both alike; a slipping wheel
+    /// moves them apart, whether or not its readings pass their gate.
+    fn test_travel(&mut self, r: &SensorReading) {
+        self.travel_gap_m = 0.0;
+        match r.reading {
+            Reading::Encoder { x_m, .. } if !self.encoder.is_dropped() && self.base.is_some() => {
+                let k = self.encoder_history.partition_point(|e| e.0 <= r.t_s);
+                self.encoder_history.insert(k, (r.t_s, x_m, self.encoder_epoch));
+                let newest = self.encoder_history.back().map_or(r.t_s, |e| e.0);
+                while self.encoder_history.front().is_some_and(|e| e.0 < newest - TRAVEL_HISTORY_S) {
+                    self.encoder_history.pop_front();
+                }
+            }
+            Reading::Camera { x_m: Some(x_cam), .. } if !self.encoder.is_dropped() && self.cfg.gate_sigma.is_finite() => {
+                let h = &self.encoder_history;
+                let k = h.partition_point(|e| e.0 <= r.t_s);
+                let (Some(a), Some(b)) = (k.checked_sub(1).and_then(|i| h.get(i)), h.get(k)) else { return };
+                if a.2 != b.2 || a.2 != self.encoder_epoch || b.0 - a.0 > 0.2 {
+                    return; // an offset learnt between them, or a gap
+                }
+                let x_enc = a.1 + (b.1 - a.1) * (r.t_s - a.0) / (b.0 - a.0).max(1e-9);
+                let d = x_enc - x_cam;
+                let (base, t0) = match self.travel_baseline {
+                    Some((base, epoch, t0)) if epoch == self.encoder_epoch => (base, t0),
+                    _ => (d, r.t_s),
+                };
+                let gap = d - base;
+                // the baseline follows the camera–encoder difference slowly,
+                // and not while the two are apart
+                let base = if gap.abs() > self.cfg.encoder_slip_m { base } else { base + gap * ((r.t_s - t0).max(0.0) / TRAVEL_BASELINE_S).min(1.0) };
+                self.travel_baseline = Some((base, self.encoder_epoch, r.t_s.max(t0)));
+                self.travel_gap_m = gap;
+            }
+            _ => {}
+        }
+    }
+
     /// Updates the fault state from a newly arrived reading's test; returns
     /// the sensor it drops, if it drops one.
     fn judge(&mut self, entry: &Entry, c: &Innovation) -> Option<SensorId> {
@@ -603,10 +711,15 @@ impl Observer {
                 // away from it is the encoder's fault
                 let encoder_reads = t - self.encoder_last_s < 0.5;
                 if c.channel == Channel::CameraX && encoder_reads && !self.encoder.is_dropped() {
-                    let failed = !passes && c.residual.abs() > self.cfg.encoder_slip_m;
-                    if self.encoder.test(failed) {
+                    // against the estimate, or against the encoder's own travel
+                    let far = !passes && c.residual.abs() > self.cfg.encoder_slip_m;
+                    let apart = self.travel_gap_m.abs() > self.cfg.encoder_slip_m;
+                    if self.encoder_by_camera.test(far || apart) {
+                        self.encoder_by_camera = Watch::default();
+                        self.encoder.drop_now();
                         self.encoder_candidate_m = None;
-                        let reason = format!("disagrees with the camera's cart x by {:.1} mm (a slipping wheel?); dropped", c.residual.abs() * 1e3);
+                        let by = if apart { self.travel_gap_m.abs() } else { c.residual.abs() };
+                        let reason = format!("disagrees with the camera's cart x by {:.1} mm (a slipping wheel?); dropped", by * 1e3);
                         self.events.push(FaultEvent { t_s: t, sensor: SensorId::Encoder, reason, active: true });
                         return Some(SensorId::Encoder);
                     }
@@ -874,21 +987,32 @@ impl Observer {
             }
         }
         let mut checks = [None; 2];
-        let mut pass = [false; 2];
+        // each channel's value as fused (a direct sensor's residual clipped
+        // to the gate while it waits for the next reading), or None when
+        // kept out
+        let mut used = [None; 2];
         for (a, c) in channels.iter().enumerate() {
-            let residual = c.1 - (c.0 * s.z)[0];
+            let predicted = (c.0 * s.z)[0];
+            let residual = c.1 - predicted;
             let std = ((c.0 * s.p * c.0.transpose())[0] + rm[(a, a)]).max(0.0).sqrt();
-            pass[a] = !e.excluded && (e.forced[a] || residual.abs() <= self.cfg.gate_sigma * std);
-            checks[a] = Some(Innovation { t_s: r.t_s, channel: c.3, residual, std, fused: pass[a] });
+            let limit = self.cfg.gate_sigma * std;
+            let pass = !e.excluded && (e.forced[a] || residual.abs() <= limit);
+            used[a] = match () {
+                _ if pass => Some(c.1),
+                _ if e.excluded || e.rejected[a] => None,
+                _ if e.clip[a] => Some(predicted + residual.clamp(-limit, limit)),
+                _ => None,
+            };
+            checks[a] = Some(Innovation { t_s: r.t_s, channel: c.3, residual, std, fused: pass });
         }
-        let one = |a: usize| self.update(s, &channels[a].0, &SVector::<f64, 1>::new(channels[a].1), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
-        let out = match (n, pass) {
-            (2, [true, true]) => {
+        let one = |a: usize, y: f64| self.update(s, &channels[a].0, &SVector::<f64, 1>::new(y), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
+        let out = match (n, used) {
+            (2, [Some(y0), Some(y1)]) => {
                 let h = SMatrix::<f64, 2, N>::from_rows(&[channels[0].0, channels[1].0]);
-                self.update(s, &h, &SVector::<f64, 2>::new(channels[0].1, channels[1].1), &rm)
+                self.update(s, &h, &SVector::<f64, 2>::new(y0, y1), &rm)
             }
-            (_, [true, _]) => one(0),
-            (2, [false, true]) => one(1),
+            (_, [Some(y), _]) => one(0, y),
+            (2, [None, Some(y)]) => one(1, y),
             _ => s,
         };
         (out, checks)
@@ -1107,7 +1231,7 @@ mod tests {
         cfg: ObserverConfig,
         judged_s: f64,
         push: f64,
-        camera: impl Fn(f64, &State) -> SensorReading,
+        mut camera: impl FnMut(f64, &State) -> SensorReading,
         mut encoder: impl FnMut(f64, &State) -> Option<SensorReading>,
     ) -> (f64, f64, State, Vec<FaultEvent>) {
         use crate::controller::{Controller, PidBalancer, PositionLoop, DEFAULT_FORCE_LIMIT_N, PAPER_PD};
@@ -1213,6 +1337,40 @@ mod tests {
         let (pushed_ungated, ..) = balance(ObserverConfig { gate_sigma: f64::INFINITY, ..ObserverConfig::default() }, 1.25, 1.0, camera_x, |_, _| None);
         assert!(end.theta_rad.abs() < 0.02 && events.is_empty(), "{end:?} {events:?}");
         assert!(pushed < 1.1 * pushed_ungated + 1e-4, "θ error after a push {}° gated, {}° not", pushed.to_degrees(), pushed_ungated.to_degrees());
+    }
+
+    #[test]
+    fn a_push_reaches_the_estimate_through_the_encoder_at_once() {
+        // the encoder sees the push first; its reading fails the gate and is
+        // fused clipped to it while the next one is awaited, so the estimate
+        // moves at once. Worst θ error after a 1 N·s push, measured: 0.68°
+        // with the camera on time and 0.60° with its frames 48 ms late;
+        // holding the encoder's reading out until the next one confirmed it
+        // (before 2026-12-24) gave 0.96° and 0.92°, and no gate 0.13° and 0.25°
+        let encoder = || {
+            let mut enc = crate::sensor::CartEncoder::default();
+            move |t: f64, s: &State| {
+                let mut out = Vec::new();
+                crate::sensor::Sensor::poll(&mut enc, t, s, &mut out);
+                out.pop()
+            }
+        };
+        let late_camera = || {
+            let mut past: VecDeque<(f64, State)> = VecDeque::new();
+            move |t: f64, s: &State| {
+                past.push_back((t, *s));
+                let (t0, s0) = if past.len() > 3 { past.pop_front().unwrap() } else { past[0] };
+                camera_x(t0, &s0)
+            }
+        };
+        for (name, worst, bound) in [
+            ("on time", balance(ObserverConfig::default(), 1.19, 1.0, camera_x, encoder()), 0.8),
+            ("48 ms late", balance(ObserverConfig::default(), 1.19, 1.0, late_camera(), encoder()), 0.75),
+        ] {
+            let (err, _, end, events) = worst;
+            assert!(end.theta_rad.abs() < 0.02 && events.is_empty(), "{name}: {end:?} {events:?}");
+            assert!(err.to_degrees() < bound, "camera {name}: worst θ error after the push {}°", err.to_degrees());
+        }
     }
 
     #[test]
