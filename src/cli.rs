@@ -634,7 +634,7 @@ pub struct LiveArgs {
     pub no_predict: bool,
     /// Let the observer learn the actuator gain (force delivered per force
     /// commanded) with this random walk, 1/s (try 0.001); 0 holds it at 1.
-    /// Learnt under `--excite`; biased while balancing (see the README).
+    /// Learnt under `--excite`; biased while balancing (see docs/results.md).
     #[arg(long, default_value_t = 0.0)]
     pub gain_walk: f64,
     /// Do not fuse the cart's encoder (its readings are still recorded): for

@@ -1,5 +1,5 @@
 //! `pendulum`: a camera as the angle sensor of an inverted pendulum on a cart,
-//! balanced by fuzzy and PID controllers. See README.md for every verb.
+//! balanced by fuzzy and PID controllers. See README.md and docs/reference.md for every verb.
 
 mod carts;
 mod cli;

@@ -172,7 +172,7 @@ fn fast_swings_at_120_fps() {
 /// tracker searched the whole frame at its own decimation until two frames
 /// had given a speed, the crops around the first measurement missed the
 /// next three frames at ~460°/s. The bounds are today's figures with a
-/// margin (README), not issue #24's goals (θ ≤ 0.01°, ω ≤ 0.5°/s), which
+/// margin (docs/results.md), not issue #24's goals (θ ≤ 0.01°, ω ≤ 0.5°/s), which
 /// this clip does not meet.
 #[test]
 fn fast_swings_at_60_fps() {
@@ -184,7 +184,7 @@ fn fast_swings_at_60_fps() {
 /// noisy, with smaller tags (27 px) and no cart tag: beyond what the
 /// tracker was built for. Taken as linear light (before the rig's `gamma`)
 /// it lost the top tag above ~200°/s and both above ~420°/s (72 % of the
-/// frames measured). The bounds are today's figures with a margin (README),
+/// frames measured). The bounds are today's figures with a margin (docs/results.md),
 /// not goals; the baseline, from the same frames, must still lose on the
 /// frames both measured.
 #[test]

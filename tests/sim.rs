@@ -287,7 +287,7 @@ fn the_camera_loop_survives_webcam_latency_with_drops() {
 /// 60 fps, the rig saying so): each band of rows drawn at its own time,
 /// each frame leaving the camera after its last row. Fuzzy-PID balances,
 /// and the estimate is within issue #26's 20 % of a global shutter's at
-/// the same latency from mid-exposure (the README's table has the
+/// the same latency from mid-exposure (docs/results.md's table has the
 /// figures: 1.05–1.15× over three seeds of 20 s, 1.08× here).
 #[test]
 fn a_rolling_shutter_in_the_loop_costs_the_estimate_little() {
