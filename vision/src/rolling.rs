@@ -5,7 +5,7 @@
 //!
 //! [`deskew`] moves each detected corner to where it was at the frame's
 //! time: back along its own image velocity, predicted from the tracker's
-//! state (θ, ω, x, v) through the rig's geometry and the camera model, by
+//! state ([`Prediction`]: θ, ω, x, v) through the rig's geometry and the camera model, by
 //! its row's time offset. The fit then sees one instant, so a fast swing is
 //! neither sheared nor stamped late.
 
@@ -14,16 +14,17 @@ use nalgebra::Point2;
 use crate::camera::CameraModel;
 use crate::detect::TagDetection;
 use crate::rig::Rig;
+use crate::tracker::Prediction;
 
 /// Half the time step of the image velocity's central difference, s.
 const VELOCITY_STEP_S: f64 = 1e-3;
 
 /// The detections moved to the frame's time: each corner back along its
-/// image velocity at `state` = (θ, ω, x, v) by its row's offset from the
+/// image velocity at `state` (θ, ω, x, v) by its row's offset from the
 /// middle row, `readout_s` being the camera's top-to-bottom readout. A tag
 /// the rig does not name, or whose corners do not project, is kept as it is.
-pub fn deskew(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], state: (f64, f64, f64, f64), readout_s: f64) -> Vec<TagDetection> {
-    let (theta, omega, x, v) = state;
+pub fn deskew(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], state: Prediction, readout_s: f64) -> Vec<TagDetection> {
+    let Prediction { theta_rad: theta, omega_rad_s: omega, x_m: x, v_m_s: v } = state;
     let row_s = readout_s / cam.height as f64;
     let middle = 0.5 * cam.height as f64;
     let h = VELOCITY_STEP_S;
@@ -60,8 +61,8 @@ pub fn deskew(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], state: (f64, 
 /// x) at `state`, every corner weighted alike. With no rod tag among
 /// `dets` θ is not fitted: its row is 0 and x comes from the cart tags.
 /// None when nothing the rig names projects.
-pub fn time_offsets(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], state: (f64, f64, f64, f64), readout_s: f64) -> Option<[[f64; 2]; 2]> {
-    let (theta, _, x, _) = state;
+pub fn time_offsets(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], state: Prediction, readout_s: f64) -> Option<[[f64; 2]; 2]> {
+    let Prediction { theta_rad: theta, x_m: x, .. } = state;
     let row_s = readout_s / cam.height as f64;
     let middle = 0.5 * cam.height as f64;
     let h = VELOCITY_STEP_S;
@@ -109,8 +110,8 @@ mod tests {
     /// Corners of every tag of the example rig as a rolling shutter sees
     /// them while the rod swings at `omega` and the cart moves at `v`: each
     /// corner found by iterating on its own row's time.
-    fn rolling_view(rig: &Rig, cam: &CameraModel, state: (f64, f64, f64, f64), readout_s: f64) -> (Vec<TagDetection>, Vec<TagDetection>) {
-        let (theta, omega, x, v) = state;
+    fn rolling_view(rig: &Rig, cam: &CameraModel, state: Prediction, readout_s: f64) -> (Vec<TagDetection>, Vec<TagDetection>) {
+        let Prediction { theta_rad: theta, omega_rad_s: omega, x_m: x, v_m_s: v } = state;
         let row_s = readout_s / cam.height as f64;
         let mut rolling = Vec::new();
         let mut still = Vec::new();
@@ -150,7 +151,7 @@ mod tests {
         let rig = Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("rig.toml")).unwrap();
         let cam = rig.camera_model();
         let readout = 0.025;
-        let state = (0.0, 0.0, 0.0, 0.0);
+        let state = Prediction { theta_rad: 0.0, omega_rad_s: 0.0, x_m: 0.0, v_m_s: 0.0 };
         let (_, still) = rolling_view(&rig, &cam, state, readout);
         let rod: Vec<_> = still.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)).cloned().collect();
         let centre_row = |d: &TagDetection| d.corners_px.iter().map(|c| c.y).sum::<f64>() / 4.0;
@@ -179,7 +180,7 @@ mod tests {
         let rig = Rig::from_toml(EXAMPLE_RIG, std::path::Path::new("rig.toml")).unwrap();
         let cam = rig.camera_model();
         // a fast swing (about 340°/s) and a moving cart, 10 ms of readout
-        let state = (0.3, 6.0, 0.05, 0.8);
+        let state = Prediction { theta_rad: 0.3, omega_rad_s: 6.0, x_m: 0.05, v_m_s: 0.8 };
         let (rolling, still) = rolling_view(&rig, &cam, state, 0.010);
         let worst = |a: &[TagDetection]| {
             a.iter().zip(&still).flat_map(|(p, q)| p.corners_px.iter().zip(&q.corners_px).map(|(u, w)| (u - w).norm())).fold(0.0f64, f64::max)
