@@ -4,7 +4,9 @@
 //! the causal tracker, and hands each fit to the loop's observer as a
 //! reading stamped at mid-exposure (the observer predicts it to "now").
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
+use std::rc::Rc;
 
 use opencv::prelude::*;
 use pendulum_control::observer::{Reading, SensorReading};
@@ -168,12 +170,20 @@ pub struct VisionSensor {
     in_flight: VecDeque<InFlight>,
     rng: Rng,
     stats: VisionStats,
-    /// Delivered frames as JPEG (for the recording), with their times.
-    pub recorded: Vec<(f64, Vec<u8>)>,
-    /// The tracker's estimate of each delivered frame, when recording:
-    /// (t, θ, ω, x, valid), t the frame's own mid-exposure.
-    pub recorded_estimates: Vec<(f64, f64, f64, f64, bool)>,
-    record_jpeg: bool,
+    /// When recording: what was delivered since the recording last took it.
+    recorded: Option<Rc<RefCell<Recorded>>>,
+}
+
+/// What a recording camera delivered since its recording last took it
+/// ([`VisionSensor::recorded`]): a recording streamed as the run goes takes
+/// it every tick, so a run of any length holds a tick's frames.
+#[derive(Debug, Default)]
+pub struct Recorded {
+    /// Delivered frames as JPEG, with their mid-exposure times.
+    pub images: Vec<(f64, Vec<u8>)>,
+    /// The tracker's estimate of each delivered frame: (t, θ, ω, x,
+    /// valid), t the frame's own mid-exposure.
+    pub estimates: Vec<(f64, f64, f64, f64, bool)>,
 }
 
 impl std::fmt::Debug for VisionSensor {
@@ -202,10 +212,15 @@ impl VisionSensor {
             in_flight: VecDeque::new(),
             rng: Rng::new(seed, 0xca3),
             stats: VisionStats::default(),
-            recorded: Vec::new(),
-            recorded_estimates: Vec::new(),
-            record_jpeg,
+            recorded: record_jpeg.then(Rc::default),
         })
+    }
+
+    /// Where a recording camera leaves its delivered frames and their
+    /// estimates (None unless made with `record_jpeg`); whoever records the
+    /// run drains it.
+    pub fn recorded(&self) -> Option<Rc<RefCell<Recorded>>> {
+        self.recorded.clone()
     }
 
     /// Draws the frames with `path` from now on (the default is
@@ -263,7 +278,7 @@ impl VisionSensor {
             return;
         }
         let t_mid = start + 0.5 * exp;
-        let jpeg = if self.record_jpeg { pendulum_datasets::effects::encode(px, w, h, ".jpg", 80).ok() } else { None };
+        let jpeg = if self.recorded.is_some() { pendulum_datasets::effects::encode(px, w, h, ".jpg", 80).ok() } else { None };
         let Ok(flat) = opencv::core::Mat::from_slice(px) else { return };
         let Ok(gray) = flat.reshape(1, h as i32).and_then(|m| m.try_clone()) else { return };
         self.in_flight.push_back(InFlight { ready_s: start + exp + 0.5 * readout + self.timing.transfer_s, frame: Frame { index: k, t_s: t_mid, gray }, jpeg });
@@ -300,16 +315,16 @@ impl Sensor for VisionSensor {
             let Some(f) = self.in_flight.pop_front() else { break };
             self.stats.delivered += 1;
             if let Ok(est) = self.tracker.process(&f.frame) {
-                if self.record_jpeg {
-                    self.recorded_estimates.extend(est.iter().map(|e| (e.t_s, e.theta_rad, e.omega_rad_s, e.x_m, e.valid)));
+                if let Some(r) = &self.recorded {
+                    r.borrow_mut().estimates.extend(est.iter().map(|e| (e.t_s, e.theta_rad, e.omega_rad_s, e.x_m, e.valid)));
                 }
                 for (t, m) in est.iter().filter(|e| e.valid).filter_map(|e| e.camera_measurement()) {
                     self.stats.frames_valid += 1;
                     out.extend(camera_reading(t, &m));
                 }
             }
-            if let Some(j) = f.jpeg {
-                self.recorded.push((f.frame.t_s, j));
+            if let (Some(j), Some(r)) = (f.jpeg, &self.recorded) {
+                r.borrow_mut().images.push((f.frame.t_s, j));
             }
         }
     }

@@ -90,7 +90,7 @@ fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSp
         position_loop: true,
         sensor: SensorChoice::Vision(s.camera()),
         observer: s.observer.clone(),
-        record_innovations: false,
+        mcap: None,
     }
 }
 

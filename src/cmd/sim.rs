@@ -1,5 +1,9 @@
 //! `pendulum sim`: simulation runs with CSV, JSON, MCAP and plot outputs.
 
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::rc::Rc;
+
 use anyhow::{bail, Context, Result};
 use pendulum_control::controller::{Controller, PidBalancer, DEFAULT_FORCE_LIMIT_N};
 use pendulum_control::tune::Tuning;
@@ -14,7 +18,7 @@ use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, 
 use pendulum_control::step::{ControlStep, StepConfig};
 use pendulum_datasets::effects::ImageEffects;
 use pendulum_datasets::presets::loop_rig;
-use pendulum_sim::vision_loop::{CameraTiming, VisionSensor, MAX_TRANSFER_S};
+use pendulum_sim::vision_loop::{CameraTiming, Recorded, VisionSensor, MAX_TRANSFER_S};
 use pendulum_recordings::messages::{self as msg, seconds_to_ns};
 use pendulum_recordings::recorder::Recorder;
 
@@ -123,8 +127,10 @@ pub struct LoopSpec<'a> {
     pub position_loop: bool,
     pub sensor: SensorChoice,
     pub observer: ObserverConfig,
-    /// Keep the observer's tests of every reading (for a recording).
-    pub record_innovations: bool,
+    /// Stream the run's recording as it runs: (the file written, the name
+    /// it is for, in errors). The camera records its frames only when
+    /// asked, `CameraArgs::record`.
+    pub mcap: Option<(&'a std::path::Path, &'a std::path::Path)>,
 }
 
 /// What a run produced.
@@ -136,22 +142,22 @@ pub struct LoopRun {
     pub stop_reason: Option<String>,
     /// The sensors the observer dropped and took back, in order.
     pub faults: Vec<FaultEvent>,
-    /// The observer's tests of every reading, when the spec records them.
-    pub innovations: Vec<Innovation>,
 }
 
-/// Forwards samples to a vector and ticks a progress bar.
+/// Forwards samples to a vector and the recording, and ticks a progress bar.
 struct Progress<'a> {
     samples: &'a mut Vec<Sample>,
     bar: Option<&'a indicatif::ProgressBar>,
     faults: Vec<FaultEvent>,
-    /// Some when the innovations are kept.
-    innovations: Option<Vec<Innovation>>,
+    mcap: Option<McapStream>,
 }
 
 impl SampleSink for Progress<'_> {
     fn push(&mut self, sample: &Sample) -> pendulum_control::Result<()> {
         self.samples.push(*sample);
+        if let Some(m) = self.mcap.as_mut() {
+            m.push(sample);
+        }
         if let Some(b) = self.bar {
             b.inc(1);
         }
@@ -160,10 +166,141 @@ impl SampleSink for Progress<'_> {
 
     fn observed(&mut self, innovations: &[Innovation], faults: &[FaultEvent]) -> pendulum_control::Result<()> {
         self.faults.extend_from_slice(faults);
-        if let Some(kept) = self.innovations.as_mut() {
-            kept.extend_from_slice(innovations);
+        if let Some(m) = self.mcap.as_mut() {
+            m.tests.extend_from_slice(innovations);
+            m.faults.extend(faults.iter().cloned());
         }
         Ok(())
+    }
+}
+
+/// The queue's first item, taken if it is due.
+fn pop_due<T>(queue: &mut VecDeque<T>, due: impl Fn(&T) -> bool) -> Option<T> {
+    if queue.front().is_some_and(due) {
+        queue.pop_front()
+    } else {
+        None
+    }
+}
+
+/// How long a sample waits before it is written, s: longer than any
+/// reading's lateness (the observer keeps 500 ms), so that every test,
+/// frame and estimate of its time has come in and the file keeps time order.
+const RECORDING_REORDER_S: f64 = 2.0;
+
+/// A run's MCAP recording, written as the run goes: each sample once
+/// [`RECORDING_REORDER_S`] has passed, after the camera's frames, the
+/// frames' estimates, the observer's tests and the faults of its time. With
+/// a camera, each frame's own estimate goes to `/pendulum/estimate` at the
+/// frame's stamp and the observer's, at each tick, to `/pendulum/state` (as
+/// `live` records them); without one, `/pendulum/estimate` is the
+/// observer's. A run of any length holds a few seconds of it.
+struct McapStream {
+    rec: Recorder,
+    angle_sensor: bool,
+    latency_ms: f64,
+    camera: Option<Rc<RefCell<Recorded>>>,
+    samples: VecDeque<Sample>,
+    images: VecDeque<(f64, Vec<u8>)>,
+    frames: VecDeque<(f64, f64, f64, f64, bool)>,
+    tests: Vec<Innovation>,
+    faults: VecDeque<FaultEvent>,
+    /// The first write that failed; the run goes on and reports it at the end.
+    failed: Option<anyhow::Error>,
+    dest: std::path::PathBuf,
+}
+
+impl McapStream {
+    fn create((path, dest): (&std::path::Path, &std::path::Path), angle_sensor: bool, camera: Option<&VisionSensor>) -> Result<Self> {
+        Ok(Self {
+            rec: Recorder::create(path).with_context(|| format!("cannot write {}", dest.display()))?,
+            dest: dest.to_path_buf(),
+            angle_sensor,
+            latency_ms: camera.map_or(0.0, |v| v.latency_s() * 1e3),
+            camera: camera.and_then(VisionSensor::recorded),
+            samples: VecDeque::new(),
+            images: VecDeque::new(),
+            frames: VecDeque::new(),
+            tests: Vec::new(),
+            faults: VecDeque::new(),
+            failed: None,
+        })
+    }
+
+    fn take_camera(&mut self) {
+        if let Some(c) = &self.camera {
+            let mut c = c.borrow_mut();
+            self.images.extend(c.images.drain(..));
+            self.frames.extend(c.estimates.drain(..));
+        }
+    }
+
+    fn push(&mut self, s: &Sample) {
+        self.take_camera();
+        self.samples.push_back(*s);
+        while self.samples.front().is_some_and(|f| f.t_s < s.t_s - RECORDING_REORDER_S) {
+            let Some(f) = self.samples.pop_front() else { break };
+            if self.failed.is_none() {
+                if let Err(e) = self.write(&f) {
+                    self.failed = Some(e);
+                }
+            }
+        }
+    }
+
+    /// Writes one sample, after everything else of its time.
+    fn write(&mut self, s: &Sample) -> Result<()> {
+        let ns = seconds_to_ns(s.t_s);
+        while let Some((t, jpeg)) = pop_due(&mut self.images, |(t, _)| *t <= s.t_s) {
+            self.rec.write_jpeg(seconds_to_ns(t), jpeg)?;
+        }
+        let latency_ms = self.latency_ms;
+        while let Some((t, theta, omega, x, valid)) = pop_due(&mut self.frames, |e| e.0 <= s.t_s) {
+            self.rec.write(seconds_to_ns(t), &msg::Estimate { t, theta, omega, x, valid, latency_ms, horizon_ms: None, v: None, actuator_gain: None })?;
+        }
+        // the tests in time order (a stable sort keeps each time's in arrival order)
+        self.tests.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        let due = self.tests.partition_point(|i| i.t_s <= s.t_s);
+        for i in self.tests.drain(..due) {
+            self.rec.write(seconds_to_ns(i.t_s), &msg::Innovation::from(&i))?;
+        }
+        while let Some(f) = pop_due(&mut self.faults, |f| f.t_s <= s.t_s) {
+            self.rec.write(seconds_to_ns(f.t_s), &msg::Fault::from(&f))?;
+        }
+        let st = s.state;
+        self.rec.write(ns, &msg::Truth { t: s.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: None, visible: None })?;
+        if let (Some((t, theta)), true) = (s.reading, self.angle_sensor) {
+            self.rec.write(seconds_to_ns(t), &msg::AngleSensor { t, theta })?;
+        }
+        if let Some(e) = s.estimate {
+            let st = e.state;
+            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), v: Some(st.v_m_s), actuator_gain: Some(e.actuator_gain) };
+            if self.camera.is_some() {
+                self.rec.write(seconds_to_ns(e.t_s), &msg::LoopState(est))?;
+            } else {
+                self.rec.write(seconds_to_ns(e.t_s), &est)?;
+            }
+        }
+        if !s.stopped {
+            self.rec.write(ns, &msg::Command::force(s.t_s, s.command.force_n, s.command.gains.map(msg::Gains::from)))?;
+        }
+        Ok(())
+    }
+
+    /// Writes what is left and closes the file.
+    fn finish(mut self) -> Result<()> {
+        let dest = self.dest.clone();
+        let mut all = || -> Result<()> {
+            if let Some(e) = self.failed.take() {
+                return Err(e);
+            }
+            self.take_camera();
+            while let Some(s) = self.samples.pop_front() {
+                self.write(&s)?;
+            }
+            Ok(())
+        };
+        all().and_then(|_| Ok(self.rec.finish()?)).with_context(|| format!("cannot write {}", dest.display()))
     }
 }
 
@@ -172,10 +309,16 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     let plant = Plant::new(spec.params)?;
     spec.cfg.validate()?;
     let mut samples = Vec::with_capacity((spec.cfg.duration_s * spec.cfg.control_rate_hz) as usize + 1);
-    let mut sink = Progress { samples: &mut samples, bar, faults: Vec::new(), innovations: spec.record_innovations.then(Vec::new) };
+    let angle_sensor = matches!(spec.sensor, SensorChoice::AngleSensor { .. });
+    let stream = |camera: Option<&VisionSensor>| spec.mcap.map(|p| McapStream::create(p, angle_sensor, camera)).transpose();
+    let mut sink = Progress { samples: &mut samples, bar, faults: Vec::new(), mcap: None };
     let Some(controller) = build_controller(spec.controller, &spec.tuning, spec.position_loop, spec.engine)? else {
+        sink.mcap = stream(None)?;
         simulate::<IdealSensor>(&plant, &spec.cfg, None, &mut sink)?;
-        return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None, faults: Vec::new(), innovations: Vec::new() });
+        if let Some(m) = sink.mcap.take() {
+            m.finish()?;
+        }
+        return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None, faults: Vec::new() });
     };
     let track = spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track) };
@@ -183,10 +326,12 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     let mut vision = None;
     match &spec.sensor {
         SensorChoice::Ideal => {
+            sink.mcap = stream(None)?;
             simulate(&plant, &spec.cfg, Some((&mut IdealSensor, &mut step)), &mut sink)?;
         }
         SensorChoice::AngleSensor { offset_deg } => {
             let mut s = AngleSensor::new(AngleSensorConfig { offset_deg: *offset_deg, ..AngleSensorConfig::default() })?;
+            sink.mcap = stream(None)?;
             simulate(&plant, &spec.cfg, Some((&mut s, &mut step)), &mut sink)?;
         }
         SensorChoice::Vision(c) if c.encoder => {
@@ -197,22 +342,28 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
             encoder.step_m = c.encoder_step_m;
             if let EncoderLink::Polled { period_s, delay_s, t_std_s } = c.encoder_link {
                 let mut v = Both(vision_sensor(c)?, Polled::new(encoder, period_s, delay_s, t_std_s)?);
+                sink.mcap = stream(Some(&v.0))?;
                 simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
                 vision = Some(v.0);
             } else {
                 let mut v = Both(vision_sensor(c)?, encoder);
+                sink.mcap = stream(Some(&v.0))?;
                 simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
                 vision = Some(v.0);
             }
         }
         SensorChoice::Vision(c) => {
             let mut v = vision_sensor(c)?;
+            sink.mcap = stream(Some(&v))?;
             simulate(&plant, &spec.cfg, Some((&mut v, &mut step)), &mut sink)?;
             vision = Some(v);
         }
     }
-    let Progress { faults, innovations, .. } = sink;
-    Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()), stop_reason: step.stopped().map(|r| r.to_string()), faults, innovations: innovations.unwrap_or_default() })
+    let Progress { faults, mcap, .. } = sink;
+    if let Some(m) = mcap {
+        m.finish()?;
+    }
+    Ok(LoopRun { samples, vision, observer: Some(step.observer().stats()), stop_reason: step.stopped().map(|r| r.to_string()), faults })
 }
 
 /// |θ| the rod must be back within over a run's last second, rad (1°: the
@@ -353,10 +504,15 @@ pub fn run(a: &SimArgs) -> Result<()> {
             actuator_delay_s: a.command_delay_ms * 1e-3,
             ..ObserverConfig::default()
         },
-        record_innovations: a.mcap.is_some(),
+        mcap: None,
     };
     spec.observer.validate().context("--force-noise, --gate-sigma, --gain-walk or --encoder-walk")?;
     let ticks = (a.duration * a.rate).round() as u64;
+    // every output to a temporary; renamed into place only when all are
+    // complete (the recording is written as the run goes)
+    let mut out = crate::io::Outputs::default();
+    let staged = a.mcap.as_ref().map(|p| out.stage(p).map(|s| (s, p.as_path()))).transpose()?;
+    let spec = LoopSpec { mcap: staged.as_ref().map(|(s, p)| (s.as_path(), *p)), ..spec };
     let bar = (a.sensor == SensorKind::Vision).then(|| crate::progress::bar(ticks, "simulating with the camera in the loop"));
     let run = run_loop(&spec, bar.as_ref())?;
     if let Some(b) = bar {
@@ -386,19 +542,11 @@ pub fn run(a: &SimArgs) -> Result<()> {
     }
     report.faults = run.faults.iter().map(FaultRow::from).collect();
 
-    let latency_ms = run.vision.as_ref().map_or(0.0, |v| v.latency_s() * 1e3);
-    // every output to a temporary; renamed into place only when all are complete
-    let mut out = crate::io::Outputs::default();
     if let Some(path) = &a.csv {
         out.bytes(path, trajectory_csv(samples).as_bytes())?;
     }
     if let Some(path) = &a.json {
         out.bytes(path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())?;
-    }
-    if let Some(path) = &a.mcap {
-        let images = run.vision.as_ref().map(|v| v.recorded.as_slice()).unwrap_or(&[]);
-        let frame_estimates = run.vision.as_ref().map(|v| v.recorded_estimates.as_slice()).unwrap_or(&[]);
-        write_mcap(&out.stage(path)?, &run, a.sensor, images, frame_estimates, latency_ms).with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &a.plot {
         let title = format!("{} · {} · {}", preset, a.controller.name(), sensor_name);
@@ -484,57 +632,6 @@ pub fn trajectory_csv(samples: &[Sample]) -> String {
         out.push('\n');
     }
     out
-}
-
-/// With a camera, each frame's own estimate goes to `/pendulum/estimate` at
-/// the frame's stamp and the observer's, at each tick, to `/pendulum/state`
-/// (as `live` records them); without one, `/pendulum/estimate` is the
-/// observer's.
-fn write_mcap(path: &std::path::Path, run: &LoopRun, sensor: SensorKind, images: &[(f64, Vec<u8>)], frame_estimates: &[(f64, f64, f64, f64, bool)], latency_ms: f64) -> Result<()> {
-    let samples = &run.samples;
-    let mut rec = Recorder::create(path)?;
-    // the observer's tests and faults in time order, between the samples
-    let mut tests: Vec<&Innovation> = run.innovations.iter().collect();
-    tests.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
-    let mut tests = tests.into_iter().peekable();
-    let mut faults = run.faults.iter().peekable();
-    let images_recorded = !images.is_empty();
-    let mut images = images.iter().peekable();
-    let mut frames = frame_estimates.iter().peekable();
-    for s in samples {
-        let ns = seconds_to_ns(s.t_s);
-        while let Some((t, jpeg)) = images.next_if(|(t, _)| *t <= s.t_s) {
-            rec.write_jpeg(seconds_to_ns(*t), jpeg.clone())?;
-        }
-        while let Some(&(t, theta, omega, x, valid)) = frames.next_if(|e| e.0 <= s.t_s) {
-            rec.write(seconds_to_ns(t), &msg::Estimate { t, theta, omega, x, valid, latency_ms, horizon_ms: None, v: None, actuator_gain: None })?;
-        }
-        while let Some(i) = tests.next_if(|i| i.t_s <= s.t_s) {
-            rec.write(seconds_to_ns(i.t_s), &msg::Innovation::from(i))?;
-        }
-        while let Some(f) = faults.next_if(|f| f.t_s <= s.t_s) {
-            rec.write(seconds_to_ns(f.t_s), &msg::Fault::from(f))?;
-        }
-        let st = s.state;
-        rec.write(ns, &msg::Truth { t: s.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, frame: None, visible: None })?;
-        if let (Some((t, theta)), SensorKind::AngleSensor) = (s.reading, sensor) {
-            rec.write(seconds_to_ns(t), &msg::AngleSensor { t, theta })?;
-        }
-        if let Some(e) = s.estimate {
-            let st = e.state;
-            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), v: Some(st.v_m_s), actuator_gain: Some(e.actuator_gain) };
-            if images_recorded {
-                rec.write(seconds_to_ns(e.t_s), &msg::LoopState(est))?;
-            } else {
-                rec.write(seconds_to_ns(e.t_s), &est)?;
-            }
-        }
-        if !s.stopped {
-            rec.write(ns, &msg::Command::force(s.t_s, s.command.force_n, s.command.gains.map(msg::Gains::from)))?;
-        }
-    }
-    rec.finish()?;
-    Ok(())
 }
 
 #[cfg(test)]
