@@ -391,7 +391,6 @@ pub struct Observer {
     encoder_candidate_m: Option<f64>,
     /// When the encoder last read, s (it is judged by the camera's x only while it reads).
     encoder_last_s: f64,
-
     /// The cart sensors' fault state.
     encoder: Watch,
     /// The camera's tests of the encoder (its x against the estimate and
@@ -442,7 +441,6 @@ impl Observer {
             encoder_epoch: 0,
             encoder_candidate_m: None,
             encoder_last_s: f64::NEG_INFINITY,
-
             encoder: Watch::default(),
             encoder_by_camera: Watch::default(),
             angle_sensor: Watch::default(),
@@ -744,6 +742,7 @@ impl Observer {
                         if sensor == SensorId::Encoder {
                             // the offset that makes the agreeing run's mean residual 0
                             self.encoder_offset_m = self.encoder_candidate_m.take().map(|o| o - mean);
+                            self.encoder_by_camera = Watch::default();
                             self.encoder_epoch += 1;
                         }
                     } else if !agrees && sensor == SensorId::Encoder {
@@ -1346,7 +1345,7 @@ mod tests {
         // moves at once. Worst θ error after a 1 N·s push, measured: 0.68°
         // with the camera on time and 0.60° with its frames 48 ms late;
         // holding the encoder's reading out until the next one confirmed it
-        // (before 2026-12-24) gave 0.96° and 0.92°, and no gate 0.13° and 0.25°
+        // (before 1a8dbb3) gave 0.96° and 0.92°, and no gate 0.13° and 0.25°
         let encoder = || {
             let mut enc = crate::sensor::CartEncoder::default();
             move |t: f64, s: &State| {
