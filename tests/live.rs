@@ -436,6 +436,8 @@ fn sigterm_and_errors_stop_the_motors() {
     let (ok_, err) = live(&["--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000"]);
     assert!(!ok_);
     assert!(err.contains("motors stopped: error") && err.contains("no answer"), "{err}");
+    // the driver's fault is kept as the error it was, said once
+    assert!(!err.contains("cart: cart:"), "{err}");
     let bodies = log.lock().unwrap().clone();
     assert!(bodies.len() > 60 && bodies.iter().filter(|b| b.starts_with("F ")).count() >= 20, "ran before the fault: {}", bodies.len());
     assert_eq!(bodies.last().map(String::as_str), Some("S"), "the stop was still sent after the error");

@@ -65,9 +65,7 @@ pub fn usable_battery(volts: f64) -> bool {
 /// cart, the voltage and the limit.
 pub fn check_battery(cart: &str, volts: f64) -> Result<f64> {
     if !usable_battery(volts) {
-        return Err(ControlError::Cart(format!(
-            "{cart}: the battery reads {volts:.3} V, under the {MIN_BATTERY_V} V the motors need (a 20 N force limit at stall); charge or replace it"
-        )));
+        return Err(CartError::Battery { cart: cart.to_string(), volts }.into());
     }
     Ok(volts)
 }
@@ -106,6 +104,48 @@ impl CartReading {
     pub fn t_std_s(&self) -> f64 {
         self.t_uncertainty.as_secs_f64() / 3f64.sqrt()
     }
+}
+
+/// A sensor a cart driver polls.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CartSensor {
+    /// The drive motor's encoder (the cart's x).
+    Encoder,
+    /// An angle sensor on the pivot (the rod's θ).
+    AngleSensor,
+}
+
+/// What went wrong with a cart, whichever driver it is. Each carries its
+/// whole message, which names the cart; the variant says what failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CartError {
+    /// The link: a write or a read failed, the port closed, no answer in
+    /// time, a reply that breaks the protocol, a device file that could
+    /// not be read.
+    #[error("{0}")]
+    Link(String),
+    /// A sensor the driver polls stopped answering; the driver braked the
+    /// motors.
+    #[error("{message}")]
+    SensorLost {
+        /// Which one.
+        sensor: CartSensor,
+        /// What the driver saw, naming the cart and the sensor's port.
+        message: String,
+    },
+    /// The battery reads under [`MIN_BATTERY_V`].
+    #[error("{cart}: the battery reads {volts:.3} V, under the {MIN_BATTERY_V} V the motors need (a 20 N force limit at stall); charge or replace it")]
+    Battery {
+        /// The cart, as its driver names it.
+        cart: String,
+        /// The voltage read, V.
+        volts: f64,
+    },
+    /// The cart was stopped (by the loop, a signal or an earlier error)
+    /// before this call.
+    #[error("the cart was stopped")]
+    Stopped,
 }
 
 /// A cart that can be commanded.
@@ -233,13 +273,13 @@ pub fn serial_frame(body: &str) -> String {
 /// Parses a `$BODY*CC` line (without the newline) and checks its CRC.
 pub fn serial_parse(line: &str) -> Result<String> {
     let line = line.trim_end_matches(['\r', '\n']);
-    let bad = |m: &str| ControlError::Cart(format!("serial: {m}: `{line}`"));
+    let bad = |m: &str| ControlError::Cart(CartError::Link(format!("serial: {m}: `{line}`")));
     let inner = line.strip_prefix('$').ok_or_else(|| bad("line does not start with $"))?;
     let (body, crc) = inner.rsplit_once('*').ok_or_else(|| bad("no *CRC"))?;
     let want = u8::from_str_radix(crc, 16).map_err(|_| bad("bad CRC digits"))?;
     let got = crc8(body.as_bytes());
     if want != got {
-        return Err(ControlError::Cart(format!("serial: CRC mismatch on `{line}`: sent {want:02X}, computed {got:02X}")));
+        return Err(CartError::Link(format!("serial: CRC mismatch on `{line}`: sent {want:02X}, computed {got:02X}")).into());
     }
     Ok(body.to_string())
 }

@@ -41,9 +41,9 @@ pub enum ControlError {
         /// What is wrong there.
         message: String,
     },
-    /// A cart did not answer as its protocol says.
+    /// A cart failed: its link, a sensor, its battery, or it was stopped.
     #[error("cart: {0}")]
-    Cart(String),
+    Cart(#[from] crate::cart::CartError),
     /// A fuzzy engine is structurally invalid or was fed wrong inputs.
     #[error("fuzzy engine: {0}")]
     Fuzzy(String),

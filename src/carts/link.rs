@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use pendulum_control::cart::{CartReading, EncoderLink, ReadingKind};
 
-use super::cart_err;
+use pendulum_control::cart::CartError;
 
 /// Readings kept for a caller that does not drain them (about 10 s at 100 Hz).
 const MAX_QUEUED_READINGS: usize = 1024;
@@ -22,7 +22,7 @@ pub struct LinkState {
     /// The newest force not yet sent, N, and when `command()` handed it over.
     pub command: Option<(f64, Instant)>,
     pub readings: VecDeque<CartReading>,
-    pub fault: Option<String>,
+    pub fault: Option<CartError>,
     pub stopping: bool,
     /// Cart velocity from the encoder, for the motor model's back-EMF.
     pub v_m_s: f64,
@@ -75,10 +75,10 @@ impl Link {
     pub fn hand(&self, force_n: f64) -> pendulum_control::Result<()> {
         let mut g = self.lock();
         if let Some(f) = &g.fault {
-            return Err(cart_err(f));
+            return Err(f.clone().into());
         }
         if g.stopping {
-            return Err(cart_err("the cart was stopped"));
+            return Err(CartError::Stopped.into());
         }
         if g.command.replace((force_n, Instant::now())).is_some() {
             g.stats.replaced += 1;
@@ -92,20 +92,20 @@ impl Link {
     pub fn take_readings(&self) -> pendulum_control::Result<Vec<CartReading>> {
         let mut g = self.lock();
         if let Some(f) = &g.fault {
-            return Err(cart_err(f));
+            return Err(f.clone().into());
         }
         Ok(g.readings.drain(..).collect())
     }
 
     /// Records the first fault (later ones are consequences).
-    pub fn fail(&self, msg: String) {
+    pub fn fail(&self, fault: CartError) {
         let mut g = self.lock();
-        g.fault.get_or_insert(msg);
+        g.fault.get_or_insert(fault);
         drop(g);
         self.wake.notify_all();
     }
 
-    pub fn fault(&self) -> Option<String> {
+    pub fn fault(&self) -> Option<CartError> {
         self.lock().fault.clone()
     }
 

@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use pendulum_control::cart::Cart;
+use pendulum_control::cart::{Cart, CartError};
 use pendulum_control::plant::{MotorModel, Plant, State};
 use pendulum_control::ControlError;
 
@@ -33,8 +33,9 @@ const BATTERY_EVERY: Duration = Duration::from_secs(1);
 /// Serial link timeout for a reply.
 const REPLY_TIMEOUT: Duration = Duration::from_millis(300);
 
+/// A link's failure, as the control crate's error.
 fn cart_err(e: impl std::fmt::Display) -> ControlError {
-    ControlError::Cart(e.to_string())
+    ControlError::Cart(CartError::Link(e.to_string()))
 }
 
 /// Motor power (−100..100 %) for a force at a cart velocity, through the

@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::cart::nxt::{self, OutputState, PollConfig, SensorPoll};
-use pendulum_control::cart::{Cart, CartReading, ReadingKind};
+use pendulum_control::cart::{Cart, CartError, CartReading, CartSensor, ReadingKind};
 use pendulum_control::plant::MotorModel;
 
 use super::link::Link;
@@ -208,9 +208,13 @@ struct Poller {
 
 impl Poller {
     /// Brakes at once (no reply), closing the motor gate, and records the fault.
-    fn fail(&self, msg: String) {
+    fn fail(&self, msg: String, lost: Option<CartSensor>) {
         let _ = self.wire.close(&self.opts.stop_bytes(false));
-        self.link.fail(format!("nxt {}: {msg}; motors braked", self.path));
+        let message = format!("nxt {}: {msg}; motors braked", self.path);
+        self.link.fail(match lost {
+            Some(sensor) => CartError::SensorLost { sensor, message },
+            None => CartError::Link(message),
+        });
     }
 
     /// GETBATTERYLEVEL between two polls: the motor model's supply (while
@@ -237,13 +241,13 @@ impl Poller {
             if battery_read.elapsed() >= BATTERY_EVERY {
                 battery_read = Instant::now();
                 if let Err(e) = self.read_battery() {
-                    return self.fail(e);
+                    return self.fail(e, None);
                 }
             }
             let burst = poll.burst();
             let sent = Instant::now();
             if let Err(e) = self.wire.send(&burst.bytes) {
-                return self.fail(format!("write failed: {e}"));
+                return self.fail(format!("write failed: {e}"), None);
             }
             let mut replies = Vec::with_capacity(burst.expect.len());
             {
@@ -253,7 +257,7 @@ impl Poller {
                         Ok(t) => replies.push(t),
                         Err(e) => {
                             drop(reader);
-                            return self.fail(format!("no reply to opcode 0x{op:02X} ({}): {e}", nxt::opcode_name(op)));
+                            return self.fail(format!("no reply to opcode 0x{op:02X} ({}): {e}", nxt::opcode_name(op)), None);
                         }
                     }
                 }
@@ -284,11 +288,11 @@ impl Poller {
                     g.stats.retries += o.retrying.is_some() as usize;
                 }
                 Err(lost) => {
-                    let what = match lost.sensor {
-                        nxt::PolledSensor::Encoder => format!("the encoder on port {}", port_letter(self.opts.motors[0])),
-                        nxt::PolledSensor::AngleSensor => format!("the angle sensor on port {}", self.opts.sensor.map_or(0, |s| s + 1)),
+                    let (what, sensor) = match lost.sensor {
+                        nxt::PolledSensor::Encoder => (format!("the encoder on port {}", port_letter(self.opts.motors[0])), CartSensor::Encoder),
+                        nxt::PolledSensor::AngleSensor => (format!("the angle sensor on port {}", self.opts.sensor.map_or(0, |s| s + 1)), CartSensor::AngleSensor),
                     };
-                    return self.fail(format!("{lost}: {what} is lost"));
+                    return self.fail(format!("{lost}: {what} is lost"), Some(sensor));
                 }
             }
             if let Some(rest) = self.opts.poll_period.checked_sub(sent.elapsed()) {
@@ -367,12 +371,12 @@ impl Cart for NxtCart {
                 self.link.lock().written_at(handed, w.at);
                 Ok(())
             }
-            Err(Refused::Closed) => Err(cart_err(self.link.fault().unwrap_or_else(|| "the cart was stopped".into()))),
+            Err(Refused::Closed) => Err(self.link.fault().unwrap_or(CartError::Stopped).into()),
             Err(Refused::Io(e)) => {
                 let msg = format!("nxt {}: write failed: {e}", self.path);
                 // a port that fails a write is gone; the brake is tried anyway
                 let _ = self.wire.close(&self.opts.stop_bytes(false));
-                self.link.fail(msg.clone());
+                self.link.fail(CartError::Link(msg.clone()));
                 Err(cart_err(msg))
             }
         }

@@ -4,6 +4,7 @@
 use crate::carts::nxt_sim::{spawn, BrickConfig, BrickLog, Received};
 use super::*;
 use crate::carts::pty;
+use pendulum_control::ControlError;
 
 fn options(query: &str) -> NxtOptions {
     let mut s = Spec::parse("nxt", &format!("/dev/null{query}")).unwrap();
@@ -161,18 +162,22 @@ fn an_error_that_persists_is_one_line_naming_opcode_and_status_with_the_motors_b
     cart.connect().unwrap();
     cart.command(3.0).unwrap();
     let deadline = Instant::now() + Duration::from_secs(20);
-    let e = loop {
+    let err = loop {
         match cart.readings() {
-            Err(e) => break e.to_string(),
+            Err(e) => break e,
             Ok(_) => assert!(Instant::now() < deadline, "the sensor was never declared lost"),
         }
         std::thread::sleep(Duration::from_millis(5));
     };
+    // typed: which sensor was lost
+    assert!(matches!(&err, ControlError::Cart(CartError::SensorLost { sensor: CartSensor::AngleSensor, .. })), "{err:?}");
+    let e = err.to_string();
     assert_eq!(e.lines().count(), 1, "{e}");
     for want in ["0xDD", "communication bus error", "0x0E", "LSGETSTATUS", "after 5 tries", "angle sensor on port 1", "motors braked"] {
         assert!(e.contains(want), "`{want}` in {e}");
     }
-    assert!(cart.command(1.0).is_err(), "no command after the fault");
+    // later calls give the same fault, not a new one
+    assert!(matches!(cart.command(1.0), Err(ControlError::Cart(CartError::SensorLost { .. }))), "no command after the fault");
     {
         // the driver braked by itself, before anyone called stop()
         let l = log.lock().unwrap();
@@ -233,7 +238,10 @@ fn actuator_fidelity_nxt() {
 fn the_battery_is_read_at_connect_and_every_second_and_a_flat_one_refused() {
     for mv in [0u16, 5900] {
         let (mut cart, log, _slave) = start(BrickConfig { battery_mv: mv, ..BrickConfig::default() }, "");
-        let e = cart.connect().unwrap_err().to_string();
+        let err = cart.connect().unwrap_err();
+        // typed: what failed, and the voltage read
+        assert!(matches!(&err, ControlError::Cart(CartError::Battery { volts, .. }) if (*volts - f64::from(mv) / 1e3).abs() < 1e-9), "{err:?}");
+        let e = err.to_string();
         assert!(e.contains(&format!("the battery reads {:.3} V, under the 6 V", f64::from(mv) / 1e3)) && !e.contains('\n'), "{e}");
         assert!(log.lock().unwrap().iter().all(|r| r.opcode() == nxt::GET_BATTERY_LEVEL), "only the battery was asked");
     }

@@ -9,7 +9,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use pendulum_control::cart::{serial_frame, serial_parse, Cart, CartReading, ReadingKind};
+use pendulum_control::cart::{serial_frame, serial_parse, Cart, CartError, CartReading, ReadingKind};
 use pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT;
 
 use super::link::Link;
@@ -136,7 +136,11 @@ fn run(io: Arc<Mutex<SerialIo>>, link: Arc<Link>, origin_m: f64) {
         if let Err(e) = done {
             // stop the board at once; `stop()` will ask again and wait for its answer
             let _ = port.send("S");
-            link.fail(e.to_string());
+            // the error itself, not its text: a cart error once, not "cart: cart: …"
+            link.fail(match e {
+                pendulum_control::ControlError::Cart(c) => c,
+                e => CartError::Link(e.to_string()),
+            });
             return;
         }
     }
