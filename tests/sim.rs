@@ -385,6 +385,12 @@ fn a_cart_that_gets_less_force_than_commanded_still_balances_and_the_gain_is_rep
     assert!((force_weak - force_exact).abs() > 0.1, "the weaker actuator changes the run: {force_weak} N against {force_exact} N at most");
     let (learnt, _) = run("0.82", "0.001");
     assert!(learnt != 1.0 && learnt.is_finite(), "with a walk it is learnt (and reported): {learnt}");
+    // learnt from the camera alone (the encoder's count biased it upward,
+    // 1.19 for 1 and 1.14 for 0.82 after these 12 s): on its way down, and
+    // near 1 for 1 (measured 0.952 and 1.042)
+    assert!(learnt < 1.0, "the gain of a weak actuator is learnt below 1: {learnt}");
+    let (kept, _) = run("1", "0.001");
+    assert!((kept - 1.0).abs() < 0.1, "an actuator that delivers what it is told stays near 1: {kept}");
     assert!(fails(&["sim", "--actuator-gain", "0", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--actuator-gain"));
     assert!(fails(&["sim", "--gain-walk=-1", "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--gain-walk"));
 }

@@ -67,6 +67,11 @@ pub enum Tick {
 /// The loop's state machine. See the module documentation.
 pub struct ControlStep {
     observer: Observer,
+    /// With a gain walk: an observer of the camera and the rod's sensors
+    /// alone that learns the actuator gain, the main observer then told
+    /// each command times it (the encoder's count biases a gain learnt
+    /// beside it in a closed loop).
+    gain_learner: Option<Observer>,
     controller: Box<dyn Controller>,
     supervisor: Supervisor,
     last_tick_s: Option<f64>,
@@ -89,8 +94,11 @@ impl ControlStep {
     /// counts from there).
     pub fn new(plant: Plant, controller: Box<dyn Controller>, cfg: &StepConfig, t0_s: f64) -> Result<Self> {
         cfg.validate()?;
+        let learn = cfg.observer.gain_walk_per_s > 0.0;
+        let main = if learn { ObserverConfig { gain_walk_per_s: 0.0, ..cfg.observer.clone() } } else { cfg.observer.clone() };
         Ok(Self {
-            observer: Observer::new(plant, cfg.observer.clone())?,
+            observer: Observer::new(plant, main)?,
+            gain_learner: learn.then(|| Observer::new(plant, cfg.observer.clone())).transpose()?,
             controller,
             supervisor: Supervisor::new(cfg.safety.clone(), t0_s)?,
             last_tick_s: None,
@@ -116,6 +124,9 @@ impl ControlStep {
     /// error and is not applied.
     pub fn on_measurement(&mut self, r: SensorReading, arrived_s: f64) -> Result<()> {
         self.observer.on_reading(r)?;
+        if let Some(l) = self.gain_learner.as_mut().filter(|_| !matches!(r.reading, Reading::Encoder { .. })) {
+            l.on_reading(r)?;
+        }
         if r.reading.measures_angle() {
             self.last_angle_arrival_s = Some(self.last_angle_arrival_s.map_or(arrived_s, |t| t.max(arrived_s)));
         }
@@ -130,7 +141,7 @@ impl ControlStep {
         if let Some(r) = self.supervisor.stopped() {
             return Tick::Stop(r.clone());
         }
-        let estimate = self.observer.estimate(now_s);
+        let estimate = self.observer.estimate(now_s).map(|e| ObservedState { actuator_gain: self.gain(now_s), ..e });
         let inputs = SafetyInputs {
             now_s,
             theta_rad: estimate.map(|e| e.state.theta_rad),
@@ -139,7 +150,7 @@ impl ControlStep {
         };
         if let Some(r) = self.supervisor.check(&inputs) {
             let r = r.clone();
-            self.observer.on_command(now_s, 0.0);
+            self.command(now_s, 0.0);
             return Tick::Stop(r);
         }
         let dt = self.last_tick_s.map_or(FIRST_TICK_DT_S, |t| (now_s - t).max(1e-6));
@@ -165,7 +176,7 @@ impl ControlStep {
             None => Command { force_n: 0.0, gains: None },
         };
         let command = if command.force_n.is_finite() { command } else { Command { force_n: 0.0, ..command } };
-        self.observer.on_command(now_s, command.force_n);
+        self.command(now_s, command.force_n);
         self.last_dt_s = dt;
         let hold_velocity_m_s = self.hold_velocity(now_s);
         Tick::Command(ControlOutput { t_s: now_s, estimate, command, hold_velocity_m_s })
@@ -175,8 +186,29 @@ impl ControlStep {
     /// excitation's): the observer predicts with it from then on. Returns
     /// the velocity halfway through its hold, as [`ControlOutput`] gives.
     pub fn replace_command(&mut self, t_s: f64, force_n: f64) -> Option<f64> {
-        self.observer.on_command(t_s, force_n);
+        self.command(t_s, force_n);
         self.hold_velocity(t_s)
+    }
+
+    /// The actuator gain at `t_s`: the gain learner's, else the observer's.
+    fn gain(&self, t_s: f64) -> f64 {
+        match &self.gain_learner {
+            Some(l) => l.estimate(t_s).map_or(1.0, |e| e.actuator_gain),
+            None => self.observer.estimate(t_s).map_or(1.0, |e| e.actuator_gain),
+        }
+    }
+
+    /// Tells the observers a command: the gain learner as sent, the main
+    /// observer times the gain learnt so far.
+    fn command(&mut self, t_s: f64, force_n: f64) {
+        match self.gain_learner.as_mut() {
+            Some(l) => {
+                l.on_command(t_s, force_n);
+                let k = l.estimate(t_s).map_or(1.0, |e| e.actuator_gain);
+                self.observer.on_command(t_s, k * force_n);
+            }
+            None => self.observer.on_command(t_s, force_n),
+        }
     }
 
     /// The velocity halfway through the hold of a command sent at `t_s`,
