@@ -141,7 +141,12 @@ impl ControlStep {
         if let Some(r) = self.supervisor.stopped() {
             return Tick::Stop(r.clone());
         }
-        let estimate = self.observer.estimate(now_s).map(|e| ObservedState { actuator_gain: self.gain(now_s), ..e });
+        let estimate = self.observer.estimate(now_s);
+        // with a gain learner, the gain is its, not the main observer's held 1
+        let estimate = match self.learnt_gain(now_s) {
+            Some(k) => estimate.map(|e| ObservedState { actuator_gain: k, ..e }),
+            None => estimate,
+        };
         let inputs = SafetyInputs {
             now_s,
             theta_rad: estimate.map(|e| e.state.theta_rad),
@@ -190,25 +195,20 @@ impl ControlStep {
         self.hold_velocity(t_s)
     }
 
-    /// The actuator gain at `t_s`: the gain learner's, else the observer's.
-    fn gain(&self, t_s: f64) -> f64 {
-        match &self.gain_learner {
-            Some(l) => l.estimate(t_s).map_or(1.0, |e| e.actuator_gain),
-            None => self.observer.estimate(t_s).map_or(1.0, |e| e.actuator_gain),
-        }
+    /// The gain learner's actuator gain at `t_s` (None without one; 1
+    /// before its first reading).
+    fn learnt_gain(&self, t_s: f64) -> Option<f64> {
+        self.gain_learner.as_ref().map(|l| l.estimate(t_s).map_or(1.0, |e| e.actuator_gain))
     }
 
     /// Tells the observers a command: the gain learner as sent, the main
     /// observer times the gain learnt so far.
     fn command(&mut self, t_s: f64, force_n: f64) {
-        match self.gain_learner.as_mut() {
-            Some(l) => {
-                l.on_command(t_s, force_n);
-                let k = l.estimate(t_s).map_or(1.0, |e| e.actuator_gain);
-                self.observer.on_command(t_s, k * force_n);
-            }
-            None => self.observer.on_command(t_s, force_n),
+        if let Some(l) = self.gain_learner.as_mut() {
+            l.on_command(t_s, force_n);
         }
+        let k = self.learnt_gain(t_s).unwrap_or(1.0);
+        self.observer.on_command(t_s, k * force_n);
     }
 
     /// The velocity halfway through the hold of a command sent at `t_s`,
