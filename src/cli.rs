@@ -601,7 +601,7 @@ pub struct LiveArgs {
     /// nxt:usb[?serial=…&…] (libusb), nxt:sim[?link=instant|bluetooth|bursts&battery=V&…] (with --camera sim),
     /// ev3:[SYSFS_DIR][?ports=outA,outB&driver=lego-ev3-l-motor&stop=brake|coast] or serial:/dev/ttyUSB0.
     #[arg(long, default_value = "sim")]
-    pub cart: String,
+    pub cart: crate::carts::CartSpec,
     /// Balancing controller; `none` records with the motors off and no
     /// limit stopping the run (a free swing, for `calibrate pivot` and
     /// `calibrate plant`), until --duration or Ctrl-C.

@@ -106,7 +106,8 @@ fn one_line_error(text: &str) -> String {
 fn clap_one_line(text: &str) -> String {
     let mut lines = text.lines();
     let mut out = lines.next().unwrap_or("invalid arguments").trim_end().trim_end_matches(':').to_string();
-    let rest: Vec<&str> = lines.take_while(|l| !l.trim_start().starts_with("Usage:")).map(str::trim).filter(|l| !l.is_empty()).collect();
+    // clap's "For more information, try '--help'." is said as "(see --help)"
+    let rest: Vec<&str> = lines.take_while(|l| !l.trim_start().starts_with("Usage:")).map(str::trim).filter(|l| !l.is_empty() && !l.starts_with("For more information")).collect();
     let (tips, listed): (Vec<&str>, Vec<&str>) = rest.into_iter().partition(|l| l.starts_with("tip:"));
     if !listed.is_empty() {
         out = format!("{out}: {}", listed.join(", "));

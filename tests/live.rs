@@ -468,6 +468,10 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", small_rig.to_str().unwrap(), "--cart", &cart]);
     assert!(e.contains("rig mismatch"), "{e}");
     assert!(fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "warp:drive"]).contains("unknown --cart"));
+    // a typo in a cart's option is refused with the command line, before
+    // any camera opens (none exists at /dev/video99)
+    let e = fails(&["live", "--camera", "/dev/video99", "--rig", &rig, "--cart", "nxt:/dev/rfcomm0?stop=cost"]);
+    assert!(e.contains("--cart") && e.contains("stop=cost: expected brake or coast") && !e.contains("video99") && !e.contains("For more information"), "{e}");
     // an NXT over USB that is not plugged in (this machine has none)
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", &rig, "--cart", "nxt:usb?serial=00165309ABCD"]);
     assert!(e.contains("no NXT with serial 00165309ABCD on USB"), "{e}");

@@ -4,7 +4,8 @@
 //! RK4, its linearisation ([`linear::linearise`] → [`linear::StateSpace`] →
 //! [`linear::TransferFunction`] → poles and zeros), a [`pid::Pid`], the
 //! [`controller::Controller`] trait with the PD/PID balancer
-//! ([`controller::PidBalancer`]), the fuzzy engine and controllers ([`fuzzy`]),
+//! ([`controller::PidBalancer`]), the fuzzy engine and controllers ([`fuzzy`]), the identification
+//! excitation ([`excitation::Excitation`]),
 //! sensor models producing timestamped readings ([`sensor`]), the
 //! delay-aware state observer ([`observer::Observer`]), the safety
 //! supervisor ([`safety`]), the one control step every loop drives
@@ -43,6 +44,7 @@
 pub mod cart;
 pub mod controller;
 pub mod error;
+pub mod excitation;
 pub mod faults;
 pub mod fuzzy;
 pub mod linear;

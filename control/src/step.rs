@@ -187,14 +187,6 @@ impl ControlStep {
         Tick::Command(ControlOutput { t_s: now_s, estimate, command, hold_velocity_m_s })
     }
 
-    /// The command the cart is sent at `t_s` instead of the tick's (an
-    /// excitation's): the observer predicts with it from then on. Returns
-    /// the velocity halfway through its hold, as [`ControlOutput`] gives.
-    pub fn replace_command(&mut self, t_s: f64, force_n: f64) -> Option<f64> {
-        self.command(t_s, force_n);
-        self.hold_velocity(t_s)
-    }
-
     /// The gain learner's actuator gain at `t_s` (None without one; 1
     /// before its first reading).
     fn learnt_gain(&self, t_s: f64) -> Option<f64> {
@@ -296,9 +288,7 @@ mod tests {
     }
 
     /// The velocity a motor driver compensates its back-EMF at is the
-    /// observer's halfway through the tick, through the tick's own force;
-    /// a replaced command (an excitation) is what the observer predicts
-    /// with from then on.
+    /// observer's halfway through the tick, through the tick's own force.
     #[test]
     fn the_hold_velocity_is_predicted_through_the_command_sent() {
         let plant = Plant::new(Params::paper()).unwrap();
@@ -312,10 +302,6 @@ mod tests {
         let want = plant.accelerations(&at_rest, force).0 * 0.005;
         let got = out.hold_velocity_m_s.unwrap();
         assert!((got - want).abs() < 0.02 * want.abs(), "{got} against {want} m/s");
-        let replaced = s.replace_command(0.0, -force).unwrap();
-        let want = plant.accelerations(&at_rest, -force).0 * 0.005;
-        assert!((replaced - want).abs() < 0.02 * want.abs(), "{replaced} against {want} m/s");
-        assert!(s.observer().estimate(0.01).unwrap().state.v_m_s * force < 0.0, "the observer predicts with the replaced force");
     }
 
     /// With a command delay, the controller acts on the state the command
@@ -332,7 +318,7 @@ mod tests {
         // the rod leaning, and 10 N sent 30 ms ago, still on its way
         let at_rest = State::at_angle(0.05);
         s.on_measurement(full(0.0, at_rest), 0.0).unwrap();
-        s.replace_command(0.0, 10.0);
+        s.command(0.0, 10.0);
         let Tick::Command(out) = s.on_tick(0.03) else { panic!("stopped") };
         // the state at the tick, then as the tick's command will meet it:
         // the 10 N acting from 40 ms for 30 ms

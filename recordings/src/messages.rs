@@ -244,6 +244,15 @@ pub struct Estimate {
     pub actuator_gain: Option<f64>,
 }
 
+impl Estimate {
+    /// The loop's observer at a tick (sim's and live's `/pendulum/state`),
+    /// the camera's latency being `latency_ms`.
+    pub fn observed(e: &pendulum_control::observer::ObservedState, latency_ms: f64) -> Self {
+        let st = e.state;
+        Self { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), v: Some(st.v_m_s), actuator_gain: Some(e.actuator_gain) }
+    }
+}
+
 impl JsonMessage for Estimate {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/estimate",

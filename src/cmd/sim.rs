@@ -273,8 +273,7 @@ impl McapStream {
             self.rec.write(seconds_to_ns(t), &msg::AngleSensor { t, theta })?;
         }
         if let Some(e) = s.estimate {
-            let st = e.state;
-            let est = msg::Estimate { t: e.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, valid: true, latency_ms, horizon_ms: Some(e.horizon_s * 1e3), v: Some(st.v_m_s), actuator_gain: Some(e.actuator_gain) };
+            let est = msg::Estimate::observed(&e, latency_ms);
             if self.camera.is_some() {
                 self.rec.write(seconds_to_ns(e.t_s), &msg::LoopState(est))?;
             } else {

@@ -1,0 +1,84 @@
+//! The checked flags of a run, before anything opens.
+
+use anyhow::{bail, Result};
+use pendulum_control::excitation::{EXCITE_MAX_AMPLITUDE_M, EXCITE_MAX_HZ};
+use pendulum_control::observer::ObserverConfig;
+use pendulum_control::safety::SafetyConfig;
+use pendulum_sim::live_rig::LiveCameraConfig;
+
+use super::TIME_LEAD_S;
+use crate::cli::LiveArgs;
+
+/// How long `--check` looks unless --duration says, s.
+const CHECK_S: f64 = 5.0;
+
+/// The built-in simulated camera's latency, ms: a USB webcam's.
+pub(super) const SIM_LATENCY_MS: f64 = 40.0;
+
+/// The checked settings of a run, before anything opens.
+pub(super) struct Settings {
+    pub safety: SafetyConfig,
+    pub observer: ObserverConfig,
+    pub latency_s: f64,
+    pub duration_s: Option<f64>,
+}
+
+pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
+    let finite_non_negative = |flag: &str, v: f64| -> Result<f64> {
+        if !(v >= 0.0 && v.is_finite()) {
+            bail!("{flag} must be a finite number ≥ 0, got {v}");
+        }
+        Ok(v)
+    };
+    if !(a.theta_limit_deg > 0.0 && a.theta_limit_deg <= 180.0) {
+        bail!("--theta-limit-deg must be in (0, 180], got {}", crate::io::csv_f64(a.theta_limit_deg));
+    }
+    if !(a.track_limit_m > 0.0 && a.track_limit_m.is_finite()) {
+        bail!("--track-limit-m must be a finite number > 0, got {}", crate::io::csv_f64(a.track_limit_m));
+    }
+    if !(a.watchdog_ms > 0.0 && a.watchdog_ms.is_finite()) {
+        bail!("--watchdog-ms must be a finite number > 0, got {}", crate::io::csv_f64(a.watchdog_ms));
+    }
+    let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
+    safety.validate()?;
+    let latency_ms = finite_non_negative("--latency-ms", a.latency_ms.unwrap_or(rig_latency_ms))?;
+    let actuator_ms = finite_non_negative("--actuator-delay-ms", a.actuator_delay_ms)?;
+    let gain_walk = finite_non_negative("--gain-walk", a.gain_walk)?;
+    let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, gain_walk_per_s: gain_walk, ..ObserverConfig::default() };
+    observer.validate()?;
+    let source = if a.latency_ms.is_some() { "--latency-ms" } else { "the rig's latency_ms" };
+    if latency_ms * 1e-3 >= observer.history_s.min(TIME_LEAD_S) {
+        bail!("the camera latency ({source}) {latency_ms} ms is beyond the observer's {} ms history", observer.history_s.min(TIME_LEAD_S) * 1e3);
+    }
+    let duration_s = match a.duration {
+        Some(d) if !(d > 0.0 && d.is_finite()) => bail!("--duration must be a positive number of seconds, got {d}"),
+        // a check looks for 5 s
+        None if a.check => Some(CHECK_S),
+        d => d,
+    };
+    Ok(Settings { safety, observer, latency_s: latency_ms * 1e-3, duration_s })
+}
+
+/// The simulated camera's settings from the `--sim-*` flags; its latency is
+/// the one the loop assumes unless `--sim-latency-ms` says otherwise (and
+/// never less than half the exposure).
+pub(super) fn sim_camera(a: &LiveArgs, latency_s: f64) -> Result<LiveCameraConfig> {
+    let latency_s = a.sim_latency_ms.map_or(latency_s.max(0.5e-3 * a.sim_exposure_ms), |l| l * 1e-3);
+    let cfg = LiveCameraConfig { fps: a.sim_fps, exposure_s: a.sim_exposure_ms * 1e-3, latency_s, drop_rate: a.sim_drop_rate, freeze_after_s: a.sim_freeze_s, seed: a.seed };
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// `AMP_M@HZ[+HZ…]`: the cart's x follows AMP_M·sin(2π·HZ·t), or the sum
+/// of one sine per HZ, each AMP_M/n (two tones separate the rod's reaction
+/// from the cart's mass, for `calibrate plant`).
+pub(super) fn parse_excite(spec: &str) -> Result<(f64, Vec<f64>)> {
+    let err = || anyhow::anyhow!("bad --excite `{spec}`: expected AMP_M@HZ[+HZ…] with 0 < AMP_M ≤ 0.3 and each 0 < HZ ≤ 5, e.g. 0.05@1 or 0.06@0.5+1.2");
+    let (a, f) = spec.split_once('@').ok_or_else(err)?;
+    let amp: f64 = a.trim().parse().map_err(|_| err())?;
+    let tones: Vec<f64> = f.split('+').map(|h| h.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| err())?;
+    if !(amp > 0.0 && amp <= EXCITE_MAX_AMPLITUDE_M && tones.iter().all(|hz| *hz > 0.0 && *hz <= EXCITE_MAX_HZ)) {
+        return Err(err());
+    }
+    Ok((amp, tones))
+}
