@@ -9,6 +9,26 @@
 
 use crate::error::{CalibError, Result};
 
+/// What a recording of the cart moving gives the fit.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LatencyInputs {
+    /// The latency its frames were stamped with, ms.
+    pub stamped_ms: f64,
+    /// The encoder's (t, x), s and m, in time order.
+    pub encoder: Vec<(f64, f64)>,
+    /// The camera's cart x at each frame's stamp that gave one, (t, x).
+    pub camera: Vec<(f64, f64)>,
+    /// Frames in the recording.
+    pub frames: usize,
+}
+
+impl LatencyInputs {
+    /// The share of frames whose cart tags gave the cart's x.
+    pub fn tracked_share(&self) -> f64 {
+        self.camera.len() as f64 / self.frames.max(1) as f64
+    }
+}
+
 /// What the fit found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LatencyFit {

@@ -4,7 +4,8 @@
 //! ([`intrinsics::Intrinsics`], read and written as OpenCV FileStorage or
 //! ROS camera_info YAML), the rig's extrinsics from a board on the front
 //! plane ([`extrinsics::solve_rig_extrinsics`]), the pivot and zero angle
-//! ([`pivot`]), the camera's latency ([`latency`]) and the plant ([`plant`]).
+//! ([`pivot`]), the camera's latency ([`latency`]) and the plant ([`plant`]); which
+//! board views to calibrate from ([`views`]).
 //!
 //! ```no_run
 //! let cam = pendulum_calib::intrinsics::read_yaml(std::path::Path::new("cam.yaml")).unwrap();
@@ -24,5 +25,6 @@ pub mod intrinsics;
 pub mod latency;
 pub mod pivot;
 pub mod plant;
+pub mod views;
 
 pub use error::{CalibError, Result};

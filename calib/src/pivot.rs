@@ -28,6 +28,86 @@ pub struct PivotFit {
     pub points: usize,
 }
 
+/// The shortest swing `calibrate pivot` takes, rad: a shorter arc leaves the
+/// circles' centre loose along the rod.
+pub const MIN_SWING_ARC_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
+
+/// How near the bottom a swing's arc must reach, rad: the rig's zero angle
+/// may be a few degrees off before this calibration.
+pub const BOTTOM_MARGIN_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// A tag whose fitted circle is this far from the rig's `s` is refused, m: a
+/// ruler gives `s` to a millimetre or two, so the swing did not fix the pivot
+/// (or `s` is wrong). From half of it, a warning.
+pub const MAX_RADIUS_ERROR_M: f64 = 0.010;
+
+/// The largest zero-angle correction taken from a rest recording, rad.
+pub const MAX_ZERO_CORRECTION_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
+
+/// Relative disagreement between a tag's measured and stated size that
+/// earns a warning: the back-projected size is good to ~0.5 % on clean frames.
+pub const TAG_SIZE_TOLERANCE: f64 = 0.02;
+
+/// The rod tags seen over a recording, frame by frame: each tag's centre on
+/// the rod plane (in the cart's frame when the rig has cart tags; a frame
+/// without them counts but gives no point), and each tag's measured size.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TagPoints {
+    /// (tag id, centre (x, z) m).
+    pub points: Vec<(u32, (f64, f64))>,
+    /// Frames seen.
+    pub frames: usize,
+    /// Frames that gave at least one point.
+    pub frames_with_rod: usize,
+    /// Each rod tag's measured sizes: (sum, count), m.
+    pub sizes: std::collections::BTreeMap<u32, (f64, usize)>,
+}
+
+impl TagPoints {
+    /// One frame's detections (of the rig's tags only).
+    pub fn add_frame(&mut self, rig: &Rig, dets: &[TagDetection]) {
+        self.frames += 1;
+        // the pivot moves with the cart: measure in the cart's frame when its tags are seen
+        let (x_cart, moving) = match cart_x(rig, dets) {
+            Some(x) => (x, true),
+            None => (0.0, false),
+        };
+        if !rig.cart_tags.is_empty() && !moving {
+            return;
+        }
+        let before = self.points.len();
+        for d in dets.iter().filter(|d| rig.tags.iter().any(|t| t.id == d.id)) {
+            if let Some(p) = tag_centre_on_plane(rig, d) {
+                self.points.push((d.id, (p.0 - x_cart, p.1)));
+            }
+            if let Some(size) = tag_size_on_plane(rig, d) {
+                let e = self.sizes.entry(d.id).or_insert((0.0, 0));
+                e.0 += size;
+                e.1 += 1;
+            }
+        }
+        self.frames_with_rod += usize::from(self.points.len() > before);
+    }
+
+    /// The tags whose mean measured size is off the rig's by more than
+    /// [`TAG_SIZE_TOLERANCE`]: (id, measured m, stated m).
+    pub fn size_mismatches(&self, rig: &Rig) -> Vec<(u32, f64, f64)> {
+        self.sizes
+            .iter()
+            .filter_map(|(id, (sum, n))| {
+                let t = rig.tags.iter().find(|t| t.id == *id)?;
+                let measured = sum / *n as f64;
+                ((measured / t.size - 1.0).abs() > TAG_SIZE_TOLERANCE).then_some((*id, measured, t.size))
+            })
+            .collect()
+    }
+
+    /// The share of frames that gave a point.
+    pub fn tracked_share(&self) -> f64 {
+        self.frames_with_rod as f64 / self.frames.max(1) as f64
+    }
+}
+
 /// A tag's centre on the plane y = `plane_y`, in world (x, z).
 pub fn tag_centre_on(rig: &Rig, d: &TagDetection, plane_y: f64) -> Option<(f64, f64)> {
     let cam = rig.camera_model();
@@ -234,6 +314,23 @@ mod tests {
 
     fn at(theta_deg: &[f64]) -> Vec<(f64, f64)> {
         theta_deg.iter().map(|t| (0.2 * t.to_radians().sin(), 0.2 * t.to_radians().cos())).collect()
+    }
+
+    #[test]
+    fn tag_points_count_every_frame_and_flag_a_tag_of_the_wrong_size() {
+        let rig = pendulum_datasets::presets::loop_rig();
+        let (a, b) = (&rig.tags[0], &rig.tags[1]);
+        let mut seen = TagPoints::default();
+        seen.add_frame(&rig, &[]);
+        seen.add_frame(&rig, &[]);
+        assert_eq!((seen.frames, seen.frames_with_rod, seen.points.len(), seen.tracked_share()), (2, 0, 0, 0.0));
+        // tag a measured 5 % large over two frames, tag b 1 % small
+        seen.sizes.insert(a.id, (2.0 * 1.05 * a.size, 2));
+        seen.sizes.insert(b.id, (0.99 * b.size, 1));
+        let off = seen.size_mismatches(&rig);
+        assert_eq!(off.len(), 1, "{off:?}");
+        assert_eq!(off[0].0, a.id);
+        assert!((off[0].1 - 1.05 * a.size).abs() < 1e-12 && off[0].2 == a.size);
     }
 
     #[test]
