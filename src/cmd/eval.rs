@@ -84,7 +84,7 @@ fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
     }
     let true_rig_theta: Vec<f64> = ref_errors.iter().filter(|e| e.1).map(|e| (e.2 - truths[e.0].state.theta_rad).to_degrees()).collect();
     bar.finish_and_clear();
-    if let Some(line) = super::fit_failure_line(&tracker, truths.len()) {
+    if let Some(line) = tracker.fit_failure_summary(truths.len()) {
         eprintln!("{}: {line}", path.display());
     }
     if truths.is_empty() {

@@ -180,36 +180,3 @@ pub fn dataset_exposure_s(input: &str) -> Option<f64> {
     let meta = pendulum_recordings::mcap_stream::read_metadata(path, pendulum_recordings::dataset::METADATA_NAME).ok()??;
     pendulum_recordings::dataset::exposure_s(&meta)
 }
-
-/// One line on why the frames without a measurement had none (None when
-/// every frame had one): the counts of each reason, and for fits rejected
-/// for their residual, the residuals against the limit.
-pub fn fit_failure_line(tracker: &pendulum_vision::tracker::Tracker, frames: usize) -> Option<String> {
-    let f = tracker.fit_failures();
-    if f.total() == 0 {
-        return None;
-    }
-    let mut why = Vec::new();
-    if !f.implausible_rms_px.is_empty() {
-        let mut r = f.implausible_rms_px.clone();
-        r.sort_by(f64::total_cmp);
-        why.push(format!(
-            "{} fits rejected for an RMS residual of {:.2}–{:.2} px (median {:.2}) above the {} px limit: the rig file does not match what the camera sees (check the camera's extrinsics, the pivot, the tags' `s` and the cart tags' offsets; `calibrate pivot` corrects the pivot, the zero angle and the cart tags' offsets)",
-            r.len(),
-            r[0],
-            r[r.len() - 1],
-            r[r.len() / 2],
-            tracker.max_rms_px()
-        ));
-    }
-    if f.no_tags > 0 {
-        why.push(format!("{} with no tag of the rig detected (hidden, out of view, or not the ids and sizes the rig names)", f.no_tags));
-    }
-    if f.no_rod_tags > 0 {
-        why.push(format!("{} with cart tags only (x measured, θ not)", f.no_rod_tags));
-    }
-    if f.degenerate > 0 {
-        why.push(format!("{} with a degenerate fit", f.degenerate));
-    }
-    Some(format!("{} of {frames} frames gave no measurement: {}", f.total(), why.join("; ")))
-}

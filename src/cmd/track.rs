@@ -199,7 +199,7 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     }
     if valid == 0 && tracker.fit_failures().no_tags == n {
         eprintln!("warning: no tag of the rig was found in any of the {n} frames; every row has valid = 0 (check the rig's tag ids and sizes)");
-    } else if let Some(line) = super::fit_failure_line(&tracker, n) {
+    } else if let Some(line) = tracker.fit_failure_summary(n) {
         eprintln!("{}: {line}", if valid == 0 { "warning" } else { "note" });
     }
     let written: Vec<String> = std::iter::once(&a.csv).chain(a.mcap.as_ref()).chain(a.annotate.as_ref()).map(|p| p.display().to_string()).collect();

@@ -148,6 +148,54 @@ impl FitFailureCounts {
     }
 }
 
+/// The one line a run prints on why its frames without a measurement had
+/// none: the count of each reason and, for fits rejected for their
+/// residual, the residuals against the limit. Built by
+/// [`FitFailureCounts::summary`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitFailureSummary<'a> {
+    counts: &'a FitFailureCounts,
+    frames: usize,
+    max_rms_px: f64,
+}
+
+impl FitFailureCounts {
+    /// The summary over `frames` frames, with the fit's residual limit
+    /// `max_rms_px`; None when no frame failed.
+    pub fn summary(&self, frames: usize, max_rms_px: f64) -> Option<FitFailureSummary<'_>> {
+        (self.total() > 0).then_some(FitFailureSummary { counts: self, frames, max_rms_px })
+    }
+}
+
+impl std::fmt::Display for FitFailureSummary<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let c = self.counts;
+        let mut why = Vec::new();
+        if !c.implausible_rms_px.is_empty() {
+            let mut r = c.implausible_rms_px.clone();
+            r.sort_by(f64::total_cmp);
+            why.push(format!(
+                "{} fits rejected for an RMS residual of {:.2}–{:.2} px (median {:.2}) above the {} px limit: the rig file does not match what the camera sees (check the camera's extrinsics, the pivot, the tags' `s` and the cart tags' offsets; `calibrate pivot` corrects the pivot, the zero angle and the cart tags' offsets)",
+                r.len(),
+                r[0],
+                r[r.len() - 1],
+                r[r.len() / 2],
+                self.max_rms_px
+            ));
+        }
+        if c.no_tags > 0 {
+            why.push(format!("{} with no tag of the rig detected (hidden, out of view, or not the ids and sizes the rig names)", c.no_tags));
+        }
+        if c.no_rod_tags > 0 {
+            why.push(format!("{} with cart tags only (x measured, θ not)", c.no_rod_tags));
+        }
+        if c.degenerate > 0 {
+            why.push(format!("{} with a degenerate fit", c.degenerate));
+        }
+        write!(f, "{} of {} frames gave no measurement: {}", c.total(), self.frames, why.join("; "))
+    }
+}
+
 #[derive(Clone, Copy)]
 enum Kind {
     Rod(usize),
@@ -473,6 +521,18 @@ pub fn fit_cart_x(rig: &Rig, cam: &CameraModel, dets: &[TagDetection], guess_x: 
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_failure_summary_counts_each_reason_in_one_line() {
+        let mut c = FitFailureCounts::default();
+        assert!(c.summary(10, 1.5).is_none());
+        for f in [FitFailure::NoTags, FitFailure::NoTags, FitFailure::NoRodTags, FitFailure::Implausible { rms_px: 3.0 }, FitFailure::Implausible { rms_px: 2.0 }, FitFailure::Degenerate] {
+            c.record(f);
+        }
+        let line = c.summary(40, 1.5).unwrap().to_string();
+        assert!(line.starts_with("6 of 40 frames gave no measurement: 2 fits rejected for an RMS residual of 2.00–3.00 px (median 3.00) above the 1.5 px limit"), "{line}");
+        assert!(line.contains("; 2 with no tag of the rig detected") && line.contains("; 1 with cart tags only") && line.ends_with("; 1 with a degenerate fit") && !line.contains('\n'), "{line}");
+    }
+
     use super::*;
     use crate::rig::EXAMPLE_RIG;
 

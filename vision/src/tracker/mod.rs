@@ -389,6 +389,12 @@ impl Tracker {
         self.cfg.fit.max_rms_px
     }
 
+    /// Why the frames without a measurement had none, over `frames`
+    /// frames, as one line (its `Display`); None when every frame had one.
+    pub fn fit_failure_summary(&self, frames: usize) -> Option<crate::fit::FitFailureSummary<'_>> {
+        self.failures.summary(frames, self.max_rms_px())
+    }
+
     /// The causal filters' state predicted to `t_s` (latency compensation).
     pub fn predict(&self, t_s: f64) -> Option<Prediction> {
         if !self.theta_causal.initialised() {
