@@ -335,3 +335,36 @@ fn with_stderr_captured<T>(f: impl FnOnce() -> T) -> (T, String) {
     }
     (out, said)
 }
+
+/// The out-of-range value an error carries, whichever crate's
+/// `validate()` found it.
+fn out_of_range(e: &anyhow::Error) -> Option<&pendulum_limits::OutOfRange> {
+    use pendulum_limits::OutOfRange;
+    e.chain().find_map(|c| {
+        c.downcast_ref::<OutOfRange>()
+            .or_else(|| match c.downcast_ref::<pendulum_control::ControlError>() {
+                Some(pendulum_control::ControlError::OutOfRange(o)) => Some(o),
+                _ => None,
+            })
+            .or_else(|| match c.downcast_ref::<pendulum_vision::VisionError>() {
+                Some(pendulum_vision::VisionError::OutOfRange(o)) => Some(o),
+                _ => None,
+            })
+            .or_else(|| match c.downcast_ref::<pendulum_datasets::DatasetError>() {
+                Some(pendulum_datasets::DatasetError::OutOfRange(o)) => Some(o),
+                _ => None,
+            })
+    })
+}
+
+/// A config's error told with the flag the user typed: an out-of-range
+/// field that `flags` maps (field, flag, the flag's value per the field's)
+/// is told as the flag ([`pendulum_limits::OutOfRange::as_flag`]); any
+/// other error is left as it was.
+pub fn as_flag_error(e: impl Into<anyhow::Error>, flags: &[(&str, &str, f64)]) -> anyhow::Error {
+    let e = e.into();
+    match out_of_range(&e).and_then(|o| o.as_flag(flags)) {
+        Some(line) => anyhow::anyhow!(line),
+        None => e,
+    }
+}

@@ -225,6 +225,9 @@ fn sim_sweep_compare_model_demo() {
         (&["sim", "--sensor", "vision", "--encoder-slip", "3:-2:0.5", "--json", "s.json"], "--encoder-slip"),
         (&["sim", "--encoder-slip", "3:2:0.5", "--json", "s.json"], "--sensor vision"),
         (&["sim", "--gate-sigma", "0", "--json", "s.json"], "--gate-sigma"),
+        // a config's own check, told as the flag typed (issue #23's one OutOfRange)
+        (&["sim", "--gain-walk", "nan", "--json", "s.json"], "error: --gain-walk = NaN is outside [0, ∞)"),
+        (&["sim", "--encoder-walk", "inf", "--json", "s.json"], "error: --encoder-walk = inf is outside [0, ∞)"),
         // unclear: a folder that cannot exist fails at once, not after the run
         (&["demo", "--out", "e.fll/out"], "e.fll/out"),
     ]);
@@ -345,6 +348,9 @@ fn live_refuses_before_any_motion() {
         (with(&["--theta-limit-deg", "inf"]), "--theta-limit-deg"),
         (with(&["--track-limit-m", "inf"]), "--track-limit-m"),
         (with(&["--duration", "nan"]), "--duration"),
+        // the simulated camera's own check, told as the flag typed, in its units
+        (with(&["--sim-drop-rate", "1"]), "error: --sim-drop-rate = 1 is outside [0, 1)"),
+        (with(&["--sim-exposure-ms", "50"]), "error: --sim-exposure-ms = 50 gives `exposure_s` = 0.05, outside [0, the frame interval] s"),
         (with(&["--rig", "rig_snan.toml"]), "rig_snan.toml: invalid rig"),
         // crash: a rig's image size allocated before any frame
         (with(&["--rig", "rig_huge.toml"]), "rig_huge.toml"),

@@ -6,24 +6,26 @@
 //!
 //! | layer | crates |
 //! |---|---|
-//! | 0 | `pendulum-outputs`, `pendulum-control`, `pendulum-vision` |
-//! | 1 | `pendulum-calib`, `pendulum-recordings` |
-//! | 2 | `pendulum-datasets` |
-//! | 3 | `pendulum-sim` |
-//! | 4 | `pendulum` (the binary) |
+//! | 0 | `pendulum-limits`, `pendulum-outputs` |
+//! | 1 | `pendulum-control`, `pendulum-vision` |
+//! | 2 | `pendulum-calib`, `pendulum-recordings` |
+//! | 3 | `pendulum-datasets` |
+//! | 4 | `pendulum-sim` |
+//! | 5 | `pendulum` (the binary) |
 
 use std::collections::BTreeMap;
 use std::process::Command;
 
-const LAYERS: [(&str, u32); 8] = [
+const LAYERS: [(&str, u32); 9] = [
+    ("pendulum-limits", 0),
     ("pendulum-outputs", 0),
-    ("pendulum-control", 0),
-    ("pendulum-vision", 0),
-    ("pendulum-calib", 1),
-    ("pendulum-recordings", 1),
-    ("pendulum-datasets", 2),
-    ("pendulum-sim", 3),
-    ("pendulum", 4),
+    ("pendulum-control", 1),
+    ("pendulum-vision", 1),
+    ("pendulum-calib", 2),
+    ("pendulum-recordings", 2),
+    ("pendulum-datasets", 3),
+    ("pendulum-sim", 4),
+    ("pendulum", 5),
 ];
 
 /// (crate, its workspace dependencies that are not dev-dependencies).
@@ -92,7 +94,7 @@ fn rust_files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
 fn no_json_macro_outside_tests() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
-    for dir in ["src", "outputs/src", "control/src", "vision/src", "calib/src", "recordings/src", "datasets/src", "sim/src"] {
+    for dir in ["src", "limits/src", "outputs/src", "control/src", "vision/src", "calib/src", "recordings/src", "datasets/src", "sim/src"] {
         rust_files(&root.join(dir), &mut files);
     }
     assert!(files.len() > 50, "{} source files: the walk missed the tree", files.len());

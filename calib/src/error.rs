@@ -31,18 +31,9 @@ pub enum CalibError {
     /// A vision-crate error.
     #[error(transparent)]
     Vision(#[from] pendulum_vision::VisionError),
-    /// A value outside its allowed range.
-    #[error("{what}: `{field}` = {value} is outside {allowed}")]
-    OutOfRange {
-        /// Which file or config.
-        what: String,
-        /// The field.
-        field: &'static str,
-        /// The value given.
-        value: f64,
-        /// The allowed range, as text.
-        allowed: &'static str,
-    },
+    /// A value outside its allowed range (of a file or a config).
+    #[error(transparent)]
+    OutOfRange(#[from] pendulum_limits::OutOfRange),
     /// Anything else.
     #[error("{0}")]
     Other(String),

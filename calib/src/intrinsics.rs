@@ -36,7 +36,7 @@ impl Intrinsics {
     /// (finite, > 0), the principal point and the distortion (finite).
     /// `what` names the source in the error (a file name).
     pub fn validate(&self, what: &str) -> Result<()> {
-        let out = |field, value, allowed| Err(CalibError::OutOfRange { what: what.to_string(), field, value, allowed });
+        let out = |field, value, allowed| Err(CalibError::OutOfRange(pendulum_limits::OutOfRange::new(what.to_string(), field, value, allowed)));
         for (field, v) in [("image_width", self.width), ("image_height", self.height)] {
             if !(1..=MAX_IMAGE_SIDE_PX).contains(&v) {
                 return out(field, v as f64, "[1, 100000] px");
@@ -129,7 +129,7 @@ fn read_yaml_nodes(path: &Path) -> Result<Intrinsics> {
             return Err(bad(path, format!("no `{name}`")));
         }
         let v = n.to_i32()?;
-        u32::try_from(v).map_err(|_| CalibError::OutOfRange { what: path.display().to_string(), field: name, value: v as f64, allowed: "[1, 100000] px" })
+        u32::try_from(v).map_err(|_| CalibError::OutOfRange(pendulum_limits::OutOfRange::new(path.display().to_string(), name, v as f64, "[1, 100000] px")))
     };
     let mut dist = [0.0; 5];
     dist[..d.len()].copy_from_slice(&d);

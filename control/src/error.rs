@@ -22,7 +22,11 @@ pub enum ControlError {
         /// The names that exist.
         expected: String,
     },
-    /// A configuration struct failed its `validate()`.
+    /// A configuration value outside its allowed range.
+    #[error(transparent)]
+    OutOfRange(#[from] pendulum_limits::OutOfRange),
+    /// A configuration struct failed its `validate()` otherwise (values
+    /// that do not fit together).
     #[error("invalid {what}: {reason}")]
     BadConfig {
         /// Which config.

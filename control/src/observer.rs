@@ -243,14 +243,10 @@ impl ObserverConfig {
         ];
         for (name, v, strictly) in fields {
             let ok = v.is_finite() && if strictly { v > 0.0 } else { v >= 0.0 };
-            if !ok {
-                let range = if strictly { "(0, ∞)" } else { "[0, ∞)" };
-                return Err(ControlError::BadConfig { what: "observer", reason: format!("{name} = {v} is outside {range}") });
-            }
+            pendulum_limits::check("observer", name, v, if strictly { "(0, ∞)" } else { "[0, ∞)" }, ok)?;
         }
-        if !(self.gate_sigma > 0.0) {
-            return Err(ControlError::BadConfig { what: "observer", reason: format!("gate_sigma = {} must be > 0 (infinity fuses everything)", self.gate_sigma) });
-        }
+        // infinity fuses everything
+        pendulum_limits::check("observer", "gate_sigma", self.gate_sigma, "(0, ∞]", self.gate_sigma > 0.0)?;
         if self.actuator_delay_s >= self.history_s {
             return Err(ControlError::BadConfig { what: "observer", reason: format!("actuator_delay_s = {} must be shorter than history_s = {}", self.actuator_delay_s, self.history_s) });
         }

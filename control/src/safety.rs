@@ -5,7 +5,7 @@
 //! and the time of the newest angle reading. It never reads a clock: the
 //! caller passes times, in seconds on the loop's own time base.
 
-use crate::error::{ControlError, Result};
+use crate::error::Result;
 
 /// Why the motors were stopped.
 #[derive(Debug, Clone, PartialEq)]
@@ -98,18 +98,10 @@ impl SafetyConfig {
     /// Checks every limit: a NaN, infinite, zero or negative limit is an
     /// error, never "no limit".
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, value: f64, range: &str| {
-            Err(ControlError::BadConfig { what: "safety limits", reason: format!("{field} = {value} is outside {range}") })
-        };
-        if !(self.theta_limit_rad > 0.0 && self.theta_limit_rad <= std::f64::consts::PI) {
-            return bad("theta limit (rad)", self.theta_limit_rad, "(0, π]");
-        }
-        if !(self.track_limit_m > 0.0 && self.track_limit_m.is_finite()) {
-            return bad("track limit (m)", self.track_limit_m, "(0, ∞)");
-        }
-        if !(self.watchdog_s > 0.0 && self.watchdog_s.is_finite()) {
-            return bad("watchdog (s)", self.watchdog_s, "(0, ∞)");
-        }
+        let check = |field, value: f64, allowed, ok| pendulum_limits::check("safety limits", field, value, allowed, ok);
+        check("theta_limit_rad", self.theta_limit_rad, "(0, π] rad", self.theta_limit_rad > 0.0 && self.theta_limit_rad <= std::f64::consts::PI)?;
+        check("track_limit_m", self.track_limit_m, "(0, ∞) m", self.track_limit_m > 0.0 && self.track_limit_m.is_finite())?;
+        check("watchdog_s", self.watchdog_s, "(0, ∞) s", self.watchdog_s > 0.0 && self.watchdog_s.is_finite())?;
         Ok(())
     }
 }

@@ -91,6 +91,8 @@ pub struct SimConfig {
 
 /// The longest command delay simulated, s.
 pub const MAX_COMMAND_DELAY_S: f64 = 0.5;
+/// [`MAX_COMMAND_DELAY_S`] as a range, for errors.
+const MAX_COMMAND_DELAY_RANGE: &str = "[0, 0.5] s";
 
 impl Default for SimConfig {
     fn default() -> Self {
@@ -111,21 +113,13 @@ impl SimConfig {
     /// Checks the duration, steps and initial state.
     pub fn validate(&self) -> Result<()> {
         let bad = |reason: String| Err(ControlError::BadConfig { what: "simulation", reason });
-        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
-            return bad(format!("duration must be > 0 s, got {}", self.duration_s));
-        }
-        if !(self.physics_dt_s > 0.0 && self.physics_dt_s.is_finite()) {
-            return bad(format!("physics step must be > 0 s, got {}", self.physics_dt_s));
-        }
-        if !(self.control_rate_hz > 0.0 && self.control_rate_hz.is_finite()) {
-            return bad(format!("control rate must be > 0 Hz, got {}", self.control_rate_hz));
-        }
-        if !(self.actuator_gain > 0.0 && self.actuator_gain.is_finite()) {
-            return bad(format!("actuator gain must be finite and > 0, got {}", self.actuator_gain));
-        }
-        if !(self.command_delay_s >= 0.0 && self.command_delay_s <= MAX_COMMAND_DELAY_S) {
-            return bad(format!("command delay must be from 0 to {MAX_COMMAND_DELAY_S} s, got {}", self.command_delay_s));
-        }
+        let positive = |v: f64| v > 0.0 && v.is_finite();
+        let check = |field, value: f64, allowed, ok| pendulum_limits::check("simulation", field, value, allowed, ok);
+        check("duration_s", self.duration_s, "(0, ∞) s", positive(self.duration_s))?;
+        check("physics_dt_s", self.physics_dt_s, "(0, ∞) s", positive(self.physics_dt_s))?;
+        check("control_rate_hz", self.control_rate_hz, "(0, ∞) Hz", positive(self.control_rate_hz))?;
+        check("actuator_gain", self.actuator_gain, "(0, ∞)", positive(self.actuator_gain))?;
+        check("command_delay_s", self.command_delay_s, MAX_COMMAND_DELAY_RANGE, self.command_delay_s >= 0.0 && self.command_delay_s <= MAX_COMMAND_DELAY_S)?;
         if 1.0 / self.control_rate_hz < self.physics_dt_s {
             return bad("control period is shorter than the physics step".into());
         }

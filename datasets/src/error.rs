@@ -28,17 +28,8 @@ pub enum DatasetError {
     #[error("opencv")]
     OpenCv(#[from] opencv::Error),
     /// A configuration value outside its allowed range.
-    #[error("{what}: `{field}` = {value} is outside {allowed}")]
-    OutOfRange {
-        /// Which config.
-        what: &'static str,
-        /// The field.
-        field: &'static str,
-        /// The value given.
-        value: f64,
-        /// The allowed range, as text (`(0, 1000] Hz`).
-        allowed: &'static str,
-    },
+    #[error(transparent)]
+    OutOfRange(#[from] pendulum_limits::OutOfRange),
     /// Anything else about the dataset that is invalid.
     #[error("{0}")]
     Invalid(String),

@@ -22,7 +22,7 @@ use pendulum_vision::rig::Rig;
 use pendulum_vision::source::{Frame, FrameSource};
 
 use pendulum_datasets::effects::ImageEffects;
-use pendulum_datasets::{DatasetError, Result};
+use pendulum_datasets::Result;
 use pendulum_datasets::render::{RenderConfig, Renderer, SceneState, Shutter};
 use pendulum_datasets::rng::Rng;
 use crate::vision_loop::state_at;
@@ -55,23 +55,13 @@ impl Default for LiveCameraConfig {
 impl LiveCameraConfig {
     /// Checks every field: finite, in range.
     pub fn validate(&self) -> Result<()> {
-        let bad = |what: String| Err(DatasetError::Invalid(format!("simulated camera: {what}")));
-        if !(self.fps > 0.0 && self.fps.is_finite()) {
-            return bad(format!("fps = {} must be a positive number", self.fps));
-        }
-        if !(self.exposure_s >= 0.0 && self.exposure_s <= 1.0 / self.fps) {
-            return bad(format!("exposure = {} s must be in [0, the frame interval {} s]", self.exposure_s, 1.0 / self.fps));
-        }
-        if !(self.latency_s >= 0.5 * self.exposure_s && self.latency_s <= 1.0) {
-            return bad(format!("latency = {} s must be in [half the exposure, 1 s]", self.latency_s));
-        }
-        if !(0.0..1.0).contains(&self.drop_rate) {
-            return bad(format!("drop rate = {} must be in [0, 1)", self.drop_rate));
-        }
+        let check = |field, value: f64, allowed, ok| pendulum_limits::check("simulated camera", field, value, allowed, ok);
+        check("fps", self.fps, "(0, ∞) Hz", self.fps > 0.0 && self.fps.is_finite())?;
+        check("exposure_s", self.exposure_s, "[0, the frame interval] s", self.exposure_s >= 0.0 && self.exposure_s <= 1.0 / self.fps)?;
+        check("latency_s", self.latency_s, "[half the exposure, 1] s", self.latency_s >= 0.5 * self.exposure_s && self.latency_s <= 1.0)?;
+        check("drop_rate", self.drop_rate, "[0, 1)", (0.0..1.0).contains(&self.drop_rate))?;
         if let Some(f) = self.freeze_after_s {
-            if !(f >= 0.0 && f.is_finite()) {
-                return bad(format!("freeze time = {f} s must be ≥ 0"));
-            }
+            check("freeze_after_s", f, "[0, ∞) s", f >= 0.0 && f.is_finite())?;
         }
         Ok(())
     }

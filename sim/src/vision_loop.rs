@@ -112,7 +112,7 @@ impl CameraTiming {
     /// Checks every field against its range, and that a frame interval
     /// holds an exposure of `exposure_s`.
     pub fn validate(&self, exposure_s: f64) -> Result<()> {
-        let out = |field, value, allowed| Err(DatasetError::OutOfRange { what: "CameraTiming", field, value, allowed });
+        let out = |field, value, allowed| Err(DatasetError::OutOfRange(pendulum_limits::OutOfRange::new("CameraTiming", field, value, allowed)));
         if !(self.fps > 0.0 && self.fps <= MAX_FPS) {
             return out("fps", self.fps, "(0, 1000] Hz");
         }
@@ -378,7 +378,7 @@ mod timing_tests {
             (CameraTiming { blur: super::BlurSampling::Adaptive { step_px: f64::NAN, max: 8 }, ..Default::default() }, "blur step_px"),
         ] {
             match t.validate(0.002) {
-                Err(DatasetError::OutOfRange { field: f, .. }) => assert_eq!(f, field),
+                Err(DatasetError::OutOfRange(e)) => assert_eq!(e.field, field),
                 other => panic!("{field}: {other:?}"),
             }
         }

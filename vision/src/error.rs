@@ -51,18 +51,10 @@ pub enum VisionError {
     /// error is kept whole as the source.
     #[error(transparent)]
     External(Box<dyn std::error::Error + Send + Sync>),
-    /// A configuration value outside its allowed range.
-    #[error("{what}: `{field}` = {value} is outside {allowed}")]
-    OutOfRange {
-        /// Which config (`TrackerConfig`, `DetectorConfig`, `FitConfig`).
-        what: &'static str,
-        /// The field.
-        field: &'static str,
-        /// The value given.
-        value: f64,
-        /// The allowed range, as text (`[1, 8]`).
-        allowed: &'static str,
-    },
+    /// A configuration value outside its allowed range (which config:
+    /// `TrackerConfig`, `DetectorConfig`, `FitConfig`…).
+    #[error(transparent)]
+    OutOfRange(#[from] pendulum_limits::OutOfRange),
     /// Anything else.
     #[error("{0}")]
     Other(String),
@@ -71,11 +63,7 @@ pub enum VisionError {
 /// Checks one config value: `Ok` when `ok(value)`, else
 /// [`VisionError::OutOfRange`] naming the field, the value and `allowed`.
 pub(crate) fn check(what: &'static str, field: &'static str, value: f64, allowed: &'static str, ok: bool) -> Result<()> {
-    if ok {
-        Ok(())
-    } else {
-        Err(VisionError::OutOfRange { what, field, value, allowed })
-    }
+    Ok(pendulum_limits::check(what, field, value, allowed, ok)?)
 }
 
 /// Result alias for this crate.

@@ -40,12 +40,12 @@ pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
         bail!("--watchdog-ms must be a finite number > 0, got {}", crate::io::csv_f64(a.watchdog_ms));
     }
     let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
-    safety.validate()?;
+    safety.validate().map_err(|e| crate::io::as_flag_error(e, &[("theta_limit_rad", "--theta-limit-deg", 180.0 / std::f64::consts::PI), ("track_limit_m", "--track-limit-m", 1.0), ("watchdog_s", "--watchdog-ms", 1e3)]))?;
     let latency_ms = finite_non_negative("--latency-ms", a.latency_ms.unwrap_or(rig_latency_ms))?;
     let actuator_ms = finite_non_negative("--actuator-delay-ms", a.actuator_delay_ms)?;
     let gain_walk = finite_non_negative("--gain-walk", a.gain_walk)?;
     let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, gain_walk_per_s: gain_walk, ..ObserverConfig::default() };
-    observer.validate()?;
+    observer.validate().map_err(|e| crate::io::as_flag_error(e, &[("gain_walk_per_s", "--gain-walk", 1.0), ("actuator_delay_s", "--actuator-delay-ms", 1e3)]))?;
     let source = if a.latency_ms.is_some() { "--latency-ms" } else { "the rig's latency_ms" };
     if latency_ms * 1e-3 >= observer.history_s.min(TIME_LEAD_S) {
         bail!("the camera latency ({source}) {latency_ms} ms is beyond the observer's {} ms history", observer.history_s.min(TIME_LEAD_S) * 1e3);
@@ -65,7 +65,8 @@ pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
 pub(super) fn sim_camera(a: &LiveArgs, latency_s: f64) -> Result<LiveCameraConfig> {
     let latency_s = a.sim_latency_ms.map_or(latency_s.max(0.5e-3 * a.sim_exposure_ms), |l| l * 1e-3);
     let cfg = LiveCameraConfig { fps: a.sim_fps, exposure_s: a.sim_exposure_ms * 1e-3, latency_s, drop_rate: a.sim_drop_rate, freeze_after_s: a.sim_freeze_s, seed: a.seed };
-    cfg.validate()?;
+    let flags = [("fps", "--sim-fps", 1.0), ("exposure_s", "--sim-exposure-ms", 1e3), ("latency_s", "--sim-latency-ms", 1e3), ("drop_rate", "--sim-drop-rate", 1.0), ("freeze_after_s", "--sim-freeze-s", 1.0)];
+    cfg.validate().map_err(|e| crate::io::as_flag_error(e, &flags))?;
     Ok(cfg)
 }
 

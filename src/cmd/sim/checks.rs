@@ -1,6 +1,6 @@
 //! `sim`'s flags checked, each named as typed, into one loop's spec.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use pendulum_control::cart::EncoderLink;
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::{Params, Plant, State};
@@ -17,6 +17,9 @@ use crate::io::csv_f64;
 const MAX_DURATION_S: f64 = 3600.0;
 /// Smallest physics step, s: below it a run of any length takes hours.
 const MIN_DT_S: f64 = 1e-5;
+
+/// The observer's fields `sim` sets from a flag.
+const OBSERVER_FLAGS: &[(&str, &str, f64)] = &[("force_noise_n2_s", "--force-noise", 1.0), ("gate_sigma", "--gate-sigma", 1.0), ("gain_walk_per_s", "--gain-walk", 1.0), ("encoder_walk_m2_s", "--encoder-walk", 1.0), ("actuator_delay_s", "--command-delay-ms", 1e3)];
 
 /// The run `a` asks for on `params` and `tuning`, with its disturbances;
 /// every flag checked first (its recording not yet staged).
@@ -116,6 +119,6 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
         },
         mcap: None,
     };
-    spec.observer.validate().context("--force-noise, --gate-sigma, --gain-walk or --encoder-walk")?;
+    spec.observer.validate().map_err(|e| crate::io::as_flag_error(e, OBSERVER_FLAGS))?;
     Ok((spec, disturbances))
 }

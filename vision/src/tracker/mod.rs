@@ -424,7 +424,7 @@ mod config_tests {
     fn configs_name_the_field_the_value_and_the_range() {
         assert!(TrackerConfig::default().validate().is_ok());
         let bad = |c: TrackerConfig| match c.validate() {
-            Err(VisionError::OutOfRange { what, field, value, allowed }) => format!("{what}.{field} {value} {allowed}"),
+            Err(VisionError::OutOfRange(e)) => format!("{}.{} {} {}", e.what, e.field, e.value, e.allowed),
             other => panic!("{other:?}"),
         };
         let mut c = TrackerConfig::default();
