@@ -171,13 +171,15 @@ fn fast_swings_at_120_fps() {
 /// frames, 1.5° of blur at the peaks. Every frame measured: before the
 /// tracker searched the whole frame at its own decimation until two frames
 /// had given a speed, the crops around the first measurement missed the
-/// next three frames at ~460°/s. The bounds are today's figures with a
-/// margin (docs/results.md), not issue #24's goals (θ ≤ 0.01°, ω ≤ 0.5°/s), which
-/// this clip does not meet.
+/// next three frames at ~460°/s. Its first half (180 frames, which start at
+/// the swing's fastest) gives θ 0.0104°, ω 0.45°/s today: the bounds are
+/// that with a margin (docs/results.md has the whole clip's, on three
+/// seeds). ω was 0.74°/s when the smoother's two models were averaged from
+/// the first frame, while both filters were still loose.
 #[test]
 fn fast_swings_at_60_fps() {
     let clip = render("whip60", 180, "png");
-    check("whip60", &clip, Expect { detection: 1.0, theta_deg: 0.02, omega_deg_s: 1.2 });
+    check("whip60", &clip, Expect { detection: 1.0, theta_deg: 0.014, omega_deg_s: 0.6 });
 }
 
 /// The same swings at 100 fps, dim (55 % of the light) and three times as

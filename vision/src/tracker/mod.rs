@@ -83,7 +83,12 @@ pub struct TrackerConfig {
     /// innovations over the window. Default constant acceleration at 100:
     /// it keeps the steps in ω of a push, which constant jerk rounds off
     /// (`stress` θ 0.039° with constant jerk alone, 0.030° with both),
-    /// while constant jerk keeps fast swings. None: the first model alone.
+    /// while constant jerk keeps fast swings. The average starts once both
+    /// filters have shrunk from their loose start to their base noise:
+    /// before, a likelihood says how loose a filter still is, not how well
+    /// its model fits (mixed from the first frame, the start of a fast
+    /// blurred swing at 60 fps took the constant-acceleration model's lag:
+    /// `whip60` ω 0.62 → 0.47°/s). None: the first model alone.
     pub second_model: Option<(MotionModel, f64)>,
     /// Motion model of the causal filter (live mode, the `causal` fields, ROI
     /// prediction). Default constant velocity.

@@ -1,6 +1,6 @@
 //! The fixed-lag smoother: θ's filter run again over the window with the
 //! cart offsets known by then, the RTS pass, and two motion models mixed by
-//! their likelihoods.
+//! their likelihoods once both run at their base noise.
 
 use super::*;
 
@@ -62,11 +62,15 @@ impl Tracker {
         let (cached, cached_alt) = self.chains.take().filter(|_| reusable).map_or((None, None), |(a, b)| (Some(a), b));
         let mut main = Self::chain(&self.theta_front, &self.window, &offsets, cached);
         let alt = self.theta_front_alt.as_ref().map(|f| Self::chain(f, &self.window, &offsets, cached_alt));
+        // the two models' likelihoods compare only once both filters run at
+        // their base noise: a loose filter's innovations (the first frames'),
+        // as a diffuse prior's, say how loose it is, not how well it fits
+        let settled = self.theta_front.noise_scale() == 1.0 && self.theta_front_alt.as_ref().is_some_and(|f| f.noise_scale() == 1.0);
         // the front's smoothed θ, ω (the two models mixed) and x, v
         let smoothed = (main.steps.len() >= 2)
             .then(|| {
                 let mut theta = rts_front(main.steps.iter())?;
-                if let Some(c) = alt.as_ref().filter(|c| c.steps.len() >= 2) {
+                if let Some(c) = alt.as_ref().filter(|c| c.steps.len() >= 2 && settled) {
                     theta = mix(theta, rts_front(c.steps.iter())?, main.lls.iter().sum(), c.lls.iter().sum());
                 }
                 // x's steps: the window's leading run of frames that had them
