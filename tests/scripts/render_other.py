@@ -139,6 +139,13 @@ SCENARIOS = {
     # The same scene and swings at 60 fps: twice the motion between frames
     # (up to ~8.7° at the ripple's peaks), the same 3 ms exposure.
     'whip60': dict(WHIP_SCENE, fps=60.0),
+    # whip60 varied one thing at a time, to tell where its fast frames' θ
+    # errors come from (issue #24): no blur at all, half the blur (1.5 ms,
+    # about a tag cell at the top tag's fastest), and other tag ids (other
+    # bit patterns beside the black border).
+    'whip60sharp': dict(WHIP_SCENE, fps=60.0, exposure_ms=0.0),
+    'whip60half': dict(WHIP_SCENE, fps=60.0, exposure_ms=1.5),
+    'whip60ids': dict(WHIP_SCENE, fps=60.0, tags=[(5, 0.05, 0.2), (22, 0.05, 0.46)]),
     # 640x480 at 100 fps, fast whip swings, 2.5 ms exposure, dim and noisy.
     'whip100': dict(
         size=(640, 480), f=(610.0, 612.0), c=(322.5, 236.0), dist=(-0.05, 0.0, 0.0, 0.0, 0.0),
