@@ -1,77 +1,30 @@
 //! `pendulum track`: angle, angular velocity and cart position from video.
 
+mod output;
+mod report;
+
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use opencv::core::{Mat, Point, Scalar, Size};
+use opencv::core::Mat;
 use opencv::prelude::*;
-use opencv::{imgproc, videoio};
+use opencv::videoio;
 use pendulum_recordings::messages::{seconds_to_ns, Estimate};
 use pendulum_recordings::recorder::Recorder;
-use pendulum_vision::rig::Rig;
 use pendulum_vision::prefetch::{Prefetch, Queue};
 use pendulum_vision::source::FrameSource;
 use pendulum_vision::tracker::{StateEstimate, Tracker};
 
-use crate::cli::TrackArgs;
-use crate::io::csv_f64;
+pub use output::annotate;
+use output::{open_video, row};
 
-/// Draws the tags, the fitted rod and the angle on a grey frame.
-pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
-    let mut img = Mat::default();
-    imgproc::cvt_color_def(gray, &mut img, imgproc::COLOR_GRAY2BGR)?;
-    let pt = |p: nalgebra::Point2<f64>| Point::new(p.x.round() as i32, p.y.round() as i32);
-    for d in &est.detections {
-        for k in 0..4 {
-            imgproc::line(&mut img, pt(d.corners_px[k]), pt(d.corners_px[(k + 1) % 4]), Scalar::new(0.0, 200.0, 255.0, 0.0), 1, imgproc::LINE_AA, 0)?;
-        }
-        imgproc::put_text(&mut img, &d.id.to_string(), pt(d.corners_px[0]), imgproc::FONT_HERSHEY_SIMPLEX, 0.4, Scalar::new(0.0, 200.0, 255.0, 0.0), 1, imgproc::LINE_AA, false)?;
-    }
-    let cam = rig.camera_model();
-    if est.theta_rad.is_finite() {
-        let x = if est.x_m.is_finite() { est.x_m } else { 0.0 };
-        let (s, c) = est.theta_rad.sin_cos();
-        let y = -0.5 * rig.pendulum.rod_thickness;
-        let (a, b) = (nalgebra::Point3::new(x, y, 0.0), nalgebra::Point3::new(x + rig.pendulum.length * s, y, rig.pendulum.length * c));
-        if let (Some(pa), Some(pb)) = (cam.project(&a), cam.project(&b)) {
-            let color = if est.valid { Scalar::new(60.0, 220.0, 60.0, 0.0) } else { Scalar::new(60.0, 60.0, 230.0, 0.0) };
-            imgproc::line(&mut img, pt(pa), pt(pb), color, 2, imgproc::LINE_AA, 0)?;
-        }
-    }
-    let label = format!("#{} t={:.3}s theta={:.3} deg{}", est.frame, est.t_s, est.theta_rad.to_degrees(), if est.valid { "" } else { " (no measurement)" });
-    imgproc::put_text(&mut img, &label, Point::new(8, 20), imgproc::FONT_HERSHEY_SIMPLEX, 0.55, Scalar::new(255.0, 255.0, 255.0, 0.0), 1, imgproc::LINE_AA, false)?;
-    Ok(img)
-}
+use crate::cli::TrackArgs;
 
 /// Frames decoded ahead of the tracker (the memory of `track` is that of
 /// these few frames, however long the input).
 const DECODE_AHEAD: usize = 4;
-
-/// A cart offset beyond this (and beyond 3σ) is reported: half a millimetre
-/// is a millimetre-scale ruler's reading error, and shifts x visibly.
-const CART_OFFSET_WARN_M: f64 = 0.5e-3;
-
-fn row(e: &StateEstimate) -> String {
-    let (std, rms, tags) = match &e.measurement {
-        Some(m) => (m.covariance[(0, 0)].sqrt(), m.rms_px, m.rod_tags + m.cart_tags),
-        None => (f64::NAN, f64::NAN, 0),
-    };
-    format!(
-        "{},{},{},{},{},{},{},{},{},{}\n",
-        e.frame,
-        csv_f64(e.t_s),
-        csv_f64(e.theta_rad),
-        csv_f64(e.omega_rad_s),
-        csv_f64(e.x_m),
-        e.valid as u8,
-        csv_f64(std),
-        csv_f64(rms),
-        tags,
-        e.full_frame as u8
-    )
-}
 
 pub fn run(a: &TrackArgs) -> Result<()> {
     let video = Path::new(&a.video);
@@ -176,56 +129,6 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         w.release()?;
     }
     out.commit()?;
-    // a container that announces more frames than it gave is cut short or
-    // damaged: FFmpeg's path stops quietly at the first undecodable packet,
-    // GStreamer's (H.264, HEVC) at its decoder's first failure, with a warning
-    if let Some(total) = src.len_hint() {
-        if n + 1 < total {
-            let w = format!("{}: ended after {n} of the {total} frames its container announces ({} missing): the file looks truncated or damaged", a.video, total - n);
-            eprintln!("warning: {w}");
-        }
-    }
-    for w in src.take_warnings() {
-        eprintln!("warning: {w}");
-    }
-    // the cart tags checked against the rig: x is corrected either way, θ never used their dx
-    for (id, o) in tracker.cart_tags_off_the_rig(CART_OFFSET_WARN_M) {
-        let w = format!(
-            "cart tag {id} sits {:+.2} mm (± {:.2}) along X from where the rig puts it relative to the pivot; x was corrected by it and θ does not depend on it; check its dx in the rig",
-            -o.offset_m * 1e3,
-            o.var_m2.sqrt() * 1e3
-        );
-        eprintln!("warning: {w}");
-    }
-    if valid == 0 && tracker.fit_failures().no_tags == n {
-        eprintln!("warning: no tag of the rig was found in any of the {n} frames; every row has valid = 0 (check the rig's tag ids and sizes)");
-    } else if let Some(line) = tracker.fit_failure_summary(n) {
-        eprintln!("{}: {line}", if valid == 0 { "warning" } else { "note" });
-    }
-    let written: Vec<String> = std::iter::once(&a.csv).chain(a.mcap.as_ref()).chain(a.annotate.as_ref()).map(|p| p.display().to_string()).collect();
-    println!(
-        "{}: {n} frames, {valid} with a measurement, {} tracked from their edges, {} full-frame searches; rig: {rig_name}; wrote {}",
-        a.csv.display(),
-        tracker.edge_tracked_frames(),
-        tracker.full_frame_searches(),
-        written.join(", ")
-    );
+    report::report(a, &mut src, &tracker, n, valid, &rig_name);
     Ok(())
-}
-
-/// A video writer for `path` (FFV1 for .mkv, MJPG for .avi, mp4v for .mp4),
-/// writing into `staged`, the temporary that becomes it.
-pub fn open_video(path: &Path, staged: &Path, w: i32, h: i32, fps: f64) -> Result<videoio::VideoWriter> {
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    let cc = match ext.as_str() {
-        "mkv" => videoio::VideoWriter::fourcc('F', 'F', 'V', '1')?,
-        "avi" => videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?,
-        "mp4" => videoio::VideoWriter::fourcc('m', 'p', '4', 'v')?,
-        e => anyhow::bail!("--annotate {} must end in .mkv, .avi or .mp4, not .{e}", path.display()),
-    };
-    let vw = videoio::VideoWriter::new(staged.to_str().context("a UTF-8 path")?, cc, fps, Size::new(w, h), true)?;
-    if !vw.is_opened()? {
-        anyhow::bail!("OpenCV cannot open a video writer for {}", path.display());
-    }
-    Ok(vw)
 }
