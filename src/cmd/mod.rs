@@ -2,7 +2,6 @@
 //! tracked with (`inputs`) and the tracker's flags (`tracking`).
 
 mod calibrate;
-mod check;
 mod compare;
 mod dataset;
 mod eval;

@@ -5,6 +5,7 @@
 //! MCAP, the view) and reported ([`status`] as it goes, then one line).
 
 mod capture;
+mod check;
 mod driver;
 mod open;
 mod plan;
@@ -63,7 +64,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         StopReason::Watchdog { silent_s } => {
             let now = clock.now();
             let recent = driver.last_seen.iter().filter(|(_, t)| now - **t <= *silent_s).map(|(i, _)| *i).collect();
-            super::check::unseen_tags(&plan.rig, &recent).map(|w| format!(": {w} for {:.0} ms", silent_s * 1e3)).unwrap_or_default()
+            unseen_tags(&plan.rig, &recent).map(|w| format!(": {w} for {:.0} ms", silent_s * 1e3)).unwrap_or_default()
         }
         _ => String::new(),
     };
@@ -105,5 +106,16 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         }
         Some(Err(e)) => bail!("{e}"),
         None => Ok(()),
+    }
+}
+
+/// The rig's tags not among `seen`, in words, for a watchdog's stop:
+/// "tags 0 and 1 not seen" (None when every tag was).
+fn unseen_tags(rig: &pendulum_vision::rig::Rig, seen: &std::collections::BTreeSet<u32>) -> Option<String> {
+    let missing: Vec<String> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).filter(|i| !seen.contains(i)).map(|i| i.to_string()).collect();
+    match missing.len() {
+        0 => None,
+        1 => Some(format!("tag {} not seen", missing[0])),
+        n => Some(format!("tags {} and {} not seen", missing[..n - 1].join(", "), missing[n - 1])),
     }
 }

@@ -7,7 +7,7 @@ use pendulum_control::cart::ReadingKind;
 use pendulum_control::plant::State;
 use pendulum_vision::tracker::StateEstimate;
 
-use super::super::check::Check;
+use super::check::Check;
 use super::plan::Plan;
 use super::TIME_LEAD_S;
 use crate::cli::LiveArgs;

@@ -148,14 +148,3 @@ impl Check {
         }
     }
 }
-
-/// The rig's tags not among `seen`, in words, for a watchdog's stop:
-/// "tags 0 and 1 not seen" (None when every tag was).
-pub fn unseen_tags(rig: &Rig, seen: &BTreeSet<u32>) -> Option<String> {
-    let missing: Vec<String> = rig.tags.iter().map(|t| t.id).chain(rig.cart_tags.iter().map(|t| t.id)).filter(|i| !seen.contains(i)).map(|i| i.to_string()).collect();
-    match missing.len() {
-        0 => None,
-        1 => Some(format!("tag {} not seen", missing[0])),
-        n => Some(format!("tags {} and {} not seen", missing[..n - 1].join(", "), missing[n - 1])),
-    }
-}
