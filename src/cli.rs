@@ -589,7 +589,7 @@ pub struct LiveArgs {
     /// V4L2 device index or path, a GStreamer pipeline (anything with `!`),
     /// or `sim`: the simulated rig rendered in real time (needs --cart sim).
     #[arg(long, value_name = "DEVICE_OR_PIPELINE")]
-    pub camera: String,
+    pub camera: crate::camera::CameraSpec,
     /// Rig file (optional with --camera sim: the built-in rig).
     #[arg(long, value_name = "RIG.toml")]
     pub rig: Option<PathBuf>,

@@ -1,6 +1,7 @@
 //! `pendulum`: a camera as the angle sensor of an inverted pendulum on a cart,
 //! balanced by fuzzy and PID controllers. See README.md and docs/reference.md for every verb.
 
+mod camera;
 mod carts;
 mod cli;
 mod cmd;

@@ -348,6 +348,8 @@ fn live_refuses_before_any_motion() {
         (with(&["--theta-limit-deg", "inf"]), "--theta-limit-deg"),
         (with(&["--track-limit-m", "inf"]), "--track-limit-m"),
         (with(&["--duration", "nan"]), "--duration"),
+        // a video file is no camera: refused with the command line, with the pipeline that plays it
+        (vec!["live", "--camera", "v/clean.mkv", "--rig", "v/rig.toml"], "is not a camera"),
         // the simulated camera's own check, told as the flag typed, in its units
         (with(&["--sim-drop-rate", "1"]), "error: --sim-drop-rate = 1 is outside [0, 1)"),
         (with(&["--sim-exposure-ms", "50"]), "error: --sim-exposure-ms = 50 gives `exposure_s` = 0.05, outside [0, the frame interval] s"),

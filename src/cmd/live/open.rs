@@ -45,9 +45,10 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
         Some(r) => Some((r, rig, sim_camera(a, plan.settings.latency_s)?)),
         None => None,
     };
-    let mut cap = start_capture(&a.camera, a.fps, sim_cam)?;
+    let camera = a.camera.to_string();
+    let mut cap = start_capture(&camera, a.fps, sim_cam)?;
     // 2. the first frame must match the rig, before any motor moves
-    let mut first = first_frame(&mut cap, &a.camera, "the stream ended before its first frame")?;
+    let mut first = first_frame(&mut cap, &camera, "the stream ended before its first frame")?;
     if first.0.gray.cols() as u32 != rig.camera.width || first.0.gray.rows() as u32 != rig.camera.height {
         bail!("rig mismatch: the camera gives {}x{} frames but {} says {}x{}", first.0.gray.cols(), first.0.gray.rows(), plan.rig_name, rig.camera.width, rig.camera.height);
     }
@@ -72,8 +73,8 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
         // (the one queued arrived during it), and what the cart read
         // meanwhile is not the run's
         let ended = "the stream ended while the prediction ran (a recording plays on meanwhile): give --no-predict";
-        first_frame(&mut cap, &a.camera, ended)?;
-        first = first_frame(&mut cap, &a.camera, ended)?;
+        first_frame(&mut cap, &camera, ended)?;
+        first = first_frame(&mut cap, &camera, ended)?;
         cart.readings()?;
     }
     // a recording lets the simulated rod go; a check holds it where it is,

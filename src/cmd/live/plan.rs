@@ -40,7 +40,7 @@ pub(super) struct Plan {
 }
 
 pub(super) fn plan(a: &LiveArgs) -> Result<Plan> {
-    let simulated = a.camera == "sim";
+    let simulated = a.camera == crate::camera::CameraSpec::Sim;
     let sim_brick = a.cart.needs_sim_camera();
     if simulated && !matches!(a.cart.kind, CartKind::Sim) && !sim_brick {
         bail!("--camera sim renders the simulated rig: it needs --cart sim, --cart nxt:sim[?link=…&battery=…] (a simulated brick) or --cart ev3:sim[?battery=…] (a simulated sysfs tree)");
