@@ -57,6 +57,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     };
     // the capture thread stops at its next frame
     let skipped = o.cap.dropped() - dropped_before;
+    drop(o.cap);
     let frames = sinks.frames;
     sinks.finish(clock.now(), stopped.is_ok(), &reason.to_string())?;
     // a watchdog's stop in words: which tags went unseen
