@@ -348,6 +348,7 @@ fn live_refuses_before_any_motion() {
         (with(&["--theta-limit-deg", "inf"]), "--theta-limit-deg"),
         (with(&["--track-limit-m", "inf"]), "--track-limit-m"),
         (with(&["--duration", "nan"]), "--duration"),
+        (with(&["--actuator-delay-ms", "600"]), "--actuator-delay-ms must be shorter than the observer's 500 ms history, got 600"),
         // a video file is no camera: refused with the command line, with the pipeline that plays it
         (vec!["live", "--camera", "v/clean.mkv", "--rig", "v/rig.toml"], "is not a camera"),
         // the simulated camera's own check, told as the flag typed, in its units

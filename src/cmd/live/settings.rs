@@ -45,6 +45,10 @@ pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     let actuator_ms = finite_non_negative("--actuator-delay-ms", a.actuator_delay_ms)?;
     let gain_walk = finite_non_negative("--gain-walk", a.gain_walk)?;
     let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, gain_walk_per_s: gain_walk, ..ObserverConfig::default() };
+    // the observer keeps the commands of its history: a later one is lost
+    if observer.actuator_delay_s >= observer.history_s {
+        bail!("--actuator-delay-ms must be shorter than the observer's {} ms history, got {actuator_ms}", observer.history_s * 1e3);
+    }
     observer.validate().map_err(|e| crate::io::as_flag_error(e, &[("gain_walk_per_s", "--gain-walk", 1.0), ("actuator_delay_s", "--actuator-delay-ms", 1e3)]))?;
     let source = if a.latency_ms.is_some() { "--latency-ms" } else { "the rig's latency_ms" };
     if latency_ms * 1e-3 >= observer.history_s.min(TIME_LEAD_S) {
