@@ -317,10 +317,25 @@ pub struct SimArgs {
     /// the motor model takes for 9 V). The observer is not told.
     #[arg(long, default_value_t = 1.0)]
     pub actuator_gain: f64,
+    /// Drive the cart through the NXT pair's motors on a battery of this
+    /// many volts, as live's NXT and EV3 drivers do: each force a whole
+    /// percent of the battery, with the back-EMF at the observer's velocity
+    /// added, and the motors deliver what that gives at the cart's true
+    /// velocity (times `--actuator-gain`). Default: the force itself.
+    #[arg(long, value_name = "VOLTS")]
+    pub battery: Option<f64>,
     /// Let the observer learn the actuator gain, with this random walk (1/s;
     /// try 0.001). 0 holds it at 1.
     #[arg(long, default_value_t = 0.0)]
     pub gain_walk: f64,
+    /// Add a pseudo-random ±N force to every command, and let `--gain-walk`
+    /// learn the gain from it alone: a force the loop does not shape, so the
+    /// gain learnt while balancing is not biased by the loop (0: off).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub dither: f64,
+    /// How long each `--dither` value is held, ms.
+    #[arg(long, default_value_t = 1e3 * pendulum_control::step::DEFAULT_DITHER_HOLD_S, allow_negative_numbers = true)]
+    pub dither_hold_ms: f64,
     /// The random walk of the encoder's offset to the camera's x, m²/s: how
     /// fast the observer lets the offset follow the camera's cart x (0: one
     /// constant offset, settled early and then fixed).
@@ -634,9 +649,18 @@ pub struct LiveArgs {
     pub no_predict: bool,
     /// Let the observer learn the actuator gain (force delivered per force
     /// commanded) with this random walk, 1/s (try 0.001); 0 holds it at 1.
-    /// Learnt under `--excite`; biased while balancing (see docs/results.md).
+    /// Learnt under `--excite`; biased while balancing unless `--dither`
+    /// (see docs/results.md).
     #[arg(long, default_value_t = 0.0)]
     pub gain_walk: f64,
+    /// Add a pseudo-random ±N force to every command, and let `--gain-walk`
+    /// learn the gain from it alone: a force the loop does not shape, so the
+    /// gain learnt while balancing is not biased by the loop (0: off).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub dither: f64,
+    /// How long each `--dither` value is held, ms.
+    #[arg(long, default_value_t = 1e3 * pendulum_control::step::DEFAULT_DITHER_HOLD_S, allow_negative_numbers = true)]
+    pub dither_hold_ms: f64,
     /// Do not fuse the cart's encoder (its readings are still recorded): for
     /// wheels that slip, or frames the cart does not move (a replayed video).
     #[arg(long)]

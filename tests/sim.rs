@@ -396,6 +396,48 @@ fn a_cart_that_gets_less_force_than_commanded_still_balances_and_the_gain_is_rep
 }
 
 #[test]
+fn a_dither_lets_the_gain_be_learnt_while_balancing() {
+    // the loop above, 60 s with 5 % of frames lost: without a dither the
+    // learnt gain drifts with the loop's own force (0.924 for 1, 0.797 for
+    // 0.7 at the end); with a ±0.3 N dither that alone informs it, it ends
+    // within a few percent of the truth (0.981 and 0.706)
+    let dir = tempfile::tempdir().unwrap();
+    let run = |gain: &str, dither: &str, extra: &[&str]| {
+        let json = dir.path().join(format!("g{gain}_{dither}_{}.json", extra.len()));
+        let mut args = vec![
+            "sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0.05", "--duration", "60", "--transfer-ms", "30", "--drop-rate", "0.05",
+            "--actuator-gain", gain, "--gain-walk", "0.001", "--dither", dither, "--disturbance", "impulse:0.3@4", "--disturbance", "impulse:-0.3@8", "--json", json.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(v["balanced"], true, "{v}");
+        v["actuator_gain"].as_f64().unwrap()
+    };
+    let (weak, full, undithered) = (run("0.7", "0.3", &[]), run("1", "0.3", &[]), run("0.7", "0", &[]));
+    assert!((weak - 0.7).abs() < 0.035, "learnt {weak} for 0.7");
+    assert!((full - 1.0).abs() < 0.035, "learnt {full} for 1");
+    assert!((undithered - 0.7).abs() > 2.0 * (weak - 0.7).abs(), "without the dither {undithered}, with it {weak}, for 0.7");
+    // through the NXT pair's motors on a 7.8 V battery, as the NXT driver
+    // drives them: a whole percent of power, the back-EMF compensated at the
+    // observer's velocity. Undithered, the learner reads the drive's
+    // damping as a gain (0.80 for 1); dithered, 0.988
+    let (driven, driven_undithered) = (run("1", "0.3", &["--battery", "7.8"]), run("1", "0", &["--battery", "7.8"]));
+    assert!((driven - 1.0).abs() < 0.035 && (driven_undithered - 1.0).abs() > 0.1, "driven: learnt {driven} dithered, {driven_undithered} not, for 1");
+    for (flag, value) in [("--dither", "-1"), ("--dither", "nan"), ("--dither-hold-ms", "0")] {
+        let err = fails(&["sim", "--gain-walk", "0.001", "--dither", "0.3", flag, value, "--json", dir.path().join("x.json").to_str().unwrap()]);
+        assert!(err.contains(flag) && err.lines().count() == 1, "{flag} {value}: {err}");
+    }
+    for value in ["0", "nan", "13"] {
+        let err = fails(&["sim", "--battery", value, "--json", dir.path().join("x.json").to_str().unwrap()]);
+        assert!(err.contains("--battery") && err.lines().count() == 1, "--battery {value}: {err}");
+    }
+    // a dither teaches only a gain that may learn
+    let err = fails(&["sim", "--dither", "0.3", "--json", dir.path().join("x.json").to_str().unwrap()]);
+    assert!(err.contains("--dither") && err.contains("--gain-walk"), "{err}");
+}
+
+#[test]
 fn the_encoders_count_is_what_makes_the_settled_loop_chatter() {
     // issue #22's oddity: an NXT count (0.49 mm) fused every tick makes the
     // settled loop's force chatter; a fine encoder, or none, does not

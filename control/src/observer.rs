@@ -131,6 +131,31 @@ impl SensorReading {
     }
 }
 
+/// A command as the observer is told it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sent {
+    /// The force commanded, N.
+    pub force_n: f64,
+    /// The part of it that informs a learnt actuator gain, N; None: all of
+    /// it. A force the loop does not shape (a dither) learns the gain from
+    /// how the readings answer it, not from the closed loop's own force,
+    /// which follows the estimate's errors. The mean is still predicted
+    /// through the whole force.
+    pub probe_n: Option<f64>,
+}
+
+impl Sent {
+    /// A force, all of it informing the gain.
+    pub fn force(force_n: f64) -> Self {
+        Self { force_n, probe_n: None }
+    }
+
+    /// The force on the cart with actuator gain `gain` and force bias `bias_n`.
+    fn delivered(&self, gain: f64, bias_n: f64) -> f64 {
+        gain * self.force_n + bias_n
+    }
+}
+
 /// The observer's knobs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObserverConfig {
@@ -172,7 +197,9 @@ pub struct ObserverConfig {
     /// excitation the loop does not shape (an open-loop sine) k is learnt;
     /// in a balancing loop it is not (the force follows the estimate's own
     /// errors: closed-loop identification's bias, 1.14 for a true 0.82 in
-    /// the README's run), so no verb turns it on by default.
+    /// docs/results.md's run) unless only a dither informs it
+    /// ([`Sent::probe_n`], [`crate::step::Dither`]), so no verb turns it on
+    /// by default.
     pub gain_walk_per_s: f64,
     /// The least disagreement between the encoder and the camera's cart x
     /// that counts against the encoder, m: a camera's x can be off by its
@@ -187,6 +214,14 @@ pub struct ObserverConfig {
     /// scale error across the track; 0 makes it one constant, settled early
     /// and then fixed. Default [`DEFAULT_ENCODER_WALK_M2_S`].
     pub encoder_walk_m2_s: f64,
+    /// A learnt actuator gain is held (not moved by the updates) for
+    /// [`ObserverConfig::gain_quiet_s`] after any reading whose residual is
+    /// beyond this many standard deviations: a push, or a fault, is a force
+    /// the model lacks, and would be read as a gain. Infinity (the default)
+    /// never holds it.
+    pub gain_quiet_sigma: f64,
+    /// How long the gain is held after such a reading, s. Default 1 s.
+    pub gain_quiet_s: f64,
 }
 
 /// Default force noise density, N²·s: large enough that a 0.5 N·s push
@@ -221,6 +256,8 @@ impl Default for ObserverConfig {
             gain_walk_per_s: 0.0,
             encoder_slip_m: 0.01,
             encoder_walk_m2_s: DEFAULT_ENCODER_WALK_M2_S,
+            gain_quiet_sigma: f64::INFINITY,
+            gain_quiet_s: 1.0,
         }
     }
 }
@@ -240,6 +277,7 @@ impl ObserverConfig {
             ("encoder_slip_m", self.encoder_slip_m, false),
             ("gain_walk_per_s", self.gain_walk_per_s, false),
             ("encoder_walk_m2_s", self.encoder_walk_m2_s, false),
+            ("gain_quiet_s", self.gain_quiet_s, false),
         ];
         for (name, v, strictly) in fields {
             let ok = v.is_finite() && if strictly { v > 0.0 } else { v >= 0.0 };
@@ -247,6 +285,7 @@ impl ObserverConfig {
         }
         // infinity fuses everything
         pendulum_limits::check("observer", "gate_sigma", self.gate_sigma, "(0, ∞]", self.gate_sigma > 0.0)?;
+        pendulum_limits::check("observer", "gain_quiet_sigma", self.gain_quiet_sigma, "(0, ∞]", self.gain_quiet_sigma > 0.0)?;
         if self.actuator_delay_s >= self.history_s {
             return Err(ControlError::BadConfig { what: "observer", reason: format!("actuator_delay_s = {} must be shorter than history_s = {}", self.actuator_delay_s, self.history_s) });
         }
@@ -295,6 +334,8 @@ type Row = SMatrix<f64, 1, N>;
 /// The index in the state of the encoder's error: what the encoder reads,
 /// with its offset learnt, minus x.
 const ENCODER: usize = 6;
+/// The actuator gain's index in the state.
+const GAIN: usize = 5;
 
 #[derive(Debug, Clone, Copy)]
 struct Snapshot {
@@ -305,6 +346,10 @@ struct Snapshot {
     /// encoder's error in this state is the error of; None before the first
     /// encoder reading (the error's row and column are 0 then).
     offset_epoch: Option<u32>,
+    /// Until when the actuator gain is held out of the updates, s: a reading
+    /// beyond [`ObserverConfig::gain_quiet_sigma`] (a push, a fault) moves
+    /// the state, not the gain, for [`ObserverConfig::gain_quiet_s`].
+    gain_quiet_until_s: f64,
 }
 
 /// A reading in the window, with what was decided about it on arrival.
@@ -371,7 +416,8 @@ pub struct Observer {
     plant: Plant,
     cfg: ObserverConfig,
     /// (time the force starts acting, force), sorted by time.
-    commands: VecDeque<(f64, f64)>,
+    /// (when it acts, what was sent).
+    commands: VecDeque<(f64, Sent)>,
     /// Readings in the window, sorted by time; `post[i]` is the state after `log[i]`.
     log: VecDeque<Entry>,
     post: VecDeque<Snapshot>,
@@ -478,14 +524,22 @@ impl Observer {
         self.stats
     }
 
-    /// Records a command issued at `t_s`; it acts from `t_s + actuator_delay_s`
-    /// until the next one. Commands must come in time order.
+    /// Records a force commanded at `t_s`; it acts from `t_s +
+    /// actuator_delay_s` until the next command. Commands must come in time
+    /// order. A learnt actuator gain is informed by the whole force.
     pub fn on_command(&mut self, t_s: f64, force_n: f64) {
+        self.on_sent(t_s, Sent::force(force_n));
+    }
+
+    /// [`Observer::on_command`] with the part of the force that informs a
+    /// learnt gain. A non-finite value is ignored.
+    pub fn on_sent(&mut self, t_s: f64, sent: Sent) {
         let at = t_s + self.cfg.actuator_delay_s;
-        if self.commands.back().is_some_and(|&(t, _)| at < t) || !force_n.is_finite() {
+        let finite = sent.force_n.is_finite() && sent.probe_n.is_none_or(f64::is_finite);
+        if self.commands.back().is_some_and(|&(t, _)| at < t) || !finite {
             return;
         }
-        self.commands.push_back((at, force_n));
+        self.commands.push_back((at, sent));
     }
 
     /// Fuses a reading. Readings may come late and in any order.
@@ -797,7 +851,7 @@ impl Observer {
         let gain_var = if self.cfg.gain_walk_per_s > 0.0 { GAIN_PRIOR_STD * GAIN_PRIOR_STD } else { 0.0 };
         // the encoder's error starts at the first encoder reading
         let p = P::from_diagonal(&Z::from_iterator(PRIOR_STD.iter().map(|s| s * s).chain([gain_var, 0.0])));
-        Snapshot { t_s: r.t_s, z, p, offset_epoch: None }
+        Snapshot { t_s: r.t_s, z, p, offset_epoch: None, gain_quiet_until_s: f64::NEG_INFINITY }
     }
 
     /// Drops readings older than the window, keeping one state before them.
@@ -815,29 +869,30 @@ impl Observer {
         }
     }
 
-    /// The force acting at `t` (excluding the bias), and when it next changes.
-    fn force_at(&self, t: f64) -> (f64, f64) {
+    /// The command acting at `t` (none before the first: 0 N), and when
+    /// the next one starts.
+    fn force_at(&self, t: f64) -> (Sent, f64) {
         let k = self.commands.partition_point(|&(tc, _)| tc <= t);
-        let force = if k == 0 { 0.0 } else { self.commands[k - 1].1 };
+        let sent = if k == 0 { Sent::force(0.0) } else { self.commands[k - 1].1 };
         let next = self.commands.get(k).map_or(f64::INFINITY, |c| c.0);
-        (force, next)
+        (sent, next)
     }
 
     /// Steps of at most `max_step_s` from `t0` to `t1` that end where the force changes.
-    fn steps(&self, t0: f64, t1: f64, mut each: impl FnMut(f64, f64)) {
+    fn steps(&self, t0: f64, t1: f64, mut each: impl FnMut(&Sent, f64)) {
         let mut t = t0;
         while t < t1 - 1e-12 {
-            let (force, next) = self.force_at(t);
+            let (sent, next) = self.force_at(t);
             let end = t1.min(next).min(t + self.cfg.max_step_s);
             let end = if end <= t { t1.min(t + self.cfg.max_step_s) } else { end };
-            each(force, end - t);
+            each(&sent, end - t);
             t = end;
         }
     }
 
-    fn rk4(&self, z: &Z, force_n: f64, dt: f64) -> Z {
+    fn rk4(&self, z: &Z, sent: &Sent, dt: f64) -> Z {
         let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
-        let n = self.plant.rk4_step(&s, z[5] * force_n + z[4], dt);
+        let n = self.plant.rk4_step(&s, sent.delivered(z[5], z[4]), dt);
         let mut out = *z;
         out[0] = n.x_m;
         out[1] = n.v_m_s;
@@ -847,17 +902,18 @@ impl Observer {
     }
 
     fn propagate_mean(&self, mut z: Z, t0: f64, t1: f64) -> Z {
-        self.steps(t0, t1, |force, dt| z = self.rk4(&z, force, dt));
+        self.steps(t0, t1, |sent, dt| z = self.rk4(&z, sent, dt));
         z
     }
 
     /// d(ẋ, v̇, θ̇, ω̇, ḃ, k̇, ė)/d(x, v, θ, ω, b, k, e), and the response to
     /// a unit force. The bias, the gain and the encoder's error only walk:
-    /// their rows are 0.
-    fn jacobian(&self, z: &Z, force_n: f64) -> (P, (f64, f64)) {
+    /// their rows are 0. The gain's column is the response to the probe
+    /// part of the force only (the whole force unless told otherwise).
+    fn jacobian(&self, z: &Z, sent: &Sent) -> (P, (f64, f64)) {
         let f = |z: &Z| {
             let s = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
-            self.plant.accelerations(&s, z[5] * force_n + z[4])
+            self.plant.accelerations(&s, sent.delivered(z[5], z[4]))
         };
         let mut a = P::zeros();
         a[(0, 1)] = 1.0;
@@ -878,17 +934,18 @@ impl Observer {
         let unit = (x1 - x0, t1 - t0);
         a[(1, 4)] = unit.0;
         a[(3, 4)] = unit.1;
-        // the delivered force is k·F + b
-        a[(1, 5)] = unit.0 * force_n;
-        a[(3, 5)] = unit.1 * force_n;
+        // the delivered force is k·F + b; only the probe tells k
+        let informs = sent.probe_n.unwrap_or(sent.force_n);
+        a[(1, 5)] = unit.0 * informs;
+        a[(3, 5)] = unit.1 * informs;
         (a, unit)
     }
 
     fn propagate(&self, snap: Snapshot, t1: f64) -> Snapshot {
         let (mut z, mut p) = (snap.z, snap.p);
         let encoder_walk = if snap.offset_epoch.is_some() { self.cfg.encoder_walk_m2_s } else { 0.0 };
-        self.steps(snap.t_s, t1, |force, dt| {
-            let (a, unit) = self.jacobian(&z, force);
+        self.steps(snap.t_s, t1, |sent, dt| {
+            let (a, unit) = self.jacobian(&z, sent);
             let phi = P::identity() + a * dt + a * a * (0.5 * dt * dt);
             let mut g = Z::zeros();
             g[1] = unit.0;
@@ -899,9 +956,9 @@ impl Observer {
             q[(5, 5)] += self.cfg.gain_walk_per_s * dt;
             q[(ENCODER, ENCODER)] += encoder_walk * dt;
             p = phi * p * phi.transpose() + q;
-            z = self.rk4(&z, force, dt);
+            z = self.rk4(&z, sent, dt);
         });
-        Snapshot { t_s: t1.max(snap.t_s), z, p: 0.5 * (p + p.transpose()), offset_epoch: snap.offset_epoch }
+        Snapshot { t_s: t1.max(snap.t_s), z, p: 0.5 * (p + p.transpose()), ..snap }
     }
 
     /// Propagates `snap` to the reading's time, tests each channel against
@@ -922,7 +979,7 @@ impl Observer {
             z[1] = s.v_m_s;
             z[2] = s.theta_rad;
             z[3] = s.omega_rad_s;
-            return (Snapshot { t_s: r.t_s, z, p, offset_epoch: snap.offset_epoch }, [None; 2]);
+            return (Snapshot { t_s: r.t_s, z, p, ..snap }, [None; 2]);
         }
         let mut s = self.propagate(snap, r.t_s);
         if let Reading::Encoder { step_m, .. } = r.reading {
@@ -999,6 +1056,9 @@ impl Observer {
                 _ => None,
             };
             checks[a] = Some(Innovation { t_s: r.t_s, channel: c.3, residual, std, fused: pass });
+            if residual.abs() > self.cfg.gain_quiet_sigma * std {
+                s.gain_quiet_until_s = r.t_s + self.cfg.gain_quiet_s;
+            }
         }
         let one = |a: usize, y: f64| self.update(s, &channels[a].0, &SVector::<f64, 1>::new(y), &SMatrix::<f64, 1, 1>::new(rm[(a, a)]));
         let out = match (n, used) {
@@ -1017,7 +1077,7 @@ impl Observer {
     /// the gain and the count's error).
     fn derivative(&self, z: &Z, t: f64) -> Z {
         let st = State { x_m: z[0], v_m_s: z[1], theta_rad: z[2], omega_rad_s: z[3] };
-        let (xdd, tdd) = self.plant.accelerations(&st, z[5] * self.force_at(t).0 + z[4]);
+        let (xdd, tdd) = self.plant.accelerations(&st, self.force_at(t).0.delivered(z[5], z[4]));
         let mut d = Z::zeros();
         d[0] = z[1];
         d[1] = xdd;
@@ -1030,10 +1090,15 @@ impl Observer {
     fn update<const M: usize>(&self, s: Snapshot, h: &SMatrix<f64, M, N>, y: &SVector<f64, M>, r: &SMatrix<f64, M, M>) -> Snapshot {
         let innovation = y - h * s.z;
         let Some(s_inv) = (h * s.p * h.transpose() + r).try_inverse() else { return s };
-        let k = s.p * h.transpose() * s_inv;
+        let mut k = s.p * h.transpose() * s_inv;
+        if s.t_s < s.gain_quiet_until_s {
+            // a Schmidt update: the gain is not moved (the Joseph form keeps
+            // the covariance right for any Kalman gain)
+            k.row_mut(GAIN).fill(0.0);
+        }
         let i_kh = P::identity() - k * h;
         let p = i_kh * s.p * i_kh.transpose() + k * r * k.transpose();
-        Snapshot { t_s: s.t_s, z: s.z + k * innovation, p: 0.5 * (p + p.transpose()), offset_epoch: s.offset_epoch }
+        Snapshot { z: s.z + k * innovation, p: 0.5 * (p + p.transpose()), ..s }
     }
 }
 
@@ -1041,6 +1106,9 @@ impl Observer {
 mod tests {
     use super::*;
     use crate::plant::Params;
+
+    /// The step's quiet gate under a dither.
+    const DITHER_QUIET_SIGMA_FOR_TESTS: f64 = crate::step::DITHER_QUIET_SIGMA;
 
     fn plant() -> Plant {
         Plant::new(Params::paper()).unwrap()
@@ -1475,5 +1543,62 @@ mod tests {
         assert_eq!(run(0.0), 1.0, "without a walk the gain is held at 1");
         let k = run(DEFAULT_GAIN_WALK_PER_S);
         assert!((k - 0.82).abs() < 0.05, "learnt {k}");
+    }
+
+    /// The open-loop run above, 20 s long, with a ±`dither` N square wave
+    /// added (its sign from a fixed pattern, held 20 ms), the observer told
+    /// only the dither informs the gain, and an unmodelled push of
+    /// `push_n_s` at 6 s;
+    /// the gain learnt at each 0.1 s, by an observer with the gain
+    /// learner's force noise.
+    fn probed_gains(dither: f64, quiet_sigma: f64, push_n_s: f64) -> Vec<f64> {
+        let p = plant();
+        // the force noise the step gives its gain learner under a dither
+        let force_noise_n2_s = crate::step::DITHER_LEARNER_FORCE_NOISE_N2_S;
+        let cfg = ObserverConfig { gain_walk_per_s: DEFAULT_GAIN_WALK_PER_S, gain_quiet_sigma: quiet_sigma, force_noise_n2_s, ..ObserverConfig::default() };
+        let mut obs = Observer::new(p, cfg).unwrap();
+        let mut s = State::at_angle(std::f64::consts::PI);
+        let mut f = 0.0;
+        let mut gains = Vec::new();
+        for k in 0..20_000 {
+            let t = k as f64 * 1e-3;
+            if k % 10 == 0 {
+                let d = if (k as u32 / 20).count_ones() % 2 == 0 { dither } else { -dither };
+                f = 3.0 * (std::f64::consts::TAU * t).sin() + d;
+                obs.on_sent(t, Sent { force_n: f, probe_n: Some(d) });
+            }
+            if k % 16 == 0 {
+                obs.on_reading(camera_x(t, &s)).unwrap();
+            }
+            // the push: its force over 10 ms
+            let push = if (6000..6010).contains(&k) { push_n_s / 0.01 } else { 0.0 };
+            s = p.rk4_step(&s, 0.82 * f + push, 1e-3);
+            if k % 100 == 99 {
+                gains.push(obs.estimate(t).unwrap().actuator_gain);
+            }
+        }
+        gains
+    }
+
+    #[test]
+    fn only_the_probe_informs_the_gain() {
+        // the sine alone would teach it 0.82 (above); told it is no probe,
+        // nothing moves the gain from its prior
+        assert!(probed_gains(0.0, f64::INFINITY, 0.0).iter().all(|&k| k == 1.0));
+        // a 1 N dither does, unbiased by the sine
+        let k = *probed_gains(1.0, f64::INFINITY, 0.0).last().unwrap();
+        assert!((k - 0.82).abs() < 0.02, "learnt {k}");
+    }
+
+    #[test]
+    fn a_push_holds_the_learnt_gain_instead_of_moving_it() {
+        let at = |g: &[f64], t: f64| g[(t * 10.0) as usize - 1];
+        let quiet = probed_gains(1.0, DITHER_QUIET_SIGMA_FOR_TESTS, 1.0);
+        let loud = probed_gains(1.0, f64::INFINITY, 1.0);
+        // from just before the push to 1 s after it
+        let moved = |g: &[f64]| (at(g, 7.0) - at(g, 5.9)).abs();
+        assert!(moved(&loud) > 0.02 && moved(&quiet) < 0.1 * moved(&loud), "held: moved {} against {}", moved(&quiet), moved(&loud));
+        let k = *quiet.last().unwrap();
+        assert!((k - 0.82).abs() < 0.02, "learnt {k}");
     }
 }

@@ -424,7 +424,7 @@ mod tests {
         let cfg = SimConfig { duration_s: 6.0, initial: State::at_angle(5f64.to_radians()), command_delay_s: 0.06, ..SimConfig::default() };
         let ctl = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
         let observer = crate::observer::ObserverConfig { actuator_delay_s: 0.06, ..crate::observer::ObserverConfig::default() };
-        let mut step = ControlStep::new(plant, Box::new(ctl), &StepConfig { observer, safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M) }, 0.0).unwrap();
+        let mut step = ControlStep::new(plant, Box::new(ctl), &StepConfig { observer, safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() }, 0.0).unwrap();
         let mut traj = Vec::new();
         let end = simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut traj).unwrap();
         let free = {

@@ -14,7 +14,7 @@
 
 use crate::controller::{Command, Controller, Measurement};
 use crate::error::Result;
-use crate::observer::{ObservedState, Observer, ObserverConfig, Reading, SensorReading};
+use crate::observer::{ObservedState, Observer, ObserverConfig, Reading, SensorReading, Sent};
 use crate::plant::Plant;
 use crate::safety::{SafetyConfig, SafetyInputs, StopReason, Supervisor};
 
@@ -25,13 +25,86 @@ pub struct StepConfig {
     pub observer: ObserverConfig,
     /// The limits that stop the motors.
     pub safety: SafetyConfig,
+    /// A force added to every command, for the actuator gain to be learnt
+    /// from (off by default).
+    pub dither: Dither,
 }
 
 impl StepConfig {
-    /// Checks both parts.
+    /// Checks every part.
     pub fn validate(&self) -> Result<()> {
         self.observer.validate()?;
-        self.safety.validate()
+        self.safety.validate()?;
+        self.dither.validate()
+    }
+}
+
+/// A pseudo-random ±`amplitude_n` force, held for `hold_s` at a time, that
+/// the step adds to the controller's command once it has an estimate. The
+/// loop does not shape it, so a gain learner informed by it alone (see
+/// [`Observer::on_probed_command`]) is not biased by the closed loop: the
+/// readings' errors the controller's force follows are independent of it.
+/// A pure function of the time and the seed, so a replay gives the same
+/// commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dither {
+    /// Its size, N (0: off).
+    pub amplitude_n: f64,
+    /// How long each value is held, s.
+    pub hold_s: f64,
+    /// Which sequence.
+    pub seed: u64,
+}
+
+impl Default for Dither {
+    fn default() -> Self {
+        Self { amplitude_n: 0.0, hold_s: DEFAULT_DITHER_HOLD_S, seed: 0 }
+    }
+}
+
+/// Default hold of a dither value, s: two ticks of a 100 Hz loop. Held
+/// 50 ms, a 0.3 N dither learnt the gain more slowly and 3 % high, and
+/// cost the settled loop half as much θ again (docs/results.md).
+pub const DEFAULT_DITHER_HOLD_S: f64 = 0.02;
+
+/// The gain learner's force noise under a dither, N²·s.
+pub const DITHER_LEARNER_FORCE_NOISE_N2_S: f64 = 0.05;
+/// Under a dither, a reading this many standard deviations off holds the
+/// learnt gain for [`ObserverConfig::gain_quiet_s`].
+pub const DITHER_QUIET_SIGMA: f64 = 3.0;
+
+impl Dither {
+    /// Finite, amplitude ≥ 0, hold > 0.
+    pub fn validate(&self) -> Result<()> {
+        pendulum_limits::check("dither", "amplitude_n", self.amplitude_n, "[0, ∞)", self.amplitude_n.is_finite() && self.amplitude_n >= 0.0)?;
+        pendulum_limits::check("dither", "hold_s", self.hold_s, "(0, ∞)", self.hold_s.is_finite() && self.hold_s > 0.0)?;
+        Ok(())
+    }
+
+    /// The gain learner's knobs: `observer`'s, and with a dither on, a
+    /// smaller force noise (the learner steers nothing, and a force noise
+    /// as large as the main observer's, which must follow pushes at once,
+    /// buries a dither of a few tenths of a newton: 0.3 N held 20 ms
+    /// against 5 N of noise) and the gain held after a loud reading (a push
+    /// read as gain moved a learnt 0.71 to 0.86 for a true 0.7).
+    fn learner(&self, observer: &ObserverConfig) -> ObserverConfig {
+        match self.amplitude_n > 0.0 {
+            true => ObserverConfig { force_noise_n2_s: observer.force_noise_n2_s.min(DITHER_LEARNER_FORCE_NOISE_N2_S), gain_quiet_sigma: DITHER_QUIET_SIGMA, ..observer.clone() },
+            false => observer.clone(),
+        }
+    }
+
+    /// The force at `t_s`, N.
+    pub fn at(&self, t_s: f64) -> f64 {
+        if self.amplitude_n == 0.0 {
+            return 0.0;
+        }
+        // splitmix64 of the hold's index: one fair bit per hold
+        let mut z = self.seed.wrapping_add(((t_s / self.hold_s).floor() as i64 as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        if z & 1 == 1 { self.amplitude_n } else { -self.amplitude_n }
     }
 }
 
@@ -74,6 +147,7 @@ pub struct ControlStep {
     gain_learner: Option<Observer>,
     controller: Box<dyn Controller>,
     supervisor: Supervisor,
+    dither: Dither,
     last_tick_s: Option<f64>,
     last_dt_s: f64,
     last_angle_arrival_s: Option<f64>,
@@ -98,9 +172,10 @@ impl ControlStep {
         let main = if learn { ObserverConfig { gain_walk_per_s: 0.0, ..cfg.observer.clone() } } else { cfg.observer.clone() };
         Ok(Self {
             observer: Observer::new(plant, main)?,
-            gain_learner: learn.then(|| Observer::new(plant, cfg.observer.clone())).transpose()?,
+            gain_learner: learn.then(|| Observer::new(plant, cfg.dither.learner(&cfg.observer))).transpose()?,
             controller,
             supervisor: Supervisor::new(cfg.safety.clone(), t0_s)?,
+            dither: cfg.dither,
             last_tick_s: None,
             last_dt_s: FIRST_TICK_DT_S,
             last_angle_arrival_s: None,
@@ -155,7 +230,7 @@ impl ControlStep {
         };
         if let Some(r) = self.supervisor.check(&inputs) {
             let r = r.clone();
-            self.command(now_s, 0.0);
+            self.command(now_s, 0.0, 0.0);
             return Tick::Stop(r);
         }
         let dt = self.last_tick_s.map_or(FIRST_TICK_DT_S, |t| (now_s - t).max(1e-6));
@@ -165,6 +240,7 @@ impl ControlStep {
         // way (the same as now's without a delay)
         let delay = self.observer.config().actuator_delay_s;
         let acting = if delay > 0.0 { self.observer.estimate(now_s + delay) } else { estimate };
+        let mut dither = 0.0;
         let command = match acting {
             Some(e) => {
                 let s = e.state;
@@ -176,14 +252,15 @@ impl ControlStep {
                     x_m: known.then_some(s.x_m),
                     v_m_s: known.then_some(s.v_m_s),
                 };
-                self.controller.update(&m, dt)
+                dither = self.dither.at(now_s);
+                let c = self.controller.update(&m, dt);
+                Command { force_n: c.force_n + dither, ..c }
             }
             None => Command { force_n: 0.0, gains: None },
         };
         let command = if command.force_n.is_finite() { command } else { Command { force_n: 0.0, ..command } };
-        self.command(now_s, command.force_n);
         self.last_dt_s = dt;
-        let hold_velocity_m_s = self.hold_velocity(now_s);
+        let hold_velocity_m_s = self.command(now_s, command.force_n, dither);
         Tick::Command(ControlOutput { t_s: now_s, estimate, command, hold_velocity_m_s })
     }
 
@@ -193,14 +270,18 @@ impl ControlStep {
         self.gain_learner.as_ref().map(|l| l.estimate(t_s).map_or(1.0, |e| e.actuator_gain))
     }
 
-    /// Tells the observers a command: the gain learner as sent, the main
-    /// observer times the gain learnt so far.
-    fn command(&mut self, t_s: f64, force_n: f64) {
+    /// Tells the observers a command and returns its hold velocity: the
+    /// gain learner the command as sent (with a dither, informed by the
+    /// dither alone), the main observer the command times the gain learnt so
+    /// far.
+    fn command(&mut self, t_s: f64, force_n: f64, dither_n: f64) -> Option<f64> {
         if let Some(l) = self.gain_learner.as_mut() {
-            l.on_command(t_s, force_n);
+            let probe_n = (self.dither.amplitude_n > 0.0).then_some(dither_n);
+            l.on_sent(t_s, Sent { force_n, probe_n });
         }
         let k = self.learnt_gain(t_s).unwrap_or(1.0);
         self.observer.on_command(t_s, k * force_n);
+        self.hold_velocity(t_s)
     }
 
     /// The velocity halfway through the hold of a command sent at `t_s`,
@@ -318,7 +399,7 @@ mod tests {
         // the rod leaning, and 10 N sent 30 ms ago, still on its way
         let at_rest = State::at_angle(0.05);
         s.on_measurement(full(0.0, at_rest), 0.0).unwrap();
-        s.command(0.0, 10.0);
+        s.command(0.0, 10.0, 0.0);
         let Tick::Command(out) = s.on_tick(0.03) else { panic!("stopped") };
         // the state at the tick, then as the tick's command will meet it:
         // the 10 N acting from 40 ms for 30 ms
@@ -342,5 +423,33 @@ mod tests {
         let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, None).unwrap();
         let cfg = StepConfig { safety: SafetyConfig { theta_limit_rad: f64::INFINITY, ..SafetyConfig::default() }, ..StepConfig::default() };
         assert!(ControlStep::new(Plant::new(Params::paper()).unwrap(), Box::new(pd), &cfg, 0.0).is_err());
+    }
+
+    #[test]
+    fn a_dither_is_a_fair_held_square_wave_added_to_the_command_once_there_is_an_estimate() {
+        let d = Dither { amplitude_n: 0.3, hold_s: 0.02, seed: 7 };
+        let holds: Vec<f64> = (0..1000).map(|i| d.at(i as f64 * 0.02 + 0.01)).collect();
+        assert!(holds.iter().all(|&f| f == 0.3 || f == -0.3));
+        let positive = holds.iter().filter(|&&f| f > 0.0).count();
+        assert!((450..=550).contains(&positive), "{positive} of 1000 positive");
+        // held through each 20 ms, and the same for the same seed
+        assert!((0..1000).all(|i| d.at(i as f64 * 0.02 + 0.001) == d.at(i as f64 * 0.02 + 0.019)));
+        assert_ne!(holds, (0..1000).map(|i| Dither { seed: 8, ..d }.at(i as f64 * 0.02 + 0.01)).collect::<Vec<_>>(), "another seed, another sequence");
+        assert_eq!(Dither::default().at(1.0), 0.0, "off by default");
+
+        // through a step: the controller's command plus the dither
+        let pd = || PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let plant = Plant::new(Params::paper()).unwrap();
+        let mut plain = ControlStep::new(plant, Box::new(pd()), &StepConfig::default(), 0.0).unwrap();
+        let mut dithered = ControlStep::new(plant, Box::new(pd()), &StepConfig { dither: d, ..StepConfig::default() }, 0.0).unwrap();
+        let Tick::Command(before) = dithered.on_tick(0.0) else { panic!("stopped") };
+        assert_eq!(before.command.force_n, 0.0, "nothing before an estimate");
+        for s in [&mut plain, &mut dithered] {
+            s.on_measurement(full(0.01, State::at_angle(0.05)), 0.01).unwrap();
+        }
+        let (Tick::Command(a), Tick::Command(b)) = (plain.on_tick(0.01), dithered.on_tick(0.01)) else { panic!("stopped") };
+        assert!((b.command.force_n - a.command.force_n - d.at(0.01)).abs() < 1e-12, "{} against {}", b.command.force_n, a.command.force_n);
+        let bad = StepConfig { dither: Dither { hold_s: 0.0, ..d }, ..StepConfig::default() };
+        assert!(ControlStep::new(plant, Box::new(pd()), &bad, 0.0).is_err());
     }
 }

@@ -77,7 +77,7 @@ fn vision_loop(c: &mut Criterion) {
     g.throughput(Throughput::Elements(10));
     let plant = Plant::new(Params::paper()).unwrap();
     let cfg = SimConfig { duration_s: 10.0, disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 5.0 }], ..SimConfig::default() };
-    let step_cfg = StepConfig { observer: ObserverConfig::default(), safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M) };
+    let step_cfg = StepConfig { observer: ObserverConfig::default(), safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
     g.bench_function("closed_loop_10s", |b| {
         b.iter(|| {
             let controller = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();

@@ -39,7 +39,10 @@ pub fn demo_args(out: &Path, plant: PlantArgs) -> SimArgs {
         encoder_step_mm: 1e3 * pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT,
         gate_sigma: pendulum_control::observer::DEFAULT_GATE_SIGMA,
         actuator_gain: 1.0,
+        battery: None,
         gain_walk: 0.0,
+        dither: 0.0,
+        dither_hold_ms: 1e3 * pendulum_control::step::DEFAULT_DITHER_HOLD_S,
         encoder_walk: pendulum_control::observer::DEFAULT_ENCODER_WALK_M2_S,
         command_delay_ms: 0.0,
         seed: 0,
@@ -92,7 +95,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
                     disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 0.5 * a.duration }],
                     ..SimConfig::default()
                 };
-                let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), mcap: None };
+                let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), dither: Default::default(), mcap: None };
                 let run = run_loop(&spec, None)?;
                 let latency_ms = run.vision.as_ref().map_or(f64::NAN, |v| v.latency_s() * 1e3);
                 let s = summarize(&run.samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());

@@ -41,7 +41,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         safety = SafetyConfig { theta_limit_rad: std::f64::consts::PI, track_limit_m: f64::MAX, watchdog_s: f64::MAX };
     }
     let controller = std::mem::replace(&mut plan.controller, Box::new(pendulum_control::controller::Idle));
-    let mut step = ControlStep::new(plan.plant_model, controller, &StepConfig { observer: plan.settings.observer.clone(), safety }, TIME_LEAD_S)?;
+    let step_cfg = StepConfig { observer: plan.settings.observer.clone(), safety, dither: plan.settings.dither };
+    let mut step = ControlStep::new(plan.plant_model, controller, &step_cfg, TIME_LEAD_S)?;
     let mut sinks = sinks::Sinks::create(a, &plan, clock, o.sim_rig.as_ref(), first.0.t_s)?;
     let mut status = status::Status::new(a, &plan);
     // the frames the loop skipped, not those before it

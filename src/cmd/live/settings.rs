@@ -4,6 +4,7 @@ use anyhow::{bail, Result};
 use pendulum_control::excitation::{EXCITE_MAX_AMPLITUDE_M, EXCITE_MAX_HZ};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::safety::SafetyConfig;
+use pendulum_control::step::Dither;
 use pendulum_sim::live_rig::LiveCameraConfig;
 
 use super::TIME_LEAD_S;
@@ -19,6 +20,7 @@ pub(super) const SIM_LATENCY_MS: f64 = 40.0;
 pub(super) struct Settings {
     pub safety: SafetyConfig,
     pub observer: ObserverConfig,
+    pub dither: Dither,
     pub latency_s: f64,
     pub duration_s: Option<f64>,
 }
@@ -60,7 +62,12 @@ pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
         None if a.check => Some(CHECK_S),
         d => d,
     };
-    Ok(Settings { safety, observer, latency_s: latency_ms * 1e-3, duration_s })
+    let dither = Dither { amplitude_n: a.dither, hold_s: a.dither_hold_ms * 1e-3, seed: a.seed };
+    dither.validate().map_err(|e| crate::io::as_flag_error(e, &[("amplitude_n", "--dither", 1.0), ("hold_s", "--dither-hold-ms", 1e3)]))?;
+    if dither.amplitude_n > 0.0 && gain_walk == 0.0 {
+        bail!("--dither is the force the actuator gain is learnt from: it needs --gain-walk");
+    }
+    Ok(Settings { safety, observer, dither, latency_s: latency_ms * 1e-3, duration_s })
 }
 
 /// The simulated camera's settings from the `--sim-*` flags; its latency is

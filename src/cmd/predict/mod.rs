@@ -55,6 +55,8 @@ pub struct Setup {
     pub engine: Option<PathBuf>,
     pub camera: CameraArgs,
     pub observer: ObserverConfig,
+    /// The dither the loop adds to its commands.
+    pub dither: pendulum_control::step::Dither,
     /// The cart's link, and the motors its battery drives through.
     pub link: LinkModel,
     pub motor: MotorModel,
@@ -90,6 +92,7 @@ fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSp
         position_loop: true,
         sensor: SensorChoice::Vision(s.camera()),
         observer: s.observer.clone(),
+        dither: s.dither,
         mcap: None,
     }
 }

@@ -10,6 +10,7 @@ fn setup(params: Params, transfer_ms: f64) -> Setup {
         engine: None,
         camera: CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms, readout_ms: 0.0, drop_rate: 0.0, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None, encoder_link: pendulum_control::cart::EncoderLink::EachTick },
         observer: ObserverConfig::default(),
+        dither: Default::default(),
         link: LinkModel { encoder: EncoderLink::EachTick, battery_v: None },
         motor: MotorModel::nxt_pair(),
     }

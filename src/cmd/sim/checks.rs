@@ -3,8 +3,9 @@
 use anyhow::{bail, Result};
 use pendulum_control::cart::EncoderLink;
 use pendulum_control::observer::ObserverConfig;
-use pendulum_control::plant::{Params, Plant, State};
+use pendulum_control::plant::{MotorDrive, MotorModel, Params, Plant, State};
 use pendulum_control::sim::{Disturbance, SimConfig};
+use pendulum_control::step::Dither;
 use pendulum_control::tune::Tuning;
 use pendulum_sim::vision_loop::MAX_TRANSFER_S;
 
@@ -19,6 +20,7 @@ const MAX_DURATION_S: f64 = 3600.0;
 const MIN_DT_S: f64 = 1e-5;
 
 /// The observer's fields `sim` sets from a flag.
+const DITHER_FLAGS: &[(&str, &str, f64)] = &[("amplitude_n", "--dither", 1.0), ("hold_s", "--dither-hold-ms", 1e3)];
 const OBSERVER_FLAGS: &[(&str, &str, f64)] = &[("force_noise_n2_s", "--force-noise", 1.0), ("gate_sigma", "--gate-sigma", 1.0), ("gain_walk_per_s", "--gain-walk", 1.0), ("encoder_walk_m2_s", "--encoder-walk", 1.0), ("actuator_delay_s", "--command-delay-ms", 1e3)];
 
 /// The run `a` asks for on `params` and `tuning`, with its disturbances;
@@ -60,7 +62,7 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
         initial: State::at_angle(a.theta0),
         disturbances: disturbances.clone(),
         actuator_gain: a.actuator_gain,
-        drive: None,
+        drive: a.battery.map(|battery_v| MotorDrive { motor: MotorModel::nxt_pair(), battery_v }),
         command_delay_s: a.command_delay_ms * 1e-3,
     };
     if !(a.command_delay_ms >= 0.0 && a.command_delay_ms < 500.0) {
@@ -68,6 +70,9 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
     }
     if !(a.actuator_gain > 0.0 && a.actuator_gain.is_finite()) {
         bail!("--actuator-gain must be a finite number > 0, got {}", csv_f64(a.actuator_gain));
+    }
+    if a.battery.is_some_and(|v| !(v > 0.0 && v <= 12.0)) {
+        bail!("--battery must be a voltage in (0, 12] V, got {}", csv_f64(a.battery.unwrap_or(f64::NAN)));
     }
     cfg.validate()?;
     if let Some(p) = &a.plot {
@@ -117,8 +122,13 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
             actuator_delay_s: a.command_delay_ms * 1e-3,
             ..ObserverConfig::default()
         },
+        dither: Dither { amplitude_n: a.dither, hold_s: a.dither_hold_ms * 1e-3, seed: a.seed },
         mcap: None,
     };
     spec.observer.validate().map_err(|e| crate::io::as_flag_error(e, OBSERVER_FLAGS))?;
+    spec.dither.validate().map_err(|e| crate::io::as_flag_error(e, DITHER_FLAGS))?;
+    if spec.dither.amplitude_n > 0.0 && a.gain_walk == 0.0 {
+        bail!("--dither is the force the actuator gain is learnt from: it needs --gain-walk");
+    }
     Ok((spec, disturbances))
 }

@@ -8,7 +8,7 @@ use pendulum_control::observer::{ObserverConfig, ObserverStats};
 use pendulum_control::plant::{Params, Plant};
 use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor, Polled};
 use pendulum_control::sim::{sim_safety, simulate, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
-use pendulum_control::step::{ControlStep, StepConfig};
+use pendulum_control::step::{ControlStep, Dither, StepConfig};
 use pendulum_control::tune::Tuning;
 use pendulum_sim::vision_loop::VisionSensor;
 
@@ -28,6 +28,9 @@ pub struct LoopSpec<'a> {
     pub position_loop: bool,
     pub sensor: SensorChoice,
     pub observer: ObserverConfig,
+    /// A force added to every command for the gain learner (off unless
+    /// asked).
+    pub dither: Dither,
     /// Stream the run's recording as it runs: (the file written, the name
     /// it is for, in errors). The camera records its frames only when
     /// asked, `CameraArgs::record`.
@@ -92,7 +95,7 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
         return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None, faults: Vec::new() });
     };
     let track = spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
-    let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track) };
+    let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track), dither: spec.dither };
     let mut step = ControlStep::new(plant, controller, &step_cfg, 0.0)?;
     let mut vision = None;
     match &spec.sensor {
