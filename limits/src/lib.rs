@@ -38,9 +38,23 @@ impl OutOfRange {
     pub fn as_flag(&self, flags: &[(&str, &str, f64)]) -> Option<String> {
         let &(_, flag, scale) = flags.iter().find(|(field, _, _)| *field == self.field)?;
         Some(match scale {
-            1.0 => format!("{flag} = {} is outside {}", self.value, self.allowed),
-            _ => format!("{flag} = {} gives `{}` = {}, outside {}", self.value * scale, self.field, self.value, self.allowed),
+            1.0 => format!("{flag} = {} is outside {}", short(self.value), self.allowed),
+            _ => format!("{flag} = {} gives `{}` = {}, outside {}", short(self.value * scale), self.field, short(self.value), self.allowed),
         })
+    }
+}
+
+/// `v` to six significant figures, without trailing zeros (a degree turned
+/// into radians is 3.49066, not 3.490658503988659).
+fn short(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let decimals = (5 - v.abs().log10().floor() as i32).max(0) as usize;
+    let s = format!("{v:.decimals$}");
+    match s.contains('.') {
+        true => s.trim_end_matches('0').trim_end_matches('.').to_string(),
+        false => s,
     }
 }
 
@@ -66,5 +80,8 @@ mod tests {
         let e = OutOfRange::new("simulated camera", "exposure_s", 0.05, "[0, the frame interval] s");
         assert_eq!(e.as_flag(&[("exposure_s", "--sim-exposure-ms", 1e3)]).as_deref(), Some("--sim-exposure-ms = 50 gives `exposure_s` = 0.05, outside [0, the frame interval] s"));
         assert!(check("observer", "gate_sigma", 5.0, "(0, ∞]", true).is_ok());
+        let e = OutOfRange::new("safety limits", "theta_limit_rad", 200f64.to_radians(), "(0, π] rad");
+        assert_eq!(e.as_flag(&[("theta_limit_rad", "--theta-limit-deg", 180.0 / std::f64::consts::PI)]).as_deref(), Some("--theta-limit-deg = 200 gives `theta_limit_rad` = 3.49066, outside (0, π] rad"));
+        assert_eq!([short(1e-9), short(-0.005), short(1e6), short(f64::NAN), short(-2.5)], ["0.000000001", "-0.005", "1000000", "NaN", "-2.5"]);
     }
 }

@@ -32,24 +32,14 @@ pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
         }
         Ok(v)
     };
-    if !(a.theta_limit_deg > 0.0 && a.theta_limit_deg <= 180.0) {
-        bail!("--theta-limit-deg must be in (0, 180], got {}", crate::io::csv_f64(a.theta_limit_deg));
-    }
-    if !(a.track_limit_m > 0.0 && a.track_limit_m.is_finite()) {
-        bail!("--track-limit-m must be a finite number > 0, got {}", crate::io::csv_f64(a.track_limit_m));
-    }
-    if !(a.watchdog_ms > 0.0 && a.watchdog_ms.is_finite()) {
-        bail!("--watchdog-ms must be a finite number > 0, got {}", crate::io::csv_f64(a.watchdog_ms));
-    }
+    // the limits are the configs' own, told as the flags
     let safety = SafetyConfig { theta_limit_rad: a.theta_limit_deg.to_radians(), track_limit_m: a.track_limit_m, watchdog_s: a.watchdog_ms * 1e-3 };
     safety.validate().map_err(|e| crate::io::as_flag_error(e, &[("theta_limit_rad", "--theta-limit-deg", 180.0 / std::f64::consts::PI), ("track_limit_m", "--track-limit-m", 1.0), ("watchdog_s", "--watchdog-ms", 1e3)]))?;
     let latency_ms = finite_non_negative("--latency-ms", a.latency_ms.unwrap_or(rig_latency_ms))?;
-    let actuator_ms = finite_non_negative("--actuator-delay-ms", a.actuator_delay_ms)?;
-    let gain_walk = finite_non_negative("--gain-walk", a.gain_walk)?;
-    let observer = ObserverConfig { actuator_delay_s: actuator_ms * 1e-3, gain_walk_per_s: gain_walk, ..ObserverConfig::default() };
+    let observer = ObserverConfig { actuator_delay_s: a.actuator_delay_ms * 1e-3, gain_walk_per_s: a.gain_walk, ..ObserverConfig::default() };
     // the observer keeps the commands of its history: a later one is lost
     if observer.actuator_delay_s >= observer.history_s {
-        bail!("--actuator-delay-ms must be shorter than the observer's {} ms history, got {actuator_ms}", observer.history_s * 1e3);
+        bail!("--actuator-delay-ms must be shorter than the observer's {} ms history, got {}", observer.history_s * 1e3, a.actuator_delay_ms);
     }
     observer.validate().map_err(|e| crate::io::as_flag_error(e, &[("gain_walk_per_s", "--gain-walk", 1.0), ("actuator_delay_s", "--actuator-delay-ms", 1e3)]))?;
     let source = if a.latency_ms.is_some() { "--latency-ms" } else { "the rig's latency_ms" };
@@ -64,7 +54,7 @@ pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
     };
     let dither = Dither { amplitude_n: a.dither, hold_s: a.dither_hold_ms * 1e-3, seed: a.seed };
     dither.validate().map_err(|e| crate::io::as_flag_error(e, &[("amplitude_n", "--dither", 1.0), ("hold_s", "--dither-hold-ms", 1e3)]))?;
-    if dither.amplitude_n > 0.0 && gain_walk == 0.0 {
+    if dither.amplitude_n > 0.0 && a.gain_walk == 0.0 {
         bail!("--dither is the force the actuator gain is learnt from: it needs --gain-walk");
     }
     Ok(Settings { safety, observer, dither, latency_s: latency_ms * 1e-3, duration_s })
