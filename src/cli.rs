@@ -315,14 +315,14 @@ pub struct SimArgs {
     pub gate_sigma: f64,
     /// The force the cart gets per force commanded (0.82: a 7.4 V battery
     /// the motor model takes for 9 V). The observer is not told.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub actuator_gain: f64,
     /// Drive the cart through the NXT pair's motors on a battery of this
     /// many volts, as live's NXT and EV3 drivers do: each force a whole
     /// percent of the battery, with the back-EMF at the observer's velocity
     /// added, and the motors deliver what that gives at the cart's true
     /// velocity (times `--actuator-gain`). Default: the force itself.
-    #[arg(long, value_name = "VOLTS")]
+    #[arg(long, value_name = "VOLTS", allow_negative_numbers = true)]
     pub battery: Option<f64>,
     /// Let the observer learn the actuator gain, with this random walk (1/s;
     /// try 0.001). 0 holds it at 1.

@@ -20,6 +20,8 @@ const MAX_DURATION_S: f64 = 3600.0;
 const MIN_DT_S: f64 = 1e-5;
 
 /// The observer's fields `sim` sets from a flag.
+const SIM_FLAGS: &[(&str, &str, f64)] =
+    &[("duration_s", "--duration", 1.0), ("physics_dt_s", "--dt", 1.0), ("control_rate_hz", "--rate", 1.0), ("actuator_gain", "--actuator-gain", 1.0), ("command_delay_s", "--command-delay-ms", 1e3)];
 const DITHER_FLAGS: &[(&str, &str, f64)] = &[("amplitude_n", "--dither", 1.0), ("hold_s", "--dither-hold-ms", 1e3)];
 const OBSERVER_FLAGS: &[(&str, &str, f64)] = &[("force_noise_n2_s", "--force-noise", 1.0), ("gate_sigma", "--gate-sigma", 1.0), ("gain_walk_per_s", "--gain-walk", 1.0), ("encoder_walk_m2_s", "--encoder-walk", 1.0), ("actuator_delay_s", "--command-delay-ms", 1e3)];
 
@@ -68,13 +70,10 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
     if !(a.command_delay_ms >= 0.0 && a.command_delay_ms < 500.0) {
         bail!("--command-delay-ms must be in [0, 500) ms (the observer keeps 500 ms of commands), got {}", csv_f64(a.command_delay_ms));
     }
-    if !(a.actuator_gain > 0.0 && a.actuator_gain.is_finite()) {
-        bail!("--actuator-gain must be a finite number > 0, got {}", csv_f64(a.actuator_gain));
-    }
     if a.battery.is_some_and(|v| !(v > 0.0 && v <= 12.0)) {
         bail!("--battery must be a voltage in (0, 12] V, got {}", csv_f64(a.battery.unwrap_or(f64::NAN)));
     }
-    cfg.validate()?;
+    cfg.validate().map_err(|e| crate::io::as_flag_error(e, SIM_FLAGS))?;
     if let Some(p) = &a.plot {
         crate::io::require_extension(p, &["svg", "png"], "--plot")?;
     }
