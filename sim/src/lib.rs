@@ -1,6 +1,7 @@
 //! # pendulum-sim
 //!
 //! The simulated rig, on top of the renderer of `pendulum-datasets`:
+//! - [`camera`]: the simulated camera, a sans-io core both below share;
 //! - [`vision_loop`]: the camera in the simulated loop, a stepped
 //!   [`pendulum_control::sensor::Sensor`] that renders what the camera sees
 //!   of the simulated state, delivers it after the camera's latency and
@@ -14,6 +15,7 @@
 //!   toward +X; SI units).
 #![deny(missing_docs)]
 
+pub mod camera;
 pub mod live_rig;
 pub mod vision_loop;
 #[cfg(test)]

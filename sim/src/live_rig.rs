@@ -14,7 +14,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use opencv::prelude::*;
 use pendulum_control::cart::{Cart, CartReading, ReadingKind};
 use pendulum_control::plant::{MotorModel, Plant, State};
 use pendulum_control::sim::Disturbance;
@@ -23,9 +22,8 @@ use pendulum_vision::source::{Frame, FrameSource};
 
 use pendulum_datasets::effects::ImageEffects;
 use pendulum_datasets::Result;
-use pendulum_datasets::render::{RenderConfig, Renderer, SceneState, Shutter};
 use pendulum_datasets::rng::Rng;
-use crate::vision_loop::state_at;
+use crate::camera::{state_at, CameraSim, CameraTiming, MAX_TRANSFER_S};
 
 /// The simulated camera's timing.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,7 +56,7 @@ impl LiveCameraConfig {
         let check = |field, value: f64, allowed, ok| pendulum_limits::check("simulated camera", field, value, allowed, ok);
         check("fps", self.fps, "(0, ∞) Hz", self.fps > 0.0 && self.fps.is_finite())?;
         check("exposure_s", self.exposure_s, "[0, the frame interval] s", self.exposure_s >= 0.0 && self.exposure_s <= 1.0 / self.fps)?;
-        check("latency_s", self.latency_s, "[half the exposure, 1] s", self.latency_s >= 0.5 * self.exposure_s && self.latency_s <= 1.0)?;
+        check("latency_s", self.latency_s, "[half the exposure, 0.4] s", self.latency_s >= 0.5 * self.exposure_s && self.latency_s <= MAX_TRANSFER_S)?;
         check("drop_rate", self.drop_rate, "[0, 1)", (0.0..1.0).contains(&self.drop_rate))?;
         if let Some(f) = self.freeze_after_s {
             check("freeze_after_s", f, "[0, ∞) s", f >= 0.0 && f.is_finite())?;
@@ -247,7 +245,7 @@ impl LiveRig {
     /// The true state at `t_s` (s from [`LiveRig::t0`], within the last
     /// second), interpolated as the camera renders it.
     pub fn truth_at(&self, t_s: f64) -> State {
-        crate::vision_loop::state_at(&self.shared.lock().history, t_s)
+        state_at(&self.shared.lock().history, t_s)
     }
 
     /// The cart of this rig.
@@ -261,16 +259,20 @@ impl LiveRig {
         RigMotors { shared: self.shared.clone() }
     }
 
-    /// The camera of this rig, rendering `rig`'s view.
+    /// The camera of this rig, rendering `rig`'s view: the simulator's
+    /// camera ([`CameraSim`], its motion blur included) against the wall
+    /// clock.
     pub fn camera(&self, rig: &Rig, cfg: LiveCameraConfig) -> Result<LiveCamera> {
         cfg.validate()?;
-        let renderer = Renderer::new(rig, RenderConfig::default())?;
         let effects = ImageEffects { exposure_s: cfg.exposure_s, ..ImageEffects::default() };
+        // the latency is from mid-exposure, the transfer from the exposure's end
+        let timing = CameraTiming { fps: cfg.fps, transfer_s: cfg.latency_s - 0.5 * cfg.exposure_s, drop_rate: cfg.drop_rate, ..CameraTiming::default() };
+        let mut camera = CameraSim::new(rig, effects, timing, Rng::new(cfg.seed, 0x11fe), false)?;
         let queue = Arc::new((Mutex::new(VecDeque::new()), Condvar::new()));
         let (q, shared, stop) = (queue.clone(), self.shared.clone(), Arc::new(AtomicBool::new(false)));
         let stop_render = stop.clone();
-        let c = cfg.clone();
-        let handle = std::thread::spawn(move || render_loop(&shared, &renderer, &effects, &c, &q, &stop_render));
+        let freeze_after_s = cfg.freeze_after_s;
+        let handle = std::thread::spawn(move || render_loop(&shared, &mut camera, freeze_after_s, &q, &stop_render));
         Ok(LiveCamera { queue, stop, render: Some(handle), index: 0 })
     }
 }
@@ -286,42 +288,40 @@ impl Drop for LiveRig {
 
 type Queue = (Mutex<VecDeque<(Instant, Frame)>>, Condvar);
 
-/// Renders each frame once its exposure has ended and queues it for
-/// delivery at mid-exposure + latency.
-fn render_loop(shared: &Shared, renderer: &Renderer, effects: &ImageEffects, cfg: &LiveCameraConfig, queue: &Queue, stop: &AtomicBool) {
-    let mut rng = Rng::new(cfg.seed, 0x11fe);
-    let (w, h) = (renderer.width(), renderer.height());
-    let mut buf = Vec::new();
+/// Exposes each frame once its exposure has ended on the wall clock and
+/// queues it for delivery when the camera has it ready (mid-exposure plus
+/// the latency), unless it is lost or the camera has stalled.
+fn render_loop(shared: &Shared, camera: &mut CameraSim, freeze_after_s: Option<f64>, queue: &Queue, stop: &AtomicBool) {
     let mut delivered = 0usize;
+    let fps = camera.timing().fps;
     for k in 0usize.. {
         if stop.load(Ordering::Relaxed) || shared.stop.load(Ordering::Relaxed) {
             return;
         }
-        let start = k as f64 / cfg.fps;
-        let mid = start + 0.5 * cfg.exposure_s;
-        let end = start + cfg.exposure_s;
-        // wait for the exposure to end on the wall clock
+        let start = k as f64 / fps;
+        let end = camera.exposed_by_s(k);
         let wait = end + PHYSICS_DT_S - shared.t0.elapsed().as_secs_f64();
         if wait > 0.0 {
             std::thread::sleep(Duration::from_secs_f64(wait));
         }
         shared.advance();
-        let dropped = cfg.drop_rate > 0.0 && rng.uniform() < cfg.drop_rate;
         // the stall counts from the run's start, as the disturbances do
-        let started_at = shared.lock().started_at;
-        let frozen = cfg.freeze_after_s.is_some_and(|f| started_at.is_some_and(|r| mid - r > f));
-        if dropped || frozen {
+        let (started_at, window) = {
+            let p = shared.lock();
+            // the states around the exposure, out of the lock while it renders
+            let window: VecDeque<(f64, State)> = p.history.iter().filter(|h| h.0 >= start - 2.0 * PHYSICS_DT_S && h.0 <= end + 2.0 * PHYSICS_DT_S).copied().collect();
+            (p.started_at, window)
+        };
+        let mid = camera.mid_exposure_s(k);
+        if freeze_after_s.is_some_and(|f| started_at.is_some_and(|r| mid - r > f)) {
             continue;
         }
-        let s = state_at(&shared.lock().history, mid);
-        renderer.render_into(&mut buf, Shutter::Global(&SceneState { x_m: s.x_m, theta_rad: s.theta_rad, occluders: vec![] }));
-        let px = effects.apply(&buf, w, h, &mut rng);
-        let Ok(gray) = opencv::core::Mat::from_slice(&px).and_then(|m| m.reshape(1, h as i32).and_then(|m| m.try_clone())) else { continue };
-        let deliver_at = shared.t0 + Duration::from_secs_f64(mid + cfg.latency_s);
+        let Some(e) = camera.expose(k, &|t| state_at(&window, t)) else { continue };
+        let deliver_at = shared.t0 + Duration::from_secs_f64(e.ready_s);
         let (lock, ready) = queue;
         let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
         // stamped with the delivery order; the loop puts its own time on it
-        q.push_back((deliver_at, Frame { index: delivered, t_s: mid, gray }));
+        q.push_back((deliver_at, Frame { index: delivered, ..e.frame }));
         delivered += 1;
         ready.notify_all();
     }
