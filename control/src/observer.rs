@@ -415,8 +415,7 @@ const MAX_KEPT_INNOVATIONS: usize = 4096;
 pub struct Observer {
     plant: Plant,
     cfg: ObserverConfig,
-    /// (time the force starts acting, force), sorted by time.
-    /// (when it acts, what was sent).
+    /// (when the force starts acting, what was sent), sorted by time.
     commands: VecDeque<(f64, Sent)>,
     /// Readings in the window, sorted by time; `post[i]` is the state after `log[i]`.
     log: VecDeque<Entry>,

@@ -42,7 +42,7 @@ impl StepConfig {
 /// A pseudo-random ±`amplitude_n` force, held for `hold_s` at a time, that
 /// the step adds to the controller's command once it has an estimate. The
 /// loop does not shape it, so a gain learner informed by it alone (see
-/// [`Observer::on_probed_command`]) is not biased by the closed loop: the
+/// [`Sent::probe_n`]) is not biased by the closed loop: the
 /// readings' errors the controller's force follows are independent of it.
 /// A pure function of the time and the seed, so a replay gives the same
 /// commands.
