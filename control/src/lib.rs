@@ -10,7 +10,8 @@
 //! delay-aware state observer ([`observer::Observer`]), the safety
 //! supervisor ([`safety`]), the one control step every loop drives
 //! ([`step::ControlStep`]: readings in, a command or a stop out), the
-//! simulation loop ([`sim::simulate`]) and python-control-style metrics
+//! simulation loop ([`sim::simulate`]) over the physics it shares with the
+//! real-time rig ([`physics::Physics`]) and python-control-style metrics
 //! ([`metrics::step_info`]).
 //!
 //! The crate knows only nalgebra: no OpenCV, no files, no clock. Every
@@ -50,6 +51,7 @@ pub mod fuzzy;
 pub mod linear;
 pub mod metrics;
 pub mod observer;
+pub mod physics;
 pub mod pid;
 pub mod plant;
 pub mod safety;

@@ -6,6 +6,7 @@ use crate::controller::Command;
 use crate::error::{ControlError, Result};
 use crate::faults::{FaultEvent, Innovation};
 use crate::observer::{ObservedState, Reading, SensorReading};
+use crate::physics::{Drive, Physics};
 use crate::plant::{Plant, State};
 use crate::sensor::Sensor;
 use crate::step::{ControlStep, Tick};
@@ -205,8 +206,8 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         sensor.observe(0.0, &state);
     }
     let mut readings: Vec<SensorReading> = Vec::new();
-    // commands on their way: (when it acts, the force, the driver's power)
-    let mut sent: std::collections::VecDeque<(f64, f64, Option<f64>)> = std::collections::VecDeque::new();
+    // the commands on their way act in the physics when they arrive
+    let mut physics = Physics::new(*plant, state, 0.0, cfg.actuator_gain);
     for k in 0..ticks {
         let t = k as f64 * control_dt;
         let mut sample = Sample { t_s: t, state, estimate: None, reading: None, command: Command { force_n: 0.0, gains: None }, stopped: false };
@@ -240,22 +241,16 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         sink.push(&sample)?;
         let force = sample.command.force_n;
         // a driver's power for the tick (0 once stopped: the motors shorted, braking)
-        let power = cfg.drive.map(|d| d.power(force, hold_v.unwrap_or(0.0)));
-        sent.push_back((t + cfg.command_delay_s, force, power));
+        let drive = match cfg.drive {
+            Some(d) => Drive::Motors { model: d.motor, volts: d.power(force, hold_v.unwrap_or(0.0)) / 100.0 * d.battery_v },
+            None => Drive::Force(force),
+        };
+        physics.set_drive_at(t + cfg.command_delay_s, drive);
         for j in 0..substeps {
             let ts = t + j as f64 * dt;
             let disturbance: f64 = cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum();
-            while sent.len() > 1 && sent[1].0 <= ts + 1e-9 {
-                sent.pop_front();
-            }
-            let acting = sent.front().filter(|c| c.0 <= ts + 1e-9).copied();
-            state = match (cfg.drive, acting) {
-                // the motors' back-EMF at each RK4 stage's velocity
-                (Some(d), Some((_, _, Some(p)))) => plant.rk4_step_with(&state, |x| cfg.actuator_gain * d.force_n(p, x.v_m_s) + disturbance, dt),
-                (_, Some((_, force, _))) => plant.rk4_step(&state, cfg.actuator_gain * force + disturbance, dt),
-                // nothing sent has arrived yet
-                (_, None) => plant.rk4_step(&state, disturbance, dt),
-            };
+            physics.step(ts, dt, disturbance, false, true);
+            state = physics.state();
             if let Some((sensor, _)) = loop_.as_mut() {
                 sensor.observe(ts + dt, &state);
             }

@@ -15,6 +15,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use pendulum_control::cart::{Cart, CartReading, ReadingKind};
+use pendulum_control::physics::Drive;
 use pendulum_control::plant::{MotorModel, Plant, State};
 use pendulum_control::sim::Disturbance;
 use pendulum_vision::rig::Rig;
@@ -70,28 +71,12 @@ const HISTORY_S: f64 = 1.0;
 /// The physics step, s.
 const PHYSICS_DT_S: f64 = 1e-3;
 
-/// What pushes the cart.
-#[derive(Debug, Clone, Copy)]
-enum Drive {
-    /// A force, N (the `sim` cart takes forces directly).
-    Force(f64),
-    /// Motors at a terminal voltage (braked: 0 V, shorted): the force is
-    /// the motors' at that voltage and the cart's velocity, every step.
-    Motors { model: MotorModel, volts: f64 },
-    /// Motors left floating: no force.
-    Floating,
-}
-
 struct Physics {
-    plant: Plant,
-    state: State,
-    t_s: f64,
-    drive: Drive,
-    /// Drives set by the cart since the last step, each from its wall
-    /// time on (s from t0): a step that a command falls inside is split
-    /// there, so a command acts when it was sent, not from the physics'
-    /// last whole step (up to 1 ms early).
-    changes: VecDeque<(f64, Drive)>,
+    /// The plant under the drives the cart set, each from its wall time
+    /// on (s from t0): a step that a command falls inside is split there,
+    /// so a command acts when it was sent, not from the physics' last
+    /// whole step (up to 1 ms early). The simulator steps the same.
+    core: pendulum_control::physics::Physics,
     /// When the rod was let go (s from t0).
     released_at: Option<f64>,
     /// When the run started (s from t0; [`LiveRig::start_run`], else the
@@ -119,7 +104,7 @@ impl Shared {
         self.advance();
         let now = self.t0.elapsed().as_secs_f64();
         let mut p = self.lock();
-        p.changes.push_back((now, drive));
+        p.core.set_drive_at(now, drive);
         if release && p.released_at.is_none() {
             p.released_at = Some(now);
             p.started_at.get_or_insert(now);
@@ -132,7 +117,7 @@ impl Shared {
         self.advance();
         let now = self.t0.elapsed().as_secs_f64();
         let p = self.lock();
-        let (s, dt) = (p.state, (now - p.t_s).max(0.0));
+        let (s, dt) = (p.core.state(), (now - p.core.t_s()).max(0.0));
         if p.released_at.is_none() {
             return s;
         }
@@ -144,45 +129,17 @@ impl Shared {
     fn advance(&self) {
         let now = self.t0.elapsed().as_secs_f64();
         let mut p = self.lock();
-        while p.t_s + PHYSICS_DT_S <= now {
-            let t = p.t_s;
-            // the step split where the cart's drive changed inside it
-            let force_of = |d: Drive, v: f64| match d {
-                Drive::Force(f) => f,
-                Drive::Motors { model, volts } => model.force_n(volts, v),
-                Drive::Floating => 0.0,
-            };
+        while p.core.t_s() + PHYSICS_DT_S <= now {
+            let t = p.core.t_s();
             let push: f64 = match p.started_at.filter(|_| p.released_at.is_some()) {
                 Some(r) => p.disturbances.iter().map(|d| d.force_n(t - r, PHYSICS_DT_S)).sum(),
                 None => 0.0,
             };
-            let mut from = t;
-            loop {
-                let next = p.changes.front().copied().filter(|c| c.0 < t + PHYSICS_DT_S);
-                let until = next.map_or(t + PHYSICS_DT_S, |c| c.0.max(from));
-                if until > from && p.released_at.is_some() {
-                    // a motor's back-EMF at each stage's velocity, not the step's start
-                    let drive = p.drive;
-                    let held = p.state;
-                    p.state = p.plant.rk4_step_with(&p.state, |s| force_of(drive, s.v_m_s) + push, until - from);
-                    if p.hold_rod {
-                        p.state.theta_rad = held.theta_rad;
-                        p.state.omega_rad_s = 0.0;
-                    }
-                }
-                from = until;
-                match next {
-                    Some((_, d)) => {
-                        p.drive = d;
-                        p.changes.pop_front();
-                    }
-                    None => break,
-                }
-            }
-            p.t_s = t + PHYSICS_DT_S;
-            let entry = (p.t_s, p.state);
+            let (hold_rod, released) = (p.hold_rod, p.released_at.is_some());
+            p.core.step(t, PHYSICS_DT_S, push, hold_rod, released);
+            let entry = (p.core.t_s(), p.core.state());
             p.history.push_back(entry);
-            while p.history.front().is_some_and(|h| h.0 < p.t_s - HISTORY_S) {
+            while p.history.front().is_some_and(|h| h.0 < entry.0 - HISTORY_S) {
                 p.history.pop_front();
             }
         }
@@ -202,7 +159,8 @@ impl LiveRig {
     /// With `hold_rod` a hand keeps the rod at its initial angle throughout
     /// (for timing the camera against the encoder with the cart moving).
     pub fn start(plant: Plant, initial: State, disturbances: Vec<Disturbance>, hold_rod: bool) -> Self {
-        let physics = Physics { plant, state: initial, t_s: 0.0, drive: Drive::Force(0.0), changes: VecDeque::new(), released_at: None, started_at: None, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
+        let core = pendulum_control::physics::Physics::new(plant, initial, 0.0, 1.0);
+        let physics = Physics { core, released_at: None, started_at: None, hold_rod, disturbances, history: VecDeque::from([(0.0, initial)]) };
         let shared = Arc::new(Shared { t0: Instant::now(), physics: Mutex::new(physics), stop: AtomicBool::new(false) });
         let s = shared.clone();
         let handle = std::thread::spawn(move || {
