@@ -68,6 +68,14 @@ impl AngleSensorConfig {
     }
 }
 
+/// What an absolute angle sensor of `resolution_deg` steps, mounted
+/// `offset_deg` off, reports for a true `theta_rad`, rad (the HiTechnic
+/// sensor: whole degrees). The one model of it: the loop's
+/// [`AngleSensor`] and the datasets' recorded sensor both read through it.
+pub fn angle_sensor_rad(theta_rad: f64, resolution_deg: f64, offset_deg: f64) -> f64 {
+    quantise(theta_rad.to_degrees() + offset_deg, resolution_deg).to_radians()
+}
+
 /// Quantises a value to the nearest multiple of `step`.
 pub fn quantise(value: f64, step: f64) -> f64 {
     (value / step).round() * step
@@ -90,7 +98,7 @@ impl AngleSensor {
 
     /// The angle the sensor reports for a true angle, rad.
     pub fn reading_rad(&self, theta_rad: f64) -> f64 {
-        quantise(theta_rad.to_degrees() + self.cfg.offset_deg, self.cfg.resolution_deg).to_radians()
+        angle_sensor_rad(theta_rad, self.cfg.resolution_deg, self.cfg.offset_deg)
     }
 }
 

@@ -1,6 +1,7 @@
 //! Sensor models recorded beside the frames, each at its own rate.
 
-use pendulum_control::sensor::quantise;
+use pendulum_control::observer::{Reading, SensorReading};
+use pendulum_control::sensor::{angle_sensor_rad, quantise};
 
 use crate::rng::Rng;
 use crate::trajectory::Trajectory;
@@ -58,32 +59,6 @@ impl Default for EncoderModel {
     }
 }
 
-/// One sensor sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Reading {
-    /// θ from the angle sensor, rad.
-    Angle {
-        /// Time, s.
-        t_s: f64,
-        /// Reading, rad.
-        theta_rad: f64,
-    },
-    /// ω from the gyro, rad/s.
-    Gyro {
-        /// Time, s.
-        t_s: f64,
-        /// Reading, rad/s.
-        omega_rad_s: f64,
-    },
-    /// x from the encoder, m.
-    Encoder {
-        /// Time, s.
-        t_s: f64,
-        /// Reading, m.
-        x_m: f64,
-    },
-}
-
 /// The three sensors, sampled in time order.
 #[derive(Debug, Clone)]
 pub struct SensorSuite {
@@ -104,8 +79,9 @@ impl SensorSuite {
         Self { angle, gyro, encoder, rng: Rng::new(seed, 0x5e45), drift_dps: 0.0, next: [0; 3] }
     }
 
-    /// Every reading with time in [.., until_s), in time order.
-    pub fn advance(&mut self, traj: &dyn Trajectory, until_s: f64, out: &mut Vec<Reading>) {
+    /// Every reading with time in [.., until_s), in time order, as the
+    /// loop's observer takes them (each with its step or noise).
+    pub fn advance(&mut self, traj: &dyn Trajectory, until_s: f64, out: &mut Vec<SensorReading>) {
         loop {
             let times = [
                 self.next[0] as f64 / self.angle.rate_hz,
@@ -117,18 +93,20 @@ impl SensorSuite {
                 return;
             }
             let s = traj.state(t);
-            out.push(match k {
-                0 => Reading::Angle { t_s: t, theta_rad: quantise(s.theta_rad.to_degrees() + self.angle.offset_deg, self.angle.resolution_deg).to_radians() },
+            let reading = match k {
+                0 => Reading::AngleSensor { theta_rad: angle_sensor_rad(s.theta_rad, self.angle.resolution_deg, self.angle.offset_deg), step_rad: self.angle.resolution_deg.to_radians() },
                 1 => {
                     let g = &self.gyro;
                     let dt = 1.0 / g.rate_hz;
                     self.drift_dps += g.bias_drift_dps_rts * dt.sqrt() * self.rng.gaussian();
-                    let noise = g.noise_density_dps_rthz * g.rate_hz.sqrt() * self.rng.gaussian();
+                    let std_dps = g.noise_density_dps_rthz * g.rate_hz.sqrt();
+                    let noise = std_dps * self.rng.gaussian();
                     let dps = (s.omega_rad_s.to_degrees() + g.bias_dps + self.drift_dps + noise).clamp(-g.range_dps, g.range_dps);
-                    Reading::Gyro { t_s: t, omega_rad_s: dps.to_radians() }
+                    Reading::Gyro { omega_rad_s: dps.to_radians(), std_rad_s: std_dps.to_radians() }
                 }
-                _ => Reading::Encoder { t_s: t, x_m: quantise(s.x_m, self.encoder.m_per_count) },
-            });
+                _ => Reading::Encoder { x_m: quantise(s.x_m, self.encoder.m_per_count), step_m: self.encoder.m_per_count },
+            };
+            out.push(SensorReading::at(t, reading));
             self.next[k] += 1;
         }
     }
@@ -145,16 +123,13 @@ mod tests {
         let mut s = SensorSuite::new(AngleSensorModel::default(), GyroModel::default(), EncoderModel::default(), 1);
         let mut out = Vec::new();
         s.advance(&traj, 1.0, &mut out);
-        let count = |f: fn(&Reading) -> bool| out.iter().filter(|r| f(r)).count();
-        assert_eq!(count(|r| matches!(r, Reading::Angle { .. })), 100);
+        let count = |f: fn(&Reading) -> bool| out.iter().filter(|r| f(&r.reading)).count();
+        assert_eq!(count(|r| matches!(r, Reading::AngleSensor { .. })), 100);
         assert_eq!(count(|r| matches!(r, Reading::Gyro { .. })), 300);
         assert_eq!(count(|r| matches!(r, Reading::Encoder { .. })), 100);
-        let t = |r: &Reading| match *r {
-            Reading::Angle { t_s, .. } | Reading::Gyro { t_s, .. } | Reading::Encoder { t_s, .. } => t_s,
-        };
-        assert!(out.windows(2).all(|w| t(&w[0]) <= t(&w[1])));
+        assert!(out.windows(2).all(|w| w[0].t_s <= w[1].t_s));
         for r in &out {
-            if let Reading::Angle { theta_rad, .. } = r {
+            if let Reading::AngleSensor { theta_rad, .. } = r.reading {
                 let deg = theta_rad.to_degrees();
                 assert!((deg - deg.round()).abs() < 1e-9, "whole degrees");
             }
@@ -164,6 +139,6 @@ mod tests {
         let mut s = SensorSuite::new(AngleSensorModel::default(), GyroModel::default(), EncoderModel::default(), 1);
         out.clear();
         s.advance(&fast, 1.0, &mut out);
-        assert!(out.iter().all(|r| !matches!(r, Reading::Gyro { omega_rad_s, .. } if omega_rad_s.to_degrees().abs() > 440.0 + 1e-9)));
+        assert!(out.iter().all(|r| !matches!(r.reading, Reading::Gyro { omega_rad_s, .. } if omega_rad_s.to_degrees().abs() > 440.0 + 1e-9)));
     }
 }

@@ -17,7 +17,8 @@ use crate::error::{DatasetError, Result};
 use crate::presets::Preset;
 use crate::render::{RenderConfig, Renderer};
 use crate::rng::Rng;
-use crate::sensors::{AngleSensorModel, EncoderModel, GyroModel, Reading, SensorSuite};
+use crate::sensors::{AngleSensorModel, EncoderModel, GyroModel, SensorSuite};
+use pendulum_control::observer::Reading;
 
 /// What [`generate`] wrote.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,10 +66,12 @@ pub fn generate(preset: &Preset, seed: u64, frames: usize, path: &Path, progress
         readings.clear();
         sensors.advance(traj.as_ref(), truth.t_s, &mut readings);
         for r in &readings {
-            match *r {
-                Reading::Angle { t_s, theta_rad } => rec.write(seconds_to_ns(t_s), &AngleSensor { t: t_s, theta: theta_rad })?,
-                Reading::Gyro { t_s, omega_rad_s } => rec.write(seconds_to_ns(t_s), &Gyro { t: t_s, omega: omega_rad_s })?,
-                Reading::Encoder { t_s, x_m } => rec.write(seconds_to_ns(t_s), &Encoder { t: t_s, x: x_m })?,
+            let t_s = r.t_s;
+            match r.reading {
+                Reading::AngleSensor { theta_rad, .. } => rec.write(seconds_to_ns(t_s), &AngleSensor { t: t_s, theta: theta_rad })?,
+                Reading::Gyro { omega_rad_s, .. } => rec.write(seconds_to_ns(t_s), &Gyro { t: t_s, omega: omega_rad_s })?,
+                Reading::Encoder { x_m, .. } => rec.write(seconds_to_ns(t_s), &Encoder { t: t_s, x: x_m })?,
+                Reading::Camera { .. } | Reading::FullState(_) => {}
             }
         }
         summary.readings += readings.len();
