@@ -728,7 +728,8 @@ pub struct LiveArgs {
     /// something must be fixed first. Runs 5 s unless --duration says.
     #[arg(long)]
     pub check: bool,
-    /// Seed of the simulated camera's drops and noise.
+    /// Seed of the simulated camera's drops and noise, and of `--dither`'s
+    /// sequence.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }

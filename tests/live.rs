@@ -355,6 +355,33 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
 }
 
 #[test]
+fn live_adds_the_dither_to_what_the_cart_gets_and_records_the_gain_learnt() {
+    // the rod upright, so the controller's own force barely moves: the
+    // commands' tick-to-tick steps are the dither's ±0.3 N, 20 ms apart
+    // (an encoder's counts would kick it: none is fused)
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("d.mcap");
+    let (ok_, err) = live(&["--camera", "sim", "--cart", "sim", "--sim-theta0", "0", "--no-encoder", "--gain-walk", "0.001", "--dither", "0.3", "--duration", "4", "--no-predict", "--mcap", mcap.to_str().unwrap()]);
+    assert!(ok_ && err.contains("duration reached"), "{err}");
+    let dither = pendulum_control::step::Dither { amplitude_n: 0.3, hold_s: pendulum_control::step::DEFAULT_DITHER_HOLD_S, seed: 0 };
+    let commands: Vec<(f64, f64)> = series(&mcap, "/cart/command", "force").into_iter().filter(|c| c.0 > LEAD_S + 0.5).collect();
+    assert!(commands.len() > 200, "{} commands", commands.len());
+    let steps = |f: &dyn Fn(&(f64, f64)) -> f64| commands.windows(2).map(|w| (f(&w[1]) - f(&w[0])).abs()).sum::<f64>();
+    let sent = steps(&|c| c.1);
+    let less_dither = steps(&|c| c.1 - dither.at(c.0));
+    // the commands less the dither the step adds are the controller's,
+    // smoother (it answers the dither's push on the rod, so not smooth:
+    // 40 N of steps against 94 N); a dither missing, or another one, would
+    // add its steps instead
+    assert!(less_dither < 0.6 * sent, "the cart got the dither: {less_dither:.2} N of steps without it, {sent:.2} N with");
+    let gains = series(&mcap, "/pendulum/state", "actuator_gain");
+    let learnt = gains.last().unwrap().1;
+    assert!(learnt.is_finite() && learnt != 1.0 && (learnt - 1.0).abs() < 0.3, "learnt {learnt}");
+    let th = truth(&mcap);
+    assert!(th.iter().all(|p| p.1.abs() < 2f64.to_radians()), "stayed up");
+}
+
+#[test]
 fn every_safety_stop_of_the_simulated_rig_sends_a_stop() {
     let dir = tempfile::tempdir().unwrap();
     let cases: Vec<(Vec<&str>, &str, bool)> = vec![
