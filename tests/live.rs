@@ -379,6 +379,9 @@ fn live_adds_the_dither_to_what_the_cart_gets_and_records_the_gain_learnt() {
     assert!(learnt.is_finite() && learnt != 1.0 && (learnt - 1.0).abs() < 0.3, "learnt {learnt}");
     let th = truth(&mcap);
     assert!(th.iter().all(|p| p.1.abs() < 2f64.to_radians()), "stayed up");
+    // through a motor driver it says the learnt gain is not to be relied on
+    let (ok_, err) = live(&["--camera", "sim", "--cart", "nxt:sim?link=instant", "--gain-walk", "0.001", "--dither", "0.3", "--duration", "1", "--no-predict"]);
+    assert!(ok_ && err.contains("--dither through nxt:sim's motor driver: the learnt gain is recorded, but it still drifts low there"), "{err}");
 }
 
 #[test]

@@ -61,6 +61,9 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
     for w in &plan.warnings {
         tracing::warn!("{w}");
     }
+    if plan.settings.dither.amplitude_n > 0.0 && cart.compensates_back_emf() {
+        tracing::warn!("--dither through {}'s motor driver: the learnt gain is recorded, but it still drifts low there (docs/results.md); the motor model is scaled by the battery's reading, and `calibrate plant` measures the gain", a.cart.name());
+    }
     if let Some(setup) = plan.predict.as_mut() {
         setup.link = measured_link(&*cart);
         setup.camera.encoder_step_m = cart.encoder_step_m();
