@@ -27,7 +27,7 @@ use crate::cli::LiveArgs;
 pub const TIME_LEAD_S: f64 = 1.0;
 
 pub fn run(a: &LiveArgs) -> Result<()> {
-    let mut plan = plan::plan(a)?;
+    let (mut plan, controller) = plan::plan(a)?;
     let (mut o, first) = open::open(a, &mut plan)?;
     let clock = capture::Clock { start: first.1 };
     let stamps = first.2;
@@ -40,7 +40,6 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         // nothing moves the cart: no limit has anything to stop
         safety = SafetyConfig { theta_limit_rad: std::f64::consts::PI, track_limit_m: f64::MAX, watchdog_s: f64::MAX };
     }
-    let controller = std::mem::replace(&mut plan.controller, Box::new(pendulum_control::controller::Idle));
     let step_cfg = StepConfig { observer: plan.settings.observer.clone(), safety, dither: plan.settings.dither };
     let mut step = ControlStep::new(plan.plant_model, controller, &step_cfg, TIME_LEAD_S)?;
     let mut sinks = sinks::Sinks::create(a, &plan, clock, o.sim_rig.as_ref(), first.0.t_s)?;

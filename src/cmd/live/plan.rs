@@ -34,12 +34,12 @@ pub(super) struct Plan {
     pub disturbances: Vec<Disturbance>,
     /// Nothing drives the motors: `--controller none` without `--excite`, or `--check`.
     pub motors_off: bool,
-    pub controller: Box<dyn Controller>,
     /// What to predict before any motor moves (the link filled in once timed).
     pub predict: Option<super::super::predict::Setup>,
 }
 
-pub(super) fn plan(a: &LiveArgs) -> Result<Plan> {
+/// The run's plan, and the controller the step will own.
+pub(super) fn plan(a: &LiveArgs) -> Result<(Plan, Box<dyn Controller>)> {
     let simulated = a.camera == crate::camera::CameraSpec::Sim;
     let sim_brick = a.cart.needs_sim_camera();
     if simulated && !matches!(a.cart.kind, CartKind::Sim) && !sim_brick {
@@ -132,5 +132,5 @@ pub(super) fn plan(a: &LiveArgs) -> Result<Plan> {
         super::super::predict::Setup { params: plant.params, tuning: plant.tuning(), controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone(), dither: s.dither, link, motor: plant.motor }
     });
     let warnings = [plant_warning, gains_warning, unmeasured_latency].into_iter().flatten().collect();
-    Ok(Plan { simulated, rig, rig_name, plant, plant_model, truth, settings: s, warnings, disturbances, motors_off, controller, predict })
+    Ok((Plan { simulated, rig, rig_name, plant, plant_model, truth, settings: s, warnings, disturbances, motors_off, predict }, controller))
 }
