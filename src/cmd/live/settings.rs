@@ -52,11 +52,7 @@ pub(super) fn settings(a: &LiveArgs, rig_latency_ms: f64) -> Result<Settings> {
         None if a.check => Some(CHECK_S),
         d => d,
     };
-    let dither = Dither { amplitude_n: a.dither, hold_s: a.dither_hold_ms * 1e-3, seed: a.seed };
-    dither.validate().map_err(|e| crate::io::as_flag_error(e, &[("amplitude_n", "--dither", 1.0), ("hold_s", "--dither-hold-ms", 1e3)]))?;
-    if dither.amplitude_n > 0.0 && a.gain_walk == 0.0 {
-        bail!("--dither is the force the actuator gain is learnt from: it needs --gain-walk");
-    }
+    let dither = super::super::sim::dither(a.dither, a.dither_hold_ms, a.seed, a.gain_walk)?;
     Ok(Settings { safety, observer, dither, latency_s: latency_ms * 1e-3, duration_s })
 }
 

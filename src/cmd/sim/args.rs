@@ -7,6 +7,7 @@ use pendulum_control::controller::{Controller, PidBalancer, DEFAULT_FORCE_LIMIT_
 use pendulum_control::fuzzy::{self, controllers::{FuzzyBalancer, FuzzyPid, FUZZY_FLL, FUZZY_PID_FLL, FUZZY_PID_PAPER_FLL}, Engine};
 use pendulum_control::sensor::Slip;
 use pendulum_control::sim::{Disturbance, DisturbanceKind};
+use pendulum_control::step::Dither;
 use pendulum_control::tune::Tuning;
 use pendulum_datasets::effects::ImageEffects;
 use pendulum_datasets::presets::loop_rig;
@@ -80,6 +81,17 @@ pub struct CameraArgs {
 }
 
 /// Parses `--encoder-slip START:DURATION:FACTOR`.
+/// `--dither` and `--dither-hold-ms` (sim's and live's), seeded: checked,
+/// and refused without a `--gain-walk` to learn from them.
+pub fn dither(amplitude_n: f64, hold_ms: f64, seed: u64, gain_walk: f64) -> Result<Dither> {
+    let d = Dither { amplitude_n, hold_s: hold_ms * 1e-3, seed };
+    d.validate().map_err(|e| crate::io::as_flag_error(e, &[("amplitude_n", "--dither", 1.0), ("hold_s", "--dither-hold-ms", 1e3)]))?;
+    if d.amplitude_n > 0.0 && gain_walk == 0.0 {
+        bail!("--dither is the force the actuator gain is learnt from: it needs --gain-walk");
+    }
+    Ok(d)
+}
+
 pub fn parse_slip(spec: &str) -> Result<Slip> {
     let err = || anyhow::anyhow!("bad --encoder-slip `{spec}`: expected START:DURATION:FACTOR in s, s and a share of the travel, e.g. 1:2:0.5");
     let parts: Vec<f64> = spec.split(':').map(|p| p.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| err())?;

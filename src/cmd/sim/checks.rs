@@ -5,7 +5,6 @@ use pendulum_control::cart::EncoderLink;
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::{MotorDrive, MotorModel, Params, Plant, State};
 use pendulum_control::sim::{Disturbance, SimConfig};
-use pendulum_control::step::Dither;
 use pendulum_control::tune::Tuning;
 use pendulum_sim::vision_loop::MAX_TRANSFER_S;
 
@@ -19,10 +18,10 @@ const MAX_DURATION_S: f64 = 3600.0;
 /// Smallest physics step, s: below it a run of any length takes hours.
 const MIN_DT_S: f64 = 1e-5;
 
-/// The observer's fields `sim` sets from a flag.
+/// The simulation's fields `sim` sets from a flag.
 const SIM_FLAGS: &[(&str, &str, f64)] =
     &[("duration_s", "--duration", 1.0), ("physics_dt_s", "--dt", 1.0), ("control_rate_hz", "--rate", 1.0), ("actuator_gain", "--actuator-gain", 1.0), ("command_delay_s", "--command-delay-ms", 1e3)];
-const DITHER_FLAGS: &[(&str, &str, f64)] = &[("amplitude_n", "--dither", 1.0), ("hold_s", "--dither-hold-ms", 1e3)];
+/// The observer's fields `sim` sets from a flag.
 const OBSERVER_FLAGS: &[(&str, &str, f64)] = &[("force_noise_n2_s", "--force-noise", 1.0), ("gate_sigma", "--gate-sigma", 1.0), ("gain_walk_per_s", "--gain-walk", 1.0), ("encoder_walk_m2_s", "--encoder-walk", 1.0), ("actuator_delay_s", "--command-delay-ms", 1e3)];
 
 /// The run `a` asks for on `params` and `tuning`, with its disturbances;
@@ -121,13 +120,9 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
             actuator_delay_s: a.command_delay_ms * 1e-3,
             ..ObserverConfig::default()
         },
-        dither: Dither { amplitude_n: a.dither, hold_s: a.dither_hold_ms * 1e-3, seed: a.seed },
+        dither: super::args::dither(a.dither, a.dither_hold_ms, a.seed, a.gain_walk)?,
         mcap: None,
     };
     spec.observer.validate().map_err(|e| crate::io::as_flag_error(e, OBSERVER_FLAGS))?;
-    spec.dither.validate().map_err(|e| crate::io::as_flag_error(e, DITHER_FLAGS))?;
-    if spec.dither.amplitude_n > 0.0 && a.gain_walk == 0.0 {
-        bail!("--dither is the force the actuator gain is learnt from: it needs --gain-walk");
-    }
     Ok((spec, disturbances))
 }

@@ -14,7 +14,7 @@ use anyhow::{Context, Result};
 use pendulum_control::metrics::{summarize, StepInfoConfig};
 use pendulum_control::sim::DEFAULT_TRACK_HALF_LENGTH_M;
 
-pub use args::{build_controller, parse_disturbance, CameraArgs, SensorChoice};
+pub use args::{build_controller, dither, parse_disturbance, CameraArgs, SensorChoice};
 pub use report::{largest_impulse, recovered, trajectory_csv};
 pub use run_loop::{run_loop, LoopSpec};
 
