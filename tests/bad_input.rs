@@ -351,7 +351,8 @@ fn live_refuses_before_any_motion() {
         (with(&["--actuator-delay-ms", "600"]), "--actuator-delay-ms must be shorter than the observer's 500 ms history, got 600"),
         // a dither with no gain to learn from it, or out of range
         (with(&["--dither", "0.3"]), "--dither is the force the actuator gain is learnt from: it needs --gain-walk"),
-        (with(&["--dither", "-1", "--gain-walk", "0.001"]), "error: --dither = -1 is outside [0, ∞)"),
+        (with(&["--dither", "-1", "--gain-walk", "0.001"]), "error: --dither = -1 is outside [0, 2] N"),
+        (with(&["--dither", "5", "--gain-walk", "0.001"]), "error: --dither = 5 is outside [0, 2] N"),
         (with(&["--dither", "0.3", "--gain-walk", "0.001", "--dither-hold-ms", "0"]), "--dither-hold-ms = 0"),
         // a video file is no camera: refused with the command line, with the pipeline that plays it
         (vec!["live", "--camera", "v/clean.mkv", "--rig", "v/rig.toml"], "is not a camera"),

@@ -424,7 +424,7 @@ fn a_dither_lets_the_gain_be_learnt_while_balancing() {
     // damping as a gain (0.80 for 1); dithered, 0.988
     let (driven, driven_undithered) = (run("1", "0.3", &["--battery", "7.8"]), run("1", "0", &["--battery", "7.8"]));
     assert!((driven - 1.0).abs() < 0.035 && (driven_undithered - 1.0).abs() > 0.1, "driven: learnt {driven} dithered, {driven_undithered} not, for 1");
-    for (flag, value) in [("--dither", "-1"), ("--dither", "nan"), ("--dither-hold-ms", "0")] {
+    for (flag, value) in [("--dither", "-1"), ("--dither", "nan"), ("--dither", "inf"), ("--dither", "3"), ("--dither-hold-ms", "0"), ("--dither-hold-ms", "inf")] {
         let err = fails(&["sim", "--gain-walk", "0.001", "--dither", "0.3", flag, value, "--json", dir.path().join("x.json").to_str().unwrap()]);
         assert!(err.contains(flag) && err.lines().count() == 1, "{flag} {value}: {err}");
     }

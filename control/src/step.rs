@@ -67,6 +67,9 @@ impl Default for Dither {
 /// cost the settled loop half as much θ again (docs/results.md).
 pub const DEFAULT_DITHER_HOLD_S: f64 = 0.02;
 
+/// The largest dither, N: it is a probe, and 1 N already doubles a
+/// balancing run's θ RMS (0.35° against 0.17°, docs/results.md's run).
+pub const MAX_DITHER_N: f64 = 2.0;
 /// The gain learner's force noise under a dither, N²·s.
 pub const DITHER_LEARNER_FORCE_NOISE_N2_S: f64 = 0.05;
 /// Under a dither, a reading this many standard deviations off holds the
@@ -74,9 +77,9 @@ pub const DITHER_LEARNER_FORCE_NOISE_N2_S: f64 = 0.05;
 pub const DITHER_QUIET_SIGMA: f64 = 3.0;
 
 impl Dither {
-    /// Finite, amplitude ≥ 0, hold > 0.
+    /// Amplitude in [0, [`MAX_DITHER_N`]], hold finite and > 0.
     pub fn validate(&self) -> Result<()> {
-        pendulum_limits::check("dither", "amplitude_n", self.amplitude_n, "[0, ∞)", self.amplitude_n.is_finite() && self.amplitude_n >= 0.0)?;
+        pendulum_limits::check("dither", "amplitude_n", self.amplitude_n, "[0, 2] N", (0.0..=MAX_DITHER_N).contains(&self.amplitude_n))?;
         pendulum_limits::check("dither", "hold_s", self.hold_s, "(0, ∞)", self.hold_s.is_finite() && self.hold_s > 0.0)?;
         Ok(())
     }
