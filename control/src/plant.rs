@@ -341,9 +341,10 @@ impl MotorDrive {
         self.percent(force_n, v_m_s).round()
     }
 
-    /// The force, N, the motors deliver at `power` % while the cart moves at `v_m_s`.
-    pub fn force_n(&self, power: f64, v_m_s: f64) -> f64 {
-        self.motor.force_n(power / 100.0 * self.battery_v, v_m_s)
+    /// The voltage across the motors when a driver sends `force_n` at
+    /// `v_m_s`: its whole percent of the battery ([`Self::power`]).
+    pub fn volts(&self, force_n: f64, v_m_s: f64) -> f64 {
+        self.power(force_n, v_m_s) / 100.0 * self.battery_v
     }
 }
 

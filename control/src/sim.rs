@@ -242,7 +242,7 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         let force = sample.command.force_n;
         // a driver's power for the tick (0 once stopped: the motors shorted, braking)
         let drive = match cfg.drive {
-            Some(d) => Drive::Motors { model: d.motor, volts: d.power(force, hold_v.unwrap_or(0.0)) / 100.0 * d.battery_v },
+            Some(d) => Drive::Motors { model: d.motor, volts: d.volts(force, hold_v.unwrap_or(0.0)) },
             None => Drive::Force(force),
         };
         physics.set_drive_at(t + cfg.command_delay_s, drive);
