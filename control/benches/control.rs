@@ -5,7 +5,8 @@ use pendulum_control::controller::{PidBalancer, PositionLoop, DEFAULT_FORCE_LIMI
 use pendulum_control::plant::{Params, Plant, State};
 use pendulum_control::sensor::IdealSensor;
 use pendulum_control::sim::{sim_safety, simulate, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
-use pendulum_control::step::{ControlStep, StepConfig};
+use pendulum_control::session::LoopSession;
+use pendulum_control::step::StepConfig;
 
 struct Discard;
 impl SampleSink for Discard {
@@ -24,7 +25,7 @@ fn pd_loop(c: &mut Criterion) {
         b.iter(|| {
             let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
             let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
-            let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0).unwrap();
+            let mut step = LoopSession::new(plant, Box::new(pd), &step_cfg, 0.0).unwrap();
             simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut Discard).unwrap()
         })
     });

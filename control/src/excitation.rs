@@ -93,7 +93,8 @@ mod tests {
     use crate::plant::{Params, Plant, State};
     use crate::sensor::IdealSensor;
     use crate::sim::{simulate, sim_safety, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
-    use crate::step::{ControlStep, StepConfig};
+    use crate::session::LoopSession;
+    use crate::step::StepConfig;
 
     #[test]
     fn bad_amplitudes_and_tones_are_refused() {
@@ -128,12 +129,12 @@ mod tests {
     /// reference, the step's command is the excitation's, and the force the
     /// plant got is the one the observer predicted with.
     #[test]
-    fn the_step_drives_the_cart_along_the_reference() {
+    fn the_session_drives_the_cart_along_the_reference() {
         let plant = Plant::new(Params::paper()).unwrap();
         let excite = Excitation::new(0.05, vec![1.0], 0.0).unwrap();
         let mut safety = sim_safety(DEFAULT_TRACK_HALF_LENGTH_M);
         safety.theta_limit_rad = std::f64::consts::PI;
-        let mut step = ControlStep::new(plant, Box::new(excite.clone()), &StepConfig { safety, ..StepConfig::default() }, 0.0).unwrap();
+        let mut step = LoopSession::new(plant, Box::new(excite.clone()), &StepConfig { safety, ..StepConfig::default() }, 0.0).unwrap();
         let cfg = SimConfig { duration_s: 4.0, initial: State::at_angle(std::f64::consts::PI), ..SimConfig::default() };
         let mut trajectory = Vec::new();
         simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut trajectory).unwrap();

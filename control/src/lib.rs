@@ -8,8 +8,9 @@
 //! excitation ([`excitation::Excitation`]),
 //! sensor models producing timestamped readings ([`sensor`]), the
 //! delay-aware state observer ([`observer::Observer`]), the safety
-//! supervisor ([`safety`]), the one control step every loop drives
-//! ([`step::ControlStep`]: readings in, a command or a stop out), the
+//! supervisor ([`safety`]), the one loop session every verb drives
+//! ([`session::LoopSession`]: readings and ticks in, commands and events
+//! out, over the control step [`step::ControlStep`]), the
 //! simulation loop ([`sim::simulate`]) over the physics it shares with the
 //! real-time rig ([`physics::Physics`]) and python-control-style metrics
 //! ([`metrics::step_info`]).
@@ -18,15 +19,15 @@
 //! controller and sensor is a state machine driven by its caller.
 //!
 //! ```
-//! use pendulum_control::{controller::*, plant::*, sensor::IdealSensor, sim::*, step::*};
+//! use pendulum_control::{controller::*, plant::*, sensor::IdealSensor, session::LoopSession, sim::*, step::*};
 //!
 //! let plant = Plant::new(Params::paper()).unwrap();
 //! let cfg = SimConfig { duration_s: 5.0, initial: State::at_angle(0.05), ..SimConfig::default() };
 //! let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
 //! let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
-//! let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0).unwrap();
+//! let mut session = LoopSession::new(plant, Box::new(pd), &step_cfg, 0.0).unwrap();
 //! let mut trajectory = Vec::new();
-//! let end = simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut trajectory).unwrap();
+//! let end = simulate(&plant, &cfg, Some((&mut IdealSensor, &mut session)), &mut trajectory).unwrap();
 //! assert!(end.theta_rad.abs() < 0.01);
 //! ```
 //!
@@ -56,6 +57,7 @@ pub mod pid;
 pub mod plant;
 pub mod safety;
 pub mod sensor;
+pub mod session;
 pub mod sim;
 pub mod step;
 pub mod tune;

@@ -9,7 +9,8 @@ use crate::observer::{ObservedState, Reading, SensorReading};
 use crate::physics::{Drive, Physics};
 use crate::plant::{Plant, State};
 use crate::sensor::Sensor;
-use crate::step::{ControlStep, Tick};
+use crate::session::{LoopEvent, LoopSession};
+use crate::step::Tick;
 
 /// A force disturbance applied to the cart.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -191,11 +192,11 @@ impl SampleSink for Vec<Sample> {
     }
 }
 
-/// Runs the plant with an optional sensor and [`ControlStep`]. With `None`
+/// Runs the plant with an optional sensor and [`LoopSession`]. With `None`
 /// the force is 0 (the uncontrolled plant). Each tick the sensor's readings
-/// that have arrived go to the step, which returns the command held until
+/// that have arrived go to the session, whose tick gives the command held until
 /// the next tick (0 N once it stops). Returns the final state.
-pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: Option<(&mut S, &mut ControlStep)>, sink: &mut dyn SampleSink) -> Result<State> {
+pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: Option<(&mut S, &mut LoopSession)>, sink: &mut dyn SampleSink) -> Result<State> {
     cfg.validate()?;
     let substeps = cfg.substeps();
     let dt = cfg.physics_dt_s;
@@ -213,27 +214,32 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         let mut sample = Sample { t_s: t, state, estimate: None, reading: None, command: Command { force_n: 0.0, gains: None }, stopped: false };
         // the velocity a motor driver compensates the back-EMF at
         let mut hold_v = None;
-        if let Some((sensor, step)) = loop_.as_mut() {
+        if let Some((sensor, session)) = loop_.as_mut() {
             readings.clear();
             sensor.poll(t, &state, &mut readings);
             for r in &readings {
-                step.on_measurement(*r, t)?;
-                match r.reading {
-                    Reading::Camera { theta_rad, .. } | Reading::AngleSensor { theta_rad, .. } => sample.reading = Some((r.t_s, theta_rad)),
-                    Reading::FullState(s) => sample.reading = Some((r.t_s, s.theta_rad)),
-                    Reading::Encoder { .. } | Reading::Gyro { .. } => {}
+                session.handle_reading(*r, t)?;
+            }
+            session.handle_timeout(t);
+            let (mut innovations, mut faults) = (Vec::new(), Vec::new());
+            while let Some(event) = session.poll_event() {
+                match event {
+                    LoopEvent::Reading { reading: r, .. } => match r.reading {
+                        Reading::Camera { theta_rad, .. } | Reading::AngleSensor { theta_rad, .. } => sample.reading = Some((r.t_s, theta_rad)),
+                        Reading::FullState(s) => sample.reading = Some((r.t_s, s.theta_rad)),
+                        Reading::Encoder { .. } | Reading::Gyro { .. } => {}
+                    },
+                    LoopEvent::Innovation(i) => innovations.push(i),
+                    LoopEvent::Fault(f) => faults.push(f),
+                    LoopEvent::Command(out) => {
+                        sample.estimate = out.estimate;
+                        sample.command = out.command;
+                        hold_v = out.hold_velocity_m_s;
+                    }
+                    LoopEvent::Stopped { .. } => {}
                 }
             }
-            match step.on_tick(t) {
-                Tick::Command(out) => {
-                    sample.estimate = out.estimate;
-                    sample.command = out.command;
-                    hold_v = out.hold_velocity_m_s;
-                }
-                Tick::Stop(_) => sample.stopped = true,
-            }
-            let innovations = step.observer_mut().take_innovations();
-            let faults = step.observer_mut().take_events();
+            sample.stopped = matches!(session.poll_command(), Some(Tick::Stop(_)));
             if !innovations.is_empty() || !faults.is_empty() {
                 sink.observed(&innovations, &faults)?;
             }
@@ -361,7 +367,7 @@ mod tests {
         };
         let ctl = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
         let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
-        let mut step = ControlStep::new(plant, Box::new(ctl), &step_cfg, 0.0).unwrap();
+        let mut step = LoopSession::new(plant, Box::new(ctl), &step_cfg, 0.0).unwrap();
         let mut sensor = IdealSensor;
         let mut traj = Vec::new();
         let end = simulate(&plant, &cfg, Some((&mut sensor, &mut step)), &mut traj).unwrap();
@@ -419,7 +425,7 @@ mod tests {
         let cfg = SimConfig { duration_s: 6.0, initial: State::at_angle(5f64.to_radians()), command_delay_s: 0.06, ..SimConfig::default() };
         let ctl = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
         let observer = crate::observer::ObserverConfig { actuator_delay_s: 0.06, ..crate::observer::ObserverConfig::default() };
-        let mut step = ControlStep::new(plant, Box::new(ctl), &StepConfig { observer, safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() }, 0.0).unwrap();
+        let mut step = LoopSession::new(plant, Box::new(ctl), &StepConfig { observer, safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() }, 0.0).unwrap();
         let mut traj = Vec::new();
         let end = simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut traj).unwrap();
         let free = {

@@ -4,7 +4,8 @@ use pendulum_control::controller::{PidBalancer, PositionLoop, DEFAULT_FORCE_LIMI
 use pendulum_control::plant::{Params, Plant, State};
 use pendulum_control::sensor::IdealSensor;
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
-use pendulum_control::step::{ControlStep, StepConfig};
+use pendulum_control::session::LoopSession;
+use pendulum_control::step::StepConfig;
 
 use crate::error::Result;
 use crate::rng::Rng;
@@ -133,7 +134,7 @@ impl Sampled {
         let run = if balance {
             let pd = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default()))?;
             let step_cfg = StepConfig { safety: sim_safety(DEFAULT_TRACK_HALF_LENGTH_M), ..StepConfig::default() };
-            let mut step = ControlStep::new(plant, Box::new(pd), &step_cfg, 0.0)?;
+            let mut step = LoopSession::new(plant, Box::new(pd), &step_cfg, 0.0)?;
             simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut samples)
         } else {
             simulate::<IdealSensor>(&plant, &cfg, None, &mut samples)

@@ -20,7 +20,8 @@ use pendulum_control::observer::ObserverConfig;
 use pendulum_control::plant::{Params, Plant, State};
 use pendulum_control::sensor::{Both, CartEncoder, Sensor};
 use pendulum_control::sim::{sim_safety, simulate, Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
-use pendulum_control::step::{ControlStep, StepConfig};
+use pendulum_control::session::LoopSession;
+use pendulum_control::step::StepConfig;
 use pendulum_datasets::effects::ImageEffects;
 use pendulum_datasets::exposure::RenderPath;
 use pendulum_datasets::presets::loop_rig;
@@ -81,7 +82,7 @@ fn vision_loop(c: &mut Criterion) {
     g.bench_function("closed_loop_10s", |b| {
         b.iter(|| {
             let controller = PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
-            let mut step = ControlStep::new(plant, Box::new(controller), &step_cfg, 0.0).unwrap();
+            let mut step = LoopSession::new(plant, Box::new(controller), &step_cfg, 0.0).unwrap();
             let camera = VisionSensor::new(&loop_rig(), ImageEffects::default(), CameraTiming::default(), 1, false).unwrap();
             let mut sensor = Both(camera, CartEncoder::default());
             let mut samples = Vec::new();

@@ -1,7 +1,7 @@
-//! The loop: each frame is tracked and handed to the step as a camera
+//! The loop: each frame is tracked and handed to the session as a camera
 //! reading, stamped at its mid-exposure (its arrival less the latency);
 //! then the cart's own readings; then the tick, whose command goes to the
-//! cart before the frame is recorded.
+//! cart before the session's events and the frame are recorded.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
@@ -11,7 +11,8 @@ use anyhow::{bail, Result};
 use pendulum_control::cart::ReadingKind;
 use pendulum_control::observer::{Reading, SensorReading};
 use pendulum_control::safety::StopReason;
-use pendulum_control::step::{ControlStep, Tick};
+use pendulum_control::session::{LoopEvent, LoopSession};
+use pendulum_control::step::{ControlOutput, Tick};
 use pendulum_recordings::messages as msg;
 use pendulum_sim::vision_loop::camera_reading;
 use pendulum_vision::source::Frame;
@@ -51,7 +52,7 @@ impl Driver {
     }
 
     /// Runs until a stop: its reason, or the error that ended it.
-    pub fn run(&mut self, o: &mut Opened, step: &mut ControlStep, sinks: &mut Sinks, status: &mut Status) -> Result<StopReason> {
+    pub fn run(&mut self, o: &mut Opened, session: &mut LoopSession, sinks: &mut Sinks, status: &mut Status) -> Result<StopReason> {
         loop {
             if o.interrupted.load(Ordering::SeqCst) {
                 return Ok(StopReason::Signal);
@@ -70,7 +71,7 @@ impl Driver {
                 },
             };
             let row = match next {
-                Some(f) => Some(self.track(o, step, f)?),
+                Some(f) => Some(self.track(o, session, f)?),
                 None => None,
             };
             let now = self.clock.now();
@@ -84,15 +85,19 @@ impl Driver {
                 let t = self.clock.since(reading.t);
                 status.reading(&reading.kind);
                 if let (ReadingKind::Encoder { x_m }, true) = (&reading.kind, self.fuse_encoder) {
-                    step.on_measurement(SensorReading::within(t, reading.t_std_s(), Reading::Encoder { x_m: *x_m, step_m: o.cart.encoder_step_m() }), now)?;
+                    session.handle_reading(SensorReading::within(t, reading.t_std_s(), Reading::Encoder { x_m: *x_m, step_m: o.cart.encoder_step_m() }), now)?;
                 }
                 sinks.cart_reading(t, &reading.kind)?;
             }
-            sinks.observed(step)?;
             self.next_tick = now + self.tick_s;
-            let out = match step.on_tick(now) {
-                Tick::Stop(reason) => return Ok(reason),
-                Tick::Command(out) => out,
+            session.handle_timeout(now);
+            let out = match session.poll_command() {
+                Some(Tick::Command(out)) => out,
+                Some(Tick::Stop(reason)) => {
+                    self.record(o, session, sinks)?;
+                    return Ok(reason);
+                }
+                None => continue,
             };
             let (force, hold_v) = (out.command.force_n, out.hold_velocity_m_s);
             // a motor's back-EMF compensated at the observer's velocity over the
@@ -102,12 +107,11 @@ impl Driver {
                 Some(v) => o.cart.command_at_velocity(force, v)?,
                 None => o.cart.command(force)?,
             }
-            let command = msg::Command { hold_velocity: hold_v.filter(|_| o.cart.compensates_back_emf()), ..msg::Command::force(now, force, out.command.gains.map(msg::Gains::from)) };
-            let estimate = out.estimate.map(|e| msg::Estimate::observed(&e, self.latency_s * 1e3));
-            let sim = o.sim_rig.as_ref().map(|r| (r, self.clock));
-            sinks.tick(now, estimate.as_ref(), (!self.motors_off).then_some(&command), sim)?;
-            let Some((frame, captured, est, capture_s)) = row else { continue };
-            let latency_ms = captured.elapsed().as_secs_f64() * 1e3;
+            // from the frame's capture to its command's write
+            let latency_ms = row.as_ref().map(|r| r.1.elapsed().as_secs_f64() * 1e3);
+            self.record(o, session, sinks)?;
+            let (Some((frame, _, est, capture_s)), Some(latency_ms)) = (row, latency_ms) else { continue };
+            let command = command_message(o, &out);
             self.latencies.push(latency_ms);
             let sim = o.sim_rig.as_ref().map(|r| (capture_s, r, self.clock));
             sinks.frame(&frame, est.as_ref(), force, &command, latency_ms, sim)?;
@@ -115,8 +119,32 @@ impl Driver {
         }
     }
 
-    /// Tracks a frame and hands its fit to the step.
-    fn track(&mut self, o: &mut Opened, step: &mut ControlStep, (frame, captured, stamped): Captured) -> Result<Tracked> {
+    /// Records what the session did since the last turn: one line per
+    /// sensor dropped or taken back, the observer's tests, and each tick's
+    /// state, command and (simulated) truth.
+    fn record(&self, o: &Opened, session: &mut LoopSession, sinks: &mut Sinks) -> Result<()> {
+        let (mut faults, mut innovations, mut ticks) = (Vec::new(), Vec::new(), Vec::new());
+        while let Some(event) = session.poll_event() {
+            match event {
+                LoopEvent::Fault(f) => faults.push(f),
+                LoopEvent::Innovation(i) => innovations.push(i),
+                LoopEvent::Command(out) => ticks.push(out),
+                // the readings are recorded as they came: the frames with
+                // their images, the cart's with its other readings
+                LoopEvent::Reading { .. } | LoopEvent::Stopped { .. } => {}
+            }
+        }
+        sinks.observed(&faults, &innovations)?;
+        for out in &ticks {
+            let estimate = out.estimate.map(|e| msg::Estimate::observed(&e, self.latency_s * 1e3));
+            let sim = o.sim_rig.as_ref().map(|r| (r, self.clock));
+            sinks.tick(out.t_s, estimate.as_ref(), (!self.motors_off).then_some(&command_message(o, out)), sim)?;
+        }
+        Ok(())
+    }
+
+    /// Tracks a frame and hands its fit to the session.
+    fn track(&mut self, o: &mut Opened, session: &mut LoopSession, (frame, captured, stamped): Captured) -> Result<Tracked> {
         let arrived = self.clock.since(captured);
         // with capture stamps, the frame that came soonest after its stamp
         // fixes the clock offset, and every later one is put back by its
@@ -141,9 +169,16 @@ impl Driver {
         // stamped at mid-exposure, or where a rolling shutter's fit sits
         if let Some((t, m)) = est.as_ref().filter(|e| e.valid).and_then(|e| e.camera_measurement()) {
             if let Some(r) = camera_reading(t, &m) {
-                step.on_measurement(r, arrived)?;
+                session.handle_reading(r, arrived)?;
             }
         }
         Ok((frame, captured, est, capture_s))
     }
+}
+
+/// The command as recorded: the force sent, its gains, and the velocity
+/// its back-EMF was compensated at when the cart's driver does that.
+fn command_message(o: &Opened, out: &ControlOutput) -> msg::Command {
+    let hold_velocity = out.hold_velocity_m_s.filter(|_| o.cart.compensates_back_emf());
+    msg::Command { hold_velocity, ..msg::Command::force(out.t_s, out.command.force_n, out.command.gains.map(msg::Gains::from)) }
 }

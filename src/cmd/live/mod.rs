@@ -1,4 +1,4 @@
-//! `pendulum live`: a driver around the control crate's `ControlStep`.
+//! `pendulum live`: a driver around the control crate's `LoopSession`.
 //! The run is planned and checked before anything opens ([`plan`]), opened
 //! with the motors off ([`open`]: the camera on its own thread, the cart,
 //! the prediction), driven ([`driver`]) into its sinks ([`sinks`]: CSV,
@@ -16,7 +16,8 @@ mod status;
 
 use anyhow::{bail, Context, Result};
 use pendulum_control::safety::{SafetyConfig, StopReason};
-use pendulum_control::step::{ControlStep, StepConfig};
+use pendulum_control::session::LoopSession;
+use pendulum_control::step::StepConfig;
 
 use crate::cli::LiveArgs;
 
@@ -41,7 +42,7 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         safety = SafetyConfig { theta_limit_rad: std::f64::consts::PI, track_limit_m: f64::MAX, watchdog_s: f64::MAX };
     }
     let step_cfg = StepConfig { observer: plan.settings.observer.clone(), safety, dither: plan.settings.dither };
-    let mut step = ControlStep::new(plan.plant_model, controller, &step_cfg, TIME_LEAD_S)?;
+    let mut step = LoopSession::new(plan.plant_model, controller, &step_cfg, TIME_LEAD_S)?;
     let mut sinks = sinks::Sinks::create(a, &plan, clock, o.sim_rig.as_ref(), first.0.t_s)?;
     let mut status = status::Status::new(a, &plan);
     // the frames the loop skipped, not those before it

@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::Result;
 use opencv::prelude::*;
 use pendulum_control::cart::ReadingKind;
-use pendulum_control::step::ControlStep;
+use pendulum_control::faults::{FaultEvent, Innovation};
 use pendulum_recordings::messages as msg;
 use pendulum_recordings::view::LiveView;
 use pendulum_sim::live_rig::LiveRig;
@@ -59,15 +59,13 @@ impl Sinks {
     }
 
     /// What the observer made of the readings: one line per sensor dropped
-    /// or taken back, and every test in the recording (unrecorded, the
-    /// tests wait in the observer's bounded queue).
-    pub fn observed(&mut self, step: &mut ControlStep) -> Result<()> {
-        let faults = step.observer_mut().take_events();
-        for f in &faults {
+    /// or taken back, and every test in the recording.
+    pub fn observed(&mut self, faults: &[FaultEvent], innovations: &[Innovation]) -> Result<()> {
+        for f in faults {
             tracing::warn!("t = {:.2} s: {}: {}", f.t_s, f.sensor.name(), f.reason);
         }
         match self.rec.as_mut() {
-            Some(r) => r.observed(&faults, &step.observer_mut().take_innovations()),
+            Some(r) => r.observed(faults, innovations),
             None => Ok(()),
         }
     }

@@ -1,4 +1,4 @@
-//! One simulated loop through the same `ControlStep` as `live`, its
+//! One simulated loop through the same `LoopSession` as `live`, its
 //! samples collected and its recording streamed.
 
 use anyhow::Result;
@@ -8,7 +8,8 @@ use pendulum_control::observer::{ObserverConfig, ObserverStats};
 use pendulum_control::plant::{Params, Plant};
 use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor, Polled};
 use pendulum_control::sim::{sim_safety, simulate, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
-use pendulum_control::step::{ControlStep, Dither, StepConfig};
+use pendulum_control::session::LoopSession;
+use pendulum_control::step::{Dither, StepConfig};
 use pendulum_control::tune::Tuning;
 use pendulum_sim::vision_loop::VisionSensor;
 
@@ -17,7 +18,7 @@ use super::stream::McapStream;
 use crate::cli::ControllerKind;
 
 /// One simulated run: the plant, the run's settings, the controller and
-/// the sensor, all driven through the same `ControlStep` as `live`.
+/// the sensor, all driven through the same `LoopSession` as `live`.
 pub struct LoopSpec<'a> {
     pub params: Params,
     pub cfg: SimConfig,
@@ -96,7 +97,7 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
     };
     let track = spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
     let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track), dither: spec.dither };
-    let mut step = ControlStep::new(plant, controller, &step_cfg, 0.0)?;
+    let mut step = LoopSession::new(plant, controller, &step_cfg, 0.0)?;
     let mut vision = None;
     match &spec.sensor {
         SensorChoice::Ideal => {
