@@ -177,7 +177,7 @@ fn every_safety_stop_stops_the_motors() {
     // the same stops on the NXT (over a 30 ms Bluetooth turnaround) and the EV3
     for (pipe, rig, extra, want) in &cases {
         let (master, name, _slave) = pty();
-        let log = nxt_brick::spawn(master, nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), ..Default::default() });
+        let log = nxt_brick::spawn(master, nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), ..Default::default() }).unwrap();
         let cart = format!("nxt:{name}");
         let mut args = vec!["--camera", pipe.as_str(), "--rig", rig.as_str(), "--cart", cart.as_str(), "--controller", "pd"];
         args.extend(extra.iter().map(String::as_str));
@@ -197,8 +197,7 @@ fn every_safety_stop_stops_the_motors() {
     }
 }
 
-#[path = "../src/carts/nxt_sim.rs"]
-mod nxt_brick;
+use pendulum_sim::nxt_brick;
 
 /// The NXT run ended with the confirmed brake of both motors (power 0,
 /// MOTORON|BRAKE|REGULATED, speed regulation, RUNNING) and nothing ran after the first brake.
@@ -241,7 +240,7 @@ fn live_keeps_a_60fps_loop_over_a_30ms_nxt_link() {
     let dir = tempfile::tempdir().unwrap();
     let (fdir, rig, _) = frames(dir.path(), "clean", None, "240");
     let (master, name, _slave) = pty();
-    let log = nxt_brick::spawn(master, nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), ..Default::default() });
+    let log = nxt_brick::spawn(master, nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), ..Default::default() }).unwrap();
     let csv = dir.path().join("live.csv");
     let mcap = dir.path().join("live.mcap");
     let cart = format!("nxt:{name}");
@@ -474,7 +473,7 @@ fn sigterm_and_errors_stop_the_motors() {
     // an NXT whose bus keeps failing: retried, then one error line naming opcode and status, motors braked
     let (master, name, _slave) = pty();
     let cfg = nxt_brick::BrickConfig { turnaround: std::time::Duration::from_millis(30), always: Some((0x0E, 0xDD)), ..Default::default() };
-    let log = nxt_brick::spawn(master, cfg);
+    let log = nxt_brick::spawn(master, cfg).unwrap();
     let cart = format!("nxt:{name}");
     let (ok_, err) = live(&["--camera", &pipeline(&clean), "--rig", &rig, "--cart", &cart, "--controller", "pd", "--duration", "3", "--watchdog-ms", "2000"]);
     assert!(!ok_);

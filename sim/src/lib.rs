@@ -8,7 +8,10 @@
 //!   tracks it (`sim --sensor vision`, `compare`, `sweep`, `demo`);
 //! - [`live_rig`]: the same rig in real time on its own threads, a camera
 //!   ([`pendulum_vision::source::FrameSource`]) and a cart for
-//!   `live --camera sim`.
+//!   `live --camera sim`;
+//! - [`nxt_brick`]: a simulated LEGO NXT brick on a pseudo-terminal, with
+//!   the firmware's timing, whose motors can drive that rig
+//!   (`--cart nxt:sim`, and the NXT driver's tests).
 //!
 //! # Conventions
 //! - Geometry and units of `shared/interfaces.md` §1 (θ from upright, positive
@@ -17,6 +20,7 @@
 
 pub mod camera;
 pub mod live_rig;
+pub mod nxt_brick;
 pub mod vision_loop;
 #[cfg(test)]
 mod blur_tests;

@@ -10,6 +10,7 @@ use anyhow::{bail, Context, Result};
 use pendulum_control::cart::{Cart, CartError};
 use pendulum_control::plant::{MotorModel, Plant, State};
 use pendulum_control::ControlError;
+use pendulum_sim::nxt_brick;
 
 mod ev3;
 mod ev3_sim;
@@ -17,7 +18,6 @@ mod ev3_sim;
 mod fidelity;
 mod link;
 mod nxt;
-pub mod nxt_sim;
 mod nxt_usb;
 mod serial;
 mod spec;
@@ -102,15 +102,15 @@ pub fn open_on_rig(spec: &CartSpec, rig: &pendulum_sim::live_rig::LiveRig, plant
         CartKind::Ev3Sim { battery_v, opts } => Ok(Box::new(ev3_sim::SimEv3::open(rig.motors(), truth.motor, *battery_v, ev3::Ev3Options { motor, ..opts.clone() })?)),
         CartKind::NxtSim { link, battery_v, inbound_delay, opts } => {
             let (master, path, slave) = pty().context("--cart nxt:sim: cannot open a pseudo-terminal")?;
-            let cfg = nxt_sim::BrickConfig {
+            let cfg = nxt_brick::BrickConfig {
                 inbound_delay: *inbound_delay,
                 turnaround: link.turnaround,
                 reply_every: link.reply_every,
                 battery_mv: (battery_v * 1e3).round() as u16,
                 rig: Some((std::sync::Arc::new(rig.motors()), truth.motor)),
-                ..nxt_sim::BrickConfig::default()
+                ..nxt_brick::BrickConfig::default()
             };
-            nxt_sim::spawn(master, cfg);
+            nxt_brick::spawn(master, cfg).context("--cart nxt:sim: cannot start the simulated brick")?;
             let cart = NxtCart::open(&path, nxt::NxtOptions { motor, ..opts.clone() })?;
             // the driver holds the terminal now: ours may close
             drop(slave);

@@ -1,7 +1,7 @@
-//! The NXT driver against the simulated brick of `nxt_sim.rs`
+//! The NXT driver against the simulated brick (`pendulum_sim::nxt_brick`)
 //! over a real pseudo-terminal.
 
-use crate::carts::nxt_sim::{spawn, BrickConfig, BrickLog, Received};
+use pendulum_sim::nxt_brick::{self, BrickConfig, BrickLog, Received};
 use super::*;
 use crate::carts::pty;
 use pendulum_control::ControlError;
@@ -13,7 +13,7 @@ fn options(query: &str) -> NxtOptions {
 
 fn start(cfg: BrickConfig, query: &str) -> (NxtCart, BrickLog, std::fs::File) {
     let (master, name, slave) = pty().unwrap();
-    let log = spawn(master, cfg);
+    let log = nxt_brick::spawn(master, cfg).unwrap();
     (NxtCart::open(&name, options(query)).unwrap(), log, slave)
 }
 
@@ -211,7 +211,7 @@ fn actuator_fidelity_nxt() {
     let links = [Link::Instant, Link::Bluetooth, Link::BluetoothAt7V4, Link::Bursts];
     let results = run_all(&links, |link| {
         let plant = Plant::new(Params::paper()).unwrap();
-        let physics = crate::carts::nxt_sim::Physics { plant, motor: MotorModel::nxt_pair(), initial: State::at_angle(std::f64::consts::PI) };
+        let physics = nxt_brick::Physics { plant, motor: MotorModel::nxt_pair(), initial: State::at_angle(std::f64::consts::PI) };
         let (turnaround, battery_mv, reply_every) = match link {
             Link::Instant => (Duration::ZERO, 9000, None),
             Link::Bluetooth => (Duration::from_millis(30), 9000, None),
@@ -219,7 +219,7 @@ fn actuator_fidelity_nxt() {
             Link::Bursts => (Duration::from_millis(30), 9000, Some(Duration::from_millis(50))),
         };
         let (master, name, slave) = pty().unwrap();
-        let (_log, delivered) = crate::carts::nxt_sim::spawn_with_physics(master, BrickConfig { turnaround, reply_every, battery_mv, physics: Some(physics), ..BrickConfig::default() });
+        let (_log, delivered) = nxt_brick::spawn_with_physics(master, BrickConfig { turnaround, reply_every, battery_mv, physics: Some(physics), ..BrickConfig::default() }).unwrap();
         let mut cart = NxtCart::open(&name, options("")).unwrap();
         cart.connect().unwrap();
         // the brick's 1 ms steps, at their middles

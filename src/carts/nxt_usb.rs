@@ -147,11 +147,11 @@ impl Read for UsbIn {
 }
 
 /// A simulated brick at the transport boundary: the firmware model of
-/// [`super::nxt_sim`], executing each transfer as it arrives and answering
+/// [`pendulum_sim::nxt_brick`], executing each transfer as it arrives and answering
 /// `turnaround` later, with a log of every transfer it received.
 #[cfg(test)]
 pub struct FakeUsbBrick {
-    brick: std::sync::Mutex<super::nxt_sim::Brick>,
+    brick: std::sync::Mutex<pendulum_sim::nxt_brick::Brick>,
     replies: std::sync::Mutex<std::collections::VecDeque<(std::time::Instant, Vec<u8>)>>,
     ready: std::sync::Condvar,
     turnaround: Duration,
@@ -160,9 +160,9 @@ pub struct FakeUsbBrick {
 
 #[cfg(test)]
 impl FakeUsbBrick {
-    pub fn new(cfg: super::nxt_sim::BrickConfig, turnaround: Duration) -> Self {
+    pub fn new(cfg: pendulum_sim::nxt_brick::BrickConfig, turnaround: Duration) -> Self {
         Self {
-            brick: std::sync::Mutex::new(super::nxt_sim::Brick::new(cfg)),
+            brick: std::sync::Mutex::new(pendulum_sim::nxt_brick::Brick::new(cfg)),
             replies: Default::default(),
             ready: Default::default(),
             turnaround,
@@ -244,7 +244,7 @@ mod tests {
     fn the_nxt_driver_runs_over_usb_transfers() {
         // connect, command, read and stop through the transport boundary; a
         // USB round trip of 1 ms, the brick at 8.1 V
-        let cfg = crate::carts::nxt_sim::BrickConfig { battery_mv: 8100, ..Default::default() };
+        let cfg = pendulum_sim::nxt_brick::BrickConfig { battery_mv: 8100, ..Default::default() };
         let fake = Arc::new(FakeUsbBrick::new(cfg, Duration::from_millis(1)));
         let opts = NxtOptions::from_spec(&mut super::super::Spec::parse("nxt", "usb").unwrap()).unwrap();
         let mut cart = NxtCart::over_usb("usb", fake.clone(), opts);

@@ -2,8 +2,7 @@
 //! the firmware's timing as LEGO's Direct Commands document and nxt-python
 //! describe it. `live --camera sim --cart nxt:sim[?…]` drives the simulated
 //! rig through it (the real driver on the real serial I/O); the driver's
-//! unit tests and the end-to-end tests use it too (`tests/live.rs` includes
-//! this file):
+//! unit tests and the end-to-end tests use it too:
 //! - every telegram is executed when it arrives, or `inbound_delay` after (a
 //!   Bluetooth link's one-way delay); the reply to one asking for
 //!   it (type 0x00) is written `turnaround` later (a Bluetooth link's
@@ -29,8 +28,6 @@
 //! - or, with `rig`, the motors drive the simulated rig's cart-pole (the one
 //!   its camera renders) in the same way, the rig's physics thread
 //!   integrating it.
-#![allow(dead_code)]
-
 use std::io::{Read, Write};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -45,15 +42,23 @@ pub struct BrickConfig {
     /// From a telegram's arrival at the brick's radio to its execution: a
     /// Bluetooth link's one-way delay (0: executed at once).
     pub inbound_delay: Duration,
+    /// From a request's execution to its reply leaving: a Bluetooth link's
+    /// turnaround (0: at once).
     pub turnaround: Duration,
     /// Replies leave only at multiples of this period after the brick
     /// started (bursts); None sends each when it is due.
     pub reply_every: Option<Duration>,
+    /// How long an I²C transaction (LSWRITE) takes.
     pub i2c_transaction: Duration,
+    /// How long a port stays invalid after SETINPUTMODE.
     pub settle: Duration,
+    /// The I²C transactions (numbered from 0) that end in a bus error.
     pub glitches: Vec<usize>,
+    /// (opcode, status): every telegram of that opcode answers that status.
     pub always: Option<(u8, u8)>,
+    /// What the HiTechnic angle sensor reads, degrees (without physics).
     pub angle_deg: u16,
+    /// A running motor's speed per percent of power, °/s (without physics).
     pub deg_per_s_per_percent: f64,
     /// What GETBATTERYLEVEL answers, mV; the motors' supply with `physics`.
     pub battery_mv: u16,
@@ -61,15 +66,17 @@ pub struct BrickConfig {
     pub physics: Option<Physics>,
     /// Motors driving the simulated rig's cart-pole (the motors of all
     /// driven ports together), instead of either.
-    pub rig: Option<(Arc<pendulum_sim::live_rig::RigMotors>, MotorModel)>,
+    pub rig: Option<(Arc<crate::live_rig::RigMotors>, MotorModel)>,
 }
 
 /// A cart-pole driven by the brick's motors.
 #[derive(Debug, Clone)]
 pub struct Physics {
+    /// The cart-pole.
     pub plant: Plant,
     /// The motors of all driven ports together (an NXT pair).
     pub motor: MotorModel,
+    /// Its state when the brick starts.
     pub initial: State,
 }
 
@@ -77,12 +84,17 @@ pub struct Physics {
 /// over it, and the cart's state at its end.
 #[derive(Debug, Clone, Copy)]
 pub struct Delivered {
+    /// When the step ended.
     pub at: Instant,
+    /// The force the motors delivered over it, N.
     pub force_n: f64,
+    /// The first motor's power, %.
     pub power: i8,
+    /// The cart-pole's state at its end.
     pub state: State,
 }
 
+/// Every physics step's [`Delivered`], shared with the brick's thread.
 pub type PhysicsLog = Arc<Mutex<Vec<Delivered>>>;
 
 /// Physics step, s.
@@ -97,20 +109,26 @@ impl Default for BrickConfig {
 /// One telegram the brick received (without the length prefix) and the status it answered, if asked.
 #[derive(Debug, Clone)]
 pub struct Received {
+    /// When it was executed.
     pub at: Instant,
+    /// The telegram, its length prefix left out.
     pub telegram: Vec<u8>,
+    /// The status it answered, when a reply was asked for.
     pub status: Option<u8>,
 }
 
 impl Received {
+    /// The telegram's command byte (0xFF when it has none).
     pub fn opcode(&self) -> u8 {
         self.telegram.get(1).copied().unwrap_or(0xFF)
     }
+    /// Whether it asked for a reply.
     pub fn wants_reply(&self) -> bool {
         self.telegram.first() == Some(&nxt::DIRECT_REPLY)
     }
 }
 
+/// Every [`Received`], shared with the brick's thread.
 pub type BrickLog = Arc<Mutex<Vec<Received>>>;
 
 #[derive(Clone, Copy)]
@@ -294,17 +312,17 @@ impl Brick {
 }
 
 /// Starts the brick on `master`; returns the log of what it received.
-pub fn spawn(master: std::fs::File, cfg: BrickConfig) -> BrickLog {
-    spawn_with_physics(master, cfg).0
+pub fn spawn(master: std::fs::File, cfg: BrickConfig) -> std::io::Result<BrickLog> {
+    Ok(spawn_with_physics(master, cfg)?.0)
 }
 
 /// [`spawn`], with the log of the force its motors delivered (empty
 /// without `cfg.physics`).
-pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> (BrickLog, PhysicsLog) {
+pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> std::io::Result<(BrickLog, PhysicsLog)> {
     let log: BrickLog = Arc::new(Mutex::new(Vec::new()));
     let delivered: PhysicsLog = Arc::new(Mutex::new(Vec::new()));
     let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>)>();
-    let mut w = master.try_clone().unwrap();
+    let mut w = master.try_clone()?;
     // replies leave `turnaround` after their telegram arrived, in order (on
     // the next tick of `reply_every`'s grid, when set)
     let (grid, started) = (cfg.reply_every, Instant::now());
@@ -360,5 +378,5 @@ pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> (BrickLog,
             }
         }
     });
-    (log, delivered)
+    Ok((log, delivered))
 }
