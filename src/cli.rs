@@ -665,7 +665,7 @@ pub struct LiveArgs {
     /// wheels that slip, or frames the cart does not move (a replayed video).
     #[arg(long)]
     pub no_encoder: bool,
-    /// Control rate when no frame arrives, Hz (a frame always triggers a tick).
+    /// Control rate when no frame arrives, Hz: a frame always triggers a tick, and the ticks between two frames are the fewest that keep this rate, evenly spaced.
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,
     /// Stop the motors beyond this |θ|, degrees.
