@@ -97,7 +97,7 @@ fn fixtures() -> &'static Path {
         write(&d("params.toml"), "M = 0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\n");
         write(&d("nan.toml"), "M = nan\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\n");
         let intr = pendulum_calib::intrinsics::Intrinsics { width: 640, height: 480, k: [700.0, 700.0, 320.0, 240.0], dist: [0.0; 5] };
-        let cam = pendulum_calib::intrinsics::opencv_yaml(&intr);
+        let cam = pendulum_calib::intrinsics::opencv_yaml(&intr).unwrap();
         write(&d("cam.yaml"), &cam);
         write(&d("camcut.yaml"), &cam[..150]);
         write(&d("camneg.yaml"), cam.replace("image_width: 640", "image_width: -320"));

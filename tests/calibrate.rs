@@ -169,7 +169,7 @@ fn calibrate_rig_on(dir: &std::path::Path, cols: usize, rows: usize, turned: boo
     save(&img, &render_board(&cam, &board, &r_cb, &t_cb, 8).unwrap(), 480);
     let cal = dir.join("cam.yaml");
     let intr = pendulum_calib::intrinsics::Intrinsics { width: 640, height: 480, k: [700.0, 700.0, 320.0, 240.0], dist: [-0.1, 0.02, 0.0, 0.0, 0.0] };
-    std::fs::write(&cal, pendulum_calib::intrinsics::opencv_yaml(&intr)).unwrap();
+    std::fs::write(&cal, pendulum_calib::intrinsics::opencv_yaml(&intr).unwrap()).unwrap();
     let template = dir.join("template.toml");
     std::fs::write(&template, rig.to_toml()).unwrap();
     let out = dir.join("rig.toml");

@@ -138,21 +138,20 @@ fn read_yaml_nodes(path: &Path) -> Result<Intrinsics> {
     Ok(c)
 }
 
-fn mat_text(rows: usize, cols: usize, v: &[f64]) -> String {
-    let data: Vec<String> = v.iter().map(|x| format!("{x:.10e}")).collect();
-    format!("!!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]", data.join(", "))
-}
-
-/// OpenCV FileStorage YAML text.
-pub fn opencv_yaml(c: &Intrinsics) -> String {
+/// OpenCV FileStorage YAML text, written by OpenCV's own `FileStorage`
+/// (what `cv::FileStorage` and [`read_yaml`] read).
+pub fn opencv_yaml(c: &Intrinsics) -> Result<String> {
     let [fx, fy, cx, cy] = c.k;
-    format!(
-        "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\ncamera_matrix: {}\ndistortion_coefficients: {}\n",
-        c.width,
-        c.height,
-        mat_text(3, 3, &[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]),
-        mat_text(1, 5, &c.dist)
-    )
+    let k = Mat::from_slice_2d(&[[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])?;
+    let dist = Mat::from_slice_2d(&[c.dist])?;
+    let size = |what: &str, v: u32| i32::try_from(v).map_err(|_| CalibError::Other(format!("{what} {v} px does not fit a FileStorage integer")));
+    // in memory, the name only tells the format
+    let mut fs = FileStorage::new(".yaml", FileStorage_Mode::WRITE as i32 | FileStorage_Mode::MEMORY as i32, "")?;
+    fs.write_i32("image_width", size("image_width", c.width)?)?;
+    fs.write_i32("image_height", size("image_height", c.height)?)?;
+    fs.write_mat("camera_matrix", &k)?;
+    fs.write_mat("distortion_coefficients", &dist)?;
+    Ok(fs.release_and_get_string()?)
 }
 
 /// ROS camera_info YAML text (plumb_bob).
@@ -177,7 +176,7 @@ mod tests {
     fn both_formats_round_trip() {
         let c = Intrinsics { width: 640, height: 480, k: [701.5, 699.25, 321.125, 239.5], dist: [-0.21, 0.05, 0.001, -0.0007, 0.002] };
         let dir = tempfile::tempdir().unwrap();
-        for (name, text) in [("cv.yaml", opencv_yaml(&c)), ("ros.yaml", ros_yaml(&c, "cam"))] {
+        for (name, text) in [("cv.yaml", opencv_yaml(&c).unwrap()), ("ros.yaml", ros_yaml(&c, "cam"))] {
             let p = dir.path().join(name);
             std::fs::write(&p, text).unwrap();
             let back = read_yaml(&p).unwrap();
@@ -192,11 +191,21 @@ mod tests {
     }
 
     #[test]
+    fn the_opencv_file_is_opencv_s_own() {
+        let c = Intrinsics { width: 640, height: 480, k: [701.5, 699.25, 321.125, 239.5], dist: [-0.21, 0.05, 0.001, -0.0007, 0.002] };
+        let text = opencv_yaml(&c).unwrap();
+        assert!(text.starts_with("%YAML:1.0\n---\n"), "{text}");
+        for key in ["image_width: 640", "image_height: 480", "camera_matrix: !!opencv-matrix", "distortion_coefficients: !!opencv-matrix", "dt: d"] {
+            assert!(text.contains(key), "{key} in {text}");
+        }
+    }
+
+    #[test]
     fn nonsense_intrinsics_name_their_field() {
         let dir = tempfile::tempdir().unwrap();
         let good = Intrinsics { width: 640, height: 480, k: [700.0, 700.0, 320.0, 240.0], dist: [0.0; 5] };
         let p = dir.path().join("neg.yaml");
-        std::fs::write(&p, opencv_yaml(&good).replace("image_width: 640", "image_width: -320")).unwrap();
+        std::fs::write(&p, opencv_yaml(&good).unwrap().replace("image_width: 640", "image_width: -320")).unwrap();
         let e = read_yaml(&p).unwrap_err().to_string();
         assert!(e.contains("`image_width` = -320") && e.contains("neg.yaml"), "{e}");
         let mut nan = good.clone();

@@ -58,7 +58,7 @@ pub(super) fn camera(input: &Path, board: &Board, output: &Path, ros: Option<&Pa
     let cal = calibrate(&corners, w, h, opts).with_context(|| format!("{found} images with a board ({} of the same pose as another, {} blurry), {} without", picked.same_pose, picked.blurry, skipped.len()))?;
     // both files or neither
     let mut out = crate::io::Outputs::default();
-    out.bytes(output, opencv_yaml(&cal.intrinsics).as_bytes())?;
+    out.bytes(output, opencv_yaml(&cal.intrinsics)?.as_bytes())?;
     if let Some(r) = ros {
         out.bytes(r, ros_yaml(&cal.intrinsics, "pendulum_camera").as_bytes())?;
     }
