@@ -10,6 +10,7 @@ mod plot;
 mod print;
 mod progress;
 mod report;
+mod rows;
 
 use clap::Parser;
 

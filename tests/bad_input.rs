@@ -254,13 +254,18 @@ fn fuzzy() {
 }
 
 #[test]
-fn a_csv_with_a_byte_order_mark_reads_as_without() {
+fn a_spreadsheet_s_csv_reads_as_a_plain_one() {
     let w = work();
+    // a byte-order mark; and quoted names with CRLF line ends, as a
+    // spreadsheet saves them
     write(&w.path().join("bom.csv"), b"\xef\xbb\xbfangle,angular_velocity\n1,2\n");
+    write(&w.path().join("quoted.csv"), b"\"angle\",\"angular_velocity\"\r\n\"1\",2\r\n");
     let p = |n: &str| w.path().join(n).to_str().unwrap().to_string();
-    ok(&["fuzzy", "eval", &p("e.fll"), "--inputs", &p("bom.csv"), "--csv", &p("a.csv")]);
     ok(&["fuzzy", "eval", &p("e.fll"), "--inputs", &p("in.csv"), "--csv", &p("b.csv")]);
-    assert_eq!(std::fs::read(p("a.csv")).unwrap(), std::fs::read(p("b.csv")).unwrap());
+    for (input, out) in [("bom.csv", "a.csv"), ("quoted.csv", "q.csv")] {
+        ok(&["fuzzy", "eval", &p("e.fll"), "--inputs", &p(input), "--csv", &p(out)]);
+        assert_eq!(std::fs::read_to_string(p(out)).unwrap(), std::fs::read_to_string(p("b.csv")).unwrap(), "{input}");
+    }
 }
 
 #[test]

@@ -12,6 +12,8 @@ use pendulum_recordings::dataset::DatasetReader;
 use pendulum_vision::rig::Rig;
 use pendulum_vision::source::{Frame, FrameSource};
 
+use crate::rows::{CsvFile, TruthRow};
+
 /// Video extensions an exported folder may hold.
 const VIDEO_EXTENSIONS: [&str; 4] = ["mkv", "avi", "mp4", "webm"];
 
@@ -34,21 +36,15 @@ pub fn is_export(dir: &Path) -> bool {
 }
 
 fn read_gt(path: &Path) -> Result<Vec<FrameTruth>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.strip_prefix('\u{feff}').unwrap_or(&text).lines();
-    if lines.next().map(str::trim) != Some("frame,t,theta,omega,x,visible") {
-        bail!("{}: the header must be frame,t,theta,omega,x,visible", path.display());
-    }
-    let mut out = Vec::new();
-    for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let v: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| -> Result<f64> { v.get(i).and_then(|s| s.trim().parse::<f64>().ok()).with_context(|| format!("{} line {}: column {} is not a number", path.display(), k + 2, i + 1)) };
-        let frame = num(0)? as usize;
+    let rows: Vec<TruthRow> = CsvFile::open(path)?.rows()?;
+    let mut out = Vec::with_capacity(rows.len());
+    for r in rows {
+        let frame = r.frame as usize;
         if frame != out.len() {
-            bail!("{} line {}: frame {frame}, expected {}", path.display(), k + 2, out.len());
+            bail!("{}: frame {frame} where frame {} was due (one row per frame, in order)", path.display(), out.len());
         }
-        let state = State { x_m: num(4)?, v_m_s: f64::NAN, theta_rad: num(2)?, omega_rad_s: num(3)? };
-        out.push(FrameTruth { frame, t_s: num(1)?, state, visible: num(5)? != 0.0 });
+        let state = State { x_m: r.x, v_m_s: f64::NAN, theta_rad: r.theta, omega_rad_s: r.omega };
+        out.push(FrameTruth { frame, t_s: r.t, state, visible: r.visible != 0 });
     }
     Ok(out)
 }

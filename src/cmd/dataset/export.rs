@@ -9,7 +9,7 @@ use opencv::prelude::*;
 use opencv::{imgcodecs, videoio};
 use pendulum_recordings::dataset::DatasetReader;
 
-use crate::io::csv_f64;
+use crate::rows::{CsvWriter, TruthRow};
 
 /// Where gt.csv and rig.toml go: beside a video file, or in the folder above
 /// an image sequence's folder.
@@ -78,7 +78,7 @@ pub(super) fn export(dataset: &Path, out: &Path) -> Result<()> {
     };
     let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("").to_string();
     let bar = crate::progress::bar(total, "exporting");
-    let mut gt = String::from("frame,t,theta,omega,x,visible\n");
+    let mut gt = CsvWriter::new::<TruthRow>(Vec::new())?;
     let mut n = 0usize;
     while let Some(f) = reader.next_frame() {
         let f = f.with_context(|| format!("reading {}", dataset.display()))?;
@@ -94,7 +94,7 @@ pub(super) fn export(dataset: &Path, out: &Path) -> Result<()> {
             _ => unreachable!(),
         }
         let s = truth.state;
-        gt += &format!("{},{},{},{},{},{}\n", f.frame, csv_f64(f.t_s), csv_f64(s.theta_rad), csv_f64(s.omega_rad_s), csv_f64(s.x_m), truth.visible as u8);
+        gt.row(&TruthRow { frame: f.frame as u64, t: f.t_s, theta: s.theta_rad, omega: s.omega_rad_s, x: s.x_m, visible: truth.visible as u8 })?;
         n += 1;
         bar.set_position(n as u64);
     }
@@ -105,7 +105,7 @@ pub(super) fn export(dataset: &Path, out: &Path) -> Result<()> {
     if let Some(mut vw) = writer {
         vw.release()?;
     }
-    staged.bytes(&side.join("gt.csv"), gt.as_bytes())?;
+    staged.bytes(&side.join("gt.csv"), &gt.finish()?)?;
     // the frames' stamps (and index / fps) mark the exposure start; the rig says how long it lasts
     let mut rig = reader.rig.clone();
     if let Some(e) = pendulum_recordings::dataset::exposure_s(&reader.metadata) {

@@ -8,7 +8,8 @@ use anyhow::{bail, Context, Result};
 use pendulum_control::fuzzy::fll;
 
 use crate::cli::FuzzyCommand;
-use crate::io::{csv_f64, read_engine, write_output};
+use crate::io::{read_engine, write_output};
+use crate::rows::{CsvFile, CsvWriter};
 use pendulum_control::error::excerpt;
 
 pub fn run(c: &FuzzyCommand) -> Result<()> {
@@ -31,12 +32,9 @@ pub fn run(c: &FuzzyCommand) -> Result<()> {
 
 fn eval(engine_path: &Path, inputs: &Path, out: &Path) -> Result<()> {
     let mut engine = read_engine(engine_path)?;
-    let text = std::fs::read_to_string(inputs).with_context(|| format!("cannot read inputs {}", inputs.display()))?;
-    // a spreadsheet's UTF-8 byte-order mark is not part of the first column's name
-    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines.next().with_context(|| format!("{}: empty file, expected a header row", inputs.display()))?;
-    let cols: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+    // through the csv crate: a spreadsheet's byte-order mark and quotes are understood
+    let mut file = CsvFile::open(inputs)?;
+    let cols = file.columns.clone();
     let names = engine.input_names().iter().map(|s| s.to_string()).collect::<Vec<_>>();
     // position of each engine input among the CSV columns
     let mut index = Vec::with_capacity(names.len());
@@ -46,23 +44,14 @@ fn eval(engine_path: &Path, inputs: &Path, out: &Path) -> Result<()> {
             None => bail!("{}: no column for engine input `{n}` (header has: {})", inputs.display(), excerpt(&cols.join(", "))),
         }
     }
-    let mut csv = String::new();
-    csv += &cols.join(",");
-    for o in engine.output_names() {
-        csv += ",";
-        csv += o;
-    }
-    csv.push('\n');
+    let mut csv = CsvWriter::with_columns(Vec::new(), cols.iter().map(String::as_str).chain(engine.output_names().iter().map(|s| s.as_ref())))?;
     let (mut rows, mut nan_rows) = (0usize, 0usize);
     let mut x = vec![0.0; names.len()];
-    for (ln, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        if cells.len() != cols.len() {
-            bail!("{}:{}: expected {} values, found {}", inputs.display(), ln + 1, cols.len(), cells.len());
-        }
+    for record in file.records() {
+        let (ln, cells) = record?;
         let values = cells
             .iter()
-            .map(|c| fll::parse_number(c).with_context(|| format!("{}:{}: `{}` is not a number", inputs.display(), ln + 1, excerpt(c))))
+            .map(|c| fll::parse_number(c).with_context(|| format!("{}:{ln}: `{}` is not a number", inputs.display(), excerpt(c))))
             .collect::<Result<Vec<f64>>>()?;
         for (k, &i) in index.iter().enumerate() {
             x[k] = values[i];
@@ -73,12 +62,10 @@ fn eval(engine_path: &Path, inputs: &Path, out: &Path) -> Result<()> {
         } else {
             engine.process(&x)?.to_vec()
         };
-        let row: Vec<String> = values.iter().chain(outputs.iter()).map(|v| csv_f64(*v)).collect();
-        csv += &row.join(",");
-        csv.push('\n');
+        csv.record(values.iter().chain(outputs.iter()).copied())?;
         rows += 1;
     }
-    write_output(out, csv.as_bytes())?;
+    write_output(out, &csv.finish()?)?;
     if nan_rows > 0 {
         tracing::warn!("{nan_rows} of {rows} rows had a NaN input; their outputs are nan");
     }

@@ -21,13 +21,13 @@ use super::plan::Plan;
 use super::record::Recording;
 use super::TIME_LEAD_S;
 use crate::cli::LiveArgs;
-use crate::io::csv_f64;
+use crate::rows::{CsvWriter, LiveRow};
 
 pub(super) struct Sinks {
     out: crate::io::Outputs,
     rec: Option<Recording>,
     view: Option<LiveView>,
-    csv: Option<(PathBuf, String)>,
+    csv: Option<(PathBuf, CsvWriter<Vec<u8>>)>,
     rig: Rig,
     /// Frames handled.
     pub frames: usize,
@@ -49,7 +49,7 @@ impl Sinks {
         if let Some(v) = &view {
             eprintln!("live view: open Foxglove and connect to ws://127.0.0.1:{}", v.port());
         }
-        let csv = a.csv.clone().map(|p| (p, String::from("source_frame,t,theta,omega,x,valid,force,latency_ms\n")));
+        let csv = a.csv.clone().map(|p| Ok::<_, anyhow::Error>((p, CsvWriter::new::<LiveRow>(Vec::new())?))).transpose()?;
         Ok(Self { out, rec, view, csv, rig: plan.rig.clone(), frames: 0 })
     }
 
@@ -87,7 +87,7 @@ impl Sinks {
         let valid = est.is_some_and(|e| e.valid);
         let (th, w, x) = est.map_or((f64::NAN, f64::NAN, f64::NAN), |e| (e.theta_rad, e.omega_rad_s, e.x_m));
         if let Some((_, csv)) = self.csv.as_mut() {
-            *csv += &format!("{},{},{},{},{},{},{},{}\n", frame.index, csv_f64(frame.t_s), csv_f64(th), csv_f64(w), csv_f64(x), valid as u8, csv_f64(force), csv_f64(latency_ms));
+            csv.row(&LiveRow { source_frame: frame.index as u64, t: frame.t_s, theta: th, omega: w, x, valid: valid as u8, force, latency_ms })?;
         }
         if let Some(v) = &self.view {
             let mut buf = opencv::core::Vector::<u8>::new();
@@ -104,8 +104,8 @@ impl Sinks {
     /// The stop at `t`, as the cart confirmed it or not, and every output
     /// renamed into place.
     pub fn finish(mut self, t: f64, stop_confirmed: bool, reason: &str) -> Result<()> {
-        if let Some((p, csv)) = &self.csv {
-            self.out.bytes(p, csv.as_bytes())?;
+        if let Some((p, csv)) = self.csv.take() {
+            self.out.bytes(&p, &csv.finish()?)?;
         }
         if let Some(r) = self.rec {
             r.finish(t, stop_confirmed, reason)?;

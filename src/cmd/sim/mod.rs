@@ -69,7 +69,7 @@ pub fn run(a: &SimArgs) -> Result<()> {
     report.faults = run.faults.iter().map(FaultRow::from).collect();
 
     if let Some(path) = &a.csv {
-        out.bytes(path, trajectory_csv(samples).as_bytes())?;
+        out.bytes(path, &trajectory_csv(samples)?)?;
     }
     if let Some(path) = &a.json {
         out.bytes(path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())?;

@@ -6,7 +6,6 @@ use pendulum_control::metrics::RunSummary;
 use pendulum_control::sim::Sample;
 
 use crate::cli::{ControllerKind, SensorKind, SimArgs};
-use crate::io::csv_f64;
 use crate::report::{GainsRow, SimReport};
 
 /// |θ| the rod must be back within over a run's last second, rad (1°: the
@@ -103,14 +102,9 @@ pub(super) fn print_summary(r: &SimReport) {
 }
 
 /// `t,theta,omega,x,v,force`, one row per control step.
-pub fn trajectory_csv(samples: &[Sample]) -> String {
-    let mut out = String::with_capacity(samples.len() * 80 + 32);
-    out.push_str("t,theta,omega,x,v,force\n");
-    for s in samples {
+pub fn trajectory_csv(samples: &[Sample]) -> anyhow::Result<Vec<u8>> {
+    crate::rows::to_bytes(samples.iter().map(|s| {
         let st = s.state;
-        let row = [s.t_s, st.theta_rad, st.omega_rad_s, st.x_m, st.v_m_s, s.command.force_n].map(csv_f64);
-        out.push_str(&row.join(","));
-        out.push('\n');
-    }
-    out
+        crate::rows::TrajectoryRow { t: s.t_s, theta: st.theta_rad, omega: st.omega_rad_s, x: st.x_m, v: st.v_m_s, force: s.command.force_n }
+    }))
 }

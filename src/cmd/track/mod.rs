@@ -19,6 +19,7 @@ use pendulum_vision::tracker::{StateEstimate, Tracker};
 
 pub use output::annotate;
 use output::{open_video, row};
+use crate::rows::{CsvWriter, TrackRow};
 
 use crate::cli::TrackArgs;
 
@@ -64,8 +65,7 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     // rows go to their temporary as they come (memory stays flat however long the input)
     let csv_tmp = out.stage(&a.csv)?;
     let csv_err = |e: std::io::Error| anyhow::anyhow!("cannot write {}: {e}", a.csv.display());
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_tmp).map_err(csv_err)?);
-    csv.write_all(b"frame,t,theta,omega,x,valid,theta_std,rms_px,tags,full_frame\n").map_err(csv_err)?;
+    let mut csv = CsvWriter::new::<TrackRow>(std::io::BufWriter::new(std::fs::File::create(&csv_tmp).map_err(csv_err)?)).with_context(|| format!("cannot write {}", a.csv.display()))?;
     let mut rec = match &a.mcap {
         Some(p) => Some(Recorder::create(&out.stage(p)?).with_context(|| format!("cannot write {}", p.display()))?),
         None => None,
@@ -74,9 +74,9 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     let mut frames: std::collections::VecDeque<Mat> = Default::default();
     let bar = crate::progress::bar(src.len_hint().unwrap_or(0) as u64, "tracking");
     let (mut n, mut valid) = (0usize, 0usize);
-    let mut emit = |ests: Vec<StateEstimate>, latency: &mut std::collections::VecDeque<f64>, frames: &mut std::collections::VecDeque<Mat>, writer: &mut Option<videoio::VideoWriter>, csv: &mut std::io::BufWriter<std::fs::File>, rec: &mut Option<Recorder>| -> Result<()> {
+    let mut emit = |ests: Vec<StateEstimate>, latency: &mut std::collections::VecDeque<f64>, frames: &mut std::collections::VecDeque<Mat>, writer: &mut Option<videoio::VideoWriter>, csv: &mut CsvWriter<std::io::BufWriter<std::fs::File>>, rec: &mut Option<Recorder>| -> Result<()> {
         for e in ests {
-            csv.write_all(row(&e).as_bytes()).map_err(csv_err)?;
+            csv.row(&row(&e)).with_context(|| format!("cannot write {}", a.csv.display()))?;
             valid += e.valid as usize;
             let lat = latency.pop_front().unwrap_or(f64::NAN);
             let img = frames.pop_front();
@@ -120,8 +120,7 @@ pub fn run(a: &TrackArgs) -> Result<()> {
     if n == 0 {
         anyhow::bail!("{}: no frames could be read", a.video);
     }
-    csv.flush().map_err(csv_err)?;
-    drop(csv);
+    csv.finish().and_then(|mut f| Ok(f.flush()?)).with_context(|| format!("cannot write {}", a.csv.display()))?;
     if let (Some(r), Some(p)) = (rec, &a.mcap) {
         r.finish().with_context(|| format!("cannot write {}", p.display()))?;
     }

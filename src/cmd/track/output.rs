@@ -10,7 +10,7 @@ use opencv::{imgproc, videoio};
 use pendulum_vision::rig::Rig;
 use pendulum_vision::tracker::StateEstimate;
 
-use crate::io::csv_f64;
+use crate::rows::TrackRow;
 
 /// Draws the tags, the fitted rod and the angle on a grey frame.
 pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
@@ -40,24 +40,12 @@ pub fn annotate(rig: &Rig, gray: &Mat, est: &StateEstimate) -> Result<Mat> {
 }
 
 /// The frame's CSV row.
-pub(super) fn row(e: &StateEstimate) -> String {
-    let (std, rms, tags) = match &e.measurement {
+pub(super) fn row(e: &StateEstimate) -> TrackRow {
+    let (theta_std, rms_px, tags) = match &e.measurement {
         Some(m) => (m.covariance[(0, 0)].sqrt(), m.rms_px, m.rod_tags + m.cart_tags),
         None => (f64::NAN, f64::NAN, 0),
     };
-    format!(
-        "{},{},{},{},{},{},{},{},{},{}\n",
-        e.frame,
-        csv_f64(e.t_s),
-        csv_f64(e.theta_rad),
-        csv_f64(e.omega_rad_s),
-        csv_f64(e.x_m),
-        e.valid as u8,
-        csv_f64(std),
-        csv_f64(rms),
-        tags,
-        e.full_frame as u8
-    )
+    TrackRow { frame: e.frame as u64, t: e.t_s, theta: e.theta_rad, omega: e.omega_rad_s, x: e.x_m, valid: e.valid as u8, theta_std, rms_px, tags, full_frame: e.full_frame as u8 }
 }
 
 /// A video writer for `path` (FFV1 for .mkv, MJPG for .avi, mp4v for .mp4),
