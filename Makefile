@@ -14,7 +14,8 @@ CARGO ?= cargo
 PENDULUM := target/release/pendulum
 PREFIX ?= /usr/local
 # Python tools the tests compare against (tests/scripts/requirements.txt): ROS 2 bag
-# writers for tests/rosbag.rs; numpy, Pillow and pupil-apriltags for tests/other_renderer.rs
+# writers for tests/rosbag.rs; numpy, Pillow and pupil-apriltags for tests/other_renderer.rs;
+# the jsonschema validator for tests/schemas.rs
 PYENV := target/pyenv
 PY_REQUIREMENTS := tests/scripts/requirements.txt
 # pyfuzzylite 8, the reference for the terms fuzzylite 6 lacks (tests/fuzzy_dialects.rs),

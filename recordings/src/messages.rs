@@ -8,17 +8,51 @@
 //! back as NaN.
 
 use serde::de::DeserializeOwned;
+use schemars::JsonSchema;
 use serde::{Deserialize, Deserializer, Serialize};
 
 /// A JSON topic of the contract: name and JSON schema.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy)]
 pub struct JsonTopic {
     /// Topic name.
     pub topic: &'static str,
     /// Schema name shown in Foxglove.
     pub schema_name: &'static str,
-    /// The JSON schema text.
-    pub schema: &'static str,
+    /// The JSON schema, derived from the message type by schemars.
+    schema: fn() -> String,
+}
+
+impl JsonTopic {
+    /// The JSON schema text (JSON Schema 2020-12, derived from the
+    /// message's own type: its fields, their types and their docs).
+    pub fn schema(&self) -> String {
+        (self.schema)()
+    }
+}
+
+/// The JSON schema of `M`, as text. A non-finite number is written as
+/// `null`, so every such field's type is `["number", "null"]`.
+/// A number that is written `null` when it is not finite (serde_json's
+/// way), and is still always there.
+struct NumberOrNull;
+
+impl JsonSchema for NumberOrNull {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "NumberOrNull".into()
+    }
+    fn inline_schema() -> bool {
+        true
+    }
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({ "type": ["number", "null"], "format": "double" })
+    }
+}
+
+/// Nested types (a command's gains) are inlined, not referenced, for
+/// readers that do not follow `$ref`.
+fn schema_of<M: JsonSchema>() -> String {
+    let generator = schemars::generate::SchemaSettings::draft2020_12().with(|s| s.inline_subschemas = true).into_generator();
+    generator.into_root_schema_for::<M>().as_value().to_string()
 }
 
 /// A message type of one JSON topic.
@@ -37,22 +71,27 @@ fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 
 /// `/pendulum/truth`: the simulated or rendered state. Datasets add the
 /// frame it belongs to and whether every rod tag is visible.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Truth {
     /// Time, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// θ, rad.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub theta: f64,
     /// ω, rad/s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub omega: f64,
     /// Cart position, m.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub x: f64,
     /// Cart velocity, m/s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub v: f64,
     /// Datasets: the 0-based frame this is the mid-exposure truth of.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -66,18 +105,20 @@ impl JsonMessage for Truth {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/truth",
         schema_name: "pendulum.Truth",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":"number","description":"rad"},"omega":{"type":"number","description":"rad/s"},"x":{"type":"number","description":"m"},"v":{"type":"number","description":"m/s"},"frame":{"type":"integer","description":"datasets: the frame this is the mid-exposure truth of"},"visible":{"type":"boolean","description":"datasets: every rod tag is in the image and uncovered"}},"required":["t","theta","omega","x","v"]}"#,
+        schema: schema_of::<Truth>,
     };
 }
 
 /// `/pendulum/angle_sensor`: an encoder or angle-sensor reading of θ.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AngleSensor {
     /// Time, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// θ, rad.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub theta: f64,
 }
 
@@ -85,18 +126,20 @@ impl JsonMessage for AngleSensor {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/angle_sensor",
         schema_name: "pendulum.AngleSensor",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":"number","description":"rad"}},"required":["t","theta"]}"#,
+        schema: schema_of::<AngleSensor>,
     };
 }
 
 /// `/pendulum/gyro`: the simulated rate gyro.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Gyro {
     /// Time, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// ω, rad/s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub omega: f64,
 }
 
@@ -104,18 +147,20 @@ impl JsonMessage for Gyro {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/gyro",
         schema_name: "pendulum.Gyro",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"omega":{"type":"number","description":"rad/s"}},"required":["t","omega"]}"#,
+        schema: schema_of::<Gyro>,
     };
 }
 
 /// `/cart/encoder`: the cart's position encoder.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Encoder {
     /// Time, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// Cart position, m.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub x: f64,
 }
 
@@ -123,18 +168,20 @@ impl JsonMessage for Encoder {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/cart/encoder",
         schema_name: "pendulum.Encoder",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"x":{"type":"number","description":"m"}},"required":["t","x"]}"#,
+        schema: schema_of::<Encoder>,
     };
 }
 
 /// `/cart/battery`: the cart's battery, where the cart reports it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Battery {
     /// Time, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// Voltage, V.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub volts: f64,
 }
 
@@ -142,15 +189,16 @@ impl JsonMessage for Battery {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/cart/battery",
         schema_name: "pendulum.Battery",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"volts":{"type":"number","description":"V"}},"required":["t","volts"]}"#,
+        schema: schema_of::<Battery>,
     };
 }
 
 /// `/pendulum/fault`: a sensor the observer dropped (`active`) or took back.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Fault {
     /// Time of the reading that decided it, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// `camera`, `encoder`, `angle_sensor` or `gyro`.
     pub sensor: String,
@@ -164,7 +212,7 @@ impl JsonMessage for Fault {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/fault",
         schema_name: "pendulum.Fault",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"sensor":{"type":"string"},"reason":{"type":"string"},"active":{"type":"boolean","description":"true: dropped; false: taken back"}},"required":["t","sensor","reason","active"]}"#,
+        schema: schema_of::<Fault>,
     };
 }
 
@@ -176,21 +224,25 @@ impl From<&pendulum_control::faults::FaultEvent> for Fault {
 
 /// `/pendulum/innovation`: one channel of a reading tested against the
 /// observer's prediction when it arrived.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Innovation {
     /// The time the reading describes, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// `camera_theta`, `camera_x`, `encoder`, `angle_sensor` or `gyro`.
     pub channel: String,
     /// Measured minus predicted (rad, m or rad/s).
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub residual: f64,
     /// The residual's predicted standard deviation, same unit.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub std: f64,
     /// (residual / std)².
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub nis: f64,
     /// Whether it was fused.
     pub fused: bool,
@@ -200,7 +252,7 @@ impl JsonMessage for Innovation {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/innovation",
         schema_name: "pendulum.Innovation",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"channel":{"type":"string"},"residual":{"type":"number","description":"measured minus predicted: rad, m or rad/s"},"std":{"type":"number"},"nis":{"type":"number"},"fused":{"type":"boolean"}},"required":["t","channel","residual","std","nis","fused"]}"#,
+        schema: schema_of::<Innovation>,
     };
 }
 
@@ -212,25 +264,30 @@ impl From<&pendulum_control::faults::Innovation> for Innovation {
 
 /// `/pendulum/estimate`: the estimated state. θ, ω and x are `null` when
 /// nothing could be estimated.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Estimate {
     /// Time, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// θ, rad.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub theta: f64,
     /// ω, rad/s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub omega: f64,
     /// Cart position, m.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub x: f64,
     /// Whether this time's image gave a measurement.
     pub valid: bool,
     /// The camera's latency, ms from mid-exposure to arrival (sim); the
     /// frame's processing time (track, and live's per-frame estimate).
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub latency_ms: f64,
     /// sim and live: ms the observer predicted past its newest reading.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -257,7 +314,7 @@ impl JsonMessage for Estimate {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/estimate",
         schema_name: "pendulum.Estimate",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency, ms from mid-exposure to arrival (sim); the frame's processing time (track, live)"},"horizon_ms":{"type":"number","description":"sim and live: ms the observer predicted past its newest reading"},"v":{"type":"number","description":"sim and live, the loop's state: the cart's velocity, m/s"},"actuator_gain":{"type":"number","description":"sim and live: the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+        schema: schema_of::<Estimate>,
     };
 }
 
@@ -265,7 +322,7 @@ impl JsonMessage for Estimate {
 /// state the controller acted on, predicted to the tick from every reading
 /// so far. `/pendulum/estimate` in a live recording is each frame's own
 /// estimate instead, stamped with the frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(transparent)]
 pub struct LoopState(pub Estimate);
 
@@ -273,12 +330,12 @@ impl JsonMessage for LoopState {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/pendulum/state",
         schema_name: "pendulum.LoopState",
-        schema: r#"{"type":"object","description":"the loop's observer at a control tick","properties":{"t":{"type":"number","description":"s"},"theta":{"type":["number","null"],"description":"rad"},"omega":{"type":["number","null"],"description":"rad/s"},"x":{"type":["number","null"],"description":"m"},"valid":{"type":"boolean"},"latency_ms":{"type":["number","null"],"description":"the camera's latency in use, ms"},"horizon_ms":{"type":"number","description":"ms the observer predicted past its newest reading"},"v":{"type":"number","description":"the cart's velocity, m/s"},"actuator_gain":{"type":"number","description":"the observer's force delivered per force commanded"}},"required":["t","theta","omega","x","valid","latency_ms"]}"#,
+        schema: schema_of::<LoopState>,
     };
 }
 
 /// A PID's gains at one instant (gain-scheduled controllers change them).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Gains {
     /// Proportional gain.
     pub kp: f64,
@@ -296,13 +353,15 @@ impl From<pendulum_control::pid::Gains> for Gains {
 
 /// `/cart/command`: the force sent to the cart. A live run's last message
 /// is the stop, with `stop` and `reason`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Command {
     /// Time, s.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub t: f64,
     /// Force along +X, N.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "NumberOrNull")]
     pub force: f64,
     /// The controller's gains, when it has them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -331,7 +390,7 @@ impl JsonMessage for Command {
     const TOPIC: JsonTopic = JsonTopic {
         topic: "/cart/command",
         schema_name: "pendulum.Command",
-        schema: r#"{"type":"object","properties":{"t":{"type":"number","description":"s"},"force":{"type":"number","description":"N"},"gains":{"type":"object","properties":{"kp":{"type":"number"},"ki":{"type":"number"},"kd":{"type":"number"}}},"stop":{"type":"boolean","description":"the final message of a live run: the cart confirmed the stop"},"reason":{"type":"string","description":"why the motors were stopped"},"hold_velocity":{"type":"number","description":"m/s: the velocity a motor-driven cart's back-EMF was compensated at"}},"required":["t","force"]}"#,
+        schema: schema_of::<Command>,
     };
 }
 
@@ -375,7 +434,7 @@ mod tests {
     #[test]
     fn every_schema_is_json_that_requires_what_the_type_always_writes() {
         for t in JSON_TOPICS {
-            let v: serde_json::Value = serde_json::from_str(t.schema).unwrap();
+            let v: serde_json::Value = serde_json::from_str(&t.schema()).unwrap();
             let required: Vec<&str> = v["required"].as_array().unwrap().iter().map(|r| r.as_str().unwrap()).collect();
             assert!(required.contains(&"t"), "{}", t.topic);
             for r in required {

@@ -67,7 +67,7 @@ impl Recorder {
 
     /// Declares a JSON topic (idempotent).
     pub fn add_json_topic(&mut self, t: &JsonTopic) -> Result<()> {
-        self.add_topic(t.topic, t.schema_name, "jsonschema", t.schema.as_bytes(), "json")
+        self.add_topic(t.topic, t.schema_name, "jsonschema", t.schema().as_bytes(), "json")
     }
 
     /// Declares a topic with a foxglove well-known schema (protobuf).

@@ -37,7 +37,7 @@ pub struct LiveView {
 fn json_channel(t: &JsonTopic) -> Result<Arc<RawChannel>> {
     ChannelBuilder::new(t.topic)
         .message_encoding("json")
-        .schema(Schema::new(t.schema_name, "jsonschema", t.schema.as_bytes().to_vec()))
+        .schema(Schema::new(t.schema_name, "jsonschema", t.schema().into_bytes()))
         .build_raw()
         .map_err(|error| RecordingError::View { what: format!("cannot create the {} channel", t.topic), error })
 }
