@@ -4,18 +4,14 @@
 mod common;
 use common::*;
 use std::io::{BufRead, BufReader, Write};
-use std::os::fd::FromRawFd;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 
 /// A pseudo-terminal pair: the master side for the fake board, the slave's path for the driver.
 fn pty() -> (std::fs::File, String, std::fs::File) {
-    let (mut master, mut slave) = (0, 0);
-    let rc = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
-    assert_eq!(rc, 0, "openpty");
-    let name = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(slave)) }.to_string_lossy().to_string();
-    unsafe { (std::fs::File::from_raw_fd(master), name, std::fs::File::from_raw_fd(slave)) }
+    let p = pendulum_sim::pty::open(None).expect("openpty");
+    (p.master, p.path, p.slave)
 }
 
 // the CRC itself is checked against the CRC-8/SMBUS check value in the control crate

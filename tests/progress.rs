@@ -3,17 +3,12 @@
 mod common;
 use common::*;
 use std::io::Read;
-use std::os::fd::FromRawFd;
 use std::process::{Command, Stdio};
 
-/// Runs `pendulum ARGS…` with stderr on a 120-column pseudo-terminal and
+/// Runs `pendulum ARGS…` with stderr on a 160-column pseudo-terminal and
 /// returns everything the program drew there.
 fn on_a_terminal(args: &[&str]) -> String {
-    let (mut master, mut slave) = (0, 0);
-    let size = libc::winsize { ws_row: 40, ws_col: 160, ws_xpixel: 0, ws_ypixel: 0 };
-    let rc = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), &size) };
-    assert_eq!(rc, 0, "openpty");
-    let (mut master, slave) = unsafe { (std::fs::File::from_raw_fd(master), std::fs::File::from_raw_fd(slave)) };
+    let pendulum_sim::pty::Pty { mut master, slave, .. } = pendulum_sim::pty::open(Some((40, 160))).expect("openpty");
     let mut child = Command::new(env!("CARGO_BIN_EXE_pendulum")).args(args).stdout(Stdio::null()).stderr(Stdio::from(slave)).spawn().expect("spawn pendulum");
     // read until the last slave descriptor closes (EIO on Linux)
     let reader = std::thread::spawn(move || {

@@ -11,7 +11,8 @@
 //!   `live --camera sim`;
 //! - [`nxt_brick`]: a simulated LEGO NXT brick on a pseudo-terminal, with
 //!   the firmware's timing, whose motors can drive that rig
-//!   (`--cart nxt:sim`, and the NXT driver's tests).
+//!   (`--cart nxt:sim`, and the NXT driver's tests);
+//! - [`pty`]: the pseudo-terminal pairs such devices sit on.
 //!
 //! # Conventions
 //! - Geometry and units of `shared/interfaces.md` §1 (θ from upright, positive
@@ -21,6 +22,7 @@
 pub mod camera;
 pub mod live_rig;
 pub mod nxt_brick;
+pub mod pty;
 pub mod vision_loop;
 #[cfg(test)]
 mod blur_tests;

@@ -127,21 +127,6 @@ fn open_port(path: &str) -> Result<Box<dyn serialport::SerialPort>> {
 /// A pseudo-terminal pair, raw: (master, slave path, slave). The
 /// simulated brick and the driver tests talk over it.
 fn pty() -> std::io::Result<(std::fs::File, String, std::fs::File)> {
-    use std::os::fd::FromRawFd;
-    let (mut master, mut slave) = (0, 0);
-    // SAFETY: openpty writes two descriptors we then own
-    if unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    // SAFETY: both descriptors were just opened for us
-    let (master_file, slave_file) = unsafe { (std::fs::File::from_raw_fd(master), std::fs::File::from_raw_fd(slave)) };
-    // ttyname_r: ptys are opened from several threads at once
-    let mut buf = [0 as libc::c_char; 128];
-    // SAFETY: the buffer outlives the call and its length is given
-    if unsafe { libc::ttyname_r(slave, buf.as_mut_ptr(), buf.len()) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    // SAFETY: ttyname_r wrote a NUL-terminated name into buf
-    let name = unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().to_string();
-    Ok((master_file, name, slave_file))
+    let p = pendulum_sim::pty::open(None)?;
+    Ok((p.master, p.path, p.slave))
 }
