@@ -1,7 +1,8 @@
 //! The camera in the simulated loop: a [`Sensor`] that renders what the
 //! camera sees of the simulated state (exposure blur from the physics
 //! steps), delivers each frame after the camera's latency, tracks it with
-//! the causal tracker, and hands each fit to the loop's observer as a
+//! the causal tracker through the same front end as `live`
+//! ([`pendulum_vision::front_end`]), and hands each fit to the loop's observer as a
 //! reading stamped at mid-exposure (the observer predicts it to "now").
 
 use std::cell::RefCell;
@@ -13,6 +14,7 @@ use pendulum_control::plant::State;
 use pendulum_control::sensor::Sensor;
 use pendulum_vision::fit::AngleMeasurement;
 use pendulum_vision::rig::Rig;
+use pendulum_vision::front_end::{Arrival, VisionFrontEnd};
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
 use pendulum_datasets::effects::ImageEffects;
@@ -40,7 +42,7 @@ pub struct VisionStats {
 /// The camera-and-tracker sensor.
 pub struct VisionSensor {
     camera: CameraSim,
-    tracker: Tracker,
+    front: VisionFrontEnd,
     history: VecDeque<(f64, State)>,
     next_frame: usize,
     in_flight: VecDeque<Exposed>,
@@ -77,7 +79,7 @@ impl VisionSensor {
         let tracker = Tracker::new(&tracked, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
         Ok(Self {
             camera,
-            tracker,
+            front: VisionFrontEnd::new(tracker, 0.0),
             history: VecDeque::new(),
             next_frame: 0,
             in_flight: VecDeque::new(),
@@ -146,17 +148,19 @@ impl Sensor for VisionSensor {
         while self.in_flight.front().is_some_and(|f| f.ready_s <= t_s + 1e-9) {
             let Some(f) = self.in_flight.pop_front() else { break };
             self.stats.delivered += 1;
-            if let Ok(est) = self.tracker.process(&f.frame) {
+            let t_frame = f.frame.t_s;
+            // the simulated camera stamps its frames at mid-exposure
+            if let Ok(front) = self.front.frame(f.frame, Arrival::Stamped) {
                 if let Some(r) = &self.recorded {
-                    r.borrow_mut().estimates.extend(est.iter().map(|e| (e.t_s, e.theta_rad, e.omega_rad_s, e.x_m, e.valid)));
+                    r.borrow_mut().estimates.extend(front.estimates.iter().map(|e| (e.t_s, e.theta_rad, e.omega_rad_s, e.x_m, e.valid)));
                 }
-                for (t, m) in est.iter().filter(|e| e.valid).filter_map(|e| e.camera_measurement()) {
+                for (t, m) in front.fits() {
                     self.stats.frames_valid += 1;
                     out.extend(camera_reading(t, &m));
                 }
             }
             if let (Some(j), Some(r)) = (f.jpeg, &self.recorded) {
-                r.borrow_mut().images.push((f.frame.t_s, j));
+                r.borrow_mut().images.push((t_frame, j));
             }
         }
     }

@@ -33,6 +33,7 @@ pub mod deblur;
 pub mod detect;
 pub mod error;
 pub mod estimate;
+pub mod front_end;
 pub mod prefetch;
 pub mod refine;
 pub mod fit;

@@ -15,6 +15,7 @@ use pendulum_control::session::{LoopEvent, LoopSession};
 use pendulum_control::step::{ControlOutput, Tick};
 use pendulum_recordings::messages as msg;
 use pendulum_sim::vision_loop::camera_reading;
+use pendulum_vision::front_end::{Arrival, FrontEndOutput};
 use pendulum_vision::source::Frame;
 use pendulum_vision::tracker::StateEstimate;
 
@@ -38,10 +39,8 @@ pub(super) struct Driver {
     /// The next frame to handle (the first, at the start).
     pub pending: Option<Captured>,
     next_tick: f64,
-    /// The frames' period as they arrive, s, and the last frame's tick.
+    /// How the frames come, to space the timer's ticks between them.
     frames: FramePace,
-    /// The least delivery delay of a capture-stamped frame, s.
-    fastest: f64,
     /// When each of the rig's tags was last seen, s: a watchdog's stop names the missing.
     pub last_seen: BTreeMap<u32, f64>,
     /// Each frame's capture-to-command latency, ms.
@@ -50,7 +49,7 @@ pub(super) struct Driver {
 
 impl Driver {
     pub fn new(clock: Clock, latency_s: f64, duration_s: Option<f64>, rate_hz: f64, motors_off: bool, fuse_encoder: bool, first: Captured) -> Self {
-        Self { clock, latency_s, duration_s, tick_s: 1.0 / rate_hz, motors_off, fuse_encoder, pending: Some(first), next_tick: 0.0, frames: FramePace::default(), fastest: f64::INFINITY, last_seen: BTreeMap::new(), latencies: Vec::new() }
+        Self { clock, latency_s, duration_s, tick_s: 1.0 / rate_hz, motors_off, fuse_encoder, pending: Some(first), next_tick: 0.0, frames: FramePace::default(), last_seen: BTreeMap::new(), latencies: Vec::new() }
     }
 
     /// Runs until a stop: its reason, or the error that ended it.
@@ -151,33 +150,20 @@ impl Driver {
     /// Tracks a frame and hands its fit to the session.
     fn track(&mut self, o: &mut Opened, session: &mut LoopSession, (frame, captured, stamped): Captured) -> Result<Tracked> {
         let arrived = self.clock.since(captured);
-        // with capture stamps, the frame that came soonest after its stamp
-        // fixes the clock offset, and every later one is put back by its
-        // extra delivery delay
-        let jitter = if stamped {
-            let d = arrived - frame.t_s;
-            self.fastest = self.fastest.min(d);
-            d - self.fastest
-        } else {
-            0.0
-        };
-        let t_mid = arrived - jitter - self.latency_s;
         // the simulated camera's stamp is the true mid-exposure on its rig's clock
         let capture_s = frame.t_s;
-        let frame = Frame { t_s: t_mid, ..frame };
-        let est = o.tracker.process(&frame)?.pop();
-        if let Some(e) = &est {
+        let out = o.front.frame(frame, Arrival::Live { arrived_s: arrived, capture_stamped: stamped })?;
+        for e in &out.estimates {
             for d in &e.detections {
                 self.last_seen.insert(d.id, arrived);
             }
         }
         // stamped at mid-exposure, or where a rolling shutter's fit sits
-        if let Some((t, m)) = est.as_ref().filter(|e| e.valid).and_then(|e| e.camera_measurement()) {
-            if let Some(r) = camera_reading(t, &m) {
-                session.handle_reading(r, arrived)?;
-            }
+        for r in out.fits().filter_map(|(t, m)| camera_reading(t, &m)) {
+            session.handle_reading(r, arrived)?;
         }
-        Ok((frame, captured, est, capture_s))
+        let FrontEndOutput { frame, mut estimates } = out;
+        Ok((frame, captured, estimates.pop(), capture_s))
     }
 }
 

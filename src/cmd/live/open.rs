@@ -10,6 +10,7 @@ use pendulum_control::cart::Cart;
 use pendulum_control::plant::{Plant, State};
 use pendulum_sim::live_rig::LiveRig;
 use pendulum_vision::prefetch::Prefetch;
+use pendulum_vision::front_end::VisionFrontEnd;
 use pendulum_vision::tracker::{Tracker, TrackerConfig};
 
 use super::capture::{first_frame, measured_link, start_capture, Captured};
@@ -20,7 +21,8 @@ use crate::cli::LiveArgs;
 /// What a run has open once the cart has answered (with the frame it
 /// starts on, beside it).
 pub(super) struct Opened {
-    pub tracker: Tracker,
+    /// The tracker, with each frame's arrival put back to its mid-exposure.
+    pub front: VisionFrontEnd,
     /// Set by Ctrl-C or SIGTERM.
     pub interrupted: Arc<AtomicBool>,
     pub sim_rig: Option<LiveRig>,
@@ -31,6 +33,7 @@ pub(super) struct Opened {
 pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> {
     let rig = &plan.rig;
     let tracker = Tracker::new(rig, TrackerConfig { smoother_lag: 0, ..TrackerConfig::default() })?;
+    let front = VisionFrontEnd::new(tracker, plan.settings.latency_s);
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
@@ -88,5 +91,5 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
     if let Some(r) = &sim_rig {
         r.start_run_at(first.0.t_s);
     }
-    Ok((Opened { tracker, interrupted, sim_rig, cap, cart }, first))
+    Ok((Opened { front, interrupted, sim_rig, cap, cart }, first))
 }

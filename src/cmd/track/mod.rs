@@ -15,6 +15,7 @@ use pendulum_recordings::messages::{seconds_to_ns, Estimate};
 use pendulum_recordings::recorder::Recorder;
 use pendulum_vision::prefetch::{Prefetch, Queue};
 use pendulum_vision::source::FrameSource;
+use pendulum_vision::front_end::{Arrival, VisionFrontEnd};
 use pendulum_vision::tracker::{StateEstimate, Tracker};
 
 pub use output::annotate;
@@ -59,7 +60,8 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         // blur-aware detection: --exposure-ms, else a dataset's own exposure, else the rig's
         cfg.exposure_s = a.exposure_ms.map(|e| e * 1e-3).or_else(|| super::dataset_exposure_s(&a.video));
     }
-    let mut tracker = Tracker::new(&rig, cfg)?;
+    // a file's frames are stamped: at mid-exposure once shifted below
+    let mut front = VisionFrontEnd::new(Tracker::new(&rig, cfg)?, 0.0);
     // every output to a temporary; renamed into place only when all are complete
     let mut out = crate::io::Outputs::default();
     // rows go to their temporary as they come (memory stays flat however long the input)
@@ -109,13 +111,14 @@ pub fn run(a: &TrackArgs) -> Result<()> {
             frames.push_back(frame.gray.clone());
         }
         let start = Instant::now();
-        let ests = tracker.process(&frame).with_context(|| format!("{}: frame {}", a.video, frame.index))?;
+        let index = frame.index;
+        let ests = front.frame(frame, Arrival::Stamped).with_context(|| format!("{}: frame {index}", a.video))?.estimates;
         latency.push_back(start.elapsed().as_secs_f64() * 1e3);
         emit(ests, &mut latency, &mut frames, &mut writer, &mut csv, &mut rec)?;
         n += 1;
         bar.set_position(n as u64);
     }
-    emit(tracker.flush(), &mut latency, &mut frames, &mut writer, &mut csv, &mut rec)?;
+    emit(front.flush(), &mut latency, &mut frames, &mut writer, &mut csv, &mut rec)?;
     bar.finish_and_clear();
     if n == 0 {
         anyhow::bail!("{}: no frames could be read", a.video);
@@ -128,6 +131,6 @@ pub fn run(a: &TrackArgs) -> Result<()> {
         w.release()?;
     }
     out.commit()?;
-    report::report(a, &mut src, &tracker, n, valid, &rig_name);
+    report::report(a, &mut src, front.tracker(), n, valid, &rig_name);
     Ok(())
 }
