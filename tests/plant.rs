@@ -166,7 +166,7 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     // unweighed and the delay not given, it cannot be fitted, and the
     // refusal says what would let it
     let e = fails(&["calibrate", "plant", &p(&swing), &p(&delayed), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
-    assert!(e.contains("cart's mass") && e.contains("delay"), "{e}");
+    assert!(e.contains("counts lag 1") && e.contains("cart's mass") && e.contains("--force-delay-ms"), "{e}");
 
     // not weighed, the weaker motors hide in a heavier cart
     let unweighed = dir.path().join("unweighed.toml");

@@ -51,6 +51,15 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let mut driven = Vec::new();
     for path in recs {
         let (rec, frames, lag) = read(path, &rig, &given.motor)?;
+        // counts sampled late say the link delays its telegrams, so the
+        // commands act late too: a delay only the cart's mass lets be fitted
+        if let (Some(l), None, None) = (lag, cart_mass, force_delay_ms) {
+            bail!(
+                "{}: the encoder's counts lag {:.1} ms behind the camera's cart x, so the link delays its telegrams and the commands act late by a delay the fit cannot tell from the cart's mass: give the cart's mass (`--cart-mass`, the delay is then fitted) or the delay (`--force-delay-ms`)",
+                path.display(),
+                l * 1e3
+            );
+        }
         let kind = if rec.force.is_empty() { "swing (no forces)" } else { "driven (forces recorded)" };
         let lag = lag.map_or(String::new(), |l| format!(" (the encoder's, sampled {:.1} ms after their stamps by the camera's cart x: restamped)", l * 1e3));
         // the rig written keeps this one's camera and tags: its tracking is the check
