@@ -423,6 +423,10 @@ pub enum Delay {
     Given(f64),
     /// Searched when the cart's mass is given; else taken as 0.
     Search,
+    /// Not given, over a link whose encoder counts were found `lag_s`
+    /// late (so its commands act late too): searched when the cart's mass
+    /// is given; else the fit is refused once the cart is seen to move.
+    Lagged(f64),
 }
 
 /// Fits the cart's equation, integrated over spans, over the recordings
@@ -462,9 +466,9 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
     // in one simulated run): fitted only with both given
     let fit_gain = total_mass_given.is_some() && ml_given.is_some();
     let best = match (total_mass_given, delay) {
-        (Some(mt), Delay::Search) => search_delay(&pts, ml_given, mt, fit_gain, windows)?,
+        (Some(mt), Delay::Search | Delay::Lagged(_)) => search_delay(&pts, ml_given, mt, fit_gain, windows)?,
         (_, Delay::Given(d)) => fit_cart_at(&pts, ml_given, total_mass_given, fit_gain, windows, d)?,
-        (None, Delay::Search) => fit_cart_at(&pts, ml_given, None, false, windows, 0.0)?,
+        (None, Delay::Search | Delay::Lagged(_)) => fit_cart_at(&pts, ml_given, None, false, windows, 0.0)?,
     };
     if best.accel_rms < MIN_ACCEL_RMS {
         return Err(CalibError::Other(format!(
@@ -477,6 +481,12 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
     }
     if !(best.total_mass > 0.0) {
         return Err(CalibError::Other(format!("the driven cart gives M + m = {:.3} kg: are the forces' signs those of +X?", best.total_mass)));
+    }
+    if let (None, Delay::Lagged(lag)) = (total_mass_given, delay) {
+        return Err(CalibError::Other(format!(
+            "the encoder's counts lag {:.1} ms behind the camera's cart x, so the link delays its telegrams and the commands act late by a delay the fit cannot tell from the cart's mass: give the cart's mass (`--cart-mass`, the delay is then fitted) or the delay (`--force-delay-ms`)",
+            lag * 1e3
+        )));
     }
     if ml_given.is_none() && !(best.ml > 0.0 && best.ml_std < 0.1 * best.ml) {
         return Err(CalibError::Other(format!(
@@ -796,6 +806,14 @@ mod tests {
         // the mass not given: the delay cannot be told, and is taken as 0
         let fit = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), Delay::Search).unwrap();
         assert!(!fit.delay_searched && fit.delay_s == 0.0, "{fit:?}");
+        // over a link whose counts were found late, that 0 would be wrong:
+        // refused without the mass, searched with it as before
+        let e = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), Delay::Lagged(0.012)).unwrap_err().to_string();
+        assert!(e.contains("lag 12.0 ms") && e.contains("--cart-mass") && e.contains("--force-delay-ms"), "{e}");
+        let lagged = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Lagged(0.012)).unwrap();
+        let searched = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Search).unwrap();
+        assert_eq!((lagged.delay_s, lagged.gain), (searched.delay_s, searched.gain));
+        assert!(lagged.delay_searched && (lagged.delay_s - 0.012).abs() < 2e-4, "{lagged:?}");
     }
 
     #[test]

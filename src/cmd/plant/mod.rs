@@ -37,7 +37,7 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     if let Some(d) = force_delay_ms.filter(|d| !(d.is_finite() && d.abs() <= 500.0)) {
         bail!("--force-delay-ms must be a finite number of ms within ±500, got {d}");
     }
-    let delay = force_delay_ms.map_or(Delay::Search, |d| Delay::Given(d * 1e-3));
+    let mut delay = force_delay_ms.map_or(Delay::Search, |d| Delay::Given(d * 1e-3));
     let poles = super::tune::design_poles(poles)?;
     let first = recs[0].to_string_lossy().to_string();
     let (rig, rig_name) = super::rig_for_input(rig_path, &first)?;
@@ -53,12 +53,8 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
         let (rec, frames, lag) = read(path, &rig, &given.motor)?;
         // counts sampled late say the link delays its telegrams, so the
         // commands act late too: a delay only the cart's mass lets be fitted
-        if let (Some(l), None, None) = (lag, cart_mass, force_delay_ms) {
-            bail!(
-                "{}: the encoder's counts lag {:.1} ms behind the camera's cart x, so the link delays its telegrams and the commands act late by a delay the fit cannot tell from the cart's mass: give the cart's mass (`--cart-mass`, the delay is then fitted) or the delay (`--force-delay-ms`)",
-                path.display(),
-                l * 1e3
-            );
+        if let (Some(l), Delay::Search) = (lag, delay) {
+            delay = Delay::Lagged(l);
         }
         let kind = if rec.force.is_empty() { "swing (no forces)" } else { "driven (forces recorded)" };
         let lag = lag.map_or(String::new(), |l| format!(" (the encoder's, sampled {:.1} ms after their stamps by the camera's cart x: restamped)", l * 1e3));
