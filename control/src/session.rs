@@ -8,7 +8,9 @@
 //! Inside, a [`ControlStep`] (observer, controller, supervisor) does the
 //! work; the session turns its outcomes into events in the order they
 //! happened:
-//! - [`LoopEvent::Reading`] for each reading handed in;
+//! - [`LoopEvent::Reading`] for each reading handed in, and
+//!   [`LoopEvent::CartReading`] for each of a cart's own (before the
+//!   observer reading it makes, when the session fuses it);
 //! - [`LoopEvent::Innovation`] for each of the observer's tests of one,
 //!   and [`LoopEvent::Fault`] for each sensor dropped or taken back;
 //! - [`LoopEvent::Command`] for each tick's command (with the estimate it
@@ -20,10 +22,11 @@
 
 use std::collections::VecDeque;
 
+use crate::cart::ReadingKind;
 use crate::controller::Controller;
 use crate::error::Result;
 use crate::faults::{FaultEvent, Innovation};
-use crate::observer::{Observer, SensorReading};
+use crate::observer::{Observer, Reading, SensorReading};
 use crate::plant::Plant;
 use crate::safety::StopReason;
 use crate::step::{ControlOutput, ControlStep, StepConfig, Tick};
@@ -36,6 +39,15 @@ pub enum LoopEvent {
         /// The reading, stamped with the time it describes.
         reading: SensorReading,
         /// When it arrived, on the caller's clock, s.
+        arrived_s: f64,
+    },
+    /// A reading of the cart's own sensors, on the caller's clock.
+    CartReading {
+        /// What was measured.
+        kind: ReadingKind,
+        /// When it was sampled (the driver's best estimate), s.
+        t_s: f64,
+        /// When it arrived, s.
         arrived_s: f64,
     },
     /// The observer's test of one channel of a reading.
@@ -62,13 +74,37 @@ pub struct LoopSession {
     events: VecDeque<LoopEvent>,
     /// Whether the stop has been told as an event.
     stop_told: bool,
+    /// The cart encoder's step, m, when its readings are fused.
+    encoder_step_m: Option<f64>,
 }
 
 impl LoopSession {
     /// A session for `plant` with `controller`, armed at `t0_s` (the
     /// watchdog counts from there).
     pub fn new(plant: Plant, controller: Box<dyn Controller>, cfg: &StepConfig, t0_s: f64) -> Result<Self> {
-        Ok(Self { step: ControlStep::new(plant, controller, cfg, t0_s)?, command: None, events: VecDeque::new(), stop_told: false })
+        Ok(Self { step: ControlStep::new(plant, controller, cfg, t0_s)?, command: None, events: VecDeque::new(), stop_told: false, encoder_step_m: None })
+    }
+
+    /// Fuses the cart encoder's readings, of `step_m` a count, into the
+    /// estimate (a push shows there at once, long before the camera's
+    /// frame of it arrives). Without this they are only told as events, as
+    /// the cart's angle sensor and battery always are: a 1° angle sensor is
+    /// recorded beside the camera, not fused with it.
+    pub fn fuse_encoder(mut self, step_m: f64) -> Self {
+        self.encoder_step_m = Some(step_m);
+        self
+    }
+
+    /// A reading of the cart's own sensors, sampled at `t_s` (give or take
+    /// `t_std_s`, RMS) and arrived at `arrived_s`. It is told as an event,
+    /// and an encoder's is then handed to the observer as
+    /// [`Self::handle_reading`] does, when the session fuses it.
+    pub fn handle_cart_reading(&mut self, kind: ReadingKind, t_s: f64, t_std_s: f64, arrived_s: f64) -> Result<()> {
+        self.events.push_back(LoopEvent::CartReading { kind, t_s, arrived_s });
+        match (kind, self.encoder_step_m) {
+            (ReadingKind::Encoder { x_m }, Some(step_m)) => self.handle_reading(SensorReading::within(t_s, t_std_s, Reading::Encoder { x_m, step_m }), arrived_s),
+            _ => Ok(()),
+        }
     }
 
     /// A reading that arrived at `arrived_s`, describing the time in its
@@ -182,6 +218,30 @@ mod tests {
         assert_eq!(stops.len(), 1, "{stops:?}");
         assert!(matches!(&stops[0], LoopEvent::Stopped { t_s, reason: StopReason::ThetaLimit { .. } } if *t_s == 0.01), "{stops:?}");
         assert!(matches!(s.poll_command(), Some(Tick::Stop(StopReason::ThetaLimit { .. }))));
+    }
+
+    #[test]
+    fn a_cart_reading_is_told_and_only_a_fused_encoder_reaches_the_observer() {
+        let angle = ReadingKind::AngleSensor { theta_rad: 0.3 };
+        let encoder = ReadingKind::Encoder { x_m: 0.01 };
+        for fused in [false, true] {
+            let s = session();
+            let mut s = if fused { s.fuse_encoder(1e-4) } else { s };
+            s.handle_reading(SensorReading::at(0.0, Reading::FullState(State::at_angle(0.0))), 0.0).unwrap();
+            events(&mut s);
+            s.handle_cart_reading(angle, 0.01, 0.0, 0.02).unwrap();
+            s.handle_cart_reading(encoder, 0.015, 0.005, 0.03).unwrap();
+            let ev = events(&mut s);
+            assert_eq!(ev[0], LoopEvent::CartReading { kind: angle, t_s: 0.01, arrived_s: 0.02 });
+            assert_eq!(ev[1], LoopEvent::CartReading { kind: encoder, t_s: 0.015, arrived_s: 0.03 });
+            let reading = SensorReading::within(0.015, 0.005, Reading::Encoder { x_m: 0.01, step_m: 1e-4 });
+            let observed = ev.iter().any(|e| matches!(e, LoopEvent::Reading { reading: r, .. } if *r == reading));
+            assert_eq!(observed, fused, "{ev:?}");
+            // the angle sensor's 0.3 rad never reaches the estimate
+            s.handle_timeout(0.03);
+            let Some(Tick::Command(out)) = s.poll_command() else { panic!() };
+            assert!(out.estimate.unwrap().state.theta_rad.abs() < 0.01, "{out:?}");
+        }
     }
 
     #[test]

@@ -236,7 +236,7 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
                         sample.command = out.command;
                         hold_v = out.hold_velocity_m_s;
                     }
-                    LoopEvent::Stopped { .. } => {}
+                    LoopEvent::CartReading { .. } | LoopEvent::Stopped { .. } => {}
                 }
             }
             sample.stopped = matches!(session.poll_command(), Some(Tick::Stop(_)));

@@ -7,7 +7,9 @@
 mod capture;
 mod check;
 mod driver;
+mod events;
 mod open;
+mod pace;
 mod plan;
 mod record;
 mod settings;
@@ -43,12 +45,15 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     }
     let step_cfg = StepConfig { observer: plan.settings.observer.clone(), safety, dither: plan.settings.dither };
     let mut step = LoopSession::new(plan.plant_model, controller, &step_cfg, TIME_LEAD_S)?;
+    if !a.no_encoder {
+        step = step.fuse_encoder(o.cart.encoder_step_m());
+    }
     let mut sinks = sinks::Sinks::create(a, &plan, clock, o.sim_rig.as_ref(), first.0.t_s)?;
     let mut status = status::Status::new(a, &plan);
     // the frames the loop skipped, not those before it
     let dropped_before = o.cap.dropped();
     let s = &plan.settings;
-    let mut driver = driver::Driver::new(clock, s.latency_s, s.duration_s, a.rate, plan.motors_off, !a.no_encoder, first);
+    let mut driver = driver::Driver::new(clock, s.latency_s, s.duration_s, a.rate, plan.motors_off, first);
     let result = driver.run(&mut o, &mut step, &mut sinks, &mut status);
     // whatever happened: motors off first
     let stopped = o.cart.stop();
