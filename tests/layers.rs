@@ -2,7 +2,7 @@
 //! it, read from `cargo metadata`. Dev-dependencies are left out: a test
 //! may render frames with the crate above it. And no report is built by
 //! hand with `serde_json::json!` outside tests: every report is a typed
-//! struct (`src/report.rs`).
+//! struct (`src/report.rs`). And no file in `src/cmd/` is over 150 lines.
 //!
 //! | layer | crates |
 //! |---|---|
@@ -116,3 +116,21 @@ fn no_json_macro_outside_tests() {
     assert!(found.is_empty(), "reports built with json! instead of a typed struct: {}", found.join(", "));
 }
 
+
+/// The verbs are thin drivers over the crates: no file in `src/cmd/` is
+/// longer than 150 lines (issue #23's goal), its unit tests included.
+#[test]
+fn every_verb_file_is_at_most_150_lines() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    rust_files(&root.join("src/cmd"), &mut files);
+    assert!(files.len() > 20, "{} verb files: the walk missed the tree", files.len());
+    let long: Vec<String> = files
+        .iter()
+        .filter_map(|f| {
+            let n = std::fs::read_to_string(f).expect("a source file").lines().count();
+            (n > 150).then(|| format!("{} ({n} lines)", f.strip_prefix(root).unwrap_or(f).display()))
+        })
+        .collect();
+    assert!(long.is_empty(), "verb files over 150 lines: {}", long.join(", "));
+}
