@@ -324,6 +324,12 @@ pub struct SimArgs {
     /// velocity (times `--actuator-gain`). Default: the force itself.
     #[arg(long, value_name = "VOLTS", allow_negative_numbers = true)]
     pub battery: Option<f64>,
+    /// With `--battery`: the battery's internal resistance, Ω (0 to 5). It
+    /// sags as the motors pull; the driver, as live's, knows only the
+    /// voltage (six tired alkaline cells: 2 Ω or more; LEGO's rechargeable
+    /// pack: a few tenths).
+    #[arg(long, value_name = "OHMS", allow_negative_numbers = true, requires = "battery")]
+    pub battery_ohm: Option<f64>,
     /// Let the observer learn the actuator gain, with this random walk (1/s;
     /// try 0.001). 0 holds it at 1.
     #[arg(long, default_value_t = 0.0)]
@@ -613,7 +619,7 @@ pub struct LiveArgs {
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
     /// sim, nxt:/dev/rfcomm0[?motors=AB&angle=1|none&stop=brake|coast&poll_ms=10],
-    /// nxt:usb[?serial=…&…] (libusb), nxt:sim[?link=instant|bluetooth|bursts&battery=V&…] (with --camera sim),
+    /// nxt:usb[?serial=…&…] (libusb), nxt:sim[?link=instant|bluetooth|bursts&battery=V&battery_ohm=R&…] (with --camera sim),
     /// ev3:[SYSFS_DIR][?ports=outA,outB&driver=lego-ev3-l-motor&stop=brake|coast] or serial:/dev/ttyUSB0.
     #[arg(long, default_value = "sim")]
     pub cart: crate::carts::CartSpec,

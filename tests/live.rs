@@ -708,6 +708,20 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         assert!(battery.len() >= 15 && battery.iter().all(|v| (v - volts).abs() < 1e-9), "{name}: {battery:?}");
         assert!(!msgs.iter().any(|m| m.0 == "/pendulum/fault"), "{name}: no sensor dropped");
     }
+    // a tired battery: 7.4 V through 2.5 Ω (six alkaline cells near their
+    // end), which sags as the motors pull and which the driver's model
+    // takes for an ideal 7.4 V; a 2 N·s push 8 s in is still recovered
+    let mcap = dir.path().join("tired.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "nxt:sim?link=bluetooth&battery=7.4&battery_ohm=2.5", "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05",
+        "--sim-theta0", "0.0524", "--duration", "20", "--sim-disturbance", "impulse:2@8", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_ && err.contains("duration reached"), "a tired battery: {err}");
+    let th = truth(&mcap);
+    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 14.0).map(|p| p.1.to_degrees()).collect();
+    let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    assert!(th.last().unwrap().0 > LEAD_S + 19.5 && late_rms <= 0.2, "a tired battery: θ RMS over the last 6 s {late_rms:.3}°");
+    assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?battery_ohm=7"]).contains("battery_ohm=7"));
     // a link that delays every telegram 40 ms on its way to the brick, the
     // observer told (`--actuator-delay-ms 40`, as `calibrate plant` finds
     // it): the controller acts on the state its command will meet. It fell

@@ -460,3 +460,30 @@ fn the_encoders_count_is_what_makes_the_settled_loop_chatter() {
         assert!(fails(&["sim", "--command-delay-ms", bad, "--json", dir.path().join("x.json").to_str().unwrap()]).contains("--command-delay-ms"), "{bad}");
     }
 }
+
+#[test]
+fn a_battery_that_sags_through_its_internal_resistance_recovers_less_of_a_push() {
+    // 7.4 V through 2.5 Ω (six tired alkaline cells): the driver, knowing
+    // only the voltage, sends the same power, and the motors deliver less
+    // the harder they pull (57 % at full power, stalled). A 3 N·s push is
+    // still recovered, the cart travelling about a third further (0.16 m
+    // against 0.22 m today); 4 N·s is lost where a fresh 7.4 V recovers it
+    let dir = tempfile::tempdir().unwrap();
+    let run = |ohm: &str, push: &str| {
+        let json = dir.path().join(format!("r{ohm}_{push}.json"));
+        let disturbance = format!("impulse:{push}@1");
+        ok(&["sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0", "--duration", "5", "--battery", "7.4", "--battery-ohm", ohm, "--disturbance", &disturbance, "--json", json.to_str().unwrap()]);
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        (v["balanced"].as_bool().unwrap(), v["x_max_m"].as_f64().unwrap())
+    };
+    let (fresh, tired) = (run("0", "3"), run("2.5", "3"));
+    assert!(fresh.0 && tired.0, "{fresh:?} {tired:?}");
+    assert!(tired.1 > 1.2 * fresh.1, "the cart travels {} m on a tired battery, {} m on a fresh one", tired.1, fresh.1);
+    assert_eq!((run("0", "4").0, run("2.5", "4").0), (true, false));
+    for value in ["-0.1", "nan", "5.5"] {
+        let err = fails(&["sim", "--battery", "7.4", "--battery-ohm", value, "--json", dir.path().join("x.json").to_str().unwrap()]);
+        assert!(err.contains("--battery-ohm") && err.lines().count() == 1, "--battery-ohm {value}: {err}");
+    }
+    let err = fails(&["sim", "--battery-ohm", "1", "--json", dir.path().join("x.json").to_str().unwrap()]);
+    assert!(err.contains("--battery"), "{err}");
+}

@@ -253,6 +253,11 @@ impl LinkModel {
     }
 }
 
+/// The largest internal resistance a battery is taken to have, Ω: six
+/// alkaline cells near the end of their life (a fresh set's is about 1 Ω,
+/// LEGO's rechargeable pack's a few tenths).
+pub const MAX_BATTERY_OHM: f64 = 5.0;
+
 /// CRC-8/SMBUS (poly 0x07, init 0).
 pub fn crc8(data: &[u8]) -> u8 {
     let mut crc = 0u8;

@@ -19,8 +19,12 @@ pub enum Drive {
     Motors {
         /// The motors, gearing and wheels, all driven motors together.
         model: MotorModel,
-        /// The voltage across them, V.
+        /// The voltage across them, V, with no current drawn.
         volts: f64,
+        /// What each has in series, Ω: the battery's internal resistance
+        /// as a PWM shares it ([`crate::plant::Battery::source_ohm`]; 0 for
+        /// an ideal source).
+        source_ohm: f64,
     },
     /// Motors left floating: no force.
     Floating,
@@ -31,7 +35,7 @@ impl Drive {
     pub fn force_n(&self, v_m_s: f64) -> f64 {
         match *self {
             Drive::Force(f) => f,
-            Drive::Motors { model, volts } => model.force_n(volts, v_m_s),
+            Drive::Motors { model, volts, source_ohm } => model.force_through_n(volts, v_m_s, source_ohm),
             Drive::Floating => 0.0,
         }
     }
@@ -149,7 +153,7 @@ mod tests {
     fn motors_brake_with_their_back_emf() {
         let plant = Plant::new(Params::paper()).unwrap();
         let mut p = Physics::new(plant, State { v_m_s: 0.5, ..State::default() }, 0.0, 1.0);
-        p.set_drive_at(0.0, Drive::Motors { model: MotorModel::nxt_pair(), volts: 0.0 });
+        p.set_drive_at(0.0, Drive::Motors { model: MotorModel::nxt_pair(), volts: 0.0, source_ohm: 0.0 });
         for k in 0..50 {
             p.step(k as f64 * 0.001, 0.001, 0.0, false, true);
         }

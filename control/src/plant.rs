@@ -294,9 +294,21 @@ impl MotorModel {
 
     /// Force on the cart, N, for a voltage and the cart's velocity (back-EMF).
     pub fn force_n(&self, voltage_v: f64, cart_v_m_s: f64) -> f64 {
+        self.force_through_n(voltage_v, cart_v_m_s, 0.0)
+    }
+
+    /// Each motor's current, A, at `voltage_v` with `source_ohm` in series
+    /// with its armature (a battery's internal resistance, as
+    /// [`Battery::source_ohm`] shares it out), the cart at `cart_v_m_s`.
+    pub fn current_a(&self, voltage_v: f64, cart_v_m_s: f64, source_ohm: f64) -> f64 {
         let motor_rad_s = cart_v_m_s * self.gear_ratio / self.wheel_radius_m;
-        let current_a = (voltage_v - self.back_emf_v_s_rad * motor_rad_s) / self.resistance_ohm;
-        self.motors * self.gear_ratio * self.torque_constant_n_m_a * current_a / self.wheel_radius_m
+        (voltage_v - self.back_emf_v_s_rad * motor_rad_s) / (self.resistance_ohm + source_ohm)
+    }
+
+    /// Force on the cart, N, as [`Self::force_n`] with `source_ohm` more in
+    /// series with each motor.
+    pub fn force_through_n(&self, voltage_v: f64, cart_v_m_s: f64, source_ohm: f64) -> f64 {
+        self.motors * self.gear_ratio * self.torque_constant_n_m_a * self.current_a(voltage_v, cart_v_m_s, source_ohm) / self.wheel_radius_m
     }
 
     /// The voltage that produces `force_n` at velocity `cart_v_m_s` (inverse of [`Self::force_n`]).
@@ -308,32 +320,79 @@ impl MotorModel {
     }
 }
 
-/// A motor driver's output stage, as the NXT and EV3 drivers have it: the
-/// force commanded, with the motor's back-EMF at the loop's velocity added,
+/// A battery as the motors see it through a brick's PWM: its voltage with
+/// no current drawn, and its internal resistance. A fresh pack's is a few
+/// tenths of an ohm; six tired alkaline cells' 2 Ω or more, which is what
+/// makes a tired battery sag when the motors pull.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Battery {
+    /// The open-circuit voltage, V.
+    pub open_v: f64,
+    /// The internal resistance, Ω (0: an ideal source).
+    pub internal_ohm: f64,
+}
+
+impl Battery {
+    /// The resistance each of `model`'s motors sees in series at PWM duty
+    /// `duty` (the power over 100, ±1), Ω. A brick's supply capacitors
+    /// smooth the battery's current to its mean over a PWM period,
+    /// `|duty|`·n·I for n motors of current I, so the supply sags by
+    /// R·|duty|·n·I and each motor gets `duty` of that:
+    /// I·(R_motor + duty²·n·R) = duty·V − back-EMF.
+    pub fn source_ohm(&self, model: &MotorModel, duty: f64) -> f64 {
+        duty * duty * model.motors * self.internal_ohm
+    }
+
+    /// The battery's terminal voltage, V, with `model`'s motors at PWM
+    /// `duty` and the cart at `cart_v_m_s`: what a brick measures under
+    /// that load (above the open-circuit voltage while the motors brake
+    /// the cart, as a generator charges).
+    pub fn terminal_v(&self, model: &MotorModel, duty: f64, cart_v_m_s: f64) -> f64 {
+        let current = model.current_a(duty * self.open_v, cart_v_m_s, self.source_ohm(model, duty));
+        self.open_v - self.internal_ohm * duty * model.motors * current
+    }
+}
+
+/// A motor driver's output stage, as the NXT and EV3 drivers have it:
+/// the force commanded, with the motor's back-EMF at the loop's velocity added,
 /// becomes a whole percent of the battery's voltage (PWM), and the motors
-/// deliver the force that voltage gives at the cart's true velocity.
+/// deliver the force that voltage gives at the cart's true velocity, the
+/// battery sagging through its internal resistance as they pull.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotorDrive {
     /// The motors, gearing and wheels.
     pub motor: MotorModel,
-    /// The supply, V (> 0).
-    pub battery_v: f64,
+    /// The supply: open-circuit voltage > 0 V, internal resistance ≥ 0 Ω.
+    pub battery: Battery,
 }
 
 impl MotorDrive {
-    /// Checks the motor and that the battery is finite and > 0.
+    /// An ideal supply of `battery_v` (no internal resistance).
+    pub fn ideal(motor: MotorModel, battery_v: f64) -> Self {
+        Self { motor, battery: Battery { open_v: battery_v, internal_ohm: 0.0 } }
+    }
+
+    /// Checks the motor, that the battery is finite and > 0 V, and that its
+    /// internal resistance is finite and ≥ 0 Ω.
     pub fn validate(&self) -> Result<()> {
         self.motor.validate()?;
-        if !(self.battery_v > 0.0 && self.battery_v.is_finite()) {
-            return Err(ControlError::BadConfig { what: "motor drive", reason: format!("the battery must be > 0 V, got {}", self.battery_v) });
+        let b = &self.battery;
+        if !(b.open_v > 0.0 && b.open_v.is_finite()) {
+            return Err(ControlError::BadConfig { what: "motor drive", reason: format!("the battery must be > 0 V, got {}", b.open_v) });
+        }
+        if !(b.internal_ohm >= 0.0 && b.internal_ohm.is_finite()) {
+            return Err(ControlError::BadConfig { what: "motor drive", reason: format!("the battery's internal resistance must be ≥ 0 Ω, got {}", b.internal_ohm) });
         }
         Ok(())
     }
 
     /// The power, % of the battery (±100, unrounded), that gives `force_n`
-    /// at velocity `v_m_s`.
+    /// at velocity `v_m_s` from the battery's voltage. A driver knows only
+    /// the voltage it reads, not the internal resistance: through that the
+    /// motors then deliver less (more while braking the cart), the more the
+    /// harder they pull.
     pub fn percent(&self, force_n: f64, v_m_s: f64) -> f64 {
-        (self.motor.voltage_v(force_n, v_m_s) / self.battery_v * 100.0).clamp(-100.0, 100.0)
+        (self.motor.voltage_v(force_n, v_m_s) / self.battery.open_v * 100.0).clamp(-100.0, 100.0)
     }
 
     /// The whole percent a driver sends for `force_n` at `v_m_s`.
@@ -342,9 +401,12 @@ impl MotorDrive {
     }
 
     /// The voltage across the motors when a driver sends `force_n` at
-    /// `v_m_s`: its whole percent of the battery ([`Self::power`]).
-    pub fn volts(&self, force_n: f64, v_m_s: f64) -> f64 {
-        self.power(force_n, v_m_s) / 100.0 * self.battery_v
+    /// `v_m_s`, with no current drawn (its whole percent of the battery's
+    /// open-circuit voltage, [`Self::power`]), and the resistance the
+    /// battery puts in series with each motor at that duty.
+    pub fn volts(&self, force_n: f64, v_m_s: f64) -> (f64, f64) {
+        let power = self.power(force_n, v_m_s);
+        (power / 100.0 * self.battery.open_v, self.battery.source_ohm(&self.motor, power / 100.0))
     }
 }
 
@@ -398,6 +460,49 @@ mod tests {
         p.gravity_m_s2 = f64::NAN;
         assert!(Plant::new(p).is_err());
         assert!(matches!(Params::preset("moon"), Err(ControlError::UnknownPreset { .. })));
+    }
+
+    #[test]
+    fn a_batterys_internal_resistance_sags_it_under_load_and_costs_force() {
+        let m = MotorModel::nxt_pair();
+        let ideal = Battery { open_v: 7.4, internal_ohm: 0.0 };
+        let tired = Battery { open_v: 7.4, internal_ohm: 2.0 };
+        // an ideal source: the plain model, and no sag
+        assert_eq!(m.force_through_n(0.5 * 7.4, 0.1, ideal.source_ohm(&m, 0.5)), m.force_n(0.5 * 7.4, 0.1));
+        assert_eq!(ideal.terminal_v(&m, 0.5, 0.1), 7.4);
+        // the motors' share of the sag, solved by hand: at full power and
+        // stalled, each motor draws I = 7.4 / (6.69 + 2·2) A
+        let i = 7.4 / (6.69 + 4.0);
+        assert!((m.current_a(7.4, 0.0, tired.source_ohm(&m, 1.0)) - i).abs() < 1e-12);
+        assert!((tired.terminal_v(&m, 1.0, 0.0) - (7.4 - 2.0 * 2.0 * i)).abs() < 1e-12);
+        // the same sag from the terminal voltage: each motor sees it, less its back-EMF
+        let vt = tired.terminal_v(&m, -0.4, -0.05);
+        let own = m.current_a(-0.4 * vt, -0.05, 0.0);
+        assert!((own - m.current_a(-0.4 * 7.4, -0.05, tired.source_ohm(&m, -0.4))).abs() < 1e-12, "{own}");
+        assert!(vt < 7.4, "motoring either way draws current: {vt}");
+        // idle or braked, nothing is drawn
+        assert_eq!(tired.terminal_v(&m, 0.0, 0.3), 7.4);
+        // braking a moving cart at a low duty: the motors charge the battery
+        assert!(tired.terminal_v(&m, 0.1, 0.5) > 7.4);
+    }
+
+    #[test]
+    fn a_drive_through_a_sagging_battery_delivers_less_the_harder_it_pulls() {
+        let m = MotorModel::nxt_pair();
+        let tired = MotorDrive { motor: m, battery: Battery { open_v: 7.4, internal_ohm: 2.5 } };
+        let ideal = MotorDrive::ideal(m, 7.4);
+        let delivered = |d: &MotorDrive, force: f64| {
+            let (volts, source_ohm) = d.volts(force, 0.0);
+            m.force_through_n(volts, 0.0, source_ohm)
+        };
+        // the same duty for the same force: the driver reads 7.4 V either way
+        assert_eq!(tired.power(3.0, 0.0), ideal.power(3.0, 0.0));
+        assert_eq!(ideal.volts(3.0, 0.0).1, 0.0);
+        let share = |f: f64| delivered(&tired, f) / delivered(&ideal, f);
+        // a little short at a small force, 43 % short at full power stalled
+        assert!(share(1.0) > 0.99 && share(1.0) < 1.0, "{}", share(1.0));
+        assert!((share(30.0) - 6.69 / (6.69 + 5.0)).abs() < 1e-12, "{}", share(30.0));
+        assert!(share(-10.0) < share(-5.0) && share(-5.0) < share(-1.0));
     }
 
     #[test]

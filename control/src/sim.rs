@@ -248,7 +248,10 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
         let force = sample.command.force_n;
         // a driver's power for the tick (0 once stopped: the motors shorted, braking)
         let drive = match cfg.drive {
-            Some(d) => Drive::Motors { model: d.motor, volts: d.volts(force, hold_v.unwrap_or(0.0)) },
+            Some(d) => {
+                let (volts, source_ohm) = d.volts(force, hold_v.unwrap_or(0.0));
+                Drive::Motors { model: d.motor, volts, source_ohm }
+            }
             None => Drive::Force(force),
         };
         physics.set_drive_at(t + cfg.command_delay_s, drive);

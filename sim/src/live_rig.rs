@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use pendulum_control::cart::{Cart, CartReading, ReadingKind};
 use pendulum_control::physics::Drive;
-use pendulum_control::plant::{MotorModel, Plant, State};
+use pendulum_control::plant::{Battery, MotorModel, Plant, State};
 use pendulum_control::sim::Disturbance;
 use pendulum_vision::rig::Rig;
 use pendulum_vision::source::{Frame, FrameSource};
@@ -381,13 +381,20 @@ impl std::fmt::Debug for RigMotors {
 }
 
 impl RigMotors {
-    /// From now on the motors (`model`: all driven motors together) see
-    /// `volts` (0 V: braked, shorted). The first voltage that is not 0 lets
-    /// the rod go (a driver brakes while it connects).
-    pub fn set_voltage(&self, model: &MotorModel, volts: f64) {
-        let volts = if volts.is_finite() { volts } else { 0.0 };
-        let model = *model;
-        self.shared.set_drive(Drive::Motors { model, volts }, volts != 0.0);
+    /// From now on the motors (`model`: all driven motors together) get
+    /// `duty` (±1) of `battery` by PWM, its internal resistance shared
+    /// between them ([`Battery::source_ohm`]). The first duty that is not
+    /// 0 lets the rod go (a driver brakes while it connects).
+    pub fn set_pwm(&self, model: &MotorModel, battery: &Battery, duty: f64) {
+        let duty = if duty.is_finite() { duty } else { 0.0 };
+        let (model, volts) = (*model, battery.open_v * duty);
+        self.shared.set_drive(Drive::Motors { model, volts, source_ohm: battery.source_ohm(&model, duty) }, volts != 0.0);
+    }
+
+    /// From now on the motors are braked: shorted, drawing nothing from
+    /// the battery.
+    pub fn brake(&self, model: &MotorModel) {
+        self.shared.set_drive(Drive::Motors { model: *model, volts: 0.0, source_ohm: 0.0 }, false);
     }
 
     /// From now on the motors float: no force.

@@ -15,13 +15,14 @@
 //!   LSREAD answer 0x20 until it is done; LSWRITE during it answers 0x20;
 //! - the I²C transactions numbered in `glitches` end in a bus error (0xDD);
 //!   `always` = (opcode, status) answers every telegram of that opcode with it;
-//! - GETBATTERYLEVEL answers `battery_mv`;
+//! - GETBATTERYLEVEL answers `battery_mv`, less the sag the motors' pull
+//!   causes through `battery_ohm` (with `physics` or `rig`);
 //! - a motor turns at `deg_per_s_per_percent` × power while running, and
 //!   stands still when braked or idle;
 //! - or, with `physics`, the motors drive a cart-pole: each running motor's
-//!   power is a PWM voltage (power % of `battery_mv`), the pair's force is
-//!   the DC motor's at that voltage and the cart's true velocity (back-EMF
-//!   included), integrated by RK4 in 1 ms steps between telegrams; braked,
+//!   power is a PWM voltage (power % of `battery_mv`, the battery's
+//!   internal resistance in series), the pair's force is the DC motor's at
+//!   that voltage and the cart's true velocity (back-EMF included), integrated by RK4 in 1 ms steps between telegrams; braked,
 //!   the motors are shorted (0 V); idle, they float (no force). The
 //!   tachometers count the cart's travel, the HiTechnic sensor reads its
 //!   rod, and every step's delivered force is logged;
@@ -34,7 +35,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use pendulum_control::cart::nxt;
-use pendulum_control::plant::{MotorModel, Plant, State};
+use pendulum_control::plant::{Battery, MotorModel, Plant, State};
 
 /// How the simulated brick behaves.
 #[derive(Debug, Clone)]
@@ -60,8 +61,14 @@ pub struct BrickConfig {
     pub angle_deg: u16,
     /// A running motor's speed per percent of power, °/s (without physics).
     pub deg_per_s_per_percent: f64,
-    /// What GETBATTERYLEVEL answers, mV; the motors' supply with `physics`.
+    /// The battery's open-circuit voltage, mV: what GETBATTERYLEVEL
+    /// answers with the motors idle, and the motors' supply with `physics`
+    /// or `rig`.
     pub battery_mv: u16,
+    /// The battery's internal resistance, Ω: with `physics` or `rig`, the
+    /// supply sags as the motors pull (see [`Battery`]), and
+    /// GETBATTERYLEVEL reads it under the load of the moment.
+    pub battery_ohm: f64,
     /// Motors driving a cart-pole instead of turning at a fixed rate.
     pub physics: Option<Physics>,
     /// Motors driving the simulated rig's cart-pole (the motors of all
@@ -102,7 +109,7 @@ const PHYSICS_DT_S: f64 = 1e-3;
 
 impl Default for BrickConfig {
     fn default() -> Self {
-        Self { inbound_delay: Duration::ZERO, turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, physics: None, rig: None }
+        Self { inbound_delay: Duration::ZERO, turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, battery_ohm: 0.0, physics: None, rig: None }
     }
 }
 
@@ -167,6 +174,29 @@ impl Brick {
         Self { cfg, motors: [Motor::default(); 3], last: Instant::now(), sensor_type: [0; 4], invalid_until: [None; 4], i2c: [I2c::Idle; 4], transactions: 0, world, delivered: Arc::new(Mutex::new(Vec::new())) }
     }
 
+    /// The battery the motors run from.
+    fn battery(&self) -> Battery {
+        Battery { open_v: f64::from(self.cfg.battery_mv) * 1e-3, internal_ohm: self.cfg.battery_ohm }
+    }
+
+    /// The first driven motor's PWM duty (±1), which stands for the pair's:
+    /// 0 unless it runs.
+    fn duty(&self) -> f64 {
+        let m = self.motors[0];
+        if m.mode & nxt::MODE_ON != 0 && m.run_state == nxt::RUN_STATE_RUNNING { f64::from(m.power) / 100.0 } else { 0.0 }
+    }
+
+    /// What GETBATTERYLEVEL reads, mV: the battery's terminal voltage
+    /// under the motors' load now (with neither physics nor a rig, none).
+    fn battery_level_mv(&self) -> u16 {
+        let (model, v_m_s) = match (&self.cfg.rig, &self.cfg.physics, self.world) {
+            (Some((rig, model)), _, _) => (*model, rig.state().v_m_s),
+            (None, Some(p), Some((s, _))) => (p.motor, s.v_m_s),
+            _ => return self.cfg.battery_mv,
+        };
+        (self.battery().terminal_v(&model, self.duty(), v_m_s) * 1e3).round().clamp(0.0, f64::from(u16::MAX)) as u16
+    }
+
     /// The first driven motor's command stands for the pair: on the rig,
     /// a running motor's power is a PWM share of the battery, a braked one
     /// is shorted (0 V), an idle one floats.
@@ -174,9 +204,9 @@ impl Brick {
         let Some((rig, model)) = &self.cfg.rig else { return };
         let m = self.motors[0];
         if m.mode & nxt::MODE_ON != 0 && m.run_state == nxt::RUN_STATE_RUNNING {
-            rig.set_voltage(model, f64::from(self.cfg.battery_mv) * 1e-3 * f64::from(m.power) / 100.0);
+            rig.set_pwm(model, &self.battery(), self.duty());
         } else if m.mode & nxt::MODE_BRAKE != 0 {
-            rig.set_voltage(model, 0.0);
+            rig.brake(model);
         } else {
             rig.float();
         }
@@ -197,10 +227,11 @@ impl Brick {
             // the first driven motor's command stands for the pair
             let m = self.motors[0];
             let on = m.mode & nxt::MODE_ON != 0 && m.run_state == nxt::RUN_STATE_RUNNING;
-            let volts = f64::from(self.cfg.battery_mv) * 1e-3 * f64::from(m.power) / 100.0;
+            let (battery, duty) = (self.battery(), self.duty());
+            let (volts, source_ohm) = (battery.open_v * duty, battery.source_ohm(&p.motor, duty));
             let mut log = self.delivered.lock().unwrap();
             while t + Duration::from_secs_f64(PHYSICS_DT_S) <= now {
-                let force = if on { p.motor.force_n(volts, s.v_m_s) } else { 0.0 };
+                let force = if on { p.motor.force_through_n(volts, s.v_m_s, source_ohm) } else { 0.0 };
                 s = p.plant.rk4_step(&s, force, PHYSICS_DT_S);
                 t += Duration::from_secs_f64(PHYSICS_DT_S);
                 log.push(Delivered { at: t, force_n: force, power: m.power, state: s });
@@ -259,7 +290,7 @@ impl Brick {
                 }
                 (0, p)
             }
-            nxt::GET_BATTERY_LEVEL => (0, self.cfg.battery_mv.to_le_bytes().to_vec()),
+            nxt::GET_BATTERY_LEVEL => (0, self.battery_level_mv().to_le_bytes().to_vec()),
             nxt::SET_INPUT_MODE if port < 4 && t.len() >= 5 => {
                 self.sensor_type[port] = t[3];
                 self.invalid_until[port] = Some(now + self.cfg.settle);
@@ -379,4 +410,40 @@ pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> std::io::R
         }
     });
     Ok((log, delivered))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pendulum_control::cart::nxt::OutputState;
+    use pendulum_control::plant::Params;
+
+    fn level(b: &mut Brick, now: Instant) -> u16 {
+        // the telegram as the brick gets it, without its length prefix
+        let (status, p) = b.execute(&nxt::get_battery_level()[2..], now);
+        assert_eq!(status, 0);
+        u16::from_le_bytes([p[0], p[1]])
+    }
+
+    /// GETBATTERYLEVEL reads the battery under the motors' load, and the
+    /// motors get less through its internal resistance.
+    #[test]
+    fn a_battery_with_internal_resistance_sags_under_the_motors_and_delivers_less() {
+        let motor = MotorModel::nxt_pair();
+        for ohm in [0.0, 2.5] {
+            let physics = Physics { plant: Plant::new(Params::paper()).unwrap(), motor, initial: State::at_angle(std::f64::consts::PI) };
+            let mut b = Brick::new(BrickConfig { battery_mv: 7400, battery_ohm: ohm, physics: Some(physics), ..BrickConfig::default() });
+            let t0 = b.world.unwrap().1;
+            assert_eq!(level(&mut b, t0), 7400, "idle, nothing is drawn");
+            b.execute(&nxt::set_output_state(0, &OutputState::run(100), false)[2..], t0);
+            // stalled at full power, each of the two motors draws 7.4 V / (6.69 Ω + 2·R)
+            let i = 7.4 / (motor.resistance_ohm + 2.0 * ohm);
+            assert_eq!(level(&mut b, t0), ((7.4 - ohm * 2.0 * i) * 1e3).round() as u16, "{ohm} Ω");
+            level(&mut b, t0 + Duration::from_millis(5));
+            let first = b.delivered.lock().unwrap()[0];
+            assert!((first.force_n - motor.force_through_n(7.4, 0.0, 2.0 * ohm)).abs() < 1e-12, "{first:?}");
+            let stall = 2.0 * motor.torque_constant_n_m_a * i / motor.wheel_radius_m;
+            assert!((first.force_n - stall).abs() < 1e-9, "{ohm} Ω: {} N against {stall} N", first.force_n);
+        }
+    }
 }

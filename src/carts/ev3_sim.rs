@@ -19,7 +19,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use pendulum_control::cart::{Cart, CartReading};
-use pendulum_control::plant::MotorModel;
+use pendulum_control::plant::{Battery, MotorModel};
 use pendulum_sim::live_rig::RigMotors;
 
 use super::ev3::{Ev3Cart, Ev3Options, LARGE_MOTOR};
@@ -78,8 +78,8 @@ impl Tree {
                     // a half-written file keeps the last drive
                     if now != set {
                         match (now.0.as_str(), now.1.parse::<f64>(), now.2.as_str()) {
-                            ("run-direct", Ok(duty), _) => rig.set_voltage(&model, battery_v * duty.clamp(-100.0, 100.0) / 100.0),
-                            ("stop", _, "brake" | "hold") => rig.set_voltage(&model, 0.0),
+                            ("run-direct", Ok(duty), _) => rig.set_pwm(&model, &Battery { open_v: battery_v, internal_ohm: 0.0 }, duty.clamp(-100.0, 100.0) / 100.0),
+                            ("stop", _, "brake" | "hold") => rig.brake(&model),
                             ("stop", _, _) => rig.float(),
                             _ => {}
                         }

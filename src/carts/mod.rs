@@ -46,7 +46,7 @@ fn cart_err(e: impl std::fmt::Display) -> ControlError {
 /// wheels by default) and the battery's voltage (the power is a PWM share
 /// of it).
 pub fn force_to_percent(motor: &MotorModel, force_n: f64, v_m_s: f64, battery_v: f64) -> f64 {
-    pendulum_control::plant::MotorDrive { motor: *motor, battery_v }.percent(force_n, v_m_s)
+    pendulum_control::plant::MotorDrive::ideal(*motor, battery_v).percent(force_n, v_m_s)
 }
 
 /// What a stop leaves the motors doing.
@@ -85,12 +85,15 @@ pub fn open(spec: &CartSpec, plant: &crate::io::PlantModel) -> Result<Box<dyn Ca
     })
 }
 
-/// `--cart nxt:sim[?link=instant|bluetooth|bursts&battery=VOLTS&delay_ms=MS&…]`
+/// `--cart nxt:sim[?link=instant|bluetooth|bursts&battery=VOLTS&battery_ohm=OHMS&delay_ms=MS&…]`
 /// with `--camera sim`: the real NXT driver, on a pseudo-terminal, talking
 /// to a simulated brick whose motors drive `rig`'s cart-pole through
 /// `plant`'s drive (the driver's own options, such as `poll_ms`, apply as
 /// well). `delay_ms` delays every telegram on its way to the brick (a
 /// Bluetooth link's one-way delay, which `link` alone does not model).
+/// `battery_ohm` is the battery's internal resistance: the supply sags as
+/// the motors pull, and the brick reads its battery under that load (the
+/// driver's motor model does not know the sag).
 /// `ev3:sim[?battery=VOLTS&…]`: the EV3 driver on a fake sysfs tree whose
 /// motors drive the rig. `plant` is the loop's (the driver turns forces
 /// into power through its drive), `truth` the rig's (the brick's motors are
@@ -100,13 +103,14 @@ pub fn open_on_rig(spec: &CartSpec, rig: &pendulum_sim::live_rig::LiveRig, plant
     match &spec.kind {
         CartKind::Sim => Ok(Box::new(rig.cart())),
         CartKind::Ev3Sim { battery_v, opts } => Ok(Box::new(ev3_sim::SimEv3::open(rig.motors(), truth.motor, *battery_v, ev3::Ev3Options { motor, ..opts.clone() })?)),
-        CartKind::NxtSim { link, battery_v, inbound_delay, opts } => {
+        CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, opts } => {
             let (master, path, slave) = pty().context("--cart nxt:sim: cannot open a pseudo-terminal")?;
             let cfg = nxt_brick::BrickConfig {
                 inbound_delay: *inbound_delay,
                 turnaround: link.turnaround,
                 reply_every: link.reply_every,
                 battery_mv: (battery_v * 1e3).round() as u16,
+                battery_ohm: *battery_ohm,
                 rig: Some((std::sync::Arc::new(rig.motors()), truth.motor)),
                 ..nxt_brick::BrickConfig::default()
             };

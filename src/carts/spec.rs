@@ -28,7 +28,7 @@ pub enum CartKind {
     /// An NXT over USB, the brick with this serial number or the first.
     NxtUsb { serial: Option<String>, opts: nxt::NxtOptions },
     /// The NXT driver on a pseudo-terminal to a simulated brick (with `--camera sim`).
-    NxtSim { link: SimLink, battery_v: f64, inbound_delay: Duration, opts: nxt::NxtOptions },
+    NxtSim { link: SimLink, battery_v: f64, battery_ohm: f64, inbound_delay: Duration, opts: nxt::NxtOptions },
     /// An EV3 under ev3dev, through sysfs.
     Ev3 { opts: ev3::Ev3Options },
     /// The EV3 driver on a simulated sysfs tree (with `--camera sim`).
@@ -115,6 +115,14 @@ impl std::str::FromStr for CartSpec {
                     bail!("--cart nxt:sim: link={link}: expected instant, bluetooth or bursts");
                 };
                 let battery_v = s.battery("nxt:sim")?;
+                // a tired battery's internal resistance: it sags as the motors pull
+                let battery_ohm = match s.take("battery_ohm") {
+                    None => 0.0,
+                    Some(v) => match v.parse::<f64>() {
+                        Ok(r) if (0.0..=pendulum_control::cart::MAX_BATTERY_OHM).contains(&r) => r,
+                        _ => bail!("--cart nxt:sim: battery_ohm={v}: expected an internal resistance from 0 to {} Ω", pendulum_control::cart::MAX_BATTERY_OHM),
+                    },
+                };
                 // a one-way delay on the link: each telegram reaches the brick this late
                 let inbound_delay = match s.take("delay_ms") {
                     None => Duration::ZERO,
@@ -123,7 +131,7 @@ impl std::str::FromStr for CartSpec {
                         _ => bail!("--cart nxt:sim: delay_ms={v}: expected a one-way delay from 0 to 500 ms"),
                     },
                 };
-                CartKind::NxtSim { link, battery_v, inbound_delay, opts: nxt::NxtOptions::from_spec(&mut s)? }
+                CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, opts: nxt::NxtOptions::from_spec(&mut s)? }
             }
             "nxt" if s.path == "usb" => {
                 let serial = s.take("serial");
@@ -180,6 +188,8 @@ mod tests {
         assert!(err("ev3:/x?ports").contains("key=value"));
         assert!(err("nxt:usb?serial=").contains("serial= is empty"));
         assert!(err("nxt:sim?link=warp").contains("instant, bluetooth or bursts"));
+        assert!(err("nxt:sim?battery_ohm=-1").contains("battery_ohm=-1: expected an internal resistance from 0 to 5"));
+        assert!(err("nxt:sim?battery_ohm=nan").contains("battery_ohm=nan"));
         assert!(err("nxt:sim?battery=13").contains("from 0 to 12"));
         assert!(err("nxt:sim?delay_ms=-1").contains("from 0 to 500 ms"));
         assert!(err("ev3:sim?battery=nan").contains("from 0 to 12"));
@@ -188,10 +198,10 @@ mod tests {
 
     #[test]
     fn each_driver_is_parsed_with_its_options() {
-        let s: CartSpec = "nxt:sim?link=bursts&battery=7.4&delay_ms=15&motors=BC".parse().unwrap();
-        let CartKind::NxtSim { link, battery_v, inbound_delay, opts } = &s.kind else { panic!("{s:?}") };
-        assert_eq!((*link, *battery_v, *inbound_delay, opts.motors.as_slice()), (SIM_LINKS[2].1, 7.4, Duration::from_millis(15), &[1u8, 2][..]));
-        assert!(s.needs_sim_camera() && s.name() == "nxt:sim" && s.to_string() == "nxt:sim?link=bursts&battery=7.4&delay_ms=15&motors=BC");
+        let s: CartSpec = "nxt:sim?link=bursts&battery=7.4&battery_ohm=1.5&delay_ms=15&motors=BC".parse().unwrap();
+        let CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, opts } = &s.kind else { panic!("{s:?}") };
+        assert_eq!((*link, *battery_v, *battery_ohm, *inbound_delay, opts.motors.as_slice()), (SIM_LINKS[2].1, 7.4, 1.5, Duration::from_millis(15), &[1u8, 2][..]));
+        assert!(s.needs_sim_camera() && s.name() == "nxt:sim" && s.to_string() == "nxt:sim?link=bursts&battery=7.4&battery_ohm=1.5&delay_ms=15&motors=BC");
         let s: CartSpec = "nxt:/dev/rfcomm0?angle=none".parse().unwrap();
         assert!(matches!(&s.kind, CartKind::Nxt { path, opts } if path == "/dev/rfcomm0" && opts.sensor.is_none()) && !s.needs_sim_camera());
         assert!(matches!("nxt:usb?serial=00165309ABCD".parse::<CartSpec>().unwrap().kind, CartKind::NxtUsb { serial: Some(ref s), .. } if s == "00165309ABCD"));

@@ -40,6 +40,7 @@ pub fn demo_args(out: &Path, plant: PlantArgs) -> SimArgs {
         gate_sigma: pendulum_control::observer::DEFAULT_GATE_SIGMA,
         actuator_gain: 1.0,
         battery: None,
+        battery_ohm: None,
         gain_walk: 0.0,
         dither: 0.0,
         dither_hold_ms: 1e3 * pendulum_control::step::DEFAULT_DITHER_HOLD_S,

@@ -1,14 +1,15 @@
 #!/usr/bin/env python3
 """Hardware in the loop without the hardware: every controller through the
 real NXT driver and a simulated brick (`live --camera sim --cart nxt:sim`),
-over each link timing, at 7.4 V, and on a heavier cart with a shorter rod.
+over each link timing, at 7.4 V (from an ideal battery, and from tired cells
+that sag as the motors pull), and on a heavier cart with a shorter rod.
 Prints a Markdown table of the true θ from each run's MCAP (`/pendulum/truth`),
 and one of what `live` predicted for each run before its motors moved (the
 camera-in-the-loop simulator with the link as the driver measured it).
 
     target/pyenv/bin/python tests/scripts/hil_matrix.py [--duration 20] [--out DIR]
 
-Each run is real time: 20 runs of 20 s take about 9 minutes.
+Each run is real time: 24 runs of 20 s take about 11 minutes.
 """
 import argparse
 import json
@@ -27,6 +28,7 @@ CASES = [
     ("Bluetooth (30 ms), 9 V", "nxt:sim?link=bluetooth", False),
     ("Bluetooth in 50 ms bursts, 9 V", "nxt:sim?link=bursts", False),
     ("Bluetooth, 7.4 V", "nxt:sim?link=bluetooth&battery=7.4", False),
+    ("Bluetooth, 7.4 V through 2.5 Ω (tired cells)", "nxt:sim?link=bluetooth&battery=7.4&battery_ohm=2.5", False),
     ("heavier cart, shorter rod, Bluetooth, 7.8 V", "nxt:sim?link=bluetooth&battery=7.8", True),
 ]
 CONTROLLERS = ["pd", "pid", "fuzzy", "fuzzy-pid"]

@@ -82,7 +82,7 @@ fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSp
             duration_s,
             initial: State::at_angle(theta0),
             disturbances,
-            drive: s.link.battery_v.map(|battery_v| MotorDrive { motor: s.motor, battery_v }),
+            drive: s.link.battery_v.map(|battery_v| MotorDrive::ideal(s.motor, battery_v)),
             command_delay_s: s.observer.actuator_delay_s,
             ..SimConfig::default()
         },

@@ -1,9 +1,9 @@
 //! `sim`'s flags checked, each named as typed, into one loop's spec.
 
 use anyhow::{bail, Result};
-use pendulum_control::cart::EncoderLink;
+use pendulum_control::cart::{EncoderLink, MAX_BATTERY_OHM};
 use pendulum_control::observer::ObserverConfig;
-use pendulum_control::plant::{MotorDrive, MotorModel, Params, Plant, State};
+use pendulum_control::plant::{Battery, MotorDrive, MotorModel, Params, Plant, State};
 use pendulum_control::sim::{Disturbance, SimConfig};
 use pendulum_control::tune::Tuning;
 use pendulum_sim::vision_loop::MAX_TRANSFER_S;
@@ -63,7 +63,7 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
         initial: State::at_angle(a.theta0),
         disturbances: disturbances.clone(),
         actuator_gain: a.actuator_gain,
-        drive: a.battery.map(|battery_v| MotorDrive { motor: MotorModel::nxt_pair(), battery_v }),
+        drive: a.battery.map(|open_v| MotorDrive { motor: MotorModel::nxt_pair(), battery: Battery { open_v, internal_ohm: a.battery_ohm.unwrap_or(0.0) } }),
         command_delay_s: a.command_delay_ms * 1e-3,
     };
     if !(a.command_delay_ms >= 0.0 && a.command_delay_ms < 500.0) {
@@ -71,6 +71,9 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
     }
     if a.battery.is_some_and(|v| !(v > 0.0 && v <= 12.0)) {
         bail!("--battery must be a voltage in (0, 12] V, got {}", csv_f64(a.battery.unwrap_or(f64::NAN)));
+    }
+    if a.battery_ohm.is_some_and(|r| !(0.0..=MAX_BATTERY_OHM).contains(&r)) {
+        bail!("--battery-ohm must be an internal resistance in [0, {MAX_BATTERY_OHM}] Ω, got {}", csv_f64(a.battery_ohm.unwrap_or(f64::NAN)));
     }
     cfg.validate().map_err(|e| crate::io::as_flag_error(e, SIM_FLAGS))?;
     if let Some(p) = &a.plot {
