@@ -48,7 +48,7 @@ impl Ev3Options {
         let stop = stop_mode(spec)?;
         // ev3dev's classes sit side by side: /sys/class/{tacho-motor,power_supply}
         let battery = spec.take("battery").map(PathBuf::from).unwrap_or_else(|| root.parent().unwrap_or(Path::new("/")).join("power_supply/lego-ev3-battery/voltage_now"));
-        spec.finish("ports, driver, stop, battery")?;
+        spec.finish()?;
         Ok(Self { root, ports, driver, stop, battery, motor: pendulum_control::plant::MotorModel::nxt_pair() })
     }
 }

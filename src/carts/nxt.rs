@@ -93,7 +93,7 @@ impl NxtOptions {
             },
         };
         let stop = stop_mode(spec)?;
-        spec.finish("motors, angle, stop, poll_ms")?;
+        spec.finish()?;
         Ok(Self { motors, sensor, stop, poll_period, motor: MotorModel::nxt_pair() })
     }
 

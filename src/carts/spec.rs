@@ -57,6 +57,8 @@ pub(super) struct Spec {
     pub kind: String,
     pub path: String,
     opts: Vec<(String, String)>,
+    /// Every option asked for so far, given or not: what an unknown one is told.
+    known: Vec<String>,
 }
 
 impl Spec {
@@ -67,18 +69,23 @@ impl Spec {
             let (k, v) = kv.split_once('=').with_context(|| format!("--cart {kind}: option `{kv}` is not key=value"))?;
             opts.push((k.to_string(), v.to_string()));
         }
-        Ok(Self { kind: kind.to_string(), path: path.to_string(), opts })
+        Ok(Self { kind: kind.to_string(), path: path.to_string(), opts, known: Vec::new() })
     }
 
     /// Removes and returns an option.
     pub fn take(&mut self, key: &str) -> Option<String> {
+        if !self.known.iter().any(|k| k == key) {
+            self.known.push(key.to_string());
+        }
         let i = self.opts.iter().position(|(k, _)| k == key)?;
         Some(self.opts.remove(i).1)
     }
 
-    /// Fails on options nobody took.
-    pub fn finish(&self, known: &str) -> Result<()> {
+    /// Fails on options nobody took, naming those the cart takes (every
+    /// one asked for).
+    pub fn finish(&self) -> Result<()> {
         if let Some((k, _)) = self.opts.first() {
+            let known = if self.known.is_empty() { "none".to_string() } else { self.known.join(", ") };
             bail!("--cart {}: unknown option `{k}` (known: {known})", self.kind);
         }
         Ok(())
@@ -106,7 +113,7 @@ impl std::str::FromStr for CartSpec {
         let kind = match name {
             "sim" if arg.is_empty() => CartKind::Sim,
             "serial" if !s.path.is_empty() => {
-                s.finish("none")?;
+                s.finish()?;
                 CartKind::Serial { path: s.path.clone() }
             }
             "nxt" if sim_arg(arg) => {
@@ -190,6 +197,9 @@ mod tests {
         assert!(err("nxt:sim?link=warp").contains("instant, bluetooth or bursts"));
         assert!(err("nxt:sim?battery_ohm=-1").contains("battery_ohm=-1: expected an internal resistance from 0 to 5"));
         assert!(err("nxt:sim?battery_ohm=nan").contains("battery_ohm=nan"));
+        // an option mistyped is told every option the cart takes
+        assert!(err("nxt:sim?batery=7").contains("unknown option `batery` (known: link, battery, battery_ohm, delay_ms, motors, angle, poll_ms, stop)"), "{}", err("nxt:sim?batery=7"));
+        assert!(err("serial:/dev/ttyUSB0?baud=9600").contains("(known: none)"), "{}", err("serial:/dev/ttyUSB0?baud=9600"));
         assert!(err("nxt:sim?battery=13").contains("from 0 to 12"));
         assert!(err("nxt:sim?delay_ms=-1").contains("from 0 to 500 ms"));
         assert!(err("ev3:sim?battery=nan").contains("from 0 to 12"));
