@@ -438,6 +438,10 @@ pub enum DatasetCommand {
         /// Override the preset's frame rate, Hz.
         #[arg(long)]
         fps: Option<f64>,
+        /// Override the preset's exposure time, ms (0: no motion blur; at most
+        /// one frame period).
+        #[arg(long, value_name = "MS", allow_negative_numbers = true)]
+        exposure_ms: Option<f64>,
         /// Render this rig (camera, rod, rod and cart tags) instead of the preset's;
         /// the preset keeps its motion and camera effects.
         #[arg(long, value_name = "RIG.toml")]
@@ -579,6 +583,11 @@ pub struct EvalArgs {
     /// Plot θ error over time for each dataset (.svg or .png).
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
+    /// Also fit each rod tag alone, the pivot's x held at the truth, and
+    /// report its θ error at rest (|ω| < 100°/s) and swinging fast (|ω| ≥
+    /// 300°/s): what each tag says, and which one a bias comes from.
+    #[arg(long)]
+    pub per_tag: bool,
     #[command(flatten)]
     pub tracker: TrackerArgs,
 }

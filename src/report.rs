@@ -129,6 +129,9 @@ pub struct EvalReport {
     pub hidden_frames_theta_err_max_deg: f64,
     pub latency_ms: Percentiles,
     pub omega_deg_s: OmegaRow,
+    /// With `--per-tag`: each rod tag alone, x held at the truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub per_tag_theta_deg: Option<Vec<TagThetaRow>>,
     /// The dataset's preset, when its metadata names one.
     pub preset: Option<String>,
     pub t_err_ms: StampRow,
@@ -155,6 +158,30 @@ pub struct ErrorRow {
 impl From<ErrorStats> for ErrorRow {
     fn from(s: ErrorStats) -> Self {
         Self { max: s.max, n: s.n, over_1deg: s.over_threshold, p99: s.p99, rms: s.rms }
+    }
+}
+
+/// One rod tag's own θ errors, °: at rest and swinging fast.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TagThetaRow {
+    pub id: u32,
+    pub s_m: f64,
+    pub at_rest: BinRow,
+    pub fast: BinRow,
+}
+
+/// A mean and an RMS error, °, over `n` frames.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct BinRow {
+    pub mean: f64,
+    pub n: usize,
+    pub rms: f64,
+}
+
+impl From<&pendulum_datasets::eval::TagThetaErrors> for TagThetaRow {
+    fn from(t: &pendulum_datasets::eval::TagThetaErrors) -> Self {
+        let bin = |b: pendulum_datasets::eval::BinErrors| BinRow { mean: b.mean_deg, n: b.n, rms: b.rms_deg };
+        Self { id: t.id, s_m: t.s_m, at_rest: bin(t.at_rest), fast: bin(t.fast) }
     }
 }
 

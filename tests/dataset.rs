@@ -59,6 +59,10 @@ fn bad_dataset_input() {
     assert!(fails(&["dataset", "generate", "--preset", "sunny", "-o", &p("a.mcap")]).contains("sunny"));
     assert!(fails(&["dataset", "generate", "--preset", "clean", "--frames", "0", "-o", &p("a.mcap")]).contains("frames"));
     assert!(fails(&["dataset", "generate", "--preset", "clean", "--motion", "dance", "-o", &p("a.mcap")]).contains("dance"));
+    for (ms, what) in [("-1", "0 or more"), ("nan", "0 or more"), ("9", "longer than a frame at 120 fps")] {
+        let e = fails(&["dataset", "generate", "--preset", "fast", "--exposure-ms", ms, "-o", &p("a.mcap")]);
+        assert!(e.contains("--exposure-ms") && e.contains(what) && e.lines().count() == 1, "{ms}: {e}");
+    }
     assert!(!std::path::Path::new(&p("a.mcap")).exists());
     std::fs::write(p("junk.mcap"), b"not an mcap file at all").unwrap();
     assert!(fails(&["dataset", "export", &p("junk.mcap"), "--video", &p("o/x.mkv")]).contains("junk.mcap"));
@@ -69,6 +73,27 @@ fn bad_dataset_input() {
     assert!(e.contains("cut.mcap") || e.contains("MCAP"), "{e}");
     assert!(!std::path::Path::new(&p("c/x.mkv")).exists(), "no partial video");
     assert!(fails(&["dataset", "export", &p("ok.mcap"), "--video", &p("x.gif")]).contains(".gif"));
+}
+
+/// `--exposure-ms` replaces the preset's exposure, and `eval` reads it
+/// back from the dataset: `fast` without blur tracks better than with its
+/// 3 ms, and each tag alone is unbiased while it swings fast.
+#[test]
+fn an_exposure_given_is_rendered_and_read_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let eval = |ms: &str| {
+        let path = dir.path().join(format!("fast_{ms}.mcap"));
+        ok(&["dataset", "generate", "--preset", "fast", "--frames", "240", "--exposure-ms", ms, "-o", path.to_str().unwrap()]);
+        let v: serde_json::Value = serde_json::from_str(&ok(&["eval", path.to_str().unwrap(), "--per-tag", "--json"])).unwrap();
+        v[0].clone()
+    };
+    let (sharp, blurred) = (eval("0"), eval("3"));
+    let rms = |v: &serde_json::Value| v["theta_deg"]["raw_fit"]["rms"].as_f64().unwrap();
+    assert!(rms(&sharp) < rms(&blurred), "raw θ RMS {} sharp, {} blurred", rms(&sharp), rms(&blurred));
+    let fast = |v: &serde_json::Value, i: usize| v["per_tag_theta_deg"][i]["fast"]["mean"].as_f64().unwrap();
+    assert!(fast(&sharp, 0).abs() < 0.001 && fast(&sharp, 1).abs() < 0.001, "{}", sharp["per_tag_theta_deg"]);
+    // with the blur, the outer tag's own bias (−0.005° over 600 frames)
+    assert!(fast(&blurred, 1) < -0.002, "{}", blurred["per_tag_theta_deg"]);
 }
 
 #[test]

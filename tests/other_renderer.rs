@@ -77,7 +77,9 @@ fn render(scenario: &str, frames: usize, ext: &'static str) -> Clip {
 fn eval(clip: &Clip) -> serde_json::Value {
     let out = ok(&["eval", clip.path.to_str().unwrap(), "--fps", &clip.fps.to_string(), "--json"]);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    v.as_array().map_or(v.clone(), |a| a[0].clone())
+    let v = v.as_array().map_or(v.clone(), |a| a[0].clone());
+    assert!(v.get("per_tag_theta_deg").is_none(), "the per-tag fits only when asked");
+    v
 }
 
 /// `pendulum track` on the frames, then the baseline beside it.
@@ -176,10 +178,40 @@ fn fast_swings_at_120_fps() {
 /// that with a margin (docs/results.md has the whole clip's, on three
 /// seeds). ω was 0.74°/s when the smoother's two models were averaged from
 /// the first frame, while both filters were still loose.
+///
+/// The two-tag θ bias of such swings is each tag's own blurred image:
+/// `eval --per-tag` fits each rod tag alone, the pivot's x held at the
+/// truth. While the rod swings fast (|ω| ≥ 300°/s) the outer tag (id 14)
+/// reads −0.012° (the mean of 65 frames, ±0.004°) and the inner (id 9)
+/// +0.002° today; rendered with no exposure (`whip60sharp`), both read
+/// within 0.001°. At rest (38 frames, ±0.001°) neither is biased beyond
+/// its noise.
 #[test]
 fn fast_swings_at_60_fps() {
     let clip = render("whip60", 180, "png");
     check("whip60", &clip, Expect { detection: 1.0, theta_deg: 0.014, omega_deg_s: 0.6 });
+    let (blurred, sharp) = (per_tag(&clip), per_tag(&render("whip60sharp", 180, "png")));
+    let mean = |tags: &[serde_json::Value], id: u64, bin: &str| {
+        let t = tags.iter().find(|t| t["id"] == id).unwrap_or_else(|| panic!("tag {id}: {tags:?}"));
+        assert!(t[bin]["n"].as_u64().unwrap() >= 30, "tag {id} {bin}: {t}");
+        t[bin]["mean"].as_f64().unwrap()
+    };
+    assert!(mean(&blurred, 14, "fast") < -0.005, "the outer tag blurred: {blurred:?}");
+    for (tags, what) in [(&blurred, "blurred"), (&sharp, "sharp")] {
+        for id in [9, 14] {
+            assert!(mean(tags, id, "at_rest").abs() < 0.004, "tag {id} at rest, {what}: {tags:?}");
+        }
+    }
+    for id in [9, 14] {
+        assert!(mean(&sharp, id, "fast").abs() < 0.002, "tag {id} swinging fast, no blur: {sharp:?}");
+    }
+}
+
+/// `pendulum eval DIR --fps --per-tag --json`: each rod tag's own θ errors.
+fn per_tag(clip: &Clip) -> Vec<serde_json::Value> {
+    let out = ok(&["eval", clip.path.to_str().unwrap(), "--fps", &clip.fps.to_string(), "--per-tag", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    v[0]["per_tag_theta_deg"].as_array().expect("per_tag_theta_deg with --per-tag").clone()
 }
 
 /// The same swings at 100 fps, dim (55 % of the light) and three times as

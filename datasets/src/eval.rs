@@ -7,6 +7,8 @@
 //! A frame enters an error statistic only when the tracker marked it valid;
 //! statistics skip non-finite errors.
 
+use pendulum_vision::fit::{fit, FitConfig};
+use pendulum_vision::rig::Rig;
 use pendulum_vision::tracker::StateEstimate;
 
 use crate::dataset::FrameTruth;
@@ -66,6 +68,71 @@ pub fn percentile(v: &[f64], q: f64) -> f64 {
     }
     a.sort_by(f64::total_cmp);
     a[rank(a.len(), q)]
+}
+
+/// |ω| under which the rod counts as at rest for [`per_tag_theta`], °/s.
+pub const AT_REST_DEG_S: f64 = 100.0;
+/// |ω| from which it counts as swinging fast, °/s (on `fast`, 120 fps and
+/// 3 ms exposures, the outer tag then blurs over 5 px).
+pub const FAST_DEG_S: f64 = 300.0;
+
+/// Mean and RMS of some errors, degrees, and how many.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BinErrors {
+    /// The mean error (a bias), ° (NaN when `n` is 0).
+    pub mean_deg: f64,
+    /// The RMS error, ° (NaN when `n` is 0).
+    pub rms_deg: f64,
+    /// Errors counted.
+    pub n: usize,
+}
+
+impl BinErrors {
+    fn of(errors: &[f64]) -> Self {
+        Self { mean_deg: mean(errors), rms_deg: ErrorStats::of(errors, f64::INFINITY).rms, n: errors.len() }
+    }
+}
+
+/// What one rod tag alone says of θ: each valid frame's fit of that tag's
+/// corners with the pivot's x held at the truth, against the true θ, at
+/// rest and while the rod swings fast. A bias that only the fast frames
+/// show comes from the tag's blurred image, not the fit or the smoother.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TagThetaErrors {
+    /// The tag's id.
+    pub id: u32,
+    /// Its distance from the pivot, m.
+    pub s_m: f64,
+    /// Frames with |ω| < [`AT_REST_DEG_S`].
+    pub at_rest: BinErrors,
+    /// Frames with |ω| ≥ [`FAST_DEG_S`].
+    pub fast: BinErrors,
+}
+
+/// Each of `rig`'s rod tags' own θ errors over the valid `estimates`
+/// (their detections refitted one tag at a time with `cfg`, x held at the
+/// truth of `truths`, indexed by frame).
+pub fn per_tag_theta(rig: &Rig, estimates: &[StateEstimate], truths: &[FrameTruth], cfg: &FitConfig) -> Vec<TagThetaErrors> {
+    let cam = rig.camera_model();
+    rig.tags
+        .iter()
+        .map(|tag| {
+            let (mut rest, mut fast) = (Vec::new(), Vec::new());
+            for e in estimates.iter().filter(|e| e.valid) {
+                let (Some(t), Some(det)) = (truths.get(e.frame), e.detections.iter().find(|d| d.id == tag.id)) else { continue };
+                let s = t.state;
+                let held = FitConfig { fixed_x_m: Some(s.x_m), ..cfg.clone() };
+                let Ok(m) = fit(rig, &cam, std::slice::from_ref(det), Some((s.theta_rad, s.x_m)), &held) else { continue };
+                let (err, w) = ((m.theta_rad - s.theta_rad).to_degrees(), s.omega_rad_s.to_degrees().abs());
+                if w < AT_REST_DEG_S {
+                    rest.push(err);
+                } else if w >= FAST_DEG_S {
+                    fast.push(err);
+                }
+            }
+            TagThetaErrors { id: tag.id, s_m: tag.s, at_rest: BinErrors::of(&rest), fast: BinErrors::of(&fast) }
+        })
+        .collect()
 }
 
 /// What one evaluation pass saw, frame by frame (all slices are indexed by

@@ -11,7 +11,7 @@ use crate::cli::DatasetCommand;
 
 pub fn run(c: &DatasetCommand) -> Result<()> {
     match c {
-        DatasetCommand::Generate { preset, seed, frames, motion, fps, rig, output } => {
+        DatasetCommand::Generate { preset, seed, frames, motion, fps, exposure_ms, rig, output } => {
             let mut p = Preset::by_name(preset)?;
             if let Some(r) = rig {
                 p.rig = super::load_rig(r)?;
@@ -20,6 +20,13 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
             }
             if let Some(m) = motion {
                 p.motion = Motion::by_name(m)?;
+            }
+            if let Some(ms) = exposure_ms {
+                if !(*ms >= 0.0 && ms.is_finite()) {
+                    bail!("--exposure-ms must be 0 or more, got {}", crate::io::csv_f64(*ms));
+                }
+                p.effects.exposure_s = ms * 1e-3;
+                p.effects.validate()?;
             }
             if let Some(f) = fps {
                 if !(*f > 0.0 && f.is_finite()) || 1.0 / f < p.effects.exposure_s {
@@ -32,6 +39,9 @@ pub fn run(c: &DatasetCommand) -> Result<()> {
             }
             if !(p.fps >= 1.0 && p.fps <= 1000.0) {
                 bail!("--fps must be in [1, 1000] Hz, got {}", crate::io::csv_f64(p.fps));
+            }
+            if 1.0 / p.fps < p.effects.exposure_s {
+                bail!("--exposure-ms {} is longer than a frame at {} fps", exposure_ms.unwrap_or(p.effects.exposure_s * 1e3), p.fps);
             }
             crate::io::refuse_overwrite(&rig.iter().map(|r| ("--rig", r.as_path())).collect::<Vec<_>>(), &[("-o", output.as_path())])?;
             crate::io::check_output_dir(output)?;

@@ -98,6 +98,13 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             v.valid_on_hidden_frames,
         );
     }
+    if a.per_tag {
+        println!("\n| dataset | tag | s (m) | at rest: θ mean / RMS (°), frames | swinging fast: θ mean / RMS (°), frames |\n|---|---|---|---|---|");
+        for (r, t) in rows.iter().flat_map(|r| r.report.per_tag_theta_deg.iter().flatten().map(move |t| (r, t))) {
+            let (a, f) = (t.at_rest, t.fast);
+            println!("| {} | {} | {:.3} | {} / {}, {} | {} / {}, {} |", r.name, t.id, t.s_m, fixed(a.mean, 4), fixed(a.rms, 4), a.n, fixed(f.mean, 4), fixed(f.rms, 4), f.n);
+        }
+    }
     Ok(())
 }
 

@@ -4,11 +4,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use pendulum_datasets::eval::{ErrorStats, EvalFrames, TrackerReport, ANGLE_THRESHOLD_DEG};
+use pendulum_datasets::eval::{per_tag_theta, ErrorStats, EvalFrames, TrackerReport, ANGLE_THRESHOLD_DEG};
 use pendulum_vision::tracker::Tracker;
 
 use crate::cli::EvalArgs;
-use crate::report::{EvalReport, OffsetRow, OmegaRow, Percentiles, StampRow, ThetaRow};
+use crate::report::{EvalReport, OffsetRow, OmegaRow, Percentiles, StampRow, TagThetaRow, ThetaRow};
 
 use super::super::eval_input::EvalInput;
 
@@ -27,6 +27,7 @@ pub(super) fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
     // one pass gives both: the smoothed output and the causal filter values
     // blur-aware detection knows the dataset's exposure
     let cfg = pendulum_vision::tracker::TrackerConfig { exposure_s: if a.tracker.no_deblur { Some(0.0) } else { input.exposure_s(&true_rig) }, ..super::super::tracker_config(&a.tracker) };
+    let fit_cfg = cfg.fit.clone();
     let mut tracker = Tracker::new(&rig, cfg.clone())?;
     // with --rig, the dataset's true rig runs beside it on the same frames
     let mut reference = match &a.rig {
@@ -81,6 +82,7 @@ pub(super) fn eval_one(path: &Path, a: &EvalArgs) -> Result<Row> {
         full_frame_searches: tracker.full_frame_searches(),
         hidden_frames_theta_err_max_deg: r.hidden_frames_theta_err_max_deg,
         latency_ms: Percentiles { p50: r.latency_p50_ms, p99: r.latency_p99_ms },
+        per_tag_theta_deg: a.per_tag.then(|| per_tag_theta(&rig, &ests, &truths, &fit_cfg).iter().map(TagThetaRow::from).collect()),
         omega_deg_s: OmegaRow { causal_rms: r.omega_causal_rms_deg_s, finite_difference_rms: r.omega_finite_difference_rms_deg_s, smoothed_rms: r.omega_smoothed_rms_deg_s },
         preset,
         t_err_ms: StampRow { max: r.stamp_error_ms.max, mean: r.stamp_error_mean_ms, rms: r.stamp_error_ms.rms },
