@@ -22,7 +22,8 @@
 //! - or, with `physics`, the motors drive a cart-pole: each running motor's
 //!   power is a PWM voltage (power % of `battery_mv`, the battery's
 //!   internal resistance in series), the pair's force is the DC motor's at
-//!   that voltage and the cart's true velocity (back-EMF included), integrated by RK4 in 1 ms steps between telegrams; braked,
+//!   that voltage and the cart's true velocity (back-EMF included),
+//!   integrated by RK4 in 1 ms steps between telegrams; braked,
 //!   the motors are shorted (0 V); idle, they float (no force). The
 //!   tachometers count the cart's travel, the HiTechnic sensor reads its
 //!   rod, and every step's delivered force is logged;
