@@ -123,9 +123,9 @@ impl Prediction {
         let outcome = if !self.balanced {
             format!("the rod falls or the cart leaves the track within {DURATION_S} s of a 3° release")
         } else if self.largest_impulse_n_s >= BRACKET_N_S {
-            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses of {BRACKET_N_S} N·s or more recovered", self.theta_rms_deg)
+            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses of {BRACKET_N_S} N·s or more recovered from rest at the track's centre", self.theta_rms_deg)
         } else {
-            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses up to {:.2} N·s recovered", self.theta_rms_deg, self.largest_impulse_n_s)
+            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses up to {:.2} N·s recovered from rest at the track's centre", self.theta_rms_deg, self.largest_impulse_n_s)
         };
         let mut link = s.link.describe();
         if s.observer.actuator_delay_s > 0.0 {
