@@ -513,7 +513,7 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     std::fs::write(&weak, std::fs::read_to_string(&rig).unwrap() + plant).unwrap();
     let mcap = dir.path().join("weak.mcap");
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", weak.to_str().unwrap(), "--cart", &cart, "--latency-ms", "20", "--mcap", mcap.to_str().unwrap()]);
-    assert!(e.contains("predicted for this plant") && e.contains("the rod falls or the cart leaves the track within 10 s of a 3° release, so no motor moves") && e.contains("--no-predict"), "{e}");
+    assert!(e.contains("predicted for this plant") && e.contains("the rod falls or the cart reaches live's ±0.40 m and 30° limits within 10 s of a 3° release, so no motor moves") && e.contains("--no-predict"), "{e}");
     assert!(!mcap.exists(), "no recording of a run that never started");
     // a 0.5 s recording played in real time ends while the prediction runs
     // (printed, as it balances): the error says to skip it

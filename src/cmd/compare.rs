@@ -38,7 +38,7 @@ fn run_one(a: &CompareArgs, kind: ControllerKind, theta0: f64, impulse: Option<f
             SensorKind::AngleSensor => SensorChoice::AngleSensor { offset_deg: 0.0 },
             SensorKind::Vision => SensorChoice::Vision(CameraArgs { fps: 60.0, exposure_ms: 2.0, transfer_ms: a.transfer_ms, readout_ms: 0.0, drop_rate: a.drop_rate, seed: 0, record: false, encoder: true, encoder_step_m: pendulum_control::sensor::NXT_ENCODER_M_PER_COUNT, encoder_slip: None, encoder_link: pendulum_control::cart::EncoderLink::EachTick }),
         };
-        let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor, observer: ObserverConfig::default(), dither: Default::default(), mcap: None };
+        let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor, observer: ObserverConfig::default(), dither: Default::default(), safety: None, mcap: None };
         run_loop(&spec, None)?.samples
     };
     let track = params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);

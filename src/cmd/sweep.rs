@@ -96,7 +96,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
                     disturbances: vec![Disturbance { kind: DisturbanceKind::Impulse { n_s: 0.5 }, at_s: 0.5 * a.duration }],
                     ..SimConfig::default()
                 };
-                let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), dither: Default::default(), mcap: None };
+                let spec = LoopSpec { params, cfg, controller: kind, engine: None, tuning, position_loop: true, sensor: SensorChoice::Vision(cam), observer: ObserverConfig::default(), dither: Default::default(), safety: None, mcap: None };
                 let run = run_loop(&spec, None)?;
                 let latency_ms = run.vision.as_ref().map_or(f64::NAN, |v| v.latency_s() * 1e3);
                 let s = summarize(&run.samples, 0.0873, &[0.5 * a.duration], DEFAULT_TRACK_HALF_LENGTH_M, &StepInfoConfig::default());

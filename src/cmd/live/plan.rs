@@ -129,7 +129,7 @@ pub(super) fn plan(a: &LiveArgs) -> Result<(Plan, Box<dyn Controller>)> {
             encoder_link: EncoderLink::EachTick,
         };
         let link = LinkModel { encoder: EncoderLink::Unmeasured, battery_v: None };
-        super::super::predict::Setup { params: plant.params, tuning: plant.tuning(), controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone(), dither: s.dither, link, motor: plant.motor }
+        super::super::predict::Setup { params: plant.params, tuning: plant.tuning(), controller: a.controller, engine: a.engine.clone(), camera, observer: s.observer.clone(), dither: s.dither, link, motor: plant.motor, safety: s.safety.clone() }
     });
     let warnings = [plant_warning, gains_warning, unmeasured_latency].into_iter().flatten().collect();
     Ok((Plan { simulated, rig, rig_name, plant, plant_model, truth, settings: s, warnings, disturbances, motors_off, predict }, controller))

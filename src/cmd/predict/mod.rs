@@ -3,13 +3,16 @@
 //!
 //! The run predicted: this plant, this controller and the observer `live`
 //! uses, the camera at the live loop's frame rate, exposure and latency
-//! (with the encoder when `live` fuses it), released from 3° for 10 s; and
-//! the largest impulse it recovers from, by bisection of 4 s runs pushed at
-//! 1 s. The cart's link as its driver measured it once connected: the
-//! encoder polled at its rate and delivered as late as it came, and a motor
-//! driver's force turned into whole percents of the battery read, with the
-//! back-EMF at the loop's velocity ([`MotorDrive`]); each command acting
-//! as late as the observer is told (`--actuator-delay-ms`).
+//! (with the encoder when `live` fuses it), released from 3° for 10 s, and
+//! stopped where `live` stops (its θ, track and watchdog limits). Then the
+//! largest impulse it recovers from either way, by bisection of runs
+//! released the same way and pushed 6 s in: the loop balancing and the cart
+//! still on its way back from the release, as a hand finds it. The cart's
+//! link as its driver measured it once connected: the encoder polled at its
+//! rate and delivered as late as it came, and a motor driver's force turned
+//! into whole percents of the battery read, with the back-EMF at the loop's
+//! velocity ([`MotorDrive`]); each command acting as late as the observer is
+//! told (`--actuator-delay-ms`).
 
 use std::path::PathBuf;
 
@@ -19,7 +22,8 @@ use pendulum_control::metrics::{summarize, StepInfoConfig};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::cart::{EncoderLink, LinkModel};
 use pendulum_control::plant::{MotorDrive, MotorModel, Params, State};
-use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
+use pendulum_control::safety::SafetyConfig;
+use pendulum_control::sim::{Disturbance, DisturbanceKind, SimConfig};
 
 use super::sim::{largest_impulse, recovered, run_loop, CameraArgs, LoopSpec, SensorChoice};
 use crate::cli::ControllerKind;
@@ -28,9 +32,12 @@ use crate::cli::ControllerKind;
 const THETA0_RAD: f64 = 0.0524;
 /// Its length, s.
 const DURATION_S: f64 = 10.0;
-/// The impulse runs: the push's time and the run's length, s.
-const IMPULSE_AT_S: f64 = 1.0;
-const IMPULSE_RUN_S: f64 = 4.0;
+/// The impulse runs: the push's time and the run's length, s. Pushed 1 s
+/// in from rest at the centre, a loop's margin read 4 N·s where `live`'s
+/// loop, pushed 6 s after a 3° release with the cart 0.03–0.04 m off
+/// centre, was lost at the track limit 5 times in 6 (docs/results.md).
+const IMPULSE_AT_S: f64 = 6.0;
+const IMPULSE_RUN_S: f64 = 10.0;
 /// The impulse search's bracket, N·s, and its bisection steps (4 N·s in 4
 /// steps: to 0.25 N·s).
 const BRACKET_N_S: f64 = 4.0;
@@ -39,11 +46,12 @@ const STEPS: u32 = 4;
 /// The prediction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Prediction {
-    /// The rod stayed up through the 10 s run.
+    /// The rod stayed up through the 10 s run, inside `live`'s limits.
     pub balanced: bool,
     /// True θ RMS over it, degrees.
     pub theta_rms_deg: f64,
-    /// The largest impulse recovered, N·s (to 0.25 N·s; 4 means 4 or more).
+    /// The largest impulse recovered either way, N·s (to 0.25 N·s; 4 means
+    /// 4 or more).
     pub largest_impulse_n_s: f64,
 }
 
@@ -60,6 +68,8 @@ pub struct Setup {
     /// The cart's link, and the motors its battery drives through.
     pub link: LinkModel,
     pub motor: MotorModel,
+    /// Where `live` stops the motors.
+    pub safety: SafetyConfig,
 }
 
 impl Setup {
@@ -73,14 +83,14 @@ impl Setup {
     }
 }
 
-fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSpec<'_> {
+fn spec(s: &Setup, duration_s: f64, impulse: Option<f64>) -> LoopSpec<'_> {
     let disturbances = impulse.map(|n_s| Disturbance { kind: DisturbanceKind::Impulse { n_s }, at_s: IMPULSE_AT_S }).into_iter().collect();
     LoopSpec {
         params: s.params,
         // the commands act as late as the observer is told they do
         cfg: SimConfig {
             duration_s,
-            initial: State::at_angle(theta0),
+            initial: State::at_angle(THETA0_RAD),
             disturbances,
             drive: s.link.battery_v.map(|battery_v| MotorDrive::ideal(s.motor, battery_v)),
             command_delay_s: s.observer.actuator_delay_s,
@@ -93,26 +103,39 @@ fn spec(s: &Setup, duration_s: f64, theta0: f64, impulse: Option<f64>) -> LoopSp
         sensor: SensorChoice::Vision(s.camera()),
         observer: s.observer.clone(),
         dither: s.dither,
+        safety: Some(s.safety.clone()),
         mcap: None,
     }
 }
 
 /// Runs the simulator for `s`.
 pub fn predict(s: &Setup) -> Result<Prediction> {
-    let track = s.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
-    let run = run_loop(&spec(s, DURATION_S, THETA0_RAD, None), None)?;
-    let summary = summarize(&run.samples, THETA0_RAD, &[], track, &StepInfoConfig::default());
+    let run = run_loop(&spec(s, DURATION_S, None), None)?;
+    let summary = summarize(&run.samples, THETA0_RAD, &[], s.safety.track_limit_m, &StepInfoConfig::default());
+    let balanced = summary.balanced && run.stop_reason.is_none();
     // a loop that does not hold a release recovers no push: not searched
-    let largest = if !summary.balanced {
+    let largest = if !balanced {
         0.0
     } else {
+        // each push both ways, the two runs on a thread each
         largest_impulse(BRACKET_N_S, STEPS, |n_s| {
-            let run = run_loop(&spec(s, IMPULSE_RUN_S, 0.0, Some(n_s)), None)?;
-            let summary = summarize(&run.samples, 0.0, &[IMPULSE_AT_S], track, &StepInfoConfig::default());
-            Ok(recovered(&summary, &run.samples))
+            let (ahead, back) = std::thread::scope(|scope| {
+                let ahead = scope.spawn(|| recovers(s, n_s));
+                let back = recovers(s, -n_s);
+                (ahead.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), back)
+            });
+            Ok(ahead? && back?)
         })?
     };
-    Ok(Prediction { balanced: summary.balanced, theta_rms_deg: summary.theta_rms_deg, largest_impulse_n_s: largest })
+    Ok(Prediction { balanced, theta_rms_deg: summary.theta_rms_deg, largest_impulse_n_s: largest })
+}
+
+/// Whether the loop recovers from `n_s` N·s, pushed [`IMPULSE_AT_S`] after
+/// the release, without reaching `live`'s limits.
+fn recovers(s: &Setup, n_s: f64) -> Result<bool> {
+    let run = run_loop(&spec(s, IMPULSE_RUN_S, Some(n_s)), None)?;
+    let summary = summarize(&run.samples, THETA0_RAD, &[IMPULSE_AT_S], s.safety.track_limit_m, &StepInfoConfig::default());
+    Ok(run.stop_reason.is_none() && recovered(&summary, &run.samples))
 }
 
 impl Prediction {
@@ -120,12 +143,12 @@ impl Prediction {
     pub fn line(&self, s: &Setup) -> String {
         let c = &s.camera;
         let latency_ms = 0.5 * c.exposure_ms + c.transfer_ms;
+        let limits = format!("±{:.2} m and {:.0}° limits", s.safety.track_limit_m, s.safety.theta_limit_rad.to_degrees());
         let outcome = if !self.balanced {
-            format!("the rod falls or the cart leaves the track within {DURATION_S} s of a 3° release")
-        } else if self.largest_impulse_n_s >= BRACKET_N_S {
-            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses of {BRACKET_N_S} N·s or more recovered from rest at the track's centre", self.theta_rms_deg)
+            format!("the rod falls or the cart reaches live's {limits} within {DURATION_S} s of a 3° release")
         } else {
-            format!("θ RMS {:.2}° over {DURATION_S} s from 3°, impulses up to {:.2} N·s recovered from rest at the track's centre", self.theta_rms_deg, self.largest_impulse_n_s)
+            let pushes = if self.largest_impulse_n_s >= BRACKET_N_S { format!("of {BRACKET_N_S} N·s or more") } else { format!("up to {:.2} N·s", self.largest_impulse_n_s) };
+            format!("θ RMS {:.2}° over {DURATION_S} s from a 3° release, and impulses {pushes} either way recovered {IMPULSE_AT_S} s after it, inside live's {limits}", self.theta_rms_deg)
         };
         let mut link = s.link.describe();
         if s.observer.actuator_delay_s > 0.0 {

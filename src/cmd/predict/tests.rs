@@ -13,6 +13,7 @@ fn setup(params: Params, transfer_ms: f64) -> Setup {
         dither: Default::default(),
         link: LinkModel { encoder: EncoderLink::EachTick, battery_v: None },
         motor: MotorModel::nxt_pair(),
+        safety: SafetyConfig::default(),
     }
 }
 
@@ -56,4 +57,20 @@ fn a_slower_camera_is_predicted_to_balance_worse() {
     assert!(quick.largest_impulse_n_s >= 1.0 && quick.largest_impulse_n_s < BRACKET_N_S, "{quick:?}");
     let line = quick.line(&setup(Params::paper(), 8.0));
     assert!(line.contains("fuzzy-pid") && line.contains("9 ms latency") && line.contains("N·s"), "{line}");
+}
+
+#[test]
+fn pushes_are_judged_by_lives_limits() {
+    // live stops the motors at its own track limit (0.4 m by default), not
+    // at the plant's track: pushed 6 s after a 3° release, the cart still
+    // off centre, a loop that recovers 4 N·s within a metre does not
+    // within 0.4 m, and less again within 0.2 m
+    let metre = Setup { safety: SafetyConfig { track_limit_m: 1.0, ..SafetyConfig::default() }, ..setup(Params::paper(), 28.0) };
+    let live = setup(Params::paper(), 28.0);
+    let tight = Setup { safety: SafetyConfig { track_limit_m: 0.2, ..SafetyConfig::default() }, ..setup(Params::paper(), 28.0) };
+    let (m, l, t) = (predict(&metre).unwrap(), predict(&live).unwrap(), predict(&tight).unwrap());
+    assert!(m.balanced && l.balanced && t.balanced, "{m:?} {l:?} {t:?}");
+    assert!(m.largest_impulse_n_s > l.largest_impulse_n_s && l.largest_impulse_n_s > t.largest_impulse_n_s, "{m:?} {l:?} {t:?}");
+    let line = t.line(&tight);
+    assert!(line.contains(&format!("impulses up to {:.2} N·s either way recovered 6 s after it, inside live's ±0.20 m and 30° limits", t.largest_impulse_n_s)), "{line}");
 }

@@ -124,6 +124,7 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
             ..ObserverConfig::default()
         },
         dither: super::args::dither(a.dither, a.dither_hold_ms, a.seed, a.gain_walk)?,
+        safety: None,
         mcap: None,
     };
     spec.observer.validate().map_err(|e| crate::io::as_flag_error(e, OBSERVER_FLAGS))?;

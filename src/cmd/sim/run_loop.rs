@@ -6,6 +6,7 @@ use pendulum_control::cart::EncoderLink;
 use pendulum_control::faults::{FaultEvent, Innovation};
 use pendulum_control::observer::{ObserverConfig, ObserverStats};
 use pendulum_control::plant::{Params, Plant};
+use pendulum_control::safety::SafetyConfig;
 use pendulum_control::sensor::{AngleSensor, AngleSensorConfig, Both, CartEncoder, IdealSensor, Polled};
 use pendulum_control::sim::{sim_safety, simulate, Sample, SampleSink, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
 use pendulum_control::session::LoopSession;
@@ -32,6 +33,10 @@ pub struct LoopSpec<'a> {
     /// A force added to every command for the gain learner (off unless
     /// asked).
     pub dither: Dither,
+    /// Where the session stops the motors: `None` for the simulator's own
+    /// limits ([`sim_safety`] on the plant's track), or `live`'s when a run
+    /// predicts it.
+    pub safety: Option<SafetyConfig>,
     /// Stream the run's recording as it runs: (the file written, the name
     /// it is for, in errors). The camera records its frames only when
     /// asked, `CameraArgs::record`.
@@ -95,8 +100,8 @@ pub fn run_loop(spec: &LoopSpec, bar: Option<&indicatif::ProgressBar>) -> Result
         }
         return Ok(LoopRun { samples, vision: None, observer: None, stop_reason: None, faults: Vec::new() });
     };
-    let track = spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M);
-    let step_cfg = StepConfig { observer: spec.observer.clone(), safety: sim_safety(track), dither: spec.dither };
+    let safety = spec.safety.clone().unwrap_or_else(|| sim_safety(spec.params.track_half_length_m.unwrap_or(DEFAULT_TRACK_HALF_LENGTH_M)));
+    let step_cfg = StepConfig { observer: spec.observer.clone(), safety, dither: spec.dither };
     let mut step = LoopSession::new(plant, controller, &step_cfg, 0.0)?;
     let mut vision = None;
     match &spec.sensor {
