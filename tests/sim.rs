@@ -487,3 +487,30 @@ fn a_battery_that_sags_through_its_internal_resistance_recovers_less_of_a_push()
     let err = fails(&["sim", "--battery-ohm", "1", "--json", dir.path().join("x.json").to_str().unwrap()]);
     assert!(err.contains("--battery"), "{err}");
 }
+
+#[test]
+fn the_tracker_keeps_the_tags_through_a_push() {
+    // a 3.5 N·s push sends the cart off at 2.5 m/s, blurred, and its motors
+    // brake it within 50 ms: the crops sat where the cart had been, a
+    // decimated whole-frame search missed the blurred tags, and then the
+    // crops followed the push's speed past the braking cart. Seeds 1 and 6
+    // lost 4 frames each just after the push; the first whole-frame search
+    // of a loss is now at the detector's own resolution
+    let dir = tempfile::tempdir().unwrap();
+    for seed in ["1", "6"] {
+        let mcap = dir.path().join(format!("push{seed}.mcap"));
+        ok(&[
+            "sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0.0524", "--battery", "7.4", "--disturbance", "impulse:3.5@6", "--duration", "7",
+            "--transfer-ms", "29", "--drop-rate", "0.05", "--seed", seed, "--mcap", mcap.to_str().unwrap(),
+        ]);
+        let after: Vec<(f64, bool)> = mcap_messages(&mcap)
+            .iter()
+            .filter(|m| m.0 == "/pendulum/estimate")
+            .map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap())
+            .map(|v| (v["t"].as_f64().unwrap(), v["valid"].as_bool().unwrap()))
+            .filter(|(t, _)| (6.0..6.25).contains(t))
+            .collect();
+        // 15 frames, less the 5 % dropped
+        assert!(after.len() >= 11 && after.iter().all(|f| f.1), "seed {seed}: {after:?}");
+    }
+}

@@ -144,7 +144,11 @@ impl Tracker {
             return Ok((in_crops, false));
         }
         self.full_frame_count += 1;
-        let decimate = if self.locked { self.cfg.lost_search_decimate.max(self.cfg.detector.decimate) } else { self.cfg.detector.decimate };
+        // the first whole-frame search of a loss is at the detector's own
+        // decimation: the likeliest loss of a locked tracker is a push,
+        // whose blur a decimated search misses; the later ones, while the
+        // tags stay hidden, are decimated
+        let decimate = if self.locked && self.misses > 1 { self.cfg.lost_search_decimate.max(self.cfg.detector.decimate) } else { self.cfg.detector.decimate };
         self.detector.set_decimation(decimate);
         let dets = self.detector.detect(&frame.gray, None);
         self.detector.set_decimation(self.cfg.detector.decimate);
