@@ -722,6 +722,30 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
     assert!(th.last().unwrap().0 > LEAD_S + 19.5 && late_rms <= 0.2, "a tired battery: θ RMS over the last 6 s {late_rms:.3}°");
     assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?battery_ohm=7"]).contains("battery_ohm=7"));
+    // a hand's 4 N·s pushes either way at 7.4 V, 6 s and 13 s in, the cart
+    // still off centre from the release and from the first push: recovered.
+    // Every such run was lost at the track limit before: the tracker lost
+    // the blurred tags for 3–5 frames after a push, and the observer, its
+    // estimate swung past the truth by the encoder's clipped reading, kept
+    // the camera's first frame after the push out as an outlier
+    let mcap = dir.path().join("pushed.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "nxt:sim?link=bluetooth&battery=7.4", "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05",
+        "--sim-theta0", "0.0524", "--duration", "17", "--sim-disturbance", "impulse:4@6", "--sim-disturbance", "impulse:-4@13", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_ && err.contains("duration reached"), "4 N·s pushes: {err}");
+    let th = truth(&mcap);
+    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 15.0).map(|p| p.1.to_degrees()).collect();
+    let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    assert!(th.last().unwrap().0 > LEAD_S + 16.5 && late_rms <= 0.5, "4 N·s pushes: θ RMS over the last 2 s {late_rms:.3}°");
+    let after_pushes = mcap_messages(&mcap)
+        .iter()
+        .filter(|m| m.0 == "/pendulum/estimate")
+        .map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap())
+        .filter(|v| [6.0, 13.0].iter().any(|p| (LEAD_S + p - 0.05..LEAD_S + p + 0.25).contains(&v["t"].as_f64().unwrap())))
+        .map(|v| v["valid"].as_bool().unwrap())
+        .collect::<Vec<_>>();
+    assert!(after_pushes.len() >= 30 && after_pushes.iter().all(|v| *v), "the tags through each push: {after_pushes:?}");
     // a link that delays every telegram 40 ms on its way to the brick, the
     // observer told (`--actuator-delay-ms 40`, as `calibrate plant` finds
     // it): the controller acts on the state its command will meet. It fell

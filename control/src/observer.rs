@@ -603,6 +603,7 @@ impl Observer {
         self.log.insert(k, entry);
         let mut tested = self.replay_from(k, k);
         self.stats.applied += 1;
+        self.confirm_across(k, &tested);
         // a reading that fails its gate waits for the next one of its
         // channel (a direct sensor's fused meanwhile, clipped to the gate):
         // a lone outlier is then kept out, two on the same side are believed
@@ -684,6 +685,42 @@ impl Observer {
         }
         self.prune();
         Ok(())
+    }
+
+    /// A reading `log[k]` whose channel fails its gate on the other side
+    /// from that channel's pending reading may still confirm it: the
+    /// estimate can have moved between the two, pulled by another sensor's
+    /// reading fused clipped, or by a push the force bias took up. Live, a
+    /// 4 N·s push failed the camera's first frame at +3.8° of θ; the
+    /// encoder's clipped reading then swung the estimate past the truth,
+    /// the next frame failed at −6.6°, the first was kept out as a lone
+    /// outlier, and the estimate ran away to 18° with the rod at 6°. So the
+    /// pending reading is fused (every failing channel of it): if that
+    /// brings this one inside its gate the pending channel's side is taken
+    /// as this one's, and [`Observer::on_reading`] believes both; if not,
+    /// the pending reading goes back to waiting, to be kept out.
+    fn confirm_across(&mut self, k: usize, tested: &[Option<Innovation>; 2]) {
+        let mut opposite = Vec::new();
+        for (a, c) in tested.iter().enumerate() {
+            let Some(c) = c.filter(|c| !c.fused && !self.log[k].excluded) else { continue };
+            let ch = c.channel.index();
+            let Some((t0, s0)) = self.pending[ch].filter(|&(_, s0)| s0 != (c.residual > 0.0)) else { continue };
+            if let Some(i) = self.log.iter().position(|e| e.r.t_s == t0 && e.channel(a) == Some(c.channel)) {
+                opposite.push((a, i, ch, t0, s0));
+            }
+        }
+        let Some(from) = opposite.iter().map(|o| o.1).min() else { return };
+        for &(a, i, ..) in &opposite {
+            self.log[i].forced[a] = true;
+        }
+        let retest = self.replay_from(from, k);
+        for &(a, i, ch, t0, s0) in &opposite {
+            self.log[i].forced[a] = false;
+            let confirmed = retest[a].is_some_and(|c| c.fused);
+            self.pending[ch] = Some((t0, if confirmed { !s0 } else { s0 }));
+        }
+        // the window as it was; on_reading replays it again with what it decides
+        self.replay_from(from, k);
     }
 
     /// Re-applies every reading from `log[from]` on; returns the tests of `log[want]`.
