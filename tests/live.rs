@@ -334,7 +334,7 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
     let predicted = err.lines().position(|l| l.starts_with("predicted for this plant, fuzzy-pid, the camera at 60 fps, 40 ms latency, 5 % of frames lost and the cart's link as measured (encoder read at every tick; forces as commanded)"));
     let ended = err.lines().position(|l| l.starts_with("live: "));
     assert!(predicted.is_some() && predicted < ended, "{err}");
-    assert!(err.contains("θ RMS") && err.contains("N·s recovered"), "{err}");
+    assert!(err.contains("θ RMS") && err.contains("N·s either way recovered"), "{err}");
     let th = truth(&mcap);
     assert!(th.last().unwrap().0 > LEAD_S + 9.5, "truth recorded to the end: {:?}", th.last());
     let worst = th.iter().map(|p| p.1.abs()).fold(0.0, f64::max).to_degrees();
@@ -384,7 +384,8 @@ fn every_safety_stop_of_the_simulated_rig_sends_a_stop() {
     let dir = tempfile::tempdir().unwrap();
     let cases: Vec<(Vec<&str>, &str, bool)> = vec![
         (vec!["--sim-disturbance", "impulse:4@1", "--track-limit-m", "5"], "exceeds the 30.0° limit", false),
-        (vec!["--track-limit-m", "0.005", "--sim-disturbance", "impulse:0.3@0.5"], "track limit", false),
+        // (the prediction, judged by that limit, would refuse to start)
+        (vec!["--track-limit-m", "0.005", "--sim-disturbance", "impulse:0.3@0.5", "--no-predict"], "track limit", false),
         (vec!["--sim-freeze-s", "1"], "watchdog", false),
         (vec![], "duration reached", true),
     ];
@@ -475,6 +476,7 @@ fn sigterm_and_errors_stop_the_motors() {
     assert!(!ok_);
     let line = err.lines().find(|l| l.starts_with("error:")).unwrap_or_default();
     assert!(line.contains("NXT error status 0xDD (communication bus error) for opcode 0x0E (LSGETSTATUS) after 5 tries") && line.contains("motors braked"), "{err}");
+    assert_eq!(line.matches("motors braked").count(), 1, "the driver's fault said once: {line}");
     assert_nxt_ends_braking(&log.lock().unwrap(), "bus error");
 }
 
@@ -513,7 +515,7 @@ fn bad_setups_fail_before_the_motors_are_enabled() {
     std::fs::write(&weak, std::fs::read_to_string(&rig).unwrap() + plant).unwrap();
     let mcap = dir.path().join("weak.mcap");
     let e = fails(&["live", "--camera", &pipeline(&clean), "--rig", weak.to_str().unwrap(), "--cart", &cart, "--latency-ms", "20", "--mcap", mcap.to_str().unwrap()]);
-    assert!(e.contains("predicted for this plant") && e.contains("the rod falls or the cart reaches live's ±0.40 m and 30° limits within 10 s of a 3° release, so no motor moves") && e.contains("--no-predict"), "{e}");
+    assert!(e.contains("predicted for this plant") && e.contains("the rod falls or the cart reaches live's ±0.4 m and 30° limits within 10 s of a 3° release, so no motor moves") && e.contains("--no-predict"), "{e}");
     assert!(!mcap.exists(), "no recording of a run that never started");
     // a 0.5 s recording played in real time ends while the prediction runs
     // (printed, as it balances): the error says to skip it
@@ -746,6 +748,32 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         .map(|v| v["valid"].as_bool().unwrap())
         .collect::<Vec<_>>();
     assert!(after_pushes.len() >= 30 && after_pushes.iter().all(|v| *v), "the tags through each push: {after_pushes:?}");
+    // a Bluetooth link that falls silent for 200 ms every 3 s, both ways
+    // (the brick hears nothing and answers nothing meanwhile, its motors at
+    // their last power): the loop balances through it, and the driver's
+    // summary says how far apart its readings came at most. Silent for 400
+    // ms, the driver gives up 300 ms into it, in one line, motors braked
+    let mcap = dir.path().join("stalled.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "nxt:sim?link=bluetooth&battery=7.4&stall_ms=200&stall_every_ms=3000", "--controller", "fuzzy-pid", "--latency-ms", "30",
+        "--sim-drop-rate", "0.05", "--sim-theta0", "0.0524", "--duration", "12", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_ && err.contains("duration reached"), "200 ms silences: {err}");
+    let th = truth(&mcap);
+    let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+    assert!(th.last().unwrap().0 > LEAD_S + 11.5 && rms <= 0.5, "200 ms silences: θ RMS {rms:.3}°");
+    let apart: f64 = err.split(" Hz, at most ").nth(1).and_then(|r| r.split(" ms apart").next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+    assert!((200.0..330.0).contains(&apart), "the longest silence seen: {apart} ms: {err}");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "nxt:sim?link=bluetooth&battery=7.4&stall_ms=400&stall_every_ms=3000", "--controller", "fuzzy-pid", "--latency-ms", "30",
+        "--sim-drop-rate", "0.05", "--sim-theta0", "0.0524", "--duration", "8",
+    ]);
+    let line = err.lines().find(|l| l.starts_with("error:")).unwrap_or_default();
+    assert!(!ok_ && line.contains("the link fell silent for 300 ms") && line.matches("motors braked").count() == 1, "400 ms silences: {err}");
+    for (bad, says) in [("stall_ms=0", "stall_ms=0"), ("stall_ms=200&stall_every_ms=300", "stall_every_ms=300"), ("stall_every_ms=3000", "needs stall_ms")] {
+        let e = fails(&["live", "--camera", "sim", "--cart", &format!("nxt:sim?{bad}")]);
+        assert!(e.contains(says) && e.lines().count() == 1, "{bad}: {e}");
+    }
     // a link that delays every telegram 40 ms on its way to the brick, the
     // observer told (`--actuator-delay-ms 40`, as `calibrate plant` finds
     // it): the controller acts on the state its command will meet. It fell

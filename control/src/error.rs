@@ -46,7 +46,9 @@ pub enum ControlError {
         message: String,
     },
     /// A cart failed: its link, a sensor, its battery, or it was stopped.
-    #[error("cart: {0}")]
+    /// (Its message is the cart error's own, which names the cart: with a
+    /// prefix of its own, `{:#}` said it twice, "cart: nxt …: nxt …".)
+    #[error(transparent)]
     Cart(#[from] crate::cart::CartError),
     /// A fuzzy engine is structurally invalid or was fed wrong inputs.
     #[error("fuzzy engine: {0}")]

@@ -9,6 +9,10 @@
 //!   turnaround; replies to a burst come back together), none for 0x80;
 //!   with `reply_every`, replies are held and leave only on that period's
 //!   grid, several at once (a Bluetooth link that delivers in bursts);
+//! - with `stalls`, the radio goes silent for a spell now and then (a
+//!   Bluetooth link retransmitting through interference): what arrives
+//!   meanwhile is received at the spell's end, and replies due meanwhile
+//!   leave then;
 //! - SETINPUTMODE marks the port invalid for `settle`: GETINPUTVALUES
 //!   answers valid = 0 and LSWRITE status 0xE0 meanwhile;
 //! - LSWRITE starts an I²C transaction of `i2c_transaction`; LSGETSTATUS and
@@ -50,6 +54,8 @@ pub struct BrickConfig {
     /// Replies leave only at multiples of this period after the brick
     /// started (bursts); None sends each when it is due.
     pub reply_every: Option<Duration>,
+    /// Spells of radio silence, if any.
+    pub stalls: Option<Stalls>,
     /// How long an I²C transaction (LSWRITE) takes.
     pub i2c_transaction: Duration,
     /// How long a port stays invalid after SETINPUTMODE.
@@ -75,6 +81,33 @@ pub struct BrickConfig {
     /// Motors driving the simulated rig's cart-pole (the motors of all
     /// driven ports together), instead of either.
     pub rig: Option<(Arc<crate::live_rig::RigMotors>, MotorModel)>,
+}
+
+/// Spells of radio silence: `length` long, every `every` from the brick's
+/// start (the first `every` after it, so that the driver connects).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stalls {
+    /// From one spell's start to the next.
+    pub every: Duration,
+    /// How long each lasts.
+    pub length: Duration,
+}
+
+impl Stalls {
+    /// When something due at `t` gets through: `t`, or the end of the
+    /// spell `t` falls in.
+    pub fn through(&self, started: Instant, t: Instant) -> Instant {
+        let since = t.saturating_duration_since(started);
+        if since < self.every {
+            return t;
+        }
+        let phase = Duration::from_nanos((since.as_nanos() % self.every.as_nanos()) as u64);
+        if phase < self.length {
+            t + (self.length - phase)
+        } else {
+            t
+        }
+    }
 }
 
 /// A cart-pole driven by the brick's motors.
@@ -110,7 +143,7 @@ const PHYSICS_DT_S: f64 = 1e-3;
 
 impl Default for BrickConfig {
     fn default() -> Self {
-        Self { inbound_delay: Duration::ZERO, turnaround: Duration::ZERO, reply_every: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, battery_ohm: 0.0, physics: None, rig: None }
+        Self { inbound_delay: Duration::ZERO, turnaround: Duration::ZERO, reply_every: None, stalls: None, i2c_transaction: Duration::from_millis(5), settle: Duration::from_millis(20), glitches: Vec::new(), always: None, angle_deg: 91, deg_per_s_per_percent: 10.0, battery_mv: 9000, battery_ohm: 0.0, physics: None, rig: None }
     }
 }
 
@@ -357,9 +390,10 @@ pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> std::io::R
     let mut w = master.try_clone()?;
     // replies leave `turnaround` after their telegram arrived, in order (on
     // the next tick of `reply_every`'s grid, when set)
-    let (grid, started) = (cfg.reply_every, Instant::now());
+    let (grid, stalls, started) = (cfg.reply_every, cfg.stalls, Instant::now());
     std::thread::spawn(move || {
         for (due, bytes) in rx {
+            let due = stalls.map_or(due, |s| s.through(started, due));
             let due = match grid {
                 Some(g) => started + g * ((due - started).as_nanos().div_ceil(g.as_nanos()) as u32),
                 None => due,
@@ -394,6 +428,7 @@ pub fn spawn_with_physics(master: std::fs::File, cfg: BrickConfig) -> std::io::R
         let (turnaround, inbound) = (cfg.turnaround, cfg.inbound_delay);
         let mut brick = Brick { delivered: d, ..Brick::new(cfg) };
         for (at, t) in arrived {
+            let at = stalls.map_or(at, |s| s.through(started, at));
             if let Some(wait) = (at + inbound).checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
             }
@@ -418,6 +453,20 @@ mod tests {
     use super::*;
     use pendulum_control::cart::nxt::OutputState;
     use pendulum_control::plant::Params;
+
+    #[test]
+    fn a_stall_holds_what_falls_in_it_to_its_end() {
+        let s = Stalls { every: Duration::from_secs(3), length: Duration::from_millis(200) };
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        // none before the first period, so that a driver connects
+        assert_eq!(s.through(t0, at(100)), at(100));
+        assert_eq!(s.through(t0, at(3000)), at(3200));
+        assert_eq!(s.through(t0, at(3150)), at(3200));
+        assert_eq!(s.through(t0, at(3200)), at(3200));
+        assert_eq!(s.through(t0, at(4000)), at(4000));
+        assert_eq!(s.through(t0, at(6050)), at(6200));
+    }
 
     fn level(b: &mut Brick, now: Instant) -> u16 {
         // the telegram as the brick gets it, without its length prefix

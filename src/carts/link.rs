@@ -46,6 +46,9 @@ pub struct LinkStats {
     /// uncertainty, s (the first [`MAX_TIMED_READINGS`]).
     encoder_delay_s: Vec<f64>,
     encoder_uncertainty_s: Vec<f64>,
+    /// The longest time between two encoder readings' stamps: the link's
+    /// longest silence, as the loop saw it.
+    longest_encoder_gap: Duration,
 }
 
 fn rate_hz((n, first, last): (usize, Option<Instant>, Option<Instant>)) -> f64 {
@@ -125,6 +128,9 @@ impl LinkState {
                     }
                 }
                 self.last_x = Some((t, x_m));
+                if let Some(last) = self.stats.encoder.2 {
+                    self.stats.longest_encoder_gap = self.stats.longest_encoder_gap.max(t.saturating_duration_since(last));
+                }
                 if self.stats.encoder_delay_s.len() < MAX_TIMED_READINGS {
                     // pushed as it arrives
                     self.stats.encoder_delay_s.push(Instant::now().saturating_duration_since(t).as_secs_f64());
@@ -184,7 +190,7 @@ impl LinkState {
         let mut w = self.stats.handed_to_written_ms.clone();
         w.sort_by(f64::total_cmp);
         format!(
-            "{name}: {} {what}, command() to written p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {} replaced by a newer one; {} encoder readings ({:.1} Hz), {} angle readings ({:.1} Hz), {} retried reads; battery {}",
+            "{name}: {} {what}, command() to written p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {} replaced by a newer one; {} encoder readings ({:.1} Hz, at most {:.0} ms apart), {} angle readings ({:.1} Hz), {} retried reads; battery {}",
             w.len(),
             percentile(&w, 0.5),
             percentile(&w, 0.99),
@@ -192,6 +198,7 @@ impl LinkState {
             self.stats.replaced,
             self.stats.encoder.0,
             rate_hz(self.stats.encoder),
+            self.stats.longest_encoder_gap.as_secs_f64() * 1e3,
             self.stats.angle.0,
             rate_hz(self.stats.angle),
             self.stats.retries,

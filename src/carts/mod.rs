@@ -85,7 +85,7 @@ pub fn open(spec: &CartSpec, plant: &crate::io::PlantModel) -> Result<Box<dyn Ca
     })
 }
 
-/// `--cart nxt:sim[?link=instant|bluetooth|bursts&battery=VOLTS&battery_ohm=OHMS&delay_ms=MS&…]`
+/// `--cart nxt:sim[?link=instant|bluetooth|bursts&battery=VOLTS&battery_ohm=OHMS&delay_ms=MS&stall_ms=MS&stall_every_ms=MS&…]`
 /// with `--camera sim`: the real NXT driver, on a pseudo-terminal, talking
 /// to a simulated brick whose motors drive `rig`'s cart-pole through
 /// `plant`'s drive (the driver's own options, such as `poll_ms`, apply as
@@ -93,7 +93,9 @@ pub fn open(spec: &CartSpec, plant: &crate::io::PlantModel) -> Result<Box<dyn Ca
 /// Bluetooth link's one-way delay, which `link` alone does not model).
 /// `battery_ohm` is the battery's internal resistance: the supply sags as
 /// the motors pull, and the brick reads its battery under that load (the
-/// driver's motor model does not know the sag).
+/// driver's motor model does not know the sag). `stall_ms` (and
+/// `stall_every_ms`, 5000 by default) silences the link for that long that
+/// often, in both directions.
 /// `ev3:sim[?battery=VOLTS&…]`: the EV3 driver on a fake sysfs tree whose
 /// motors drive the rig. `plant` is the loop's (the driver turns forces
 /// into power through its drive), `truth` the rig's (the brick's motors are
@@ -103,12 +105,13 @@ pub fn open_on_rig(spec: &CartSpec, rig: &pendulum_sim::live_rig::LiveRig, plant
     match &spec.kind {
         CartKind::Sim => Ok(Box::new(rig.cart())),
         CartKind::Ev3Sim { battery_v, opts } => Ok(Box::new(ev3_sim::SimEv3::open(rig.motors(), truth.motor, *battery_v, ev3::Ev3Options { motor, ..opts.clone() })?)),
-        CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, opts } => {
+        CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, stalls, opts } => {
             let (master, path, slave) = pty().context("--cart nxt:sim: cannot open a pseudo-terminal")?;
             let cfg = nxt_brick::BrickConfig {
                 inbound_delay: *inbound_delay,
                 turnaround: link.turnaround,
                 reply_every: link.reply_every,
+                stalls: *stalls,
                 battery_mv: (battery_v * 1e3).round() as u16,
                 battery_ohm: *battery_ohm,
                 rig: Some((std::sync::Arc::new(rig.motors()), truth.motor)),

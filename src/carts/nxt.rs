@@ -123,6 +123,12 @@ fn read_telegram(port: &mut Port) -> std::io::Result<Vec<u8>> {
     Ok(body)
 }
 
+/// Why a reply did not come: a timeout says the link fell silent.
+fn no_reply(op: u8, e: &std::io::Error) -> String {
+    let why = if e.kind() == std::io::ErrorKind::TimedOut { format!("the link fell silent for {} ms", REPLY_TIMEOUT.as_millis()) } else { e.to_string() };
+    format!("no reply to opcode 0x{op:02X} ({}): {why}", nxt::opcode_name(op))
+}
+
 fn lock(p: &Mutex<Port>) -> MutexGuard<'_, Port> {
     p.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -222,7 +228,7 @@ impl Poller {
     fn read_battery(&self) -> Result<(), String> {
         let sent = Instant::now();
         self.wire.send(&nxt::get_battery_level()).map_err(|e| format!("write failed: {e}"))?;
-        let reply = read_telegram(&mut lock(&self.reader)).map_err(|e| format!("no reply to opcode 0x0B (GETBATTERYLEVEL): {e}"))?;
+        let reply = read_telegram(&mut lock(&self.reader)).map_err(|e| no_reply(nxt::GET_BATTERY_LEVEL, &e))?;
         let volts = nxt::check_reply(&reply, nxt::GET_BATTERY_LEVEL).and_then(nxt::battery_volts).map_err(|e| e.to_string())?;
         if pendulum_control::cart::usable_battery(volts) {
             self.battery_v.store(volts.to_bits(), Ordering::Relaxed);
@@ -257,7 +263,7 @@ impl Poller {
                         Ok(t) => replies.push(t),
                         Err(e) => {
                             drop(reader);
-                            return self.fail(format!("no reply to opcode 0x{op:02X} ({}): {e}", nxt::opcode_name(op)), None);
+                            return self.fail(no_reply(op, &e), None);
                         }
                     }
                 }

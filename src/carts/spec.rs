@@ -28,7 +28,7 @@ pub enum CartKind {
     /// An NXT over USB, the brick with this serial number or the first.
     NxtUsb { serial: Option<String>, opts: nxt::NxtOptions },
     /// The NXT driver on a pseudo-terminal to a simulated brick (with `--camera sim`).
-    NxtSim { link: SimLink, battery_v: f64, battery_ohm: f64, inbound_delay: Duration, opts: nxt::NxtOptions },
+    NxtSim { link: SimLink, battery_v: f64, battery_ohm: f64, inbound_delay: Duration, stalls: Option<pendulum_sim::nxt_brick::Stalls>, opts: nxt::NxtOptions },
     /// An EV3 under ev3dev, through sysfs.
     Ev3 { opts: ev3::Ev3Options },
     /// The EV3 driver on a simulated sysfs tree (with `--camera sim`).
@@ -138,7 +138,24 @@ impl std::str::FromStr for CartSpec {
                         _ => bail!("--cart nxt:sim: delay_ms={v}: expected a one-way delay from 0 to 500 ms"),
                     },
                 };
-                CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, opts: nxt::NxtOptions::from_spec(&mut s)? }
+                // spells of radio silence: `stall_ms` long, every `stall_every_ms`
+                let stalls = match (s.take("stall_ms"), s.take("stall_every_ms")) {
+                    (None, None) => None,
+                    (None, Some(_)) => bail!("--cart nxt:sim: stall_every_ms needs stall_ms, the silence's length"),
+                    (Some(len), every) => {
+                        let length = match len.parse::<f64>() {
+                            Ok(ms) if ms > 0.0 && ms <= 1000.0 => Duration::from_secs_f64(ms * 1e-3),
+                            _ => bail!("--cart nxt:sim: stall_ms={len}: expected a silence from 0 to 1000 ms"),
+                        };
+                        let every = match every.as_deref().map(str::parse::<f64>) {
+                            None => Duration::from_secs(5),
+                            Some(Ok(ms)) if ms * 1e-3 >= 2.0 * length.as_secs_f64() && ms <= 600_000.0 => Duration::from_secs_f64(ms * 1e-3),
+                            Some(_) => bail!("--cart nxt:sim: stall_every_ms={}: expected a period from twice stall_ms to 600000 ms", every.unwrap_or_default()),
+                        };
+                        Some(pendulum_sim::nxt_brick::Stalls { every, length })
+                    }
+                };
+                CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, stalls, opts: nxt::NxtOptions::from_spec(&mut s)? }
             }
             "nxt" if s.path == "usb" => {
                 let serial = s.take("serial");
@@ -198,7 +215,7 @@ mod tests {
         assert!(err("nxt:sim?battery_ohm=-1").contains("battery_ohm=-1: expected an internal resistance from 0 to 5"));
         assert!(err("nxt:sim?battery_ohm=nan").contains("battery_ohm=nan"));
         // an option mistyped is told every option the cart takes
-        assert!(err("nxt:sim?batery=7").contains("unknown option `batery` (known: link, battery, battery_ohm, delay_ms, motors, angle, poll_ms, stop)"), "{}", err("nxt:sim?batery=7"));
+        assert!(err("nxt:sim?batery=7").contains("unknown option `batery` (known: link, battery, battery_ohm, delay_ms, stall_ms, stall_every_ms, motors, angle, poll_ms, stop)"), "{}", err("nxt:sim?batery=7"));
         assert!(err("serial:/dev/ttyUSB0?baud=9600").contains("(known: none)"), "{}", err("serial:/dev/ttyUSB0?baud=9600"));
         assert!(err("nxt:sim?battery=13").contains("from 0 to 12"));
         assert!(err("nxt:sim?delay_ms=-1").contains("from 0 to 500 ms"));
@@ -209,7 +226,7 @@ mod tests {
     #[test]
     fn each_driver_is_parsed_with_its_options() {
         let s: CartSpec = "nxt:sim?link=bursts&battery=7.4&battery_ohm=1.5&delay_ms=15&motors=BC".parse().unwrap();
-        let CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, opts } = &s.kind else { panic!("{s:?}") };
+        let CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, opts, .. } = &s.kind else { panic!("{s:?}") };
         assert_eq!((*link, *battery_v, *battery_ohm, *inbound_delay, opts.motors.as_slice()), (SIM_LINKS[2].1, 7.4, 1.5, Duration::from_millis(15), &[1u8, 2][..]));
         assert!(s.needs_sim_camera() && s.name() == "nxt:sim" && s.to_string() == "nxt:sim?link=bursts&battery=7.4&battery_ohm=1.5&delay_ms=15&motors=BC");
         let s: CartSpec = "nxt:/dev/rfcomm0?angle=none".parse().unwrap();

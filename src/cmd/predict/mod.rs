@@ -143,7 +143,9 @@ impl Prediction {
     pub fn line(&self, s: &Setup) -> String {
         let c = &s.camera;
         let latency_ms = 0.5 * c.exposure_ms + c.transfer_ms;
-        let limits = format!("±{:.2} m and {:.0}° limits", s.safety.track_limit_m, s.safety.theta_limit_rad.to_degrees());
+        // to the millimetre, without trailing zeros: ±0.4 m, ±0.005 m
+        let track = format!("{:.3}", s.safety.track_limit_m).trim_end_matches('0').trim_end_matches('.').to_string();
+        let limits = format!("±{track} m and {:.0}° limits", s.safety.theta_limit_rad.to_degrees());
         let outcome = if !self.balanced {
             format!("the rod falls or the cart reaches live's {limits} within {DURATION_S} s of a 3° release")
         } else {

@@ -72,5 +72,5 @@ fn pushes_are_judged_by_lives_limits() {
     assert!(m.balanced && l.balanced && t.balanced, "{m:?} {l:?} {t:?}");
     assert!(m.largest_impulse_n_s > l.largest_impulse_n_s && l.largest_impulse_n_s > t.largest_impulse_n_s, "{m:?} {l:?} {t:?}");
     let line = t.line(&tight);
-    assert!(line.contains(&format!("impulses up to {:.2} N·s either way recovered 6 s after it, inside live's ±0.20 m and 30° limits", t.largest_impulse_n_s)), "{line}");
+    assert!(line.contains(&format!("impulses up to {:.2} N·s either way recovered 6 s after it, inside live's ±0.2 m and 30° limits", t.largest_impulse_n_s)), "{line}");
 }
