@@ -946,4 +946,20 @@ fn the_loop_balances_through_the_ev3_driver_on_a_fake_sysfs_tree_for_20_s() {
     let last = enc.last().unwrap();
     let near = tr.iter().min_by(|a, b| (a.0 - last.0).abs().total_cmp(&(b.0 - last.0).abs())).unwrap();
     assert!((last.1 - near.1).abs() < 0.003, "encoder {last:?} against truth {near:?}");
+    // a tired battery, 7.4 V through 2.5 Ω: `voltage_now` reads it under the
+    // motors' load (below 7.4 V as they pull, above as they brake), and a
+    // 2 N·s push is still recovered
+    let mcap = dir.path().join("ev3-tired.mcap");
+    let (ok_, err) = live(&[
+        "--camera", "sim", "--cart", "ev3:sim?battery=7.4&battery_ohm=2.5", "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05",
+        "--sim-theta0", "0.0524", "--duration", "10", "--sim-disturbance", "impulse:2@4", "--mcap", mcap.to_str().unwrap(),
+    ]);
+    assert!(ok_ && err.contains("duration reached"), "a tired battery: {err}");
+    let th = truth(&mcap);
+    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 8.0).map(|p| p.1.to_degrees()).collect();
+    let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    assert!(th.last().unwrap().0 > LEAD_S + 9.5 && late_rms <= 0.2, "a tired battery: θ RMS over the last 2 s {late_rms:.3}°");
+    let volts: Vec<f64> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();
+    assert!(volts.len() >= 8 && volts.iter().any(|v| (v - 7.4).abs() >= 0.005) && volts.iter().all(|v| (v - 7.4).abs() < 2.0), "{volts:?}");
+    assert!(fails(&["live", "--camera", "sim", "--cart", "ev3:sim?battery_ohm=9"]).contains("battery_ohm=9"));
 }

@@ -61,6 +61,29 @@ pub fn usable_battery(volts: f64) -> bool {
     volts.is_finite() && volts >= MIN_BATTERY_V
 }
 
+/// The most current, A, the motors may draw from the battery (or give it,
+/// braking the cart) for a reading of it to become the motor model's
+/// supply: 0.1 A sags a tired battery's 2.5 Ω by 0.25 V, 3 % of 7.4 V.
+pub const LIGHT_LOAD_A: f64 = 0.1;
+
+/// Whether a battery reading taken with the motors at `percent` of it and
+/// the cart at `v_m_s` may become `motor`'s supply: usable, and taken at a
+/// light load ([`LIGHT_LOAD_A`], as the model gives the current at that
+/// voltage and velocity). Under load a battery reads its sag through its
+/// internal resistance, or its rise as back-driven motors charge it: a
+/// live EV3 run through 2.5 Ω read 9.38 V of a 7.4 V battery in a push's
+/// recovery, the driver took it as its supply for a second, every force
+/// came out a fifth short, and the cart ran off the track. Such a reading
+/// is still reported.
+pub fn supply_reading(motor: &crate::plant::MotorModel, volts: f64, percent: f64, v_m_s: f64) -> bool {
+    if !usable_battery(volts) {
+        return false;
+    }
+    let duty = (percent / 100.0).clamp(-1.0, 1.0);
+    let v = if v_m_s.is_finite() { v_m_s } else { 0.0 };
+    (motor.motors * duty * motor.current_a(duty * volts, v, 0.0)).abs() <= LIGHT_LOAD_A
+}
+
 /// Checks a battery reading before any motor moves: one line naming the
 /// cart, the voltage and the limit.
 pub fn check_battery(cart: &str, volts: f64) -> Result<f64> {
@@ -294,6 +317,23 @@ pub mod nxt;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_battery_read_under_load_is_not_the_supply() {
+        let m = crate::plant::MotorModel::nxt_pair();
+        // at rest, and balancing (a few percent at a slow drift): the supply
+        assert!(supply_reading(&m, 7.4, 0.0, 0.0));
+        assert!(supply_reading(&m, 7.4, 5.0, 0.02));
+        // pulling hard from rest, and braking a cart the push sent off at
+        // 1 m/s (the motors back-driven, charging the battery): not
+        let (pull, brake) = (m.motors * 0.6 * m.current_a(0.6 * 7.4, 0.0, 0.0), m.motors * 0.2 * m.current_a(0.2 * 7.4, 1.0, 0.0));
+        assert!(pull > LIGHT_LOAD_A && brake < -LIGHT_LOAD_A, "{pull} A, {brake} A");
+        assert!(!supply_reading(&m, 7.4, 60.0, 0.0));
+        assert!(!supply_reading(&m, 9.38, 20.0, 1.0));
+        // nor one that is not usable, whatever the load
+        assert!(!supply_reading(&m, 5.9, 0.0, 0.0));
+        assert!(!supply_reading(&m, f64::NAN, 0.0, 0.0));
+    }
 
     #[test]
     fn crc8_smbus_check_value() {

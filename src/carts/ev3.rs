@@ -60,6 +60,8 @@ pub struct Ev3Cart {
     counts_per_rot: f64,
     origin: f64,
     running: bool,
+    /// The duty cycle last written, %.
+    duty: i32,
     v_m_s: f64,
     last_x: Option<(Instant, f64)>,
     write_ms: Vec<f64>,
@@ -113,20 +115,22 @@ impl Ev3Cart {
         if motors.is_empty() {
             bail!("ev3 {}: no port given", root.display());
         }
-        Ok(Self { motors, stop: opts.stop, counts_per_rot: 360.0, origin: 0.0, running: false, v_m_s: 0.0, last_x: None, write_ms: Vec::new(), reads: 0, battery: opts.battery.clone(), battery_v: f64::NAN, battery_read: None, motor: opts.motor })
+        Ok(Self { motors, stop: opts.stop, counts_per_rot: 360.0, origin: 0.0, running: false, duty: 0, v_m_s: 0.0, last_x: None, write_ms: Vec::new(), reads: 0, battery: opts.battery.clone(), battery_v: f64::NAN, battery_read: None, motor: opts.motor })
     }
 
     fn write(&self, motor: &Path, attr: &str, value: &str) -> pendulum_control::Result<()> {
         std::fs::write(motor.join(attr), value).map_err(|e| cart_err(format!("{}: {e}", motor.join(attr).display())))
     }
 
-    /// `voltage_now` (µV), kept as the motor model's supply while usable
-    /// (`usable_battery`); the reading is returned either way.
+    /// `voltage_now` (µV), kept as the motor model's supply when usable and
+    /// read at a light load (`supply_reading`, at the duty last written and
+    /// the encoder's velocity); the reading is returned either way.
     fn read_battery(&mut self) -> pendulum_control::Result<f64> {
         let text = std::fs::read_to_string(&self.battery).map_err(|e| cart_err(format!("ev3: cannot read the battery's {}: {e}", self.battery.display())))?;
         let micro: f64 = text.trim().parse().map_err(|_| cart_err(format!("ev3: {}: not a voltage in µV: `{}`", self.battery.display(), text.trim())))?;
         let volts = micro / 1e6;
-        if pendulum_control::cart::usable_battery(volts) {
+        let duty = if self.running { f64::from(self.duty) } else { 0.0 };
+        if pendulum_control::cart::supply_reading(&self.motor, volts, duty, self.v_m_s) {
             self.battery_v = volts;
         }
         self.battery_read = Some(Instant::now());
@@ -183,6 +187,7 @@ impl Cart for Ev3Cart {
             return Err(cart_err("ev3: commanded before connect read the battery"));
         }
         let duty = force_to_percent(&self.motor, force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, self.battery_v).round() as i32;
+        self.duty = duty;
         for (_, m) in &self.motors {
             self.write(m, "duty_cycle_sp", &duty.to_string())?;
             if !self.running {

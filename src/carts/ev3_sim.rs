@@ -1,4 +1,4 @@
-//! `--cart ev3:sim[?battery=VOLTS&…]` with `--camera sim`: the real EV3
+//! `--cart ev3:sim[?battery=VOLTS&battery_ohm=OHMS&…]` with `--camera sim`: the real EV3
 //! driver on a fake ev3dev sysfs tree whose motors drive the simulated
 //! rig's cart-pole.
 //!
@@ -7,7 +7,8 @@
 //! counts a turn) and `power_supply/lego-ev3-battery/voltage_now` (µV). A
 //! thread polls the first motor's `command`, `duty_cycle_sp` and
 //! `stop_action` every half millisecond and sets the rig's motors from them:
-//! `run-direct` is a PWM share of the battery, `stop` with `brake` or `hold`
+//! `run-direct` is a PWM share of the battery (through its internal
+//! resistance, which `voltage_now` then reads under), `stop` with `brake` or `hold`
 //! shorts the motors (0 V), `coast` lets them float. It rewrites every
 //! motor's `position` from the rig's true travel through the cart's wheel
 //! and gearing, whole (written aside, then renamed), as a sysfs read is.
@@ -50,13 +51,15 @@ fn write_whole(path: &Path, text: &str) -> std::io::Result<()> {
 }
 
 impl Tree {
-    /// The tree, its battery at `battery_v`, driving `rig` through `model`
+    /// The tree, its battery `battery`, driving `rig` through `model`
     /// (the rig's own drive: its wheel turns the shafts).
-    fn start(rig: RigMotors, model: MotorModel, battery_v: f64) -> Result<Self> {
+    fn start(rig: RigMotors, model: MotorModel, battery: Battery) -> Result<Self> {
         let dir = tempfile::tempdir().context("--cart ev3:sim: cannot make the fake sysfs tree")?;
-        let battery = dir.path().join("power_supply/lego-ev3-battery");
-        std::fs::create_dir_all(&battery)?;
-        std::fs::write(battery.join("voltage_now"), format!("{}\n", (battery_v * 1e6).round() as i64))?;
+        let supply = dir.path().join("power_supply/lego-ev3-battery");
+        std::fs::create_dir_all(&supply)?;
+        let microvolts = |v: f64| format!("{}\n", (v * 1e6).round() as i64);
+        let voltage_now = supply.join("voltage_now");
+        std::fs::write(&voltage_now, microvolts(battery.open_v))?;
         let mut motors = Vec::new();
         for (name, port) in [("motor0", "ev3-ports:outA"), ("motor1", "ev3-ports:outB")] {
             let d = dir.path().join("tacho-motor").join(name);
@@ -73,17 +76,34 @@ impl Tree {
             .spawn(move || {
                 let read = |f: &str| std::fs::read_to_string(motors[0].join(f)).map(|s| s.trim().to_string()).unwrap_or_default();
                 let mut set = (String::new(), String::new(), String::new());
+                // the PWM duty the motors run at (0 braked or floating) and the mV voltage_now says
+                let (mut duty_now, mut read_mv) = (0.0, (battery.open_v * 1e3).round());
                 while !stop.load(Ordering::Relaxed) {
                     let now = (read("command"), read("duty_cycle_sp"), read("stop_action"));
                     // a half-written file keeps the last drive
                     if now != set {
                         match (now.0.as_str(), now.1.parse::<f64>(), now.2.as_str()) {
-                            ("run-direct", Ok(duty), _) => rig.set_pwm(&model, &Battery { open_v: battery_v, internal_ohm: 0.0 }, duty.clamp(-100.0, 100.0) / 100.0),
-                            ("stop", _, "brake" | "hold") => rig.brake(&model),
-                            ("stop", _, _) => rig.float(),
+                            ("run-direct", Ok(duty), _) => {
+                                duty_now = duty.clamp(-100.0, 100.0) / 100.0;
+                                rig.set_pwm(&model, &battery, duty_now);
+                            }
+                            ("stop", _, "brake" | "hold") => {
+                                duty_now = 0.0;
+                                rig.brake(&model);
+                            }
+                            ("stop", _, _) => {
+                                duty_now = 0.0;
+                                rig.float();
+                            }
                             _ => {}
                         }
                         set = now;
+                    }
+                    // the battery under the motors' load of the moment, to the millivolt
+                    let mv = (battery.terminal_v(&model, duty_now, rig.state().v_m_s) * 1e3).round();
+                    if mv != read_mv {
+                        read_mv = mv;
+                        let _ = write_whole(&voltage_now, &microvolts(mv * 1e-3));
                     }
                     let counts = (rig.state().x_m / model.m_per_motor_degree()).round() as i64;
                     for m in &motors {
@@ -110,8 +130,8 @@ pub struct SimEv3 {
 impl SimEv3 {
     /// The driver (`opts`: its ports, stop and drive; the root and the
     /// battery are the tree's) on a tree driving `rig` through `truth`.
-    pub fn open(rig: RigMotors, truth: MotorModel, battery_v: f64, opts: Ev3Options) -> Result<Self> {
-        let tree = Tree::start(rig, truth, battery_v)?;
+    pub fn open(rig: RigMotors, truth: MotorModel, battery: Battery, opts: Ev3Options) -> Result<Self> {
+        let tree = Tree::start(rig, truth, battery)?;
         let battery = tree.dir.path().join("power_supply/lego-ev3-battery/voltage_now");
         let cart = Ev3Cart::open(&Ev3Options { root: tree.root(), battery, ..opts })?;
         Ok(Self { cart, _tree: tree })

@@ -96,15 +96,18 @@ pub fn open(spec: &CartSpec, plant: &crate::io::PlantModel) -> Result<Box<dyn Ca
 /// driver's motor model does not know the sag). `stall_ms` (and
 /// `stall_every_ms`, 5000 by default) silences the link for that long that
 /// often, in both directions.
-/// `ev3:sim[?battery=VOLTS&…]`: the EV3 driver on a fake sysfs tree whose
-/// motors drive the rig. `plant` is the loop's (the driver turns forces
+/// `ev3:sim[?battery=VOLTS&battery_ohm=OHMS&…]`: the EV3 driver on a fake
+/// sysfs tree whose motors drive the rig, its battery sagging the same way. `plant` is the loop's (the driver turns forces
 /// into power through its drive), `truth` the rig's (the brick's motors are
 /// its drive).
 pub fn open_on_rig(spec: &CartSpec, rig: &pendulum_sim::live_rig::LiveRig, plant: &crate::io::PlantModel, truth: &crate::io::PlantModel) -> Result<Box<dyn Cart>> {
     let motor = plant.motor;
     match &spec.kind {
         CartKind::Sim => Ok(Box::new(rig.cart())),
-        CartKind::Ev3Sim { battery_v, opts } => Ok(Box::new(ev3_sim::SimEv3::open(rig.motors(), truth.motor, *battery_v, ev3::Ev3Options { motor, ..opts.clone() })?)),
+        CartKind::Ev3Sim { battery_v, battery_ohm, opts } => {
+            let battery = pendulum_control::plant::Battery { open_v: *battery_v, internal_ohm: *battery_ohm };
+            Ok(Box::new(ev3_sim::SimEv3::open(rig.motors(), truth.motor, battery, ev3::Ev3Options { motor, ..opts.clone() })?))
+        }
         CartKind::NxtSim { link, battery_v, battery_ohm, inbound_delay, stalls, opts } => {
             let (master, path, slave) = pty().context("--cart nxt:sim: cannot open a pseudo-terminal")?;
             let cfg = nxt_brick::BrickConfig {

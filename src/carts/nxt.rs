@@ -21,7 +21,7 @@
 
 use std::io::Read;
 use std::os::fd::{FromRawFd, IntoRawFd};
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -143,8 +143,12 @@ pub struct NxtCart {
     /// The cart's velocity from the encoder, m/s (f64 bits), for the motor
     /// model: read by `command()` without the link's lock.
     v_m_s: Arc<AtomicU64>,
-    /// The battery's last reading, V (f64 bits): the motor model's supply.
+    /// The battery's last reading taken at a light load, V (f64 bits): the
+    /// motor model's supply.
     battery_v: Arc<AtomicU64>,
+    /// The power last commanded, %: whether a battery reading was taken
+    /// at a light load.
+    power: Arc<AtomicI32>,
     /// Motor commands written at real-time priority.
     realtime_writes: AtomicUsize,
     threads: Vec<JoinHandle<()>>,
@@ -175,6 +179,7 @@ impl NxtCart {
             link: Arc::new(Link::default()),
             v_m_s: Arc::new(AtomicU64::new(0f64.to_bits())),
             battery_v: Arc::new(AtomicU64::new(f64::NAN.to_bits())),
+            power: Arc::new(AtomicI32::new(0)),
             realtime_writes: AtomicUsize::new(0),
             threads: Vec::new(),
         }
@@ -209,6 +214,7 @@ struct Poller {
     link: Arc<Link>,
     v_m_s: Arc<AtomicU64>,
     battery_v: Arc<AtomicU64>,
+    power: Arc<AtomicI32>,
     origin_deg: i32,
 }
 
@@ -223,14 +229,19 @@ impl Poller {
         });
     }
 
-    /// GETBATTERYLEVEL between two polls: the motor model's supply (while
-    /// usable: see `usable_battery`), and a `Battery` reading.
+    /// GETBATTERYLEVEL between two polls: the motor model's supply (when
+    /// usable and read at a light load, at the power commanded and the
+    /// encoder's velocity as it went out and as it came back: see
+    /// `supply_reading`), and a `Battery` reading either way.
     fn read_battery(&self) -> Result<(), String> {
         let sent = Instant::now();
+        let load = || (f64::from(self.power.load(Ordering::Relaxed)), f64::from_bits(self.v_m_s.load(Ordering::Relaxed)));
+        let before = load();
         self.wire.send(&nxt::get_battery_level()).map_err(|e| format!("write failed: {e}"))?;
         let reply = read_telegram(&mut lock(&self.reader)).map_err(|e| no_reply(nxt::GET_BATTERY_LEVEL, &e))?;
         let volts = nxt::check_reply(&reply, nxt::GET_BATTERY_LEVEL).and_then(nxt::battery_volts).map_err(|e| e.to_string())?;
-        if pendulum_control::cart::usable_battery(volts) {
+        let light = |(power, v): (f64, f64)| pendulum_control::cart::supply_reading(&self.opts.motor, volts, power, v);
+        if light(before) && light(load()) {
             self.battery_v.store(volts.to_bits(), Ordering::Relaxed);
         }
         self.link.lock().push(ReadingKind::Battery { volts }, sent, sent.elapsed());
@@ -343,7 +354,7 @@ impl Cart for NxtCart {
                 std::thread::sleep(Duration::from_millis(2));
             }
         }
-        let poller = Poller { path: self.path.clone(), opts: self.opts.clone(), wire: self.wire.clone(), reader: self.reader.clone(), link: self.link.clone(), v_m_s: self.v_m_s.clone(), battery_v: self.battery_v.clone(), origin_deg };
+        let poller = Poller { path: self.path.clone(), opts: self.opts.clone(), wire: self.wire.clone(), reader: self.reader.clone(), link: self.link.clone(), v_m_s: self.v_m_s.clone(), battery_v: self.battery_v.clone(), power: self.power.clone(), origin_deg };
         let sensors = std::thread::Builder::new().name("nxt-sensors".into()).spawn(move || poller.run()).map_err(cart_err)?;
         self.threads.push(sensors);
         Ok(())
@@ -370,6 +381,7 @@ impl Cart for NxtCart {
             return Err(self.err("commanded before connect read the battery"));
         }
         let power = force_to_percent(&self.opts.motor, force_n, if v_m_s.is_finite() { v_m_s } else { 0.0 }, battery).round() as i8;
+        self.power.store(i32::from(power), Ordering::Relaxed);
         let bytes: Vec<u8> = self.opts.motors.iter().flat_map(|&m| nxt::set_output_state(m, &OutputState::run(power), false)).collect();
         match self.wire.command(&bytes) {
             Ok(w) => {

@@ -32,7 +32,7 @@ pub enum CartKind {
     /// An EV3 under ev3dev, through sysfs.
     Ev3 { opts: ev3::Ev3Options },
     /// The EV3 driver on a simulated sysfs tree (with `--camera sim`).
-    Ev3Sim { battery_v: f64, opts: ev3::Ev3Options },
+    Ev3Sim { battery_v: f64, battery_ohm: f64, opts: ev3::Ev3Options },
 }
 
 /// A simulated brick's reply timing.
@@ -101,6 +101,18 @@ impl Spec {
             },
         }
     }
+
+    /// A simulated cart's `battery_ohm`: a tired battery's internal
+    /// resistance, Ω (default 0), through which it sags as the motors pull.
+    fn battery_ohm(&mut self, cart: &str) -> Result<f64> {
+        match self.take("battery_ohm") {
+            None => Ok(0.0),
+            Some(v) => match v.parse::<f64>() {
+                Ok(r) if (0.0..=pendulum_control::cart::MAX_BATTERY_OHM).contains(&r) => Ok(r),
+                _ => bail!("--cart {cart}: battery_ohm={v}: expected an internal resistance from 0 to {} Ω", pendulum_control::cart::MAX_BATTERY_OHM),
+            },
+        }
+    }
 }
 
 impl std::str::FromStr for CartSpec {
@@ -122,14 +134,7 @@ impl std::str::FromStr for CartSpec {
                     bail!("--cart nxt:sim: link={link}: expected instant, bluetooth or bursts");
                 };
                 let battery_v = s.battery("nxt:sim")?;
-                // a tired battery's internal resistance: it sags as the motors pull
-                let battery_ohm = match s.take("battery_ohm") {
-                    None => 0.0,
-                    Some(v) => match v.parse::<f64>() {
-                        Ok(r) if (0.0..=pendulum_control::cart::MAX_BATTERY_OHM).contains(&r) => r,
-                        _ => bail!("--cart nxt:sim: battery_ohm={v}: expected an internal resistance from 0 to {} Ω", pendulum_control::cart::MAX_BATTERY_OHM),
-                    },
-                };
+                let battery_ohm = s.battery_ohm("nxt:sim")?;
                 // a one-way delay on the link: each telegram reaches the brick this late
                 let inbound_delay = match s.take("delay_ms") {
                     None => Duration::ZERO,
@@ -167,7 +172,8 @@ impl std::str::FromStr for CartSpec {
             "nxt" if !s.path.is_empty() => CartKind::Nxt { path: s.path.clone(), opts: nxt::NxtOptions::from_spec(&mut s)? },
             "ev3" if sim_arg(arg) => {
                 let battery_v = s.battery("ev3:sim")?;
-                CartKind::Ev3Sim { battery_v, opts: ev3::Ev3Options::from_spec(&mut s)? }
+                let battery_ohm = s.battery_ohm("ev3:sim")?;
+                CartKind::Ev3Sim { battery_v, battery_ohm, opts: ev3::Ev3Options::from_spec(&mut s)? }
             }
             "ev3" => CartKind::Ev3 { opts: ev3::Ev3Options::from_spec(&mut s)? },
             _ => bail!("unknown --cart `{text}` (expected sim, nxt:/dev/rfcomm0[?…], nxt:usb[?serial=…], nxt:sim[?…] with --camera sim, ev3:[SYSFS_DIR][?…] or serial:/dev/ttyUSB0)"),
