@@ -310,6 +310,12 @@ fn series(mcap: &Path, topic: &str, field: &str) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// RMS of θ, degrees, over the samples of `th` after `after_s`.
+fn theta_rms_deg(th: &[(f64, f64)], after_s: f64) -> f64 {
+    let late: Vec<f64> = th.iter().filter(|p| p.0 > after_s).map(|p| p.1.to_degrees()).collect();
+    (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt()
+}
+
 /// The last `/cart/command` of a recording: the stop, with its reason.
 fn last_command(mcap: &Path) -> serde_json::Value {
     let msgs = mcap_messages(mcap);
@@ -338,8 +344,7 @@ fn live_balances_the_simulated_rig_through_webcam_latency() {
     let th = truth(&mcap);
     assert!(th.last().unwrap().0 > LEAD_S + 9.5, "truth recorded to the end: {:?}", th.last());
     let worst = th.iter().map(|p| p.1.abs()).fold(0.0, f64::max).to_degrees();
-    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 8.0).map(|p| p.1.to_degrees()).collect();
-    let rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    let rms = theta_rms_deg(&th, LEAD_S + 8.0);
     // it stays up through the push (the 30° limit would have stopped it) and settles
     assert!(worst < 15.0, "max |θ| {worst:.2}°");
     assert!(rms < 1.0, "θ RMS over the last 2 s {rms:.3}°");
@@ -632,8 +637,7 @@ fn live_runs_the_users_plant_and_records_which_one() {
     ]);
     assert!(ok_ && err.contains("duration reached"), "{err}");
     let th = truth(&mcap);
-    let late: Vec<f64> = th.iter().filter(|p| p.0 > 3.0).map(|p| p.1.to_degrees()).collect();
-    let rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    let rms = theta_rms_deg(&th, 3.0);
     assert!(rms < 1.0, "θ RMS after 3 s {rms:.3}°");
     let rig: toml::Table = toml::from_str(&recorded_rig(&mcap)).unwrap();
     let plant = rig["plant"].as_table().expect("the recording's rig states its plant");
@@ -692,9 +696,8 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         assert!(link.contains(&format!("motors at {volts:.2} V)")), "{name}: {predicted}");
         let th = truth(&mcap);
         assert!(th.last().unwrap().0 > LEAD_S + 19.5, "{name}: truth to the end");
-        let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
-        let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 10.0).map(|p| p.1.to_degrees()).collect();
-        let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+        let rms = theta_rms_deg(&th, f64::NEG_INFINITY);
+        let late_rms = theta_rms_deg(&th, LEAD_S + 10.0);
         assert!(rms <= 0.5, "{name}: θ RMS over 20 s {rms:.3}°");
         assert!(late_rms <= 0.2, "{name}: θ RMS over the last 10 s {late_rms:.3}°");
         // the brick's timing reached the driver: ~100 Hz polls on an instant
@@ -720,8 +723,7 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     ]);
     assert!(ok_ && err.contains("duration reached"), "a tired battery: {err}");
     let th = truth(&mcap);
-    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 14.0).map(|p| p.1.to_degrees()).collect();
-    let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    let late_rms = theta_rms_deg(&th, LEAD_S + 14.0);
     assert!(th.last().unwrap().0 > LEAD_S + 19.5 && late_rms <= 0.2, "a tired battery: θ RMS over the last 6 s {late_rms:.3}°");
     assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?battery_ohm=7"]).contains("battery_ohm=7"));
     // a hand's 4 N·s pushes either way at 7.4 V, 6 s and 13 s in, the cart
@@ -737,8 +739,7 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     ]);
     assert!(ok_ && err.contains("duration reached"), "4 N·s pushes: {err}");
     let th = truth(&mcap);
-    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 15.0).map(|p| p.1.to_degrees()).collect();
-    let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    let late_rms = theta_rms_deg(&th, LEAD_S + 15.0);
     assert!(th.last().unwrap().0 > LEAD_S + 16.5 && late_rms <= 0.5, "4 N·s pushes: θ RMS over the last 2 s {late_rms:.3}°");
     let after_pushes = mcap_messages(&mcap)
         .iter()
@@ -760,7 +761,7 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     ]);
     assert!(ok_ && err.contains("duration reached"), "200 ms silences: {err}");
     let th = truth(&mcap);
-    let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+    let rms = theta_rms_deg(&th, f64::NEG_INFINITY);
     assert!(th.last().unwrap().0 > LEAD_S + 11.5 && rms <= 0.5, "200 ms silences: θ RMS {rms:.3}°");
     let apart: f64 = err.split(" Hz, at most ").nth(1).and_then(|r| r.split(" ms apart").next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
     assert!((200.0..330.0).contains(&apart), "the longest silence seen: {apart} ms: {err}");
@@ -786,7 +787,7 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     ]);
     assert!(ok_ && err.contains("duration reached"), "40 ms one-way: {err}");
     let th = truth(&mcap);
-    let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+    let rms = theta_rms_deg(&th, f64::NEG_INFINITY);
     assert!(th.last().unwrap().0 > LEAD_S + 19.5 && rms <= 0.5, "40 ms one-way: θ RMS over 20 s {rms:.3}°");
     assert!(fails(&["live", "--camera", "sim", "--cart", "nxt:sim?delay_ms=-3"]).contains("delay_ms=-3"));
     // the brick needs the rendered rig, and the rig a brick it knows
@@ -937,7 +938,7 @@ fn the_loop_balances_through_the_ev3_driver_on_a_fake_sysfs_tree_for_20_s() {
     assert!(err.contains("ev3: ") && err.contains("position reads"), "the EV3 driver ran: {err}");
     let th = truth(&mcap);
     assert!(th.last().unwrap().0 > LEAD_S + 19.5, "truth to the end");
-    let rms = (th.iter().map(|p| p.1.to_degrees().powi(2)).sum::<f64>() / th.len() as f64).sqrt();
+    let rms = theta_rms_deg(&th, f64::NEG_INFINITY);
     assert!(rms <= 0.5, "θ RMS over 20 s {rms:.3}°");
     let volts: Vec<f64> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();
     assert!(!volts.is_empty() && volts.iter().all(|v| (v - 7.4).abs() < 1e-6), "{volts:?}");
@@ -956,8 +957,7 @@ fn the_loop_balances_through_the_ev3_driver_on_a_fake_sysfs_tree_for_20_s() {
     ]);
     assert!(ok_ && err.contains("duration reached"), "a tired battery: {err}");
     let th = truth(&mcap);
-    let late: Vec<f64> = th.iter().filter(|p| p.0 > LEAD_S + 8.0).map(|p| p.1.to_degrees()).collect();
-    let late_rms = (late.iter().map(|v| v * v).sum::<f64>() / late.len() as f64).sqrt();
+    let late_rms = theta_rms_deg(&th, LEAD_S + 8.0);
     assert!(th.last().unwrap().0 > LEAD_S + 9.5 && late_rms <= 0.2, "a tired battery: θ RMS over the last 2 s {late_rms:.3}°");
     let volts: Vec<f64> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();
     assert!(volts.len() >= 8 && volts.iter().any(|v| (v - 7.4).abs() >= 0.005) && volts.iter().all(|v| (v - 7.4).abs() < 2.0), "{volts:?}");
