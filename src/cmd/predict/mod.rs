@@ -32,10 +32,11 @@ use crate::cli::ControllerKind;
 const THETA0_RAD: f64 = 0.0524;
 /// Its length, s.
 const DURATION_S: f64 = 10.0;
-/// The impulse runs: the push's time and the run's length, s. Pushed 1 s
-/// in from rest at the centre, a loop's margin read 4 N·s where `live`'s
-/// loop, pushed 6 s after a 3° release with the cart 0.03–0.04 m off
-/// centre, was lost at the track limit 5 times in 6 (docs/results.md).
+/// The impulse runs: the push's time and the run's length, s. 6 s after a
+/// 3° release the cart is still 0.03–0.04 m off centre, where `live`'s
+/// hardware-in-the-loop runs push it; pushed 1 s in from rest at the
+/// centre, with the most room, the prediction promised pushes those runs
+/// lost (docs/results.md).
 const IMPULSE_AT_S: f64 = 6.0;
 const IMPULSE_RUN_S: f64 = 10.0;
 /// The impulse search's bracket, N·s, and its bisection steps (4 N·s in 4

@@ -69,7 +69,7 @@ pub struct TrackerConfig {
     /// the first (the first lock, and the first whole-frame search of each
     /// loss, use `detector.decimate`: a push on the cart blurs the tags for
     /// a frame or two, and at 2 the search missed them there, costing 2–4
-    /// frames of every third push in `sim`). Default 2.
+    /// frames after one push in five in `sim`). Default 2.
     pub lost_search_decimate: f32,
     /// Motion model of the θ filter behind the smoother. Default constant
     /// jerk: it follows a ±45° swing at 2 Hz (`fast`) without the lag of
