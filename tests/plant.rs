@@ -59,8 +59,10 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     // 1. the rod let go 17° off the bottom, the motors off
     let err = live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--sim-theta0", "2.84", "--duration", "10", "--mcap", &p(&swing)]);
     assert!(err.contains("recorded with the motors off"), "{err}");
-    // 2. the cart driven at two tones, the rod hanging
-    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&excite)]);
+    // 2. the cart driven at two tones for 40 s, the rod hanging: b is what
+    // the back-EMF's 57 N·s/m leaves of the damping, and 20 s put it 0–2 %
+    // off (one run 3.3 % in CI with the old filter), 40 s within 1 %
+    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&heavy), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "40", "--mcap", &p(&excite)]);
     // 3. the plant, the cart's mass not given: M, l and b within 5 %. Its
     // slow pole hangs on b/(M+m), which a command's timing moves by 57 g a
     // millisecond through the back-EMF (one loaded run put it 3.9 % off)
@@ -131,7 +133,7 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     let weak = dir.path().join("weak.toml");
     std::fs::write(&weak, format!("{HEAVY}motor_kt = 0.26\n")).unwrap();
     let excite_weak = dir.path().join("excite-weak.mcap");
-    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&weak), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "20", "--mcap", &p(&excite_weak)]);
+    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&weak), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "40", "--mcap", &p(&excite_weak)]);
     let cal_weak = dir.path().join("cal-weak.toml");
     let out = ok(&[&["calibrate", "plant", &p(&swing), &p(&excite_weak)][..], &given, &["-o", &p(&cal_weak)]].concat());
     assert!(!out.contains("(taken") && (gain(&out) / (0.26 / 0.317) - 1.0).abs() <= 0.03, "{out}");

@@ -11,12 +11,17 @@
 //! rod swinging while it hangs (the cart free or still) fits the first
 //! ([`fit_rod`]); one of the cart driven by known forces (`live --excite`)
 //! fits the second as well ([`fit_cart`]). Both are least squares on the
-//! equations integrated over quarter-second spans: a span's rows need
-//! only the first derivatives at its ends (from a local cubic through
-//! each signal's samples, [`local_cubic`]) and the integral of the forces,
-//! exact for commands held between ticks. Second derivatives, and the
-//! mismatch between smoothing a force and smoothing an acceleration, never
-//! enter.
+//! equations integrated over half-second spans: a span's rows need only
+//! the first derivatives at its ends (from a local cubic through each
+//! signal's samples, [`local_cubic`]) and the integrals of the forces,
+//! exact for commands held between ticks. Second derivatives never enter.
+//!
+//! The cart's equation is integrated once more, and every one of its terms
+//! passes one filter: the derivative of the local cubic through x's own
+//! samples (`CartPoint`). A motor drive's back-EMF damping dwarfs the
+//! cart's friction (57 N·s/m against 0.77 on the NXT cart), so b is what is
+//! left of the two: a filter that smoothed the back-EMF's term and the
+//! force's differently by 0.01 % would move b by 1 %.
 //!
 //! The motion depends on the rod only through `ml` and `J`: m, l and I
 //! cannot all come from any recording. [`split`] takes the rod's mass
@@ -48,66 +53,98 @@ pub struct Recording {
 /// through the samples within ±`half_s` (tricube weights). None with fewer
 /// than 6 samples there, or none on one side of `t0`.
 pub fn local_cubic(samples: &[(f64, f64)], t0: f64, half_s: f64) -> Option<[f64; 3]> {
-    let lo = samples.partition_point(|s| s.0 < t0 - half_s);
-    let hi = samples.partition_point(|s| s.0 <= t0 + half_s);
+    let (lo, w) = cubic_weights(samples, |s| s.0, t0, half_s)?;
+    Some(w.iter().zip(&samples[lo..]).fold([0.0; 3], |acc, (w, s)| [acc[0] + w[0] * s.1, acc[1] + w[1] * s.1, acc[2] + w[2] * s.1]))
+}
+
+/// The local cubic as weights: the index of the first sample within
+/// ±`half_s` of `t0`, and for each sample from it the weights that give
+/// the cubic's value and first and second derivatives at `t0` as `Σ w·y`
+/// (a least-squares fit is linear in what it fits). None as for
+/// [`local_cubic`].
+fn cubic_weights<T>(samples: &[T], time: impl Fn(&T) -> f64, t0: f64, half_s: f64) -> Option<(usize, Vec<[f64; 3]>)> {
+    let lo = samples.partition_point(|s| time(s) < t0 - half_s);
+    let hi = samples.partition_point(|s| time(s) <= t0 + half_s);
     let window = &samples[lo..hi];
-    if window.len() < 6 || window[0].0 >= t0 || window[window.len() - 1].0 <= t0 {
+    if window.len() < 6 || time(&window[0]) >= t0 || time(&window[window.len() - 1]) <= t0 {
         return None;
     }
     // normal equations in u = (t − t0)/h, for conditioning
-    let mut ata = nalgebra::Matrix4::<f64>::zeros();
-    let mut atb = nalgebra::Vector4::<f64>::zeros();
-    for &(t, y) in window {
-        let u = (t - t0) / half_s;
-        let w = (1.0 - u.abs().powi(3)).max(0.0).powi(3);
-        let row = nalgebra::Vector4::new(1.0, u, u * u, u * u * u);
-        ata += w * row * row.transpose();
-        atb += w * y * row;
-    }
-    let c = ata.try_inverse()? * atb;
-    Some([c[0], c[1] / half_s, 2.0 * c[2] / (half_s * half_s)])
+    let rows: Vec<(f64, nalgebra::Vector4<f64>)> = window
+        .iter()
+        .map(|s| {
+            let u = (time(s) - t0) / half_s;
+            ((1.0 - u.abs().powi(3)).max(0.0).powi(3), nalgebra::Vector4::new(1.0, u, u * u, u * u * u))
+        })
+        .collect();
+    let ata = rows.iter().fold(nalgebra::Matrix4::<f64>::zeros(), |m, (w, r)| m + *w * r * r.transpose());
+    let inv = ata.try_inverse()?;
+    Some((lo, rows.iter().map(|(w, r)| inv * r * *w).map(|c| [c[0], c[1] / half_s, 2.0 * c[2] / (half_s * half_s)]).collect()))
 }
 
-/// The signals at one camera sample: θ, ω and x, v.
+/// The running integral of samples from the first, each interval by the
+/// cubic through its four nearest samples (the trapezoid where fewer, or
+/// where they cannot fix one). The trapezoid rule would lose (ω·Δt)²/12 of
+/// a sine's: 0.5 % at 1.2 Hz from an NXT's 32 Hz counts, which a motor
+/// drive's back-EMF (74 times the NXT cart's b) would make a third of b.
+fn running_integral(s: &[(f64, f64)]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(s.len());
+    out.push(0.0);
+    for i in 0..s.len().saturating_sub(1) {
+        let h = s[i + 1].0 - s[i].0;
+        let trapezoid = 0.5 * (s[i].1 + s[i + 1].1) * h;
+        let cubic = (s.len() >= 4 && h > 0.0).then(|| {
+            let lo = i.saturating_sub(1).min(s.len() - 4);
+            // the cubic in u = (t − tᵢ)/h through the four, integrated over u in [0, 1]
+            let v = nalgebra::Matrix4::from_fn(|r, c| ((s[lo + r].0 - s[i].0) / h).powi(c as i32));
+            let y = nalgebra::Vector4::from_fn(|r, _| s[lo + r].1);
+            v.lu().solve(&y).map(|c| h * (c[0] + c[1] / 2.0 + c[2] / 3.0 + c[3] / 4.0))
+        });
+        let last = out[out.len() - 1];
+        out.push(last + cubic.flatten().filter(|v| v.is_finite()).unwrap_or(trapezoid));
+    }
+    out
+}
+
+/// The signals at one camera sample, as the rod's fit reads them: θ, ω
+/// and the cart's v.
 #[derive(Debug, Clone, Copy)]
 struct Point {
     t: f64,
     theta: f64,
     omega: f64,
-    x: f64,
     v: f64,
 }
 
 /// The recording's points at its camera's samples, where θ (and x, when
-/// the recording has one) have a local fit; x is taken still (0) without.
+/// the recording has one) have a local fit; the cart is taken still without.
 fn points(rec: &Recording, w: &Windows) -> Vec<Point> {
     let w = w.fitted_to(rec);
     rec.theta
         .iter()
         .filter_map(|&(t, _)| {
             let [theta, omega, _] = local_cubic(&rec.theta, t, w.theta_s)?;
-            let [x, v, _] = if rec.x.is_empty() { [0.0; 3] } else { local_cubic(&rec.x, t, w.x_s)? };
-            Some(Point { t, theta, omega, x, v })
+            let [_, v, _] = if rec.x.is_empty() { [0.0; 3] } else { local_cubic(&rec.x, t, w.x_s)? };
+            Some(Point { t, theta, omega, v })
         })
         .collect()
 }
 
-/// Spans of the points `SPAN_S` long (each point starts one), with no gap
-/// longer than `MAX_GAP_S` inside, as (first, last) indices.
-fn spans(p: &[Point]) -> Vec<(usize, usize)> {
+/// Spans of the samples at `t` `SPAN_S` long (each sample starts one),
+/// with no gap longer than `MAX_GAP_S` inside, as (first, last) indices.
+fn spans(t: &[f64]) -> Vec<(usize, usize)> {
     let mut out = Vec::new();
     let mut j = 0;
-    for i in 0..p.len() {
+    for i in 0..t.len() {
         j = j.max(i);
-        while j + 1 < p.len() && p[j].t - p[i].t < SPAN_S {
+        while j + 1 < t.len() && t[j] - t[i] < SPAN_S {
             j += 1;
-            if p[j].t - p[j - 1].t > MAX_GAP_S {
+            if t[j] - t[j - 1] > MAX_GAP_S {
                 break;
             }
         }
-        let s = &p[i..=j];
-        let gapless = s.windows(2).all(|w| w[1].t - w[0].t <= MAX_GAP_S);
-        if gapless && p[j].t - p[i].t >= SPAN_S && p[j].t - p[i].t < 1.5 * SPAN_S {
+        let gapless = t[i..=j].windows(2).all(|w| w[1] - w[0] <= MAX_GAP_S);
+        if gapless && t[j] - t[i] >= SPAN_S && t[j] - t[i] < 1.5 * SPAN_S {
             out.push((i, j));
         }
     }
@@ -119,50 +156,91 @@ fn integral(s: &[Point], f: impl Fn(&Point) -> f64) -> f64 {
     s.windows(2).map(|w| 0.5 * (f(&w[0]) + f(&w[1])) * (w[1].t - w[0].t)).sum()
 }
 
-/// The forces' running integral from the first command, and how much of
-/// that time the force was unknown (NaN), at each command.
+/// The forces' first and second running integrals from the first command,
+/// and how much of that time the force was unknown (NaN), at each command.
 struct Cumulative {
     t: Vec<f64>,
     f: Vec<f64>,
     g: Vec<f64>,
+    g2: Vec<f64>,
     unknown: Vec<f64>,
 }
 
 impl Cumulative {
     fn new(force: &[(f64, f64)]) -> Self {
-        let (mut g, mut unknown) = (vec![0.0], vec![0.0]);
+        let (mut g, mut g2, mut unknown) = (vec![0.0], vec![0.0], vec![0.0]);
         for w in force.windows(2) {
-            let dt = w[1].0 - w[0].0;
-            let (gl, ul) = (g[g.len() - 1], unknown[unknown.len() - 1]);
-            g.push(gl + if w[0].1.is_finite() { w[0].1 * dt } else { 0.0 });
+            let (dt, f) = (w[1].0 - w[0].0, if w[0].1.is_finite() { w[0].1 } else { 0.0 });
+            let (gl, g2l, ul) = (g[g.len() - 1], g2[g2.len() - 1], unknown[unknown.len() - 1]);
+            g.push(gl + f * dt);
+            g2.push(g2l + gl * dt + 0.5 * f * dt * dt);
             unknown.push(ul + if w[0].1.is_finite() { 0.0 } else { dt });
         }
-        Self { t: force.iter().map(|f| f.0).collect(), f: force.iter().map(|f| f.1).collect(), g, unknown }
+        Self { t: force.iter().map(|f| f.0).collect(), f: force.iter().map(|f| f.1).collect(), g, g2, unknown }
     }
 
-    /// (∫F, unknown time) up to `t`; None before the first command.
+    /// (∫∫F, unknown time) up to `t`, exact for forces held between
+    /// commands; None before the first command.
     fn at(&self, t: f64) -> Option<(f64, f64)> {
         let k = self.t.partition_point(|c| *c <= t).checked_sub(1)?;
         let dt = t - self.t[k];
-        let known = self.f[k].is_finite();
-        Some((self.g[k] + if known { self.f[k] * dt } else { 0.0 }, self.unknown[k] + if known { 0.0 } else { dt }))
+        let (f, known) = if self.f[k].is_finite() { (self.f[k], true) } else { (0.0, false) };
+        Some((self.g2[k] + self.g[k] * dt + 0.5 * f * dt * dt, self.unknown[k] + if known { 0.0 } else { dt }))
     }
 }
 
-/// The forces' integral (`delay_s` after their commands) at `t0`, seen
-/// through the very cubic x is: fitted at x's own sample times with x's
-/// window, so that `∫F` and x's Δx share one filter (the drive's damping
-/// times a filter's mismatch on x would show as mass). None where a force
-/// in the window is unknown, or before the first command.
-fn filtered_impulse(c: &Cumulative, xs: &[(f64, f64)], t0: f64, half_s: f64, delay_s: f64) -> Option<f64> {
-    let lo = xs.partition_point(|s| s.0 < t0 - half_s);
-    let hi = xs.partition_point(|s| s.0 <= t0 + half_s);
-    let pts: Vec<(f64, (f64, f64))> = xs[lo..hi].iter().map(|s| c.at(s.0 - delay_s).map(|g| (s.0, g))).collect::<Option<_>>()?;
-    let (first, last) = (pts.first()?.1 .1, pts.last()?.1 .1);
-    if last - first > 0.0 {
-        return None;
+/// The cart's equation integrated twice, `k·∫∫F − back·∫x = (M+m)·x +
+/// b·∫x + ml·sinθ + c₁·t + c₀` (`back` a motor drive's back-EMF damping;
+/// `Δ(ω·cosθ)` is `Δ d(sinθ)/dt`), seen at one of x's samples through one
+/// filter D: the first derivative there of the local cubic through x's
+/// samples within x's window. Every term passes the same D, so a filter
+/// cannot show in one term and not in another; `D[x]` is the velocity and
+/// `D[∫x]` the smoothed position.
+struct CartPoint {
+    t: f64,
+    /// The first of x's samples in the window, and D's weight for each.
+    lo: usize,
+    weights: Vec<f64>,
+    /// D[x], D[∫x] and D[sinθ] (θ's local cubic at each of x's samples).
+    v: f64,
+    integral_x: f64,
+    sin_theta: f64,
+}
+
+impl CartPoint {
+    /// The points of a recording at x's samples where x's window has θ
+    /// throughout, and a local cubic.
+    fn of(rec: &Recording, windows: &Windows) -> Vec<CartPoint> {
+        let w = windows.fitted_to(rec);
+        let ix: Vec<f64> = running_integral(&rec.x);
+        let sin_theta: Vec<Option<f64>> = rec.x.iter().map(|s| local_cubic(&rec.theta, s.0, w.theta_s).map(|c| c[0].sin())).collect();
+        rec.x
+            .iter()
+            .filter_map(|&(t, _)| {
+                let (lo, cw) = cubic_weights(&rec.x, |s| s.0, t, w.x_s)?;
+                let weights: Vec<f64> = cw.iter().map(|c| c[1]).collect();
+                let n = weights.len();
+                let sin: Vec<f64> = sin_theta[lo..lo + n].iter().copied().collect::<Option<_>>()?;
+                let x: Vec<f64> = rec.x[lo..lo + n].iter().map(|s| s.1).collect();
+                let (v, integral_x, sin_theta) = (d_of(&weights, &x), d_of(&weights, &ix[lo..]), d_of(&weights, &sin));
+                Some(CartPoint { t, lo, weights, v, integral_x, sin_theta })
+            })
+            .collect()
     }
-    local_cubic(&pts.iter().map(|p| (p.0, p.1 .0)).collect::<Vec<_>>(), t0, half_s).map(|v| v[0])
+
+    /// D[∫∫F] with the forces `delay_s` after their commands, and the time
+    /// the force was unknown up to the window's first and last samples;
+    /// None before the first command.
+    fn double_impulse(&self, c: &Cumulative, xs: &[(f64, f64)], delay_s: f64) -> Option<(f64, f64, f64)> {
+        let g: Vec<(f64, f64)> = xs[self.lo..self.lo + self.weights.len()].iter().map(|s| c.at(s.0 - delay_s)).collect::<Option<_>>()?;
+        let g2: Vec<f64> = g.iter().map(|g| g.0).collect();
+        Some((d_of(&self.weights, &g2), g.first()?.1, g.last()?.1))
+    }
+}
+
+/// `Σ w·y` over a window (`y` from its first sample on).
+fn d_of(weights: &[f64], y: &[f64]) -> f64 {
+    weights.iter().zip(y).map(|(w, y)| w * y).sum()
 }
 
 /// The local cubics' half-widths, s.
@@ -243,9 +321,10 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-/// Rows per independent one: a span over the median step between rows.
-fn per_row(points: &[Point]) -> f64 {
-    let mut dt: Vec<f64> = points.windows(2).map(|w| w[1].t - w[0].t).collect();
+/// Rows per independent one: a span over the median step between the
+/// samples at `t` that start them.
+fn per_row(t: &[f64]) -> f64 {
+    let mut dt: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
     if dt.is_empty() {
         return 1.0;
     }
@@ -325,8 +404,11 @@ pub struct RodFit {
 
 /// Smallest RMS swing from hanging a rod fit accepts, rad (1°).
 pub const MIN_SWING_RMS_RAD: f64 = 0.01745;
-/// Fewest spans a fit accepts (4 s at 50 fps).
+/// Fewest spans the rod's fit accepts (4 s at 50 fps).
 pub const MIN_SAMPLES: usize = 200;
+/// Least time the cart fit's spans start over, s (each of x's samples
+/// starts one: an NXT's counts over Bluetooth come at 32 Hz).
+pub const MIN_DRIVEN_S: f64 = 4.0;
 
 /// Fits the rod's equation, integrated over spans, over the recordings:
 /// every recording where the camera saw θ (swinging, or driven by the
@@ -335,12 +417,13 @@ pub fn fit_rod(recs: &[&Recording], gravity: f64, windows: &Windows) -> Result<R
     let (mut rows, mut y, mut swing, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
     for rec in recs {
         let pts = points(rec, windows);
-        per = per.max(per_row(&pts));
+        let times: Vec<f64> = pts.iter().map(|p| p.t).collect();
+        per = per.max(per_row(&times));
         for p in &pts {
             // the angle from hanging, whichever way round it was counted
             swing.push((p.theta.rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs());
         }
-        for (i, j) in spans(&pts) {
+        for (i, j) in spans(&times) {
             let s = &pts[i..=j];
             let (a, b) = (s[0], s[s.len() - 1]);
             let drive = gravity * integral(s, |p| p.theta.sin()) - (b.v * b.theta.cos() - a.v * a.theta.cos()) - integral(s, |p| p.v * p.omega * p.theta.sin());
@@ -447,14 +530,14 @@ pub enum Delay {
 /// the gain (5 % a ms on an NXT cart) at a fixed delay, but not the fit's
 /// residual's least: the gain and the delay are fitted together.
 pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Option<f64>, windows: &Windows, delay: Delay) -> Result<CartFit> {
-    let pts: Vec<(Vec<Point>, &Recording)> = recs
+    let pts: Vec<Driven> = recs
         .iter()
         .filter(|r| !r.force.is_empty())
         .map(|r| {
             if r.x.is_empty() {
                 return Err(CalibError::Other("a recording with forces has no cart position (no /cart/encoder and no cart tags)".into()));
             }
-            Ok((points(r, windows), *r))
+            Ok(Driven { points: CartPoint::of(r, windows), forces: Cumulative::new(&r.force), rec: r })
         })
         .collect::<Result<_>>()?;
     if let Delay::Given(d) = delay {
@@ -466,9 +549,9 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
     // in one simulated run): fitted only with both given
     let fit_gain = total_mass_given.is_some() && ml_given.is_some();
     let best = match (total_mass_given, delay) {
-        (Some(mt), Delay::Search | Delay::Lagged(_)) => search_delay(&pts, ml_given, mt, fit_gain, windows)?,
-        (_, Delay::Given(d)) => fit_cart_at(&pts, ml_given, total_mass_given, fit_gain, windows, d)?,
-        (None, Delay::Search | Delay::Lagged(_)) => fit_cart_at(&pts, ml_given, None, false, windows, 0.0)?,
+        (Some(mt), Delay::Search | Delay::Lagged(_)) => search_delay(&pts, ml_given, mt, fit_gain)?,
+        (_, Delay::Given(d)) => fit_cart_at(&pts, ml_given, total_mass_given, fit_gain, d)?,
+        (None, Delay::Search | Delay::Lagged(_)) => fit_cart_at(&pts, ml_given, None, false, 0.0)?,
     };
     if best.accel_rms < MIN_ACCEL_RMS {
         return Err(CalibError::Other(format!(
@@ -508,10 +591,10 @@ const DELAY_STEP_S: f64 = 5e-4;
 /// squares has grown by one residual variance (the spans' overlap counted,
 /// as for every coefficient); each coefficient's error then adds its
 /// change per second of delay times it.
-fn search_delay(pts: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt: f64, fit_gain: bool, windows: &Windows) -> Result<CartFit> {
+fn search_delay(pts: &[Driven], ml_given: Option<f64>, mt: f64, fit_gain: bool) -> Result<CartFit> {
     let steps = ((DELAYS_S.1 - DELAYS_S.0) / DELAY_STEP_S).round() as usize;
     let at = |k: usize| DELAYS_S.0 + k as f64 * DELAY_STEP_S;
-    let fits: Vec<CartFit> = (0..=steps).map(|k| fit_cart_at(pts, ml_given, Some(mt), fit_gain, windows, at(k))).collect::<Result<_>>()?;
+    let fits: Vec<CartFit> = (0..=steps).map(|k| fit_cart_at(pts, ml_given, Some(mt), fit_gain, at(k))).collect::<Result<_>>()?;
     let mse = |f: &CartFit| f.residual_n_s * f.residual_n_s;
     let i = (0..fits.len()).min_by(|&a, &b| mse(&fits[a]).total_cmp(&mse(&fits[b]))).unwrap_or(0);
     if i == 0 || i == steps {
@@ -527,8 +610,8 @@ fn search_delay(pts: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt: f64
     if !(bend > 0.0) {
         return Err(CalibError::Other(format!("the recordings cannot tell the force's delay (the fit is as good at {:.1} ms as beside it): give it (--force-delay-ms)", at(i) * 1e3)));
     }
-    let mut best = fit_cart_at(pts, ml_given, Some(mt), fit_gain, windows, at(i) + 0.5 * DELAY_STEP_S * (a - c) / bend)?;
-    let per = pts.iter().map(|(p, _)| per_row(p)).fold(1.0, f64::max);
+    let mut best = fit_cart_at(pts, ml_given, Some(mt), fit_gain, at(i) + 0.5 * DELAY_STEP_S * (a - c) / bend)?;
+    let per = pts.iter().map(|d| d.per_row()).fold(1.0, f64::max);
     let curvature = bend / (DELAY_STEP_S * DELAY_STEP_S);
     let delay_std = (2.0 * mse(&best) * per / (best.samples as f64 * curvature)).sqrt();
     let slope = |f: fn(&CartFit) -> f64| (f(&fits[i + 1]) - f(&fits[i - 1])) / (2.0 * DELAY_STEP_S);
@@ -545,24 +628,41 @@ fn search_delay(pts: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt: f64
     Ok(best)
 }
 
-fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_given: Option<f64>, fit_gain: bool, windows: &Windows, delay_s: f64) -> Result<CartFit> {
-    let (mut rows, mut y, mut accel, mut per) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64);
-    for (pts, rec) in recs {
-        per = per.max(per_row(pts));
-        let cum = Cumulative::new(&rec.force);
-        // the force filtered as x is, by the window x's rate makes
-        let x_s = windows.fitted_to(rec).x_s;
-        let g: Vec<Option<f64>> = pts.iter().map(|p| filtered_impulse(&cum, &rec.x, p.t, x_s, delay_s)).collect();
-        for (i, j) in spans(pts) {
-            let (a, b) = (pts[i], pts[j]);
-            let (Some(ga), Some(gb)) = (g[i], g[j]) else { continue };
-            // a motor drive's back-EMF at the cart's true velocity (∫v = Δx)
-            let f = gb - ga - rec.back_emf_n_s_m * (b.x - a.x);
-            let rod = b.omega * b.theta.cos() - a.omega * a.theta.cos();
-            let (dv, dx) = (b.v - a.v, b.x - a.x);
+/// A driven recording as the cart's fit reads it.
+struct Driven<'a> {
+    points: Vec<CartPoint>,
+    forces: Cumulative,
+    rec: &'a Recording,
+}
+
+impl Driven<'_> {
+    fn per_row(&self) -> f64 {
+        per_row(&self.points.iter().map(|p| p.t).collect::<Vec<_>>())
+    }
+}
+
+fn fit_cart_at(recs: &[Driven], ml_given: Option<f64>, mt_given: Option<f64>, fit_gain: bool, delay_s: f64) -> Result<CartFit> {
+    let (mut rows, mut y, mut accel, mut per, mut covered_s) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64, 0.0);
+    for d in recs {
+        let (pts, rec) = (&d.points, d.rec);
+        let before = rows.len();
+        per = per.max(d.per_row());
+        let g: Vec<Option<(f64, f64, f64)>> = pts.iter().map(|p| p.double_impulse(&d.forces, &rec.x, delay_s)).collect();
+        let times: Vec<f64> = pts.iter().map(|p| p.t).collect();
+        for (i, j) in spans(&times) {
+            let (a, b) = (&pts[i], &pts[j]);
+            // every force from a's window to b's known
+            let (Some((ga, unknown_a, _)), Some((gb, _, unknown_b))) = (g[i], g[j]) else { continue };
+            if unknown_b > unknown_a {
+                continue;
+            }
+            // a motor drive's back-EMF at the cart's true velocity, through D
+            let (dx, dv) = (b.integral_x - a.integral_x, b.v - a.v);
+            let f = gb - ga - rec.back_emf_n_s_m * dx;
+            let rod = b.sin_theta - a.sin_theta;
             // the known terms move to the left: with the gain fitted,
-            // `k·∫F − b·Δx = (M+m)·Δv + ml·Δ(ω·cosθ)`; else `∫F = (M+m)·Δv +
-            // b·Δx + ml·Δ(ω·cosθ)` (k = 1), M + m and ml where not given
+            // `k·ΔD[∫∫F] − b·ΔD[∫x] = (M+m)·ΔD[x] + ml·ΔD[sinθ]`; else `ΔD[∫∫F] =
+            // (M+m)·ΔD[x] + b·ΔD[∫x] + ml·ΔD[sinθ]` (k = 1), M + m and ml where not given
             let mut row = Vec::with_capacity(3);
             let known = match (mt_given, ml_given) {
                 (Some(mt), Some(ml)) if fit_gain => {
@@ -587,11 +687,13 @@ fn fit_cart_at(recs: &[(Vec<Point>, &Recording)], ml_given: Option<f64>, mt_give
             y.push(known);
             accel.push(dv / (b.t - a.t));
         }
+        // the time the spans start over: one per sample of x
+        covered_s += (rows.len() - before) as f64 * SPAN_S / d.per_row();
     }
     let samples = rows.len();
-    if samples < MIN_SAMPLES {
+    if covered_s < MIN_DRIVEN_S || samples <= 3 {
         return Err(CalibError::Other(format!(
-            "{samples} spans with forces, x and θ, {MIN_SAMPLES} needed: record at least 5 s of `live --excite` with the rod in view"
+            "spans with forces, x and θ start over {covered_s:.1} s, {MIN_DRIVEN_S} s needed: record at least 5 s of `live --excite` with the rod in view"
         )));
     }
     let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Other("the driven cart cannot be fitted (singular: did the cart move?)".into()))?;
@@ -814,6 +916,51 @@ mod tests {
         let searched = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Search).unwrap();
         assert_eq!((lagged.delay_s, lagged.gain), (searched.delay_s, searched.gain));
         assert!(lagged.delay_searched && (lagged.delay_s - 0.012).abs() < 2e-4, "{lagged:?}");
+    }
+
+    #[test]
+    fn the_running_integral_is_exact_for_a_cubic_and_close_for_a_sine_at_32_hz() {
+        // irregular stamps, as an NXT's counts over Bluetooth come
+        let t: Vec<f64> = (0..200).map(|k| k as f64 / 32.0 + 0.004 * ((k * 7 % 5) as f64 - 2.0)).collect();
+        let cubic: Vec<(f64, f64)> = t.iter().map(|&t| (t, 0.3 - 0.2 * t + 0.05 * t * t - 0.01 * t * t * t)).collect();
+        let f = |t: f64| 0.3 * t - 0.1 * t * t + 0.05 * t.powi(3) / 3.0 - 0.0025 * t.powi(4);
+        let got = running_integral(&cubic);
+        assert!(got.iter().zip(&t).all(|(g, &ti)| (g - (f(ti) - f(t[0]))).abs() < 1e-9), "{:?}", &got[..4]);
+        // a 1.2 Hz sine: the trapezoid would lose (ω·Δt)²/12 ≈ 0.5 %
+        let w = std::f64::consts::TAU * 1.2;
+        let sine: Vec<(f64, f64)> = t.iter().map(|&t| (t, (w * t).cos())).collect();
+        let got = running_integral(&sine);
+        let want = |ti: f64| ((w * ti).sin() - (w * t[0]).sin()) / w;
+        let worst = |got: &[f64]| got.iter().zip(&t).map(|(g, &ti)| (g - want(ti)).abs()).fold(0.0, f64::max);
+        let trapezoid: Vec<f64> = std::iter::once(0.0).chain(sine.windows(2).scan(0.0, |a, w| Some(*a + 0.5 * (w[0].1 + w[1].1) * (w[1].0 - w[0].0)).inspect(|v| *a = *v))).collect();
+        assert!(worst(&got) < 0.05 * worst(&trapezoid) && worst(&got) < 2e-4 / w, "{} against the trapezoid's {}", worst(&got), worst(&trapezoid));
+        assert_eq!(running_integral(&sine[..2]), vec![0.0, 0.5 * (sine[0].1 + sine[1].1) * (t[1] - t[0])]);
+    }
+
+    #[test]
+    fn a_motor_drives_back_emf_leaves_b_to_the_fit_from_counts_at_32_hz() {
+        // (M+m)·ẍ = F − (back + b)·v: the drive's back-EMF 74 times the
+        // cart's b, the commands at 60 Hz, the counts 0.49 mm at 32 Hz
+        let (mt, b, back) = (1.1215, 0.7672, 56.6);
+        let volts = |t: f64| 12.0 * (std::f64::consts::TAU * 0.5 * t).sin() + 9.0 * (std::f64::consts::TAU * 1.2 * t).sin();
+        let (dt, step) = (1e-4, 4.9e-4);
+        let mut rec = Recording { back_emf_n_s_m: back, ..Recording::default() };
+        let (mut x, mut v, mut f) = (0.0f64, 0.0f64, 0.0f64);
+        for k in 0..300_000 {
+            let t = k as f64 * dt;
+            if k % 166 == 0 {
+                f = volts(t);
+                rec.force.push((t, f));
+                rec.theta.push((t, std::f64::consts::PI));
+            }
+            if k % 312 == 0 {
+                rec.x.push((t, (x / step).round() * step));
+            }
+            v += (f - (back + b) * v) / mt * dt;
+            x += v * dt;
+        }
+        let fit = fit_cart(&[&rec], Some(0.05), Some(mt), &Windows::default(), Delay::Given(0.0)).unwrap();
+        assert!((fit.friction / b - 1.0).abs() < 0.01, "{fit:?}");
     }
 
     #[test]
