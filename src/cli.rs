@@ -840,7 +840,7 @@ pub enum CalibrateCommand {
         #[arg(short, long, value_name = "RIG.toml")]
         output: PathBuf,
     },
-    /// The plant (M, m, l, I, b, pivot friction) from `live --mcap`
+    /// The plant (M, m, l, I, b, pivot and dry friction) from `live --mcap`
     /// recordings of the rod swinging while it hangs (`--controller none`)
     /// and of the cart driven (`--excite`, rod hanging); writes the rig with
     /// its [plant] and the [gains] designed for it.
@@ -876,6 +876,13 @@ pub enum CalibrateCommand {
         /// (with the actuator gain, when --rod-com is too), else taken as 0.
         #[arg(long, value_name = "MS", allow_negative_numbers = true)]
         force_delay_ms: Option<f64>,
+        /// Fit the cart's dry (Coulomb) friction too, and write it as the
+        /// rig's `coulomb`, which every loop then compensates (a LEGO drive
+        /// train has about 0.7 N per motor). It costs b about three times
+        /// its precision. Without it the rig's `coulomb` (default 0) is
+        /// taken, and a friction the recordings show is warned of.
+        #[arg(long)]
+        dry_friction: bool,
         /// The gains' four closed-loop poles, s⁻¹ (default -8,-12,-0.3,-1).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_name = "P1,P2,P3,P4")]
         poles: Vec<f64>,

@@ -72,6 +72,7 @@ pub fn gains_spec(t: &Tuning, poles: &[f64]) -> GainsSpec {
 pub fn plant_from_spec(spec: &PlantSpec, what: &str) -> Result<PlantModel> {
     let mut params = Params::new(spec.M, spec.m, spec.b, spec.I, spec.l, spec.g);
     params.pivot_friction_n_m_s = spec.pivot_friction;
+    params.cart_coulomb_n = spec.coulomb;
     params.track_half_length_m = spec.track_half_length;
     params.validate().with_context(|| what.to_string())?;
     let nxt = MotorModel::nxt_pair();
@@ -98,6 +99,7 @@ pub fn spec_of(model: &PlantModel) -> PlantSpec {
         b: p.cart_friction_n_s_m,
         g: p.gravity_m_s2,
         pivot_friction: p.pivot_friction_n_m_s,
+        coulomb: p.cart_coulomb_n,
         track_half_length: p.track_half_length_m,
         wheel_radius: Some(d.wheel_radius_m),
         motor_kt: Some(d.torque_constant_n_m_a),

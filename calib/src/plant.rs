@@ -26,7 +26,7 @@
 //! The motion depends on the rod only through `ml` and `J`: m, l and I
 //! cannot all come from any recording. [`split`] takes the rod's mass
 //! (weighed) and gives M, m, l, I; a centre of mass found by balancing the
-//! rod fixes ml before the cart's fit ([`fit_cart`]'s `ml_given`).
+//! rod fixes ml before the cart's fit (`Given::ml` of [`fit_cart`]).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -102,6 +102,27 @@ fn running_integral(s: &[(f64, f64)]) -> Vec<f64> {
         });
         let last = out[out.len() - 1];
         out.push(last + cubic.flatten().filter(|v| v.is_finite()).unwrap_or(trapezoid));
+    }
+    out
+}
+
+/// The running integral of the dry friction's shape σ(v) = tanh(v / v_s)
+/// (v_s = [`pendulum_control::plant::COULOMB_SMOOTH_M_S`]) over velocity
+/// samples, the velocity linear between them: exact for that, where a
+/// cubic through samples of σ would blur each reversal (a step 10 ms wide
+/// at most, between counts 31 ms apart) over the samples around it.
+fn running_dry_integral(v: &[(f64, f64)]) -> Vec<f64> {
+    let vs = pendulum_control::plant::COULOMB_SMOOTH_M_S;
+    // ln cosh z, without overflow
+    let ln_cosh = |z: f64| z.abs() + (-2.0 * z.abs()).exp().ln_1p() - std::f64::consts::LN_2;
+    let mut out = Vec::with_capacity(v.len());
+    out.push(0.0);
+    for w in v.windows(2) {
+        let (h, (a, b)) = (w[1].0 - w[0].0, (w[0].1 / vs, w[1].1 / vs));
+        // ∫₀¹ tanh(a + (b − a)·u) du
+        let mean = if (b - a).abs() < 1e-9 { (0.5 * (a + b)).tanh() } else { (ln_cosh(b) - ln_cosh(a)) / (b - a) };
+        let last = out[out.len() - 1];
+        out.push(last + h * mean);
     }
     out
 }
@@ -205,6 +226,10 @@ struct CartPoint {
     v: f64,
     integral_x: f64,
     sin_theta: f64,
+    /// D[∫∫σ(v)], σ the dry friction's shape (a smoothed sign of the cart's
+    /// velocity, `tanh(v / COULOMB_SMOOTH_M_S)`, the velocity from x's local
+    /// cubic at each of its samples): the friction's force is F_c·σ(v).
+    friction: f64,
 }
 
 impl CartPoint {
@@ -213,6 +238,13 @@ impl CartPoint {
     fn of(rec: &Recording, windows: &Windows) -> Vec<CartPoint> {
         let w = windows.fitted_to(rec);
         let ix: Vec<f64> = running_integral(&rec.x);
+        // ∫σ(v) with v from x's cubic at each of its samples and linear
+        // between them (0 where the cubic cannot be fitted, at the
+        // recording's ends: a constant and a slope it adds to the double
+        // integral after them, which D and a span's difference drop)
+        let v: Vec<(f64, f64)> = rec.x.iter().map(|s| (s.0, local_cubic(&rec.x, s.0, w.x_s).map_or(0.0, |c| c[1]))).collect();
+        let once: Vec<(f64, f64)> = rec.x.iter().zip(running_dry_integral(&v)).map(|(s, i)| (s.0, i)).collect();
+        let twice = running_integral(&once);
         let sin_theta: Vec<Option<f64>> = rec.x.iter().map(|s| local_cubic(&rec.theta, s.0, w.theta_s).map(|c| c[0].sin())).collect();
         rec.x
             .iter()
@@ -223,7 +255,8 @@ impl CartPoint {
                 let sin: Vec<f64> = sin_theta[lo..lo + n].iter().copied().collect::<Option<_>>()?;
                 let x: Vec<f64> = rec.x[lo..lo + n].iter().map(|s| s.1).collect();
                 let (v, integral_x, sin_theta) = (d_of(&weights, &x), d_of(&weights, &ix[lo..]), d_of(&weights, &sin));
-                Some(CartPoint { t, lo, weights, v, integral_x, sin_theta })
+                let friction = d_of(&weights, &twice[lo..]);
+                Some(CartPoint { t, lo, weights, v, integral_x, sin_theta, friction })
             })
             .collect()
     }
@@ -469,6 +502,11 @@ pub struct CartFit {
     pub friction: f64,
     /// Its standard error.
     pub friction_std: f64,
+    /// The dry (Coulomb) friction F_c, N: the force against the cart's
+    /// motion whatever its speed.
+    pub coulomb: f64,
+    /// Its standard error.
+    pub coulomb_std: f64,
     /// ml, kg·m: fitted, or the one given.
     pub ml: f64,
     /// Its standard error (0 when given).
@@ -512,6 +550,19 @@ pub enum Delay {
     Lagged(f64),
 }
 
+/// What the cart's fit is given rather than fits (None: fitted).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Given {
+    /// The rod's ml, kg·m (its mass times its centre of mass).
+    pub ml: Option<f64>,
+    /// M + m, kg (the cart weighed, with the rod's mass).
+    pub total_mass: Option<f64>,
+    /// The dry friction F_c, N (0 for a cart said to have none). Fitting
+    /// it costs b about three times its standard error: F_c·sign(v) and
+    /// b·v move together under a two-tone excitation.
+    pub coulomb: Option<f64>,
+}
+
 /// Fits the cart's equation, integrated over spans, over the recordings
 /// with forces: `k·∫F = (M+m)·Δv + b·Δx + ml·Δ(ω·cosθ)`, with `ml` fitted too
 /// unless given, each force acting the delay after its command's stamp.
@@ -529,7 +580,8 @@ pub enum Delay {
 /// [`DELAYS_S`] ([`search_delay`]). With ml given too, the same term moves
 /// the gain (5 % a ms on an NXT cart) at a fixed delay, but not the fit's
 /// residual's least: the gain and the delay are fitted together.
-pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Option<f64>, windows: &Windows, delay: Delay) -> Result<CartFit> {
+pub fn fit_cart(recs: &[&Recording], given: &Given, windows: &Windows, delay: Delay) -> Result<CartFit> {
+    let (ml_given, total_mass_given) = (given.ml, given.total_mass);
     let pts: Vec<Driven> = recs
         .iter()
         .filter(|r| !r.force.is_empty())
@@ -549,9 +601,9 @@ pub fn fit_cart(recs: &[&Recording], ml_given: Option<f64>, total_mass_given: Op
     // in one simulated run): fitted only with both given
     let fit_gain = total_mass_given.is_some() && ml_given.is_some();
     let best = match (total_mass_given, delay) {
-        (Some(mt), Delay::Search | Delay::Lagged(_)) => search_delay(&pts, ml_given, mt, fit_gain)?,
-        (_, Delay::Given(d)) => fit_cart_at(&pts, ml_given, total_mass_given, fit_gain, d)?,
-        (None, Delay::Search | Delay::Lagged(_)) => fit_cart_at(&pts, ml_given, None, false, 0.0)?,
+        (Some(_), Delay::Search | Delay::Lagged(_)) => search_delay(&pts, given, fit_gain)?,
+        (_, Delay::Given(d)) => fit_cart_at(&pts, given, fit_gain, d)?,
+        (None, Delay::Search | Delay::Lagged(_)) => fit_cart_at(&pts, given, false, 0.0)?,
     };
     if best.accel_rms < MIN_ACCEL_RMS {
         return Err(CalibError::Other(format!(
@@ -591,10 +643,10 @@ const DELAY_STEP_S: f64 = 5e-4;
 /// squares has grown by one residual variance (the spans' overlap counted,
 /// as for every coefficient); each coefficient's error then adds its
 /// change per second of delay times it.
-fn search_delay(pts: &[Driven], ml_given: Option<f64>, mt: f64, fit_gain: bool) -> Result<CartFit> {
+fn search_delay(pts: &[Driven], given: &Given, fit_gain: bool) -> Result<CartFit> {
     let steps = ((DELAYS_S.1 - DELAYS_S.0) / DELAY_STEP_S).round() as usize;
     let at = |k: usize| DELAYS_S.0 + k as f64 * DELAY_STEP_S;
-    let fits: Vec<CartFit> = (0..=steps).map(|k| fit_cart_at(pts, ml_given, Some(mt), fit_gain, at(k))).collect::<Result<_>>()?;
+    let fits: Vec<CartFit> = (0..=steps).map(|k| fit_cart_at(pts, given, fit_gain, at(k))).collect::<Result<_>>()?;
     let mse = |f: &CartFit| f.residual_n_s * f.residual_n_s;
     let i = (0..fits.len()).min_by(|&a, &b| mse(&fits[a]).total_cmp(&mse(&fits[b]))).unwrap_or(0);
     if i == 0 || i == steps {
@@ -610,17 +662,20 @@ fn search_delay(pts: &[Driven], ml_given: Option<f64>, mt: f64, fit_gain: bool) 
     if !(bend > 0.0) {
         return Err(CalibError::Other(format!("the recordings cannot tell the force's delay (the fit is as good at {:.1} ms as beside it): give it (--force-delay-ms)", at(i) * 1e3)));
     }
-    let mut best = fit_cart_at(pts, ml_given, Some(mt), fit_gain, at(i) + 0.5 * DELAY_STEP_S * (a - c) / bend)?;
+    let mut best = fit_cart_at(pts, given, fit_gain, at(i) + 0.5 * DELAY_STEP_S * (a - c) / bend)?;
     let per = pts.iter().map(|d| d.per_row()).fold(1.0, f64::max);
     let curvature = bend / (DELAY_STEP_S * DELAY_STEP_S);
     let delay_std = (2.0 * mse(&best) * per / (best.samples as f64 * curvature)).sqrt();
     let slope = |f: fn(&CartFit) -> f64| (f(&fits[i + 1]) - f(&fits[i - 1])) / (2.0 * DELAY_STEP_S);
     let with_delay = |std: f64, f: fn(&CartFit) -> f64| std.hypot(slope(f) * delay_std);
     best.friction_std = with_delay(best.friction_std, |f| f.friction);
+    if given.coulomb.is_none() {
+        best.coulomb_std = with_delay(best.coulomb_std, |f| f.coulomb);
+    }
     if fit_gain {
         best.gain_std = with_delay(best.gain_std, |f| f.gain);
     }
-    if ml_given.is_none() {
+    if given.ml.is_none() {
         best.ml_std = with_delay(best.ml_std, |f| f.ml);
     }
     best.delay_std_s = delay_std;
@@ -641,7 +696,8 @@ impl Driven<'_> {
     }
 }
 
-fn fit_cart_at(recs: &[Driven], ml_given: Option<f64>, mt_given: Option<f64>, fit_gain: bool, delay_s: f64) -> Result<CartFit> {
+fn fit_cart_at(recs: &[Driven], given: &Given, fit_gain: bool, delay_s: f64) -> Result<CartFit> {
+    let (ml_given, mt_given) = (given.ml, given.total_mass);
     let (mut rows, mut y, mut accel, mut per, mut covered_s) = (Vec::new(), Vec::new(), Vec::new(), 1.0f64, 0.0);
     for d in recs {
         let (pts, rec) = (&d.points, d.rec);
@@ -660,14 +716,22 @@ fn fit_cart_at(recs: &[Driven], ml_given: Option<f64>, mt_given: Option<f64>, fi
             let (dx, dv) = (b.integral_x - a.integral_x, b.v - a.v);
             let f = gb - ga - rec.back_emf_n_s_m * dx;
             let rod = b.sin_theta - a.sin_theta;
+            let dry = b.friction - a.friction;
             // the known terms move to the left: with the gain fitted,
-            // `k·ΔD[∫∫F] − b·ΔD[∫x] = (M+m)·ΔD[x] + ml·ΔD[sinθ]`; else `ΔD[∫∫F] =
-            // (M+m)·ΔD[x] + b·ΔD[∫x] + ml·ΔD[sinθ]` (k = 1), M + m and ml where not given
-            let mut row = Vec::with_capacity(3);
+            // `k·ΔD[∫∫F] − b·ΔD[∫x] − F_c·ΔD[∫∫σ] = (M+m)·ΔD[x] + ml·ΔD[sinθ]`;
+            // else `ΔD[∫∫F] = (M+m)·ΔD[x] + b·ΔD[∫x] + F_c·ΔD[∫∫σ] +
+            // ml·ΔD[sinθ]` (k = 1), M + m and ml where not given
+            let mut row = Vec::with_capacity(4);
             let known = match (mt_given, ml_given) {
                 (Some(mt), Some(ml)) if fit_gain => {
                     row.extend([f, -dx]);
-                    mt * dv + ml * rod
+                    match given.coulomb {
+                        Some(fc) => mt * dv + ml * rod + fc * dry,
+                        None => {
+                            row.push(-dry);
+                            mt * dv + ml * rod
+                        }
+                    }
                 }
                 _ => {
                     let mut known = f;
@@ -676,6 +740,10 @@ fn fit_cart_at(recs: &[Driven], ml_given: Option<f64>, mt_given: Option<f64>, fi
                         None => row.push(dv),
                     }
                     row.push(dx);
+                    match given.coulomb {
+                        Some(fc) => known -= fc * dry,
+                        None => row.push(dry),
+                    }
                     match ml_given {
                         Some(ml) => known -= ml * rod,
                         None => row.push(rod),
@@ -691,13 +759,13 @@ fn fit_cart_at(recs: &[Driven], ml_given: Option<f64>, mt_given: Option<f64>, fi
         covered_s += (rows.len() - before) as f64 * SPAN_S / d.per_row();
     }
     let samples = rows.len();
-    if covered_s < MIN_DRIVEN_S || samples <= 3 {
+    if covered_s < MIN_DRIVEN_S || samples <= 5 {
         return Err(CalibError::Other(format!(
             "spans with forces, x and θ start over {covered_s:.1} s, {MIN_DRIVEN_S} s needed: record at least 5 s of `live --excite` with the rod in view"
         )));
     }
     let fit = least_squares(&rows, &y, per).ok_or_else(|| CalibError::Other("the driven cart cannot be fitted (singular: did the cart move?)".into()))?;
-    // the fitted coefficients in order: [M + m] or [the gain], b, [ml]
+    // the fitted coefficients in order: [M + m] or [the gain], b, [F_c], [ml]
     let mut k = 0;
     let mut next = || {
         k += 1;
@@ -709,6 +777,10 @@ fn fit_cart_at(recs: &[Driven], ml_given: Option<f64>, mt_given: Option<f64>, fi
         None => (next(), (1.0, 0.0)),
     };
     let (friction, friction_std) = next();
+    let (coulomb, coulomb_std) = match given.coulomb {
+        Some(fc) => (fc, 0.0),
+        None => next(),
+    };
     let (ml, ml_std) = match ml_given {
         Some(ml) => (ml, 0.0),
         None => next(),
@@ -718,6 +790,8 @@ fn fit_cart_at(recs: &[Driven], ml_given: Option<f64>, mt_given: Option<f64>, fi
         total_mass_std,
         friction,
         friction_std,
+        coulomb,
+        coulomb_std,
         ml,
         ml_std,
         gain,
@@ -744,6 +818,8 @@ pub struct Identified {
     pub inertia: f64,
     /// Cart friction b, N·s/m.
     pub cart_friction: f64,
+    /// The cart's dry friction F_c, N.
+    pub cart_coulomb: f64,
     /// Pivot friction c, N·m·s/rad.
     pub pivot_friction: f64,
 }
@@ -773,6 +849,7 @@ pub fn split(rod: &RodFit, cart: &CartFit, m: f64) -> Result<Identified> {
         com_length: l,
         inertia: inertia.max(0.0),
         cart_friction: cart.friction.max(0.0),
+        cart_coulomb: cart.coulomb.max(0.0),
         pivot_friction: (rod.c_over_j * j).max(0.0),
     })
 }
@@ -834,6 +911,12 @@ mod tests {
         assert!(e.contains("hardly swings"), "{e}");
     }
 
+    /// The rod's ml given (0.05 kg·m), the cart said to have no dry
+    /// friction, and M + m as given.
+    fn given(total_mass: Option<f64>) -> Given {
+        Given { ml: Some(0.05), total_mass, coulomb: Some(0.0) }
+    }
+
     /// A cart that delivers `gain` of each held command, 12 ms late,
     /// `(M+m)·ẍ = gain·F − b·v`, the rod hanging still; the encoder read at
     /// 100 Hz, the camera at 60 fps.
@@ -863,18 +946,18 @@ mod tests {
     #[test]
     fn a_weighed_cart_gives_the_actuators_gain_and_an_unweighed_one_hides_it_in_the_mass() {
         let rec = driven(0.8, 1.12, 0.77);
-        let fit = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Given(0.012)).unwrap();
+        let fit = fit_cart(&[&rec], &given(Some(1.12)), &Windows::default(), Delay::Given(0.012)).unwrap();
         assert!((fit.gain - 0.8).abs() < 0.008, "{fit:?}");
         assert!((fit.friction - 0.77).abs() < 0.04, "{fit:?}");
         assert_eq!(fit.delay_s, 0.012, "the delay given is kept");
         // not weighed: the gain is taken as 1, and the mass takes it up
-        let fit = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), Delay::Given(0.012)).unwrap();
+        let fit = fit_cart(&[&rec], &given(None), &Windows::default(), Delay::Given(0.012)).unwrap();
         assert_eq!((fit.gain, fit.gain_std), (1.0, 0.0));
         assert!((fit.total_mass - 1.12 / 0.8).abs() < 0.02, "{fit:?}");
         // forces of the wrong sign
         let mut flipped = rec.clone();
         flipped.force.iter_mut().for_each(|f| f.1 = -f.1);
-        let e = fit_cart(&[&flipped], Some(0.05), Some(1.12), &Windows::default(), Delay::Given(0.012)).unwrap_err().to_string();
+        let e = fit_cart(&[&flipped], &given(Some(1.12)), &Windows::default(), Delay::Given(0.012)).unwrap_err().to_string();
         assert!(e.contains("actuator gain") && e.contains("signs"), "{e}");
     }
 
@@ -902,18 +985,18 @@ mod tests {
         // the same cart, the delay not given: searched with the gain, it
         // comes out as the 12 ms the commands took, and the gain as 0.8
         let rec = driven(0.8, 1.12, 0.77);
-        let fit = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Search).unwrap();
+        let fit = fit_cart(&[&rec], &given(Some(1.12)), &Windows::default(), Delay::Search).unwrap();
         assert!(fit.delay_searched && fit.delay_std_s > 0.0 && fit.delay_std_s < 1e-3, "{fit:?}");
         assert!((fit.delay_s - 0.012).abs() < 2e-4 && (fit.gain - 0.8).abs() < 0.004, "{fit:?}");
         // the mass not given: the delay cannot be told, and is taken as 0
-        let fit = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), Delay::Search).unwrap();
+        let fit = fit_cart(&[&rec], &given(None), &Windows::default(), Delay::Search).unwrap();
         assert!(!fit.delay_searched && fit.delay_s == 0.0, "{fit:?}");
         // over a link whose counts were found late, that 0 would be wrong:
         // refused without the mass, searched with it as before
-        let e = fit_cart(&[&rec], Some(0.05), None, &Windows::default(), Delay::Lagged(0.012)).unwrap_err().to_string();
+        let e = fit_cart(&[&rec], &given(None), &Windows::default(), Delay::Lagged(0.012)).unwrap_err().to_string();
         assert!(e.contains("lag 12.0 ms") && e.contains("--cart-mass") && e.contains("--force-delay-ms"), "{e}");
-        let lagged = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Lagged(0.012)).unwrap();
-        let searched = fit_cart(&[&rec], Some(0.05), Some(1.12), &Windows::default(), Delay::Search).unwrap();
+        let lagged = fit_cart(&[&rec], &given(Some(1.12)), &Windows::default(), Delay::Lagged(0.012)).unwrap();
+        let searched = fit_cart(&[&rec], &given(Some(1.12)), &Windows::default(), Delay::Search).unwrap();
         assert_eq!((lagged.delay_s, lagged.gain), (searched.delay_s, searched.gain));
         assert!(lagged.delay_searched && (lagged.delay_s - 0.012).abs() < 2e-4, "{lagged:?}");
     }
@@ -937,10 +1020,9 @@ mod tests {
         assert_eq!(running_integral(&sine[..2]), vec![0.0, 0.5 * (sine[0].1 + sine[1].1) * (t[1] - t[0])]);
     }
 
-    #[test]
-    fn a_motor_drives_back_emf_leaves_b_to_the_fit_from_counts_at_32_hz() {
-        // (M+m)·ẍ = F − (back + b)·v: the drive's back-EMF 74 times the
-        // cart's b, the commands at 60 Hz, the counts 0.49 mm at 32 Hz
+    /// `motor_cart` with dry friction: `(M+m)·ẍ = F − (back + b)·v −
+    /// F_c·tanh(v / 5 mm/s)`, 30 s.
+    fn motor_cart(coulomb: f64) -> Recording {
         let (mt, b, back) = (1.1215, 0.7672, 56.6);
         let volts = |t: f64| 12.0 * (std::f64::consts::TAU * 0.5 * t).sin() + 9.0 * (std::f64::consts::TAU * 1.2 * t).sin();
         let (dt, step) = (1e-4, 4.9e-4);
@@ -956,17 +1038,45 @@ mod tests {
             if k % 312 == 0 {
                 rec.x.push((t, (x / step).round() * step));
             }
-            v += (f - (back + b) * v) / mt * dt;
+            let dry = coulomb * (v / pendulum_control::plant::COULOMB_SMOOTH_M_S).tanh();
+            v += (f - (back + b) * v - dry) / mt * dt;
             x += v * dt;
         }
-        let fit = fit_cart(&[&rec], Some(0.05), Some(mt), &Windows::default(), Delay::Given(0.0)).unwrap();
-        assert!((fit.friction / b - 1.0).abs() < 0.01, "{fit:?}");
+        rec
+    }
+
+    #[test]
+    fn a_motor_drives_back_emf_leaves_b_to_the_fit_from_counts_at_32_hz() {
+        // the drive's back-EMF 74 times the cart's b, the commands at 60 Hz,
+        // the counts 0.49 mm at 32 Hz
+        let fit = fit_cart(&[&motor_cart(0.0)], &given(Some(1.1215)), &Windows::default(), Delay::Given(0.0)).unwrap();
+        assert!((fit.friction / 0.7672 - 1.0).abs() < 0.01, "{fit:?}");
+    }
+
+    #[test]
+    fn a_drive_trains_dry_friction_is_fitted_when_asked_and_hides_in_b_when_not() {
+        // an NXT pair's no-load current is about 1.4 N of it at the cart
+        // (the cart not weighed, so that the gain is not fitted: with it, the
+        // gain, b and F_c trade three ways)
+        let rec = motor_cart(1.4);
+        let free = Given { coulomb: None, ..given(None) };
+        let fit = fit_cart(&[&rec], &free, &Windows::default(), Delay::Given(0.0)).unwrap();
+        assert!((fit.coulomb - 1.4).abs() < 0.05 && fit.coulomb_std > 0.0 && fit.coulomb_std < 0.05, "{fit:?}");
+        // b is the loosest: the counts, 31 ms apart, place each reversal,
+        // where the friction turns, only so well (13 % low here)
+        assert!((fit.friction / 0.7672 - 1.0).abs() < 0.2 && (fit.total_mass / 1.1215 - 1.0).abs() < 0.03, "{fit:?}");
+        // told there is none, b takes it up several times over
+        let fit = fit_cart(&[&rec], &given(None), &Windows::default(), Delay::Given(0.0)).unwrap();
+        assert!(fit.friction > 2.0 * 0.7672 && fit.coulomb == 0.0, "{fit:?}");
+        // and on a cart without it, the fit finds none
+        let fit = fit_cart(&[&motor_cart(0.0)], &free, &Windows::default(), Delay::Given(0.0)).unwrap();
+        assert!(fit.coulomb.abs() < 3.0 * fit.coulomb_std + 0.02, "{fit:?}");
     }
 
     #[test]
     fn the_split_needs_a_consistent_rod() {
         let rod = RodFit { ml_over_j: 1.0 / 0.7, ml_over_j_std: 0.0, c_over_j: 0.0, c_over_j_std: 0.0, residual_rad_s: 0.0, swing_rms_rad: 0.2, samples: 1000 };
-        let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, ml: 0.05, ml_std: 0.0, gain: 1.0, gain_std: 0.0, delay_s: 0.0, delay_std_s: 0.0, delay_searched: false, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
+        let cart = CartFit { total_mass: 1.0, total_mass_std: 0.0, friction: 0.5, friction_std: 0.0, coulomb: 0.0, coulomb_std: 0.0, ml: 0.05, ml_std: 0.0, gain: 1.0, gain_std: 0.0, delay_s: 0.0, delay_std_s: 0.0, delay_searched: false, residual_n_s: 0.0, accel_rms: 1.0, samples: 1000 };
         // m = 0.1 kg: l = 0.5 m, J = 0.035, I = 0.035 − 0.025 = 0.01
         let id = split(&rod, &cart, 0.1).unwrap();
         assert!((id.com_length - 0.5).abs() < 1e-12 && (id.inertia - 0.01).abs() < 1e-9 && (id.cart_mass - 0.9).abs() < 1e-12, "{id:?}");

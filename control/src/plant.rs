@@ -29,10 +29,24 @@ pub struct Params {
     pub gravity_m_s2: f64,
     /// Optional viscous pivot friction c, N·m·s/rad. Off (0) in the presets.
     pub pivot_friction_n_m_s: f64,
+    /// Optional dry (Coulomb) friction of the cart and its drive train, N:
+    /// a force of this size against the cart's motion, smoothed over
+    /// ±[`COULOMB_SMOOTH_M_S`] so that the integrator stays smooth (at rest
+    /// it holds the cart against smaller forces at a creep of a few mm/s).
+    /// A LEGO NXT motor's no-load current (about 60 mA at 9 V) is about
+    /// 0.7 N of it per motor at a 28 mm wheel. Off (0) in the presets, and
+    /// left out of the linearised model.
+    pub cart_coulomb_n: f64,
     /// Optional half-length of the track, m: the cart must stay in |x| ≤ this.
     /// `None` (the presets) means an unbounded track.
     pub track_half_length_m: Option<f64>,
 }
+
+/// The speed over which the dry friction's force turns from one side to
+/// the other, m/s: under the encoder's resolution per tick (0.49 mm in
+/// 10 ms), and slow enough for RK4's 1 ms steps (the slope it makes, F/v,
+/// over the cart's mass is a few hundred per second).
+pub const COULOMB_SMOOTH_M_S: f64 = 0.005;
 
 /// Names of the built-in presets, in the order the CLI lists them.
 pub const PRESET_NAMES: [&str; 2] = ["paper", "ctms"];
@@ -67,6 +81,7 @@ impl Params {
             com_length_m: l,
             gravity_m_s2: g,
             pivot_friction_n_m_s: 0.0,
+            cart_coulomb_n: 0.0,
             track_half_length_m: None,
         }
     }
@@ -100,6 +115,7 @@ impl Params {
             ("b", self.cart_friction_n_s_m),
             ("I", self.inertia_kg_m2),
             ("pivot_friction", self.pivot_friction_n_m_s),
+            ("coulomb", self.cart_coulomb_n),
         ];
         for (name, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
@@ -112,6 +128,15 @@ impl Params {
             }
         }
         Ok(())
+    }
+
+    /// The dry friction's force against a cart at `v_m_s`, N (0 when off).
+    pub fn coulomb_n(&self, v_m_s: f64) -> f64 {
+        if self.cart_coulomb_n == 0.0 {
+            0.0
+        } else {
+            self.cart_coulomb_n * (v_m_s / COULOMB_SMOOTH_M_S).tanh()
+        }
     }
 
     /// Total mass M + m.
@@ -189,7 +214,7 @@ impl Plant {
         let a11 = p.total_mass();
         let a12 = ml * cos;
         let a22 = p.pivot_inertia();
-        let r1 = force_n - p.cart_friction_n_s_m * s.v_m_s + ml * s.omega_rad_s.powi(2) * sin;
+        let r1 = force_n - p.cart_friction_n_s_m * s.v_m_s - p.coulomb_n(s.v_m_s) + ml * s.omega_rad_s.powi(2) * sin;
         let r2 = ml * p.gravity_m_s2 * sin - p.pivot_friction_n_m_s * s.omega_rad_s;
         let det = a11 * a22 - a12 * a12;
         let xdd = (a22 * r1 - a12 * r2) / det;
@@ -421,6 +446,28 @@ mod tests {
         assert!((p.ml() * p.gravity_m_s2 / p.pivot_inertia() - 14.0026).abs() < 5e-3);
         let k = p.ml().powi(2) / (p.total_mass() * p.pivot_inertia());
         assert!((k - 0.055261).abs() < 5e-5, "{k}");
+    }
+
+    #[test]
+    fn dry_friction_opposes_the_motion_whatever_its_speed_and_holds_a_cart_at_rest() {
+        let mut p = Params::paper();
+        let plain = Plant::new(p).unwrap();
+        p.cart_coulomb_n = 1.4;
+        let dry = Plant::new(p).unwrap();
+        // hanging still (no reaction from the rod), the cart moving either way
+        let moving = |v: f64| State { theta_rad: std::f64::consts::PI, v_m_s: v, ..State::default() };
+        for v in [0.05, 0.5, -0.3] {
+            let (got, want) = (dry.accelerations(&moving(v), 0.0), plain.accelerations(&moving(v), -1.4 * v.signum()));
+            assert!((got.0 - want.0).abs() < 1e-6 && (got.1 - want.1).abs() < 1e-6, "{v}: {got:?} against {want:?}");
+        }
+        // pushed with 1 N from rest, it creeps at a few mm/s and no faster
+        let mut s = moving(0.0);
+        for _ in 0..2000 {
+            s = dry.rk4_step(&s, 1.0, 1e-3);
+        }
+        assert!(s.v_m_s > 0.0 && s.v_m_s < COULOMB_SMOOTH_M_S, "{}", s.v_m_s);
+        p.cart_coulomb_n = -0.1;
+        assert!(p.validate().unwrap_err().to_string().contains("coulomb"));
     }
 
     #[test]

@@ -15,7 +15,7 @@
 use crate::controller::{Command, Controller, Measurement};
 use crate::error::Result;
 use crate::observer::{ObservedState, Observer, ObserverConfig, Reading, SensorReading, Sent};
-use crate::plant::Plant;
+use crate::plant::{Params, Plant};
 use crate::safety::{SafetyConfig, SafetyInputs, StopReason, Supervisor};
 
 /// Settings of a [`ControlStep`].
@@ -120,7 +120,10 @@ pub struct ControlOutput {
     /// on to when the command acts, with an actuator delay); None before the
     /// first angle reading (the command is then 0 N).
     pub estimate: Option<ObservedState>,
-    /// The command.
+    /// The command: the controller's force, plus the plant's dry friction
+    /// ([`crate::plant::Params::cart_coulomb_n`]) compensated at the
+    /// estimated velocity the command meets (the observers are told the
+    /// controller's force alone, and see a plant without that friction).
     pub command: Command,
     /// The cart's velocity halfway through the tick this command is held
     /// for (the last tick's length, from the actuator's delay after the
@@ -155,7 +158,15 @@ pub struct ControlStep {
     last_dt_s: f64,
     last_angle_arrival_s: Option<f64>,
     x_observed: bool,
+    /// The plant's dry friction, N: each command carries its compensation.
+    coulomb_n: f64,
 }
+
+/// The speed over which a command's dry-friction compensation turns from
+/// one side to the other, m/s: twice the physics' own smoothing
+/// ([`crate::plant::COULOMB_SMOOTH_M_S`]), so that an estimate a few mm/s
+/// off does not push the cart the wrong way at full strength.
+pub const COULOMB_COMPENSATION_M_S: f64 = 0.01;
 
 impl std::fmt::Debug for ControlStep {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -173,6 +184,10 @@ impl ControlStep {
         cfg.validate()?;
         let learn = cfg.observer.gain_walk_per_s > 0.0;
         let main = if learn { ObserverConfig { gain_walk_per_s: 0.0, ..cfg.observer.clone() } } else { cfg.observer.clone() };
+        // the commands compensate the dry friction, so the observers see
+        // a plant without it, told each command without its compensation
+        let coulomb_n = plant.params.cart_coulomb_n;
+        let plant = Plant::new(Params { cart_coulomb_n: 0.0, ..plant.params })?;
         Ok(Self {
             observer: Observer::new(plant, main)?,
             gain_learner: learn.then(|| Observer::new(plant, cfg.dither.learner(&cfg.observer))).transpose()?,
@@ -183,6 +198,7 @@ impl ControlStep {
             last_dt_s: FIRST_TICK_DT_S,
             last_angle_arrival_s: None,
             x_observed: false,
+            coulomb_n,
         })
     }
 
@@ -244,6 +260,8 @@ impl ControlStep {
         let delay = self.observer.config().actuator_delay_s;
         let acting = if delay > 0.0 { self.observer.estimate(now_s + delay) } else { estimate };
         let mut dither = 0.0;
+        // the dry friction's compensation at the velocity the command meets
+        let friction = acting.map_or(0.0, |e| self.coulomb_n * (e.state.v_m_s / COULOMB_COMPENSATION_M_S).tanh());
         let command = match acting {
             Some(e) => {
                 let s = e.state;
@@ -263,7 +281,9 @@ impl ControlStep {
         };
         let command = if command.force_n.is_finite() { command } else { Command { force_n: 0.0, ..command } };
         self.last_dt_s = dt;
+        let friction = if friction.is_finite() { friction } else { 0.0 };
         let hold_velocity_m_s = self.command(now_s, command.force_n, dither);
+        let command = Command { force_n: command.force_n + friction, ..command };
         Tick::Command(ControlOutput { t_s: now_s, estimate, command, hold_velocity_m_s })
     }
 
@@ -386,6 +406,34 @@ mod tests {
         let want = plant.accelerations(&at_rest, force).0 * 0.005;
         let got = out.hold_velocity_m_s.unwrap();
         assert!((got - want).abs() < 0.02 * want.abs(), "{got} against {want} m/s");
+    }
+
+    /// A plant with dry friction: each command carries its compensation at
+    /// the velocity the command meets, and the observer, told the
+    /// controller's force alone, predicts a plant without the friction.
+    #[test]
+    fn a_plant_with_dry_friction_has_it_compensated_in_each_command() {
+        let mut params = Params::paper();
+        params.cart_coulomb_n = 1.4;
+        let pd = || PidBalancer::new(PAPER_PD, DEFAULT_FORCE_LIMIT_N, Some(PositionLoop::default())).unwrap();
+        let cfg = StepConfig::default();
+        let mut dry = ControlStep::new(Plant::new(params).unwrap(), Box::new(pd()), &cfg, 0.0).unwrap();
+        let mut plain = ControlStep::new(Plant::new(Params::paper()).unwrap(), Box::new(pd()), &cfg, 0.0).unwrap();
+        // the rod leaning, the cart moving at 0.1 m/s
+        let moving = State { v_m_s: 0.1, ..State::at_angle(0.05) };
+        for s in [&mut dry, &mut plain] {
+            s.on_measurement(full(0.0, moving), 0.0).unwrap();
+        }
+        let (Tick::Command(a), Tick::Command(b)) = (dry.on_tick(0.0), plain.on_tick(0.0)) else { panic!("stopped") };
+        let v = a.estimate.unwrap().state.v_m_s;
+        let want = 1.4 * (v / COULOMB_COMPENSATION_M_S).tanh();
+        assert!(want > 1.3 && (a.command.force_n - b.command.force_n - want).abs() < 1e-9, "{} against {} + {want}", a.command.force_n, b.command.force_n);
+        // the same prediction: the observers saw the same plant and force
+        assert_eq!(a.hold_velocity_m_s, b.hold_velocity_m_s);
+        // before any reading there is no velocity, and nothing to compensate
+        let mut fresh = ControlStep::new(Plant::new(params).unwrap(), Box::new(pd()), &cfg, 0.0).unwrap();
+        let Tick::Command(first) = fresh.on_tick(0.0) else { panic!("stopped") };
+        assert_eq!(first.command.force_n, 0.0);
     }
 
     /// With a command delay, the controller acts on the state the command

@@ -30,6 +30,9 @@ pub fn run(a: &ModelArgs) -> Result<()> {
         "params  M = {} kg, m = {} kg, b = {} N·s/m, I = {} kg·m², l = {} m, g = {} m/s²",
         p.cart_mass_kg, p.pend_mass_kg, p.cart_friction_n_s_m, p.inertia_kg_m2, p.com_length_m, p.gravity_m_s2
     );
+    if p.cart_coulomb_n > 0.0 {
+        println!("dry friction {} N: left out of the linear model (every loop compensates it in its commands)", p.cart_coulomb_n);
+    }
     print_poles_zeros(&p)?;
     println!("state [x, v, θ, ω]; A, and B (the force's column):");
     for i in 0..4 {

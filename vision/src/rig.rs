@@ -188,6 +188,9 @@ pub struct PlantSpec {
     /// Viscous pivot friction, N·m·s/rad (default 0).
     #[serde(default)]
     pub pivot_friction: f64,
+    /// Dry (Coulomb) friction of the cart and its drive train, N (default 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub coulomb: f64,
     /// Half the track's length, m (default: unbounded).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub track_half_length: Option<f64>,

@@ -8,7 +8,7 @@ mod report;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use pendulum_calib::plant::{fit_cart, fit_rod, split, Delay, Recording, Windows};
+use pendulum_calib::plant::{fit_cart, fit_rod, split, Delay, Given, Recording, Windows};
 use pendulum_control::plant::Params;
 
 use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
@@ -16,7 +16,25 @@ use read::{read, round_spec};
 
 /// Gravity when the rig's [plant] gives none, m/s².
 const GRAVITY: f64 = 9.81;
-pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Option<f64>, cart_mass: Option<f64>, force_delay_ms: Option<f64>, poles: &[f64], output: &Path) -> Result<()> {
+/// A dry friction off the rig's by more than this (and three standard
+/// errors) is warned of, N.
+const DRY_FRICTION_WARN_N: f64 = 0.1;
+/// What the user measured or asked for beside the recordings.
+pub struct Weighed {
+    /// `--rod-mass`, kg.
+    pub rod_mass: f64,
+    /// `--rod-com`, m.
+    pub rod_com: Option<f64>,
+    /// `--cart-mass`, kg.
+    pub cart_mass: Option<f64>,
+    /// `--force-delay-ms`.
+    pub force_delay_ms: Option<f64>,
+    /// `--dry-friction`: fit the cart's dry friction.
+    pub dry_friction: bool,
+}
+
+pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, weighed: &Weighed, poles: &[f64], output: &Path) -> Result<()> {
+    let Weighed { rod_mass, rod_com, cart_mass, force_delay_ms, dry_friction } = *weighed;
     let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
     inputs.extend(rig_path.map(|p| ("--rig", p)));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
@@ -73,10 +91,27 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     let rod = fit_rod(&all, gravity, &Windows::default()).map_err(|e| anyhow::anyhow!("the rod's swing: {e}"))?;
     let pushed: Vec<&Recording> = driven.iter().map(|(_, r)| r).collect();
     let ml_given = rod_com.map(|l| rod_mass * l);
-    let cart = fit_cart(&pushed, ml_given, cart_mass.map(|m| m + rod_mass), &Windows::default(), delay).map_err(|e| anyhow::anyhow!("the driven cart: {e}"))?;
+    let stated = given.params.cart_coulomb_n;
+    let fixed = Given { ml: ml_given, total_mass: cart_mass.map(|m| m + rod_mass), coulomb: Some(stated) };
+    let cart = fit_cart(&pushed, &Given { coulomb: (!dry_friction).then_some(stated), ..fixed }, &Windows::default(), delay);
+    // a dry friction the recordings show, not asked to be fitted: it may be
+    // what spoiled the fit
+    let free = if dry_friction { None } else { fit_cart(&pushed, &Given { coulomb: None, ..fixed }, &Windows::default(), delay).ok() };
+    let shown = free.filter(|f| (f.coulomb - stated).abs() > DRY_FRICTION_WARN_N.max(3.0 * f.coulomb_std)).map(|f| {
+        format!("the driven cart shows {:.2} ± {:.2} N of dry friction where the rig states {stated} N: give --dry-friction to fit it (every loop then compensates it)", f.coulomb, f.coulomb_std)
+    });
+    let cart = match (cart, &shown) {
+        (Ok(c), _) => c,
+        (Err(e), Some(hint)) => bail!("the driven cart: {e}; {hint}"),
+        (Err(e), None) => bail!("the driven cart: {e}"),
+    };
+    if let Some(hint) = shown {
+        tracing::warn!("{hint}");
+    }
     let id = split(&rod, &cart, rod_mass)?;
     let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
     params.pivot_friction_n_m_s = id.pivot_friction;
+    params.cart_coulomb_n = id.cart_coulomb;
     params.track_half_length_m = given.params.track_half_length_m;
     params.validate().context("the identified plant")?;
     let (tuning, gains) = super::tune::design(&params, &poles)?;
@@ -95,6 +130,6 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, rod_mass: f64, rod_com: Op
     out.gains = Some(gains);
     write_output(output, out.to_toml().as_bytes())?;
 
-    let report = report::Report { rod: &rod, cart: &cart, cart_mass, ml_given, gain_fitted, force_delay_ms, params: &params, tuning: &tuning, poles: &poles, motor_drive, given_motor: &given.motor, motor: &motor, output };
+    let report = report::Report { rod: &rod, cart: &cart, cart_mass, ml_given, gain_fitted, dry_friction, force_delay_ms, params: &params, tuning: &tuning, poles: &poles, motor_drive, given_motor: &given.motor, motor: &motor, output };
     report.print(rig.plant.is_some().then_some(rig_name.as_str()))
 }

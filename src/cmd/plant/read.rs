@@ -26,6 +26,7 @@ pub(super) fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vis
     s.I = r(s.I);
     s.b = r(s.b);
     s.pivot_friction = r(s.pivot_friction);
+    s.coulomb = r(s.coulomb);
     s.motor_kt = s.motor_kt.map(r);
     s
 }

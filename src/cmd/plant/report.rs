@@ -18,6 +18,8 @@ pub(super) struct Report<'a> {
     pub force_delay_ms: Option<f64>,
     /// The actuator gain was fitted (the cart's mass and the rod's centre given).
     pub gain_fitted: bool,
+    /// The dry friction was fitted (`--dry-friction`), not the rig's taken.
+    pub dry_friction: bool,
     pub params: &'a Params,
     pub tuning: &'a Tuning,
     pub poles: &'a [f64; 4],
@@ -33,7 +35,7 @@ impl Report<'_> {
     /// Prints it; `drive` names where the drive's keys came from (the rig's
     /// file), None for the NXT pair's defaults.
     pub fn print(&self, drive: Option<&str>) -> Result<()> {
-        let Self { rod, cart, cart_mass, ml_given, force_delay_ms, gain_fitted, params, tuning, poles, motor_drive, given_motor, motor, output } = *self;
+        let Self { rod, cart, cart_mass, ml_given, force_delay_ms, gain_fitted, dry_friction, params, tuning, poles, motor_drive, given_motor, motor, output } = *self;
         println!(
             "rod     ml/J = {:.4} ± {:.4} 1/m (equivalent length {:.4} m), pivot damping c/J = {:.4} ± {:.4} 1/s; {} spans of {:.1} s, swing {:.1}° RMS, residual {:.4} rad/s",
             rod.ml_over_j,
@@ -47,13 +49,18 @@ impl Report<'_> {
             rod.residual_rad_s
         );
         println!(
-            "cart    M + m = {}, b = {:.4} ± {:.4} N·s/m, ml = {} kg·m; {}; force delay {}; {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
+            "cart    M + m = {}, b = {:.4} ± {:.4} N·s/m, dry friction {}, ml = {} kg·m; {}; force delay {}; {} spans of {:.1} s, {:.2} m/s² RMS, residual {:.4} N·s",
             match cart_mass {
                 Some(_) => format!("{:.4} kg (given: --cart-mass + --rod-mass)", cart.total_mass),
                 None => format!("{:.4} ± {:.4} kg", cart.total_mass, cart.total_mass_std),
             },
             cart.friction,
             cart.friction_std,
+            if dry_friction {
+                format!("{:.3} ± {:.3} N", cart.coulomb, cart.coulomb_std)
+            } else {
+                format!("{} N (taken: the rig's; --dry-friction fits it)", cart.coulomb)
+            },
             match ml_given {
                 Some(ml) => format!("{ml:.5} (given: --rod-mass × --rod-com)"),
                 None => format!("{:.5} ± {:.5}", cart.ml, cart.ml_std),
@@ -76,8 +83,8 @@ impl Report<'_> {
         );
         let p = &params;
         println!(
-            "params  M = {:.4} kg, m = {} kg (given), b = {:.4} N·s/m, I = {:.6} kg·m², l = {:.4} m, g = {} m/s², pivot friction {:.5} N·m·s/rad",
-            p.cart_mass_kg, p.pend_mass_kg, p.cart_friction_n_s_m, p.inertia_kg_m2, p.com_length_m, p.gravity_m_s2, p.pivot_friction_n_m_s
+            "params  M = {:.4} kg, m = {} kg (given), b = {:.4} N·s/m, I = {:.6} kg·m², l = {:.4} m, g = {} m/s², pivot friction {:.5} N·m·s/rad, dry friction {:.3} N",
+            p.cart_mass_kg, p.pend_mass_kg, p.cart_friction_n_s_m, p.inertia_kg_m2, p.com_length_m, p.gravity_m_s2, p.pivot_friction_n_m_s, p.cart_coulomb_n
         );
         super::super::model::print_poles_zeros(p)?;
         super::super::tune::print_design(p, tuning, poles)?;
