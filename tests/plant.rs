@@ -176,6 +176,25 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     assert!(out.contains("actuator gain 1 (taken"), "{out}");
     assert!(get(&plant_of(&unweighed), "M") > 1.1, "{out}");
 
+    // 7. the heavy cart with the dry friction of a LEGO drive train (1.4 N,
+    // an NXT pair's no-load current): the loop told nothing runs it off
+    // the track (docs/results.md); the fit, asked, finds the friction,
+    // writes it, and the loop compensating it balances
+    let dry = dir.path().join("dry.toml");
+    std::fs::write(&dry, format!("{HEAVY}coulomb = 1.4\n")).unwrap();
+    let excite_dry = dir.path().join("excite-dry.mcap");
+    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&dry), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "40", "--mcap", &p(&excite_dry)]);
+    let e = fails(&["calibrate", "plant", &p(&swing), &p(&excite_dry), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("dry friction") && e.contains("--dry-friction"), "{e}");
+    let cal_dry = dir.path().join("cal-dry.toml");
+    let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite_dry), "--rod-mass", "0.1215", "--dry-friction", "-o", &p(&cal_dry)]);
+    let plant = plant_of(&cal_dry);
+    assert!((get(&plant, "coulomb") / 1.4 - 1.0).abs() <= 0.05 && (get(&plant, "M") - 1.0).abs() <= 0.05, "{out}");
+    let run_dry = dir.path().join("run-dry.mcap");
+    live(&["--camera", "sim", "--cart", CART, "--params", &p(&cal_dry), "--sim-params", &p(&dry), "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05", "--sim-theta0", "0.0524", "--duration", "20", "--mcap", &p(&run_dry)]);
+    let (rms, end) = truth_rms_deg(&run_dry);
+    assert!(end > 19.5 && rms <= 0.5, "θ RMS {rms:.3}° over {end:.1} s with the dry friction compensated");
+
     // recordings it cannot use: each refused in one line, naming what to redo
     let e = fails(&["calibrate", "plant", &p(&swing), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
     assert!(e.contains("no recording has forces") && e.contains("--excite"), "{e}");

@@ -59,7 +59,7 @@ impl Report<'_> {
             if dry_friction {
                 format!("{:.3} ± {:.3} N", cart.coulomb, cart.coulomb_std)
             } else {
-                format!("{} N (taken: the rig's; --dry-friction fits it)", cart.coulomb)
+                format!("{} N (the rig's; --dry-friction fits it)", cart.coulomb)
             },
             match ml_given {
                 Some(ml) => format!("{ml:.5} (given: --rod-mass × --rod-com)"),
