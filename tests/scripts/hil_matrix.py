@@ -2,14 +2,15 @@
 """Hardware in the loop without the hardware: every controller through the
 real NXT driver and a simulated brick (`live --camera sim --cart nxt:sim`),
 over each link timing, at 7.4 V (from an ideal battery, and from tired cells
-that sag as the motors pull), and on a heavier cart with a shorter rod.
+that sag as the motors pull), and on a heavier cart with a shorter rod,
+without and with a LEGO drive train's dry friction (stated, so compensated).
 Prints a Markdown table of the true θ from each run's MCAP (`/pendulum/truth`),
 and one of what `live` predicted for each run before its motors moved (the
 camera-in-the-loop simulator with the link as the driver measured it).
 
     target/pyenv/bin/python tests/scripts/hil_matrix.py [--duration 20] [--out DIR]
 
-Each run is real time: 24 runs of 20 s take about 11 minutes.
+Each run is real time: 28 runs of 20 s take about 13 minutes.
 """
 import argparse
 import json
@@ -23,13 +24,15 @@ import tempfile
 from mcap.reader import make_reader
 
 HEAVY = "M = 1.0\nm = 0.1215\nl = 0.403\nI = 0.00151\nb = 0.7672\ng = 9.8\n"
+# (name, cart, the plant given with --params, as the loop and the physics both take it)
 CASES = [
-    ("instant, 9 V", "nxt:sim?link=instant", False),
-    ("Bluetooth (30 ms), 9 V", "nxt:sim?link=bluetooth", False),
-    ("Bluetooth in 50 ms bursts, 9 V", "nxt:sim?link=bursts", False),
-    ("Bluetooth, 7.4 V", "nxt:sim?link=bluetooth&battery=7.4", False),
-    ("Bluetooth, 7.4 V through 2.5 Ω (tired cells)", "nxt:sim?link=bluetooth&battery=7.4&battery_ohm=2.5", False),
-    ("heavier cart, shorter rod, Bluetooth, 7.8 V", "nxt:sim?link=bluetooth&battery=7.8", True),
+    ("instant, 9 V", "nxt:sim?link=instant", None),
+    ("Bluetooth (30 ms), 9 V", "nxt:sim?link=bluetooth", None),
+    ("Bluetooth in 50 ms bursts, 9 V", "nxt:sim?link=bursts", None),
+    ("Bluetooth, 7.4 V", "nxt:sim?link=bluetooth&battery=7.4", None),
+    ("Bluetooth, 7.4 V through 2.5 Ω (tired cells)", "nxt:sim?link=bluetooth&battery=7.4&battery_ohm=2.5", None),
+    ("heavier cart, shorter rod, Bluetooth, 7.8 V", "nxt:sim?link=bluetooth&battery=7.8", ("heavy", HEAVY)),
+    ("heavier cart with 1.4 N of dry friction (stated), Bluetooth, 7.8 V", "nxt:sim?link=bluetooth&battery=7.8", ("heavy-dry", HEAVY + "coulomb = 1.4\n")),
 ]
 CONTROLLERS = ["pd", "pid", "fuzzy", "fuzzy-pid"]
 LEAD_S = 1.0
@@ -50,21 +53,23 @@ def main():
     a = ap.parse_args()
     out = a.out or tempfile.mkdtemp(prefix="hil-")
     os.makedirs(out, exist_ok=True)
-    heavy = os.path.join(out, "heavy.toml")
-    with open(heavy, "w") as f:
-        f.write(HEAVY)
     print(f"| case | {' | '.join(CONTROLLERS)} |")
     print("|---|" + "---|" * len(CONTROLLERS))
     predicted = []
-    for name, cart, is_heavy in CASES:
+    for name, cart, plant in CASES:
         cells = []
         guesses = []
+        params = None
+        if plant:
+            params = os.path.join(out, f"{plant[0]}.toml")
+            with open(params, "w") as f:
+                f.write(plant[1])
         for c in CONTROLLERS:
-            mcap = os.path.join(out, f"{c}_{cart.split('?')[1].replace('&', '_').replace('=', '')}{'_heavy' if is_heavy else ''}.mcap")
+            mcap = os.path.join(out, f"{c}_{cart.split('?')[1].replace('&', '_').replace('=', '')}{'_' + plant[0] if plant else ''}.mcap")
             args = [a.bin, "live", "--camera", "sim", "--cart", cart, "--controller", c, "--latency-ms", "30", "--sim-drop-rate", "0.05",
                     "--sim-theta0", "0.0524", "--duration", str(a.duration), "--mcap", mcap]
-            if is_heavy:
-                args += ["--params", heavy]
+            if params:
+                args += ["--params", params]
             run = subprocess.run(args, capture_output=True, text=True)
             line = next((l for l in run.stderr.splitlines() if l.startswith("predicted for this plant")), "")
             m = re.search(r"\(encoder every ([0-9.]+) ms, ([0-9.]+) ms late; motors at ([0-9.]+) V\).*θ RMS ([0-9.]+)°.*?(up to ([0-9.]+)|of ([0-9.]+) N·s or more)", line)
