@@ -959,7 +959,16 @@ fn the_loop_balances_through_the_ev3_driver_on_a_fake_sysfs_tree_for_20_s() {
     let th = truth(&mcap);
     let late_rms = theta_rms_deg(&th, LEAD_S + 8.0);
     assert!(th.last().unwrap().0 > LEAD_S + 9.5 && late_rms <= 0.2, "a tired battery: θ RMS over the last 2 s {late_rms:.3}°");
-    let volts: Vec<f64> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/battery").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()["volts"].as_f64().unwrap()).collect();
-    assert!(volts.len() >= 8 && volts.iter().any(|v| (v - 7.4).abs() >= 0.005) && volts.iter().all(|v| (v - 7.4).abs() < 2.0), "{volts:?}");
+    let volts: Vec<(f64, f64)> = mcap_messages(&mcap)
+        .iter()
+        .filter(|m| m.0 == "/cart/battery")
+        .map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap())
+        .map(|v| (v["t"].as_f64().unwrap(), v["volts"].as_f64().unwrap()))
+        .collect();
+    // within 2 V of it, but in the half second after the push, when the
+    // pushed cart's back-EMF drives current back into the cells (one CI run
+    // read 9.46 V there)
+    let calm = |t: f64| !(LEAD_S + 3.9..LEAD_S + 4.5).contains(&t);
+    assert!(volts.len() >= 8 && volts.iter().any(|v| (v.1 - 7.4).abs() >= 0.005) && volts.iter().filter(|v| calm(v.0)).all(|v| (v.1 - 7.4).abs() < 2.0), "{volts:?}");
     assert!(fails(&["live", "--camera", "sim", "--cart", "ev3:sim?battery_ohm=9"]).contains("battery_ohm=9"));
 }

@@ -48,6 +48,11 @@ pub struct Params {
 /// over the cart's mass is a few hundred per second).
 pub const COULOMB_SMOOTH_M_S: f64 = 0.005;
 
+/// The most dry friction per kg of M + m, N/kg: its smoothed slope over the
+/// mass, F/(v·(M+m)), is then 1000 per second at most, one per physics step
+/// of 1 ms (RK4 is unstable past 2.8). A LEGO NXT cart's is about 1.3.
+pub const MAX_COULOMB_N_PER_KG: f64 = 5.0;
+
 /// Names of the built-in presets, in the order the CLI lists them.
 pub const PRESET_NAMES: [&str; 2] = ["paper", "ctms"];
 
@@ -121,6 +126,11 @@ impl Params {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(ControlError::BadParameter { name, value, reason: "must be finite and ≥ 0" });
             }
+        }
+        // the smoothed friction's slope over the cart's mass, which RK4 at
+        // the physics' 1 ms steps must follow (unstable past ~2800/s)
+        if self.cart_coulomb_n > MAX_COULOMB_N_PER_KG * self.total_mass() {
+            return Err(ControlError::BadParameter { name: "coulomb", value: self.cart_coulomb_n, reason: "must be at most 5 N per kg of M + m (the physics' 1 ms steps cannot follow more)" });
         }
         if let Some(h) = self.track_half_length_m {
             if !(h.is_finite() && h > 0.0) {
@@ -468,6 +478,16 @@ mod tests {
         assert!(s.v_m_s > 0.0 && s.v_m_s < COULOMB_SMOOTH_M_S, "{}", s.v_m_s);
         p.cart_coulomb_n = -0.1;
         assert!(p.validate().unwrap_err().to_string().contains("coulomb"));
+        // more than the physics' steps can follow: refused, not blown up
+        p.cart_coulomb_n = MAX_COULOMB_N_PER_KG * p.total_mass() * 1.01;
+        assert!(p.validate().unwrap_err().to_string().contains("5 N per kg"));
+        p.cart_coulomb_n = MAX_COULOMB_N_PER_KG * p.total_mass();
+        let edge = Plant::new(p).unwrap();
+        let mut s = moving(0.3);
+        for _ in 0..2000 {
+            s = edge.rk4_step(&s, 0.0, 1e-3);
+        }
+        assert!(s.v_m_s.abs() < 1e-3 && s.x_m.is_finite(), "{s:?}");
     }
 
     #[test]
