@@ -202,6 +202,13 @@ pub trait Cart {
     fn encoder_step_m(&self) -> f64 {
         crate::sensor::NXT_ENCODER_M_PER_COUNT
     }
+    /// The motor drive a force becomes power through, with the battery as
+    /// the driver last took it (for the loop to know the most the motors
+    /// deliver, [`crate::step::ControlStep::set_drive`]); None for a cart
+    /// that takes forces, or before the battery is read.
+    fn drive(&self) -> Option<crate::plant::MotorDrive> {
+        None
+    }
     /// Whether [`Cart::command_at_velocity`] compensates a motor's back-EMF
     /// (the force delivered then depends on that velocity being right).
     fn compensates_back_emf(&self) -> bool {

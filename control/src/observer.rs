@@ -531,12 +531,16 @@ impl Observer {
     }
 
     /// [`Observer::on_command`] with the part of the force that informs a
-    /// learnt gain. A non-finite value is ignored.
+    /// learnt gain. A non-finite value is ignored; one sent at the same
+    /// time as the last replaces it.
     pub fn on_sent(&mut self, t_s: f64, sent: Sent) {
         let at = t_s + self.cfg.actuator_delay_s;
         let finite = sent.force_n.is_finite() && sent.probe_n.is_none_or(f64::is_finite);
         if self.commands.back().is_some_and(|&(t, _)| at < t) || !finite {
             return;
+        }
+        if self.commands.back().is_some_and(|&(t, _)| at == t) {
+            self.commands.pop_back();
         }
         self.commands.push_back((at, sent));
     }
@@ -1166,6 +1170,23 @@ mod tests {
 
     fn camera(t: f64, s: &State, noise_rad: f64) -> SensorReading {
         SensorReading::at(t, Reading::Camera { theta_rad: s.theta_rad + noise_rad, x_m: Some(s.x_m), theta_var_rad2: 1e-8, x_var_m2: 1e-8, theta_x_cov: 0.0 })
+    }
+
+    /// A command told again at the same time (the step's, once it knows
+    /// what the drive delivers) replaces the first; an older one is ignored.
+    #[test]
+    fn a_command_at_the_same_time_replaces_the_last() {
+        let plant = Plant::new(Params::paper()).unwrap();
+        let mut o = Observer::new(plant, ObserverConfig::default()).unwrap();
+        o.on_reading(SensorReading::at(0.0, Reading::FullState(State::default()))).unwrap();
+        o.on_command(0.0, 10.0);
+        o.on_command(0.0, 2.0);
+        o.on_command(-0.01, 50.0);
+        assert_eq!(o.commands.len(), 1);
+        let mut once = Observer::new(plant, ObserverConfig::default()).unwrap();
+        once.on_reading(SensorReading::at(0.0, Reading::FullState(State::default()))).unwrap();
+        once.on_command(0.0, 2.0);
+        assert_eq!(o.estimate(0.05).unwrap().state, once.estimate(0.05).unwrap().state);
     }
 
     #[test]

@@ -443,6 +443,16 @@ impl MotorDrive {
         let power = self.power(force_n, v_m_s);
         (power / 100.0 * self.battery.open_v, self.battery.source_ohm(&self.motor, power / 100.0))
     }
+
+    /// The force the motors deliver, N, when a driver asks for `force_n`
+    /// at `v_m_s` and the cart moves at that velocity: the force itself,
+    /// but no more than the battery can drive against the back-EMF (at
+    /// 7.4 V and 0.2 m/s, 14 N of an NXT pair's 25 N at rest). The
+    /// driver's rounding to a whole percent (±0.15 N at 9 V) is left out.
+    pub fn delivered_n(&self, force_n: f64, v_m_s: f64) -> f64 {
+        let duty = self.percent(force_n, v_m_s) / 100.0;
+        self.motor.force_through_n(duty * self.battery.open_v, v_m_s, self.battery.source_ohm(&self.motor, duty))
+    }
 }
 
 #[cfg(test)]

@@ -150,6 +150,12 @@ impl LoopSession {
         self.step.trip(reason)
     }
 
+    /// The cart's motor drive as its driver sees it: see
+    /// [`ControlStep::set_drive`].
+    pub fn set_drive(&mut self, drive: Option<crate::plant::MotorDrive>) {
+        self.step.set_drive(drive);
+    }
+
     /// The reason, once stopped.
     pub fn stopped(&self) -> Option<&StopReason> {
         self.step.stopped()

@@ -203,8 +203,10 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
     let control_dt = dt * substeps as f64;
     let ticks = (cfg.duration_s / control_dt).round() as usize;
     let mut state = cfg.initial;
-    if let Some((sensor, _)) = loop_.as_mut() {
+    if let Some((sensor, session)) = loop_.as_mut() {
         sensor.observe(0.0, &state);
+        // the driver knows its battery's voltage, not its resistance
+        session.set_drive(cfg.drive.map(|d| crate::plant::MotorDrive::ideal(d.motor, d.battery.open_v)));
     }
     let mut readings: Vec<SensorReading> = Vec::new();
     // the commands on their way act in the physics when they arrive

@@ -15,7 +15,7 @@
 use crate::controller::{Command, Controller, Measurement};
 use crate::error::Result;
 use crate::observer::{ObservedState, Observer, ObserverConfig, Reading, SensorReading, Sent};
-use crate::plant::{Params, Plant};
+use crate::plant::{MotorDrive, Params, Plant};
 use crate::safety::{SafetyConfig, SafetyInputs, StopReason, Supervisor};
 
 /// Settings of a [`ControlStep`].
@@ -132,6 +132,11 @@ pub struct ControlOutput {
     /// ([`crate::cart::Cart::command_at_velocity`]). None before the first
     /// angle reading.
     pub hold_velocity_m_s: Option<f64>,
+    /// The force the loop expects the cart to get, N: the command, or
+    /// what a motor drive delivers where it cannot deliver the command
+    /// ([`ControlStep::set_drive`]). The observers are told this less the
+    /// friction compensation.
+    pub delivered_n: f64,
 }
 
 /// The outcome of a tick.
@@ -160,6 +165,8 @@ pub struct ControlStep {
     x_observed: bool,
     /// The plant's dry friction, N: each command carries its compensation.
     coulomb_n: f64,
+    /// The cart's motor drive as its driver sees it, when it has one.
+    drive: Option<MotorDrive>,
 }
 
 /// The speed over which a command's dry-friction compensation turns from
@@ -199,7 +206,21 @@ impl ControlStep {
             last_angle_arrival_s: None,
             x_observed: false,
             coulomb_n,
+            drive: None,
         })
+    }
+
+    /// The cart's motor drive, as its driver turns forces into power
+    /// (its motor model and the battery it last read; None for a cart that
+    /// takes forces). A drive delivers no more than its battery can drive
+    /// against the motors' back-EMF: from then on the observers are told
+    /// the force it delivers at each command's hold velocity, not the
+    /// force commanded. In a push's
+    /// recovery at 7.4 V, told 20 N where 0.2 m/s leaves an NXT pair 14 N,
+    /// an observer predicts the cart faster than it is until the readings
+    /// catch up.
+    pub fn set_drive(&mut self, drive: Option<MotorDrive>) {
+        self.drive = drive;
     }
 
     /// The observer (for its statistics and estimates).
@@ -282,9 +303,43 @@ impl ControlStep {
         let command = if command.force_n.is_finite() { command } else { Command { force_n: 0.0, ..command } };
         self.last_dt_s = dt;
         let friction = if friction.is_finite() { friction } else { 0.0 };
-        let hold_velocity_m_s = self.command(now_s, command.force_n, dither);
+        let mut hold_velocity_m_s = self.command(now_s, command.force_n, dither);
+        let mut told_n = command.force_n;
+        if let (Some(d), Some(v)) = (self.drive, hold_velocity_m_s) {
+            if let Some((f, v)) = self.drive_limit(now_s, &d, command.force_n, friction, dither, v) {
+                (told_n, hold_velocity_m_s) = (f, v);
+            }
+        }
         let command = Command { force_n: command.force_n + friction, ..command };
-        Tick::Command(ControlOutput { t_s: now_s, estimate, command, hold_velocity_m_s })
+        Tick::Command(ControlOutput { t_s: now_s, estimate, command, hold_velocity_m_s, delivered_n: told_n + friction })
+    }
+
+    /// A command `force_n` (its friction compensation `friction_n` on top)
+    /// that `drive` cannot deliver at `v1`, its hold velocity: the force it
+    /// does deliver, told the observers in its place, and that force's own
+    /// hold velocity. None if the drive delivers the command.
+    ///
+    /// The force held sets the velocity it is held at, and the back-EMF
+    /// there the most the drive delivers: 20 N held 5 ms from 0.3 m/s at
+    /// 7.4 V reaches 0.39 m/s, where an NXT pair delivers 1 N, while 1 N
+    /// held leaves it 8 N. Over a tick the hold velocity is affine in the
+    /// force, and the drive's most affine in the velocity (the motors'
+    /// back-EMF damping): the force told is where the two meet, found from
+    /// one more prediction.
+    fn drive_limit(&mut self, t_s: f64, drive: &MotorDrive, force_n: f64, friction_n: f64, dither_n: f64, v1: f64) -> Option<(f64, Option<f64>)> {
+        let most = |v: f64| drive.delivered_n(force_n + friction_n, v) - friction_n;
+        let f1 = most(v1);
+        if !f1.is_finite() || (f1 - force_n).abs() <= 1e-9 {
+            return None;
+        }
+        let Some(v2) = self.command(t_s, f1, dither_n) else { return Some((f1, None)) };
+        // the hold velocity's slope in the force, and the drive's in the velocity
+        let slope_v = (v2 - v1) / (f1 - force_n);
+        let slope_f = drive.motor.force_n(0.0, 1.0);
+        let met = (f1 - slope_f * slope_v * force_n) / (1.0 - slope_f * slope_v);
+        let (lo, hi) = if f1 < force_n { (f1, force_n) } else { (force_n, f1) };
+        let told = if met.is_finite() && slope_v >= 0.0 { met.clamp(lo, hi) } else { f1 };
+        Some((told, self.command(t_s, told, dither_n)))
     }
 
     /// The gain learner's actuator gain at `t_s` (None without one; 1
@@ -434,6 +489,45 @@ mod tests {
         let mut fresh = ControlStep::new(Plant::new(params).unwrap(), Box::new(pd()), &cfg, 0.0).unwrap();
         let Tick::Command(first) = fresh.on_tick(0.0) else { panic!("stopped") };
         assert_eq!(first.command.force_n, 0.0);
+    }
+
+    /// With a motor drive, the observers are told what the drive delivers:
+    /// the command while the battery can drive it, and no more than the
+    /// battery against the back-EMF once it cannot.
+    #[test]
+    fn with_a_motor_drive_the_observer_is_told_the_force_the_battery_can_deliver() {
+        let drive = MotorDrive::ideal(crate::plant::MotorModel::nxt_pair(), 7.4);
+        let mut plain = step(SafetyConfig::default());
+        let mut driven = step(SafetyConfig::default());
+        driven.set_drive(Some(drive));
+        // leaning 1°, the cart at rest: a few newtons, well inside the drive
+        for s in [&mut plain, &mut driven] {
+            s.on_measurement(full(0.0, State::at_angle(0.0175)), 0.0).unwrap();
+        }
+        let (Tick::Command(a), Tick::Command(b)) = (plain.on_tick(0.0), driven.on_tick(0.0)) else { panic!("stopped") };
+        assert_eq!(a.command, b.command, "the command is the controller's");
+        assert_eq!(a.delivered_n, a.command.force_n, "without a drive, the command is told");
+        assert!((b.delivered_n - b.command.force_n).abs() < 1e-9 && b.hold_velocity_m_s == a.hold_velocity_m_s, "{} against {}", b.delivered_n, b.command.force_n);
+
+        // leaning 20° while the cart already runs under it at 0.3 m/s: the
+        // controller asks its 20 N limit, which 7.4 V cannot drive there
+        let (mut plain, mut driven) = (step(SafetyConfig::default()), step(SafetyConfig::default()));
+        driven.set_drive(Some(drive));
+        let running = State { v_m_s: 0.3, ..State::at_angle(0.35) };
+        for s in [&mut plain, &mut driven] {
+            s.on_measurement(full(0.0, running), 0.0).unwrap();
+        }
+        let (Tick::Command(a), Tick::Command(b)) = (plain.on_tick(0.0), driven.on_tick(0.0)) else { panic!("stopped") };
+        assert_eq!(b.command.force_n, DEFAULT_FORCE_LIMIT_N);
+        let v = b.hold_velocity_m_s.unwrap();
+        // the force told is what the battery drives at the velocity that
+        // force itself gives
+        let most = drive.motor.force_n(7.4, v);
+        assert!((b.delivered_n - most).abs() < 0.01 && most < 0.6 * DEFAULT_FORCE_LIMIT_N, "told {} N, the battery drives {most} N at {v} m/s", b.delivered_n);
+        // and the observer predicts the cart through that force: slower
+        let (va, vb) = (a.hold_velocity_m_s.unwrap(), v);
+        let dv = |f: f64| Plant::new(Params::paper()).unwrap().accelerations(&running, f).0 * 0.005;
+        assert!(vb < va && ((va - vb) - (dv(a.delivered_n) - dv(b.delivered_n))).abs() < 0.1 * (va - vb), "{va} against {vb} m/s");
     }
 
     /// With a command delay, the controller acts on the state the command

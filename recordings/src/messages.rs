@@ -377,12 +377,18 @@ pub struct Command {
     /// damping times this minus the cart's true velocity.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_velocity: Option<f64>,
+    /// The force a motor drive delivers, N, where it cannot deliver the
+    /// command (its battery against the back-EMF at the hold velocity):
+    /// what the loop's observer was told the cart got. Absent while the
+    /// drive delivers the command.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delivered: Option<f64>,
 }
 
 impl Command {
     /// A force command, with the gains that produced it.
     pub fn force(t: f64, force: f64, gains: Option<Gains>) -> Self {
-        Self { t, force, gains, stop: None, reason: None, hold_velocity: None }
+        Self { t, force, gains, stop: None, reason: None, hold_velocity: None, delivered: None }
     }
 }
 

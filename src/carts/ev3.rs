@@ -237,9 +237,13 @@ impl Cart for Ev3Cart {
         self.running = false;
         first_err.map_or(Ok(()), Err)
     }
+    /// The rig's motors at the battery read last at a light load.
+    fn drive(&self) -> Option<pendulum_control::plant::MotorDrive> {
+        self.battery_v.is_finite().then(|| pendulum_control::plant::MotorDrive::ideal(self.motor, self.battery_v))
+    }
     /// `position` read at every tick; the motors at the battery read last.
     fn link_model(&self) -> pendulum_control::cart::LinkModel {
-        pendulum_control::cart::LinkModel { encoder: pendulum_control::cart::EncoderLink::EachTick, battery_v: self.battery_v.is_finite().then_some(self.battery_v) }
+        pendulum_control::cart::LinkModel { encoder: pendulum_control::cart::EncoderLink::EachTick, battery_v: self.drive().map(|d| d.battery.open_v) }
     }
     fn link_summary(&self) -> Option<String> {
         let mut w = self.write_ms.clone();

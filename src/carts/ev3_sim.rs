@@ -154,6 +154,9 @@ impl Cart for SimEv3 {
     fn compensates_back_emf(&self) -> bool {
         self.cart.compensates_back_emf()
     }
+    fn drive(&self) -> Option<pendulum_control::plant::MotorDrive> {
+        self.cart.drive()
+    }
     fn encoder_step_m(&self) -> f64 {
         self.cart.encoder_step_m()
     }

@@ -417,10 +417,14 @@ impl Cart for NxtCart {
         }
         immediate.map_err(|e| self.err(format!("write failed: {e}")))
     }
+    /// The rig's motors at the battery read last at a light load.
+    fn drive(&self) -> Option<pendulum_control::plant::MotorDrive> {
+        let battery = f64::from_bits(self.battery_v.load(Ordering::Relaxed));
+        battery.is_finite().then(|| pendulum_control::plant::MotorDrive::ideal(self.opts.motor, battery))
+    }
     /// The encoder as polled so far; the motors at the battery read last.
     fn link_model(&self) -> pendulum_control::cart::LinkModel {
-        let battery = f64::from_bits(self.battery_v.load(Ordering::Relaxed));
-        pendulum_control::cart::LinkModel { encoder: self.link.lock().encoder_link(), battery_v: battery.is_finite().then_some(battery) }
+        pendulum_control::cart::LinkModel { encoder: self.link.lock().encoder_link(), battery_v: self.drive().map(|d| d.battery.open_v) }
     }
     fn link_summary(&self) -> Option<String> {
         let g = self.link.lock();

@@ -85,6 +85,10 @@ impl Driver {
                 self.frames.frame(f.t_s);
             }
             self.next_tick = now + self.frames.next(self.tick_s, row.is_some());
+            // the most the motors deliver, at the battery the driver reads
+            if !self.motors_off {
+                session.set_drive(o.cart.drive());
+            }
             session.handle_timeout(now);
             let out = match session.poll_command() {
                 Some(Tick::Command(out)) => out,
