@@ -64,6 +64,13 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
     for w in &plan.warnings {
         tracing::warn!("{w}");
     }
+    let coulomb = plan.plant.params.cart_coulomb_n;
+    if coulomb > 0.0 && !plan.motors_off {
+        eprintln!(
+            "live: the plant's {coulomb:.2} N of dry friction (`coulomb`) is compensated in each command: {coulomb:.2} N × tanh(v / {:.0} mm/s) added at the velocity the command meets",
+            pendulum_control::step::COULOMB_COMPENSATION_M_S * 1e3
+        );
+    }
     if plan.settings.dither.amplitude_n > 0.0 && cart.compensates_back_emf() {
         tracing::warn!("--dither through {}'s motor driver: the learnt gain is recorded, but it still drifts low there (docs/results.md); the motor model is scaled by the battery's reading, and `calibrate plant` measures the gain", a.cart.name());
     }
