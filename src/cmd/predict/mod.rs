@@ -39,10 +39,12 @@ const DURATION_S: f64 = 10.0;
 /// lost (docs/results.md).
 const IMPULSE_AT_S: f64 = 6.0;
 const IMPULSE_RUN_S: f64 = 10.0;
-/// The impulse search's bracket, N·s, and its bisection steps (4 N·s in 4
-/// steps: to 0.25 N·s).
-const BRACKET_N_S: f64 = 4.0;
-const STEPS: u32 = 4;
+/// The impulse search's bracket, N·s, and its bisection steps (8 N·s in 5
+/// steps: to 0.25 N·s). With 4 N·s the NXT cart at 7.4 V was predicted to
+/// recover "4 N·s or more", and lost 5 N·s live: the motors' top speed,
+/// 0.44 m/s there, sets the limit, and the prediction should find it.
+const BRACKET_N_S: f64 = 8.0;
+const STEPS: u32 = 5;
 
 /// The prediction.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,8 +53,8 @@ pub struct Prediction {
     pub balanced: bool,
     /// True θ RMS over it, degrees.
     pub theta_rms_deg: f64,
-    /// The largest impulse recovered either way, N·s (to 0.25 N·s; 4 means
-    /// 4 or more).
+    /// The largest impulse recovered either way, N·s (to 0.25 N·s; 8 means
+    /// 8 or more).
     pub largest_impulse_n_s: f64,
 }
 
@@ -111,7 +113,10 @@ fn spec(s: &Setup, duration_s: f64, impulse: Option<f64>) -> LoopSpec<'_> {
 
 /// Runs the simulator for `s`.
 pub fn predict(s: &Setup) -> Result<Prediction> {
+    // the release, then the bracket and its bisection: seconds on a terminal
+    let bar = crate::progress::bar(2 + u64::from(STEPS), "predicting this rig before any motor moves");
     let run = run_loop(&spec(s, DURATION_S, None), None)?;
+    bar.inc(1);
     let summary = summarize(&run.samples, THETA0_RAD, &[], s.safety.track_limit_m, &StepInfoConfig::default());
     let balanced = summary.balanced && run.stop_reason.is_none();
     // a loop that does not hold a release recovers no push: not searched
@@ -125,9 +130,11 @@ pub fn predict(s: &Setup) -> Result<Prediction> {
                 let back = recovers(s, -n_s);
                 (ahead.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), back)
             });
+            bar.inc(1);
             Ok(ahead? && back?)
         })?
     };
+    bar.finish_and_clear();
     Ok(Prediction { balanced, theta_rms_deg: summary.theta_rms_deg, largest_impulse_n_s: largest })
 }
 
