@@ -73,6 +73,7 @@ pub fn plant_from_spec(spec: &PlantSpec, what: &str) -> Result<PlantModel> {
     let mut params = Params::new(spec.M, spec.m, spec.b, spec.I, spec.l, spec.g);
     params.pivot_friction_n_m_s = spec.pivot_friction;
     params.cart_coulomb_n = spec.coulomb;
+    params.cart_stiction_n = spec.stiction;
     params.track_half_length_m = spec.track_half_length;
     params.validate().with_context(|| what.to_string())?;
     let nxt = MotorModel::nxt_pair();
@@ -100,6 +101,7 @@ pub fn spec_of(model: &PlantModel) -> PlantSpec {
         g: p.gravity_m_s2,
         pivot_friction: p.pivot_friction_n_m_s,
         coulomb: p.cart_coulomb_n,
+        stiction: p.cart_stiction_n,
         track_half_length: p.track_half_length_m,
         wheel_radius: Some(d.wheel_radius_m),
         motor_kt: Some(d.torque_constant_n_m_a),

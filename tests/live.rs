@@ -757,7 +757,12 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     let commands: Vec<serde_json::Value> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
     let mut short = 0;
     for c in commands.iter().filter(|c| c["stop"].is_null()) {
-        let (force, v) = (c["force"].as_f64().unwrap(), c["hold_velocity"].as_f64().unwrap());
+        let force = c["force"].as_f64().unwrap();
+        // no velocity before the first estimate, and no force
+        let Some(v) = c["hold_velocity"].as_f64() else {
+            assert!(force == 0.0 && c["delivered"].is_null(), "{c}");
+            continue;
+        };
         let (lo, hi) = (most(-7.4, v), most(7.4, v));
         match c["delivered"].as_f64() {
             Some(d) => {

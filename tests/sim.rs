@@ -50,6 +50,12 @@ fn model_reads_a_params_file_and_rejects_a_malformed_one() {
     assert!(e.contains("mass"), "names the unknown key: {e}");
     std::fs::write(&bad, "M = -0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\n").unwrap();
     assert!(fails(&["model", "--params", bad.to_str().unwrap()]).contains("M"));
+    // a static friction under the sliding one, in one line naming it and the file
+    std::fs::write(&bad, "M = 0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\ncoulomb = 1.4\nstiction = 1.0\n").unwrap();
+    let e = fails(&["model", "--params", bad.to_str().unwrap()]);
+    assert!(e.contains("stiction") && e.contains("bad.toml") && e.lines().count() == 1, "{e}");
+    std::fs::write(&good, "M = 0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\ncoulomb = 1.4\nstiction = 2.1\n").unwrap();
+    assert!(ok(&["model", "--params", good.to_str().unwrap()]).contains("static friction 2.1 N"));
     std::fs::write(&bad, "M = [").unwrap();
     fails(&["model", "--params", bad.to_str().unwrap()]);
     fails(&["model", "--params", dir.path().join("missing.toml").to_str().unwrap()]);
@@ -480,6 +486,36 @@ fn a_battery_that_sags_through_its_internal_resistance_recovers_less_of_a_push()
     assert!(fresh.0 && tired.0, "{fresh:?} {tired:?}");
     assert!(tired.1 > 1.2 * fresh.1, "the cart travels {} m on a tired battery, {} m on a fresh one", tired.1, fresh.1);
     assert_eq!((run("0", "4").0, run("2.5", "4").0), (true, false));
+    // the fresh battery's 4 N·s push sends the cart past what 7.4 V drives
+    // against the back-EMF: its recording has, on those commands, the
+    // force delivered at their hold velocity (what the observer was told),
+    // full power's; the force-driven cart's has none
+    let commands = |args: &[&str]| {
+        let mcap = dir.path().join("delivered.mcap");
+        ok(&[&["sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0", "--duration", "5", "--disturbance", "impulse:4@1", "--mcap", mcap.to_str().unwrap()], args].concat());
+        mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()).collect::<Vec<_>>()
+    };
+    let most = |volts: f64, v: f64| 2.0 * 0.317 * (volts - 0.468 * v / 0.028) / (6.69 * 0.028);
+    let mut beyond = 0;
+    for c in commands(&["--battery", "7.4"]) {
+        let force = c["force"].as_f64().unwrap();
+        // no velocity before the first estimate, and no force
+        let Some(v) = c["hold_velocity"].as_f64() else {
+            assert!(force == 0.0 && c["delivered"].is_null(), "{c}");
+            continue;
+        };
+        let (lo, hi) = (most(-7.4, v), most(7.4, v));
+        match c["delivered"].as_f64() {
+            Some(d) => {
+                beyond += 1;
+                let want = if force > hi { hi } else { lo };
+                assert!(!(lo..=hi).contains(&force) && (d - want).abs() < 0.01, "{c}: {d} N delivered, full power's {want} N");
+            }
+            None => assert!((lo - 1e-6..=hi + 1e-6).contains(&force), "{c}: beyond the drive's [{lo}, {hi}] N, and no delivered force"),
+        }
+    }
+    assert!(beyond >= 5, "{beyond} commands beyond the drive");
+    assert!(commands(&[]).iter().all(|c| c["delivered"].is_null() && c["hold_velocity"].is_null()));
     for value in ["-0.1", "nan", "5.5"] {
         let err = fails(&["sim", "--battery", "7.4", "--battery-ohm", value, "--json", dir.path().join("x.json").to_str().unwrap()]);
         assert!(err.contains("--battery-ohm") && err.lines().count() == 1, "--battery-ohm {value}: {err}");

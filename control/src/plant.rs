@@ -37,6 +37,14 @@ pub struct Params {
     /// 0.7 N of it per motor at a 28 mm wheel. Off (0) in the presets, and
     /// left out of the linearised model.
     pub cart_coulomb_n: f64,
+    /// Optional static friction of the cart and its drive train, N: the
+    /// force it takes to start the cart from rest, at least
+    /// [`Self::cart_coulomb_n`]. The dry friction falls from it to the
+    /// sliding one over [`STRIBECK_M_S`] (a Stribeck curve). 0 (the
+    /// presets): no more than the sliding friction. Left out of the
+    /// linearised model, and not compensated: no loop knows when a cart
+    /// at rest is about to move.
+    pub cart_stiction_n: f64,
     /// Optional half-length of the track, m: the cart must stay in |x| ≤ this.
     /// `None` (the presets) means an unbounded track.
     pub track_half_length_m: Option<f64>,
@@ -47,6 +55,14 @@ pub struct Params {
 /// 10 ms), and slow enough for RK4's 1 ms steps (the slope it makes, F/v,
 /// over the cart's mass is a few hundred per second).
 pub const COULOMB_SMOOTH_M_S: f64 = 0.005;
+
+/// The speed over which a static friction above the sliding one falls to
+/// it, m/s (the Stribeck velocity, exp(−(v/this)²)): a greased gear
+/// train's is of the order of 10 mm/s. Four times the smoothing
+/// ([`COULOMB_SMOOTH_M_S`]), so a stated stiction of 1.5 times the sliding
+/// friction holds the cart against 90 % of itself (1.88 of 2.1 N over
+/// 1.4 N).
+pub const STRIBECK_M_S: f64 = 0.02;
 
 /// The most dry friction per kg of M + m, N/kg: its smoothed slope over the
 /// mass, F/(v·(M+m)), is then 1000 per second at most, one per physics step
@@ -87,6 +103,7 @@ impl Params {
             gravity_m_s2: g,
             pivot_friction_n_m_s: 0.0,
             cart_coulomb_n: 0.0,
+            cart_stiction_n: 0.0,
             track_half_length_m: None,
         }
     }
@@ -121,6 +138,7 @@ impl Params {
             ("I", self.inertia_kg_m2),
             ("pivot_friction", self.pivot_friction_n_m_s),
             ("coulomb", self.cart_coulomb_n),
+            ("stiction", self.cart_stiction_n),
         ];
         for (name, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
@@ -132,6 +150,12 @@ impl Params {
         if self.cart_coulomb_n > MAX_COULOMB_N_PER_KG * self.total_mass() {
             return Err(ControlError::BadParameter { name: "coulomb", value: self.cart_coulomb_n, reason: "must be at most 5 N per kg of M + m (the physics' 1 ms steps cannot follow more)" });
         }
+        if self.cart_stiction_n > MAX_COULOMB_N_PER_KG * self.total_mass() {
+            return Err(ControlError::BadParameter { name: "stiction", value: self.cart_stiction_n, reason: "must be at most 5 N per kg of M + m (the physics' 1 ms steps cannot follow more)" });
+        }
+        if self.cart_stiction_n > 0.0 && self.cart_stiction_n < self.cart_coulomb_n {
+            return Err(ControlError::BadParameter { name: "stiction", value: self.cart_stiction_n, reason: "must be 0 or at least `coulomb` (it is the force that starts the cart, the sliding friction's peak)" });
+        }
         if let Some(h) = self.track_half_length_m {
             if !(h.is_finite() && h > 0.0) {
                 return Err(ControlError::BadParameter { name: "track_half_length", value: h, reason: "must be finite and > 0" });
@@ -140,13 +164,16 @@ impl Params {
         Ok(())
     }
 
-    /// The dry friction's force against a cart at `v_m_s`, N (0 when off).
-    pub fn coulomb_n(&self, v_m_s: f64) -> f64 {
-        if self.cart_coulomb_n == 0.0 {
-            0.0
-        } else {
-            self.cart_coulomb_n * (v_m_s / COULOMB_SMOOTH_M_S).tanh()
+    /// The dry friction's force against a cart at `v_m_s`, N (0 when off):
+    /// the sliding friction, and above it near rest the static friction's
+    /// excess, fading over [`STRIBECK_M_S`].
+    pub fn dry_friction_n(&self, v_m_s: f64) -> f64 {
+        let excess = (self.cart_stiction_n - self.cart_coulomb_n).max(0.0);
+        if self.cart_coulomb_n == 0.0 && excess == 0.0 {
+            return 0.0;
         }
+        let peak = self.cart_coulomb_n + excess * (-(v_m_s / STRIBECK_M_S).powi(2)).exp();
+        peak * (v_m_s / COULOMB_SMOOTH_M_S).tanh()
     }
 
     /// Total mass M + m.
@@ -224,7 +251,7 @@ impl Plant {
         let a11 = p.total_mass();
         let a12 = ml * cos;
         let a22 = p.pivot_inertia();
-        let r1 = force_n - p.cart_friction_n_s_m * s.v_m_s - p.coulomb_n(s.v_m_s) + ml * s.omega_rad_s.powi(2) * sin;
+        let r1 = force_n - p.cart_friction_n_s_m * s.v_m_s - p.dry_friction_n(s.v_m_s) + ml * s.omega_rad_s.powi(2) * sin;
         let r2 = ml * p.gravity_m_s2 * sin - p.pivot_friction_n_m_s * s.omega_rad_s;
         let det = a11 * a22 - a12 * a12;
         let xdd = (a22 * r1 - a12 * r2) / det;
@@ -445,10 +472,12 @@ impl MotorDrive {
     }
 
     /// The force the motors deliver, N, when a driver asks for `force_n`
-    /// at `v_m_s` and the cart moves at that velocity: the force itself,
-    /// but no more than the battery can drive against the back-EMF (at
-    /// 7.4 V and 0.2 m/s, 14 N of an NXT pair's 25 N at rest). The
-    /// driver's rounding to a whole percent (±0.15 N at 9 V) is left out.
+    /// at `v_m_s` and the cart moves at that velocity: the force itself
+    /// where the battery can drive it against the back-EMF, and what full
+    /// power gives where it cannot (at 7.4 V pulling at 0.2 m/s, 14 N of
+    /// an NXT pair's 25 N at rest; braking a cart that outruns the motors,
+    /// more than asked). The driver's rounding to a whole percent
+    /// (±0.15 N at 9 V) is left out.
     pub fn delivered_n(&self, force_n: f64, v_m_s: f64) -> f64 {
         let duty = self.percent(force_n, v_m_s) / 100.0;
         self.motor.force_through_n(duty * self.battery.open_v, v_m_s, self.battery.source_ohm(&self.motor, duty))
@@ -486,6 +515,21 @@ mod tests {
             s = dry.rk4_step(&s, 1.0, 1e-3);
         }
         assert!(s.v_m_s > 0.0 && s.v_m_s < COULOMB_SMOOTH_M_S, "{}", s.v_m_s);
+        // a static friction of 2.1 N: 1.8 N from rest creeps, as 1 N did
+        // before, where 2 N runs the cart away
+        let sticky = Plant::new(Params { cart_stiction_n: 2.1, ..p }).unwrap();
+        let pushed = |f: f64| {
+            let mut s = moving(0.0);
+            for _ in 0..2000 {
+                s = sticky.rk4_step(&s, f, 1e-3);
+            }
+            s.v_m_s
+        };
+        assert!(pushed(1.8) > 0.0 && pushed(1.8) < 2.0 * COULOMB_SMOOTH_M_S && dry.params.dry_friction_n(0.5) == sticky.params.dry_friction_n(0.5), "{}", pushed(1.8));
+        assert!(pushed(2.0) > 0.5, "{}", pushed(2.0));
+        for bad in [1.0, -1.0, f64::NAN] {
+            assert!(Params { cart_stiction_n: bad, ..p }.validate().unwrap_err().to_string().contains("stiction"), "{bad}");
+        }
         p.cart_coulomb_n = -0.1;
         assert!(p.validate().unwrap_err().to_string().contains("coulomb"));
         // more than the physics' steps can follow: refused, not blown up

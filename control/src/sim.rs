@@ -169,6 +169,13 @@ pub struct Sample {
     /// Force commanded for this tick (held until the next), N. Excludes
     /// disturbances; 0 once the step has stopped.
     pub command: Command,
+    /// The force the loop expects the cart to get, N, where a motor drive
+    /// cannot deliver the command ([`crate::step::ControlOutput::delivered_n`]);
+    /// None while it can, and without a drive.
+    pub delivered_n: Option<f64>,
+    /// With a motor drive, the velocity its back-EMF was compensated at,
+    /// m/s ([`crate::step::ControlOutput::hold_velocity_m_s`]).
+    pub hold_velocity_m_s: Option<f64>,
     /// The step has stopped the motors (a safety limit tripped).
     pub stopped: bool,
 }
@@ -213,7 +220,7 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
     let mut physics = Physics::new(*plant, state, 0.0, cfg.actuator_gain);
     for k in 0..ticks {
         let t = k as f64 * control_dt;
-        let mut sample = Sample { t_s: t, state, estimate: None, reading: None, command: Command { force_n: 0.0, gains: None }, stopped: false };
+        let mut sample = Sample { t_s: t, state, estimate: None, reading: None, command: Command { force_n: 0.0, gains: None }, delivered_n: None, hold_velocity_m_s: None, stopped: false };
         // the velocity a motor driver compensates the back-EMF at
         let mut hold_v = None;
         if let Some((sensor, session)) = loop_.as_mut() {
@@ -236,7 +243,9 @@ pub fn simulate<S: Sensor + ?Sized>(plant: &Plant, cfg: &SimConfig, mut loop_: O
                     LoopEvent::Command(out) => {
                         sample.estimate = out.estimate;
                         sample.command = out.command;
+                        sample.delivered_n = out.delivered();
                         hold_v = out.hold_velocity_m_s;
+                        sample.hold_velocity_m_s = hold_v.filter(|_| cfg.drive.is_some());
                     }
                     LoopEvent::CartReading { .. } | LoopEvent::Stopped { .. } => {}
                 }
@@ -291,7 +300,7 @@ pub fn simulate_linear(ss: &crate::linear::StateSpace, cfg: &SimConfig, controll
         let m = crate::controller::Measurement { t_s: t, theta_rad: st.theta_rad, omega_rad_s: Some(st.omega_rad_s), x_m: None, v_m_s: None };
         let command = controller.update(&m, control_dt);
         let estimate = ObservedState { t_s: t, state: st, bias_n: 0.0, actuator_gain: 1.0, theta_std_rad: 0.0, horizon_s: 0.0 };
-        sink.push(&Sample { t_s: t, state: st, estimate: Some(estimate), reading: Some((t, st.theta_rad)), command, stopped: false })?;
+        sink.push(&Sample { t_s: t, state: st, estimate: Some(estimate), reading: Some((t, st.theta_rad)), command, delivered_n: None, hold_velocity_m_s: None, stopped: false })?;
         for j in 0..substeps {
             let ts = t + j as f64 * dt;
             let f = command.force_n + cfg.disturbances.iter().map(|d| d.force_n(ts, dt)).sum::<f64>();

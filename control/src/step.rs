@@ -139,6 +139,14 @@ pub struct ControlOutput {
     pub delivered_n: f64,
 }
 
+impl ControlOutput {
+    /// [`Self::delivered_n`] where it is not the command: the drive could
+    /// not deliver it.
+    pub fn delivered(&self) -> Option<f64> {
+        Some(self.delivered_n).filter(|d| (d - self.command.force_n).abs() > 1e-9)
+    }
+}
+
 /// The outcome of a tick.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Tick {
@@ -194,7 +202,7 @@ impl ControlStep {
         // the commands compensate the dry friction, so the observers see
         // a plant without it, told each command without its compensation
         let coulomb_n = plant.params.cart_coulomb_n;
-        let plant = Plant::new(Params { cart_coulomb_n: 0.0, ..plant.params })?;
+        let plant = Plant::new(Params { cart_coulomb_n: 0.0, cart_stiction_n: 0.0, ..plant.params })?;
         Ok(Self {
             observer: Observer::new(plant, main)?,
             gain_learner: learn.then(|| Observer::new(plant, cfg.dither.learner(&cfg.observer))).transpose()?,
@@ -212,13 +220,14 @@ impl ControlStep {
 
     /// The cart's motor drive, as its driver turns forces into power
     /// (its motor model and the battery it last read; None for a cart that
-    /// takes forces). A drive delivers no more than its battery can drive
-    /// against the motors' back-EMF: from then on the observers are told
-    /// the force it delivers at each command's hold velocity, not the
-    /// force commanded. In a push's
-    /// recovery at 7.4 V, told 20 N where 0.2 m/s leaves an NXT pair 14 N,
-    /// an observer predicts the cart faster than it is until the readings
-    /// catch up.
+    /// takes forces). A drive delivers what its battery can drive against
+    /// the motors' back-EMF: where that is not the command, the observers
+    /// are told the force it delivers at the command's hold velocity. In a
+    /// push's recovery at 7.4 V, told 20 N where 0.2 m/s leaves an NXT pair
+    /// 14 N, an observer predicts the cart faster than it is until the
+    /// readings catch up; and a cart that outruns its motors is braked
+    /// harder than any command asks (full power against 1.4 m/s brakes
+    /// with 54 N where −20 N was asked).
     pub fn set_drive(&mut self, drive: Option<MotorDrive>) {
         self.drive = drive;
     }
@@ -492,8 +501,8 @@ mod tests {
     }
 
     /// With a motor drive, the observers are told what the drive delivers:
-    /// the command while the battery can drive it, and no more than the
-    /// battery against the back-EMF once it cannot.
+    /// the command while the battery can drive it, and what the battery
+    /// drives against the back-EMF once it cannot.
     #[test]
     fn with_a_motor_drive_the_observer_is_told_the_force_the_battery_can_deliver() {
         let drive = MotorDrive::ideal(crate::plant::MotorModel::nxt_pair(), 7.4);

@@ -191,6 +191,10 @@ pub struct PlantSpec {
     /// Dry (Coulomb) friction of the cart and its drive train, N (default 0).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub coulomb: f64,
+    /// Static friction, N: the force that starts the cart from rest, 0 or
+    /// at least `coulomb` (default 0: none above the sliding friction).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub stiction: f64,
     /// Half the track's length, m (default: unbounded).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub track_half_length: Option<f64>,

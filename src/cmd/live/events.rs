@@ -45,7 +45,6 @@ impl Driver {
 /// its back-EMF was compensated at when the cart's driver does that.
 pub(super) fn command_message(o: &Opened, out: &ControlOutput) -> msg::Command {
     let hold_velocity = out.hold_velocity_m_s.filter(|_| o.cart.compensates_back_emf());
-    let delivered = Some(out.delivered_n).filter(|d| (d - out.command.force_n).abs() > 1e-9);
-    msg::Command { hold_velocity, delivered, ..msg::Command::force(out.t_s, out.command.force_n, out.command.gains.map(msg::Gains::from)) }
+    msg::Command { hold_velocity, delivered: out.delivered(), ..msg::Command::force(out.t_s, out.command.force_n, out.command.gains.map(msg::Gains::from)) }
 }
 

@@ -112,6 +112,14 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, weighed: &Weighed, poles: 
     let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
     params.pivot_friction_n_m_s = id.pivot_friction;
     params.cart_coulomb_n = id.cart_coulomb;
+    // a static friction the rig states is kept: the recordings' counts
+    // cannot tell it; under the sliding friction found it cannot stand
+    let stiction = given.params.cart_stiction_n;
+    if stiction > 0.0 && stiction < id.cart_coulomb {
+        tracing::warn!("the rig's stiction, {stiction} N, is under the {:.2} N of dry friction found: left out", id.cart_coulomb);
+    } else {
+        params.cart_stiction_n = stiction;
+    }
     params.track_half_length_m = given.params.track_half_length_m;
     params.validate().context("the identified plant")?;
     let (tuning, gains) = super::tune::design(&params, &poles)?;

@@ -118,7 +118,7 @@ impl McapStream {
             }
         }
         if !s.stopped {
-            self.rec.write(ns, &msg::Command::force(s.t_s, s.command.force_n, s.command.gains.map(msg::Gains::from)))?;
+            self.rec.write(ns, &msg::Command { delivered: s.delivered_n, hold_velocity: s.hold_velocity_m_s, ..msg::Command::force(s.t_s, s.command.force_n, s.command.gains.map(msg::Gains::from)) })?;
         }
         Ok(())
     }
