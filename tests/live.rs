@@ -663,11 +663,17 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     let dir = tempfile::tempdir().unwrap();
     let heavy = dir.path().join("heavy.toml");
     std::fs::write(&heavy, "M = 1.0\nm = 0.1215\nl = 0.403\nI = 0.00151\nb = 0.7672\ng = 9.8\n").unwrap();
-    let cases: [(&str, &str, Option<&Path>, f64); 4] = [
+    // and with a LEGO drive train's friction: 1.4 N sliding, 2.8 N to start
+    // the cart from rest, stated (told only the 1.4 N, the cart ran off its
+    // track in 18 s in each of three runs: docs/results.md)
+    let sticky = dir.path().join("sticky.toml");
+    std::fs::write(&sticky, format!("{}coulomb = 1.4\nstiction = 2.8\n", std::fs::read_to_string(&heavy).unwrap())).unwrap();
+    let cases: [(&str, &str, Option<&Path>, f64); 5] = [
         ("instant", "nxt:sim?link=instant", None, 9.0),
         ("bluetooth", "nxt:sim?link=bluetooth", None, 9.0),
         ("7.4 V over bluetooth", "nxt:sim?link=bluetooth&battery=7.4", None, 7.4),
         ("a heavier cart with a shorter rod, 7.8 V over bluetooth", "nxt:sim?link=bluetooth&battery=7.8", Some(&heavy), 7.8),
+        ("that cart with sliding and static friction, stated", "nxt:sim?link=bluetooth&battery=7.8", Some(&sticky), 7.8),
     ];
     for (name, cart, params, volts) in cases {
         let mcap = dir.path().join("hil.mcap");
@@ -681,6 +687,8 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         }
         let (ok_, err) = live(&args);
         assert!(ok_ && err.contains("duration reached"), "{name}: {err}");
+        let friction = "live: the plant's 1.40 N of dry friction (`coulomb`) (rising to the static 2.80 N near rest, over 20 mm/s) is compensated in each command";
+        assert_eq!(err.contains(friction), params == Some(sticky.as_path()), "{name}: {err}");
         // the prediction simulated the link as the driver measured it: the
         // brick's turnaround and battery
         let predicted = err.lines().find(|l| l.starts_with("predicted for this plant")).unwrap_or_default();

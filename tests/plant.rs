@@ -192,7 +192,7 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     assert!((get(&plant, "coulomb") / 1.4 - 1.0).abs() <= 0.05 && (get(&plant, "M") - 1.0).abs() <= 0.05, "{out}");
     let run_dry = dir.path().join("run-dry.mcap");
     let err = live(&["--camera", "sim", "--cart", CART, "--params", &p(&cal_dry), "--sim-params", &p(&dry), "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05", "--sim-theta0", "0.0524", "--duration", "20", "--mcap", &p(&run_dry)]);
-    assert!(err.contains("of dry friction (`coulomb`) is compensated in each command"), "live says it compensates: {err}");
+    assert!(err.contains("N of dry friction (`coulomb`) is compensated in each command"), "live says it compensates: {err}");
     let (rms, end) = truth_rms_deg(&run_dry);
     assert!(end > 19.5 && rms <= 0.5, "θ RMS {rms:.3}° over {end:.1} s with the dry friction compensated");
 

@@ -55,7 +55,7 @@ fn model_reads_a_params_file_and_rejects_a_malformed_one() {
     let e = fails(&["model", "--params", bad.to_str().unwrap()]);
     assert!(e.contains("stiction") && e.contains("bad.toml") && e.lines().count() == 1, "{e}");
     std::fs::write(&good, "M = 0.5\nm = 0.2\nb = 0.1\nI = 0.006\nl = 0.3\ng = 9.8\ncoulomb = 1.4\nstiction = 2.1\n").unwrap();
-    assert!(ok(&["model", "--params", good.to_str().unwrap()]).contains("static friction 2.1 N"));
+    assert!(ok(&["model", "--params", good.to_str().unwrap()]).contains("static friction 2.1 N: left out of the linear model (every loop compensates it"));
     std::fs::write(&bad, "M = [").unwrap();
     fails(&["model", "--params", bad.to_str().unwrap()]);
     fails(&["model", "--params", dir.path().join("missing.toml").to_str().unwrap()]);

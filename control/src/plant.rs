@@ -42,8 +42,9 @@ pub struct Params {
     /// [`Self::cart_coulomb_n`]. The dry friction falls from it to the
     /// sliding one over [`STRIBECK_M_S`] (a Stribeck curve). 0 (the
     /// presets): no more than the sliding friction. Left out of the
-    /// linearised model, and not compensated: no loop knows when a cart
-    /// at rest is about to move.
+    /// linearised model; every loop compensates it along that curve, as it
+    /// does the sliding friction (a cart stuck at rest is predicted to move
+    /// under the controller's force, so the compensation leads the way).
     pub cart_stiction_n: f64,
     /// Optional half-length of the track, m: the cart must stay in |x| ≤ this.
     /// `None` (the presets) means an unbounded track.
@@ -168,12 +169,19 @@ impl Params {
     /// the sliding friction, and above it near rest the static friction's
     /// excess, fading over [`STRIBECK_M_S`].
     pub fn dry_friction_n(&self, v_m_s: f64) -> f64 {
+        self.dry_friction_smoothed_n(v_m_s, COULOMB_SMOOTH_M_S)
+    }
+
+    /// [`Self::dry_friction_n`] turning from one side to the other over
+    /// ±`smooth_m_s` (a loop's compensation turns more gently than the
+    /// physics).
+    pub fn dry_friction_smoothed_n(&self, v_m_s: f64, smooth_m_s: f64) -> f64 {
         let excess = (self.cart_stiction_n - self.cart_coulomb_n).max(0.0);
         if self.cart_coulomb_n == 0.0 && excess == 0.0 {
             return 0.0;
         }
         let peak = self.cart_coulomb_n + excess * (-(v_m_s / STRIBECK_M_S).powi(2)).exp();
-        peak * (v_m_s / COULOMB_SMOOTH_M_S).tanh()
+        peak * (v_m_s / smooth_m_s).tanh()
     }
 
     /// Total mass M + m.

@@ -121,7 +121,8 @@ pub struct ControlOutput {
     /// first angle reading (the command is then 0 N).
     pub estimate: Option<ObservedState>,
     /// The command: the controller's force, plus the plant's dry friction
-    /// ([`crate::plant::Params::cart_coulomb_n`]) compensated at the
+    /// ([`crate::plant::Params::cart_coulomb_n`], and above it near rest
+    /// [`crate::plant::Params::cart_stiction_n`]) compensated at the
     /// estimated velocity the command meets (the observers are told the
     /// controller's force alone, and see a plant without that friction).
     pub command: Command,
@@ -171,8 +172,9 @@ pub struct ControlStep {
     last_dt_s: f64,
     last_angle_arrival_s: Option<f64>,
     x_observed: bool,
-    /// The plant's dry friction, N: each command carries its compensation.
-    coulomb_n: f64,
+    /// The plant, for its dry friction: each command carries its
+    /// compensation.
+    friction: Params,
     /// The cart's motor drive as its driver sees it, when it has one.
     drive: Option<MotorDrive>,
 }
@@ -201,7 +203,7 @@ impl ControlStep {
         let main = if learn { ObserverConfig { gain_walk_per_s: 0.0, ..cfg.observer.clone() } } else { cfg.observer.clone() };
         // the commands compensate the dry friction, so the observers see
         // a plant without it, told each command without its compensation
-        let coulomb_n = plant.params.cart_coulomb_n;
+        let friction = plant.params;
         let plant = Plant::new(Params { cart_coulomb_n: 0.0, cart_stiction_n: 0.0, ..plant.params })?;
         Ok(Self {
             observer: Observer::new(plant, main)?,
@@ -213,7 +215,7 @@ impl ControlStep {
             last_dt_s: FIRST_TICK_DT_S,
             last_angle_arrival_s: None,
             x_observed: false,
-            coulomb_n,
+            friction,
             drive: None,
         })
     }
@@ -291,7 +293,7 @@ impl ControlStep {
         let acting = if delay > 0.0 { self.observer.estimate(now_s + delay) } else { estimate };
         let mut dither = 0.0;
         // the dry friction's compensation at the velocity the command meets
-        let friction = acting.map_or(0.0, |e| self.coulomb_n * (e.state.v_m_s / COULOMB_COMPENSATION_M_S).tanh());
+        let friction = acting.map_or(0.0, |e| self.friction.dry_friction_smoothed_n(e.state.v_m_s, COULOMB_COMPENSATION_M_S));
         let command = match acting {
             Some(e) => {
                 let s = e.state;
@@ -498,6 +500,22 @@ mod tests {
         let mut fresh = ControlStep::new(Plant::new(params).unwrap(), Box::new(pd()), &cfg, 0.0).unwrap();
         let Tick::Command(first) = fresh.on_tick(0.0) else { panic!("stopped") };
         assert_eq!(first.command.force_n, 0.0);
+        // a static friction of 2.8 N: near rest the compensation follows its
+        // Stribeck curve, at speed the sliding friction alone
+        let sticky = Params { cart_stiction_n: 2.8, ..params };
+        for (v0, more) in [(0.004, true), (0.5, false)] {
+            let mut s = ControlStep::new(Plant::new(sticky).unwrap(), Box::new(pd()), &cfg, 0.0).unwrap();
+            let mut d = ControlStep::new(Plant::new(params).unwrap(), Box::new(pd()), &cfg, 0.0).unwrap();
+            let slow = State { v_m_s: v0, ..State::at_angle(0.05) };
+            for s in [&mut s, &mut d] {
+                s.on_measurement(full(0.0, slow), 0.0).unwrap();
+            }
+            let (Tick::Command(a), Tick::Command(b)) = (s.on_tick(0.0), d.on_tick(0.0)) else { panic!("stopped") };
+            let v = a.estimate.unwrap().state.v_m_s;
+            let want = sticky.dry_friction_smoothed_n(v, COULOMB_COMPENSATION_M_S) - params.dry_friction_smoothed_n(v, COULOMB_COMPENSATION_M_S);
+            assert!((a.command.force_n - b.command.force_n - want).abs() < 1e-9 && (want > 0.2) == more, "{v} m/s: {} against {} + {want}", a.command.force_n, b.command.force_n);
+            assert_eq!(a.hold_velocity_m_s, b.hold_velocity_m_s, "the observers see neither");
+        }
     }
 
     /// With a motor drive, the observers are told what the drive delivers:

@@ -34,7 +34,7 @@ pub fn run(a: &ModelArgs) -> Result<()> {
         println!("dry friction {} N: left out of the linear model (every loop compensates it in its commands)", p.cart_coulomb_n);
     }
     if p.cart_stiction_n > p.cart_coulomb_n {
-        println!("static friction {} N: left out of the linear model, and not compensated", p.cart_stiction_n);
+        println!("static friction {} N: left out of the linear model (every loop compensates it in its commands)", p.cart_stiction_n);
     }
     print_poles_zeros(&p)?;
     println!("state [x, v, θ, ω]; A, and B (the force's column):");

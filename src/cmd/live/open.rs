@@ -64,10 +64,14 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
     for w in &plan.warnings {
         tracing::warn!("{w}");
     }
-    let coulomb = plan.plant.params.cart_coulomb_n;
-    if coulomb > 0.0 && !plan.motors_off {
+    let (coulomb, stiction) = (plan.plant.params.cart_coulomb_n, plan.plant.params.cart_stiction_n);
+    if (coulomb > 0.0 || stiction > 0.0) && !plan.motors_off {
+        let curve = match stiction > coulomb {
+            true => format!(" (rising to the static {stiction:.2} N near rest, over {:.0} mm/s)", pendulum_control::plant::STRIBECK_M_S * 1e3),
+            false => String::new(),
+        };
         eprintln!(
-            "live: the plant's {coulomb:.2} N of dry friction (`coulomb`) is compensated in each command: {coulomb:.2} N × tanh(v / {:.0} mm/s) added at the velocity the command meets",
+            "live: the plant's {coulomb:.2} N of dry friction (`coulomb`){curve} is compensated in each command: added at the velocity the command meets, turning over ±{:.0} mm/s",
             pendulum_control::step::COULOMB_COMPENSATION_M_S * 1e3
         );
     }
