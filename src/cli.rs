@@ -317,8 +317,9 @@ pub struct SimArgs {
     /// the motor model takes for 9 V). The observer is not told.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub actuator_gain: f64,
-    /// Drive the cart through the NXT pair's motors on a battery of this
-    /// many volts, as live's NXT and EV3 drivers do: each force a whole
+    /// Drive the cart through its motors (the `--params` file's or rig's
+    /// motor keys, else the NXT pair's) on a battery of this many volts, as
+    /// live's NXT and EV3 drivers do: each force a whole
     /// percent of the battery, with the back-EMF at the observer's velocity
     /// added, and the motors deliver what that gives at the cart's true
     /// velocity (times `--actuator-gain`). Default: the force itself.

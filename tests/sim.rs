@@ -495,9 +495,20 @@ fn a_battery_that_sags_through_its_internal_resistance_recovers_less_of_a_push()
         ok(&[&["sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0", "--duration", "5", "--disturbance", "impulse:4@1", "--mcap", mcap.to_str().unwrap()], args].concat());
         mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()).collect::<Vec<_>>()
     };
-    let most = |volts: f64, v: f64| 2.0 * 0.317 * (volts - 0.468 * v / 0.028) / (6.69 * 0.028);
+    // the paper's cart, its drive in a params file: two NXT motors as the
+    // default, or one, which the drive then has (the loop's gains are the
+    // paper's either way)
+    let one = dir.path().join("one.toml");
+    let paper = "M = 0.8\nm = 0.05061\nl = 0.65\nI = 0.00164\nb = 0.7672\ng = 9.8\n";
+    std::fs::write(&one, format!("{paper}motors = 1\n")).unwrap();
+    let two = dir.path().join("two.toml");
+    std::fs::write(&two, paper).unwrap();
+    for (params, motors) in [(None, 2.0), (Some(&two), 2.0), (Some(&one), 1.0)] {
+    let most = |volts: f64, v: f64| motors * 0.317 * (volts - 0.468 * v / 0.028) / (6.69 * 0.028);
     let mut beyond = 0;
-    for c in commands(&["--battery", "7.4"]) {
+    let mut args = vec!["--battery", "7.4"];
+    args.extend(params.iter().flat_map(|p| ["--params", p.to_str().unwrap()]));
+    for c in commands(&args) {
         let force = c["force"].as_f64().unwrap();
         // no velocity before the first estimate, and no force
         let Some(v) = c["hold_velocity"].as_f64() else {
@@ -514,7 +525,8 @@ fn a_battery_that_sags_through_its_internal_resistance_recovers_less_of_a_push()
             None => assert!((lo - 1e-6..=hi + 1e-6).contains(&force), "{c}: beyond the drive's [{lo}, {hi}] N, and no delivered force"),
         }
     }
-    assert!(beyond >= 5, "{beyond} commands beyond the drive");
+    assert!(beyond >= 5, "{motors} motors: {beyond} commands beyond the drive");
+    }
     assert!(commands(&[]).iter().all(|c| c["delivered"].is_null() && c["hold_velocity"].is_null()));
     for value in ["-0.1", "nan", "5.5"] {
         let err = fails(&["sim", "--battery", "7.4", "--battery-ohm", value, "--json", dir.path().join("x.json").to_str().unwrap()]);

@@ -57,14 +57,21 @@ pub fn plant_params(a: &PlantArgs) -> Result<(String, pendulum_control::plant::P
 /// with (a params file's or rig's `[gains]`, else the paper's, with a
 /// warning when the plant is not the paper's), and the name to report.
 pub fn plant_and_gains(a: &PlantArgs) -> Result<(String, pendulum_control::plant::Params, pendulum_control::tune::Tuning)> {
+    let (name, model) = plant_model(a)?;
+    Ok((name, model.params, model.tuning()))
+}
+
+/// [`plant_and_gains`] with the drive that pushes the cart: a params file's
+/// or rig's motor keys, else the NXT pair.
+pub fn plant_model(a: &PlantArgs) -> Result<(String, crate::io::PlantModel)> {
     match &a.params {
         Some(path) => {
             let model = crate::io::read_params(path)?;
             if let Some(w) = model.gains_warning(&path.display().to_string()) {
                 tracing::warn!("{w}");
             }
-            Ok((path.display().to_string(), model.params, model.tuning()))
+            Ok((path.display().to_string(), model))
         }
-        None => Ok((a.preset.name().to_string(), pendulum_control::plant::Params::preset(a.preset.name())?, pendulum_control::tune::Tuning::paper())),
+        None => Ok((a.preset.name().to_string(), crate::io::PlantModel { params: pendulum_control::plant::Params::preset(a.preset.name())?, ..crate::io::PlantModel::paper() })),
     }
 }

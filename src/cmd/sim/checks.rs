@@ -26,7 +26,7 @@ const OBSERVER_FLAGS: &[(&str, &str, f64)] = &[("force_noise_n2_s", "--force-noi
 
 /// The run `a` asks for on `params` and `tuning`, with its disturbances;
 /// every flag checked first (its recording not yet staged).
-pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> Result<(LoopSpec<'a>, Vec<Disturbance>)> {
+pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning, motor: MotorModel) -> Result<(LoopSpec<'a>, Vec<Disturbance>)> {
     Plant::new(params)?;
     if !(a.duration > 0.0 && a.duration <= MAX_DURATION_S) {
         bail!("--duration must be in (0, {MAX_DURATION_S}] s, got {}", crate::io::csv_f64(a.duration));
@@ -63,7 +63,7 @@ pub(super) fn loop_spec<'a>(a: &'a SimArgs, params: Params, tuning: Tuning) -> R
         initial: State::at_angle(a.theta0),
         disturbances: disturbances.clone(),
         actuator_gain: a.actuator_gain,
-        drive: a.battery.map(|open_v| MotorDrive { motor: MotorModel::nxt_pair(), battery: Battery { open_v, internal_ohm: a.battery_ohm.unwrap_or(0.0) } }),
+        drive: a.battery.map(|open_v| MotorDrive { motor, battery: Battery { open_v, internal_ohm: a.battery_ohm.unwrap_or(0.0) } }),
         command_delay_s: a.command_delay_ms * 1e-3,
     };
     if !(a.command_delay_ms >= 0.0 && a.command_delay_ms < 500.0) {

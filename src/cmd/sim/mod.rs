@@ -31,8 +31,9 @@ pub fn run(a: &SimArgs) -> Result<()> {
     for (_, p) in &outputs {
         crate::io::check_output_dir(p)?;
     }
-    let (preset, params, tuning) = super::plant_and_gains(&a.plant)?;
-    let (spec, disturbances) = checks::loop_spec(a, params, tuning)?;
+    let (preset, model) = super::plant_model(&a.plant)?;
+    let (params, tuning) = (model.params, model.tuning());
+    let (spec, disturbances) = checks::loop_spec(a, params, tuning, model.motor)?;
     let ticks = (a.duration * a.rate).round() as u64;
     // every output to a temporary; renamed into place only when all are
     // complete (the recording is written as the run goes)
