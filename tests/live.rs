@@ -761,27 +761,8 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
     // back-EMF: the commands there record the force the drive delivers at
     // their hold velocity (what the observer was told), which the motor
     // model gives at full power; no command the drive delivers records one
-    let most = |volts: f64, v: f64| 2.0 * 0.317 * (volts - 0.468 * v / 0.028) / (6.69 * 0.028);
-    let commands: Vec<serde_json::Value> = mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
-    let mut short = 0;
-    for c in commands.iter().filter(|c| c["stop"].is_null()) {
-        let force = c["force"].as_f64().unwrap();
-        // no velocity before the first estimate, and no force
-        let Some(v) = c["hold_velocity"].as_f64() else {
-            assert!(force == 0.0 && c["delivered"].is_null(), "{c}");
-            continue;
-        };
-        let (lo, hi) = (most(-7.4, v), most(7.4, v));
-        match c["delivered"].as_f64() {
-            Some(d) => {
-                short += 1;
-                let want = if force > hi { hi } else { lo };
-                assert!(!(lo..=hi).contains(&force) && (d - want).abs() < 0.01, "{c}: {d} N delivered, the drive's most {want} N");
-            }
-            None => assert!((lo - 1e-6..=hi + 1e-6).contains(&force), "{c}: beyond the drive's [{lo}, {hi}] N, and no delivered force"),
-        }
-    }
-    assert!(short >= 5, "{short} commands beyond the drive");
+    let beyond = commands_beyond_the_drive(&mcap, 7.4, 2.0);
+    assert!(beyond >= 5, "{beyond} commands beyond the drive");
     // a Bluetooth link that falls silent for 200 ms every 3 s, both ways
     // (the brick hears nothing and answers nothing meanwhile, its motors at
     // their last power): the loop balances through it, and the driver's

@@ -490,10 +490,10 @@ fn a_battery_that_sags_through_its_internal_resistance_recovers_less_of_a_push()
     // against the back-EMF: its recording has, on those commands, the
     // force delivered at their hold velocity (what the observer was told),
     // full power's; the force-driven cart's has none
-    let commands = |args: &[&str]| {
+    let pushed = |args: &[&str]| {
         let mcap = dir.path().join("delivered.mcap");
         ok(&[&["sim", "--controller", "fuzzy-pid", "--sensor", "vision", "--theta0", "0", "--duration", "5", "--disturbance", "impulse:4@1", "--mcap", mcap.to_str().unwrap()], args].concat());
-        mcap_messages(&mcap).iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice::<serde_json::Value>(&m.5).unwrap()).collect::<Vec<_>>()
+        mcap
     };
     // the paper's cart, its drive in a params file: two NXT motors as the
     // default, or one, which the drive then has (the loop's gains are the
@@ -504,30 +504,14 @@ fn a_battery_that_sags_through_its_internal_resistance_recovers_less_of_a_push()
     let two = dir.path().join("two.toml");
     std::fs::write(&two, paper).unwrap();
     for (params, motors) in [(None, 2.0), (Some(&two), 2.0), (Some(&one), 1.0)] {
-    let most = |volts: f64, v: f64| motors * 0.317 * (volts - 0.468 * v / 0.028) / (6.69 * 0.028);
-    let mut beyond = 0;
-    let mut args = vec!["--battery", "7.4"];
-    args.extend(params.iter().flat_map(|p| ["--params", p.to_str().unwrap()]));
-    for c in commands(&args) {
-        let force = c["force"].as_f64().unwrap();
-        // no velocity before the first estimate, and no force
-        let Some(v) = c["hold_velocity"].as_f64() else {
-            assert!(force == 0.0 && c["delivered"].is_null(), "{c}");
-            continue;
-        };
-        let (lo, hi) = (most(-7.4, v), most(7.4, v));
-        match c["delivered"].as_f64() {
-            Some(d) => {
-                beyond += 1;
-                let want = if force > hi { hi } else { lo };
-                assert!(!(lo..=hi).contains(&force) && (d - want).abs() < 0.01, "{c}: {d} N delivered, full power's {want} N");
-            }
-            None => assert!((lo - 1e-6..=hi + 1e-6).contains(&force), "{c}: beyond the drive's [{lo}, {hi}] N, and no delivered force"),
-        }
+        let mut args = vec!["--battery", "7.4"];
+        args.extend(params.iter().flat_map(|p| ["--params", p.to_str().unwrap()]));
+        let beyond = commands_beyond_the_drive(&pushed(&args), 7.4, motors);
+        assert!(beyond >= 5, "{motors} motors: {beyond} commands beyond the drive");
     }
-    assert!(beyond >= 5, "{motors} motors: {beyond} commands beyond the drive");
-    }
-    assert!(commands(&[]).iter().all(|c| c["delivered"].is_null() && c["hold_velocity"].is_null()));
+    let forced = mcap_messages(&pushed(&[]));
+    let forced: Vec<serde_json::Value> = forced.iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
+    assert!(forced.len() > 100 && forced.iter().all(|c| c["delivered"].is_null() && c["hold_velocity"].is_null()), "{} commands", forced.len());
     for value in ["-0.1", "nan", "5.5"] {
         let err = fails(&["sim", "--battery", "7.4", "--battery-ohm", value, "--json", dir.path().join("x.json").to_str().unwrap()]);
         assert!(err.contains("--battery-ohm") && err.lines().count() == 1, "--battery-ohm {value}: {err}");

@@ -48,3 +48,35 @@ pub fn mcap_messages(path: &Path) -> Vec<(String, String, String, String, u64, V
         })
         .collect()
 }
+
+/// Checks each `/cart/command` of a recording whose cart `motors` NXT
+/// motors drive from a `volts` battery: a command the drive cannot deliver
+/// at its hold velocity records, as `delivered`, what full power gives
+/// there (what the loop's observer was told); no other records one. Returns
+/// how many were beyond the drive.
+pub fn commands_beyond_the_drive(mcap: &Path, volts: f64, motors: f64) -> usize {
+    let most = |volts: f64, v: f64| motors * 0.317 * (volts - 0.468 * v / 0.028) / (6.69 * 0.028);
+    let mut beyond = 0;
+    for (.., data) in mcap_messages(mcap).iter().filter(|m| m.0 == "/cart/command") {
+        let c: serde_json::Value = serde_json::from_slice(data).unwrap();
+        if !c["stop"].is_null() {
+            continue;
+        }
+        let force = c["force"].as_f64().unwrap();
+        // no velocity before the first estimate, and no force
+        let Some(v) = c["hold_velocity"].as_f64() else {
+            assert!(force == 0.0 && c["delivered"].is_null(), "{c}");
+            continue;
+        };
+        let (lo, hi) = (most(-volts, v), most(volts, v));
+        match c["delivered"].as_f64() {
+            Some(d) => {
+                beyond += 1;
+                let want = if force > hi { hi } else { lo };
+                assert!(!(lo..=hi).contains(&force) && (d - want).abs() < 0.01, "{c}: {d} N delivered, full power's {want} N");
+            }
+            None => assert!((lo - 1e-6..=hi + 1e-6).contains(&force), "{c}: beyond the drive's [{lo}, {hi}] N, and no delivered force"),
+        }
+    }
+    beyond
+}
