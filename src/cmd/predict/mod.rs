@@ -40,9 +40,8 @@ const DURATION_S: f64 = 10.0;
 const IMPULSE_AT_S: f64 = 6.0;
 const IMPULSE_RUN_S: f64 = 10.0;
 /// The impulse search's bracket, N·s, and its bisection steps (8 N·s in 5
-/// steps: to 0.25 N·s). With 4 N·s the NXT cart at 7.4 V was predicted to
-/// recover "4 N·s or more", and lost 5 N·s live: the motors' top speed,
-/// 0.44 m/s there, sets the limit, and the prediction should find it.
+/// steps: to 0.25 N·s; at 4 N·s the NXT cart at 7.4 V read "4 or more"
+/// and lost 5 N·s live, its motors' top speed the limit).
 const BRACKET_N_S: f64 = 8.0;
 const STEPS: u32 = 5;
 
@@ -113,17 +112,16 @@ fn spec(s: &Setup, duration_s: f64, impulse: Option<f64>) -> LoopSpec<'_> {
 
 /// Runs the simulator for `s`.
 pub fn predict(s: &Setup) -> Result<Prediction> {
-    // the release, then the bracket and its bisection: seconds on a terminal
-    let bar = crate::progress::bar(2 + u64::from(STEPS), "predicting this rig before any motor moves");
+    let bar = crate::progress::bar(2 + u64::from(STEPS), "predicting this rig before any motor moves"); // the release, the bracket, its steps
     let run = run_loop(&spec(s, DURATION_S, None), None)?;
     bar.inc(1);
     let summary = summarize(&run.samples, THETA0_RAD, &[], s.safety.track_limit_m, &StepInfoConfig::default());
     let balanced = summary.balanced && run.stop_reason.is_none();
-    // a loop that does not hold a release recovers no push: not searched
+    // a loop that does not hold a release recovers no push: not searched;
+    // else each push both ways, the two runs on a thread each
     let largest = if !balanced {
         0.0
     } else {
-        // each push both ways, the two runs on a thread each
         largest_impulse(BRACKET_N_S, STEPS, |n_s| {
             let (ahead, back) = std::thread::scope(|scope| {
                 let ahead = scope.spawn(|| recovers(s, n_s));
