@@ -687,6 +687,9 @@ fn the_loop_balances_through_the_nxt_driver_and_a_simulated_brick_for_20_s() {
         }
         let (ok_, err) = live(&args);
         assert!(ok_ && err.contains("duration reached"), "{name}: {err}");
+        // what the motors can do, said before they move
+        let top = format!("live: the motors at {volts:.2} V push the cart with up to {:.1} N from rest and reach {:.2} m/s", 2.0 * 0.317 * volts / (6.69 * 0.028), volts / 0.468 * 0.028);
+        assert!(err.contains(&top), "{name}: {top}: {err}");
         let friction = "live: the plant's 1.40 N of dry friction (`coulomb`) (rising to the static 2.80 N near rest, over 20 mm/s) is compensated in each command";
         assert_eq!(err.contains(friction), params == Some(sticky.as_path()), "{name}: {err}");
         // the prediction simulated the link as the driver measured it: the

@@ -381,6 +381,13 @@ impl MotorModel {
         self.motors * self.gear_ratio * self.torque_constant_n_m_a * self.current_a(voltage_v, cart_v_m_s, source_ohm) / self.wheel_radius_m
     }
 
+    /// The cart's top speed at `voltage_v`, m/s: where the back-EMF meets
+    /// the voltage and the motors push no more (0.44 m/s for an NXT pair at
+    /// 7.4 V).
+    pub fn top_speed_m_s(&self, voltage_v: f64) -> f64 {
+        voltage_v / self.back_emf_v_s_rad * self.wheel_radius_m / self.gear_ratio
+    }
+
     /// The voltage that produces `force_n` at velocity `cart_v_m_s` (inverse of [`Self::force_n`]).
     pub fn voltage_v(&self, force_n: f64, cart_v_m_s: f64) -> f64 {
         let motor_rad_s = cart_v_m_s * self.gear_ratio / self.wheel_radius_m;
@@ -495,6 +502,13 @@ impl MotorDrive {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_motors_push_nothing_at_their_top_speed() {
+        let m = MotorModel::nxt_pair();
+        let top = m.top_speed_m_s(7.4);
+        assert!((top - 0.4427).abs() < 1e-3 && m.force_n(7.4, top).abs() < 1e-9 && m.force_n(7.4, 0.9 * top) > 0.0, "{top}");
+    }
 
     #[test]
     fn paper_preset_matches_the_three_pole_constraints() {

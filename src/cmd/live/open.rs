@@ -75,6 +75,15 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
             pendulum_control::step::COULOMB_COMPENSATION_M_S * 1e3
         );
     }
+    // what the motors can do at this battery: a push past it is not driven back
+    if let Some(d) = cart.drive().filter(|_| !plan.motors_off) {
+        let (volts, m) = (d.battery.open_v, d.motor);
+        eprintln!(
+            "live: the motors at {volts:.2} V push the cart with up to {:.1} N from rest and reach {:.2} m/s, past which no command speeds it (`/cart/command` records `delivered` where they fall short)",
+            m.force_n(volts, 0.0),
+            m.top_speed_m_s(volts)
+        );
+    }
     if plan.settings.dither.amplitude_n > 0.0 && cart.compensates_back_emf() {
         tracing::warn!("--dither through {}'s motor driver: the learnt gain is recorded, but it still drifts low there (docs/results.md); the motor model is scaled by the battery's reading, and `calibrate plant` measures the gain", a.cart.name());
     }
