@@ -4,8 +4,9 @@
 //! ([`intrinsics::Intrinsics`], read and written as OpenCV FileStorage or
 //! ROS camera_info YAML), the rig's extrinsics from a board on the front
 //! plane ([`extrinsics::solve_rig_extrinsics`]), the pivot and zero angle
-//! ([`pivot`]), the camera's latency ([`latency`]) and the plant ([`plant`]); which
-//! board views to calibrate from ([`views`]).
+//! ([`pivot`]), the camera's latency ([`latency`]), the plant ([`plant`])
+//! and its static friction ([`breakaway`]); which board views to calibrate
+//! from ([`views`]).
 //!
 //! ```no_run
 //! let cam = pendulum_calib::intrinsics::read_yaml(std::path::Path::new("cam.yaml")).unwrap();
@@ -18,6 +19,7 @@
 //! - World frame of `shared/interfaces.md` §1.
 #![deny(missing_docs)]
 
+pub mod breakaway;
 pub mod camera;
 pub mod error;
 pub mod extrinsics;

@@ -87,13 +87,99 @@ impl Controller for Excitation {
     fn reset(&mut self) {}
 }
 
+/// The breakaway ramp's default rate, N/s.
+pub const RAMP_DEFAULT_N_PER_S: f64 = 1.0;
+/// Its fastest rate, N/s: faster, a command's delay on the link (30 ms
+/// over Bluetooth) hides more of the force the cart broke away at.
+pub const RAMP_MAX_N_PER_S: f64 = 5.0;
+/// The travel from the ramp's start that ends it, m: the cart has broken
+/// away.
+pub const RAMP_TRAVEL_M: f64 = 0.02;
+/// The rest before each ramp, s: the cart stops and the rod settles.
+pub const RAMP_REST_S: f64 = 2.0;
+
+/// The breakaway test for `calibrate plant --breakaway` (`live --excite
+/// ramp`): from rest, a force rising at a steady rate until the cart has
+/// moved [`RAMP_TRAVEL_M`] (or the force reached [`EXCITE_MAX_N`]), then
+/// nothing for [`RAMP_REST_S`], then the same the other way. The force
+/// the cart starts at is its static friction, which no sine excitation
+/// shows: a servo's cart never rests.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ramp {
+    rate_n_per_s: f64,
+    /// +1 or −1: the next ramp's sign.
+    direction: f64,
+    phase: RampPhase,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum RampPhase {
+    /// No force until then, s.
+    Rest { until_s: f64 },
+    /// Rising since `from_s`, the cart at `x0_m` then.
+    Rising { from_s: f64, x0_m: f64 },
+}
+
+impl Ramp {
+    /// Ramps at `rate_n_per_s`, in (0, 5] N/s, the first toward +X after a
+    /// rest from `t0_s`.
+    pub fn new(rate_n_per_s: f64, t0_s: f64) -> Result<Self> {
+        let bad = |reason: String| Err(ControlError::BadConfig { what: "breakaway ramp", reason });
+        if !(rate_n_per_s > 0.0 && rate_n_per_s <= RAMP_MAX_N_PER_S) {
+            return bad(format!("rate {rate_n_per_s} N/s is outside (0, {RAMP_MAX_N_PER_S}]"));
+        }
+        if !t0_s.is_finite() {
+            return bad(format!("start time {t0_s} s is not finite"));
+        }
+        Ok(Self { rate_n_per_s, direction: 1.0, phase: RampPhase::Rest { until_s: t0_s + RAMP_REST_S } })
+    }
+}
+
+impl Controller for Ramp {
+    fn name(&self) -> &str {
+        "ramp"
+    }
+
+    /// The ramp's force. Without an estimate of the cart's x nothing tells
+    /// when it has moved: the force is 0 and no ramp starts.
+    fn update(&mut self, m: &Measurement, _dt_s: f64) -> Command {
+        let Some(x) = m.x_m else {
+            if let RampPhase::Rising { .. } = self.phase {
+                self.phase = RampPhase::Rest { until_s: m.t_s + RAMP_REST_S };
+            }
+            return Command { force_n: 0.0, gains: None };
+        };
+        if let RampPhase::Rest { until_s } = self.phase {
+            if m.t_s >= until_s {
+                self.phase = RampPhase::Rising { from_s: m.t_s, x0_m: x };
+            }
+        }
+        let force_n = match self.phase {
+            RampPhase::Rest { .. } => 0.0,
+            RampPhase::Rising { from_s, x0_m } => {
+                let f = self.rate_n_per_s * (m.t_s - from_s);
+                if (x - x0_m).abs() >= RAMP_TRAVEL_M || f > EXCITE_MAX_N {
+                    self.phase = RampPhase::Rest { until_s: m.t_s + RAMP_REST_S };
+                    self.direction = -self.direction;
+                    0.0
+                } else {
+                    self.direction * f
+                }
+            }
+        };
+        Command { force_n, gains: None }
+    }
+
+    fn reset(&mut self) {}
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::plant::{Params, Plant, State};
     use crate::sensor::IdealSensor;
-    use crate::sim::{simulate, sim_safety, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
     use crate::session::LoopSession;
+    use crate::sim::{sim_safety, simulate, SimConfig, DEFAULT_TRACK_HALF_LENGTH_M};
     use crate::step::StepConfig;
 
     #[test]
@@ -123,6 +209,69 @@ mod tests {
         let mut e = Excitation::new(0.05, vec![1.0], 0.0).unwrap();
         let m = Measurement { t_s: 0.2, theta_rad: 3.1, omega_rad_s: Some(0.0), x_m: None, v_m_s: None };
         assert_eq!(e.update(&m, 0.01).force_n, 0.0);
+    }
+
+    #[test]
+    fn bad_ramp_rates_are_refused() {
+        for r in [0.0, -1.0, 5.5, f64::NAN, f64::INFINITY] {
+            assert!(Ramp::new(r, 0.0).is_err(), "{r}");
+        }
+        assert!(Ramp::new(1.0, f64::NAN).is_err());
+    }
+
+    /// On a cart with the static friction of a LEGO drive train, the ramps
+    /// alternate, each starting from rest after the rest and ending once
+    /// the cart has moved 20 mm, at a force past the static friction.
+    #[test]
+    fn the_ramps_rise_until_the_cart_breaks_away_and_alternate() {
+        let params = Params {
+            cart_mass_kg: 1.0,
+            pend_mass_kg: 0.1215,
+            com_length_m: 0.403,
+            inertia_kg_m2: 0.00151,
+            cart_friction_n_s_m: 0.7672,
+            cart_coulomb_n: 1.4,
+            cart_stiction_n: 2.1,
+            ..Params::paper()
+        };
+        let plant = Plant::new(params).unwrap();
+        let mut safety = sim_safety(DEFAULT_TRACK_HALF_LENGTH_M);
+        safety.theta_limit_rad = std::f64::consts::PI;
+        let ramp = Ramp::new(1.0, 0.0).unwrap();
+        // the step is told no dry friction: a ramp measures it, and a
+        // compensation would push the cart before the ramp does
+        let told = Plant::new(Params { cart_coulomb_n: 0.0, cart_stiction_n: 0.0, ..params }).unwrap();
+        let mut step = LoopSession::new(told, Box::new(ramp), &StepConfig { safety, ..StepConfig::default() }, 0.0).unwrap();
+        let cfg = SimConfig { duration_s: 14.0, initial: State::at_angle(std::f64::consts::PI), ..SimConfig::default() };
+        let mut trajectory = Vec::new();
+        simulate(&plant, &cfg, Some((&mut IdealSensor, &mut step)), &mut trajectory).unwrap();
+        // each ramp: its sign, its largest force and the cart's travel
+        let mut ramps: Vec<(f64, f64, f64)> = Vec::new();
+        let mut start_x = None;
+        for s in &trajectory {
+            let f = s.command.force_n;
+            match (f != 0.0, start_x) {
+                (true, None) => {
+                    assert!(s.t_s >= RAMP_REST_S, "no ramp in the first rest: {}", s.t_s);
+                    assert!(s.state.v_m_s.abs() < 0.01, "each ramp starts from rest: {} m/s", s.state.v_m_s);
+                    start_x = Some(s.state.x_m);
+                    ramps.push((f.signum(), f.abs(), 0.0));
+                }
+                (true, Some(x0)) => {
+                    let r = ramps.last_mut().unwrap();
+                    assert_eq!(f.signum(), r.0, "a ramp keeps its sign");
+                    r.1 = r.1.max(f.abs());
+                    r.2 = s.state.x_m - x0;
+                }
+                (false, _) => start_x = None,
+            }
+        }
+        assert!(ramps.len() >= 3, "{ramps:?}");
+        for (i, (sign, peak, travel)) in ramps.iter().enumerate().take(ramps.len() - 1) {
+            assert_eq!(*sign, if i % 2 == 0 { 1.0 } else { -1.0 }, "{ramps:?}");
+            // it broke away past the smoothed curve's peak (1.88 N) and stopped
+            assert!((1.8..2.4).contains(peak) && travel * sign > 0.015, "{ramps:?}");
+        }
     }
 
     /// Through the control step, on the hanging rod: the cart follows the

@@ -172,6 +172,17 @@ impl Params {
         self.dry_friction_smoothed_n(v_m_s, COULOMB_SMOOTH_M_S)
     }
 
+    /// The force that starts the cart from rest, N: the dry friction's
+    /// peak, a few mm/s from rest, where the sliding friction and what is
+    /// left of the static excess still hold a cart that creeps (1.88 N for
+    /// a sliding 1.4 N and a static 2.1 N; the sliding friction without a
+    /// static one; 0 when off).
+    pub fn breakaway_n(&self) -> f64 {
+        const SAMPLES: usize = 4000;
+        let top = 5.0 * STRIBECK_M_S;
+        (1..=SAMPLES).map(|i| self.dry_friction_n(top * i as f64 / SAMPLES as f64)).fold(0.0, f64::max)
+    }
+
     /// [`Self::dry_friction_n`] turning from one side to the other over
     /// ±`smooth_m_s` (a loop's compensation turns more gently than the
     /// physics).
@@ -547,6 +558,9 @@ mod tests {
             }
             s.v_m_s
         };
+        // it starts at the curve's peak, short of the stated 2.1 N
+        let start = sticky.params.breakaway_n();
+        assert!((1.85..1.9).contains(&start) && (dry.params.breakaway_n() - 1.4).abs() < 1e-6, "{start}");
         assert!(pushed(1.8) > 0.0 && pushed(1.8) < 2.0 * COULOMB_SMOOTH_M_S && dry.params.dry_friction_n(0.5) == sticky.params.dry_friction_n(0.5), "{}", pushed(1.8));
         assert!(pushed(2.0) > 0.5, "{}", pushed(2.0));
         for bad in [1.0, -1.0, f64::NAN] {
