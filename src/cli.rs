@@ -734,8 +734,11 @@ pub struct LiveArgs {
     /// Instead of balancing, move the cart back and forth: x follows
     /// AMP_M·sin(2π·HZ·t), or a sum of tones AMP_M@HZ1+HZ2 (the rod held or
     /// hanging), a recording for `calibrate latency` and `calibrate plant`.
-    /// Only the track limit and the watchdog stop it.
-    #[arg(long, value_name = "AMP_M@HZ[+HZ]")]
+    /// Or `ramp[@N_PER_S]` (default 1 N/s): from rest, a force rising until
+    /// the cart moves 20 mm, each way in turn, 2 s apart, for `calibrate
+    /// plant --breakaway` (no dry friction compensated). Only the track
+    /// limit and the watchdog stop it.
+    #[arg(long, value_name = "AMP_M@HZ[+HZ]|ramp[@N_PER_S]")]
     pub excite: Option<String>,
     /// Check the camera, the tags and the cart without moving a motor: a
     /// report a second (fps, tags seen and missing, θ, x, the fit's
@@ -884,6 +887,13 @@ pub enum CalibrateCommand {
         /// taken, and a friction the recordings show is warned of.
         #[arg(long)]
         dry_friction: bool,
+        /// Recordings of `live --excite ramp` (the rod hanging): the force
+        /// each ramp from rest starts the cart at gives its static
+        /// friction, written as the rig's `stiction` (needs a dry friction:
+        /// --dry-friction, or the rig's `coulomb`). Without them the rig's
+        /// `stiction` is kept.
+        #[arg(long, value_name = "REC.mcap")]
+        breakaway: Vec<PathBuf>,
         /// The gains' four closed-loop poles, s⁻¹ (default -8,-12,-0.3,-1).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_name = "P1,P2,P3,P4")]
         poles: Vec<f64>,

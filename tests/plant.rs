@@ -196,6 +196,42 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     let (rms, end) = truth_rms_deg(&run_dry);
     assert!(end > 19.5 && rms <= 0.5, "θ RMS {rms:.3}° over {end:.1} s with the dry friction compensated");
 
+    // 8. and with the static friction of a LEGO drive train (2.1 N to start
+    // the cart, 1.4 N to keep it sliding), which no servo's recording
+    // shows: `--excite ramp` pushes from rest until the cart breaks away,
+    // and `--breakaway` finds the stiction from those ramps (a cart told
+    // only the sliding friction ran off the track: docs/results.md)
+    let sticky = dir.path().join("sticky.toml");
+    std::fs::write(&sticky, format!("{HEAVY}coulomb = 1.4\nstiction = 2.1\n")).unwrap();
+    let (excite_sticky, ramps) = (dir.path().join("excite-sticky.mcap"), dir.path().join("ramps.mcap"));
+    live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--sim-params", &p(&sticky), "--controller", "none", "--excite", "0.08@0.5+1.2", "--sim-theta0", "3.14159", "--duration", "40", "--mcap", &p(&excite_sticky)]);
+    let err = live(&["--camera", "sim", "--cart", CART, "--rig", rig(), "--params", &p(&dry), "--sim-params", &p(&sticky), "--controller", "none", "--excite", "ramp", "--sim-theta0", "3.14159", "--duration", "30", "--mcap", &p(&ramps)]);
+    assert!(!err.contains("is compensated"), "a ramp measures the dry friction, and compensates none: {err}");
+    // each ramp's force rises from rest, sent as at standstill
+    let commands: Vec<serde_json::Value> = mcap_messages(&ramps).iter().filter(|m| m.0 == "/cart/command").map(|m| serde_json::from_slice(&m.5).unwrap()).collect();
+    let pushing: Vec<&serde_json::Value> = commands.iter().filter(|c| c["force"].as_f64().is_some_and(|f| f != 0.0)).collect();
+    assert!(pushing.len() > 100 && pushing.iter().all(|c| c["hold_velocity"].as_f64() == Some(0.0)), "{:?}", &pushing[..pushing.len().min(3)]);
+    let cal_sticky = dir.path().join("cal-sticky.toml");
+    let out = ok(&["calibrate", "plant", &p(&swing), &p(&excite_sticky), "--rod-mass", "0.1215", "--dry-friction", "--breakaway", &p(&ramps), "-o", &p(&cal_sticky)]);
+    let plant = plant_of(&cal_sticky);
+    let static_line = out.lines().find(|l| l.starts_with("static  stiction = ")).unwrap_or_default();
+    assert!((get(&plant, "stiction") / 2.1 - 1.0).abs() <= 0.05 && (get(&plant, "coulomb") / 1.4 - 1.0).abs() <= 0.05, "{out}");
+    assert!(static_line.contains("break-aways, +X") && static_line.contains("−X") && static_line.contains("0 ramps never moved"), "{out}");
+    let run_sticky = dir.path().join("run-sticky.mcap");
+    let err = live(&["--camera", "sim", "--cart", CART, "--params", &p(&cal_sticky), "--sim-params", &p(&sticky), "--controller", "fuzzy-pid", "--latency-ms", "30", "--sim-drop-rate", "0.05", "--sim-theta0", "0.0524", "--duration", "20", "--mcap", &p(&run_sticky)]);
+    assert!(err.contains("rising to the static 2."), "live says it compensates the static friction: {err}");
+    let (rms, end) = truth_rms_deg(&run_sticky);
+    assert!(end > 19.5 && rms <= 0.5, "θ RMS {rms:.3}° over {end:.1} s with the static friction measured and compensated");
+    // ramps it cannot use, and a plant without the sliding friction to start from
+    let e = fails(&["calibrate", "plant", &p(&swing), &p(&excite_sticky), "--rod-mass", "0.1215", "--dry-friction", "--breakaway", &p(&excite_sticky), "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("ramps from rest broke away") && e.contains("--excite ramp"), "{e}");
+    let e = fails(&["calibrate", "plant", &p(&swing), &p(&excite), "--rod-mass", "0.1215", "--breakaway", &p(&ramps), "-o", &p(&dir.path().join("x.toml"))]);
+    assert!(e.contains("--dry-friction"), "{e}");
+    for bad in ["ramp@0", "ramp@9", "ramp@x", "rampy"] {
+        let e = fails(&["live", "--camera", "sim", "--cart", "sim", "--controller", "none", "--excite", bad, "--duration", "1"]);
+        assert!(e.contains("bad --excite") && e.contains("ramp[@N_PER_S]"), "{bad}: {e}");
+    }
+
     // recordings it cannot use: each refused in one line, naming what to redo
     let e = fails(&["calibrate", "plant", &p(&swing), "--rod-mass", "0.1215", "-o", &p(&dir.path().join("x.toml"))]);
     assert!(e.contains("no recording has forces") && e.contains("--excite"), "{e}");

@@ -106,6 +106,29 @@ fn running_integral(s: &[(f64, f64)]) -> Vec<f64> {
     out
 }
 
+/// Sub-steps per interval in [`running_static_integral`]: the shape turns
+/// over ±5 mm/s, and a reversal crosses 60 mm/s between two counts.
+const STATIC_SUBSTEPS: usize = 64;
+
+/// The running integral of the static friction's excess shape σ_s(v) =
+/// exp(−(v / v_S)²)·tanh(v / v_s) ([`pendulum_control::plant::STRIBECK_M_S`]
+/// and [`pendulum_control::plant::COULOMB_SMOOTH_M_S`]), the velocity linear
+/// between samples, by the midpoint rule over [`STATIC_SUBSTEPS`].
+fn running_static_integral(v: &[(f64, f64)]) -> Vec<f64> {
+    let (vs, vc) = (pendulum_control::plant::STRIBECK_M_S, pendulum_control::plant::COULOMB_SMOOTH_M_S);
+    let shape = |v: f64| (-(v / vs).powi(2)).exp() * (v / vc).tanh();
+    let mut out = Vec::with_capacity(v.len());
+    out.push(0.0);
+    for w in v.windows(2) {
+        let (h, a, b) = (w[1].0 - w[0].0, w[0].1, w[1].1);
+        let n = STATIC_SUBSTEPS as f64;
+        let mean = (0..STATIC_SUBSTEPS).map(|k| shape(a + (b - a) * (k as f64 + 0.5) / n)).sum::<f64>() / n;
+        let last = out[out.len() - 1];
+        out.push(last + h * mean);
+    }
+    out
+}
+
 /// The running integral of the dry friction's shape σ(v) = tanh(v / v_s)
 /// (v_s = [`pendulum_control::plant::COULOMB_SMOOTH_M_S`]) over velocity
 /// samples, the velocity linear between them: exact for that, where a
@@ -230,6 +253,10 @@ struct CartPoint {
     /// velocity, `tanh(v / COULOMB_SMOOTH_M_S)`, the velocity from x's local
     /// cubic at each of its samples): the friction's force is F_c·σ(v).
     friction: f64,
+    /// D[∫∫σ_s(v)], σ_s the static friction's excess shape
+    /// ([`running_static_integral`]): with a static friction F_s, the dry
+    /// friction's force is F_c·(σ − σ_s) + F_s·σ_s.
+    static_friction: f64,
 }
 
 impl CartPoint {
@@ -245,6 +272,8 @@ impl CartPoint {
         let v: Vec<(f64, f64)> = rec.x.iter().map(|s| (s.0, local_cubic(&rec.x, s.0, w.x_s).map_or(0.0, |c| c[1]))).collect();
         let once: Vec<(f64, f64)> = rec.x.iter().zip(running_dry_integral(&v)).map(|(s, i)| (s.0, i)).collect();
         let twice = running_integral(&once);
+        let once_static: Vec<(f64, f64)> = rec.x.iter().zip(running_static_integral(&v)).map(|(s, i)| (s.0, i)).collect();
+        let twice_static = running_integral(&once_static);
         let sin_theta: Vec<Option<f64>> = rec.x.iter().map(|s| local_cubic(&rec.theta, s.0, w.theta_s).map(|c| c[0].sin())).collect();
         rec.x
             .iter()
@@ -255,8 +284,8 @@ impl CartPoint {
                 let sin: Vec<f64> = sin_theta[lo..lo + n].iter().copied().collect::<Option<_>>()?;
                 let x: Vec<f64> = rec.x[lo..lo + n].iter().map(|s| s.1).collect();
                 let (v, integral_x, sin_theta) = (d_of(&weights, &x), d_of(&weights, &ix[lo..]), d_of(&weights, &sin));
-                let friction = d_of(&weights, &twice[lo..]);
-                Some(CartPoint { t, lo, weights, v, integral_x, sin_theta, friction })
+                let (friction, static_friction) = (d_of(&weights, &twice[lo..]), d_of(&weights, &twice_static[lo..]));
+                Some(CartPoint { t, lo, weights, v, integral_x, sin_theta, friction, static_friction })
             })
             .collect()
     }
@@ -561,6 +590,12 @@ pub struct Given {
     /// it costs b about three times its standard error: F_c·sign(v) and
     /// b·v move together under a two-tone excitation.
     pub coulomb: Option<f64>,
+    /// The static friction F_s, N, measured apart (`calibrate plant
+    /// --breakaway`; None: the cart has none). Near rest the dry friction
+    /// rises from F_c to it over [`pendulum_control::plant::STRIBECK_M_S`]:
+    /// a servo's cart, stuck at each reversal, shows it, and left out it
+    /// biases the fit (ml 18 % low at 1.5 times the sliding friction).
+    pub stiction: Option<f64>,
 }
 
 /// Fits the cart's equation, integrated over spans, over the recordings
@@ -716,7 +751,13 @@ fn fit_cart_at(recs: &[Driven], given: &Given, fit_gain: bool, delay_s: f64) -> 
             let (dx, dv) = (b.integral_x - a.integral_x, b.v - a.v);
             let f = gb - ga - rec.back_emf_n_s_m * dx;
             let rod = b.sin_theta - a.sin_theta;
-            let dry = b.friction - a.friction;
+            // with a static friction known, its excess over the sliding one
+            // is known but for F_c's share: F_c·(σ − σ_s) + F_s·σ_s
+            let dry_static = b.static_friction - a.static_friction;
+            let (dry, static_term) = match given.stiction {
+                Some(fs) => (b.friction - a.friction - dry_static, fs * dry_static),
+                None => (b.friction - a.friction, 0.0),
+            };
             // the known terms move to the left: with the gain fitted,
             // `k·ΔD[∫∫F] − b·ΔD[∫x] − F_c·ΔD[∫∫σ] = (M+m)·ΔD[x] + ml·ΔD[sinθ]`;
             // else `ΔD[∫∫F] = (M+m)·ΔD[x] + b·ΔD[∫x] + F_c·ΔD[∫∫σ] +
@@ -726,15 +767,15 @@ fn fit_cart_at(recs: &[Driven], given: &Given, fit_gain: bool, delay_s: f64) -> 
                 (Some(mt), Some(ml)) if fit_gain => {
                     row.extend([f, -dx]);
                     match given.coulomb {
-                        Some(fc) => mt * dv + ml * rod + fc * dry,
+                        Some(fc) => mt * dv + ml * rod + fc * dry + static_term,
                         None => {
                             row.push(-dry);
-                            mt * dv + ml * rod
+                            mt * dv + ml * rod + static_term
                         }
                     }
                 }
                 _ => {
-                    let mut known = f;
+                    let mut known = f - static_term;
                     match mt_given {
                         Some(mt) => known -= mt * dv,
                         None => row.push(dv),
@@ -914,7 +955,7 @@ mod tests {
     /// The rod's ml given (0.05 kg·m), the cart said to have no dry
     /// friction, and M + m as given.
     fn given(total_mass: Option<f64>) -> Given {
-        Given { ml: Some(0.05), total_mass, coulomb: Some(0.0) }
+        Given { ml: Some(0.05), total_mass, coulomb: Some(0.0), stiction: None }
     }
 
     /// A cart that delivers `gain` of each held command, 12 ms late,

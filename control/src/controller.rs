@@ -39,6 +39,14 @@ pub trait Controller: Send {
     fn update(&mut self, m: &Measurement, dt_s: f64) -> Command;
     /// Forgets all internal state.
     fn reset(&mut self);
+    /// Whether a motor drive's back-EMF is compensated at the velocity the
+    /// loop predicts over each command's hold (yes). A breakaway ramp asks
+    /// for its force at standstill: its cart is stuck, and a compensation
+    /// at the velocity an observer that knows no friction predicts would
+    /// push it before the ramp does.
+    fn compensates_back_emf(&self) -> bool {
+        true
+    }
 }
 
 /// Optional outer loop that keeps the cart near the track centre by tilting

@@ -140,6 +140,11 @@ impl Controller for Ramp {
         "ramp"
     }
 
+    /// No: each force is the ramp's at standstill, where the cart rests.
+    fn compensates_back_emf(&self) -> bool {
+        false
+    }
+
     /// The ramp's force. Without an estimate of the cart's x nothing tells
     /// when it has moved: the force is 0 and no ramp starts.
     fn update(&mut self, m: &Measurement, _dt_s: f64) -> Command {
@@ -272,6 +277,35 @@ mod tests {
             // it broke away past the smoothed curve's peak (1.88 N) and stopped
             assert!((1.8..2.4).contains(peak) && travel * sign > 0.015, "{ramps:?}");
         }
+    }
+
+    /// A ramp's force is sent as at standstill (its hold velocity 0), where
+    /// a servo's is compensated at the velocity the observer predicts.
+    #[test]
+    fn a_ramp_is_held_as_at_standstill() {
+        use crate::observer::{Reading, SensorReading};
+        use crate::step::{ControlStep, Tick};
+        let plant = Plant::new(Params::paper()).unwrap();
+        let mut safety = sim_safety(DEFAULT_TRACK_HALF_LENGTH_M);
+        safety.theta_limit_rad = std::f64::consts::PI;
+        let cfg = StepConfig { safety, ..StepConfig::default() };
+        let hold = |c: Box<dyn Controller>| {
+            let mut s = ControlStep::new(plant, c, &cfg, 0.0).unwrap();
+            let mut last = (0.0, None);
+            for k in 0..300 {
+                let t = k as f64 * 0.01;
+                let moving = State { v_m_s: 0.2, ..State::at_angle(std::f64::consts::PI) };
+                s.on_measurement(SensorReading::at(t, Reading::FullState(moving)), t).unwrap();
+                if let Tick::Command(out) = s.on_tick(t) {
+                    last = (out.command.force_n, out.hold_velocity_m_s);
+                }
+            }
+            last
+        };
+        let (force, v) = hold(Box::new(Ramp::new(5.0, 0.0).unwrap()));
+        assert!(force != 0.0 && v == Some(0.0), "{force} {v:?}");
+        let (force, v) = hold(Box::new(Excitation::new(0.05, vec![1.0], 0.0).unwrap()));
+        assert!(force != 0.0 && v.is_some_and(|v| v.abs() > 0.05), "{force} {v:?}");
     }
 
     /// Through the control step, on the hanging rod: the cart follows the

@@ -315,6 +315,10 @@ impl ControlStep {
         self.last_dt_s = dt;
         let friction = if friction.is_finite() { friction } else { 0.0 };
         let mut hold_velocity_m_s = self.command(now_s, command.force_n, dither);
+        if !self.controller.compensates_back_emf() {
+            // the force as at standstill
+            hold_velocity_m_s = hold_velocity_m_s.map(|_| 0.0);
+        }
         let mut told_n = command.force_n;
         if let (Some(d), Some(v)) = (self.drive, hold_velocity_m_s) {
             if let Some((f, v)) = self.drive_limit(now_s, &d, command.force_n, friction, dither, v) {

@@ -25,9 +25,9 @@ pub fn run(c: &CalibrateCommand) -> Result<()> {
         CalibrateCommand::Rig { input, calib, rig_template, board, board_origin, board_offset, output } => rig::rig(input, calib, rig_template, board, board_origin, *board_offset, output),
         CalibrateCommand::Pivot { swing, rest, rig, output } => pivot::pivot(swing, rest.as_deref(), rig, output),
         CalibrateCommand::Latency { recording, rig, output } => latency::latency(recording, rig.as_deref(), output),
-        CalibrateCommand::Plant { recordings, rig, rod_mass, rod_com, cart_mass, force_delay_ms, dry_friction, poles, output } => {
+        CalibrateCommand::Plant { recordings, breakaway, rig, rod_mass, rod_com, cart_mass, force_delay_ms, dry_friction, poles, output } => {
             let weighed = super::plant::Weighed { rod_mass: *rod_mass, rod_com: *rod_com, cart_mass: *cart_mass, force_delay_ms: *force_delay_ms, dry_friction: *dry_friction };
-            super::plant::run(recordings, rig.as_deref(), &weighed, poles, output)
+            super::plant::run(recordings, breakaway, rig.as_deref(), &weighed, poles, output)
         }
     }
 }

@@ -64,7 +64,8 @@ pub(super) fn open(a: &LiveArgs, plan: &mut Plan) -> Result<(Opened, Captured)> 
     for w in &plan.warnings {
         tracing::warn!("{w}");
     }
-    let (coulomb, stiction) = (plan.plant.params.cart_coulomb_n, plan.plant.params.cart_stiction_n);
+    // what the step compensates (none under a ramp, which measures it)
+    let (coulomb, stiction) = (plan.plant_model.params.cart_coulomb_n, plan.plant_model.params.cart_stiction_n);
     if (coulomb > 0.0 || stiction > 0.0) && !plan.motors_off {
         let curve = match stiction > coulomb {
             true => format!(" (rising to the static {stiction:.2} N near rest, over {:.0} mm/s)", pendulum_control::plant::STRIBECK_M_S * 1e3),

@@ -5,12 +5,12 @@
 use anyhow::{bail, Result};
 use pendulum_control::cart::{EncoderLink, LinkModel};
 use pendulum_control::controller::{Controller, Idle};
-use pendulum_control::excitation::Excitation;
-use pendulum_control::plant::Plant;
+use pendulum_control::excitation::{Excitation, Ramp};
+use pendulum_control::plant::{Params, Plant};
 use pendulum_control::sim::Disturbance;
 use pendulum_vision::rig::Rig;
 
-use super::settings::{parse_excite, settings, Settings, SIM_LATENCY_MS};
+use super::settings::{parse_excite, settings, Excite, Settings, SIM_LATENCY_MS};
 use super::TIME_LEAD_S;
 use crate::carts::CartKind;
 use crate::cli::{ControllerKind, LiveArgs};
@@ -67,7 +67,12 @@ pub(super) fn plan(a: &LiveArgs) -> Result<(Plan, Box<dyn Controller>)> {
     // a plant that is not the paper's on the paper's gains, said when they balance
     let gains_source = a.params.as_ref().or(a.rig.as_ref()).map(|p| p.display().to_string());
     let gains_warning = gains_source.and_then(|s| plant.gains_warning(&s)).filter(|_| a.controller != ControllerKind::None && a.excite.is_none());
-    let plant_model = Plant::new(plant.params)?;
+    let excite = a.excite.as_deref().map(parse_excite).transpose()?;
+    // a ramp measures the dry friction: the step compensates none
+    let plant_model = match excite {
+        Some(Excite::Ramp { .. }) => Plant::new(Params { cart_coulomb_n: 0.0, cart_stiction_n: 0.0, ..plant.params })?,
+        _ => Plant::new(plant.params)?,
+    };
     let truth = match &a.sim_params {
         Some(_) if !simulated => bail!("--sim-params is the simulated rig's plant: it needs --camera sim"),
         Some(p) => crate::io::read_params(p)?,
@@ -102,12 +107,10 @@ pub(super) fn plan(a: &LiveArgs) -> Result<(Plan, Box<dyn Controller>)> {
     }
     let motors_off = (a.controller == ControllerKind::None && a.excite.is_none()) || a.check;
     // an excitation is the controller: what the step commands is what the cart gets
-    let controller: Box<dyn Controller> = match a.excite.as_deref() {
-        Some(spec) => {
-            let (amplitude_m, tones) = parse_excite(spec)?;
-            // every tone starts at 0 with the run (live's clock reads TIME_LEAD_S then)
-            Box::new(Excitation::new(amplitude_m, tones, TIME_LEAD_S)?)
-        }
+    let controller: Box<dyn Controller> = match excite {
+        // every tone starts at 0 with the run (live's clock reads TIME_LEAD_S then)
+        Some(Excite::Sines { amplitude_m, tones_hz }) => Box::new(Excitation::new(amplitude_m, tones_hz, TIME_LEAD_S)?),
+        Some(Excite::Ramp { rate_n_per_s }) => Box::new(Ramp::new(rate_n_per_s, TIME_LEAD_S)?),
         None => super::super::sim::build_controller(a.controller, &plant.tuning(), true, a.engine.as_deref())?.unwrap_or_else(|| Box::new(Idle)),
     };
     // what the simulator predicts for this plant, controller, camera and the

@@ -1,7 +1,7 @@
 //! The checked flags of a run, before anything opens.
 
 use anyhow::{bail, Result};
-use pendulum_control::excitation::{EXCITE_MAX_AMPLITUDE_M, EXCITE_MAX_HZ};
+use pendulum_control::excitation::{EXCITE_MAX_AMPLITUDE_M, EXCITE_MAX_HZ, RAMP_DEFAULT_N_PER_S, RAMP_MAX_N_PER_S};
 use pendulum_control::observer::ObserverConfig;
 use pendulum_control::safety::SafetyConfig;
 use pendulum_control::step::Dither;
@@ -67,16 +67,39 @@ pub(super) fn sim_camera(a: &LiveArgs, latency_s: f64) -> Result<LiveCameraConfi
     Ok(cfg)
 }
 
-/// `AMP_M@HZ[+HZ…]`: the cart's x follows AMP_M·sin(2π·HZ·t), or the sum
-/// of one sine per HZ, each AMP_M/n (two tones separate the rod's reaction
-/// from the cart's mass, for `calibrate plant`).
-pub(super) fn parse_excite(spec: &str) -> Result<(f64, Vec<f64>)> {
-    let err = || anyhow::anyhow!("bad --excite `{spec}`: expected AMP_M@HZ[+HZ…] with 0 < AMP_M ≤ 0.3 and each 0 < HZ ≤ 5, e.g. 0.05@1 or 0.06@0.5+1.2");
-    let (a, f) = spec.split_once('@').ok_or_else(err)?;
+/// What `--excite` moves the cart with.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum Excite {
+    /// `AMP_M@HZ[+HZ…]`: the cart's x follows AMP_M·sin(2π·HZ·t), or the
+    /// sum of one sine per HZ, each AMP_M/n (two tones separate the rod's
+    /// reaction from the cart's mass, for `calibrate plant`).
+    Sines { amplitude_m: f64, tones_hz: Vec<f64> },
+    /// `ramp[@N_PER_S]`: a force rising from rest until the cart breaks
+    /// away, each way in turn (for `calibrate plant --breakaway`).
+    Ramp { rate_n_per_s: f64 },
+}
+
+pub(super) fn parse_excite(spec: &str) -> Result<Excite> {
+    let err = || {
+        anyhow::anyhow!(
+            "bad --excite `{spec}`: expected AMP_M@HZ[+HZ…] with 0 < AMP_M ≤ {EXCITE_MAX_AMPLITUDE_M} and each 0 < HZ ≤ {EXCITE_MAX_HZ}, e.g. 0.05@1 or 0.06@0.5+1.2, or ramp[@N_PER_S] with 0 < N_PER_S ≤ {RAMP_MAX_N_PER_S} (default {RAMP_DEFAULT_N_PER_S})"
+        )
+    };
+    let (a, f) = spec.split_once('@').unwrap_or((spec, ""));
+    if a.trim() == "ramp" {
+        let rate_n_per_s = if f.is_empty() && !spec.contains('@') { RAMP_DEFAULT_N_PER_S } else { f.trim().parse().map_err(|_| err())? };
+        if !(rate_n_per_s > 0.0 && rate_n_per_s <= RAMP_MAX_N_PER_S) {
+            return Err(err());
+        }
+        return Ok(Excite::Ramp { rate_n_per_s });
+    }
+    if !spec.contains('@') {
+        return Err(err());
+    }
     let amp: f64 = a.trim().parse().map_err(|_| err())?;
     let tones: Vec<f64> = f.split('+').map(|h| h.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| err())?;
     if !(amp > 0.0 && amp <= EXCITE_MAX_AMPLITUDE_M && tones.iter().all(|hz| *hz > 0.0 && *hz <= EXCITE_MAX_HZ)) {
         return Err(err());
     }
-    Ok((amp, tones))
+    Ok(Excite::Sines { amplitude_m: amp, tones_hz: tones })
 }

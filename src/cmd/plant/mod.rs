@@ -2,13 +2,14 @@
 //! the rod swinging while it hangs and of the cart driven by `--excite`,
 //! written to the rig's `[plant]` with the `[gains]` designed for it.
 
+mod breakaway;
 mod read;
 mod report;
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use pendulum_calib::plant::{fit_cart, fit_rod, split, Delay, Given, Recording, Windows};
+use pendulum_calib::plant::{fit_cart, fit_rod, split, CartFit, Delay, Given, Recording, Windows};
 use pendulum_control::plant::Params;
 
 use crate::io::{plant_from_spec, spec_of, write_output, PlantModel};
@@ -33,24 +34,20 @@ pub struct Weighed {
     pub dry_friction: bool,
 }
 
-pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, weighed: &Weighed, poles: &[f64], output: &Path) -> Result<()> {
+pub fn run(recs: &[PathBuf], breakaway: &[PathBuf], rig_path: Option<&Path>, weighed: &Weighed, poles: &[f64], output: &Path) -> Result<()> {
     let Weighed { rod_mass, rod_com, cart_mass, force_delay_ms, dry_friction } = *weighed;
-    let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).collect();
+    let mut inputs: Vec<(&str, &Path)> = recs.iter().map(|r| ("REC", r.as_path())).chain(breakaway.iter().map(|r| ("--breakaway", r.as_path()))).collect();
     inputs.extend(rig_path.map(|p| ("--rig", p)));
     crate::io::refuse_overwrite(&inputs, &[("-o", output)])?;
     crate::io::check_output_dir(output)?;
     if !(rod_mass.is_finite() && rod_mass > 0.0) {
         bail!("--rod-mass must be a finite number of kg > 0, got {rod_mass}");
     }
-    if let Some(l) = rod_com {
-        if !(l.is_finite() && l > 0.0) {
-            bail!("--rod-com must be a finite distance in m > 0, got {l}");
-        }
+    if let Some(l) = rod_com.filter(|l| !(l.is_finite() && *l > 0.0)) {
+        bail!("--rod-com must be a finite distance in m > 0, got {l}");
     }
-    if let Some(m) = cart_mass {
-        if !(m.is_finite() && m > 0.0) {
-            bail!("--cart-mass must be a finite number of kg > 0, got {m}");
-        }
+    if let Some(m) = cart_mass.filter(|m| !(m.is_finite() && *m > 0.0)) {
+        bail!("--cart-mass must be a finite number of kg > 0, got {m}");
     }
     if let Some(d) = force_delay_ms.filter(|d| !(d.is_finite() && d.abs() <= 500.0)) {
         bail!("--force-delay-ms must be a finite number of ms within ±500, got {d}");
@@ -92,8 +89,10 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, weighed: &Weighed, poles: 
     let pushed: Vec<&Recording> = driven.iter().map(|(_, r)| r).collect();
     let ml_given = rod_com.map(|l| rod_mass * l);
     let stated = given.params.cart_coulomb_n;
-    let fixed = Given { ml: ml_given, total_mass: cart_mass.map(|m| m + rod_mass), coulomb: Some(stated) };
-    let cart = fit_cart(&pushed, &Given { coulomb: (!dry_friction).then_some(stated), ..fixed }, &Windows::default(), delay);
+    // a static friction the rig states is known to the fit
+    let fixed = Given { ml: ml_given, total_mass: cart_mass.map(|m| m + rod_mass), coulomb: Some(stated), stiction: Some(given.params.cart_stiction_n).filter(|s| *s > 0.0) };
+    let known = |stiction: Option<f64>| Given { coulomb: (!dry_friction).then_some(stated), stiction: stiction.or(fixed.stiction), ..fixed };
+    let cart = fit_cart(&pushed, &known(None), &Windows::default(), delay);
     // a dry friction the recordings show, not asked to be fitted: it may be
     // what spoiled the fit
     let free = if dry_friction { None } else { fit_cart(&pushed, &Given { coulomb: None, ..fixed }, &Windows::default(), delay).ok() };
@@ -108,19 +107,26 @@ pub fn run(recs: &[PathBuf], rig_path: Option<&Path>, weighed: &Weighed, poles: 
     if let Some(hint) = shown {
         tracing::warn!("{hint}");
     }
-    let id = split(&rod, &cart, rod_mass)?;
-    let mut params = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
-    params.pivot_friction_n_m_s = id.pivot_friction;
-    params.cart_coulomb_n = id.cart_coulomb;
-    // a static friction the rig states is kept: the recordings' counts
-    // cannot tell it; under the sliding friction found it cannot stand
-    let stiction = given.params.cart_stiction_n;
-    if stiction > 0.0 && stiction < id.cart_coulomb {
-        tracing::warn!("the rig's stiction, {stiction} N, is under the {:.2} N of dry friction found: left out", id.cart_coulomb);
-    } else {
-        params.cart_stiction_n = stiction;
+    let identified = |cart: &CartFit| -> Result<Params> {
+        let id = split(&rod, cart, rod_mass)?;
+        let p = Params::new(id.cart_mass, id.pend_mass, id.cart_friction, id.inertia, id.com_length, gravity);
+        Ok(Params { pivot_friction_n_m_s: id.pivot_friction, cart_coulomb_n: id.cart_coulomb, track_half_length_m: given.params.track_half_length_m, ..p })
+    };
+    let (mut cart, mut params) = (cart, identified(&cart)?);
+    params.cart_stiction_n = breakaway::kept(&given, &params);
+    let ramps = breakaway::read(breakaway, &rig, &given)?;
+    if !ramps.is_empty() {
+        // the static friction from the ramps, and the cart fitted again
+        // knowing it: twice, for each moves the other
+        for _ in 0..2 {
+            let fs = breakaway::fit(&ramps, &params, &cart)?.stiction_n;
+            cart = fit_cart(&pushed, &known(Some(fs)), &Windows::default(), delay).map_err(|e| anyhow::anyhow!("the driven cart, its static friction known: {e}"))?;
+            params = identified(&cart)?;
+        }
+        let fs = breakaway::fit(&ramps, &params, &cart)?;
+        breakaway::print(&fs, &params, &given);
+        params.cart_stiction_n = fs.stiction_n;
     }
-    params.track_half_length_m = given.params.track_half_length_m;
     params.validate().context("the identified plant")?;
     let (tuning, gains) = super::tune::design(&params, &poles)?;
     // the motors deliver the gain fitted of what the drive's model gives: a

@@ -27,6 +27,7 @@ pub(super) fn round_spec(mut s: pendulum_vision::rig::PlantSpec) -> pendulum_vis
     s.b = r(s.b);
     s.pivot_friction = r(s.pivot_friction);
     s.coulomb = r(s.coulomb);
+    s.stiction = r(s.stiction);
     s.motor_kt = s.motor_kt.map(r);
     s
 }

@@ -83,8 +83,16 @@ impl Report<'_> {
         );
         let p = &params;
         println!(
-            "params  M = {:.4} kg, m = {} kg (given), b = {:.4} N·s/m, I = {:.6} kg·m², l = {:.4} m, g = {} m/s², pivot friction {:.5} N·m·s/rad, dry friction {:.3} N",
-            p.cart_mass_kg, p.pend_mass_kg, p.cart_friction_n_s_m, p.inertia_kg_m2, p.com_length_m, p.gravity_m_s2, p.pivot_friction_n_m_s, p.cart_coulomb_n
+            "params  M = {:.4} kg, m = {} kg (given), b = {:.4} N·s/m, I = {:.6} kg·m², l = {:.4} m, g = {} m/s², pivot friction {:.5} N·m·s/rad, dry friction {:.3} N{}",
+            p.cart_mass_kg,
+            p.pend_mass_kg,
+            p.cart_friction_n_s_m,
+            p.inertia_kg_m2,
+            p.com_length_m,
+            p.gravity_m_s2,
+            p.pivot_friction_n_m_s,
+            p.cart_coulomb_n,
+            if p.cart_stiction_n > 0.0 { format!(", static {:.3} N", p.cart_stiction_n) } else { String::new() }
         );
         super::super::model::print_poles_zeros(p)?;
         super::super::tune::print_design(p, tuning, poles)?;
