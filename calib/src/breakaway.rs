@@ -66,7 +66,8 @@ pub struct StictionFit {
     pub breakaways: Vec<Breakaway>,
     /// Ramps from rest that never moved [`BREAKAWAY_M`].
     pub unbroken: usize,
-    /// Ramps left out: not from rest, of both signs, or without θ.
+    /// Ramps left out: not from rest, of both signs, without θ, or cut off
+    /// by the recording's end.
     pub unusable: usize,
 }
 
@@ -96,8 +97,8 @@ struct Span {
 }
 
 /// The ramps of one recording: each a run of forces after
-/// [`REST_BEFORE_S`] of none; None for one of both signs, or whose cart's
-/// x was not still over that rest.
+/// [`REST_BEFORE_S`] of none; None for one of both signs, one whose cart's
+/// x was not still over that rest, and one the recording's end cut off.
 fn ramps(rec: &Recording) -> Vec<Option<Span>> {
     let f = &rec.force;
     let mut out = Vec::new();
@@ -119,7 +120,11 @@ fn ramps(rec: &Recording) -> Vec<Option<Span>> {
             continue;
         }
         let (t0_s, direction) = (f[start].0, f[start].1.signum());
-        let end_s = f.get(i).map_or(f[i - 1].0, |c| c.0);
+        // a ramp the recording's end cut off tells nothing
+        let Some(end_s) = f.get(i).map(|c| c.0) else {
+            out.push(None);
+            continue;
+        };
         let one_sign = f[start..i].iter().all(|c| c.1.signum() == direction);
         let rest: Vec<f64> = rec.x.iter().filter(|s| s.0 >= t0_s - REST_BEFORE_S && s.0 <= t0_s).map(|s| s.1).collect();
         let spread = rest.iter().copied().fold(f64::NEG_INFINITY, f64::max) - rest.iter().copied().fold(f64::INFINITY, f64::min);
@@ -229,7 +234,7 @@ pub fn fit_stiction(recs: &[&Recording], params: &Params, drive: &Drive) -> Resu
     }
     if breakaways.len() < MIN_BREAKAWAYS {
         return Err(CalibError::Other(format!(
-            "{} ramps from rest broke away ({MIN_BREAKAWAYS} needed; {unbroken} never moved {:.0} mm, {unusable} not from rest): record `pendulum live --excite ramp --controller none --duration 30 --mcap …` with the rod hanging",
+            "{} ramps from rest broke away ({MIN_BREAKAWAYS} needed; {unbroken} never moved {:.0} mm, {unusable} left out: not from rest or cut off): record `pendulum live --excite ramp --controller none --duration 30 --mcap …` with the rod hanging",
             breakaways.len(),
             BREAKAWAY_M * 1e3
         )));
@@ -299,7 +304,8 @@ mod tests {
         for stiction in [2.1, 2.8] {
             let rec = ramp_recording(heavy(stiction));
             let fit = fit_stiction(&[&rec], &heavy(0.0), &ALONE).unwrap();
-            assert!(fit.breakaways.len() >= 5 && fit.unbroken == 0 && fit.unusable == 0, "{fit:?}");
+            // every ramp broke away, but one the run's end may cut off
+            assert!(fit.breakaways.len() >= 5 && fit.unbroken == 0 && fit.unusable <= 1, "{fit:?}");
             assert!((fit.stiction_n / stiction - 1.0).abs() < 0.02 && fit.stiction_std_n < 0.02 * stiction, "{stiction}: {fit:?}");
             for sign in [1.0, -1.0] {
                 let (m, _, n) = fit.direction(sign).unwrap();

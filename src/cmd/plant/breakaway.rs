@@ -54,7 +54,7 @@ pub(super) fn print(fit: &StictionFit, params: &Params, given: &PlantModel) {
     let moved: Vec<f64> = fit.breakaways.iter().map(|b| b.force_n.abs()).collect();
     let (lo, hi) = (moved.iter().copied().fold(f64::INFINITY, f64::min), moved.iter().copied().fold(0.0, f64::max));
     println!(
-        "static  stiction = {:.3} ± {:.3} N from {} break-aways{}{} (each had moved {:.0} mm under {lo:.2}–{hi:.2} N; {} ramps never moved, {} not from rest): the plant starts at {:.2} N and slides against {:.3} N",
+        "static  stiction = {:.3} ± {:.3} N from {} break-aways{}{} (each had moved {:.0} mm under {lo:.2}–{hi:.2} N; {} ramps never moved, {} left out: not from rest or cut off by the end): the plant starts at {:.2} N and slides against {:.3} N",
         fit.stiction_n,
         fit.stiction_std_n,
         fit.breakaways.len(),
