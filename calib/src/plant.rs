@@ -592,9 +592,10 @@ pub struct Given {
     pub coulomb: Option<f64>,
     /// The static friction F_s, N, measured apart (`calibrate plant
     /// --breakaway`; None: the cart has none). Near rest the dry friction
-    /// rises from F_c to it over [`pendulum_control::plant::STRIBECK_M_S`]:
-    /// a servo's cart, stuck at each reversal, shows it, and left out it
-    /// biases the fit (ml 18 % low at 1.5 times the sliding friction).
+    /// rises from F_c to it over [`pendulum_control::plant::STRIBECK_M_S`],
+    /// and known, that excess is taken off the cart's equation. A servo's
+    /// cart is seldom that slow (under 5 mm/s for 3 % of a two-tone
+    /// excitation): knowing 2.1 N of it moved b by 6 % and ml by 1 %.
     pub stiction: Option<f64>,
 }
 

@@ -43,7 +43,9 @@ pub trait Controller: Send {
     /// loop predicts over each command's hold (yes). A breakaway ramp asks
     /// for its force at standstill: its cart is stuck, and a compensation
     /// at the velocity an observer that knows no friction predicts would
-    /// push it before the ramp does.
+    /// push it before the ramp does. The observers are then told the force
+    /// at standstill, more than the motors deliver once the cart moves
+    /// (their back-EMF brakes it): a ramp ends within 20 mm of rest.
     fn compensates_back_emf(&self) -> bool {
         true
     }

@@ -314,15 +314,13 @@ impl ControlStep {
         let command = if command.force_n.is_finite() { command } else { Command { force_n: 0.0, ..command } };
         self.last_dt_s = dt;
         let friction = if friction.is_finite() { friction } else { 0.0 };
-        let mut hold_velocity_m_s = self.command(now_s, command.force_n, dither);
-        if !self.controller.compensates_back_emf() {
-            // the force as at standstill
-            hold_velocity_m_s = hold_velocity_m_s.map(|_| 0.0);
-        }
+        // a controller that asks for its force as at standstill holds it at 0 m/s
+        let at_rest = |v: Option<f64>| if self.controller.compensates_back_emf() { v } else { v.map(|_| 0.0) };
+        let mut hold_velocity_m_s = at_rest(self.command(now_s, command.force_n, dither));
         let mut told_n = command.force_n;
         if let (Some(d), Some(v)) = (self.drive, hold_velocity_m_s) {
             if let Some((f, v)) = self.drive_limit(now_s, &d, command.force_n, friction, dither, v) {
-                (told_n, hold_velocity_m_s) = (f, v);
+                (told_n, hold_velocity_m_s) = (f, at_rest(v));
             }
         }
         let command = Command { force_n: command.force_n + friction, ..command };
