@@ -315,7 +315,8 @@ impl ControlStep {
         self.last_dt_s = dt;
         let friction = if friction.is_finite() { friction } else { 0.0 };
         // a controller that asks for its force as at standstill holds it at 0 m/s
-        let at_rest = |v: Option<f64>| if self.controller.compensates_back_emf() { v } else { v.map(|_| 0.0) };
+        let compensates = self.controller.compensates_back_emf();
+        let at_rest = |v: Option<f64>| if compensates { v } else { v.map(|_| 0.0) };
         let mut hold_velocity_m_s = at_rest(self.command(now_s, command.force_n, dither));
         let mut told_n = command.force_n;
         if let (Some(d), Some(v)) = (self.drive, hold_velocity_m_s) {
