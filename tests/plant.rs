@@ -199,8 +199,9 @@ fn calibrate_plant_identifies_a_heavier_cart_over_bluetooth_and_its_gains_balanc
     // 8. and with the static friction of a LEGO drive train (2.1 N to start
     // the cart, 1.4 N to keep it sliding), which no servo's recording
     // shows: `--excite ramp` pushes from rest until the cart breaks away,
-    // and `--breakaway` finds the stiction from those ramps (a cart told
-    // only the sliding friction ran off the track: docs/results.md)
+    // and `--breakaway` finds the stiction from those ramps (told only the
+    // sliding friction, a cart with twice it ran off the track:
+    // docs/results.md)
     let sticky = dir.path().join("sticky.toml");
     std::fs::write(&sticky, format!("{HEAVY}coulomb = 1.4\nstiction = 2.1\n")).unwrap();
     let (excite_sticky, ramps) = (dir.path().join("excite-sticky.mcap"), dir.path().join("ramps.mcap"));
